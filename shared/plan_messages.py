@@ -40,7 +40,9 @@ class SettingsRecord(Payload):
     a_max: float | None = None
     j_max: float | None = None
     cycle: float | None = None
-    fastest: bool = False
+    fastest: bool = False       # a no-op since blank speeds are always as fast as allowed
+    strict: bool = False        # keep the given speeds and limits; fail instead of lowering them
+    path_limits: bool = False   # a_max / j_max bound the motion along the path (the thesis meaning)
 
 
 @message("PlanRequest", 1, kind="request")

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shared.errors import InputError
-from shared.trajectory import SegmentInfo
+from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo
 
 
 @dataclass(frozen=True)
@@ -77,13 +77,16 @@ class Report:
     violation_count: int = 0
     time_optimal_bound: float | None = None
     bound_ratio: float | None = None
+    adjustments: tuple[Adjustment, ...] = ()
+    limits: str = LimitsMeaning.VECTOR
 
     def to_dict(self) -> dict[str, Any]:
         return {"ok": self.ok, "robot": self.robot, "duration": self.duration, "cycle": self.cycle,
                 "samples": self.samples, "segments": [s.to_dict() for s in self.segments],
                 "violations": [v.to_dict() for v in self.violations],
                 "violation_count": self.violation_count, "peaks": self.peaks,
-                "time_optimal_bound": self.time_optimal_bound, "bound_ratio": self.bound_ratio}
+                "time_optimal_bound": self.time_optimal_bound, "bound_ratio": self.bound_ratio,
+                "adjustments": [a.to_dict() for a in self.adjustments], "limits": self.limits}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Report":
@@ -121,7 +124,19 @@ class Report:
         return cls(ok=got["ok"], robot=got["robot"], duration=got["duration"], cycle=got["cycle"],
                    samples=got["samples"], segments=tuple(SegmentInfo.from_dict(s) for s in got["segments"]),
                    violations=tuple(Violation.from_dict(v) for v in got["violations"]), peaks=peaks,
-                   violation_count=got["violation_count"], **_bound_fields(d))
+                   violation_count=got["violation_count"], **_bound_fields(d), **_limit_fields(d))
+
+
+def _limit_fields(d: dict[str, Any]) -> dict[str, Any]:
+    """The optional adjustments (a list of Adjustment maps) and limits meaning of a report's
+    plain form (absent in reports of earlier versions; InputError when malformed)."""
+    adjustments = d.get("adjustments", [])
+    if not isinstance(adjustments, list):
+        raise InputError(f"report: bad adjustments: {adjustments!r:.40}")
+    limits = d.get("limits", LimitsMeaning.VECTOR)
+    if limits not in LimitsMeaning.ALL:
+        raise InputError(f"report: bad limits: {limits!r:.40}")
+    return {"adjustments": tuple(Adjustment.from_dict(a) for a in adjustments), "limits": limits}
 
 
 def _bound_fields(d: dict[str, Any]) -> dict[str, float | None]:

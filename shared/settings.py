@@ -11,13 +11,21 @@ from shared.errors import InputError
 @dataclass(frozen=True)
 class PlanSettings:
     """TCP limits (m/s, m/s^2, m/s^3) and the PLC cycle (s); None = take the robot's value.
-    ``fastest``: choose every speed the points file leaves blank to minimise the duration."""
+
+    A blank speed is always as fast as every limit allows and a given one is a cap the planner
+    lowers where a limit needs it (services.timescaler.planning).  ``strict``: keep the given
+    speeds and limits and fail instead of lowering them.  ``path_limits``: a_max / j_max (and the
+    points' a / j) bound the motion along the path only, as in the thesis; the robot's own TCP
+    and joint limits still bound the whole vector.  ``fastest``: accepted for compatibility, a
+    no-op (what ``--fastest`` did is the default)."""
 
     v_max: float | None = None
     a_max: float | None = None
     j_max: float | None = None
     cycle: float | None = None
     fastest: bool = False
+    strict: bool = False
+    path_limits: bool = False
 
     def __post_init__(self) -> None:
         for name in ("v_max", "a_max", "j_max", "cycle"):
@@ -41,4 +49,5 @@ class PlanSettings:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "PlanSettings":
         return cls(**{k: data.get(k) for k in ("v_max", "a_max", "j_max", "cycle")},
-                   fastest=bool(data.get("fastest", False)))
+                   fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
+                   path_limits=bool(data.get("path_limits", False)))

@@ -66,6 +66,58 @@ class SegmentInfo:
         return cls(**out)
 
 
+class LimitsMeaning:
+    """What the TCP acceleration and jerk limits bound: ``VECTOR`` the whole Cartesian vector
+    (normal parts included; the default), ``PATH`` the motion along the path (``--path-limits``,
+    the thesis's meaning; the robot's own TCP limits still bound the vector)."""
+
+    VECTOR = "vector"
+    PATH = "path"
+    ALL = (VECTOR, PATH)
+
+
+@dataclass(frozen=True)
+class Adjustment:
+    """A value the planner lowered so that every limit holds: ``quantity`` (``v``, ``v_blend``,
+    ``v_along``, ``a_along``, ``j_along`` of the segment's motion law, ``duration`` of a wrist
+    span), ``given`` and ``used`` in SI units, ``reason`` (the limit that needed it) and a
+    one-line ``message``; with ``--strict`` each one is a refusal instead."""
+
+    segment: str
+    segment_index: int
+    quantity: str
+    given: float
+    used: float
+    reason: str
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "Adjustment":
+        """Strict: InputError naming the field (unknown fields ignored)."""
+        if not isinstance(d, dict):
+            raise InputError(f"adjustment: must be a map, got {type(d).__name__}")
+        out: dict[str, Any] = {}
+        for name in cls.__dataclass_fields__:
+            if name not in d:
+                raise InputError(f"adjustment: missing field {name!r}")
+            value = d[name]
+            if name == "segment_index":
+                ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+            elif name in ("given", "used"):
+                ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+                      and math.isfinite(value))
+                value = float(value) if ok else value
+            else:
+                ok = isinstance(value, str)
+            if not ok:
+                raise InputError(f"adjustment: bad {name}: {value!r:.40}")
+            out[name] = value
+        return cls(**out)
+
+
 @dataclass(frozen=True)
 class TcpTrajectory:
     """The sampled TCP trajectory.  N samples at t = k * cycle.
@@ -74,7 +126,9 @@ class TcpTrajectory:
     m/s^2, m/s^3]; q45, dq45, ddq45, dddq45 (N, 2) wrist angles q4, q5 and derivatives [rad, rad/s,
     ...]; duration: the continuous trajectory's duration [s] (t[-1] >= duration);
     time_optimal_bound: the least time along the same path without a jerk limit [s] (None: not
-    computed).
+    computed); adjustments: what the planner lowered (``Adjustment``); limits: their meaning
+    (``LimitsMeaning``); strict: ``--strict`` was asked (every adjustment is then a refusal and
+    the trajectory keeps the given values).
     """
 
     t: np.ndarray
@@ -91,6 +145,9 @@ class TcpTrajectory:
     cycle: float
     duration: float
     time_optimal_bound: float | None = None
+    adjustments: tuple[Adjustment, ...] = ()
+    limits: str = LimitsMeaning.VECTOR
+    strict: bool = False
 
     @property
     def samples(self) -> int:

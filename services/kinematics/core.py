@@ -16,7 +16,7 @@ from shared.config import RobotConfig
 from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report, Violation
-from shared.trajectory import TcpTrajectory
+from shared.trajectory import LimitsMeaning, TcpTrajectory
 
 from services.kinematics.checks import (AXIS_NAMES, LimitScratch, joint_derivative_checks,
                                         joint_position_violations, limit_check, workzone_violations)
@@ -39,6 +39,20 @@ def _check_finite(t: np.ndarray, arrays: tuple[tuple[str, np.ndarray], ...]) -> 
             raise KinematicsError(f"{name} is not finite at {bad.size} samples (the first at t = "
                                   f"{float(t[bad[0]]):.6g} s): the TCP samples are too large to compute with",
                                   indices=bad, reason="overflow")
+
+
+def strict_violations(task: TcpTrajectory) -> list[Violation]:
+    """With ``--strict`` every value the planner would have lowered is a violation (check
+    ``strict``), at the start of its segment: ``value`` the given value, ``limit`` the highest
+    that keeps every limit."""
+    out = []
+    starts = {s.index: s.t_start for s in task.segments}
+    for adj in task.adjustments:
+        t0 = starts.get(adj.segment_index, 0.0)
+        k = int(min(max(round(t0 / task.cycle), 0), max(task.samples - 1, 0)))
+        out.append(Violation("strict", adj.segment, adj.segment_index, k, float(t0), "tcp", adj.given, adj.used,
+                             f"{adj.message} (--strict keeps the given value, so the plan breaks {adj.reason})"))
+    return out
 
 
 def _norm3(x: np.ndarray) -> np.ndarray:
@@ -85,6 +99,11 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         violations += found
         joint_peaks.update(order_peaks)
     limits = [np.array([getattr(s, k) for s in task.segments])[seg] for k in ("v_max", "a_max", "j_max")]
+    if task.limits == LimitsMeaning.PATH:
+        # --path-limits: the segments' a / j bound the motion along the path (their laws keep
+        # them by construction); the whole vector is bounded by the robot's own TCP limits
+        limits[1] = np.full(t.shape[0], robot.tcp.acceleration)
+        limits[2] = np.full(t.shape[0], robot.tcp.jerk)
     peaks = {}
     for (check_name, unit, what), x, lim in zip((("tcp_velocity", "m/s", "TCP speed"),
                                                  ("tcp_acceleration", "m/s^2", "TCP acceleration"),
@@ -94,6 +113,8 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
                                                all_valid, mask_violations=False, work=work)
         violations += found
     violations.sort(key=lambda v: (v.t, v.check, v.axis))
+    if task.strict and task.adjustments:
+        violations[:0] = strict_violations(task)
     for ax in AXIS_NAMES:
         for check_name in ("joint_velocity", "joint_acceleration", "joint_jerk"):
             peaks[f"{ax}_{check_name[6:]}"] = joint_peaks[check_name][ax]
@@ -105,5 +126,5 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     report = Report(ok=not violations, robot=robot.name, duration=task.duration, cycle=task.cycle,
                     samples=task.samples, segments=task.segments, violations=tuple(violations[:MAX_VIOLATIONS]),
                     peaks=peaks, violation_count=len(violations), time_optimal_bound=lower,
-                    bound_ratio=ratio)
+                    bound_ratio=ratio, adjustments=task.adjustments, limits=task.limits)
     return joint, report

@@ -20,7 +20,7 @@ def request_from_message(msg: PlanRequest) -> tuple[PointTable, PlanSettings]:
     s = msg.settings
     points = check_values(PointTable(pts, msg.points_file))  # the file's cell rules: finite, signs
     return points, PlanSettings(v_max=s.v_max, a_max=s.a_max, j_max=s.j_max, cycle=s.cycle,
-                                fastest=s.fastest)
+                                fastest=s.fastest, strict=s.strict, path_limits=s.path_limits)
 
 
 def segments_message(plan: SegmentPlan) -> Segments:

@@ -189,10 +189,12 @@ def _wrist_on_grid(plan: SegmentPlan, indices: tuple[int, ...], s_glob: np.ndarr
 
 def chain_path(plan: SegmentPlan, robot: RobotConfig, indices: tuple[int, ...],
                counts: list[int] | None = None, jerk: bool = False,
-               s: np.ndarray | None = None) -> ChainPath:
+               s: np.ndarray | None = None, wrist_still: bool = False) -> ChainPath:
     """Sample a chain (lines, blends, or one arc) with the IK derivatives with respect to s: on
     its arc-length grid (``counts`` intervals per segment, default :func:`grid_counts`), or at
-    the given chain arc lengths ``s`` (sorted; a junction belongs to the earlier segment)."""
+    the given chain arc lengths ``s`` (sorted; a junction belongs to the earlier segment).
+    ``wrist_still``: the derivatives with the wrist's own motion left out (dq45/ds = 0; the
+    wrist at its interpolated angles): the arms' share of the TCP's motion alone."""
     starts = _segment_arc_starts(plan)
     lengths = np.array([plan.segments[k].length for k in indices])
     ends = np.cumsum(lengths)
@@ -220,6 +222,8 @@ def chain_path(plan: SegmentPlan, robot: RobotConfig, indices: tuple[int, ...],
         pos[sel], d1[sel], d2[sel], d3[sel] = plan.segments[k].geometry.evaluate(local)
     q45, dq45 = _wrist_on_grid(plan, indices, s + starts[indices[0]])
     zeros = np.zeros_like(q45)
+    if wrist_still:
+        dq45 = zeros
     ik = kin.inverse(pos, q45, robot, vel=d1, dq45=dq45, acc=d2, ddq45=zeros,
                      jerk=d3 if jerk else None, dddq45=zeros if jerk else None, strict=False)
     qs = kin.axis_space(ik.dq, robot)

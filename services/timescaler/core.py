@@ -22,6 +22,7 @@ from shared.errors import PointError, SegmentError
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 
+from services.timescaler.bound import time_optimal_bound
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
@@ -92,8 +93,8 @@ def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
         (s for s in plan.segments if s.index == seg.index - 1), None)
     names = plan.point_names
     where = f"point {names[at.point]}" if at is not None and 0 <= at.point < len(names) else "the point"
-    return (f"; give {where} a v of at most {reach:.4g} m/s, or plan with --fastest (it chooses "
-            f"the speeds left blank)")
+    return (f"; give {where} a v of at most {reach:.4g} m/s, or leave it blank (a blank speed is as "
+            f"fast as the limits allow)")
 
 
 def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int, float]:
@@ -176,19 +177,10 @@ def _owner(starts: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | None = None,
                bound: bool = True) -> TcpTrajectory:
-    """Time-scale and sample a segment plan at the settings' cycle.  With ``settings.fastest``
-    the free speeds and the laws are chosen first (``services.timescaler.fastest``); ``bound``
-    attaches the time-optimal bound (``services.timescaler.bound``)."""
-    if laws is None and plan.settings.fastest:
-        from services.timescaler.fastest import choose
-        choice = choose(plan, robot)
-        plan, laws = choice.plan, choice.laws
-        if choice.task is not None:     # already sampled (and checked) by the choice
-            lower = None
-            if bound:
-                from services.timescaler.bound import time_optimal_bound
-                lower = time_optimal_bound(plan, robot)
-            return replace(choice.task, time_optimal_bound=lower)
+    """Time-scale and sample a segment plan at the settings' cycle with the segmenter's speeds
+    and the thesis laws, or with ``laws`` chosen beforehand by segment index (the planning loop,
+    ``services.timescaler.planning``, chooses them); ``bound`` attaches the time-optimal bound
+    (``services.timescaler.bound``)."""
     cycle = float(plan.settings.cycle)
     timed = time_segments(plan, robot, laws)
     spans = wrist_spans(timed, plan, robot)
@@ -235,9 +227,6 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
                               ts.segment.length, ts.segment.v_max, ts.segment.a_max, ts.segment.j_max,
                               ts.segment.v_start, ts.segment.v_end, ts.segment.v_mid)
                   for ts in timed)
-    lower = None
-    if bound:
-        from services.timescaler.bound import time_optimal_bound
-        lower = time_optimal_bound(plan, robot)
+    lower = time_optimal_bound(plan, robot) if bound else None
     return TcpTrajectory(t, index.astype(np.int64, copy=False), pos, vel, acc, jerk, q45, dq45, ddq45, dddq45,
                          infos, cycle, duration, lower)

@@ -1,6 +1,9 @@
-"""Fastest feasible speeds (``--fastest``): every speed the points file leaves blank is chosen to
-minimise the duration under every limit (TCP velocity, acceleration with its normal part, jerk;
-joint velocity, acceleration and jerk of A1..A4 and the A5 shaft).  Speeds the file gives stay.
+"""Fastest feasible speeds: every speed the points file leaves blank is chosen to minimise the
+duration under every limit (TCP velocity, acceleration with its normal part, jerk; joint
+velocity, acceleration and jerk of A1..A4 and the A5 shaft).  Speeds the file gives stay, or with
+``capped`` (the planning loop's default, ``services.timescaler.planning``) are caps lowered only
+as far as a limit needs.  The whole-plan check is passed in (``check``): this module does not
+import the kinematics stage.
 
 What is chosen (docs/fastest.md):
 
@@ -26,8 +29,8 @@ and that plan is feasible, that plan is returned.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -37,6 +40,7 @@ from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.segments import Segment, SegmentPlan
 
+from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
@@ -167,7 +171,11 @@ class _Path:
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
-    cp = chain_path(plan, robot, (k,), jerk=True)
+    # the wrist (A4 and the A5 shaft) follows its own S-curve by the clock, not the arc length:
+    # its limits are kept by the span's duration (``choose`` stretches a span shorter than the
+    # wrist's own time), so the local checks take the path with the wrist's motion left out
+    # (the same path for a still wrist); the whole-plan check sees both together
+    cp = chain_path(plan, robot, (k,), jerk=True, wrist_still=True)
     d1, d2, d3 = cp.d1, cp.d2, cp.d3
     data = np.hstack([d1, d2, d3, cp.qs, cp.qss, cp.qsss])
     gram = np.stack([np.einsum("ij,ij->i", a, b) for a, b in
@@ -313,6 +321,20 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
     sl = start or _SLimits(v_cap, lim.a, lim.j)
     sl = _SLimits(min(max(sl.v, v_floor), v_cap), min(sl.a, lim.a), min(sl.j, lim.j))
     r = ratio(sl)
+    jerk_only = None
+    if r > target and tcp:
+        # on a curve the normal part adds to the jerk where the tangential jerk phases run: the
+        # jerk along the path alone lowered (the speed and acceleration kept) is often enough
+        # and costs only the jerk phases' time
+        lo, hi = 0.0, sl.j
+        for _ in range(16):
+            mid = 0.5 * (lo + hi)
+            if ratio(replace(sl, j=mid)) <= target:
+                lo = mid
+            else:
+                hi = mid
+        if lo > 0.02 * sl.j:
+            jerk_only = replace(sl, j=lo)
     if r > target:
         # time-scale the law's limits down (lambda, lambda^2, lambda^3) until it fits
         lo, hi = 0.0, 1.0
@@ -351,7 +373,12 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
                 sl, changed = replace(sl, **{name: lo}), True
         if not changed:
             break
-    return sl, _scurve(seg, v0, v1, sl)
+    law = _scurve(seg, v0, v1, sl)
+    if jerk_only is not None:
+        alt = _scurve(seg, v0, v1, jerk_only)
+        if alt.duration < law.duration:
+            return jerk_only, alt
+    return sl, law
 
 
 # --------------------------------------------------------------------------- blend laws
@@ -557,8 +584,9 @@ class _BlendProblem:
 
 
 def _quintic_best(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
-                  cycle: float) -> QuinticLaw | None:
-    """The thesis law at entry speed u with the fastest feasible mid speed (or the given one)."""
+                  cycle: float, m_cap: float | None = None) -> QuinticLaw | None:
+    """The thesis law at entry speed u with the fastest feasible mid speed (or the given one),
+    the mid speed at most ``m_cap`` (a given v_blend taken as a cap) and the speed limit."""
     target = 1.0 - MARGIN
 
     def law(m: float) -> QuinticLaw | None:
@@ -573,12 +601,14 @@ def _quintic_best(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: fl
 
     if m_fixed is not None:
         return law(m_fixed) if ok(m_fixed) else None
-    cap = lim.v
-    if ok(cap):
+    cap = lim.v if m_cap is None else min(lim.v, m_cap)
+    if cap > 0 and ok(cap):
         return law(cap)
     # the time falls as m grows; feasibility is usually an interval [m_lo, m_hi]: find a
     # feasible m (from u down, coarse), then bisect up toward the cap (infeasible)
-    lo = next((m for m in (u, 0.85 * u, 0.7 * u, 0.5 * u, 0.3 * u, 0.1 * u) if 0 < m < cap and ok(m)), None)
+    top = min(u, cap) if u > 0 else cap
+    lo = next((m for m in (top, 0.85 * top, 0.7 * top, 0.5 * top, 0.3 * top, 0.1 * top)
+               if 0 < m < cap and ok(m)), None)
     if lo is None:
         return None
     hi = cap
@@ -659,15 +689,30 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
 
 
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
-               u_fixed: bool, cycle: float, cache: dict) -> Any | None:
+               u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
     when ``u_fixed``): constant speed u_cap when that is feasible at the speed limit (nothing is
     faster), else the faster of that and the speed B-spline with u a variable, else the thesis
     quintic with the best mid speed (and, for a free u, the highest feasible u); None when
     nothing is feasible."""
-    key = (seg.index, u_cap, m_fixed, u_fixed, lim.v, lim.a, lim.j, tuple(lim.ja), tuple(lim.jj))
+    key = (seg.index, u_cap, m_fixed, u_fixed, m_cap, lim.v, lim.a, lim.j, tuple(lim.ja), tuple(lim.jj))
     if key in cache:
         return cache[key]
+    if m_cap is not None:
+        # a given v_blend taken as a cap: the thesis law with the highest feasible mid speed up
+        # to it, at the entry speed u_cap or, when none is feasible there, the highest lower one
+        law = _quintic_best(seg, path, lim, u_cap, None, cycle, m_cap) if u_cap + m_cap > 0 else None
+        if law is None and not u_fixed:
+            lo, hi = 0.0, u_cap
+            for _ in range(12):
+                mid = 0.5 * (lo + hi)
+                cand = _quintic_best(seg, path, lim, mid, None, cycle, m_cap)
+                if cand is not None:
+                    lo, law = mid, cand
+                else:
+                    hi = mid
+        cache[key] = law
+        return law
     target = 1.0 - MARGIN
     law = None
     if u_cap > 0 and (m_fixed is None or m_fixed == u_cap) and u_cap <= _constant_cap(path, lim) * (1 + 1e-12):
@@ -709,12 +754,18 @@ class Choice:
     iterations: int = 0
     fallback: bool = False
     task: Any = None
+    report: Any = None
+    #: time-scaling factor of every slowed segment (its limits times lambda^order)
+    lam: dict[int, float] = field(default_factory=dict)
+    #: wrist spans that set the pace: (segment indices, the span's time before, the wrist's time) [s]
+    wait: tuple[tuple[tuple[int, ...], float, float], ...] = ()
 
 
 def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], paths: dict,
-                  lam: dict[int, float], cycle: float, cache: dict
+                  lam: dict[int, float], cycle: float, cache: dict, capped: bool = False
                   ) -> tuple[dict[int, Segment], dict[int, Any]]:
-    """Speeds and laws of one chain (lines and blends, or an arc)."""
+    """Speeds and laws of one chain (lines and blends, or an arc); with ``capped`` a given speed
+    is a cap (lowered where a limit needs it) instead of fixed."""
     segs = plan.segments
     new: dict[int, Segment] = {}
     laws: dict[int, Any] = {}
@@ -734,9 +785,11 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
     lims = {k: _limits(segs[k], robot, lam.get(k, 1.0)) for k in idx}
     # junction j sits at blend j (between lines j and j + 1)
     nb = len(blends)
-    fixed_u = [segs[lines[j]].fixed_speed for j in range(nb)]
+    given_u = [segs[lines[j]].v_end if segs[lines[j]].fixed_speed else math.inf for j in range(nb)]
+    fixed_u = [segs[lines[j]].fixed_speed and not capped for j in range(nb)]
     u = [segs[lines[j]].v_end for j in range(nb)]
-    m_fixed = [segs[b].v_mid if segs[b].fixed_speed else None for b in blends]
+    m_fixed = [segs[b].v_mid if segs[b].fixed_speed and not capped else None for b in blends]
+    m_cap = [segs[b].v_mid if segs[b].fixed_speed and capped else None for b in blends]
     # S-curve limits of the lines that keep the joints whatever the boundary speeds (for the
     # reach of the junction speeds; the final fit raises them for the actual speeds)
     sl: dict[int, _SLimits] = {k: _conservative(paths[k], lims[k]) for k in lines}
@@ -747,7 +800,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         caps.append(cap)
     for j in range(nb):
         if not fixed_u[j]:
-            u[j] = caps[j]
+            u[j] = min(caps[j], given_u[j])
     for _round in range(8):
         # reach: forward and backward over the lines with their S-curve limits
         for _ in range(2):
@@ -766,7 +819,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         # blends with entry speeds up to these (lowered where a blend cannot take more)
         lowered = False
         for j, b in enumerate(blends):
-            law = _blend_law(segs[b], paths[b], lims[b], u[j], m_fixed[j], fixed_u[j], cycle, cache)
+            law = _blend_law(segs[b], paths[b], lims[b], u[j], m_fixed[j], fixed_u[j], cycle, cache, m_cap[j])
             laws[b] = law
             if law is not None and not fixed_u[j] and law.v0 < u[j] * (1.0 - 1e-12):
                 u[j] = float(law.v0)
@@ -829,15 +882,15 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     return [tuple(c) for c in out]
 
 
-def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], paths: dict, cache: dict
-              ) -> tuple[SegmentPlan, dict[int, Any]]:
+def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], paths: dict, cache: dict,
+              capped: bool = False) -> tuple[SegmentPlan, dict[int, Any]]:
     cycle = float(plan.settings.cycle)
     segs = list(plan.segments)
     laws: dict[int, Any] = {}
     for idx in _speed_chains(plan):
         if plan.segments[idx[0]].kind == "reorient":
             continue
-        new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache)
+        new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache, capped)
         for k, s in new.items():
             segs[k] = s
         laws.update(chain_laws)
@@ -845,19 +898,50 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     return replace(plan, segments=tuple(segs)), laws
 
 
-def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_repairs: int = 12) -> Choice:
-    """Choose the free speeds and the laws for the least duration under every limit.
+#: the whole-plan check: the kinematics stage's ``check(task, robot) -> (joint, report)``
+Check = Callable[[Any, RobotConfig], tuple[Any, Any]]
 
-    With ``verify`` the whole trajectory is checked as the kinematics stage checks it; segments
-    that still break a limit are slowed (their limits time-scaled by 0.9 per round, spans whose
-    wrist cannot keep up by the ratio of the times) until none does or ``max_repairs`` rounds."""
-    from services.kinematics.core import check
-    from services.timescaler import core as ts
 
+def _stretch_wrist(timed: tuple, spans: tuple, lam: dict[int, float],
+                   waits: dict[tuple[int, ...], tuple[float, float]]) -> bool:
+    """Slow the segments of every wrist span that is shorter than the wrist's own time by the
+    ratio of the times (a rest-to-rest S-curve with its limits scaled by lambda, lambda^2,
+    lambda^3 takes exactly 1 / lambda its time), so the TCP and the wrist arrive together.
+    Records each span in ``waits`` (its segments -> its first time, the wrist's time)."""
+    slowed = False
+    for sp in spans:
+        if sp.profile is None:
+            continue
+        need = sp.profile.duration
+        have = sp.t_end - sp.t_start
+        if have < need * (1.0 + 1e-9):
+            ratio = max(have / need, 0.05) * (1.0 - 2e-4)
+            inside = tuple(t_seg.segment.index for t_seg in timed
+                           if t_seg.segment.kind != "reorient" and t_seg.t_end > sp.t_start + 1e-12
+                           and t_seg.t_start < sp.t_end - 1e-12)
+            for k in inside:
+                lam[k] = lam.get(k, 1.0) * ratio
+                slowed = True
+            if inside:
+                first = waits.get(inside, (have, need))[0]
+                waits[inside] = (first, need)
+    return slowed
+
+
+def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool = True,
+           max_repairs: int = 12, capped: bool = False) -> Choice:
+    """Choose the free speeds and the laws for the least duration under every limit; with
+    ``capped`` the given speeds are caps (lowered where a limit needs it), else fixed.
+
+    With ``verify`` the whole trajectory is checked by ``check`` (the kinematics stage's);
+    segments whose wrist span is shorter than the wrist's own time are slowed by the ratio of
+    the times first, and segments that still break a limit have their limits time-scaled by 0.9
+    per round, until none does or ``max_repairs`` rounds."""
     paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind != "reorient"}
     lam: dict[int, float] = {}
+    waits: dict[tuple[int, ...], tuple[float, float]] = {}
     cache: dict = {}
-    chosen, laws = _assemble(plan, robot, lam, paths, cache)
+    chosen, laws = _assemble(plan, robot, lam, paths, cache, capped)
     if not verify:
         return Choice(chosen, laws)
     rounds = 0
@@ -869,21 +953,8 @@ def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_re
             spans = ts.wrist_spans(timed, chosen, robot)
         except SegmentError:
             break
-        slowed = False
         # wrist spans shorter than the wrist's own time: stretch their segments first
-        for sp in spans:
-            if sp.profile is None:
-                continue
-            need = sp.profile.duration
-            have = sp.t_end - sp.t_start
-            if have < need * (1.0 + 1e-9):
-                ratio = max(have / need, 0.2) * (1.0 - 1e-3)
-                for t_seg in timed:
-                    if t_seg.segment.kind != "reorient" and t_seg.t_end > sp.t_start + 1e-12 \
-                            and t_seg.t_start < sp.t_end - 1e-12:
-                        lam[t_seg.segment.index] = lam.get(t_seg.segment.index, 1.0) * ratio
-                        slowed = True
-        if not slowed:
+        if not _stretch_wrist(timed, spans, lam, waits):
             task = ts.time_scale(chosen, robot, laws=laws, bound=False)
             _, report = check(task, robot)
             checked, checked_task = chosen, task
@@ -896,7 +967,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_re
                 break
             for k in bad:
                 lam[k] = lam.get(k, 1.0) * 0.9
-        chosen, laws = _assemble(plan, robot, lam, paths, cache)
+        chosen, laws = _assemble(plan, robot, lam, paths, cache, capped)
     try:
         duration = ts.time_segments(chosen, robot, laws)[-1].t_end
         if checked is not chosen:
@@ -906,7 +977,8 @@ def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_re
         ok = report.ok
     except SegmentError:
         ok, duration = False, math.inf
-    # never worse than the blanks at their default meaning, when that plan is feasible
+    wait = tuple((k, have, need) for k, (have, need) in waits.items())
+    # never worse than the plan as given (blanks at the segmenter's values), when that is feasible
     try:
         default = ts.time_segments(plan, robot)[-1].t_end
     except SegmentError:
@@ -915,14 +987,14 @@ def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_re
         base_task = ts.time_scale(plan, robot, laws={}, bound=False)
         _, base = check(base_task, robot)
         if base.ok:
-            return Choice(plan, {}, rounds, fallback=True, task=base_task)
-    return Choice(chosen, laws, rounds, task=checked_task if checked is chosen else None)
+            return Choice(plan, {}, rounds, fallback=True, task=base_task, report=base)
+    return Choice(chosen, laws, rounds, task=checked_task if checked is chosen else None,
+                  report=report if checked is chosen else None, lam=dict(lam), wait=wait)
 
 
 def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> bool:
     """Whether every segment's default law keeps its limits by the local checks (a cheap
     screen before the whole default plan is checked)."""
-    from services.timescaler import core as ts
     cycle = float(plan.settings.cycle)
     for ts_ in ts.time_segments(plan, robot):
         seg = ts_.segment

@@ -6,14 +6,21 @@ import math
 import numpy as np
 
 from shared.codec import DecodeError
+from shared.errors import InputError
 from shared.plan_messages import Task
-from shared.trajectory import SegmentInfo, TcpTrajectory
+from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
 _ARRAYS = ("t", "segment", "pos", "vel", "acc", "jerk", "q45", "dq45", "ddq45", "dddq45")
 
 
 def task_message(task: TcpTrajectory) -> Task:
-    extra = {} if task.time_optimal_bound is None else {"time_optimal_bound": task.time_optimal_bound}
+    extra: dict = {} if task.time_optimal_bound is None else {"time_optimal_bound": task.time_optimal_bound}
+    if task.adjustments:
+        extra["adjustments"] = [a.to_dict() for a in task.adjustments]
+    if task.limits != LimitsMeaning.VECTOR:
+        extra["limits"] = task.limits
+    if task.strict:
+        extra["strict"] = True
     return Task(**{k: getattr(task, k) for k in _ARRAYS}, segments=[s.to_dict() for s in task.segments],
                 cycle=task.cycle, duration=task.duration, extra=extra)
 
@@ -36,7 +43,26 @@ def task_from_message(msg: Task) -> TcpTrajectory:
     if not (math.isfinite(msg.duration) and msg.duration >= 0):
         raise DecodeError("duration", f"must be non-negative and finite, got {msg.duration!r}")
     return TcpTrajectory(**arrays, segments=segments, cycle=msg.cycle, duration=msg.duration,
-                         time_optimal_bound=_bound(msg.extra))
+                         time_optimal_bound=_bound(msg.extra), **_limit_extra(msg.extra))
+
+
+def _limit_extra(extra: dict) -> dict:
+    """The adjustments, the limits' meaning and the strict flag of a Task's ``extra`` (absent:
+    none, the vector meaning, not strict); DecodeError when malformed."""
+    adjustments = extra.get("adjustments", [])
+    if not isinstance(adjustments, list):
+        raise DecodeError("extra.adjustments", f"must be a list, got {type(adjustments).__name__}")
+    try:
+        parsed = tuple(Adjustment.from_dict(a) for a in adjustments)
+    except InputError as exc:
+        raise DecodeError("extra.adjustments", str(exc)) from None
+    limits = extra.get("limits", LimitsMeaning.VECTOR)
+    if limits not in LimitsMeaning.ALL:
+        raise DecodeError("extra.limits", f"must be one of {', '.join(LimitsMeaning.ALL)}, got {limits!r:.40}")
+    strict = extra.get("strict", False)
+    if not isinstance(strict, bool):
+        raise DecodeError("extra.strict", f"must be a bool, got {strict!r:.40}")
+    return {"adjustments": parsed, "limits": limits, "strict": strict}
 
 
 def _bound(extra: dict) -> float | None:

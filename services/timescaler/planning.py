@@ -1,0 +1,184 @@
+"""The planning loop: segments -> time-scale -> check -> repair, with the check passed in.
+
+What the user's values mean (docs/planning.md, "What the speeds and limits mean"):
+
+* a blank ``v`` / ``v_blend`` is as fast as every limit allows (chosen by
+  ``services.timescaler.fastest``);
+* a given ``v``, ``v_blend``, ``--v-max`` / ``--a-max`` / ``--j-max`` or per-point limit is a cap:
+  the thesis law with the given values is sampled and checked first, and only where a limit is
+  broken is the tangential profile lowered (the S-curve limits of arcs and lines, blend speeds,
+  the TCP waiting for the wrist); every lowered value is an :class:`Adjustment` in the trajectory
+  and the report;
+* ``strict`` (``--strict``): the given values are kept; when one would have been lowered the
+  trajectory with the given values is returned flagged, and the check reports each such value
+  as a violation (exit 3);
+* ``path_limits`` (``--path-limits``): a_max / j_max bound the motion along the path, as in the
+  thesis; the laws with the given values are sampled unchanged (blanks at the segmenter's values:
+  the velocity limit, no slow-down) and the check bounds the whole vector by the robot's own TCP
+  limits and every joint limit; nothing is lowered.
+
+The limits always mean the whole Cartesian vector (normal parts included) and every axis,
+except the along-path meaning of ``path_limits``.  The check is the kinematics stage's
+(``services.kinematics.core.check``), handed in by the caller (the in-process pipeline and the
+timescaler service), so this stage imports no other stage.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+from shared.config import RobotConfig
+from shared.errors import SegmentError
+from shared.segments import SegmentPlan
+from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
+
+from services.timescaler.bound import time_optimal_bound
+from services.timescaler.core import time_scale
+from services.timescaler.fastest import Check, Choice, choose
+from services.timescaler.scurve import SCurve
+
+__all__ = ["Planned", "plan_segments", "adjustments"]
+
+
+@dataclass(frozen=True)
+class Planned:
+    """The outcome of the loop: ``plan`` the segment plan sampled (with the speeds used),
+    ``task`` the trajectory (with its adjustments, limits meaning and strict flag, and the
+    time-optimal bound), ``joint`` and ``report`` what ``check`` made of ``task``."""
+
+    plan: SegmentPlan
+    task: TcpTrajectory
+    joint: Any
+    report: Any
+
+
+def _free(plan: SegmentPlan) -> bool:
+    """Whether the points file leaves a speed blank where it matters (a blend's entry or mid)."""
+    segs = plan.segments
+    for k, seg in enumerate(segs):
+        if seg.kind == "blend" and not seg.fixed_speed:
+            return True
+        nxt = segs[k + 1] if k + 1 < len(segs) else None
+        if seg.kind == "line" and not seg.fixed_speed and nxt is not None and nxt.kind == "blend":
+            return True
+    return False
+
+
+def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planned:
+    """Time-scale ``plan`` so that every limit holds (see the module docstring); ``check(task,
+    robot) -> (joint, report)`` is the whole-plan check.  Raises SegmentError for a plan that
+    cannot be timed at all (with ``strict`` or ``path_limits``: given speeds a line cannot
+    reach)."""
+    settings = plan.settings
+    if settings.path_limits:
+        task = replace(time_scale(plan, robot), limits=LimitsMeaning.PATH, strict=settings.strict)
+        joint, report = check(task, robot)
+        return Planned(plan, task, joint, report)
+    free = _free(plan)
+    given = None            # (task, joint, report) of the plan with the given values and thesis laws
+    if not free:
+        try:
+            task = time_scale(plan, robot)
+            joint, report = check(task, robot)
+            if report.ok:
+                return Planned(plan, task, joint, report)
+            given = (task, joint, report)
+        except SegmentError:
+            if settings.strict:
+                raise
+    choice = choose(plan, robot, check, capped=True)
+    task = choice.task if choice.task is not None else time_scale(choice.plan, robot, laws=choice.laws, bound=False)
+    changes = adjustments(plan, choice, given[2] if given is not None else None)
+    if changes and settings.strict:
+        if given is None:        # blanks in the file: chosen, with the given values fixed
+            kept = choose(plan, robot, check, capped=False)
+            base = kept.task if kept.task is not None else time_scale(kept.plan, robot, laws=kept.laws, bound=False)
+            out_plan = kept.plan
+        else:                    # the given values and the thesis laws
+            base, out_plan = given[0], plan
+        task = replace(base, time_optimal_bound=time_optimal_bound(out_plan, robot), adjustments=changes,
+                       strict=True)
+        joint, report = check(task, robot)
+        return Planned(out_plan, task, joint, report)
+    task = replace(task, time_optimal_bound=time_optimal_bound(choice.plan, robot), adjustments=changes,
+                   strict=settings.strict)
+    joint, report = check(task, robot)
+    return Planned(choice.plan, task, joint, report)
+
+
+# --------------------------------------------------------------------------- the adjustments
+_CHECK_LABEL = {"tcp_velocity": ("TCP speed", "m/s"), "tcp_acceleration": ("TCP acceleration", "m/s^2"),
+                "tcp_jerk": ("TCP jerk", "m/s^3"), "joint_velocity": ("velocity", "rad/s"),
+                "joint_acceleration": ("acceleration", "rad/s^2"), "joint_jerk": ("jerk", "rad/s^3")}
+_QUANTITY = (("v", "v_max", "speed along the path", "m/s"), ("a", "a_max", "acceleration along the path", "m/s^2"),
+             ("j", "j_max", "jerk along the path", "m/s^3"))
+
+
+def _reasons(report: Any) -> dict[int, str]:
+    """What each segment broke in the plan with the given values, e.g. ``the TCP jerk within
+    0.4 m/s^3`` (the worst violation of each segment by value / limit)."""
+    if report is None:
+        return {}
+    worst: dict[int, tuple[float, str]] = {}
+    for v in report.violations:
+        if v.check not in _CHECK_LABEL or not v.limit > 0:
+            continue
+        label, unit = _CHECK_LABEL[v.check]
+        if v.check.startswith("joint_"):
+            label = f"{'the A5 shaft' if v.axis == 'a5' else v.axis.upper()} {label}"
+        else:
+            label = f"the {label}"
+        ratio = v.value / v.limit
+        if v.segment_index not in worst or ratio > worst[v.segment_index][0]:
+            worst[v.segment_index] = (ratio, f"{label} within {v.limit:.4g} {unit}")
+    return {k: text for k, (_, text) in worst.items()}
+
+
+def _reason(k: int, reasons: dict[int, str], default: str) -> str:
+    for j in (k, k + 1, k - 1):
+        if j in reasons:
+            return reasons[j]
+    return default
+
+
+def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> tuple[Adjustment, ...]:
+    """The given values ``choice`` lowered against ``plan`` (the segmenter's): a given ``v`` at a
+    blend, a given ``v_blend``, the S-curve limits (v, a, j) of lines and arcs below the
+    segment's limits, and wrist spans the TCP had to wait for; ``given_report`` (the check of
+    the plan with the given values) names the limit that needed each."""
+    reasons = _reasons(given_report)
+    generic = "every limit holds (the whole TCP vector and every axis)"
+    out: list[Adjustment] = []
+    segs, new = plan.segments, choice.plan.segments
+    waited: set[int] = set()
+    names = plan.point_names
+    for inside, have, need in choice.wait:
+        waited.update(inside)
+        first, last = segs[inside[0]], segs[inside[-1]]
+        label = first.name if len(inside) == 1 else f"{first.name} .. {last.name}"
+        out.append(Adjustment(first.name, first.index, "duration", have, need, "the wrist's limits (A4, A5 shaft)",
+                              f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
+                              f"(the wrist's own time under its A4 / A5 shaft limits)"))
+    for k, (old, cur) in enumerate(zip(segs, new)):
+        if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - 1e-9):
+            at = names[old.point] if 0 <= old.point < len(names) else "?"
+            why = _reason(k, reasons, generic)
+            out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
+                                  f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
+                                  f"{why.replace(' within', ' stays within')}"))
+        if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - 1e-9):
+            why = _reason(k, reasons, generic)
+            out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
+                                  f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
+                                  f"{why.replace(' within', ' stays within')}"))
+        law = choice.laws.get(k)
+        if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
+            for q, attr, what, unit in _QUANTITY:
+                lim, used = getattr(old, attr), getattr(law, attr)
+                if used < lim * (1 - 1e-6) and math.isfinite(used):
+                    why = _reason(k, reasons, generic)
+                    out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
+                                          f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
+                                          f"{why.replace(' within', ' stays within')}"))
+    return tuple(out)
