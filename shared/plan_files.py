@@ -34,8 +34,10 @@ def write_plan(outdir: str | Path, task: TcpTrajectory, joint: JointTrajectory, 
 
 def summary(report: Report, max_violations: int = 10) -> list[str]:
     """Short human summary: duration, segments with the TCP speeds they were sampled with [m/s]
-    (at the start and the end, and in the middle of a blend; with ``--fastest`` the chosen
-    ones), the bound, peaks and checks.  The same lines in process and through the bus."""
+    (at the start and the end, and in the middle of a blend: the chosen ones where the file
+    leaves them blank), the bound, the meaning of the limits with ``--path-limits``, every value
+    the planner lowered (``lowered: ...``), peaks and checks.  The same lines in process and
+    through the bus."""
     lines = [f"plan: {len(report.segments)} segments, {report.duration:.3f} s, {report.samples} samples "
              f"at {report.cycle * 1000:g} ms ({report.robot})"]
     for s in report.segments:
@@ -48,6 +50,11 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
     if lower:
         lines.append(f"time-optimal bound {lower:.3f} s (same path, velocity and acceleration limits, no jerk "
                      f"limit): duration / bound = {report.duration / lower:.3f}")
+    if getattr(report, "limits", "vector") == "path":
+        lines.append("limits: --path-limits: a_max / j_max bound the motion along the path (the thesis's "
+                     "meaning); the whole TCP vector is checked against the robot's own TCP limits")
+    for adj in getattr(report, "adjustments", ()):
+        lines.append(f"lowered: {adj.message}")
     p = report.peaks
     if p:
         arms = max(p[f"a{i}_velocity"]["ratio"] for i in (1, 2, 3))

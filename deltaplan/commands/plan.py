@@ -21,13 +21,21 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--j-max", type=float, metavar="J", help="TCP jerk limit [m/s^3]")
     p.add_argument("--cycle", type=float, metavar="DT", help="PLC cycle [s]")
     p.add_argument("--plot", action="store_true", help="also write PNG figures")
+    p.add_argument("--strict", action="store_true",
+                   help="keep the given speeds and limits exactly: fail (exit 3) naming each value the planner "
+                        "would have lowered to keep every limit, instead of lowering it")
+    p.add_argument("--path-limits", action="store_true",
+                   help="--a-max / --j-max and the points' a_max / j_max bound the motion along the path (the "
+                        "thesis's meaning, normal parts neglected); the robot's own TCP and joint limits are "
+                        "still checked")
     p.add_argument("--fastest", action="store_true",
-                   help="choose every speed the points file leaves blank to minimise the duration under all limits")
+                   help="accepted for compatibility, no effect: a blank speed is always as fast as every limit allows")
 
 
 def settings_from_args(args: argparse.Namespace) -> PlanSettings:
     return PlanSettings(v_max=args.v_max, a_max=args.a_max, j_max=args.j_max, cycle=args.cycle,
-                        fastest=bool(getattr(args, "fastest", False)))
+                        strict=bool(getattr(args, "strict", False)),
+                        path_limits=bool(getattr(args, "path_limits", False)))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,21 +55,24 @@ def finish(args: argparse.Namespace, task, joint, report) -> int:
         print(line)
     print("wrote " + ", ".join(str(p) for p in paths))
     if not report.ok:
-        print(violation_hint(report, bool(getattr(args, "fastest", False))))
+        print(violation_hint(report))
     return 0 if report.ok else 3
 
 
-def violation_hint(report, fastest: bool) -> str:
+def violation_hint(report) -> str:
     """One line on what to change when a plan breaks a limit."""
     where = list(dict.fromkeys(v.segment for v in sorted(report.violations,
                                                          key=lambda v: v.segment_index)))
     at = f" in {', '.join(where[:4])}{' ...' if len(where) > 4 else ''}" if where else ""
-    if not fastest:
-        return (f"hint: the limits are broken{at}: --fastest lowers the S-curve limits where the "
-                f"joints need it and chooses the speeds left blank; or lower --a-max / --j-max, or "
-                f"the speeds v / v_blend of those segments")
-    return (f"hint: the limits are broken{at} even with --fastest: the speeds the points file "
-            f"gives there (v / v_blend) are too high for this path; leave them blank or lower them")
+    if any(v.check == "strict" for v in report.violations):
+        return (f"hint: --strict keeps the given values{at}; without it the planner lowers them as "
+                f"the lines 'lowered: ...' of the report say (or give those values yourself)")
+    if getattr(report, "limits", "vector") == "path":
+        return (f"hint: the robot's own limits are broken{at} with --path-limits: lower --a-max / --j-max "
+                f"or the speeds there, or plan without --path-limits (the planner then lowers them itself)")
+    return (f"hint: the limits are broken{at} although the planner lowered what it could: the path "
+            f"or a given speed of 0 there cannot be planned within them; move the points or change "
+            f"the limits")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -390,8 +390,9 @@ class _BlendProblem:
     mid speed is one linear equality."""
 
     def __init__(self, path: _Path, lim: _Limits, length: float, u: float, m_fixed: float | None,
-                 knots: int = KNOTS, per: int = 6, u_free: bool = False) -> None:
+                 knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None) -> None:
         self.path, self.lim, self.L, self.u, self.m_fixed = path, lim, length, u, m_fixed
+        self.m_cap = m_cap
         K = knots
         self.K = K
         n = K + 3
@@ -414,7 +415,7 @@ class _BlendProblem:
         self.c_fixed = np.zeros(n)
         if not u_free:
             self.c_fixed[ends] = u
-        self.v_ref = max(u, m_fixed or 0.0, 1e-6)
+        self.v_ref = max(u, m_fixed or 0.0, m_cap or 0.0, 1e-6)
         B0 = np.nan_to_num(basis(grid))
         self.B0, self.B1, self.B2 = B0, np.nan_to_num(basis.derivative(1)(grid)), \
             np.nan_to_num(basis.derivative(2)(grid))
@@ -525,6 +526,8 @@ class _BlendProblem:
             # entry speed and v_blend (the convex hull bound; unbounded, SLSQP rushes between
             # the entry and the middle and back, e.g. 0.05 -> 0.32 -> 0.03 m/s)
             hi = min(hi, max(u_cap, self.m_fixed) / self.v_ref)
+        if self.m_cap is not None:    # a given v_blend as a cap: a slow-down stays one, likewise
+            hi = min(hi, max(u_cap, self.m_cap) / self.v_ref)
         b = [(0.02, hi)] * self.size
         if self.u_free:
             b[0] = (0.02, u_cap / self.v_ref)
@@ -553,6 +556,12 @@ class _BlendProblem:
             constraints.append({"type": "eq",
                                 "fun": lambda x: np.array([bm @ x + rest / self.v_ref - self.m_fixed / self.v_ref]),
                                 "jac": lambda x: bm[None, :]})
+        if self.m_cap is not None:        # the middle at most the given v_blend
+            bm = self.Bmid @ self.E
+            rest = float(self.Bmid @ self.c_fixed)
+            constraints.append({"type": "ineq",
+                                "fun": lambda x: np.array([self.m_cap / self.v_ref - rest / self.v_ref - bm @ x]),
+                                "jac": lambda x: -bm[None, :]})
         bounds = self.bounds(self.u if u_cap is None else u_cap)
         for _ in range(4):
             with _single_thread_blas():
@@ -658,18 +667,20 @@ def _constant_cap(path: _Path, lim: _Limits) -> float:
 
 
 def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
-                cycle: float, knots: int | None = None, u_free: bool = False) -> SpeedSplineLaw | None:
+                cycle: float, knots: int | None = None, u_free: bool = False,
+                m_cap: float | None = None) -> SpeedSplineLaw | None:
     """The speed B-spline of least time from the NLP (started at constant speed u; with
     ``u_free`` the end speed is a variable up to u), checked on the law's samples; the grid
     limits are tightened and the NLP re-run when a peak between the grid points breaks the
     margin.  None when no feasible spline is found."""
     target = 1.0 - MARGIN
-    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free)
+    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap)
     if knots is None and (prob.rows1.any() or prob.rows2.any() or prob.rows3.any()):
-        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free)
+        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap)
     if any(lo > hi for lo, hi in prob.bounds(u)):
         return None  # the feasible speeds are below the NLP's floor of 2 % of v_ref: no spline
-    w0 = prob.start(np.full(prob.grid.shape, u if m_fixed is None else min(u, m_fixed)), u)
+    start = u if m_fixed is None else min(u, m_fixed)
+    w0 = prob.start(np.full(prob.grid.shape, start if m_cap is None else min(start, m_cap)), u)
     for _ in range(4):
         w = prob.solve(w0, u_cap=u)
         try:
@@ -677,6 +688,8 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
         except ValueError:
             return None
         if m_fixed is not None and abs(law.v_mid - m_fixed) > 1e-9 * max(m_fixed, 1e-9):
+            return None
+        if m_cap is not None and law.v_mid > m_cap * (1.0 + 1e-9):
             return None
         r = _law_ratio(path, lim, law, cycle)
         if r <= target:
@@ -700,8 +713,13 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
         return cache[key]
     if m_cap is not None:
         # a given v_blend taken as a cap: the thesis law with the highest feasible mid speed up
-        # to it, at the entry speed u_cap or, when none is feasible there, the highest lower one
+        # to it, or the speed spline with its middle at most the cap, whichever is faster, at
+        # the entry speed u_cap or, when neither is feasible there, the highest lower one
         law = _quintic_best(seg, path, lim, u_cap, None, cycle, m_cap) if u_cap + m_cap > 0 else None
+        if (law is None or law.v_mid < m_cap * (1.0 - 1e-9)) and seg.geometry is not None and u_cap > 0:
+            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap)
+            if spline is not None and (law is None or spline.duration < law.duration):
+                law = spline
         if law is None and not u_fixed:
             lo, hi = 0.0, u_cap
             for _ in range(12):

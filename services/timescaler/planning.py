@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.segments import SegmentPlan
@@ -35,7 +37,7 @@ from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.core import time_scale
-from services.timescaler.fastest import Check, Choice, choose
+from services.timescaler.fastest import Check, Choice, SpeedSplineLaw, choose
 from services.timescaler.scurve import SCurve
 
 __all__ = ["Planned", "plan_segments", "adjustments"]
@@ -173,6 +175,14 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                                   f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{why.replace(' within', ' stays within')}"))
         law = choice.laws.get(k)
+        if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
+                and cur.v_mid >= old.v_mid * (1 - 1e-9):
+            why = _reason(k, reasons, generic)
+            low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
+            out.append(Adjustment(old.name, k, "v_blend", old.v_mid, low, why,
+                                  f"{old.name}: speed through the blend below the thesis law's (mid "
+                                  f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
+                                  f"{why.replace(' within', ' stays within')}"))
         if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)

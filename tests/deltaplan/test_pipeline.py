@@ -1,6 +1,6 @@
-"""PlanResult.plan is the plan that was sampled: with --fastest it carries the speeds the fastest
-pass chose (not the segmenter's, which leave blank speeds at the limit and blend middles at no
-slow-down), and the summary prints them."""
+"""PlanResult.plan is the plan that was sampled: it carries the speeds the planning loop chose
+for the blanks (not the segmenter's, which leave blank speeds at the limit and blend middles at
+no slow-down), and the summary prints them."""
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +15,9 @@ from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points
 from services.kinematics.wire import report_from_message, report_message
+from services.kinematics.core import check
 from services.timescaler.core import time_scale
+from services.timescaler.fastest import choose
 
 ROBOT = load_robot()
 # the thesis pick-and-place with the speeds left blank (README: "--fastest, speeds blank")
@@ -51,8 +53,9 @@ def test_fastest_plan_carries_the_chosen_speeds(fastest):
         if seg.kind == "blend":
             k = int(round((info.t_start + info.t_end) / 2 / cycle))
             assert abs(speed[k] - seg.v_mid) < 0.05 * seg.v_max, seg.name
-    # and the trajectory is the one time_scale makes of the segmenter's plan (no divergence)
-    direct = time_scale(before, ROBOT)
+    # and the trajectory is the one time_scale makes of the choice (no divergence)
+    choice = choose(before, ROBOT, check, capped=True)
+    direct = time_scale(choice.plan, ROBOT, laws=choice.laws)
     assert np.array_equal(direct.pos, fastest.task.pos) and direct.duration == fastest.task.duration
     assert direct.time_optimal_bound == fastest.task.time_optimal_bound
     assert fastest.report.ok
@@ -75,7 +78,8 @@ def test_summary_prints_the_speeds_used(fastest):
     assert not any(" m/s" in x and " v " in x for x in summary(Report.from_dict(old)))
 
 
-def test_without_fastest_the_plan_is_the_segmenters():
-    settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, cycle=0.002)
+def test_with_path_limits_the_plan_is_the_segmenters():
+    """--path-limits keeps the thesis's meaning of the blanks too: the velocity limit, no slow-down."""
+    settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, cycle=0.002, path_limits=True)
     res = plan_points(parse_points(BLANK), ROBOT, settings)
     assert res.plan == build_segments(parse_points(BLANK), settings, ROBOT)

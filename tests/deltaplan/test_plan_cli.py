@@ -51,17 +51,25 @@ def test_written_joints_reproduce_the_written_tcp(pick):
 
 
 def test_limit_violation_exits_3_and_names_the_segment(tmp_path, capsys):
+    """With --strict the arc keeps its given jerk along the path: the TCP jerk breaks 2 m/s^3
+    and the value the planner would have lowered is named (without --strict: exit 0, lowered)."""
     rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path), "--v-max", "0.1", "--a-max", "0.5",
-               "--j-max", "2"])
+               "--j-max", "2", "--strict"])
     assert rc == 3
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["ok"] is False
-    v = report["violations"][0]
-    assert v["check"] == "tcp_jerk" and v["segment"] == "Arc B-C-D" and v["value"] > v["limit"] == 2.0
+    jerk = [v for v in report["violations"] if v["check"] == "tcp_jerk"]
+    assert jerk and jerk[0]["segment"] == "Arc B-C-D" and jerk[0]["value"] > jerk[0]["limit"] == 2.0
+    strict = [v for v in report["violations"] if v["check"] == "strict"]
+    assert any(v["segment"] == "Arc B-C-D" and "jerk along the path 2 ->" in v["message"] for v in strict)
     out = capsys.readouterr().out
     assert "violation" in out
-    assert out.splitlines()[-1].startswith("hint: the limits are broken in Arc B-C-D")
-    assert "--fastest" in out.splitlines()[-1]
+    assert out.splitlines()[-1].startswith("hint: --strict keeps the given values in ")
+    assert "Arc B-C-D" in out.splitlines()[-1]
+    rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path / "lowered"), "--v-max", "0.1",
+               "--a-max", "0.5", "--j-max", "2"])
+    assert rc == 0
+    assert "lowered: Arc B-C-D: jerk along the path 2 -> " in capsys.readouterr().out
 
 
 def test_work_zone_violation_is_reported(tmp_path):

@@ -127,7 +127,7 @@ def test_a_line_too_short_for_its_speeds_says_which_point_to_slow_and_how_much(r
         time_segments(build_segments(parse_points(text), THESIS, ROBOT), ROBOT)
     msg = str(info.value)
     assert info.value.segment == segment and f"give point {point} a v of at most " in msg
-    assert msg.endswith("or plan with --fastest (it chooses the speeds left blank)")
+    assert msg.endswith("or leave it blank (a blank speed is as fast as the limits allow)")
     reach = float(msg.split("a v of at most ")[1].split(" m/s")[0])
     line = next(s for s in build_segments(parse_points(text.replace("0.05", "")), THESIS, ROBOT).segments
                 if s.name == segment)

@@ -17,6 +17,7 @@ from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
+from services.kinematics.core import check
 from services.timescaler.fastest import SpeedSplineLaw, choose
 
 from bench.thesis import blank_speeds
@@ -114,7 +115,7 @@ def test_given_speeds_stay_exactly_as_given():
     text = "\n".join([HEADER, "A,0.05,-0.05,-1.45,0,0,0,0,,", "B,0.05,-0.05,-1.35,0.03,0,,,0.04,",
                       "C,-0.1,0.1,-1.35,0.04,0,,,,0.025", "D,-0.12,0.12,-1.45,0,0,0,0,,"])
     plan = build_segments(parse_points(text, "t.csv"), THESIS_FAST, ROBOT)
-    chosen = choose(plan, ROBOT)
+    chosen = choose(plan, ROBOT, check)
     by_name = {s.name: s for s in chosen.plan.segments}
     assert by_name["Line A-B"].v_end == 0.04 and by_name["Blend at B"].v_start == 0.04
     assert by_name["Blend at B"].v_end == 0.04 and by_name["Line B-C"].v_start == 0.04
@@ -123,8 +124,7 @@ def test_given_speeds_stay_exactly_as_given():
     assert law.v_mid == pytest.approx(0.025, rel=1e-9)       # the law passes the middle at it
     # the free ones were chosen: B's mid speed and C's entry speed
     assert by_name["Blend at C"].v_start != by_name["Blend at C"].v_mid
-    task = ts.time_scale(plan, ROBOT)
-    from services.kinematics.core import check
+    task = ts.time_scale(chosen.plan, ROBOT, laws=chosen.laws)
     assert check(task, ROBOT)[1].ok
 
 
@@ -152,7 +152,7 @@ def test_without_fastest_nothing_changes():
 def test_fastest_trajectory_is_c2_at_every_junction():
     text = blank_speeds(Path("examples/cuboid_small.csv").read_text())
     plan = build_segments(parse_points(text, "c.csv"), THESIS_FAST, ROBOT)
-    chosen = choose(plan, ROBOT)
+    chosen = choose(plan, ROBOT, check)
     timed = ts.time_segments(chosen.plan, ROBOT, chosen.laws)
     for a, b in zip(timed, timed[1:]):
         if a.law is None or b.law is None:
@@ -204,7 +204,7 @@ def test_a_given_stop_at_a_blend_is_kept():
     text = "\n".join([HEADER, "A,0.04,-0.05,-1.46,0,0,0,0,,", "B,0.04,-0.05,-1.35,0.04,0,,,0,0.02",
                       "C,-0.1,0.1,-1.35,0.05,0,,,,", "D,-0.15,0.15,-1.46,0,0,0,0,,"])
     plan = build_segments(parse_points(text, "t.csv"), THESIS_FAST, ROBOT)
-    chosen = choose(plan, ROBOT)
+    chosen = choose(plan, ROBOT, check)
     by_name = {s.name: s for s in chosen.plan.segments}
     assert by_name["Line A-B"].v_end == 0.0 and by_name["Blend at B"].v_start == 0.0
     assert by_name["Blend at B"].v_mid == 0.02
