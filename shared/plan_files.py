@@ -53,8 +53,9 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
     if getattr(report, "limits", "vector") == "path":
         lines.append("limits: --path-limits: a_max / j_max bound the motion along the path (the thesis's "
                      "meaning); the whole TCP vector is checked against the robot's own TCP limits")
+    refused = any(v.check == "strict" for v in report.violations)
     for adj in getattr(report, "adjustments", ()):
-        lines.append(f"lowered: {adj.message}")
+        lines.append(f"{'would lower (--strict)' if refused else 'lowered'}: {adj.message}")
     p = report.peaks
     if p:
         arms = max(p[f"a{i}_velocity"]["ratio"] for i in (1, 2, 3))

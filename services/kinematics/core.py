@@ -51,7 +51,7 @@ def strict_violations(task: TcpTrajectory) -> list[Violation]:
         t0 = starts.get(adj.segment_index, 0.0)
         k = int(min(max(round(t0 / task.cycle), 0), max(task.samples - 1, 0)))
         out.append(Violation("strict", adj.segment, adj.segment_index, k, float(t0), "tcp", adj.given, adj.used,
-                             f"{adj.message} (--strict keeps the given value, so the plan breaks {adj.reason})"))
+                             f"{adj.message}: --strict keeps the given value, which breaks {adj.reason}"))
     return out
 
 

@@ -118,7 +118,7 @@ _QUANTITY = (("v", "v_max", "speed along the path", "m/s"), ("a", "a_max", "acce
 
 
 def _reasons(report: Any) -> dict[int, str]:
-    """What each segment broke in the plan with the given values, e.g. ``the TCP jerk within
+    """What each segment broke in the plan with the given values, e.g. ``the TCP jerk limit
     0.4 m/s^3`` (the worst violation of each segment by value / limit)."""
     if report is None:
         return {}
@@ -133,8 +133,16 @@ def _reasons(report: Any) -> dict[int, str]:
             label = f"the {label}"
         ratio = v.value / v.limit
         if v.segment_index not in worst or ratio > worst[v.segment_index][0]:
-            worst[v.segment_index] = (ratio, f"{label} within {v.limit:.4g} {unit}")
+            worst[v.segment_index] = (ratio, f"{label} limit {v.limit:.4g} {unit}")
     return {k: text for k, (_, text) in worst.items()}
+
+
+def _keeps(reason: str) -> str:
+    """``the TCP jerk limit 0.4 m/s^3`` -> ``the TCP jerk stays within 0.4 m/s^3``."""
+    if " limit " in reason and not reason.startswith("the limits"):
+        what, value = reason.rsplit(" limit ", 1)
+        return f"{what} stays within {value}"
+    return f"{reason} hold"
 
 
 def _reason(k: int, reasons: dict[int, str], default: str) -> str:
@@ -150,7 +158,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
     segment's limits, and wrist spans the TCP had to wait for; ``given_report`` (the check of
     the plan with the given values) names the limit that needed each."""
     reasons = _reasons(given_report)
-    generic = "every limit holds (the whole TCP vector and every axis)"
+    generic = "the limits of the TCP vector and the axes"
     out: list[Adjustment] = []
     segs, new = plan.segments, choice.plan.segments
     waited: set[int] = set()
@@ -159,7 +167,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
         waited.update(inside)
         first, last = segs[inside[0]], segs[inside[-1]]
         label = first.name if len(inside) == 1 else f"{first.name} .. {last.name}"
-        out.append(Adjustment(first.name, first.index, "duration", have, need, "the wrist's limits (A4, A5 shaft)",
+        out.append(Adjustment(first.name, first.index, "duration", have, need, "the limits of the wrist (A4, A5 shaft)",
                               f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
                               f"(the wrist's own time under its A4 / A5 shaft limits)"))
     for k, (old, cur) in enumerate(zip(segs, new)):
@@ -168,12 +176,12 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
             why = _reason(k, reasons, generic)
             out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
                                   f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
-                                  f"{why.replace(' within', ' stays within')}"))
+                                  f"{_keeps(why)}"))
         if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - 1e-9):
             why = _reason(k, reasons, generic)
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
                                   f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
-                                  f"{why.replace(' within', ' stays within')}"))
+                                  f"{_keeps(why)}"))
         law = choice.laws.get(k)
         if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
                 and cur.v_mid >= old.v_mid * (1 - 1e-9):
@@ -182,7 +190,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, low, why,
                                   f"{old.name}: speed through the blend below the thesis law's (mid "
                                   f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
-                                  f"{why.replace(' within', ' stays within')}"))
+                                  f"{_keeps(why)}"))
         if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
@@ -190,5 +198,5 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                     why = _reason(k, reasons, generic)
                     out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
                                           f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
-                                          f"{why.replace(' within', ' stays within')}"))
+                                          f"{_keeps(why)}"))
     return tuple(out)

@@ -50,6 +50,29 @@ def test_plan_through_the_bus_equals_the_in_process_plan(stages):
     assert remote.report.to_dict() == local.report.to_dict()
 
 
+ARC = "name,x,y,z,rho,arc,q4,q5\nA,0.05,0,-1.4,0,0,0,0\nB,0,0.05,-1.4,0,1,,\nC,-0.05,0,-1.4,0,0,0,0\n"
+
+
+@pytest.mark.parametrize("settings", [THESIS, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, strict=True),
+                                      PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, path_limits=True)],
+                         ids=["default", "strict", "path-limits"])
+def test_an_arc_the_planner_lowers_plans_the_same_through_the_bus(stages, settings):
+    """The planning loop runs in the timescaler service too: the arc whose jerk along the path
+    is lowered (or, with --strict, refused; with --path-limits kept) comes back bit for bit as
+    in process, with its adjustments and the limits' meaning in the report."""
+    endpoint, _ = stages
+    points = parse_points(ARC)
+    local = plan_points(points, ROBOT, settings)
+    with bus.open_session(endpoint) as s:
+        remote = submit_points(s, points, settings, ROBOT.name)
+    for name in ("t", "pos", "vel", "acc", "jerk"):
+        assert np.array_equal(getattr(remote.task, name), getattr(local.task, name)), name
+    assert remote.report.to_dict() == local.report.to_dict()
+    assert remote.report.ok is (not settings.strict)
+    assert bool(remote.report.adjustments) is (not settings.path_limits)
+    assert remote.report.limits == ("path" if settings.path_limits else "vector")
+
+
 def test_invalid_points_come_back_as_a_named_error(stages):
     endpoint, _ = stages
     points = parse_points("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.1,0,-1.4,0.02,0,0\n")
@@ -61,10 +84,13 @@ def test_invalid_points_come_back_as_a_named_error(stages):
 
 
 def test_a_segment_error_names_the_stage_and_segment(stages):
+    """With --strict a given v that the 2 mm line cannot reach is an error (without it the
+    planner lowers it)."""
     endpoint, _ = stages
     rows = "name,x,y,z,rho,q4,q5,v\nA,0,0,-1.4,0,0,0,\nB,0.002,0,-1.4,0.001,,,0.05\nC,0.002,0.1,-1.4,0,0,0,\n"
     with bus.open_session(endpoint) as s, pytest.raises(RemoteError) as info:
-        submit_points(s, parse_points(rows), THESIS, ROBOT.name)
+        submit_points(s, parse_points(rows), PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, strict=True),
+                      ROBOT.name)
     assert info.value.stage == "timescaler" and info.value.context["segment"] == "Line A-B"
 
 
