@@ -67,6 +67,8 @@ HINTS = {
     "workzone": "The robot leaves its work zone: move the points of this segment.",
     "reach": "The robot cannot reach this pose: move the points of this segment.",
     "singular": "The robot is in a singular pose here: move the points of this segment.",
+    "strict": "Strict keeps the value you gave: turn Strict off to let the planner lower it, or give the "
+              "lowered value yourself.",
 }
 
 
@@ -175,8 +177,9 @@ def parse_csv(text: str, filename: str = "points.csv") -> list[dict[str, Any]]:
 
 
 def settings_from_json(data: Any) -> PlanSettings:
-    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "fastest"}``; blank / null = the
-    robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s."""
+    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "strict", "path_limits"}``; blank /
+    null = the robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s.
+    ``fastest`` is accepted and has no effect (blank speeds are always as fast as allowed)."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -195,7 +198,8 @@ def settings_from_json(data: Any) -> PlanSettings:
         if not math.isfinite(value) or value <= 0:
             raise InputError(f"must be a positive number, got {text}", column=name, value=text)
         values[name] = value
-    return PlanSettings(**values, fastest=bool(data.get("fastest", False)))
+    return PlanSettings(**values, fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
+                        path_limits=bool(data.get("path_limits", False)))
 
 
 # =========================================================================== errors
@@ -311,7 +315,7 @@ def segments_json(plan: SegmentPlan | None, task: TcpTrajectory | None = None,
             "index": s.index, "name": s.name, "kind": s.kind, "point": s.point,
             "point_name": names[s.point] if 0 <= s.point < len(names) else None,
             "v_start": s.v_start, "v_end": s.v_end, "v_mid": s.v_mid,
-            # the speeds the trajectory was sampled with (with --fastest: the chosen ones)
+            # the speeds the trajectory was sampled with (the chosen ones where blank or lowered)
             "v_used": ({"start": info.v_start, "end": info.v_end, "mid": info.v_mid}
                        if info is not None and info.v_start is not None else None),
             "v_max": s.v_max, "a_max": s.a_max, "j_max": s.j_max,
@@ -341,7 +345,7 @@ def _violation_brief(v) -> dict[str, Any]:
     what = _WHAT.get(v.check, v.check)
     if v.check.startswith("joint_"):
         what = f"{'A5 shaft' if v.axis == 'a5' and v.check != 'joint_position' else v.axis.upper()} {what}"
-    if v.check in ("reach", "singular") or (v.check == "workzone" and v.axis != "E"):
+    if v.check in ("reach", "singular", "strict") or (v.check == "workzone" and v.axis != "E"):
         text = v.message
     else:
         text = (f"{what} {_words(abs(v.value) * scale)} {unit} is over the limit {_words(abs(v.limit) * scale)} {unit} "
@@ -411,6 +415,9 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
         "rows": rows_from_table(table) if table is not None else None,
         "settings": None if resolved is None else resolved.to_dict(),
         "peaks": report.peaks, "series": series,
+        "limits": report.limits,
+        "adjustments": [{"segment": a.segment, "segment_index": a.segment_index, "quantity": a.quantity,
+                         "given": a.given, "used": a.used, "message": a.message} for a in report.adjustments],
         "axis_limits": [{"position": [a * deg for a in ax.position], "velocity": ax.velocity * deg,
                          "acceleration": ax.acceleration * deg} for ax in robot.axes],
     }

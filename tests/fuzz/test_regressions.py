@@ -228,7 +228,7 @@ def _planned():
     from services.segmenter.wire import request_message
     from services.timescaler.service import handle as timescaler
     robot = load_robot()
-    req = request_message(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01))
+    req = request_message(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01, strict=True))
     task = timescaler(segmenter(req, robot), robot)
     joint, report = kinematics(task, robot)
     return robot, task, joint, report
@@ -389,8 +389,11 @@ def test_fastest_with_a_huge_wrist_move_plans():
     from services.segmenter.points import parse_points
     rows = ("P0,-0.25,0.0712,-1.25,0.0,0,-0.0,1000000.0,,,,,\nP1,0.028,0.0,-1.5,0.01,0,,,0.05,,,,5.0\n"
             "P2,-0.095,-0.0,-1.4577,0.0,0,0.0005,0.6,,,,1.0,\n")
-    res = plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002, fastest=True))
-    assert not res.report.ok        # the wrist breaks its limits: a report, not an exception
+    from shared.errors import SegmentError
+    # the TCP waits for the wrist: a million degrees take longer than a plan may last, which
+    # is said in one line naming the segment (no overflow, no NaN, no other exception)
+    with pytest.raises(SegmentError, match=r"segment Blend at P1: the trajectory would last .* more than 1000000"):
+        plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))
 
 
 # found by tests/fuzz/test_pipeline_fuzz.py (a longer campaign): with --fastest, lines of 1000 km

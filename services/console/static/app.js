@@ -20,7 +20,7 @@ const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
 const S = {
   info: null,
   points: [],
-  settings: {v_max: "", a_max: "", j_max: "", cycle: "", fastest: false},
+  settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false},
   plan: null,           // the last plan (or the opened recording)
   planSegments: null,   // segments of a failed plan (the segmenter's answer), else null
   stale: false,         // points or settings changed since the plan
@@ -310,9 +310,11 @@ function bindSettings() {
       changed();
     });
   }
-  const f = $("set-fastest");
-  f.checked = !!S.settings.fastest;
-  f.addEventListener("change", () => { S.settings.fastest = f.checked; changed(); });
+  for (const k of ["strict", "path_limits"]) {
+    const f = $(`set-${k}`);
+    f.checked = !!S.settings[k];
+    f.addEventListener("change", () => { S.settings[k] = f.checked; changed(); });
+  }
 }
 
 function settingsPlaceholders() {
@@ -327,7 +329,8 @@ function settingsPlaceholders() {
 function settingsForPlan() {
   const cyc = num(S.settings.cycle);
   return {v_max: S.settings.v_max, a_max: S.settings.a_max, j_max: S.settings.j_max,
-    cycle: (cyc === null || Number.isNaN(cyc)) ? S.settings.cycle : cyc / 1000, fastest: !!S.settings.fastest};
+    cycle: (cyc === null || Number.isNaN(cyc)) ? S.settings.cycle : cyc / 1000,
+    strict: !!S.settings.strict, path_limits: !!S.settings.path_limits};
 }
 
 function markSettingError(err) {
@@ -551,7 +554,7 @@ function renderSegments() {
     // the speed this segment's point defines: end of a line into a blend = v, middle of a blend = v_blend
     const speedTd = el("td", {});
     const next = segs[s.index + 1];
-    // with --fastest the planner chooses the speeds left blank: say which one it used
+    // the planner chooses the speeds left blank and lowers given ones where a limit needs it: say which it used
     const used = (given, u) => (s.v_used && u !== null && u !== undefined && Math.abs(u - given) > 1e-9 * Math.max(1, Math.abs(given)))
       ? [el("div", {class: "fixed used-speed", text: `planned at ${fmtg(u)} m/s`})] : [];
     if (p && s.kind === "blend") {
@@ -752,6 +755,13 @@ function renderViolations() {
   const box = $("violations");
   box.textContent = "";
   const p = S.plan;
+  if (p.limits === "path") box.append(el("p", {class: "small", id: "limits-meaning", text: "Limits along the path: a_max and j_max bound the motion along the path (the thesis's meaning); the whole TCP vector is checked against the robot's own limits."}));
+  const adj = p.adjustments || [];
+  if (adj.length) {
+    const ul = el("ul", {class: "small", id: "adjustments"});
+    for (const a of adj) ul.append(el("li", {"data-seg": a.segment_index, text: (p.settings && p.settings.strict ? "Would lower (Strict): " : "Lowered: ") + a.message}));
+    box.append(ul);
+  }
   if (p.ok) { box.append(el("div", {class: "all-ok", text: "\u2714 Every limit is kept: work zone, axis positions, axis and TCP speed, acceleration and jerk."})); return; }
   const t = el("table", {class: "grid viol", id: "violations-table"});
   t.append(el("thead", {}, el("tr", {}, el("th", {text: "Segment"}), el("th", {text: "What is wrong"}), el("th", {}, "When ", el("span", {class: "unit", text: "[s]"})),
@@ -948,9 +958,8 @@ function loadRecordedPoints(keepError) {
   if (rec.settings) {
     for (const k of ["v_max", "a_max", "j_max"]) S.settings[k] = rec.settings[k] === null || rec.settings[k] === undefined ? "" : String(rec.settings[k]);
     S.settings.cycle = rec.settings.cycle ? String(rec.settings.cycle * 1000) : "";
-    S.settings.fastest = !!rec.settings.fastest;
+    for (const k of ["strict", "path_limits"]) { S.settings[k] = !!rec.settings[k]; $(`set-${k}`).checked = S.settings[k]; }
     for (const k of ["v_max", "a_max", "j_max", "cycle"]) $(`set-${k}`).value = S.settings[k];
-    $("set-fastest").checked = S.settings.fastest;
   }
   if (!keepError) S.error = null;
   save();

@@ -104,11 +104,11 @@ def test_a_stage_error_maps_to_the_row_of_its_point_and_the_segment():
 
 def test_plan_json_marks_each_violation_at_its_samples_tcp_position():
     table = api.table_from_rows([dict(r, j_max="0.01") if r["name"] == "C" else r for r in example_rows()])
-    settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
+    settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, strict=True)     # keeps C's speeds
     res = plan_points(table, ROBOT, settings)
     out = api.plan_json("r1", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table, settings=settings)
     assert not out["ok"] and out["violation_count"] == len(out["violations"]) >= 1
-    v = out["violations"][0]
+    v = next(v for v in out["violations"] if v["check"] != "strict")
     assert v["segment"] == "Blend at C" and v["check"] == "tcp_jerk" and v["plot"]["quantity"] == "jerk"
     assert v["pos"] == res.task.pos[v["sample"]].tolist()
     seg = next(s for s in out["segments"] if s["name"] == "Blend at C")
@@ -243,7 +243,7 @@ def test_a_rule_broken_at_a_point_comes_back_with_its_row(stack):
 
 
 def test_a_segment_that_cannot_be_planned_names_the_segment_and_lists_the_segments(stack):
-    status, out = _plan(stack, example_rows(), {**LIMITS, "j_max": "0.01"})
+    status, out = _plan(stack, example_rows(), {**LIMITS, "j_max": "0.01", "strict": True})
     err = out["error"]
     assert status == 422 and err["stage"] == "timescaler" and err["segment"] == "Line A-B"
     assert err["segment_index"] == 0 and err["row"] == 1
@@ -252,12 +252,15 @@ def test_a_segment_that_cannot_be_planned_names_the_segment_and_lists_the_segmen
 
 def test_a_limit_violation_is_reported_per_segment(stack):
     rows = [dict(r, j_max="0.01") if r["name"] == "C" else r for r in example_rows()]
-    status, out = _plan(stack, rows)
+    status, out = _plan(stack, rows, {**LIMITS, "strict": True})       # keeps the given speeds
     assert status == 200 and not out["ok"]
-    names = {v["segment"] for v in out["violations"]}
+    names = {v["segment"] for v in out["violations"] if v["check"] != "strict"}
     assert names == {"Blend at C"}
+    assert any(v["check"] == "strict" for v in out["violations"])
+    status, lowered = _plan(stack, rows)           # without Strict the planner lowers them
+    assert status == 200 and lowered["ok"] and lowered["adjustments"]
     seg = out["segments"][3]
-    assert seg["violations"][0]["check"] == "tcp_jerk" and seg["j_max"] == 0.01
+    assert any(v["check"] == "tcp_jerk" for v in seg["violations"]) and seg["j_max"] == 0.01
 
 
 def test_recorded_runs_are_listed_opened_and_replayed(stack):
@@ -294,20 +297,27 @@ def test_recorded_runs_are_listed_opened_and_replayed(stack):
     assert stack.get_json(f"/api/runs/{ROBOT.name}/no-such-run")[0] == 404
 
 
-def test_the_fastest_switch_reaches_the_planner(stack):
+def test_blank_speeds_are_chosen_and_the_switches_reach_the_planner(stack):
+    """Blank speeds are as fast as allowed (no switch needed); the table says which speeds the
+    planner used, those of the in-process plan.  A given v_blend too fast for blend B is lowered
+    (listed in ``adjustments``), refused with Strict, and kept with Limits along the path."""
     rows = [dict(r, v="", v_blend="") for r in example_rows()]
-    status, slow = _plan(stack, rows, LIMITS)
-    status_f, fast = _plan(stack, rows, {**LIMITS, "fastest": True})
-    assert status == status_f == 200
-    assert slow["settings"]["fastest"] is False and fast["settings"]["fastest"] is True
-    # the blank speeds left to the planner: the fastest plan keeps every limit
-    assert fast["ok"] and fast["duration"] != slow["duration"]
-    # the table says which speeds the planner chose: those of the in-process --fastest plan
-    res = plan_points(api.table_from_rows(rows), ROBOT, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4,
-                                                                         fastest=True))
+    status, fast = _plan(stack, rows, LIMITS)
+    assert status == 200 and fast["ok"] and fast["limits"] == "vector"
+    res = plan_points(api.table_from_rows(rows), ROBOT, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
     used = [s["v_used"] for s in fast["segments"]]
     assert used == [{"start": i.v_start, "end": i.v_end, "mid": i.v_mid} for i in res.task.segments]
     assert any(u["mid"] != s["v_mid"] for u, s in zip(used, fast["segments"]) if s["kind"] == "blend")
+    quick = [dict(r, v_blend="0.05") if r["v_blend"] not in ("", None) else r for r in example_rows()]
+    status, lowered = _plan(stack, quick, LIMITS)
+    assert status == 200 and lowered["ok"]
+    assert any(a["segment"] == "Blend at B" and a["quantity"] == "v_blend" for a in lowered["adjustments"])
+    status, strict = _plan(stack, quick, {**LIMITS, "strict": True})
+    assert status == 200 and not strict["ok"] and strict["settings"]["strict"] is True
+    assert any(v["check"] == "strict" and v["segment"] == "Blend at B" for v in strict["violations"])
+    status, thesis = _plan(stack, quick, {**LIMITS, "path_limits": True})
+    assert status == 200 and thesis["limits"] == "path" and thesis["adjustments"] == []
+    assert thesis["settings"]["path_limits"] is True
 
 
 def test_deltaplan_console_says_when_its_port_is_taken(spawn):

@@ -120,21 +120,24 @@ def test_a_broken_limit_is_marked_in_the_segment_table_on_the_path_and_on_the_pl
     assert page.locator("#segments-body tr.flash").get_attribute("data-seg") == "3"
 
 
-def test_the_fastest_switch_shows_the_speed_it_chose(page, stack):
+def test_a_blank_speed_shows_the_speed_the_planner_chose(page, stack):
     page.set_input_files("#import-file", str(EXAMPLE))
     page.wait_for_selector("#points-body tr[data-row='3']")
     set_limits(page)
     plan_and_wait(page, ok=True)
     assert page.locator("#segments-body .used-speed").count() == 0   # every speed is given
     page.fill('input[aria-label="blend speed of Blend at B"]', "")   # leave it to the planner
-    page.click("#set-fastest + .slider")
-    assert page.is_checked("#set-fastest")
     plan = plan_and_wait(page, ok=True)
     chosen = next(s for s in plan["segments"] if s["name"] == "Blend at B")["v_used"]["mid"]
     note = page.inner_text("#segments-body tr[data-seg='1'] .used-speed")
     assert note.startswith("planned at ") and note.endswith(" m/s")
     assert float(note.split()[2]) == pytest.approx(chosen, rel=1e-3)
     assert page.locator("#segments-body .used-speed").count() == 1    # the given ones stay
+    # the thesis's meaning of the limits: a switch, said on the Trajectory page
+    page.click("#set-path_limits + .slider")
+    assert page.is_checked("#set-path_limits")
+    plan = plan_and_wait(page, ok=True)
+    assert plan["limits"] == "path" and plan["settings"]["path_limits"] is True
 
 
 def test_a_validation_error_is_shown_at_the_offending_row(page, stack):
