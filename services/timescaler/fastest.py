@@ -215,21 +215,33 @@ def _interp(path: _Path, s: np.ndarray) -> np.ndarray:
 
 
 def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray,
-           sddd: np.ndarray, tcp: bool = True) -> float:
+           sddd: np.ndarray, tcp: bool = True, stop: float = math.inf) -> float:
     """Largest |quantity| / limit over the samples (TCP and joints; TCP skipped on a line where
-    the law's own limits already hold it)."""
-    d = _interp(path, s)
-    d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
-    qs, qss, qsss = d[:, 9:14], d[:, 14:19], d[:, 19:24]
+    the law's own limits already hold it); the TCP's ratio alone when it is above ``stop``
+    already (the joints cannot lower it)."""
+    g = path.s
+    i = np.clip(np.searchsorted(g, s, side="right") - 1, 0, g.size - 2)
+    w = ((s - g[i]) / (g[i + 1] - g[i]))[:, None]
+
+    def cols(a: int, b: int) -> np.ndarray:
+        lo, hi = path.data[i, a:b], path.data[i + 1, a:b]
+        return lo + (hi - lo) * w
+
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
     if tcp:
+        d = cols(0, 9)
+        d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
         acc = d2 * sd_ ** 2 + d1 * sdd_
         jerk = d3 * sd_ ** 3 + 3.0 * d2 * (sd_ * sdd_) + d1 * sddd_
         # the speed is not a sampled peak of a derivative: up to the limit itself is fine
         r = max(float(np.abs(sd).max()) / lim.v * (1.0 - MARGIN) / (1.0 + 1e-10),
                 float(np.sqrt(np.einsum("ij,ij->i", acc, acc).max())) / lim.a,
                 float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j)
+        if r > stop:
+            return r
+    d = cols(9, 24)
+    qs, qss, qsss = d[:, 0:5], d[:, 5:10], d[:, 10:15]
     q1 = qs * sd_
     q2 = qs * sdd_ + qss * sd_ ** 2
     q3 = qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3
@@ -246,9 +258,10 @@ def _law_samples(law: Any, cycle: float) -> np.ndarray:
     return np.linspace(0.0, T, n + 1)
 
 
-def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True) -> float:
+def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True,
+               stop: float = math.inf) -> float:
     s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
-    return _ratio(path, lim, s, sd, sdd, sddd, tcp)
+    return _ratio(path, lim, s, sd, sdd, sddd, tcp, stop)
 
 
 # --------------------------------------------------------------------------- S-curve limits
@@ -310,7 +323,7 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
             law = _scurve(seg, v0, v1, sl)
         except SegmentError:
             return math.inf
-        return _law_ratio(path, lim, law, cycle, tcp)
+        return _law_ratio(path, lim, law, cycle, tcp, stop=target)
 
     v_cap = min(lim.v, _velocity_cap(path, lim) * target)
     if not path.straight:
@@ -327,7 +340,7 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
         # jerk along the path alone lowered (the speed and acceleration kept) is often enough
         # and costs only the jerk phases' time
         lo, hi = 0.0, sl.j
-        for _ in range(16):
+        for _ in range(12):
             mid = 0.5 * (lo + hi)
             if ratio(replace(sl, j=mid)) <= target:
                 lo = mid
@@ -335,6 +348,8 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
                 hi = mid
         if lo > 0.02 * sl.j:
             jerk_only = replace(sl, j=lo)
+            if lo > 0.5 * sl.j:     # at most halved: taken without the time-scaled search (which lowers v and a too)
+                return jerk_only, _scurve(seg, v0, v1, jerk_only)
     if r > target:
         # time-scale the law's limits down (lambda, lambda^2, lambda^3) until it fits
         lo, hi = 0.0, 1.0
