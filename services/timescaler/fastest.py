@@ -788,6 +788,7 @@ class Choice:
     fallback: bool = False
     task: Any = None
     report: Any = None
+    joint: Any = None
     #: time-scaling factor of every slowed segment (its limits times lambda^order)
     lam: dict[int, float] = field(default_factory=dict)
     #: wrist spans that set the pace: (segment indices, the span's time before, the wrist's time) [s]
@@ -978,7 +979,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
     if not verify:
         return Choice(chosen, laws)
     rounds = 0
-    report = None
+    report = joint = None
     checked = checked_task = None
     for rounds in range(max_repairs + 1):
         try:
@@ -989,7 +990,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
         # wrist spans shorter than the wrist's own time: stretch their segments first
         if not _stretch_wrist(timed, spans, lam, waits):
             task = ts.time_scale(chosen, robot, laws=laws, bound=False)
-            _, report = check(task, robot)
+            joint, report = check(task, robot)
             checked, checked_task = chosen, task
             if report.ok:
                 break
@@ -1005,7 +1006,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
         duration = ts.time_segments(chosen, robot, laws)[-1].t_end
         if checked is not chosen:
             checked_task = ts.time_scale(chosen, robot, laws=laws, bound=False)
-            _, report = check(checked_task, robot)
+            joint, report = check(checked_task, robot)
             checked = chosen
         ok = report.ok
     except SegmentError:
@@ -1018,11 +1019,12 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
         default = math.inf
     if (default < duration or not ok) and math.isfinite(default) and _locally_feasible(plan, robot, paths):
         base_task = ts.time_scale(plan, robot, laws={}, bound=False)
-        _, base = check(base_task, robot)
+        base_joint, base = check(base_task, robot)
         if base.ok:
-            return Choice(plan, {}, rounds, fallback=True, task=base_task, report=base)
-    return Choice(chosen, laws, rounds, task=checked_task if checked is chosen else None,
-                  report=report if checked is chosen else None, lam=dict(lam), wait=wait)
+            return Choice(plan, {}, rounds, fallback=True, task=base_task, report=base, joint=base_joint)
+    same = checked is chosen
+    return Choice(chosen, laws, rounds, task=checked_task if same else None, report=report if same else None,
+                  joint=joint if same else None, lam=dict(lam), wait=wait)
 
 
 def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> bool:

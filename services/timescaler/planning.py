@@ -103,8 +103,14 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
                        strict=True)
         joint, report = check(task, robot)
         return Planned(out_plan, task, joint, report)
-    task = replace(task, time_optimal_bound=time_optimal_bound(choice.plan, robot), adjustments=changes,
-                   strict=settings.strict)
+    lower = time_optimal_bound(choice.plan, robot)
+    task = replace(task, time_optimal_bound=lower, adjustments=changes, strict=settings.strict)
+    if choice.report is not None and choice.task is not None:
+        # the choice checked this very trajectory: the report with the bound and the adjustments
+        # (what check would make of them; no strict refusal can be due here)
+        report = replace(choice.report, time_optimal_bound=lower, adjustments=changes,
+                         bound_ratio=task.duration / lower if lower else None)
+        return Planned(choice.plan, task, choice.joint, report)
     joint, report = check(task, robot)
     return Planned(choice.plan, task, joint, report)
 
