@@ -1,6 +1,6 @@
 """Benchmark: the Adept cycle (25 mm up, 305 mm across, 25 mm down and back, corners blended
 with rho = 20 mm; examples/adept_cycle.csv) with the RL5-1450's own TCP limits (robot config, no
-overrides) and ``--fastest``: cycle time, picks per minute, duration / bound, planning time.
+overrides) and its speeds blank (as fast as allowed): cycle time, picks per minute, duration / bound, planning time.
 
 ``python -m bench.adept``
 """
@@ -21,9 +21,9 @@ EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "adept_cycle.csv
 def run() -> dict:
     robot = load_robot()
     points = read_points(EXAMPLE)
-    plan_points(points, robot, PlanSettings(fastest=True))   # warm-up (imports, caches)
+    plan_points(points, robot, PlanSettings())   # warm-up (imports, caches)
     t0 = time.perf_counter()
-    r = plan_points(points, robot, PlanSettings(fastest=True))
+    r = plan_points(points, robot, PlanSettings())
     seconds = time.perf_counter() - t0
     rep = r.report
     p = rep.peaks
@@ -37,7 +37,7 @@ def run() -> dict:
 def table(r: dict) -> list[str]:
     v, a, j = r["tcp"]
     return ["| Adept cycle (25 / 305 / 25 mm, rho 20 mm) | value |", "|---|---:|",
-            f"| cycle time (--fastest, TCP limits {v:g} m/s, {a:g} m/s^2, {j:g} m/s^3) | {r['cycle']:.3f} s |",
+            f"| cycle time (speeds blank, TCP limits {v:g} m/s, {a:g} m/s^2, {j:g} m/s^3) | {r['cycle']:.3f} s |",
             f"| picks per minute | {r['picks_per_min']:.1f} |",
             f"| time-optimal bound / duration ratio | {r['bound']:.3f} s / {r['ratio']:.3f} |",
             f"| peak TCP speed, arm joints' share of their velocity limit | {r['tcp_speed']:.3f} m/s, "

@@ -6,7 +6,7 @@ load, TOML parse and validation, is timed on its own).
 ``python -m bench.plan [--repeats K] [--profile]``: the median of K runs (after WARMUP untimed
 ones) for the thesis pick-and-place at its 1 ms cycle and for a path LONG = 96 times longer (the pick-and-place there
 and back, 96 legs: 989 s, just under the timescaler's cap of 10^6 samples a plan, which a path
-100 times longer would pass), samples per second, and the pick-and-place with ``--fastest``;
+100 times longer would pass), samples per second, and the pick-and-place with its speeds blank (as fast as allowed);
 with ``--profile`` (and whenever the pick-and-place takes over 10 ms) the hot spots from
 cProfile.
 """
@@ -110,8 +110,8 @@ def run(repeats: int = 7, profile: bool = False) -> dict:
     robot = load_robot()
     cases = [("pick-and-place, 1 ms", pick_and_place_text(), PlanSettings(**THESIS)),
              (f"{LONG}x longer path, 1 ms", long_text(LONG), PlanSettings(**THESIS)),
-             ("pick-and-place --fastest (blank speeds)", pick_and_place_text(True),
-              PlanSettings(**THESIS, fastest=True))]
+             ("pick-and-place, speeds blank", pick_and_place_text(True),
+              PlanSettings(**THESIS))]
     rows = []
     for name, text, settings in cases:
         long = "longer" in name                    # each of its plans allocates ~0.5 GB afresh anyway

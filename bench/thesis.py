@@ -2,7 +2,7 @@
 
 ``python -m bench.thesis``: for the pick-and-place and both cuboids at the thesis limits (v 0.05
 m/s, a 0.2 m/s^2, j 0.4 m/s^3) the duration and duration / bound with the user's speeds (the
-thesis tables) and with ``--fastest`` and every speed left blank; the planning time of each.  The
+thesis tables) and with every speed left blank (as fast as allowed, the default); the planning time of each.  The
 robot config is loaded once, as the CLI and the services do (``bench.plan`` times its load).
 """
 from __future__ import annotations
@@ -45,12 +45,12 @@ def run() -> list[dict]:
     robot = load_robot()                                      # once: not in the plan times
     warm = (ROOT / "examples" / "pick_and_place.csv").read_text()
     _plan(warm, PlanSettings(**THESIS), robot)               # warm-up (imports, caches)
-    _plan(blank_speeds(warm), PlanSettings(**THESIS, fastest=True), robot)
+    _plan(blank_speeds(warm), PlanSettings(**THESIS), robot)
     rows = []
     for name in TRAJECTORIES:
         text = (ROOT / "examples" / f"{name}.csv").read_text()
         user, t_user = _plan(text, PlanSettings(**THESIS), robot)
-        fast, t_fast = _plan(blank_speeds(text), PlanSettings(**THESIS, fastest=True), robot)
+        fast, t_fast = _plan(blank_speeds(text), PlanSettings(**THESIS), robot)
         rows.append({"name": name, "bound": fast.report.time_optimal_bound,
                      "user": user.report.duration, "user_ratio": user.report.bound_ratio, "user_ok": user.report.ok,
                      "user_seconds": t_user,
@@ -61,7 +61,7 @@ def run() -> list[dict]:
 
 
 def table(rows: list[dict]) -> list[str]:
-    out = ["| trajectory | bound | user speeds | / bound | --fastest | / bound | limits kept | plan time user / fastest |",
+    out = ["| trajectory | bound | user speeds | / bound | speeds blank | / bound | limits kept | plan time user / blank |",
            "|---|---:|---:|---:|---:|---:|---|---:|"]
     for r in rows:
         out.append(f"| {r['name']} | {r['bound']:.3f} s | {r['user']:.3f} s | {r['user_ratio']:.3f} | "
@@ -71,7 +71,7 @@ def table(rows: list[dict]) -> list[str]:
     worst = max(r["fastest_ratio"] for r in rows)
     out.append("")
     out.append(f"bound: least time under the TCP and joint velocity and acceleration limits, no jerk limit; "
-               f"worst --fastest ratio {worst:.3f} (aim {AIM})")
+               f"worst speeds-blank ratio {worst:.3f} (aim {AIM})")
     return out
 
 
