@@ -250,6 +250,34 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
     return r
 
 
+_AXES = ("A1", "A2", "A3", "A4", "the A5 shaft")
+
+
+def binding(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True) -> str:
+    """The limit a law breaks most by the local check, e.g. ``the A3 jerk limit 400 rad/s^3``
+    or ``the TCP jerk limit 0.4 m/s^3`` (to say why a value was lowered)."""
+    s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+    d = _interp(path, s)
+    d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
+    qs, qss, qsss = d[:, 9:14], d[:, 14:19], d[:, 19:24]
+    sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
+    found: list[tuple[float, str]] = []
+    if tcp:
+        acc = d2 * sd_ ** 2 + d1 * sdd_
+        jerk = d3 * sd_ ** 3 + 3.0 * d2 * (sd_ * sdd_) + d1 * sddd_
+        found += [(float(np.sqrt(np.einsum("ij,ij->i", acc, acc).max())) / lim.a,
+                   f"the TCP acceleration limit {lim.a:.4g} m/s^2"),
+                  (float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j,
+                   f"the TCP jerk limit {lim.j:.4g} m/s^3")]
+    for q, L, what, unit in ((qs * sd_, lim.jv, "velocity", "rad/s"),
+                             (qs * sdd_ + qss * sd_ ** 2, lim.ja, "acceleration", "rad/s^2"),
+                             (qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3, lim.jj, "jerk", "rad/s^3")):
+        r = (np.abs(q) / L).max(axis=0)
+        k = int(np.argmax(r))
+        found.append((float(r[k]), f"the {_AXES[k]} {what} limit {L[k]:.4g} {unit}"))
+    return max(found)[1]
+
+
 def _law_samples(law: Any, cycle: float) -> np.ndarray:
     """Local sample times of a law: four per cycle (the real check samples at the cycle, in a
     phase the local check does not know), at least 256, at most 3000."""
@@ -310,10 +338,13 @@ def _conservative(path: _Path, lim: _Limits) -> _SLimits:
 
 
 def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, cycle: float,
-                start: _SLimits | None = None) -> tuple[_SLimits, SCurve] | None:
+                start: _SLimits | None = None, why: dict[int, str] | None = None
+                ) -> tuple[_SLimits, SCurve] | None:
     """The fastest S-curve limits (v, a, j), each at most the TCP limit, for which the law from
     v0 to v1 keeps every limit on the segment (lines: joints; arcs: TCP with the normal part
-    and joints); None when even slow limits fail (e.g. v0, v1 themselves break a limit)."""
+    and joints); None when even slow limits fail (e.g. v0, v1 themselves break a limit).
+    ``why``: where the law at the TCP limits breaks a limit, the one it breaks most is recorded
+    by segment index (:func:`binding`)."""
     tcp = not path.straight
     v_floor = max(v0, v1)
     target = (1.0 - MARGIN)
@@ -331,6 +362,13 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
         if kmax > 0:
             v_cap = min(v_cap, math.sqrt(lim.a / kmax) * target, (lim.j / kmax ** 2) ** (1 / 3) * target)
     v_cap = max(v_cap, v_floor)
+    if why is not None and seg.index not in why:
+        try:
+            top_law = _scurve(seg, v0, v1, _SLimits(max(lim.v, v_floor), lim.a, lim.j))
+            if _law_ratio(path, lim, top_law, cycle, tcp) > target:
+                why[seg.index] = binding(path, lim, top_law, cycle, tcp)
+        except SegmentError:
+            pass
     sl = start or _SLimits(v_cap, lim.a, lim.j)
     sl = _SLimits(min(max(sl.v, v_floor), v_cap), min(sl.a, lim.a), min(sl.j, lim.j))
     r = ratio(sl)
@@ -384,6 +422,8 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
                     lo = mid
                 else:
                     hi = mid
+                if hi - lo <= 2e-3 * hi:      # 0.2 %: finer costs a check a step for less time
+                    break
             if lo > cur * (1.0 + 1e-4):
                 sl, changed = replace(sl, **{name: lo}), True
         if not changed:
@@ -793,6 +833,8 @@ class Choice:
     lam: dict[int, float] = field(default_factory=dict)
     #: wrist spans that set the pace: (segment indices, the span's time before, the wrist's time) [s]
     wait: tuple[tuple[tuple[int, ...], float, float], ...] = ()
+    #: the limit the law at the segment's own limits broke most (local check), by segment index
+    why: dict[int, str] = field(default_factory=dict)
 
 
 def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], paths: dict,
@@ -807,7 +849,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         k = idx[0]
         seg = segs[k]
         lim = _limits(seg, robot, lam.get(k, 1.0))
-        fit = _fit_scurve(seg, paths[k], lim, 0.0, 0.0, cycle)
+        fit = _fit_scurve(seg, paths[k], lim, 0.0, 0.0, cycle, why=cache.setdefault("why", {}))
         if fit is None:
             laws[k] = _scurve(seg, 0.0, 0.0, _SLimits(seg.v_max, seg.a_max, seg.j_max))
             cache.setdefault("hopeless", set()).add(k)
@@ -865,8 +907,8 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         v0 = u[i - 1] if i > 0 else 0.0
         v1 = u[i] if i < nb else 0.0
         seg = segs[k]
-        fit = _fit_scurve(seg, paths[k], lims[k], v0, v1, cycle,
-                          _SLimits(max(sl[k].v, v0, v1), sl[k].a, sl[k].j))
+        fit = _fit_scurve(seg, paths[k], lims[k], v0, v1, cycle, _SLimits(max(sl[k].v, v0, v1), sl[k].a, sl[k].j),
+                          why=cache.setdefault("why", {}))
         if fit is None and (i == 0 or fixed_u[i - 1]) and (i == nb or fixed_u[i]):
             cache.setdefault("hopeless", set()).add(k)      # both ends given: slowing cannot help
         if fit is None:
@@ -1024,7 +1066,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
             return Choice(plan, {}, rounds, fallback=True, task=base_task, report=base, joint=base_joint)
     same = checked is chosen
     return Choice(chosen, laws, rounds, task=checked_task if same else None, report=report if same else None,
-                  joint=joint if same else None, lam=dict(lam), wait=wait)
+                  joint=joint if same else None, lam=dict(lam), wait=wait, why=dict(cache.get("why", {})))
 
 
 def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> bool:

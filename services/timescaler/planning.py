@@ -92,6 +92,14 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
     choice = choose(plan, robot, check, capped=True)
     task = choice.task if choice.task is not None else time_scale(choice.plan, robot, laws=choice.laws, bound=False)
     changes = adjustments(plan, choice, given[2] if given is not None else None)
+    if changes and given is None:
+        # name the limit that needed each change: the check of the plan as the segmenter made it
+        try:
+            why = check(time_scale(plan, robot, bound=False), robot)[1]
+        except SegmentError:
+            why = None
+        if why is not None:
+            changes = adjustments(plan, choice, why)
     if changes and settings.strict:
         if given is None:        # blanks in the file: chosen, with the given values fixed
             kept = choose(plan, robot, check, capped=False)
@@ -134,7 +142,7 @@ def _reasons(report: Any) -> dict[int, str]:
             continue
         label, unit = _CHECK_LABEL[v.check]
         if v.check.startswith("joint_"):
-            label = f"{'the A5 shaft' if v.axis == 'a5' else v.axis.upper()} {label}"
+            label = f"the {'A5 shaft' if v.axis == 'a5' else v.axis.upper()} {label}"
         else:
             label = f"the {label}"
         ratio = v.value / v.limit
@@ -151,8 +159,14 @@ def _keeps(reason: str) -> str:
     return f"{reason} hold"
 
 
-def _reason(k: int, reasons: dict[int, str], default: str) -> str:
-    for j in (k, k + 1, k - 1):
+def _reason(k: int, reasons: dict[int, str], local: dict[int, str], default: str) -> str:
+    """Why segment k was lowered: what it broke with the given values, else what its law broke
+    by the choice's local check, else what a neighbour broke, else ``default``."""
+    if k in reasons:
+        return reasons[k]
+    if k in local:
+        return local[k]
+    for j in (k + 1, k - 1):
         if j in reasons:
             return reasons[j]
     return default
@@ -179,19 +193,19 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
     for k, (old, cur) in enumerate(zip(segs, new)):
         if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - 1e-9):
             at = names[old.point] if 0 <= old.point < len(names) else "?"
-            why = _reason(k, reasons, generic)
+            why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
                                   f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - 1e-9):
-            why = _reason(k, reasons, generic)
+            why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
                                   f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         law = choice.laws.get(k)
         if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
                 and cur.v_mid >= old.v_mid * (1 - 1e-9):
-            why = _reason(k, reasons, generic)
+            why = _reason(k, reasons, choice.why, generic)
             low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, low, why,
                                   f"{old.name}: speed through the blend below the thesis law's (mid "
@@ -201,7 +215,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
                 if used < lim * (1 - 1e-6) and math.isfinite(used):
-                    why = _reason(k, reasons, generic)
+                    why = _reason(k, reasons, choice.why, generic)
                     out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
                                           f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
                                           f"{_keeps(why)}"))
