@@ -24,7 +24,8 @@ def good():
 
 @pytest.fixture(scope="module")
 def too_fast():
-    res = plan_points(POINTS, ROBOT, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
+    # --strict: the given values kept (without it the planner lowers them until every limit holds)
+    res = plan_points(POINTS, ROBOT, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0, strict=True))
     assert not res.report.ok
     return res
 

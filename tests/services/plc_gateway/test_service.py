@@ -225,7 +225,7 @@ def test_upload_execute_trace_and_deviation_within_the_servo_following_error(ua,
 def test_a_plan_with_violations_or_without_a_trajectory_is_never_uploaded(ua, stack):
     endpoint, session, sim, proxy, gw = stack
     _reset(ua, sim)
-    res = _plan(session, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
+    res = _plan(session, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0, strict=True))   # given values kept
     assert not res.report.ok and res.report.violations
     col = Collector(session, res.run)
     try:
