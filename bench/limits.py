@@ -32,8 +32,8 @@ def _example(name: str) -> str:
     return (ROOT / "examples" / f"{name}.csv").read_text()
 
 
-def cases() -> list[tuple[str, str, PlanSettings, float]]:
-    """(label, points text, settings, aim of duration / bound)."""
+def cases() -> list[tuple[str, str, PlanSettings, float | None]]:
+    """(label, points text, settings, aim of duration / bound; None: a reference row)."""
     arc = "\n".join([HEADER, "A,0.05,0,-1.40,0,0,0,0,,", "B,0,0.05,-1.40,0,1,,,,", "C,-0.05,0,-1.40,0,0,0,0,,"])
     circle = "\n".join([HEADER, "A,0.05,0,-1.40,0,0,0,0,,", "B,-0.05,0,-1.40,0,1,,,,", "C,0.05,0,-1.40,0,0,0,0,,"])
     big_arc = "\n".join([HEADER, "A,0.1,0,-1.40,0,0,0,0,,", "B,0,0.1,-1.40,0,1,,,,", "C,-0.1,0,-1.40,0,0,0,0,,"])
@@ -43,7 +43,8 @@ def cases() -> list[tuple[str, str, PlanSettings, float]]:
         ("pick-and-place, speeds blank, thesis limits", blank_speeds(_example("pick_and_place")), THESIS, 1.06),
         ("cuboid_small, speeds blank, thesis limits", blank_speeds(_example("cuboid_small")), THESIS, 1.06),
         ("cuboid_large, speeds blank, thesis limits", blank_speeds(_example("cuboid_large")), THESIS, 1.06),
-        ("pick-and-place, thesis speeds (v_blend 0.03), thesis limits", _example("pick_and_place"), THESIS, 1.06),
+        # the thesis's own speeds are kept bit for bit (nothing needs lowering): a reference, no aim
+        ("pick-and-place, thesis speeds (v_blend 0.03), thesis limits", _example("pick_and_place"), THESIS, None),
         ("half arc r 50 mm, thesis limits", arc, THESIS, 1.10),
         ("full circle r 50 mm, thesis limits", circle, THESIS, 1.10),
         ("half arc r 100 mm, robot limits", big_arc, ROBOT_LIMITS, 1.10),
@@ -75,9 +76,10 @@ def table(rows: list[dict]) -> list[str]:
            "|---|---:|---:|---:|---:|---|---:|---:|"]
     for r in rows:
         out.append(f"| {r['case']} | {r['duration']:.3f} s | {r['bound']:.3f} s | {r['ratio']:.3f} | "
-                   f"{r['aim']:.2f} | {'yes' if r['ok'] else 'NO'} | {r['lowered']} | "
+                   f"{'-' if r['aim'] is None else format(r['aim'], '.2f')} | {'yes' if r['ok'] else 'NO'} | "
+                   f"{r['lowered']} | "
                    f"{r['seconds'] * 1000:.0f} ms |")
-    over = [r["case"] for r in rows if r["ratio"] > r["aim"]]
+    over = [r["case"] for r in rows if r["aim"] is not None and r["ratio"] > r["aim"]]
     out.append("")
     out.append("above the aim: " + (", ".join(over) if over else "none"))
     return out
