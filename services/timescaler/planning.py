@@ -124,6 +124,12 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
 
 
 # --------------------------------------------------------------------------- the adjustments
+#: a value lowered by less than this share is not an adjustment: the fastest choice keeps its
+#: local checks 2e-4 inside every limit (fastest.MARGIN), which can take a given speed that the
+#: whole-plan check accepts down by a few 1e-4 (0.05 -> 0.04998 m/s at a blend next to one that
+#: must slow down); the trajectory uses the value, the report does not list it
+NOTICE = 1e-3
+
 _CHECK_LABEL = {"tcp_velocity": ("TCP speed", "m/s"), "tcp_acceleration": ("TCP acceleration", "m/s^2"),
                 "tcp_jerk": ("TCP jerk", "m/s^3"), "joint_velocity": ("velocity", "rad/s"),
                 "joint_acceleration": ("acceleration", "rad/s^2"), "joint_jerk": ("jerk", "rad/s^3")}
@@ -191,20 +197,20 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                               f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
                               f"(the wrist's own time under its A4 / A5 shaft limits)"))
     for k, (old, cur) in enumerate(zip(segs, new)):
-        if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - 1e-9):
+        if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
             at = names[old.point] if 0 <= old.point < len(names) else "?"
             why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
                                   f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
                                   f"{_keeps(why)}"))
-        if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - 1e-9):
+        if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
                                   f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         law = choice.laws.get(k)
         if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
-                and cur.v_mid >= old.v_mid * (1 - 1e-9):
+                and cur.v_mid >= old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, low, why,
@@ -214,7 +220,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
         if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
-                if used < lim * (1 - 1e-6) and math.isfinite(used):
+                if used < lim * (1 - NOTICE) and math.isfinite(used):
                     why = _reason(k, reasons, choice.why, generic)
                     out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
                                           f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "

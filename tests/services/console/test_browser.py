@@ -100,22 +100,30 @@ def test_a_broken_limit_is_marked_in_the_segment_table_on_the_path_and_on_the_pl
     plan_and_wait(page, ok=True)
     page.fill('input[aria-label="j_max of Blend at C"]', "0.01")
     assert "press Plan trajectory again" in page.inner_text("#plan-status")
+    # without Strict the planner lowers the speeds at C and says so on the Trajectory page
+    lowered = plan_and_wait(page, ok=True)
+    assert {a["segment"] for a in lowered["adjustments"]} == {"Line B-C", "Blend at C"}
+    page.click("#tab-trajectory")
+    assert page.inner_text("#adjustments li >> nth=0").startswith("Lowered: ")
+    page.click("#tab-segments")
+    page.click("#set-strict + .slider")             # keep the given speeds: the limit breaks
+    assert page.is_checked("#set-strict")
     plan = plan_and_wait(page, ok=False)
     bad = page.locator("#segments-body tr.err")
-    assert bad.count() == 1 and bad.get_attribute("data-seg") == "3"
+    assert sorted(bad.nth(i).get_attribute("data-seg") for i in range(bad.count())) == ["2", "3"]
     message = page.inner_text("#segments-body tr[data-seg-error='3']")
     assert "TCP jerk" in message and "over the limit 0.01" in message and "raise j_max" in message
-    v = plan["violations"][0]
+    v = next(v for v in plan["violations"] if v["check"] == "tcp_jerk")
     page.click("#tab-trajectory")
+    assert page.inner_text("#adjustments li >> nth=0").startswith("Would lower (Strict): ")
     marks = trace_of(page, "path3d", "Limit broken")
-    assert len(marks["x"]) == 1
-    assert [marks["x"][0], marks["y"][0], marks["z"][0]] == pytest.approx(v["pos"])
+    assert [v["pos"][0], v["pos"][1], v["pos"][2]] in [pytest.approx(list(p)) for p in zip(marks["x"], marks["y"], marks["z"])]
     shapes = page.evaluate("document.getElementById('motion-plot').layout.shapes")
     assert any(s["line"]["color"] == "#c62828" and s["x0"] == pytest.approx(v["t"]) for s in shapes)
-    assert page.locator("#violations-table tbody tr").count() == 1
+    assert page.locator("#violations-table tbody tr").count() == len(plan["violations"]) == 3
     assert page.locator("#upload-btn").is_disabled()
     shot(page, "violation")
-    page.click("#violations-table button")
+    page.click("#violations-table tr[data-seg='3'] button >> nth=0")
     assert page.is_visible("#page-segments")
     assert page.locator("#segments-body tr.flash").get_attribute("data-seg") == "3"
 
