@@ -9,6 +9,7 @@ coupled input shaft ``v5 = coupling_a4 * q4 + gear_a5 * q5``; its position limit
 """
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -18,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import ConfigError
+from shared.errors import ConfigError, DeltaplanError, shorten
+from shared.names import InvalidName, validate_name
 
 AXES = ("a1", "a2", "a3", "a4", "a5")
 DEFAULT_ROBOT = "rl5_1450.toml"
@@ -142,6 +144,57 @@ class RobotConfig:
         return np.array([a.jerk for a in self.axes])
 
 
+# --------------------------------------------------------------------------- known keys
+
+_AXIS_KEYS = ("position", "velocity", "acceleration", "jerk")
+_MACHINE_KEYS = ("gear", "unit", "offset", "coupling")
+#: every key a robot config may hold: a tuple lists a table's keys, a dict its sub-tables, a
+#: list ``[keys]`` an array of tables
+SCHEMA: dict[str, Any] = {
+    "robot": ("name", "description"),
+    "geometry": ("r0", "l1", "l2", "r3", "r4", "h4", "r5", "q0", "tool_length"),
+    "drives": ("gear_arms", "gear_a4", "gear_a5", "coupling_a4"),
+    "axes": {ax: _AXIS_KEYS for ax in AXES},
+    "tcp": ("velocity", "acceleration", "jerk"),
+    "workzone": {"sphere_center": None, "sphere_radius": None, "blocked": [("name", "min", "max")]},
+    "plc": ("cycle",),
+    "machine": {ax: _MACHINE_KEYS for ax in AXES},
+}
+
+
+class UnknownKeyError(ConfigError):
+    """A key the robot config does not know (a typo such as ``tool_lenght``): ``field`` is its
+    dotted path, ``suggestion`` the nearest valid key (difflib) or ``None``."""
+
+    def __init__(self, field: str, suggestion: str | None, valid: tuple[str, ...]) -> None:
+        field = shorten(field)
+        hint = (f"did you mean {suggestion!r}?" if suggestion
+                else f"valid here: {', '.join(valid)}")
+        DeltaplanError.__init__(self, f"robot config: unknown key {field!r} ({hint})",
+                                field=field, value=None, suggestion=suggestion)
+        self.field, self.value, self.suggestion = field, None, suggestion
+
+
+def check_known_keys(data: Any, schema: Any = None, path: str = "") -> None:
+    """Raise :class:`UnknownKeyError` for the first key of ``data`` that ``schema`` (default
+    :data:`SCHEMA`) does not list; tables of the wrong type are left to :func:`parse_robot`."""
+    schema = SCHEMA if schema is None else schema
+    if not isinstance(data, dict):
+        return
+    valid = tuple(schema)
+    for key, value in data.items():
+        full = f"{path}.{key}" if path else str(key)
+        if key not in valid:
+            near = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.6)
+            raise UnknownKeyError(full, near[0] if near else None, valid)
+        sub = schema[key] if isinstance(schema, dict) else None
+        if isinstance(sub, (tuple, dict)):
+            check_known_keys(value, sub if isinstance(sub, dict) else dict.fromkeys(sub), full)
+        elif isinstance(sub, list) and isinstance(value, list):
+            for i, item in enumerate(value):
+                check_known_keys(item, dict.fromkeys(sub[0]), f"{full}[{i}]")
+
+
 # --------------------------------------------------------------------------- validation helpers
 
 def _get(table: dict[str, Any], key: str, path: str) -> Any:
@@ -212,10 +265,13 @@ def _range(table: dict[str, Any], key: str, path: str) -> tuple[float, float]:
 
 def parse_robot(data: dict[str, Any], source: str = "") -> RobotConfig:
     """Validate a parsed TOML document into a :class:`RobotConfig` (raises :class:`ConfigError`)."""
+    check_known_keys(data)
     robot = _table(data, "robot")
     name = _get(robot, "name", "robot.name")
-    if not isinstance(name, str) or not name or "/" in name or "*" in name:
-        raise ConfigError("robot.name", f"must be a non-empty name without '/' or '*', got {name!r}", name)
+    try:
+        validate_name(name, "robot.name")
+    except InvalidName as exc:  # the one name rule (shared.names), as a config error
+        raise ConfigError("robot.name", exc.message.split(": ", 1)[1], exc.value) from None
     g = _table(data, "geometry")
     geometry = Geometry(
         **{k: _num(g, k, "geometry", positive=True) for k in ("r0", "l1", "l2", "r3", "r4", "h4", "r5")},

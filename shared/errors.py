@@ -18,18 +18,41 @@ _ESCAPES = {**{c: f"\\x{c:02x}" for c in (*range(32), 0x7F, 0x85)}, 0x0A: "\\n",
             0x2028: "\\u2028", 0x2029: "\\u2029"}
 
 
+#: the longest value shown whole in a message (:func:`shorten`), and the longest message
+#: (paths and context values get more room: MAX_PATH, MAX_CONTEXT)
+MAX_SHOWN = 80
+MAX_CONTEXT = 256
+MAX_PATH = 4096
+MAX_MESSAGE = 2000
+
+
+def shorten(value: Any, limit: int = MAX_SHOWN) -> Any:
+    """``value`` cut for display: a string (or bytes) longer than ``limit`` characters keeps its
+    head and tail around ``...(N chars)...``, so a 1 MB point name never reaches a message, a log
+    line or a screen whole; other values are returned as they are.  The one rule for cutting."""
+    if isinstance(value, (bytes, bytearray)) and len(value) > limit:
+        return f"{bytes(value[:limit])!r}...({len(value)} bytes)"
+    if not isinstance(value, str) or len(value) <= limit:
+        return value
+    keep = max(limit - 20, 8)
+    head, tail = keep * 2 // 3, keep - keep * 2 // 3
+    return f"{value[:head]}...({len(value)} chars)...{value[len(value) - tail:]}"
+
+
 class DeltaplanError(Exception):
     """Base class.  ``str(err)`` is a one-line message naming what is wrong (control characters
-    in it, a newline in a point name say, are escaped)."""
+    in it, a newline in a point name say, are escaped; a message beyond MAX_MESSAGE characters is
+    cut by :func:`shorten`, and so is every string in ``context``)."""
 
     exit_code = 2
     code = "error"
 
     def __init__(self, message: str, **context: Any) -> None:
-        message = str(message).translate(_ESCAPES)
+        message = shorten(str(message).translate(_ESCAPES), MAX_MESSAGE)
         super().__init__(message)
         self.message = message
-        self.context = context
+        self.context = {k: shorten(v, MAX_PATH if k == "path" else MAX_CONTEXT)
+                        for k, v in context.items()}
 
     def __str__(self) -> str:
         return self.message
@@ -51,6 +74,7 @@ class ConfigError(DeltaplanError):
     code = "config"
 
     def __init__(self, field: str, message: str, value: Any = None) -> None:
+        field, value = shorten(field), shorten(value)
         super().__init__(f"robot config: {field}: {message}", field=field, value=value)
         self.field = field
         self.value = value
@@ -63,6 +87,7 @@ class InputError(DeltaplanError):
 
     def __init__(self, message: str, *, path: str = "", row: int | None = None,
                  column: str | None = None, value: Any = None) -> None:
+        path, column, value = shorten(path, MAX_PATH), shorten(column), shorten(value)
         where = []
         if path:
             where.append(str(path))
@@ -83,6 +108,7 @@ class PointError(DeltaplanError):
 
     def __init__(self, point: str, message: str, *, field: str | None = None,
                  value: Any = None, index: int | None = None) -> None:
+        point, field, value = shorten(point), shorten(field), shorten(value)
         label = f"point {point}" + (f", field {field}" if field else "")
         super().__init__(f"{label}: {message}", point=point, field=field, value=value, index=index)
         self.point, self.field, self.value, self.index = point, field, value, index
@@ -95,6 +121,7 @@ class SegmentError(DeltaplanError):
 
     def __init__(self, segment: str, message: str, *, value: Any = None, limit: Any = None,
                  index: int | None = None) -> None:
+        segment, value = shorten(segment), shorten(value)
         super().__init__(f"segment {segment}: {message}", segment=segment, value=value,
                          limit=limit, index=index)
         self.segment, self.value, self.limit, self.index = segment, value, limit, index
@@ -132,5 +159,6 @@ class GeometryError(DeltaplanError):
     code = "geometry"
 
     def __init__(self, message: str, *, value: Any = None) -> None:
+        value = shorten(value)
         super().__init__(message, value=value)
         self.value = value

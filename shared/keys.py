@@ -6,9 +6,9 @@
     deltaplan/<robot>/progress             live progress while a trajectory runs
     deltaplan/<robot>/alive/<service>      liveliness token (and Alive queryable) of a service
 
-Robot, run and service names are one key chunk: non-empty, at most 128 characters, none of
-``/ * $ # ?`` nor whitespace or control characters, and not starting with ``@`` (Zenoh's
-verbatim chunks).  Run ids made here sort by time: ``20261214T012345123Z-1a2b3c`` (UTC,
+Robot, run and service names are one key chunk each and match the one name pattern of
+:mod:`shared.names` (1 to 128 ASCII letters, digits, ``-`` and ``_``: no ``.`` or ``..``, no
+``/``, no Zenoh wildcard or verbatim chunk, no whitespace, no look-alike).  Run ids made here sort by time: ``20261214T012345123Z-1a2b3c`` (UTC,
 millisecond resolution, 24 random bits).  ``shard_of(run, n)`` is the first 8 bytes of
 SHA-256 of the run id, big endian, modulo ``n``: stable across processes, hosts and languages.
 """
@@ -21,7 +21,8 @@ import time
 from datetime import datetime, timezone
 from typing import NamedTuple
 
-from shared.errors import DeltaplanError
+from shared import names
+from shared.errors import DeltaplanError, shorten
 
 ROOT = "deltaplan"
 PLANNING_KINDS = ("request", "segments", "task", "joint", "report", "error")
@@ -29,9 +30,8 @@ EXECUTION_KINDS = ("upload", "execute", "abort", "status", "trace")
 RUN_KINDS = PLANNING_KINDS + EXECUTION_KINDS
 ROBOT_KINDS = ("progress",)
 
-_FORBIDDEN = set("/*$#?")
 RUN_ID_RE = re.compile(r"^(\d{8}T\d{9}Z)-([0-9a-f]{6})$")
-MAX_NAME = 128
+MAX_NAME = names.MAX_NAME
 
 
 class KeyExprError(DeltaplanError):
@@ -40,31 +40,24 @@ class KeyExprError(DeltaplanError):
     code = "key"
 
 
+class KeyNameError(KeyExprError, names.InvalidName):
+    """A name in a key (robot, run, service) does not match :data:`shared.names.NAME_PATTERN`:
+    both a :class:`KeyExprError` and a :class:`shared.names.InvalidName` naming the field."""
+
+    code = "name"
+
+
 def validate_name(name: object, what: str = "name") -> str:
-    """Return ``name`` if it can be one key chunk, else raise :class:`KeyExprError`."""
-    if not isinstance(name, str) or not name:
-        raise KeyExprError(f"{what}: must be a non-empty string, got {name!r}", value=repr(name))
-    if len(name) > MAX_NAME:
-        raise KeyExprError(f"{what}: longer than {MAX_NAME} characters", value=name[:40])
-    bad = sorted({c for c in name if c in _FORBIDDEN or c.isspace() or not c.isprintable()})
-    if bad:
-        raise KeyExprError(f"{what}: {name!r} must not contain {''.join(bad)!r}", value=name)
-    if name.startswith("@"):
-        raise KeyExprError(f"{what}: {name!r} must not start with '@'", value=name)
-    return name
+    """Return ``name`` if it can be one key chunk, else raise :class:`KeyNameError`."""
+    return names.validate_name(name, what, error=KeyNameError)
 
 
-def is_valid_name(name: object) -> bool:
-    try:
-        validate_name(name)
-        return True
-    except KeyExprError:
-        return False
+is_valid_name = names.is_valid_name
 
 
 def _kind(kind: str) -> str:
     if kind not in RUN_KINDS:
-        raise KeyExprError(f"kind: {kind!r} is not one of {', '.join(RUN_KINDS)}", value=kind)
+        raise KeyExprError(f"kind: {shorten(kind)!r} is not one of {', '.join(RUN_KINDS)}", value=kind)
     return kind
 
 
@@ -127,7 +120,7 @@ def parse_key(key: str) -> ParsedKey:
     """Split a concrete key into its parts (:class:`KeyExprError` if it is not a deltaplan key)."""
     parts = str(key).split("/")
     if len(parts) < 3 or parts[0] != ROOT:
-        raise KeyExprError(f"key {key!r} is not under {ROOT}/")
+        raise KeyExprError(f"key {shorten(str(key))!r} is not under {ROOT}/")
     robot = validate_name(parts[1], "robot")
     if parts[2] == "run" and len(parts) == 5:
         return ParsedKey(robot, validate_name(parts[3], "run"), _kind(parts[4]))
@@ -135,7 +128,7 @@ def parse_key(key: str) -> ParsedKey:
         return ParsedKey(robot, None, "alive", validate_name(parts[3], "service"))
     if len(parts) == 3 and parts[2] in ROBOT_KINDS:
         return ParsedKey(robot, None, parts[2])
-    raise KeyExprError(f"key {key!r} is not a deltaplan key")
+    raise KeyExprError(f"key {shorten(str(key))!r} is not a deltaplan key")
 
 
 def try_parse_key(key: str) -> ParsedKey | None:
