@@ -20,7 +20,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from shared.errors import DeltaplanError, shorten
+from shared.errors import MAX_PATH, DeltaplanError, shorten
 
 MAX_NAME = 128
 NAME_PATTERN = rf"[A-Za-z0-9_-]{{1,{MAX_NAME}}}"
@@ -34,8 +34,8 @@ class InvalidName(DeltaplanError):
 
     code = "name"
 
-    def __init__(self, field: str, value: object, why: str) -> None:
-        shown = shorten(value if isinstance(value, str) else repr(value), 60)
+    def __init__(self, field: str, value: object, why: str, *, limit: int = 60) -> None:
+        shown = shorten(value if isinstance(value, str) else repr(value), limit)
         super().__init__(f"{field}: {why}, got {shown!r}" if isinstance(value, str)
                          else f"{field}: {why}, got {shown}", field=field, value=shown)
         self.field = field
@@ -75,6 +75,6 @@ def contained(root: str | Path, *parts: str) -> Path:
     base = Path(root).resolve()
     path = base.joinpath(*parts).resolve()
     if path != base and base not in path.parents:
-        raise InvalidName("path", str(Path(root).joinpath(*parts)),
-                         f"leads out of {str(base)!r}")
+        raise InvalidName("path", str(Path(root).joinpath(*parts)), f"leads out of {str(base)!r}",
+                          limit=MAX_PATH)
     return path

@@ -33,9 +33,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from shared import bus, keys
+from shared import bus, keys, names
 from shared.config import load_robot
-from shared.errors import DeltaplanError
+from shared.errors import DeltaplanError, shorten
 from shared.messages import TERMINAL_STATES, Alive, Message, decode
 from shared.service import package_version, setup_logging, watch_parent
 
@@ -88,12 +88,18 @@ class Recorder:
                 return parsed.robot, msg.run, parsed.kind
             return parsed.robot, "", parsed.kind
         parts = key.split("/")
-        if len(parts) >= 2 and parts[0] == keys.ROOT and keys.is_valid_name(parts[1]):
+        # another key under deltaplan/<robot>/: every level must be a valid name (no '..')
+        if len(parts) >= 2 and parts[0] == keys.ROOT and all(map(keys.is_valid_name, parts[1:])):
             return parts[1], "", parts[-1]
         return None
 
     def _path(self, robot: str, run: str) -> tuple[Path, int]:
-        folder = self.root / robot
+        # the key's names were checked when it was parsed; again here, and the path resolved and
+        # kept inside the recordings folder (defence in depth: shared.names)
+        names.validate_name(robot, "robot")
+        if run:
+            names.validate_name(run, "run")
+        folder = names.contained(self.root, robot)
         if not run:
             stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
             return folder / f"session-{stamp}.mcap", 1
@@ -102,7 +108,7 @@ class Recorder:
             name = f"{run}.mcap" if part == 1 else f"{run}.{part}.mcap"
             if not (folder / name).exists():
                 self._parts[(robot, run)] = part
-                return folder / name, part
+                return names.contained(folder, name), part
             part += 1
 
     def _open(self, robot: str, run: str) -> _Open:
@@ -125,7 +131,7 @@ class Recorder:
             msg = None
         target = self._target(key, msg)
         if target is None:
-            log.warning("%s: not a deltaplan key: not recorded", key)
+            log.warning("%s: not a deltaplan key: not recorded", shorten(key))
             return
         robot, run, kind = target
         entry = self.files.get((robot, run)) or self._open(robot, run)
