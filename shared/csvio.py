@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.errors import InputError
+from shared.errors import InputError, shorten
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ class Table:
     def require(self, *columns: str) -> None:
         missing = [c for c in columns if c not in self.header]
         if missing:
-            raise InputError(f"missing column {missing[0]!r} (have {', '.join(self.header)})",
+            raise InputError(f"missing column {missing[0]!r} (have {shorten(', '.join(self.header))})",
                              path=self.path, row=1, column=missing[0])
 
     def text(self, column: str) -> list[str]:
@@ -50,10 +50,10 @@ class Table:
         try:
             value = float(cell)
         except ValueError:
-            raise InputError(f"{cell!r} is not a number", path=self.path, row=self.lines[i],
+            raise InputError(f"{shorten(cell)!r} is not a number", path=self.path, row=self.lines[i],
                              column=column, value=cell) from None
         if not math.isfinite(value):
-            raise InputError(f"{cell!r} is not a finite number", path=self.path,
+            raise InputError(f"{shorten(cell)!r} is not a finite number", path=self.path,
                              row=self.lines[i], column=column, value=cell)
         return value
 
@@ -86,7 +86,7 @@ def parse_table(text: str, path: str = "<input>") -> Table:
                 header = tuple(c.strip() for c in record)
                 if len(set(header)) != len(header):
                     dup = next(c for c in header if header.count(c) > 1)
-                    raise InputError(f"duplicate column {dup!r}", path=path, row=line, column=dup)
+                    raise InputError(f"duplicate column {shorten(dup)!r}", path=path, row=line, column=dup)
                 continue
             if len(record) != len(header):
                 raise InputError(f"has {len(record)} cells, the header has {len(header)}",

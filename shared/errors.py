@@ -9,6 +9,7 @@ limit (raised only where no report can be written); 4 the bus or the PLC did not
 """
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 
@@ -37,6 +38,36 @@ def shorten(value: Any, limit: int = MAX_SHOWN) -> Any:
     keep = max(limit - 20, 8)
     head, tail = keep * 2 // 3, keep - keep * 2 // 3
     return f"{value[:head]}...({len(value)} chars)...{value[len(value) - tail:]}"
+
+
+#: the longest argument or message of a log line shown whole [characters] (errors.shorten)
+MAX_LOG_VALUE = 300
+
+
+class ShortenFilter(logging.Filter):
+    """Cuts long strings in a log record (its message and its arguments) with
+    :func:`shorten`: a 1 MB point name or key never fills a log whole."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = shorten(record.msg, MAX_LOG_VALUE * 4)
+        if isinstance(record.args, tuple):
+            record.args = tuple(_log_arg(a) for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: _log_arg(v) for k, v in record.args.items()}
+        return True
+
+
+def _log_arg(value: Any) -> Any:
+    if isinstance(value, (str, bytes, bytearray)):
+        return shorten(value, MAX_LOG_VALUE)
+    if isinstance(value, (int, float)) or value is None:
+        return value
+    try:
+        text = str(value)
+    except Exception:  # noqa: BLE001 - logging must not fail on an odd argument
+        return value
+    return shorten(text, MAX_LOG_VALUE) if len(text) > MAX_LOG_VALUE else value
 
 
 class DeltaplanError(Exception):

@@ -56,7 +56,7 @@ from typing import Any, Callable, Iterable, Sequence
 from shared import bus, keys
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
-from shared.errors import BusyError, DeltaplanError, TransportError
+from shared.errors import BusyError, DeltaplanError, ShortenFilter, TransportError
 from shared.messages import Alive, Error, Message, decode
 
 Handler = Callable[[Message, RobotConfig], "Message | Sequence[Message] | None"]
@@ -360,9 +360,12 @@ def watch_parent(stop: bus.StopFlag | threading.Event) -> None:
     threading.Thread(target=loop, name="watch-parent", daemon=True).start()
 
 
-def setup_logging(name: str, level: str = "INFO") -> None:
-    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+def setup_logging(name: str, level: str = "INFO", *, default: int = logging.INFO) -> None:
+    """Log lines ``<name>: message`` on stderr at ``level``, long strings cut (ShortenFilter)."""
+    logging.basicConfig(level=getattr(logging, str(level).upper(), default),
                         format=f"{name}: %(message)s", stream=sys.stderr, force=True)
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(ShortenFilter())
 
 
 def add_service_options(parser: argparse.ArgumentParser, *, shard: bool = True,

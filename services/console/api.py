@@ -20,10 +20,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from shared import keys
+from shared import keys, names
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import DeltaplanError, InputError
+from shared.errors import DeltaplanError, InputError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
@@ -90,6 +90,98 @@ class ApiError(Exception):
         return cls(status, str(fields.pop("message", "error")), extra=extra, **fields)
 
 
+# =========================================================================== typed JSON
+
+#: nesting of a request body beyond which it is refused (the API's own bodies nest 3 deep)
+MAX_DEPTH = 16
+#: the longest text accepted in one table cell or setting (a point name has its own limit)
+MAX_CELL = 1000
+SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest")
+
+
+def _jtype(value: Any) -> str:
+    """The JSON name of a parsed value's type, for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return {str: "text", int: "a number", float: "a number", list: "a list", dict: "a map"}.get(
+        type(value), type(value).__name__)
+
+
+def loads(raw: bytes, max_depth: int = MAX_DEPTH) -> Any:
+    """Parse a request body: :class:`ApiError` 400 for text that is not JSON or nests deeper than
+    ``max_depth`` (a 100 000 deep ``[[[...`` is refused, not a 500)."""
+    try:
+        data = json.loads(raw or b"{}")
+    except RecursionError:
+        raise ApiError(400, f"JSON nested deeper than {max_depth} levels", kind="input") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ApiError(400, f"not valid JSON: {shorten(str(exc))}", kind="input") from None
+    level, todo = 0, [data]
+    while todo:          # breadth first, one level at a time: no recursion
+        level += 1
+        if level > max_depth:
+            raise ApiError(400, f"JSON nested deeper than {max_depth} levels", kind="input")
+        todo = [v for c in todo if isinstance(c, (list, dict))
+                for v in (c.values() if isinstance(c, dict) else c) if isinstance(v, (list, dict))]
+    return data
+
+
+def _text_or_number(value: Any, field: str) -> None:
+    """A cell or setting: null, text (at most MAX_CELL characters) or a number, never a bool."""
+    if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        return
+    if isinstance(value, str):
+        if len(value) > MAX_CELL:
+            raise ApiError(400, f"{field}: text longer than {MAX_CELL} characters", field=field, kind="input")
+        return
+    raise ApiError(400, f"{field}: must be a number or text, not {_jtype(value)}", field=field, kind="input")
+
+
+def check_rows(rows: Any) -> list[dict[str, Any]]:
+    """The points table of a request, typed: a list of maps of known columns, each cell null,
+    text or a number (``arc`` also a bool); :class:`ApiError` 400 naming ``points[i].column``."""
+    if not isinstance(rows, list):
+        raise ApiError(400, "points: must be a list of rows", field="points", kind="input")
+    for i, r in enumerate(rows):
+        if not isinstance(r, dict):
+            raise ApiError(400, f"points[{i}]: must be a map of column to value, not {_jtype(r)}",
+                           field=f"points[{i}]", kind="input")
+        for k, v in r.items():
+            where = f"points[{i}].{shorten(k)}"
+            if k not in FIELDS:
+                raise ApiError(400, f"{where}: unknown column (columns: {', '.join(FIELDS)})",
+                               field=where, kind="input")
+            if k == "name" and not (v is None or isinstance(v, str)):
+                raise ApiError(400, f"{where}: must be text, not {_jtype(v)}", field=where, kind="input")
+            if k == "arc" and isinstance(v, bool):
+                continue
+            _text_or_number(v, where)
+    return rows
+
+
+def check_settings(data: Any) -> dict[str, Any]:
+    """The plan settings of a request, typed: a map of SETTINGS; the limits null, text or a
+    number (``v_max: true`` is refused: a bool is not a number), ``fastest`` a bool."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ApiError(400, f"settings: must be a map, not {_jtype(data)}", field="settings", kind="input")
+    for k, v in data.items():
+        where = f"settings.{shorten(k)}"
+        if k not in SETTINGS:
+            raise ApiError(400, f"{where}: unknown setting (settings: {', '.join(SETTINGS)})",
+                           field=where, kind="input")
+        if k == "fastest":
+            if not (v is None or isinstance(v, bool)):
+                raise ApiError(400, f"{where}: must be true or false, not {_jtype(v)}", field=where,
+                               kind="input")
+        else:
+            _text_or_number(v, where)
+    return data
+
+
 # =========================================================================== points table
 
 def _cell(value: Any) -> str:
@@ -109,10 +201,7 @@ def _cell(value: Any) -> str:
 def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     """The points CSV of table rows (dicts keyed by column; missing = blank).  The limit columns
     are written only when some row uses them."""
-    rows = list(rows)
-    for i, r in enumerate(rows):
-        if not isinstance(r, dict):
-            raise ApiError(400, f"row {i + 1}: must be a map of column to value")
+    rows = check_rows(list(rows))
     with_limits = any(_cell(r.get(c)) for r in rows for c in LIMIT_FIELDS)
     header = list(FIELDS if with_limits else BASE_FIELDS)
     buf = io.StringIO()
@@ -132,8 +221,7 @@ def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
 def table_from_rows(rows: list[dict[str, Any]]) -> PointTable:
     """Validate table rows as a points file would be (:class:`InputError` with ``row`` = CSV line;
     table row index = ``row - FIRST_LINE``)."""
-    if not isinstance(rows, list):
-        raise ApiError(400, "points: must be a list of rows")
+    check_rows(rows)
     if not rows:
         raise InputError("the table has no points: add at least two")
     for i, r in enumerate(rows):
@@ -177,10 +265,7 @@ def parse_csv(text: str, filename: str = "points.csv") -> list[dict[str, Any]]:
 def settings_from_json(data: Any) -> PlanSettings:
     """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "fastest"}``; blank / null = the
     robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ApiError(400, "settings: must be a map")
+    data = check_settings(data)
     values: dict[str, Any] = {}
     for name in ("v_max", "a_max", "j_max", "cycle"):
         raw = data.get(name)
@@ -191,7 +276,7 @@ def settings_from_json(data: Any) -> PlanSettings:
         try:
             value = float(text)
         except ValueError:
-            raise InputError(f"{text!r} is not a number", column=name, value=text) from None
+            raise InputError(f"{shorten(text)!r} is not a number", column=name, value=text) from None
         if not math.isfinite(value) or value <= 0:
             raise InputError(f"must be a positive number, got {text}", column=name, value=text)
         values[name] = value
@@ -474,7 +559,8 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
                                       "kinds": {}, "complete": False, "problem": str(exc),
                                       "start_ns": 0, "end_ns": 0}
             continue
-        if info.run == "session" or not keys.is_valid_name(info.robot or "x"):
+        if info.run == "session" or not keys.is_valid_name(info.robot or "x") \
+                or not keys.is_valid_name(info.run):
             continue
         robot = info.robot or path.parent.name
         entry = runs.setdefault((robot, info.run), {
@@ -510,7 +596,7 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
 def _run_files(root: Path, robot: str, run: str) -> list[Path]:
     keys.validate_name(robot, "robot")
     keys.validate_name(run, "run")
-    folder = root / robot
+    folder = names.contained(root, robot)  # and inside the recordings folder (shared.names)
     files = [folder / f"{run}.mcap"] + sorted(folder.glob(f"{run}.*.mcap"),
                                              key=lambda p: int(p.suffixes[-2][1:]) if p.suffixes[-2][1:].isdigit()
                                              else 0)

@@ -42,7 +42,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.util
-import json
 import logging
 import mimetypes
 import os
@@ -61,7 +60,7 @@ from typing import Any, Callable
 from http.cookies import CookieError, SimpleCookie
 from urllib.parse import urlsplit
 
-from shared import bus, keys
+from shared import bus, keys, names
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import DeltaplanError, InputError, TransportError
@@ -523,6 +522,9 @@ def route(method: str, pattern: str, need: str | None = "viewer"):
 
 
 _NAME = r"([^/]+)"
+#: route parts that are names (shared.names): checked, by their group name, before the handler
+_RUN = r"(?P<run>[^/]+)"
+_ROBOT = r"(?P<robot>[^/]+)"
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -606,17 +608,21 @@ class Handler(BaseHTTPRequestHandler):
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
         if ctype != "application/json":
             raise api.ApiError(415, "send JSON (Content-Type: application/json)")
+        if self.headers.get("Transfer-Encoding"):
+            self.close_connection = True
+            raise api.ApiError(411, "send the body with a Content-Length (no Transfer-Encoding)")
         try:
             n = int(self.headers.get("Content-Length", "0"))
         except ValueError:
-            raise api.ApiError(400, "bad Content-Length") from None
+            n = -1
+        if n < 0:  # rfile.read(-1) would read until the client closes: unbounded
+            self.close_connection = True
+            raise api.ApiError(400, "bad Content-Length")
         if n > MAX_BODY:
+            self.close_connection = True  # its body is not read: the connection cannot go on
             raise api.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
         raw = self.rfile.read(n) if n else b"{}"
-        try:
-            data = json.loads(raw or b"{}")
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise api.ApiError(400, f"not valid JSON: {exc}") from None
+        data = api.loads(raw)
         if not isinstance(data, dict):
             raise api.ApiError(400, "the request must be a JSON object")
         return data
@@ -629,6 +635,8 @@ class Handler(BaseHTTPRequestHandler):
                     match = rx.match(path)
                     if match:
                         self._check_request(method, need)
+                        for field, value in match.groupdict().items():
+                            names.validate_name(value, field)  # '..', '%2e%2e', look-alikes: 400
                         getattr(self, name)(*match.groups())
                         return
             if method in ("GET", "HEAD") and not path.startswith("/api/"):
@@ -643,6 +651,9 @@ class Handler(BaseHTTPRequestHandler):
                 exc.body["error"]["retry_after"] = retry
             headers = {"Retry-After": str(retry)} if retry is not None else None
             self._json(exc.status, exc.body, headers)
+        except names.InvalidName as exc:
+            self._json(400, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code,
+                                       "field": exc.field}})
         except DeltaplanError as exc:
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
         except (BrokenPipeError, ConnectionResetError):
@@ -756,8 +767,11 @@ class Handler(BaseHTTPRequestHandler):
     @route("POST", "/api/points/parse")
     def post_parse(self) -> None:
         body = self._body()
+        filename = body.get("filename")
+        if not (filename is None or isinstance(filename, str)) or len(filename or "") > 255:
+            raise api.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
         try:
-            rows = api.parse_csv(body.get("csv"), str(body.get("filename") or "points.csv"))
+            rows = api.parse_csv(body.get("csv"), filename or "points.csv")
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
         self._json(200, {"points": rows})
@@ -765,32 +779,29 @@ class Handler(BaseHTTPRequestHandler):
     @route("POST", "/api/points/csv")
     def post_csv(self) -> None:
         body = self._body()
-        rows = body.get("points")
-        if not isinstance(rows, list):
-            raise api.ApiError(400, "points: must be a list of rows")
-        self._json(200, {"csv": api.rows_to_csv(rows)})
+        self._json(200, {"csv": api.rows_to_csv(api.check_rows(body.get("points")))})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:
         self._json(200, self.console.plan(self._body()))
 
-    @route("GET", f"/api/plan/{_NAME}")
+    @route("GET", f"/api/plan/{_RUN}")
     def get_plan(self, run: str) -> None:
         self._json(200, self.console.planned(run).json)
 
-    @route("GET", f"/api/plan/{_NAME}/files/{_NAME}")
+    @route("GET", f"/api/plan/{_RUN}/files/{_NAME}")
     def get_file(self, run: str, name: str) -> None:
         data = self.console.files(run, name)
         ctype = "application/json" if name.endswith(".json") else "text/csv; charset=utf-8"
         self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{run}-{name}"',
                                       "Cache-Control": "no-store"})
 
-    @route("POST", f"/api/plan/{_NAME}/(upload|execute|abort)", need="operator")
+    @route("POST", f"/api/plan/{_RUN}/(upload|execute|abort)", need="operator")
     def post_command(self, run: str, what: str) -> None:
         self._body()
         self._json(200, self.console.command(run, what))
 
-    @route("GET", f"/api/plan/{_NAME}/execution")
+    @route("GET", f"/api/plan/{_RUN}/execution")
     def get_execution(self, run: str) -> None:
         self._json(200, self.console.execution(run))
 
@@ -798,11 +809,11 @@ class Handler(BaseHTTPRequestHandler):
     def get_runs(self) -> None:
         self._json(200, self.console.runs())
 
-    @route("GET", f"/api/runs/{_NAME}/{_NAME}")
+    @route("GET", f"/api/runs/{_ROBOT}/{_RUN}")
     def get_run(self, robot: str, run: str) -> None:
         self._json(200, self.console.open_run(robot, run))
 
-    @route("POST", f"/api/runs/{_NAME}/{_NAME}/replay", need="operator")
+    @route("POST", f"/api/runs/{_ROBOT}/{_RUN}/replay", need="operator")
     def post_replay(self, robot: str, run: str) -> None:
         self._json(200, self.console.replay(robot, run, self._body()))
 

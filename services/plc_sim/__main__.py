@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Callable
 
 from shared.config import load_robot
-from shared.errors import DeltaplanError, InputError
+from shared.errors import DeltaplanError, InputError, ShortenFilter
 from shared.plc_interface import (DEFAULT_CAPACITY, DEFAULT_ENDPOINT, DEFAULT_MAX_CHUNK_SAMPLES,
                                   DEFAULT_USERNAME, PASSWORD_ENV, resolve_password)
 
@@ -177,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.WARNING),
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    for handler in logging.getLogger().handlers:
+        handler.addFilter(ShortenFilter())  # long strings cut in the log (shared.errors)
     try:
         config = config_from_args(args)
         if not args.time_scale > 0:

@@ -14,13 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import InputError, PointError
+from shared.errors import InputError, PointError, shorten
 
 from shared.csvio import Table, parse_table, read_table
 
 REQUIRED = ("x", "y", "z")
 OPTIONAL = ("name", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
 COLUMNS = ("name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
+#: the longest point name [characters]: a name is shown in every message about its point
+MAX_POINT_NAME = 100
 
 
 @dataclass(frozen=True)
@@ -68,7 +70,7 @@ def points_from_table(table: Table) -> PointTable:
     table.require(*REQUIRED)
     unknown = [c for c in table.header if c not in COLUMNS]
     if unknown:
-        raise InputError(f"unknown column {unknown[0]!r} (the points file has {', '.join(COLUMNS)})",
+        raise InputError(f"unknown column {shorten(unknown[0])!r} (the points file has {', '.join(COLUMNS)})",
                          path=table.path, row=1, column=unknown[0])
     if not table.rows:
         raise InputError("no points", path=table.path)
@@ -84,6 +86,9 @@ def points_from_table(table: Table) -> PointTable:
 
         name = table.rows[i][table.header.index("name")].strip() if "name" in table.header else ""
         name = name or f"P{i + 1}"
+        if len(name) > MAX_POINT_NAME:
+            raise InputError(f"point name longer than {MAX_POINT_NAME} characters ({len(name)})",
+                             path=table.path, row=row, column="name", value=name)
         x, y, z = need("x"), need("y"), need("z")
         rho = table.cell_float(i, "rho") or 0.0
         if rho < 0:
@@ -115,9 +120,13 @@ def points_from_table(table: Table) -> PointTable:
 def check_values(table: PointTable) -> PointTable:
     """The cell rules of :func:`points_from_table` for points that come from elsewhere (a
     ``PlanRequest`` message): every number finite, ``rho``, ``v``, ``v_blend`` not negative,
-    ``v_max``, ``a_max``, ``j_max`` positive, q4 and q5 given together.  Returns ``table``;
+    ``v_max``, ``a_max``, ``j_max`` positive, q4 and q5 given together, the name at most
+    MAX_POINT_NAME characters.  Returns ``table``;
     raises :class:`PointError` naming the point and the field."""
     for i, p in enumerate(table.points):
+        if len(p.name) > MAX_POINT_NAME:
+            raise PointError(p.name, f"name longer than {MAX_POINT_NAME} characters ({len(p.name)})",
+                             field="name", index=i)
         for col in ("x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"):
             value = getattr(p, col)
             if value is None and col not in REQUIRED:
