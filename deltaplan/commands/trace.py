@@ -65,6 +65,7 @@ def recording_files(root: str | Path, run: str) -> list[Path]:
     p = Path(run)
     if p.suffix == ".mcap" and p.is_file():
         return [p]
+    keys.validate_name(run, "run")  # a run id, not a path: '..' or '*' never reach a file name
     files = [f for f in find_recordings(root)
              if f.name == f"{run}.mcap" or (f.name.startswith(f"{run}.") and f.name.endswith(".mcap")
                                             and f.name[len(run) + 1:-5].isdigit())]
