@@ -166,13 +166,13 @@ class UnknownKeyError(ConfigError):
     """A key the robot config does not know (a typo such as ``tool_lenght``): ``field`` is its
     dotted path, ``suggestion`` the nearest valid key (difflib) or ``None``."""
 
-    def __init__(self, field: str, suggestion: str | None, valid: tuple[str, ...]) -> None:
-        field = shorten(field)
+    def __init__(self, dotted: str, suggestion: str | None, valid: tuple[str, ...]) -> None:
+        dotted = shorten(dotted)
         hint = (f"did you mean {suggestion!r}?" if suggestion
                 else f"valid here: {', '.join(valid)}")
-        DeltaplanError.__init__(self, f"robot config: unknown key {field!r} ({hint})",
-                                field=field, value=None, suggestion=suggestion)
-        self.field, self.value, self.suggestion = field, None, suggestion
+        DeltaplanError.__init__(self, f"robot config: unknown key {dotted!r} ({hint})",
+                                field=dotted, value=None, suggestion=suggestion)
+        self.field, self.value, self.suggestion = dotted, None, suggestion
 
 
 def check_known_keys(data: Any, schema: Any = None, path: str = "") -> None:

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import TextIO
 from urllib.parse import urlsplit
 
+from shared.backoff import Backoff, client_key
 from shared.errors import InputError
 
 ENV_PASSWORD_FILE = "DELTAPLAN_CONSOLE_PASSWORD_FILE"
@@ -220,13 +221,6 @@ class Session:
         return min(self.seen + idle, self.created + lifetime)
 
 
-@dataclass
-class _Failures:
-    count: int = 0
-    until: float = 0.0      # monotonic time before which this address may not try again
-    busy: bool = False      # a login of this address is being checked now
-
-
 class LoginRefused(Exception):
     def __init__(self, status: int, message: str, retry_after: float = 0.0) -> None:
         super().__init__(message)
@@ -241,11 +235,15 @@ class Auth:
     idle: float = IDLE_S
     lifetime: float = LIFETIME_S
     #: back-off after the n-th failure in a row from one address: base * 2^(n-1), at most cap
+    #: (shared.backoff: the same rule as the simulated PLC's)
     backoff: tuple[float, float] = (1.0, 60.0)
     sessions: dict[str, Session] = field(default_factory=dict)
-    failures: dict[str, _Failures] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     _dummy: str = field(default_factory=lambda: hash_password(secrets.token_urlsafe(16)))
+    failures: Backoff = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.failures = Backoff(*self.backoff)
 
     @classmethod
     def from_file(cls, path: str | Path, **kw) -> "Auth":
@@ -253,45 +251,27 @@ class Auth:
 
     def _client(self, address: str) -> str:
         """The back-off key of a client: its address (an IPv6 client by its /64)."""
-        try:
-            ip = ipaddress.ip_address(address)
-        except ValueError:
-            return address
-        if ip.version == 6:
-            if ip.ipv4_mapped is not None:
-                return str(ip.ipv4_mapped)
-            return str(ipaddress.ip_network(f"{ip}/64", strict=False))
-        return str(ip)
+        return client_key(address)
 
     def login(self, address: str, name: str, password: str) -> Session:
         """A new session, or :class:`LoginRefused` (401 wrong name or password, 429 too soon
         after a failure from this address)."""
         key = self._client(address)
-        now = time.monotonic()
-        with self.lock:
-            f = self.failures.get(key)
-            if f is not None and (f.busy or now < f.until):
-                wait = max(f.until - now, 1.0)
-                raise LoginRefused(429, f"too many failed logins from {address}: try again in {math.ceil(wait)} s",
-                                   retry_after=wait)
-            f = self.failures.setdefault(key, _Failures())
-            f.busy = True
+        wait = self.failures.begin(key)
+        if wait:
+            wait = max(wait, 1.0)
+            raise LoginRefused(429, f"too many failed logins from {address}: try again in {math.ceil(wait)} s",
+                               retry_after=wait)
+        ok = False
         try:
             user = self.users.get(name)
             ok = verify_password(password, user.hash if user else self._dummy) and user is not None
         finally:
-            with self.lock:
-                f.busy = False
+            wait = self.failures.end(key, ok)
+        if not ok:
+            raise LoginRefused(401, "wrong user name or password", retry_after=wait)
         now = time.monotonic()
         with self.lock:
-            if not ok:
-                f.count += 1
-                f.until = now + min(self.backoff[1], self.backoff[0] * 2 ** (f.count - 1))
-                if len(self.failures) > 10_000:
-                    for k in [k for k, v in self.failures.items() if v.until < now and not v.busy]:
-                        del self.failures[k]
-                raise LoginRefused(401, "wrong user name or password", retry_after=f.until - now)
-            self.failures.pop(key, None)
             self._prune(now)
             if len(self.sessions) >= MAX_SESSIONS:  # the oldest session makes room
                 del self.sessions[min(self.sessions.values(), key=lambda s: s.seen).token]

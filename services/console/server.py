@@ -635,8 +635,8 @@ class Handler(BaseHTTPRequestHandler):
                     match = rx.match(path)
                     if match:
                         self._check_request(method, need)
-                        for field, value in match.groupdict().items():
-                            names.validate_name(value, field)  # '..', '%2e%2e', look-alikes: 400
+                        for part, value in match.groupdict().items():
+                            names.validate_name(value, part)  # '..', '%2e%2e', look-alikes: 400
                         getattr(self, name)(*match.groups())
                         return
             if method in ("GET", "HEAD") and not path.startswith("/api/"):

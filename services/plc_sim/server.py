@@ -30,6 +30,7 @@ from asyncua.crypto.permission_rules import User, UserRole
 from asyncua.server.user_managers import UserManager
 from cryptography import x509
 
+from shared.backoff import BASE_S, CAP_S, Backoff, client_key
 from shared.certs import TrustList, certificate_uri, file_format, load_certificate
 from shared.plc_interface import (DEFAULT_ENDPOINT, INTERFACE_VERSION, METHODS, NAMESPACE_URI,
                                   OBJECT_NAME, VARIABLES, PlcState)
@@ -48,6 +49,8 @@ class ServerSecurity:
     certificate / private_key: the server's own certificate (DER or PEM) and key (PEM).
     trust: certificate files or directories of the clients allowed to connect.
     username / password: the one account accepted (password compared in constant time).
+    backoff: (base, cap) [s] of the wait after wrong passwords from one client address
+    (shared.backoff: base * 2^(n-1) after the n-th in a row, at most cap; as the console's login).
     """
 
     certificate: Path
@@ -55,6 +58,7 @@ class ServerSecurity:
     trust: tuple[Path, ...]
     username: str
     password: str = field(repr=False)
+    backoff: tuple[float, float] = (BASE_S, CAP_S)
 
 
 @dataclass(frozen=True)
@@ -75,12 +79,18 @@ class SimConfig:
 
 class _PasswordUsers(UserManager):
     """Accepts one user name / password, and only over a channel secured with a trusted
-    client certificate."""
+    client certificate.  Wrong user names or passwords are backed off per client address
+    (:class:`shared.backoff.Backoff`): while a client waits, its sessions are refused without
+    looking at the password.  ``peer`` is the address of the session being activated (set
+    around ``activate_session`` by :func:`_track_peers`; ``None`` when called directly)."""
 
-    def __init__(self, username: str, password: str, trust: TrustList) -> None:
+    def __init__(self, username: str, password: str, trust: TrustList,
+                 backoff: tuple[float, float] = (BASE_S, CAP_S)) -> None:
         self._user = username.encode()
         self._password = password.encode()
         self._trust = trust
+        self.backoff = Backoff(*backoff)
+        self.peer: Any = None
 
     def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
                  certificate: Any = None) -> User | None:
@@ -94,12 +104,40 @@ class _PasswordUsers(UserManager):
         if cert not in self._trust:
             log.warning("refused a session: client certificate not trusted")
             return None
+        client = client_key(self.peer) if self.peer is not None else "unknown client"
+        wait = self.backoff.begin(client)
+        if wait:
+            log.warning("refused a session from %s: too many wrong passwords, %.1f s to wait", client, wait)
+            return None
         user_ok = hmac.compare_digest((username or "").encode(), self._user)
         pw_ok = hmac.compare_digest((password or "").encode(), self._password)
+        wait = self.backoff.end(client, user_ok and pw_ok)
         if not (user_ok and pw_ok):
-            log.warning("refused a session: wrong user name or password")
+            log.warning("refused a session from %s: wrong user name or password (%d in a row, next "
+                        "try in %.1f s)", client, self.backoff.failures(client), wait)
             return None
         return User(role=UserRole.User, name=username)
+
+
+def _track_peers(iserver: Any, users: _PasswordUsers) -> None:
+    """Tell ``users`` the peer address of each session while it is activated: asyncua hands the
+    user manager no session, and activate_session runs to its end on the event loop, so the
+    peer set around it is the one of the credentials being checked."""
+    create = iserver.create_session
+
+    def create_session(name: Any, *args: Any, **kwargs: Any) -> Any:
+        session = create(name, *args, **kwargs)
+        activate = session.activate_session
+
+        def activate_session(*a: Any, **kw: Any) -> Any:
+            users.peer = name       # the transport's peer name: (host, port)
+            try:
+                return activate(*a, **kw)
+            finally:
+                users.peer = None
+        session.activate_session = activate_session
+        return session
+    iserver.create_session = create_session
 
 
 def _variant_type(name: str) -> ua.VariantType:
@@ -129,6 +167,7 @@ class PlcSimServer:
         self._nodes: dict[str, tuple[ua.NodeId, ua.VariantType]] = {}
         self._published: dict[str, Any] = {}
         self._ticker: asyncio.Task | None = None
+        self._users: _PasswordUsers | None = None
 
     @property
     def endpoint(self) -> str:
@@ -172,7 +211,9 @@ class PlcSimServer:
                 raise ValueError("secure mode needs at least one trusted client certificate")
             server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
             server.set_identity_tokens([ua.UserNameIdentityToken])
-            server.iserver.set_user_manager(_PasswordUsers(sec.username, sec.password, trust))
+            self._users = _PasswordUsers(sec.username, sec.password, trust, sec.backoff)
+            server.iserver.set_user_manager(self._users)
+            _track_peers(server.iserver, self._users)
 
             async def validate(cert: x509.Certificate, app: ua.ApplicationDescription) -> None:
                 reason = trust.check(cert, app.ApplicationUri)
@@ -217,6 +258,8 @@ class PlcSimServer:
         with new parameters, and publish its variables; the OPC UA server and its sessions
         keep running."""
         self.model = PlcModel(params or self.model.p, now=self._clock())
+        if self._users is not None:
+            self._users.backoff.clear()  # a power cycle forgets the failed logins
         await self._publish(force=True)
 
     # ----------------------------------------------------------------- variables

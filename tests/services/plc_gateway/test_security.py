@@ -106,8 +106,8 @@ def test_sessions_over_an_unsecured_channel_are_refused_even_with_the_password(c
     untrusted = (certs / "intruder.der").read_bytes()
     assert users.get_user(None, "deltaplan", PASSWORD, certificate=None) is None
     assert users.get_user(None, "deltaplan", PASSWORD, certificate=untrusted) is None
-    assert users.get_user(None, "deltaplan", "nope", certificate=trusted) is None
     assert users.get_user(None, "deltaplan", PASSWORD, certificate=trusted).name == "deltaplan"
+    assert users.get_user(None, "deltaplan", "nope", certificate=trusted) is None  # (then backed off)
 
 
 def test_from_dir_needs_a_password(certs, monkeypatch):
