@@ -139,7 +139,9 @@ class PointError(DeltaplanError):
 
     def __init__(self, point: str, message: str, *, field: str | None = None,
                  value: Any = None, index: int | None = None) -> None:
-        point, field, value = shorten(point), shorten(field), shorten(value)
+        # a point's name whole up to MAX_CONTEXT: clients find the point by it (the points
+        # parser allows 100 characters); a longer one is cut
+        point, field, value = shorten(point, MAX_CONTEXT), shorten(field), shorten(value)
         label = f"point {point}" + (f", field {field}" if field else "")
         super().__init__(f"{label}: {message}", point=point, field=field, value=value, index=index)
         self.point, self.field, self.value, self.index = point, field, value, index
@@ -152,7 +154,7 @@ class SegmentError(DeltaplanError):
 
     def __init__(self, segment: str, message: str, *, value: Any = None, limit: Any = None,
                  index: int | None = None) -> None:
-        segment, value = shorten(segment), shorten(value)
+        segment, value = shorten(segment, MAX_CONTEXT), shorten(value)
         super().__init__(f"segment {segment}: {message}", segment=segment, value=value,
                          limit=limit, index=index)
         self.segment, self.value, self.limit, self.index = segment, value, limit, index

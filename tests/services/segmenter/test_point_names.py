@@ -36,4 +36,11 @@ def test_a_huge_name_in_a_plan_request_is_refused_naming_the_point_cut():
     with pytest.raises(PointError) as info:
         request_from_message(msg)
     assert info.value.field == "name" and info.value.index == 1
-    assert len(str(info.value)) < 200 and "(1000000 chars)" in str(info.value)
+    assert len(str(info.value)) < 400 and "(1000000 chars)" in str(info.value)
+
+
+def test_a_name_the_parser_allows_reaches_the_error_whole():
+    # clients find the point of an error by its name: it must not be cut
+    from shared.errors import PointError as PE
+    name = "P" * 100
+    assert PE(name, "bad").point == name and PE(name, "bad").context["point"] == name
