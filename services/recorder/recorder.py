@@ -99,7 +99,8 @@ class Recorder:
         names.validate_name(robot, "robot")
         if run:
             names.validate_name(run, "run")
-        folder = names.contained(self.root, robot)
+        names.contained(self.root, robot)
+        folder = self.root / robot
         if not run:
             stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
             return folder / f"session-{stamp}.mcap", 1
@@ -108,7 +109,8 @@ class Recorder:
             name = f"{run}.mcap" if part == 1 else f"{run}.{part}.mcap"
             if not (folder / name).exists():
                 self._parts[(robot, run)] = part
-                return names.contained(folder, name), part
+                names.contained(self.root, robot, name)
+                return folder / name, part
             part += 1
 
     def _open(self, robot: str, run: str) -> _Open:

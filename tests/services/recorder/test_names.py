@@ -93,4 +93,4 @@ def test_recorder_paths_stay_inside_the_folder_even_through_a_symlink(tmp_path):
         r.handle("deltaplan/rl5-1450/run/r1/status", payload, 1)
     assert list(outside.iterdir()) == []
     path, part = r._path("other", "r2")       # a plain name is untouched
-    assert path == (folder / "other" / "r2.mcap").resolve() and part == 1
+    assert path == folder / "other" / "r2.mcap" and part == 1
