@@ -139,6 +139,18 @@ def _text_or_number(value: Any, field: str) -> None:
     raise ApiError(400, f"{field}: must be a number or text, not {_jtype(value)}", field=field, kind="input")
 
 
+_CELL_TYPES = frozenset({str, int, float, type(None)})   # type(True) is bool: not in it
+_COLUMNS = frozenset(FIELDS)
+
+
+def _check_cell(k: str, v: Any, where: str) -> None:
+    if k == "name" and not (v is None or isinstance(v, str)):
+        raise ApiError(400, f"{where}: must be text, not {_jtype(v)}", field=where, kind="input")
+    if k == "arc" and isinstance(v, bool):
+        return
+    _text_or_number(v, where)
+
+
 def check_rows(rows: Any) -> list[dict[str, Any]]:
     """The points table of a request, typed: a list of maps of known columns, each cell null,
     text or a number (``arc`` also a bool); :class:`ApiError` 400 naming ``points[i].column``."""
@@ -148,16 +160,16 @@ def check_rows(rows: Any) -> list[dict[str, Any]]:
         if not isinstance(r, dict):
             raise ApiError(400, f"points[{i}]: must be a map of column to value, not {_jtype(r)}",
                            field=f"points[{i}]", kind="input")
-        for k, v in r.items():
+        if not r.keys() <= _COLUMNS:
+            k = next(k for k in r if k not in _COLUMNS)
             where = f"points[{i}].{shorten(k)}"
-            if k not in FIELDS:
-                raise ApiError(400, f"{where}: unknown column (columns: {', '.join(FIELDS)})",
-                               field=where, kind="input")
-            if k == "name" and not (v is None or isinstance(v, str)):
-                raise ApiError(400, f"{where}: must be text, not {_jtype(v)}", field=where, kind="input")
-            if k == "arc" and isinstance(v, bool):
-                continue
-            _text_or_number(v, where)
+            raise ApiError(400, f"{where}: unknown column (columns: {', '.join(FIELDS)})",
+                           field=where, kind="input")
+        for k, v in r.items():
+            t = type(v)
+            if t in _CELL_TYPES and (t is not str or len(v) <= MAX_CELL) and (k != "name" or t is str or v is None):
+                continue                     # the common case, checked cheaply
+            _check_cell(k, v, f"points[{i}].{k}")
     return rows
 
 
