@@ -19,12 +19,14 @@ from shared.errors import InputError
 
 @dataclass(frozen=True)
 class Table:
-    """A CSV file as text: ``header`` (column names), ``rows`` (strings), ``lines`` (file line of each row)."""
+    """A CSV file as text: ``header`` (column names), ``rows`` (strings), ``lines`` (file line of each
+    row), ``comments`` (file line and text of each ``#`` line, the ``#`` included)."""
 
     path: str
     header: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
     lines: tuple[int, ...]
+    comments: tuple[tuple[int, str], ...] = ()
 
     def has(self, column: str) -> bool:
         return column in self.header
@@ -77,10 +79,14 @@ def parse_table(text: str, path: str = "<input>") -> Table:
     header: tuple[str, ...] | None = None
     rows: list[tuple[str, ...]] = []
     lines: list[int] = []
+    comments: list[tuple[int, str]] = []
     try:
         for record in reader:
             line = reader.line_num
-            if not record or all(c.strip() == "" for c in record) or record[0].lstrip().startswith("#"):
+            if record and record[0].lstrip().startswith("#"):
+                comments.append((line, ",".join(record).strip()))
+                continue
+            if not record or all(c.strip() == "" for c in record):
                 continue
             if header is None:
                 header = tuple(c.strip() for c in record)
@@ -97,7 +103,7 @@ def parse_table(text: str, path: str = "<input>") -> Table:
         raise InputError(f"not valid CSV: {exc}", path=path, row=reader.line_num) from None
     if header is None:
         raise InputError("empty file: no header line", path=path)
-    return Table(path, header, tuple(rows), tuple(lines))
+    return Table(path, header, tuple(rows), tuple(lines), tuple(comments))
 
 
 def read_table(path: str | Path) -> Table:

@@ -112,6 +112,22 @@ class KinematicsError(DeltaplanError):
         self.reason = reason
 
 
+class LimitError(DeltaplanError):
+    """A TCP limit asked for (an option, a setting, the points file's limits line or a point's
+    column) above the robot's own: ``field`` (``v_max``, ``a_max``, ``j_max``), ``value`` and
+    ``limit`` in SI units, ``robot_field`` the robot file's key (``tcp.acceleration``) and
+    ``robot_file`` the file; ``point`` / ``index`` when a point's column asked for it."""
+
+    code = "limit"
+
+    def __init__(self, message: str, *, field: str, value: float, limit: float, robot_field: str,
+                 robot_file: str, point: str | None = None, index: int | None = None) -> None:
+        super().__init__(message, field=field, value=value, limit=limit, robot_field=robot_field,
+                         robot_file=robot_file, point=point, index=index)
+        self.field, self.value, self.limit, self.point, self.index = field, value, limit, point, index
+        self.robot_field, self.robot_file = robot_field, robot_file
+
+
 class TransportError(DeltaplanError):
     """The bus or the PLC did not answer (timeout, connection refused, ...)."""
 

@@ -1,4 +1,5 @@
-"""Files of a plan: trajectory.csv, machine.csv, report.json, and the summary lines."""
+"""Files of a plan: trajectory.csv, machine.csv (only for a feasible plan), report.json, and the
+summary lines (violations root cause first, as the report orders them)."""
 from __future__ import annotations
 
 import json
@@ -18,18 +19,26 @@ MACHINE_COLUMNS = ["t"] + [f"m{i}" for i in range(1, 6)] + [f"dm{i}" for i in ra
 
 
 def write_plan(outdir: str | Path, task: TcpTrajectory, joint: JointTrajectory, report: Report) -> list[Path]:
-    """Write the three files into ``outdir`` (created); returns their paths."""
+    """Write the files into ``outdir`` (created); returns their paths.  machine.csv, what a PLC
+    would run, only for a plan that keeps every limit (``report.ok``): for one that does not,
+    trajectory.csv and report.json are written for diagnosis and a machine.csv left in
+    ``outdir`` by an earlier plan is removed."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     cols = [task.t, task.segment] + [task.pos[:, i] for i in range(3)] + [task.vel[:, i] for i in range(3)] \
         + [task.acc[:, i] for i in range(3)] + [joint.q[:, i] for i in range(5)] \
         + [joint.dq[:, i] for i in range(5)] + [joint.ddq[:, i] for i in range(5)]
-    paths = [out / "trajectory.csv", out / "machine.csv", out / "report.json"]
-    write_table(paths[0], TRAJECTORY_COLUMNS, cols)
-    write_table(paths[1], MACHINE_COLUMNS, [joint.t] + [joint.m[:, i] for i in range(5)]
-                + [joint.dm[:, i] for i in range(5)])
-    paths[2].write_text(json.dumps(report.to_dict(), indent=2) + "\n")
-    return paths
+    trajectory, machine, report_path = out / "trajectory.csv", out / "machine.csv", out / "report.json"
+    write_table(trajectory, TRAJECTORY_COLUMNS, cols)
+    paths = [trajectory]
+    if report.ok:
+        write_table(machine, MACHINE_COLUMNS, [joint.t] + [joint.m[:, i] for i in range(5)]
+                    + [joint.dm[:, i] for i in range(5)])
+        paths.append(machine)
+    else:
+        machine.unlink(missing_ok=True)
+    report_path.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+    return paths + [report_path]
 
 
 def summary(report: Report, max_violations: int = 10) -> list[str]:

@@ -1,11 +1,72 @@
-"""Planning settings: TCP limits and cycle, from the robot config unless overridden."""
+"""Planning settings: TCP limits and cycle, from the robot config unless overridden.
+
+The rule that no TCP limit asked for may exceed the robot's own lives here
+(:func:`check_robot_limit`); :meth:`PlanSettings.resolve` applies it to the settings (so every
+entry that plans, in process or in the segmenter stage, refuses them), the segmenter applies it
+to each point's ``v_max`` / ``a_max`` / ``j_max`` and the front ends to the points file's
+``# limits:`` line (:class:`FileLimits`) before they fill the settings from it.
+"""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from pathlib import PurePath
+from typing import Any, Callable
 
-from shared.config import RobotConfig
-from shared.errors import InputError
+from shared.config import DEFAULT_ROBOT, RobotConfig
+from shared.errors import InputError, LimitError
+
+#: the TCP limits a user may set, with the robot file's key under ``[tcp]`` and the unit
+TCP_LIMITS = {"v_max": ("velocity", "m/s"), "a_max": ("acceleration", "m/s^2"), "j_max": ("jerk", "m/s^3")}
+
+
+def option_name(name: str) -> str:
+    """The command line's option of a setting: ``a_max`` -> ``--a-max``."""
+    return f"--{name.replace('_', '-')}"
+
+
+def robot_file(robot: RobotConfig) -> str:
+    """The robot file as people know it: the shipped default by its file name, else the path."""
+    src = robot.source or ""
+    if not src or src.startswith("default:"):
+        return src.split(":", 1)[1] if ":" in src else DEFAULT_ROBOT
+    return str(PurePath(src))
+
+
+def check_robot_limit(robot: RobotConfig, name: str, value: float | None, what: str, *,
+                      point: str | None = None, index: int | None = None) -> None:
+    """The one rule: a TCP limit ``name`` (``v_max``, ``a_max``, ``j_max``) of ``value`` [SI]
+    may not exceed the robot's own (``robot.tcp``).  ``what`` starts the message (``--a-max``,
+    ``a_max``, ``point B, field a_max:``).  Raises :class:`LimitError` naming the robot file's
+    value, e.g. "--a-max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration
+    in rl5_1450.toml)"."""
+    if value is None:
+        return
+    attr, unit = TCP_LIMITS[name]
+    limit = float(getattr(robot.tcp, attr))
+    if value > limit:
+        where = robot_file(robot)
+        raise LimitError(f"{what} {value:g} {unit} is above the robot's TCP limit {limit:g} {unit} "
+                         f"(tcp.{attr} in {where})", field=name, value=float(value), limit=limit,
+                         robot_field=f"tcp.{attr}", robot_file=where, point=point, index=index)
+
+
+@dataclass(frozen=True)
+class FileLimits:
+    """The TCP limits of a points file's ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` line
+    [m/s, m/s^2, m/s^3] (None: not given); ``path`` and ``row`` (its line) for messages."""
+
+    v_max: float | None = None
+    a_max: float | None = None
+    j_max: float | None = None
+    path: str = ""
+    row: int = 0
+
+    def check_robot(self, robot: RobotConfig) -> None:
+        """:func:`check_robot_limit` for each limit of the line (LimitError naming the file)."""
+        where = ", ".join(p for p in (self.path, f"row {self.row}" if self.row else "") if p)
+        for name in TCP_LIMITS:
+            check_robot_limit(robot, name, getattr(self, name),
+                              f"{where}: limits line {name}" if where else f"limits line {name}")
 
 
 @dataclass(frozen=True)
@@ -24,11 +85,28 @@ class PlanSettings:
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                       or not value > 0 or value == float("inf")):
-                raise InputError(f"--{name.replace('_', '-')} must be a positive number, got {value!r}",
+                raise InputError(f"{option_name(name)} must be a positive number, got {value!r}",
                                  column=name, value=value)
 
+    def check_robot(self, robot: RobotConfig, label: Callable[[str], str] = option_name) -> "PlanSettings":
+        """Refuse a TCP limit above the robot's (:class:`LimitError`; ``label`` names the setting
+        in the message: the option by default, ``str`` for the field).  Returns ``self``."""
+        for name in TCP_LIMITS:
+            check_robot_limit(robot, name, getattr(self, name), label(name))
+        return self
+
+    def with_file_limits(self, limits: FileLimits | None) -> "PlanSettings":
+        """Each TCP limit left None takes the points file's limits line (an explicit setting
+        wins); the rest stays None = the robot's."""
+        if limits is None:
+            return self
+        return replace(self, **{n: getattr(self, n) if getattr(self, n) is not None else getattr(limits, n)
+                                for n in TCP_LIMITS})
+
     def resolve(self, robot: RobotConfig) -> "PlanSettings":
-        """Fill every None from the robot config."""
+        """Refuse limits above the robot's (:meth:`check_robot`, naming the field), then fill
+        every None from the robot config."""
+        self.check_robot(robot, label=str)
         return replace(self,
                        v_max=self.v_max if self.v_max is not None else robot.tcp.velocity,
                        a_max=self.a_max if self.a_max is not None else robot.tcp.acceleration,

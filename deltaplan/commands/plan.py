@@ -3,12 +3,15 @@ from __future__ import annotations
 
 import argparse
 
+from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
 from shared.settings import PlanSettings
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
+from services.kinematics.checks import Cause, cause_of
+from services.kinematics.reach import reach_fix
+from services.segmenter.points import PointTable, check_robot_limits, read_points
 
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:
@@ -16,18 +19,30 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("points", metavar="POINTS.csv", help="points file (name,x,y,z,rho,arc,q4,q5,v,v_blend)")
     p.add_argument("-o", "--out", metavar="OUTDIR", required=True, help="folder for the output files")
     add_robot_option(p)
-    p.add_argument("--v-max", type=float, metavar="V", help="TCP velocity limit [m/s]")
-    p.add_argument("--a-max", type=float, metavar="A", help="TCP acceleration limit [m/s^2]")
-    p.add_argument("--j-max", type=float, metavar="J", help="TCP jerk limit [m/s^3]")
+    p.add_argument("--v-max", type=float, metavar="V",
+                   help="TCP velocity limit [m/s] (default: the points file's limits line, else the robot's)")
+    p.add_argument("--a-max", type=float, metavar="A",
+                   help="TCP acceleration limit [m/s^2] (default: the points file's limits line, else the robot's)")
+    p.add_argument("--j-max", type=float, metavar="J",
+                   help="TCP jerk limit [m/s^3] (default: the points file's limits line, else the robot's)")
     p.add_argument("--cycle", type=float, metavar="DT", help="PLC cycle [s]")
     p.add_argument("--plot", action="store_true", help="also write PNG figures")
     p.add_argument("--fastest", action="store_true",
                    help="choose every speed the points file leaves blank to minimise the duration under all limits")
 
 
-def settings_from_args(args: argparse.Namespace) -> PlanSettings:
-    return PlanSettings(v_max=args.v_max, a_max=args.a_max, j_max=args.j_max, cycle=args.cycle,
-                        fastest=bool(getattr(args, "fastest", False)))
+def settings_from_args(args: argparse.Namespace, points: PointTable | None = None,
+                       robot: RobotConfig | None = None) -> PlanSettings:
+    """The settings of the options, each limit left out taken from the points file's limits line;
+    with ``robot``, an option or a limits line above the robot's TCP limit is refused
+    (:class:`LimitError`, exit 2, naming the robot file's value)."""
+    settings = PlanSettings(v_max=args.v_max, a_max=args.a_max, j_max=args.j_max, cycle=args.cycle,
+                            fastest=bool(getattr(args, "fastest", False)))
+    if robot is not None:
+        settings.check_robot(robot)
+        if points is not None:
+            check_robot_limits(points, robot)
+    return settings.with_file_limits(points.limits if points is not None else None)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,8 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def finish(args: argparse.Namespace, task, joint, report) -> int:
-    """Write the files and the summary; exit 0 when feasible, 3 when a limit is broken."""
+def finish(args: argparse.Namespace, task, joint, report, points: PointTable | None = None,
+           robot: RobotConfig | None = None) -> int:
+    """Write the files and the summary; exit 0 when feasible, 3 when a limit is broken (then
+    without machine.csv, and with a hint on what to change: with ``points`` and ``robot`` it
+    names the point to move when the root cause is reach, the work zone or a joint range)."""
     paths = write_plan(args.out, task, joint, report)
     if args.plot:
         from deltaplan.plots import write_plots
@@ -47,12 +65,24 @@ def finish(args: argparse.Namespace, task, joint, report) -> int:
         print(line)
     print("wrote " + ", ".join(str(p) for p in paths))
     if not report.ok:
-        print(violation_hint(report, bool(getattr(args, "fastest", False))))
+        print("no machine.csv: the plan breaks a limit (trajectory.csv and report.json are for diagnosis)")
+        print(violation_hint(report, bool(getattr(args, "fastest", False)), task, points, robot))
     return 0 if report.ok else 3
 
 
-def violation_hint(report, fastest: bool) -> str:
-    """One line on what to change when a plan breaks a limit."""
+def violation_hint(report, fastest: bool, task=None, points: PointTable | None = None,
+                   robot: RobotConfig | None = None) -> str:
+    """One line on what to change when a plan breaks a limit: for a root cause of reach, work
+    zone or joint range, the point to move and how far (services.kinematics.reach); for a
+    derivative limit, the segments and what lowers their rates."""
+    if report.violations and cause_of(report.violations[0].check) is not Cause.DERIVATIVE:
+        fix = (reach_fix(points, task, report, robot)
+               if task is not None and points is not None and robot is not None else None)
+        if fix is not None:
+            return f"hint: {fix.hint()}"
+        first = report.violations[0]
+        return (f"hint: {first.segment} leaves the reachable zone (reach, work zone or an axis range): "
+                f"move its points; the limits of speed and acceleration do not help there")
     where = list(dict.fromkeys(v.segment for v in sorted(report.violations,
                                                          key=lambda v: v.segment_index)))
     at = f" in {', '.join(where[:4])}{' ...' if len(where) > 4 else ''}" if where else ""
@@ -66,7 +96,7 @@ def violation_hint(report, fastest: bool) -> str:
 
 def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
-    settings = settings_from_args(args)
     points = read_points(args.points)
+    settings = settings_from_args(args, points, robot)
     result = plan_points(points, robot, settings)
-    return finish(args, result.task, result.joint, result.report)
+    return finish(args, result.task, result.joint, result.report, points, robot)

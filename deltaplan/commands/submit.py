@@ -33,12 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
-    settings = settings_from_args(args)
     points = read_points(args.points)
+    settings = settings_from_args(args, points, robot)
     with bus.open_session(args.endpoint) as session:
         result = submit_points(session, points, settings, robot.name, stage_timeout=args.timeout)
         print(f"run {result.run}: planned through the bus in {result.latency * 1000:.1f} ms")
-        code = finish(args, result.task, result.joint, result.report)
+        code = finish(args, result.task, result.joint, result.report, points, robot)
         if not (args.upload or args.execute):
             return code
         if code != 0:

@@ -378,6 +378,9 @@ class Console:
     def files(self, run: str, name: str) -> bytes:
         p = self.planned(run)
         files = api.plan_files(p.task, p.joint, p.report)
+        if name == "machine.csv" and not p.report.ok:
+            raise api.ApiError(404, "no machine.csv: the plan breaks a limit (trajectory.csv and report.json "
+                                    "are there for diagnosis)")
         if name not in files:
             raise api.ApiError(404, f"no file {name!r}: choose one of {', '.join(files)}")
         return files[name]

@@ -1,10 +1,13 @@
 """Limit checks of a sampled trajectory, each violation named by check, segment, time and axis.
 
 Pure numpy: a check gives a boolean mask over the samples and a value per sample; a violation is
-reported once per (check, axis, segment), at the worst sample of that segment.
+reported once per (check, axis, segment), at the worst sample of that segment.  The report lists
+them root cause first (:class:`Cause`, :func:`by_cause`); the joint rates of a stretch out of
+reach are summarised in one line (:func:`unreachable_stretches`), not listed.
 """
 from __future__ import annotations
 
+from enum import IntEnum
 from typing import Any
 
 import numpy as np
@@ -204,3 +207,118 @@ def joint_violations(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, dddq: np.nd
     found, _ = joint_derivative_checks({"joint_velocity": dq, "joint_acceleration": ddq, "joint_jerk": dddq},
                                        robot, segment, t, names, valid)
     return out + found
+
+
+class Cause(IntEnum):
+    """The order the report gives violations in, root causes first: a pose out of reach (or
+    singular, and the joint values over such a stretch that were not evaluated), then the work
+    zone, then the joint position limits, then every derivative limit (joints and TCP)."""
+
+    REACH = 0
+    WORKZONE = 1
+    POSITION = 2
+    DERIVATIVE = 3
+
+
+#: the cause of each check (any other check is a derivative one) and its rank inside the cause
+CHECK_CAUSE = {"reach": Cause.REACH, "singular": Cause.REACH, "not_evaluated": Cause.REACH,
+               "workzone": Cause.WORKZONE, "joint_position": Cause.POSITION}
+_RANK = {"reach": 0, "singular": 1, "not_evaluated": 2}
+
+
+def cause_of(check: str) -> Cause:
+    """The :class:`Cause` of a violation's ``check``."""
+    return CHECK_CAUSE.get(check, Cause.DERIVATIVE)
+
+
+def by_cause(violations: list[Violation]) -> list[Violation]:
+    """The violations root cause first (:class:`Cause`), then by time, check and axis."""
+    return sorted(violations, key=lambda v: (cause_of(v.check), _RANK.get(v.check, 0), v.t, v.check, v.axis))
+
+
+def _axes_words(axes: list[int]) -> str:
+    """``[0, 1, 2]`` -> ``A1..A3``; ``[0, 2, 4]`` -> ``A1, A3, A5 shaft``."""
+    names = [f"A{i + 1}" + (" shaft" if i == 4 else "") for i in axes]
+    if len(axes) >= 3 and axes == list(range(axes[0], axes[-1] + 1)) and axes[-1] < 4:
+        return f"A{axes[0] + 1}..A{axes[-1] + 1}"
+    return ", ".join(names)
+
+
+def _and(words: list[str]) -> str:
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " and " + words[-1]
+
+
+def unreachable_stretches(bad: np.ndarray, columns: dict[str, list[np.ndarray]], robot: RobotConfig,
+                          segment: np.ndarray, t: np.ndarray, names: list[str], max_out: int = 200
+                          ) -> tuple[np.ndarray, list[Violation]]:
+    """Where the joint derivatives are not evaluated: each run of samples out of reach or
+    singular (``bad`` (N,) bool), widened by the runs of joint derivative samples over their
+    limits that touch it (the rates grow without bound as a pose nears the edge of reach; they
+    are its consequence, not a cause of their own).
+
+    ``columns`` maps checks of JOINT_DERIVATIVE_CHECKS to the five axis-space columns (N,)
+    (column 5 the A5 shaft).  Returns the (N,) bool mask of the widened stretches (the joint
+    derivative checks skip it) and one ``not_evaluated`` violation a stretch (at most
+    ``max_out``): sample and t at its start, ``value`` its length [s], ``limit`` 0, the message
+    naming the axes and quantities that were over their limits there."""
+    n = bad.shape[0]
+    over: list[tuple[str, int, np.ndarray]] = []
+    any_over = np.zeros(n, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        for check, word, _, attr in JOINT_DERIVATIVE_CHECKS:
+            if check not in columns:
+                continue
+            limits = getattr(robot, attr)
+            for i, col in enumerate(columns[check]):
+                o = exceeds(col, float(limits[i])) & ~bad      # NaN compares False
+                if o.any():
+                    over.append((word, i, o))
+                    any_over |= o
+    m = bad | any_over
+    start = m.copy()
+    start[1:] &= ~m[:-1]
+    label = np.cumsum(start)
+    label[~m] = 0
+    k = int(label[-1]) + 1 if n else 1
+    has_bad = np.bincount(label, weights=bad, minlength=k) > 0
+    has_bad[0] = False
+    mask = has_bad[label]
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.view(np.int8), [0]))))
+    spans = edges.reshape(-1, 2)[:max_out]
+    # which (quantity, axis) was over its limit in which stretch: per label, no loop over samples
+    seen = [(word, i, np.bincount(label[o], minlength=k) > 0) for word, i, o in over]
+    out = []
+    for i0, i1 in spans:
+        lab = int(label[i0])
+        words = [w for w in ("velocity", "acceleration", "jerk") if any(s[lab] for ww, _, s in seen if ww == w)]
+        axes = sorted({i for _, i, s in seen if s[lab]})
+        what = f"{_axes_words(axes)} {_and(words)}" if words else "the joint values"
+        segs = list(dict.fromkeys(names[int(s)] for s in np.unique(segment[i0:i1])))
+        s0 = int(segment[i0])
+        out.append(Violation("not_evaluated", names[s0], s0, int(i0), float(t[i0]), "joints",
+                             float(t[i1 - 1] - t[i0]), 0.0,
+                             f"{what} not evaluated over the unreachable stretch t = {float(t[i0]):.3f}-"
+                             f"{float(t[i1 - 1]):.3f} s ({', '.join(segs[:4])}{' ...' if len(segs) > 4 else ''})"))
+    return mask, out
+
+
+def pose_problems(ok: np.ndarray, e: np.ndarray, q: np.ndarray, robot: RobotConfig) -> list[tuple[np.ndarray, str]]:
+    """What is wrong with each of N poses, by the rules of the checks above: ``ok`` (N,) bool the
+    IK's (reachable, not singular), ``e`` (N, 3) point E [m], ``q`` (N, 5) [rad].  Returns
+    ``[(mask (N,) bool, words), ...]`` in :class:`Cause` order: out of reach, outside the work
+    sphere, in each blocked box, each axis beyond its range; a pose is feasible where no mask
+    holds."""
+    zone = robot.workzone
+    c = zone.sphere_center
+    dist = np.sqrt((e[:, 0] - c[0]) ** 2 + (e[:, 1] - c[1]) ** 2 + (e[:, 2] - c[2]) ** 2)
+    out = [(~ok, "the pose is out of reach"),
+           (ok & (dist > zone.sphere_radius * (1 + REL_TOL)), "point E leaves the work sphere")]
+    for box in zone.blocked:
+        depth = np.minimum.reduce([np.minimum(e[:, ax] - box.min[ax], box.max[ax] - e[:, ax]) for ax in range(3)])
+        out.append((ok & (depth > ABS_TOL), f"point E enters the blocked zone '{box.name}'"))
+    lo, hi = robot.position_min, robot.position_max
+    for i, ax in enumerate(AXIS_NAMES):
+        with np.errstate(invalid="ignore"):
+            beyond = (q[:, i] < lo[i] - ABS_TOL - REL_TOL * abs(lo[i])) | (q[:, i] > hi[i] + ABS_TOL + REL_TOL * abs(hi[i]))
+        out.append((ok & beyond, f"{ax.upper()} leaves its position range"))
+    return out

@@ -4,7 +4,9 @@ Inverse kinematics of every sample with velocities, accelerations and jerks (ana
 and its derivatives), then the checks: reachability and singularity, the work zone of point E,
 joint position limits, joint velocity / acceleration / jerk limits (A5 on the coupled shaft), and
 the TCP speed, acceleration (the whole vector: tangential and normal v^2 * kappa) and jerk against
-the segment's limits.  Finally the machine coordinates for the PLC.
+the segment's limits.  The violations come root cause first (reach, work zone, joint positions,
+then the derivatives); the joint rates over a stretch out of reach are summarised in one
+``not_evaluated`` line each (services.kinematics.checks).  Finally the machine coordinates for the PLC.
 """
 from __future__ import annotations
 
@@ -18,8 +20,9 @@ from shared.joint_trajectory import JointTrajectory
 from shared.report import Report, Violation
 from shared.trajectory import TcpTrajectory
 
-from services.kinematics.checks import (AXIS_NAMES, LimitScratch, joint_derivative_checks,
-                                        joint_position_violations, limit_check, workzone_violations)
+from services.kinematics.checks import (AXIS_NAMES, LimitScratch, by_cause, joint_derivative_checks,
+                                        joint_position_violations, limit_check, unreachable_stretches,
+                                        workzone_violations)
 
 
 MAX_VIOLATIONS = 200
@@ -74,6 +77,15 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     violations += workzone_violations(ik.e, robot.workzone, seg, t, names, valid)
     violations += joint_position_violations(ik.q, robot, seg, t, names, valid)
     all_valid = None if valid.all() else valid
+    rates_valid = all_valid                     # where the joint derivatives are checked
+    if all_valid is not None:
+        # out of reach: the rates near and over the stretch are summarised, not listed
+        stretch, found = unreachable_stretches(
+            ~valid, {c: [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot)]
+                     for c, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"),
+                                     (ik.dq, ik.ddq, ik.dddq))}, robot, seg, t, names)
+        rates_valid = valid & ~stretch
+        violations += found
     work = LimitScratch(t.shape[0])             # reused by all 18 magnitude checks
     # axis space without (N, 5) copies: columns a1..a4 as they are, the A5 shaft v5 computed
     # (into one reused array, order by order)
@@ -81,7 +93,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     joint_peaks: dict[str, dict[str, dict[str, float]]] = {}
     for check_name, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"), (ik.dq, ik.ddq, ik.dddq)):
         cols = [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot, out=shaft)]
-        found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, all_valid, work)
+        found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, rates_valid, work)
         violations += found
         joint_peaks.update(order_peaks)
     limits = [np.array([getattr(s, k) for s in task.segments])[seg] for k in ("v_max", "a_max", "j_max")]
@@ -93,7 +105,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         found, peaks[check_name] = limit_check(check_name, "tcp", _norm3(x), lim, seg, t, names, unit, what,
                                                all_valid, mask_violations=False, work=work)
         violations += found
-    violations.sort(key=lambda v: (v.t, v.check, v.axis))
+    violations = by_cause(violations)           # root causes first
     for ax in AXIS_NAMES:
         for check_name in ("joint_velocity", "joint_acceleration", "joint_jerk"):
             peaks[f"{ax}_{check_name[6:]}"] = joint_peaks[check_name][ax]

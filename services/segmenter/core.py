@@ -27,7 +27,7 @@ from shared.errors import GeometryError, PointError, SegmentError
 from shared.segments import Keyframe, Segment, SegmentPlan
 from shared.settings import PlanSettings
 
-from services.segmenter.points import Point, PointTable
+from services.segmenter.points import Point, PointTable, check_robot_limits
 
 SAME_POINT = 1e-9        # m: two points closer than this are the same position
 STRAIGHT_ANGLE = 1e-9    # rad: a corner turning less than this is collinear
@@ -109,7 +109,8 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     else at rest; a blend keeps its entry speed at both ends and passes its middle at
     ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
     """
-    settings = settings.resolve(robot)
+    settings = settings.resolve(robot)        # refuses limits above the robot's
+    check_robot_limits(points, robot)          # and a point's, or the file's limits line
     validate(points)
     pts = points.points
     n = len(pts)

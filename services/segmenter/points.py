@@ -2,19 +2,24 @@
 
 Columns ``name,x,y,z,rho,arc,q4,q5,v,v_blend`` in m, m, m, m, 0/1, deg, deg, m/s, m/s, plus the
 optional ``v_max,a_max,j_max`` (m/s, m/s^2, m/s^3) that override the TCP limits for the segments
-arriving at that point.  Only ``x,y,z`` are required; a blank cell means "not given".  Inside,
+arriving at that point.  A comment line ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the
+TCP limits the file is meant for (:func:`limits_line`; the command line's options win over it,
+the robot's limits cap both).  Only ``x,y,z`` are required; a blank cell means "not given".  Inside,
 q4 / q5 are radians.
 """
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shared.config import RobotConfig
 from shared.errors import InputError, PointError
+from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
 
 from shared.csvio import Table, parse_table, read_table
 
@@ -55,11 +60,53 @@ class Point:
 
 @dataclass(frozen=True)
 class PointTable:
+    """The points of a file (or a message) and the file's ``# limits:`` line (None: none)."""
+
     points: tuple[Point, ...]
     source: str = ""
+    limits: FileLimits | None = None
 
     def __len__(self) -> int:
         return len(self.points)
+
+
+LIMITS_LINE = re.compile(r"#\s*limits\s*:(.*)$", re.IGNORECASE)
+
+
+def limits_line(table: Table) -> FileLimits | None:
+    """The file's ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` comment line: TCP limits [m/s,
+    m/s^2, m/s^3] the file is meant for (any of the three; pairs apart by spaces or commas).
+    None when there is none; InputError naming the row and the key for a bad or second one."""
+    found: FileLimits | None = None
+    for row, text in table.comments:
+        m = LIMITS_LINE.match(text)
+        if m is None:
+            continue
+        if found is not None:
+            raise InputError(f"a second limits line (the first is row {found.row})", path=table.path, row=row)
+        values: dict[str, float] = {}
+        for item in m.group(1).replace(",", " ").split():
+            key, sep, raw = item.partition("=")
+            key = key.strip()
+            if key not in TCP_LIMITS or not sep:
+                raise InputError(f"limits line: {item!r} is not one of "
+                                 f"{', '.join(k + '=VALUE' for k in TCP_LIMITS)}", path=table.path, row=row)
+            if key in values:
+                raise InputError(f"limits line: {key} given twice", path=table.path, row=row, column=key)
+            try:
+                value = float(raw)
+            except ValueError:
+                raise InputError(f"limits line: {key}={raw!r} is not a number", path=table.path, row=row,
+                                 column=key, value=raw) from None
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"limits line: {key} must be a positive number, got {raw}", path=table.path,
+                                 row=row, column=key, value=raw)
+            values[key] = value
+        if not values:
+            raise InputError(f"limits line: no limits (write e.g. '# limits: v_max=0.05 a_max=0.2 j_max=0.4')",
+                             path=table.path, row=row)
+        found = FileLimits(**values, path=table.path, row=row)
+    return found
 
 
 def points_from_table(table: Table) -> PointTable:
@@ -109,7 +156,7 @@ def points_from_table(table: Table) -> PointTable:
         points.append(Point(name=name, x=x, y=y, z=z, rho=rho, arc=arc_v == 1.0,
                             q4=None if q4 is None else math.radians(q4),
                             q5=None if q5 is None else math.radians(q5), row=row, **speeds))
-    return PointTable(tuple(points), table.path)
+    return PointTable(tuple(points), table.path, limits_line(table))
 
 
 def check_values(table: PointTable) -> PointTable:
@@ -134,6 +181,19 @@ def check_values(table: PointTable) -> PointTable:
         if (p.q4 is None) != (p.q5 is None):
             raise PointError(p.name, "q4 and q5 define the orientation together: give both or neither",
                              field="q5" if p.q5 is None else "q4", index=i)
+    return table
+
+
+def check_robot_limits(table: PointTable, robot: RobotConfig) -> PointTable:
+    """Refuse a point's ``v_max`` / ``a_max`` / ``j_max`` above the robot's TCP limit (the rule
+    of :func:`shared.settings.check_robot_limit`; :class:`LimitError` naming the point and the
+    robot file's value) and the points file's limits line above it.  Returns ``table``."""
+    if table.limits is not None:
+        table.limits.check_robot(robot)
+    for i, p in enumerate(table.points):
+        for name in TCP_LIMITS:
+            check_robot_limit(robot, name, getattr(p, name), f"point {p.name}, field {name}:", point=p.name,
+                              index=i)
     return table
 
 

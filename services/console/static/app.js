@@ -772,7 +772,8 @@ function renderFiles() {
   const run = S.plan && S.plan.run;
   for (const [id, name] of [["dl-trajectory", "trajectory.csv"], ["dl-machine", "machine.csv"], ["dl-report", "report.json"]]) {
     const a = $(id);
-    if (run) { a.href = `/api/plan/${encodeURIComponent(run)}/files/${name}`; a.classList.remove("disabled"); a.setAttribute("download", `${run}-${name}`); }
+    // no machine.csv for a plan that breaks a limit (the server has none either)
+    if (run && (name !== "machine.csv" || S.plan.ok)) { a.href = `/api/plan/${encodeURIComponent(run)}/files/${name}`; a.classList.remove("disabled"); a.setAttribute("download", `${run}-${name}`); }
     else { a.removeAttribute("href"); a.classList.add("disabled"); }
   }
 }
