@@ -13,6 +13,7 @@ import csv
 import io
 import json
 import math
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,7 @@ import numpy as np
 from shared import keys
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import DeltaplanError, InputError
+from shared.errors import DeltaplanError, InputError, LimitError
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
@@ -32,8 +33,10 @@ from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
+from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import COLUMNS, PointTable, parse_points
+from services.segmenter.points import (COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points,
+                                      read_points)
 from services.segmenter.wire import request_from_message, segments_from_message
 from services.timescaler.wire import task_from_message
 
@@ -53,6 +56,7 @@ FIELD_WORDS = {
     "v_max": "speed limit v_max", "a_max": "acceleration limit a_max", "j_max": "jerk limit j_max",
     "cycle": "cycle",
 }
+FIELD_WORDS["limits"] = "limits line"
 
 HINTS = {
     "tcp_velocity": "Lower the speeds of this segment (v, v_blend) or raise its v_max.",
@@ -67,6 +71,8 @@ HINTS = {
     "workzone": "The robot leaves its work zone: move the points of this segment.",
     "reach": "The robot cannot reach this pose: move the points of this segment.",
     "singular": "The robot is in a singular pose here: move the points of this segment.",
+    "not_evaluated": "The axis speeds, accelerations and jerks are not evaluated where the robot cannot reach: "
+                     "move the points first.",
 }
 
 
@@ -167,11 +173,81 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
 
 def parse_csv(text: str, filename: str = "points.csv") -> list[dict[str, Any]]:
     """Rows of an imported points file (:class:`InputError` naming the file's line and column)."""
+    return parse_csv_file(text, filename)["points"]
+
+
+#: the shipped examples (examples/*.csv next to the packages; absent in an installed wheel)
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+EXAMPLE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def limits_json(table: PointTable) -> dict[str, str] | None:
+    """The points file's limits line as the settings fields show it (text, blank = the robot's);
+    None when the file has none."""
+    lim = table.limits
+    if lim is None:
+        return None
+    return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
+
+
+def parse_csv_file(text: str, filename: str = "points.csv") -> dict[str, Any]:
+    """``{"points": rows, "settings": limits_json}`` of an imported points file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
     if text.startswith("\ufeff"):
         text = text[1:]
-    return rows_from_table(parse_points(text, filename or "points.csv"))
+    table = parse_points(text, filename or "points.csv")
+    return {"points": rows_from_table(table), "settings": limits_json(table)}
+
+
+def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
+    """The shipped examples: name (the file's stem) and title (its first comment line)."""
+    out = []
+    for path in sorted(root.glob("*.csv")) if root.is_dir() else []:
+        first = next((ln.lstrip("# ").strip() for ln in path.read_text().splitlines() if ln.startswith("#")
+                      and not LIMITS_LINE.match(ln)), "")
+        out.append({"name": path.stem, "title": first})
+    return out
+
+
+def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
+    """One shipped example as the table and the settings fields load it: ``{"name", "points",
+    "settings"}``; its limits line fills the limit fields (blank: the robot's)."""
+    path = root / f"{name}.csv"
+    if not EXAMPLE_NAME.fullmatch(name) or not path.is_file():
+        raise ApiError(404, f"no example {name!r}: choose one of "
+                            f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
+    table = read_points(path)
+    return {"name": name, "points": rows_from_table(table),
+            "settings": limits_json(table) or {k: "" for k in LIMIT_FIELDS}}
+
+
+def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any]:
+    """A limit above the robot's in plain words: the field, the value, the robot's limit and
+    file; ``setting`` when a setting asked for it, ``row`` (table index) when a point did."""
+    out: dict[str, Any] = {"kind": "limit", "message": exc.message, "text": plain_units(exc.message),
+                           "field": exc.field, "column": exc.field,
+                           "field_words": FIELD_WORDS.get(exc.field, exc.field), "value": exc.value,
+                           "limit": exc.limit, "robot_field": exc.robot_field, "robot_file": exc.robot_file}
+    if exc.point is None:
+        out["setting"] = exc.field
+    else:
+        out["point"] = exc.point
+        prefix = f"point {exc.point}, field {exc.field}: "
+        out["text"] = plain_units(_strip_prefix(exc.message, prefix))
+        if table is not None and exc.index is not None and 0 <= exc.index < len(table.points):
+            out["row"] = exc.index
+    return out
+
+
+def check_robot_limits_json(settings: PlanSettings, table: PointTable, robot: RobotConfig) -> None:
+    """The console's use of the rule (shared.settings): a setting or a point's limit above the
+    robot's is a 400 naming the field (and the row)."""
+    try:
+        settings.check_robot(robot, label=str)
+        check_robot_limits(table, robot)
+    except LimitError as exc:
+        raise ApiError.of(400, limit_error_json(exc, table)) from None
 
 
 def settings_from_json(data: Any) -> PlanSettings:
@@ -327,7 +403,7 @@ _UNITS = {"tcp_velocity": "m/s", "tcp_acceleration": "m/s\u00b2", "tcp_jerk": "m
 _WHAT = {"tcp_velocity": "TCP speed", "tcp_acceleration": "TCP acceleration", "tcp_jerk": "TCP jerk",
          "joint_velocity": "velocity", "joint_acceleration": "acceleration", "joint_jerk": "jerk",
          "joint_position": "position", "workzone": "work zone", "reach": "out of reach",
-         "singular": "singular pose"}
+         "singular": "singular pose", "not_evaluated": "not evaluated"}
 
 
 def _words(x: float) -> str:
@@ -341,7 +417,7 @@ def _violation_brief(v) -> dict[str, Any]:
     what = _WHAT.get(v.check, v.check)
     if v.check.startswith("joint_"):
         what = f"{'A5 shaft' if v.axis == 'a5' and v.check != 'joint_position' else v.axis.upper()} {what}"
-    if v.check in ("reach", "singular") or (v.check == "workzone" and v.axis != "E"):
+    if v.check in ("reach", "singular", "not_evaluated") or (v.check == "workzone" and v.axis != "E"):
         text = v.message
     else:
         text = (f"{what} {_words(abs(v.value) * scale)} {unit} is over the limit {_words(abs(v.limit) * scale)} {unit} "
@@ -403,10 +479,13 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
     resolved = (settings or PlanSettings()).resolve(robot) if settings is not None else None
     if plan is not None:
         resolved = plan.settings
+    # out of reach, the work zone or an axis range first: which point to move, and how far
+    fix = reach_fix(table, task, report, robot) if table is not None and not report.ok else None
     return {
         "run": run, "robot": report.robot, "ok": report.ok, "duration": report.duration,
         "cycle": report.cycle, "samples": n, "stride": stride, "latency": latency,
         "violation_count": report.violation_count, "violations": violations,
+        "hint": None if fix is None else plain_units(fix.hint()[0].upper() + fix.hint()[1:] + "."),
         "segments": segments_json(plan, task, report), "points": points_json(table),
         "rows": rows_from_table(table) if table is not None else None,
         "settings": None if resolved is None else resolved.to_dict(),

@@ -9,8 +9,10 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
 
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive
-    POST /api/points/parse      {csv}        rows of an imported points file, or the bad line
+    POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
     POST /api/points/csv        {points}     {csv}: the table as a points file
+    GET  /api/examples                       the shipped examples (name, title)
+    GET  /api/examples/<name>                one: its rows and the settings of its limits line
     POST /api/plan              {points, settings}
                                              the plan (segments, series, violations) or the error
                                              with its table row / segment
@@ -337,6 +339,7 @@ class Console:
             table = api.table_from_rows(body.get("points"))
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=True)) from None
+        api.check_robot_limits_json(settings, table, self.robot)     # 400: above the robot's
         session = self.require_session()
         run = keys.new_run_id()
         collector = _RunCollector()
@@ -760,10 +763,18 @@ class Handler(BaseHTTPRequestHandler):
     def post_parse(self) -> None:
         body = self._body()
         try:
-            rows = api.parse_csv(body.get("csv"), str(body.get("filename") or "points.csv"))
+            parsed = api.parse_csv_file(body.get("csv"), str(body.get("filename") or "points.csv"))
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
-        self._json(200, {"points": rows})
+        self._json(200, parsed)
+
+    @route("GET", "/api/examples")
+    def get_examples(self) -> None:
+        self._json(200, {"examples": api.list_examples()})
+
+    @route("GET", f"/api/examples/{_NAME}")
+    def get_example(self, name: str) -> None:
+        self._json(200, api.example_json(name))
 
     @route("POST", "/api/points/csv")
     def post_csv(self) -> None:

@@ -109,7 +109,9 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     else at rest; a blend keeps its entry speed at both ends and passes its middle at
     ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
     """
-    settings = settings.resolve(robot)        # refuses limits above the robot's
+    # a limit not given takes the points file's limits line, then the robot's; above the
+    # robot's is refused
+    settings = settings.with_file_limits(points.limits).resolve(robot)
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
     validate(points)
     pts = points.points

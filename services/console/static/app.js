@@ -8,12 +8,6 @@ const COLS = ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"];
 const LIMITS = ["v_max", "a_max", "j_max"];
 const NUMERIC = new Set(["x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"]);
 const TERMINAL = new Set(["done", "aborted", "failed", "error"]);
-const EXAMPLE = [  // thesis Tables 4.1-4.2: pick and place
-  {name: "A", x: "0.0408", y: "-0.0483", z: "-1.46", rho: "0", arc: false, q4: "-49.8", q5: "0", v: "", v_blend: ""},
-  {name: "B", x: "0.0408", y: "-0.0483", z: "-1.35", rho: "0.04", arc: false, q4: "-49.8", q5: "0", v: "0.05", v_blend: "0.03"},
-  {name: "C", x: "-0.1", y: "0.1", z: "-1.35", rho: "0.05", arc: false, q4: "-49.8", q5: "0", v: "0.05", v_blend: "0.03"},
-  {name: "D", x: "-0.15", y: "0.15", z: "-1.46", rho: "0", arc: false, q4: "-49.8", q5: "0", v: "", v_blend: ""},
-];
 const STORE = "deltaplan-console-v1";
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
 
@@ -277,11 +271,45 @@ async function importFile(file) {
     return;
   }
   S.points = r.data.points;
+  applyFileLimits(r.data.settings);
   S.error = null;
   S.plan = null; S.planSegments = null; S.recorded = null; S.stale = false;
   box.classList.add("ok");
   box.textContent = `Imported ${S.points.length} points from ${file.name}.`;
   setTimeout(() => box.classList.add("hidden"), 4000);
+  changed(true);
+}
+
+function applyFileLimits(settings) {
+  // the limits line of a points file (an example's or an imported one's) fills the limit fields
+  if (!settings) return;
+  for (const k of LIMITS) {
+    S.settings[k] = settings[k] ?? "";
+    $(`set-${k}`).value = S.settings[k];
+  }
+}
+
+async function loadExampleList() {
+  const r = await call("GET", "/api/examples");
+  if (!r.ok || !r.data.examples || !r.data.examples.length) return;
+  const sel = $("example-name");
+  sel.replaceChildren(...r.data.examples.map(e => el("option", {value: e.name, text: e.name, title: e.title})));
+  sel.value = r.data.examples.some(e => e.name === "pick_and_place") ? "pick_and_place" : r.data.examples[0].name;
+}
+
+async function loadExample() {
+  const name = $("example-name").value || "pick_and_place";
+  if (S.points.length && !confirm(`Replace the points in the table by the example ${name}?`)) return;
+  const r = await call("GET", `/api/examples/${encodeURIComponent(name)}`);
+  const box = $("import-msg");
+  if (!r.ok) {
+    box.classList.remove("hidden", "ok");
+    box.textContent = `The example was not loaded: ${(r.data.error || {}).message || "no answer"}`;
+    return;
+  }
+  S.points = r.data.points.map(row => ({...blankRow(row.name), ...row}));
+  applyFileLimits(r.data.settings);
+  S.error = null; S.recorded = null;
   changed(true);
 }
 
@@ -753,6 +781,7 @@ function renderViolations() {
   box.textContent = "";
   const p = S.plan;
   if (p.ok) { box.append(el("div", {class: "all-ok", text: "\u2714 Every limit is kept: work zone, axis positions, axis and TCP speed, acceleration and jerk."})); return; }
+  if (p.hint) box.append(el("p", {class: "root-hint", id: "root-hint", text: p.hint}));
   const t = el("table", {class: "grid viol", id: "violations-table"});
   t.append(el("thead", {}, el("tr", {}, el("th", {text: "Segment"}), el("th", {text: "What is wrong"}), el("th", {}, "When ", el("span", {class: "unit", text: "[s]"})),
     el("th", {text: "What to do"}), el("th", {}))));
@@ -1018,12 +1047,8 @@ function startApp() {
   });
   $("import-file").addEventListener("change", (e) => { const f = e.target.files[0]; if (f) importFile(f); e.target.value = ""; });
   $("export-csv").addEventListener("click", exportCsv);
-  $("load-example").addEventListener("click", () => {
-    if (S.points.length && !confirm("Replace the points in the table by the pick-and-place example?")) return;
-    S.points = EXAMPLE.map(r => ({...blankRow(r.name), ...r}));
-    S.error = null; S.recorded = null;
-    changed(true);
-  });
+  $("load-example").addEventListener("click", loadExample);
+  loadExampleList();
   $("clear-points").addEventListener("click", () => {
     if (S.points.length && !confirm("Delete all points from the table?")) return;
     S.points = []; S.error = null; S.plan = null; S.planSegments = null; S.recorded = null; S.stale = false;

@@ -4,7 +4,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shared.config import load_robot
+from shared.config import TcpLimits, load_robot
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
@@ -24,8 +24,19 @@ def good():
 
 @pytest.fixture(scope="module")
 def too_fast():
-    res = plan_points(POINTS, ROBOT, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
+    """Joint limits broken: planned for a robot whose TCP limits are raised (the same joints), as
+    limits above the robot's own are refused."""
+    fast = replace(ROBOT, tcp=TcpLimits(velocity=3.0, acceleration=60.0, jerk=3000.0))
+    res = plan_points(POINTS, fast, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
     assert not res.report.ok
+    return res
+
+
+@pytest.fixture(scope="module")
+def out_of_reach():
+    """B out of reach: infeasible whatever the planner does about speeds."""
+    res = plan_points(read_points("tests/data/out_of_reach.csv"), ROBOT, PlanSettings())
+    assert not res.report.ok and res.report.violations[0].check == "reach"
     return res
 
 
@@ -33,9 +44,11 @@ def test_a_feasible_plan_passes(good):
     assert plan_problem(RunEntry("r", joint=good.joint, report=good.report), ROBOT) is None
 
 
-def test_a_report_with_violations_is_refused(too_fast):
+def test_a_report_with_violations_is_refused(too_fast, out_of_reach):
     code, line = plan_problem(RunEntry("r", joint=too_fast.joint, report=too_fast.report), ROBOT)
     assert code == "limits" and line.startswith("the plan breaks")
+    code, line = plan_problem(RunEntry("r", joint=out_of_reach.joint, report=out_of_reach.report), ROBOT)
+    assert code == "limits" and "out of the robot's reach" in line   # the root cause, first
 
 
 def test_a_forged_ok_report_does_not_let_a_too_fast_trajectory_through(too_fast):

@@ -225,7 +225,7 @@ def test_upload_execute_trace_and_deviation_within_the_servo_following_error(ua,
 def test_a_plan_with_violations_or_without_a_trajectory_is_never_uploaded(ua, stack):
     endpoint, session, sim, proxy, gw = stack
     _reset(ua, sim)
-    res = _plan(session, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
+    res = submit_points(session, read_points(str(REPO / "tests" / "data" / "out_of_reach.csv")), THESIS, NAME)
     assert not res.report.ok and res.report.violations
     col = Collector(session, res.run)
     try:
@@ -409,9 +409,10 @@ def test_submit_upload_execute_command_shows_bars_and_ends_with_the_deviation(ua
     _reset(ua, sim)
     from deltaplan.cli import main as cli
     base = ["submit", str(REPO / "examples" / "pick_and_place.csv"), "--endpoint", endpoint]
-    code = cli(base + ["-o", str(tmp_path / "bad"), "--v-max", "3", "--a-max", "60",
-                       "--j-max", "3000", "--execute"])
+    code = cli(["submit", str(REPO / "tests" / "data" / "out_of_reach.csv"), "--endpoint", endpoint,
+                "-o", str(tmp_path / "bad"), "--execute"])
     assert code == 3 and "not uploaded: the plan breaks a limit" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "machine.csv").exists()
     code = cli(base + ["-o", str(tmp_path / "ok"), "--v-max", "0.05", "--a-max", "0.2",
                        "--j-max", "0.4", "--execute"])
     cap = capsys.readouterr()

@@ -15,7 +15,8 @@ def test_pick_and_place_file_reads_in_radians():
     b = pts.points[1]
     assert (b.x, b.y, b.z, b.rho, b.v, b.v_blend) == (0.0408, -0.0483, -1.35, 0.04, 0.05, 0.03)
     assert b.q4 == pytest.approx(math.radians(-49.8))
-    assert pts.points[0].v is None and b.row == 4
+    assert pts.points[0].v is None and b.row == 5
+    assert (pts.limits.v_max, pts.limits.a_max, pts.limits.j_max, pts.limits.row) == (0.05, 0.2, 0.4, 2)
 
 
 @pytest.mark.parametrize("body, column, fragment", [

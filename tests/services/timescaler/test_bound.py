@@ -18,6 +18,8 @@ from services.timescaler import bound as B
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLES = ("examples/pick_and_place.csv", "examples/cuboid_small.csv", "examples/cuboid_large.csv")
+#: the robot's own TCP limits, given (the examples' limits lines are the thesis's)
+ROBOT_LIMITS = PlanSettings(ROBOT.tcp.velocity, ROBOT.tcp.acceleration, ROBOT.tcp.jerk)
 
 
 def points(rows: list[str]):
@@ -60,7 +62,7 @@ def test_reorientation_adds_the_wrist_rest_to_rest_time():
     assert t == pytest.approx(B.rest_to_rest_time(1.0, min(v, a5v), min(a, a5a)))
 
 
-@pytest.mark.parametrize("settings", [THESIS, PlanSettings()], ids=["thesis", "robot"])
+@pytest.mark.parametrize("settings", [THESIS, ROBOT_LIMITS], ids=["thesis", "robot"])
 def test_the_profile_keeps_every_limit_at_its_grid_points(settings):
     plan = build_segments(read_points("examples/pick_and_place.csv"), settings, ROBOT)
     b = B.bound_details(plan, ROBOT)
@@ -80,7 +82,7 @@ def test_the_profile_keeps_every_limit_at_its_grid_points(settings):
     assert np.all(np.abs(q2) <= np.asarray(ROBOT.acceleration_max) * (1 + 1e-9) + 1e-9)
 
 
-@pytest.mark.parametrize("settings", [THESIS, PlanSettings()], ids=["thesis", "robot"])
+@pytest.mark.parametrize("settings", [THESIS, ROBOT_LIMITS], ids=["thesis", "robot"])
 def test_the_grid_error_is_small(settings, monkeypatch):
     plan = build_segments(read_points("examples/cuboid_small.csv"), settings, ROBOT)
     coarse = B.time_optimal_bound(plan, ROBOT)
