@@ -100,3 +100,24 @@ def test_up_restarts_a_killed_stage_and_later_runs_succeed(spawn, tmp_path):
     # both good runs were recorded
     wait_until(lambda: (tmp_path / "rec" / ROBOT.name / f"{again.run}.mcap").exists(), timeout=10,
                what="recording of the second run")
+
+
+def test_the_segmenter_refuses_limits_above_the_robots_with_a_named_error(stages):
+    """A PlanRequest message with a_max 50 (robot: 10 m/s^2) or a point's v_max above the robot's
+    (issue 17 item 4): the segmenter stage answers with an Error of code 'limit' naming the field,
+    the robot file's key and value; the run goes no further."""
+    endpoint, _ = stages
+    points = read_points("examples/pick_and_place.csv")
+    with bus.open_session(endpoint) as s:
+        with pytest.raises(RemoteError) as info:
+            submit_points(s, points, PlanSettings(v_max=0.05, a_max=50.0, j_max=0.4), ROBOT.name, stage_timeout=20)
+        err = info.value
+        assert (err.stage, err.code, err.exit_code) == ("segmenter", "limit", 2)
+        assert err.message == ("segmenter: a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 "
+                               "(tcp.acceleration in rl5_1450.toml)")
+        assert (err.details["field"], err.details["robot_field"], err.details["limit"]) == ("a_max", "tcp.acceleration", 10.0)
+        fast = parse_points("name,x,y,z,q4,q5,v_max\nA,0,0,-1.40,0,0,\nB,0.1,0,-1.40,0,0,1.6\n")
+        with pytest.raises(RemoteError) as info:
+            submit_points(s, fast, THESIS, ROBOT.name, stage_timeout=20)
+        assert info.value.code == "limit" and info.value.context["point"] == "B"
+        assert "point B, field v_max: 1.6 m/s is above the robot's TCP limit 1.5 m/s" in info.value.message

@@ -319,3 +319,48 @@ def test_deltaplan_console_says_when_its_port_is_taken(spawn):
         proc = spawn.python("-m", "deltaplan", "console", "--port", str(port), "--endpoint", "tcp/127.0.0.1:1")
         assert proc.wait(20) == 4
     assert any(f"cannot serve on 127.0.0.1:{port}" in line for line in proc.stderr), proc.stderr
+
+
+# ==================================================== limits above the robot's, examples (issue 17)
+
+def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
+    status, _h, body = _req(offline + "/api/plan", {"points": example_rows(),
+                                                    "settings": {**LIMITS, "a_max": "50"}})
+    err = json.loads(body)["error"]
+    assert status == 400
+    assert (err["kind"], err["field"], err["setting"], err["value"], err["limit"]) == ("limit", "a_max", "a_max", 50, 10)
+    assert err["message"] == ("a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration in "
+                              "rl5_1450.toml)")
+    assert err["robot_field"] == "tcp.acceleration"
+
+
+def test_a_points_limit_above_the_robots_is_a_400_naming_its_row(offline):
+    rows = [dict(r, v_max="2") if r["name"] == "C" else r for r in example_rows()]
+    status, _h, body = _req(offline + "/api/plan", {"points": rows, "settings": LIMITS})
+    err = json.loads(body)["error"]
+    assert status == 400 and (err["field"], err["point"], err["row"]) == ("v_max", "C", 2)
+    assert "setting" not in err
+    assert err["text"] == "2 m/s is above the robot's TCP limit 1.5 m/s (tcp.velocity in rl5_1450.toml)"
+
+
+def test_examples_load_with_their_limits_line(offline):
+    status, _h, body = _req(offline + "/api/examples", headers={})
+    names = [e["name"] for e in json.loads(body)["examples"]]
+    assert status == 200 and names == sorted(p.stem for p in (EXAMPLE.parent).glob("*.csv"))
+    status, _h, body = _req(offline + "/api/examples/pick_and_place", headers={})
+    out = json.loads(body)
+    assert status == 200 and out["settings"] == LIMITS and out["points"] == example_rows()
+    assert _req(offline + "/api/examples/..%2Fshared", headers={})[0] == 404
+    assert _req(offline + "/api/examples/nope", headers={})[0] == 404
+    # an imported file's limits line comes back as the settings it fills
+    status, _h, body = _req(offline + "/api/points/parse", {"csv": EXAMPLE.read_text()})
+    assert status == 200 and json.loads(body)["settings"] == LIMITS
+
+
+def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
+    table = read_points("tests/data/out_of_reach.csv")
+    res = plan_points(table, ROBOT, PlanSettings())
+    out = api.plan_json("r2", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
+    assert out["violations"][0]["check"] == "reach"
+    assert out["hint"].startswith("Move point B: its z is 0.317 m above the reachable zone")
+    assert sorted(api.plan_files(res.task, res.joint, res.report)) == ["report.json", "trajectory.csv"]
