@@ -26,8 +26,10 @@ from services.segmenter.points import PointTable
 STEP = 1e-3
 REACH_SEARCH = 2.0
 FINE = 1e-5
-#: at most this many samples of a stretch are compared with the points
+#: at most this many samples of a stretch are compared with the points, and this many
+#: point-sample pairs in all
 MAX_STRETCH = 4000
+MAX_PAIRS = 4_000_000
 
 
 @dataclass(frozen=True)
@@ -128,8 +130,11 @@ def reach_fix(points: PointTable, task: TcpTrajectory, report: Report, robot: Ro
     idx = _root_samples(report, task)
     if not idx.size or not points.points:
         return None
-    stretch = task.pos[idx]                                                     # (M, 3)
     pos = np.array([p.position for p in points.points])                         # (P, 3)
+    # at most MAX_PAIRS point-sample distances (a file of many points thins the stretch)
+    m = max(1, min(idx.size, MAX_PAIRS // pos.shape[0]))
+    idx = idx[:: -(-idx.size // m)]
+    stretch = task.pos[idx]                                                     # (M, 3)
     d2 = ((pos[:, None, :] - stretch[None, :, :]) ** 2).sum(axis=2)             # (P, M)
     near = d2.argmin(axis=1)
     dist = np.sqrt(d2[np.arange(pos.shape[0]), near])

@@ -1,0 +1,70 @@
+"""The order of violations (root cause first) and the unreachable stretch, on their own."""
+import numpy as np
+import pytest
+
+from shared.config import load_robot
+from shared.report import Violation
+
+from services.kinematics.checks import Cause, by_cause, cause_of, pose_problems, unreachable_stretches
+
+ROBOT = load_robot()
+
+
+def _v(check, t, axis="a1"):
+    return Violation(check, "S", 0, 0, t, axis, 1.0, 0.5, f"{check} at {t}")
+
+
+def test_causes_order_reach_work_zone_positions_then_derivatives():
+    vs = [_v("joint_jerk", 0.1), _v("tcp_velocity", 0.05), _v("joint_position", 0.3), _v("workzone", 0.9, "E"),
+          _v("not_evaluated", 0.2, "joints"), _v("singular", 0.0, "tcp"), _v("reach", 0.4, "tcp"),
+          _v("joint_velocity", 0.1)]
+    got = [(v.check, v.t) for v in by_cause(vs)]
+    assert got == [("reach", 0.4), ("singular", 0.0), ("not_evaluated", 0.2), ("workzone", 0.9),
+                   ("joint_position", 0.3), ("tcp_velocity", 0.05), ("joint_jerk", 0.1), ("joint_velocity", 0.1)]
+    assert cause_of("tcp_jerk") is Cause.DERIVATIVE and cause_of("reach") is Cause.REACH
+
+
+def test_the_stretch_takes_in_the_rate_runs_that_touch_it_and_no_others():
+    n = 40
+    t = np.arange(n) * 1e-3
+    seg = np.zeros(n, dtype=int)
+    seg[20:] = 1
+    bad = np.zeros(n, dtype=bool)
+    bad[15:22] = True                                       # out of reach
+    vel = np.zeros(n)
+    vel[11:15] = 10.0                                       # over A1's 3 rad/s, touching the stretch
+    vel[22:24] = np.nan                                     # what an IK gives out of reach is not a rate
+    vel[30:32] = 10.0                                       # over, but apart from it: a cause of its own
+    acc = np.zeros(n)
+    acc[22:26] = 25.0                                       # A2 over 20 rad/s^2 right after it
+    zero = np.zeros(n)
+    cols = {"joint_velocity": [vel, zero, zero, zero, zero], "joint_acceleration": [zero, acc, zero, zero, zero]}
+    mask, out = unreachable_stretches(bad, cols, ROBOT, seg, t, ["Line A-B", "Line B-C"])
+    assert np.flatnonzero(mask).tolist() == list(range(11, 26))
+    (v,) = out
+    assert (v.check, v.sample, v.segment, v.axis, v.limit) == ("not_evaluated", 11, "Line A-B", "joints", 0.0)
+    assert v.value == pytest.approx(t[25] - t[11])
+    assert v.message == ("A1, A2 velocity and acceleration not evaluated over the unreachable stretch "
+                         "t = 0.011-0.025 s (Line A-B, Line B-C)")
+
+
+def test_a_stretch_with_no_rate_over_its_limit_still_says_the_joints_are_not_evaluated():
+    n = 10
+    bad = np.zeros(n, dtype=bool)
+    bad[3:5] = True
+    zero = np.zeros(n)
+    mask, (v,) = unreachable_stretches(bad, {"joint_velocity": [zero] * 5}, ROBOT, np.zeros(n, dtype=int),
+                                       np.arange(n) * 1e-3, ["Line A-B"])
+    assert mask.tolist() == bad.tolist()
+    assert v.message.startswith("the joint values not evaluated over the unreachable stretch t = 0.003-0.004 s")
+
+
+def test_pose_problems_name_each_rule():
+    ok = np.array([False, True, True, True])
+    e = np.array([[0, 0, -1.0], [0, 0, -1.0], [0, 0, -1.30], [0, 0, -1.0]])     # the conveyor is below -1.25
+    q = np.zeros((4, 5))
+    q[3, 1] = 1.3                                                            # A2 above 1.2 rad
+    got = {w: m.tolist() for m, w in pose_problems(ok, e, q, ROBOT) if m.any()}
+    assert got == {"the pose is out of reach": [True, False, False, False],
+                   "point E enters the blocked zone 'conveyor'": [False, False, True, False],
+                   "A2 leaves its position range": [False, False, False, True]}
