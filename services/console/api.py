@@ -181,6 +181,13 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 EXAMPLE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
+def limits_comment(settings: PlanSettings) -> str:
+    """The ``# limits:`` line of the TCP limits given in ``settings`` ("" when none is), for an
+    exported points file that plans as the console would."""
+    given = [f"{k}={getattr(settings, k)!r}" for k in LIMIT_FIELDS if getattr(settings, k) is not None]
+    return f"# limits: {' '.join(given)}\n" if given else ""
+
+
 def limits_json(table: PointTable) -> dict[str, str] | None:
     """The points file's limits line as the settings fields show it (text, blank = the robot's);
     None when the file has none."""

@@ -10,7 +10,7 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive
     POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
-    POST /api/points/csv        {points}     {csv}: the table as a points file
+    POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
     GET  /api/examples                       the shipped examples (name, title)
     GET  /api/examples/<name>                one: its rows and the settings of its limits line
     POST /api/plan              {points, settings}
@@ -782,7 +782,12 @@ class Handler(BaseHTTPRequestHandler):
         rows = body.get("points")
         if not isinstance(rows, list):
             raise api.ApiError(400, "points: must be a list of rows")
-        self._json(200, {"csv": api.rows_to_csv(rows)})
+        try:
+            settings = api.settings_from_json(body.get("settings"))
+        except InputError as exc:
+            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+        # the limit fields as the file's limits line: the exported file plans as the console does
+        self._json(200, {"csv": api.limits_comment(settings) + api.rows_to_csv(rows)})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:

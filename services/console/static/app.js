@@ -314,7 +314,7 @@ async function loadExample() {
 }
 
 async function exportCsv() {
-  const r = await call("POST", "/api/points/csv", {points: S.points});
+  const r = await call("POST", "/api/points/csv", {points: S.points, settings: settingsForPlan()});
   if (!r.ok) { toast(r.data.error.message); return; }
   const blob = new Blob([r.data.csv], {type: "text/csv"});
   const a = el("a", {href: URL.createObjectURL(blob), download: "points.csv"});

@@ -355,6 +355,11 @@ def test_examples_load_with_their_limits_line(offline):
     # an imported file's limits line comes back as the settings it fills
     status, _h, body = _req(offline + "/api/points/parse", {"csv": EXAMPLE.read_text()})
     assert status == 200 and json.loads(body)["settings"] == LIMITS
+    # and the table exported with its limit fields carries them as its limits line
+    status, _h, body = _req(offline + "/api/points/csv", {"points": example_rows(), "settings": LIMITS})
+    text = json.loads(body)["csv"]
+    assert status == 200 and text.startswith("# limits: v_max=0.05 a_max=0.2 j_max=0.4\nname,x,y,z,")
+    assert api.parse_csv_file(text)["settings"] == LIMITS
 
 
 def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
