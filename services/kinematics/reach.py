@@ -52,14 +52,11 @@ class ReachFix:
 
     def hint(self) -> str:
         """One line: ``move point B: its z is 0.317 m above the reachable zone (...)``."""
-        word = {("z", -1): "above", ("z", 1): "below"}.get((self.axis, self.direction),
-                                                             f"beyond the reachable zone on the "
-                                                             f"{'+' if self.direction < 0 else '-'}{self.axis} side")
+        if self.axis == "z":
+            where = f"{'above' if self.direction < 0 else 'below'} the reachable zone"
+        else:   # direction -1: the coordinate is too large, the point lies on the + side
+            where = f"beyond the reachable zone on the {'+' if self.direction < 0 else '-'}{self.axis} side"
         rel = "at most" if self.direction < 0 else "at least"
-        if word in ("above", "below"):
-            where = f"{word} the reachable zone"
-        else:
-            where, word = word, ""
         edge = f"({self.axis} {rel} {self.bound:.3f} m there; beyond it {self.reason})"
         if self.on_point:
             return f"move point {self.point}: its {self.axis} is {self.distance:.3f} m {where} {edge}"
