@@ -77,7 +77,7 @@ def test_an_imported_file_error_names_the_file_line():
     with pytest.raises(InputError) as info:
         api.parse_csv(text, "pp.csv")
     err = api.input_error_json(info.value, table_rows=False)
-    assert err["line"] == 5 and err["column"] == "y" and "row" not in err
+    assert err["line"] == 6 and err["column"] == "y" and "row" not in err
 
 
 def test_settings_blank_is_the_robot_value_and_bad_ones_name_the_setting():
