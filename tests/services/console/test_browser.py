@@ -221,3 +221,26 @@ def test_recorded_runs_open_with_their_plots(page, stack):
     assert len(path["x"]) == len(plan["series"]["t"])
     assert "Recorded run" in page.inner_text("#plan-status")
     shot(page, "run-opened")
+
+
+def test_load_example_brings_its_limits_line_and_plans_with_no_limits_typed(page, stack):
+    """"Load example" fills the limit fields from the example's limits line (issue 17 item 6):
+    the pick-and-place plans the thesis's 10.301 s without a limit typed; another example can be
+    picked from the list; an infeasible plan offers no machine.csv."""
+    page.wait_for_function("document.querySelectorAll('#example-name option').length >= 5")
+    page.click("#load-example")
+    page.wait_for_function("window.deltaplanConsole.points.length === 4")
+    assert [page.input_value(f"#set-{k}") for k in LIMITS] == list(LIMITS.values())
+    plan = plan_and_wait(page, ok=True)
+    assert plan["duration"] == pytest.approx(10.3014, abs=5e-4)
+    page.on("dialog", lambda d: d.accept())           # "Replace the points ...?"
+    page.select_option("#example-name", "cuboid_small")
+    page.click("#load-example")
+    page.wait_for_function("window.deltaplanConsole.points.length === 9")
+    assert page.input_value("#set-j_max") == "0.4"
+    page.fill('input[aria-label="z at row 4"]', "-0.70")  # D out of reach
+    plan = plan_and_wait(page, ok=False)
+    assert plan["violations"][0]["check"] == "reach" and plan["hint"].startswith("Move point D: its z is ")
+    page.click("#tab-trajectory")
+    assert "Move point D" in page.inner_text("#root-hint")
+    assert page.get_attribute("#dl-machine", "href") is None and page.get_attribute("#dl-report", "href")
