@@ -9,8 +9,10 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
 
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive
-    POST /api/points/parse      {csv}        rows of an imported points file, or the bad line
-    POST /api/points/csv        {points}     {csv}: the table as a points file
+    POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
+    POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
+    GET  /api/examples                       the shipped examples (name, title)
+    GET  /api/examples/<name>                one: its rows and the settings of its limits line
     POST /api/plan              {points, settings}
                                              the plan (segments, series, violations) or the error
                                              with its table row / segment
@@ -336,6 +338,7 @@ class Console:
             table = api.table_from_rows(body.get("points"))
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=True)) from None
+        api.check_robot_limits_json(settings, table, self.robot)     # 400: above the robot's
         session = self.require_session()
         run = keys.new_run_id()
         collector = _RunCollector()
@@ -377,6 +380,9 @@ class Console:
     def files(self, run: str, name: str) -> bytes:
         p = self.planned(run)
         files = api.plan_files(p.task, p.joint, p.report)
+        if name == "machine.csv" and not p.report.ok:
+            raise api.ApiError(404, "no machine.csv: the plan breaks a limit (trajectory.csv and report.json "
+                                    "are there for diagnosis)")
         if name not in files:
             raise api.ApiError(404, f"no file {name!r}: choose one of {', '.join(files)}")
         return files[name]
@@ -771,15 +777,29 @@ class Handler(BaseHTTPRequestHandler):
         if not (filename is None or isinstance(filename, str)) or len(filename or "") > 255:
             raise api.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
         try:
-            rows = api.parse_csv(body.get("csv"), filename or "points.csv")
+            parsed = api.parse_csv_file(body.get("csv"), filename or "points.csv")
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
-        self._json(200, {"points": rows})
+        self._json(200, parsed)
+
+    @route("GET", "/api/examples")
+    def get_examples(self) -> None:
+        self._json(200, {"examples": api.list_examples()})
+
+    @route("GET", f"/api/examples/{_NAME}")
+    def get_example(self, name: str) -> None:
+        self._json(200, api.example_json(name))
 
     @route("POST", "/api/points/csv")
     def post_csv(self) -> None:
         body = self._body()
-        self._json(200, {"csv": api.rows_to_csv(api.check_rows(body.get("points")))})
+        rows = api.check_rows(body.get("points"))
+        try:
+            settings = api.settings_from_json(body.get("settings"))
+        except InputError as exc:
+            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+        # the limit fields as the file's limits line: the exported file plans as the console does
+        self._json(200, {"csv": api.limits_comment(settings) + api.rows_to_csv(rows)})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:
