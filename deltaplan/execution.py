@@ -29,6 +29,8 @@ from shared.messages import Abort, Deviation, Error, Execute, Message, Progress,
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}
+#: refusals of a command that can never succeed as sent (the run went to the PLC already): exit 2
+REFUSED_CODES = {"already_executed"}
 
 
 class ExecutionError(DeltaplanError):
@@ -39,7 +41,8 @@ class ExecutionError(DeltaplanError):
         super().__init__(message, code=code, state=state)
         self.code = code
         self.state = state
-        self.exit_code = 3 if code == "limits" else 4 if code in PLC_CODES else 1
+        self.exit_code = (3 if code == "limits" else 4 if code in PLC_CODES
+                          else 2 if code in REFUSED_CODES else 1)
 
 
 # =========================================================================== progress bar

@@ -5,6 +5,9 @@
     deltaplan/<robot>/run/<run>/<kind>     kind in RUN_KINDS
     deltaplan/<robot>/progress             live progress while a trajectory runs
     deltaplan/<robot>/alive/<service>      liveliness token (and Alive queryable) of a service
+    deltaplan/<robot>/replay/<replay>/<run>/<kind>
+                                           what a replay of run <run> publishes (kind in
+                                           OBSERVATION_KINDS): no service consumes these keys
 
 Robot, run and service names are one key chunk: non-empty, at most 128 characters, none of
 ``/ * $ # ?`` nor whitespace or control characters, and not starting with ``@`` (Zenoh's
@@ -28,6 +31,12 @@ PLANNING_KINDS = ("request", "segments", "task", "joint", "report", "error")
 EXECUTION_KINDS = ("upload", "execute", "abort", "status", "trace")
 RUN_KINDS = PLANNING_KINDS + EXECUTION_KINDS
 ROBOT_KINDS = ("progress",)
+# What a replay may publish (in its own key space): outputs and observations, never a command
+# (upload, execute, abort) nor a stage's input (request, segments, task).
+COMMAND_KINDS = ("upload", "execute", "abort")
+INPUT_KINDS = ("request", "segments", "task")
+OBSERVATION_KINDS = ("joint", "report", "error", "status", "trace", "progress")
+REPLAY = "replay"
 
 _FORBIDDEN = set("/*$#?")
 RUN_ID_RE = re.compile(r"^(\d{8}T\d{9}Z)-([0-9a-f]{6})$")
@@ -109,6 +118,41 @@ def kind_key(robot: str, run: str | None, kind: str) -> str:
     if run is None or run == "":
         raise KeyExprError(f"kind {kind!r} needs a run id")
     return run_key(robot, run, kind)
+
+
+def replay_key(robot: str, replay: str, run: str, kind: str) -> str:
+    """``deltaplan/<robot>/replay/<replay>/<run>/<kind>``: a message of replay ``replay`` of run
+    ``run``; ``kind`` must be one of :data:`OBSERVATION_KINDS`."""
+    if kind not in OBSERVATION_KINDS:
+        raise KeyExprError(f"kind: a replay publishes only {', '.join(OBSERVATION_KINDS)}, "
+                           f"not {kind!r}", value=kind)
+    return (f"{ROOT}/{validate_name(robot, 'robot')}/{REPLAY}/{validate_name(replay, 'replay')}/"
+            f"{validate_name(run, 'run')}/{kind}")
+
+
+def replay_pattern(robot: str, replay: str | None = None) -> str:
+    """Every key of one replay (or of every replay, ``replay=None``) of ``robot``."""
+    r = "*" if replay is None else validate_name(replay, "replay")
+    return f"{ROOT}/{validate_name(robot, 'robot')}/{REPLAY}/{r}/*/*"
+
+
+class ReplayKey(NamedTuple):
+    robot: str
+    replay: str
+    run: str
+    kind: str
+
+
+def parse_replay_key(key: str) -> ReplayKey | None:
+    """The parts of a replay key, or ``None`` if ``key`` is not one.  Kept apart from
+    :func:`parse_key` on purpose: code that handles run keys never takes a replay for a run."""
+    parts = str(key).split("/")
+    if len(parts) != 6 or parts[0] != ROOT or parts[2] != REPLAY \
+            or parts[5] not in OBSERVATION_KINDS:
+        return None
+    if not all(is_valid_name(p) for p in (parts[1], parts[3], parts[4])):
+        return None
+    return ReplayKey(parts[1], parts[3], parts[4], parts[5])
 
 
 # --------------------------------------------------------------------------- parsing keys

@@ -1,25 +1,43 @@
-"""``deltaplan replay FILE.mcap``: publish a recording's messages again, bit-exact, with their
-original relative timing (``--speed 2`` twice as fast, ``--speed 0`` as fast as possible)."""
+"""``deltaplan replay FILE.mcap``: publish what a recording observed again, as a replay.
+
+Only the observations (joint, report, error, status, trace, progress) are sent, under
+``deltaplan/<robot>/replay/<replay>/<run>/<kind>`` with the replay's own id and stamps
+(services.recorder.replay): no stage and no gateway takes them, the recorder writes them into a
+file of their own.  ``--replan`` instead plans the recorded request again, under a new run id,
+through the running services (the only thing it publishes is that request).
+"""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from shared import bus
 from shared.errors import InputError
 
-from services.recorder.replay import replay
+from services.recorder.replay import check_kinds, replan_request, replay
+
+#: The bus identity of an observation replay (docs/security.md): it may put only the replay
+#: key space.  A re-plan puts a request, which takes the operator's.
+IDENTITY = "replay"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="publish a recorded run again with its original timing")
+    p = sub.add_parser("replay", help="publish a recorded run's observations again, as a replay "
+                                      "(never its commands); --replan plans it again")
     p.add_argument("file", help="an MCAP file written by the recorder")
     bus.add_endpoint_option(p)
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="time scale: 2 = twice as fast, 0 = no waiting (default 1)")
     p.add_argument("--kinds", default="", metavar="KINDS",
-                   help="replay only these key kinds, e.g. trace,status,progress (default: all)")
+                   help="replay only these kinds of joint,report,error,status,trace,progress "
+                        "(default: all of them)")
+    p.add_argument("--replan", action="store_true",
+                   help="plan the recorded request again under a new run id (publishes only "
+                        "that request) and print the new plan")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="--replan: how long to wait for each stage [s] (default 10)")
     p.set_defaults(func=run)
 
 
@@ -29,9 +47,32 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"no such file {str(path)!r}", path=str(path))
     if args.speed < 0:
         raise InputError(f"--speed must be >= 0, got {args.speed:g}")
-    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] or None
-    with bus.open_session(args.endpoint) as session:
-        n = replay(path, lambda key, payload: bus.put_raw(session, key, payload),
-                   speed=args.speed, kinds=kinds)
-    print(f"replayed {n} messages from {path}", file=sys.stderr)
+    if args.replan:
+        if args.kinds:
+            raise InputError("--replan publishes only the recorded request: it takes no --kinds")
+        return _replan(args, path)
+    kinds = check_kinds(k.strip() for k in args.kinds.split(","))
+    identity = os.environ.get(bus.ENV_IDENTITY, "").strip() or IDENTITY
+    with bus.open_session(args.endpoint, identity=identity) as session:
+        result = replay(path, lambda key, payload: bus.put_raw(session, key, payload),
+                        speed=args.speed, kinds=kinds)
+    print(f"replay {result.replay}: replayed {result.sent} messages of run "
+          f"{', '.join(result.runs) or '-'} from {path}", file=sys.stderr)
     return 0
+
+
+def _replan(args: argparse.Namespace, path: Path) -> int:
+    from deltaplan.client import submit_points
+    from shared.plan_files import summary
+    from services.segmenter.wire import request_from_message
+
+    req = replan_request(path)
+    points, settings = request_from_message(req)  # type: ignore[arg-type]
+    with bus.open_session(args.endpoint) as session:
+        result = submit_points(session, points, settings, req.robot, run=req.run,
+                               stage_timeout=args.timeout)
+    print(f"run {result.run}: replanned from {path} through the bus in "
+          f"{result.latency * 1000:.1f} ms")
+    for line in summary(result.report):
+        print(line)
+    return 0 if result.report.ok else 3

@@ -1,4 +1,7 @@
-"""``deltaplan runs [DIR]``: the recorded runs: robot, run, start, messages, duration, end, file."""
+"""``deltaplan runs [DIR]``: the recorded runs: robot, run, start, messages, duration, end, file.
+
+A replay's file (``<run>.replay-<replay>.mcap``) is its own row, ``RUN (replay <replay>)`` with
+END ``replay``: it never stands for the outcome of the run it replays."""
 from __future__ import annotations
 
 import argparse
@@ -36,8 +39,11 @@ def run(args: argparse.Namespace) -> int:
     infos = [run_info(f) for f in files]
     infos.sort(key=lambda i: (i.start_ns, str(i.path)))
     for i in infos:
-        end = i.outcome + ("" if i.complete else " (truncated)")
+        # a replay's file is listed as what it is, never as the outcome of the run it replays
+        end = ("replay" if i.replay else i.outcome) + ("" if i.complete else " (truncated)")
         run_name = i.run if i.part == 1 else f"{i.run} (part {i.part})"
+        if i.replay:
+            run_name += f" (replay {i.replay})"
         rows.append((i.robot or "?", run_name, _time(i.start_ns), str(i.messages),
                      f"{i.duration:.3f}s", end, str(i.path)))
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]

@@ -474,8 +474,8 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
                                       "kinds": {}, "complete": False, "problem": str(exc),
                                       "start_ns": 0, "end_ns": 0}
             continue
-        if info.run == "session" or not keys.is_valid_name(info.robot or "x"):
-            continue
+        if info.run == "session" or info.replay or not keys.is_valid_name(info.robot or "x"):
+            continue  # a replay's own file is no part of the run's outcome
         robot = info.robot or path.parent.name
         entry = runs.setdefault((robot, info.run), {
             "robot": robot, "run": info.run, "files": [], "messages": 0, "kinds": {}, "complete": True,
@@ -511,10 +511,11 @@ def _run_files(root: Path, robot: str, run: str) -> list[Path]:
     keys.validate_name(robot, "robot")
     keys.validate_name(run, "run")
     folder = root / robot
-    files = [folder / f"{run}.mcap"] + sorted(folder.glob(f"{run}.*.mcap"),
-                                             key=lambda p: int(p.suffixes[-2][1:]) if p.suffixes[-2][1:].isdigit()
-                                             else 0)
-    return [p for p in files if p.is_file() and p.name[len(run):len(run) + 1] == "."]
+    # the run's parts only: <run>.mcap, <run>.<n>.mcap; not a replay's <run>.replay-<id>.mcap
+    parts = [(int(p.name[len(run) + 1:-5]), p) for p in folder.glob(f"{run}.*.mcap")
+             if p.name.startswith(run + ".") and p.name[len(run) + 1:-5].isdigit()]
+    files = [folder / f"{run}.mcap"] + [p for _n, p in sorted(parts)]
+    return [p for p in files if p.is_file()]
 
 
 def read_run(root: str | Path, robot: str, run: str) -> RecordedRun:
@@ -615,15 +616,17 @@ def deviation_json(dev: Deviation | None) -> dict[str, Any] | None:
             "axis_rms": np.asarray(dev.axis_rms).tolist()}
 
 
-#: what a replay publishes by default: the outcome of the run, never commands (upload, execute,
-#: abort would move a robot) nor stage inputs (request, segments, task: live stages would plan again)
-REPLAY_KINDS = ("joint", "report", "error", "status", "progress", "trace", "deviation")
+#: what a replay publishes: the observations of the run, never commands (upload, execute, abort
+#: would move a robot) nor stage inputs (request, segments, task: live stages would plan again),
+#: in the replay key space under the replay's own id (services.recorder.replay)
+REPLAY_KINDS = keys.OBSERVATION_KINDS
 
 
 def replay_run(root: str | Path, robot: str, run: str, put, *, speed: float = 1.0,
-               kinds: Iterable[str] = REPLAY_KINDS) -> int:
-    """Publish a recorded run again through ``put(key, payload)`` with its original timing
-    (services.recorder.replay), only the ``kinds`` given.  Returns the number of messages."""
+               kinds: Iterable[str] = REPLAY_KINDS, replay_id: str | None = None) -> int:
+    """Publish a recorded run's observations again through ``put(key, payload)`` with their
+    original timing as replay ``replay_id`` (services.recorder.replay), only the ``kinds``
+    given.  Returns the number of messages."""
     try:
         from services.recorder.replay import replay
     except ImportError as exc:  # pragma: no cover
@@ -631,10 +634,10 @@ def replay_run(root: str | Path, robot: str, run: str, put, *, speed: float = 1.
     files = _run_files(Path(root), robot, run)
     if not files:
         raise ApiError(404, f"no recording of run {run} (robot {robot})")
-    wanted = set(kinds)
+    replay_id = replay_id or keys.new_run_id()
     total = 0
     for path in files:
-        total += replay(path, put, speed=speed, kinds=wanted)
+        total += replay(path, put, speed=speed, kinds=kinds, replay_id=replay_id).sent
     return total
 
 

@@ -21,7 +21,7 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     GET  /api/plan/<run>/execution           status, progress, live TCP, trace, deviation
     GET  /api/runs                           the recorded runs
     GET  /api/runs/<robot>/<run>             open one: its plan (as /api/plan) and execution
-    POST /api/runs/<robot>/<run>/replay {speed}
+    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/execution
                                              publish its outcome on the bus again (background)
 
     GET  /api/session                        whether a login is needed, who is logged in, the role
@@ -227,6 +227,8 @@ class Console:
         subs = [
             session.declare_subscriber(f"{keys.ROOT}/{name}/run/*/*", self._on_run_sample),
             bus.subscribe(session, keys.progress_key(name), self._on_progress),
+            # a replay's observations (its own key space, its own id): shown as the replay's
+            session.declare_subscriber(keys.replay_pattern(name), self._on_replay_sample),
         ]
         self._watcher = bus.AliveWatcher(session, name)
         info = Alive(service=NAME, version=_version(), pid=os.getpid(), host=socket.gethostname(),
@@ -269,7 +271,27 @@ class Console:
         except Exception:  # noqa: BLE001 - a callback must never take the session down
             log.exception("run sample")
             return
-        run = key.split("/")[3]
+        self._observed(key.split("/")[3], msg)
+
+    def _on_replay_sample(self, sample) -> None:
+        """A replay's message: into the execution view of the replay's id, never of the run."""
+        try:
+            rk = keys.parse_replay_key(str(sample.key_expr))
+            if rk is None or rk.kind in _SKIP_KINDS or sample.kind != _PUT:
+                return
+            msg = decode(sample.payload.to_bytes())
+        except DecodeError as exc:
+            log.debug("%s: %s", sample.key_expr, exc)
+            return
+        except Exception:  # noqa: BLE001 - a callback must never take the session down
+            log.exception("replay sample")
+            return
+        if isinstance(msg, Progress):
+            self._on_progress("", msg.with_envelope(run=rk.replay))
+        else:
+            self._observed(rk.replay, msg)
+
+    def _observed(self, run: str, msg: Message) -> None:
         if isinstance(msg, Status):
             self._on_status(run, msg)
         elif isinstance(msg, Trace):
@@ -480,18 +502,20 @@ class Console:
         if not files:
             raise api.ApiError(404, f"no recording of run {run} (robot {robot})")
 
+        replay_id = keys.new_run_id()
+
         def work() -> None:
             try:
                 # BLOCK, not the default DROP: a replay sends big messages back to back
                 n = api.replay_run(self.recordings, robot, run,
-                                   lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed))
-                log.info("replayed %d messages of run %s", n, run)
+                                   lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed),
+                                   replay_id=replay_id)
+                log.info("replay %s: replayed %d messages of run %s", replay_id, n, run)
             except Exception:  # noqa: BLE001
                 log.exception("replay of %s failed", run)
         threading.Thread(target=work, name=f"replay-{run}", daemon=True).start()
-        with self.lock:
-            self.active_run = run
-        return {"run": run, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
+        # the replay is watched under its own id (GET /api/plan/<replay>/execution), never as the run
+        return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
 
 
 try:

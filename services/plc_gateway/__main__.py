@@ -31,6 +31,8 @@ from shared.service import add_service_options, setup_logging
 
 from services.plc_gateway.cache import DEFAULT_MAX_BYTES, DEFAULT_MAX_RUNS, RunCache
 from services.plc_gateway.client import ClientConfig, ClientSecurity, RetryPolicy
+from services.plc_gateway.executed import DEFAULT_MAX_RUNS as EXECUTED_RUNS, ENV_EXECUTED_FILE, \
+    ExecutedRuns, default_path
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"
@@ -66,6 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stall-timeout", type=float, default=5.0, metavar="S",
                    help="a running PLC whose sample index stands still this long fails the run "
                         "[s] (default %(default)s)")
+    p.add_argument("--executed-file", metavar="FILE", type=Path, default=None,
+                   help=f"the memory of executed / aborted runs, which are never uploaded or "
+                        f"executed again (default ${ENV_EXECUTED_FILE} or "
+                        f"~/.local/state/deltaplan/plc_gateway-<robot>.executed)")
+    p.add_argument("--executed-runs", type=int, default=EXECUTED_RUNS, metavar="N",
+                   help="executed runs remembered (default %(default)s; the file stays under "
+                        "2 N lines)")
     p.add_argument("--cache-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
                    help="runs kept in memory (default %(default)s)")
     p.add_argument("--cache-mb", type=float, default=DEFAULT_MAX_BYTES / 2**20, metavar="MB",
@@ -133,9 +142,10 @@ def main(argv: list[str] | None = None) -> int:
             logging.getLogger(NAME).warning("insecure connection to a PLC that is not on "
                                             "loopback (%s)", args.plc)
         if args.attempts < 1 or args.chunk_samples < 1 or args.cache_runs < 1 \
+                or args.executed_runs < 1 \
                 or not args.cache_mb > 0 or not args.timeout > 0:
-            raise InputError("--attempts, --chunk-samples, --cache-runs, --cache-mb and --timeout "
-                             "must be positive")
+            raise InputError("--attempts, --chunk-samples, --cache-runs, --executed-runs, "
+                             "--cache-mb and --timeout must be positive")
         plc = ClientConfig(endpoint=args.plc, security=security,
                            node_map=load_node_map(args.node_map), chunk_samples=args.chunk_samples,
                            timeout=args.timeout, retry=RetryPolicy(attempts=args.attempts))
@@ -146,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             raise InputError(str(exc)) from None
         cache = RunCache(args.cache_runs, int(args.cache_mb * 2**20))
-        return Gateway(robot, plc, endpoint=args.endpoint, options=options, cache=cache).run()
+        executed = ExecutedRuns(args.executed_file or default_path(robot.name),
+                                max_runs=args.executed_runs)
+        return Gateway(robot, plc, endpoint=args.endpoint, options=options, cache=cache,
+                       executed=executed).run()
     except DeltaplanError as exc:
         print(f"{NAME}: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -23,8 +23,10 @@ One asyncio event loop in a thread owns the :class:`PlcClient` (not safe for con
 so PLC calls never overlap: one job (upload, execute or abort) at a time; a second command
 while one runs is refused (``busy``), except Abort, which cancels the job of its run first.
 Zenoh callbacks only hand the raw sample to the loop.  Upload and Execute commands older than
-``command_max_age`` (their envelope stamp) are refused: ``deltaplan replay`` republishes old
-commands, and a replay must never move the robot.
+``command_max_age`` (their envelope stamp) are refused.  A run goes to the PLC once: an Upload
+or Execute of a run already executed or aborted is refused (``already_executed``), whoever sends
+it and however fresh its stamp; the memory of those runs survives a restart
+(:mod:`~services.plc_gateway.executed`: a bounded file, fsynced before the PLC is started).
 """
 from __future__ import annotations
 
@@ -58,6 +60,7 @@ from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
+from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 
 log = logging.getLogger("plc_gateway")
 
@@ -137,12 +140,14 @@ class Gateway:
 
     def __init__(self, robot: RobotConfig, plc: ClientConfig, *, endpoint: str | None = None,
                  options: GatewayOptions | None = None, cache: RunCache | None = None,
-                 version: str | None = None) -> None:
+                 version: str | None = None, executed: ExecutedRuns | None = None) -> None:
         self.robot = robot
         self.plc_config = plc
         self.endpoint = bus.resolve_endpoint(endpoint)
         self.options = options or GatewayOptions()
         self.cache = cache or RunCache()
+        # runs that went to the PLC for good (None: in memory only; __main__ gives the file)
+        self.executed = executed if executed is not None else ExecutedRuns(None)
         self.version = version or package_version()
         self.plc: PlcClient | None = None
         self.session: Any = None
@@ -257,10 +262,19 @@ class Gateway:
                              f"{'ago' if age > 0 else 'in the future'} (a replay? limit "
                              f"{max_age:g} s)"))
                 return
+        if self._busy() and self._job_run == run and self._job_kind == kind:
+            log.info("run %s: %s already in progress: duplicate ignored", run, kind)
+            return
+        done = self.executed.get(run)
+        if done is not None:
+            when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(done[1] / 1e9))
+            self._fail(run, GatewayRefusal(
+                "already_executed", f"{kind} refused: run {run} was already {done[0].value} "
+                                    f"({when}); a run goes to the PLC once: plan it again for "
+                                    f"a new run id"),
+                status=not (self._busy() and self._job_run == run))
+            return
         if self._busy():
-            if self._job_run == run and self._job_kind == kind:
-                log.info("run %s: %s already in progress: duplicate ignored", run, kind)
-                return
             self._fail(run, GatewayRefusal(
                 "busy", f"{kind} refused: the gateway is busy with the {self._job_kind} of run "
                         f"{self._job_run}"), status=self._job_run != run)
@@ -379,6 +393,8 @@ class Gateway:
             planned_tcp = tcp_of(joint.q, self.robot)
             if entry is not None:
                 self.cache.update(run, planned_tcp=planned_tcp)
+        # remembered for good before the PLC is told to start: a restart must not forget it
+        self.executed.mark(run, Done.EXECUTED)
         self._status(run, "executing", f"{n} samples, {(n - 1) * cycle:.3f} s", 0.0)
         await plc.start()
         conn, boot = plc.connections, plc.server_started
@@ -537,11 +553,19 @@ class Gateway:
             prev.cancel()
         self._set_job(run, "abort", self._abort(run, reason, prev, prev_kind))
 
+    def _mark_aborted(self, run: str) -> None:
+        try:
+            self.executed.mark(run, Done.ABORTED)
+        except ExecutedStoreError as exc:  # an abort never fails on the disk; memory holds it
+            log.error("run %s: %s", run, exc)
+
     async def _abort(self, run: str, reason: str, prev: asyncio.Task | None, prev_kind: str) -> None:
         if prev is not None:
             await asyncio.wait({prev}, timeout=5.0)
         plc = await self._client()
         lp = self.loaded
+        if prev_kind in ("execute", "upload") or (lp is not None and lp.run == run):
+            self._mark_aborted(run)
         if prev_kind == "execute":
             await plc.abort()
             st = await plc.status()

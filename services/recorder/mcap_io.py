@@ -205,6 +205,12 @@ def read_recording(path: str | Path, data: bytes | None = None) -> Recording:
     return rec
 
 
+def replay_stem(run: str, replay: str) -> str:
+    """The file stem of replay ``replay`` of run ``run``: ``<run>.replay-<replay>`` (the file
+    has metadata ``deltaplan`` ``run`` = ``run`` and ``replay`` = ``replay``)."""
+    return f"{run}.replay-{replay}"
+
+
 @dataclass
 class RunInfo:
     """What ``deltaplan runs`` shows of one file."""
@@ -219,6 +225,7 @@ class RunInfo:
     kinds: dict[str, int]
     complete: bool
     close_reason: str = ""
+    replay: str = ""        # the replay's id when the file is a replay of ``run``, else ""
 
     @property
     def duration(self) -> float:
@@ -267,7 +274,7 @@ def run_info(path: str | Path) -> RunInfo:
         d = meta.get("deltaplan", {})
         return RunInfo(path, d.get("robot", ""), d.get("run", path.stem),
                        int(d.get("part", "1") or 1), start, end, count, kinds, True,
-                       meta.get("deltaplan.close", {}).get("reason", ""))
+                       meta.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""))
     except Exception:  # noqa: BLE001 - truncated or odd file: scan what is there
         pass
     rec = read_recording(path, data)
@@ -280,7 +287,7 @@ def run_info(path: str | Path) -> RunInfo:
     d = rec.metadata.get("deltaplan", {})
     return RunInfo(path, d.get("robot", ""), d.get("run", path.stem), int(d.get("part", "1") or 1),
                    min(times), max(times), len(raw), kinds, rec.complete,
-                   rec.metadata.get("deltaplan.close", {}).get("reason", ""))
+                   rec.metadata.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""))
 
 
 def find_recordings(root: str | Path) -> list[Path]:

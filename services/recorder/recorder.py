@@ -5,6 +5,9 @@ Files: ``<dir>/<robot>/<run>.mcap``.  Routing:
 * ``deltaplan/<robot>/run/<run>/<kind>`` -> that run's file;
 * ``deltaplan/<robot>/progress`` -> the file of the run named in the message's envelope (the run
   being executed); a progress message without a valid run -> the robot's session file;
+* ``deltaplan/<robot>/replay/<replay>/<run>/<kind>`` (what ``deltaplan replay`` publishes) ->
+  the replay's own file ``<dir>/<robot>/<run>.replay-<replay>.mcap`` (metadata ``replay``): a
+  replay never lands in the recording of the run it replays;
 * anything else under ``deltaplan/<robot>/`` -> the robot's session file
   ``<dir>/<robot>/session-<UTC time>.mcap`` (closed when idle, like a run).
 
@@ -39,7 +42,7 @@ from shared.errors import DeltaplanError
 from shared.messages import TERMINAL_STATES, Alive, Message, decode
 from shared.service import package_version, setup_logging, watch_parent
 
-from services.recorder.mcap_io import RunWriter
+from services.recorder.mcap_io import RunWriter, replay_stem
 from services.recorder.views import views_of
 
 log = logging.getLogger("deltaplan.recorder")
@@ -78,7 +81,11 @@ class Recorder:
     # ------------------------------------------------------------------ routing
 
     def _target(self, key: str, msg: Message | None) -> tuple[str, str, str] | None:
-        """``(robot, run or "", kind)``; ``run == ""`` means the robot's session file."""
+        """``(robot, run or "", kind)``; ``run == ""`` means the robot's session file; a
+        replay's "run" is its file's stem, ``<run>.replay-<replay>``."""
+        replayed = keys.parse_replay_key(key)
+        if replayed is not None:
+            return replayed.robot, replay_stem(replayed.run, replayed.replay), replayed.kind
         parsed = keys.try_parse_key(key)
         if parsed is not None:
             if parsed.run is not None:
@@ -105,9 +112,13 @@ class Recorder:
                 return folder / name, part
             part += 1
 
-    def _open(self, robot: str, run: str) -> _Open:
+    def _open(self, robot: str, run: str, replay: keys.ReplayKey | None = None) -> _Open:
         path, part = self._path(robot, run)
-        writer = RunWriter(path, robot=robot, run=run or "session", part=part)
+        if replay is not None:   # the replayed run's name, and the replay's
+            writer = RunWriter(path, robot=robot, run=replay.run, part=part,
+                               extra_metadata={"replay": replay.replay})
+        else:
+            writer = RunWriter(path, robot=robot, run=run or "session", part=part)
         log.info("recording %s", path)
         entry = self.files[(robot, run)] = _Open(writer)
         return entry
@@ -128,7 +139,7 @@ class Recorder:
             log.warning("%s: not a deltaplan key: not recorded", key)
             return
         robot, run, kind = target
-        entry = self.files.get((robot, run)) or self._open(robot, run)
+        entry = self.files.get((robot, run)) or self._open(robot, run, keys.parse_replay_key(key))
         entry.writer.write_raw(key, payload, recv_ns, msg.SCHEMA if msg is not None else "")
         entry.last_mono = time.monotonic()
         self.recorded += 1

@@ -914,7 +914,7 @@ async function loadRuns() {
       el("td", {class: "num", text: dur}),
       el("td", {class: "acts"},
         el("button", {class: "btn small", onclick: () => openRun(run.robot, run.run)}, "Open"), " ",
-        el("button", {class: "btn small", title: "Publish the recorded outcome (report, status, progress, trace) on the bus again", disabled: isViewer(), onclick: () => replayRun(run.robot, run.run)}, "Replay"))));
+        el("button", {class: "btn small", title: "Publish the recorded observations (report, status, progress, trace) on the bus again, as a replay: never its commands", disabled: isViewer(), onclick: () => replayRun(run.robot, run.run)}, "Replay"))));
   }
 }
 
@@ -964,11 +964,11 @@ async function replayRun(robot, run) {
   if (!r.ok) { toast(r.data.error.text || r.data.error.message); return; }
   await openRun(robot, run);
   if (S.plan && S.plan.run === run) {
-    S.exec.run = run;
+    S.exec.run = r.data.replay;   // the replay is watched under its own id, never as the run
     S.exec.last = null;
     startPolling();
   }
-  toast(`Replaying run ${run} on the bus.`);
+  toast(`Replaying run ${run} on the bus as replay ${r.data.replay}.`);
 }
 
 // ====================================================================== connection
