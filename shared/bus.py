@@ -202,13 +202,15 @@ def tls_settings(identity: str, tls_dir: str | Path | None = None, *,
 #: may subscribe, query and receive everything under ``deltaplan/**``; see docs/security.md.
 PUT_RIGHTS: dict[str, tuple[str, ...]] = {
     "commands": ("request", "upload", "execute", "abort"),
-    "outcomes": ("joint", "report", "error", "status", "trace"),      # what a replay sends
     "segmenter": ("segments", "error"),
     "timescaler": ("task", "error"),
     "kinematics": ("joint", "report", "error"),
     "plc_gateway": ("status", "trace", "error"),
 }
 OPERATORS = ("operator", "console")
+#: the identity of ``deltaplan replay`` (an observation replay): it may put only the replay key
+#: space ``deltaplan/<robot>/replay/**``, which no service consumes
+REPLAY_IDENTITY = "replay"
 SERVICES = ("segmenter", "timescaler", "kinematics", "recorder", "plc_gateway", "console")
 
 
@@ -223,8 +225,9 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
     * every authenticated identity: subscribe, query, liveliness subscribe / query on
       ``deltaplan/**``, and receive (egress) everything there;
     * ``operators`` (``operator``, ``console``): put the commands ``request``, ``upload``,
-      ``execute``, ``abort`` and the outcome kinds a replay sends (``joint``, ``report``,
-      ``error``, ``status``, ``trace``, progress);
+      ``execute``, ``abort``, and replays (``deltaplan/<robot>/replay/**``); never a stage's
+      or the gateway's outputs;
+    * ``replay`` (``deltaplan replay``): put replays only;
     * each stage its outputs and ``error``; ``plc_gateway`` ``status``, ``trace``, ``error``,
       progress;
     * the services (and the console) their liveliness tokens and queryables (``alive``, the
@@ -234,6 +237,7 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
     ops = list(operators)
     everything = [f"{keys.ROOT}/**"]
     progress = [f"{keys.ROOT}/{robot}/progress"]
+    replays = [f"{keys.ROOT}/{robot}/{keys.REPLAY}/**"]
     rules = [
         {"id": "deliver", "permission": "allow", "flows": ["egress"],
          "messages": ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
@@ -246,16 +250,20 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
         {"id": "serve", "permission": "allow", "flows": ["ingress"],
          "messages": ["liveliness_token", "declare_queryable", "reply"], "key_exprs": everything},
         {"id": "put-commands", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
-         "key_exprs": _run_keys(robot, PUT_RIGHTS["commands"] + PUT_RIGHTS["outcomes"]) + progress},
+         "key_exprs": _run_keys(robot, PUT_RIGHTS["commands"]) + replays},
+        {"id": "put-replays", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+         "key_exprs": replays},
     ]
     tls = {"link_protocols": ["tls"]}      # a client on another link has no certificate
     subjects = [{"id": "authenticated", **tls},
                 {"id": "operators", "cert_common_names": ops, **tls},
-                {"id": "services", "cert_common_names": list(SERVICES), **tls}]
+                {"id": "services", "cert_common_names": list(SERVICES), **tls},
+                {"id": "replayers", "cert_common_names": [REPLAY_IDENTITY], **tls}]
     policies = [{"id": "everyone-observes", "rules": ["deliver", "observe"],
                  "subjects": ["authenticated"]},
                 {"id": "services-serve", "rules": ["serve"], "subjects": ["services"]},
-                {"id": "operators-command", "rules": ["put-commands"], "subjects": ["operators"]}]
+                {"id": "operators-command", "rules": ["put-commands"], "subjects": ["operators"]},
+                {"id": "replayers-replay", "rules": ["put-replays"], "subjects": ["replayers"]}]
     for name in ("segmenter", "timescaler", "kinematics", "plc_gateway"):
         extra = progress if name == "plc_gateway" else []
         rules.append({"id": f"put-{name}", "permission": "allow", "flows": ["ingress"],

@@ -242,7 +242,7 @@ class TrustList:
 #: The identities of a deltaplan deployment: the common name (CN) of each one's client
 #: certificate, which the router's access control (``shared.bus.access_policy``) matches.
 ZENOH_IDENTITIES = ("operator", "console", "segmenter", "timescaler", "kinematics", "recorder",
-                    "plc_gateway", "supervisor")
+                    "plc_gateway", "supervisor", "replay")
 ZENOH_ROUTER = "router"
 ZENOH_CA = "ca"
 

@@ -19,7 +19,9 @@ stays under ``2 * max_runs`` lines, about 2 * 10,000 * 70 B = 1.4 MB for run ids
 forgotten; a replay of its recorded commands is still refused as stale (their stamp is older
 than ``--command-max-age``), and its plan has long left the gateway's cache (``no_plan``).
 
-Several gateways may share a file (flock around every append and the rewrite); lines that do not
+The file is mode 0600; appends and the rewrite hold an flock (two gateways of one robot on one
+host, e.g. two test stacks, may share the default file; a rewrite racing another gateway's
+append may drop that line from the file, not from that gateway's memory).  Lines that do not
 parse (a torn last line after a power cut) are skipped with a warning.
 """
 from __future__ import annotations
@@ -86,9 +88,9 @@ class ExecutedRuns:
         assert self.path is not None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            with open(self.path, "a+", encoding="utf-8") as f:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+            with os.fdopen(fd, "r", encoding="utf-8", errors="replace") as f:
                 fcntl.flock(f, fcntl.LOCK_SH)
-                f.seek(0)
                 text = f.read()
         except OSError as exc:
             raise ExecutedStoreError(f"{self.path}: cannot read the memory of executed runs: "
@@ -161,7 +163,7 @@ class ExecutedRuns:
                     parsed = _parse(line)
                     if parsed is not None and parsed[0] not in self._runs:
                         self._remember(*parsed)
-                fd, tmp = tempfile.mkstemp(prefix=self.path.name, dir=self.path.parent)
+                fd, tmp = tempfile.mkstemp(prefix=self.path.name, dir=self.path.parent)  # 0600
                 with os.fdopen(fd, "w", encoding="utf-8") as f:
                     for run, (what, ns) in sorted(self._runs.items(), key=lambda kv: kv[1][1]):
                         f.write(f"{run}\t{what.value}\t{ns}\n")

@@ -25,12 +25,15 @@ RUN = keys.new_run_id()
 KINDS = keys.RUN_KINDS
 PROGRESS = f"deltaplan/{ROBOT}/progress"
 
-# The policy, written out independently of the code that builds it: who may put which kind.
-OPERATOR = {"request", "upload", "execute", "abort", "joint", "report", "error", "status",
-            "trace", "progress"}
+REPLAY = f"deltaplan/{ROBOT}/replay/{keys.new_run_id()}/{RUN}/status"   # a replay's key
+
+# The policy, written out independently of the code that builds it: who may put which kind
+# ("replay": a key of the replay key space, which no service consumes).
+OPERATOR = {"request", "upload", "execute", "abort", "replay"}
 MAY_PUT = {
     "operator": OPERATOR,
     "console": OPERATOR,
+    "replay": {"replay"},         # deltaplan replay: replays only, never a command
     "segmenter": {"segments", "error"},
     "timescaler": {"task", "error"},
     "kinematics": {"joint", "report", "error"},
@@ -120,7 +123,7 @@ def test_only_operators_may_command_the_gateway_keys(tls_router, zenoh_certs):
     key = keys.run_key(ROBOT, RUN, "upload")
     with bus.open_session(endpoint, identity="plc_gateway", tls_dir=zenoh_certs) as gw:
         inbox = Inbox(gw)
-        for ident in ("kinematics", "guest", "operator"):
+        for ident in ("kinematics", "guest", "replay", "operator"):
             with bus.open_session(endpoint, identity=ident, tls_dir=zenoh_certs) as s:
                 bus.put_matched(s, key, f"upload from {ident}".encode(), 2.0)
         wait_until(lambda: b"upload from operator" in inbox.payloads(), 5, what="the operator's upload")
@@ -136,8 +139,9 @@ def test_each_identity_may_put_exactly_its_kinds(tls_router, zenoh_certs):
         for ident in MAY_PUT:
             with bus.open_session(endpoint, identity=ident, tls_dir=zenoh_certs) as s:
                 bus.wait_matching(s, keys.run_key(ROBOT, RUN, "request"))
-                for kind in (*KINDS, "progress"):
-                    key = PROGRESS if kind == "progress" else keys.run_key(ROBOT, RUN, kind)
+                for kind in (*KINDS, "progress", "replay"):
+                    key = {"progress": PROGRESS, "replay": REPLAY}.get(kind) or \
+                        keys.run_key(ROBOT, RUN, kind)
                     payload = f"{ident}:{kind}".encode()
                     bus.put_raw(s, key, payload)
                     sent.add(payload)

@@ -277,9 +277,10 @@ def test_abort_during_execution_stops_the_plc_and_discards_the_trajectory(ua, st
     assert sim.model.trace_count == stopped_at and sim.model.current_index < n - 1   # not moving
     trace = col.of("trace", Trace)[-1]
     assert len(trace.t) == stopped_at
-    with pytest.raises(ExecutionError) as info:          # discarded: not startable again
+    with pytest.raises(ExecutionError) as info:          # aborted: never started again
         execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
-    assert info.value.code == "not_loaded", str(info.value)
+    assert info.value.code == "already_executed", str(info.value)
+    assert info.value.exit_code == 2 and "already aborted" in str(info.value)
 
 
 def test_dropped_connection_mid_upload_is_reported_and_the_upload_starts_again(ua, stack):

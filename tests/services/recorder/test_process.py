@@ -1,5 +1,7 @@
-"""The recorder as a process on a real router: files per run, `deltaplan runs`, bit-exact
-replay recorded by a second recorder, and a SIGKILLed recorder's file still readable."""
+"""The recorder as a process on a real router: files per run, `deltaplan runs`, a replay (only
+observations, its own keys and identity) recorded into its own file, and a SIGKILLed
+recorder's file still readable."""
+import re
 import secrets
 import signal
 import time
@@ -8,7 +10,7 @@ import numpy as np
 import pytest
 
 from shared import bus, keys
-from shared.messages import Abort, Error, Progress, Status, Trace, Upload
+from shared.messages import Abort, Error, Progress, Status, Trace, Upload, decode
 
 from services.recorder.mcap_io import read_recording, run_info
 from tests.conftest import wait_until
@@ -68,9 +70,9 @@ def test_recorder_process_one_file_per_run_and_runs_listing(spawn, router, sessi
     assert rec.stop() == 0
 
 
-def test_replay_is_bit_exact_and_keeps_the_timing(spawn, router, session, tmp_path, robot):
-    first, second = tmp_path / "first", tmp_path / "second"
-    rec1 = _recorder(spawn, router, first, "--linger", "0.2", session=session, robot=robot)
+def test_replay_sends_only_observations_as_itself_into_its_own_file(spawn, router, session,
+                                                                   tmp_path, robot):
+    rec = _recorder(spawn, router, tmp_path, "--linger", "0.2", session=session, robot=robot)
     run = keys.new_run_id()
     sent = []
     for i, msg in enumerate([Abort(reason="go", robot=robot, run=run),
@@ -80,26 +82,57 @@ def test_replay_is_bit_exact_and_keeps_the_timing(spawn, router, session, tmp_pa
         k = bus.key_of(msg, "request" if i == 0 else None)
         payload = msg.to_msgpack()
         session.put(k, payload)
-        sent.append((k, payload))
+        sent.append((k, msg))
         time.sleep(0.15)
-    original = first / robot / f"{run}.mcap"
-    wait_until(lambda: _closed(rec1, original), what="first recording closed")
-    rec1.stop()
+    original = tmp_path / robot / f"{run}.mcap"
+    wait_until(lambda: _closed(rec, original), what="the recording closed")
+    before = original.read_bytes()
     r1 = read_recording(original)
-    assert [(m.topic, m.data) for m in r1.raw()] == sent
 
-    rec2 = _recorder(spawn, router, second, "--linger", "0.2")
-    bus.wait_alive(session, "rl5-1450", ["recorder"], timeout=5)
     rp = spawn.python("-m", "deltaplan", "replay", str(original), "--endpoint", router)
-    assert rp.wait(30) == 0 and rp.stderr[-1] == f"replayed 5 messages from {original}"
-    copy = second / robot / f"{run}.mcap"
-    wait_until(lambda: _closed(rec2, copy), what="replay recorded")
-    r2 = read_recording(copy)
-    assert [(m.topic, m.data) for m in r2.raw()] == sent            # bit-exact, same order
-    gaps1 = np.diff([m.log_time for m in r1.raw()]) / 1e9
-    gaps2 = np.diff([m.log_time for m in r2.raw()]) / 1e9
+    assert rp.wait(30) == 0
+    m = re.fullmatch(rf"replay (\S+): replayed 3 messages of run {run} from {original}",
+                     rp.stderr[-1])
+    assert m, rp.stderr
+    replay_id = m.group(1)
+    own = tmp_path / robot / f"{run}.replay-{replay_id}.mcap"
+    wait_until(lambda: _closed(rec, own), what="the replay recorded in its own file")
+    assert original.read_bytes() == before                          # the run's file untouched
+    assert sorted(p.name for p in (tmp_path / robot).iterdir()) == sorted([original.name, own.name])
+    r2 = read_recording(own)
+    assert r2.metadata["deltaplan"]["run"] == run and r2.metadata["deltaplan"]["replay"] == replay_id
+    # the observations only (no request, no upload), each under the replay's key and identity
+    want = [(k, msg) for k, msg in sent if k.rsplit("/", 1)[1] in ("trace", "status")]
+    got = r2.raw()
+    assert [m.topic for m in got] == [keys.replay_key(robot, replay_id, run, k.rsplit("/", 1)[1])
+                                      for k, _ in want]
+    for m, (_k, orig) in zip(got, want):
+        msg = decode(m.data)
+        assert (msg.run, msg.source, msg.robot) == (replay_id, "replay", robot)
+        assert msg.stamp_ns > orig.stamp_ns                     # stamped when replayed
+        assert msg == orig.with_envelope(run=replay_id, source="replay", stamp_ns=msg.stamp_ns)
+    gaps1 = np.diff([m.log_time for m in r1.raw()][2:]) / 1e9
+    gaps2 = np.diff([m.log_time for m in got]) / 1e9
     assert np.all(np.abs(gaps2 - gaps1) < 0.08), (gaps1, gaps2)    # original relative timing
-    rec2.stop()
+
+    runs = spawn.python("-m", "deltaplan", "runs", str(tmp_path))
+    assert runs.wait(20) == 0
+    rows = {r.split()[-1]: r for r in runs.stdout[1:]}
+    assert f"(replay {replay_id})" in rows[str(own)] and rows[str(own)].split()[-2] == "replay"
+    assert "(replay" not in rows[str(original)] and rows[str(original)].split()[-2] != "replay"
+    assert rec.stop() == 0
+
+
+def test_replay_refuses_commands_and_inputs_by_name(spawn, router, tmp_path, robot):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"")
+    for kind, what in (("upload", "is a command"), ("execute", "is a command"),
+                       ("abort", "is a command"), ("request", "is the input of a stage"),
+                       ("task", "is the input of a stage"), ("bogus", "unknown kind")):
+        p = spawn.python("-m", "deltaplan", "replay", str(path), "--kinds", f"status,{kind}",
+                         "--endpoint", router)
+        assert p.wait(20) == 2, p.stderr
+        assert len(p.stderr) == 1 and what in p.stderr[0] and repr(kind) in p.stderr[0], p.stderr
 
 
 def test_sigkilled_recorder_leaves_a_readable_file(spawn, router, session, tmp_path, robot):
