@@ -276,21 +276,38 @@ def test_recorded_runs_are_listed_opened_and_replayed(stack):
     assert status == 200 and opened["plan"]["duration"] == planned["duration"]
     assert opened["plan"]["series"]["speed"] == planned["series"]["speed"]
     assert [r["name"] for r in opened["rows"]] == ["A", "B", "C", "D"] and opened["settings"]["v_max"] == 0.05
-    # replay publishes the recorded report on the bus again (never the request or commands)
+    # replay publishes the recorded observations again as a replay: its own keys and id, never
+    # the request, a stage input or a command, and nothing on the run's keys
     got = threading.Event()
     with bus.open_session(stack.endpoint) as session:
-        seen = []
+        seen, on_run = [], []
 
         def on_message(key, msg):
-            seen.append(key.rsplit("/", 1)[-1])
+            seen.append((key, msg))
             if key.endswith("/report"):
                 got.set()
-        sub = bus.subscribe(session, keys.run_prefix(ROBOT.name, run), on_message)
+        sub = bus.subscribe(session, keys.replay_pattern(ROBOT.name), on_message)
+        sub_run = bus.subscribe(session, keys.run_prefix(ROBOT.name, run), lambda k, m: on_run.append(k))
         status, out = stack.post(f"/api/runs/{ROBOT.name}/{run}/replay", {"speed": 0})
-        assert status == 200 and out["replaying"]
+        assert status == 200 and out["replaying"] and out["replay"] != run
         assert got.wait(10), seen
+        time.sleep(0.5)
         sub.undeclare()
-    assert "request" not in seen and "segments" not in seen and "task" not in seen
+        sub_run.undeclare()
+    assert on_run == []
+    parsed = [keys.parse_replay_key(k) for k, _m in seen]
+    assert {(p.replay, p.run) for p in parsed} == {(out["replay"], run)}
+    assert {p.kind for p in parsed} <= set(keys.OBSERVATION_KINDS) and "report" in {p.kind for p in parsed}
+    assert all(m.run == out["replay"] and m.source == "replay" for _k, m in seen)
+    # recorded into a file of its own; the runs view still shows the run as it was
+    own = stack.recordings / ROBOT.name / f"{run}.replay-{out['replay']}.mcap"
+    deadline = time.monotonic() + 15
+    while not own.exists():
+        assert time.monotonic() < deadline, "the replay's own recording"
+        time.sleep(0.2)
+    _s, listing = stack.get_json("/api/runs")
+    mine = [r for r in listing["runs"] if r["run"] == run]
+    assert len(mine) == 1 and mine[0]["outcome"] == "planned" and len(mine[0]["files"]) == 1, mine
     assert stack.get_json(f"/api/runs/{ROBOT.name}/no-such-run")[0] == 404
 
 
