@@ -55,6 +55,22 @@ def test_parse_rejects_other_keys(bad):
     assert keys.try_parse_key(bad) is None
 
 
+def test_replay_keys_are_apart_from_run_keys():
+    run, rid = keys.new_run_id(), keys.new_run_id()
+    key = keys.replay_key(ROBOT, rid, run, "status")
+    assert key == f"deltaplan/{ROBOT}/replay/{rid}/{run}/status"
+    assert keys.parse_replay_key(key) == (ROBOT, rid, run, "status")
+    assert keys.try_parse_key(key) is None                  # never taken for a run key
+    assert keys.parse_replay_key(keys.run_key(ROBOT, run, "status")) is None
+    assert keys.replay_pattern(ROBOT) == f"deltaplan/{ROBOT}/replay/*/*/*"
+    for kind in (*keys.COMMAND_KINDS, *keys.INPUT_KINDS, "nope"):
+        with pytest.raises(keys.KeyExprError, match="a replay publishes only"):
+            keys.replay_key(ROBOT, rid, run, kind)
+        assert keys.parse_replay_key(f"deltaplan/{ROBOT}/replay/{rid}/{run}/{kind}") is None
+    assert set(keys.OBSERVATION_KINDS) | set(keys.COMMAND_KINDS) | set(keys.INPUT_KINDS) == \
+        set(keys.RUN_KINDS) | set(keys.ROBOT_KINDS)
+
+
 def test_run_ids_sort_by_time_and_carry_it():
     t = 1_797_000_000_123_456_789
     ids = [keys.new_run_id(t + k * 1_000_000) for k in range(5)]

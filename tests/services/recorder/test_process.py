@@ -101,6 +101,7 @@ def test_replay_sends_only_observations_as_itself_into_its_own_file(spawn, route
     assert sorted(p.name for p in (tmp_path / robot).iterdir()) == sorted([original.name, own.name])
     r2 = read_recording(own)
     assert r2.metadata["deltaplan"]["run"] == run and r2.metadata["deltaplan"]["replay"] == replay_id
+    assert {"/trace/tcp", "/trace/path"} <= {m.topic for m in r2.messages}   # Foxglove's views
     # the observations only (no request, no upload), each under the replay's key and identity
     want = [(k, msg) for k, msg in sent if k.rsplit("/", 1)[1] in ("trace", "status")]
     got = r2.raw()
