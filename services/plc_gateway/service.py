@@ -476,12 +476,12 @@ class Gateway:
             exc = PlcConnectionLost("plc_restarted", (
                 f"the PLC {self.plc_config.endpoint} restarted during run {run}: connection "
                 f"lost at sample {max(last_index, 0)} of {n}, {came}; the run did not finish "
-                f"and its outcome is unknown (upload it again)"))
+                f"and its outcome is unknown (plan it again: a run goes to the PLC once)"))
         else:
             exc = PlcConnectionLost("plc_connection_lost", (
                 f"connection to the PLC {self.plc_config.endpoint} lost during run {run} at "
                 f"sample {max(last_index, 0)} of {n}; {came}: the run stopped while unobserved, "
-                f"its outcome is unknown (upload it again)"))
+                f"its outcome is unknown (plan it again: a run goes to the PLC once)"))
         log.warning("run %s: %s", run, exc)
         await self._finish(run, lp, planned_tcp, "failed", exc, read_trace=not restarted)
 

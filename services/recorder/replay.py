@@ -72,40 +72,38 @@ class Outgoing:
     msg: Message
 
 
-def _origin(m: Recorded, msg: Message) -> tuple[str, str] | None:
-    """(run, kind) of a recorded message, from its topic (a run key, a progress key or, for a
-    recording of a replay, a replay key)."""
-    parsed = keys.try_parse_key(m.topic)
+def _origin(topic: str) -> tuple[str | None, str] | None:
+    """``(run, kind)`` of a recorded topic: a run key, a progress key (run ``None``: its
+    envelope names it) or, in a recording of a replay, a replay key; ``None`` for others."""
+    parsed = keys.try_parse_key(topic)
     if parsed is not None:
         if parsed.run is not None:
             return parsed.run, parsed.kind
-        if parsed.kind in keys.ROBOT_KINDS and msg.run and keys.is_valid_name(msg.run):
-            return msg.run, parsed.kind
-        return None
-    rk = keys.parse_replay_key(m.topic)
-    if rk is not None:
-        return rk.run, rk.kind
-    return None
+        return (None, parsed.kind) if parsed.kind in keys.ROBOT_KINDS else None
+    rk = keys.parse_replay_key(topic)
+    return (rk.run, rk.kind) if rk is not None else None
 
 
 def replay_messages(path: str | Path, kinds: Iterable[str] | None = None) -> list[Outgoing]:
     """What a replay of ``path`` sends, in order: the recorded observations of the kinds
-    asked for (:func:`check_kinds`).  Commands, stage inputs and undecodable payloads are left
-    out."""
+    asked for (:func:`check_kinds`).  Commands and stage inputs are left out unread;
+    undecodable payloads and progress of no run are left out."""
     wanted = set(check_kinds(kinds))
     rec = read_recording(path)
     if not rec.messages and rec.problem:
         raise DeltaplanError(f"{path}: no message could be read ({rec.problem})")
     out: list[Outgoing] = []
     for m in rec.raw():
+        origin = _origin(m.topic)
+        if origin is None or origin[1] not in wanted:
+            continue
         try:
             msg = decode(m.data)
         except DeltaplanError:
             continue
-        origin = _origin(m, msg)
-        if origin is None or origin[1] not in wanted:
-            continue
-        out.append(Outgoing(m.log_time, origin[0], origin[1], msg))
+        run = origin[0] or (msg.run if keys.is_valid_name(msg.run) else None)
+        if run is not None:
+            out.append(Outgoing(m.log_time, run, origin[1], msg))
     out.sort(key=lambda o: o.log_time)  # stable: equal times keep file order
     return out
 

@@ -155,7 +155,8 @@ def test_plc_killed_mid_execution_fails_the_run_and_the_gateway_serves_on(own_ro
         start_sim(spawn, url)
         with pytest.raises(ExecutionError) as again:
             execute(session, NAME, run, samples=n, stream=io.StringIO(), tty=False, timeout=20.0)
-        assert again.value.code == "plc_state" and "upload it again" in str(again.value)
+        # started once: never again (services.plc_gateway.executed)
+        assert again.value.code == "already_executed" and "plan it again" in str(again.value)
         # a new upload and execute work
         run2 = offer(session, plan)
         upload(session, NAME, run2, stream=io.StringIO(), tty=False, timeout=20.0)

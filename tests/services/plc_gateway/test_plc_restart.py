@@ -85,7 +85,8 @@ def test_quick_plc_restart_mid_run_is_failed_plc_restarted_not_aborted(own_route
         assert state not in MOVING and state == PlcState.Idle and index == 0
         with pytest.raises(ExecutionError) as again:
             execute(session, NAME, run, samples=n, stream=io.StringIO(), tty=False, timeout=20.0)
-        assert again.value.code == "not_loaded" and "upload it first" in str(again.value)
+        # started once: never again, whatever the PLC holds (services.plc_gateway.executed)
+        assert again.value.code == "already_executed" and "plan it again" in str(again.value)
         assert gw.popen.poll() is None
         run2 = offer(session, plan)
         upload(session, NAME, run2, stream=io.StringIO(), tty=False, timeout=20.0)
