@@ -21,8 +21,8 @@ COPY services ./services
 COPY shared ./shared
 RUN pip install --no-deps . && python -c "import shared.bus, services.recorder"
 
-RUN useradd --create-home --uid 10001 deltaplan && mkdir -p /recordings \
-    && chown deltaplan /recordings
+RUN useradd --create-home --uid 10001 deltaplan && mkdir -p /recordings /state \
+    && chown deltaplan /recordings /state
 USER deltaplan
 VOLUME ["/recordings"]
 

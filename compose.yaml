@@ -55,9 +55,13 @@ services:
 
   plc_gateway:
     <<: *deltaplan
-    command: ["python", "-m", "services.plc_gateway", "--certs", "/certs"]
+    # --executed-file: the runs executed or aborted, never sent to the PLC again; on a volume so
+    # that a new container remembers them (docs/security.md, "Replay is an observation tool")
+    command: ["python", "-m", "services.plc_gateway", "--certs", "/certs",
+              "--executed-file", "/state/plc_gateway.executed"]
     volumes:
       - ./certs:/certs:ro
+      - gateway_state:/state
     environment:
       <<: *env
       DELTAPLAN_PLC_ENDPOINT: ${DELTAPLAN_PLC_ENDPOINT:-opc.tcp://plc_sim:4840}
@@ -94,6 +98,7 @@ services:
 
 volumes:
   recordings:
+  gateway_state:
 
 secrets:
   console_users:
