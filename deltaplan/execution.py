@@ -25,12 +25,14 @@ from typing import Any, TextIO
 
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
+from shared.messages import (REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress,
+                             Status, Trace, Upload)
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}
-#: refusals of a command that can never succeed as sent (the run went to the PLC already): exit 2
-REFUSED_CODES = {"already_executed"}
+#: refusals of a command that can never succeed as sent (the run went to the PLC already): exit 2;
+#: the gateway answers them with an Error only (the run's own Status stays as it was)
+REFUSED_CODES = REFUSAL_CODES
 
 
 class ExecutionError(DeltaplanError):
@@ -191,6 +193,13 @@ def _failure(status: Status, error: Error | None, what: str, feed: RunFeed | Non
     return ExecutionError(f"{what} {status.state}: {text}", code=code, state=status.state)
 
 
+def _refuses(err: Error, kind: str, command: Message) -> bool:
+    """Whether ``err`` is the gateway's refusal of this very command (a refusal comes as an
+    Error without a Status; one of another client's command on the same run is not ours)."""
+    return (err.code in REFUSED_CODES and err.details.get("command") == kind
+            and err.details.get("command_stamp_ns") == int(command.stamp_ns))
+
+
 def _abort_and_wait(session: Any, feed: RunFeed, robot: str, run: str, reason: str,
                     stream: TextIO, wait: float = 5.0) -> None:
     bus.publish(session, Abort(reason=reason, run=run, robot=robot, source="deltaplan"))
@@ -233,7 +242,8 @@ def upload(session: Any, robot: str, run: str, *, timeout: float = 10.0,
     last = 0.0
     try:
         t0 = time.monotonic()
-        bus.publish(session, Upload(run=run, robot=robot, source="deltaplan"))
+        command = Upload(run=run, robot=robot, source="deltaplan")
+        bus.publish(session, command)
         deadline = t0 + timeout
         while True:
             item = feed.get(deadline - time.monotonic())
@@ -242,6 +252,10 @@ def upload(session: Any, robot: str, run: str, *, timeout: float = 10.0,
                 raise _no_answer("upload", run, timeout)
             kind, msg = item
             if kind == "error" and isinstance(msg, Error):
+                if _refuses(msg, "upload", command):
+                    bar.close("refused", last)
+                    raise ExecutionError(msg.message, code=msg.code,
+                                         state="refused")
                 error = msg
                 continue
             if kind != "status" or not isinstance(msg, Status):
@@ -295,7 +309,8 @@ def execute(session: Any, robot: str, run: str, *, samples: int, cycle: float = 
     total = (samples - 1) * cycle
     try:
         t0 = time.monotonic()
-        bus.publish(session, Execute(run=run, robot=robot, source="deltaplan"))
+        command = Execute(run=run, robot=robot, source="deltaplan")
+        bus.publish(session, command)
         deadline = t0 + timeout
         final: Status | None = None
         final_wait = 0.0
@@ -324,6 +339,10 @@ def execute(session: Any, robot: str, run: str, *, samples: int, cycle: float = 
                 elif isinstance(msg, Deviation):
                     dev = msg
             elif kind == "error" and isinstance(msg, Error):
+                if _refuses(msg, "execute", command):
+                    bar.close("refused")
+                    raise ExecutionError(msg.message, code=msg.code,
+                                         state="refused")
                 error = msg
             elif kind == "status" and isinstance(msg, Status):
                 deadline = now + timeout

@@ -76,6 +76,10 @@ ENVELOPE = ("schema", "run", "robot", "stamp_ns", "source")
 SCHEMA_RE = re.compile(r"^deltaplan\.([A-Za-z][A-Za-z0-9_]*)/([0-9]{1,6})$")
 # States of Status after which nothing more happens in that run (used by the recorder).
 TERMINAL_STATES = frozenset({"done", "aborted", "failed", "error"})
+# Error codes that refuse a command for a run that already went to the PLC: the refusal is
+# published on the run's error key (without a Status), and is no part of the run's outcome
+# (``deltaplan runs``, the console's runs view).
+REFUSAL_CODES = frozenset({"already_executed"})
 
 
 class _Fail(Exception):

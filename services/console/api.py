@@ -25,7 +25,7 @@ from shared import kinematics as kin
 from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import Deviation, Error, Message, Status, Trace, decode
+from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
 from shared.report import Report
 from shared.segments import SegmentPlan
@@ -479,18 +479,19 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
         robot = info.robot or path.parent.name
         entry = runs.setdefault((robot, info.run), {
             "robot": robot, "run": info.run, "files": [], "messages": 0, "kinds": {}, "complete": True,
-            "start_ns": info.start_ns, "end_ns": info.end_ns, "problem": None})
+            "start_ns": info.start_ns, "end_ns": info.end_ns, "problem": None, "refused": 0})
         entry["files"].append(str(path.relative_to(root)) if path.is_relative_to(root) else str(path))
         entry["messages"] += info.messages
         for k, c in info.kinds.items():
             entry["kinds"][k] = entry["kinds"].get(k, 0) + c
+        entry["refused"] += info.refused   # refused commands of a run gone to the PLC: not its outcome
         entry["complete"] = entry["complete"] and info.complete
         entry["start_ns"] = min(entry["start_ns"], info.start_ns) if entry["start_ns"] else info.start_ns
         entry["end_ns"] = max(entry["end_ns"], info.end_ns)
     out = []
     for entry in runs.values():
         kinds = entry["kinds"]
-        if kinds.get("error"):
+        if kinds.get("error", 0) > entry.get("refused", 0):
             outcome = "error"
         elif kinds.get("trace") or kinds.get("progress"):
             outcome = "executed"
@@ -552,7 +553,7 @@ def _collect(out: RecordedRun, msg: Message) -> None:
         out.joint = msg
     elif isinstance(msg, ReportMessage):
         out.report = msg
-    elif isinstance(msg, Error) and out.error is None:
+    elif isinstance(msg, Error) and out.error is None and msg.code not in REFUSAL_CODES:
         out.error = msg
     elif isinstance(msg, Status):
         out.statuses.append(msg)

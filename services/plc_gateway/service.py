@@ -15,8 +15,10 @@ Subscriptions (robot ``<robot>``, any run):
   executed, ``Status aborted``.
 
 Refusals and failures publish an :class:`~shared.messages.Error` and then ``Status failed`` on
-the run (the detail is the same line).  Trace and Deviation both go to ``.../run/<run>/trace``
-(the key space has no ``deviation`` kind); a queryable on that key answers ``get`` with the
+the run (the detail is the same line); a refusal of a command for a run that went to the PLC
+already (``already_executed``) is an Error only, naming the command, since the run has ended.
+Trace and Deviation both go to ``.../run/<run>/trace`` (the key space has no ``deviation``
+kind); a queryable on that key answers ``get`` with the
 cached Trace and Deviation of a run (``deltaplan trace --endpoint``).
 
 One asyncio event loop in a thread owns the :class:`PlcClient` (not safe for concurrent use),
@@ -96,8 +98,8 @@ class GatewayRefusal(DeltaplanError):
 
     exit_code = 3
 
-    def __init__(self, code: str, message: str) -> None:
-        super().__init__(message)
+    def __init__(self, code: str, message: str, **context: Any) -> None:
+        super().__init__(message, **context)
         self.code = code
 
 
@@ -268,11 +270,12 @@ class Gateway:
         done = self.executed.get(run)
         if done is not None:
             when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(done[1] / 1e9))
+            # an Error only, naming the command it answers: the run's own Status stays as it was
             self._fail(run, GatewayRefusal(
                 "already_executed", f"{kind} refused: run {run} was already {done[0].value} "
                                     f"({when}); a run goes to the PLC once: plan it again for "
-                                    f"a new run id"),
-                status=not (self._busy() and self._job_run == run))
+                                    f"a new run id", command=kind,
+                command_stamp_ns=int(msg.stamp_ns)), status=False)
             return
         if self._busy():
             self._fail(run, GatewayRefusal(

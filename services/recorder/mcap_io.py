@@ -226,6 +226,12 @@ class RunInfo:
     complete: bool
     close_reason: str = ""
     replay: str = ""        # the replay's id when the file is a replay of ``run``, else ""
+    refused: int = 0        # errors that refused a command of a run gone to the PLC already
+
+    @property
+    def errors(self) -> int:
+        """Errors of the run itself (refusals of later commands are not its outcome)."""
+        return self.kinds.get("error", 0) - self.refused
 
     @property
     def duration(self) -> float:
@@ -233,12 +239,26 @@ class RunInfo:
 
     @property
     def outcome(self) -> str:
-        """``error`` if an error was recorded, else ``report`` if a report was, else ``-``."""
-        if self.kinds.get("error"):
+        """``error`` if an error of the run was recorded, else ``report`` if a report was, else
+        ``-``.  A refusal of a command for a run that went to the PLC already
+        (:data:`shared.messages.REFUSAL_CODES`) is not an error of the run."""
+        if self.errors > 0:
             return "error"
         if self.kinds.get("report"):
             return "report"
         return "-"
+
+
+def is_refusal(data: bytes) -> bool:
+    """Whether a recorded payload is an Error refusing a command for a run that had gone to
+    the PLC already (:data:`shared.messages.REFUSAL_CODES`)."""
+    from shared.errors import DeltaplanError
+    from shared.messages import REFUSAL_CODES, Error, decode
+    try:
+        msg = decode(data)
+    except DeltaplanError:
+        return False
+    return isinstance(msg, Error) and msg.code in REFUSAL_CODES
 
 
 def _kind_of_topic(topic: str) -> str:
@@ -272,9 +292,14 @@ def run_info(path: str | Path) -> RunInfo:
             kinds[kind] = kinds.get(kind, 0) + n
         start, end = stats.message_start_time, stats.message_end_time
         d = meta.get("deltaplan", {})
+        errors = [ch.topic for ch in summary.channels.values()
+                  if ch.message_encoding == MSGPACK and _kind_of_topic(ch.topic) == "error"]
+        refused = sum(is_refusal(m.data) for _s, _c, m in reader.iter_messages(topics=errors)) \
+            if errors else 0          # the chunk index: only the chunks holding errors are read
         return RunInfo(path, d.get("robot", ""), d.get("run", path.stem),
                        int(d.get("part", "1") or 1), start, end, count, kinds, True,
-                       meta.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""))
+                       meta.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""),
+                       refused)
     except Exception:  # noqa: BLE001 - truncated or odd file: scan what is there
         pass
     rec = read_recording(path, data)
@@ -285,9 +310,11 @@ def run_info(path: str | Path) -> RunInfo:
         kinds[k] = kinds.get(k, 0) + 1
     times = [m.log_time for m in rec.messages] or [0]
     d = rec.metadata.get("deltaplan", {})
+    refused = sum(is_refusal(m.data) for m in raw if _kind_of_topic(m.topic) == "error")
     return RunInfo(path, d.get("robot", ""), d.get("run", path.stem), int(d.get("part", "1") or 1),
                    min(times), max(times), len(raw), kinds, rec.complete,
-                   rec.metadata.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""))
+                   rec.metadata.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""),
+                   refused)
 
 
 def find_recordings(root: str | Path) -> list[Path]:

@@ -191,13 +191,15 @@ def test_a_forged_or_replayed_command_of_an_executed_run_is_refused_by_name(ua, 
         feed = RunFeed(session, res.run)
         try:
             send()
-            wait_until(lambda: feed.of("error") and feed.of("status"), 10, what=f"{what} refused")
-            err, st = feed.of("error")[-1], feed.of("status")[-1]
+            wait_until(lambda: feed.of("error"), 10, what=f"{what} refused")
+            time.sleep(0.3)
+            err = feed.of("error")[-1]
+            assert feed.of("status") == []      # the run's own state is left as it was: done
         finally:
             feed.close()
         assert err.code == "already_executed" and err.stage == "plc_gateway", err
         assert f"run {res.run} was already executed" in err.message
-        assert st.state == "failed" and st.detail == err.message
+        assert err.details["command"] in ("upload", "execute")
         return err
 
     # forged: fresh stamps, straight on the bus (any client)
@@ -214,7 +216,18 @@ def test_a_forged_or_replayed_command_of_an_executed_run_is_refused_by_name(ua, 
         execute(session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(),
                 tty=False)
     assert info.value.code == "already_executed" and info.value.exit_code == 2
+    assert info.value.state == "refused" and str(info.value).startswith("execute refused: run ")
     assert _plc_counts(sim) == plc_before
+    # the refusals are recorded (an honest log), but are not the run's outcome
+    wait_until(lambda: all(read_recording(f).complete for f in (root / NAME).glob(f"{res.run}*.mcap")),
+               15, what="the run's files closed")
+    infos = [run_info(f) for f in sorted((root / NAME).glob(f"{res.run}*.mcap"))]
+    assert sum(i.refused for i in infos) == 5 and all(i.outcome == "report" or
+                                                       (i.outcome == "-" and i.part > 1) for i in infos)
+    listed = [r for r in api.list_recordings(root) if r["run"] == res.run]
+    assert listed[0]["outcome"] == "executed" and listed[0]["refused"] == 5, listed
+    opened = api.read_run(root, NAME, res.run)
+    assert opened.error is None and opened.statuses[-1].state == "done"
 
     # a SIGKILLed gateway comes back remembering the run (its file, fsynced before Start)
     gw.popen.send_signal(signal.SIGKILL)
@@ -251,3 +264,32 @@ def test_replan_makes_a_new_run_with_a_fresh_plan(ua, stack):
     assert report.stamp_ns > old.stamp_ns and report.source != "replay"   # planned anew
     assert report.report == old.report                          # the same plan again
     assert path.read_bytes() == before and _plc_counts(sim) == plc_before
+
+
+def test_a_refusal_of_someone_elses_command_does_not_end_the_clients_wait(ua, stack):
+    """A forged Upload of the run being executed is refused with an Error naming that command;
+    the operator's own `execute` keeps supervising its run to the end."""
+    endpoint, session, sim, *_ = stack
+    ua.run(fresh(sim))
+    res = _plan(session)
+    upload(session, NAME, res.run, stream=io.StringIO(), tty=False, timeout=20)
+    starts = sim.starts
+    moving = threading.Event()
+    sub = bus.subscribe(session, keys.progress_key(NAME),
+                        lambda _k, m: m.run == res.run and moving.set())
+    feed = RunFeed(session, res.run)
+    box: dict = {}
+    t = threading.Thread(target=lambda: box.update(done=execute(
+        session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(), tty=False,
+        timeout=20)))
+    try:
+        t.start()
+        assert moving.wait(20), "no progress of the run"
+        bus.publish(session, Upload(run=res.run, robot=NAME, source="forger"))
+        t.join(30)
+    finally:
+        sub.undeclare()
+        feed.close()
+    errors = feed.of("error")
+    assert [(e.code, e.details["command"]) for e in errors] == [("already_executed", "upload")]
+    assert box["done"].status.state == "done" and sim.starts == starts + 1
