@@ -89,8 +89,14 @@ def test_replay_sends_only_observations_as_itself_into_its_own_file(spawn, route
     before = original.read_bytes()
     r1 = read_recording(original)
 
+    echo = spawn.python("-m", "deltaplan", "echo", f"deltaplan/{robot}/replay/**", "--endpoint",
+                        router, "--count", "3", "--timeout", "30")    # a user watching it
+    echo.wait_line("listening on", timeout=15)
     rp = spawn.python("-m", "deltaplan", "replay", str(original), "--endpoint", router)
     assert rp.wait(30) == 0
+    assert echo.wait(30) == 0 and len(echo.stdout) == 3
+    assert all(l.startswith(f"deltaplan/{robot}/replay/") and "source=replay" in l
+               for l in echo.stdout), echo.stdout
     m = re.fullmatch(rf"replay (\S+): replayed 3 messages of run {run} from {original}",
                      rp.stderr[-1])
     assert m, rp.stderr
