@@ -14,8 +14,8 @@ execution could not be remembered is not executed).
 
 Bound: the last ``max_runs`` runs (default 10,000) are remembered; the file is rewritten with
 only those (atomically: temporary file, fsync, rename) when it holds twice as many lines, so it
-stays under ``2 * max_runs`` lines, about 2 * 10,000 * 70 B = 1.4 MB for run ids of
-``deltaplan submit`` (run names of 128 characters: 3 MB).  A run older than the last 10,000 is
+stays under ``2 * max_runs`` lines, 2 * 10,000 * 56 B = 1.12 MB for run ids of
+``deltaplan submit`` (run names of 128 characters: 3.1 MB).  A run older than the last 10,000 is
 forgotten; a replay of its recorded commands is still refused as stale (their stamp is older
 than ``--command-max-age``), and its plan has long left the gateway's cache (``no_plan``).
 
