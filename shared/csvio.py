@@ -14,17 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.errors import InputError
+from shared.errors import InputError, shorten
 
 
 @dataclass(frozen=True)
 class Table:
-    """A CSV file as text: ``header`` (column names), ``rows`` (strings), ``lines`` (file line of each row)."""
+    """A CSV file as text: ``header`` (column names), ``rows`` (strings), ``lines`` (file line of each
+    row), ``comments`` (file line and text of each ``#`` line, the ``#`` included)."""
 
     path: str
     header: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
     lines: tuple[int, ...]
+    comments: tuple[tuple[int, str], ...] = ()
 
     def has(self, column: str) -> bool:
         return column in self.header
@@ -32,7 +34,7 @@ class Table:
     def require(self, *columns: str) -> None:
         missing = [c for c in columns if c not in self.header]
         if missing:
-            raise InputError(f"missing column {missing[0]!r} (have {', '.join(self.header)})",
+            raise InputError(f"missing column {missing[0]!r} (have {shorten(', '.join(self.header))})",
                              path=self.path, row=1, column=missing[0])
 
     def text(self, column: str) -> list[str]:
@@ -50,10 +52,10 @@ class Table:
         try:
             value = float(cell)
         except ValueError:
-            raise InputError(f"{cell!r} is not a number", path=self.path, row=self.lines[i],
+            raise InputError(f"{shorten(cell)!r} is not a number", path=self.path, row=self.lines[i],
                              column=column, value=cell) from None
         if not math.isfinite(value):
-            raise InputError(f"{cell!r} is not a finite number", path=self.path,
+            raise InputError(f"{shorten(cell)!r} is not a finite number", path=self.path,
                              row=self.lines[i], column=column, value=cell)
         return value
 
@@ -77,16 +79,20 @@ def parse_table(text: str, path: str = "<input>") -> Table:
     header: tuple[str, ...] | None = None
     rows: list[tuple[str, ...]] = []
     lines: list[int] = []
+    comments: list[tuple[int, str]] = []
     try:
         for record in reader:
             line = reader.line_num
-            if not record or all(c.strip() == "" for c in record) or record[0].lstrip().startswith("#"):
+            if record and record[0].lstrip().startswith("#"):
+                comments.append((line, ",".join(record).strip()))
+                continue
+            if not record or all(c.strip() == "" for c in record):
                 continue
             if header is None:
                 header = tuple(c.strip() for c in record)
                 if len(set(header)) != len(header):
                     dup = next(c for c in header if header.count(c) > 1)
-                    raise InputError(f"duplicate column {dup!r}", path=path, row=line, column=dup)
+                    raise InputError(f"duplicate column {shorten(dup)!r}", path=path, row=line, column=dup)
                 continue
             if len(record) != len(header):
                 raise InputError(f"has {len(record)} cells, the header has {len(header)}",
@@ -97,7 +103,7 @@ def parse_table(text: str, path: str = "<input>") -> Table:
         raise InputError(f"not valid CSV: {exc}", path=path, row=reader.line_num) from None
     if header is None:
         raise InputError("empty file: no header line", path=path)
-    return Table(path, header, tuple(rows), tuple(lines))
+    return Table(path, header, tuple(rows), tuple(lines), tuple(comments))
 
 
 def read_table(path: str | Path) -> Table:

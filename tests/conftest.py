@@ -3,11 +3,14 @@ process and torn down; a ``spawn`` helper that starts Python processes of the re
 stops them all at the end of the test (SIGTERM, then SIGKILL)."""
 from __future__ import annotations
 
+import atexit
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -16,6 +19,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 PY = sys.executable
+#: the children's $XDG_STATE_HOME (the gateway's record of executed runs): the test session's own
+#: folder, never the developer's or CI's home
+STATE_HOME = tempfile.mkdtemp(prefix="deltaplan-test-state-")
+atexit.register(shutil.rmtree, STATE_HOME, True)
+os.environ["XDG_STATE_HOME"] = STATE_HOME  # also for stacks a test starts in process
 
 
 def child_env(**extra: str) -> dict[str, str]:
@@ -24,6 +32,7 @@ def child_env(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("DELTAPLAN_")}
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["PYTHONUNBUFFERED"] = "1"
+    env["XDG_STATE_HOME"] = STATE_HOME
     env.update(extra)
     return env
 

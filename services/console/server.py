@@ -9,8 +9,10 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
 
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive
-    POST /api/points/parse      {csv}        rows of an imported points file, or the bad line
-    POST /api/points/csv        {points}     {csv}: the table as a points file
+    POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
+    POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
+    GET  /api/examples                       the shipped examples (name, title)
+    GET  /api/examples/<name>                one: its rows and the settings of its limits line
     POST /api/plan              {points, settings}
                                              the plan (segments, series, violations) or the error
                                              with its table row / segment
@@ -21,7 +23,7 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     GET  /api/plan/<run>/execution           status, progress, live TCP, trace, deviation
     GET  /api/runs                           the recorded runs
     GET  /api/runs/<robot>/<run>             open one: its plan (as /api/plan) and execution
-    POST /api/runs/<robot>/<run>/replay {speed}
+    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/execution
                                              publish its outcome on the bus again (background)
 
     GET  /api/session                        whether a login is needed, who is logged in, the role
@@ -42,7 +44,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.util
-import json
 import logging
 import mimetypes
 import os
@@ -61,7 +62,7 @@ from typing import Any, Callable
 from http.cookies import CookieError, SimpleCookie
 from urllib.parse import urlsplit
 
-from shared import bus, keys
+from shared import bus, keys, names
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import DeltaplanError, InputError, TransportError
@@ -227,6 +228,8 @@ class Console:
         subs = [
             session.declare_subscriber(f"{keys.ROOT}/{name}/run/*/*", self._on_run_sample),
             bus.subscribe(session, keys.progress_key(name), self._on_progress),
+            # a replay's observations (its own key space, its own id): shown as the replay's
+            session.declare_subscriber(keys.replay_pattern(name), self._on_replay_sample),
         ]
         self._watcher = bus.AliveWatcher(session, name)
         info = Alive(service=NAME, version=_version(), pid=os.getpid(), host=socket.gethostname(),
@@ -269,7 +272,27 @@ class Console:
         except Exception:  # noqa: BLE001 - a callback must never take the session down
             log.exception("run sample")
             return
-        run = key.split("/")[3]
+        self._observed(key.split("/")[3], msg)
+
+    def _on_replay_sample(self, sample) -> None:
+        """A replay's message: into the execution view of the replay's id, never of the run."""
+        try:
+            rk = keys.parse_replay_key(str(sample.key_expr))
+            if rk is None or rk.kind in _SKIP_KINDS or sample.kind != _PUT:
+                return
+            msg = decode(sample.payload.to_bytes())
+        except DecodeError as exc:
+            log.debug("%s: %s", sample.key_expr, exc)
+            return
+        except Exception:  # noqa: BLE001 - a callback must never take the session down
+            log.exception("replay sample")
+            return
+        if isinstance(msg, Progress):
+            self._on_progress("", msg.with_envelope(run=rk.replay))
+        else:
+            self._observed(rk.replay, msg)
+
+    def _observed(self, run: str, msg: Message) -> None:
         if isinstance(msg, Status):
             self._on_status(run, msg)
         elif isinstance(msg, Trace):
@@ -337,6 +360,7 @@ class Console:
             table = api.table_from_rows(body.get("points"))
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=True)) from None
+        api.check_robot_limits_json(settings, table, self.robot)     # 400: above the robot's
         session = self.require_session()
         run = keys.new_run_id()
         collector = _RunCollector()
@@ -378,6 +402,9 @@ class Console:
     def files(self, run: str, name: str) -> bytes:
         p = self.planned(run)
         files = api.plan_files(p.task, p.joint, p.report)
+        if name == "machine.csv" and not p.report.ok:
+            raise api.ApiError(404, "no machine.csv: the plan breaks a limit (trajectory.csv and report.json "
+                                    "are there for diagnosis)")
         if name not in files:
             raise api.ApiError(404, f"no file {name!r}: choose one of {', '.join(files)}")
         return files[name]
@@ -480,18 +507,20 @@ class Console:
         if not files:
             raise api.ApiError(404, f"no recording of run {run} (robot {robot})")
 
+        replay_id = keys.new_run_id()
+
         def work() -> None:
             try:
                 # BLOCK, not the default DROP: a replay sends big messages back to back
                 n = api.replay_run(self.recordings, robot, run,
-                                   lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed))
-                log.info("replayed %d messages of run %s", n, run)
+                                   lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed),
+                                   replay_id=replay_id)
+                log.info("replay %s: replayed %d messages of run %s", replay_id, n, run)
             except Exception:  # noqa: BLE001
                 log.exception("replay of %s failed", run)
         threading.Thread(target=work, name=f"replay-{run}", daemon=True).start()
-        with self.lock:
-            self.active_run = run
-        return {"run": run, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
+        # the replay is watched under its own id (GET /api/plan/<replay>/execution), never as the run
+        return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
 
 
 try:
@@ -523,6 +552,9 @@ def route(method: str, pattern: str, need: str | None = "viewer"):
 
 
 _NAME = r"([^/]+)"
+#: route parts that are names (shared.names): checked, by their group name, before the handler
+_RUN = r"(?P<run>[^/]+)"
+_ROBOT = r"(?P<robot>[^/]+)"
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -606,17 +638,21 @@ class Handler(BaseHTTPRequestHandler):
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
         if ctype != "application/json":
             raise api.ApiError(415, "send JSON (Content-Type: application/json)")
+        if self.headers.get("Transfer-Encoding"):
+            self.close_connection = True
+            raise api.ApiError(411, "send the body with a Content-Length (no Transfer-Encoding)")
         try:
             n = int(self.headers.get("Content-Length", "0"))
         except ValueError:
-            raise api.ApiError(400, "bad Content-Length") from None
+            n = -1
+        if n < 0:  # rfile.read(-1) would read until the client closes: unbounded
+            self.close_connection = True
+            raise api.ApiError(400, "bad Content-Length")
         if n > MAX_BODY:
+            self.close_connection = True  # its body is not read: the connection cannot go on
             raise api.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
         raw = self.rfile.read(n) if n else b"{}"
-        try:
-            data = json.loads(raw or b"{}")
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise api.ApiError(400, f"not valid JSON: {exc}") from None
+        data = api.loads(raw)
         if not isinstance(data, dict):
             raise api.ApiError(400, "the request must be a JSON object")
         return data
@@ -629,6 +665,8 @@ class Handler(BaseHTTPRequestHandler):
                     match = rx.match(path)
                     if match:
                         self._check_request(method, need)
+                        for part, value in match.groupdict().items():
+                            names.validate_name(value, part)  # '..', '%2e%2e', look-alikes: 400
                         getattr(self, name)(*match.groups())
                         return
             if method in ("GET", "HEAD") and not path.startswith("/api/"):
@@ -643,6 +681,9 @@ class Handler(BaseHTTPRequestHandler):
                 exc.body["error"]["retry_after"] = retry
             headers = {"Retry-After": str(retry)} if retry is not None else None
             self._json(exc.status, exc.body, headers)
+        except names.InvalidName as exc:
+            self._json(400, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code,
+                                       "field": exc.field}})
         except DeltaplanError as exc:
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
         except (BrokenPipeError, ConnectionResetError):
@@ -756,41 +797,55 @@ class Handler(BaseHTTPRequestHandler):
     @route("POST", "/api/points/parse")
     def post_parse(self) -> None:
         body = self._body()
+        filename = body.get("filename")
+        if not (filename is None or isinstance(filename, str)) or len(filename or "") > 255:
+            raise api.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
         try:
-            rows = api.parse_csv(body.get("csv"), str(body.get("filename") or "points.csv"))
+            parsed = api.parse_csv_file(body.get("csv"), filename or "points.csv")
         except InputError as exc:
             raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
-        self._json(200, {"points": rows})
+        self._json(200, parsed)
+
+    @route("GET", "/api/examples")
+    def get_examples(self) -> None:
+        self._json(200, {"examples": api.list_examples()})
+
+    @route("GET", f"/api/examples/{_NAME}")
+    def get_example(self, name: str) -> None:
+        self._json(200, api.example_json(name))
 
     @route("POST", "/api/points/csv")
     def post_csv(self) -> None:
         body = self._body()
-        rows = body.get("points")
-        if not isinstance(rows, list):
-            raise api.ApiError(400, "points: must be a list of rows")
-        self._json(200, {"csv": api.rows_to_csv(rows)})
+        rows = api.check_rows(body.get("points"))
+        try:
+            settings = api.settings_from_json(body.get("settings"))
+        except InputError as exc:
+            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+        # the limit fields as the file's limits line: the exported file plans as the console does
+        self._json(200, {"csv": api.limits_comment(settings) + api.rows_to_csv(rows)})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:
         self._json(200, self.console.plan(self._body()))
 
-    @route("GET", f"/api/plan/{_NAME}")
+    @route("GET", f"/api/plan/{_RUN}")
     def get_plan(self, run: str) -> None:
         self._json(200, self.console.planned(run).json)
 
-    @route("GET", f"/api/plan/{_NAME}/files/{_NAME}")
+    @route("GET", f"/api/plan/{_RUN}/files/{_NAME}")
     def get_file(self, run: str, name: str) -> None:
         data = self.console.files(run, name)
         ctype = "application/json" if name.endswith(".json") else "text/csv; charset=utf-8"
         self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{run}-{name}"',
                                       "Cache-Control": "no-store"})
 
-    @route("POST", f"/api/plan/{_NAME}/(upload|execute|abort)", need="operator")
+    @route("POST", f"/api/plan/{_RUN}/(upload|execute|abort)", need="operator")
     def post_command(self, run: str, what: str) -> None:
         self._body()
         self._json(200, self.console.command(run, what))
 
-    @route("GET", f"/api/plan/{_NAME}/execution")
+    @route("GET", f"/api/plan/{_RUN}/execution")
     def get_execution(self, run: str) -> None:
         self._json(200, self.console.execution(run))
 
@@ -798,11 +853,11 @@ class Handler(BaseHTTPRequestHandler):
     def get_runs(self) -> None:
         self._json(200, self.console.runs())
 
-    @route("GET", f"/api/runs/{_NAME}/{_NAME}")
+    @route("GET", f"/api/runs/{_ROBOT}/{_RUN}")
     def get_run(self, robot: str, run: str) -> None:
         self._json(200, self.console.open_run(robot, run))
 
-    @route("POST", f"/api/runs/{_NAME}/{_NAME}/replay", need="operator")
+    @route("POST", f"/api/runs/{_ROBOT}/{_RUN}/replay", need="operator")
     def post_replay(self, robot: str, run: str) -> None:
         self._json(200, self.console.replay(robot, run, self._body()))
 

@@ -5,6 +5,9 @@ Files: ``<dir>/<robot>/<run>.mcap``.  Routing:
 * ``deltaplan/<robot>/run/<run>/<kind>`` -> that run's file;
 * ``deltaplan/<robot>/progress`` -> the file of the run named in the message's envelope (the run
   being executed); a progress message without a valid run -> the robot's session file;
+* ``deltaplan/<robot>/replay/<replay>/<run>/<kind>`` (what ``deltaplan replay`` publishes) ->
+  the replay's own file ``<dir>/<robot>/<run>.replay-<replay>.mcap`` (metadata ``replay``): a
+  replay never lands in the recording of the run it replays;
 * anything else under ``deltaplan/<robot>/`` -> the robot's session file
   ``<dir>/<robot>/session-<UTC time>.mcap`` (closed when idle, like a run).
 
@@ -33,13 +36,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from shared import bus, keys
+from shared import bus, keys, names
 from shared.config import load_robot
-from shared.errors import DeltaplanError
+from shared.errors import DeltaplanError, shorten
 from shared.messages import TERMINAL_STATES, Alive, Message, decode
 from shared.service import package_version, setup_logging, watch_parent
 
-from services.recorder.mcap_io import RunWriter
+from services.recorder.mcap_io import RunWriter, replay_stem
 from services.recorder.views import views_of
 
 log = logging.getLogger("deltaplan.recorder")
@@ -78,7 +81,11 @@ class Recorder:
     # ------------------------------------------------------------------ routing
 
     def _target(self, key: str, msg: Message | None) -> tuple[str, str, str] | None:
-        """``(robot, run or "", kind)``; ``run == ""`` means the robot's session file."""
+        """``(robot, run or "", kind)``; ``run == ""`` means the robot's session file; a
+        replay's "run" is its file's stem, ``<run>.replay-<replay>``."""
+        replayed = keys.parse_replay_key(key)
+        if replayed is not None:
+            return replayed.robot, replay_stem(replayed.run, replayed.replay), replayed.kind
         parsed = keys.try_parse_key(key)
         if parsed is not None:
             if parsed.run is not None:
@@ -88,11 +95,22 @@ class Recorder:
                 return parsed.robot, msg.run, parsed.kind
             return parsed.robot, "", parsed.kind
         parts = key.split("/")
-        if len(parts) >= 2 and parts[0] == keys.ROOT and keys.is_valid_name(parts[1]):
+        # another key under deltaplan/<robot>/: every level must be a valid name (no '..')
+        if len(parts) >= 2 and parts[0] == keys.ROOT and all(map(keys.is_valid_name, parts[1:])):
             return parts[1], "", parts[-1]
         return None
 
-    def _path(self, robot: str, run: str) -> tuple[Path, int]:
+    def _path(self, robot: str, run: str, replay: keys.ReplayKey | None = None) -> tuple[Path, int]:
+        # the key's names were checked when it was parsed; again here, and the path resolved and
+        # kept inside the recordings folder (defence in depth: shared.names); a replay's stem
+        # <run>.replay-<replay> is checked name by name
+        names.validate_name(robot, "robot")
+        if replay is not None:
+            names.validate_name(replay.run, "run")
+            names.validate_name(replay.replay, "replay")
+        elif run:
+            names.validate_name(run, "run")
+        names.contained(self.root, robot)
         folder = self.root / robot
         if not run:
             stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
@@ -102,12 +120,17 @@ class Recorder:
             name = f"{run}.mcap" if part == 1 else f"{run}.{part}.mcap"
             if not (folder / name).exists():
                 self._parts[(robot, run)] = part
+                names.contained(self.root, robot, name)
                 return folder / name, part
             part += 1
 
-    def _open(self, robot: str, run: str) -> _Open:
-        path, part = self._path(robot, run)
-        writer = RunWriter(path, robot=robot, run=run or "session", part=part)
+    def _open(self, robot: str, run: str, replay: keys.ReplayKey | None = None) -> _Open:
+        path, part = self._path(robot, run, replay)
+        if replay is not None:   # the replayed run's name, and the replay's
+            writer = RunWriter(path, robot=robot, run=replay.run, part=part,
+                               extra_metadata={"replay": replay.replay})
+        else:
+            writer = RunWriter(path, robot=robot, run=run or "session", part=part)
         log.info("recording %s", path)
         entry = self.files[(robot, run)] = _Open(writer)
         return entry
@@ -125,10 +148,10 @@ class Recorder:
             msg = None
         target = self._target(key, msg)
         if target is None:
-            log.warning("%s: not a deltaplan key: not recorded", key)
+            log.warning("%s: not a deltaplan key: not recorded", shorten(key))
             return
         robot, run, kind = target
-        entry = self.files.get((robot, run)) or self._open(robot, run)
+        entry = self.files.get((robot, run)) or self._open(robot, run, keys.parse_replay_key(key))
         entry.writer.write_raw(key, payload, recv_ns, msg.SCHEMA if msg is not None else "")
         entry.last_mono = time.monotonic()
         self.recorded += 1

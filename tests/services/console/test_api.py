@@ -77,7 +77,7 @@ def test_an_imported_file_error_names_the_file_line():
     with pytest.raises(InputError) as info:
         api.parse_csv(text, "pp.csv")
     err = api.input_error_json(info.value, table_rows=False)
-    assert err["line"] == 5 and err["column"] == "y" and "row" not in err
+    assert err["line"] == 6 and err["column"] == "y" and "row" not in err
 
 
 def test_settings_blank_is_the_robot_value_and_bad_ones_name_the_setting():
@@ -279,21 +279,38 @@ def test_recorded_runs_are_listed_opened_and_replayed(stack):
     assert status == 200 and opened["plan"]["duration"] == planned["duration"]
     assert opened["plan"]["series"]["speed"] == planned["series"]["speed"]
     assert [r["name"] for r in opened["rows"]] == ["A", "B", "C", "D"] and opened["settings"]["v_max"] == 0.05
-    # replay publishes the recorded report on the bus again (never the request or commands)
+    # replay publishes the recorded observations again as a replay: its own keys and id, never
+    # the request, a stage input or a command, and nothing on the run's keys
     got = threading.Event()
     with bus.open_session(stack.endpoint) as session:
-        seen = []
+        seen, on_run = [], []
 
         def on_message(key, msg):
-            seen.append(key.rsplit("/", 1)[-1])
+            seen.append((key, msg))
             if key.endswith("/report"):
                 got.set()
-        sub = bus.subscribe(session, keys.run_prefix(ROBOT.name, run), on_message)
+        sub = bus.subscribe(session, keys.replay_pattern(ROBOT.name), on_message)
+        sub_run = bus.subscribe(session, keys.run_prefix(ROBOT.name, run), lambda k, m: on_run.append(k))
         status, out = stack.post(f"/api/runs/{ROBOT.name}/{run}/replay", {"speed": 0})
-        assert status == 200 and out["replaying"]
+        assert status == 200 and out["replaying"] and out["replay"] != run
         assert got.wait(10), seen
+        time.sleep(0.5)
         sub.undeclare()
-    assert "request" not in seen and "segments" not in seen and "task" not in seen
+        sub_run.undeclare()
+    assert on_run == []
+    parsed = [keys.parse_replay_key(k) for k, _m in seen]
+    assert {(p.replay, p.run) for p in parsed} == {(out["replay"], run)}
+    assert {p.kind for p in parsed} <= set(keys.OBSERVATION_KINDS) and "report" in {p.kind for p in parsed}
+    assert all(m.run == out["replay"] and m.source == "replay" for _k, m in seen)
+    # recorded into a file of its own; the runs view still shows the run as it was
+    own = stack.recordings / ROBOT.name / f"{run}.replay-{out['replay']}.mcap"
+    deadline = time.monotonic() + 15
+    while not own.exists():
+        assert time.monotonic() < deadline, "the replay's own recording"
+        time.sleep(0.2)
+    _s, listing = stack.get_json("/api/runs")
+    mine = [r for r in listing["runs"] if r["run"] == run]
+    assert len(mine) == 1 and mine[0]["outcome"] == "planned" and len(mine[0]["files"]) == 1, mine
     assert stack.get_json(f"/api/runs/{ROBOT.name}/no-such-run")[0] == 404
 
 
@@ -329,3 +346,53 @@ def test_deltaplan_console_says_when_its_port_is_taken(spawn):
         proc = spawn.python("-m", "deltaplan", "console", "--port", str(port), "--endpoint", "tcp/127.0.0.1:1")
         assert proc.wait(20) == 4
     assert any(f"cannot serve on 127.0.0.1:{port}" in line for line in proc.stderr), proc.stderr
+
+
+# ==================================================== limits above the robot's, examples (issue 17)
+
+def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
+    status, _h, body = _req(offline + "/api/plan", {"points": example_rows(),
+                                                    "settings": {**LIMITS, "a_max": "50"}})
+    err = json.loads(body)["error"]
+    assert status == 400
+    assert (err["kind"], err["field"], err["setting"], err["value"], err["limit"]) == ("limit", "a_max", "a_max", 50, 10)
+    assert err["message"] == ("a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration in "
+                              "rl5_1450.toml)")
+    assert err["robot_field"] == "tcp.acceleration"
+
+
+def test_a_points_limit_above_the_robots_is_a_400_naming_its_row(offline):
+    rows = [dict(r, v_max="2") if r["name"] == "C" else r for r in example_rows()]
+    status, _h, body = _req(offline + "/api/plan", {"points": rows, "settings": LIMITS})
+    err = json.loads(body)["error"]
+    assert status == 400 and (err["field"], err["point"], err["row"]) == ("v_max", "C", 2)
+    assert "setting" not in err
+    assert err["text"] == "2 m/s is above the robot's TCP limit 1.5 m/s (tcp.velocity in rl5_1450.toml)"
+
+
+def test_examples_load_with_their_limits_line(offline):
+    status, _h, body = _req(offline + "/api/examples", headers={})
+    names = [e["name"] for e in json.loads(body)["examples"]]
+    assert status == 200 and names == sorted(p.stem for p in (EXAMPLE.parent).glob("*.csv"))
+    status, _h, body = _req(offline + "/api/examples/pick_and_place", headers={})
+    out = json.loads(body)
+    assert status == 200 and out["settings"] == LIMITS and out["points"] == example_rows()
+    assert _req(offline + "/api/examples/..%2Fshared", headers={})[0] == 404
+    assert _req(offline + "/api/examples/nope", headers={})[0] == 404
+    # an imported file's limits line comes back as the settings it fills
+    status, _h, body = _req(offline + "/api/points/parse", {"csv": EXAMPLE.read_text()})
+    assert status == 200 and json.loads(body)["settings"] == LIMITS
+    # and the table exported with its limit fields carries them as its limits line
+    status, _h, body = _req(offline + "/api/points/csv", {"points": example_rows(), "settings": LIMITS})
+    text = json.loads(body)["csv"]
+    assert status == 200 and text.startswith("# limits: v_max=0.05 a_max=0.2 j_max=0.4\nname,x,y,z,")
+    assert api.parse_csv_file(text)["settings"] == LIMITS
+
+
+def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
+    table = read_points("tests/data/out_of_reach.csv")
+    res = plan_points(table, ROBOT, PlanSettings())
+    out = api.plan_json("r2", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
+    assert out["violations"][0]["check"] == "reach"
+    assert out["hint"].startswith("Move point B: its z is 0.317 m above the reachable zone")
+    assert sorted(api.plan_files(res.task, res.joint, res.report)) == ["report.json", "trajectory.csv"]

@@ -225,7 +225,7 @@ def test_upload_execute_trace_and_deviation_within_the_servo_following_error(ua,
 def test_a_plan_with_violations_or_without_a_trajectory_is_never_uploaded(ua, stack):
     endpoint, session, sim, proxy, gw = stack
     _reset(ua, sim)
-    res = _plan(session, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0, strict=True))   # given values kept
+    res = submit_points(session, read_points(str(REPO / "tests" / "data" / "out_of_reach.csv")), THESIS, NAME)
     assert not res.report.ok and res.report.violations
     col = Collector(session, res.run)
     try:
@@ -277,9 +277,10 @@ def test_abort_during_execution_stops_the_plc_and_discards_the_trajectory(ua, st
     assert sim.model.trace_count == stopped_at and sim.model.current_index < n - 1   # not moving
     trace = col.of("trace", Trace)[-1]
     assert len(trace.t) == stopped_at
-    with pytest.raises(ExecutionError) as info:          # discarded: not startable again
+    with pytest.raises(ExecutionError) as info:          # aborted: never started again
         execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
-    assert info.value.code == "not_loaded", str(info.value)
+    assert info.value.code == "already_executed", str(info.value)
+    assert info.value.exit_code == 2 and "already aborted" in str(info.value)
 
 
 def test_dropped_connection_mid_upload_is_reported_and_the_upload_starts_again(ua, stack):
@@ -409,9 +410,10 @@ def test_submit_upload_execute_command_shows_bars_and_ends_with_the_deviation(ua
     _reset(ua, sim)
     from deltaplan.cli import main as cli
     base = ["submit", str(REPO / "examples" / "pick_and_place.csv"), "--endpoint", endpoint]
-    code = cli(base + ["-o", str(tmp_path / "bad"), "--v-max", "3", "--a-max", "60",
-                       "--j-max", "3000", "--execute"])
+    code = cli(["submit", str(REPO / "tests" / "data" / "out_of_reach.csv"), "--endpoint", endpoint,
+                "-o", str(tmp_path / "bad"), "--execute"])
     assert code == 3 and "not uploaded: the plan breaks a limit" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "machine.csv").exists()
     code = cli(base + ["-o", str(tmp_path / "ok"), "--v-max", "0.05", "--a-max", "0.2",
                        "--j-max", "0.4", "--execute"])
     cap = capsys.readouterr()
