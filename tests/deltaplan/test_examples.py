@@ -85,8 +85,10 @@ def test_every_example_plans_with_no_flags_and_keeps_every_limit(path, tmp_path)
     worst = finite_difference_excess(tmp_path)
     assert max(worst.values()) <= 1.0, {k: round(v, 4) for k, v in worst.items() if v > 1.0}
     report = json.loads((tmp_path / "report.json").read_text())
-    # the check is not vacuous: the TCP runs at its speed limit somewhere, the jerk near its limit
-    assert worst["tcp v_max"] > 0.95 and worst["tcp j_max"] > 0.5
+    # the check is not vacuous: some limit is nearly reached (the TCP speed on the thesis paths;
+    # the TCP jerk on the Adept cycle, where the joints keep the speed below the TCP's limit),
+    # and the jerk is near its limit
+    assert max(v for k, v in worst.items() if k != "position") > 0.95 and worst["tcp j_max"] > 0.5
     assert report["ok"] is True and (tmp_path / "machine.csv").stat().st_size > 0
 
 
