@@ -110,6 +110,35 @@ def limit_problems(t: np.ndarray, pos: np.ndarray, q: np.ndarray | None, robot: 
     return problems
 
 
+def excess(t: np.ndarray, pos: np.ndarray, q: np.ndarray, robot: Any, *, v_max: Any, a_max: Any,
+           j_max: Any, tol: float = 1e-9, ulps: float = 4.0) -> dict[str, float]:
+    """Each limit's largest finite difference over the limit (times 1 + ``tol``, plus the
+    rounding): ``tcp v_max`` / ``tcp a_max`` / ``tcp j_max``, ``A1 v`` .. ``A5 j`` (A5: the
+    shaft), ``position`` (the largest excursion past an axis range over 1e-9 rad); above 1 is a
+    broken limit (the same differences :func:`limit_problems` words)."""
+    t = np.asarray(t, dtype=float)
+    pos = np.asarray(pos, dtype=float)
+    n = t.shape[0]
+    dt = float(t[1] - t[0])
+    lims = [np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (v_max, a_max, j_max)]
+    out: dict[str, float] = {}
+    for order, (d, lim, key) in enumerate(zip(differences(pos, dt), lims, ("v_max", "a_max", "j_max")), start=1):
+        mag = np.sqrt((d * d).sum(axis=1))
+        bound = _window_max(lim, order) * (1 + tol) + _rounding(pos, order, dt, ulps)
+        out[f"tcp {key}"] = float((mag / bound).max(initial=0.0))
+    x = axis_space(np.asarray(q, dtype=float), robot)
+    for order, d in enumerate(differences(x, dt), start=1):
+        for i, axis in enumerate(robot.axes):
+            lim = (axis.velocity, axis.acceleration, axis.jerk)[order - 1]
+            bound = lim * (1 + tol) + _rounding(x[:, i], order, dt, ulps)
+            out[f"A{i + 1} {'vaj'[order - 1]}"] = float((np.abs(d[:, i]) / bound).max(initial=0.0))
+    qq = np.asarray(q, dtype=float)
+    lo = np.array([a.position[0] for a in robot.axes])
+    hi = np.array([a.position[1] for a in robot.axes])
+    out["position"] = float(max(np.max(lo - qq), np.max(qq - hi), 0.0) / 1e-9)
+    return out
+
+
 def result_problems(result: Any, robot: Any, **kw: Any) -> list[str]:
     """``limit_problems`` of a PlanResult with each sample's limits from its segment's
     (``--v-max`` / ``--a-max`` / ``--j-max`` or the points' own)."""

@@ -18,6 +18,7 @@ from shared.csvio import read_table
 
 from deltaplan.cli import main
 from tests.conftest import REPO
+from tests.limits_check import excess
 
 ROBOT = load_robot()
 EXAMPLES = sorted((REPO / "examples").glob("*.csv"))
@@ -37,22 +38,9 @@ def _cases() -> list:
     return out
 
 
-def _window_limit(limit: np.ndarray, n: int) -> np.ndarray:
-    """(N - n,) the largest of the per-sample limits over each window of n + 1 samples."""
-    out = limit[: limit.shape[0] - n].copy()
-    for k in range(1, n + 1):
-        np.maximum(out, limit[k: limit.shape[0] - n + k], out=out)
-    return out
-
-
-def _over(diff: np.ndarray, limit: np.ndarray, noise: float) -> float:
-    """The largest |diff| / (limit (1 + TOL) + noise); above 1 is a broken limit."""
-    return float(np.max(np.abs(diff) / (limit * (1 + TOL) + noise))) if diff.size else 0.0
-
-
 def finite_difference_excess(out: Path) -> dict[str, float]:
-    """For a plan's folder: each limit's largest finite difference over the limit (with TOL);
-    above 1 is a broken limit."""
+    """For a plan's folder: each limit's largest finite difference of the written trajectory.csv
+    over the limit (with TOL; ``tests.limits_check.excess``); above 1 is a broken limit."""
     report = json.loads((out / "report.json").read_text())
     traj = read_table(out / "trajectory.csv")
     t = traj.floats("t")
@@ -61,22 +49,9 @@ def finite_difference_excess(out: Path) -> dict[str, float]:
     seg = traj.floats("segment").astype(int)
     p = np.column_stack([traj.floats(c) for c in "xyz"])
     q = np.column_stack([traj.floats(f"q{i}") for i in range(1, 6)])
-    # the axes' derivatives are of a1..a4 and the A5 input shaft v5 = coupling * q4 + gear * q5
-    d = ROBOT.drives
-    axes = np.column_stack([q[:, :4], d.coupling_a4 * q[:, 3] + d.gear_a5 * q[:, 4]])
     # the TCP limits of each sample's segment, as the report gives them (the file's limits line)
     seg_lim = {k: np.array([s[k] for s in report["segments"]])[seg] for k in ("v_max", "a_max", "j_max")}
-    joint_lim = (ROBOT.velocity_max, ROBOT.acceleration_max, ROBOT.jerk_max)
-    worst = {}
-    for n, key in ((1, "v_max"), (2, "a_max"), (3, "j_max")):
-        dp = np.diff(p, n=n, axis=0) / h ** n
-        da = np.diff(axes, n=n, axis=0) / h ** n
-        noise = 8 * np.finfo(float).eps * 2 / h ** n       # rounding of the n-th difference of O(1) values
-        worst[f"tcp {key}"] = _over(np.sqrt((dp ** 2).sum(axis=1)), _window_limit(seg_lim[key], n), noise)
-        for i in range(5):
-            worst[f"A{i + 1} {key[0]}"] = _over(da[:, i], np.full(da.shape[0], joint_lim[n - 1][i]), noise * 20)
-    worst["position"] = float(max(np.max((ROBOT.position_min - q) / 1e-9), np.max((q - ROBOT.position_max) / 1e-9), 0.0))
-    return worst
+    return excess(t, p, q, ROBOT, **seg_lim, tol=TOL)
 
 
 @pytest.mark.parametrize("path", _cases())
