@@ -974,6 +974,9 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     return replace(plan, segments=tuple(segs)), laws
 
 
+#: violations of the path itself (reach, work zone, axis ranges): no timing repairs them
+ROOT_CAUSES = frozenset(("reach", "singular", "not_evaluated", "workzone", "joint_position"))
+
 #: the whole-plan check: the kinematics stage's ``check(task, robot) -> (joint, report)``
 Check = Callable[[Any, RobotConfig], tuple[Any, Any]]
 
@@ -1034,10 +1037,9 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
             task = ts.time_scale(chosen, robot, laws=laws, bound=False)
             joint, report = check(task, robot)
             checked, checked_task = chosen, task
-            if report.ok:
-                break
-            bad = {v.segment_index for v in report.violations if v.check not in ("reach", "singular", "workzone",
-                                                                                  "joint_position")}
+            if report.ok or any(v.check in ROOT_CAUSES for v in report.violations):
+                break       # a pose out of reach or range: slowing down cannot help, the path must change
+            bad = {v.segment_index for v in report.violations if v.check not in ROOT_CAUSES}
             bad = {k for k in bad if plan.segments[k].kind != "reorient"} - cache.get("hopeless", set())
             if not bad:
                 break

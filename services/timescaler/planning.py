@@ -37,7 +37,7 @@ from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.core import time_scale
-from services.timescaler.fastest import Check, Choice, SpeedSplineLaw, choose
+from services.timescaler.fastest import ROOT_CAUSES, Check, Choice, SpeedSplineLaw, choose
 from services.timescaler.scurve import SCurve
 
 __all__ = ["Planned", "plan_segments", "adjustments"]
@@ -83,7 +83,8 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
         try:
             task = time_scale(plan, robot)
             joint, report = check(task, robot)
-            if report.ok:
+            if report.ok or any(v.check in ROOT_CAUSES for v in report.violations):
+                # kept, or out of reach / range: lowering speeds cannot repair the path itself
                 return Planned(plan, task, joint, report)
             given = (task, joint, report)
         except SegmentError:
