@@ -256,6 +256,12 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
                  "subjects": ["authenticated"]},
                 {"id": "services-serve", "rules": ["serve"], "subjects": ["services"]},
                 {"id": "operators-command", "rules": ["put-commands"], "subjects": ["operators"]}]
+    # the recorder: its own health key only (the Alive when its health changes, an Error when
+    # it cannot write or drops messages)
+    rules.append({"id": "put-recorder", "permission": "allow", "flows": ["ingress"],
+                  "messages": ["put"], "key_exprs": [f"{keys.ROOT}/{robot}/health/recorder"]})
+    subjects.append({"id": "recorder", "cert_common_names": ["recorder"], **tls})
+    policies.append({"id": "recorder-health", "rules": ["put-recorder"], "subjects": ["recorder"]})
     for name in ("segmenter", "timescaler", "kinematics", "plc_gateway"):
         extra = progress if name == "plc_gateway" else []
         rules.append({"id": f"put-{name}", "permission": "allow", "flows": ["ingress"],
@@ -459,15 +465,18 @@ def declare_alive(session: zenoh.Session, robot: str, service: str):
     return session.liveliness().declare_token(keys.alive_key(robot, service))
 
 
-def serve_alive(session: zenoh.Session, info: Alive):
-    """Answer ``get`` on ``deltaplan/<robot>/alive/<service>`` with ``info`` (name, version...).
-    Returns the queryable (keep it referenced)."""
-    key = keys.alive_key(info.robot, info.service)
-    payload = info.to_msgpack()
+def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
+    """Answer ``get`` on ``deltaplan/<robot>/alive/<service>`` with ``info`` (name, version...),
+    or with what ``info()`` returns at each query (a service whose health changes: the
+    recorder).  Returns the queryable (keep it referenced)."""
+    current = info if callable(info) else None
+    first = current() if current is not None else info
+    key = keys.alive_key(first.robot, first.service)
+    payload = first.to_msgpack()
 
     def on_query(query: zenoh.Query) -> None:
         try:
-            query.reply(key, payload)
+            query.reply(key, payload if current is None else current().to_msgpack())
         except Exception:  # pragma: no cover - the asker may be gone
             pass
     return session.declare_queryable(key, on_query)

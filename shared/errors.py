@@ -134,3 +134,16 @@ class GeometryError(DeltaplanError):
     def __init__(self, message: str, *, value: Any = None) -> None:
         super().__init__(message, value=value)
         self.value = value
+
+
+class StorageError(DeltaplanError):
+    """A recording could not be written (disk full, I/O error, no permission).  ``path`` is the
+    file or folder, ``errno`` the symbolic error (``ENOSPC``...), ``lost`` how many messages
+    were lost so far.  The recorder publishes it as an ``Error`` of code ``storage``."""
+
+    exit_code = 1
+    code = "storage"
+
+    def __init__(self, message: str, *, path: str, errno: str, lost: int = 0, **context: Any) -> None:
+        super().__init__(message, path=path, errno=errno, lost=lost, **context)
+        self.path, self.errno, self.lost = path, errno, lost

@@ -5,6 +5,8 @@
     deltaplan/<robot>/run/<run>/<kind>     kind in RUN_KINDS
     deltaplan/<robot>/progress             live progress while a trajectory runs
     deltaplan/<robot>/alive/<service>      liveliness token (and Alive queryable) of a service
+    deltaplan/<robot>/health/<service>     a service's health: its Alive when the health changes,
+                                           an Error when it degrades (recorder: disk, queue)
 
 Robot, run and service names are one key chunk: non-empty, at most 128 characters, none of
 ``/ * $ # ?`` nor whitespace or control characters, and not starting with ``@`` (Zenoh's
@@ -93,6 +95,16 @@ def alive_key(robot: str, service: str) -> str:
     return f"{ROOT}/{validate_name(robot, 'robot')}/alive/{validate_name(service, 'service')}"
 
 
+def health_key(robot: str, service: str) -> str:
+    """``deltaplan/<robot>/health/<service>``: what a service says about its own health."""
+    return f"{ROOT}/{validate_name(robot, 'robot')}/health/{validate_name(service, 'service')}"
+
+
+def health_pattern(robot: str | None = None) -> str:
+    """Health keys of one robot's services, or of every robot (``robot=None``)."""
+    return f"{ROOT}/{'*' if robot is None else validate_name(robot, 'robot')}/health/*"
+
+
 def alive_pattern(robot: str | None = None) -> str:
     """Liveliness tokens of one robot's services, or of every robot (``robot=None``)."""
     return f"{ROOT}/{'*' if robot is None else validate_name(robot, 'robot')}/alive/*"
@@ -114,8 +126,8 @@ def kind_key(robot: str, run: str | None, kind: str) -> str:
 # --------------------------------------------------------------------------- parsing keys
 
 class ParsedKey(NamedTuple):
-    """``robot``; ``run`` (``None`` for non-run keys); ``kind``: a run kind, ``progress`` or
-    ``alive``; ``service`` for alive keys."""
+    """``robot``; ``run`` (``None`` for non-run keys); ``kind``: a run kind, ``progress``,
+    ``alive`` or ``health``; ``service`` for alive and health keys."""
 
     robot: str
     run: str | None
@@ -131,8 +143,8 @@ def parse_key(key: str) -> ParsedKey:
     robot = validate_name(parts[1], "robot")
     if parts[2] == "run" and len(parts) == 5:
         return ParsedKey(robot, validate_name(parts[3], "run"), _kind(parts[4]))
-    if parts[2] == "alive" and len(parts) == 4:
-        return ParsedKey(robot, None, "alive", validate_name(parts[3], "service"))
+    if parts[2] in ("alive", "health") and len(parts) == 4:
+        return ParsedKey(robot, None, parts[2], validate_name(parts[3], "service"))
     if len(parts) == 3 and parts[2] in ROBOT_KINDS:
         return ParsedKey(robot, None, parts[2])
     raise KeyExprError(f"key {key!r} is not a deltaplan key")

@@ -55,6 +55,7 @@ A field where NaN or inf has a documented meaning opts out and says what it mean
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import re
 import sys
@@ -904,11 +905,23 @@ class Deviation(Message):
     axis_rms: Array("<f8", (5,))
 
 
+class Health(str, enum.Enum):
+    """``Alive.health``: ``ok``, or ``degraded`` (alive but not doing all of its job: a
+    recorder that cannot write, or drops messages)."""
+
+    OK = "ok"
+    DEGRADED = "degraded"
+
+
 @message("Alive", 1, kind="alive")
 class Alive(Message):
     """What a running service answers on its ``deltaplan/<robot>/alive/<service>`` queryable:
     name, version, process id, host, shard ``k/n``, start time [ns since epoch], and the key
-    kinds it consumes and produces."""
+    kinds it consumes and produces.  ``health`` (a :class:`Health` value) says whether the
+    service does its whole job now, ``detail`` one line on why not (or on its last incident),
+    ``counters`` its running totals (the recorder's: messages recorded, lost, dropped...).  A
+    service also publishes its Alive on ``deltaplan/<robot>/health/<service>`` when the health
+    changes."""
 
     service: str
     version: str
@@ -918,3 +931,6 @@ class Alive(Message):
     shard: str = "0/1"
     input_kind: str = ""
     output_kind: str = ""
+    health: Literal["ok", "degraded"] = "ok"
+    detail: str = ""
+    counters: dict[str, int] = field(default_factory=dict)

@@ -11,14 +11,25 @@ Layout of one file (``<dir>/<robot>/<run>.mcap``):
 * JSON channels for Foxglove (``/task/tcp``, ``/trace/joints``, ``/trace/path``, ...; see
   :mod:`services.recorder.views`), schema encoding ``jsonschema``, message encoding ``json``.
 
+* after a disk error, the next part of the run starts with a metadata ``deltaplan.gap``:
+  ``lost`` (messages of this run that never reached the disk), ``error``, ``from_ns`` /
+  ``to_ns`` (the outage, ns since epoch), ``previous`` (the part cut short).
+
 Crash safety: chunks are small (64 KiB at most) and uncompressed, and the recorder calls
 :meth:`RunWriter.flush` whenever its queue runs empty, which ends the chunk in progress and
-flushes the file.  A SIGKILLed recorder thus loses at most the chunk it was filling.
+hands it to the OS.  A SIGKILLed recorder thus loses at most the chunk it was filling.
 :func:`read_recording` reads records in file order and stops cleanly at the first record that is
 cut off or fails its CRC, returning everything before it.
+
+Disk errors: the writer writes straight to the file descriptor (:class:`_Sink`, no Python
+buffer), so it knows exactly which bytes the OS took.  An ``OSError`` (ENOSPC, EIO, EACCES...)
+in any call reaches the caller; :meth:`RunWriter.abandon` then cuts the file back to the end of
+its last complete record (a clean prefix: every chunk that was fully written reads back) and
+closes it without a summary, like a SIGKILL would, and says how many messages were lost.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -26,7 +37,7 @@ import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import Any, Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -40,29 +51,92 @@ CHUNK_SIZE = 64 * 1024
 LIBRARY = "deltaplan-recorder"
 
 
+class _Sink:
+    """The stream the MCAP writer writes to: a file descriptor with no buffer in between.
+    ``write`` returns once the OS took every byte, or raises ``OSError``; ``offset`` counts the
+    bytes the OS took (so after a failed write it may end inside a record)."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+        self.offset = 0
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            self.offset += n
+            view = view[n:]
+        return len(data)
+
+    def tell(self) -> int:
+        return self.offset
+
+    def flush(self) -> None:
+        """Nothing is buffered here."""
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def truncate(self, size: int) -> None:
+        os.ftruncate(self.fd, size)
+        self.offset = size
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            fd, self.fd = self.fd, -1
+            os.close(fd)
+
+
 class RunWriter:
-    """One MCAP file being written: channels made on first use, flush on demand."""
+    """One MCAP file being written: channels made on first use, flush on demand.
+
+    ``count`` msgpack messages were given to it, ``written`` of them have reached the OS (their
+    chunk was written); ``good`` is the file size at the end of its last complete record.  Any
+    method may raise ``OSError`` (the disk); then call :meth:`abandon`.  A constructor that
+    fails removes the file it began."""
 
     def __init__(self, path: Path, *, robot: str, run: str, part: int = 1,
-                 extra_metadata: dict[str, str] | None = None, chunk_size: int = CHUNK_SIZE) -> None:
+                 extra_metadata: dict[str, str] | None = None, chunk_size: int = CHUNK_SIZE,
+                 gap: dict[str, str] | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: BinaryIO = open(self.path, "xb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.NONE)
-        self._writer.start(profile="", library=LIBRARY)
-        meta = {"robot": robot, "run": run, "recorder": LIBRARY, "part": str(part),
-                "opened_ns": str(time.time_ns())}
-        meta.update(extra_metadata or {})
-        self._writer.add_metadata("deltaplan", meta)
+        self._file = _Sink(self.path)
+        try:
+            self._writer = Writer(self._file, chunk_size=chunk_size,  # type: ignore[arg-type]
+                                  compression=CompressionType.NONE)
+            self._writer.start(profile="", library=LIBRARY)
+            meta = {"robot": robot, "run": run, "recorder": LIBRARY, "part": str(part),
+                    "opened_ns": str(time.time_ns())}
+            meta.update(extra_metadata or {})
+            self._writer.add_metadata("deltaplan", meta)
+            if gap:
+                self._writer.add_metadata("deltaplan.gap", gap)
+        except BaseException:
+            self._file.close()
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            raise
         self._channels: dict[tuple[str, str], int] = {}
         self._schemas: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self.robot, self.run, self.part = robot, run, part
-        self.count = 0            # msgpack messages written
+        self.count = 0            # msgpack messages given to the writer
+        self.written = 0          # of them, on their way to the disk (their chunk was written)
+        self.good = self._file.offset
         self.last_ns = 0
         self.closed = False
         self._dirty = False
-        self._file.flush()
+
+    @property
+    def unwritten(self) -> int:
+        """Messages still in the chunk being filled (lost if the file is abandoned now)."""
+        return self.count - self.written
+
+    def _done(self, before: int) -> None:
+        """After a successful call: a chunk reached the OS if the file grew."""
+        if self._file.offset != before:
+            self.written = self.count
+        self.good = self._file.offset
 
     def _channel(self, topic: str, encoding: str, schema_id: int = 0,
                  metadata: dict[str, str] | None = None) -> int:
@@ -79,15 +153,18 @@ class RunWriter:
 
     def write_raw(self, key: str, payload: bytes, log_ns: int, schema: str = "") -> None:
         """A raw msgpack payload on the channel of its key expression."""
+        before = self._file.offset
         cid = self._channel(key, MSGPACK, 0, {"deltaplan.schema": schema} if schema else {})
+        self.count += 1
         self._writer.add_message(cid, log_time=log_ns, data=payload, publish_time=log_ns,
                                  sequence=self._next_seq(cid))
-        self.count += 1
         self.last_ns = max(self.last_ns, log_ns)
         self._dirty = True
+        self._done(before)
 
     def write_json(self, topic: str, schema_name: str, schema: dict, data: Any, log_ns: int) -> None:
         """A JSON message on a JSON-schema channel (for Foxglove)."""
+        before = self._file.offset
         sid = self._schemas.get(schema_name)
         if sid is None:
             sid = self._writer.register_schema(schema_name, "jsonschema",
@@ -98,24 +175,43 @@ class RunWriter:
         self._writer.add_message(cid, log_time=log_ns, data=body, publish_time=log_ns,
                                  sequence=self._next_seq(cid))
         self._dirty = True
+        self._done(before)
 
     def flush(self) -> None:
-        """End the chunk in progress and flush the file (what a crash can no longer lose)."""
+        """End the chunk in progress and hand it to the OS (what a crash can no longer lose)."""
         if self._dirty and not self.closed:
             self._writer.flush()
             self._dirty = False
+            self.written = self.count
+            self.good = self._file.offset
 
-    def close(self, reason: str = "") -> None:
-        """Write the summary and close."""
+    def close(self, reason: str = "", *, fsync: bool = True) -> None:
+        """Write the summary and close (``fsync``: and wait until it is on the disk)."""
         if self.closed:
             return
         self._writer.add_metadata("deltaplan.close", {"reason": reason,
                                                       "closed_ns": str(time.time_ns())})
         self._writer.finish()
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        self.written = self.count
+        self.good = self._file.offset
+        if fsync:
+            os.fsync(self._file.fileno())
         self._file.close()
         self.closed = True
+
+    def abandon(self) -> int:
+        """After an ``OSError``: cut the file back to its last complete record and close it
+        without a summary (it reads back like a file whose recorder was killed).  Returns the
+        messages lost (given to the writer, not on the disk).  Never raises."""
+        lost = 0 if self.closed else self.unwritten
+        if not self.closed:
+            with contextlib.suppress(OSError):
+                self._file.truncate(self.good)
+            with contextlib.suppress(OSError):
+                self._file.close()
+            self.closed = True
+            self.written = self.count
+        return lost
 
 
 # =========================================================================== reading
