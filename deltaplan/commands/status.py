@@ -1,4 +1,9 @@
-"""``deltaplan status``: the services alive on the bus (liveliness tokens) and their versions."""
+"""``deltaplan status``: the services alive on the bus (liveliness tokens), their versions and
+health.
+
+One row per service; below the table, for each service that is not ``ok`` or has something to
+say, one line ``<robot> <service>: <health>: <detail>`` and its counters (the recorder's:
+messages recorded, lost to disk errors, dropped by its full queue, open files...)."""
 from __future__ import annotations
 
 import argparse
@@ -32,14 +37,22 @@ def run(args: argparse.Namespace) -> int:
     if not alive:
         print(f"no service alive on {endpoint}")
         return 0
-    rows = [("ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP")]
+    rows = [("ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP", "HEALTH")]
+    notes = []
     for robot, service in alive:
         a = infos.get((robot, service))
         if a is None:
-            rows.append((robot, service, "?", "?", "?", "?", "?"))
-        else:
-            rows.append((robot, service, a.version, str(a.pid), a.host, a.shard, _age(a.started_ns)))
+            rows.append((robot, service, "?", "?", "?", "?", "?", "?"))
+            continue
+        rows.append((robot, service, a.version, str(a.pid), a.host, a.shard, _age(a.started_ns),
+                     a.health))
+        if a.detail or a.health != "ok":
+            notes.append(f"{robot} {service}: {a.health}: {a.detail or '(no detail)'}")
+        if a.counters:
+            notes.append(f"{robot} {service}: " + " ".join(f"{k}={v}" for k, v in a.counters.items()))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    for line in notes:
+        print(line)
     return 0

@@ -8,7 +8,7 @@ its numbers are the services' own.
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::
 
     GET  /                                   the app (static/index.html), /static/* its files
-    GET  /api/info                           robot, limits, bus state, services alive
+    GET  /api/info                           robot, limits, bus state, services alive and their health
     POST /api/points/parse      {csv}        rows of an imported points file, or the bad line
     POST /api/points/csv        {points}     {csv}: the table as a points file
     POST /api/plan              {points, settings}
@@ -192,6 +192,7 @@ class Console:
         self.session = None
         self.bus_error: str | None = None
         self.active_run: str | None = None
+        self.health: dict[str, dict[str, Any]] = {}   # service -> its last health report
         self._stop = threading.Event()
         self._stack = contextlib.ExitStack()
         self._watcher: bus.AliveWatcher | None = None
@@ -227,6 +228,7 @@ class Console:
         subs = [
             session.declare_subscriber(f"{keys.ROOT}/{name}/run/*/*", self._on_run_sample),
             bus.subscribe(session, keys.progress_key(name), self._on_progress),
+            bus.subscribe(session, keys.health_pattern(name), self._on_health),
         ]
         self._watcher = bus.AliveWatcher(session, name)
         info = Alive(service=NAME, version=_version(), pid=os.getpid(), host=socket.gethostname(),
@@ -310,13 +312,28 @@ class Console:
             ex.progress_count += 1
             ex.updated_mono = time.monotonic()
 
+    def _on_health(self, key: str, msg: Message) -> None:
+        """A service's health (its Alive) or the Error it published when it degraded."""
+        parsed = keys.try_parse_key(key)
+        if parsed is None or parsed.service is None:
+            return
+        with self.lock:
+            h = self.health.setdefault(parsed.service, {"health": "ok", "detail": "", "error": None})
+            if isinstance(msg, Alive):
+                h["health"], h["detail"] = msg.health, msg.detail
+            elif isinstance(msg, Error):
+                h["error"] = {"code": msg.code, "message": msg.message, "stamp_ns": msg.stamp_ns}
+
     # ------------------------------------------------------------------ API
 
     def info(self) -> dict[str, Any]:
         r = self.robot
         services = sorted(self._watcher.services(r.name)) if self._watcher is not None else []
+        with self.lock:
+            health = {s: dict(h) for s, h in self.health.items() if s in services}
         return {"robot": r.name, "description": r.description, "endpoint": self.endpoint,
                 "bus": self.session is not None, "bus_error": self.bus_error, "services": services,
+                "health": health,
                 "recordings": str(self.recordings),
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
                              "cycle": r.cycle}}

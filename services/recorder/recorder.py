@@ -218,7 +218,12 @@ class Recorder:
         """A new file (part) for ``(robot, run)``; its gap metadata if the run lost messages."""
         path, part = self._path(robot, run)
         gap = self._gaps.get((robot, run))
-        writer = RunWriter(path, robot=robot, run=run or "session", part=part, gap=gap)
+        try:
+            writer = RunWriter(path, robot=robot, run=run or "session", part=part, gap=gap)
+        except BaseException:
+            if run:                              # that part was not made: next time again
+                self._parts[(robot, run)] = part - 1
+            raise
         if gap is not None:
             self._gaps.pop((robot, run), None)
             log.info("recording %s (after a gap of %s messages)", path, gap["lost"])

@@ -384,9 +384,11 @@ def test_status_lists_services_and_versions(spawn, router):
     stage = _toy(spawn, router)
     p = spawn.python("-m", "deltaplan", "status", "--endpoint", router)
     assert p.wait(20) == 0
-    assert p.stdout[0].split() == ["ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP"]
+    assert p.stdout[0].split() == ["ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP",
+                                 "HEALTH"]
     row = [l.split() for l in p.stdout[1:] if l.split()[1] == "toy"]
     assert row and row[0][0] == ROBOT and row[0][3] == str(stage.pid) and row[0][5] == "0/1"
+    assert row[0][7] == "ok"
     assert re.fullmatch(r"\d+\.\d+.*", row[0][2])
 
 

@@ -982,8 +982,14 @@ async function refreshInfo() {
   const need = ["segmenter", "timescaler", "kinematics"];
   const have = S.info.services || [];
   const missing = need.filter(n => !have.some(s => s === n || s.startsWith(n + "-")));
+  const degraded = Object.entries(S.info.health || {}).filter(([, h]) => h.health !== "ok");
   if (!S.info.bus) { dot.className = "dot bad"; text.textContent = "planning services not reachable"; box.title = S.info.bus_error || ""; }
   else if (missing.length) { dot.className = "dot warn"; text.textContent = `${S.info.robot}: missing ${missing.join(", ")}`; box.title = have.join(", "); }
+  else if (degraded.length) {
+    dot.className = "dot warn";
+    text.textContent = `${S.info.robot}: ${degraded.map(([n]) => n).join(", ")} degraded`;
+    box.title = degraded.map(([n, h]) => `${n}: ${h.detail}`).join("\n");
+  }
   else { dot.className = "dot ok"; text.textContent = `${S.info.robot}: services ready`; box.title = have.join(", "); }
   if (S.page === "trajectory" && !S.exec.timer) renderPlc();
 }
