@@ -220,9 +220,11 @@ class Recorder:
         gap = self._gaps.get((robot, run))
         try:
             writer = RunWriter(path, robot=robot, run=run or "session", part=part, gap=gap)
-        except BaseException:
+        except BaseException as exc:
             if run:                              # that part was not made: next time again
                 self._parts[(robot, run)] = part - 1
+            if isinstance(exc, OSError) and not exc.filename:
+                exc.filename = str(path)         # name the file in the report
             raise
         if gap is not None:
             self._gaps.pop((robot, run), None)
