@@ -551,7 +551,7 @@ def alive_of(rec: Recorder, base: Alive) -> Alive:
 def _report(session, rec: Recorder, base: Alive, stop: threading.Event | bus.StopFlag) -> None:
     """Publish the recorder's Errors and its health changes (every 5 s while degraded) on its
     health keys, until ``stop``."""
-    last: tuple | None = None
+    last = rec.health().signature       # healthy at the start: nothing to say yet
     periodic = 0.0
     while not stop.wait(TICK_EVERY):
         try:
