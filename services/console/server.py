@@ -91,6 +91,7 @@ STATIC = Path(__file__).with_name("static")
 _SKIP_KINDS = frozenset({"request", "segments", "task", "joint", "report", "error", "upload", "execute",
                          "abort"})
 MAX_PLANS = 24
+MAX_HEALTH = 64      # services whose health the console keeps
 MAX_BODY = 8 * 1024 * 1024
 NO_ANSWER_S = 4.0
 
@@ -318,6 +319,8 @@ class Console:
         if parsed is None or parsed.service is None:
             return
         with self.lock:
+            if parsed.service not in self.health and len(self.health) >= MAX_HEALTH:
+                return                   # a flood of made-up service names: keep what we have
             h = self.health.setdefault(parsed.service, {"health": "ok", "detail": "", "error": None})
             if isinstance(msg, Alive):
                 h["health"], h["detail"] = msg.health, msg.detail

@@ -79,6 +79,7 @@ PROBE_BYTES = CHUNK_SIZE      # what a probe writes: one chunk must fit
 DROP_REPORT_EVERY = 5.0       # s between two Errors of a queue that keeps dropping
 DROP_DEGRADES = 10.0          # s a drop keeps the health degraded
 TICK_EVERY = 0.5              # s: closes, probes and reports even while the queue never empties
+STALLED_AFTER = 10.0          # s the writer may spend in one step before its health says so
 MAX_GAPS = 10_000             # runs whose losses wait for their next part
 MAX_PARTS_CACHE = 10_000
 
@@ -151,7 +152,8 @@ class Recorder:
     def __init__(self, root: str | Path, *, linger: float = 2.0, idle: float = 120.0,
                  max_open: int = MAX_OPEN, max_queue: int = MAX_MESSAGES,
                  max_queue_bytes: int = MAX_BYTES, robot: str | None = None,
-                 retry: tuple[float, float] = (RETRY_MIN, RETRY_MAX)) -> None:
+                 retry: tuple[float, float] = (RETRY_MIN, RETRY_MAX),
+                 stalled_after: float = STALLED_AFTER) -> None:
         if max_open < 1:
             raise ValueError(f"max_open must be at least 1, got {max_open}")
         self.root = Path(root)
@@ -180,6 +182,8 @@ class Recorder:
         self._drop_report_at = 0.0
         self._drop_episodes = 0
         self._view_failures: set[str] = set()
+        self._beat: float | None = None     # monotonic time the writer last finished a step
+        self.stalled_after = float(stalled_after)
 
     # ------------------------------------------------------------------ routing
 
@@ -490,8 +494,13 @@ class Recorder:
                       f"dropped, the last at {_utc(self.queue.last_drop_ns)}")
         else:
             detail = f"last incident: {last}" if last else ""
-        state = Health.DEGRADED.value if outages or recent_drop else Health.OK.value
-        return HealthReport(state, detail, counters, (state, *signature))
+        beat = self._beat
+        stalled = beat is not None and time.monotonic() - beat > self.stalled_after
+        if stalled:         # a write that does not return (a hung disk): say so, first
+            detail = (f"the writer has not finished a step for {time.monotonic() - beat:.0f} s "
+                      f"(a hung disk?); {q['queued']} messages waiting; " + detail).rstrip("; ")
+        state = Health.DEGRADED.value if outages or recent_drop or stalled else Health.OK.value
+        return HealthReport(state, detail, counters, (state, stalled, *signature))
 
     # ------------------------------------------------------------------ the writer thread
 
@@ -508,6 +517,7 @@ class Recorder:
         """The writer loop: until ``stop``, then drain the queue and close every file."""
         next_tick = 0.0
         while True:
+            self._beat = time.monotonic()
             item = self.queue.get(timeout=0.2)
             if item is not None:
                 self._safely(self.handle, *item)
@@ -521,6 +531,7 @@ class Recorder:
             if idle and stop.is_set():
                 break
         self._safely(self.close_all, "shutdown")
+        self._beat = None
 
 
 def _probe(folder: Path) -> None:

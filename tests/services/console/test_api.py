@@ -3,6 +3,7 @@ plumbing of a console without a bus, and the real stack (plan through the servic
 errors with their row, downloads, recorded runs and replay)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -25,6 +26,7 @@ from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
 from services.segmenter.points import read_points
 
+from tests.conftest import wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
 ROBOT = load_robot(None)
@@ -319,3 +321,25 @@ def test_deltaplan_console_says_when_its_port_is_taken(spawn):
         proc = spawn.python("-m", "deltaplan", "console", "--port", str(port), "--endpoint", "tcp/127.0.0.1:1")
         assert proc.wait(20) == 4
     assert any(f"cannot serve on 127.0.0.1:{port}" in line for line in proc.stderr), proc.stderr
+
+
+def test_a_degraded_service_shows_in_the_info(stack):
+    """What the recorder publishes on its health key when it cannot write reaches /api/info
+    (the recorder's own publishing: tests/services/recorder/test_health.py)."""
+    def health():
+        status, info = stack.get_json("/api/info")
+        assert status == 200
+        return info["health"].get("recorder", {})
+
+    key = keys.health_key(ROBOT.name, "recorder")
+    with bus.open_session(stack.endpoint) as session:
+        [base] = [a for a in bus.query_alive(session, ROBOT.name) if a.service == "recorder"]
+        degraded = dataclasses.replace(base, health="degraded", detail="cannot write /x: No space")
+        try:
+            bus.put_matched(session, key, degraded.to_msgpack(), 5.0)
+            got = wait_until(lambda: health().get("health") == "degraded" and health(),
+                             what="the degraded recorder in /api/info")
+            assert got["detail"] == "cannot write /x: No space"
+        finally:
+            bus.put_matched(session, key, base.to_msgpack(), 5.0)
+        wait_until(lambda: health().get("health") == "ok", what="the recorder ok again")

@@ -1,8 +1,8 @@
 """The recorder degrading loudly, in process on real files (no Zenoh): a full disk (a real
 tmpfs filled up) and a read-only one, the bound on open files, the bounded queue."""
-import io
 import os
 import subprocess
+import threading
 import time
 
 import numpy as np
@@ -10,11 +10,13 @@ import pytest
 from mcap.reader import make_reader
 
 from shared import keys
-from shared.messages import Status, Trace
+from shared.messages import Message, Status, Trace, message
 
+from services.recorder import views
 from services.recorder.intake import Intake
 from services.recorder.mcap_io import read_recording
 from services.recorder.recorder import Recorder
+from tests.conftest import wait_until
 
 ROBOT = "rl5-1450"
 
@@ -173,3 +175,39 @@ def test_the_queue_is_bounded_by_messages_and_bytes_and_its_drops_are_reported(t
     rec.tick()
     assert rec.take_events() == []                  # at most one report every 5 s
     assert rec.health().counters["dropped"] == 4
+
+
+@message("TestSlowView", 1, kind="task")
+class _SlowView(Message):
+    x: int
+
+
+_RELEASE = threading.Event()
+
+
+@views.json_view("TestSlowView")
+def _block(msg, kind):
+    _RELEASE.wait(30)              # a write that does not return, like one to a hung disk
+    return []
+
+
+def test_a_stuck_writer_shows_in_the_health_and_the_queue_bound_holds(tmp_path):
+    rec = Recorder(tmp_path, robot=ROBOT, max_queue=10, stalled_after=0.3)
+    stop = threading.Event()
+    writer = threading.Thread(target=rec.serve, args=(stop,))
+    writer.start()
+    try:
+        run = keys.new_run_id()
+        key = keys.run_key(ROBOT, run, "task")
+        rec.enqueue(key, _SlowView(x=0, robot=ROBOT, run=run).to_msgpack(), time.time_ns())
+        time.sleep(0.2)
+        assert sum(rec.enqueue(key, _SlowView(x=i, robot=ROBOT, run=run).to_msgpack(),
+                               time.time_ns()) for i in range(20)) == 10
+        h = wait_until(lambda: (lambda h: h.state == "degraded" and "has not finished" in h.detail
+                                and h)(rec.health()), what="the stall in the health")
+        assert "10 messages waiting" in h.detail and h.counters["dropped"] == 10
+    finally:
+        _RELEASE.set()
+        stop.set()
+        writer.join(30)
+    assert not writer.is_alive() and rec.health().counters["recorded"] == 11
