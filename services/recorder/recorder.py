@@ -157,7 +157,8 @@ class Recorder:
         if max_open < 1:
             raise ValueError(f"max_open must be at least 1, got {max_open}")
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(OSError):   # if it cannot be made, the first file's error says so
+            self.root.mkdir(parents=True, exist_ok=True)
         self.linger = float(linger)
         self.idle = float(idle)
         self.max_open = int(max_open)
@@ -341,7 +342,8 @@ class Recorder:
             self._storage_failure(k[0], k[1], exc, entry, 0)
             return
         self.closed_files.append(entry.writer.path)
-        log.info("closed %s (%s, %d messages)", entry.writer.path, reason, entry.writer.count)
+        log.log(logging.DEBUG if reason == "evicted" else logging.INFO,  # a flood: no log flood
+                "closed %s (%s, %d messages)", entry.writer.path, reason, entry.writer.count)
 
     def close_all(self, reason: str = "shutdown") -> None:
         for k in list(self.files):

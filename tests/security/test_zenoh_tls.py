@@ -35,7 +35,7 @@ MAY_PUT = {
     "timescaler": {"task", "error"},
     "kinematics": {"joint", "report", "error"},
     "plc_gateway": {"status", "trace", "error", "progress"},
-    "recorder": set(),
+    "recorder": {"health"},       # deltaplan/<robot>/health/recorder only
     "supervisor": set(),
     "guest": set(),               # signed by the CA, named nowhere in the policy
 }
@@ -136,12 +136,15 @@ def test_each_identity_may_put_exactly_its_kinds(tls_router, zenoh_certs):
         for ident in MAY_PUT:
             with bus.open_session(endpoint, identity=ident, tls_dir=zenoh_certs) as s:
                 bus.wait_matching(s, keys.run_key(ROBOT, RUN, "request"))
-                for kind in (*KINDS, "progress"):
-                    key = PROGRESS if kind == "progress" else keys.run_key(ROBOT, RUN, kind)
+                for kind in (*KINDS, "progress", "health"):
+                    key = PROGRESS if kind == "progress" else \
+                        keys.health_key(ROBOT, "recorder") if kind == "health" else \
+                        keys.run_key(ROBOT, RUN, kind)
                     payload = f"{ident}:{kind}".encode()
                     bus.put_raw(s, key, payload)
                     sent.add(payload)
                 bus.put_raw(s, "deltaplan/other/thing", f"{ident}:other".encode())
+                bus.put_raw(s, keys.health_key(ROBOT, "plc_gateway"), f"{ident}:gw-health".encode())
         want = {f"{i}:{k}".encode() for i, ks in MAY_PUT.items() for k in ks}
         wait_until(lambda: want <= inbox.payloads(), 10, what="every allowed put")
         time.sleep(0.5)
