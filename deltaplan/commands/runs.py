@@ -36,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
     infos = [run_info(f) for f in files]
     infos.sort(key=lambda i: (i.start_ns, str(i.path)))
     for i in infos:
-        end = i.outcome + ("" if i.complete else " (truncated)")
+        end = i.outcome + ("" if i.complete else " (truncated)") + \
+            (f" ({i.lost} lost before)" if i.lost else "")
         run_name = i.run if i.part == 1 else f"{i.run} (part {i.part})"
         rows.append((i.robot or "?", run_name, _time(i.start_ns), str(i.messages),
                      f"{i.duration:.3f}s", end, str(i.path)))

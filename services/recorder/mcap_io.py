@@ -315,6 +315,7 @@ class RunInfo:
     kinds: dict[str, int]
     complete: bool
     close_reason: str = ""
+    lost: int = 0                   # messages of the run lost to a disk error before this part
 
     @property
     def duration(self) -> float:
@@ -363,7 +364,7 @@ def run_info(path: str | Path) -> RunInfo:
         d = meta.get("deltaplan", {})
         return RunInfo(path, d.get("robot", ""), d.get("run", path.stem),
                        int(d.get("part", "1") or 1), start, end, count, kinds, True,
-                       meta.get("deltaplan.close", {}).get("reason", ""))
+                       meta.get("deltaplan.close", {}).get("reason", ""), _lost(meta))
     except Exception:  # noqa: BLE001 - truncated or odd file: scan what is there
         pass
     rec = read_recording(path, data)
@@ -376,7 +377,13 @@ def run_info(path: str | Path) -> RunInfo:
     d = rec.metadata.get("deltaplan", {})
     return RunInfo(path, d.get("robot", ""), d.get("run", path.stem), int(d.get("part", "1") or 1),
                    min(times), max(times), len(raw), kinds, rec.complete,
-                   rec.metadata.get("deltaplan.close", {}).get("reason", ""))
+                   rec.metadata.get("deltaplan.close", {}).get("reason", ""), _lost(rec.metadata))
+
+
+def _lost(meta: dict[str, dict[str, str]]) -> int:
+    """The ``lost`` of a ``deltaplan.gap`` metadata (0 without one or if it is not a count)."""
+    text = meta.get("deltaplan.gap", {}).get("lost", "0")
+    return int(text) if text.isdigit() else 0
 
 
 def find_recordings(root: str | Path) -> list[Path]:

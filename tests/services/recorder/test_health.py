@@ -102,6 +102,10 @@ def test_a_full_disk_is_a_named_error_and_a_status_and_recording_resumes(
     r2file = read_recording(folder / f"{r2}.mcap")
     assert [(m.topic, m.data) for m in r2file.raw()] == late
     assert r2file.metadata["deltaplan.gap"]["lost"] == str(len(sent2))   # reported, not silent
+    runs = spawn.python("-m", "deltaplan", "runs", str(small_disk.path))
+    assert runs.wait(20) == 0
+    [r2row] = [l for l in runs.stdout if f" {r2} " in l]
+    assert f"({len(sent2)} lost before)" in r2row
     row = _recorder_row(_status_cli(spawn, router), rec.pid)
     assert row[7] == "ok"
     assert rec.stop() == 0 and not any("Traceback" in l for l in rec.stderr)

@@ -14,7 +14,7 @@ from shared.messages import Message, Status, Trace, message
 
 from services.recorder import views
 from services.recorder.intake import Intake
-from services.recorder.mcap_io import read_recording
+from services.recorder.mcap_io import read_recording, run_info
 from services.recorder.recorder import Recorder
 from tests.conftest import wait_until
 
@@ -92,6 +92,7 @@ def test_a_full_disk_cuts_the_file_back_counts_the_loss_and_resumes(small_disk):
     assert (gap_a["lost"], gap_a["previous"]) == ("3", fa.name) and "ENOSPC" in gap_a["error"]
     assert (gap_b["lost"], gap_b["previous"]) == ("2", "")
     assert int(gap_a["from_ns"]) < int(gap_a["to_ns"])
+    assert (run_info(a2).lost, run_info(b1).lost, run_info(c1).lost) == (3, 2, 0)
     assert _raw(a2) == sent[a][-1:] and _raw(b1) == sent[b][-1:] and _raw(c1) == sent[c]
     assert all(read_recording(p).complete for p in (a2, b1, c1))
     # every message sent is either in a file or counted as lost
