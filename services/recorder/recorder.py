@@ -31,11 +31,12 @@ Degrading loudly (docs/reliability.md, "Recorder"):
   other open files of that robot's folder, and the folder is *out*: its messages are counted
   as lost, not written, and an ``Error`` of code ``storage`` goes out on
   ``deltaplan/<robot>/health/recorder``.  Every ``backoff`` (0.5 s doubling to 30 s) the
-  writer probes the folder (writes, fsyncs and removes 64 KiB); once that works the folder is
-  back, each run that lost messages gets them counted in a ``deltaplan.gap`` metadata at the
-  start of its next part, and the incident stays in the health detail.
+  writer probes the folder (:mod:`services.recorder.outage`: writes, fsyncs and removes
+  64 KiB); once that works the folder is back, each run that lost messages gets them counted
+  in a ``deltaplan.gap`` metadata at the start of its next part, and the incident stays in
+  the health detail.
 * A queue that drops is reported with an ``Error`` of code ``busy`` (at most every 5 s while it
-  goes on).
+  goes on).  A writer step that does not return for 10 s (a hung disk) degrades the health.
 * :meth:`Recorder.health` is the recorder's health (``ok`` / ``degraded``, one line why, the
   counters); the process answers it on its Alive queryable (``deltaplan status``) and publishes
   it on its health key when it changes, every 5 s while degraded.
@@ -45,7 +46,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import errno
 import logging
 import os
 import socket
@@ -53,7 +53,7 @@ import sys
 import threading
 import time
 from collections import OrderedDict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
@@ -65,7 +65,9 @@ from shared.messages import TERMINAL_STATES, Alive, Error, Health, Message, deco
 from shared.service import error_from_exception, package_version, setup_logging, watch_parent
 
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake
-from services.recorder.mcap_io import CHUNK_SIZE, RunWriter
+from services.recorder.mcap_io import RunWriter
+from services.recorder.outage import (MAX_GAPS, RETRY_MAX, RETRY_MIN, Outage, errno_name,
+                                      one_line, probe, utc)
 from services.recorder.views import views_of
 
 log = logging.getLogger("deltaplan.recorder")
@@ -74,13 +76,10 @@ ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
 END_KINDS = ("report", "error")
 CONTINUE_KINDS = ("upload", "execute")
 MAX_OPEN = 64                 # files open at once
-RETRY_MIN, RETRY_MAX = 0.5, 30.0   # s: back-off of the probe of a folder that failed
-PROBE_BYTES = CHUNK_SIZE      # what a probe writes: one chunk must fit
 DROP_REPORT_EVERY = 5.0       # s between two Errors of a queue that keeps dropping
 DROP_DEGRADES = 10.0          # s a drop keeps the health degraded
 TICK_EVERY = 0.5              # s: closes, probes and reports even while the queue never empties
 STALLED_AFTER = 10.0          # s the writer may spend in one step before its health says so
-MAX_GAPS = 10_000             # runs whose losses wait for their next part
 MAX_PARTS_CACHE = 10_000
 
 
@@ -92,45 +91,6 @@ class _Open:
         self.close_at: float | None = None
         self.reason = ""
         self.last_mono = time.monotonic()
-
-
-def _utc(ns: int) -> str:
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[:-4] + "Z"
-
-
-def _errno_name(exc: OSError) -> str:
-    return errno.errorcode.get(exc.errno or 0, "EIO" if exc.errno is None else str(exc.errno))
-
-
-def _one_line(exc: OSError) -> str:
-    return f"{exc.strerror or exc} ({_errno_name(exc)})"
-
-
-@dataclass
-class _Outage:
-    """A robot folder that could not be written: since when, why, what it cost."""
-
-    robot: str
-    folder: Path
-    path: str                   # the file (or folder) whose write failed first
-    error: str                  # one line: strerror (ENAME)
-    errno: str
-    since_ns: int
-    backoff: float
-    probe_at: float             # monotonic time of the next probe
-    lost: int = 0
-    runs: dict[str, list] = field(default_factory=dict)   # run ("" = session) -> [lost, part cut]
-    probes: int = 0
-
-    def count(self, run: str, n: int, cut: str = "") -> None:
-        self.lost += n
-        entry = self.runs.get(run)
-        if entry is None:
-            if len(self.runs) >= MAX_GAPS:
-                return          # still in ``lost``; the gap of this run goes unnamed
-            entry = self.runs[run] = [0, ""]
-        entry[0] += n
-        entry[1] = entry[1] or cut
 
 
 @dataclass(frozen=True)
@@ -175,7 +135,7 @@ class Recorder:
         self.incidents = 0                  # outages that ended
         self.last_incident = ""
         self.closed_files: deque[Path] = deque(maxlen=1000)
-        self.outages: dict[str, _Outage] = {}                       # robot -> its outage
+        self.outages: dict[str, Outage] = {}                       # robot -> its outage
         self._gaps: OrderedDict[tuple[str, str], dict[str, str]] = OrderedDict()
         self._events: deque[Error] = deque(maxlen=1000)
         self._lock = threading.Lock()
@@ -381,22 +341,22 @@ class Recorder:
             outage = self.outages.get(robot)
             new = outage is None
             if new:
-                outage = self.outages[robot] = _Outage(
-                    robot=robot, folder=folder, path=path, error=_one_line(exc),
-                    errno=_errno_name(exc), since_ns=time.time_ns(), backoff=self.retry_min,
+                outage = self.outages[robot] = Outage(
+                    robot=robot, folder=folder, path=path, error=one_line(exc),
+                    errno=errno_name(exc), since_ns=time.time_ns(), backoff=self.retry_min,
                     probe_at=time.monotonic() + self.retry_min)
             for r, n, name in cut:
                 self.lost += n
                 outage.count(r, n, name)
         files = ", ".join(name for _r, _n, name in cut if name) or "none"
         if not new:
-            log.debug("%s: %s (folder already out)", path, _one_line(exc))
+            log.debug("%s: %s (folder already out)", path, one_line(exc))
             return
         log.error("cannot write %s: %s; recording into %s paused (files cut off: %s; %d "
-                  "messages lost); retrying in %.1f s", path, _one_line(exc), folder, files,
+                  "messages lost); retrying in %.1f s", path, one_line(exc), folder, files,
                   outage.lost, outage.backoff)
         err = StorageError(
-            f"recorder: cannot write {path}: {_one_line(exc)}; recording into {folder} paused, "
+            f"recorder: cannot write {path}: {one_line(exc)}; recording into {folder} paused, "
             f"{outage.lost} messages lost so far (files cut off, readable: {files}); retrying "
             f"with back-off from {outage.backoff:g} s", path=path, errno=outage.errno,
             lost=outage.lost, folder=str(folder), run=run, files=files)
@@ -407,11 +367,11 @@ class Recorder:
             if now < outage.probe_at:
                 continue
             try:
-                _probe(outage.folder)
+                probe(outage.folder)
             except OSError as exc:
                 with self._lock:
                     outage.probes += 1
-                    outage.error, outage.errno = _one_line(exc), _errno_name(exc)
+                    outage.error, outage.errno = one_line(exc), errno_name(exc)
                     outage.backoff = min(2 * outage.backoff, self.retry_max)
                     outage.probe_at = time.monotonic() + outage.backoff
                 log.info("%s still cannot be written: %s; next try in %.1f s", outage.folder,
@@ -419,7 +379,7 @@ class Recorder:
                 continue
             self._recovered(outage)
 
-    def _recovered(self, outage: _Outage) -> None:
+    def _recovered(self, outage: Outage) -> None:
         to_ns = time.time_ns()
         for run, (n, cut) in outage.runs.items():
             self._gaps[(outage.robot, run)] = {
@@ -428,8 +388,8 @@ class Recorder:
             self._gaps.move_to_end((outage.robot, run))
         while len(self._gaps) > MAX_GAPS:
             self._gaps.popitem(last=False)
-        text = (f"{outage.folder} could not be written from {_utc(outage.since_ns)} to "
-                f"{_utc(to_ns)} ({(to_ns - outage.since_ns) / 1e9:.1f} s, {outage.error}): "
+        text = (f"{outage.folder} could not be written from {utc(outage.since_ns)} to "
+                f"{utc(to_ns)} ({(to_ns - outage.since_ns) / 1e9:.1f} s, {outage.error}): "
                 f"{outage.lost} messages of {len(outage.runs)} runs lost; recording again")
         with self._lock:
             del self.outages[outage.robot]
@@ -488,12 +448,12 @@ class Recorder:
         if outages:
             o = outages[0]
             more = f" (and {len(outages) - 1} more folders)" if len(outages) > 1 else ""
-            detail = (f"cannot write {o.folder}{more}: {o.error} since {_utc(o.since_ns)}; "
+            detail = (f"cannot write {o.folder}{more}: {o.error} since {utc(o.since_ns)}; "
                       f"{lost_now} messages lost; retrying every {o.backoff:g} s")
         elif recent_drop:
             detail = (f"queue full ({q['queue_limit']} messages / "
                       f"{q['queue_limit_bytes'] / 2**20:g} MiB): {q['dropped']} messages "
-                      f"dropped, the last at {_utc(self.queue.last_drop_ns)}")
+                      f"dropped, the last at {utc(self.queue.last_drop_ns)}")
         else:
             detail = f"last incident: {last}" if last else ""
         beat = self._beat
@@ -534,24 +494,6 @@ class Recorder:
                 break
         self._safely(self.close_all, "shutdown")
         self._beat = None
-
-
-def _probe(folder: Path) -> None:
-    """Write, fsync and remove :data:`PROBE_BYTES` in ``folder`` (``OSError`` if it cannot)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f".probe-{os.getpid()}"
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600)
-        try:
-            view = memoryview(bytes(PROBE_BYTES))
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    finally:
-        with contextlib.suppress(OSError):
-            path.unlink()
 
 
 def alive_of(rec: Recorder, base: Alive) -> Alive:

@@ -1,6 +1,7 @@
 """A small real disk for the recorder's disk-error tests: a tmpfs mounted for one test."""
 import contextlib
 import os
+import secrets
 import subprocess
 from pathlib import Path
 
@@ -59,3 +60,9 @@ def small_disk(tmp_path):
         result = subprocess.run(["umount", str(path)], capture_output=True, timeout=20)
         if result.returncode != 0:        # a process still holds a file: detach it anyway
             subprocess.run(["umount", "-l", str(path)], capture_output=True, timeout=20)
+
+
+@pytest.fixture
+def robot():
+    # A robot name of this test only: other tests' messages never land in its folder.
+    return f"rec-{secrets.token_hex(3)}"

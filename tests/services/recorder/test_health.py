@@ -6,14 +6,12 @@ import os
 import threading
 import time
 
-import numpy as np
-
 from shared import bus, keys
 from shared.messages import Alive, Error, Status
 
 from services.recorder.mcap_io import read_recording
 from tests.conftest import wait_until
-from tests.services.recorder.test_process import _closed, _recorder, robot  # noqa: F401 (fixture)
+from tests.services.recorder.test_process import _closed, _recorder
 
 OWN = "rl5-1450"        # the recorder's own robot (its liveliness token, its health key)
 

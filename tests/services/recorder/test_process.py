@@ -1,23 +1,15 @@
 """The recorder as a process on a real router: files per run, `deltaplan runs`, bit-exact
 replay recorded by a second recorder, and a SIGKILLed recorder's file still readable."""
-import secrets
 import signal
 import time
 
 import numpy as np
-import pytest
 
 from shared import bus, keys
 from shared.messages import Abort, Error, Progress, Status, Trace, Upload
 
 from services.recorder.mcap_io import read_recording, run_info
 from tests.conftest import wait_until
-
-
-@pytest.fixture
-def robot():
-    # A robot name of this test only: other tests' messages never land in its folder.
-    return f"rec-{secrets.token_hex(3)}"
 
 
 def _recorder(spawn, router, folder, *extra, session=None, robot=None):
