@@ -81,6 +81,7 @@ DROP_DEGRADES = 10.0          # s a drop keeps the health degraded
 TICK_EVERY = 0.5              # s: closes, probes and reports even while the queue never empties
 STALLED_AFTER = 10.0          # s the writer may spend in one step before its health says so
 MAX_PARTS_CACHE = 10_000
+MAX_REPORTED_OUTAGES = 16     # folders out at once that each get their Error (the rest: health)
 
 
 class _Open:
@@ -171,7 +172,7 @@ class Recorder:
         part = self._parts.get((robot, run), 0) + 1      # a cache: the disk has the last word
         while True:
             name = f"{run}.mcap" if part == 1 else f"{run}.{part}.mcap"
-            if not (folder / name).exists():
+            if not os.path.lexists(folder / name):      # a dangling link is taken too
                 self._parts[(robot, run)] = part
                 self._parts.move_to_end((robot, run))
                 while len(self._parts) > MAX_PARTS_CACHE:
@@ -351,6 +352,9 @@ class Recorder:
         files = ", ".join(name for _r, _n, name in cut if name) or "none"
         if not new:
             log.debug("%s: %s (folder already out)", path, one_line(exc))
+            return
+        if len(self.outages) > MAX_REPORTED_OUTAGES:    # many robots' folders on one full disk
+            log.debug("%s: %s (%d folders out)", path, one_line(exc), len(self.outages))
             return
         log.error("cannot write %s: %s; recording into %s paused (files cut off: %s; %d "
                   "messages lost); retrying in %.1f s", path, one_line(exc), folder, files,

@@ -212,3 +212,18 @@ def test_a_stuck_writer_shows_in_the_health_and_the_queue_bound_holds(tmp_path):
         stop.set()
         writer.join(30)
     assert not writer.is_alive() and rec.health().counters["recorded"] == 11
+
+
+def test_a_full_disk_under_a_flood_of_robot_names_costs_a_bounded_number_of_errors(small_disk):
+    rec = Recorder(small_disk.path, linger=0, idle=60, robot=ROBOT, retry=(0.05, 0.1))
+    small_disk.fill()
+    names = [f"r{i}" for i in range(200)]
+    for name in names:
+        rec.handle(keys.run_key(name, keys.new_run_id(), "status"), b"\x01", time.time_ns())
+    errors = rec.take_events()
+    assert len(errors) == 16 and all(e.code == "storage" for e in errors)
+    h = rec.health()
+    assert h.state == "degraded" and "(and 199 more folders)" in h.detail and rec.lost == 200
+    small_disk.free()
+    _wait_probe(rec)
+    assert rec.health().state == "ok" and not rec.outages
