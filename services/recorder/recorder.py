@@ -284,6 +284,20 @@ class Recorder:
     def tick(self) -> None:
         """Close the files whose run ended (after the linger) or that went idle; probe the
         folders that are out; report a queue that drops."""
+        self.close_due()
+        self.maintain()
+
+    def maintain(self) -> None:
+        """Probe the folders that are out; report a queue that drops (also while the queue
+        never runs empty)."""
+        now = time.monotonic()
+        self._probe_outages(now)
+        self._report_drops(now)
+
+    def close_due(self) -> None:
+        """Close the files whose run ended (after the linger) or that went idle.  The writer
+        does it when its queue runs empty: a close writes the summary and fsyncs, work that
+        must not hold up a backlog."""
         now = time.monotonic()
         for k, entry in list(self.files.items()):
             if self.files.get(k) is not entry:
@@ -292,8 +306,6 @@ class Recorder:
                 self._close(k, entry.reason)
             elif now - entry.last_mono >= self.idle:
                 self._close(k, "idle")
-        self._probe_outages(now)
-        self._report_drops(now)
 
     def _close(self, k: tuple[str, str], reason: str, *, fsync: bool = True) -> None:
         entry = self.files.pop(k)
@@ -490,9 +502,10 @@ class Recorder:
             idle = self.queue.empty()
             if idle:
                 self._safely(self.flush)
+                self._safely(self.close_due)
             now = time.monotonic()
             if idle or now >= next_tick:
-                self._safely(self.tick)
+                self._safely(self.maintain)
                 next_tick = now + TICK_EVERY
             if idle and stop.is_set():
                 break

@@ -117,6 +117,16 @@ def test_recorder_killed_mid_stream_the_recordings_stay_readable(up):
         RESTARTS["recorder"] = back - killed
         wait_for(lambda: stream.ok_since(back + 0.5) >= 3, 30, "runs after the restart")
     assert _named(stream)["transport"] == 0          # the recorder is not on the planning path
+    # every run that succeeded well before the kill or after the restart is recorded with its
+    # report (the ones around the kill may have lost their last chunk); the restarted recorder
+    # may still be writing the last ones (a loaded machine): poll for them, do not race it
+    due = {t.outcome.run for t in stream.snapshot() if t.outcome.kind == "ok"
+           and (t.end < killed - 1.0 or t.start > back + 0.5)}
+
+    def reported() -> set:
+        return {read_recording(f).run for f in find_recordings(rec)
+                if any(m.topic.endswith("/report") for m in read_recording(f).raw())}
+    wait_for(lambda: due <= reported(), 30, "every run due recorded with its report")
     files = find_recordings(rec)
     infos = {}
     for f in files:                                  # every file reads, cut off or not
