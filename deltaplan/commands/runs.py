@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     infos.sort(key=lambda i: (i.start_ns, str(i.path)))
     for i in infos:
         # a replay's file is listed as what it is, never as the outcome of the run it replays
-        end = ("replay" if i.replay else i.outcome) + ("" if i.complete else " (truncated)")
+        end = ("replay" if i.replay else i.outcome) + ("" if i.complete else " (truncated)") + \
+            (f" ({i.lost} lost before)" if i.lost else "")
         run_name = i.run if i.part == 1 else f"{i.run} (part {i.part})"
         if i.replay:
             run_name += f" (replay {i.replay})"

@@ -3,6 +3,7 @@ plumbing of a console without a bus, and the real stack (plan through the servic
 errors with their row, downloads, recorded runs and replay)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -25,6 +26,7 @@ from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
 from services.segmenter.points import read_points
 
+from tests.conftest import wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
 ROBOT = load_robot(None)
@@ -386,3 +388,25 @@ def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
     assert out["violations"][0]["check"] == "reach"
     assert out["hint"].startswith("Move point B: its z is 0.317 m above the reachable zone")
     assert sorted(api.plan_files(res.task, res.joint, res.report)) == ["report.json", "trajectory.csv"]
+
+
+def test_a_degraded_service_shows_in_the_info(stack):
+    """What the recorder publishes on its health key when it cannot write reaches /api/info
+    (the recorder's own publishing: tests/services/recorder/test_health.py)."""
+    def health():
+        status, info = stack.get_json("/api/info")
+        assert status == 200
+        return info["health"].get("recorder", {})
+
+    key = keys.health_key(ROBOT.name, "recorder")
+    with bus.open_session(stack.endpoint) as session:
+        [base] = [a for a in bus.query_alive(session, ROBOT.name) if a.service == "recorder"]
+        degraded = dataclasses.replace(base, health="degraded", detail="cannot write /x: No space")
+        try:
+            bus.put_matched(session, key, degraded.to_msgpack(), 5.0)
+            got = wait_until(lambda: health().get("health") == "degraded" and health(),
+                             what="the degraded recorder in /api/info")
+            assert got["detail"] == "cannot write /x: No space"
+        finally:
+            bus.put_matched(session, key, base.to_msgpack(), 5.0)
+        wait_until(lambda: health().get("health") == "ok", what="the recorder ok again")
