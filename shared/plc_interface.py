@@ -261,12 +261,31 @@ def crc32_of(positions: np.ndarray, velocities: np.ndarray) -> int:
 
 @dataclass(frozen=True)
 class MachineLimits:
-    """Per-axis box of machine positions [machine units] and |velocities| [machine units/s]
-    the PLC accepts; shapes (5,)."""
+    """Per-axis box of machine positions [machine units], |velocities| [machine units/s] and
+    |accelerations| [machine units/s^2] the PLC accepts; shapes (5,) (``acceleration_max``
+    empty: not known, e.g. read from a PLC that does not publish it)."""
 
     position_min: tuple[float, ...]
     position_max: tuple[float, ...]
     velocity_max: tuple[float, ...]
+    acceleration_max: tuple[float, ...] = ()
+
+
+def _derivative_bound(robot: RobotConfig, j: int, attr: str) -> float:
+    """Bound of |d^r m_j / dt^r| from the joint limits ``attr`` (``velocity``, ``acceleration``;
+    A5's are of the shaft v5): see :func:`machine_limits`."""
+    axes, m, drives = robot.axes, robot.machine[j], robot.drives
+    f, lim, lim4 = m.unit_factor, getattr(axes[j], attr), getattr(axes[3], attr)
+    if j == 3:
+        return f * abs(m.gear + m.coupling) * lim4
+    if j == 4:
+        proportional = math.isclose(m.gear * drives.coupling_a4, m.coupling * drives.gear_a5,
+                                    rel_tol=1e-12, abs_tol=1e-12)
+        if proportional:
+            return f * abs(m.gear / drives.gear_a5) * lim
+        lim5 = (lim + abs(drives.coupling_a4) * lim4) / drives.gear_a5
+        return f * (abs(m.gear) * lim5 + abs(m.coupling) * lim4)
+    return f * (abs(m.gear) * lim + abs(m.coupling) * lim4)
 
 
 def machine_limits(robot: RobotConfig) -> MachineLimits:
@@ -276,17 +295,16 @@ def machine_limits(robot: RobotConfig) -> MachineLimits:
     Machine map per axis j: ``m_j = f_j * (gear_j * q_j + coupling_j * q4) + offset_j``
     (f_j = 180/pi for deg).  Positions: interval arithmetic over the joint box
     ``q_j in axes[j].position``, ``q4 in axes[3].position`` (exact for the box; for A5 this is the
-    range of the coupled shaft, wider than any reachable pose).  Velocities: ``|dm_j/dt| <=
-    f_j * (|gear_j| * vq_j + |coupling_j| * vq4)`` with vq the joint speed limits; for A5 the
-    configured velocity limit is of the shaft ``v5 = coupling_a4 q4 + gear_a5 q5``, so when the
-    machine map of A5 is proportional to v5 (the default) the limit is exactly
-    ``f_5 * |gear_5 / gear_a5| * v5_max``, otherwise q5's speed is bounded by
-    ``(v5_max + |coupling_a4| vq4) / gear_a5``.
+    range of the coupled shaft, wider than any reachable pose).  Velocities (and likewise
+    accelerations, with the acceleration limits): ``|dm_j/dt| <= f_j * (|gear_j| * vq_j +
+    |coupling_j| * vq4)`` with vq the joint speed limits; for A5 the configured limit is of the
+    shaft ``v5 = coupling_a4 q4 + gear_a5 q5``, so when the machine map of A5 is proportional to
+    v5 (the default) the limit is exactly ``f_5 * |gear_5 / gear_a5| * v5_max``, otherwise q5's
+    speed is bounded by ``(v5_max + |coupling_a4| vq4) / gear_a5``.
     """
-    axes, mach, drives = robot.axes, robot.machine, robot.drives
+    axes, mach = robot.axes, robot.machine
     lo4, hi4 = axes[3].position
-    vq4 = axes[3].velocity
-    pmin, pmax, vmax = [], [], []
+    pmin, pmax = [], []
     for j, (ax, m) in enumerate(zip(axes, mach)):
         f = m.unit_factor
         lo, hi = ax.position
@@ -299,20 +317,9 @@ def machine_limits(robot: RobotConfig) -> MachineLimits:
             c, d = m.coupling * lo4, m.coupling * hi4
         pmin.append(f * (min(a, b) + min(c, d)) + m.offset)
         pmax.append(f * (max(a, b) + max(c, d)) + m.offset)
-        if j == 3:
-            vmax.append(f * abs(m.gear + m.coupling) * vq4)
-        elif j == 4:
-            v5 = ax.velocity
-            proportional = math.isclose(m.gear * drives.coupling_a4, m.coupling * drives.gear_a5,
-                                        rel_tol=1e-12, abs_tol=1e-12)
-            if proportional:
-                vmax.append(f * abs(m.gear / drives.gear_a5) * v5)
-            else:
-                vq5 = (v5 + abs(drives.coupling_a4) * vq4) / drives.gear_a5
-                vmax.append(f * (abs(m.gear) * vq5 + abs(m.coupling) * vq4))
-        else:
-            vmax.append(f * (abs(m.gear) * ax.velocity + abs(m.coupling) * vq4))
-    return MachineLimits(tuple(pmin), tuple(pmax), tuple(vmax))
+    vmax = tuple(_derivative_bound(robot, j, "velocity") for j in range(len(axes)))
+    amax = tuple(_derivative_bound(robot, j, "acceleration") for j in range(len(axes)))
+    return MachineLimits(tuple(pmin), tuple(pmax), vmax, amax)
 
 
 # --------------------------------------------------------------------------- secrets

@@ -18,9 +18,12 @@ ABS_TOL = 1e-12
 AXIS_NAMES = ("a1", "a2", "a3", "a4", "a5")
 
 
-def exceeds(value: np.ndarray, limit: np.ndarray | float) -> np.ndarray:
-    """(N,) bool: |value| above the limit beyond rounding."""
-    return np.abs(value) > np.asarray(limit) * (1.0 + REL_TOL) + ABS_TOL
+def exceeds(value: np.ndarray, limit: np.ndarray | float, rel_tol: float = REL_TOL,
+            abs_tol: np.ndarray | float = ABS_TOL) -> np.ndarray:
+    """(N,) bool: |value| above the limit beyond rounding: ``|value| > limit * (1 + rel_tol) +
+    abs_tol`` (``abs_tol`` in the value's unit; the gateway's gate passes the slack that finite
+    differences of a trajectory inside its limits may show)."""
+    return np.abs(value) > np.asarray(limit) * (1.0 + rel_tol) + abs_tol
 
 
 class LimitScratch:
@@ -35,7 +38,8 @@ class LimitScratch:
 
 def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | float, segment: np.ndarray,
                 t: np.ndarray, names: list[str], unit: str, what: str, valid: np.ndarray | None,
-                mask_violations: bool = True, work: LimitScratch | None = None
+                mask_violations: bool = True, work: LimitScratch | None = None,
+                rel_tol: float = REL_TOL, abs_tol: float = ABS_TOL
                 ) -> tuple[list[Violation], dict[str, float]]:
     """One magnitude check and its peak from a single pass over ``|value|``.
 
@@ -44,11 +48,12 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
     None: fresh ones).  Returns the violations of :func:`worst_per_segment` (over the valid
     samples only when ``mask_violations``) and the peak ``{"value", "limit", "ratio", "t"}``: the
     largest ``|value| / limit`` over the valid samples (the first one on a tie; all zero for
-    N = 0)."""
+    N = 0).  A value is over when ``|value| > limit * (1 + rel_tol) + abs_tol`` (as
+    :func:`exceeds`)."""
     work = LimitScratch(value.shape[0]) if work is None else work
     a = np.abs(value, out=work.a)
     lim = limit if np.ndim(limit) else float(limit)
-    over = np.greater(a, np.asarray(lim) * (1.0 + REL_TOL) + ABS_TOL, out=work.over)
+    over = np.greater(a, np.asarray(lim) * (1.0 + rel_tol) + abs_tol, out=work.over)
     if valid is not None:
         if mask_violations:
             over &= valid
@@ -171,14 +176,17 @@ JOINT_DERIVATIVE_CHECKS = (("joint_velocity", "velocity", "rad/s", "velocity_max
 
 
 def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment: np.ndarray, t: np.ndarray,
-                            names: list[str], valid: np.ndarray | None, work: LimitScratch | None = None
+                            names: list[str], valid: np.ndarray | None, work: LimitScratch | None = None,
+                            rel_tol: float = REL_TOL, abs_tol: dict[str, np.ndarray] | None = None
                             ) -> tuple[list[Violation], dict[str, dict[str, dict[str, float]]]]:
     """Joint velocity / acceleration / jerk limits of a1..a4 and the A5 shaft, and their peaks.
 
     ``columns`` maps checks of JOINT_DERIVATIVE_CHECKS (the ones to run) to the five axis-space
     columns (N,) (column 5 = shaft v5), either a sequence of five arrays or an (N, 5) array;
-    ``valid`` (N,) bool or None (all valid); ``work`` see :func:`limit_check`.  Returns the
-    violations (check by check, axis by axis) and the peaks as ``{check: {axis: peak}}``."""
+    ``valid`` (N,) bool or None (all valid); ``work`` see :func:`limit_check`; ``rel_tol`` and
+    ``abs_tol`` (``{check: (5,) slack in the check's unit}``, default ABS_TOL) the tolerances of
+    :func:`limit_check`.  Returns the violations (check by check, axis by axis) and the peaks as
+    ``{check: {axis: peak}}``."""
     out: list[Violation] = []
     peaks: dict[str, dict[str, dict[str, float]]] = {}
     for check, word, unit, attr in JOINT_DERIVATIVE_CHECKS:
@@ -190,8 +198,9 @@ def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment
         for i, ax in enumerate(AXIS_NAMES):
             label = f"{ax} {word}" if i < 4 else f"A5 shaft {word}"
             col = x[:, i] if isinstance(x, np.ndarray) else x[i]
+            slack = ABS_TOL if abs_tol is None or check not in abs_tol else float(abs_tol[check][i])
             found, peaks[check][ax] = limit_check(check, ax, col, float(limits[i]), segment, t, names, unit, label,
-                                                  valid, work=work)
+                                                  valid, work=work, rel_tol=rel_tol, abs_tol=slack)
             out += found
     return out, peaks
 

@@ -8,9 +8,10 @@ being executed), which are never evicted.  Thread-safe (one lock): the Zenoh que
 reads it while the gateway's event loop writes it.
 
 :func:`plan_problem` is the gateway's own check before an upload: the report must say ok with
-no violation, and the joint trajectory must be the one the report describes (sample count,
-cycle, finite machine values, joint positions inside the robot's box).  The PLC checks its
-machine box again at Commit; three independent checks guard the robot.
+no violation, the joint trajectory must be the one the report describes (sample count, cycle,
+finite values), and then the gate (:mod:`services.plc_gateway.gate`) recomputes the trajectory
+from its joint positions.  The PLC checks its machine box and setpoint steps again at Commit;
+three independent checks guard the robot.
 """
 from __future__ import annotations
 
@@ -23,9 +24,9 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.joint_trajectory import JointTrajectory
-from shared.kinematics import axis_space
-from shared.machine import to_machine
 from shared.report import Report
+
+from services.plc_gateway.gate import trajectory_problem
 
 DEFAULT_MAX_RUNS = 32
 DEFAULT_MAX_BYTES = 512 * 1024 * 1024
@@ -138,9 +139,9 @@ def plan_problem(entry: RunEntry | None, robot: RobotConfig) -> tuple[str, str] 
     """Why a run must not be uploaded, as ``(code, one line)``; ``None`` when it may.
 
     Codes: ``no_plan`` (no joint trajectory or no report seen), ``decode`` (one did not
-    decode), ``limits`` (the report has violations or is not ok), ``inconsistent`` (the joint
-    trajectory is not the one the report describes, or holds non-finite values or joint
-    positions outside the robot's box)."""
+    decode), ``limits`` (the report has violations or is not ok, or the gate finds a limit
+    broken), ``inconsistent`` (the joint trajectory is not the one the report describes, holds
+    non-finite values, or a column that does not belong to q)."""
     if entry is None:
         return "no_plan", "no joint trajectory and no report of this run were seen by the gateway"
     if entry.joint_problem:
@@ -164,50 +165,24 @@ def plan_problem(entry: RunEntry | None, robot: RobotConfig) -> tuple[str, str] 
                                 f"m {m.shape}, dm {dm.shape}, q {q.shape})")
     if n != rep.samples:
         return "inconsistent", f"joint trajectory has {n} samples, the report {rep.samples}"
+    if not (np.isfinite(rep.cycle) and np.isclose(rep.cycle, robot.cycle, rtol=1e-9, atol=0.0)):
+        return "inconsistent", (f"the report's cycle {rep.cycle!r} s is not the robot's "
+                                f"{robot.cycle:g} s")
     if n > 1:
         steps = np.diff(t)
         if not np.allclose(steps, rep.cycle, rtol=1e-6, atol=1e-12):
             k = int(np.argmax(np.abs(steps - rep.cycle)))
             return "inconsistent", (f"sample spacing {steps[k]:.9g} s at sample {k} is not the "
                                     f"report's cycle {rep.cycle:g} s")
-    for label, arr in (("machine position", m), ("machine velocity", dm), ("joint position", q)):
+    arrays = (("machine position", m), ("machine velocity", dm), ("joint position", q),
+              ("joint velocity", joint.dq), ("joint acceleration", joint.ddq), ("joint jerk", joint.dddq))
+    for label, arr in arrays:
+        arr = np.asarray(arr)
+        if arr.shape != (n, 5):
+            return "inconsistent", f"{label} array has shape {arr.shape}, expected ({n}, 5)"
         bad = ~np.isfinite(arr)
         if bad.any():
             k, j = np.argwhere(bad)[0]
             return "inconsistent", f"A{j + 1} {label} of sample {k} is not finite"
-    lo, hi = robot.position_min, robot.position_max
-    outside = (q < lo - 1e-9 * np.maximum(1.0, np.abs(lo))) | (q > hi + 1e-9 * np.maximum(1.0, np.abs(hi)))
-    if outside.any():
-        k, j = np.argwhere(outside)[0]
-        return "inconsistent", (f"q{j + 1} = {q[k, j]:.6g} rad at sample {k} is outside the "
-                                f"robot's range [{lo[j]:.6g}, {hi[j]:.6g}] rad")
-    return _independent_check(joint, robot)
-
-
-#: the gateway's own check lets a value pass up to limit * (1 + GATE_TOL): looser than the
-#: kinematics stage's (1e-9), so it never refuses what the stage passed by rounding alone
-GATE_TOL = 1e-6
-
-
-def _independent_check(joint: JointTrajectory, robot: RobotConfig) -> tuple[str, str] | None:
-    """The last gate before the PLC, independent of the report: every axis velocity,
-    acceleration and jerk within the robot's limits (A5 on its coupled shaft), and the machine
-    coordinates the machine map of the joint positions and velocities.  A report that says ok
-    for a trajectory that is not (a stale, buggy or forged report) stops here."""
-    for label, unit, x, lim in (("velocity", "rad/s", joint.dq, robot.velocity_max),
-                                ("acceleration", "rad/s^2", joint.ddq, robot.acceleration_max),
-                                ("jerk", "rad/s^3", joint.dddq, robot.jerk_max)):
-        a = np.abs(axis_space(np.asarray(x), robot))
-        over = a > lim * (1.0 + GATE_TOL)
-        if over.any():
-            k, j = np.argwhere(over)[0]
-            return "limits", (f"A{j + 1} {label} {a[k, j]:.6g} {unit} at sample {k} exceeds its "
-                              f"limit {lim[j]:.6g} {unit} although the report says ok")
-    m, dm = to_machine(np.asarray(joint.q), robot, np.asarray(joint.dq))
-    for label, want, got in (("position", m, np.asarray(joint.m)), ("velocity", dm, np.asarray(joint.dm))):
-        off = np.abs(got - want) > 1e-9 * (1.0 + np.abs(want))
-        if off.any():
-            k, j = np.argwhere(off)[0]
-            return "inconsistent", (f"machine {label} m{j + 1} = {got[k, j]:.9g} at sample {k} is not "
-                                    f"the machine map of the joints ({want[k, j]:.9g})")
-    return None
+    problem = trajectory_problem(joint, robot, robot.cycle)
+    return None if problem is None else (problem.code, str(problem))

@@ -57,14 +57,23 @@ def test_machine_coordinates_that_are_not_the_joints_are_refused(good):
 
 
 def test_the_gate_is_looser_than_the_stage_by_rounding_only(good):
-    """A joint velocity a hair over its limit (within GATE_TOL) passes; clearly over, not."""
-    from services.plc_gateway.cache import GATE_TOL
+    """A1 moving at its velocity limit times (1 + GATE_TOL / 2) passes; at (1 + 10 GATE_TOL), not.
+    The trajectory is consistent (q a ramp, dq its slope), so only the limit decides."""
+    from services.plc_gateway.gate import GATE_TOL
+    from shared.machine import to_machine
     lim = ROBOT.velocity_max[0]
+    n = 200
+    t = np.arange(n) * ROBOT.cycle
     for factor, refused in ((1 + GATE_TOL / 2, False), (1 + 10 * GATE_TOL, True)):
-        dq = good.joint.dq.copy()
-        dq[100, 0] = lim * factor
-        joint = replace(good.joint, dq=dq)
-        from shared.machine import to_machine
-        joint = replace(joint, dm=to_machine(joint.q, ROBOT, dq)[1])
-        problem = plan_problem(RunEntry("r", joint=joint, report=good.report), ROBOT)
+        q = np.zeros((n, 5))
+        q[:, 0] = -0.1 + lim * factor * t
+        dq = np.zeros((n, 5))
+        dq[:, 0] = lim * factor
+        m, dm = to_machine(q, ROBOT, dq)
+        joint = replace(good.joint, t=t, segment=np.zeros(n, dtype=np.int64), q=q, dq=dq, ddq=np.zeros((n, 5)),
+                        dddq=np.zeros((n, 5)), m=m, dm=dm, e=np.zeros((n, 3)))
+        report = replace(good.report, samples=n)
+        problem = plan_problem(RunEntry("r", joint=joint, report=report), ROBOT)
         assert (problem is not None) == refused, problem
+        if refused:
+            assert problem[0] == "limits" and "A1 velocity" in problem[1], problem
