@@ -32,7 +32,7 @@ from shared.errors import InputError
 if TYPE_CHECKING:
     from shared.config import RobotConfig
 
-INTERFACE_VERSION = "1.0"
+INTERFACE_VERSION = "1.1"
 NAMESPACE_URI = "urn:deltaplan:plc"
 OBJECT_NAME = "DeltaRobot"
 AXIS_COUNT = 5
@@ -88,7 +88,21 @@ VARIABLES: Mapping[str, tuple[str, int, str]] = MappingProxyType({
     "PositionMin": ("Double", 1, "lower machine position limits A1..A5 checked at Commit"),
     "PositionMax": ("Double", 1, "upper machine position limits A1..A5 checked at Commit"),
     "VelocityMax": ("Double", 1, "|machine velocity| limits A1..A5 checked at Commit"),
+    "Heartbeat": ("UInt32", -1, "written by the gateway while a run executes (a counter, a new value "
+                                "every HEARTBEAT_PERIOD); the PLC stops the motion when it stays the "
+                                "same for WatchdogTimeout"),
+    "WatchdogTimeout": ("Double", -1, "the heartbeat timeout of the PLC's watchdog [s]; 0 = no watchdog"),
+    "MovesToStart": ("Boolean", -1, "true: Start brings the axes to sample 0 itself, so the first "
+                                    "sample need not be where the robot is (the simulated PLC "
+                                    "without --start-tolerance)"),
 })
+
+#: Variables a client writes (all others are read-only for clients).
+WRITABLE_VARIABLES = frozenset({"Heartbeat"})
+#: How often the gateway writes a new Heartbeat value while a run executes [s].
+HEARTBEAT_PERIOD = 0.01
+#: The simulated PLC's default watchdog timeout [s of wall time].
+WATCHDOG_TIMEOUT = 0.06
 
 #: Methods of the DeltaRobot object: name -> (input arguments, output arguments), each argument
 #: (name, OPC UA built-in type, value rank, description).
@@ -112,7 +126,8 @@ METHODS: Mapping[str, tuple[tuple[tuple[str, str, int, str], ...], tuple[tuple[s
 #: Variables a gateway may map to "" when the real controller does not offer them.
 OPTIONAL_VARIABLES = frozenset({"InterfaceVersion", "LastError", "Cycle", "MaxChunkSamples",
                                 "Capacity", "PositionMin", "PositionMax", "VelocityMax",
-                                "TraceCount", "UploadedCount"})
+                                "TraceCount", "UploadedCount", "Heartbeat", "WatchdogTimeout",
+                                "MovesToStart"})
 
 
 def default_node_id(name: str) -> str:

@@ -595,6 +595,39 @@ class PlcClient:
                                         lambda: self._read(["ActualVelocities"]))
         return _axes(raw)
 
+    async def moves_to_start(self) -> bool:
+        """Whether the PLC brings the axes to sample 0 itself on Start (its optional
+        ``MovesToStart``; False when it does not publish it): only then may a trajectory start
+        away from where the robot is."""
+        (raw,) = await self._with_retry("read MovesToStart", lambda: self._read_optional(["MovesToStart"]))
+        return bool(raw) if isinstance(raw, bool) else False
+
+    async def heartbeat(self, counter: int) -> bool:
+        """Write ``counter`` (mod 2^32) to the PLC's ``Heartbeat`` (its watchdog stops the
+        motion when the value stays the same too long); False when the PLC maps no Heartbeat."""
+        nid = self._ids.get("Heartbeat")
+        if nid is None:
+            return False
+        value = ua.DataValue(ua.Variant(int(counter) & 0xFFFFFFFF, ua.VariantType.UInt32))
+
+        async def write() -> bool:
+            assert self._client is not None
+            params = ua.WriteParameters()
+            item = ua.WriteValue()
+            item.NodeId = nid
+            item.AttributeId = ua.AttributeIds.Value
+            item.Value = value
+            params.NodesToWrite.append(item)
+            (status,) = await self._client.uaclient.write(params)
+            if not status.is_good():
+                if status.value in _TRANSPORT_CODES:
+                    raise _Retryable(status.name)
+                raise PlcError(f"PLC {self.endpoint}: writing Heartbeat: {status.name}",
+                               endpoint=self.endpoint, status=status.name)
+            return True
+
+        return await self._with_retry("write Heartbeat", write)
+
     async def status(self) -> PlcStatus:
         """State, progress and actual values in one Read request (for live progress)."""
         names = ["State", "CurrentIndex", "SampleCount", "UploadedCount", "TraceCount",

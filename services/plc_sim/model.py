@@ -47,6 +47,13 @@ class PlcParams:
     upload_timeout: seconds without BeginUpload / WriteChunk while Receiving before the PLC
         gives up on the upload (Fault); ``None``: wait forever.
     limit_rtol: relative tolerance of the limit checks (rounding of values exactly at a limit).
+    step_rtol: relative tolerance of the acceleration derived from consecutive setpoints at
+        Commit (a trajectory at its acceleration limit shows up to ``jerk * cycle / 2`` more in
+        its second differences: 1 % on the RL5-1450's arms).
+    home: machine positions (5,) of the axes at power-up [machine units]; ``None``: the centre
+        of the position box.
+    watchdog_stop_time: duration of the stop the watchdog commands (path speed 1 -> 0 as a
+        half cosine, along the path, like Stop but faster) [s].
     """
 
     cycle: float
@@ -58,14 +65,21 @@ class PlcParams:
     start_tolerance: float | None = None
     upload_timeout: float | None = 30.0
     limit_rtol: float = 1e-9
+    step_rtol: float = 0.02
+    home: tuple[float, ...] | None = None
+    watchdog_stop_time: float = 0.03
 
     def __post_init__(self) -> None:
         if not self.cycle > 0:
             raise ValueError(f"cycle must be positive, got {self.cycle!r}")
         if self.servo_tau < 0:
             raise ValueError(f"servo_tau must not be negative, got {self.servo_tau!r}")
-        if self.stop_time < 0:
-            raise ValueError(f"stop_time must not be negative, got {self.stop_time!r}")
+        if self.stop_time < 0 or self.watchdog_stop_time < 0:
+            raise ValueError(f"stop times must not be negative, got {self.stop_time!r}, "
+                             f"{self.watchdog_stop_time!r}")
+        if self.home is not None and (len(self.home) != AXIS_COUNT
+                                      or not all(math.isfinite(x) for x in self.home)):
+            raise ValueError(f"home must be {AXIS_COUNT} finite machine positions, got {self.home!r}")
         if self.capacity < 1 or self.max_chunk_samples < 1:
             raise ValueError("capacity and max_chunk_samples must be positive")
 
@@ -156,8 +170,10 @@ class PlcModel:
         self.pmin = np.asarray(params.limits.position_min, dtype=float)
         self.pmax = np.asarray(params.limits.position_max, dtype=float)
         self.vmax = np.asarray(params.limits.velocity_max, dtype=float)
-        # Axes at rest at the centre of the position box until a Start places them.
-        centre = 0.5 * (self.pmin + self.pmax)
+        self.amax = np.asarray(params.limits.acceleration_max or np.full(AXIS_COUNT, np.inf), dtype=float)
+        # Axes at rest at home (default: the centre of the position box) until a Start moves them.
+        centre = (0.5 * (self.pmin + self.pmax) if params.home is None
+                  else np.asarray(params.home, dtype=float))
         self.actual_positions = centre.copy()
         self.actual_velocities = np.zeros(AXIS_COUNT)
         self._r_hold = centre.copy()
@@ -172,6 +188,12 @@ class PlcModel:
         self._trace_v = np.empty((0, AXIS_COUNT))
         self.trace_count = 0
         self._stop_cycles = int(math.ceil(params.stop_time / params.cycle - 1e-9))
+        # the stop under way: its duration [s], cycles, and why (a watchdog stop ends in Fault)
+        self._stop_T = params.stop_time
+        self._stop_n = self._stop_cycles
+        self._stop_reason = ""
+        #: the watchdog stops: (model time, sample, reason) each
+        self.watchdog_trips: list[tuple[float, int, str]] = []
         # run bookkeeping
         self._t0 = 0.0
         self._k = 0            # last processed cycle of the run
@@ -285,14 +307,23 @@ class PlcModel:
             (pos > hi, pos, self.pmax, "position", "above the upper limit"),
             (np.abs(vel) > vhi, vel, self.vmax, "velocity", "beyond the limit +-"),
         ]
+        checks = [(*c, 0) for c in checks]
+        dt = self.p.cycle
         if len(pos) > 1:
-            step = np.abs(np.diff(pos, axis=0)) / self.p.cycle
-            checks.append((step > self.vmax * (1.0 + 1e-6), step, self.vmax,
-                           "position step / cycle", "beyond the velocity limit"))
-        for mask, values, limit, what, relation in checks:
+            # the drive's own step checks on consecutive setpoints: the velocity and the
+            # acceleration they imply (a jump the velocities do not show)
+            step = np.abs(np.diff(pos, axis=0)) / dt
+            vstep = self.vmax * (1.0 + 1e-6) + self.amax * dt / 2
+            checks.append((step > vstep, step, self.vmax,
+                           "velocity from consecutive setpoints", "beyond the limit", 1))
+        if len(pos) > 2:
+            acc = np.abs(np.diff(pos, n=2, axis=0)) / (dt * dt)
+            checks.append((acc > self.amax * (1.0 + self.p.step_rtol), acc, self.amax,
+                           "acceleration from consecutive setpoints", "beyond the limit", 1))
+        for mask, values, limit, what, relation, offset in checks:
             if mask.any():
                 k, j = np.argwhere(mask)[0]
-                return (f"{AXIS_NAMES[j]} {what} {values[k, j]:.6g} at sample {k} is "
+                return (f"{AXIS_NAMES[j]} {what} {values[k, j]:.6g} at sample {k + offset} is "
                         f"{relation} {limit[j]:.6g}")
         return ""
 
@@ -325,7 +356,7 @@ class PlcModel:
             self.actual_velocities = np.zeros(AXIS_COUNT)
         self._placed = True
         n = self.sample_count
-        cap = n + self._stop_cycles + 1
+        cap = n + max(self._stop_cycles, int(math.ceil(self.p.watchdog_stop_time / self.p.cycle))) + 1
         if self._trace_p.shape[0] < cap:
             self._trace_p = np.empty((cap, AXIS_COUNT))
             self._trace_v = np.empty((cap, AXIS_COUNT))
@@ -347,14 +378,42 @@ class PlcModel:
         self.advance(now)
         if self.state != PlcState.Running:
             return
+        self._begin_stop(self.p.stop_time, "")
+        self.advance(now)
+
+    def watchdog_stop(self, now: float, reason: str) -> bool:
+        """The watchdog's stop: the path speed ramps 1 -> 0 along the path over
+        ``watchdog_stop_time``, then Fault with ``FaultText`` = ``reason`` and where it stopped
+        (Done if the path ends first).  ``LastError`` says ``reason`` from the trip on.  Only
+        while Running (a Stop under way is left to finish); returns whether it tripped."""
+        self.advance(now)
+        if self.state != PlcState.Running:
+            return False
+        self.last_error = reason
+        self.watchdog_trips.append((now, self._k, reason))
+        self._begin_stop(self.p.watchdog_stop_time, reason)
+        self.advance(now)
+        return True
+
+    def _begin_stop(self, duration: float, reason: str) -> None:
         self._k_stop = self._k
         self._u_stop = float(self._k)
-        if self._stop_cycles == 0:
-            self._finish(PlcState.Stopped, self._t0 + self._k * self.p.cycle)
-            self.advance(now)
+        self._stop_T = duration
+        self._stop_n = int(math.ceil(duration / self.p.cycle - 1e-9))
+        self._stop_reason = reason
+        if self._stop_n == 0:
+            self._end_stop(self._t0 + self._k * self.p.cycle)
             return
         self.state = PlcState.Stopping
-        self.advance(now)
+
+    def _end_stop(self, t_end: float) -> None:
+        if self._stop_reason:
+            self.fault_text = self.last_error = (f"{self._stop_reason}; stopped along the path at "
+                                                 f"sample {self.current_index}")
+            self._finish(PlcState.Fault, t_end)
+            self._loaded = False
+        else:
+            self._finish(PlcState.Stopped, t_end)
 
     def abort(self, now: float) -> None:
         """Immediate stop: the reference freezes where it is, the trajectory is discarded, any
@@ -424,9 +483,9 @@ class PlcModel:
             self._finish(PlcState.Done, self._t0 + last * self.p.cycle)
 
     def _advance_stopping(self, now: float) -> None:
-        dt, T = self.p.cycle, self.p.stop_time
+        dt, T = self.p.cycle, self._stop_T
         last = self.sample_count - 1
-        k_end = self._k_stop + self._stop_cycles
+        k_end = self._k_stop + self._stop_n
         target = min(self._target_cycle(now), k_end)
         if target <= self._k:
             return
@@ -453,7 +512,7 @@ class PlcModel:
             self.current_index = last
             self._finish(PlcState.Done, self._t0 + self._k * dt)
         elif self._k >= k_end:
-            self._finish(PlcState.Stopped, self._t0 + self._k * dt)
+            self._end_stop(self._t0 + self._k * dt)
 
     # ----------------------------------------------------------------- trace
 

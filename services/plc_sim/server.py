@@ -31,10 +31,13 @@ from asyncua.server.user_managers import UserManager
 from cryptography import x509
 
 from shared.certs import TrustList, certificate_uri, file_format, load_certificate
-from shared.plc_interface import (DEFAULT_ENDPOINT, INTERFACE_VERSION, METHODS, NAMESPACE_URI,
-                                  OBJECT_NAME, VARIABLES, PlcState)
+from asyncua.common.callback import CallbackType
+
+from shared.plc_interface import (DEFAULT_ENDPOINT, INTERFACE_VERSION, METHODS, MOVING, NAMESPACE_URI,
+                                  OBJECT_NAME, VARIABLES, WATCHDOG_TIMEOUT, WRITABLE_VARIABLES, PlcState)
 
 from services.plc_sim.model import PlcModel, PlcParams, PlcRefused
+from services.plc_sim.watchdog import Watchdog
 
 log = logging.getLogger("plc_sim")
 
@@ -64,6 +67,8 @@ class SimConfig:
     endpoint: ``opc.tcp://host:port`` to listen on.  params: the PLC model.
     security: ``None`` = insecure (explicit choice).  tick: timer period [s] (5-10 ms).
     max_message_size: largest OPC UA message accepted [bytes] (a real controller's limit).
+    watchdog_timeout: the heartbeat timeout [s of wall time] (services/plc_sim/watchdog.py);
+    ``None``: no watchdog.
     """
 
     params: PlcParams
@@ -71,6 +76,7 @@ class SimConfig:
     security: ServerSecurity | None = None
     tick: float = 0.005
     max_message_size: int = 16 * 1024 * 1024
+    watchdog_timeout: float | None = WATCHDOG_TIMEOUT
 
 
 class _PasswordUsers(UserManager):
@@ -119,12 +125,21 @@ def _argument(name: str, typ: str, rank: int, desc: str) -> ua.Argument:
 class PlcSimServer:
     """The simulated PLC.  ``async with PlcSimServer(config) as sim: ...`` or start()/stop().
 
-    ``sim.model`` is the :class:`PlcModel` (for tests); ``sim.endpoint`` the URL served."""
+    ``sim.model`` is the :class:`PlcModel` (for tests); ``sim.endpoint`` the URL served.
+    ``clock`` is the model's (simulated) time, ``wall`` the real time the watchdog measures
+    heartbeats in.  ``sim.watchdog_log`` records each watchdog stop as ``(wall time, gap [s],
+    sample)``; ``sim.state_log`` every state change the timer saw as ``(wall time, PlcState)``."""
 
-    def __init__(self, config: SimConfig, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, config: SimConfig, *, clock: Callable[[], float] = time.monotonic,
+                 wall: Callable[[], float] = time.monotonic) -> None:
         self.config = config
         self._clock = clock
+        self._wall = wall
         self.model = PlcModel(config.params, now=clock())
+        self.watchdog = Watchdog(config.watchdog_timeout)
+        self.watchdog_log: list[tuple[float, float, int]] = []
+        self.state_log: list[tuple[float, PlcState]] = []
+        self._last_tick = wall()
         self._server: Server | None = None
         self._nodes: dict[str, tuple[ua.NodeId, ua.VariantType]] = {}
         self._published: dict[str, Any] = {}
@@ -201,7 +216,10 @@ class PlcSimServer:
             if rank == 1:
                 await node.write_value_rank(1)
                 await node.write_array_dimensions([5])
+            if name in WRITABLE_VARIABLES:
+                await node.set_writable()
             self._nodes[name] = (node.nodeid, vt)
+        server.subscribe_server_callback(CallbackType.PostWrite, self._on_write)
         handlers = {
             "BeginUpload": self._begin_upload, "WriteChunk": self._write_chunk,
             "Commit": self._commit, "Start": self._start, "Stop": self._stop,
@@ -217,6 +235,7 @@ class PlcSimServer:
         with new parameters, and publish its variables; the OPC UA server and its sessions
         keep running."""
         self.model = PlcModel(params or self.model.p, now=self._clock())
+        self.watchdog.disarm()
         await self._publish(force=True)
 
     # ----------------------------------------------------------------- variables
@@ -235,7 +254,11 @@ class PlcSimServer:
             "TraceCount": m.trace_count,
             "MaxChunkSamples": p.max_chunk_samples,
             "Capacity": p.capacity,
+            "WatchdogTimeout": float(self.config.watchdog_timeout or 0.0),
+            "MovesToStart": p.start_tolerance is None,
         }
+        if name == "Heartbeat":
+            return int(self.watchdog.last_value or 0)
         if name in values:
             return values[name]
         arrays = {
@@ -251,6 +274,8 @@ class PlcSimServer:
         if self._server is None:
             return
         for name, (nodeid, vt) in self._nodes.items():
+            if name in WRITABLE_VARIABLES and not force:
+                continue            # the clients' to write
             value = self._value(name)
             if not force and self._published.get(name) == value:
                 continue
@@ -261,10 +286,52 @@ class PlcSimServer:
         while True:
             await asyncio.sleep(self.config.tick)
             try:
-                self.model.advance(self._clock())
+                self.tick()
                 await self._publish()
             except Exception:  # pragma: no cover - keep the PLC alive, but say so
                 log.exception("plc_sim tick failed")
+
+    def tick(self) -> None:
+        """One timer step: bring the model up to the clock, then the watchdog.
+
+        A tick that comes late by more than half the timeout (this Python process was not
+        scheduled: a real PLC's cycle never is late) does not judge the heartbeat: writes that
+        arrived meanwhile wait unread in the socket, and the next, punctual tick sees them."""
+        w = self._wall()
+        late = w - self._last_tick > max(0.5 * (self.config.watchdog_timeout or 0.0), 4 * self.config.tick)
+        self._last_tick = w
+        m = self.model
+        m.advance(self._clock())
+        if m.state not in MOVING:
+            self.watchdog.disarm()
+        elif not late:
+            gap = self.watchdog.expired(w)
+            if gap is not None:
+                self.watchdog.disarm()
+                reason = (f"watchdog: no heartbeat for {gap * 1000:.0f} ms (timeout "
+                          f"{self.config.watchdog_timeout * 1000:.0f} ms)")
+                if m.watchdog_stop(self._clock(), reason):
+                    self.watchdog_log.append((w, gap, m.current_index))
+                    log.warning("%s at sample %d: stopping", reason, m.current_index)
+        if not self.state_log or self.state_log[-1][1] != m.state:
+            self.state_log.append((w, m.state))
+
+    async def _on_write(self, event: Any, _dispatcher: Any) -> None:
+        """PostWrite of any client: a Heartbeat value feeds the watchdog."""
+        hb = self._nodes.get("Heartbeat")
+        if hb is None:
+            return
+        results = list(event.response_params or [])
+        for i, item in enumerate(getattr(event.request_params, "NodesToWrite", []) or []):
+            if item.NodeId != hb[0] or item.AttributeId != ua.AttributeIds.Value:
+                continue
+            if i < len(results) and not results[i].is_good():
+                continue
+            value = getattr(getattr(item.Value, "Value", None), "Value", None)
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.model.last_error = f"Heartbeat: {value!r:.40} is not an unsigned integer"
+                continue
+            self.watchdog.beat(value, self._wall(), self.model.state in MOVING)
 
     # ----------------------------------------------------------------- methods
 
@@ -318,6 +385,8 @@ class PlcSimServer:
 
     def _start(self) -> None:
         self.model.start(self._clock())
+        self.watchdog.arm(self._wall())
+        self.state_log.append((self._wall(), self.model.state))
 
     def _stop(self) -> None:
         self.model.stop(self._clock())

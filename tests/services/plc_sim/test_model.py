@@ -158,7 +158,8 @@ def test_incomplete_and_wrong_crc_and_corrupted_chunks_fault_at_commit():
     ("position_high", 1, r"A2 position .* at sample 7 is above the upper limit"),
     ("position_low", 4, r"A5 position .* at sample 7 is below the lower limit"),
     ("velocity", 0, r"A1 velocity .* at sample 7 is beyond the limit"),
-    ("step", 3, r"A4 position step / cycle .* at sample 6 is beyond the velocity limit"),
+    ("step", 3, r"A4 velocity from consecutive setpoints .* at sample 7 is beyond the limit"),
+    ("jerk_step", 0, r"A1 acceleration from consecutive setpoints .* at sample 6 is beyond the limit 63025"),
 ])
 def test_values_beyond_machine_limits_fault_at_commit(what, axis, match):
     m = PlcModel(params(), now=0.0)
@@ -170,8 +171,10 @@ def test_values_beyond_machine_limits_fault_at_commit(what, axis, match):
         p[7, axis] = lim.position_min[axis] * 1.001 - 1
     elif what == "velocity":
         v[7, axis] = -lim.velocity_max[axis] * 1.01
-    else:
+    elif what == "step":
         p[7:, axis] += 2 * lim.velocity_max[axis] * DT      # a jump the velocities do not show
+    else:   # a small jump: within the velocity limit, far beyond the acceleration limit
+        p[7:, axis] += 0.1 * lim.velocity_max[axis] * DT
     m.begin_upload(20, DT, 0.0)
     m.write_chunk(0, p.ravel(), v.ravel(), 0.0)
     with pytest.raises(PlcRefused, match=match):
