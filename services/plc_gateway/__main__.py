@@ -25,11 +25,12 @@ from pathlib import Path
 
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
-from shared.plc_interface import DEFAULT_CHUNK_SAMPLES, DEFAULT_ENDPOINT, DEFAULT_USERNAME, \
+from shared.plc_interface import DEFAULT_CHUNK_SAMPLES, DEFAULT_ENDPOINT, DEFAULT_USERNAME, HEARTBEAT_PERIOD, \
     PASSWORD_ENV, load_node_map
 from shared.service import add_service_options, setup_logging
 
 from services.plc_gateway.cache import DEFAULT_MAX_BYTES, DEFAULT_MAX_RUNS, RunCache
+from services.plc_gateway.gate import START_TOLERANCE
 from services.plc_gateway.client import ClientConfig, ClientSecurity, RetryPolicy
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
@@ -65,6 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "to arrive [s] (default %(default)s)")
     p.add_argument("--stall-timeout", type=float, default=5.0, metavar="S",
                    help="a running PLC whose sample index stands still this long fails the run "
+                        "[s] (default %(default)s)")
+    p.add_argument("--start-tolerance", type=float, default=START_TOLERANCE, metavar="UNITS",
+                   help="the first sample must be this close to where the robot is on every axis "
+                        "[machine units] (default %(default)s; not checked when the PLC moves to "
+                        "the start itself)")
+    p.add_argument("--heartbeat-period", type=float, default=HEARTBEAT_PERIOD, metavar="S",
+                   help="a new Heartbeat to the PLC's watchdog this often while a run executes "
                         "[s] (default %(default)s)")
     p.add_argument("--cache-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
                    help="runs kept in memory (default %(default)s)")
@@ -142,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             options = GatewayOptions(progress_rate=args.progress_rate,
                                      command_max_age=args.command_max_age,
-                                     plan_wait=args.plan_wait, stall_timeout=args.stall_timeout)
+                                     plan_wait=args.plan_wait, stall_timeout=args.stall_timeout,
+                                     start_tolerance=args.start_tolerance,
+                                     heartbeat_period=args.heartbeat_period)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         cache = RunCache(args.cache_runs, int(args.cache_mb * 2**20))

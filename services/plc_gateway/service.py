@@ -50,13 +50,14 @@ from shared.machine import from_machine
 from shared.messages import (Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace,
                              Upload, decode)
 from shared.plan_messages import Joint, Report as ReportMessage
-from shared.plc_interface import MOVING, STARTABLE, PlcState
+from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.report import Report
 from shared.service import error_from_exception, package_version, watch_parent
 
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
+from services.plc_gateway.gate import START_TOLERANCE, start_problem
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 
 log = logging.getLogger("plc_gateway")
@@ -74,7 +75,10 @@ class GatewayOptions:
     joint trajectory and report to arrive [s].  stall_timeout: a Running PLC whose CurrentIndex
     does not move for this long is reported failed [s].  command_max_age: Upload / Execute
     commands stamped longer ago than this are refused [s] (0 = no check).  stop_timeout: time
-    for the controlled stop when the gateway shuts down during an execution [s]."""
+    for the controlled stop when the gateway shuts down during an execution [s].
+    start_tolerance: the first-sample rule's largest |first sample - actual position| per
+    axis [machine units].  heartbeat_period: how often a new Heartbeat goes to the PLC while
+    a run executes [s] (the PLC's watchdog stops the motion when they stop)."""
 
     progress_rate: float = 100.0
     status_period: float = 0.1
@@ -82,10 +86,15 @@ class GatewayOptions:
     stall_timeout: float = 5.0
     command_max_age: float = 60.0
     stop_timeout: float = 3.0
+    start_tolerance: float = START_TOLERANCE
+    heartbeat_period: float = HEARTBEAT_PERIOD
 
     def __post_init__(self) -> None:
         if not self.progress_rate > 0:
             raise ValueError(f"progress rate must be positive, got {self.progress_rate!r}")
+        if not self.heartbeat_period > 0 or not self.start_tolerance >= 0:
+            raise ValueError(f"heartbeat period must be positive and start tolerance not negative, "
+                             f"got {self.heartbeat_period!r}, {self.start_tolerance!r}")
 
 
 class GatewayRefusal(DeltaplanError):
@@ -154,6 +163,7 @@ class Gateway:
         self.loaded: Loaded | None = None
         self.bad_messages = 0
         self.jobs_done = 0
+        self._beat = 0          # the last Heartbeat value written (new values only, mod 2^32)
 
     # ================================================================== publishing
 
@@ -320,6 +330,7 @@ class Gateway:
         assert entry is not None and entry.joint is not None and entry.report is not None
         joint, report = entry.joint, entry.report
         plc = await self._client()
+        await self._check_start(plc, run, joint.m[0], "uploaded")
         if self.loaded is not None:
             self.cache.unpin(self.loaded.run)
             self.loaded = None          # the PLC buffer is about to be overwritten
@@ -355,6 +366,22 @@ class Gateway:
                      f"{up.seconds * 1000:.0f} ms ({up.mb_per_s:.1f} MB/s), {up.chunks} chunks, "
                      f"CRC-32 0x{up.crc32:08X}{again}", 1.0)
 
+    async def _check_start(self, plc: PlcClient, run: str, first: np.ndarray, verb: str,
+                           actual: np.ndarray | None = None) -> None:
+        """The first-sample rule: refuse (``start``) a trajectory whose first sample is not
+        where the robot is, unless the PLC moves to the start itself (``MovesToStart``)."""
+        if await plc.moves_to_start():
+            return
+        if actual is None:
+            actual = await plc.actual_positions()
+        problem = start_problem(first, actual, self.robot, self.options.start_tolerance)
+        if problem is not None:
+            raise GatewayRefusal(problem.code, f"run {run} not {verb}: {problem}")
+
+    async def _heartbeat(self, plc: PlcClient) -> None:
+        self._beat = (self._beat + 1) & 0xFFFFFFFF
+        await plc.heartbeat(self._beat)
+
     # ------------------------------------------------------------------ execute
 
     async def _execute(self, run: str) -> None:
@@ -372,6 +399,7 @@ class Gateway:
             raise GatewayRefusal("plc_state", f"run {run} not started: the PLC is "
                                               f"{st.state.name}{why}; upload it again")
         joint, cycle = lp.joint, lp.report.cycle
+        await self._check_start(plc, run, joint.m[0], "started", st.actual_positions)
         n = int(joint.t.shape[0])
         entry = self.cache.get(run)
         planned_tcp = entry.planned_tcp if entry is not None else None
@@ -380,15 +408,21 @@ class Gateway:
             if entry is not None:
                 self.cache.update(run, planned_tcp=planned_tcp)
         self._status(run, "executing", f"{n} samples, {(n - 1) * cycle:.3f} s", 0.0)
+        await self._heartbeat(plc)      # arms the PLC's watchdog for this run
         await plc.start()
         conn, boot = plc.connections, plc.server_started
         t0 = time.monotonic()
-        period = 1.0 / self.options.progress_rate
+        # one step every heartbeat period (or faster for the progress rate): a new Heartbeat,
+        # one status read; progress published at progress_rate
+        progress_period = 1.0 / self.options.progress_rate
+        period = min(progress_period, self.options.heartbeat_period)
         next_at = t0
+        next_progress = t0
         last_status = -1e9
         last_index, last_move = -1, t0
         count = 0
         while True:
+            await self._heartbeat(plc)
             s = await plc.status()
             now = time.monotonic()
             idx = int(s.current_index)
@@ -405,8 +439,10 @@ class Gateway:
                 else:
                     await self._lost(run, lp, planned_tcp, s, last_index, n, restarted)
                     return
-            self._progress(run, idx, cycle, s.actual_positions)
-            count += 1
+            if now >= next_progress or s.state not in MOVING:
+                next_progress = max(next_progress + progress_period, now)
+                self._progress(run, idx, cycle, s.actual_positions)
+                count += 1
             if idx != last_index:
                 last_index, last_move = idx, now
             if s.state == PlcState.Done:

@@ -30,7 +30,7 @@ from typing import Callable
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
 from shared.plc_interface import (DEFAULT_CAPACITY, DEFAULT_ENDPOINT, DEFAULT_MAX_CHUNK_SAMPLES,
-                                  DEFAULT_USERNAME, PASSWORD_ENV, resolve_password)
+                                  DEFAULT_USERNAME, PASSWORD_ENV, WATCHDOG_TIMEOUT, resolve_password)
 
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
@@ -53,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "[machine units]; default: place the simulated axes at the first sample")
     p.add_argument("--upload-timeout", type=float, default=30.0, metavar="S",
                    help="Fault an upload idle for this long [s] (default: %(default)s; 0 = never)")
+    p.add_argument("--watchdog-timeout", type=float, default=WATCHDOG_TIMEOUT, metavar="S",
+                   help="stop the motion when the gateway's Heartbeat stays the same this long "
+                        "[s of wall time, whatever --time-scale] (default %(default)s; 0 = no watchdog)")
+    p.add_argument("--watchdog-stop-time", type=float, default=0.03, metavar="S",
+                   help="duration of the watchdog's stop along the path [s] (default %(default)s)")
     p.add_argument("--capacity", type=int, default=DEFAULT_CAPACITY,
                    help="largest trajectory [samples] (default: %(default)s)")
     p.add_argument("--max-chunk-samples", type=int, default=DEFAULT_MAX_CHUNK_SAMPLES,
@@ -118,15 +123,18 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     try:
         params = PlcParams.from_robot(
             robot, servo_tau=args.servo_tau, stop_time=args.stop_time,
-            start_tolerance=args.start_tolerance,
+            start_tolerance=args.start_tolerance, watchdog_stop_time=args.watchdog_stop_time,
             upload_timeout=args.upload_timeout if args.upload_timeout > 0 else None,
             capacity=args.capacity, max_chunk_samples=args.max_chunk_samples)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     if not args.tick > 0:
         raise InputError(f"--tick must be positive, got {args.tick!r}")
+    if args.watchdog_timeout < 0:
+        raise InputError(f"--watchdog-timeout must not be negative, got {args.watchdog_timeout!r}")
     return SimConfig(params=params, endpoint=args.endpoint, security=security_from_args(args),
-                     tick=args.tick, max_message_size=args.max_message_size)
+                     tick=args.tick, max_message_size=args.max_message_size,
+                     watchdog_timeout=args.watchdog_timeout or None)
 
 
 ENV_PARENT = "DELTAPLAN_PARENT_PID"
