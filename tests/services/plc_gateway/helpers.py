@@ -12,6 +12,7 @@ from typing import Any, AsyncIterator, Coroutine
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
 from shared.config import load_robot
+from shared.plc_interface import WATCHDOG_TIMEOUT
 
 ROBOT = load_robot()
 PASSWORD = "correct horse battery staple"
@@ -57,9 +58,9 @@ def server_security(certs, *, server: str = "server", trust=("gateway",),
 
 
 def sim_config(security: ServerSecurity | None = None, *, tick: float = 0.005,
-               **params) -> SimConfig:
+               watchdog_timeout: float | None = WATCHDOG_TIMEOUT, **params) -> SimConfig:
     return SimConfig(params=PlcParams.from_robot(ROBOT, **params), endpoint=endpoint(),
-                     security=security, tick=tick)
+                     security=security, tick=tick, watchdog_timeout=watchdog_timeout)
 
 
 async def fresh(sim: PlcSimServer, **params) -> PlcSimServer:

@@ -7,7 +7,9 @@
   forgets the loaded run, the PLC does not move, and a new upload and execute work.
   (Before the fix the gateway said "aborted: the PLC stopped ... not on a deltaplan command".)
 * The link (a TCP relay to the in-process simulator) is cut mid-run and comes back at once: the
-  same server, still running -- the run goes on to ``done``.
+  gateway's heartbeats stop meanwhile, the PLC's watchdog stops the motion along the path, and
+  the run fails with the watchdog's text.  Without a watchdog the same server is still running
+  and the run goes on to ``done``.
 * The link is cut and, while nobody watches, the PLC stops: ``failed`` with
   ``plc_connection_lost``, with the trace of what ran (the same server still has it).
 """
@@ -23,7 +25,7 @@ import pytest
 
 from shared import bus
 from shared.config import load_robot
-from shared.plc_interface import MOVING, PlcState
+from shared.plc_interface import MOVING, WATCHDOG_TIMEOUT, PlcState
 
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_gateway.client import ClientConfig, PlcClient
@@ -96,13 +98,16 @@ def test_quick_plc_restart_mid_run_is_failed_plc_restarted_not_aborted(own_route
 
 
 @pytest.fixture
-def proxied(own_router, spawn):
+def proxied(own_router, spawn, request):
     """The simulator's server code on this test's loop behind a cutting relay, and a gateway
-    process talking to it through the relay."""
+    process talking to it through the relay.  Indirect parameter: the watchdog timeout [s]
+    (default the PLC's; None: no watchdog)."""
     endpoint, _ = own_router
     ua = LoopThread()
     t0 = time.monotonic()
-    sim = PlcSimServer(sim_config(), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    watchdog = getattr(request, "param", WATCHDOG_TIMEOUT)
+    sim = PlcSimServer(sim_config(watchdog_timeout=watchdog),
+                       clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
     ua.run(sim.start())
     port = int(sim.endpoint.rsplit(":", 1)[1])
     proxy = CuttingProxy(port)
@@ -116,17 +121,35 @@ def proxied(own_router, spawn):
         ua.close()
 
 
-def test_link_cut_and_back_while_the_plc_runs_on_ends_done(proxied, plan):
+def _cut(ua, proxy):
+    def cut(_index: int) -> int:
+        links = proxy.connections
+
+        async def go():
+            proxy.cut()
+        ua.run(go())
+        return links
+    return cut
+
+
+def test_link_cut_mid_run_trips_the_plc_watchdog_and_the_run_fails_with_its_text(proxied, plan):
+    """The reconnect takes 0.2 s at least; the watchdog (60 ms) does not wait for it."""
     endpoint, ua, sim, proxy = proxied
     with bus.open_session(endpoint) as session:
-        def cut(_index: int) -> int:
-            links = proxy.connections
+        got = interrupt_execution(session, plan, 5, _cut(ua, proxy))
+        err = got.box.get("error")
+        assert isinstance(err, ExecutionError), got.box
+        assert err.state == "failed" and err.code == "plc_fault", (err.code, str(err))
+        assert "watchdog: no heartbeat for" in str(err), str(err)
+        assert sim.model.state == PlcState.Fault and sim.model.fault_text.startswith("watchdog")
+        assert len(sim.watchdog_log) == 1
 
-            async def go():
-                proxy.cut()
-            ua.run(go())
-            return links
-        got = interrupt_execution(session, plan, 5, cut)
+
+@pytest.mark.parametrize("proxied", [None], indirect=True)
+def test_link_cut_and_back_while_the_plc_runs_on_without_a_watchdog_ends_done(proxied, plan):
+    endpoint, ua, sim, proxy = proxied
+    with bus.open_session(endpoint) as session:
+        got = interrupt_execution(session, plan, 5, _cut(ua, proxy))
         box, watch, links = got.box, got.watch, got.result
         assert proxy.connections > links          # the gateway did reconnect
         ok = box.get("ok")
