@@ -8,7 +8,9 @@ the joint positions ``q``; everything else must follow from them:
    within the robot's limits;
 3. **the velocity, acceleration and jerk derived from q itself** by finite differences at the
    cycle are within the limits, with the slack :func:`derived_slack` documents;
-4. the stated columns agree with the derived ones within :func:`agreement_tolerance`;
+4. the stated velocity and acceleration agree with the derived ones within
+   :func:`agreement_tolerance` (the jerk is held by checks 2 and 3 alone: it may switch between
+   two samples, so no tighter agreement than two limits holds, and checks 2 and 3 give that);
 5. the machine coordinates ``m``, ``dm`` are the machine map of ``q``, ``dq``;
 6. no machine coordinate steps further in one cycle than the PLC's machine velocity limit
    allows (:func:`shared.plc_interface.machine_limits`);
@@ -105,16 +107,15 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
     times the bound a trajectory inside its jerk limit J keeps.
 
     - velocity: the first difference against the mean of the two stated velocities (the
-      trapezoid rule): ``J cycle^2 / 12``;
+      trapezoid rule): ``J cycle^2 / 12`` (3.3e-5 rad/s on the arms);
     - acceleration: the second difference against the stated acceleration at its centre
-      (|q''(t) - q''(k)| <= J |t - k| under the hat kernel): ``J cycle / 3``;
-    - jerk: the third difference against the mean of the two middle stated jerks: ``J``
-      itself, as a jerk may switch sign between two samples (the jerk derived from q is held
-      to its limit by check 3 anyway)."""
+      (|q''(t) - q''(k)| <= J |t - k| under the hat kernel): ``J cycle / 3`` (0.13 rad/s^2).
+
+    The jerk has no agreement check: a jerk may switch between two samples, so its column and
+    the third difference may differ by up to 2 J, which the two limit checks already allow."""
     j = robot.jerk_max
     return {"joint_velocity": AGREEMENT_FACTOR * j * cycle ** 2 / 12,
-            "joint_acceleration": AGREEMENT_FACTOR * j * cycle / 3,
-            "joint_jerk": AGREEMENT_FACTOR * j}
+            "joint_acceleration": AGREEMENT_FACTOR * j * cycle / 3}
 
 
 def _derived(qa: np.ndarray, cycle: float) -> dict[str, np.ndarray]:
@@ -130,12 +131,11 @@ def _derived(qa: np.ndarray, cycle: float) -> dict[str, np.ndarray]:
 
 
 def _stated(x: np.ndarray, check: str) -> np.ndarray:
-    """The stated column (N, 5) at the points of the derived one of ``check``."""
+    """The stated column (N, 5) at the points of the derived one of ``check`` (velocity or
+    acceleration)."""
     if check == "joint_velocity":
         return 0.5 * (x[:-1] + x[1:])
-    if check == "joint_acceleration":
-        return x[1:-1]
-    return 0.5 * (x[1:-2] + x[2:-1])
+    return x[1:-1]
 
 
 def _first(mask: np.ndarray) -> tuple[int, int]:
@@ -187,7 +187,8 @@ def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float)
                                  f"{_label(j, word)} {abs(v.value):.6g} {unit} derived from the joint "
                                  f"positions of samples {lo}..{hi} exceeds its limit {v.limit:.6g} {unit}")
         tol = agreement_tolerance(robot, cycle)
-        for check, d in derived.items():
+        for check, t_c in tol.items():
+            d = derived[check]
             off = np.abs(_stated(stated[check], check) - d)
             bad = off > tol[check]
             if bad.any():
@@ -195,10 +196,10 @@ def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float)
                 word, unit = _WORDS[check]
                 lo, hi = (k + s for s in _STENCIL[check])
                 return GateError(GateCode.inconsistent, f"agreement_{word}", AXIS_NAMES[j], lo, hi,
-                                 float(off[k, j]), float(tol[check][j]), unit,
+                                 float(off[k, j]), float(t_c[j]), unit,
                                  f"the stated {_label(j, word)} at samples {lo}..{hi} is "
                                  f"{off[k, j]:.6g} {unit} off the one derived from the joint positions "
-                                 f"(tolerance {tol[check][j]:.6g} {unit}): the columns do not belong to q")
+                                 f"(tolerance {t_c[j]:.6g} {unit}): the columns do not belong to q")
     m_want, dm_want = to_machine(q, robot, np.asarray(joint.dq, dtype=float))
     m_got, dm_got = np.asarray(joint.m, dtype=float), np.asarray(joint.dm, dtype=float)
     for label, want, got in (("position", m_want, m_got), ("velocity", dm_want, dm_got)):
