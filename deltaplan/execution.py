@@ -29,6 +29,9 @@ from shared.messages import Abort, Deviation, Error, Execute, Message, Progress,
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}
+#: the gate's refusals (services/plc_gateway/gate.py): the trajectory breaks a limit, a column
+#: does not belong to q, or it does not start where the robot is -- exit code 3
+LIMIT_CODES = {"limits", "inconsistent", "start"}
 
 
 class ExecutionError(DeltaplanError):
@@ -39,7 +42,7 @@ class ExecutionError(DeltaplanError):
         super().__init__(message, code=code, state=state)
         self.code = code
         self.state = state
-        self.exit_code = 3 if code == "limits" else 4 if code in PLC_CODES else 1
+        self.exit_code = 3 if code in LIMIT_CODES else 4 if code in PLC_CODES else 1
 
 
 # =========================================================================== progress bar

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import signal
+from dataclasses import replace
 import threading
 import time
 
@@ -21,6 +22,7 @@ from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
+from services.kinematics.wire import joint_message, report_message
 from services.plc_sim.server import PlcSimServer
 from services.segmenter.points import read_points
 from tests.conftest import REPO, Spawner, start_router, wait_until
@@ -428,3 +430,76 @@ def test_submit_upload_execute_command_shows_bars_and_ends_with_the_deviation(ua
 def read_table_rows(path):
     from shared.csvio import read_table
     return read_table(path).rows
+
+
+# ---------------------------------------------------------------- the gate (issue 11, item 1)
+
+def _offer(session, joint, report) -> str:
+    """A new run with this Joint and Report on the bus, as a forger would put them."""
+    run = keys.new_run_id()
+    for msg in (joint_message(joint), report_message(report)):
+        bus.publish(session, msg.with_envelope(run=run, robot=NAME, source="kinematics"), wait_matched=2.0)
+    return run
+
+
+def forged_joint(joint, lie: str):
+    """The attack of issue 11: A1 steps 2 mrad every 50 samples (2000 rad/s^2, limit 20).
+    ``derivatives``: q steps, dq / ddq / dddq keep their values, m follows q through the machine
+    map.  ``machine``: q is honest, the machine coordinates m take the steps."""
+    n = len(joint.t)
+    steps = np.zeros((n, 5))
+    steps[:, 0] = 2e-3 * (np.arange(n) // 50)
+    if lie == "derivatives":
+        q = joint.q + steps
+        return replace(joint, q=q, m=to_machine(q, ROBOT)[0])
+    return replace(joint, m=to_machine(joint.q + steps, ROBOT)[0])
+
+
+@pytest.mark.parametrize("lie, code, words", [
+    ("derivatives", "limits", "A1 acceleration 2000"),
+    ("machine", "inconsistent", "machine position m1"),
+])
+def test_a_forged_joint_is_refused_with_a_named_error_and_the_plc_stays_idle(ua, stack, lie, code, words):
+    endpoint, session, sim, proxy, gw = stack
+    _reset(ua, sim)
+    res = _plan(session)
+    assert res.report.ok
+    run = _offer(session, forged_joint(res.joint, lie), res.report)
+    col = Collector(session, run)
+    try:
+        with pytest.raises(ExecutionError) as info:
+            upload(session, NAME, run, stream=io.StringIO(), tty=False)
+        _t, err = col.wait(lambda k, m: k == "error", what="an Error")
+        bus.publish(session, Execute(run=run, robot=NAME, source="test"))
+        col.wait(lambda k, m: k == "error" and m.code == "not_loaded", what="the Execute refused")
+    finally:
+        col.close()
+    assert info.value.code == code and info.value.exit_code == 3, str(info.value)
+    assert f"run {run} not uploaded" in str(info.value) and words in str(info.value), str(info.value)
+    assert isinstance(err, Error) and err.code == code and words in err.message
+    assert "executing" not in col.states()
+    # the PLC never heard of it
+    assert sim.state == PlcState.Idle and sim.model.sample_count == 0 and sim.model.trace_count == 0
+
+
+def test_the_first_sample_must_be_where_the_plc_says_the_robot_is(ua, stack):
+    """A PLC that does not move to the start itself (--start-tolerance): a plan 5 motor degrees
+    away on A2 is refused naming the axis and the distance; from where the robot is it runs."""
+    endpoint, session, sim, proxy, gw = stack
+    res = _plan(session)
+    m0 = res.joint.m[0]
+    away = m0 + np.array([0.0, 5.0, 0.0, 0.0, 0.0])
+    ua.run(fresh(sim, servo_tau=TAU, start_tolerance=0.01, home=tuple(away)))
+    with pytest.raises(ExecutionError) as info:
+        upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+    assert info.value.code == "start", str(info.value)
+    assert "the first sample is not where the robot is: A2 is 5 deg away" in str(info.value)
+    assert sim.state == PlcState.Idle and sim.model.sample_count == 0
+    try:
+        ua.run(fresh(sim, servo_tau=TAU, start_tolerance=0.01, home=tuple(m0)))
+        up = upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+        assert up.status.state == "uploaded"
+        done = execute(session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(), tty=False)
+        assert done.status.state == "done"
+    finally:
+        _reset(ua, sim)
