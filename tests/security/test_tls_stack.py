@@ -3,6 +3,7 @@ the deployment's certificates (each service presents the certificate of its name
 gateway and simulated PLC behind it.  The operator plans, uploads and executes; a planning stage
 or a guest identity sending the same Upload / Execute commands is dropped by the router: the
 gateway never sees them (no status, no motion) and the recorder records nothing of them."""
+import asyncio
 import io
 import time
 from collections import Counter
@@ -13,11 +14,13 @@ from shared import bus, keys
 from shared.config import load_robot
 from shared.errors import TransportError
 from shared.messages import Execute, Upload
+from shared.plc_interface import PlcState
 from shared.settings import PlanSettings
 
 from bench.load import stack
 from deltaplan.client import submit_points
-from deltaplan.execution import execute, upload
+from deltaplan.execution import ExecutionError, execute, upload
+from services.plc_gateway.client import ClientConfig, PlcClient
 from services.recorder.mcap_io import read_recording
 from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
@@ -37,11 +40,11 @@ def tls_stack(zenoh_certs, tmp_path_factory):
     with stack(rec, services=SERVICES, endpoint=endpoint, args=["--plc-endpoint", plc],
                env={"DELTAPLAN_TLS_DIR": str(zenoh_certs), "DELTAPLAN_PLC_TIME_SCALE": "4"},
                log=rec.parent / "up.log") as (ep, _proc):
-        yield ep, rec
+        yield ep, rec, plc
 
 
 def test_the_operator_commands_the_plc_and_nobody_else_can(tls_stack, zenoh_certs):
-    endpoint, rec = tls_stack
+    endpoint, rec, _plc = tls_stack
     with bus.open_session(endpoint, identity="operator", tls_dir=zenoh_certs) as op, \
             bus.open_session(endpoint, identity="kinematics", tls_dir=zenoh_certs) as stage, \
             bus.open_session(endpoint, identity="guest", tls_dir=zenoh_certs) as guest:
@@ -81,3 +84,34 @@ def _kinds(rec, run: str) -> Counter:
     for path in (rec / NAME).glob(f"{run}*.mcap"):
         out.update(m.topic.rsplit("/", 1)[-1] for m in read_recording(path).raw())
     return out
+
+
+def test_a_forged_joint_from_the_operator_is_refused_and_the_plc_stays_idle(tls_stack, zenoh_certs):
+    """The operator may put joint and report (a replay's outcome kinds): the gate recomputes the
+    trajectory from q and refuses the forgery of issue 11 (A1 stepping 2 mrad every 50 samples,
+    the derivative columns unchanged, m following q); the PLC is never started."""
+    from tests.services.plc_gateway.test_service import _offer, forged_joint
+    endpoint, _rec, plc = tls_stack
+    with bus.open_session(endpoint, identity="operator", tls_dir=zenoh_certs) as op:
+        res = submit_points(op, POINTS, THESIS, NAME)
+        idle = _plc_status(plc)
+        for lie, code, words in (("derivatives", "limits", "A1 acceleration 2000"),
+                                 ("machine", "inconsistent", "machine position m1")):
+            run = _offer(op, forged_joint(res.joint, lie), res.report)
+            with pytest.raises(ExecutionError) as info:
+                upload(op, NAME, run, stream=io.StringIO(), tty=False, timeout=20)
+            assert info.value.code == code and words in str(info.value), str(info.value)
+            with pytest.raises(ExecutionError) as info:
+                execute(op, NAME, run, samples=len(res.joint.t), stream=io.StringIO(), tty=False, timeout=20)
+            assert info.value.code == "not_loaded"
+        state, samples, trace = _plc_status(plc)
+        assert state in (PlcState.Idle, PlcState.Done) and (samples, trace) == idle[1:], (state, samples, trace)
+
+
+def _plc_status(url: str):
+    """(state, SampleCount, TraceCount) of the stack's simulated PLC, read over OPC UA."""
+    async def read():
+        async with PlcClient(ClientConfig(endpoint=url)) as plc:
+            st = await plc.status()
+            return st.state, st.sample_count, st.trace_count
+    return asyncio.run(read())
