@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-timeout", type=float, default=WATCHDOG_TIMEOUT, metavar="S",
                    help="stop the motion when the gateway's Heartbeat stays the same this long "
                         "[s of wall time, whatever --time-scale] (default %(default)s; 0 = no watchdog)")
-    p.add_argument("--watchdog-stop-time", type=float, default=0.03, metavar="S",
+    p.add_argument("--watchdog-stop-time", type=float, default=0.025, metavar="S",
                    help="duration of the watchdog's stop along the path [s] (default %(default)s)")
     p.add_argument("--capacity", type=int, default=DEFAULT_CAPACITY,
                    help="largest trajectory [samples] (default: %(default)s)")

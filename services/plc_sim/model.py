@@ -67,7 +67,7 @@ class PlcParams:
     limit_rtol: float = 1e-9
     step_rtol: float = 0.02
     home: tuple[float, ...] | None = None
-    watchdog_stop_time: float = 0.03
+    watchdog_stop_time: float = 0.025
 
     def __post_init__(self) -> None:
         if not self.cycle > 0:

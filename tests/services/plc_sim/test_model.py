@@ -263,6 +263,36 @@ def test_controlled_stop_decelerates_along_the_path():
     assert m.state == PlcState.Running
 
 
+def test_watchdog_stop_decelerates_along_the_path_fast_and_ends_in_fault_with_its_reason():
+    m, p, v = loaded(2000, servo_tau=0.0, watchdog_stop_time=0.03)
+    m.start(0.0)
+    m.advance(0.5)
+    k_stop = m.current_index
+    reason = "watchdog: no heartbeat for 61 ms (timeout 60 ms)"
+    assert m.watchdog_stop(0.5, reason)
+    assert m.state == PlcState.Stopping and m.last_error == reason and m.fault_text == ""
+    assert m.watchdog_trips == [(0.5, k_stop, reason)]
+    m.advance(0.5 + 0.029)
+    assert m.state == PlcState.Stopping
+    m.advance(0.5 + 0.031)
+    assert m.state == PlcState.Fault
+    assert m.fault_text.startswith(reason + "; stopped along the path at sample ")
+    travelled = m.current_index - k_stop
+    assert abs(travelled - 0.03 / 2 / DT) <= 1                 # half of the 30 ms at full speed
+    tp, tv = m.read_trace(0, m.trace_count)
+    assert m.trace_count == k_stop + 30 + 1
+    assert np.allclose(tv[-1], 0.0, atol=1e-9)                 # at rest, after 30 ms
+    speed = np.abs(tv[k_stop:]).max(axis=1)
+    assert (np.diff(speed) <= 1e-9).all()                      # decelerating all the way
+    step = np.abs(np.diff(tp[k_stop:], axis=0)).max(axis=0)
+    assert (step <= np.abs(np.diff(p, axis=0)).max(axis=0) * 1.001).all()   # no jump: on the path
+    with pytest.raises(PlcRefused, match="PLC in Fault .watchdog"):
+        m.start(1.0)
+    assert not m.watchdog_stop(1.0, reason)                     # only while Running
+    m.begin_upload(10, DT, 1.0)                                 # a new upload clears the Fault
+    assert m.state == PlcState.Receiving and m.fault_text == ""
+
+
 def test_stop_near_the_end_finishes_done_and_stop_when_idle_is_a_no_op():
     m, p, v = loaded(300, stop_time=0.5)
     m.stop(0.0)
