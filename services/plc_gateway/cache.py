@@ -26,7 +26,7 @@ from shared.config import RobotConfig
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report
 
-from services.plc_gateway.gate import trajectory_problem
+from services.plc_gateway.gate import GateScratch, trajectory_problem
 
 DEFAULT_MAX_RUNS = 32
 DEFAULT_MAX_BYTES = 512 * 1024 * 1024
@@ -135,8 +135,10 @@ class RunCache:
             self.evicted += 1
 
 
-def plan_problem(entry: RunEntry | None, robot: RobotConfig) -> tuple[str, str] | None:
+def plan_problem(entry: RunEntry | None, robot: RobotConfig,
+                 work: GateScratch | None = None) -> tuple[str, str] | None:
     """Why a run must not be uploaded, as ``(code, one line)``; ``None`` when it may.
+    ``work``: the gate's scratch arrays to reuse (:class:`~services.plc_gateway.gate.GateScratch`).
 
     Codes: ``no_plan`` (no joint trajectory or no report seen), ``decode`` (one did not
     decode), ``limits`` (the report has violations or is not ok, or the gate finds a limit
@@ -180,9 +182,11 @@ def plan_problem(entry: RunEntry | None, robot: RobotConfig) -> tuple[str, str] 
         arr = np.asarray(arr)
         if arr.shape != (n, 5):
             return "inconsistent", f"{label} array has shape {arr.shape}, expected ({n}, 5)"
+        if np.isfinite(np.add.reduce(arr, axis=None)):   # one pass: a NaN or inf makes the sum so
+            continue
         bad = ~np.isfinite(arr)
         if bad.any():
             k, j = np.argwhere(bad)[0]
             return "inconsistent", f"A{j + 1} {label} of sample {k} is not finite"
-    problem = trajectory_problem(joint, robot, robot.cycle)
+    problem = trajectory_problem(joint, robot, robot.cycle, work)
     return None if problem is None else (problem.code, str(problem))

@@ -41,11 +41,11 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import DeltaplanError
 from shared.joint_trajectory import JointTrajectory
-from shared.kinematics import axis_space
-from shared.machine import to_machine
+from shared.kinematics import shaft_v5
+from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
 
-from services.kinematics.checks import (AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, joint_derivative_checks,
+from services.kinematics.checks import (ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds,
                                         joint_position_violations)
 
 #: the gate lets a stated column pass up to limit * (1 + GATE_TOL): looser than the kinematics
@@ -118,113 +118,214 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
             "joint_acceleration": AGREEMENT_FACTOR * j * cycle / 3}
 
 
-def _derived(qa: np.ndarray, cycle: float) -> dict[str, np.ndarray]:
-    """Differences of the axis-space positions qa (N, 5): velocity (N-1, 5) between samples,
-    acceleration (N-2, 5) centred on samples 1..N-2, jerk (N-3, 5) between samples 1..N-2."""
-    v = np.diff(qa, axis=0)
-    v /= cycle
-    a = np.diff(v, axis=0)
-    a /= cycle
-    j = np.diff(a, axis=0)
-    j /= cycle
-    return {"joint_velocity": v, "joint_acceleration": a, "joint_jerk": j}
+class GateScratch:
+    """Six work arrays (5, n) for :func:`trajectory_problem`, reusable from one trajectory to the
+    next of at most n samples.  On a long trajectory every fresh (5, N) array costs its page
+    faults (8 MB at 200 000 samples, more than the arithmetic on it), so the gate computes in
+    these six and nothing else of that size."""
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.bufs = tuple(np.empty((5, self.n)) for _ in range(6))
+
+    @classmethod
+    def at_least(cls, work: "GateScratch | None", n: int) -> "GateScratch":
+        return work if work is not None and work.n >= n else cls(n)
 
 
-def _stated(x: np.ndarray, check: str) -> np.ndarray:
-    """The stated column (N, 5) at the points of the derived one of ``check`` (velocity or
-    acceleration)."""
-    if check == "joint_velocity":
-        return 0.5 * (x[:-1] + x[1:])
-    return x[1:-1]
-
-
-def _first(mask: np.ndarray) -> tuple[int, int]:
-    k, j = np.argwhere(mask)[0]
-    return int(k), int(j)
+def _peak(rows: np.ndarray) -> np.ndarray:
+    """(5, M) -> (5,) largest |value| of each row (0 for M = 0)."""
+    if rows.shape[1] == 0:
+        return np.zeros(rows.shape[0])
+    return np.maximum(rows.max(axis=1), -rows.min(axis=1))
 
 
 def _label(j: int, word: str) -> str:
     return f"A{j + 1}{' shaft' if j == 4 else ''} {word}"
 
 
-def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float) -> GateError | None:
+def _over(rows: np.ndarray, limit: np.ndarray, rel_tol: float, abs_tol: np.ndarray | float = ABS_TOL
+          ) -> tuple[int, int] | None:
+    """The first axis whose row breaks ``exceeds(value, limit, rel_tol, abs_tol)`` somewhere, and
+    the worst sample of it, as (axis, index); None when every row keeps its limit."""
+    peak = _peak(rows)
+    over = exceeds(peak, limit, rel_tol, abs_tol)
+    if not over.any():
+        return None
+    j = int(np.argmax(over))
+    return j, int(np.argmax(np.abs(rows[j])))
+
+
+def _axis_rows(x, out: np.ndarray, robot: RobotConfig) -> np.ndarray:
+    """(N, 5) -> its rows in ``out`` (5, N), row 5 the A5 shaft (axis space)."""
+    np.copyto(out, np.asarray(x, dtype=float).T)
+    shaft_v5(out[3], out[4], robot, out=out[4])
+    return out
+
+
+def _machine_rows(x: np.ndarray, A: np.ndarray, b: np.ndarray | None, out: np.ndarray) -> np.ndarray:
+    """The machine map ``A x + b`` of joint rows ``x`` (5, N) into ``out`` (5, N): row j is
+    ``A[j, j] x_j + A[j, 3] x_4 (+ b_j)`` (shared.machine.machine_matrix: diagonal plus the
+    coupling column of q4)."""
+    for j in range(5):
+        np.multiply(x[j], A[j, j], out=out[j])
+        if j != 3 and A[j, 3] != 0.0:
+            out[j] += A[j, 3] * x[3]
+        if b is not None:
+            out[j] += b[j]
+    return out
+
+
+def _step_problem(m_rows: np.ndarray, robot: RobotConfig, cycle: float, work: np.ndarray) -> GateError | None:
+    """6. no machine coordinate steps further in a cycle than its velocity limit allows:
+    |m[k+1] - m[k]| <= (v_max (1 + GATE_TOL) + a_max cycle / 2) cycle with the PLC's machine
+    limits (:func:`shared.plc_interface.machine_limits`).  ``m_rows`` (5, N) the machine rows,
+    ``work`` (5, N) scratch."""
+    n = m_rows.shape[1]
+    if n < 2:
+        return None
+    lim = machine_limits(robot)
+    vmax, amax = np.asarray(lim.velocity_max), np.asarray(lim.acceleration_max)
+    step_max = (vmax * (1.0 + GATE_TOL) + amax * cycle / 2) * cycle     # (5,) per cycle
+    step = np.subtract(m_rows[:, 1:], m_rows[:, :-1], out=work[:, :n - 1])
+    hit = _over(step, step_max, 0.0, 0.0)
+    if hit is None:
+        return None
+    j, k = hit
+    unit = robot.machine[j].unit
+    return GateError(GateCode.limits, "machine_step", AXIS_NAMES[j], k, k + 1,
+                     float(abs(step[j, k])), float(step_max[j]), unit,
+                     f"machine coordinate m{j + 1} steps {abs(step[j, k]):.6g} {unit} from "
+                     f"sample {k} to {k + 1}, more than the {step_max[j]:.6g} {unit} per cycle "
+                     f"its velocity limit {vmax[j]:.6g} {unit}/s allows")
+
+
+def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,
+                       work: GateScratch | None = None) -> GateError | None:
     """Checks 1-6 of the module docstring on a finite trajectory of consistent shapes (the
-    caller checks shapes, finiteness and the spacing of t); the first refusal, or None."""
+    caller checks shapes, finiteness and the spacing of t); the first refusal, or None.
+    ``work``: scratch arrays of at least N samples to reuse (None: fresh ones).
+
+    Each check is a pass or two along the axis rows (contiguous) and the largest |value| of
+    each row against its limit with :func:`services.kinematics.checks.exceeds` (some sample
+    over the limit <=> the largest one is); the sample is located only for a refusal."""
     q = np.asarray(joint.q, dtype=float)
     n = q.shape[0]
-    one = np.zeros(n, dtype=np.int64)
-    t = np.arange(n) * cycle
-    names = ["the trajectory"]
-    found = joint_position_violations(q, robot, one, t, names, np.ones(n, dtype=bool))
-    if found:
-        v = found[0]
+    w = GateScratch.at_least(work, n)
+    P, M, V, W1, W2, W3 = (buf[:, :n] for buf in w.bufs)
+    np.copyto(P, q.T)                                  # joint rows q1..q5
+    # 1. the joint box (q5 itself: its position limit is of q5), with the kinematics stage's rule
+    summary = np.vstack([P.min(axis=1), P.max(axis=1)])
+    if joint_position_violations(summary, robot, np.zeros(2, dtype=np.int64), np.zeros(2), ["the trajectory"],
+                                 np.ones(2, dtype=bool)):
+        v = joint_position_violations(q, robot, np.zeros(n, dtype=np.int64), np.arange(n) * cycle,
+                                      ["the trajectory"], np.ones(n, dtype=bool))[0]
         j = AXIS_NAMES.index(v.axis)
         return GateError(GateCode.limits, "position", v.axis, v.sample, v.sample, v.value, v.limit, "rad",
                          f"q{j + 1} = {v.value:.6g} rad at sample {v.sample} is outside the robot's "
                          f"range [{robot.position_min[j]:.6g}, {robot.position_max[j]:.6g}] rad")
-    stated = {check: axis_space(np.asarray(x, dtype=float), robot) for check, x in
-              (("joint_velocity", joint.dq), ("joint_acceleration", joint.ddq), ("joint_jerk", joint.dddq))}
-    found, _ = joint_derivative_checks(stated, robot, one, t, names, None, rel_tol=GATE_TOL)
-    if found:
-        v = found[0]
-        word, unit = _WORDS[v.check]
-        j = AXIS_NAMES.index(v.axis)
-        return GateError(GateCode.limits, f"stated_{word}", v.axis, v.sample, v.sample, v.value, v.limit, unit,
-                         f"{_label(j, word)} {abs(v.value):.6g} {unit} at sample {v.sample} exceeds its "
-                         f"limit {v.limit:.6g} {unit} although the report says ok")
-    if n >= 4:
-        derived = _derived(axis_space(q, robot), cycle)
-        for check, d in derived.items():
-            m = d.shape[0]
-            found, _ = joint_derivative_checks({check: d}, robot, one[:m], t[:m], names, None,
-                                               rel_tol=GATE_TOL, abs_tol=derived_slack(robot, cycle))
-            if found:
-                v = found[0]
-                word, unit = _WORDS[check]
-                j = AXIS_NAMES.index(v.axis)
-                lo, hi = (v.sample + s for s in _STENCIL[check])
-                return GateError(GateCode.limits, f"derived_{word}", v.axis, lo, hi, v.value, v.limit, unit,
-                                 f"{_label(j, word)} {abs(v.value):.6g} {unit} derived from the joint "
-                                 f"positions of samples {lo}..{hi} exceeds its limit {v.limit:.6g} {unit}")
-        tol = agreement_tolerance(robot, cycle)
-        for check, t_c in tol.items():
-            d = derived[check]
-            off = np.abs(_stated(stated[check], check) - d)
-            bad = off > tol[check]
+    # 5 (while P and V hold q and dq). m and dm are the machine map of q and dq: |got - want| <=
+    # 1e-9 (1 + |want|), screened on the largest |got - want| of each axis against 1e-9, the
+    # smallest tolerance (the exact rule decides only when that fails)
+    A, b = machine_matrix(robot)
+    np.copyto(M, np.asarray(joint.m, dtype=float).T)   # machine rows, kept for check 6
+    np.copyto(V, np.asarray(joint.dq, dtype=float).T)
+    for label, x, got, off in (("position", P, M, b), ("velocity", V, None, None)):
+        want = _machine_rows(x, A, off, W1)
+        if got is None:
+            got = W3
+            np.copyto(got, np.asarray(joint.dm, dtype=float).T)
+        diff = np.subtract(got, want, out=W2)
+        if (_peak(diff) > 1e-9).any():
+            bad = np.abs(diff) > 1e-9 * (1.0 + np.abs(want))
             if bad.any():
-                k, j = _first(bad)
-                word, unit = _WORDS[check]
-                lo, hi = (k + s for s in _STENCIL[check])
-                return GateError(GateCode.inconsistent, f"agreement_{word}", AXIS_NAMES[j], lo, hi,
-                                 float(off[k, j]), float(t_c[j]), unit,
-                                 f"the stated {_label(j, word)} at samples {lo}..{hi} is "
-                                 f"{off[k, j]:.6g} {unit} off the one derived from the joint positions "
-                                 f"(tolerance {t_c[j]:.6g} {unit}): the columns do not belong to q")
-    m_want, dm_want = to_machine(q, robot, np.asarray(joint.dq, dtype=float))
-    m_got, dm_got = np.asarray(joint.m, dtype=float), np.asarray(joint.dm, dtype=float)
-    for label, want, got in (("position", m_want, m_got), ("velocity", dm_want, dm_got)):
-        bad = np.abs(got - want) > 1e-9 * (1.0 + np.abs(want))
-        if bad.any():
-            k, j = _first(bad)
-            return GateError(GateCode.inconsistent, f"machine_{label}", AXIS_NAMES[j], k, k,
-                             float(got[k, j]), float(want[k, j]), robot.machine[j].unit,
-                             f"machine {label} m{j + 1} = {got[k, j]:.9g} at sample {k} is not the "
-                             f"machine map of the joints ({want[k, j]:.9g})")
-    if n >= 2:
-        lim = machine_limits(robot)
-        vmax, amax = np.asarray(lim.velocity_max), np.asarray(lim.acceleration_max)
-        step_max = (vmax * (1.0 + GATE_TOL) + amax * cycle / 2) * cycle     # (5,) per cycle
-        step = np.abs(np.diff(m_got, axis=0))
-        bad = step > step_max
-        if bad.any():
-            k, j = _first(bad)
-            unit = robot.machine[j].unit
-            return GateError(GateCode.limits, "machine_step", AXIS_NAMES[j], k, k + 1, float(step[k, j]),
-                             float(step_max[j]), unit,
-                             f"machine coordinate m{j + 1} steps {step[k, j]:.6g} {unit} from sample {k} "
-                             f"to {k + 1}, more than the {step_max[j]:.6g} {unit} per cycle its velocity "
-                             f"limit {vmax[j]:.6g} {unit}/s allows")
-    return None
+                j, k = (int(i) for i in np.argwhere(bad)[0])
+                return GateError(GateCode.inconsistent, f"machine_{label}", AXIS_NAMES[j], k, k,
+                                 float(got[j, k]), float(want[j, k]), robot.machine[j].unit,
+                                 f"machine {label} m{j + 1} = {got[j, k]:.9g} at sample {k} is not the "
+                                 f"machine map of the joints ({want[j, k]:.9g})")
+    shaft_v5(P[3], P[4], robot, out=P[4])             # P and V are axis space from here on
+    shaft_v5(V[3], V[4], robot, out=V[4])
+    limits = {check: getattr(robot, attr) for check, _w, _u, attr in JOINT_DERIVATIVE_CHECKS}
+    slack = derived_slack(robot, cycle)
+    agree = agreement_tolerance(robot, cycle)
+
+    def stated_problem(check: str, x: np.ndarray) -> GateError | None:
+        """2. a stated column (axis rows) within its limit."""
+        hit = _over(x, limits[check], GATE_TOL)
+        if hit is None:
+            return None
+        j, k = hit
+        word, unit = _WORDS[check]
+        return GateError(GateCode.limits, f"stated_{word}", AXIS_NAMES[j], k, k, float(x[j, k]),
+                         float(limits[check][j]), unit,
+                         f"{_label(j, word)} {abs(x[j, k]):.6g} {unit} at sample {k} exceeds its "
+                         f"limit {limits[check][j]:.6g} {unit} although the report says ok")
+
+    def derived_problem(check: str, d: np.ndarray, scale: float) -> GateError | None:
+        """3. a raw r-th difference of q against limit * cycle^r (no pass to scale it)."""
+        hit = _over(d, limits[check] * scale, GATE_TOL, slack[check] * scale)
+        if hit is None:
+            return None
+        j, k = hit
+        word, unit = _WORDS[check]
+        lo, hi = (k + s for s in _STENCIL[check])
+        value = float(d[j, k]) / scale
+        return GateError(GateCode.limits, f"derived_{word}", AXIS_NAMES[j], lo, hi, value,
+                         float(limits[check][j]), unit,
+                         f"{_label(j, word)} {abs(value):.6g} {unit} derived from the joint "
+                         f"positions of samples {lo}..{hi} exceeds its limit {limits[check][j]:.6g} {unit}")
+
+    def agreement_problem(check: str, e: np.ndarray, scale: float) -> GateError | None:
+        """4. stated - derived, in the raw units of the difference, within the tolerance."""
+        tol = agree[check]
+        hit = _over(e, tol * scale, 0.0, 0.0)
+        if hit is None:
+            return None
+        j, k = hit
+        word, unit = _WORDS[check]
+        lo, hi = (k + s for s in _STENCIL[check])
+        value = abs(float(e[j, k])) / scale
+        return GateError(GateCode.inconsistent, f"agreement_{word}", AXIS_NAMES[j], lo, hi,
+                         value, float(tol[j]), unit,
+                         f"the stated {_label(j, word)} at samples {lo}..{hi} is "
+                         f"{value:.6g} {unit} off the one derived from the joint positions "
+                         f"(tolerance {tol[j]:.6g} {unit}): the columns do not belong to q")
+
+    def derivatives_problem() -> GateError | None:
+        problem = stated_problem("joint_velocity", V)
+        if problem or n < 4:
+            return (problem or stated_problem("joint_acceleration", _axis_rows(joint.ddq, W1, robot))
+                    or stated_problem("joint_jerk", _axis_rows(joint.dddq, W1, robot)))
+        dt = cycle
+        d1 = np.subtract(P[:, 1:], P[:, :-1], out=W1[:, :n - 1])       # first difference
+        problem = derived_problem("joint_velocity", d1, dt)
+        if problem:
+            return problem
+        d2 = np.subtract(d1[:, 1:], d1[:, :-1], out=W2[:, :n - 2])     # second difference
+        problem = derived_problem("joint_acceleration", d2, dt ** 2)
+        if problem:
+            return problem
+        d3 = np.subtract(d2[:, 1:], d2[:, :-1], out=W3[:, :n - 3])     # third difference
+        problem = derived_problem("joint_jerk", d3, dt ** 3)
+        if problem:
+            return problem
+        e1 = np.add(V[:, :-1], V[:, 1:], out=P[:, :n - 1])             # (v[k] + v[k+1]) dt / 2 - d1
+        e1 *= 0.5 * dt
+        e1 -= d1
+        problem = agreement_problem("joint_velocity", e1, dt)
+        if problem:
+            return problem
+        acc = _axis_rows(joint.ddq, V, robot)                          # (V done)
+        problem = stated_problem("joint_acceleration", acc)
+        if problem:
+            return problem
+        e2 = np.multiply(acc[:, 1:-1], dt ** 2, out=W1[:, :n - 2])     # a[k] dt^2 - d2 (d1 done)
+        e2 -= d2
+        return (agreement_problem("joint_acceleration", e2, dt ** 2)
+                or stated_problem("joint_jerk", _axis_rows(joint.dddq, V, robot)))
+
+    return derivatives_problem() or _step_problem(M, robot, cycle, W1)
 
 
 def start_problem(first: np.ndarray, actual: np.ndarray, robot: RobotConfig,

@@ -57,7 +57,7 @@ from shared.service import error_from_exception, package_version, watch_parent
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
-from services.plc_gateway.gate import START_TOLERANCE, start_problem
+from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 
 log = logging.getLogger("plc_gateway")
@@ -164,6 +164,7 @@ class Gateway:
         self.bad_messages = 0
         self.jobs_done = 0
         self._beat = 0          # the last Heartbeat value written (new values only, mod 2^32)
+        self._gate_work: GateScratch | None = None   # the gate's scratch, kept from run to run
 
     # ================================================================== publishing
 
@@ -323,7 +324,9 @@ class Gateway:
 
     async def _upload(self, run: str) -> None:
         entry = await self._wait_for_plan(run)
-        problem = plan_problem(entry, self.robot)
+        n = 0 if entry is None or entry.joint is None else len(np.asarray(entry.joint.t))
+        self._gate_work = GateScratch.at_least(self._gate_work, n)
+        problem = plan_problem(entry, self.robot, self._gate_work)
         if problem is not None:
             code, text = problem
             raise GatewayRefusal(code, f"run {run} not uploaded: {text}")
