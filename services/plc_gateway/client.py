@@ -68,6 +68,12 @@ _TRANSPORT_CODES = frozenset(getattr(ua.StatusCodes, n) for n in (
 
 
 
+#: what a PLC without a (writable) Heartbeat answers to its write: an interface 1.0 PLC
+_NO_HEARTBEAT = frozenset(getattr(ua.StatusCodes, n) for n in (
+    "BadNodeIdUnknown", "BadUserAccessDenied", "BadNotWritable", "BadAttributeIdInvalid")
+    if hasattr(ua.StatusCodes, n))
+
+
 # --------------------------------------------------------------------------- errors
 
 class PlcError(DeltaplanError):
@@ -599,7 +605,12 @@ class PlcClient:
         """Whether the PLC brings the axes to sample 0 itself on Start (its optional
         ``MovesToStart``; False when it does not publish it): only then may a trajectory start
         away from where the robot is."""
-        (raw,) = await self._with_retry("read MovesToStart", lambda: self._read_optional(["MovesToStart"]))
+        try:
+            (raw,) = await self._with_retry("read MovesToStart", lambda: self._read_optional(["MovesToStart"]))
+        except PlcError as exc:
+            if exc.context.get("status") != "BadNodeIdUnknown" and "BadNodeIdUnknown" not in str(exc):
+                raise
+            return False                 # an interface 1.0 PLC: it does not move to the start
         return bool(raw) if isinstance(raw, bool) else False
 
     async def heartbeat(self, counter: int) -> bool:
@@ -619,6 +630,11 @@ class PlcClient:
             item.Value = value
             params.NodesToWrite.append(item)
             (status,) = await self._client.uaclient.write(params)
+            if status.value in _NO_HEARTBEAT:
+                self._ids["Heartbeat"] = None        # an interface 1.0 PLC: no watchdog there
+                log.warning("PLC %s takes no Heartbeat (%s): its motion has no watchdog",
+                            self.endpoint, status.name)
+                return False
             if not status.is_good():
                 if status.value in _TRANSPORT_CODES:
                     raise _Retryable(status.name)

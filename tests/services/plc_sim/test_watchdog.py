@@ -79,3 +79,24 @@ def test_a_client_that_never_sends_a_heartbeat_is_not_stopped():
                 await asyncio.sleep(0.01)
             assert sim.model.state == PlcState.Done and not sim.watchdog_log
     asyncio.run(go())
+
+
+def test_a_plc_without_the_1_1_variables_has_no_watchdog_and_no_move_to_start():
+    """An interface 1.0 PLC (here: Heartbeat and MovesToStart mapped to nodes it lacks): the
+    client's heartbeat is a no-op (False) and MovesToStart reads False, so the first-sample rule
+    applies; nothing fails."""
+    from dataclasses import replace as dc_replace
+    from types import MappingProxyType
+    from shared.plc_interface import NodeMap
+
+    async def go():
+        async with sim_server() as sim:
+            base = NodeMap()
+            nodes = dict(base.nodes, Heartbeat="s=DeltaRobot.NoHeartbeat", MovesToStart="s=DeltaRobot.NoMove")
+            cfg = ClientConfig(sim.endpoint, node_map=dc_replace(base, nodes=MappingProxyType(nodes)))
+            async with PlcClient(cfg) as plc:
+                assert await plc.heartbeat(1) is False
+                assert await plc.heartbeat(2) is False
+                assert await plc.moves_to_start() is False
+                assert await plc.state() == PlcState.Idle
+    asyncio.run(go())
