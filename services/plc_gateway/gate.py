@@ -24,17 +24,18 @@ mean of q' over the cycle, the second difference the mean of q'' under a hat ker
 cycles, the third the mean of q''' under a quadratic B-spline over three: positive kernels of
 unit weight, so each is at most the largest |derivative| in its window.  The kinematics stage
 checks the derivatives at the samples; between samples a derivative can exceed its sampled
-values by at most the next derivative's limit times half a cycle (``slack``).  A trajectory whose
-jerk respects its limit is therefore never refused, and a position step the columns do not
-show is: 2 mrad in one cycle is 2000 rad/s^2, against a limit of 20.
+values by at most the next derivative's limit times half a cycle (``slack``; the jerk, which has
+no limit above it, by JERK_SLACK of its own).  A trajectory inside its limits between the samples
+as well as at them is therefore never refused, and a position step the columns do not show is:
+2 mrad in one cycle is 2000 rad/s^2, against a limit of 20.
 
-Shapes: (N, 5) sample-major, joints q1..q5 [rad] (derivatives [rad/s^r]), machine units as
-``robot.machine``.  Pure numpy, vectorised; about 5 passes over the trajectory per order.
+Shapes: (N, 5) sample-major in the messages, joints q1..q5 [rad] (derivatives [rad/s^r]), machine
+units as ``robot.machine``; the checks run on (5, N) axis rows.  Pure numpy, vectorised: a pass
+or two per check and its two row reductions; the cost is in bench/gate.py.
 """
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
 
 import numpy as np
 
