@@ -163,7 +163,9 @@ class Gateway:
         self.loaded: Loaded | None = None
         self.bad_messages = 0
         self.jobs_done = 0
-        self._beat = 0          # the last Heartbeat value written (new values only, mod 2^32)
+        # the last Heartbeat value written (new values only, mod 2^32); a restarted gateway starts
+        # elsewhere, so its first value is new to the PLC, which counts only changes
+        self._beat = (time.time_ns() // 1000) & 0xFFFFFFFF
         self._gate_work: GateScratch | None = None   # the gate's scratch, kept from run to run
 
     # ================================================================== publishing

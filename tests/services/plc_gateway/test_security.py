@@ -43,6 +43,29 @@ def test_secure_upload_and_run(ua, secure_sim, certs):
     assert ua.run(main()).shape == (300, 5)
 
 
+def test_the_heartbeat_works_over_sign_and_encrypt_and_the_watchdog_stops_a_silent_client(ua, secure_sim, certs):
+    """The gateway's user may write Heartbeat on the secure PLC (the only writable variable);
+    when the writes stop, the watchdog stops the run."""
+    p, v = smooth_test_trajectory(machine_limits(ROBOT), 3000, ROBOT.cycle)
+
+    async def main():
+        import asyncio
+        sec = ClientSecurity.from_dir(certs, password=PASSWORD)
+        async with PlcClient(cfg(secure_sim, sec)) as plc:
+            await plc.upload(p, v, ROBOT.cycle)
+            assert await plc.heartbeat(1)
+            await plc.start()
+            for k in range(2, 12):
+                assert await plc.heartbeat(k)
+                await asyncio.sleep(0.01)
+            assert secure_sim.watchdog.armed and secure_sim.watchdog.beats >= 11
+            await plc.wait_for_state(PlcState.Fault, timeout=5)
+            return await plc.fault_text()
+
+    text = ua.run(main())
+    assert text.startswith("watchdog: no heartbeat for "), text
+
+
 def _refused(ua, sim, sec, match, config=None):
     async def main():
         with pytest.raises(PlcAccessDenied) as info:
