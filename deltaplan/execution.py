@@ -33,6 +33,9 @@ PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connec
 #: refusals of a command that can never succeed as sent (the run went to the PLC already): exit 2;
 #: the gateway answers them with an Error only (the run's own Status stays as it was)
 REFUSED_CODES = REFUSAL_CODES
+#: the gate's refusals (services/plc_gateway/gate.py): the trajectory breaks a limit, a column
+#: does not belong to q, or it does not start where the robot is -- exit code 3
+LIMIT_CODES = {"limits", "inconsistent", "start"}
 
 
 class ExecutionError(DeltaplanError):
@@ -43,7 +46,7 @@ class ExecutionError(DeltaplanError):
         super().__init__(message, code=code, state=state)
         self.code = code
         self.state = state
-        self.exit_code = (3 if code == "limits" else 4 if code in PLC_CODES
+        self.exit_code = (3 if code in LIMIT_CODES else 4 if code in PLC_CODES
                           else 2 if code in REFUSED_CODES else 1)
 
 
