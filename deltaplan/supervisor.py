@@ -15,8 +15,12 @@ The supervisor prints exactly one line ``ready`` on stdout once every service is
 other output, its own and the services', goes to stderr).  A service that exits is restarted
 after a back-off doubling from 0.5 s to 30 s (reset after 30 s of good running); the router
 likewise (clients reconnect by themselves).  SIGINT / SIGTERM stop the services in reverse
-order (SIGTERM, up to 5 s, then SIGKILL), the router last.  Children get
-``$DELTAPLAN_PARENT_PID`` and stop by themselves if the supervisor is killed.
+order (SIGTERM, up to 5 s, then SIGKILL), the router last.  However the supervisor dies
+(SIGKILL included), its children die with it (:mod:`shared.lifetime`): the kernel sends each
+SIGTERM (``PR_SET_PDEATHSIG``, set between fork and exec; children are started from the loop
+thread only, since the signal follows the starting *thread*), and each also watches
+``$DELTAPLAN_PARENT_PID`` and ends itself at most 1.5 s after noticing.  Started by a parent of
+its own that sets the variable (``deltaplan demo``), the supervisor watches it likewise.
 
 On a ``tls/`` endpoint the router listens with mutual TLS and the access policy of
 :func:`shared.bus.access_policy`, with the certificates in ``$DELTAPLAN_TLS_DIR``; every child
@@ -36,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence, TextIO
 
-from shared import bus
+from shared import bus, lifetime
 from shared.errors import TransportError
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -143,7 +147,8 @@ class Child:
         env = {**env, bus.ENV_IDENTITY: self.name}
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                      env=env, cwd=str(REPO_ROOT), start_new_session=True,
-                                     text=True, bufsize=1, errors="replace")
+                                     text=True, bufsize=1, errors="replace",
+                                     preexec_fn=lifetime.die_with_parent())
         self.started = time.monotonic()
         self.restart_at = None
         threading.Thread(target=self._pump, args=(self.proc,), daemon=True,
@@ -180,11 +185,10 @@ class Supervisor:
         env = dict(os.environ)
         env.update({"PYTHONUNBUFFERED": "1", bus.ENV_ENDPOINT: options.endpoint,
                     ENV_PLC_ENDPOINT: options.plc_endpoint,
-                    "DELTAPLAN_RECORDINGS": options.recordings,
-                    "DELTAPLAN_PARENT_PID": str(os.getpid())})
+                    "DELTAPLAN_RECORDINGS": options.recordings})
         env["PYTHONPATH"] = os.pathsep.join(
             [str(REPO_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        self.env = env
+        self.env = lifetime.parent_env(env)
 
     # ------------------------------------------------------------------ processes
 
@@ -249,6 +253,7 @@ class Supervisor:
 
     def run(self, stop: bus.StopFlag | threading.Event) -> int:
         opts = self.options
+        lifetime.watch_parent(stop)   # a parent's $DELTAPLAN_PARENT_PID, before parent_env's
         for s in self.services:
             if not s.available():
                 _log(f"warning: {s.name}: no module {s.module}.__main__ yet: skipped")

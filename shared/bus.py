@@ -691,8 +691,11 @@ def free_port(host: str = "127.0.0.1") -> int:
 def run_router(listen: list[str], *, multicast: bool = False, connect: Iterable[str] = (),
                ready: Callable[[str], Any] | None = None, tls_dir: str | Path | None = None,
                acl: dict | bool | None = True) -> int:
-    """Run a Zenoh router until SIGINT / SIGTERM.  Prints ``router ready <endpoint>``."""
+    """Run a Zenoh router until SIGINT / SIGTERM (or, under ``deltaplan up``, the death of its
+    parent: :func:`shared.lifetime.watch_parent`).  Prints ``router ready <endpoint>``."""
+    from shared.lifetime import watch_parent
     stop = StopFlag()
+    watch_parent(stop)
     conf = router_config(listen, multicast=multicast, connect=connect, tls_dir=tls_dir, acl=acl)
     try:
         session = zenoh.open(conf)

@@ -57,11 +57,11 @@ from shared import bus, keys
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import BusyError, DeltaplanError, TransportError
+from shared.lifetime import ENV_PARENT, watch_parent  # noqa: F401 - re-exported for the services
 from shared.messages import Alive, Error, Message, decode
 
 Handler = Callable[[Message, RobotConfig], "Message | Sequence[Message] | None"]
 ENV_SHARD = "DELTAPLAN_SHARD"
-ENV_PARENT = "DELTAPLAN_PARENT_PID"
 MAX_QUEUE = 256              # runs waiting for the worker
 MAX_QUEUE_BYTES = 512 << 20  # their payloads, bytes
 
@@ -341,23 +341,6 @@ class StageService:
                 log.info("stopped (%d handled, %d errors, %d refused)", self.handled,
                          self.errors, self.refused)
         return 0
-
-
-def watch_parent(stop: bus.StopFlag | threading.Event) -> None:
-    """If ``$DELTAPLAN_PARENT_PID`` is set (by ``deltaplan up``), set ``stop`` when that
-    process is gone, so no service outlives a killed supervisor."""
-    text = os.environ.get(ENV_PARENT)
-    if not text or not text.isdigit():
-        return
-    parent = int(text)
-
-    def loop() -> None:
-        while not stop.wait(1.0):
-            if os.getppid() != parent:
-                log.warning("parent process %d is gone: stopping", parent)
-                stop.set()
-                return
-    threading.Thread(target=loop, name="watch-parent", daemon=True).start()
 
 
 def setup_logging(name: str, level: str = "INFO") -> None:

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from shared import bus
+from shared import bus, lifetime
 from shared.config import load_robot
 from shared.errors import TransportError
 from shared.settings import PlanSettings
@@ -65,15 +65,6 @@ def _say(text: str) -> None:
     print(f"demo: {text}", flush=True)
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """Linux: the child gets SIGTERM when this process dies, however it dies."""
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-
-
 class Stack:
     """``deltaplan up`` as a child: started, waited for, stopped."""
 
@@ -103,10 +94,11 @@ class Stack:
             [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         self._log = open(self.log_path, "w")
         t0 = time.monotonic()
+        # `up` dies with this process, however it dies (shared.lifetime)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,
-                                     stdin=subprocess.DEVNULL, env=env, cwd=str(REPO_ROOT),
-                                     text=True, bufsize=1, start_new_session=True,
-                                     preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                                     stdin=subprocess.DEVNULL, env=lifetime.parent_env(env),
+                                     cwd=str(REPO_ROOT), text=True, bufsize=1,
+                                     start_new_session=True, preexec_fn=lifetime.die_with_parent())
         threading.Thread(target=self._pump, daemon=True, name="demo-up-stdout").start()
         deadline = t0 + timeout
         while not self._ready.wait(0.1):

@@ -29,6 +29,7 @@ from typing import Callable
 
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
+from shared.lifetime import watch_parent
 from shared.plc_interface import (DEFAULT_CAPACITY, DEFAULT_ENDPOINT, DEFAULT_MAX_CHUNK_SAMPLES,
                                   DEFAULT_USERNAME, PASSWORD_ENV, resolve_password)
 
@@ -129,9 +130,6 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
                      tick=args.tick, max_message_size=args.max_message_size)
 
 
-ENV_PARENT = "DELTAPLAN_PARENT_PID"
-
-
 def scaled_clock(scale: float) -> Callable[[], float]:
     """A monotonic clock running ``scale`` times faster than the wall clock."""
     if scale == 1.0:
@@ -140,13 +138,14 @@ def scaled_clock(scale: float) -> Callable[[], float]:
     return lambda: t0 + (time.monotonic() - t0) * scale
 
 
-async def _watch_parent(stop: asyncio.Event, parent: int, period: float = 1.0) -> None:
-    while not stop.is_set():
-        if os.getppid() != parent:
-            logging.getLogger("plc_sim").warning("parent process %d is gone: stopping", parent)
-            stop.set()
-            return
-        await asyncio.sleep(period)
+class _ThreadsafeSet:
+    """``set()`` from another thread (the parent watch) sets an asyncio event of ``loop``."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, event: asyncio.Event) -> None:
+        self.loop, self.event = loop, event
+
+    def set(self) -> None:
+        self.loop.call_soon_threadsafe(self.event.set)
 
 
 async def serve(config: SimConfig, time_scale: float = 1.0) -> int:
@@ -154,9 +153,7 @@ async def serve(config: SimConfig, time_scale: float = 1.0) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    parent = os.environ.get(ENV_PARENT, "")
-    watcher = (asyncio.create_task(_watch_parent(stop, int(parent)))
-               if parent.isdigit() else None)
+    watch_parent(_ThreadsafeSet(loop, stop))
     sim = PlcSimServer(config, clock=scaled_clock(time_scale))
     try:
         await sim.start()
@@ -168,8 +165,6 @@ async def serve(config: SimConfig, time_scale: float = 1.0) -> int:
     print(f"plc_sim ready {config.endpoint}", flush=True)
     logging.getLogger("plc_sim").info("serving %s (%s)", config.endpoint, mode)
     await sim.run_until(stop)
-    if watcher is not None:
-        watcher.cancel()
     return 0
 
 

@@ -92,3 +92,58 @@ def test_supervisor_skips_a_module_not_written_yet(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "up: warning: ghost: no module services.no_such_service.__main__ yet: skipped" in err
     assert [c.name for c in sup.children] == ["recorder"] and not sup.children[0].running()
+
+
+def _descendants(pid):
+    """Every process below ``pid`` (its children's children too), from /proc."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for task in os.listdir(f"/proc/{p}/task") if os.path.isdir(f"/proc/{p}/task") else ():
+            try:
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    kids = [int(k) for k in f.read().split()]
+            except FileNotFoundError:
+                continue
+            out += kids
+            todo += kids
+    return out
+
+
+def _port_free(port):
+    """Nothing listens on the loopback port: it can be bound again."""
+    import socket
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+            s.listen()
+            return True
+        except OSError:
+            return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs Linux /proc")
+def test_a_sigkilled_up_leaves_no_process_and_frees_its_port(spawn, tmp_path):
+    """Issue 11, item 7: SIGKILL a real ``deltaplan up``; its router and services are gone within
+    2 s (by pid, and the router's port is free), and a new ``up`` on the same port is ready."""
+    port = bus.free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    args = ("-m", "deltaplan", "up", "--endpoint", ep, "--recordings", str(tmp_path / "rec"),
+            "--only", "recorder,segmenter,timescaler")
+    up = spawn.python(*args, name="up")
+    up.wait_line(r"^ready$", timeout=60, stream="stdout")
+    stack = _descendants(up.pid)
+    assert len(stack) == 4, stack               # router, recorder, segmenter, timescaler
+    assert not _port_free(port)
+    os.kill(up.pid, signal.SIGKILL)
+    assert up.wait(10) == -signal.SIGKILL
+    t0 = time.monotonic()
+    wait_until(lambda: all(_gone(p) for p in stack), timeout=2.0, interval=0.02,
+               what=f"the stack's processes {stack} gone")
+    wait_until(lambda: _port_free(port), timeout=2.0 - (time.monotonic() - t0), interval=0.02,
+               what=f"port {port} free")
+    again = spawn.python(*args, name="up again")
+    again.wait_line(r"^ready$", timeout=60, stream="stdout")
+    assert again.stop(signal.SIGINT, timeout=20) == 0
+    assert not any("Address already in use" in line for line in again.stderr), again.stderr
