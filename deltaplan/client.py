@@ -25,7 +25,8 @@ from services.timescaler.wire import task_from_message
 
 #: (kind awaited, the stage that produces it)
 STAGES = (("segments", "segmenter"), ("task", "timescaler"), ("joint", "kinematics"), ("report", "kinematics"))
-USER_CODES = {"point", "segment", "input", "config", "geometry", "kinematics", "decode", "too_large"}
+USER_CODES = {"point", "segment", "input", "config", "geometry", "kinematics", "decode", "too_large",
+              "limit"}
 RETRY_CODES = {"busy", "transport"}  # the service could not take the run now: exit 4
 
 

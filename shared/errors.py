@@ -125,6 +125,19 @@ class BusyError(TransportError):
     code = "busy"
 
 
+class LimitError(DeltaplanError):
+    """A request or plan is larger than a run may be (:mod:`shared.limits`), refused before the
+    work: ``limit`` names the limit (``max_points``, ``max_samples``...), ``value`` what was
+    asked, ``maximum`` the limit; ``point`` or ``segment`` where the path passes it."""
+
+    code = "limit"
+
+    def __init__(self, limit: str, message: str, *, value: Any = None, maximum: Any = None,
+                 **where: Any) -> None:
+        super().__init__(message, limit=limit, value=value, maximum=maximum, **where)
+        self.limit, self.value, self.maximum = limit, value, maximum
+
+
 class GeometryError(DeltaplanError):
     """A path primitive cannot be built (coincident points, collinear arc points, a full reversal).
     The segmenter re-raises it as a :class:`PointError` naming the point."""

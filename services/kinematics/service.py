@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from shared.config import RobotConfig
+from shared.limits import PLAN_LIMITS, check_count
 from shared.messages import Message
 from shared.plan_messages import Task
 
@@ -13,6 +14,9 @@ NAME, INPUT, OUTPUT = "kinematics", "task", None
 
 
 def handle(msg: Task, robot: RobotConfig) -> list[Message]:
-    """Publishes the joint trajectory first, then the report that ends the planning of a run."""
+    """Publishes the joint trajectory first, then the report that ends the planning of a run.
+    A task of more than ``max_samples`` samples is refused before the work (shared.limits)."""
+    check_count("samples", len(msg.t), "max_samples", PLAN_LIMITS.max_samples,
+                ": plan it in parts")
     joint, report = check(task_from_message(msg), robot)
     return [joint_message(joint), report_message(report)]

@@ -24,6 +24,7 @@ import numpy as np
 from shared import geometry as geo
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
+from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, min_time
 from shared.segments import Keyframe, Segment, SegmentPlan
 from shared.settings import PlanSettings
 
@@ -102,15 +103,56 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits = PLAN_LIMITS) -> None:
+    """LimitError before any work for a request larger than a run may be (:mod:`shared.limits`):
+    too many points, or a path whose duration is surely above ``max_samples`` samples.  The
+    bound, per leg between two points (the leg's limits: the arriving point's overrides, else
+    ``settings``, resolved): a line from rest to rest (no blend at either end) at least
+    :func:`shared.limits.min_time` of its length; a line with a blend at an end at least its
+    length less the blend radii over v_max; an arc (its middle point and the next) from rest to
+    rest over at least its two chords; blends and reorientations at least nothing.  Call after
+    :func:`validate`; the points are finite (``check_values``)."""
+    pts = points.points
+    check_points(len(pts), settings.fastest, limits)
+    n = len(pts)
+    if n < 2:
+        return
+    pos = np.array([(p.x, p.y, p.z) for p in pts])
+    rho = np.array([p.rho for p in pts])
+    arc = np.array([p.arc for p in pts])
+    lim = np.array([_limits(p, settings) for p in pts])            # (n, 3): v, a, j
+    with np.errstate(over="ignore", invalid="ignore"):
+        leg = np.linalg.norm(np.diff(pos, axis=0), axis=1)          # (n-1,) leg k: point k -> k+1
+    rho_in = rho[:-1].copy()
+    rho_in[0] = 0.0                                                # no blend at the first point
+    length = leg - rho_in - rho[1:]
+    stops = (rho_in == 0) & (rho[1:] == 0)
+    lv = lim[1:]                                                   # a leg takes its end's limits
+    # an arc: leg k arrives at its middle point k+1, leg k+1 leaves it; both chords, the limits
+    # of the arc's end point k+2, from rest to rest; its second leg then counts nothing
+    first = np.flatnonzero(arc[1:-1]) if n > 2 else np.array([], dtype=int)
+    first = first[first + 1 < n - 1]
+    length[first] = leg[first] + leg[first + 1]
+    stops[first] = True
+    lv[first] = lim[first + 2]
+    length[first + 1] = 0.0
+    times = min_time(length, lv[:, 0], lv[:, 1], lv[:, 2], stops)
+    check_duration(times, [p.name for p in pts[1:]], float(settings.cycle), "point", limits,
+                   first_index=1)
+
+
 def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig) -> SegmentPlan:
-    """Validate the points and build the segments (lines, arcs, blends, reorientations).
+    """Validate the points, check the limits of a run (:func:`check_limits`, before any work)
+    and build the segments (lines, arcs, blends, reorientations).
 
     Speeds: a line ends at its point's ``v`` (blank: the line's v_max) when a blend follows,
     else at rest; a blend keeps its entry speed at both ends and passes its middle at
     ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
     """
     settings = settings.resolve(robot)
+    check_points(len(points), settings.fastest)
     validate(points)
+    check_limits(points, settings)
     pts = points.points
     n = len(pts)
     segs: list[Segment] = []

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from shared.config import RobotConfig
-from shared.errors import PointError, SegmentError
+from shared.errors import LimitError, PointError, SegmentError
+from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 
@@ -130,22 +131,42 @@ def wrist_spans(timed: tuple[TimedSegment, ...], plan: SegmentPlan, robot: Robot
     return tuple(spans)
 
 
-#: most samples of one trajectory: 1000 s at 1 ms; the in-process pipeline needs about 0.7 kB a
-#: sample at its peak, so this bounds a plan to under 1 GB (the bus carries much less: a Joint
-#: message of 64 MiB holds about 240 000 samples)
-MAX_SAMPLES = 1_000_000
+#: most samples of one trajectory (shared.limits.PlanLimits.max_samples: its Joint message fits
+#: the bus; the in-process pipeline needs about 0.7 kB a sample at its peak)
+MAX_SAMPLES = PLAN_LIMITS.max_samples
+
+
+def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
+    """LimitError before any work for a plan larger than a run may be (:mod:`shared.limits`): too
+    many segments (with ``fastest``: ``max_fastest_segments``), or a path whose duration is
+    surely above ``max_samples`` samples (lines and arcs at least :func:`shared.limits.min_time`
+    of their length, from rest to rest where both end speeds are 0; blends at least their length
+    over v_max; reorientations at least nothing)."""
+    segs = plan.segments
+    check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
+    if plan.settings.fastest:
+        check_count("segments with --fastest", len(segs), "max_fastest_segments",
+                    limits.max_fastest_segments, ": plan it in parts, or without --fastest")
+    rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
+                      s.kind == "arc" or (s.kind == "line" and s.v_start == 0 and s.v_end == 0))
+                     for s in segs], dtype=float).reshape(-1, 5)
+    times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
+    check_duration(times, [s.name for s in segs], float(plan.settings.cycle), "segment", limits)
 
 
 def _check_samples(timed: tuple[TimedSegment, ...], duration: float, cycle: float) -> None:
-    """SegmentError before sampling more than MAX_SAMPLES samples (a path of kilometres, a
-    speed limit of nanometres a second or a cycle of picoseconds would exhaust the memory)."""
+    """LimitError before sampling more than MAX_SAMPLES samples (a path of kilometres, a speed
+    limit of nanometres a second or a cycle of picoseconds would exhaust the memory), naming the
+    segment that passes the limit: the exact check behind :func:`check_limits`."""
     if duration / cycle < MAX_SAMPLES:  # False for NaN and inf as well
         return
     limit = MAX_SAMPLES * cycle
     ts = next((ts for ts in timed if not ts.t_end < limit), timed[-1])
-    raise SegmentError(ts.segment.name, f"the trajectory would last {duration:.6g} s, more than "
-                       f"{MAX_SAMPLES} samples of {cycle:g} s ({limit:.6g} s); this segment takes "
-                       f"{ts.duration:.6g} s", value=duration, limit=limit, index=ts.segment.index)
+    raise LimitError("max_samples", f"segment {ts.segment.name}: the trajectory would last "
+                     f"{duration:.6g} s, more than {MAX_SAMPLES} samples of {cycle:g} s "
+                     f"({limit:.6g} s) a run may have (max_samples); this segment takes "
+                     f"{ts.duration:.6g} s", value=duration, maximum=MAX_SAMPLES,
+                     segment=ts.segment.name, index=ts.segment.index)
 
 
 def _check_finite(t: np.ndarray, index: np.ndarray, timed: tuple[TimedSegment, ...],
@@ -178,7 +199,9 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
                bound: bool = True) -> TcpTrajectory:
     """Time-scale and sample a segment plan at the settings' cycle.  With ``settings.fastest``
     the free speeds and the laws are chosen first (``services.timescaler.fastest``); ``bound``
-    attaches the time-optimal bound (``services.timescaler.bound``)."""
+    attaches the time-optimal bound (``services.timescaler.bound``).  A plan larger than a run
+    may be is refused first (:func:`check_limits`)."""
+    check_limits(plan)
     if laws is None and plan.settings.fastest:
         from services.timescaler.fastest import choose
         choice = choose(plan, robot)

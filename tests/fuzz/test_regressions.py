@@ -179,37 +179,41 @@ def test_segment_plan_from_dict_takes_back_to_dict():
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max\n"
 
 
-@pytest.mark.parametrize("rows, words", [
-    # a line of 1000 km: was MemoryError (2.5 GB arrays of 333 million samples)
-    ("A,0,0,-1.4,0,0,0,0,,,,,\nB,1000000,0,-1.4,0,0,0,0,,,,,\n", "more than 1000000 samples"),
+@pytest.mark.parametrize("rows, error, words", [
+    # a line of 1000 km: was MemoryError (2.5 GB arrays of 333 million samples); now refused
+    # before any work by the segmenter's bound on the duration (shared.limits)
+    ("A,0,0,-1.4,0,0,0,0,,,,,\nB,1000000,0,-1.4,0,0,0,0,,,,,\n", "LimitError",
+     "point B: .* more than the 230000 samples"),
     # a speed limit of 1e-300 m/s: was ValueError (maximum allowed size exceeded) / OverflowError
-    ("A,0,0,-1.4,0,0,0,0,,,,,\nB,0.1,0,-1.4,0,0,0,0,,,1e-300,,\n", "more than 1000000 samples"),
+    ("A,0,0,-1.4,0,0,0,0,,,,,\nB,0.1,0,-1.4,0,0,0,0,,,1e-300,,\n", "LimitError",
+     "point B: .* more than the 230000 samples"),
     # a wrist angle of 1e308 degrees: was ValueError (ddq45 not finite) in the kinematics
     ("A,0.2065,0,-1.5,0,0,62.9,4.7,,,0.1,,1.0\nB,-0.213,0.203,-1.27,0,0,1e308,-0,,,,1.0,5.0\n",
-     "is not finite"),
+     "SegmentError", "is not finite"),
 ])
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the overflow that the check catches
-def test_extreme_points_are_a_segment_error(rows, words):
+def test_extreme_points_are_a_segment_error(rows, error, words):
+    from shared import errors
     from shared.config import load_robot
-    from shared.errors import SegmentError
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
     from services.segmenter.points import parse_points
-    with pytest.raises(SegmentError, match=words):
+    with pytest.raises(getattr(errors, error), match=words):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))
 
 
-def test_segments_with_a_tiny_cycle_are_a_segment_error():
-    """A Segments message whose settings.cycle is 5e-324 s: was OverflowError (ceil of inf)."""
+def test_segments_with_a_tiny_cycle_are_a_limit_error():
+    """A Segments message whose settings.cycle is 5e-324 s: was OverflowError (ceil of inf); now
+    refused before any work by the timescaler's bound on the duration (shared.limits)."""
     from shared.config import load_robot
-    from shared.errors import SegmentError
+    from shared.errors import LimitError
     from shared.plan_messages import Segments
 
     from services.timescaler.service import handle
     d = _plan_dict()
     d["settings"]["cycle"] = 5e-324
-    with pytest.raises(SegmentError, match="more than 1000000 samples"):
+    with pytest.raises(LimitError, match="more than the 230000 samples"):
         handle(Segments(plan=d), load_robot())
 
 
@@ -398,16 +402,16 @@ def test_fastest_with_a_huge_wrist_move_plans():
 # count overflowed math.ceil (OverflowError)
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-def test_fastest_with_an_endless_law_is_a_segment_error():
+def test_fastest_with_an_endless_law_is_a_limit_error():
     from shared.config import load_robot
-    from shared.errors import SegmentError
+    from shared.errors import LimitError
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
     from services.segmenter.points import parse_points
     rows = ("P0,0.0,0.0,-1.5,0.0,0,0.0,0.0,,,,,\nP1,1000000.0,0.0,-1.5,0.0,0,,,,,,,\n"
             "P2,0.0,0.0,-1.5,0.0,1,,,,,,,\nP3,1000000.0,0.0,-1.5,0.0,0,1e+308,0.0,,,,,\n")
-    with pytest.raises(SegmentError, match="more than 1000000 samples"):
+    with pytest.raises(LimitError, match="more than the 230000 samples"):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002, fastest=True))
 
 
