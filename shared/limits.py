@@ -37,6 +37,8 @@ class PlanLimits:
     large_points: int = 500
     #: ... and with ``--fastest``, of more points than this
     large_fastest_points: int = 10
+    #: a task of more samples than this is a large run at the kinematics
+    large_samples: int = 50_000
 
     @property
     def max_segments(self) -> int:

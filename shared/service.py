@@ -16,8 +16,8 @@ What the runner does for each sample on ``deltaplan/<robot>/run/*/<input_kind>``
 2. decodes strictly; a malformed payload costs one log line and an ``Error`` (code ``decode``)
    on ``.../run/<run>/error``; a payload whose envelope names another run or robot than its key,
    or a type not in ``input_types``, likewise;
-3. calls the handler on a worker thread (a queue decouples it from Zenoh's callback thread, so
-   a slow plan blocks nothing);
+3. calls the handler on a worker thread (lanes decouple it from Zenoh's callback thread, so
+   a slow plan blocks nothing; see Fair serving below);
 4. publishes what it returns: a message, a list of messages, or ``None`` (nothing).  Each goes to
    ``.../run/<run>/<KIND>`` when its type declares a kind (``Error`` -> ``error``, a report type
    -> ``report``), else to ``.../run/<run>/<output_kind>``.  The envelope is filled in: run and
@@ -35,6 +35,15 @@ of code ``busy`` that says how many runs and bytes were waiting and the limit (t
 Zenoh callback, so a flood of requests costs the service a key string per refused run, not its
 memory.
 
+Fair serving: two lanes, each FIFO with its own worker threads: ``workers`` (default 1) serve
+small runs, ``large_workers`` (default 1) large ones, so a large run waits only for large runs
+and never delays a small one by more than the interleaving of threads (the GIL).  A run is
+large when its payload is over ``large_bytes`` (default 1 MiB: decoding it is work too; None:
+no such rule), or when the stage's ``is_large(message)`` says so once a small-lane worker has
+decoded it (the segmenter: a request of over ``large_points`` points; shared.limits).  What no
+run may exceed (points, segments, samples) the handlers refuse before their work
+(:mod:`shared.limits`, code ``limit``).
+
 The service holds the liveliness token ``deltaplan/<robot>/alive/<service>`` (declared after its
 subscriber, so "alive" means "listening") and answers ``get`` on the same key with an
 :class:`~shared.messages.Alive` (version, pid, host, shard).  With ``--shard k/n`` and n > 1 the
@@ -45,12 +54,12 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import queue
 import socket
 import sys
 import threading
 import time
 import traceback
+from collections import deque
 from typing import Any, Callable, Iterable, Sequence
 
 from shared import bus, keys
@@ -64,6 +73,9 @@ Handler = Callable[[Message, RobotConfig], "Message | Sequence[Message] | None"]
 ENV_SHARD = "DELTAPLAN_SHARD"
 MAX_QUEUE = 256              # runs waiting for the worker
 MAX_QUEUE_BYTES = 512 << 20  # their payloads, bytes
+WORKERS = 1                  # threads serving small runs
+LARGE_WORKERS = 1            # threads serving large runs
+LARGE_BYTES = 1 << 20        # a payload over this is a large run
 
 log = logging.getLogger("deltaplan.service")
 
@@ -101,6 +113,39 @@ def error_from_exception(stage: str, exc: BaseException) -> Error:
                  details={"exception": type(exc).__name__})
 
 
+class Lanes:
+    """Two FIFO lanes of work items, small and large, for the worker threads of each lane.
+    ``get`` blocks until an item of its lane is there, or returns None once closed and empty."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.items: dict[bool, deque] = {False: deque(), True: deque()}
+        self.closed = False
+
+    def put(self, item: tuple, large: bool = False) -> None:
+        with self.cond:
+            self.items[large].append(item)
+            self.cond.notify_all()
+
+    def get(self, large: bool = False, block: bool = True) -> tuple | None:
+        with self.cond:
+            while True:
+                if self.items[large]:
+                    return self.items[large].popleft()
+                if self.closed or not block:
+                    return None
+                self.cond.wait()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
+
+    def __len__(self) -> int:
+        with self.cond:
+            return len(self.items[False]) + len(self.items[True])
+
+
 class StageService:
     """Runs ``handler`` for every ``input_kind`` message of ``robot``'s runs in shard ``k/n``.
 
@@ -111,13 +156,19 @@ class StageService:
     :param robot: the robot config handed to the handler; its name is the key's ``<robot>``
     :param shard: ``(k, n)``: take the runs with ``shard_of(run, n) == k``
     :param input_types: accepted message classes (others -> Error); ``None`` = any
+    :param workers: threads serving small runs; ``large_workers``: large runs
+    :param large_bytes: a payload over this many bytes is a large run (None: no byte rule)
+    :param is_large: ``is_large(message) -> bool``, after decoding: a large run
     """
 
     def __init__(self, name: str, input_kind: str, output_kind: str | None, handler: Handler, *,
                  robot: RobotConfig, shard: tuple[int, int] = (0, 1), version: str | None = None,
                  endpoint: str | None = None,
                  input_types: Iterable[type[Message]] | None = None,
-                 max_queue: int = MAX_QUEUE, max_queue_bytes: int = MAX_QUEUE_BYTES) -> None:
+                 max_queue: int = MAX_QUEUE, max_queue_bytes: int = MAX_QUEUE_BYTES,
+                 workers: int = WORKERS, large_workers: int = LARGE_WORKERS,
+                 large_bytes: int | None = LARGE_BYTES,
+                 is_large: Callable[[Message], bool] | None = None) -> None:
         keys.validate_name(name, "service name")
         keys.stage_input(robot.name, input_kind)  # validates robot name and kind
         if output_kind is not None:
@@ -128,6 +179,8 @@ class StageService:
         if max_queue < 1 or max_queue_bytes < 1:
             raise ValueError(f"max_queue {max_queue}, max_queue_bytes {max_queue_bytes}: "
                              f"need at least 1")
+        if workers < 1 or large_workers < 1:
+            raise ValueError(f"workers {workers}, large_workers {large_workers}: need at least 1")
         self.name = name
         self.service_name = name if n == 1 else f"{name}-{k}of{n}"
         self.input_kind = input_kind
@@ -138,15 +191,19 @@ class StageService:
         self.version = version or package_version()
         self.endpoint = bus.resolve_endpoint(endpoint)
         self.input_types = tuple(input_types) if input_types is not None else None
-        self.queue: queue.Queue = queue.Queue()
+        self.lanes = Lanes()
+        self.workers, self.large_workers = workers, large_workers
+        self.large_bytes, self.is_large = large_bytes, is_large
         self.max_queue = max_queue
         self.max_queue_bytes = max_queue_bytes
-        self._waiting = 0        # runs in the queue (refusals not counted)
+        self._waiting = 0        # runs admitted and not done (refusals not counted)
         self._waiting_bytes = 0  # their payload bytes
         self._admit = threading.Lock()
         self.refused = 0
         self.match_wait = 1.0  # s to wait for a subscriber of an output before putting anyway
         self._probes: dict[str, Any] = {}
+        self._probes_lock = threading.Lock()
+        self.moved = 0           # runs found large after decoding, moved to the large lane
         self.handled = 0
         self.errors = 0
 
@@ -166,6 +223,11 @@ class StageService:
 
     def process(self, key: str, payload: bytes) -> list[tuple[str, Message]]:
         """What to publish in answer to one sample: ``[(key, message), ...]``."""
+        decoded = self._decode(key, payload)
+        return decoded if isinstance(decoded, list) else self._handle(*decoded)
+
+    def _decode(self, key: str, payload: bytes) -> "tuple[str, str, Message] | list[tuple[str, Message]]":
+        """``(robot, run, message)`` of a sample, or what to publish instead (an Error, nothing)."""
         parsed = keys.try_parse_key(key)
         if parsed is None or parsed.run is None:
             log.warning("%s: ignored: not a run key", key)
@@ -183,23 +245,38 @@ class StageService:
                 want = ", ".join(t.SCHEMA for t in self.input_types)
                 raise DecodeError("schema", f"{msg.SCHEMA} is not accepted here (want {want})")
         except DecodeError as exc:
-            self.errors += 1
+            with self._admit:
+                self.errors += 1
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
             return [self._error(robot, run, exc, key=key)]
+        return robot, run, msg
+
+    def _handle(self, robot: str, run: str, msg: Message) -> list[tuple[str, Message]]:
         t0 = time.perf_counter()
         try:
             result = self.handler(msg, self.robot)
             outputs = self._outputs(result, robot, run)
         except Exception as exc:  # noqa: BLE001 - every failure becomes an Error message
-            self.errors += 1
+            with self._admit:
+                self.errors += 1
             if isinstance(exc, DeltaplanError):
                 log.info("run %s: %s error: %s", run, exc.code, exc.message)
             else:
                 log.error("run %s: internal error:\n%s", run, traceback.format_exc().rstrip())
             return [self._error(robot, run, exc)]
-        self.handled += 1
+        with self._admit:
+            self.handled += 1
         log.debug("run %s: handled in %.1f ms", run, 1000 * (time.perf_counter() - t0))
         return outputs
+
+    def _large(self, msg: Message) -> bool:
+        """The stage's ``is_large`` (False if it fails: the handler then names what is wrong)."""
+        if self.is_large is None:
+            return False
+        try:
+            return bool(self.is_large(msg))
+        except Exception:  # noqa: BLE001
+            return False
 
     def _outputs(self, result: Any, robot: str, run: str) -> list[tuple[str, Message]]:
         if result is None:
@@ -226,9 +303,10 @@ class StageService:
     # ------------------------------------------------------------------ Zenoh side
 
     def admit(self, key: str, payload: bytes, recv_ns: int = 0) -> bool:
-        """Queue one sample for the worker, or (queue full) a refusal: ``True`` if admitted.
-        Samples of runs of other shards are dropped here (``False``, nothing queued).  The
-        subscriber's callback (``recv_ns``, the receive time, is not needed)."""
+        """Queue one sample for a worker (the large lane if its payload is over ``large_bytes``),
+        or (queue full) a refusal: ``True`` if admitted.  Samples of runs of other shards are
+        dropped here (``False``, nothing queued).  The subscriber's callback (``recv_ns``, the
+        receive time, is not needed)."""
         parsed = keys.try_parse_key(key)
         if parsed is not None and parsed.run is not None and not self.owns(parsed.run):
             return False
@@ -242,9 +320,10 @@ class StageService:
             waiting, waiting_bytes = self._waiting, self._waiting_bytes
         if full:
             self.refused += 1
-            self.queue.put(("refuse", key, (size, waiting, waiting_bytes)))
+            self.lanes.put(("refuse", key, (size, waiting, waiting_bytes)))
             return False
-        self.queue.put(("run", key, payload))
+        self.lanes.put(("run", key, payload),
+                       large=self.large_bytes is not None and size > self.large_bytes)
         return True
 
     def refusal(self, key: str, size: int, waiting: int, waiting_bytes: int) -> list[tuple[str, Message]]:
@@ -261,24 +340,41 @@ class StageService:
                             waiting_bytes=waiting_bytes, max_queue=self.max_queue,
                             max_queue_bytes=self.max_queue_bytes)]
 
-    def _take(self, item: tuple) -> list[tuple[str, Message]]:
+    def _take(self, item: tuple, large: bool = False) -> list[tuple[str, Message]]:
+        """Serve one item of a lane: a refusal; a raw sample (``"run"``: decoded here, and moved
+        to the large lane if ``is_large`` says so and this is the small lane); a decoded one
+        (``"msg"``, moved here)."""
         what, key, data = item
         if what == "refuse":
             return self.refusal(key, *data)
+        size, moved = (len(data) if what == "run" else data[3]), False
         try:
-            return self.process(key, data)
+            if what == "run":
+                decoded = self._decode(key, data)
+                if isinstance(decoded, list):
+                    return decoded
+            else:
+                decoded = data[:3]
+            if not large and self._large(decoded[2]):
+                self.lanes.put(("msg", key, (*decoded, size)), large=True)
+                moved = True
+                with self._admit:
+                    self.moved += 1
+                return []
+            return self._handle(*decoded)
         finally:
-            with self._admit:
-                self._waiting -= 1
-                self._waiting_bytes -= len(data)
+            if not moved:
+                with self._admit:
+                    self._waiting -= 1
+                    self._waiting_bytes -= size
 
-    def _worker(self, session) -> None:
+    def _worker(self, session, large: bool = False) -> None:
         while True:
-            item = self.queue.get()
+            item = self.lanes.get(large)
             if item is None:
                 return
             try:
-                for out_key, msg in self._take(item):
+                for out_key, msg in self._take(item, large):
                     self._publish(session, out_key, msg.to_msgpack())
             except Exception:  # pragma: no cover - publishing on a closing session
                 log.exception("%s: publishing failed", item[1])
@@ -289,11 +385,12 @@ class StageService:
         a subscriber of this very key is known: a next stage that has just been restarted would
         else miss the run, since Zenoh drops a put its session believes nobody wants."""
         kind = key.rsplit("/", 1)[-1]
-        probe = self._probes.get(kind)
-        if probe is None:
-            probe = self._probes[kind] = session.declare_publisher(
-                keys.run_key(self.robot.name, "probe", kind),
-                congestion_control=bus.congestion_for(key))
+        with self._probes_lock:
+            probe = self._probes.get(kind)
+            if probe is None:
+                probe = self._probes[kind] = session.declare_publisher(
+                    keys.run_key(self.robot.name, "probe", kind),
+                    congestion_control=bus.congestion_for(key))
         if bus.is_matching(probe):
             bus.put_raw(session, key, payload)
         else:
@@ -314,9 +411,13 @@ class StageService:
             stop = bus.StopFlag()
         watch_parent(stop)
         with bus.open_session(self.endpoint) as session:
-            worker = threading.Thread(target=self._worker, args=(session,),
-                                      name=f"{self.name}-worker", daemon=True)
-            worker.start()
+            threads = [threading.Thread(target=self._worker, args=(session, large),
+                                        name=f"{self.name}-{'large' if large else 'worker'}-{i}",
+                                        daemon=True)
+                       for large, count in ((False, self.workers), (True, self.large_workers))
+                       for i in range(count)]
+            for t in threads:
+                t.start()
             sub = bus.subscribe_raw(session, keys.stage_input(self.robot.name, self.input_kind),
                                     self.admit)
             info = self.alive_info()
@@ -334,8 +435,10 @@ class StageService:
                 token.undeclare()
                 sub.undeclare()
                 queryable.undeclare()
-                self.queue.put(None)
-                worker.join(timeout=5.0)
+                self.lanes.close()
+                deadline = time.monotonic() + 5.0
+                for t in threads:
+                    t.join(timeout=max(0.0, deadline - time.monotonic()))
                 for probe in self._probes.values():
                     probe.undeclare()
                 log.info("stopped (%d handled, %d errors, %d refused)", self.handled,
@@ -351,7 +454,8 @@ def setup_logging(name: str, level: str = "INFO") -> None:
 def add_service_options(parser: argparse.ArgumentParser, *, shard: bool = True,
                         admission: bool | None = None) -> None:
     """``--endpoint``, ``--robot FILE``, ``--shard k/n``, ``--log-level`` and (``admission``,
-    default: as ``shard``) ``--max-queue``, ``--max-queue-mb``."""
+    default: as ``shard``) ``--max-queue``, ``--max-queue-mb``, ``--workers``,
+    ``--large-workers``."""
     bus.add_endpoint_option(parser)
     parser.add_argument("--robot", metavar="FILE", default=None,
                         help="robot config (TOML); default: the shipped CIIRC RL5-1450")
@@ -369,11 +473,18 @@ def add_service_options(parser: argparse.ArgumentParser, *, shard: bool = True,
                         default=MAX_QUEUE_BYTES / 2**20,
                         help=f"... or beyond this much payload waiting (default "
                              f"{MAX_QUEUE_BYTES >> 20} MiB)")
+    parser.add_argument("--workers", metavar="N", type=int, default=WORKERS,
+                        help=f"threads serving small runs (default {WORKERS})")
+    parser.add_argument("--large-workers", metavar="N", type=int, default=LARGE_WORKERS,
+                        help=f"threads serving large runs, so that they never hold up small "
+                             f"ones (default {LARGE_WORKERS})")
 
 
 def main(argv: Sequence[str] | None, *, name: str, input_kind: str, output_kind: str | None,
          handler: Handler, version: str | None = None, description: str | None = None,
-         input_types: Iterable[type[Message]] | None = None) -> int:
+         input_types: Iterable[type[Message]] | None = None,
+         is_large: Callable[[Message], bool] | None = None,
+         large_bytes: int | None = LARGE_BYTES) -> int:
     """Command line of a stage service: ``python -m services.<stage> [--endpoint E]
     [--robot FILE] [--shard k/n]``.  Returns the exit code (2 bad config, 4 no router)."""
     parser = argparse.ArgumentParser(
@@ -388,7 +499,9 @@ def main(argv: Sequence[str] | None, *, name: str, input_kind: str, output_kind:
         service = StageService(name, input_kind, output_kind, handler, robot=robot, shard=shard,
                                version=version, endpoint=args.endpoint, input_types=input_types,
                                max_queue=args.max_queue,
-                               max_queue_bytes=int(args.max_queue_mb * 2**20))
+                               max_queue_bytes=int(args.max_queue_mb * 2**20),
+                               workers=args.workers, large_workers=args.large_workers,
+                               large_bytes=large_bytes, is_large=is_large)
         if shard[1] > 1:
             setup_logging(service.service_name, args.log_level)
         return service.run()

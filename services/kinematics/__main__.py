@@ -4,7 +4,8 @@ import sys
 from shared.plan_messages import Task
 from shared.service import main
 
-from services.kinematics.service import INPUT, NAME, OUTPUT, handle
+from services.kinematics.service import INPUT, NAME, OUTPUT, handle, is_large
 
 sys.exit(main(sys.argv[1:], name=NAME, input_kind=INPUT, output_kind=OUTPUT, handler=handle,
+              is_large=is_large, large_bytes=None,
               input_types=[Task]))

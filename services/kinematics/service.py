@@ -20,3 +20,9 @@ def handle(msg: Task, robot: RobotConfig) -> list[Message]:
                 ": plan it in parts")
     joint, report = check(task_from_message(msg), robot)
     return [joint_message(joint), report_message(report)]
+
+
+def is_large(msg: Task) -> bool:
+    """A large run (the stage's large lane, shared.service): over ``large_samples`` samples
+    (decoding a Task is cheap: its arrays are views of the payload, so no byte rule)."""
+    return len(msg.t) > PLAN_LIMITS.large_samples

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from shared.config import RobotConfig
+from shared.limits import PLAN_LIMITS
 from shared.plan_messages import PlanRequest, Segments
 
 from services.segmenter.core import build_segments
@@ -13,3 +14,8 @@ NAME, INPUT, OUTPUT = "segmenter", "request", "segments"
 def handle(msg: PlanRequest, robot: RobotConfig) -> Segments:
     points, settings = request_from_message(msg)
     return segments_message(build_segments(points, settings, robot))
+
+
+def is_large(msg: PlanRequest) -> bool:
+    """A large run (the stage's large lane, shared.service): over ``large_points`` points."""
+    return len(msg.points) > PLAN_LIMITS.large_points

@@ -279,7 +279,7 @@ def test_admission_refuses_beyond_the_queue_limits():
     key = lambda r: keys.run_key(ROBOT, r, "request")  # noqa: E731
     assert svc.admit(key(runs[0]), b"x" * 100) and svc.admit(key(runs[1]), b"x" * 100)
     assert not svc.admit(key(runs[2]), b"x" * 100)            # third run: count limit
-    item = svc.queue.get_nowait(), svc.queue.get_nowait(), svc.queue.get_nowait()
+    item = svc.lanes.get(block=False), svc.lanes.get(block=False), svc.lanes.get(block=False)
     assert [i[0] for i in item] == ["run", "run", "refuse"]
     [(err_key, err)] = svc._take(item[2])
     assert err_key == keys.run_key(ROBOT, runs[2], "error")
@@ -287,7 +287,7 @@ def test_admission_refuses_beyond_the_queue_limits():
     assert "2 runs" in err.message and "limit is 2 runs" in err.message
     assert err.details["waiting"] == 2 and err.details["max_queue"] == 2
     svc._take(item[0])                                          # one done: room for one
-    assert svc.admit(key(runs[3]), b"x" * 100) and svc.queue.get_nowait()[0] == "run"
+    assert svc.admit(key(runs[3]), b"x" * 100) and svc.lanes.get(block=False)[0] == "run"
 
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        max_queue=10, max_queue_bytes=1000)
@@ -299,9 +299,36 @@ def test_admission_refuses_beyond_the_queue_limits():
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        shard=(0, 2), max_queue=1)
     other = next(r for r in (keys.new_run_id() for _ in range(1000)) if keys.shard_of(r, 2) == 1)
-    assert not svc.admit(key(other), b"x") and svc.queue.empty() and svc.refused == 0
+    assert not svc.admit(key(other), b"x") and len(svc.lanes) == 0 and svc.refused == 0
     with pytest.raises(ValueError, match="max_queue 0"):
         StageService("toy", "request", "segments", handle, robot=load_robot(None), max_queue=0)
+
+
+def test_large_runs_go_to_their_own_lane_by_size_or_after_decoding():
+    """Pure logic: a payload over large_bytes is queued on the large lane; a small one that
+    the stage's is_large finds large is decoded on the small lane, moved, and handled there;
+    the admission count holds it until it is done."""
+    from shared.config import load_robot
+    from shared.service import StageService
+    from tests.shared.toy_stage import handle
+    svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
+                       large_bytes=1000, is_large=lambda m: m.x > 10)
+    key = lambda r: keys.run_key(ROBOT, r, "request")  # noqa: E731
+    big, small, found = keys.new_run_id(), keys.new_run_id(), keys.new_run_id()
+    assert svc.admit(key(big), b"x" * 1001)
+    assert svc.lanes.get(large=False, block=False) is None
+    assert svc.lanes.get(large=True, block=False) == ("run", key(big), b"x" * 1001)
+    svc._waiting, svc._waiting_bytes = 0, 0
+    for run, x in ((small, 1.0), (found, 11.0)):
+        assert svc.admit(key(run), ToyRequest(x=x, robot=ROBOT, run=run).to_msgpack())
+    [(_, answer)] = svc._take(svc.lanes.get(block=False))            # small: answered here
+    assert answer.y == 2.0 and svc._waiting == 1
+    assert svc._take(svc.lanes.get(block=False)) == [] and svc.moved == 1  # found large: moved
+    assert svc.lanes.get(block=False) is None and svc._waiting == 1
+    item = svc.lanes.get(large=True, block=False)
+    assert item[0] == "msg" and item[2][1] == found
+    [(_, answer)] = svc._take(item, large=True)
+    assert answer.y == 22.0 and svc._waiting == 0 and svc._waiting_bytes == 0
 
 
 def test_a_full_stage_answers_busy_and_serves_the_admitted_runs(spawn, router, session):
