@@ -25,16 +25,18 @@ from shared.errors import LimitError
 class PlanLimits:
     """Limits of one run; defaults measured on a 2-core machine (docs/reliability.md)."""
 
-    #: points of one request (the segmenter builds about 2 000 points a second with blends)
-    max_points: int = 5_000
+    #: points of one request: with a blend at each, about 1 s at the segmenter, 4 s at the
+    #: timescaler (the time-optimal bound included) and 1 s at the kinematics on a loaded
+    #: 2-core machine, well within a client's 10 s a stage
+    max_points: int = 1_000
     #: points of one request planned with ``--fastest`` (its speed optimisation costs about
     #: 80 ms a blend)
-    max_fastest_points: int = 100
+    max_fastest_points: int = 50
     #: samples of one run: its Joint message (280 bytes a sample) fits in the 64 MiB a receiver
     #: decodes (shared.codec.Limits.max_message_bytes): 230 s at 1 ms
     max_samples: int = 230_000
     #: a request of more points than this is a large run (its own lane at each stage)
-    large_points: int = 500
+    large_points: int = 100
     #: ... and with ``--fastest``, of more points than this
     large_fastest_points: int = 10
     #: a task of more samples than this is a large run at the kinematics
