@@ -87,5 +87,37 @@ def test_bad_points_file_one_line_exit_2(tmp_path, body, fragment):
     assert proc.stderr.count("\n") == 1 and fragment in proc.stderr and "Traceback" not in proc.stderr
 
 
+def _square_laps(n: int, fastest_cols: bool = False) -> str:
+    """``n`` points round a 3 cm square, a 5 mm blend at each corner: valid, n as large as asked."""
+    square = [(0.0, 0.0), (0.03, 0.0), (0.03, 0.03), (0.0, 0.03)]
+    rows = ["name,x,y,z,rho,q4,q5,v"]
+    for i in range(n):
+        x, y = square[i % 4]
+        end = i in (0, n - 1)
+        rows.append(f"P{i},{x},{y},-1.4,{0 if end else 0.005},{-45 if end else ''},"
+                    f"{0 if end else ''},{'' if end else 0.45}")
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("body, args, fragment", [
+    # one point more than a request may have: refused before any work (shared.limits)
+    (_square_laps(1001), [], "1001 points, more than the 1000 a run may have (max_points)"),
+    (_square_laps(51), ["--fastest"], "51 points with --fastest, more than the 50 a run may have "
+                                      "(max_fastest_points)"),
+    # 900 points, rest to rest: 899 legs of at least cbrt(32 x 0.03 m / 20 m/s^3) = 0.363 s
+    # (jerk alone) = 326 s > 230 s
+    (_square_laps(900).replace(",0.005,", ",0,").replace(",0.45\n", ",\n"), ["--j-max", "20"],
+     "more than the 230000 samples of 0.001 s (230 s) a run may have (max_samples)"),
+])
+def test_a_plan_larger_than_the_limits_one_line_exit_2(tmp_path, body, args, fragment):
+    pts = tmp_path / "p.csv"
+    pts.write_text(body)
+    proc = subprocess.run([sys.executable, "-m", "deltaplan", "plan", str(pts), "-o",
+                           str(tmp_path / "o"), *args], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and fragment in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "o").exists()
+
+
 def test_bad_limit_option_exit_2(tmp_path):
     assert main(["plan", "examples/pick_and_place.csv", "-o", str(tmp_path), "--v-max", "-1"]) == 2
