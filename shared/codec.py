@@ -59,6 +59,19 @@ class DecodeError(DeltaplanError):
         self.field = field
 
 
+class TooManyItemsError(DecodeError):
+    """A list field holds more items than its type allows (``MaxItems`` of shared.messages: the
+    points of a request...): code ``limit``, refused before any item is decoded.  ``limit``
+    names the limit (``max_points``), ``value`` the count, ``maximum`` the limit."""
+
+    code = "limit"
+
+    def __init__(self, field: str, what: str, count: int, maximum: int, limit: str) -> None:
+        super().__init__(field, f"{count} {what}, more than the {maximum} a run may have ({limit})")
+        self.context.update(limit=limit, value=count, maximum=maximum)
+        self.limit, self.value, self.maximum = limit, count, maximum
+
+
 class NonFiniteError(DecodeError, ValueError):
     """A float field or float array of a message holds NaN or +-inf.  Every ``float`` field,
     ``<f8`` array and float inside a plain ``dict`` / ``list`` field must be finite unless the

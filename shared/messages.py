@@ -68,7 +68,7 @@ import numpy as np
 
 from shared.keys import is_valid_name
 from shared.codec import (ALLOWED_DTYPES, DEFAULT_LIMITS, DecodeError, EncodeError, Limits,
-                          MessageTooLargeError,
+                          MessageTooLargeError, TooManyItemsError,
                           NonFiniteError, array_from_map, array_to_map, first_nonfinite, pack,
                           unpack)
 
@@ -98,6 +98,28 @@ class _NonFinite(_Fail):
     def error(self, message_type: str, action: str) -> NonFiniteError:
         return NonFiniteError(message_type, self.path, self.value, index=self.index,
                               count=self.count, action=action)
+
+
+class _TooMany(_Fail):
+    """Internal: a list longer than its ``MaxItems``; turned into TooManyItemsError."""
+
+    def __init__(self, path: str, count: int, mark: "MaxItems") -> None:
+        super().__init__(path, f"{count} items, more than {mark.maximum}")
+        self.count, self.mark = count, mark
+
+    def error(self) -> TooManyItemsError:
+        return TooManyItemsError(self.path, self.mark.what, self.count, self.mark.maximum,
+                                 self.mark.limit)
+
+
+class MaxItems:
+    """A list field decodes at most ``maximum`` items, checked before any item is decoded:
+    ``points: Annotated[list[PointRecord], MaxItems(1000, "max_points", "points")]``; more is
+    a :class:`shared.codec.TooManyItemsError` (code ``limit``) naming ``limit``.  Construction
+    and encoding are not limited (a client may send what a stage refuses)."""
+
+    def __init__(self, maximum: int, limit: str, what: str = "items") -> None:
+        self.maximum, self.limit, self.what = int(maximum), limit, what
 
 
 class NonFinite:
@@ -275,6 +297,7 @@ class _PlainDict(Spec):
 class _List(Spec):
     def __init__(self, item: Spec) -> None:
         self.item = item
+        self.max_items: MaxItems | None = None
 
     def check(self, value, path, dims):
         if not isinstance(value, (list, tuple)):
@@ -287,6 +310,8 @@ class _List(Spec):
     def decode(self, raw, path, dims, limits):
         if not isinstance(raw, list):
             raise _Fail(path, f"expected list, got {_tname(raw)}")
+        if self.max_items is not None and len(raw) > self.max_items.maximum:
+            raise _TooMany(path, len(raw), self.max_items)
         return [self.item.decode(v, f"{path}[{i}]", dims, limits) for i, v in enumerate(raw)]
 
     def describe(self):
@@ -460,6 +485,11 @@ def compile_type(tp: Any) -> Spec:
     args = typing.get_args(tp)
     if origin is Annotated:
         spec = compile_type(args[0])
+        most = [a for a in args[1:] if isinstance(a, MaxItems)]
+        if most:
+            if not isinstance(spec, _List):
+                raise TypeError(f"MaxItems applies to a list[T] field, not {tp!r}")
+            spec.max_items = most[0]
         marks = [a for a in args[1:] if isinstance(a, NonFinite)]
         return spec.allowing_nonfinite(marks[0].meaning) if marks else spec
     if origin in (typing.Union, types.UnionType):
@@ -538,6 +568,8 @@ class Payload:
                 kwargs[name] = spec.decode(raw[name], f"{prefix}{name}", dims, limits)
         except _NonFinite as exc:
             raise exc.error(cls._type_label(), "decode") from None
+        except _TooMany as exc:
+            raise exc.error() from None
         except _Fail as exc:
             raise DecodeError(exc.path, exc.message) from None
         except NonFiniteError as exc:  # in a nested record: name this type

@@ -7,8 +7,10 @@ the bus is bit-identical to the in-process plan.  Units: SI and radians; see doc
 from __future__ import annotations
 
 from dataclasses import field
+from typing import Annotated
 
-from shared.messages import Array, Message, Payload, message, payload
+from shared.limits import PLAN_LIMITS
+from shared.messages import Array, MaxItems, Message, Payload, message, payload
 
 
 @payload
@@ -45,9 +47,11 @@ class SettingsRecord(Payload):
 
 @message("PlanRequest", 1, kind="request")
 class PlanRequest(Message):
-    """A client asks for a plan of ``points`` with ``settings``; ``points_file`` names the file."""
+    """A client asks for a plan of ``points`` with ``settings``; ``points_file`` names the file.
+    More than ``max_points`` points (shared.limits) do not decode: TooManyItemsError, code
+    ``limit``, before a single point is read."""
 
-    points: list[PointRecord]
+    points: Annotated[list[PointRecord], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
     settings: SettingsRecord
     points_file: str = ""
 

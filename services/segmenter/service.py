@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from shared.config import RobotConfig
-from shared.limits import PLAN_LIMITS
+from shared.limits import PLAN_LIMITS, check_points
 from shared.plan_messages import PlanRequest, Segments
 
 from services.segmenter.core import build_segments
@@ -12,6 +12,9 @@ NAME, INPUT, OUTPUT = "segmenter", "request", "segments"
 
 
 def handle(msg: PlanRequest, robot: RobotConfig) -> Segments:
+    """The segments of a request; too many points are refused before the points are even read
+    (build_segments checks the rest of shared.limits)."""
+    check_points(len(msg.points), msg.settings.fastest)
     points, settings = request_from_message(msg)
     return segments_message(build_segments(points, settings, robot))
 

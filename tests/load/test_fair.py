@@ -87,8 +87,9 @@ def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers
     err = outcome["big"]
     assert isinstance(err, RemoteError), err
     assert (err.stage, err.code, err.exit_code) == ("segmenter", "limit", 2)
-    assert err.message == (f"segmenter: 65000 points, more than the {PLAN_LIMITS.max_points} a "
-                           f"run may have (max_points): plan it in parts")
+    # refused while decoding, before a single point is read (shared.messages.MaxItems)
+    assert err.message == (f"segmenter: decode: points: 65000 points, more than the "
+                           f"{PLAN_LIMITS.max_points} a run may have (max_points)")
     assert err.details["limit"] == "max_points" and err.details["maximum"] == PLAN_LIMITS.max_points
 
 
