@@ -28,7 +28,8 @@ the annotation is both the construction-time check and the decoder's check::
                            name such as ``"N"`` (any, equal in every field using the name), or an
                            int ``ndim``.  ``ndarray`` is an alias of ``Array``.
 ``list`` / ``dict``        plain msgpack values (no arrays), dict keys str
-``list[T]``                a list whose items are ``T`` (any type of this table)
+``list[T]``                a list whose items are ``T`` (any type of this table);
+                           ``Annotated[list[T], MaxItems(n, "max_points")]`` decodes at most n
 ``dict[str, T]``           a map whose values are ``T``
 ``T | None``               ``T`` or nil
 ``Literal["a", "b"]``      one of the given str / int values
