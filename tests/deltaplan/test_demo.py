@@ -109,3 +109,22 @@ def test_progress_bar_redraws_in_place_on_a_terminal_and_prints_quarters_elsewhe
     assert "\r" not in plain.getvalue()
     assert [ln.split("]")[1].split("%")[0].strip() for ln in lines] == ["0.0", "25.0", "50.0",
                                                                         "75.0", "100.0"]
+
+
+def test_a_sigkilled_demo_leaves_no_process_of_its_stack(spawn, tmp_path):
+    """Issue 11, item 7: the demo's own ``up`` and everything below it stop when the demo is
+    SIGKILLed (shared.lifetime: the kernel's SIGTERM, the parent watches)."""
+    import os
+
+    from tests.deltaplan.test_supervisor import _descendants, _gone
+    demo = spawn.python("-m", "deltaplan", "demo", "--time-scale", "2", "--out",
+                        str(tmp_path / "demo"), name="demo")
+    demo.wait_line(r"^demo: stack ready", timeout=90, stream="stdout")
+    stack = _descendants(demo.pid)
+    assert len(stack) >= 7, stack          # up, router, recorder, 3 stages, PLC, gateway
+    os.kill(demo.pid, signal.SIGKILL)
+    demo.wait(10)
+    wait_until(lambda: all(_gone(p) for p in stack), timeout=10, interval=0.05,
+               what=f"the demo's processes {stack} gone")
+    zport, pport = _ports(demo.stdout)
+    assert _free(zport) and _free(pport)
