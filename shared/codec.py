@@ -61,15 +61,16 @@ class DecodeError(DeltaplanError):
 
 class TooManyItemsError(DecodeError):
     """A list field holds more items than its type allows (``MaxItems`` of shared.messages: the
-    points of a request...): code ``limit``, refused before any item is decoded.  ``limit``
-    names the limit (``max_points``), ``value`` the count, ``maximum`` the limit."""
+    points of a request...): code ``too_large``, refused before any item is decoded.
+    ``limit_name`` names the limit (``max_points``), ``value`` the count, ``limit`` the limit."""
 
-    code = "limit"
+    code = "too_large"
 
-    def __init__(self, field: str, what: str, count: int, maximum: int, limit: str) -> None:
-        super().__init__(field, f"{count} {what}, more than the {maximum} a run may have ({limit})")
-        self.context.update(limit=limit, value=count, maximum=maximum)
-        self.limit, self.value, self.maximum = limit, count, maximum
+    def __init__(self, field: str, what: str, count: int, limit: int, limit_name: str) -> None:
+        super().__init__(field, f"{count} {what}, more than the {limit} a run may have "
+                                f"({limit_name})")
+        self.context.update(limit_name=limit_name, value=count, limit=limit)
+        self.limit_name, self.value, self.limit = limit_name, count, limit
 
 
 class NonFiniteError(DecodeError, ValueError):

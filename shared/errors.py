@@ -9,6 +9,7 @@ limit (raised only where no report can be written); 4 the bus or the PLC did not
 """
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 
@@ -18,18 +19,71 @@ _ESCAPES = {**{c: f"\\x{c:02x}" for c in (*range(32), 0x7F, 0x85)}, 0x0A: "\\n",
             0x2028: "\\u2028", 0x2029: "\\u2029"}
 
 
+#: the longest value shown whole in a message (:func:`shorten`), and the longest message
+#: (paths and context values get more room: MAX_PATH, MAX_CONTEXT)
+MAX_SHOWN = 80
+MAX_CONTEXT = 256
+MAX_PATH = 4096
+MAX_MESSAGE = 2000
+
+
+def shorten(value: Any, limit: int = MAX_SHOWN) -> Any:
+    """``value`` cut for display: a string (or bytes) longer than ``limit`` characters keeps its
+    head and tail around ``...(N chars)...``, so a 1 MB point name never reaches a message, a log
+    line or a screen whole; other values are returned as they are.  The one rule for cutting."""
+    if isinstance(value, (bytes, bytearray)) and len(value) > limit:
+        return f"{bytes(value[:limit])!r}...({len(value)} bytes)"
+    if not isinstance(value, str) or len(value) <= limit:
+        return value
+    keep = max(limit - 20, 8)
+    head, tail = keep * 2 // 3, keep - keep * 2 // 3
+    return f"{value[:head]}...({len(value)} chars)...{value[len(value) - tail:]}"
+
+
+#: the longest argument or message of a log line shown whole [characters] (errors.shorten)
+MAX_LOG_VALUE = 300
+
+
+class ShortenFilter(logging.Filter):
+    """Cuts long strings in a log record (its message and its arguments) with
+    :func:`shorten`: a 1 MB point name or key never fills a log whole."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = shorten(record.msg, MAX_LOG_VALUE * 4)
+        if isinstance(record.args, tuple):
+            record.args = tuple(_log_arg(a) for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: _log_arg(v) for k, v in record.args.items()}
+        return True
+
+
+def _log_arg(value: Any) -> Any:
+    if isinstance(value, (str, bytes, bytearray)):
+        return shorten(value, MAX_LOG_VALUE)
+    if isinstance(value, (int, float)) or value is None:
+        return value
+    try:
+        text = str(value)
+    except Exception:  # noqa: BLE001 - logging must not fail on an odd argument
+        return value
+    return shorten(text, MAX_LOG_VALUE) if len(text) > MAX_LOG_VALUE else value
+
+
 class DeltaplanError(Exception):
     """Base class.  ``str(err)`` is a one-line message naming what is wrong (control characters
-    in it, a newline in a point name say, are escaped)."""
+    in it, a newline in a point name say, are escaped; a message beyond MAX_MESSAGE characters is
+    cut by :func:`shorten`, and so is every string in ``context``)."""
 
     exit_code = 2
     code = "error"
 
     def __init__(self, message: str, **context: Any) -> None:
-        message = str(message).translate(_ESCAPES)
+        message = shorten(str(message).translate(_ESCAPES), MAX_MESSAGE)
         super().__init__(message)
         self.message = message
-        self.context = context
+        self.context = {k: shorten(v, MAX_PATH if k == "path" else MAX_CONTEXT)
+                        for k, v in context.items()}
 
     def __str__(self) -> str:
         return self.message
@@ -51,6 +105,7 @@ class ConfigError(DeltaplanError):
     code = "config"
 
     def __init__(self, field: str, message: str, value: Any = None) -> None:
+        field, value = shorten(field), shorten(value)
         super().__init__(f"robot config: {field}: {message}", field=field, value=value)
         self.field = field
         self.value = value
@@ -63,6 +118,7 @@ class InputError(DeltaplanError):
 
     def __init__(self, message: str, *, path: str = "", row: int | None = None,
                  column: str | None = None, value: Any = None) -> None:
+        path, column, value = shorten(path, MAX_PATH), shorten(column), shorten(value)
         where = []
         if path:
             where.append(str(path))
@@ -83,6 +139,9 @@ class PointError(DeltaplanError):
 
     def __init__(self, point: str, message: str, *, field: str | None = None,
                  value: Any = None, index: int | None = None) -> None:
+        # a point's name whole up to MAX_CONTEXT: clients find the point by it (the points
+        # parser allows 100 characters); a longer one is cut
+        point, field, value = shorten(point, MAX_CONTEXT), shorten(field), shorten(value)
         label = f"point {point}" + (f", field {field}" if field else "")
         super().__init__(f"{label}: {message}", point=point, field=field, value=value, index=index)
         self.point, self.field, self.value, self.index = point, field, value, index
@@ -95,6 +154,7 @@ class SegmentError(DeltaplanError):
 
     def __init__(self, segment: str, message: str, *, value: Any = None, limit: Any = None,
                  index: int | None = None) -> None:
+        segment, value = shorten(segment, MAX_CONTEXT), shorten(value)
         super().__init__(f"segment {segment}: {message}", segment=segment, value=value,
                          limit=limit, index=index)
         self.segment, self.value, self.limit, self.index = segment, value, limit, index
@@ -112,6 +172,22 @@ class KinematicsError(DeltaplanError):
         self.reason = reason
 
 
+class LimitError(DeltaplanError):
+    """A TCP limit asked for (an option, a setting, the points file's limits line or a point's
+    column) above the robot's own: ``field`` (``v_max``, ``a_max``, ``j_max``), ``value`` and
+    ``limit`` in SI units, ``robot_field`` the robot file's key (``tcp.acceleration``) and
+    ``robot_file`` the file; ``point`` / ``index`` when a point's column asked for it."""
+
+    code = "limit"
+
+    def __init__(self, message: str, *, field: str, value: float, limit: float, robot_field: str,
+                 robot_file: str, point: str | None = None, index: int | None = None) -> None:
+        super().__init__(message, field=field, value=value, limit=limit, robot_field=robot_field,
+                         robot_file=robot_file, point=point, index=index)
+        self.field, self.value, self.limit, self.point, self.index = field, value, limit, point, index
+        self.robot_field, self.robot_file = robot_field, robot_file
+
+
 class TransportError(DeltaplanError):
     """The bus or the PLC did not answer (timeout, connection refused, ...)."""
 
@@ -125,17 +201,18 @@ class BusyError(TransportError):
     code = "busy"
 
 
-class LimitError(DeltaplanError):
+class RunTooLargeError(DeltaplanError):
     """A request or plan is larger than a run may be (:mod:`shared.limits`), refused before the
-    work: ``limit`` names the limit (``max_points``, ``max_samples``...), ``value`` what was
-    asked, ``maximum`` the limit; ``point`` or ``segment`` where the path passes it."""
+    work (code ``too_large``, as a message too long for the bus): ``limit_name`` names the limit
+    (``max_points``, ``max_samples``...), ``value`` what was asked, ``limit`` the limit;
+    ``point`` or ``segment`` where the path passes it."""
 
-    code = "limit"
+    code = "too_large"
 
-    def __init__(self, limit: str, message: str, *, value: Any = None, maximum: Any = None,
+    def __init__(self, limit_name: str, message: str, *, value: Any = None, limit: Any = None,
                  **where: Any) -> None:
-        super().__init__(message, limit=limit, value=value, maximum=maximum, **where)
-        self.limit, self.value, self.maximum = limit, value, maximum
+        super().__init__(message, limit_name=limit_name, value=value, limit=limit, **where)
+        self.limit_name, self.value, self.limit = limit_name, value, limit
 
 
 class GeometryError(DeltaplanError):
@@ -145,5 +222,6 @@ class GeometryError(DeltaplanError):
     code = "geometry"
 
     def __init__(self, message: str, *, value: Any = None) -> None:
+        value = shorten(value)
         super().__init__(message, value=value)
         self.value = value

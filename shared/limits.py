@@ -3,7 +3,8 @@
 Every limit lives here, in :data:`PLAN_LIMITS`; the segmenter (points of a request), the
 timescaler (segments of a plan, and the samples of the run before it samples) and the kinematics
 (samples of a task) check them, over the bus and in process (``deltaplan plan``) alike, and
-refuse with a :class:`~shared.errors.LimitError` (code ``limit``, exit code 2) naming the limit.
+refuse with a :class:`~shared.errors.RunTooLargeError` (code ``too_large``, exit code 2) naming
+the limit.
 
 ``max_samples`` is checked twice: before any work, against a lower bound of the duration from
 the path's lengths and speed limits (:func:`min_time`, :func:`check_duration`: a run that would
@@ -18,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from shared.errors import LimitError
+from shared.errors import RunTooLargeError
 
 
 @dataclass(frozen=True)
@@ -55,12 +56,12 @@ class PlanLimits:
 PLAN_LIMITS = PlanLimits()
 
 
-def check_count(what: str, count: int, limit: str, maximum: int, hint: str = "") -> None:
-    """LimitError when ``count`` of ``what`` (``"points"``) is above ``maximum`` (the limit
-    called ``limit``)."""
-    if count > maximum:
-        raise LimitError(limit, f"{count} {what}, more than the {maximum} a run may have "
-                         f"({limit}){hint}", value=count, maximum=maximum)
+def check_count(what: str, count: int, limit_name: str, limit: int, hint: str = "") -> None:
+    """RunTooLargeError when ``count`` of ``what`` (``"points"``) is above ``limit`` (the limit
+    called ``limit_name``)."""
+    if count > limit:
+        raise RunTooLargeError(limit_name, f"{count} {what}, more than the {limit} a run may "
+                               f"have ({limit_name}){hint}", value=count, limit=limit)
 
 
 def check_points(count: int, fastest: bool, limits: PlanLimits = PLAN_LIMITS) -> None:
@@ -87,7 +88,7 @@ def min_time(length: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
 
 def check_duration(times: np.ndarray, names: Sequence[str], cycle: float, kind: str,
                    limits: PlanLimits = PLAN_LIMITS, first_index: int = 0) -> None:
-    """LimitError when the pieces of a path, at least ``times`` [s] (M,) each, need more than
+    """RunTooLargeError when the pieces of a path, at least ``times`` [s] (M,) each, need more than
     ``max_samples`` samples of ``cycle`` [s]; it names the piece (``kind`` ``"point"`` or
     ``"segment"``, ``names`` (M,)) at which the path passes the limit.  Pieces whose bound is
     not finite (an overflow) are skipped: the exact checks downstream name them.  The error's
@@ -103,9 +104,9 @@ def check_duration(times: np.ndarray, names: Sequence[str], cycle: float, kind: 
         return
     k = int(np.argmax(samples > limits.max_samples))
     limit_s = limits.max_samples * cycle
-    raise LimitError("max_samples",
+    raise RunTooLargeError("max_samples",
                      f"{kind} {names[k]}: the path up to here takes at least {total[k]:.6g} s, "
                      f"more than the {limits.max_samples} samples of {cycle:g} s ({limit_s:.6g} s) "
                      f"a run may have (max_samples): plan it in parts",
-                     value=float(samples[-1]), maximum=limits.max_samples,
+                     value=float(samples[-1]), limit=limits.max_samples,
                      **{kind: names[k], "index": first_index + k})

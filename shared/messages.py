@@ -116,7 +116,7 @@ class _TooMany(_Fail):
 class MaxItems:
     """A list field decodes at most ``maximum`` items, checked before any item is decoded:
     ``points: Annotated[list[PointRecord], MaxItems(1000, "max_points", "points")]``; more is
-    a :class:`shared.codec.TooManyItemsError` (code ``limit``) naming ``limit``.  Construction
+    a :class:`shared.codec.TooManyItemsError` (code ``too_large``) naming ``limit``.  Construction
     and encoding are not limited (a client may send what a stage refuses)."""
 
     def __init__(self, maximum: int, limit: str, what: str = "items") -> None:

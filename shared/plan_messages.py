@@ -49,7 +49,7 @@ class SettingsRecord(Payload):
 class PlanRequest(Message):
     """A client asks for a plan of ``points`` with ``settings``; ``points_file`` names the file.
     More than ``max_points`` points (shared.limits) do not decode: TooManyItemsError, code
-    ``limit``, before a single point is read."""
+    ``too_large``, before a single point is read."""
 
     points: Annotated[list[PointRecord], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
     settings: SettingsRecord

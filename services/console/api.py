@@ -20,10 +20,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from shared import keys
+from shared import keys, names
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import DeltaplanError, InputError
+from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
@@ -32,8 +32,10 @@ from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
+from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import COLUMNS, PointTable, parse_points
+from services.segmenter.points import (COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points,
+                                      read_points)
 from services.segmenter.wire import request_from_message, segments_from_message
 from services.timescaler.wire import task_from_message
 
@@ -53,6 +55,7 @@ FIELD_WORDS = {
     "v_max": "speed limit v_max", "a_max": "acceleration limit a_max", "j_max": "jerk limit j_max",
     "cycle": "cycle",
 }
+FIELD_WORDS["limits"] = "limits line"
 
 HINTS = {
     "tcp_velocity": "Lower the speeds of this segment (v, v_blend) or raise its v_max.",
@@ -67,6 +70,8 @@ HINTS = {
     "workzone": "The robot leaves its work zone: move the points of this segment.",
     "reach": "The robot cannot reach this pose: move the points of this segment.",
     "singular": "The robot is in a singular pose here: move the points of this segment.",
+    "not_evaluated": "The axis speeds, accelerations and jerks are not evaluated where the robot cannot reach: "
+                     "move the points first.",
 }
 
 
@@ -90,6 +95,110 @@ class ApiError(Exception):
         return cls(status, str(fields.pop("message", "error")), extra=extra, **fields)
 
 
+# =========================================================================== typed JSON
+
+#: nesting of a request body beyond which it is refused (the API's own bodies nest 3 deep)
+MAX_DEPTH = 16
+#: the longest text accepted in one table cell or setting (a point name has its own limit)
+MAX_CELL = 1000
+SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest")
+
+
+def _jtype(value: Any) -> str:
+    """The JSON name of a parsed value's type, for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return {str: "text", int: "a number", float: "a number", list: "a list", dict: "a map"}.get(
+        type(value), type(value).__name__)
+
+
+def loads(raw: bytes, max_depth: int = MAX_DEPTH) -> Any:
+    """Parse a request body: :class:`ApiError` 400 for text that is not JSON or nests deeper than
+    ``max_depth`` (a 100 000 deep ``[[[...`` is refused, not a 500)."""
+    try:
+        data = json.loads(raw or b"{}")
+    except RecursionError:
+        raise ApiError(400, f"JSON nested deeper than {max_depth} levels", kind="input") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ApiError(400, f"not valid JSON: {shorten(str(exc))}", kind="input") from None
+    level, todo = 0, [data]
+    while todo:          # breadth first, one level at a time: no recursion
+        level += 1
+        if level > max_depth:
+            raise ApiError(400, f"JSON nested deeper than {max_depth} levels", kind="input")
+        todo = [v for c in todo if isinstance(c, (list, dict))
+                for v in (c.values() if isinstance(c, dict) else c) if isinstance(v, (list, dict))]
+    return data
+
+
+def _text_or_number(value: Any, field: str) -> None:
+    """A cell or setting: null, text (at most MAX_CELL characters) or a number, never a bool."""
+    if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        return
+    if isinstance(value, str):
+        if len(value) > MAX_CELL:
+            raise ApiError(400, f"{field}: text longer than {MAX_CELL} characters", field=field, kind="input")
+        return
+    raise ApiError(400, f"{field}: must be a number or text, not {_jtype(value)}", field=field, kind="input")
+
+
+_CELL_TYPES = frozenset({str, int, float, type(None)})   # type(True) is bool: not in it
+_COLUMNS = frozenset(FIELDS)
+
+
+def _check_cell(k: str, v: Any, where: str) -> None:
+    if k == "name" and not (v is None or isinstance(v, str)):
+        raise ApiError(400, f"{where}: must be text, not {_jtype(v)}", field=where, kind="input")
+    if k == "arc" and isinstance(v, bool):
+        return
+    _text_or_number(v, where)
+
+
+def check_rows(rows: Any) -> list[dict[str, Any]]:
+    """The points table of a request, typed: a list of maps of known columns, each cell null,
+    text or a number (``arc`` also a bool); :class:`ApiError` 400 naming ``points[i].column``."""
+    if not isinstance(rows, list):
+        raise ApiError(400, "points: must be a list of rows", field="points", kind="input")
+    for i, r in enumerate(rows):
+        if not isinstance(r, dict):
+            raise ApiError(400, f"points[{i}]: must be a map of column to value, not {_jtype(r)}",
+                           field=f"points[{i}]", kind="input")
+        if not r.keys() <= _COLUMNS:
+            k = next(k for k in r if k not in _COLUMNS)
+            where = f"points[{i}].{shorten(k)}"
+            raise ApiError(400, f"{where}: unknown column (columns: {', '.join(FIELDS)})",
+                           field=where, kind="input")
+        for k, v in r.items():
+            t = type(v)
+            if t in _CELL_TYPES and (t is not str or len(v) <= MAX_CELL) and (k != "name" or t is str or v is None):
+                continue                     # the common case, checked cheaply
+            _check_cell(k, v, f"points[{i}].{k}")
+    return rows
+
+
+def check_settings(data: Any) -> dict[str, Any]:
+    """The plan settings of a request, typed: a map of SETTINGS; the limits null, text or a
+    number (``v_max: true`` is refused: a bool is not a number), ``fastest`` a bool."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ApiError(400, f"settings: must be a map, not {_jtype(data)}", field="settings", kind="input")
+    for k, v in data.items():
+        where = f"settings.{shorten(k)}"
+        if k not in SETTINGS:
+            raise ApiError(400, f"{where}: unknown setting (settings: {', '.join(SETTINGS)})",
+                           field=where, kind="input")
+        if k == "fastest":
+            if not (v is None or isinstance(v, bool)):
+                raise ApiError(400, f"{where}: must be true or false, not {_jtype(v)}", field=where,
+                               kind="input")
+        else:
+            _text_or_number(v, where)
+    return data
+
+
 # =========================================================================== points table
 
 def _cell(value: Any) -> str:
@@ -109,10 +218,7 @@ def _cell(value: Any) -> str:
 def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     """The points CSV of table rows (dicts keyed by column; missing = blank).  The limit columns
     are written only when some row uses them."""
-    rows = list(rows)
-    for i, r in enumerate(rows):
-        if not isinstance(r, dict):
-            raise ApiError(400, f"row {i + 1}: must be a map of column to value")
+    rows = check_rows(list(rows))
     with_limits = any(_cell(r.get(c)) for r in rows for c in LIMIT_FIELDS)
     header = list(FIELDS if with_limits else BASE_FIELDS)
     buf = io.StringIO()
@@ -132,8 +238,7 @@ def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
 def table_from_rows(rows: list[dict[str, Any]]) -> PointTable:
     """Validate table rows as a points file would be (:class:`InputError` with ``row`` = CSV line;
     table row index = ``row - FIRST_LINE``)."""
-    if not isinstance(rows, list):
-        raise ApiError(400, "points: must be a list of rows")
+    check_rows(rows)
     if not rows:
         raise InputError("the table has no points: add at least two")
     for i, r in enumerate(rows):
@@ -167,20 +272,93 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
 
 def parse_csv(text: str, filename: str = "points.csv") -> list[dict[str, Any]]:
     """Rows of an imported points file (:class:`InputError` naming the file's line and column)."""
+    return parse_csv_file(text, filename)["points"]
+
+
+#: the shipped examples (examples/*.csv next to the packages; absent in an installed wheel)
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def limits_comment(settings: PlanSettings) -> str:
+    """The ``# limits:`` line of the TCP limits given in ``settings`` ("" when none is), for an
+    exported points file that plans as the console would."""
+    given = [f"{k}={getattr(settings, k)!r}" for k in LIMIT_FIELDS if getattr(settings, k) is not None]
+    return f"# limits: {' '.join(given)}\n" if given else ""
+
+
+def limits_json(table: PointTable) -> dict[str, str] | None:
+    """The points file's limits line as the settings fields show it (text, blank = the robot's);
+    None when the file has none."""
+    lim = table.limits
+    if lim is None:
+        return None
+    return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
+
+
+def parse_csv_file(text: str, filename: str = "points.csv") -> dict[str, Any]:
+    """``{"points": rows, "settings": limits_json}`` of an imported points file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
     if text.startswith("\ufeff"):
         text = text[1:]
-    return rows_from_table(parse_points(text, filename or "points.csv"))
+    table = parse_points(text, filename or "points.csv")
+    return {"points": rows_from_table(table), "settings": limits_json(table)}
+
+
+def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
+    """The shipped examples: name (the file's stem) and title (its first comment line)."""
+    out = []
+    for path in sorted(root.glob("*.csv")) if root.is_dir() else []:
+        first = next((ln.lstrip("# ").strip() for ln in path.read_text().splitlines() if ln.startswith("#")
+                      and not LIMITS_LINE.match(ln)), "")
+        out.append({"name": path.stem, "title": first})
+    return out
+
+
+def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
+    """One shipped example as the table and the settings fields load it: ``{"name", "points",
+    "settings"}``; its limits line fills the limit fields (blank: the robot's)."""
+    path = root / f"{name}.csv"
+    if not names.is_valid_name(name) or not path.is_file():
+        raise ApiError(404, f"no example {shorten(name)!r}: choose one of "
+                            f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
+    table = read_points(path)
+    return {"name": name, "points": rows_from_table(table),
+            "settings": limits_json(table) or {k: "" for k in LIMIT_FIELDS}}
+
+
+def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any]:
+    """A limit above the robot's in plain words: the field, the value, the robot's limit and
+    file; ``setting`` when a setting asked for it, ``row`` (table index) when a point did."""
+    out: dict[str, Any] = {"kind": "limit", "message": exc.message, "text": plain_units(exc.message),
+                           "field": exc.field, "column": exc.field,
+                           "field_words": FIELD_WORDS.get(exc.field, exc.field), "value": exc.value,
+                           "limit": exc.limit, "robot_field": exc.robot_field, "robot_file": exc.robot_file}
+    if exc.point is None:
+        out["setting"] = exc.field
+    else:
+        out["point"] = exc.point
+        prefix = f"point {exc.point}, field {exc.field}: "
+        out["text"] = plain_units(_strip_prefix(exc.message, prefix))
+        if table is not None and exc.index is not None and 0 <= exc.index < len(table.points):
+            out["row"] = exc.index
+    return out
+
+
+def check_robot_limits_json(settings: PlanSettings, table: PointTable, robot: RobotConfig) -> None:
+    """The console's use of the rule (shared.settings): a setting or a point's limit above the
+    robot's is a 400 naming the field (and the row)."""
+    try:
+        settings.check_robot(robot, label=str)
+        check_robot_limits(table, robot)
+    except LimitError as exc:
+        raise ApiError.of(400, limit_error_json(exc, table)) from None
 
 
 def settings_from_json(data: Any) -> PlanSettings:
     """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "fastest"}``; blank / null = the
     robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ApiError(400, "settings: must be a map")
+    data = check_settings(data)
     values: dict[str, Any] = {}
     for name in ("v_max", "a_max", "j_max", "cycle"):
         raw = data.get(name)
@@ -191,7 +369,7 @@ def settings_from_json(data: Any) -> PlanSettings:
         try:
             value = float(text)
         except ValueError:
-            raise InputError(f"{text!r} is not a number", column=name, value=text) from None
+            raise InputError(f"{shorten(text)!r} is not a number", column=name, value=text) from None
         if not math.isfinite(value) or value <= 0:
             raise InputError(f"must be a positive number, got {text}", column=name, value=text)
         values[name] = value
@@ -327,7 +505,7 @@ _UNITS = {"tcp_velocity": "m/s", "tcp_acceleration": "m/s\u00b2", "tcp_jerk": "m
 _WHAT = {"tcp_velocity": "TCP speed", "tcp_acceleration": "TCP acceleration", "tcp_jerk": "TCP jerk",
          "joint_velocity": "velocity", "joint_acceleration": "acceleration", "joint_jerk": "jerk",
          "joint_position": "position", "workzone": "work zone", "reach": "out of reach",
-         "singular": "singular pose"}
+         "singular": "singular pose", "not_evaluated": "not evaluated"}
 
 
 def _words(x: float) -> str:
@@ -341,7 +519,7 @@ def _violation_brief(v) -> dict[str, Any]:
     what = _WHAT.get(v.check, v.check)
     if v.check.startswith("joint_"):
         what = f"{'A5 shaft' if v.axis == 'a5' and v.check != 'joint_position' else v.axis.upper()} {what}"
-    if v.check in ("reach", "singular") or (v.check == "workzone" and v.axis != "E"):
+    if v.check in ("reach", "singular", "not_evaluated") or (v.check == "workzone" and v.axis != "E"):
         text = v.message
     else:
         text = (f"{what} {_words(abs(v.value) * scale)} {unit} is over the limit {_words(abs(v.limit) * scale)} {unit} "
@@ -403,10 +581,13 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
     resolved = (settings or PlanSettings()).resolve(robot) if settings is not None else None
     if plan is not None:
         resolved = plan.settings
+    # out of reach, the work zone or an axis range first: which point to move, and how far
+    fix = reach_fix(table, task, report, robot) if table is not None and not report.ok else None
     return {
         "run": run, "robot": report.robot, "ok": report.ok, "duration": report.duration,
         "cycle": report.cycle, "samples": n, "stride": stride, "latency": latency,
         "violation_count": report.violation_count, "violations": violations,
+        "hint": None if fix is None else plain_units(fix.hint()[0].upper() + fix.hint()[1:] + "."),
         "segments": segments_json(plan, task, report), "points": points_json(table),
         "rows": rows_from_table(table) if table is not None else None,
         "settings": None if resolved is None else resolved.to_dict(),
@@ -474,7 +655,8 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
                                       "kinds": {}, "complete": False, "problem": str(exc),
                                       "start_ns": 0, "end_ns": 0}
             continue
-        if info.run == "session" or not keys.is_valid_name(info.robot or "x"):
+        if info.run == "session" or not keys.is_valid_name(info.robot or "x") \
+                or not keys.is_valid_name(info.run):
             continue
         robot = info.robot or path.parent.name
         entry = runs.setdefault((robot, info.run), {
@@ -510,7 +692,7 @@ def list_recordings(root: str | Path) -> list[dict[str, Any]]:
 def _run_files(root: Path, robot: str, run: str) -> list[Path]:
     keys.validate_name(robot, "robot")
     keys.validate_name(run, "run")
-    folder = root / robot
+    folder = names.contained(root, robot)  # and inside the recordings folder (shared.names)
     files = [folder / f"{run}.mcap"] + sorted(folder.glob(f"{run}.*.mcap"),
                                              key=lambda p: int(p.suffixes[-2][1:]) if p.suffixes[-2][1:].isdigit()
                                              else 0)

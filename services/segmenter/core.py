@@ -28,7 +28,7 @@ from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points,
 from shared.segments import Keyframe, Segment, SegmentPlan
 from shared.settings import PlanSettings
 
-from services.segmenter.points import Point, PointTable
+from services.segmenter.points import Point, PointTable, check_robot_limits
 
 SAME_POINT = 1e-9        # m: two points closer than this are the same position
 STRAIGHT_ANGLE = 1e-9    # rad: a corner turning less than this is collinear
@@ -104,7 +104,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits = PLAN_LIMITS) -> None:
-    """LimitError before any work for a request larger than a run may be (:mod:`shared.limits`):
+    """RunTooLargeError before any work for a request larger than a run may be (:mod:`shared.limits`):
     too many points, or a path whose duration is surely above ``max_samples`` samples.  The
     bound, per leg between two points (the leg's limits: the arriving point's overrides, else
     ``settings``, resolved): a line from rest to rest (no blend at either end) at least
@@ -149,7 +149,10 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     else at rest; a blend keeps its entry speed at both ends and passes its middle at
     ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
     """
-    settings = settings.resolve(robot)
+    # a limit not given takes the points file's limits line, then the robot's; above the
+    # robot's is refused
+    settings = settings.with_file_limits(points.limits).resolve(robot)
+    check_robot_limits(points, robot)          # and a point's, or the file's limits line
     check_points(len(points), settings.fastest)
     validate(points)
     check_limits(points, settings)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from shared.config import RobotConfig
-from shared.errors import LimitError, PointError, SegmentError
+from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
@@ -137,7 +137,7 @@ MAX_SAMPLES = PLAN_LIMITS.max_samples
 
 
 def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
-    """LimitError before any work for a plan larger than a run may be (:mod:`shared.limits`): too
+    """RunTooLargeError before any work for a plan larger than a run may be (:mod:`shared.limits`): too
     many segments (with ``fastest``: ``max_fastest_segments``), or a path whose duration is
     surely above ``max_samples`` samples (lines and arcs at least :func:`shared.limits.min_time`
     of their length, from rest to rest where both end speeds are 0; blends at least their length
@@ -155,17 +155,17 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
 
 
 def _check_samples(timed: tuple[TimedSegment, ...], duration: float, cycle: float) -> None:
-    """LimitError before sampling more than MAX_SAMPLES samples (a path of kilometres, a speed
+    """RunTooLargeError before sampling more than MAX_SAMPLES samples (a path of kilometres, a speed
     limit of nanometres a second or a cycle of picoseconds would exhaust the memory), naming the
     segment that passes the limit: the exact check behind :func:`check_limits`."""
     if duration / cycle < MAX_SAMPLES:  # False for NaN and inf as well
         return
     limit = MAX_SAMPLES * cycle
     ts = next((ts for ts in timed if not ts.t_end < limit), timed[-1])
-    raise LimitError("max_samples", f"segment {ts.segment.name}: the trajectory would last "
+    raise RunTooLargeError("max_samples", f"segment {ts.segment.name}: the trajectory would last "
                      f"{duration:.6g} s, more than {MAX_SAMPLES} samples of {cycle:g} s "
                      f"({limit:.6g} s) a run may have (max_samples); this segment takes "
-                     f"{ts.duration:.6g} s", value=duration, maximum=MAX_SAMPLES,
+                     f"{ts.duration:.6g} s", value=duration, limit=MAX_SAMPLES,
                      segment=ts.segment.name, index=ts.segment.index)
 
 

@@ -86,11 +86,11 @@ def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers
     _planned(outcome["small"])
     err = outcome["big"]
     assert isinstance(err, RemoteError), err
-    assert (err.stage, err.code, err.exit_code) == ("segmenter", "limit", 2)
+    assert (err.stage, err.code, err.exit_code) == ("segmenter", "too_large", 2)
     # refused while decoding, before a single point is read (shared.messages.MaxItems)
     assert err.message == (f"segmenter: decode: points: 65000 points, more than the "
                            f"{PLAN_LIMITS.max_points} a run may have (max_points)")
-    assert err.details["limit"] == "max_points" and err.details["maximum"] == PLAN_LIMITS.max_points
+    assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
 
 
 def test_a_large_request_does_not_hold_up_a_small_one_beside_it(endpoint):

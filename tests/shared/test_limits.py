@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shared.config import load_robot
-from shared.errors import LimitError, SegmentError
+from shared.errors import RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, min_time
 from shared.settings import PlanSettings
 
@@ -61,9 +61,10 @@ def test_the_bound_never_refuses_a_run_that_fits(path):
 def test_check_duration_names_the_piece_that_passes_the_limit():
     limits = PlanLimits(max_samples=1000)
     check_duration(np.array([0.4, 0.6]), ["A", "B"], 0.001, "point", limits)      # 1000: at it
-    with pytest.raises(LimitError, match=r"^point B: the path up to here takes at least 1\.1 s, "
+    with pytest.raises(RunTooLargeError, match=r"^point B: the path up to here takes at least 1\.1 s, "
                                          r"more than the 1000 samples of 0\.001 s \(1 s\)") as e:
         check_duration(np.array([0.4, 0.7, np.inf]), ["A", "B", "C"], 0.001, "point", limits,
                        first_index=1)
     assert e.value.context["point"] == "B" and e.value.context["index"] == 2
-    assert e.value.limit == "max_samples" and e.value.exit_code == 2 and e.value.code == "limit"
+    assert e.value.limit_name == "max_samples" and e.value.limit == 1000
+    assert e.value.exit_code == 2 and e.value.code == "too_large"
