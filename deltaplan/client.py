@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
+from shared.limits import check_points
 from shared.messages import Error, Message
 from shared.report import Report
 from shared.settings import PlanSettings
@@ -85,7 +86,10 @@ class SubmitResult:
 def submit_points(session, points: PointTable, settings: PlanSettings, robot: str, *,
                   stage_timeout: float = 10.0, run: str | None = None) -> SubmitResult:
     """Plan through the services on an open session.  Raises RemoteError (a stage's error) or
-    TransportError naming the stage that did not answer within ``stage_timeout`` seconds."""
+    TransportError naming the stage that did not answer within ``stage_timeout`` seconds.  More
+    points than a run may have (shared.limits) are refused here, before anything is sent
+    (RunTooLargeError, exit code 2), as the segmenter would."""
+    check_points(len(points), settings.fastest)
     run = run or keys.new_run_id()
     watcher = RunWatcher()
     sub = bus.subscribe(session, keys.run_prefix(robot, run), watcher.on_message)

@@ -2,7 +2,8 @@
 deltaplan.pipeline.plan_points (build_segments -> time_scale -> check).
 
 Every outcome is a PlanResult (report ok, or not ok with its violations) or a documented
-DeltaplanError (InputError, PointError, SegmentError, GeometryError, KinematicsError, LimitError), within
+DeltaplanError (InputError, PointError, SegmentError, GeometryError, KinematicsError, LimitError,
+RunTooLargeError), within
 5 s; never another exception and never a NaN or inf in any output array or report value.  What
 plans also survives the bus: the segments, task and report messages decode back into equal core
 objects.  Paths are small (2-5 points, tens of cm, cycles of 2-4 ms) so a few hundred plans
@@ -19,7 +20,7 @@ from hypothesis import event, given, strategies as st
 
 from shared.config import load_robot
 from shared.errors import (DeltaplanError, GeometryError, InputError, KinematicsError, LimitError, PointError,
-                           SegmentError)
+                           RunTooLargeError, SegmentError)
 from shared.messages import decode
 from shared.settings import PlanSettings
 
@@ -33,7 +34,8 @@ from services.timescaler.wire import task_from_message, task_message
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 ROBOT = load_robot()
-DOCUMENTED = (InputError, PointError, SegmentError, GeometryError, KinematicsError, LimitError)
+DOCUMENTED = (InputError, PointError, SegmentError, GeometryError, KinematicsError, LimitError,
+              RunTooLargeError)
 ENV = dict(robot="rl5-1450", run="20260101T000000000Z-fuzz02")
 
 EXTREME = st.sampled_from([1e6, -1e6, 1e308, -1e308, 1e-300, 5e-324, 0.0, -0.0, 1e-9, 1e3])

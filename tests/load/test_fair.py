@@ -8,12 +8,15 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
+from shared.errors import RunTooLargeError
 from shared.limits import PLAN_LIMITS
+from shared.messages import Error, decode
 from shared.settings import PlanSettings
 
 from bench.load import stack
 from deltaplan.client import RemoteError, submit_points
 from services.segmenter.points import Point, PointTable, read_points
+from services.segmenter.wire import request_message
 
 ROBOT = load_robot()
 SMALL = read_points("examples/pick_and_place.csv")
@@ -42,21 +45,37 @@ def endpoint(tmp_path_factory):
 
 
 def _beside(endpoint, big: PointTable, settings: PlanSettings, after: str):
-    """Submit ``big`` (on its own session and thread); once its ``after`` message (``request``,
-    ``segments``) is on the bus, so that a stage is at work on it, the small pick-and-place with
-    the client's default stage timeout.  Their outcomes, and which run's last message (report or
-    error) reached the bus first: ``"small"`` or ``"big"``."""
+    """Put the request of ``big`` (on its own session and thread: ``submit_points``, or, for
+    more points than a run may have, which the client refuses itself, the bare request as any
+    bus client can put it); once its ``after`` message (``request``, ``segments``) is on the
+    bus, so that a stage is at work on it, submit the small pick-and-place with the client's
+    default stage timeout.  Their outcomes (the large one's: a result, an exception or the
+    Error message on the bus), and which run's last message (report or error) reached the bus
+    first: ``"small"`` or ``"big"``."""
     outcome, ends = {}, []
     run, small = keys.new_run_id(), keys.new_run_id()
     seen = threading.Event()
 
     def run_big():
         with bus.open_session(endpoint) as s:
-            try:
-                outcome["big"] = submit_points(s, big, settings, ROBOT.name, run=run,
-                                               stage_timeout=120.0)
-            except Exception as exc:  # noqa: BLE001 - checked below
-                outcome["big"] = exc
+            if len(big) <= PLAN_LIMITS.max_points:
+                try:
+                    outcome["big"] = submit_points(s, big, settings, ROBOT.name, run=run,
+                                                   stage_timeout=120.0)
+                except Exception as exc:  # noqa: BLE001 - checked below
+                    outcome["big"] = exc
+                return
+            answer = threading.Event()
+
+            def on_error(_key, payload, _ns):
+                outcome.setdefault("big", decode(payload))
+                answer.set()
+            sub = bus.subscribe_raw(s, keys.run_key(ROBOT.name, run, "error"), on_error)
+            bus.wait_matching(s, keys.run_key(ROBOT.name, run, "request"), 10.0)
+            bus.publish(s, request_message(big, settings).with_envelope(
+                run=run, robot=ROBOT.name, source="test"))
+            answer.wait(120)
+            sub.undeclare()
 
     def on_end(key, _payload, _ns):
         ends.append({run: "big", small: "small"}.get(keys.try_parse_key(key).run))
@@ -85,12 +104,17 @@ def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers
     first, outcome = _beside(endpoint, laps(65_000), PlanSettings(v_max=0.75), "request")
     _planned(outcome["small"])
     err = outcome["big"]
-    assert isinstance(err, RemoteError), err
-    assert (err.stage, err.code, err.exit_code) == ("segmenter", "too_large", 2)
+    assert isinstance(err, Error), err
+    assert (err.stage, err.code) == ("segmenter", "too_large")
     # refused while decoding, before a single point is read (shared.messages.MaxItems)
-    assert err.message == (f"segmenter: decode: points: 65000 points, more than the "
+    assert err.message == (f"decode: points: 65000 points, more than the "
                            f"{PLAN_LIMITS.max_points} a run may have (max_points)")
     assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
+    assert RemoteError(err).exit_code == 2                     # deltaplan submit's exit code
+    # the client itself refuses it before sending anything
+    with pytest.raises(RunTooLargeError, match=r"^65000 points, more than the 1000 a run may "
+                                               r"have \(max_points\)"):
+        submit_points(None, laps(65_000), PlanSettings(), ROBOT.name)
 
 
 def test_a_large_request_does_not_hold_up_a_small_one_beside_it(endpoint):
