@@ -42,7 +42,7 @@ large when its payload is over ``large_bytes`` (default 1 MiB: decoding it is wo
 no such rule), or when the stage's ``is_large(message)`` says so once a small-lane worker has
 decoded it (the segmenter: a request of over ``large_points`` points; shared.limits).  What no
 run may exceed (points, segments, samples) the handlers refuse before their work
-(:mod:`shared.limits`, code ``limit``).
+(:mod:`shared.limits`, code ``too_large``).
 
 The service holds the liveliness token ``deltaplan/<robot>/alive/<service>`` (declared after its
 subscriber, so "alive" means "listening") and answers ``get`` on the same key with an
