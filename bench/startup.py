@@ -1,0 +1,250 @@
+"""Start-up and whole-process times of the command line and the embedded stack (issue 12).
+
+    python -m bench.startup [--runs 5] [--up-runs 3] [--submits 15]
+
+Each row is a whole process (``python -m deltaplan ...`` started with :mod:`subprocess`, timed
+with :func:`time.perf_counter` from the start to its exit, or to the line ``ready`` for ``up``),
+the median of ``--runs`` runs after one untimed run (the page cache warm, as on a machine in
+use), printed against its aim:
+
+* ``deltaplan --help``; ``deltaplan plan examples/pick_and_place.csv -o DIR`` at the thesis limits
+  (v 0.05, a 0.2, j 0.4), and the same with ``--plot``;
+* ``deltaplan up`` (router, recorder, segmenter, timescaler, kinematics, simulated PLC,
+  plc_gateway, console on free loopback ports) until it prints ``ready`` (``--up-runs`` starts);
+* on the last stack: ``deltaplan status``; the memory of every process of the stack (the
+  supervisor and its children: RSS summed, and PSS, which counts a shared page once, from
+  /proc/PID/smaps_rollup) after a plan and an execution; the overhead of a plan through the bus
+  over the same plan in process (session open, as bench.submit); ``deltaplan trace RUN`` of an
+  executed run from its MCAP recording and from the gateway over the bus.
+
+Linux only (/proc); nothing but the project and the Python standard library.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):  # pragma: no cover - run as a script
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+ROOT = Path(__file__).resolve().parent.parent
+POINTS = ROOT / "examples" / "pick_and_place.csv"
+THESIS = ["--v-max", "0.05", "--a-max", "0.2", "--j-max", "0.4"]
+TIME_SCALE = "20"          # the simulated PLC runs the 10.3 s pick-and-place in about 0.5 s
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    for name in ("DELTAPLAN_ENDPOINT", "DELTAPLAN_PLC_ENDPOINT", "DELTAPLAN_TLS_DIR"):
+        env.pop(name, None)
+    env["DELTAPLAN_PLC_TIME_SCALE"] = TIME_SCALE
+    return env
+
+
+def deltaplan(args: list[str]) -> list[str]:
+    return [sys.executable, "-m", "deltaplan", *args]
+
+
+def run_once(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, str]:
+    """Seconds from the start of ``argv`` to its exit, and its stdout; RuntimeError on a bad exit."""
+    t0 = time.perf_counter()
+    p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                       cwd=str(ROOT), stdin=subprocess.DEVNULL, timeout=120)
+    took = time.perf_counter() - t0
+    if p.returncode not in ok:
+        raise RuntimeError(f"{' '.join(argv[2:])}: exit code {p.returncode}: {p.stderr.strip()[-500:]}")
+    return took, p.stdout
+
+
+def timed(argv: list[str], runs: int) -> list[float]:
+    """``runs`` times of ``argv`` after one untimed run."""
+    run_once(argv)
+    return [run_once(argv)[0] for _ in range(runs)]
+
+
+def free_port() -> int:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Stack:
+    """``deltaplan up`` with every service on free loopback ports, its log in ``tmp``."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.plc = f"opc.tcp://127.0.0.1:{free_port()}"
+        self.recordings = tmp / "recordings"
+        self.log = open(tmp / "up.log", "a")
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 120.0) -> float:
+        """Seconds from the start of ``deltaplan up`` to its line ``ready``."""
+        argv = deltaplan(["up", "--endpoint", self.endpoint, "--plc-endpoint", self.plc,
+                          "--recordings", str(self.recordings), "--console-port", str(free_port())])
+        t0 = time.perf_counter()
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.log, text=True, env=_env(),
+                                     cwd=str(ROOT), stdin=subprocess.DEVNULL)
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.strip() == "ready":
+                return time.perf_counter() - t0
+            if time.perf_counter() - t0 > timeout:
+                break
+        self.stop()
+        raise RuntimeError(f"deltaplan up was not ready within {timeout:g} s (log {self.log.name})")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+
+    def pids(self) -> list[int]:
+        """The supervisor and every descendant."""
+        assert self.proc is not None
+        parent: dict[int, int] = {}
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                try:
+                    with open(f"/proc/{d}/stat") as f:
+                        parent[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+                except (OSError, IndexError, ValueError):
+                    pass
+        out, todo = [], [self.proc.pid]
+        while todo:
+            pid = todo.pop()
+            out.append(pid)
+            todo += [c for c, p in parent.items() if p == pid]
+        return out
+
+    def memory(self) -> tuple[int, float, float]:
+        """Number of processes, RSS and PSS summed over them [MB]."""
+        rss = pss = 0
+        pids = self.pids()
+        for pid in pids:
+            try:
+                with open(f"/proc/{pid}/smaps_rollup") as f:
+                    for line in f:
+                        if line.startswith("Rss:"):
+                            rss += int(line.split()[1])
+                        elif line.startswith("Pss:"):
+                            pss += int(line.split()[1])
+            except OSError:
+                pass
+        return len(pids), rss / 1024, pss / 1024
+
+
+def submit_overhead(endpoint: str, count: int) -> tuple[float, float]:
+    """Median of a plan through the bus and of the same plan in process [s] (bench.submit's way)."""
+    from shared import bus
+    from shared.config import load_robot
+    from shared.settings import PlanSettings
+
+    from deltaplan.client import submit_points
+    from deltaplan.pipeline import plan_points
+    from services.segmenter.points import read_points
+    robot = load_robot()
+    points = read_points(POINTS)
+    settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
+    remote, local = [], []
+    with bus.open_session(endpoint) as session:
+        submit_points(session, points, settings, robot.name)
+        plan_points(points, robot, settings)
+        for _ in range(count):
+            t0 = time.perf_counter()
+            submit_points(session, points, settings, robot.name)
+            remote.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            plan_points(points, robot, settings)
+            local.append(time.perf_counter() - t0)
+    return statistics.median(remote), statistics.median(local)
+
+
+def _row(what: str, value: str, aim: str, met: bool | None) -> None:
+    mark = "" if met is None else ("  met" if met else "  NOT met")
+    print(f"| {what} | {value} | {aim} |{mark}")
+
+
+def _seconds(what: str, xs: list[float], aim: float) -> None:
+    m = statistics.median(xs)
+    _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)})", f"<= {aim:g} s", m <= aim)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.startup", description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5, help="timed runs a command (default 5)")
+    ap.add_argument("--up-runs", type=int, default=3, help="timed starts of the stack (default 3)")
+    ap.add_argument("--submits", type=int, default=15, help="plans through the bus (default 15)")
+    ap.add_argument("--no-stack", action="store_true", help="only the commands without the stack")
+    a = ap.parse_args(argv)
+    print("| what (whole process, median) | now | aim |")
+    print("|---|---:|---:|")
+    with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp_name:
+        tmp = Path(tmp_name)
+        _seconds("`deltaplan --help`", timed(deltaplan(["--help"]), a.runs), 0.15)
+        plan = deltaplan(["plan", str(POINTS), "-o", str(tmp / "plan"), *THESIS])
+        _seconds("`deltaplan plan examples/pick_and_place.csv -o DIR` (thesis limits)", timed(plan, a.runs), 0.4)
+        _seconds("the same with `--plot`", timed(plan + ["--plot"], a.runs), 1.5)
+        if a.no_stack:
+            return 0
+        stack = Stack(tmp)
+        try:
+            ups = []
+            for i in range(a.up_runs):
+                ups.append(stack.start())
+                if i < a.up_runs - 1:
+                    stack.stop()
+            _seconds("`deltaplan up` until `ready` (8 services and the supervisor)", ups, 3.0)
+            n0, rss0, pss0 = stack.memory()
+            status = timed(deltaplan(["status", "--endpoint", stack.endpoint]), a.runs)
+            _seconds("`deltaplan status`", status, 0.5)
+            remote, local = submit_overhead(stack.endpoint, a.submits)
+            _row("bus overhead of a plan through the bus over in process (pick-and-place)",
+                 f"{(remote - local) * 1e3:.1f} ms ({remote * 1e3:.1f} - {local * 1e3:.1f} ms)",
+                 "<= 10 ms", remote - local <= 0.010)
+            _t, out = run_once(deltaplan(["submit", str(POINTS), "-o", str(tmp / "run"), *THESIS,
+                                          "--endpoint", stack.endpoint, "--execute"]))
+            m = re.search(r"^run (\S+):", out, re.M)
+            if m is None:
+                raise RuntimeError(f"no run id in the output of deltaplan submit:\n{out}")
+            run = m.group(1)
+            from_rec = deltaplan(["trace", run, "-o", str(tmp / "trace.csv"), "--recordings", str(stack.recordings)])
+            deadline = time.monotonic() + 30
+            while True:                  # the recorder writes the trace a moment after the run ends
+                try:
+                    run_once(from_rec)
+                    break
+                except RuntimeError:
+                    if time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.5)
+            _seconds("`deltaplan trace RUN` from the recording", timed(from_rec, a.runs), 1.0)
+            over_bus = deltaplan(["trace", run, "-o", str(tmp / "trace.csv"), "--endpoint", stack.endpoint])
+            _seconds("`deltaplan trace RUN` over the bus", timed(over_bus, a.runs), 1.0)
+            n, rss, pss = stack.memory()
+            _row(f"memory of the stack ({n} processes) after a plan and an execution",
+                 f"RSS {rss:.0f} MB, PSS {pss:.0f} MB (at ready: RSS {rss0:.0f}, PSS {pss0:.0f} MB)",
+                 "<= 600 MB", rss <= 600)
+        finally:
+            stack.stop()
+            stack.log.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
