@@ -5,7 +5,8 @@
 Each row is a whole process (``python -m deltaplan ...`` started with :mod:`subprocess`, timed
 with :func:`time.perf_counter` from the start to its exit, or to the line ``ready`` for ``up``),
 the median of ``--runs`` runs after one untimed run (the page cache warm, as on a machine in
-use), printed against its aim:
+use; Python's cache of compiled modules on, as on a user's machine, even when
+``$PYTHONDONTWRITEBYTECODE`` is set here), printed against its aim:
 
 * ``deltaplan --help``; ``deltaplan plan examples/pick_and_place.csv -o DIR`` at the thesis limits
   (v 0.05, a 0.2, j 0.4), and the same with ``--plot``;
@@ -44,7 +45,8 @@ TIME_SCALE = "20"          # the simulated PLC runs the 10.3 s pick-and-place in
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    for name in ("DELTAPLAN_ENDPOINT", "DELTAPLAN_PLC_ENDPOINT", "DELTAPLAN_TLS_DIR"):
+    # as on a user's machine: Python caches the compiled modules (the untimed first run writes them)
+    for name in ("DELTAPLAN_ENDPOINT", "DELTAPLAN_PLC_ENDPOINT", "DELTAPLAN_TLS_DIR", "PYTHONDONTWRITEBYTECODE"):
         env.pop(name, None)
     env["DELTAPLAN_PLC_TIME_SCALE"] = TIME_SCALE
     return env

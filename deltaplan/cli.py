@@ -1,41 +1,66 @@
 """The ``deltaplan`` command line.
 
 Each subcommand lives in its own module under ``deltaplan/commands/`` and exposes
-``register(subparsers)``, which adds a parser whose ``func(args) -> int`` runs it.  Errors of
-deltaplan (:class:`shared.errors.DeltaplanError`) become one line on stderr and their exit code;
-nothing a user can cause ends in a traceback.
+``register(subparsers)``, which adds a parser whose ``func(args) -> int`` runs it; the one line
+``deltaplan --help`` shows for it is in :data:`deltaplan.commands.COMMANDS`.  Only the module
+of the command being run is imported (none for ``deltaplan --help``): start-up is the cost of
+that command's own imports, not of every command's (docs/design-decisions.md).  Errors of
+deltaplan (:class:`shared.errors.DeltaplanError`) become one line on stderr and their exit
+code; nothing a user can cause ends in a traceback.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
 import sys
+from typing import Sequence
 
-from shared.errors import DeltaplanError
-
-from deltaplan import commands as _commands
+from deltaplan.commands import COMMANDS
 
 
-def build_parser() -> argparse.ArgumentParser:
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), None if none does.
+    The top-level parser has no option taking a value, so that word is the command."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+class _Commands(argparse._SubParsersAction):
+    """The subparsers: a command's line of help (and, unless it has its own, the description
+    its --help starts with) from :data:`COMMANDS`."""
+
+    def add_parser(self, name: str, **kwargs):
+        kwargs.setdefault("help", COMMANDS.get(name))
+        kwargs.setdefault("description", kwargs["help"])
+        return super().add_parser(name, **kwargs)
+
+
+def build_parser(command: str | None = None, *, every: bool = False) -> argparse.ArgumentParser:
+    """The parser: the options of ``command`` (its module imported; ``every=True``: of every
+    command), every other command a name with its line of help."""
     parser = argparse.ArgumentParser(
         prog="deltaplan",
         description="Trajectory planner for the 5-axis hybrid Delta robot RL5-1450.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(_commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"deltaplan.commands.{info.name}")
-        module.register(sub)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", action=_Commands)
+    for name in COMMANDS:
+        if every or name == command:
+            importlib.import_module(f"deltaplan.commands.{name}").register(sub)
+        else:
+            sub.add_parser(name, add_help=False)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(chosen_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    # imported here, not above: a command's own imports come first (deltaplan --help needs none)
+    from shared.errors import DeltaplanError
     try:
         return int(args.func(args) or 0)
     except DeltaplanError as exc:

@@ -14,9 +14,9 @@ from shared.certs import (DEFAULT_NAMES, ZENOH_IDENTITIES, common_name, default_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("certs", help="make self-signed OPC UA certificates for the PLC link",
-                       description="Make an RSA-2048 key and a self-signed OPC UA application "
-                                   "certificate (URI urn:deltaplan:<name>) per name.")
+    p = sub.add_parser("certs", description="Make an RSA-2048 key and a self-signed OPC UA "
+                                            "application certificate (URI urn:deltaplan:<name>) "
+                                            "per name.")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (default: certs, with --zenoh certs/zenoh)")
     p.add_argument("--names", default=None,

@@ -17,8 +17,7 @@ from deltaplan.compare import align, deviation_report
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="align measured points (laser tracker) to the planned "
-                                       "path by a rigid transform and report the deviations")
+    p = sub.add_parser("compare")
     p.add_argument("planned", metavar="PLANNED.csv", help="planned path: x,y,z [m] (+ segment), "
                                                           "e.g. trajectory.csv of a plan")
     p.add_argument("measured", metavar="MEASURED.csv", help="measured points: x,y,z columns")

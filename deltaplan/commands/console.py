@@ -14,7 +14,6 @@ from services.console.server import add_options, run_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("console", help="serve the web console (points, segments, trajectory, runs) "
-                                       "on http://127.0.0.1:8080; --set-password adds a user")
+    p = sub.add_parser("console")
     add_options(p)
     p.set_defaults(func=run_from_args)

@@ -42,8 +42,7 @@ NOT_IN_DEMO = ("console",)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job end to end: start the stack, plan the "
-                                    "pick-and-place, upload, execute, report the deviation, stop")
+    p = sub.add_parser("demo")
     p.add_argument("--keep", action="store_true",
                    help="leave the stack running after the demo, until Ctrl-C")
     p.add_argument("--time-scale", type=float, default=os.environ.get(ENV_TIME_SCALE, "1"),

@@ -16,7 +16,7 @@ from shared.messages import decode
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("echo", help="print the messages passing on the bus")
+    p = sub.add_parser("echo")
     p.add_argument("keyexpr", nargs="?", default="deltaplan/**",
                    help="key expression to listen to (default deltaplan/**)")
     bus.add_endpoint_option(p)

@@ -26,8 +26,7 @@ OUT_GROUPS = (("x", "y", "z"), ("vx", "vy", "vz"), ("ax", "ay", "az"))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fk", help="forward kinematics: joints (q1..q5 [+ dq, ddq]) to TCP",
-                       description=__doc__.split("\n\nAlso")[0],
+    p = sub.add_parser("fk", description=__doc__.split("\n\nAlso")[0],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", metavar="IN.csv", help="joint table (rad, rad/s, rad/s^2)")
     p.add_argument("-o", "--output", metavar="OUT.csv", required=True, help="table to write")

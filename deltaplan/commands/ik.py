@@ -26,9 +26,7 @@ OUT_GROUPS = (("q1", "q2", "q3"), ("dq1", "dq2", "dq3"), ("ddq1", "ddq2", "ddq3"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ik", help="inverse kinematics: TCP (x, y, z, q4, q5 [+ vel, acc]) "
-                                  "to joints",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("ik", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", metavar="IN.csv", help="TCP table (m, rad; m/s, rad/s; m/s^2, rad/s^2)")
     p.add_argument("-o", "--output", metavar="OUT.csv", required=True, help="table to write")
     add_robot_option(p)

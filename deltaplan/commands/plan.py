@@ -31,8 +31,7 @@ def settings_from_args(args: argparse.Namespace) -> PlanSettings:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="plan a points file in process and write trajectory.csv, machine.csv, "
-                       "report.json")
+    p = sub.add_parser("plan")
     add_plan_options(p)
     p.set_defaults(func=run)
 

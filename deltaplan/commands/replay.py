@@ -13,7 +13,7 @@ from services.recorder.replay import replay
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="publish a recorded run again with its original timing")
+    p = sub.add_parser("replay")
     p.add_argument("file", help="an MCAP file written by the recorder")
     bus.add_endpoint_option(p)
     p.add_argument("--speed", type=float, default=1.0, metavar="X",

@@ -9,7 +9,7 @@ from deltaplan.commands._common import add_robot_option, robot_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("robot", help="validate a robot config and print a summary")
+    p = sub.add_parser("robot")
     add_robot_option(p)
     p.add_argument("--dump", action="store_true", help="print the default config file to copy and edit")
     p.set_defaults(func=run)

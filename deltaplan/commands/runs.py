@@ -12,7 +12,7 @@ from services.recorder.mcap_io import find_recordings, run_info
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("runs", help="list the recorded runs")
+    p = sub.add_parser("runs")
     p.add_argument("dir", nargs="?", default=os.environ.get("DELTAPLAN_RECORDINGS", "recordings"),
                    help="recordings folder (default $DELTAPLAN_RECORDINGS or ./recordings)")
     p.set_defaults(func=run)

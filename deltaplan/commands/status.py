@@ -8,7 +8,7 @@ from shared import bus
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("status", help="list the services alive on the bus")
+    p = sub.add_parser("status")
     bus.add_endpoint_option(p)
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
                    help="how long to wait for answers (default 1 s)")

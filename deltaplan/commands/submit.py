@@ -17,8 +17,7 @@ from services.segmenter.points import read_points
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("submit", help="plan through the running services (deltaplan up) and write the files; "
-                                      "--upload / --execute send the run to the PLC")
+    p = sub.add_parser("submit")
     add_plan_options(p)
     bus.add_endpoint_option(p)
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",

@@ -34,8 +34,7 @@ TRACE_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in ran
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("trace", help="write the actual motion (PLC trace, TCP from FK) of an "
-                                     "executed run as CSV")
+    p = sub.add_parser("trace")
     p.add_argument("run", metavar="RUN", help="run id (or the path of a recording .mcap)")
     p.add_argument("-o", "--out", metavar="FILE", required=True, help="CSV file to write")
     src = p.add_mutually_exclusive_group()

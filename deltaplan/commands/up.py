@@ -17,7 +17,7 @@ from deltaplan.supervisor import (DEFAULT_PLC_ENDPOINT, ENV_PLC_ENDPOINT, SERVIC
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("up", help="start the router and every service on this machine")
+    p = sub.add_parser("up")
     add_robot_option(p)
     bus.add_endpoint_option(p)
     p.add_argument("--recordings", metavar="DIR",
