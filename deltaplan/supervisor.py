@@ -9,7 +9,8 @@ A service whose ``<module>.__main__`` does not exist (yet) is skipped with a war
 as ``python -m <module> <args>``; the default args are ``--endpoint E`` and, when given,
 ``--robot FILE``.  Readiness: ``ready="alive"`` (default) waits for the liveliness token
 ``deltaplan/<robot>/alive/<name>``; ``"line:<text>"`` for a line on the process's stdout starting
-with ``<text>``; ``"started"`` for the process to be running.
+with ``<text>``; ``"started"`` for the process to be running.  A service that does not use the
+bus (``router=False``: the simulated PLC) starts at once, with the router, instead of after it.
 
 The supervisor prints exactly one line ``ready`` on stdout once every service is ready (all
 other output, its own and the services', goes to stderr).  A service that exits is restarted
@@ -102,6 +103,8 @@ class Service:
     module: str
     args: Callable[[Options], list[str]] = zenoh_args
     ready: str = "alive"
+    #: it connects to the Zenoh router, so it starts once the router is ready
+    router: bool = True
 
     def available(self) -> bool:
         try:
@@ -116,7 +119,8 @@ SERVICES: list[Service] = [
     Service("segmenter", "services.segmenter"),
     Service("timescaler", "services.timescaler"),
     Service("kinematics", "services.kinematics"),
-    Service("plc_sim", "services.plc_sim", args=plc_sim_args, ready="line:plc_sim ready"),
+    Service("plc_sim", "services.plc_sim", args=plc_sim_args, ready="line:plc_sim ready",
+            router=False),
     Service("plc_gateway", "services.plc_gateway", args=plc_gateway_args),
     Service("console", "services.console", args=console_args),
 ]
@@ -255,17 +259,25 @@ class Supervisor:
                 continue
             argv = [sys.executable, "-m", s.module, *s.args(opts)]
             self.children.append(Child(s.name, argv, s.ready))
-        if self.start_router:
-            self._start_router()
+        off_bus = {s.name for s in self.services if not s.router}
         try:
+            # what needs no router starts first: the simulated PLC's start-up is the longest
+            first = [c for c in self.children if c.name in off_bus]
+            for c in first:
+                c.start(self.env)
+                _log(f"started {c.name} (pid {c.proc.pid})")
+            if self.start_router:
+                self._start_router()
             with bus.open_session(opts.endpoint, identity="supervisor") as session:
                 watcher = bus.AliveWatcher(session, opts.robot)
                 for c in self.children:
-                    c.start(self.env)
-                    _log(f"started {c.name} (pid {c.proc.pid})")
+                    if c not in first:
+                        c.start(self.env)
+                        _log(f"started {c.name} (pid {c.proc.pid})")
                 t0 = time.monotonic()
                 warned = False
-                while not stop.wait(0.1):
+                # every 20 ms until ready (`ready` follows the last token at once), then 100 ms
+                while not stop.wait(0.1 if self.ready_printed else 0.02):
                     now = time.monotonic()
                     for c in ([self.router] if self.router else []) + self.children:
                         if c.restart_at is None and not c.running():

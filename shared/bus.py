@@ -40,14 +40,15 @@ import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 import zenoh
 
 from shared import keys
-from shared.codec import DecodeError
 from shared.errors import DeltaplanError, InputError, TransportError
-from shared.messages import Alive, Message, decode
+
+if TYPE_CHECKING:  # the message types are imported where they are used: the router needs none
+    from shared.messages import Alive, Message
 
 log = logging.getLogger("deltaplan.bus")
 
@@ -392,7 +393,7 @@ def wait_matching(session: zenoh.Session, key: str, timeout: float = 5.0) -> boo
         pub.undeclare()
 
 
-Handler = Callable[[str, Message], Any]
+Handler = Callable[[str, "Message"], Any]
 ErrorHandler = Callable[[str, bytes, DeltaplanError], Any]
 RawHandler = Callable[[str, bytes, int], Any]
 
@@ -416,6 +417,9 @@ def subscribe(session: zenoh.Session, keyexpr: str, callback: Handler,
               on_error: ErrorHandler | None = None):
     """Subscribe to decoded messages: ``callback(key, message)``; a payload that does not
     decode goes to ``on_error(key, payload, DecodeError)`` (default: one log line)."""
+    from shared.codec import DecodeError
+    from shared.messages import decode
+
     def on_raw(key: str, payload: bytes, _now: int) -> None:
         try:
             msg = decode(payload)
@@ -434,7 +438,8 @@ def ask_trace(session: zenoh.Session, robot: str, run: str, timeout: float = 3.0
     ``get .../run/<run>/trace`` from its cache); ``None`` for what no one answered with.
     Both answer on the same key, so the get asks for every reply (no consolidation: with it
     only one of the two would survive)."""
-    from shared.messages import Deviation, Trace
+    from shared.codec import DecodeError
+    from shared.messages import Deviation, Trace, decode
     trace = dev = None
     replies = session.get(keys.run_key(robot, run, "trace"), timeout=timeout,
                           consolidation=zenoh.ConsolidationMode.NONE)
@@ -481,21 +486,35 @@ def alive_services(session: zenoh.Session, robot: str | None = None,
     declared just now ``settle`` seconds for the history to arrive, and merges a liveliness
     ``get`` (``timeout`` seconds) for what the history may not have delivered yet."""
     hub = _AliveHub.of(session)
-    out = set()
-    for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
-        if reply.ok is not None:
-            p = keys.try_parse_key(str(reply.ok.key_expr))
-            if p is not None and p.kind == "alive":
-                out.add((p.robot, p.service))
+    out = set(alive_tokens(session, robot, timeout))
     left = settle - (time.monotonic() - hub.declared)
     if left > 0:
         time.sleep(left)
     return sorted(out | {(r, s) for r, s in hub.snapshot() if robot is None or r == robot})
 
 
+def alive_tokens(session: zenoh.Session, robot: str | None = None,
+                 timeout: float = 1.0) -> list[tuple[str, str]]:
+    """``(robot, service)`` of every liveliness token the router holds, by one liveliness
+    ``get``: it returns as soon as the router has answered (``timeout`` bounds a router that
+    does not), so a one-shot question (``deltaplan status``) needs no fixed wait.  On a session
+    that has just declared its liveliness subscriber (:class:`_AliveHub`) the reply came back
+    empty or partial in 2 of 6 trials (zenoh 1.10): such a session asks
+    :func:`alive_services`, which merges the subscriber's history after ``settle``."""
+    out = set()
+    for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
+        if reply.ok is not None:
+            p = keys.try_parse_key(str(reply.ok.key_expr))
+            if p is not None and p.kind == "alive":
+                out.add((p.robot, p.service))
+    return sorted(out)
+
+
 def query_alive(session: zenoh.Session, robot: str | None = None,
                 timeout: float = 1.0) -> list[Alive]:
     """The :class:`Alive` info of every service answering on its alive queryable."""
+    from shared.codec import DecodeError
+    from shared.messages import Alive
     found: dict[tuple[str, str, int], Alive] = {}
     replies = session.get(keys.alive_pattern(robot), timeout=timeout,
                           consolidation=zenoh.ConsolidationMode.NONE)

@@ -1,4 +1,9 @@
-"""``deltaplan status``: the services alive on the bus (liveliness tokens) and their versions."""
+"""``deltaplan status``: the services alive on the bus (liveliness tokens) and their versions.
+
+It answers as soon as the answers are in, with no fixed wait: the router answers the liveliness
+``get`` with every token it holds and then ends it, and the info query ends once every
+service's queryable has replied; ``--timeout`` only bounds a router or a service that does not
+answer."""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("status")
     bus.add_endpoint_option(p)
     p.add_argument("--timeout", type=float, default=1.0, metavar="S",
-                   help="how long to wait for answers (default 1 s)")
+                   help="the most to wait for the router's and the services' answers (default "
+                        "1 s; status prints as soon as they are in)")
     p.set_defaults(func=run)
 
 
@@ -27,7 +33,7 @@ def _age(ns: int) -> str:
 def run(args: argparse.Namespace) -> int:
     endpoint = bus.resolve_endpoint(args.endpoint)
     with bus.open_session(endpoint) as session:
-        alive = bus.alive_services(session, None, timeout=args.timeout)
+        alive = bus.alive_tokens(session, None, timeout=args.timeout)
         infos = {(a.robot, a.service): a for a in bus.query_alive(session, None, timeout=args.timeout)}
     if not alive:
         print(f"no service alive on {endpoint}")

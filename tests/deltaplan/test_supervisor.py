@@ -92,3 +92,18 @@ def test_supervisor_skips_a_module_not_written_yet(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "up: warning: ghost: no module services.no_such_service.__main__ yet: skipped" in err
     assert [c.name for c in sup.children] == ["recorder"] and not sup.children[0].running()
+
+
+def test_the_simulated_plc_starts_before_the_router_and_goes_when_the_router_fails(spawn, router):
+    """plc_sim needs no router (router=False): it starts first; when the router then cannot
+    start (its port is taken), up exits 4 and leaves no simulated PLC behind."""
+    assert [s.name for s in SERVICES if not s.router] == ["plc_sim"]
+    plc = f"opc.tcp://127.0.0.1:{bus.free_port()}"
+    up = spawn.python("-m", "deltaplan", "up", "--endpoint", router, "--only", "plc_sim",
+                      "--plc-endpoint", plc)
+    assert up.wait(60) == 4
+    assert up.stderr[-1].startswith(f"error: cannot start the Zenoh router on {router}")
+    [started] = [l for l in up.stderr if l.startswith("up: started plc_sim (pid ")]
+    pid = int(started.rsplit(" ", 1)[1].rstrip(")"))
+    wait_until(lambda: _gone(pid), timeout=10, what="plc_sim gone")
+    assert up.stdout == []
