@@ -75,14 +75,15 @@ def run(args: argparse.Namespace) -> int:
     if any(s.name == "console" for s in services):
         # a console that would refuse to start (no login off loopback, a bad file) fails `up`
         # at once, with its own one line, instead of being restarted for ever
-        from services.console.auth import check_config
-        from services.console.server import DEFAULT_HOST, tls_context
+        # (the server module only for a certificate: it loads what the console runs, ~0.2 s)
+        from services.console.auth import DEFAULT_HOST, check_config
         check_config(args.console_host or DEFAULT_HOST, args.console_password_file,
                      args.console_require_login, prefix="--console-")
         if bool(args.console_tls_cert) != bool(args.console_tls_key):
             from shared.errors import InputError
             raise InputError("give both --console-tls-cert and --console-tls-key, or neither")
         if args.console_tls_cert:
+            from services.console.server import tls_context
             tls_context(args.console_tls_cert, args.console_tls_key)
     options = Options(endpoint=endpoint, robot_file=args.robot, robot=robot.name,
                       recordings=os.path.abspath(args.recordings),

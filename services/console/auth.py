@@ -36,6 +36,9 @@ from urllib.parse import urlsplit
 from shared.errors import InputError
 
 ENV_PASSWORD_FILE = "DELTAPLAN_CONSOLE_PASSWORD_FILE"
+#: the address the console serves on by default (loopback: no login needed); here, not in the
+#: server module, so `deltaplan up` checks the console's options without importing the server
+DEFAULT_HOST = "127.0.0.1"
 ROLES = ("viewer", "operator")
 #: scrypt cost: 16 MiB and some 50 ms a hash on the testbed PCs
 SCRYPT_N, SCRYPT_R, SCRYPT_P, SCRYPT_LEN = 2 ** 14, 8, 1, 32

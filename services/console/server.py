@@ -83,7 +83,7 @@ from services.console import api, auth as _auth
 log = logging.getLogger("deltaplan.console")
 
 NAME = "console"
-DEFAULT_HOST = "127.0.0.1"
+DEFAULT_HOST = _auth.DEFAULT_HOST
 DEFAULT_PORT = 8080
 ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
 STATIC = Path(__file__).with_name("static")
