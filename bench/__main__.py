@@ -1,8 +1,9 @@
 """The benchmark suite: ``python -m bench`` (or ``make bench``) prints one table after another.
 
 Ours: plan time (bench.plan), the thesis trajectories against the time-optimal bound
-(bench.thesis), the Adept cycle (bench.adept), TOPP-RA on the same paths (bench.toppra_compare)
-and ruckig on every line (bench.ruckig_compare).  Then the other benchmarks of the project
+(bench.thesis), the Adept cycle (bench.adept), TOPP-RA on the same paths (bench.toppra_compare),
+ruckig on every line (bench.ruckig_compare) and the start-up of the command line and the stack
+as whole processes (bench.startup).  Then the other benchmarks of the project
 (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload) when they exist and expose main(); each one missing
 is a line saying so.  ``--only NAME`` (repeatable) runs just those; ``--no-external`` skips the
 others' benchmarks.
@@ -18,13 +19,14 @@ import sys
 import time
 import traceback
 
-OURS = ("plan", "thesis", "adept", "toppra_compare", "ruckig_compare")
+OURS = ("plan", "thesis", "adept", "toppra_compare", "ruckig_compare", "startup")
 EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and --fastest",
           "adept": "Adept cycle with the robot's TCP limits and --fastest",
           "toppra_compare": "Time-optimal bound against TOPP-RA on the same joint path",
           "ruckig_compare": "S-curve against ruckig, every line rest to rest",
+          "startup": "Start-up and whole processes: the command line and the stack (bench.startup)",
           "kinematics": "Kinematics (bench.kinematics)", "codec": "Message encode / decode (bench.codec)", "bus": "Bus (bench.bus)", "submit": "submit against in-process (bench.submit)", "upload": "Upload (bench.upload)"}
 
 

@@ -10,7 +10,8 @@ as ``python -m <module> <args>``; the default args are ``--endpoint E`` and, whe
 ``--robot FILE``.  Readiness: ``ready="alive"`` (default) waits for the liveliness token
 ``deltaplan/<robot>/alive/<name>``; ``"line:<text>"`` for a line on the process's stdout starting
 with ``<text>``; ``"started"`` for the process to be running.  A service that does not use the
-bus (``router=False``: the simulated PLC) starts at once, with the router, instead of after it.
+bus (``router=False``: the simulated PLC) starts at once, with the router, instead of after it
+(with ``--no-router``, all start once the supervisor's session is open).
 
 The supervisor prints exactly one line ``ready`` on stdout once every service is ready (all
 other output, its own and the services', goes to stderr).  A service that exits is restarted
@@ -261,8 +262,10 @@ class Supervisor:
             self.children.append(Child(s.name, argv, s.ready))
         off_bus = {s.name for s in self.services if not s.router}
         try:
-            # what needs no router starts first: the simulated PLC's start-up is the longest
-            first = [c for c in self.children if c.name in off_bus]
+            # what needs no router starts with the router: the simulated PLC's start-up is the
+            # longest.  (On a router of someone else's, all start once it has answered, so an
+            # unreachable one fails `up` before anything started.)
+            first = [c for c in self.children if c.name in off_bus] if self.start_router else []
             for c in first:
                 c.start(self.env)
                 _log(f"started {c.name} (pid {c.proc.pid})")

@@ -166,6 +166,15 @@ class StageService:
 
     def process(self, key: str, payload: bytes) -> list[tuple[str, Message]]:
         """What to publish in answer to one sample: ``[(key, message), ...]``."""
+        return [(k, m) for k, m, _wire in self._answer(key, payload)]
+
+    @staticmethod
+    def _wired(outputs: list[tuple[str, Message]]) -> list[tuple[str, Message, bytes]]:
+        return [(k, m, m.to_msgpack()) for k, m in outputs]
+
+    def _answer(self, key: str, payload: bytes) -> list[tuple[str, Message, bytes]]:
+        """:meth:`process` with the wire bytes of each message (encoded once: a Joint of the
+        pick-and-place is 2.9 MB, some 3-5 ms to encode)."""
         parsed = keys.try_parse_key(key)
         if parsed is None or parsed.run is None:
             log.warning("%s: ignored: not a run key", key)
@@ -185,7 +194,7 @@ class StageService:
         except DecodeError as exc:
             self.errors += 1
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
-            return [self._error(robot, run, exc, key=key)]
+            return self._wired([self._error(robot, run, exc, key=key)])
         t0 = time.perf_counter()
         try:
             result = self.handler(msg, self.robot)
@@ -196,12 +205,12 @@ class StageService:
                 log.info("run %s: %s error: %s", run, exc.code, exc.message)
             else:
                 log.error("run %s: internal error:\n%s", run, traceback.format_exc().rstrip())
-            return [self._error(robot, run, exc)]
+            return self._wired([self._error(robot, run, exc)])
         self.handled += 1
         log.debug("run %s: handled in %.1f ms", run, 1000 * (time.perf_counter() - t0))
         return outputs
 
-    def _outputs(self, result: Any, robot: str, run: str) -> list[tuple[str, Message]]:
+    def _outputs(self, result: Any, robot: str, run: str) -> list[tuple[str, Message, bytes]]:
         if result is None:
             items: list = []
         elif isinstance(result, Message):
@@ -219,8 +228,8 @@ class StageService:
             if kind is None:
                 raise TypeError(f"{item.SCHEMA} declares no kind and the stage has no output kind")
             item = item.with_envelope(run=run, robot=robot, source=self.service_name)
-            item.to_msgpack()  # fail here (-> Error) rather than while publishing
-            out.append((keys.kind_key(robot, run, kind), item))
+            wire = item.to_msgpack()  # fails here (-> Error) rather than while publishing
+            out.append((keys.kind_key(robot, run, kind), item, wire))
         return out
 
     # ------------------------------------------------------------------ Zenoh side
@@ -261,12 +270,12 @@ class StageService:
                             waiting_bytes=waiting_bytes, max_queue=self.max_queue,
                             max_queue_bytes=self.max_queue_bytes)]
 
-    def _take(self, item: tuple) -> list[tuple[str, Message]]:
+    def _take(self, item: tuple) -> list[tuple[str, Message, bytes]]:
         what, key, data = item
         if what == "refuse":
-            return self.refusal(key, *data)
+            return self._wired(self.refusal(key, *data))
         try:
-            return self.process(key, data)
+            return self._answer(key, data)
         finally:
             with self._admit:
                 self._waiting -= 1
@@ -278,8 +287,8 @@ class StageService:
             if item is None:
                 return
             try:
-                for out_key, msg in self._take(item):
-                    self._publish(session, out_key, msg.to_msgpack())
+                for out_key, _msg, wire in self._take(item):
+                    self._publish(session, out_key, wire)
             except Exception:  # pragma: no cover - publishing on a closing session
                 log.exception("%s: publishing failed", item[1])
 

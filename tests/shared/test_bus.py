@@ -281,11 +281,12 @@ def test_admission_refuses_beyond_the_queue_limits():
     assert not svc.admit(key(runs[2]), b"x" * 100)            # third run: count limit
     item = svc.queue.get_nowait(), svc.queue.get_nowait(), svc.queue.get_nowait()
     assert [i[0] for i in item] == ["run", "run", "refuse"]
-    [(err_key, err)] = svc._take(item[2])
+    [(err_key, err, wire)] = svc._take(item[2])
     assert err_key == keys.run_key(ROBOT, runs[2], "error")
     assert (err.code, err.stage, err.run) == ("busy", "toy", runs[2])
     assert "2 runs" in err.message and "limit is 2 runs" in err.message
     assert err.details["waiting"] == 2 and err.details["max_queue"] == 2
+    assert decode(wire) == err                                  # the bytes it publishes
     svc._take(item[0])                                          # one done: room for one
     assert svc.admit(key(runs[3]), b"x" * 100) and svc.queue.get_nowait()[0] == "run"
 
@@ -443,6 +444,24 @@ def test_a_message_too_large_for_the_bus_is_an_error_of_the_stage_that_made_it()
     assert key == keys.run_key(ROBOT, run, "error")
     assert err.code == "too_large" and "too long to go over the bus" in err.message
     assert err.details["limit"] == DEFAULT_LIMITS.max_message_bytes
+
+
+def test_a_stage_encodes_each_output_once_and_publishes_those_bytes(monkeypatch):
+    """The check that an output encodes (else an Error) yields the very bytes the worker
+    publishes: a large output (a Joint: 2.9 MB) is not encoded a second time."""
+    from shared.config import load_robot
+    from shared.service import StageService
+    from tests.shared.toy_stage import handle
+    calls = []
+    encode = ToyAnswer.to_msgpack
+    monkeypatch.setattr(ToyAnswer, "to_msgpack", lambda self: calls.append(1) or encode(self))
+    svc = StageService("toy", "request", "segments", handle, robot=load_robot(None))
+    run = keys.new_run_id()
+    assert svc.admit(keys.run_key(ROBOT, run, "request"),
+                     ToyRequest(x=2.0, robot=ROBOT, run=run).to_msgpack())
+    [(key, answer, wire)] = svc._take(svc.queue.get_nowait())
+    assert key == keys.run_key(ROBOT, run, "segments") and len(calls) == 1
+    assert isinstance(answer, ToyAnswer) and decode(wire) == answer and answer.run == run
 
 
 def test_ask_trace_gets_both_answers_on_the_one_key(session, router):
