@@ -115,14 +115,24 @@ def write_table(path: str | Path, header: list[str], columns: list[np.ndarray | 
     n = len(columns[0]) if columns else 0
     if columns and all(isinstance(c, np.ndarray) and c.ndim == 1 and c.dtype.kind in "fiub"
                        for c in columns):
-        # numbers only (no cell to quote): one %-format a row, %r of a float being its repr:
-        # the same text as the csv writer's below in a third less time (a plan's 380,000 cells)
+        # numbers only (no cell to quote): one %-format a row, %r of a float being its repr, a
+        # column of one value (bit for bit: a still wrist, -0.0 is not 0.0) written into the
+        # format once: the same text as the csv writer's below in half the time (a plan's
+        # 380,000 cells)
         if any(len(c) != n for c in columns):
             raise ValueError("columns of unequal length")
         head = io.StringIO()
         csv.writer(head, lineterminator="\n").writerow(header)
-        row = ",".join("%r" if c.dtype.kind == "f" else "%s" for c in columns) + "\n"
-        lines = [head.getvalue()] + [row % r for r in zip(*[c.tolist() for c in columns])]
+        cells, varying = [], []
+        for c in columns:
+            if n and c.dtype.kind == "f" and c.dtype.itemsize == 8 and \
+                    bool((c.view(np.int64) == c.view(np.int64)[0]).all()):
+                cells.append(repr(float(c[0])))
+            else:
+                cells.append("%r" if c.dtype.kind == "f" else "%s")
+                varying.append(c.tolist())
+        row = ",".join(cells) + "\n"
+        lines = [head.getvalue()] + ([row % r for r in zip(*varying)] if varying else [row] * n)
         Path(path).write_text("".join(lines))
         return
     cols = []
