@@ -12,11 +12,15 @@ use; Python's cache of compiled modules on, as on a user's machine, even when
   (v 0.05, a 0.2, j 0.4), and the same with ``--plot``;
 * ``deltaplan up`` (router, recorder, segmenter, timescaler, kinematics, simulated PLC,
   plc_gateway, console on free loopback ports) until it prints ``ready`` (``--up-runs`` starts);
-* on the last stack: ``deltaplan status``; the memory of every process of the stack (the
-  supervisor and its children: RSS summed, and PSS, which counts a shared page once, from
-  /proc/PID/smaps_rollup) after a plan and an execution; the overhead of a plan through the bus
-  over the same plan in process (session open, as bench.submit); ``deltaplan trace RUN`` of an
-  executed run from its MCAP recording and from the gateway over the bus.
+* on the last stack: the memory of every process of the stack (the supervisor and its
+  children: RSS summed, and PSS, which counts a page shared by several processes once, from
+  /proc/PID/smaps_rollup) at ready and again after the plans below; ``deltaplan status``; the
+  overhead of a plan through the bus over the same plan in process (session open, as
+  bench.submit); ``deltaplan trace RUN`` of an executed run from its MCAP recording and from the
+  gateway over the bus.
+
+Each time row also gives the median CPU time (user + system of the process, for ``up`` of all
+its processes at ready), which the load of a shared machine moves much less than the wall time.
 
 Linux only (/proc); nothing but the project and the Python standard library.
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import signal
 import statistics
 import subprocess
@@ -56,19 +61,25 @@ def deltaplan(args: list[str]) -> list[str]:
     return [sys.executable, "-m", "deltaplan", *args]
 
 
-def run_once(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, str]:
-    """Seconds from the start of ``argv`` to its exit, and its stdout; RuntimeError on a bad exit."""
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_once(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[tuple[float, float], str]:
+    """(seconds from the start of ``argv`` to its exit, its CPU seconds) and its stdout;
+    RuntimeError on a bad exit."""
+    c0, t0 = _children_cpu(), time.perf_counter()
     p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
                        cwd=str(ROOT), stdin=subprocess.DEVNULL, timeout=120)
-    took = time.perf_counter() - t0
+    took, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if p.returncode not in ok:
         raise RuntimeError(f"{' '.join(argv[2:])}: exit code {p.returncode}: {p.stderr.strip()[-500:]}")
-    return took, p.stdout
+    return (took, cpu), p.stdout
 
 
-def timed(argv: list[str], runs: int) -> list[float]:
-    """``runs`` times of ``argv`` after one untimed run."""
+def timed(argv: list[str], runs: int) -> list[tuple[float, float]]:
+    """``runs`` (wall, CPU) times of ``argv`` after one untimed run."""
     run_once(argv)
     return [run_once(argv)[0] for _ in range(runs)]
 
@@ -90,8 +101,9 @@ class Stack:
         self.log = open(tmp / "up.log", "a")
         self.proc: subprocess.Popen | None = None
 
-    def start(self, timeout: float = 120.0) -> float:
-        """Seconds from the start of ``deltaplan up`` to its line ``ready``."""
+    def start(self, timeout: float = 120.0) -> tuple[float, float]:
+        """Seconds from the start of ``deltaplan up`` to its line ``ready``, and the CPU seconds
+        its processes had used by then."""
         argv = deltaplan(["up", "--endpoint", self.endpoint, "--plc-endpoint", self.plc,
                           "--recordings", str(self.recordings), "--console-port", str(free_port())])
         t0 = time.perf_counter()
@@ -100,7 +112,7 @@ class Stack:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             if line.strip() == "ready":
-                return time.perf_counter() - t0
+                return time.perf_counter() - t0, self.cpu()
             if time.perf_counter() - t0 > timeout:
                 break
         self.stop()
@@ -133,6 +145,19 @@ class Stack:
             out.append(pid)
             todo += [c for c, p in parent.items() if p == pid]
         return out
+
+    def cpu(self) -> float:
+        """CPU seconds (user + system) used so far by the supervisor and its descendants."""
+        tick = os.sysconf("SC_CLK_TCK")
+        total = 0
+        for pid in self.pids():
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                total += int(fields[11]) + int(fields[12])
+            except (OSError, IndexError, ValueError):
+                pass
+        return total / tick
 
     def memory(self) -> tuple[int, float, float]:
         """Number of processes, RSS and PSS summed over them [MB]."""
@@ -182,9 +207,13 @@ def _row(what: str, value: str, aim: str, met: bool | None) -> None:
     print(f"| {what} | {value} | {aim} |{mark}")
 
 
-def _seconds(what: str, xs: list[float], aim: float) -> None:
+def _seconds(what: str, runs: list[tuple[float, float]], aim: float) -> None:
+    """The median wall time against ``aim``, its range, and the median CPU time (which the
+    load of a shared machine moves much less)."""
+    xs = [w for w, _c in runs]
     m = statistics.median(xs)
-    _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)})", f"<= {aim:g} s", m <= aim)
+    _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)}; CPU "
+               f"{statistics.median(c for _w, c in runs):.2f} s)", f"<= {aim:g} s", m <= aim)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,6 +223,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--submits", type=int, default=15, help="plans through the bus (default 15)")
     ap.add_argument("--no-stack", action="store_true", help="only the commands without the stack")
     a = ap.parse_args(argv)
+    try:
+        load = "load average %.2f %.2f %.2f" % os.getloadavg()
+    except OSError:
+        load = "load average unknown"
+    print(f"{load} at the start")
     print("| what (whole process, median) | now | aim |")
     print("|---|---:|---:|")
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp_name:
@@ -211,8 +245,11 @@ def main(argv: list[str] | None = None) -> int:
                 ups.append(stack.start())
                 if i < a.up_runs - 1:
                     stack.stop()
-            _seconds("`deltaplan up` until `ready` (8 services and the supervisor)", ups, 3.0)
-            n0, rss0, pss0 = stack.memory()
+            _seconds("`deltaplan up` until `ready` (router, 7 services; CPU: all their processes)", ups,
+                     3.0)
+            n, rss, pss = stack.memory()
+            _row(f"memory of the stack at ready ({n} processes: supervisor, router, 7 services)",
+                 f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB", "<= 600 MB", rss <= 600)
             status = timed(deltaplan(["status", "--endpoint", stack.endpoint]), a.runs)
             _seconds("`deltaplan status`", status, 0.5)
             remote, local = submit_overhead(stack.endpoint, a.submits)
@@ -221,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
                  "<= 10 ms", remote - local <= 0.010)
             _t, out = run_once(deltaplan(["submit", str(POINTS), "-o", str(tmp / "run"), *THESIS,
                                           "--endpoint", stack.endpoint, "--execute"]))
-            m = re.search(r"^run (\S+):", out, re.M)
+            m = re.search(r"^run (\S+):", out, re.MULTILINE)
             if m is None:
                 raise RuntimeError(f"no run id in the output of deltaplan submit:\n{out}")
             run = m.group(1)
@@ -239,12 +276,15 @@ def main(argv: list[str] | None = None) -> int:
             over_bus = deltaplan(["trace", run, "-o", str(tmp / "trace.csv"), "--endpoint", stack.endpoint])
             _seconds("`deltaplan trace RUN` over the bus", timed(over_bus, a.runs), 1.0)
             n, rss, pss = stack.memory()
-            _row(f"memory of the stack ({n} processes) after a plan and an execution",
-                 f"RSS {rss:.0f} MB, PSS {pss:.0f} MB (at ready: RSS {rss0:.0f}, PSS {pss0:.0f} MB)",
-                 "<= 600 MB", rss <= 600)
+            _row(f"the same after {a.submits + 2} plans and an execution",
+                 f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB", "<= 600 MB", rss <= 600)
         finally:
             stack.stop()
             stack.log.close()
+    try:
+        print("load average %.2f %.2f %.2f at the end" % os.getloadavg())
+    except OSError:
+        pass
     return 0
 
 
