@@ -173,8 +173,8 @@ class StageService:
         return [(k, m, m.to_msgpack()) for k, m in outputs]
 
     def _answer(self, key: str, payload: bytes) -> list[tuple[str, Message, bytes]]:
-        """:meth:`process` with the wire bytes of each message (encoded once: a Joint of the
-        pick-and-place is 2.9 MB, some 3-5 ms to encode)."""
+        """:meth:`process` with the wire bytes of each message, encoded once (a Joint of the
+        pick-and-place is 2.9 MB)."""
         parsed = keys.try_parse_key(key)
         if parsed is None or parsed.run is None:
             log.warning("%s: ignored: not a run key", key)
