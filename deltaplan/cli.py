@@ -15,6 +15,8 @@ import importlib
 import sys
 from typing import Sequence
 
+from shared.errors import DeltaplanError
+
 from deltaplan.commands import COMMANDS
 
 
@@ -59,8 +61,6 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    # imported here, not above: a command's own imports come first (deltaplan --help needs none)
-    from shared.errors import DeltaplanError
     try:
         return int(args.func(args) or 0)
     except DeltaplanError as exc:
