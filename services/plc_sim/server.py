@@ -14,6 +14,7 @@ certificate so a session cannot be activated over an unsecured channel).
 from __future__ import annotations
 
 import asyncio
+import gc
 import hmac
 import logging
 import time
@@ -39,6 +40,20 @@ from services.plc_sim.model import PlcModel, PlcParams, PlcRefused
 log = logging.getLogger("plc_sim")
 
 SIM_APPLICATION_URI = "urn:deltaplan:plc_sim"
+
+
+async def _without_gc(init) -> None:
+    """Await ``init`` (asyncua's ``Server.init``: the OPC UA standard address space, some 6,000
+    nodes and 500,000 objects, built on a worker thread) with the cyclic garbage collector off:
+    its passes over the growing heap, which holds no garbage yet, were a third of the simulated
+    PLC's start-up (1.7-2.0 s of CPU, 1.1 s without).  Process-wide, for that second only."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        await init
+    finally:
+        if enabled:
+            gc.enable()
 
 
 @dataclass(frozen=True)
@@ -152,7 +167,7 @@ class PlcSimServer:
         server.limits = TransportLimits(max_recv_buffer=65535, max_send_buffer=65535,
                                         max_chunk_count=cfg.max_message_size // 65535 + 1,
                                         max_message_size=cfg.max_message_size)
-        await server.init()
+        await _without_gc(server.init())
         # No 1 Hz ServerStatus.CurrentTime task: it makes stop() wait up to a second.
         server.disable_clock(True)
         server.set_endpoint(cfg.endpoint)
