@@ -90,7 +90,10 @@ def test_a_plan_in_process_loads_neither_the_bus_nor_matplotlib_nor_scipy(tmp_pa
     ("services.recorder.recorder", {"numpy", "zenoh", "msgpack", "mcap"}),
     ("services.console.server", {"numpy", "zenoh", "msgpack", "mcap"}),
     ("deltaplan.supervisor", {"zenoh"}),
+    ("services.plc_sim.server", {"numpy", "asyncua", "cryptography"}),
+    ("services.plc_gateway.service", {"numpy", "zenoh", "msgpack", "asyncua", "cryptography"}),
 ])
 def test_a_service_loads_neither_matplotlib_nor_scipy_nor_opc_ua(modules, allowed):
+    """(OPC UA only in the two services that speak it.)"""
     loaded = _loaded("\n".join(f"import {m}" for m in modules.split()))
     assert loaded <= allowed, f"{modules} loads {sorted(loaded - allowed)}"
