@@ -224,10 +224,16 @@ class StageService:
     def process(self, key: str, payload: bytes) -> list[tuple[str, Message]]:
         """What to publish in answer to one sample: ``[(key, message), ...]``."""
         decoded = self._decode(key, payload)
-        return decoded if isinstance(decoded, list) else self._handle(*decoded)
+        wired = decoded if isinstance(decoded, list) else self._handle(*decoded)
+        return [(k, m) for k, m, _wire in wired]
 
-    def _decode(self, key: str, payload: bytes) -> "tuple[str, str, Message] | list[tuple[str, Message]]":
-        """``(robot, run, message)`` of a sample, or what to publish instead (an Error, nothing)."""
+    @staticmethod
+    def _wired(outputs: list[tuple[str, Message]]) -> list[tuple[str, Message, bytes]]:
+        return [(k, m, m.to_msgpack()) for k, m in outputs]
+
+    def _decode(self, key: str, payload: bytes) -> "tuple[str, str, Message] | list[tuple[str, Message, bytes]]":
+        """``(robot, run, message)`` of a sample, or what to publish instead (an Error, nothing),
+        as ``(key, message, wire bytes)``."""
         parsed = keys.try_parse_key(key)
         if parsed is None or parsed.run is None:
             log.warning("%s: ignored: not a run key", key)
@@ -248,10 +254,12 @@ class StageService:
             with self._admit:
                 self.errors += 1
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
-            return [self._error(robot, run, exc, key=key)]
+            return self._wired([self._error(robot, run, exc, key=key)])
         return robot, run, msg
 
-    def _handle(self, robot: str, run: str, msg: Message) -> list[tuple[str, Message]]:
+    def _handle(self, robot: str, run: str, msg: Message) -> list[tuple[str, Message, bytes]]:
+        """The handler's outputs ``(key, message, wire bytes)``, each encoded once (a Joint of
+        the pick-and-place is 2.9 MB), or its Error."""
         t0 = time.perf_counter()
         try:
             result = self.handler(msg, self.robot)
@@ -263,7 +271,7 @@ class StageService:
                 log.info("run %s: %s error: %s", run, exc.code, exc.message)
             else:
                 log.error("run %s: internal error:\n%s", run, traceback.format_exc().rstrip())
-            return [self._error(robot, run, exc)]
+            return self._wired([self._error(robot, run, exc)])
         with self._admit:
             self.handled += 1
         log.debug("run %s: handled in %.1f ms", run, 1000 * (time.perf_counter() - t0))
@@ -278,7 +286,7 @@ class StageService:
         except Exception:  # noqa: BLE001
             return False
 
-    def _outputs(self, result: Any, robot: str, run: str) -> list[tuple[str, Message]]:
+    def _outputs(self, result: Any, robot: str, run: str) -> list[tuple[str, Message, bytes]]:
         if result is None:
             items: list = []
         elif isinstance(result, Message):
@@ -296,8 +304,8 @@ class StageService:
             if kind is None:
                 raise TypeError(f"{item.SCHEMA} declares no kind and the stage has no output kind")
             item = item.with_envelope(run=run, robot=robot, source=self.service_name)
-            item.to_msgpack()  # fail here (-> Error) rather than while publishing
-            out.append((keys.kind_key(robot, run, kind), item))
+            wire = item.to_msgpack()  # fails here (-> Error) rather than while publishing
+            out.append((keys.kind_key(robot, run, kind), item, wire))
         return out
 
     # ------------------------------------------------------------------ Zenoh side
@@ -340,13 +348,13 @@ class StageService:
                             waiting_bytes=waiting_bytes, max_queue=self.max_queue,
                             max_queue_bytes=self.max_queue_bytes)]
 
-    def _take(self, item: tuple, large: bool = False) -> list[tuple[str, Message]]:
+    def _take(self, item: tuple, large: bool = False) -> list[tuple[str, Message, bytes]]:
         """Serve one item of a lane: a refusal; a raw sample (``"run"``: decoded here, and moved
         to the large lane if ``is_large`` says so and this is the small lane); a decoded one
         (``"msg"``, moved here)."""
         what, key, data = item
         if what == "refuse":
-            return self.refusal(key, *data)
+            return self._wired(self.refusal(key, *data))
         size, moved = (len(data) if what == "run" else data[3]), False
         try:
             if what == "run":
@@ -374,8 +382,8 @@ class StageService:
             if item is None:
                 return
             try:
-                for out_key, msg in self._take(item, large):
-                    self._publish(session, out_key, msg.to_msgpack())
+                for out_key, _msg, wire in self._take(item, large):
+                    self._publish(session, out_key, wire)
             except Exception:  # pragma: no cover - publishing on a closing session
                 log.exception("%s: publishing failed", item[1])
 
