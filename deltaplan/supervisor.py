@@ -9,14 +9,20 @@ A service whose ``<module>.__main__`` does not exist (yet) is skipped with a war
 as ``python -m <module> <args>``; the default args are ``--endpoint E`` and, when given,
 ``--robot FILE``.  Readiness: ``ready="alive"`` (default) waits for the liveliness token
 ``deltaplan/<robot>/alive/<name>``; ``"line:<text>"`` for a line on the process's stdout starting
-with ``<text>``; ``"started"`` for the process to be running.
+with ``<text>``; ``"started"`` for the process to be running.  A service that does not use the
+bus (``router=False``: the simulated PLC) starts at once, with the router, instead of after it
+(with ``--no-router``, all start once the supervisor's session is open).
 
 The supervisor prints exactly one line ``ready`` on stdout once every service is ready (all
 other output, its own and the services', goes to stderr).  A service that exits is restarted
 after a back-off doubling from 0.5 s to 30 s (reset after 30 s of good running); the router
 likewise (clients reconnect by themselves).  SIGINT / SIGTERM stop the services in reverse
-order (SIGTERM, up to 5 s, then SIGKILL), the router last.  Children get
-``$DELTAPLAN_PARENT_PID`` and stop by themselves if the supervisor is killed.
+order (SIGTERM, up to 5 s, then SIGKILL), the router last.  However the supervisor dies
+(SIGKILL included), its children die with it (:mod:`shared.lifetime`): the kernel sends each
+SIGTERM (``PR_SET_PDEATHSIG``, set between fork and exec; children are started from the loop
+thread only, since the signal follows the starting *thread*), and each also watches
+``$DELTAPLAN_PARENT_PID`` and ends itself at most 1.5 s after noticing.  Started by a parent of
+its own that sets the variable (``deltaplan demo``), the supervisor watches it likewise.
 
 On a ``tls/`` endpoint the router listens with mutual TLS and the access policy of
 :func:`shared.bus.access_policy`, with the certificates in ``$DELTAPLAN_TLS_DIR``; every child
@@ -36,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence, TextIO
 
-from shared import bus
+from shared import bus, lifetime
 from shared.errors import TransportError
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -102,6 +108,8 @@ class Service:
     module: str
     args: Callable[[Options], list[str]] = zenoh_args
     ready: str = "alive"
+    #: it connects to the Zenoh router, so it starts once the router is ready
+    router: bool = True
 
     def available(self) -> bool:
         try:
@@ -116,7 +124,8 @@ SERVICES: list[Service] = [
     Service("segmenter", "services.segmenter"),
     Service("timescaler", "services.timescaler"),
     Service("kinematics", "services.kinematics"),
-    Service("plc_sim", "services.plc_sim", args=plc_sim_args, ready="line:plc_sim ready"),
+    Service("plc_sim", "services.plc_sim", args=plc_sim_args, ready="line:plc_sim ready",
+            router=False),
     Service("plc_gateway", "services.plc_gateway", args=plc_gateway_args),
     Service("console", "services.console", args=console_args),
 ]
@@ -143,7 +152,8 @@ class Child:
         env = {**env, bus.ENV_IDENTITY: self.name}
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                      env=env, cwd=str(REPO_ROOT), start_new_session=True,
-                                     text=True, bufsize=1, errors="replace")
+                                     text=True, bufsize=1, errors="replace",
+                                     preexec_fn=lifetime.die_with_parent())
         self.started = time.monotonic()
         self.restart_at = None
         threading.Thread(target=self._pump, args=(self.proc,), daemon=True,
@@ -180,11 +190,10 @@ class Supervisor:
         env = dict(os.environ)
         env.update({"PYTHONUNBUFFERED": "1", bus.ENV_ENDPOINT: options.endpoint,
                     ENV_PLC_ENDPOINT: options.plc_endpoint,
-                    "DELTAPLAN_RECORDINGS": options.recordings,
-                    "DELTAPLAN_PARENT_PID": str(os.getpid())})
+                    "DELTAPLAN_RECORDINGS": options.recordings})
         env["PYTHONPATH"] = os.pathsep.join(
             [str(REPO_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        self.env = env
+        self.env = lifetime.parent_env(env)
 
     # ------------------------------------------------------------------ processes
 
@@ -249,23 +258,34 @@ class Supervisor:
 
     def run(self, stop: bus.StopFlag | threading.Event) -> int:
         opts = self.options
+        lifetime.watch_parent(stop)   # a parent's $DELTAPLAN_PARENT_PID, before parent_env's
         for s in self.services:
             if not s.available():
                 _log(f"warning: {s.name}: no module {s.module}.__main__ yet: skipped")
                 continue
             argv = [sys.executable, "-m", s.module, *s.args(opts)]
             self.children.append(Child(s.name, argv, s.ready))
-        if self.start_router:
-            self._start_router()
+        off_bus = {s.name for s in self.services if not s.router}
         try:
+            # what needs no router starts with the router: the simulated PLC's start-up is the
+            # longest.  (On a router of someone else's, all start once it has answered, so an
+            # unreachable one fails `up` before anything started.)
+            first = [c for c in self.children if c.name in off_bus] if self.start_router else []
+            for c in first:
+                c.start(self.env)
+                _log(f"started {c.name} (pid {c.proc.pid})")
+            if self.start_router:
+                self._start_router()
             with bus.open_session(opts.endpoint, identity="supervisor") as session:
                 watcher = bus.AliveWatcher(session, opts.robot)
                 for c in self.children:
-                    c.start(self.env)
-                    _log(f"started {c.name} (pid {c.proc.pid})")
+                    if c not in first:
+                        c.start(self.env)
+                        _log(f"started {c.name} (pid {c.proc.pid})")
                 t0 = time.monotonic()
                 warned = False
-                while not stop.wait(0.1):
+                # every 20 ms until ready (`ready` follows the last token at once), then 100 ms
+                while not stop.wait(0.1 if self.ready_printed else 0.02):
                     now = time.monotonic()
                     for c in ([self.router] if self.router else []) + self.children:
                         if c.restart_at is None and not c.running():

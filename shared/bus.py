@@ -40,14 +40,15 @@ import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 import zenoh
 
 from shared import keys
-from shared.codec import DecodeError
 from shared.errors import DeltaplanError, InputError, TransportError
-from shared.messages import Alive, Message, decode
+
+if TYPE_CHECKING:  # the message types are imported where they are used: the router needs none
+    from shared.messages import Alive, Message
 
 log = logging.getLogger("deltaplan.bus")
 
@@ -264,6 +265,12 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
                 {"id": "services-serve", "rules": ["serve"], "subjects": ["services"]},
                 {"id": "operators-command", "rules": ["put-commands"], "subjects": ["operators"]},
                 {"id": "replayers-replay", "rules": ["put-replays"], "subjects": ["replayers"]}]
+    # the recorder: its own health key only (the Alive when its health changes, an Error when
+    # it cannot write or drops messages)
+    rules.append({"id": "put-recorder", "permission": "allow", "flows": ["ingress"],
+                  "messages": ["put"], "key_exprs": [f"{keys.ROOT}/{robot}/health/recorder"]})
+    subjects.append({"id": "recorder", "cert_common_names": ["recorder"], **tls})
+    policies.append({"id": "recorder-health", "rules": ["put-recorder"], "subjects": ["recorder"]})
     for name in ("segmenter", "timescaler", "kinematics", "plc_gateway"):
         extra = progress if name == "plc_gateway" else []
         rules.append({"id": f"put-{name}", "permission": "allow", "flows": ["ingress"],
@@ -400,7 +407,7 @@ def wait_matching(session: zenoh.Session, key: str, timeout: float = 5.0) -> boo
         pub.undeclare()
 
 
-Handler = Callable[[str, Message], Any]
+Handler = Callable[[str, "Message"], Any]
 ErrorHandler = Callable[[str, bytes, DeltaplanError], Any]
 RawHandler = Callable[[str, bytes, int], Any]
 
@@ -424,6 +431,9 @@ def subscribe(session: zenoh.Session, keyexpr: str, callback: Handler,
               on_error: ErrorHandler | None = None):
     """Subscribe to decoded messages: ``callback(key, message)``; a payload that does not
     decode goes to ``on_error(key, payload, DecodeError)`` (default: one log line)."""
+    from shared.codec import DecodeError
+    from shared.messages import decode
+
     def on_raw(key: str, payload: bytes, _now: int) -> None:
         try:
             msg = decode(payload)
@@ -442,7 +452,8 @@ def ask_trace(session: zenoh.Session, robot: str, run: str, timeout: float = 3.0
     ``get .../run/<run>/trace`` from its cache); ``None`` for what no one answered with.
     Both answer on the same key, so the get asks for every reply (no consolidation: with it
     only one of the two would survive)."""
-    from shared.messages import Deviation, Trace
+    from shared.codec import DecodeError
+    from shared.messages import Deviation, Trace, decode
     trace = dev = None
     replies = session.get(keys.run_key(robot, run, "trace"), timeout=timeout,
                           consolidation=zenoh.ConsolidationMode.NONE)
@@ -467,15 +478,18 @@ def declare_alive(session: zenoh.Session, robot: str, service: str):
     return session.liveliness().declare_token(keys.alive_key(robot, service))
 
 
-def serve_alive(session: zenoh.Session, info: Alive):
-    """Answer ``get`` on ``deltaplan/<robot>/alive/<service>`` with ``info`` (name, version...).
-    Returns the queryable (keep it referenced)."""
-    key = keys.alive_key(info.robot, info.service)
-    payload = info.to_msgpack()
+def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
+    """Answer ``get`` on ``deltaplan/<robot>/alive/<service>`` with ``info`` (name, version...),
+    or with what ``info()`` returns at each query (a service whose health changes: the
+    recorder).  Returns the queryable (keep it referenced)."""
+    current = info if callable(info) else None
+    first = current() if current is not None else info
+    key = keys.alive_key(first.robot, first.service)
+    payload = first.to_msgpack()
 
     def on_query(query: zenoh.Query) -> None:
         try:
-            query.reply(key, payload)
+            query.reply(key, payload if current is None else current().to_msgpack())
         except Exception:  # pragma: no cover - the asker may be gone
             pass
     return session.declare_queryable(key, on_query)
@@ -489,21 +503,35 @@ def alive_services(session: zenoh.Session, robot: str | None = None,
     declared just now ``settle`` seconds for the history to arrive, and merges a liveliness
     ``get`` (``timeout`` seconds) for what the history may not have delivered yet."""
     hub = _AliveHub.of(session)
-    out = set()
-    for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
-        if reply.ok is not None:
-            p = keys.try_parse_key(str(reply.ok.key_expr))
-            if p is not None and p.kind == "alive":
-                out.add((p.robot, p.service))
+    out = set(alive_tokens(session, robot, timeout))
     left = settle - (time.monotonic() - hub.declared)
     if left > 0:
         time.sleep(left)
     return sorted(out | {(r, s) for r, s in hub.snapshot() if robot is None or r == robot})
 
 
+def alive_tokens(session: zenoh.Session, robot: str | None = None,
+                 timeout: float = 1.0) -> list[tuple[str, str]]:
+    """``(robot, service)`` of every liveliness token the router holds, by one liveliness
+    ``get``: it returns as soon as the router has answered (``timeout`` bounds a router that
+    does not), so a one-shot question (``deltaplan status``) needs no fixed wait.  On a session
+    that has just declared its liveliness subscriber (:class:`_AliveHub`) the reply came back
+    empty or partial in 2 of 6 trials (zenoh 1.10): such a session asks
+    :func:`alive_services`, which merges the subscriber's history after ``settle``."""
+    out = set()
+    for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
+        if reply.ok is not None:
+            p = keys.try_parse_key(str(reply.ok.key_expr))
+            if p is not None and p.kind == "alive":
+                out.add((p.robot, p.service))
+    return sorted(out)
+
+
 def query_alive(session: zenoh.Session, robot: str | None = None,
                 timeout: float = 1.0) -> list[Alive]:
     """The :class:`Alive` info of every service answering on its alive queryable."""
+    from shared.codec import DecodeError
+    from shared.messages import Alive
     found: dict[tuple[str, str, int], Alive] = {}
     replies = session.get(keys.alive_pattern(robot), timeout=timeout,
                           consolidation=zenoh.ConsolidationMode.NONE)
@@ -699,8 +727,11 @@ def free_port(host: str = "127.0.0.1") -> int:
 def run_router(listen: list[str], *, multicast: bool = False, connect: Iterable[str] = (),
                ready: Callable[[str], Any] | None = None, tls_dir: str | Path | None = None,
                acl: dict | bool | None = True) -> int:
-    """Run a Zenoh router until SIGINT / SIGTERM.  Prints ``router ready <endpoint>``."""
+    """Run a Zenoh router until SIGINT / SIGTERM (or, under ``deltaplan up``, the death of its
+    parent: :func:`shared.lifetime.watch_parent`).  Prints ``router ready <endpoint>``."""
+    from shared.lifetime import watch_parent
     stop = StopFlag()
+    watch_parent(stop)
     conf = router_config(listen, multicast=multicast, connect=connect, tls_dir=tls_dir, acl=acl)
     try:
         session = zenoh.open(conf)

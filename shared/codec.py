@@ -59,6 +59,20 @@ class DecodeError(DeltaplanError):
         self.field = field
 
 
+class TooManyItemsError(DecodeError):
+    """A list field holds more items than its type allows (``MaxItems`` of shared.messages: the
+    points of a request...): code ``too_large``, refused before any item is decoded.
+    ``limit_name`` names the limit (``max_points``), ``value`` the count, ``limit`` the limit."""
+
+    code = "too_large"
+
+    def __init__(self, field: str, what: str, count: int, limit: int, limit_name: str) -> None:
+        super().__init__(field, f"{count} {what}, more than the {limit} a run may have "
+                                f"({limit_name})")
+        self.context.update(limit_name=limit_name, value=count, limit=limit)
+        self.limit_name, self.value, self.limit = limit_name, count, limit
+
+
 class NonFiniteError(DecodeError, ValueError):
     """A float field or float array of a message holds NaN or +-inf.  Every ``float`` field,
     ``<f8`` array and float inside a plain ``dict`` / ``list`` field must be finite unless the

@@ -201,6 +201,20 @@ class BusyError(TransportError):
     code = "busy"
 
 
+class RunTooLargeError(DeltaplanError):
+    """A request or plan is larger than a run may be (:mod:`shared.limits`), refused before the
+    work (code ``too_large``, as a message too long for the bus): ``limit_name`` names the limit
+    (``max_points``, ``max_samples``...), ``value`` what was asked, ``limit`` the limit;
+    ``point`` or ``segment`` where the path passes it."""
+
+    code = "too_large"
+
+    def __init__(self, limit_name: str, message: str, *, value: Any = None, limit: Any = None,
+                 **where: Any) -> None:
+        super().__init__(message, limit_name=limit_name, value=value, limit=limit, **where)
+        self.limit_name, self.value, self.limit = limit_name, value, limit
+
+
 class GeometryError(DeltaplanError):
     """A path primitive cannot be built (coincident points, collinear arc points, a full reversal).
     The segmenter re-raises it as a :class:`PointError` naming the point."""
@@ -211,3 +225,16 @@ class GeometryError(DeltaplanError):
         value = shorten(value)
         super().__init__(message, value=value)
         self.value = value
+
+
+class StorageError(DeltaplanError):
+    """A recording could not be written (disk full, I/O error, no permission).  ``path`` is the
+    file or folder, ``errno`` the symbolic error (``ENOSPC``...), ``lost`` how many messages
+    were lost so far.  The recorder publishes it as an ``Error`` of code ``storage``."""
+
+    exit_code = 1
+    code = "storage"
+
+    def __init__(self, message: str, *, path: str, errno: str, lost: int = 0, **context: Any) -> None:
+        super().__init__(message, path=path, errno=errno, lost=lost, **context)
+        self.path, self.errno, self.lost = path, errno, lost

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from shared import bus
+from shared import bus, lifetime
 from shared.config import load_robot
 from shared.errors import TransportError
 from shared.settings import PlanSettings
@@ -42,8 +42,7 @@ NOT_IN_DEMO = ("console",)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job end to end: start the stack, plan the "
-                                    "pick-and-place, upload, execute, report the deviation, stop")
+    p = sub.add_parser("demo")
     p.add_argument("--keep", action="store_true",
                    help="leave the stack running after the demo, until Ctrl-C")
     p.add_argument("--time-scale", type=float, default=os.environ.get(ENV_TIME_SCALE, "1"),
@@ -63,15 +62,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _say(text: str) -> None:
     print(f"demo: {text}", flush=True)
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """Linux: the child gets SIGTERM when this process dies, however it dies."""
-    try:
-        import ctypes
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
 
 
 class Stack:
@@ -103,10 +93,11 @@ class Stack:
             [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         self._log = open(self.log_path, "w")
         t0 = time.monotonic()
+        # `up` dies with this process, however it dies (shared.lifetime)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,
-                                     stdin=subprocess.DEVNULL, env=env, cwd=str(REPO_ROOT),
-                                     text=True, bufsize=1, start_new_session=True,
-                                     preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+                                     stdin=subprocess.DEVNULL, env=lifetime.parent_env(env),
+                                     cwd=str(REPO_ROOT), text=True, bufsize=1,
+                                     start_new_session=True, preexec_fn=lifetime.die_with_parent())
         threading.Thread(target=self._pump, daemon=True, name="demo-up-stdout").start()
         deadline = t0 + timeout
         while not self._ready.wait(0.1):

@@ -15,7 +15,7 @@ from services.recorder.mcap_io import find_recordings, run_info
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("runs", help="list the recorded runs")
+    p = sub.add_parser("runs")
     p.add_argument("dir", nargs="?", default=os.environ.get("DELTAPLAN_RECORDINGS", "recordings"),
                    help="recordings folder (default $DELTAPLAN_RECORDINGS or ./recordings)")
     p.set_defaults(func=run)
@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     infos.sort(key=lambda i: (i.start_ns, str(i.path)))
     for i in infos:
         # a replay's file is listed as what it is, never as the outcome of the run it replays
-        end = ("replay" if i.replay else i.outcome) + ("" if i.complete else " (truncated)")
+        end = ("replay" if i.replay else i.outcome) + ("" if i.complete else " (truncated)") + \
+            (f" ({i.lost} lost before)" if i.lost else "")
         run_name = i.run if i.part == 1 else f"{i.run} (part {i.part})"
         if i.replay:
             run_name += f" (replay {i.replay})"

@@ -8,7 +8,7 @@ its numbers are the services' own.
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::
 
     GET  /                                   the app (static/index.html), /static/* its files
-    GET  /api/info                           robot, limits, bus state, services alive
+    GET  /api/info                           robot, limits, bus state, services alive and their health
     POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
     POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
     GET  /api/examples                       the shipped examples (name, title)
@@ -84,7 +84,7 @@ from services.console import api, auth as _auth
 log = logging.getLogger("deltaplan.console")
 
 NAME = "console"
-DEFAULT_HOST = "127.0.0.1"
+DEFAULT_HOST = _auth.DEFAULT_HOST
 DEFAULT_PORT = 8080
 ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
 STATIC = Path(__file__).with_name("static")
@@ -92,6 +92,7 @@ STATIC = Path(__file__).with_name("static")
 _SKIP_KINDS = frozenset({"request", "segments", "task", "joint", "report", "error", "upload", "execute",
                          "abort"})
 MAX_PLANS = 24
+MAX_HEALTH = 64      # services whose health the console keeps
 MAX_BODY = 8 * 1024 * 1024
 NO_ANSWER_S = 4.0
 
@@ -193,6 +194,7 @@ class Console:
         self.session = None
         self.bus_error: str | None = None
         self.active_run: str | None = None
+        self.health: dict[str, dict[str, Any]] = {}   # service -> its last health report
         self._stop = threading.Event()
         self._stack = contextlib.ExitStack()
         self._watcher: bus.AliveWatcher | None = None
@@ -230,6 +232,7 @@ class Console:
             bus.subscribe(session, keys.progress_key(name), self._on_progress),
             # a replay's observations (its own key space, its own id): shown as the replay's
             session.declare_subscriber(keys.replay_pattern(name), self._on_replay_sample),
+            bus.subscribe(session, keys.health_pattern(name), self._on_health),
         ]
         self._watcher = bus.AliveWatcher(session, name)
         info = Alive(service=NAME, version=_version(), pid=os.getpid(), host=socket.gethostname(),
@@ -333,13 +336,30 @@ class Console:
             ex.progress_count += 1
             ex.updated_mono = time.monotonic()
 
+    def _on_health(self, key: str, msg: Message) -> None:
+        """A service's health (its Alive) or the Error it published when it degraded."""
+        parsed = keys.try_parse_key(key)
+        if parsed is None or parsed.service is None:
+            return
+        with self.lock:
+            if parsed.service not in self.health and len(self.health) >= MAX_HEALTH:
+                return                   # a flood of made-up service names: keep what we have
+            h = self.health.setdefault(parsed.service, {"health": "ok", "detail": "", "error": None})
+            if isinstance(msg, Alive):
+                h["health"], h["detail"] = msg.health, msg.detail
+            elif isinstance(msg, Error):
+                h["error"] = {"code": msg.code, "message": msg.message, "stamp_ns": msg.stamp_ns}
+
     # ------------------------------------------------------------------ API
 
     def info(self) -> dict[str, Any]:
         r = self.robot
         services = sorted(self._watcher.services(r.name)) if self._watcher is not None else []
+        with self.lock:
+            health = {s: dict(h) for s, h in self.health.items() if s in services}
         return {"robot": r.name, "description": r.description, "endpoint": self.endpoint,
                 "bus": self.session is not None, "bus_error": self.bus_error, "services": services,
+                "health": health,
                 "recordings": str(self.recordings),
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
                              "cycle": r.cycle}}

@@ -32,11 +32,12 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import SegmentError
+from shared.limits import PLAN_LIMITS
 from shared.segments import SegmentPlan
 from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
-from services.timescaler.core import time_scale
+from services.timescaler.core import check_choice_limits, time_scale
 from services.timescaler.fastest import ROOT_CAUSES, Check, Choice, SpeedSplineLaw, choose
 from services.timescaler.scurve import SCurve
 
@@ -90,6 +91,9 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
         except SegmentError:
             if settings.strict:
                 raise
+    if given is not None and len(plan.segments) > PLAN_LIMITS.max_fastest_segments:
+        return Planned(plan, *given)      # too large to optimise: its violations stand (exit 3)
+    check_choice_limits(plan)             # blanks to choose in a plan too large: RunTooLargeError
     choice = choose(plan, robot, check, capped=True)
     task = choice.task if choice.task is not None else time_scale(choice.plan, robot, laws=choice.laws, bound=False)
     changes = adjustments(plan, choice, given[2] if given is not None else None)

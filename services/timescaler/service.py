@@ -8,6 +8,7 @@ report, which carries the adjustments and the limits' meaning from the Task's ``
 from __future__ import annotations
 
 from shared.config import RobotConfig
+from shared.limits import PLAN_LIMITS
 from shared.plan_messages import Segments, Task
 
 from services.kinematics.core import check
@@ -20,3 +21,14 @@ NAME, INPUT, OUTPUT = "timescaler", "segments", "task"
 
 def handle(msg: Segments, robot: RobotConfig) -> Task:
     return task_message(plan_segments(segments_from_message(msg), robot, check).task)
+
+
+def is_large(msg: Segments) -> bool:
+    """A large run (the stage's large lane, shared.service): over two segments a point of
+    ``large_points``, or, with a speed left blank (chosen by the planning loop's optimisation,
+    about 80 ms a blend), of ``large_fastest_points``."""
+    segments = msg.plan.get("segments")
+    n = len(segments) if isinstance(segments, list) else 0
+    free = isinstance(segments, list) and any(isinstance(s, dict) and s.get("fixed_speed") is False
+                                              for s in segments)
+    return n > 2 * PLAN_LIMITS.large_points or (free and n > 2 * PLAN_LIMITS.large_fastest_points)

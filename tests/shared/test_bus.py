@@ -295,15 +295,16 @@ def test_admission_refuses_beyond_the_queue_limits():
     key = lambda r: keys.run_key(ROBOT, r, "request")  # noqa: E731
     assert svc.admit(key(runs[0]), b"x" * 100) and svc.admit(key(runs[1]), b"x" * 100)
     assert not svc.admit(key(runs[2]), b"x" * 100)            # third run: count limit
-    item = svc.queue.get_nowait(), svc.queue.get_nowait(), svc.queue.get_nowait()
+    item = svc.lanes.get(block=False), svc.lanes.get(block=False), svc.lanes.get(block=False)
     assert [i[0] for i in item] == ["run", "run", "refuse"]
-    [(err_key, err)] = svc._take(item[2])
+    [(err_key, err, wire)] = svc._take(item[2])
     assert err_key == keys.run_key(ROBOT, runs[2], "error")
     assert (err.code, err.stage, err.run) == ("busy", "toy", runs[2])
     assert "2 runs" in err.message and "limit is 2 runs" in err.message
     assert err.details["waiting"] == 2 and err.details["max_queue"] == 2
+    assert decode(wire) == err                                  # the bytes it publishes
     svc._take(item[0])                                          # one done: room for one
-    assert svc.admit(key(runs[3]), b"x" * 100) and svc.queue.get_nowait()[0] == "run"
+    assert svc.admit(key(runs[3]), b"x" * 100) and svc.lanes.get(block=False)[0] == "run"
 
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        max_queue=10, max_queue_bytes=1000)
@@ -315,9 +316,36 @@ def test_admission_refuses_beyond_the_queue_limits():
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        shard=(0, 2), max_queue=1)
     other = next(r for r in (keys.new_run_id() for _ in range(1000)) if keys.shard_of(r, 2) == 1)
-    assert not svc.admit(key(other), b"x") and svc.queue.empty() and svc.refused == 0
+    assert not svc.admit(key(other), b"x") and len(svc.lanes) == 0 and svc.refused == 0
     with pytest.raises(ValueError, match="max_queue 0"):
         StageService("toy", "request", "segments", handle, robot=load_robot(None), max_queue=0)
+
+
+def test_large_runs_go_to_their_own_lane_by_size_or_after_decoding():
+    """Pure logic: a payload over large_bytes is queued on the large lane; a small one that
+    the stage's is_large finds large is decoded on the small lane, moved, and handled there;
+    the admission count holds it until it is done."""
+    from shared.config import load_robot
+    from shared.service import StageService
+    from tests.shared.toy_stage import handle
+    svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
+                       large_bytes=1000, is_large=lambda m: m.x > 10)
+    key = lambda r: keys.run_key(ROBOT, r, "request")  # noqa: E731
+    big, small, found = keys.new_run_id(), keys.new_run_id(), keys.new_run_id()
+    assert svc.admit(key(big), b"x" * 1001)
+    assert svc.lanes.get(large=False, block=False) is None
+    assert svc.lanes.get(large=True, block=False) == ("run", key(big), b"x" * 1001)
+    svc._waiting, svc._waiting_bytes = 0, 0
+    for run, x in ((small, 1.0), (found, 11.0)):
+        assert svc.admit(key(run), ToyRequest(x=x, robot=ROBOT, run=run).to_msgpack())
+    [(_, answer, _wire)] = svc._take(svc.lanes.get(block=False))     # small: answered here
+    assert answer.y == 2.0 and svc._waiting == 1
+    assert svc._take(svc.lanes.get(block=False)) == [] and svc.moved == 1  # found large: moved
+    assert svc.lanes.get(block=False) is None and svc._waiting == 1
+    item = svc.lanes.get(large=True, block=False)
+    assert item[0] == "msg" and item[2][1] == found
+    [(_, answer, _wire)] = svc._take(item, large=True)
+    assert answer.y == 22.0 and svc._waiting == 0 and svc._waiting_bytes == 0
 
 
 def test_a_full_stage_answers_busy_and_serves_the_admitted_runs(spawn, router, session):
@@ -400,9 +428,11 @@ def test_status_lists_services_and_versions(spawn, router):
     stage = _toy(spawn, router)
     p = spawn.python("-m", "deltaplan", "status", "--endpoint", router)
     assert p.wait(20) == 0
-    assert p.stdout[0].split() == ["ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP"]
+    assert p.stdout[0].split() == ["ROBOT", "SERVICE", "VERSION", "PID", "HOST", "SHARD", "UP",
+                                 "HEALTH"]
     row = [l.split() for l in p.stdout[1:] if l.split()[1] == "toy"]
     assert row and row[0][0] == ROBOT and row[0][3] == str(stage.pid) and row[0][5] == "0/1"
+    assert row[0][7] == "ok"
     assert re.fullmatch(r"\d+\.\d+.*", row[0][2])
 
 
@@ -459,6 +489,24 @@ def test_a_message_too_large_for_the_bus_is_an_error_of_the_stage_that_made_it()
     assert key == keys.run_key(ROBOT, run, "error")
     assert err.code == "too_large" and "too long to go over the bus" in err.message
     assert err.details["limit"] == DEFAULT_LIMITS.max_message_bytes
+
+
+def test_a_stage_encodes_each_output_once_and_publishes_those_bytes(monkeypatch):
+    """The check that an output encodes (else an Error) yields the very bytes the worker
+    publishes: a large output (a Joint: 2.9 MB) is not encoded a second time."""
+    from shared.config import load_robot
+    from shared.service import StageService
+    from tests.shared.toy_stage import handle
+    calls = []
+    encode = ToyAnswer.to_msgpack
+    monkeypatch.setattr(ToyAnswer, "to_msgpack", lambda self: calls.append(1) or encode(self))
+    svc = StageService("toy", "request", "segments", handle, robot=load_robot(None))
+    run = keys.new_run_id()
+    assert svc.admit(keys.run_key(ROBOT, run, "request"),
+                     ToyRequest(x=2.0, robot=ROBOT, run=run).to_msgpack())
+    [(key, answer, wire)] = svc._take(svc.lanes.get(block=False))
+    assert key == keys.run_key(ROBOT, run, "segments") and len(calls) == 1
+    assert isinstance(answer, ToyAnswer) and decode(wire) == answer and answer.run == run
 
 
 def test_ask_trace_gets_both_answers_on_the_one_key(session, router):

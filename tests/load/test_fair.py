@@ -1,0 +1,58 @@
+"""Fair planning (issue 11, item 6) through the running stack (`deltaplan up --only segmenter,
+timescaler,kinematics` on a free port): a request larger than a run may be is refused with the
+limit named, a large one that may be planned does not hold up a small one submitted beside it,
+and the small one answers within the client's default timeout in both cases.  The harness
+(``laps``, ``beside``) is bench/fair.py's."""
+import pytest
+
+from shared.errors import RunTooLargeError
+from shared.limits import PLAN_LIMITS
+from shared.messages import Error
+from shared.settings import PlanSettings
+
+from bench.fair import ROBOT, beside, laps
+from bench.load import stack
+from deltaplan.client import RemoteError, submit_points
+
+
+@pytest.fixture(scope="module")
+def endpoint(tmp_path_factory):
+    rec = tmp_path_factory.mktemp("fair") / "rec"
+    with stack(rec, services=("segmenter", "timescaler", "kinematics"),
+               log=rec.parent / "up.log") as (ep, _proc):
+        yield ep
+
+
+def _planned(result):
+    """A whole plan came back (its report may list violations: the robot's own limits)."""
+    assert result.report.samples == result.joint.t.shape[0] == result.task.t.shape[0] > 1000
+
+
+def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers(endpoint):
+    first, outcome, _ = beside(endpoint, laps(65_000), PlanSettings(v_max=0.75), "request")
+    _planned(outcome["small"])
+    err = outcome["big"]
+    assert isinstance(err, Error), err
+    assert (err.stage, err.code) == ("segmenter", "too_large")
+    # refused while decoding, before a single point is read (shared.messages.MaxItems)
+    assert err.message == (f"decode: points: 65000 points, more than the "
+                           f"{PLAN_LIMITS.max_points} a run may have (max_points)")
+    assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
+    assert RemoteError(err).exit_code == 2                     # deltaplan submit's exit code
+    # the client itself refuses it before sending anything
+    with pytest.raises(RunTooLargeError, match=r"^65000 points, more than the 1000 a run may "
+                                               r"have \(max_points\)"):
+        submit_points(None, laps(65_000), PlanSettings(), ROBOT.name)
+
+
+def test_a_large_request_does_not_hold_up_a_small_one_beside_it(endpoint):
+    """About 2 s of work at the timescaler for the large one (on this machine): the small one,
+    submitted once the large one is at the timescaler, ends first (its report is on the bus
+    first; with one lane it waits there for the large one and ends after it), and the large one
+    is planned too."""
+    n = 5 * PLAN_LIMITS.large_points
+    first, outcome, _ = beside(endpoint, laps(n), PlanSettings(v_max=0.75), "segments")
+    assert not isinstance(outcome["big"], Exception), outcome["big"]
+    _planned(outcome["small"])
+    assert len(outcome["big"].report.segments) == 2 * n - 3   # planned (its limits not the point)
+    assert first == "small"
