@@ -187,9 +187,10 @@ HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max\n"
     # a speed limit of 1e-300 m/s: was ValueError (maximum allowed size exceeded) / OverflowError
     ("A,0,0,-1.4,0,0,0,0,,,,,\nB,0.1,0,-1.4,0,0,0,0,,,1e-300,,\n", "RunTooLargeError",
      "point B: .* more than the 230000 samples"),
-    # a wrist angle of 1e308 degrees: was ValueError (ddq45 not finite) in the kinematics
+    # a wrist angle of 1e308 degrees: was ValueError (ddq45 not finite) in the kinematics, then a
+    # SegmentError (not finite); now the TCP waits for the wrist, which would take 1e17 s
     ("A,0.2065,0,-1.5,0,0,62.9,4.7,,,0.1,,1.0\nB,-0.213,0.203,-1.27,0,0,1e308,-0,,,,1.0,5.0\n",
-     "SegmentError", "is not finite"),
+     "RunTooLargeError", "segment Line A-B: the trajectory would last .* more than 230000 samples"),
 ])
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the overflow that the check catches
 def test_extreme_points_are_a_segment_error(rows, error, words):
@@ -393,10 +394,10 @@ def test_fastest_with_a_huge_wrist_move_plans():
     from services.segmenter.points import parse_points
     rows = ("P0,-0.25,0.0712,-1.25,0.0,0,-0.0,1000000.0,,,,,\nP1,0.028,0.0,-1.5,0.01,0,,,0.05,,,,5.0\n"
             "P2,-0.095,-0.0,-1.4577,0.0,0,0.0005,0.6,,,,1.0,\n")
-    from shared.errors import SegmentError
+    from shared.errors import RunTooLargeError
     # the TCP waits for the wrist: a million degrees take longer than a plan may last, which
     # is said in one line naming the segment (no overflow, no NaN, no other exception)
-    with pytest.raises(SegmentError, match=r"segment Blend at P1: the trajectory would last .* more than 1000000"):
+    with pytest.raises(RunTooLargeError, match=r"segment Blend at P1: the trajectory would last .*max_samples"):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))
 
 
