@@ -15,7 +15,7 @@ on its lane for large runs, so that it does not delay small runs (:mod:`shared.s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -65,11 +65,25 @@ def check_count(what: str, count: int, limit_name: str, limit: int, hint: str = 
 
 
 def check_points(count: int, fastest: bool, limits: PlanLimits = PLAN_LIMITS) -> None:
-    """The points of one request: ``max_points``, and ``max_fastest_points`` with --fastest."""
+    """The points of one request: ``max_points``, and ``max_fastest_points`` when the planner
+    chooses speeds (``fastest``: a blended point leaves its v or v_blend blank,
+    :func:`leaves_speeds_blank`)."""
     check_count("points", count, "max_points", limits.max_points, ": plan it in parts")
     if fastest:
-        check_count("points with --fastest", count, "max_fastest_points",
-                    limits.max_fastest_points, ": plan it in parts, or without --fastest")
+        check_count("points with speeds left blank", count, "max_fastest_points",
+                    limits.max_fastest_points, ": plan it in parts, or give every blended point its v and v_blend")
+
+
+def leaves_speeds_blank(points: Any) -> bool:
+    """Whether a blended point (rho > 0) leaves its ``v`` or ``v_blend`` blank, so that the
+    planner optimises its speeds (points of a table or records of a request; unchecked values
+    count as not blended)."""
+    for p in points:
+        rho = getattr(p, "rho", 0)
+        if isinstance(rho, (int, float)) and not isinstance(rho, bool) and rho > 0 \
+                and (getattr(p, "v", None) is None or getattr(p, "v_blend", None) is None):
+            return True
+    return False
 
 
 def min_time(length: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,

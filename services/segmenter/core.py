@@ -24,7 +24,7 @@ import numpy as np
 from shared import geometry as geo
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
-from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, min_time
+from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
 from shared.segments import Keyframe, Segment, SegmentPlan
 from shared.settings import PlanSettings
 
@@ -113,7 +113,7 @@ def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits 
     rest over at least its two chords; blends and reorientations at least nothing.  Call after
     :func:`validate`; the points are finite (``check_values``)."""
     pts = points.points
-    check_points(len(pts), settings.fastest, limits)
+    check_points(len(pts), leaves_speeds_blank(pts), limits)
     n = len(pts)
     if n < 2:
         return
@@ -153,7 +153,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     # robot's is refused
     settings = settings.with_file_limits(points.limits).resolve(robot)
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
-    check_points(len(points), settings.fastest)
+    check_points(len(points), leaves_speeds_blank(points.points))
     validate(points)
     check_limits(points, settings)
     pts = points.points

@@ -23,6 +23,7 @@ from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, 
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 
+from services.timescaler.bound import time_optimal_bound
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
@@ -93,8 +94,8 @@ def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
         (s for s in plan.segments if s.index == seg.index - 1), None)
     names = plan.point_names
     where = f"point {names[at.point]}" if at is not None and 0 <= at.point < len(names) else "the point"
-    return (f"; give {where} a v of at most {reach:.4g} m/s, or plan with --fastest (it chooses "
-            f"the speeds left blank)")
+    return (f"; give {where} a v of at most {reach:.4g} m/s, or leave it blank (a blank speed is as "
+            f"fast as the limits allow)")
 
 
 def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int, float]:
@@ -138,20 +139,26 @@ MAX_SAMPLES = PLAN_LIMITS.max_samples
 
 def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     """RunTooLargeError before any work for a plan larger than a run may be (:mod:`shared.limits`): too
-    many segments (with ``fastest``: ``max_fastest_segments``), or a path whose duration is
-    surely above ``max_samples`` samples (lines and arcs at least :func:`shared.limits.min_time`
-    of their length, from rest to rest where both end speeds are 0; blends at least their length
-    over v_max; reorientations at least nothing)."""
+    many segments, or a path whose duration is surely above ``max_samples`` samples (lines and
+    arcs at least :func:`shared.limits.min_time` of their length, from rest to rest where both
+    end speeds are 0; blends at least their length over v_max; reorientations at least nothing).
+    The planning loop refuses more than ``max_fastest_segments`` for its optimisation
+    (:func:`check_choice_limits`)."""
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
-    if plan.settings.fastest:
-        check_count("segments with --fastest", len(segs), "max_fastest_segments",
-                    limits.max_fastest_segments, ": plan it in parts, or without --fastest")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
                       s.kind == "arc" or (s.kind == "line" and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.cycle), "segment", limits)
+
+
+def check_choice_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
+    """RunTooLargeError for more segments than the optimisation of the planning loop takes
+    (``max_fastest_segments``: blank speeds to choose, or given ones to lower)."""
+    check_count("segments whose speeds the planner chooses or lowers", len(plan.segments),
+                "max_fastest_segments", limits.max_fastest_segments,
+                ": plan it in parts, or give every speed (with --strict nothing is chosen)")
 
 
 def _check_samples(timed: tuple[TimedSegment, ...], duration: float, cycle: float) -> None:
@@ -197,21 +204,12 @@ def _owner(starts: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | None = None,
                bound: bool = True) -> TcpTrajectory:
-    """Time-scale and sample a segment plan at the settings' cycle.  With ``settings.fastest``
-    the free speeds and the laws are chosen first (``services.timescaler.fastest``); ``bound``
-    attaches the time-optimal bound (``services.timescaler.bound``).  A plan larger than a run
-    may be is refused first (:func:`check_limits`)."""
+    """Time-scale and sample a segment plan at the settings' cycle with the segmenter's speeds
+    and the thesis laws, or with ``laws`` chosen beforehand by segment index (the planning loop,
+    ``services.timescaler.planning``, chooses them); ``bound`` attaches the time-optimal bound
+    (``services.timescaler.bound``).  A plan larger than a run may be is refused first
+    (:func:`check_limits`)."""
     check_limits(plan)
-    if laws is None and plan.settings.fastest:
-        from services.timescaler.fastest import choose
-        choice = choose(plan, robot)
-        plan, laws = choice.plan, choice.laws
-        if choice.task is not None:     # already sampled (and checked) by the choice
-            lower = None
-            if bound:
-                from services.timescaler.bound import time_optimal_bound
-                lower = time_optimal_bound(plan, robot)
-            return replace(choice.task, time_optimal_bound=lower)
     cycle = float(plan.settings.cycle)
     timed = time_segments(plan, robot, laws)
     spans = wrist_spans(timed, plan, robot)
@@ -258,9 +256,6 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
                               ts.segment.length, ts.segment.v_max, ts.segment.a_max, ts.segment.j_max,
                               ts.segment.v_start, ts.segment.v_end, ts.segment.v_mid)
                   for ts in timed)
-    lower = None
-    if bound:
-        from services.timescaler.bound import time_optimal_bound
-        lower = time_optimal_bound(plan, robot)
+    lower = time_optimal_bound(plan, robot) if bound else None
     return TcpTrajectory(t, index.astype(np.int64, copy=False), pos, vel, acc, jerk, q45, dq45, ddq45, dddq45,
                          infos, cycle, duration, lower)

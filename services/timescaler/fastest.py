@@ -1,6 +1,9 @@
-"""Fastest feasible speeds (``--fastest``): every speed the points file leaves blank is chosen to
-minimise the duration under every limit (TCP velocity, acceleration with its normal part, jerk;
-joint velocity, acceleration and jerk of A1..A4 and the A5 shaft).  Speeds the file gives stay.
+"""Fastest feasible speeds: every speed the points file leaves blank is chosen to minimise the
+duration under every limit (TCP velocity, acceleration with its normal part, jerk; joint
+velocity, acceleration and jerk of A1..A4 and the A5 shaft).  Speeds the file gives stay, or with
+``capped`` (the planning loop's default, ``services.timescaler.planning``) are caps lowered only
+as far as a limit needs.  The whole-plan check is passed in (``check``): this module does not
+import the kinematics stage.
 
 What is chosen (docs/fastest.md):
 
@@ -26,8 +29,8 @@ and that plan is feasible, that plan is returned.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -37,6 +40,7 @@ from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.segments import Segment, SegmentPlan
 
+from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
@@ -167,7 +171,11 @@ class _Path:
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
-    cp = chain_path(plan, robot, (k,), jerk=True)
+    # the wrist (A4 and the A5 shaft) follows its own S-curve by the clock, not the arc length:
+    # its limits are kept by the span's duration (``choose`` stretches a span shorter than the
+    # wrist's own time), so the local checks take the path with the wrist's motion left out
+    # (the same path for a still wrist); the whole-plan check sees both together
+    cp = chain_path(plan, robot, (k,), jerk=True, wrist_still=True)
     d1, d2, d3 = cp.d1, cp.d2, cp.d3
     data = np.hstack([d1, d2, d3, cp.qs, cp.qss, cp.qsss])
     gram = np.stack([np.einsum("ij,ij->i", a, b) for a, b in
@@ -207,27 +215,67 @@ def _interp(path: _Path, s: np.ndarray) -> np.ndarray:
 
 
 def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray,
-           sddd: np.ndarray, tcp: bool = True) -> float:
+           sddd: np.ndarray, tcp: bool = True, stop: float = math.inf) -> float:
     """Largest |quantity| / limit over the samples (TCP and joints; TCP skipped on a line where
-    the law's own limits already hold it)."""
-    d = _interp(path, s)
-    d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
-    qs, qss, qsss = d[:, 9:14], d[:, 14:19], d[:, 19:24]
+    the law's own limits already hold it); the TCP's ratio alone when it is above ``stop``
+    already (the joints cannot lower it)."""
+    g = path.s
+    i = np.clip(np.searchsorted(g, s, side="right") - 1, 0, g.size - 2)
+    w = ((s - g[i]) / (g[i + 1] - g[i]))[:, None]
+
+    def cols(a: int, b: int) -> np.ndarray:
+        lo, hi = path.data[i, a:b], path.data[i + 1, a:b]
+        return lo + (hi - lo) * w
+
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
     if tcp:
+        d = cols(0, 9)
+        d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
         acc = d2 * sd_ ** 2 + d1 * sdd_
         jerk = d3 * sd_ ** 3 + 3.0 * d2 * (sd_ * sdd_) + d1 * sddd_
         # the speed is not a sampled peak of a derivative: up to the limit itself is fine
         r = max(float(np.abs(sd).max()) / lim.v * (1.0 - MARGIN) / (1.0 + 1e-10),
                 float(np.sqrt(np.einsum("ij,ij->i", acc, acc).max())) / lim.a,
                 float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j)
+        if r > stop:
+            return r
+    d = cols(9, 24)
+    qs, qss, qsss = d[:, 0:5], d[:, 5:10], d[:, 10:15]
     q1 = qs * sd_
     q2 = qs * sdd_ + qss * sd_ ** 2
     q3 = qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3
     r = max(r, float((np.abs(q1) / lim.jv).max()), float((np.abs(q2) / lim.ja).max()),
             float((np.abs(q3) / lim.jj).max()))
     return r
+
+
+_AXES = ("A1", "A2", "A3", "A4", "the A5 shaft")
+
+
+def binding(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True) -> str:
+    """The limit a law breaks most by the local check, e.g. ``the A3 jerk limit 400 rad/s^3``
+    or ``the TCP jerk limit 0.4 m/s^3`` (to say why a value was lowered)."""
+    s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+    d = _interp(path, s)
+    d1, d2, d3 = d[:, 0:3], d[:, 3:6], d[:, 6:9]
+    qs, qss, qsss = d[:, 9:14], d[:, 14:19], d[:, 19:24]
+    sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
+    found: list[tuple[float, str]] = []
+    if tcp:
+        acc = d2 * sd_ ** 2 + d1 * sdd_
+        jerk = d3 * sd_ ** 3 + 3.0 * d2 * (sd_ * sdd_) + d1 * sddd_
+        found += [(float(np.sqrt(np.einsum("ij,ij->i", acc, acc).max())) / lim.a,
+                   f"the TCP acceleration limit {lim.a:.4g} m/s^2"),
+                  (float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j,
+                   f"the TCP jerk limit {lim.j:.4g} m/s^3")]
+    for q, L, what, unit in ((qs * sd_, lim.jv, "velocity", "rad/s"),
+                             (qs * sdd_ + qss * sd_ ** 2, lim.ja, "acceleration", "rad/s^2"),
+                             (qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3, lim.jj, "jerk", "rad/s^3")):
+        r = (np.abs(q) / L).max(axis=0)
+        k = int(np.argmax(r))
+        found.append((float(r[k]), f"the {_AXES[k]} {what} limit {L[k]:.4g} {unit}"))
+    return max(found)[1]
 
 
 def _law_samples(law: Any, cycle: float) -> np.ndarray:
@@ -238,9 +286,10 @@ def _law_samples(law: Any, cycle: float) -> np.ndarray:
     return np.linspace(0.0, T, n + 1)
 
 
-def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True) -> float:
+def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True,
+               stop: float = math.inf) -> float:
     s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
-    return _ratio(path, lim, s, sd, sdd, sddd, tcp)
+    return _ratio(path, lim, s, sd, sdd, sddd, tcp, stop)
 
 
 # --------------------------------------------------------------------------- S-curve limits
@@ -289,10 +338,13 @@ def _conservative(path: _Path, lim: _Limits) -> _SLimits:
 
 
 def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, cycle: float,
-                start: _SLimits | None = None) -> tuple[_SLimits, SCurve] | None:
+                start: _SLimits | None = None, why: dict[int, str] | None = None
+                ) -> tuple[_SLimits, SCurve] | None:
     """The fastest S-curve limits (v, a, j), each at most the TCP limit, for which the law from
     v0 to v1 keeps every limit on the segment (lines: joints; arcs: TCP with the normal part
-    and joints); None when even slow limits fail (e.g. v0, v1 themselves break a limit)."""
+    and joints); None when even slow limits fail (e.g. v0, v1 themselves break a limit).
+    ``why``: where the law at the TCP limits breaks a limit, the one it breaks most is recorded
+    by segment index (:func:`binding`)."""
     tcp = not path.straight
     v_floor = max(v0, v1)
     target = (1.0 - MARGIN)
@@ -302,7 +354,7 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
             law = _scurve(seg, v0, v1, sl)
         except SegmentError:
             return math.inf
-        return _law_ratio(path, lim, law, cycle, tcp)
+        return _law_ratio(path, lim, law, cycle, tcp, stop=target)
 
     v_cap = min(lim.v, _velocity_cap(path, lim) * target)
     if not path.straight:
@@ -310,9 +362,32 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
         if kmax > 0:
             v_cap = min(v_cap, math.sqrt(lim.a / kmax) * target, (lim.j / kmax ** 2) ** (1 / 3) * target)
     v_cap = max(v_cap, v_floor)
+    if why is not None and seg.index not in why:
+        try:
+            top_law = _scurve(seg, v0, v1, _SLimits(max(lim.v, v_floor), lim.a, lim.j))
+            if _law_ratio(path, lim, top_law, cycle, tcp) > target:
+                why[seg.index] = binding(path, lim, top_law, cycle, tcp)
+        except SegmentError:
+            pass
     sl = start or _SLimits(v_cap, lim.a, lim.j)
     sl = _SLimits(min(max(sl.v, v_floor), v_cap), min(sl.a, lim.a), min(sl.j, lim.j))
     r = ratio(sl)
+    jerk_only = None
+    if r > target and tcp:
+        # on a curve the normal part adds to the jerk where the tangential jerk phases run: the
+        # jerk along the path alone lowered (the speed and acceleration kept) is often enough
+        # and costs only the jerk phases' time
+        lo, hi = 0.0, sl.j
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if ratio(replace(sl, j=mid)) <= target:
+                lo = mid
+            else:
+                hi = mid
+        if lo > 0.02 * sl.j:
+            jerk_only = replace(sl, j=lo)
+            if lo > 0.5 * sl.j:     # at most halved: taken without the time-scaled search (which lowers v and a too)
+                return jerk_only, _scurve(seg, v0, v1, jerk_only)
     if r > target:
         # time-scale the law's limits down (lambda, lambda^2, lambda^3) until it fits
         lo, hi = 0.0, 1.0
@@ -347,11 +422,18 @@ def _fit_scurve(seg: Segment, path: _Path, lim: _Limits, v0: float, v1: float, c
                     lo = mid
                 else:
                     hi = mid
+                if hi - lo <= 2e-3 * hi:      # 0.2 %: finer costs a check a step for less time
+                    break
             if lo > cur * (1.0 + 1e-4):
                 sl, changed = replace(sl, **{name: lo}), True
         if not changed:
             break
-    return sl, _scurve(seg, v0, v1, sl)
+    law = _scurve(seg, v0, v1, sl)
+    if jerk_only is not None:
+        alt = _scurve(seg, v0, v1, jerk_only)
+        if alt.duration < law.duration:
+            return jerk_only, alt
+    return sl, law
 
 
 # --------------------------------------------------------------------------- blend laws
@@ -363,8 +445,9 @@ class _BlendProblem:
     mid speed is one linear equality."""
 
     def __init__(self, path: _Path, lim: _Limits, length: float, u: float, m_fixed: float | None,
-                 knots: int = KNOTS, per: int = 6, u_free: bool = False) -> None:
+                 knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None) -> None:
         self.path, self.lim, self.L, self.u, self.m_fixed = path, lim, length, u, m_fixed
+        self.m_cap = m_cap
         K = knots
         self.K = K
         n = K + 3
@@ -387,7 +470,7 @@ class _BlendProblem:
         self.c_fixed = np.zeros(n)
         if not u_free:
             self.c_fixed[ends] = u
-        self.v_ref = max(u, m_fixed or 0.0, 1e-6)
+        self.v_ref = max(u, m_fixed or 0.0, m_cap or 0.0, 1e-6)
         B0 = np.nan_to_num(basis(grid))
         self.B0, self.B1, self.B2 = B0, np.nan_to_num(basis.derivative(1)(grid)), \
             np.nan_to_num(basis.derivative(2)(grid))
@@ -498,6 +581,8 @@ class _BlendProblem:
             # entry speed and v_blend (the convex hull bound; unbounded, SLSQP rushes between
             # the entry and the middle and back, e.g. 0.05 -> 0.32 -> 0.03 m/s)
             hi = min(hi, max(u_cap, self.m_fixed) / self.v_ref)
+        if self.m_cap is not None:    # a given v_blend as a cap: a slow-down stays one, likewise
+            hi = min(hi, max(u_cap, self.m_cap) / self.v_ref)
         b = [(0.02, hi)] * self.size
         if self.u_free:
             b[0] = (0.02, u_cap / self.v_ref)
@@ -526,6 +611,12 @@ class _BlendProblem:
             constraints.append({"type": "eq",
                                 "fun": lambda x: np.array([bm @ x + rest / self.v_ref - self.m_fixed / self.v_ref]),
                                 "jac": lambda x: bm[None, :]})
+        if self.m_cap is not None:        # the middle at most the given v_blend
+            bm = self.Bmid @ self.E
+            rest = float(self.Bmid @ self.c_fixed)
+            constraints.append({"type": "ineq",
+                                "fun": lambda x: np.array([self.m_cap / self.v_ref - rest / self.v_ref - bm @ x]),
+                                "jac": lambda x: -bm[None, :]})
         bounds = self.bounds(self.u if u_cap is None else u_cap)
         for _ in range(4):
             with _single_thread_blas():
@@ -557,8 +648,9 @@ class _BlendProblem:
 
 
 def _quintic_best(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
-                  cycle: float) -> QuinticLaw | None:
-    """The thesis law at entry speed u with the fastest feasible mid speed (or the given one)."""
+                  cycle: float, m_cap: float | None = None) -> QuinticLaw | None:
+    """The thesis law at entry speed u with the fastest feasible mid speed (or the given one),
+    the mid speed at most ``m_cap`` (a given v_blend taken as a cap) and the speed limit."""
     target = 1.0 - MARGIN
 
     def law(m: float) -> QuinticLaw | None:
@@ -573,12 +665,14 @@ def _quintic_best(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: fl
 
     if m_fixed is not None:
         return law(m_fixed) if ok(m_fixed) else None
-    cap = lim.v
-    if ok(cap):
+    cap = lim.v if m_cap is None else min(lim.v, m_cap)
+    if cap > 0 and ok(cap):
         return law(cap)
     # the time falls as m grows; feasibility is usually an interval [m_lo, m_hi]: find a
     # feasible m (from u down, coarse), then bisect up toward the cap (infeasible)
-    lo = next((m for m in (u, 0.85 * u, 0.7 * u, 0.5 * u, 0.3 * u, 0.1 * u) if 0 < m < cap and ok(m)), None)
+    top = min(u, cap) if u > 0 else cap
+    lo = next((m for m in (top, 0.85 * top, 0.7 * top, 0.5 * top, 0.3 * top, 0.1 * top)
+               if 0 < m < cap and ok(m)), None)
     if lo is None:
         return None
     hi = cap
@@ -628,18 +722,20 @@ def _constant_cap(path: _Path, lim: _Limits) -> float:
 
 
 def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
-                cycle: float, knots: int | None = None, u_free: bool = False) -> SpeedSplineLaw | None:
+                cycle: float, knots: int | None = None, u_free: bool = False,
+                m_cap: float | None = None) -> SpeedSplineLaw | None:
     """The speed B-spline of least time from the NLP (started at constant speed u; with
     ``u_free`` the end speed is a variable up to u), checked on the law's samples; the grid
     limits are tightened and the NLP re-run when a peak between the grid points breaks the
     margin.  None when no feasible spline is found."""
     target = 1.0 - MARGIN
-    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free)
+    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap)
     if knots is None and (prob.rows1.any() or prob.rows2.any() or prob.rows3.any()):
-        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free)
+        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap)
     if any(lo > hi for lo, hi in prob.bounds(u)):
         return None  # the feasible speeds are below the NLP's floor of 2 % of v_ref: no spline
-    w0 = prob.start(np.full(prob.grid.shape, u if m_fixed is None else min(u, m_fixed)), u)
+    start = u if m_fixed is None else min(u, m_fixed)
+    w0 = prob.start(np.full(prob.grid.shape, start if m_cap is None else min(start, m_cap)), u)
     for _ in range(4):
         w = prob.solve(w0, u_cap=u)
         try:
@@ -647,6 +743,8 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
         except ValueError:
             return None
         if m_fixed is not None and abs(law.v_mid - m_fixed) > 1e-9 * max(m_fixed, 1e-9):
+            return None
+        if m_cap is not None and law.v_mid > m_cap * (1.0 + 1e-9):
             return None
         r = _law_ratio(path, lim, law, cycle)
         if r <= target:
@@ -659,15 +757,35 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
 
 
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
-               u_fixed: bool, cycle: float, cache: dict) -> Any | None:
+               u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
     when ``u_fixed``): constant speed u_cap when that is feasible at the speed limit (nothing is
     faster), else the faster of that and the speed B-spline with u a variable, else the thesis
     quintic with the best mid speed (and, for a free u, the highest feasible u); None when
     nothing is feasible."""
-    key = (seg.index, u_cap, m_fixed, u_fixed, lim.v, lim.a, lim.j, tuple(lim.ja), tuple(lim.jj))
+    key = (seg.index, u_cap, m_fixed, u_fixed, m_cap, lim.v, lim.a, lim.j, tuple(lim.ja), tuple(lim.jj))
     if key in cache:
         return cache[key]
+    if m_cap is not None:
+        # a given v_blend taken as a cap: the thesis law with the highest feasible mid speed up
+        # to it, or the speed spline with its middle at most the cap, whichever is faster, at
+        # the entry speed u_cap or, when neither is feasible there, the highest lower one
+        law = _quintic_best(seg, path, lim, u_cap, None, cycle, m_cap) if u_cap + m_cap > 0 else None
+        if (law is None or law.v_mid < m_cap * (1.0 - 1e-9)) and seg.geometry is not None and u_cap > 0:
+            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap)
+            if spline is not None and (law is None or spline.duration < law.duration):
+                law = spline
+        if law is None and not u_fixed:
+            lo, hi = 0.0, u_cap
+            for _ in range(12):
+                mid = 0.5 * (lo + hi)
+                cand = _quintic_best(seg, path, lim, mid, None, cycle, m_cap)
+                if cand is not None:
+                    lo, law = mid, cand
+                else:
+                    hi = mid
+        cache[key] = law
+        return law
     target = 1.0 - MARGIN
     law = None
     if u_cap > 0 and (m_fixed is None or m_fixed == u_cap) and u_cap <= _constant_cap(path, lim) * (1 + 1e-12):
@@ -709,12 +827,21 @@ class Choice:
     iterations: int = 0
     fallback: bool = False
     task: Any = None
+    report: Any = None
+    joint: Any = None
+    #: time-scaling factor of every slowed segment (its limits times lambda^order)
+    lam: dict[int, float] = field(default_factory=dict)
+    #: wrist spans that set the pace: (segment indices, the span's time before, the wrist's time) [s]
+    wait: tuple[tuple[tuple[int, ...], float, float], ...] = ()
+    #: the limit the law at the segment's own limits broke most (local check), by segment index
+    why: dict[int, str] = field(default_factory=dict)
 
 
 def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], paths: dict,
-                  lam: dict[int, float], cycle: float, cache: dict
+                  lam: dict[int, float], cycle: float, cache: dict, capped: bool = False
                   ) -> tuple[dict[int, Segment], dict[int, Any]]:
-    """Speeds and laws of one chain (lines and blends, or an arc)."""
+    """Speeds and laws of one chain (lines and blends, or an arc); with ``capped`` a given speed
+    is a cap (lowered where a limit needs it) instead of fixed."""
     segs = plan.segments
     new: dict[int, Segment] = {}
     laws: dict[int, Any] = {}
@@ -722,7 +849,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         k = idx[0]
         seg = segs[k]
         lim = _limits(seg, robot, lam.get(k, 1.0))
-        fit = _fit_scurve(seg, paths[k], lim, 0.0, 0.0, cycle)
+        fit = _fit_scurve(seg, paths[k], lim, 0.0, 0.0, cycle, why=cache.setdefault("why", {}))
         if fit is None:
             laws[k] = _scurve(seg, 0.0, 0.0, _SLimits(seg.v_max, seg.a_max, seg.j_max))
             cache.setdefault("hopeless", set()).add(k)
@@ -734,9 +861,11 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
     lims = {k: _limits(segs[k], robot, lam.get(k, 1.0)) for k in idx}
     # junction j sits at blend j (between lines j and j + 1)
     nb = len(blends)
-    fixed_u = [segs[lines[j]].fixed_speed for j in range(nb)]
+    given_u = [segs[lines[j]].v_end if segs[lines[j]].fixed_speed else math.inf for j in range(nb)]
+    fixed_u = [segs[lines[j]].fixed_speed and not capped for j in range(nb)]
     u = [segs[lines[j]].v_end for j in range(nb)]
-    m_fixed = [segs[b].v_mid if segs[b].fixed_speed else None for b in blends]
+    m_fixed = [segs[b].v_mid if segs[b].fixed_speed and not capped else None for b in blends]
+    m_cap = [segs[b].v_mid if segs[b].fixed_speed and capped else None for b in blends]
     # S-curve limits of the lines that keep the joints whatever the boundary speeds (for the
     # reach of the junction speeds; the final fit raises them for the actual speeds)
     sl: dict[int, _SLimits] = {k: _conservative(paths[k], lims[k]) for k in lines}
@@ -747,7 +876,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         caps.append(cap)
     for j in range(nb):
         if not fixed_u[j]:
-            u[j] = caps[j]
+            u[j] = min(caps[j], given_u[j])
     for _round in range(8):
         # reach: forward and backward over the lines with their S-curve limits
         for _ in range(2):
@@ -766,7 +895,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         # blends with entry speeds up to these (lowered where a blend cannot take more)
         lowered = False
         for j, b in enumerate(blends):
-            law = _blend_law(segs[b], paths[b], lims[b], u[j], m_fixed[j], fixed_u[j], cycle, cache)
+            law = _blend_law(segs[b], paths[b], lims[b], u[j], m_fixed[j], fixed_u[j], cycle, cache, m_cap[j])
             laws[b] = law
             if law is not None and not fixed_u[j] and law.v0 < u[j] * (1.0 - 1e-12):
                 u[j] = float(law.v0)
@@ -778,8 +907,8 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         v0 = u[i - 1] if i > 0 else 0.0
         v1 = u[i] if i < nb else 0.0
         seg = segs[k]
-        fit = _fit_scurve(seg, paths[k], lims[k], v0, v1, cycle,
-                          _SLimits(max(sl[k].v, v0, v1), sl[k].a, sl[k].j))
+        fit = _fit_scurve(seg, paths[k], lims[k], v0, v1, cycle, _SLimits(max(sl[k].v, v0, v1), sl[k].a, sl[k].j),
+                          why=cache.setdefault("why", {}))
         if fit is None and (i == 0 or fixed_u[i - 1]) and (i == nb or fixed_u[i]):
             cache.setdefault("hopeless", set()).add(k)      # both ends given: slowing cannot help
         if fit is None:
@@ -829,15 +958,15 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     return [tuple(c) for c in out]
 
 
-def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], paths: dict, cache: dict
-              ) -> tuple[SegmentPlan, dict[int, Any]]:
+def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], paths: dict, cache: dict,
+              capped: bool = False) -> tuple[SegmentPlan, dict[int, Any]]:
     cycle = float(plan.settings.cycle)
     segs = list(plan.segments)
     laws: dict[int, Any] = {}
     for idx in _speed_chains(plan):
         if plan.segments[idx[0]].kind == "reorient":
             continue
-        new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache)
+        new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache, capped)
         for k, s in new.items():
             segs[k] = s
         laws.update(chain_laws)
@@ -845,23 +974,57 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     return replace(plan, segments=tuple(segs)), laws
 
 
-def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_repairs: int = 12) -> Choice:
-    """Choose the free speeds and the laws for the least duration under every limit.
+#: violations of the path itself (reach, work zone, axis ranges): no timing repairs them
+ROOT_CAUSES = frozenset(("reach", "singular", "not_evaluated", "workzone", "joint_position"))
 
-    With ``verify`` the whole trajectory is checked as the kinematics stage checks it; segments
-    that still break a limit are slowed (their limits time-scaled by 0.9 per round, spans whose
-    wrist cannot keep up by the ratio of the times) until none does or ``max_repairs`` rounds."""
-    from services.kinematics.core import check
-    from services.timescaler import core as ts
+#: the whole-plan check: the kinematics stage's ``check(task, robot) -> (joint, report)``
+Check = Callable[[Any, RobotConfig], tuple[Any, Any]]
 
+
+def _stretch_wrist(timed: tuple, spans: tuple, lam: dict[int, float],
+                   waits: dict[tuple[int, ...], tuple[float, float]]) -> bool:
+    """Slow the segments of every wrist span that is shorter than the wrist's own time by the
+    ratio of the times (a rest-to-rest S-curve with its limits scaled by lambda, lambda^2,
+    lambda^3 takes exactly 1 / lambda its time), so the TCP and the wrist arrive together.
+    Records each span in ``waits`` (its segments -> its first time, the wrist's time)."""
+    slowed = False
+    for sp in spans:
+        if sp.profile is None:
+            continue
+        need = sp.profile.duration
+        have = sp.t_end - sp.t_start
+        if have < need * (1.0 + 1e-9):
+            ratio = max(have / need, 0.05) * (1.0 - 2e-4)
+            inside = tuple(t_seg.segment.index for t_seg in timed
+                           if t_seg.segment.kind != "reorient" and t_seg.t_end > sp.t_start + 1e-12
+                           and t_seg.t_start < sp.t_end - 1e-12)
+            for k in inside:
+                lam[k] = lam.get(k, 1.0) * ratio
+                slowed = True
+            if inside:
+                first = waits.get(inside, (have, need))[0]
+                waits[inside] = (first, need)
+    return slowed
+
+
+def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool = True,
+           max_repairs: int = 12, capped: bool = False) -> Choice:
+    """Choose the free speeds and the laws for the least duration under every limit; with
+    ``capped`` the given speeds are caps (lowered where a limit needs it), else fixed.
+
+    With ``verify`` the whole trajectory is checked by ``check`` (the kinematics stage's);
+    segments whose wrist span is shorter than the wrist's own time are slowed by the ratio of
+    the times first, and segments that still break a limit have their limits time-scaled by 0.9
+    per round, until none does or ``max_repairs`` rounds."""
     paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind != "reorient"}
     lam: dict[int, float] = {}
+    waits: dict[tuple[int, ...], tuple[float, float]] = {}
     cache: dict = {}
-    chosen, laws = _assemble(plan, robot, lam, paths, cache)
+    chosen, laws = _assemble(plan, robot, lam, paths, cache, capped)
     if not verify:
         return Choice(chosen, laws)
     rounds = 0
-    report = None
+    report = joint = None
     checked = checked_task = None
     for rounds in range(max_repairs + 1):
         try:
@@ -869,60 +1032,48 @@ def choose(plan: SegmentPlan, robot: RobotConfig, *, verify: bool = True, max_re
             spans = ts.wrist_spans(timed, chosen, robot)
         except SegmentError:
             break
-        slowed = False
         # wrist spans shorter than the wrist's own time: stretch their segments first
-        for sp in spans:
-            if sp.profile is None:
-                continue
-            need = sp.profile.duration
-            have = sp.t_end - sp.t_start
-            if have < need * (1.0 + 1e-9):
-                ratio = max(have / need, 0.2) * (1.0 - 1e-3)
-                for t_seg in timed:
-                    if t_seg.segment.kind != "reorient" and t_seg.t_end > sp.t_start + 1e-12 \
-                            and t_seg.t_start < sp.t_end - 1e-12:
-                        lam[t_seg.segment.index] = lam.get(t_seg.segment.index, 1.0) * ratio
-                        slowed = True
-        if not slowed:
+        if not _stretch_wrist(timed, spans, lam, waits):
             task = ts.time_scale(chosen, robot, laws=laws, bound=False)
-            _, report = check(task, robot)
+            joint, report = check(task, robot)
             checked, checked_task = chosen, task
-            if report.ok:
-                break
-            bad = {v.segment_index for v in report.violations if v.check not in ("reach", "singular", "workzone",
-                                                                                  "joint_position")}
+            if report.ok or any(v.check in ROOT_CAUSES for v in report.violations):
+                break       # a pose out of reach or range: slowing down cannot help, the path must change
+            bad = {v.segment_index for v in report.violations if v.check not in ROOT_CAUSES}
             bad = {k for k in bad if plan.segments[k].kind != "reorient"} - cache.get("hopeless", set())
             if not bad:
                 break
             for k in bad:
                 lam[k] = lam.get(k, 1.0) * 0.9
-        chosen, laws = _assemble(plan, robot, lam, paths, cache)
+        chosen, laws = _assemble(plan, robot, lam, paths, cache, capped)
     try:
         duration = ts.time_segments(chosen, robot, laws)[-1].t_end
         if checked is not chosen:
             checked_task = ts.time_scale(chosen, robot, laws=laws, bound=False)
-            _, report = check(checked_task, robot)
+            joint, report = check(checked_task, robot)
             checked = chosen
         ok = report.ok
     except SegmentError:
         ok, duration = False, math.inf
-    # never worse than the blanks at their default meaning, when that plan is feasible
+    wait = tuple((k, have, need) for k, (have, need) in waits.items())
+    # never worse than the plan as given (blanks at the segmenter's values), when that is feasible
     try:
         default = ts.time_segments(plan, robot)[-1].t_end
     except SegmentError:
         default = math.inf
     if (default < duration or not ok) and math.isfinite(default) and _locally_feasible(plan, robot, paths):
         base_task = ts.time_scale(plan, robot, laws={}, bound=False)
-        _, base = check(base_task, robot)
+        base_joint, base = check(base_task, robot)
         if base.ok:
-            return Choice(plan, {}, rounds, fallback=True, task=base_task)
-    return Choice(chosen, laws, rounds, task=checked_task if checked is chosen else None)
+            return Choice(plan, {}, rounds, fallback=True, task=base_task, report=base, joint=base_joint)
+    same = checked is chosen
+    return Choice(chosen, laws, rounds, task=checked_task if same else None, report=report if same else None,
+                  joint=joint if same else None, lam=dict(lam), wait=wait, why=dict(cache.get("why", {})))
 
 
 def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> bool:
     """Whether every segment's default law keeps its limits by the local checks (a cheap
     screen before the whole default plan is checked)."""
-    from services.timescaler import core as ts
     cycle = float(plan.settings.cycle)
     for ts_ in ts.time_segments(plan, robot):
         seg = ts_.segment

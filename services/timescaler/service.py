@@ -1,26 +1,34 @@
-"""The timescaler as a service: Segments -> Task (or Error)."""
+"""The timescaler as a service: Segments -> Task (or Error).
+
+The planning loop (``services.timescaler.planning``) needs the whole-plan check; this adapter,
+the stage's composition root, hands it the kinematics stage's ``check`` (the core modules of the
+timescaler import no other stage).  The kinematics service checks the Task again and makes the
+report, which carries the adjustments and the limits' meaning from the Task's ``extra``.
+"""
 from __future__ import annotations
 
 from shared.config import RobotConfig
 from shared.limits import PLAN_LIMITS
 from shared.plan_messages import Segments, Task
 
+from services.kinematics.core import check
 from services.segmenter.wire import segments_from_message
-from services.timescaler.core import time_scale
+from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_message
 
 NAME, INPUT, OUTPUT = "timescaler", "segments", "task"
 
 
 def handle(msg: Segments, robot: RobotConfig) -> Task:
-    return task_message(time_scale(segments_from_message(msg), robot))
+    return task_message(plan_segments(segments_from_message(msg), robot, check).task)
 
 
 def is_large(msg: Segments) -> bool:
     """A large run (the stage's large lane, shared.service): over two segments a point of
-    ``large_points``, or with --fastest of ``large_fastest_points`` (its optimisation costs
-    about 80 ms a blend)."""
-    segments, settings = msg.plan.get("segments"), msg.plan.get("settings")
+    ``large_points``, or, with a speed left blank (chosen by the planning loop's optimisation,
+    about 80 ms a blend), of ``large_fastest_points``."""
+    segments = msg.plan.get("segments")
     n = len(segments) if isinstance(segments, list) else 0
-    fastest = isinstance(settings, dict) and settings.get("fastest") is True
-    return n > 2 * PLAN_LIMITS.large_points or (fastest and n > 2 * PLAN_LIMITS.large_fastest_points)
+    free = isinstance(segments, list) and any(isinstance(s, dict) and s.get("fixed_speed") is False
+                                              for s in segments)
+    return n > 2 * PLAN_LIMITS.large_points or (free and n > 2 * PLAN_LIMITS.large_fastest_points)

@@ -51,17 +51,25 @@ def test_written_joints_reproduce_the_written_tcp(pick):
 
 
 def test_limit_violation_exits_3_and_names_the_segment(tmp_path, capsys):
+    """With --strict the arc keeps its given jerk along the path: the TCP jerk breaks 2 m/s^3
+    and the value the planner would have lowered is named (without --strict: exit 0, lowered)."""
     rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path), "--v-max", "0.1", "--a-max", "0.5",
-               "--j-max", "2"])
+               "--j-max", "2", "--strict"])
     assert rc == 3
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["ok"] is False
-    v = report["violations"][0]
-    assert v["check"] == "tcp_jerk" and v["segment"] == "Arc B-C-D" and v["value"] > v["limit"] == 2.0
+    jerk = [v for v in report["violations"] if v["check"] == "tcp_jerk"]
+    assert jerk and jerk[0]["segment"] == "Arc B-C-D" and jerk[0]["value"] > jerk[0]["limit"] == 2.0
+    strict = [v for v in report["violations"] if v["check"] == "strict"]
+    assert any(v["segment"] == "Arc B-C-D" and "jerk along the path 2 ->" in v["message"] for v in strict)
     out = capsys.readouterr().out
     assert "violation" in out
-    assert out.splitlines()[-1].startswith("hint: the limits are broken in Arc B-C-D")
-    assert "--fastest" in out.splitlines()[-1]
+    assert out.splitlines()[-1].startswith("hint: --strict keeps the given values in ")
+    assert "Arc B-C-D" in out.splitlines()[-1]
+    rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path / "lowered"), "--v-max", "0.1",
+               "--a-max", "0.5", "--j-max", "2"])
+    assert rc == 0
+    assert "lowered: Arc B-C-D: jerk along the path 2 -> " in capsys.readouterr().out
 
 
 def test_work_zone_violation_is_reported(tmp_path):
@@ -102,8 +110,9 @@ def _square_laps(n: int, fastest_cols: bool = False) -> str:
 @pytest.mark.parametrize("body, args, fragment", [
     # one point more than a request may have: refused before any work (shared.limits)
     (_square_laps(1001), [], "1001 points, more than the 1000 a run may have (max_points)"),
-    (_square_laps(51), ["--fastest"], "51 points with --fastest, more than the 50 a run may have "
-                                      "(max_fastest_points)"),
+    # blended points with v_blend blank: the planner optimises their speeds
+    (_square_laps(51), [], "51 points with speeds left blank, more than the 50 a run may have "
+                           "(max_fastest_points)"),
     # 900 points, rest to rest: 899 legs of at least cbrt(32 x 0.03 m / 20 m/s^3) = 0.363 s
     # (jerk alone) = 326 s > 230 s
     (_square_laps(900).replace(",0.005,", ",0,").replace(",0.45\n", ",\n"), ["--j-max", "20"],

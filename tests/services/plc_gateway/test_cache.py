@@ -25,9 +25,10 @@ def good():
 @pytest.fixture(scope="module")
 def too_fast():
     """Joint limits broken: planned for a robot whose TCP limits are raised (the same joints), as
-    limits above the robot's own are refused."""
+    limits above the robot's own are refused; --strict keeps the given values (without it the
+    planner lowers them until every limit holds)."""
     fast = replace(ROBOT, tcp=TcpLimits(velocity=3.0, acceleration=60.0, jerk=3000.0))
-    res = plan_points(POINTS, fast, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0))
+    res = plan_points(POINTS, fast, PlanSettings(v_max=3.0, a_max=60.0, j_max=3000.0, strict=True))
     assert not res.report.ok
     return res
 
