@@ -33,8 +33,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
-from scipy.interpolate import BSpline
-from scipy.optimize import minimize
 
 from shared.config import RobotConfig
 from shared.errors import SegmentError
@@ -98,6 +96,7 @@ class SpeedSplineLaw:
                              "(zero slope at the ends), length > 0")
         intervals = c.size - 3
         self.knots = clamped_knots(self.length, intervals)
+        from scipy.interpolate import BSpline  # scipy only where the optimiser runs (start-up)
         self.spline = BSpline(self.knots, c, 3, extrapolate=False)
         self._d1 = self.spline.derivative(1)
         self._d2 = self.spline.derivative(2)
@@ -454,6 +453,7 @@ class _BlendProblem:
         self.n = n
         t = clamped_knots(length, K)
         grid = np.linspace(0.0, length, K * per + 1)
+        from scipy.interpolate import BSpline  # scipy only where the optimiser runs (start-up)
         basis = BSpline(t, np.eye(n), 3, extrapolate=False)
         # variables -> coefficients: c = E (w v_ref) + c_fixed
         ends = [0, 1, n - 2, n - 1]
@@ -618,6 +618,7 @@ class _BlendProblem:
                                 "fun": lambda x: np.array([self.m_cap / self.v_ref - rest / self.v_ref - bm @ x]),
                                 "jac": lambda x: -bm[None, :]})
         bounds = self.bounds(self.u if u_cap is None else u_cap)
+        from scipy.optimize import minimize  # scipy only where the optimiser runs (start-up)
         for _ in range(4):
             with _single_thread_blas():
                 res = minimize(self.objective, w, jac=True, method="SLSQP", bounds=bounds,
