@@ -613,9 +613,10 @@ class PlcClient:
             return False                 # an interface 1.0 PLC: it does not move to the start
         return bool(raw) if isinstance(raw, bool) else False
 
-    async def heartbeat(self, counter: int) -> bool:
+    async def heartbeat(self, counter: int, *, retry: bool = True) -> bool:
         """Write ``counter`` (mod 2^32) to the PLC's ``Heartbeat`` (its watchdog stops the
-        motion when the value stays the same too long); False when the PLC maps no Heartbeat."""
+        motion when the value stays the same too long); False when the PLC maps no Heartbeat.
+        ``retry`` False: one attempt, no reconnecting."""
         nid = self._ids.get("Heartbeat")
         if nid is None:
             return False
@@ -642,7 +643,7 @@ class PlcClient:
                                endpoint=self.endpoint, status=status.name)
             return True
 
-        return await self._with_retry("write Heartbeat", write)
+        return await self._with_retry("write Heartbeat", write, retry=retry)
 
     async def status(self) -> PlcStatus:
         """State, progress and actual values in one Read request (for live progress)."""

@@ -173,6 +173,7 @@ class Gateway:
         # the last Heartbeat value written (new values only, mod 2^32); a restarted gateway starts
         # elsewhere, so its first value is new to the PLC, which counts only changes
         self._beat = (time.time_ns() // 1000) & 0xFFFFFFFF
+        self._beat_at = 0.0  # time.monotonic() of the last Heartbeat written
         self._gate_work: GateScratch | None = None   # the gate's scratch, kept from run to run
 
     # ================================================================== publishing
@@ -400,9 +401,26 @@ class Gateway:
         if problem is not None:
             raise GatewayRefusal(problem.code, f"run {run} not {verb}: {problem}")
 
-    async def _heartbeat(self, plc: PlcClient) -> None:
+    async def _heartbeat(self, plc: PlcClient, *, retry: bool = True) -> None:
         self._beat = (self._beat + 1) & 0xFFFFFFFF
-        await plc.heartbeat(self._beat)
+        self._beat_at = time.monotonic()
+        await plc.heartbeat(self._beat, retry=retry)
+
+    async def _keep_beating(self, plc: PlcClient) -> None:
+        """While a run executes: a new Heartbeat whenever the supervision loop has not written
+        one for a heartbeat period -- a status read that takes long on a loaded PLC or network
+        does not starve the PLC's watchdog.  A failed write is left to the loop, which reads
+        the PLC's status next and handles a lost link."""
+        period = self.options.heartbeat_period
+        while True:
+            await asyncio.sleep(period / 2)
+            if time.monotonic() - self._beat_at >= period and plc.connected:
+                try:
+                    await self._heartbeat(plc, retry=False)
+                except asyncio.CancelledError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - the loop sees the link's state itself
+                    log.debug("heartbeat write failed: %s", exc)
 
     # ------------------------------------------------------------------ execute
 
@@ -445,56 +463,60 @@ class Gateway:
         last_status = -1e9
         last_index, last_move = -1, t0
         count = 0
-        while True:
-            await self._heartbeat(plc)
-            s = await plc.status()
-            now = time.monotonic()
-            idx = int(s.current_index)
-            if plc.connections != conn:  # the link was lost and the client reconnected
-                restarted = ((boot is not None and plc.server_started is not None
-                              and plc.server_started != boot) or idx < last_index)
-                if not restarted and s.state in (*MOVING, PlcState.Done, PlcState.Fault):
-                    log.warning("run %s: connection to the PLC lost and recovered at sample %d; "
-                                "the PLC kept running (%s)", run, idx, s.state.name)
-                    conn = plc.connections
-                    self._status(run, "executing", f"connection to the PLC lost and recovered "
-                                                   f"at sample {idx} of {n}; the PLC kept running",
-                                 idx / max(n - 1, 1))
-                else:
-                    await self._lost(run, lp, planned_tcp, s, last_index, n, restarted)
+        beating = asyncio.create_task(self._keep_beating(plc))
+        try:
+            while True:
+                await self._heartbeat(plc)
+                s = await plc.status()
+                now = time.monotonic()
+                idx = int(s.current_index)
+                if plc.connections != conn:  # the link was lost and the client reconnected
+                    restarted = ((boot is not None and plc.server_started is not None
+                                  and plc.server_started != boot) or idx < last_index)
+                    if not restarted and s.state in (*MOVING, PlcState.Done, PlcState.Fault):
+                        log.warning("run %s: connection to the PLC lost and recovered at sample %d; "
+                                    "the PLC kept running (%s)", run, idx, s.state.name)
+                        conn = plc.connections
+                        self._status(run, "executing", f"connection to the PLC lost and recovered "
+                                                       f"at sample {idx} of {n}; the PLC kept running",
+                                     idx / max(n - 1, 1))
+                    else:
+                        await self._lost(run, lp, planned_tcp, s, last_index, n, restarted)
+                        return
+                if now >= next_progress or s.state not in MOVING:
+                    next_progress = max(next_progress + progress_period, now)
+                    self._progress(run, idx, cycle, s.actual_positions)
+                    count += 1
+                if idx != last_index:
+                    last_index, last_move = idx, now
+                if s.state == PlcState.Done:
+                    break
+                if s.state == PlcState.Fault:
+                    await self._finish(run, lp, planned_tcp, "failed",
+                                       PlcFault(f"PLC fault during run {run} at sample {idx}: "
+                                                f"{s.fault_text or 'Fault (no fault text)'}"))
                     return
-            if now >= next_progress or s.state not in MOVING:
-                next_progress = max(next_progress + progress_period, now)
-                self._progress(run, idx, cycle, s.actual_positions)
-                count += 1
-            if idx != last_index:
-                last_index, last_move = idx, now
-            if s.state == PlcState.Done:
-                break
-            if s.state == PlcState.Fault:
-                await self._finish(run, lp, planned_tcp, "failed",
-                                   PlcFault(f"PLC fault during run {run} at sample {idx}: "
-                                            f"{s.fault_text or 'Fault (no fault text)'}"))
-                return
-            if s.state not in MOVING:
-                await self._finish(run, lp, planned_tcp, "aborted",
-                                   f"the PLC stopped at sample {idx} of {n} ({s.state.name}), "
-                                   f"not on a deltaplan command")
-                return
-            if now - last_move > self.options.stall_timeout:
-                await self._finish(run, lp, planned_tcp, "failed", TransportError(
-                    f"PLC {self.plc_config.endpoint} stalled: sample {idx} of {n} for "
-                    f"{self.options.stall_timeout:g} s while {s.state.name}"))
-                return
-            if now - last_status >= self.options.status_period:
-                last_status = now
-                self._status(run, "executing", f"sample {idx} of {n}", idx / max(n - 1, 1))
-            next_at += period
-            delay = next_at - time.monotonic()
-            if delay < 0:
-                next_at = time.monotonic()
-                delay = 0.0
-            await asyncio.sleep(delay)
+                if s.state not in MOVING:
+                    await self._finish(run, lp, planned_tcp, "aborted",
+                                       f"the PLC stopped at sample {idx} of {n} ({s.state.name}), "
+                                       f"not on a deltaplan command")
+                    return
+                if now - last_move > self.options.stall_timeout:
+                    await self._finish(run, lp, planned_tcp, "failed", TransportError(
+                        f"PLC {self.plc_config.endpoint} stalled: sample {idx} of {n} for "
+                        f"{self.options.stall_timeout:g} s while {s.state.name}"))
+                    return
+                if now - last_status >= self.options.status_period:
+                    last_status = now
+                    self._status(run, "executing", f"sample {idx} of {n}", idx / max(n - 1, 1))
+                next_at += period
+                delay = next_at - time.monotonic()
+                if delay < 0:
+                    next_at = time.monotonic()
+                    delay = 0.0
+                await asyncio.sleep(delay)
+        finally:
+            beating.cancel()
         wall = time.monotonic() - t0
         rate = count / wall if wall > 0 else float("nan")
         log.info("run %s: %d progress messages in %.2f s (%.0f Hz)", run, count, wall, rate)
