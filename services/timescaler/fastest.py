@@ -43,7 +43,7 @@ from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 
-__all__ = ["SpeedSplineLaw", "Choice", "choose", "KNOTS", "MARGIN"]
+__all__ = ["SpeedSplineLaw", "ArcSplineLaw", "Choice", "choose", "KNOTS", "MARGIN"]
 
 #: local checks keep every quantity at or below (1 - MARGIN) of its limit
 MARGIN = 2e-4
@@ -68,10 +68,21 @@ def _single_thread_blas():
 
 
 # --------------------------------------------------------------------------- the blend law
-def clamped_knots(length: float, intervals: int) -> np.ndarray:
-    """Knot vector of a clamped cubic B-spline with ``intervals`` equal intervals on [0, length]."""
-    inner = np.linspace(0.0, length, intervals + 1)
-    return np.concatenate([[0.0] * 3, inner, [length] * 3])
+def clamped_knots(length: float, intervals: int, breaks: Any = None) -> np.ndarray:
+    """Knot vector of a clamped cubic B-spline with ``intervals`` equal intervals on [0, length],
+    or on the given ``breaks`` (increasing, 0 .. length, intervals + 1 of them)."""
+    inner = np.linspace(0.0, length, intervals + 1) if breaks is None else np.asarray(breaks, dtype=float)
+    return np.concatenate([[inner[0]] * 3, inner, [inner[-1]] * 3])
+
+
+def graded_breaks(length: float, intervals: int, grade: float = 0.8) -> np.ndarray:
+    """Breakpoints on [0, length] denser at both ends: s = length (x - grade sin(2 pi x) / (2 pi))
+    at equal steps of x; the end intervals are (1 - grade) of the mean, the middle ones
+    (1 + grade) (an arc's spline meets its ramps from rest there, where the speed bends most)."""
+    x = np.linspace(0.0, 1.0, intervals + 1)
+    out = length * (x - grade * np.sin(2.0 * np.pi * x) / (2.0 * np.pi))
+    out[0], out[-1] = 0.0, length
+    return out
 
 
 class SpeedSplineLaw:
@@ -86,22 +97,29 @@ class SpeedSplineLaw:
     steps), vectorised.  Interface of the other laws: ``duration``, ``evaluate``, ``to_dict`` /
     ``from_dict``; ``v0`` / ``v1`` the end speeds, ``v_mid`` v(length / 2)."""
 
-    def __init__(self, length: float, coefficients: Any) -> None:
+    def __init__(self, length: float, coefficients: Any, sloped: bool = False, breaks: Any = None) -> None:
         self.length = float(length)
         c = np.asarray(coefficients, dtype=float)
         self.coefficients = c
+        self.sloped = bool(sloped)
         if not (self.length > 0 and c.ndim == 1 and c.size >= 4 and np.all(np.isfinite(c))
-                and np.all(c > 0) and c[0] == c[1] and c[-1] == c[-2]):
+                and np.all(c > 0) and (self.sloped or (c[0] == c[1] and c[-1] == c[-2]))):
             raise ValueError("SpeedSplineLaw: positive coefficients with c0 == c1 and c[-1] == c[-2] "
                              "(zero slope at the ends), length > 0")
         intervals = c.size - 3
-        self.knots = clamped_knots(self.length, intervals)
+        self.breaks = None if breaks is None else np.asarray(breaks, dtype=float)
+        if self.breaks is not None and not (self.breaks.shape == (intervals + 1,) and self.breaks[0] == 0.0
+                                            and abs(self.breaks[-1] - self.length) <= 1e-12 * self.length
+                                            and np.all(np.diff(self.breaks) > 0)):
+            raise ValueError("SpeedSplineLaw: breaks 0 .. length, increasing, one more than the intervals")
+        self.knots = clamped_knots(self.length, intervals, self.breaks)
         from scipy.interpolate import BSpline  # scipy only where the optimiser runs (start-up)
         self.spline = BSpline(self.knots, c, 3, extrapolate=False)
         self._d1 = self.spline.derivative(1)
         self._d2 = self.spline.derivative(2)
-        m = intervals * _TABLE
-        tab_s = np.linspace(0.0, self.length, m + 1)
+        br = self.knots[3:-3]
+        tab_s = np.concatenate([(br[:-1, None] + np.diff(br)[:, None] * np.arange(_TABLE)[None, :] / _TABLE)
+                                .reshape(-1), [self.length]])
         h = np.diff(tab_s)
         nodes = tab_s[:-1, None] + h[:, None] * _GL_X[None, :]
         dt = (h[:, None] * _GL_W[None, :] / self.spline(nodes)).sum(axis=1)
@@ -145,11 +163,69 @@ class SpeedSplineLaw:
         return s, v, v * vs, v * (vs * vs + v * vss)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"length": self.length, "coefficients": self.coefficients.tolist()}
+        out = {"length": self.length, "coefficients": self.coefficients.tolist(), "sloped": self.sloped}
+        if self.breaks is not None:
+            out["breaks"] = self.breaks.tolist()
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "SpeedSplineLaw":
-        return cls(d["length"], d["coefficients"])
+        return cls(d["length"], d["coefficients"], bool(d.get("sloped", False)), d.get("breaks"))
+
+
+class ArcSplineLaw:
+    """An arc from rest to rest: a jerk ramp from rest (jerk ``jerk`` [m/s^3] for ``tau`` [s]:
+    s = j t^3 / 6, speed v_e = j tau^2 / 2, acceleration a_e = j tau at its end), then the speed
+    as a cubic B-spline of arc length (:class:`SpeedSplineLaw` with ``coefficients``, its end
+    slopes v' = +-a_e / v_e so that the acceleration v v' is continuous at both merges), then
+    the mirrored ramp to rest.  Position, speed and acceleration are continuous (C2); the jerk
+    jumps at the two merges as an S-curve's does between its phases.  Interface of the other
+    laws: ``duration``, ``evaluate``, ``to_dict`` / ``from_dict``, ``v0`` = ``v1`` = 0."""
+
+    def __init__(self, length: float, jerk: float, tau: float, coefficients: Any, grade: float = 0.0) -> None:
+        self.length, self.jerk, self.tau = float(length), float(jerk), float(tau)
+        j, tau = self.jerk, self.tau
+        self.v_e, self.a_e, self.s_e = 0.5 * j * tau * tau, j * tau, j * tau ** 3 / 6.0
+        if not (math.isfinite(j) and math.isfinite(tau) and j > 0 and tau > 0
+                and 0.0 < 2.0 * self.s_e < self.length):
+            raise ValueError("ArcSplineLaw: jerk > 0, tau > 0 and the two ramps shorter than the arc")
+        self.grade = float(grade)
+        c = np.asarray(coefficients, dtype=float)
+        lm = self.length - 2.0 * self.s_e
+        br = graded_breaks(lm, c.size - 3, self.grade)
+        self.middle = SpeedSplineLaw(lm, c, sloped=True, breaks=br)
+        ends = _arc_ends(lm, c.size - 3, self.grade, j, tau)
+        got = (c[0], c[1], c[-2], c[-1])
+        if not all(abs(x - y) <= 1e-9 * max(abs(y), 1e-12) for x, y in zip(got, ends)):
+            raise ValueError("ArcSplineLaw: the spline must meet the ramps with their speed, acceleration and jerk")
+        self.coefficients = c
+        self.duration = 2.0 * tau + self.middle.duration
+        self.v0 = self.v1 = 0.0
+        self.v_mid = self.middle.v_mid
+
+    def evaluate(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position, speed, acceleration and jerk along the path at times ``t`` (clipped)."""
+        t = np.clip(np.asarray(t, dtype=float).reshape(-1), 0.0, self.duration)
+        j, tau = self.jerk, self.tau
+        s, v, a, jj = (np.empty_like(t) for _ in range(4))
+        head = t < tau
+        tail = (t > self.duration - tau) & ~head
+        mid = ~head & ~tail
+        th = t[head]
+        s[head], v[head], a[head], jj[head] = j * th ** 3 / 6.0, 0.5 * j * th ** 2, j * th, j
+        r = self.duration - t[tail]
+        s[tail], v[tail], a[tail], jj[tail] = self.length - j * r ** 3 / 6.0, 0.5 * j * r ** 2, -j * r, j
+        sm, vm, am, jm = self.middle.evaluate(t[mid] - tau)
+        s[mid], v[mid], a[mid], jj[mid] = self.s_e + sm, vm, am, jm
+        return s, v, a, jj
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"length": self.length, "jerk": self.jerk, "tau": self.tau,
+                "coefficients": self.coefficients.tolist(), "grade": self.grade}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ArcSplineLaw":
+        return cls(d["length"], d["jerk"], d["tau"], d["coefficients"], d.get("grade", 0.0))
 
 
 # --------------------------------------------------------------------------- local checks
@@ -444,20 +520,24 @@ class _BlendProblem:
     mid speed is one linear equality."""
 
     def __init__(self, path: _Path, lim: _Limits, length: float, u: float, m_fixed: float | None,
-                 knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None) -> None:
+                 knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None,
+                 c_ends: tuple[float, ...] | None = None, breaks: Any = None,
+                 v_ref: float | None = None) -> None:
         self.path, self.lim, self.L, self.u, self.m_fixed = path, lim, length, u, m_fixed
         self.m_cap = m_cap
         K = knots
         self.K = K
         n = K + 3
         self.n = n
-        t = clamped_knots(length, K)
-        grid = np.linspace(0.0, length, K * per + 1)
+        t = clamped_knots(length, K, breaks)
+        br = t[3:-3]
+        hb = np.diff(br)
+        grid = np.concatenate([(br[:-1, None] + hb[:, None] * np.arange(per)[None, :] / per).reshape(-1), [length]])
         from scipy.interpolate import BSpline  # scipy only where the optimiser runs (start-up)
         basis = BSpline(t, np.eye(n), 3, extrapolate=False)
         # variables -> coefficients: c = E (w v_ref) + c_fixed
-        ends = [0, 1, n - 2, n - 1]
-        interior = list(range(2, n - 2))
+        ends = [0, 1, n - 2, n - 1] if c_ends is None or len(c_ends) == 4 else [0, 1, 2, n - 3, n - 2, n - 1]
+        interior = [k for k in range(n) if k not in ends]
         self.u_free = u_free
         E = np.zeros((n, len(interior) + (1 if u_free else 0)))
         col = 0
@@ -469,17 +549,18 @@ class _BlendProblem:
         self.E = E
         self.c_fixed = np.zeros(n)
         if not u_free:
-            self.c_fixed[ends] = u
-        self.v_ref = max(u, m_fixed or 0.0, m_cap or 0.0, 1e-6)
+            # the four end coefficients: u and u (zero slope), or ``c_ends`` (four or six: an
+            # arc's spline meeting its ramps from rest with their acceleration and jerk)
+            self.c_fixed[ends] = u if c_ends is None else c_ends
+        self.v_ref = max(u, m_fixed or 0.0, m_cap or 0.0, 1e-6) if v_ref is None else v_ref
         B0 = np.nan_to_num(basis(grid))
         self.B0, self.B1, self.B2 = B0, np.nan_to_num(basis.derivative(1)(grid)), \
             np.nan_to_num(basis.derivative(2)(grid))
         self.B0E, self.B1E, self.B2E = (M @ E * self.v_ref for M in (self.B0, self.B1, self.B2))
-        h = length / K
-        qn = (np.arange(K)[:, None] + _GL_X[None, :]).reshape(-1) * h
+        qn = (br[:-1, None] + hb[:, None] * _GL_X[None, :]).reshape(-1)
         Bq = np.nan_to_num(basis(qn))
         self.Bq, self.BqE = Bq, Bq @ E * self.v_ref
-        self.wq = np.tile(_GL_W * h, K)
+        self.wq = (hb[:, None] * _GL_W[None, :]).reshape(-1)
         self.Bmid = np.nan_to_num(basis(np.array([0.5 * length])))[0]
         d = _interp(path, grid)
         self.grid = grid
@@ -757,6 +838,72 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
     return None
 
 
+def _arc_ends(length: float, knots: int, grade: float, j: float, tau: float) -> tuple[float, float, float, float]:
+    """The two coefficients at each end of an arc's speed spline (on ``graded_breaks``) that
+    continue the ramp from rest (jerk j for tau): v = v_e = j tau^2 / 2 and v v' = a_e = j tau,
+    so speed and acceleration are continuous at the merges (the jerk jumps there, as between an
+    S-curve's phases); (c0, c1, c_{n-2}, c_{n-1}), mirrored.  For a clamped cubic B-spline
+    v'(0) = 3 (c1 - c0) / h1, h1 the first interval."""
+    v_e, a_e = 0.5 * j * tau * tau, j * tau
+    h1 = float(graded_breaks(length, knots, grade)[1])
+    c1 = v_e + a_e * h1 / (3.0 * v_e)
+    return (v_e, c1, c1, v_e)
+
+
+#: knot intervals of an arc's speed spline (its middle, between the ramps from rest)
+ARC_KNOTS = 24
+#: grading of its breakpoints toward the ramps (graded_breaks)
+ARC_GRADE = 0.8
+#: the ramp from rest: this share of the fitted S-curve's first jerk phase (shorter leaves the
+#: spline more of the speed-up, but the speed bends sharply after a short ramp, which the NLP
+#: on its grid resolves badly: 0.25 was the fastest of 0.2 .. 0.5 on bench.limits' arcs)
+ARC_RAMP = 0.25
+
+
+def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCurve,
+                knots: int = ARC_KNOTS, grade: float = ARC_GRADE, jerk: float | None = None,
+                tau: float | None = None) -> ArcSplineLaw | None:
+    """A rest-to-rest arc law faster than the fitted S-curve ``base`` where the normal parts
+    bind: the start of ``base``'s own first jerk phase from rest (ARC_RAMP of it: feasible, as
+    it is the S-curve's), then the
+    speed spline of least time under every limit (the blend NLP, :class:`_BlendProblem`, on the
+    arc between the ramps, started at ``base``'s speed), then the mirrored ramp.  Checked on the
+    law's own samples like every candidate; None when the NLP finds nothing feasible."""
+    j = base.j_max if jerk is None else jerk
+    tau = ARC_RAMP * base.t_j1 if tau is None else tau
+    if not (tau > 0 and j > 0 and base.duration > 2 * tau):
+        return None
+    target = 1.0 - MARGIN
+    v_e, a_e, s_e = 0.5 * j * tau * tau, j * tau, j * tau ** 3 / 6.0
+    length = seg.length - 2.0 * s_e
+    if not (length > 0 and v_e > 0):
+        return None
+    br = graded_breaks(length, knots, grade)
+    ends = _arc_ends(length, knots, grade, j, tau)
+    shifted = replace(path, s=path.s - s_e)
+    prob = _BlendProblem(shifted, lim, length, v_e, None, knots=knots, c_ends=ends, breaks=br,
+                         v_ref=max(base.v_lim, v_e))
+    if any(lo > hi for lo, hi in prob.bounds(v_e)):
+        return None
+    t_b = np.linspace(0.0, base.duration, 2001)
+    s_b, v_b = base.evaluate(t_b)[:2]
+    w0 = prob.start(np.interp(prob.grid + s_e, s_b, v_b), v_e)
+    for _ in range(4):
+        w = prob.solve(w0, u_cap=v_e)
+        try:
+            law = ArcSplineLaw(seg.length, j, tau, prob.coefficients(w), grade)
+        except ValueError:
+            return None
+        r = _law_ratio(path, lim, law, cycle)
+        if r <= target:
+            return law
+        if r > 1.2:
+            return None
+        prob.scale *= (target / r) * (1.0 - 2e-4)
+        w0 = w
+    return None
+
+
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
                u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
@@ -856,6 +1003,13 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             cache.setdefault("hopeless", set()).add(k)
         else:
             laws[k] = fit[1]
+            # where the S-curve had to lower its speed or acceleration (the normal acceleration
+            # v^2 kappa or a joint binds at its cruise), a speed spline can ride the limit the
+            # S-curve keeps its whole way; a lowered jerk alone it does not beat (bench.limits)
+            if fit[0].v < lim.v * (1.0 - 1e-6) or fit[0].a < lim.a * (1.0 - 1e-6):
+                spline = _arc_spline(seg, paths[k], lim, cycle, fit[1])
+                if spline is not None and spline.duration < fit[1].duration:
+                    laws[k] = spline
         return new, laws
     lines = [k for k in idx if segs[k].kind == "line"]
     blends = [k for k in idx if segs[k].kind == "blend"]

@@ -38,7 +38,7 @@ from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.core import check_choice_limits, time_scale
-from services.timescaler.fastest import ROOT_CAUSES, Check, Choice, SpeedSplineLaw, choose
+from services.timescaler.fastest import ROOT_CAUSES, ArcSplineLaw, Check, Choice, SpeedSplineLaw, choose
 from services.timescaler.scurve import SCurve
 
 __all__ = ["Planned", "plan_segments", "adjustments"]
@@ -222,6 +222,17 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                                   f"{old.name}: speed through the blend below the thesis law's (mid "
                                   f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
                                   f"{_keeps(why)}"))
+        if old.kind == "arc" and isinstance(law, ArcSplineLaw) and k not in waited:
+            # the arc's speed spline (fastest.ArcSplineLaw): its highest speed below v_max, and
+            # its ramps from rest at a jerk below j_max, as an S-curve's lowered limits are said
+            why = _reason(k, reasons, choice.why, generic)
+            top = float(np.max(law.evaluate(np.linspace(0.0, law.duration, 2001))[1]))
+            for q, lim, used, what, unit in (("v", old.v_max, top, "speed along the path", "m/s"),
+                                             ("j", old.j_max, law.jerk, "jerk along the path from rest", "m/s^3")):
+                if used < lim * (1 - NOTICE):
+                    out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
+                                          f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} (a speed "
+                                          f"spline along the arc) so that {_keeps(why)}"))
         if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
