@@ -1,7 +1,7 @@
 """Benchmark: plans that keep every limit, in the default mode (no flags), against the bound.
 
 ``python -m bench.limits``: for the thesis paths with every speed blank (as fast as every limit
-allows), arcs and a full circle at the thesis limits, an arc at the robot's own limits, and
+allows), arcs and a full circle at the thesis limits, an arc and a circle at the robot's own limits, and
 wrist-heavy moves (the TCP waits for the wrist), the duration, the time-optimal bound (the least
 time along the same path under the velocity and acceleration limits, no jerk limit), their
 ratio against its aim (1.06 on the thesis paths, 1.10 elsewhere), whether every limit is kept,
@@ -48,6 +48,7 @@ def cases() -> list[tuple[str, str, PlanSettings, float | None]]:
         ("half arc r 50 mm, thesis limits", arc, THESIS, 1.10),
         ("full circle r 50 mm, thesis limits", circle, THESIS, 1.10),
         ("half arc r 100 mm, robot limits", big_arc, ROBOT_LIMITS, 1.10),
+        ("full circle r 50 mm, robot limits", circle, ROBOT_LIMITS, 1.10),
         ("wrist 180 deg over 20 mm, robot limits", wrist, ROBOT_LIMITS, 1.10),
         ("wrist 180 / 30 deg over 2 mm, thesis limits", wrist_thesis, THESIS, 1.10),
     ]

@@ -854,6 +854,10 @@ def _arc_ends(length: float, knots: int, grade: float, j: float, tau: float) -> 
 ARC_KNOTS = 24
 #: grading of its breakpoints toward the ramps (graded_breaks)
 ARC_GRADE = 0.8
+#: NLP grid points per knot interval of an arc (as the blends: fewer leaves peaks between them)
+ARC_PER = 6
+#: the arc NLP's limits start this share inside the local checks' (see _arc_spline)
+ARC_TIGHTEN = 5e-3
 #: the ramp from rest: this share of the fitted S-curve's first jerk phase (shorter leaves the
 #: spline more of the speed-up, but the speed bends sharply after a short ramp, which the NLP
 #: on its grid resolves badly: 0.25 was the fastest of 0.2 .. 0.5 on bench.limits' arcs)
@@ -881,13 +885,16 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     br = graded_breaks(length, knots, grade)
     ends = _arc_ends(length, knots, grade, j, tau)
     shifted = replace(path, s=path.s - s_e)
-    prob = _BlendProblem(shifted, lim, length, v_e, None, knots=knots, c_ends=ends, breaks=br,
+    prob = _BlendProblem(shifted, lim, length, v_e, None, knots=knots, per=ARC_PER, c_ends=ends, breaks=br,
                          v_ref=max(base.v_lim, v_e))
     if any(lo > hi for lo, hi in prob.bounds(v_e)):
         return None
     t_b = np.linspace(0.0, base.duration, 2001)
     s_b, v_b = base.evaluate(t_b)[:2]
     w0 = prob.start(np.interp(prob.grid + s_e, s_b, v_b), v_e)
+    # the grid limits a little inside the margin from the start: the peaks between the grid
+    # points then rarely need a second solve (which would double the arc's plan time)
+    prob.scale = 1.0 - ARC_TIGHTEN
     for _ in range(4):
         w = prob.solve(w0, u_cap=v_e)
         try:
@@ -1006,10 +1013,15 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             # where the S-curve had to lower its speed or acceleration (the normal acceleration
             # v^2 kappa or a joint binds at its cruise), a speed spline can ride the limit the
             # S-curve keeps its whole way; a lowered jerk alone it does not beat (bench.limits)
-            if fit[0].v < lim.v * (1.0 - 1e-6) or fit[0].a < lim.a * (1.0 - 1e-6):
-                spline = _arc_spline(seg, paths[k], lim, cycle, fit[1])
-                if spline is not None and spline.duration < fit[1].duration:
-                    laws[k] = spline
+            key = ("arc", k, lim.v, lim.a, lim.j, tuple(lim.jv), tuple(lim.ja), tuple(lim.jj))   # the fit follows
+            if key in cache:
+                spline = cache[key]
+            elif fit[0].v < lim.v * (1.0 - 1e-6) or fit[0].a < lim.a * (1.0 - 1e-6):
+                spline = cache[key] = _arc_spline(seg, paths[k], lim, cycle, fit[1])
+            else:
+                spline = None
+            if spline is not None and spline.duration < fit[1].duration:
+                laws[k] = spline
         return new, laws
     lines = [k for k in idx if segs[k].kind == "line"]
     blends = [k for k in idx if segs[k].kind == "blend"]
