@@ -858,6 +858,8 @@ ARC_GRADE = 0.8
 ARC_PER = 6
 #: the arc NLP's limits start this share inside the local checks' (see _arc_spline)
 ARC_TIGHTEN = 5e-3
+#: SLSQP iterations of the arc NLP (a solve that fails costs them all; the S-curve then stays)
+ARC_ITER = 40
 #: the ramp from rest: this share of the fitted S-curve's first jerk phase (shorter leaves the
 #: spline more of the speed-up, but the speed bends sharply after a short ramp, which the NLP
 #: on its grid resolves badly: 0.25 was the fastest of 0.2 .. 0.5 on bench.limits' arcs)
@@ -895,8 +897,8 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     # the grid limits a little inside the margin from the start: the peaks between the grid
     # points then rarely need a second solve (which would double the arc's plan time)
     prob.scale = 1.0 - ARC_TIGHTEN
-    for _ in range(4):
-        w = prob.solve(w0, u_cap=v_e)
+    for _ in range(2):
+        w = prob.solve(w0, u_cap=v_e, maxiter=ARC_ITER)
         try:
             law = ArcSplineLaw(seg.length, j, tau, prob.coefficients(w), grade)
         except ValueError:
@@ -904,8 +906,8 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
         r = _law_ratio(path, lim, law, cycle)
         if r <= target:
             return law
-        if r > 1.2:
-            return None
+        if r > 1.2 or (r > 1.05 and not prob.result.success):
+            return None         # the NLP failed (not a peak between grid points): the S-curve stays
         prob.scale *= (target / r) * (1.0 - 2e-4)
         w0 = w
     return None
