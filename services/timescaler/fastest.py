@@ -43,7 +43,7 @@ from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 
-__all__ = ["SpeedSplineLaw", "ArcSplineLaw", "Choice", "choose", "KNOTS", "MARGIN"]
+__all__ = ["KNOTS", "MARGIN", "ArcSplineLaw", "Choice", "SpeedSplineLaw", "choose"]
 
 #: local checks keep every quantity at or below (1 - MARGIN) of its limit
 MARGIN = 2e-4
@@ -224,7 +224,7 @@ class ArcSplineLaw:
                 "coefficients": self.coefficients.tolist(), "grade": self.grade}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ArcSplineLaw":
+    def from_dict(cls, d: dict[str, Any]) -> ArcSplineLaw:
         return cls(d["length"], d["jerk"], d["tau"], d["coefficients"], d.get("grade", 0.0))
 
 
@@ -906,7 +906,7 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
         r = _law_ratio(path, lim, law, cycle)
         if r <= target:
             return law
-        if r > 1.2 or (r > 1.05 and not prob.result.success):
+        if r > 1.2 or (r > 1.05 and not getattr(prob.result, "success", False)):
             return None         # the NLP failed (not a peak between grid points): the S-curve stays
         prob.scale *= (target / r) * (1.0 - 2e-4)
         w0 = w

@@ -12,16 +12,14 @@ import math
 import numpy as np
 import pytest
 
-from shared.config import load_robot
-from shared.settings import PlanSettings
-
 from deltaplan.pipeline import plan
 from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points
 from services.timescaler import fastest as F
 from services.timescaler.scurve import SCurve
-
+from shared.config import load_robot
+from shared.settings import PlanSettings
 from tests.limits_check import result_problems
 
 ROBOT = load_robot()
@@ -107,14 +105,14 @@ def test_arc_spline_law_is_c2_at_its_merges(chosen):
     """Finite differences of the law's own position and speed give its speed and acceleration
     everywhere (a jump at a merge would show as a difference far off), and at the two merges
     (ramp -> spline -> ramp) and at rest the speed and acceleration are continuous."""
-    segs, choice = chosen["half_robot"]
+    _, choice = chosen["half_robot"]
     law = next(v for v in choice.laws.values() if isinstance(v, F.ArcSplineLaw))
     T, tau = law.duration, law.tau
     h = 1e-6
     t = np.concatenate([np.linspace(h, T - h, 4001), [tau, T - tau]])
-    s_p, v_p, a_p, _ = law.evaluate(t + h)
-    s_m, v_m, a_m, _ = law.evaluate(t - h)
-    s, v, a, j = law.evaluate(t)
+    s_p, v_p, _, _ = law.evaluate(t + h)
+    s_m, v_m, _, _ = law.evaluate(t - h)
+    _, v, a, j = law.evaluate(t)
     jmax = float(np.abs(j).max())
     # central differences: error O(h^2) in smooth parts, and at most jerk * h at a jerk jump
     assert np.abs((s_p - s_m) / (2 * h) - v).max() < 1e-6 * max(1.0, float(v.max()))
@@ -125,7 +123,7 @@ def test_arc_spline_law_is_c2_at_its_merges(chosen):
         hi = law.evaluate(np.array([tm + 1e-9]))
         assert abs(lo[1][0] - hi[1][0]) < 1e-7
         assert abs(lo[2][0] - hi[2][0]) < 1e-6 * max(1.0, law.a_e) + 2e-9 * jmax
-    start, end = law.evaluate(np.array([0.0, T]))[:3], None
+    start = law.evaluate(np.array([0.0, T]))[:3]
     assert np.all(start[1] == 0.0) and np.all(start[2] == 0.0)
     assert start[0][0] == 0.0 and math.isclose(start[0][1], law.length, rel_tol=1e-12)
 
