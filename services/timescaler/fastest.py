@@ -16,7 +16,9 @@ What is chosen (docs/fastest.md):
   ``v_blend`` fixes the spline at the blend's middle and caps it at the larger of the entry
   speed and ``v_blend`` everywhere (a slow-down stays a slow-down);
 * the S-curve limits of lines and arcs (v, a, j of the law, never above the TCP limits): lowered
-  only as far as the joints (and on an arc the normal acceleration v^2 kappa and its jerk) need.
+  only as far as the joints (and on an arc the normal acceleration v^2 kappa and its jerk) need;
+* an arc whose S-curve had to lower its speed or acceleration: :class:`ArcSplineLaw` (jerk
+  ramps from rest around a speed spline optimised like a blend's) where it is faster.
 
 Every candidate is checked on the segment's own samples (the path derivatives along s from
 ``services.timescaler.bound.chain_path``, exact IK derivatives, interpolated to the law's
