@@ -47,6 +47,10 @@ __all__ = ["ChainPath", "Bound", "chains", "chain_path", "time_optimal_bound", "
 SPACING = {"line": 1.0e-3, "blend": 2.0e-4, "arc": 5.0e-4}
 MIN_INTERVALS = {"line": 16, "blend": 64, "arc": 64}
 MAX_INTERVALS = 20000
+#: on a curved segment the spacing is at most this fraction of the least radius of curvature
+#: (the joint derivatives turn on the scale of the radius: a 1.2 mm blend radius at 0.2 mm
+#: spacing left a grid error of 0.5 %)
+CURVED_SPACING = 0.05
 
 
 @dataclass(frozen=True)
@@ -113,7 +117,13 @@ def grid_counts(plan: SegmentPlan, indices: tuple[int, ...]) -> list[int]:
     out = []
     for k in indices:
         seg = plan.segments[k]
-        n = math.ceil(seg.length / SPACING[seg.kind]) if seg.kind in SPACING else 0
+        n = 0
+        if seg.kind in SPACING:
+            spacing = SPACING[seg.kind]
+            kappa = seg.geometry.max_curvature
+            if kappa > 0.0:
+                spacing = min(spacing, CURVED_SPACING / kappa)
+            n = math.ceil(seg.length / spacing)
         out.append(int(min(max(n, MIN_INTERVALS.get(seg.kind, 0)), MAX_INTERVALS)))
     return out
 
@@ -366,6 +376,15 @@ def _u_max_vec(x: np.ndarray, aa: np.ndarray, kk: np.ndarray, P: np.ndarray | No
     return u
 
 
+def _shifted(fn, x: np.ndarray, aa: np.ndarray, kk: np.ndarray, P: np.ndarray | None,
+             Q: np.ndarray | None, sign: float, xcap: np.ndarray) -> np.ndarray:
+    """``fn`` (:func:`_u_max_vec`) with the bounds of the right end of every interval (grid
+    points 1..N-1) at the states ``x`` (N - 1,) of its left end; -inf where x is above the
+    right end's cap (its acceleration interval may be empty there)."""
+    u = fn(x, aa[1:], kk[1:], None if P is None else P[1:], None if Q is None else Q[1:], sign)
+    return np.where(x <= xcap[1:], u, -np.inf)
+
+
 def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: np.ndarray,
                      rows: list, x0: float = 0.0, x1: float = 0.0,
                      PQ: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
@@ -385,7 +404,8 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
     # riding the cap: cap[i+1] <= cap[i] + 2 ds u_max(i, cap[i])  (forward), and
     # cap[i] <= cap[i+1] + 2 ds u_dec(i+1, cap[i+1])  (backward)
     uf = _u_max_vec(xcap, aa_a, kk_a, P, Q, +1.0)
-    stop_f = np.flatnonzero(~(xcap[1:] <= xcap[:-1] + 2.0 * dsa * uf[:-1]))  # steps leaving the cap
+    uf = np.maximum(uf[:-1], _shifted(_u_max_vec, xcap[:-1], aa_a, kk_a, P, Q, +1.0, xcap))
+    stop_f = np.flatnonzero(~(xcap[1:] <= xcap[:-1] + 2.0 * dsa * uf))  # steps leaving the cap
     cap = xcap.tolist()
     ds = dsa.tolist()
     aa = aa_a.tolist()
@@ -393,6 +413,18 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
     sqrt = math.sqrt
     x = xcap.copy()
     x[0] = min(x0, cap[0])
+
+    def acc_at(i: int, xv: float) -> float:
+        r = aa[i] - kk[i] * xv * xv
+        u = sqrt(r) if r > 0.0 else 0.0
+        rw = rows[i]
+        if rw is not None:
+            for p, q in rw:
+                v = p - q * xv
+                if v < u:
+                    u = v
+        return u
+
     xl = x.tolist()
     i = 0
     while i < n - 1:
@@ -405,14 +437,11 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
             j = int(stop_f[k])
             i = j
             xi = xl[i]
-        r = aa[i] - kk[i] * xi * xi
-        u = sqrt(r) if r > 0.0 else 0.0
-        rw = rows[i]
-        if rw is not None:
-            for p, q in rw:
-                v = p - q * xi
-                if v < u:
-                    u = v
+        u = acc_at(i, xi)
+        if xi <= cap[i + 1]:
+            ur = acc_at(i + 1, xi)             # the interval's right end (see the docstring)
+            if ur > u:
+                u = ur
         nx = xi + 2.0 * ds[i] * u
         c = cap[i + 1]
         nx = nx if nx < c else c
@@ -423,8 +452,9 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
     # backward, with the deceleration bound at the left point (as TOPP-RA's controllable sets):
     # x_i is the largest x <= x_i with x - 2 ds dec(i, x) <= x_{i+1}.  Where the forward
     # profile satisfies it and x_{i+1} was not lowered, nothing changes.
-    dec = _u_max_vec(fwd, aa_a, kk_a, P, Q, -1.0)
-    viol = np.flatnonzero(fwd[:-1] - 2.0 * dsa * dec[:-1] > fwd[1:])
+    dec = np.maximum(_u_max_vec(fwd, aa_a, kk_a, P, Q, -1.0)[:-1],
+                     _shifted(_u_max_vec, fwd[:-1], aa_a, kk_a, P, Q, -1.0, xcap))
+    viol = np.flatnonzero(fwd[:-1] - 2.0 * dsa * dec > fwd[1:])
 
     def dec_at(i: int, xv: float) -> float:
         r = aa[i] - kk[i] * xv * xv
@@ -437,6 +467,27 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
                     u = v
         return u                               # < 0: the path must speed up here
 
+    def root_at(k: int, xn: float, h2: float, hi: float) -> float:
+        # the largest x <= hi with x - h2 dec(k, x) <= xn; dec is a minimum of pieces, so
+        # x - h2 dec is the maximum of x - h2 piece: take the least root over the pieces
+        xv = hi
+        r2 = aa[k]
+        if r2 < 1e59:
+            c = 1.0 + h2 * h2 * kk[k]
+            disc = xn * xn - c * (xn * xn - h2 * h2 * r2)
+            root = (xn + sqrt(disc)) / c if disc > 0.0 else xn
+            if root < xv:
+                xv = root
+        rw = rows[k]
+        if rw is not None:
+            for p, q in rw:
+                den = 1.0 - h2 * q
+                if den > 0.0:
+                    root = (xn + h2 * p) / den
+                    if root < xv:
+                        xv = root
+        return xv
+
     i = n - 2
     lowered = True
     while i >= 0:
@@ -448,37 +499,24 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
         xn = xl[i + 1]
         h2 = 2.0 * ds[i]
         hi = xl[i]
-        if hi - h2 * dec_at(i, hi) <= xn:
+        d = dec_at(i, hi)
+        if hi <= cap[i + 1]:
+            d = max(d, dec_at(i + 1, hi))
+        if hi - h2 * d <= xn:
             lowered = False
         else:
-            # the largest x <= hi with x - h2 dec(i, x) <= xn; dec is a minimum of pieces, so
-            # x - h2 dec is the maximum of x - h2 piece: take the least root over the pieces
-            xv = hi
-            r2 = aa[i]
-            if r2 < 1e59:
-                k2 = kk[i]
-                c = 1.0 + h2 * h2 * k2
-                disc = xn * xn - c * (xn * xn - h2 * h2 * r2)
-                root = (xn + sqrt(disc)) / c if disc > 0.0 else xn
-                if root < xv:
-                    xv = root
-            rw = rows[i]
-            if rw is not None:
-                for p, q in rw:
-                    den = 1.0 - h2 * q
-                    if den > 0.0:
-                        root = (xn + h2 * p) / den
-                        if root < xv:
-                            xv = root
+            # the largest x <= hi with x - h2 max(dec(i, x), dec(i + 1, x)) <= xn: the larger
+            # of the two ends' largest roots
+            xv = max(root_at(i, xn, h2, hi), root_at(i + 1, xn, h2, min(hi, cap[i + 1])))
             xl[i] = xv if xv > 0.0 else 0.0
             lowered = True
         i -= 1
     xa = np.asarray(xl)
-    return xa, float(_interval_times(xa, dsa, aa_a, kk_a, P, Q).sum())
+    return xa, float(_interval_times(xa, dsa, aa_a, kk_a, P, Q, xcap).sum())
 
 
 def _interval_times(x: np.ndarray, ds: np.ndarray, aa: np.ndarray, kk: np.ndarray,
-                    P: np.ndarray | None, Q: np.ndarray | None) -> np.ndarray:
+                    P: np.ndarray | None, Q: np.ndarray | None, xcap: np.ndarray) -> np.ndarray:
     """Time of every grid interval: from the slower end speed change at the acceleration bound
     of the left point (the passes' own step), then the rest at the faster end speed; exact for
     a constant bound (a line), and never more than the constant-acceleration time
@@ -487,8 +525,10 @@ def _interval_times(x: np.ndarray, ds: np.ndarray, aa: np.ndarray, kk: np.ndarra
     x0, x1 = x[:-1], x[1:]
     r0, r1 = np.sqrt(np.maximum(x0, 0.0)), np.sqrt(np.maximum(x1, 0.0))
     up = x1 >= x0
-    acc = _u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], +1.0)
-    dec = _u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], -1.0)
+    acc = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], +1.0),
+                     _shifted(_u_max_vec, x0, aa, kk, P, Q, +1.0, xcap))
+    dec = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], -1.0),
+                     _shifted(_u_max_vec, x0, aa, kk, P, Q, -1.0, xcap))
     a = np.where(up, acc, dec)
     with np.errstate(divide="ignore", invalid="ignore"):
         need = np.abs(x1 - x0) / (2.0 * a)

@@ -75,11 +75,18 @@ def test_the_profile_keeps_every_limit_at_its_grid_points(settings):
     sd = np.sqrt(x)
     assert np.all(sd <= vmax * (1 + 1e-9))
     assert np.all(np.abs(path.qs) * sd[:, None] <= np.asarray(ROBOT.velocity_max) * (1 + 1e-9))
-    # the acceleration bounds hold at the left point of each step (TOPP-RA's collocation)
-    tcp = np.sqrt(u ** 2 + (path.kappa[:-1] * x[:-1]) ** 2)
-    assert np.all(tcp <= amax[:-1] * (1 + 1e-9))
-    q2 = path.qs[:-1] * u[:, None] + path.qss[:-1] * x[:-1, None]
-    assert np.all(np.abs(q2) <= np.asarray(ROBOT.acceleration_max) * (1 + 1e-9) + 1e-9)
+    # each step's u keeps the acceleration bounds, with the state of its left end, at one of its
+    # two ends (the relaxation that makes the grid a lower bound)
+    acc = np.asarray(ROBOT.acceleration_max)
+
+    def keeps(end):
+        tcp = np.sqrt(u ** 2 + (path.kappa[end] * x[:-1]) ** 2) <= amax[end] * (1 + 1e-9)
+        q2 = path.qs[end] * u[:, None] + path.qss[end] * x[:-1, None]
+        return tcp & np.all(np.abs(q2) <= acc * (1 + 1e-9) + 1e-9, axis=1)
+
+    left, right = keeps(slice(None, -1)), keeps(slice(1, None))
+    assert np.all(left | right)
+    assert left.mean() > 0.5                       # mostly the left end, as TOPP-RA's collocation
 
 
 @pytest.mark.parametrize("settings", [THESIS, ROBOT_LIMITS], ids=["thesis", "robot"])
@@ -89,7 +96,10 @@ def test_the_grid_error_is_small(settings, monkeypatch):
     monkeypatch.setattr(B, "SPACING", {k: v / 4 for k, v in B.SPACING.items()})
     monkeypatch.setattr(B, "MIN_INTERVALS", {k: v * 4 for k, v in B.MIN_INTERVALS.items()})
     fine = B.time_optimal_bound(plan, ROBOT)
-    assert abs(coarse - fine) <= 5e-4 * fine
+    # the grid relaxes the path (each step may use either end's bounds): a lower bound that
+    # rises toward the continuous optimum as the grid refines
+    assert coarse <= fine * (1.0 + 1e-9)
+    assert fine - coarse <= 2.5e-3 * fine
 
 
 @pytest.mark.parametrize("path", EXAMPLES)
@@ -109,6 +119,85 @@ def toppra_duration(plan, gridpoints: int = 2001) -> float:
     pytest.importorskip("toppra")
     from bench.toppra_compare import toppra_duration as run
     return run(plan, ROBOT, gridpoints=gridpoints)
+
+
+def feasible_toppra_duration(plan, gridpoints: int = 3201, per: int = 20) -> tuple[float, float]:
+    """TOPP-RA's raw duration and the duration of its trajectory slowed until it keeps the joint
+    limits everywhere: its profile (constant sddot between its gridpoints, as it parametrises)
+    sampled ``per`` times an interval on the exact path (our IK derivatives), then scaled in
+    time by r = max(|q'| / qd_max, sqrt(|q''| / qdd_max)), which divides velocities by r and
+    accelerations by r^2.  A trajectory that keeps the limits: no lower bound may exceed it."""
+    pytest.importorskip("toppra")
+    import toppra
+    from toppra import algorithm, constraint
+    from toppra.interpolator import AbstractGeometricPath
+    toppra.setup_logging("WARNING")
+    v, a = np.asarray(ROBOT.velocity_max), np.asarray(ROBOT.acceleration_max)
+    raw = feasible = 0.0
+    for idx in B.chains(plan):
+        if plan.segments[idx[0]].kind == "reorient":
+            return math.nan, math.nan
+        length = sum(plan.segments[k].length for k in idx)
+
+        class Path(AbstractGeometricPath):
+            def __call__(self, ss, order=0):
+                cp = B.chain_path(plan, ROBOT, idx, s=np.clip(np.atleast_1d(np.asarray(ss, float)), 0.0, length))
+                return [B.joint_positions(cp, ROBOT), cp.qs, cp.qss][order]
+
+            dof = 5
+            path_interval = np.array([0.0, length])
+
+        grid = np.linspace(0.0, length, gridpoints)
+        inst = algorithm.TOPPRA([constraint.JointVelocityConstraint(np.vstack([-v, v]).T),
+                                 constraint.JointAccelerationConstraint(np.vstack([-a, a]).T)],
+                                Path(), gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        _, sd, _ = inst.compute_parameterization(0, 0)
+        x = sd ** 2
+        ds = np.diff(grid)
+        u = np.diff(x) / (2.0 * ds)
+        t = np.linspace(0.0, 1.0, per, endpoint=False)
+        s_d = (grid[:-1, None] + t * ds[:, None]).ravel()
+        x_d = (x[:-1, None] + t * np.diff(x)[:, None]).ravel()
+        u_d = np.repeat(u, per)
+        cp = B.chain_path(plan, ROBOT, idx, s=s_d)
+        qd = np.abs(cp.qs) * np.sqrt(np.maximum(x_d, 0.0))[:, None] / v
+        qdd = np.abs(cp.qs * u_d[:, None] + cp.qss * x_d[:, None]) / a
+        r = max(1.0, qd.max(), math.sqrt(qdd.max()))
+        t_chain = float(np.sum(2.0 * ds / (np.sqrt(x[:-1]) + np.sqrt(x[1:]))))
+        raw += t_chain
+        feasible += t_chain * r
+    return raw, feasible
+
+
+#: a blend of 1.2 mm least radius (kappa 810 1/m) at the robot's limits: the grid of 0.2 mm
+#: with the left end's bounds alone gave 0.36286 s, above a trajectory that keeps the limits
+#: (TOPP-RA at 12801 points, checked between its points and slowed: 0.36142 s)
+SHARP_BLEND = ([(0.0, 0.0, -1.375), (-0.078125, 0.12890625, -1.4375), (-0.07421875, 0.125, -1.390625)], 0.1875)
+
+
+def random_path_rows(xyz, frac):
+    p = np.array(xyz)
+    rows = []
+    for i in range(len(p)):
+        rho = 0.0
+        if 0 < i < len(p) - 1:
+            rho = frac * min(np.linalg.norm(p[i] - p[i - 1]), np.linalg.norm(p[i + 1] - p[i])) * 0.9
+        q = "0,0" if i in (0, len(p) - 1) else ","
+        rows.append(f"P{i},{p[i, 0]:.6f},{p[i, 1]:.6f},{p[i, 2]:.6f},{rho:.6f},0,{q},,")
+    return rows
+
+
+def test_the_bound_is_below_a_checked_toppra_trajectory_on_a_sharp_blend(monkeypatch):
+    plan = build_segments(points(random_path_rows(*SHARP_BLEND)), PlanSettings(fastest=True), ROBOT)
+    ours = B.time_optimal_bound(plan, ROBOT, tcp=False)
+    raw, feasible = feasible_toppra_duration(plan, gridpoints=3201)
+    assert ours <= feasible                        # 0.36074 s <= 0.36180 s
+    assert feasible <= ours * 1.005                # and close
+    # the grid refined 16 times: the bound rises toward the continuous optimum, still below
+    monkeypatch.setattr(B, "SPACING", {k: v / 16 for k, v in B.SPACING.items()})
+    monkeypatch.setattr(B, "MIN_INTERVALS", {k: v * 16 for k, v in B.MIN_INTERVALS.items()})
+    fine = B.time_optimal_bound(plan, ROBOT, tcp=False)
+    assert ours <= fine <= feasible
 
 
 @pytest.mark.parametrize("path", EXAMPLES[:2])
@@ -140,25 +229,26 @@ def test_the_bound_is_below_toppra_and_the_plan_on_random_paths():
 
     from shared.errors import DeltaplanError
 
+    from hypothesis import example
+
     @settings(max_examples=4, deadline=None, derandomize=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
     @given(st.lists(st.tuples(st.floats(-0.15, 0.15), st.floats(-0.15, 0.15), st.floats(-1.45, -1.3)),
                     min_size=3, max_size=5), st.floats(0.1, 0.4))
+    @example(*SHARP_BLEND)
     def check(xyz, frac):
-        p = np.array(xyz)
-        rows = []
-        for i in range(len(p)):
-            rho = 0.0
-            if 0 < i < len(p) - 1:
-                rho = frac * min(np.linalg.norm(p[i] - p[i - 1]), np.linalg.norm(p[i + 1] - p[i])) * 0.9
-            q = "0,0" if i in (0, len(p) - 1) else ","
-            rows.append(f"P{i},{p[i, 0]:.6f},{p[i, 1]:.6f},{p[i, 2]:.6f},{rho:.6f},0,{q},,")
+        rows = random_path_rows(xyz, frac)
         try:
             plan = build_segments(points(rows), PlanSettings(fastest=True), ROBOT)
         except DeltaplanError:
             assume(False)
         ours = B.time_optimal_bound(plan, ROBOT, tcp=False)
-        assert toppra_duration(plan, gridpoints=801) >= ours * (1.0 - 1e-3)
+        # below a TOPP-RA trajectory checked between its gridpoints and slowed to keep the limits
+        # (TOPP-RA's raw duration is no reference: at 801 points its profile breaks the
+        # acceleration limits between them by up to 1.7 %)
+        raw, feasible = feasible_toppra_duration(plan, gridpoints=1601)
+        assert ours <= feasible
+        assert raw <= ours * 1.02                  # the same problem: close
         r = plan_points(points(rows), ROBOT, PlanSettings(fastest=True))
         assert r.report.ok
         assert r.task.time_optimal_bound <= r.report.duration
