@@ -15,9 +15,15 @@ phase-plane problem in x = sdot^2, u = sddot is solved by a forward-backward pas
 
 Velocity limits and the acceleration limits at u's feasibility boundary give the maximum
 velocity curve MVC(s) (vectorised); the forward pass integrates x_{i+1} = min(MVC_{i+1}, x_i +
-2 ds u_max(s_i, x_i)) from rest, the backward pass x_i = min(x_i, x_{i+1} - 2 ds u_min(s_{i+1},
-x_{i+1})) to rest, and the time is sum 2 ds / (sqrt x_i + sqrt x_{i+1}) (constant u between grid
-points).  A reorientation adds the rest-to-rest time of its wrist move under the A4 / A5-shaft
+2 ds max(u_max(s_i, x_i), u_max(s_{i+1}, x_i))) from rest, the backward pass takes the largest
+x_i with x_i - 2 ds max(u_dec(s_i, x_i), u_dec(s_{i+1}, x_i)) <= x_{i+1} to rest, and the time
+is that of constant u on each step.  A step may take the bounds of EITHER end (the right end's
+only while x_i is below its MVC): the grid is then a relaxation of the continuous problem, so
+the bound is a lower bound (exactly, where the bounds are monotone across a step) that rises
+toward the optimum as the grid refines.  The left end's bounds alone (TOPP-RA's collocation)
+err either way by O(ds): on a 1.2 mm blend radius at the robot's limits, 0.4 % ABOVE a
+trajectory that keeps the limits (docs/fastest.md).  Curved segments get a spacing of at most
+``CURVED_SPACING / kappa_max``.  A reorientation adds the rest-to-rest time of its wrist move under the A4 / A5-shaft
 velocity and acceleration limits (bang-bang, no jerk limit).
 
 The wrist along a chain: where the orientation changes between two keyframes while the TCP
@@ -393,6 +399,8 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
     ``a_tcp`` (N,) TCP acceleration limit (inf: none), ``kappa`` (N,) curvature, ``rows`` per
     point None or (p, q) pairs (u <= p - q x and u >= -p - q x); ``PQ`` the same rows as dense
     (N, m) arrays (unused rows p = inf) for the vectorised look-ahead; starts at x0, ends at x1.
+    ``xcap`` (N,) the MVC.  Each step takes the bounds of either end at its left state (the
+    relaxation of the module docstring).
 
     The loop steps only where the profile leaves the MVC: runs of grid points where riding the
     MVC is forward (backward) reachable are copied in one numpy operation."""
@@ -401,8 +409,8 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
     aa_a = np.where(np.isfinite(a_tcp), a_tcp, 1e30) ** 2
     kk_a = kappa ** 2
     P, Q = PQ if PQ is not None else (None, None)
-    # riding the cap: cap[i+1] <= cap[i] + 2 ds u_max(i, cap[i])  (forward), and
-    # cap[i] <= cap[i+1] + 2 ds u_dec(i+1, cap[i+1])  (backward)
+    # riding the cap: cap[i+1] <= cap[i] + 2 ds max(u_max(i, cap[i]), u_max(i+1, cap[i])),
+    # the larger of the step's two ends (the right end's only while cap[i] <= cap[i+1])
     uf = _u_max_vec(xcap, aa_a, kk_a, P, Q, +1.0)
     uf = np.maximum(uf[:-1], _shifted(_u_max_vec, xcap[:-1], aa_a, kk_a, P, Q, +1.0, xcap))
     stop_f = np.flatnonzero(~(xcap[1:] <= xcap[:-1] + 2.0 * dsa * uf))  # steps leaving the cap
@@ -439,9 +447,7 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
             xi = xl[i]
         u = acc_at(i, xi)
         if xi <= cap[i + 1]:
-            ur = acc_at(i + 1, xi)             # the interval's right end (see the docstring)
-            if ur > u:
-                u = ur
+            u = max(u, acc_at(i + 1, xi))      # the interval's right end (see the docstring)
         nx = xi + 2.0 * ds[i] * u
         c = cap[i + 1]
         nx = nx if nx < c else c
@@ -449,8 +455,8 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
         i += 1
     xl[n - 1] = min(xl[n - 1], x1)
     fwd = np.asarray(xl)
-    # backward, with the deceleration bound at the left point (as TOPP-RA's controllable sets):
-    # x_i is the largest x <= x_i with x - 2 ds dec(i, x) <= x_{i+1}.  Where the forward
+    # backward, with the deceleration bound of either end of the step (the relaxation):
+    # x_i is the largest x <= x_i with x - 2 ds max(dec(i, x), dec(i + 1, x)) <= x_{i+1}.  Where the forward
     # profile satisfies it and x_{i+1} was not lowered, nothing changes.
     dec = np.maximum(_u_max_vec(fwd, aa_a, kk_a, P, Q, -1.0)[:-1],
                      _shifted(_u_max_vec, fwd[:-1], aa_a, kk_a, P, Q, -1.0, xcap))
@@ -517,8 +523,8 @@ def forward_backward(s: np.ndarray, xcap: np.ndarray, a_tcp: np.ndarray, kappa: 
 
 def _interval_times(x: np.ndarray, ds: np.ndarray, aa: np.ndarray, kk: np.ndarray,
                     P: np.ndarray | None, Q: np.ndarray | None, xcap: np.ndarray) -> np.ndarray:
-    """Time of every grid interval: from the slower end speed change at the acceleration bound
-    of the left point (the passes' own step), then the rest at the faster end speed; exact for
+    """Time of every grid interval: from the slower end speed change at the larger of the two
+    ends' acceleration bounds at the left state (the passes' own step), then the rest at the faster end speed; exact for
     a constant bound (a line), and never more than the constant-acceleration time
     2 ds / (sqrt x_i + sqrt x_i+1), which over-counts an interval where the profile reaches its
     cap part way."""

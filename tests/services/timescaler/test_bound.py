@@ -1,5 +1,6 @@
 """The time-optimal bound: closed forms, the constraints along its profile, grid convergence, a
-lower bound of every feasible plan and of TOPP-RA on the same path, the report fields."""
+lower bound of every feasible plan and of TOPP-RA's trajectory (checked between its gridpoints
+and slowed to keep the limits) on the same path, the report fields."""
 import math
 
 import numpy as np
@@ -140,17 +141,24 @@ def feasible_toppra_duration(plan, gridpoints: int = 3201, per: int = 20) -> tup
         length = sum(plan.segments[k].length for k in idx)
 
         class Path(AbstractGeometricPath):
+            def __init__(self, idx, length):
+                self.idx, self.length = idx, length
+
             def __call__(self, ss, order=0):
-                cp = B.chain_path(plan, ROBOT, idx, s=np.clip(np.atleast_1d(np.asarray(ss, float)), 0.0, length))
+                ss = np.clip(np.atleast_1d(np.asarray(ss, float)), 0.0, self.length)
+                cp = B.chain_path(plan, ROBOT, self.idx, s=ss)
                 return [B.joint_positions(cp, ROBOT), cp.qs, cp.qss][order]
 
             dof = 5
-            path_interval = np.array([0.0, length])
+
+            @property
+            def path_interval(self):
+                return np.array([0.0, self.length])
 
         grid = np.linspace(0.0, length, gridpoints)
         inst = algorithm.TOPPRA([constraint.JointVelocityConstraint(np.vstack([-v, v]).T),
                                  constraint.JointAccelerationConstraint(np.vstack([-a, a]).T)],
-                                Path(), gridpoints=grid, parametrizer="ParametrizeConstAccel")
+                                Path(idx, length), gridpoints=grid, parametrizer="ParametrizeConstAccel")
         _, sd, _ = inst.compute_parameterization(0, 0)
         x = sd ** 2
         ds = np.diff(grid)
@@ -190,7 +198,7 @@ def random_path_rows(xyz, frac):
 def test_the_bound_is_below_a_checked_toppra_trajectory_on_a_sharp_blend(monkeypatch):
     plan = build_segments(points(random_path_rows(*SHARP_BLEND)), PlanSettings(fastest=True), ROBOT)
     ours = B.time_optimal_bound(plan, ROBOT, tcp=False)
-    raw, feasible = feasible_toppra_duration(plan, gridpoints=3201)
+    _, feasible = feasible_toppra_duration(plan, gridpoints=3201)
     assert ours <= feasible                        # 0.36074 s <= 0.36180 s
     assert feasible <= ours * 1.005                # and close
     # the grid refined 16 times: the bound rises toward the continuous optimum, still below
@@ -221,15 +229,14 @@ def test_report_carries_the_bound_through_its_plain_form():
 
 
 def test_the_bound_is_below_toppra_and_the_plan_on_random_paths():
-    """Random 3-5 point paths at the robot's limits (joint-limited): our bound with the joint
-    limits only is below TOPP-RA's on the same joint path, and the full bound below the
-    --fastest plan."""
+    """Random 3-5 point paths at the robot's limits (joint-limited), and the sharp blend that
+    once broke it: our bound with the joint limits only is below TOPP-RA's trajectory on the same
+    joint path, checked between its gridpoints and slowed to keep the limits, and the full bound
+    below the --fastest plan."""
     hypothesis = pytest.importorskip("hypothesis")
-    from hypothesis import HealthCheck, assume, given, settings, strategies as st
+    from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
 
     from shared.errors import DeltaplanError
-
-    from hypothesis import example
 
     @settings(max_examples=4, deadline=None, derandomize=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
