@@ -18,12 +18,15 @@ velocity curve MVC(s) (vectorised); the forward pass integrates x_{i+1} = min(MV
 2 ds max(u_max(s_i, x_i), u_max(s_{i+1}, x_i))) from rest, the backward pass takes the largest
 x_i with x_i - 2 ds max(u_dec(s_i, x_i), u_dec(s_{i+1}, x_i)) <= x_{i+1} to rest, and the time
 is that of constant u on each step.  A step may take the bounds of EITHER end (the right end's
-only while x_i is below its MVC): the grid is then a relaxation of the continuous problem, so
-the bound is a lower bound (exactly, where the bounds are monotone across a step) that rises
-toward the optimum as the grid refines.  The left end's bounds alone (TOPP-RA's collocation)
-err either way by O(ds): on a 1.2 mm blend radius at the robot's limits, 0.4 % ABOVE a
-trajectory that keeps the limits (docs/fastest.md).  Curved segments get a spacing of at most
-``CURVED_SPACING / kappa_max``.  A reorientation adds the rest-to-rest time of its wrist move under the A4 / A5-shaft
+only while x_i is below its MVC): every step of a continuous profile that keeps the limits is
+then admissible wherever each bound varies monotonically across the step (up to the change of
+x within the step, second order in ds), so the bound is a lower bound that rises toward the
+optimum as the grid refines.  The left end's bounds alone (TOPP-RA's collocation) err either
+way by O(ds): on a 1.2 mm blend radius at the robot's limits, 0.4 % ABOVE a trajectory that
+keeps the limits (docs/fastest.md).  Curved segments get a spacing of at most
+``CURVED_SPACING / kappa_max``.
+
+A reorientation adds the rest-to-rest time of its wrist move under the A4 / A5-shaft
 velocity and acceleration limits (bang-bang, no jerk limit).
 
 The wrist along a chain: where the orientation changes between two keyframes while the TCP
