@@ -14,8 +14,8 @@ the annotation is both the construction-time check and the decoder's check::
 
     @message("Trace", 1, kind="trace")
     class Trace(Message):
-        t: Array("<f8", ("N",))            # symbolic dims must agree across fields
-        positions: Array("<f8", ("N", 5))
+        t: Annotated[np.ndarray, Array("<f8", ("N",))]  # symbolic dims must agree across fields
+        positions: Annotated[np.ndarray, Array("<f8", ("N", 5))]
         note: str = ""                     # a default makes the field optional on the wire
 
 :func:`message` turns the class into a frozen, keyword-only dataclass, registers
@@ -26,7 +26,9 @@ the annotation is both the construction-time check and the decoder's check::
 ``bytes``                  msgpack bin
 ``Array(dtype, shape)``    ndarray; ``shape`` is a tuple of ``int`` (exact), ``None`` (any) or a
                            name such as ``"N"`` (any, equal in every field using the name), or an
-                           int ``ndim``.  ``ndarray`` is an alias of ``Array``.
+                           int ``ndim``.  ``ndarray`` is an alias of ``Array``.  Written
+                           ``Annotated[np.ndarray, Array(...)]`` so that a type checker reads
+                           it (a bare ``Array(...)`` annotation is accepted at run time too).
 ``list`` / ``dict``        plain msgpack values (no arrays), dict keys str
 ``list[T]``                a list whose items are ``T`` (any type of this table);
                            ``Annotated[list[T], MaxItems(n, "max_points")]`` decodes at most n
@@ -64,7 +66,8 @@ import time
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Annotated, Any, ClassVar, Literal
+from collections.abc import Callable
+from typing import Annotated, Any, ClassVar, Literal, TypeVar, dataclass_transform
 
 import numpy as np
 
@@ -490,7 +493,13 @@ def compile_type(tp: Any) -> Spec:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin is Annotated:
-        spec = compile_type(args[0])
+        arrays = [a for a in args[1:] if isinstance(a, Array)]
+        if arrays:  # Annotated[np.ndarray, Array(...)]: the form a type checker reads
+            if args[0] is not np.ndarray or len(arrays) > 1:
+                raise TypeError(f"an Array field is Annotated[np.ndarray, Array(...)], not {tp!r}")
+            spec: Spec = arrays[0]
+        else:
+            spec = compile_type(args[0])
         most = [a for a in args[1:] if isinstance(a, MaxItems)]
         if most:
             if not isinstance(spec, _List):
@@ -590,7 +599,7 @@ class Payload:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        for f in dataclasses.fields(self):
+        for f in dataclasses.fields(typing.cast(Any, self)):  # every subclass is a dataclass
             a, b = getattr(self, f.name), getattr(other, f.name)
             if not _equal(a, b):
                 return False
@@ -638,11 +647,13 @@ def _short(value: Any, depth: int = 0) -> str:
     return repr(value)
 
 
-def _compile(cls: type) -> None:
+def _compile(cls: type[Payload]) -> None:
     module = sys.modules.get(cls.__module__)
     globalns = dict(vars(module)) if module else {}
     globalns.setdefault("Array", Array)
     globalns.setdefault("ndarray", Array)
+    globalns.setdefault("Annotated", Annotated)
+    globalns.setdefault("np", np)
     localns = {k: v for k, v in vars(cls).items()}
     specs: dict[str, Spec] = {}
     required = set()
@@ -666,7 +677,12 @@ def _compile(cls: type) -> None:
     cls._required = frozenset(required)
 
 
-def payload(cls: type) -> type:
+_P = TypeVar("_P", bound=Payload)
+
+
+@dataclass_transform(kw_only_default=True, frozen_default=True, eq_default=False,
+                     field_specifiers=(field,))
+def payload(cls: type[_P]) -> type[_P]:
     """Decorator of a nested typed record (a :class:`Payload` subclass, no envelope)."""
     if not issubclass(cls, Payload):
         raise TypeError(f"@payload class {cls.__name__} must subclass Payload")
@@ -742,7 +758,13 @@ class Message(Payload):
         return f"run={self.run} source={self.source} " + super().summary()
 
 
-def message(type_name: str, major: int = 1, *, kind: str | None = None):
+_M = TypeVar("_M", bound="Message")
+
+
+@dataclass_transform(kw_only_default=True, frozen_default=True, eq_default=False,
+                     field_specifiers=(field,))
+def message(type_name: str, major: int = 1, *,
+            kind: str | None = None) -> Callable[[type[_M]], type[_M]]:
     """Class decorator: make a frozen keyword-only dataclass of a :class:`Message` subclass and
     register it as ``deltaplan.<type_name>/<major>``.  ``kind`` is the key kind it is published
     on by default (``error`` -> ``deltaplan/<robot>/run/<run>/error``, ``progress`` ->
@@ -752,7 +774,7 @@ def message(type_name: str, major: int = 1, *, kind: str | None = None):
     if isinstance(major, bool) or not isinstance(major, int) or major < 0:
         raise ValueError(f"major must be a non-negative int, got {major!r}")
 
-    def wrap(cls: type) -> type:
+    def wrap(cls: type[_M]) -> type[_M]:
         if not issubclass(cls, Message):
             raise TypeError(f"@message class {cls.__name__} must subclass Message")
         own = getattr(cls, "__annotations__", {})
@@ -916,8 +938,8 @@ class Progress(Message):
 
     index: int
     t: float
-    positions: Array("<f8", (5,))
-    tcp: Array("<f8", (3,), nonfinite=TCP_NAN)
+    positions: Annotated[np.ndarray, Array("<f8", (5,))]
+    tcp: Annotated[np.ndarray, Array("<f8", (3,), nonfinite=TCP_NAN)]
 
 
 @message("Trace", 1, kind="trace")
@@ -925,10 +947,10 @@ class Trace(Message):
     """Recorded actual motion of a run: time [s], axis positions [rad], axis velocities
     [rad/s], TCP position [m]; ``N`` samples."""
 
-    t: Array("<f8", ("N",))
-    positions: Array("<f8", ("N", 5))
-    velocities: Array("<f8", ("N", 5))
-    tcp: Array("<f8", ("N", 3), nonfinite=TCP_NAN)
+    t: Annotated[np.ndarray, Array("<f8", ("N",))]
+    positions: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    velocities: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    tcp: Annotated[np.ndarray, Array("<f8", ("N", 3), nonfinite=TCP_NAN)]
 
 
 @message("Deviation", 1)
@@ -938,8 +960,8 @@ class Deviation(Message):
 
     max: float
     rms: float
-    axis_max: Array("<f8", (5,))
-    axis_rms: Array("<f8", (5,))
+    axis_max: Annotated[np.ndarray, Array("<f8", (5,))]
+    axis_rms: Annotated[np.ndarray, Array("<f8", (5,))]
 
 
 class Health(str, enum.Enum):

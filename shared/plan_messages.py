@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import field
 from typing import Annotated
 
+import numpy as np
+
 from shared.limits import PLAN_LIMITS
 from shared.messages import Array, MaxItems, Message, Payload, message, payload
 
@@ -73,16 +75,16 @@ class Task(Message):
     derivatives; ``segments`` the segment table (name, kind, t_start, t_end [s], length [m],
     limits); ``duration`` [s] of the continuous trajectory; ``extra`` further scalars of the plan."""
 
-    t: Array("<f8", ("N",))
-    segment: Array("<i8", ("N",))
-    pos: Array("<f8", ("N", 3))
-    vel: Array("<f8", ("N", 3))
-    acc: Array("<f8", ("N", 3))
-    jerk: Array("<f8", ("N", 3))
-    q45: Array("<f8", ("N", 2))
-    dq45: Array("<f8", ("N", 2))
-    ddq45: Array("<f8", ("N", 2))
-    dddq45: Array("<f8", ("N", 2))
+    t: Annotated[np.ndarray, Array("<f8", ("N",))]
+    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
+    pos: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    vel: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    acc: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    jerk: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    q45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    dq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    ddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    dddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
     segments: list[dict]
     cycle: float
     duration: float
@@ -94,15 +96,15 @@ class Joint(Message):
     """The joint trajectory: time [s], segment index, q1..q5 [rad] and derivatives [rad/s,
     rad/s^2, rad/s^3], machine positions and velocities (machine units), point E [m]."""
 
-    t: Array("<f8", ("N",))
-    segment: Array("<i8", ("N",))
-    q: Array("<f8", ("N", 5))
-    dq: Array("<f8", ("N", 5))
-    ddq: Array("<f8", ("N", 5))
-    dddq: Array("<f8", ("N", 5))
-    m: Array("<f8", ("N", 5))
-    dm: Array("<f8", ("N", 5))
-    e: Array("<f8", ("N", 3))
+    t: Annotated[np.ndarray, Array("<f8", ("N",))]
+    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
+    q: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    ddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    m: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dm: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    e: Annotated[np.ndarray, Array("<f8", ("N", 3))]
 
 
 @message("Report", 1, kind="report")
