@@ -23,8 +23,8 @@ import numpy as np
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from shared import bus, keys  # noqa: E402
-from shared.messages import Array, Message, message  # noqa: E402
+from shared import bus, keys
+from shared.messages import Array, Message, message
 
 ROBOT = "bench"
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,9 +47,10 @@ def handle(msg: BenchPing, robot) -> BenchPong:
 
 
 def _serve(argv: list[str]) -> int:
+    import dataclasses
+
     from shared.config import load_robot
     from shared.service import StageService, setup_logging
-    import dataclasses
     p = argparse.ArgumentParser()
     bus.add_endpoint_option(p)
     args = p.parse_args(argv)

@@ -22,9 +22,9 @@ import numpy as np
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from shared.codec import Limits  # noqa: E402
-from shared.messages import Trace, decode  # noqa: E402
-from shared.plan_messages import Joint, Task  # noqa: E402
+from shared.codec import Limits
+from shared.messages import Trace, decode
+from shared.plan_messages import Joint, Task
 
 ENV = dict(robot="rl5-1450", run="20261214T000000000Z-bench1", source="bench")
 

@@ -16,12 +16,11 @@ import time
 from shared.config import load_robot
 from shared.settings import PlanSettings
 
+from bench.plan import THESIS, long_text, pick_and_place_text
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.cache import RunEntry, plan_problem
 from services.plc_gateway.gate import GateScratch
 from services.segmenter.points import parse_points
-
-from bench.plan import THESIS, long_text, pick_and_place_text
 
 LEGS = 19
 AIM = 0.05

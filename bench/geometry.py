@@ -15,7 +15,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shared.geometry import Arc, Line, PHBlend  # noqa: E402
+from shared.geometry import Arc, Line, PHBlend
 
 
 def best_time(fn, repeats: int) -> float:

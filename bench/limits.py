@@ -17,10 +17,9 @@ from pathlib import Path
 from shared.config import load_robot
 from shared.settings import PlanSettings
 
+from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan
 from services.segmenter.points import parse_points
-
-from bench.thesis import blank_speeds
 
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend"

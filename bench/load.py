@@ -29,21 +29,21 @@ import tempfile
 import threading
 import time
 from collections import Counter, defaultdict
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import numpy as np
 
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from shared import bus, keys  # noqa: E402
-from shared.config import load_robot  # noqa: E402
-from shared.errors import DeltaplanError, TransportError  # noqa: E402
-from shared.settings import PlanSettings  # noqa: E402
+from shared import bus, keys
+from shared.config import load_robot
+from shared.errors import DeltaplanError, TransportError
+from shared.settings import PlanSettings
 
 ROOT = Path(__file__).resolve().parent.parent
 STACK = ("recorder", "segmenter", "timescaler", "kinematics")

@@ -23,11 +23,10 @@ from pathlib import Path
 from shared.config import load_robot
 from shared.settings import PlanSettings
 
+from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points
 from services.timescaler.bound import time_optimal_bound
-
-from bench.thesis import blank_speeds
 
 THESIS = dict(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pick_and_place.csv"

@@ -14,7 +14,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from services.timescaler.scurve import plan_scurve  # noqa: E402
+from services.timescaler.scurve import plan_scurve
 
 CYCLE = 1e-3
 PROFILES = {

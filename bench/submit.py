@@ -20,13 +20,13 @@ from pathlib import Path
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from shared import bus  # noqa: E402
-from shared.config import load_robot  # noqa: E402
-from shared.settings import PlanSettings  # noqa: E402
+from shared import bus
+from shared.config import load_robot
+from shared.settings import PlanSettings
 
-from deltaplan.client import submit_points  # noqa: E402
-from deltaplan.pipeline import plan_points  # noqa: E402
-from services.segmenter.points import read_points  # noqa: E402
+from deltaplan.client import submit_points
+from deltaplan.pipeline import plan_points
+from services.segmenter.points import read_points
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)

@@ -18,16 +18,17 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
+
+from shared.certs import write_cert_set
+from shared.config import load_robot
+from shared.plc_interface import DEFAULT_CHUNK_SAMPLES, machine_limits
 
 from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcClient
 from services.plc_gateway.upload import smooth_test_trajectory
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
-from shared.certs import write_cert_set
-from shared.config import load_robot
-from shared.plc_interface import DEFAULT_CHUNK_SAMPLES, machine_limits
 
 ROOT = Path(__file__).resolve().parents[1]
 PASSWORD = "bench-password"

@@ -25,8 +25,7 @@ from typing import Any, TextIO
 
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import (REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress,
-                             Status, Trace, Upload)
+from shared.messages import REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}

@@ -13,8 +13,8 @@ from __future__ import annotations
 import ipaddress
 import threading
 import time
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 
 BASE_S = 1.0
 CAP_S = 60.0

@@ -38,9 +38,10 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -558,7 +559,7 @@ class _AliveHub:
     a session may complete with no reply.  A session with a single, never-undeclared
     liveliness subscriber has not shown either (docs/reliability.md)."""
 
-    _hubs: dict[int, "_AliveHub"] = {}
+    _hubs: dict[int, _AliveHub] = {}
     _lock = threading.Lock()
 
     def __init__(self, session: zenoh.Session) -> None:
@@ -571,7 +572,7 @@ class _AliveHub:
             keys.alive_pattern(None), self._on_sample, history=True)
 
     @classmethod
-    def of(cls, session: zenoh.Session) -> "_AliveHub":
+    def of(cls, session: zenoh.Session) -> _AliveHub:
         """The hub of ``session``, declared on first use (hubs of closed sessions dropped)."""
         with cls._lock:
             for key in [k for k, h in cls._hubs.items() if h.session.is_closed()]:

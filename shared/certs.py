@@ -24,9 +24,9 @@ import hashlib
 import ipaddress
 import os
 import socket
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
@@ -85,7 +85,7 @@ def make_self_signed(name: str, *, uri: str | None = None, hosts: Sequence[str] 
             san.append(x509.IPAddress(ipaddress.ip_address(host)))
         except ValueError:
             san.append(x509.DNSName(host))
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     public = key.public_key()
     cert = (
         x509.CertificateBuilder()
@@ -206,7 +206,7 @@ class TrustList:
         self._by_fp = {fingerprint(c): c for c in certificates}
 
     @classmethod
-    def from_paths(cls, paths: Iterable[str | Path]) -> "TrustList":
+    def from_paths(cls, paths: Iterable[str | Path]) -> TrustList:
         certs = []
         for raw in paths:
             p = Path(raw)
@@ -228,7 +228,7 @@ class TrustList:
         subject = cert.subject.rfc4514_string()
         if cert not in self:
             return f"certificate {subject} (sha256 {fingerprint(cert)[:16]}...) is not in the trust list"
-        now = _dt.datetime.now(_dt.timezone.utc)
+        now = _dt.datetime.now(_dt.UTC)
         if not (cert.not_valid_before_utc <= now <= cert.not_valid_after_utc):
             return f"certificate {subject} is outside its validity period"
         if claimed_uri is not None and claimed_uri != certificate_uri(cert):
@@ -282,7 +282,7 @@ def make_zenoh_ca(*, days: int = 3650, name: str = "deltaplan Zenoh CA"):
     key = _ec_key()
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name),
                          x509.NameAttribute(NameOID.ORGANIZATION_NAME, "deltaplan")])
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     cert = (
         x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
         .public_key(key.public_key()).serial_number(x509.random_serial_number())
@@ -306,7 +306,7 @@ def make_zenoh_cert(name: str, ca_cert: x509.Certificate, ca_key, *, server: boo
     the router against: every name and address they connect to)."""
     _check_name(name)
     key = _ec_key()
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     usages = [ExtendedKeyUsageOID.CLIENT_AUTH]
     if server:
         usages.insert(0, ExtendedKeyUsageOID.SERVER_AUTH)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -154,11 +154,11 @@ SCHEMA: dict[str, Any] = {
     "robot": ("name", "description"),
     "geometry": ("r0", "l1", "l2", "r3", "r4", "h4", "r5", "q0", "tool_length"),
     "drives": ("gear_arms", "gear_a4", "gear_a5", "coupling_a4"),
-    "axes": {ax: _AXIS_KEYS for ax in AXES},
+    "axes": dict.fromkeys(AXES, _AXIS_KEYS),
     "tcp": ("velocity", "acceleration", "jerk"),
     "workzone": {"sphere_center": None, "sphere_radius": None, "blocked": [("name", "min", "max")]},
     "plc": ("cycle",),
-    "machine": {ax: _MACHINE_KEYS for ax in AXES},
+    "machine": dict.fromkeys(AXES, _MACHINE_KEYS),
 }
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-
 # Line breaks and other control characters, escaped in messages: a point name from a file or a
 # message must not start a new line in a log or on the console.
 _ESCAPES = {**{c: f"\\x{c:02x}" for c in (*range(32), 0x7F, 0x85)}, 0x0A: "\\n", 0x0D: "\\r", 0x09: "\\t",

@@ -247,7 +247,7 @@ class Line(PathPrimitive):
         return 0.0
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Line":
+    def from_dict(cls, d: dict[str, Any]) -> Line:
         f = cls._fields_from_dict(d)
         return cls(f["start"], f["end"])
 
@@ -290,7 +290,7 @@ class Arc(PathPrimitive):
         object.__setattr__(self, "length", radius * sweep)
 
     @classmethod
-    def through(cls, p_start: Any, p_via: Any, p_end: Any) -> "Arc":
+    def through(cls, p_start: Any, p_via: Any, p_end: Any) -> Arc:
         """The arc from ``p_start`` through ``p_via`` to ``p_end`` (thesis 3.1.2, corrected).
 
         If ``p_start == p_end`` it is the full circle with diameter start-via (thesis 3.15-3.16):
@@ -393,7 +393,7 @@ class Arc(PathPrimitive):
         return 1.0 / self.radius
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Arc":
+    def from_dict(cls, d: dict[str, Any]) -> Arc:
         f = cls._fields_from_dict(d)
         return cls(f["center"], f["radius"], f["u"], f["v"], f["sweep"])
 
@@ -470,7 +470,7 @@ class PHBlend(PathPrimitive):
         object.__setattr__(self, "_end", _readonly(corner + rho * n_out))
 
     @classmethod
-    def at_corner(cls, corner: Any, n_in: Any, n_out: Any, rho: float) -> "PHBlend":
+    def at_corner(cls, corner: Any, n_in: Any, n_out: Any, rho: float) -> PHBlend:
         """The blend of the corner where the path arrives along ``n_in`` and leaves along ``n_out``
         (any non-zero vectors; they are normalised) at distance ``rho`` from the corner.
 
@@ -585,7 +585,7 @@ class PHBlend(PathPrimitive):
         return self.curve.max_curvature
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "PHBlend":
+    def from_dict(cls, d: dict[str, Any]) -> PHBlend:
         f = cls._fields_from_dict(d)
         return cls(f["corner"], f["n_in"], f["n_out"], f["rho"])
 

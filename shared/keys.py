@@ -23,7 +23,7 @@ import hashlib
 import re
 import secrets
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import NamedTuple
 
 from shared import names
@@ -199,7 +199,7 @@ def try_parse_key(key: str) -> ParsedKey | None:
 def new_run_id(now_ns: int | None = None) -> str:
     """A time-sortable run id: ``YYYYMMDDTHHMMSSmmmZ-xxxxxx`` (UTC, 24 random bits)."""
     ns = time.time_ns() if now_ns is None else int(now_ns)
-    dt = datetime.fromtimestamp(ns // 1_000_000_000, tz=timezone.utc)
+    dt = datetime.fromtimestamp(ns // 1_000_000_000, tz=UTC)
     ms = (ns // 1_000_000) % 1000
     return f"{dt:%Y%m%dT%H%M%S}{ms:03d}Z-{secrets.token_hex(3)}"
 
@@ -212,7 +212,7 @@ def run_time_ns(run: str) -> int | None:
         return None
     stamp = m.group(1)
     try:
-        dt = datetime.strptime(stamp[:15], "%Y%m%dT%H%M%S").replace(tzinfo=timezone.utc)
+        dt = datetime.strptime(stamp[:15], "%Y%m%dT%H%M%S").replace(tzinfo=UTC)
     except ValueError:
         return None
     return int(dt.timestamp()) * 1_000_000_000 + int(stamp[15:18]) * 1_000_000

@@ -464,7 +464,7 @@ def _ik_block(g, tol, H, Q45, taskd, wristd, wrist, q, dq_out, D, E, unreachable
     tiny_r2 = (1e-9 * l1) ** 2
     # written so that NaN fails the test (NaN < 0 is False): R^2 - K^2 >= 0 and tiny <= R^2 <= max
     unreach_arm = Q2 >= 0.0
-    unreach_arm &= R2 >= tiny_r2
+    unreach_arm &= tiny_r2 <= R2
     unreach_arm &= R2 <= _FLOAT_MAX
     np.logical_not(unreach_arm, out=unreach_arm)
     bad = unreach_arm.any(axis=0)

@@ -28,7 +28,8 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 #: set by a parent for its children: the pid they watch
 ENV_PARENT = "DELTAPLAN_PARENT_PID"
@@ -83,7 +84,7 @@ def watch_parent(stop: Any, *, poll: float = POLL, grace: float = GRACE) -> thre
         log.warning("parent process %d is gone: stopping", parent)
         try:
             stop.set()
-        except Exception:  # noqa: BLE001 - a closed event loop, say: the exit below still holds
+        except Exception:
             log.exception("stopping failed")
         time.sleep(grace)
         log.error("still running %g s after the parent's death: exiting", grace)

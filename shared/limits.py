@@ -14,8 +14,9 @@ on its lane for large runs, so that it does not delay small runs (:mod:`shared.s
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -65,17 +65,28 @@ import sys
 import time
 import types
 import typing
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Annotated, Any, ClassVar, Literal, TypeVar, dataclass_transform
 
 import numpy as np
 
+from shared.codec import (
+    ALLOWED_DTYPES,
+    DEFAULT_LIMITS,
+    DecodeError,
+    EncodeError,
+    Limits,
+    MessageTooLargeError,
+    NonFiniteError,
+    TooManyItemsError,
+    array_from_map,
+    array_to_map,
+    first_nonfinite,
+    pack,
+    unpack,
+)
 from shared.keys import is_valid_name
-from shared.codec import (ALLOWED_DTYPES, DEFAULT_LIMITS, DecodeError, EncodeError, Limits,
-                          MessageTooLargeError, TooManyItemsError,
-                          NonFiniteError, array_from_map, array_to_map, first_nonfinite, pack,
-                          unpack)
 
 ENVELOPE = ("schema", "run", "robot", "stamp_ns", "source")
 SCHEMA_RE = re.compile(r"^deltaplan\.([A-Za-z][A-Za-z0-9_]*)/([0-9]{1,6})$")
@@ -112,7 +123,7 @@ class _NonFinite(_Fail):
 class _TooMany(_Fail):
     """Internal: a list longer than its ``MaxItems``; turned into TooManyItemsError."""
 
-    def __init__(self, path: str, count: int, mark: "MaxItems") -> None:
+    def __init__(self, path: str, count: int, mark: MaxItems) -> None:
         super().__init__(path, f"{count} items, more than {mark.maximum}")
         self.count, self.mark = count, mark
 

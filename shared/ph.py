@@ -110,12 +110,12 @@ class PHQuinticBlend:
 
     # ----------------------------------------------------------------- construction
     @classmethod
-    def for_corner(cls, rho: float, cos_half: float, sin_half: float) -> "PHQuinticBlend":
+    def for_corner(cls, rho: float, cos_half: float, sin_half: float) -> PHQuinticBlend:
         """The symmetric blend of a corner at distance ``rho`` with half turning angle h."""
         return cls(*blend_coefficients(rho, cos_half, sin_half))
 
     @classmethod
-    def for_turn(cls, rho: float, alpha: float) -> "PHQuinticBlend":
+    def for_turn(cls, rho: float, alpha: float) -> PHQuinticBlend:
         """The symmetric blend for turning angle ``alpha`` (rad, 0 <= alpha < pi)."""
         return cls.for_corner(rho, math.cos(0.5 * alpha), math.sin(0.5 * alpha))
 

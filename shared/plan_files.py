@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from shared.csvio import write_table
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report

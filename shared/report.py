@@ -35,7 +35,7 @@ class Violation:
         return dict(self.__dict__)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Violation":
+    def from_dict(cls, d: dict[str, Any]) -> Violation:
         """A violation of a plain form (a Report message): strict, raises InputError naming the
         field (fields this version does not know are ignored)."""
         if not isinstance(d, dict):
@@ -89,7 +89,7 @@ class Report:
                 "adjustments": [a.to_dict() for a in self.adjustments], "limits": self.limits}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Report":
+    def from_dict(cls, d: dict[str, Any]) -> Report:
         """The report of a plain form (a Report message): strict, raises InputError naming the
         field (a missing or mistyped field, a NaN or inf)."""
         if not isinstance(d, dict):

@@ -86,7 +86,7 @@ class Segment:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Segment":
+    def from_dict(cls, d: dict[str, Any]) -> Segment:
         """The segment of a plain form (a ``Segments`` message): strict, raises InputError naming
         the segment and field (a missing or mistyped field, a NaN or inf, an unknown kind, a
         reorientation without its position and angles, another kind without geometry)."""
@@ -178,7 +178,7 @@ class SegmentPlan:
                 "settings": self.settings.to_dict(), "point_names": list(self.point_names)}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SegmentPlan":
+    def from_dict(cls, d: dict[str, Any]) -> SegmentPlan:
         """The plan of a plain form (a ``Segments`` message): strict, raises InputError.  Besides
         each segment's own checks: at least one segment, in path order (``index`` = position),
         point indices of segments and keyframes within ``point_names``, finite keyframe angles,

@@ -60,12 +60,13 @@ import threading
 import time
 import traceback
 from collections import deque
-from typing import Any, Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 from shared import bus, keys
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
-from shared.errors import BusyError, DeltaplanError, ShortenFilter, TransportError
+from shared.errors import BusyError, DeltaplanError, ShortenFilter
 from shared.lifetime import ENV_PARENT, watch_parent  # noqa: F401 - re-exported for the services
 from shared.messages import Alive, Error, Message, decode
 
@@ -231,7 +232,7 @@ class StageService:
     def _wired(outputs: list[tuple[str, Message]]) -> list[tuple[str, Message, bytes]]:
         return [(k, m, m.to_msgpack()) for k, m in outputs]
 
-    def _decode(self, key: str, payload: bytes) -> "tuple[str, str, Message] | list[tuple[str, Message, bytes]]":
+    def _decode(self, key: str, payload: bytes) -> tuple[str, str, Message] | list[tuple[str, Message, bytes]]:
         """``(robot, run, message)`` of a sample, or what to publish instead (an Error, nothing),
         as ``(key, message, wire bytes)``."""
         parsed = keys.try_parse_key(key)

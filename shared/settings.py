@@ -8,9 +8,10 @@ to each point's ``v_max`` / ``a_max`` / ``j_max`` and the front ends to the poin
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import PurePath
-from typing import Any, Callable
+from typing import Any
 
 from shared.config import DEFAULT_ROBOT, RobotConfig
 from shared.errors import InputError, LimitError
@@ -96,14 +97,14 @@ class PlanSettings:
                 raise InputError(f"{option_name(name)} must be a positive number, got {value!r}",
                                  column=name, value=value)
 
-    def check_robot(self, robot: RobotConfig, label: Callable[[str], str] = option_name) -> "PlanSettings":
+    def check_robot(self, robot: RobotConfig, label: Callable[[str], str] = option_name) -> PlanSettings:
         """Refuse a TCP limit above the robot's (:class:`LimitError`; ``label`` names the setting
         in the message: the option by default, ``str`` for the field).  Returns ``self``."""
         for name in TCP_LIMITS:
             check_robot_limit(robot, name, getattr(self, name), label(name))
         return self
 
-    def with_file_limits(self, limits: FileLimits | None) -> "PlanSettings":
+    def with_file_limits(self, limits: FileLimits | None) -> PlanSettings:
         """Each TCP limit left None takes the points file's limits line (an explicit setting
         wins); the rest stays None = the robot's."""
         if limits is None:
@@ -111,7 +112,7 @@ class PlanSettings:
         return replace(self, **{n: getattr(self, n) if getattr(self, n) is not None else getattr(limits, n)
                                 for n in TCP_LIMITS})
 
-    def resolve(self, robot: RobotConfig) -> "PlanSettings":
+    def resolve(self, robot: RobotConfig) -> PlanSettings:
         """Refuse limits above the robot's (:meth:`check_robot`, naming the field), then fill
         every None from the robot config."""
         self.check_robot(robot, label=str)
@@ -125,7 +126,7 @@ class PlanSettings:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "PlanSettings":
+    def from_dict(cls, data: dict[str, Any]) -> PlanSettings:
         return cls(**{k: data.get(k) for k in ("v_max", "a_max", "j_max", "cycle")},
                    fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
                    path_limits=bool(data.get("path_limits", False)))

@@ -39,7 +39,7 @@ class SegmentInfo:
         return dict(self.__dict__)
 
     @classmethod
-    def from_dict(cls, d: Any) -> "SegmentInfo":
+    def from_dict(cls, d: Any) -> SegmentInfo:
         """A row of the segment table of a plain form (Task and Report messages): strict, raises
         InputError naming the field (fields this version does not know are ignored)."""
         if not isinstance(d, dict):
@@ -95,7 +95,7 @@ class Adjustment:
         return dict(self.__dict__)
 
     @classmethod
-    def from_dict(cls, d: Any) -> "Adjustment":
+    def from_dict(cls, d: Any) -> Adjustment:
         """Strict: InputError naming the field (unknown fields ignored)."""
         if not isinstance(d, dict):
             raise InputError(f"adjustment: must be a map, got {type(d).__name__}")

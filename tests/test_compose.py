@@ -4,7 +4,6 @@ import importlib.util
 import json
 import re
 import subprocess
-from pathlib import Path
 
 import jsonschema
 import pytest

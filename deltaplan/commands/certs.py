@@ -9,8 +9,16 @@ from __future__ import annotations
 
 import argparse
 
-from shared.certs import (DEFAULT_NAMES, ZENOH_IDENTITIES, common_name, default_hosts, fingerprint,
-                          load_certificate, write_cert_set, write_zenoh_set)
+from shared.certs import (
+    DEFAULT_NAMES,
+    ZENOH_IDENTITIES,
+    common_name,
+    default_hosts,
+    fingerprint,
+    load_certificate,
+    write_cert_set,
+    write_zenoh_set,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -14,11 +14,11 @@ import argparse
 
 import numpy as np
 
+from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError, KinematicsError
 from shared.kinematics import forward
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
-from shared.csvio import Table, read_table, write_table
 
 JOINTS = ("q1", "q2", "q3", "q4", "q5")
 GROUPS = (JOINTS, tuple(f"d{c}" for c in JOINTS), tuple(f"dd{c}" for c in JOINTS))

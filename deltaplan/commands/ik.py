@@ -13,12 +13,12 @@ import argparse
 
 import numpy as np
 
+from shared.csvio import read_table
 from shared.errors import KinematicsError
 from shared.kinematics import inverse
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.commands.fk import kinematics_input_error, read_groups, write_result
-from shared.csvio import read_table
 
 GROUPS = (("x", "y", "z", "q4", "q5"), ("vx", "vy", "vz", "dq4", "dq5"),
           ("ax", "ay", "az", "ddq4", "ddq5"))

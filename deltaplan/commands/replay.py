@@ -61,8 +61,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _replan(args: argparse.Namespace, path: Path) -> int:
-    from deltaplan.client import submit_points
     from shared.plan_files import summary
+
+    from deltaplan.client import submit_points
     from services.segmenter.wire import request_from_message
 
     req = replan_request(path)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from shared.errors import InputError
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _time(ns: int) -> str:
     if not ns:
         return "-"
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
 
 
 def run(args: argparse.Namespace) -> int:

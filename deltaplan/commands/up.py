@@ -12,8 +12,7 @@ import re
 from shared import bus
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
-from deltaplan.supervisor import (DEFAULT_PLC_ENDPOINT, ENV_PLC_ENDPOINT, SERVICES, Options,
-                                  Supervisor, select)
+from deltaplan.supervisor import DEFAULT_PLC_ENDPOINT, ENV_PLC_ENDPOINT, SERVICES, Options, Supervisor, select
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -14,9 +14,10 @@ import io
 import json
 import math
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,8 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
-from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
+from shared.plan_messages import Joint, PlanRequest, Segments, Task
+from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -34,8 +36,7 @@ from shared.trajectory import TcpTrajectory
 
 from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import (COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points,
-                                      read_points)
+from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from services.segmenter.wire import request_from_message, segments_from_message
 from services.timescaler.wire import task_from_message
 
@@ -91,7 +92,7 @@ class ApiError(Exception):
         self.body = {"error": {"message": message, **fields}, **(extra or {})}
 
     @classmethod
-    def of(cls, status: int, fields: dict[str, Any], extra: dict[str, Any] | None = None) -> "ApiError":
+    def of(cls, status: int, fields: dict[str, Any], extra: dict[str, Any] | None = None) -> ApiError:
         """From an error map such as :func:`input_error_json` gives (its ``message`` included)."""
         fields = dict(fields)
         return cls(status, str(fields.pop("message", "error")), extra=extra, **fields)
@@ -328,7 +329,7 @@ def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
                             f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
     table = read_points(path)
     return {"name": name, "points": rows_from_table(table),
-            "settings": limits_json(table) or {k: "" for k in LIMIT_FIELDS}}
+            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, "")}
 
 
 def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any]:

@@ -249,7 +249,7 @@ class Auth:
         self.failures = Backoff(*self.backoff)
 
     @classmethod
-    def from_file(cls, path: str | Path, **kw) -> "Auth":
+    def from_file(cls, path: str | Path, **kw) -> Auth:
         return cls(read_users(path), **kw)
 
     def _client(self, address: str) -> str:

@@ -54,12 +54,12 @@ import sys
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from http import HTTPStatus
+from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Callable
-from http.cookies import CookieError, SimpleCookie
+from typing import Any
 from urllib.parse import urlsplit
 
 from shared import bus, keys, names
@@ -67,8 +67,7 @@ from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import DeltaplanError, InputError, TransportError
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import (Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace,
-                             Upload, decode)
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload, decode
 from shared.plan_messages import Segments
 from shared.report import Report
 from shared.segments import SegmentPlan
@@ -76,10 +75,10 @@ from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from deltaplan.client import RemoteError, submit_points
+from services.console import api
+from services.console import auth as _auth
 from services.segmenter.points import PointTable
 from services.segmenter.wire import segments_from_message
-
-from services.console import api, auth as _auth
 
 log = logging.getLogger("deltaplan.console")
 
@@ -272,7 +271,7 @@ class Console:
         except DecodeError as exc:
             log.debug("%s: %s", key, exc)
             return
-        except Exception:  # noqa: BLE001 - a callback must never take the session down
+        except Exception:
             log.exception("run sample")
             return
         self._observed(key.split("/")[3], msg)
@@ -287,7 +286,7 @@ class Console:
         except DecodeError as exc:
             log.debug("%s: %s", sample.key_expr, exc)
             return
-        except Exception:  # noqa: BLE001 - a callback must never take the session down
+        except Exception:
             log.exception("replay sample")
             return
         if isinstance(msg, Progress):
@@ -488,7 +487,7 @@ class Console:
                     ex.trace = trace
                 if dev is not None:
                     ex.deviation = dev
-        except Exception:  # noqa: BLE001 - a missing answer only leaves the deviation unknown
+        except Exception:
             log.exception("asking the trace of %s", run)
 
     # ------------------------------------------------------------------ recordings
@@ -536,7 +535,7 @@ class Console:
                                    lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed),
                                    replay_id=replay_id)
                 log.info("replay %s: replayed %d messages of run %s", replay_id, n, run)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("replay of %s failed", run)
         threading.Thread(target=work, name=f"replay-{run}", daemon=True).start()
         # the replay is watched under its own id (GET /api/plan/<replay>/execution), never as the run
@@ -589,7 +588,7 @@ class Handler(BaseHTTPRequestHandler):
 
     # ------------------------------------------------------------------ plumbing
 
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+    def log_message(self, format: str, *args: Any) -> None:
         log.debug("%s %s", self.address_string(), format % args)
 
     def _send(self, status: int, body: bytes, ctype: str, headers: dict[str, str] | None = None) -> None:
@@ -708,25 +707,25 @@ class Handler(BaseHTTPRequestHandler):
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
         except (BrokenPipeError, ConnectionResetError):
             pass
-        except Exception as exc:  # noqa: BLE001 - the operator gets one line, the log the traceback
+        except Exception as exc:
             log.exception("%s %s", method, path)
             with contextlib.suppress(Exception):
                 self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {exc}",
                                            "text": "Something went wrong inside the console; the log has details."}})
 
-    def do_GET(self) -> None:  # noqa: N802
+    def do_GET(self) -> None:
         self._dispatch("GET")
 
-    def do_HEAD(self) -> None:  # noqa: N802
+    def do_HEAD(self) -> None:
         self._dispatch("HEAD")
 
-    def do_POST(self) -> None:  # noqa: N802
+    def do_POST(self) -> None:
         self._dispatch("POST")
 
-    def do_PUT(self) -> None:  # noqa: N802
+    def do_PUT(self) -> None:
         self._dispatch("PUT")
 
-    def do_DELETE(self) -> None:  # noqa: N802
+    def do_DELETE(self) -> None:
         self._dispatch("DELETE")
 
     # ------------------------------------------------------------------ static files

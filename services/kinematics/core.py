@@ -20,10 +20,18 @@ from shared.joint_trajectory import JointTrajectory
 from shared.report import Report, Violation
 from shared.trajectory import LimitsMeaning, TcpTrajectory
 
-from services.kinematics.checks import (AXIS_NAMES, Cause, LimitScratch, by_cause, cause_of, joint_derivative_checks,
-                                        joint_position_violations, limit_check, unreachable_stretches,
-                                        workzone_violations)
-
+from services.kinematics.checks import (
+    AXIS_NAMES,
+    Cause,
+    LimitScratch,
+    by_cause,
+    cause_of,
+    joint_derivative_checks,
+    joint_position_violations,
+    limit_check,
+    unreachable_stretches,
+    workzone_violations,
+)
 
 MAX_VIOLATIONS = 200
 

@@ -5,7 +5,8 @@ import numpy as np
 
 from shared.codec import DecodeError
 from shared.joint_trajectory import JointTrajectory
-from shared.plan_messages import Joint, Report as ReportMessage
+from shared.plan_messages import Joint
+from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 
 _ARRAYS = ("t", "segment", "q", "dq", "ddq", "dddq", "m", "dm", "e")

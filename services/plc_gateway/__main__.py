@@ -25,15 +25,21 @@ from pathlib import Path
 
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
-from shared.plc_interface import DEFAULT_CHUNK_SAMPLES, DEFAULT_ENDPOINT, DEFAULT_USERNAME, HEARTBEAT_PERIOD, \
-    PASSWORD_ENV, load_node_map
+from shared.plc_interface import (
+    DEFAULT_CHUNK_SAMPLES,
+    DEFAULT_ENDPOINT,
+    DEFAULT_USERNAME,
+    HEARTBEAT_PERIOD,
+    PASSWORD_ENV,
+    load_node_map,
+)
 from shared.service import add_service_options, setup_logging
 
 from services.plc_gateway.cache import DEFAULT_MAX_BYTES, DEFAULT_MAX_RUNS, RunCache
-from services.plc_gateway.gate import START_TOLERANCE
 from services.plc_gateway.client import ClientConfig, ClientSecurity, RetryPolicy
-from services.plc_gateway.executed import DEFAULT_MAX_RUNS as EXECUTED_RUNS, ENV_EXECUTED_FILE, \
-    ExecutedRuns, default_path
+from services.plc_gateway.executed import DEFAULT_MAX_RUNS as EXECUTED_RUNS
+from services.plc_gateway.executed import ENV_EXECUTED_FILE, ExecutedRuns, default_path
+from services.plc_gateway.gate import START_TOLERANCE
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"

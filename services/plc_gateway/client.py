@@ -26,9 +26,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Awaitable, Callable, Iterable, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from asyncua import Client, ua
@@ -38,12 +39,20 @@ from cryptography import x509
 
 from shared.certs import TrustList, certificate_uri, file_format, load_certificate
 from shared.errors import DeltaplanError, InputError, TransportError
-from shared.plc_interface import (AXIS_COUNT, DEFAULT_CHUNK_SAMPLES, DEFAULT_ENDPOINT,
-                                  DEFAULT_USERNAME, INTERFACE_VERSION, OBJECT_NAME, MachineLimits,
-                                  NodeMap, PlcState, resolve_password)
+from shared.plc_interface import (
+    AXIS_COUNT,
+    DEFAULT_CHUNK_SAMPLES,
+    DEFAULT_ENDPOINT,
+    DEFAULT_USERNAME,
+    INTERFACE_VERSION,
+    OBJECT_NAME,
+    MachineLimits,
+    NodeMap,
+    PlcState,
+    resolve_password,
+)
 
-from services.plc_gateway.upload import (UploadPlan, chunk_samples_for_message, iter_chunks,
-                                         plan_upload, unflatten)
+from services.plc_gateway.upload import UploadPlan, chunk_samples_for_message, iter_chunks, plan_upload, unflatten
 
 log = logging.getLogger("plc_gateway.client")
 T = TypeVar("T")
@@ -131,7 +140,7 @@ class ClientSecurity:
     @classmethod
     def from_dir(cls, certs_dir: str | Path, *, name: str = "gateway", server: str = "server",
                  username: str = DEFAULT_USERNAME, password: str | None = None,
-                 password_file: str | Path | None = None) -> "ClientSecurity":
+                 password_file: str | Path | None = None) -> ClientSecurity:
         """The layout of ``deltaplan certs``: ``<dir>/<name>.der|.key``, trusting
         ``<dir>/<server>.der``; password from ``password``, else ``password_file``, else
         ``$DELTAPLAN_PLC_PASSWORD``."""
@@ -244,7 +253,7 @@ class PlcClient:
         """Chunk size in use [samples] (after the limits learnt at connect)."""
         return self._chunk
 
-    async def __aenter__(self) -> "PlcClient":
+    async def __aenter__(self) -> PlcClient:
         await self.connect()
         return self
 
@@ -433,7 +442,7 @@ class PlcClient:
                 return await op()
             except asyncio.CancelledError:
                 raise
-            except BaseException as raw:  # noqa: BLE001 - classified below
+            except BaseException as raw:
                 exc = self._classify(raw)
                 if not isinstance(exc, _Retryable):
                     if isinstance(exc, PlcAccessDenied):

@@ -135,7 +135,7 @@ class ExecutedRuns:
         self._remember(run, what, ns)
         if self.path is None or not first and what == Done.ABORTED:
             return
-        line = f"{run}\t{what.value}\t{ns}\n".encode("utf-8")
+        line = f"{run}\t{what.value}\t{ns}\n".encode()
         try:
             fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
             try:

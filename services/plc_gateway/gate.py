@@ -46,8 +46,7 @@ from shared.kinematics import shaft_v5
 from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
 
-from services.kinematics.checks import (ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds,
-                                        joint_position_violations)
+from services.kinematics.checks import ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds, joint_position_violations
 
 #: the gate lets a stated column pass up to limit * (1 + GATE_TOL): looser than the kinematics
 #: stage's (1e-9), so it never refuses what the stage passed by rounding alone
@@ -130,7 +129,7 @@ class GateScratch:
         self.bufs = tuple(np.empty((5, self.n)) for _ in range(6))
 
     @classmethod
-    def at_least(cls, work: "GateScratch | None", n: int) -> "GateScratch":
+    def at_least(cls, work: GateScratch | None, n: int) -> GateScratch:
         return work if work is not None and work.n >= n else cls(n)
 
 

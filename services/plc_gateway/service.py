@@ -39,8 +39,9 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -51,9 +52,9 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import (Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace,
-                             Upload, decode)
-from shared.plan_messages import Joint, Report as ReportMessage
+from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace, Upload, decode
+from shared.plan_messages import Joint
+from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.report import Report
 from shared.service import error_from_exception, package_version, watch_parent
@@ -61,9 +62,9 @@ from shared.service import error_from_exception, package_version, watch_parent
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
-from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
+from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 
 log = logging.getLogger("plc_gateway")
 
@@ -186,7 +187,7 @@ class Gateway:
         try:
             self.session.put(keys.kind_key(self.robot.name, run, kind), msg.to_msgpack(),
                              congestion_control=cc)
-        except Exception:  # noqa: BLE001 - a closing session must not kill the job
+        except Exception:
             log.exception("publishing %s of run %s failed", kind, run)
 
     def _status(self, run: str, state: str, detail: str = "", progress: float | None = None) -> None:
@@ -653,7 +654,7 @@ class Gateway:
             for msg in (entry.trace, entry.deviation):
                 if msg is not None:
                     query.reply(key, msg.to_msgpack())
-        except Exception:  # noqa: BLE001 - the asker may be gone
+        except Exception:
             log.exception("answering %s failed", getattr(query, "key_expr", "?"))
 
     # ================================================================== lifecycle
@@ -680,7 +681,7 @@ class Gateway:
                         await asyncio.wait_for(self.plc.abort(), self.options.stop_timeout)
                         self._status(run, "aborted", "the gateway is shutting down: upload "
                                                      "cancelled")
-                except (asyncio.TimeoutError, DeltaplanError) as exc:
+                except (TimeoutError, DeltaplanError) as exc:
                     self._status(run, "failed", f"the gateway is shutting down and could not "
                                                 f"stop the PLC: {exc}")
         if self._connect_task is not None and not self._connect_task.done():

@@ -5,8 +5,8 @@ The wire format and the checksum are defined in :mod:`shared.plc_interface`
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 

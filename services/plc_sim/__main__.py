@@ -24,14 +24,21 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError, ShortenFilter
 from shared.lifetime import watch_parent
-from shared.plc_interface import (DEFAULT_CAPACITY, DEFAULT_ENDPOINT, DEFAULT_MAX_CHUNK_SAMPLES,
-                                  DEFAULT_USERNAME, PASSWORD_ENV, WATCHDOG_TIMEOUT, resolve_password)
+from shared.plc_interface import (
+    DEFAULT_CAPACITY,
+    DEFAULT_ENDPOINT,
+    DEFAULT_MAX_CHUNK_SAMPLES,
+    DEFAULT_USERNAME,
+    PASSWORD_ENV,
+    WATCHDOG_TIMEOUT,
+    resolve_password,
+)
 
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig

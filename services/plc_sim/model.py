@@ -16,8 +16,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shared.plc_interface import (AXIS_COUNT, DEFAULT_CAPACITY, DEFAULT_MAX_CHUNK_SAMPLES,
-                                  STARTABLE, MachineLimits, PlcState, crc32_of, machine_limits)
+from shared.plc_interface import (
+    AXIS_COUNT,
+    DEFAULT_CAPACITY,
+    DEFAULT_MAX_CHUNK_SAMPLES,
+    STARTABLE,
+    MachineLimits,
+    PlcState,
+    crc32_of,
+    machine_limits,
+)
 
 AXIS_NAMES = ("A1", "A2", "A3", "A4", "A5")
 
@@ -84,7 +92,7 @@ class PlcParams:
             raise ValueError("capacity and max_chunk_samples must be positive")
 
     @classmethod
-    def from_robot(cls, robot, **overrides) -> "PlcParams":
+    def from_robot(cls, robot, **overrides) -> PlcParams:
         """Cycle and machine limits of a :class:`shared.config.RobotConfig`, plus overrides."""
         return replace(cls(cycle=robot.cycle, limits=machine_limits(robot)), **overrides)
 

@@ -18,13 +18,15 @@ import gc
 import hmac
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 from urllib.parse import urlparse
 
 import numpy as np
 from asyncua import Server, ua
+from asyncua.common.callback import CallbackType
 from asyncua.common.connection import TransportLimits
 from asyncua.common.utils import ServiceError
 from asyncua.crypto.permission_rules import User, UserRole
@@ -33,10 +35,18 @@ from cryptography import x509
 
 from shared.backoff import BASE_S, CAP_S, Backoff, client_key
 from shared.certs import TrustList, certificate_uri, file_format, load_certificate
-from asyncua.common.callback import CallbackType
-
-from shared.plc_interface import (DEFAULT_ENDPOINT, INTERFACE_VERSION, METHODS, MOVING, NAMESPACE_URI,
-                                  OBJECT_NAME, VARIABLES, WATCHDOG_TIMEOUT, WRITABLE_VARIABLES, PlcState)
+from shared.plc_interface import (
+    DEFAULT_ENDPOINT,
+    INTERFACE_VERSION,
+    METHODS,
+    MOVING,
+    NAMESPACE_URI,
+    OBJECT_NAME,
+    VARIABLES,
+    WATCHDOG_TIMEOUT,
+    WRITABLE_VARIABLES,
+    PlcState,
+)
 
 from services.plc_sim.model import PlcModel, PlcParams, PlcRefused
 from services.plc_sim.watchdog import Watchdog
@@ -203,7 +213,7 @@ class PlcSimServer:
     def endpoint(self) -> str:
         return self.config.endpoint
 
-    async def __aenter__(self) -> "PlcSimServer":
+    async def __aenter__(self) -> PlcSimServer:
         await self.start()
         return self
 

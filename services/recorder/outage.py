@@ -11,7 +11,7 @@ import contextlib
 import errno
 import os
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from services.recorder.mcap_io import CHUNK_SIZE
@@ -22,7 +22,7 @@ MAX_GAPS = 10_000             # runs whose losses are kept (for their next part'
 
 
 def utc(ns: int) -> str:
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[:-4] + "Z"
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")[:-4] + "Z"
 
 
 def errno_name(exc: OSError) -> str:

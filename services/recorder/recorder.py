@@ -56,10 +56,11 @@ import sys
 import threading
 import time
 from collections import OrderedDict, deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from shared import bus, keys, names
 from shared.config import load_robot
@@ -69,8 +70,7 @@ from shared.service import error_from_exception, package_version, setup_logging,
 
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake
 from services.recorder.mcap_io import RunWriter, replay_stem
-from services.recorder.outage import (MAX_GAPS, RETRY_MAX, RETRY_MIN, Outage, errno_name,
-                                      one_line, probe, utc)
+from services.recorder.outage import MAX_GAPS, RETRY_MAX, RETRY_MIN, Outage, errno_name, one_line, probe, utc
 from services.recorder.views import views_of
 
 log = logging.getLogger("deltaplan.recorder")
@@ -185,7 +185,7 @@ class Recorder:
         names.contained(self.root, robot)
         folder = self.root / robot
         if not run:
-            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+            stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
             return folder / f"session-{stamp}.mcap", 1
         part = self._parts.get((robot, run), 0) + 1      # a cache: the disk has the last word
         while True:
@@ -510,7 +510,7 @@ class Recorder:
         """Run one step of the writer; a bug costs a log line (rate-limited), not the thread."""
         try:
             fn(*args)
-        except Exception:  # noqa: BLE001 - the writer thread must never die
+        except Exception:
             self.internal_errors += 1
             if self.internal_errors <= 10 or self.internal_errors % 1000 == 0:
                 log.exception("internal error #%d in %s", self.internal_errors, fn.__name__)
@@ -560,7 +560,7 @@ def _report(session, rec: Recorder, base: Alive, stop: threading.Event | bus.Sto
                                             counters=h.counters, stamp_ns=time.time_ns())
                 bus.put_raw(session, keys.health_key(base.robot, "recorder"), alive.to_msgpack())
                 last, periodic = h.signature, now + DROP_REPORT_EVERY
-        except Exception:  # noqa: BLE001 - reporting must outlive a closing session
+        except Exception:
             log.exception("health report")
 
 

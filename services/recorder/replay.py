@@ -23,15 +23,15 @@ request, under a new run id, stamped now -- a new run, not the old one again.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 from shared import keys
 from shared.errors import DeltaplanError, InputError
 from shared.messages import Message, decode
 
-from services.recorder.mcap_io import Recorded, read_recording
+from services.recorder.mcap_io import read_recording
 
 SOURCE = "replay"
 

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from shared.config import RobotConfig
+from shared.csvio import Table, parse_table, read_table
 from shared.errors import InputError, PointError, shorten
 from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
-
-from shared.csvio import Table, parse_table, read_table
 
 REQUIRED = ("x", "y", "z")
 OPTIONAL = ("name", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
@@ -105,7 +103,7 @@ def limits_line(table: Table) -> FileLimits | None:
                                  row=row, column=key, value=raw)
             values[key] = value
         if not values:
-            raise InputError(f"limits line: no limits (write e.g. '# limits: v_max=0.05 a_max=0.2 j_max=0.4')",
+            raise InputError("limits line: no limits (write e.g. '# limits: v_max=0.05 a_max=0.2 j_max=0.4')",
                              path=table.path, row=row)
         found = FileLimits(**values, path=table.path, row=row)
     return found

@@ -12,7 +12,7 @@ just after the end, holds the final pose at rest.  So the spacing never jumps at
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np

@@ -29,8 +29,9 @@ and that plan is feasible, that plan is returned.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -148,7 +149,7 @@ class SpeedSplineLaw:
         return {"length": self.length, "coefficients": self.coefficients.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SpeedSplineLaw":
+    def from_dict(cls, d: dict[str, Any]) -> SpeedSplineLaw:
         return cls(d["length"], d["coefficients"])
 
 
@@ -195,7 +196,7 @@ class _Limits:
     ja: np.ndarray
     jj: np.ndarray
 
-    def scaled(self, lam: float) -> "_Limits":
+    def scaled(self, lam: float) -> _Limits:
         return _Limits(self.v * lam, self.a * lam ** 2, self.j * lam ** 3, self.jv * lam,
                        self.ja * lam ** 2, self.jj * lam ** 3)
 

@@ -102,7 +102,7 @@ class QuinticLaw:
                 "coefficients": [float(c) for c in self.coefficients]}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "QuinticLaw":
+    def from_dict(cls, data: dict[str, Any]) -> QuinticLaw:
         """Inverse of ``to_dict``; a missing or unknown field or a wrong coefficient count is
         a ``ValueError``."""
         names = [f.name for f in fields(cls)]
@@ -189,7 +189,7 @@ def plan_quintic_duration(length: float, v0: float, duration: float, *,
         raise SegmentError(name, f"duration must be positive, got {_fmt(T)} s", value=T, limit=0.0)
     if v0 > 0.0:
         t_max = 15.0 * length / (7.0 * v0)
-        if T > t_max:
+        if t_max < T:
             raise SegmentError(
                 name, f"duration {_fmt(T)} s is too long for a blend of {_fmt(length)} m "
                 f"entered at {_fmt(v0)} m/s: the speed would become negative "

@@ -126,7 +126,7 @@ class SCurve:
         np.clip(s, 0.0, self.length, out=s)
         return s, v, a, jerk
 
-    def scaled(self, duration: float) -> "SCurve":
+    def scaled(self, duration: float) -> SCurve:
         """The same profile stretched uniformly in time to ``duration`` (``t -> t k``,
         ``k = duration / self.duration``): speeds / k, accelerations / k^2, jerk / k^3.
 
@@ -163,7 +163,7 @@ class SCurve:
         return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "SCurve":
+    def from_dict(cls, data: dict[str, Any]) -> SCurve:
         """Inverse of ``to_dict``; a missing or unknown field is a ``ValueError``."""
         names = [f.name for f in fields(cls)]
         missing = [n for n in names if n not in data]

@@ -1,8 +1,9 @@
 """deltaplan.client: what a stage's Error becomes for the command line."""
 import pytest
 
-from deltaplan.client import RemoteError
 from shared.messages import Error
+
+from deltaplan.client import RemoteError
 
 
 @pytest.mark.parametrize("code, exit_code", [

@@ -12,11 +12,11 @@ from scipy.spatial.transform import Rotation
 
 from shared.config import load_robot
 from shared.csvio import read_table, write_table
+from shared.plan_files import write_plan
 from shared.settings import PlanSettings
 
 from deltaplan.cli import main as cli
 from deltaplan.compare import PolylineNearest, align, coarse_starts, kabsch
-from shared.plan_files import write_plan
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import read_points
 from tests.conftest import REPO

@@ -10,6 +10,7 @@ import socket
 import numpy as np
 
 from shared.csvio import read_table
+
 from tests.conftest import wait_until
 
 

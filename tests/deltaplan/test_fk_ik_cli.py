@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deltaplan.cli import main
 from shared.config import default_robot_text, load_robot
 from shared.kinematics import forward, inverse
+
+from deltaplan.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 ROBOT = load_robot()

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 from shared.config import load_robot
+from shared.plan_files import summary
 from shared.report import Report
 from shared.settings import PlanSettings
 
-from shared.plan_files import summary
 from deltaplan.pipeline import plan_points
+from services.kinematics.core import check
+from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points
-from services.kinematics.wire import report_from_message, report_message
-from services.kinematics.core import check
 from services.timescaler.core import time_scale
 from services.timescaler.fastest import choose
 

@@ -6,6 +6,7 @@ import time
 import pytest
 
 from shared import bus
+
 from deltaplan.supervisor import SERVICES, Service, select
 from tests.conftest import wait_until
 

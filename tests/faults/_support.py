@@ -88,7 +88,7 @@ class Stream:
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._loop, name="run-stream", daemon=True)
 
-    def __enter__(self) -> "Stream":
+    def __enter__(self) -> Stream:
         self._thread.start()
         return self
 

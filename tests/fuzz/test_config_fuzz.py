@@ -9,12 +9,12 @@ random text and bytes.
 from __future__ import annotations
 
 import copy
-import datetime
 import os
 import tempfile
 import tomllib
 
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from shared.config import RobotConfig, default_robot_text, load_robot, parse_robot
 from shared.errors import ConfigError

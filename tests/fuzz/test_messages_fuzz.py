@@ -24,7 +24,8 @@ import tracemalloc
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from shared import messages as M
 from shared.codec import ALLOWED_DTYPES, DecodeError
@@ -40,7 +41,6 @@ from services.segmenter import service as segmenter_service
 from services.segmenter.points import read_points
 from services.segmenter.wire import request_from_message, request_message
 from services.timescaler import service as timescaler_service
-
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 # extreme values (1e300 coordinates) make numpy warn of overflow on their way to the refusal

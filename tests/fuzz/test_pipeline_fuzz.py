@@ -16,21 +16,28 @@ import contextlib
 
 import numpy as np
 import pytest
-from hypothesis import event, given, strategies as st
+from hypothesis import event, given
+from hypothesis import strategies as st
 
 from shared.config import load_robot
-from shared.errors import (DeltaplanError, GeometryError, InputError, KinematicsError, LimitError, PointError,
-                           RunTooLargeError, SegmentError)
+from shared.errors import (
+    GeometryError,
+    InputError,
+    KinematicsError,
+    LimitError,
+    PointError,
+    RunTooLargeError,
+    SegmentError,
+)
 from shared.messages import decode
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import PlanResult, plan_points
 from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.points import parse_points
-from services.timescaler import core as timescaler
 from services.segmenter.wire import segments_from_message, segments_message
+from services.timescaler import core as timescaler
 from services.timescaler.wire import task_from_message, task_message
-
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 ROBOT = load_robot()

@@ -7,17 +7,16 @@ inputs are random text (parse_points) and random bytes (read_points, through a f
 """
 from __future__ import annotations
 
-import math
 import os
 import random
 import tempfile
 
-from hypothesis import event, given, strategies as st
+from hypothesis import event, given
+from hypothesis import strategies as st
 
 from shared.errors import InputError
 
 from services.segmenter.points import COLUMNS, PointTable, parse_points, read_points
-
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 _TMP = tempfile.mkdtemp(prefix="deltaplan-fuzz-points-")

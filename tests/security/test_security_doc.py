@@ -70,6 +70,7 @@ def test_the_override_is_valid_compose_and_every_service_has_its_identity():
 
 def test_the_router_certificate_names_the_compose_service_by_default(tmp_path):
     from cryptography import x509
+
     from shared.certs import load_certificate, write_zenoh_set
     write_zenoh_set(tmp_path, ["operator"])
     san = load_certificate(tmp_path / "router.pem").extensions.get_extension_for_class(

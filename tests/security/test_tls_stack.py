@@ -13,7 +13,7 @@ import pytest
 from shared import bus, keys
 from shared.config import load_robot
 from shared.errors import TransportError
-from shared.messages import Execute, Upload
+from shared.messages import Execute
 from shared.plc_interface import PlcState
 from shared.settings import PlanSettings
 

@@ -9,7 +9,7 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
-from shared.certs import (ZENOH_IDENTITIES, common_name, load_certificate, write_zenoh_set)
+from shared.certs import ZENOH_IDENTITIES, common_name, load_certificate, write_zenoh_set
 from shared.errors import InputError
 
 from deltaplan.commands import certs as certs_cmd

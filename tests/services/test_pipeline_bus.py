@@ -2,9 +2,7 @@
 in-process plan bit for bit; errors come back named; a stalled stage is named; a killed stage is
 restarted by `deltaplan up` and later runs succeed; a run's recording replays bit-exactly."""
 import os
-import re
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -17,8 +15,7 @@ from shared.settings import PlanSettings
 from deltaplan.client import RemoteError, submit_points
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points, read_points
-
-from tests.conftest import PY, wait_until
+from tests.conftest import wait_until
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)

@@ -13,7 +13,8 @@ import pytest
 from shared import bus, keys
 from shared.errors import TransportError
 from shared.messages import Error, Trace, decode
-from tests.conftest import PY, child_env, wait_until
+
+from tests.conftest import wait_until
 from tests.shared.toy_stage import ToyAnswer, ToyRequest
 
 ROBOT = "rl5-1450"
@@ -288,6 +289,7 @@ def test_admission_refuses_beyond_the_queue_limits():
     """Pure logic: the count limit, the byte limit, other shards dropped, the busy Error."""
     from shared.config import load_robot
     from shared.service import StageService
+
     from tests.shared.toy_stage import handle
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        max_queue=2, max_queue_bytes=1000)
@@ -327,6 +329,7 @@ def test_large_runs_go_to_their_own_lane_by_size_or_after_decoding():
     the admission count holds it until it is done."""
     from shared.config import load_robot
     from shared.service import StageService
+
     from tests.shared.toy_stage import handle
     svc = StageService("toy", "request", "segments", handle, robot=load_robot(None),
                        large_bytes=1000, is_large=lambda m: m.x > 10)
@@ -496,6 +499,7 @@ def test_a_stage_encodes_each_output_once_and_publishes_those_bytes(monkeypatch)
     publishes: a large output (a Joint: 2.9 MB) is not encoded a second time."""
     from shared.config import load_robot
     from shared.service import StageService
+
     from tests.shared.toy_stage import handle
     calls = []
     encode = ToyAnswer.to_msgpack

@@ -4,11 +4,21 @@ import tracemalloc
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from shared.codec import (ALLOWED_DTYPES, DecodeError, EncodeError, Limits, array_from_map,
-                          array_to_map, decode_arrays, pack, unpack)
+from shared.codec import (
+    ALLOWED_DTYPES,
+    DecodeError,
+    EncodeError,
+    Limits,
+    array_from_map,
+    array_to_map,
+    decode_arrays,
+    pack,
+    unpack,
+)
 
 DTYPES = sorted(ALLOWED_DTYPES)
 

@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 
 from shared.config import load_robot
 from shared.errors import KinematicsError
-from shared.kinematics import (SINGULAR_TOL, axis_space, forward, inverse, point_e, shaft_v5,
-                               wrist_offset)
+from shared.kinematics import SINGULAR_TOL, axis_space, forward, inverse, point_e, shaft_v5, wrist_offset
 
 ROBOT = load_robot()
 G = ROBOT.geometry

@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from shared import machine
 from shared.config import MachineAxis, load_robot
 from shared.errors import ConfigError
-from shared import machine
 from shared.machine import from_machine, machine_matrix, to_machine
 
 ROBOT = load_robot()
@@ -207,9 +207,10 @@ def test_bit_identical_on_the_shipped_sizes():
 
 @pytest.mark.parametrize("example", sorted(p.stem for p in EXAMPLES.glob("*.csv")))
 def test_bit_identical_on_the_examples(example):
+    from shared.settings import PlanSettings
+
     from deltaplan.pipeline import plan_points
     from services.segmenter.points import parse_points
-    from shared.settings import PlanSettings
     # the adept cycle is planned at the robot's own limits (as in tests/services/timescaler)
     settings = PlanSettings(fastest=True) if example == "adept_cycle" else None
     result = plan_points(parse_points((EXAMPLES / f"{example}.csv").read_text(), f"{example}.csv"), ROBOT, settings)

@@ -6,13 +6,29 @@ from typing import Literal
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from shared import messages as M
 from shared.codec import DecodeError, EncodeError
-from shared.messages import (Abort, Alive, Array, Deviation, Error, Execute, Message, Payload,
-                             Progress, Status, Trace, Upload, decode, message, payload)
+from shared.messages import (
+    Abort,
+    Alive,
+    Array,
+    Deviation,
+    Error,
+    Execute,
+    Message,
+    Payload,
+    Progress,
+    Status,
+    Trace,
+    Upload,
+    decode,
+    message,
+    payload,
+)
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "messages.md"
 ENV = dict(robot="rl5-1450", run="20261214T012345123Z-abcdef", source="test")

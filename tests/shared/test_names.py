@@ -7,8 +7,7 @@ import pytest
 
 from shared import keys, names
 from shared.codec import DecodeError
-from shared.errors import (ConfigError, DeltaplanError, InputError, PointError, SegmentError,
-                           ShortenFilter, shorten)
+from shared.errors import ConfigError, DeltaplanError, InputError, PointError, SegmentError, ShortenFilter, shorten
 from shared.messages import Status, decode
 
 #: '..' and '.', a slash, Zenoh's wildcards and verbatim chunk, whitespace and control

@@ -4,6 +4,7 @@ key built from it) and goes on answering good runs."""
 import threading
 
 from shared import bus, keys
+
 from tests.shared.test_bus import ROBOT, Client, _toy
 from tests.shared.toy_stage import ToyRequest
 

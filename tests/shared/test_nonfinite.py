@@ -13,7 +13,8 @@ import math
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared import messages as M
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite

@@ -5,9 +5,10 @@ import tomllib
 
 import pytest
 
-from deltaplan.cli import main
 from shared.config import SCHEMA, UnknownKeyError, check_known_keys, default_robot_text, parse_robot
 from shared.errors import ConfigError
+
+from deltaplan.cli import main
 
 
 def _data():

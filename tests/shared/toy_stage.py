@@ -13,9 +13,9 @@ import time
 if __name__ == "__main__":  # run as a script: make the repository importable
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
-from shared.errors import PointError  # noqa: E402
-from shared.messages import Array, Message, message  # noqa: E402
-from shared.service import main  # noqa: E402
+from shared.errors import PointError
+from shared.messages import Array, Message, message
+from shared.service import main
 
 
 @message("ToyRequest", 1)

@@ -18,14 +18,13 @@ from shared import bus, keys
 from shared.config import load_robot
 from shared.errors import InputError
 from shared.messages import Error
+from shared.plan_files import write_plan
 from shared.settings import PlanSettings
 
-from shared.plan_files import write_plan
 from deltaplan.pipeline import plan_points
 from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
 from services.segmenter.points import read_points
-
 from tests.conftest import wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 

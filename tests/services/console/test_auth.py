@@ -27,7 +27,6 @@ from shared.errors import InputError
 
 from services.console import auth
 from services.console.server import Console, make_server, tls_context, url_of
-
 from tests.conftest import REPO, child_env
 from tests.services.console.conftest import OPERATOR, VIEWER, start_console
 

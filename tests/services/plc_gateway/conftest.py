@@ -2,9 +2,9 @@ import logging
 
 import pytest
 
-from services.plc_sim.server import PlcSimServer
 from shared.certs import write_cert_set
 
+from services.plc_sim.server import PlcSimServer
 from tests.services.plc_gateway.helpers import LoopThread, fresh, server_security, sim_config
 
 

@@ -7,12 +7,14 @@ import asyncio
 import contextlib
 import socket
 import threading
-from typing import Any, AsyncIterator, Coroutine
+from collections.abc import AsyncIterator, Coroutine
+from typing import Any
+
+from shared.config import load_robot
+from shared.plc_interface import WATCHDOG_TIMEOUT
 
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
-from shared.config import load_robot
-from shared.plc_interface import WATCHDOG_TIMEOUT
 
 ROBOT = load_robot()
 PASSWORD = "correct horse battery staple"
@@ -95,7 +97,7 @@ class CuttingProxy:
     def endpoint(self) -> str:
         return f"opc.tcp://127.0.0.1:{self.port}"
 
-    async def __aenter__(self) -> "CuttingProxy":
+    async def __aenter__(self) -> CuttingProxy:
         self._server = await asyncio.start_server(self._handle, "127.0.0.1", self.port)
         return self
 

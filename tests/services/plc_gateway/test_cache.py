@@ -73,8 +73,9 @@ def test_machine_coordinates_that_are_not_the_joints_are_refused(good):
 def test_the_gate_is_looser_than_the_stage_by_rounding_only(good):
     """A1 moving at its velocity limit times (1 + GATE_TOL / 2) passes; at (1 + 10 GATE_TOL), not.
     The trajectory is consistent (q a ramp, dq its slope), so only the limit decides."""
-    from services.plc_gateway.gate import GATE_TOL
     from shared.machine import to_machine
+
+    from services.plc_gateway.gate import GATE_TOL
     lim = ROBOT.velocity_max[0]
     n = 200
     t = np.arange(n) * ROBOT.cycle

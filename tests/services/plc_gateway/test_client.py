@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from asyncua import ua as opcua
 
-import services.plc_gateway.client as client_mod
-from services.plc_gateway.client import (ClientConfig, PlcClient, PlcError, PlcRefusedError,
-                                         RetryPolicy)
-from services.plc_gateway.upload import Chunk, smooth_test_trajectory
 from shared.errors import InputError, TransportError
 from shared.plc_interface import PlcState, load_node_map, machine_limits
 
+import services.plc_gateway.client as client_mod
+from services.plc_gateway.client import ClientConfig, PlcClient, PlcError, PlcRefusedError, RetryPolicy
+from services.plc_gateway.upload import Chunk, smooth_test_trajectory
 from tests.services.plc_gateway.helpers import ROBOT, CuttingProxy, free_port, fresh
 
 DT = ROBOT.cycle

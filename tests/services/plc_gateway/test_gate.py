@@ -11,15 +11,22 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared.config import load_robot
 from shared.joint_trajectory import JointTrajectory
 from shared.kinematics import axis_space
 from shared.machine import to_machine
 
-from services.plc_gateway.gate import (GATE_TOL, GateCode, agreement_tolerance, derived_slack,
-                                       start_problem, trajectory_problem)
+from services.plc_gateway.gate import (
+    GATE_TOL,
+    GateCode,
+    agreement_tolerance,
+    derived_slack,
+    start_problem,
+    trajectory_problem,
+)
 
 ROBOT = load_robot()
 DT = ROBOT.cycle

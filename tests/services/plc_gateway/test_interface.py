@@ -12,14 +12,19 @@ import pytest
 from asyncua.crypto import uacrypto
 from cryptography import x509
 
-from deltaplan.commands import certs as certs_cmd
-from services.plc_gateway.upload import (chunk_samples_for_message, iter_chunks, plan_upload,
-                                         smooth_test_trajectory, unflatten)
 from shared.certs import certificate_uri, file_format, load_certificate, write_cert_set
 from shared.config import load_robot
 from shared.errors import InputError
-from shared.plc_interface import (NodeMap, PlcState, crc32_of, load_node_map, machine_limits,
-                                  resolve_password)
+from shared.plc_interface import NodeMap, PlcState, crc32_of, load_node_map, machine_limits, resolve_password
+
+from deltaplan.commands import certs as certs_cmd
+from services.plc_gateway.upload import (
+    chunk_samples_for_message,
+    iter_chunks,
+    plan_upload,
+    smooth_test_trajectory,
+    unflatten,
+)
 
 ROBOT = load_robot()
 

@@ -22,7 +22,7 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
-from shared.messages import Error, Execute, Status, Upload, decode
+from shared.messages import Error, Execute, Upload, decode
 from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import PlcState
 from shared.settings import PlanSettings

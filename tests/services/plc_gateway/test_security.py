@@ -4,14 +4,13 @@ encryption)."""
 import numpy as np
 import pytest
 
-from services.plc_gateway.client import (ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient,
-                                         RetryPolicy)
-from services.plc_gateway.upload import smooth_test_trajectory
-from services.plc_sim.server import _PasswordUsers
 from shared.certs import TrustList, load_certificate
 from shared.errors import InputError, TransportError
 from shared.plc_interface import PlcState, machine_limits
 
+from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient, RetryPolicy
+from services.plc_gateway.upload import smooth_test_trajectory
+from services.plc_sim.server import _PasswordUsers
 from tests.services.plc_gateway.helpers import PASSWORD, ROBOT, server_security, sim_server
 
 NO_RETRY = RetryPolicy(attempts=1)

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import io
 import signal
-from dataclasses import replace
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest

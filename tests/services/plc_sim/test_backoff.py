@@ -8,9 +8,9 @@ import logging
 
 import pytest
 
-from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient, RetryPolicy
 from shared.certs import write_cert_set
 
+from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient, RetryPolicy
 from tests.services.plc_gateway.helpers import PASSWORD, LoopThread, server_security, sim_server
 
 

@@ -4,10 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from services.plc_gateway.upload import smooth_test_trajectory
-from services.plc_sim.model import FirstOrderServo, PlcModel, PlcParams, PlcRefused
 from shared.config import load_robot
 from shared.plc_interface import PlcState, crc32_of, machine_limits
+
+from services.plc_gateway.upload import smooth_test_trajectory
+from services.plc_sim.model import FirstOrderServo, PlcModel, PlcParams, PlcRefused
 
 ROBOT = load_robot()
 DT = ROBOT.cycle

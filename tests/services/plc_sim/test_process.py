@@ -11,11 +11,12 @@ from pathlib import Path
 import pytest
 from asyncua import Client, ua
 
-from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient, RetryPolicy
-from services.plc_gateway.upload import smooth_test_trajectory
 from shared.certs import write_cert_set
 from shared.config import load_robot
 from shared.plc_interface import METHODS, NAMESPACE_URI, OBJECT_NAME, VARIABLES, PlcState, machine_limits
+
+from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcAccessDenied, PlcClient, RetryPolicy
+from services.plc_gateway.upload import smooth_test_trajectory
 
 ROOT = Path(__file__).resolve().parents[3]
 ROBOT = load_robot()

@@ -6,9 +6,10 @@ import time
 import numpy as np
 import pytest
 
+from shared.plc_interface import PlcState
+
 from services.plc_gateway.client import ClientConfig, PlcClient
 from services.plc_sim.watchdog import Watchdog
-from shared.plc_interface import PlcState
 from tests.services.plc_gateway.helpers import sim_server
 
 
@@ -87,6 +88,7 @@ def test_a_plc_without_the_1_1_variables_has_no_watchdog_and_no_move_to_start():
     applies; nothing fails."""
     from dataclasses import replace as dc_replace
     from types import MappingProxyType
+
     from shared.plc_interface import NodeMap
 
     async def go():

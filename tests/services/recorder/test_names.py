@@ -34,8 +34,8 @@ def test_recorder_process_writes_nothing_outside_its_folder_for_forged_keys(spaw
               f"deltaplan/../../run/{x}/status",
               f"deltaplan/．．/run/{x}/status",
               f"deltaplan/{robot}/run/a.b/status",
-              f"deltaplan/../progress",
-              f"deltaplan/../alive/x",
+              "deltaplan/../progress",
+              "deltaplan/../alive/x",
               f"deltaplan/{robot}/run/{'y' * 129}/status"]
     sent = []
     for key in forged:

@@ -2,7 +2,6 @@
 observations, its own keys and identity) recorded into its own file, and a SIGKILLed
 recorder's file still readable."""
 import re
-import secrets
 import signal
 import time
 

@@ -7,12 +7,12 @@ from shared import keys
 from shared.errors import InputError
 from shared.messages import Abort, Execute, Progress, Status, Upload, decode
 from shared.plan_messages import PlanRequest
+from shared.settings import PlanSettings
 
 from services.recorder.mcap_io import RunWriter
 from services.recorder.replay import ReplayKindError, check_kinds, replan_request, replay
 from services.segmenter.points import read_points
 from services.segmenter.wire import request_message
-from shared.settings import PlanSettings
 from tests.conftest import REPO
 
 ROBOT = "rl5-1450"

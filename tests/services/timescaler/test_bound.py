@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from shared.config import load_robot
+from shared.plan_files import summary
 from shared.report import Report
 from shared.settings import PlanSettings
 
-from shared.plan_files import summary
 from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
@@ -35,7 +35,7 @@ def segs(rows, settings=THESIS):
     (0.005, 2.0 * math.sqrt(0.005 / 0.2)),    # triangle: 2 sqrt(L / a)
 ])
 def test_straight_line_is_the_bang_bang_closed_form(length, expect):
-    plan = segs([f"A,0,0,-1.40,0,0,0,0,,", f"B,{length},0,-1.40,0,0,0,0,,"])
+    plan = segs(["A,0,0,-1.40,0,0,0,0,,", f"B,{length},0,-1.40,0,0,0,0,,"])
     assert B.time_optimal_bound(plan, ROBOT) == pytest.approx(expect, rel=1e-9)
 
 
@@ -136,7 +136,8 @@ def test_the_bound_is_below_toppra_and_the_plan_on_random_paths():
     limits only is below TOPP-RA's on the same joint path, and the full bound below the
     --fastest plan."""
     hypothesis = pytest.importorskip("hypothesis")
-    from hypothesis import HealthCheck, assume, given, settings, strategies as st
+    from hypothesis import HealthCheck, assume, given, settings
+    from hypothesis import strategies as st
 
     from shared.errors import DeltaplanError
 

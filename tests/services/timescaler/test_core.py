@@ -121,6 +121,7 @@ def test_infeasible_line_names_the_segment():
 def test_a_line_too_short_for_its_speeds_says_which_point_to_slow_and_how_much(rows, segment, point):
     """The hint's speed is the one the line reaches: with it at that point the plan works."""
     from shared.errors import SegmentError
+
     from services.timescaler.scurve import reachable_speed
     text = "name,x,y,z,rho,q4,q5,v,v_blend\n" + rows
     with pytest.raises(SegmentError) as info:

@@ -1,7 +1,6 @@
 """--fastest: the chosen speeds keep every limit, are never slower than the user's feasible
 speeds, keep the given speeds exactly, and come within 6 % of the time-optimal bound on the
 thesis trajectories; the blend speed law itself."""
-import math
 from pathlib import Path
 
 import numpy as np
@@ -13,14 +12,13 @@ from shared.config import load_robot
 from shared.errors import DeltaplanError
 from shared.settings import PlanSettings
 
+from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
+from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
-from services.kinematics.core import check
 from services.timescaler.fastest import SpeedSplineLaw, choose
-
-from bench.thesis import blank_speeds
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -186,9 +184,9 @@ def test_spline_law_ends_and_derivatives(spline):
     np.testing.assert_allclose(np.gradient(v, dt)[5:-5], a[5:-5], atol=1e-6)
     np.testing.assert_allclose(np.gradient(a, dt)[5:-5], j[5:-5], atol=2e-4)
     assert np.all(np.diff(s) > 0)
-    assert 0.03 - 1e-12 <= v.min() and v.max() <= 0.05 + 1e-15       # convex hull of the coefficients
-    assert T == pytest.approx(np.trapezoid(1.0 / spline.spline(np.linspace(0, 0.07, 200001)),
-                                           np.linspace(0, 0.07, 200001)), rel=1e-8)
+    assert v.min() >= 0.03 - 1e-12 and v.max() <= 0.05 + 1e-15       # convex hull of the coefficients
+    assert pytest.approx(np.trapezoid(1.0 / spline.spline(np.linspace(0, 0.07, 200001)),
+                                           np.linspace(0, 0.07, 200001)), rel=1e-8) == T
 
 
 def test_spline_law_round_trip_and_validation(spline):

@@ -21,7 +21,6 @@ from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_from_message, task_message
-
 from tests.conftest import REPO
 
 ROBOT = load_robot()

@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.timescaler.quintic import QuinticLaw, plan_quintic, plan_quintic_duration
 from shared.errors import SegmentError
+
+from services.timescaler.quintic import QuinticLaw, plan_quintic, plan_quintic_duration
 
 
 def test_pick_and_place_blend_hand_checked():
@@ -153,7 +154,7 @@ def test_boundary_conditions_and_peaks(case):
     L, v0, vm = case
     q = plan_quintic(L, v0, vm)
     T = q.duration
-    assert T == pytest.approx(15 * L / (7 * v0 + 8 * vm), rel=1e-15)
+    assert pytest.approx(15 * L / (7 * v0 + 8 * vm), rel=1e-15) == T
     s, v, a, jk = q.evaluate(np.array([0.0, T / 2, T]))
     assert s[0] == 0.0 and s[2] == L and v[0] == v0 and v[2] == v0 and a[0] == 0 and a[2] == 0
     assert v[1] == pytest.approx(vm, rel=1e-12, abs=1e-14 * max(v0, vm))

@@ -9,8 +9,9 @@ import ruckig
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.timescaler.scurve import SCurve, plan_scurve
 from shared.errors import SegmentError
+
+from services.timescaler.scurve import SCurve, plan_scurve
 
 
 # ---------------------------------------------------------------- independent reference formulas
