@@ -5,9 +5,9 @@ Ours: plan time (bench.plan), the thesis trajectories against the time-optimal b
 (bench.adept), TOPP-RA on the same paths (bench.toppra_compare), ruckig on every line
 (bench.ruckig_compare) and the start-up of the command line and the stack as whole processes
 (bench.startup).  Then the other benchmarks of the project
-(bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate) when they exist and expose main(); each one missing
-is a line saying so.  ``--only NAME`` (repeatable) runs just those; ``--no-external`` skips the
-others' benchmarks.
+(bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate) when they
+exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
+runs just those; ``--no-external`` skips the others' benchmarks.
 """
 from __future__ import annotations
 
@@ -29,7 +29,9 @@ TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks 
           "toppra_compare": "Time-optimal bound against TOPP-RA on the same joint path",
           "ruckig_compare": "S-curve against ruckig, every line rest to rest",
           "startup": "Start-up and whole processes: the command line and the stack (bench.startup)",
-          "kinematics": "Kinematics (bench.kinematics)", "codec": "Message encode / decode (bench.codec)", "bus": "Bus (bench.bus)", "submit": "submit against in-process (bench.submit)", "upload": "Upload (bench.upload)",
+          "kinematics": "Kinematics (bench.kinematics)", "codec": "Message encode / decode (bench.codec)",
+          "bus": "Bus (bench.bus)", "submit": "submit against in-process (bench.submit)",
+          "upload": "Upload (bench.upload)",
           "gate": "The gateway's gate against the plan time (bench.gate)"}
 
 
@@ -44,7 +46,7 @@ def machine() -> list[str]:
     except OSError:
         pass
     try:
-        load = "load average %.2f %.2f %.2f" % os.getloadavg()
+        load = "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
     except OSError:
         load = "load average unknown"
     import numpy
@@ -98,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                 note = _run_external(name)
                 if note:
                     print(note)
-        except Exception:                          # one benchmark failing must not hide the others
+        except Exception:  # noqa: BLE001 - one benchmark failing must not hide the others
             failed += 1
             print(f"bench.{name} failed:")
             traceback.print_exc(file=sys.stdout)

@@ -36,13 +36,14 @@ def run() -> dict:
 
 def table(r: dict) -> list[str]:
     v, a, j = r["tcp"]
+    kept = "yes" if r["ok"] else f"NO ({r['violations']:d} violations)"
     return ["| Adept cycle (25 / 305 / 25 mm, rho 20 mm) | value |", "|---|---:|",
             f"| cycle time (speeds blank, TCP limits {v:g} m/s, {a:g} m/s^2, {j:g} m/s^3) | {r['cycle']:.3f} s |",
             f"| picks per minute | {r['picks_per_min']:.1f} |",
             f"| time-optimal bound / duration ratio | {r['bound']:.3f} s / {r['ratio']:.3f} |",
             f"| peak TCP speed, arm joints' share of their velocity limit | {r['tcp_speed']:.3f} m/s, "
             f"{r['arm_velocity_ratio'] * 100:.0f} % |",
-            f"| limits kept | {'yes' if r['ok'] else 'NO (%d violations)' % r['violations']} |",
+            f"| limits kept | {kept} |",
             f"| planning time | {r['seconds'] * 1000:.0f} ms |"]
 
 

@@ -211,7 +211,7 @@ def check_recordings(root: str | Path, robot: str, result: LoadResult,
     problems: list[str] = []
     for o in result.outcomes:
         path = folder / f"{o.run}.mcap"
-        want = {k: v for k, v in result.counts[o.run].items()}
+        want = dict(result.counts[o.run].items())
         while True:
             why = None
             if not path.exists():
@@ -251,7 +251,7 @@ def stack(recordings: str | Path, *, services: Sequence[str] = STACK, endpoint: 
     process)`` once it printed ``ready``; stopped (SIGTERM, then SIGKILL of its group) on exit.
     ``env``: extra environment variables; ``log``: where its stderr goes."""
     endpoint = endpoint or f"tcp/127.0.0.1:{bus.free_port()}"
-    err = open(log, "w") if log is not None else subprocess.DEVNULL
+    err = open(log, "w") if log is not None else subprocess.DEVNULL  # noqa: SIM115 - the child's stderr
     proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "up", "--endpoint", endpoint,
                              "--recordings", str(recordings), "--only", ",".join(services),
                              *args],

@@ -98,7 +98,7 @@ def hot_spots(text: str, settings: PlanSettings, top: int = 8) -> list[str]:
     stats = pstats.Stats(prof, stream=buf).sort_stats("tottime")
     rows = []
     total = sum(v[2] for v in stats.stats.values())
-    for (fname, line, func), (cc, nc, tt, ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]:
+    for (fname, line, func), (_cc, _nc, tt, _ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]:
         short = "/".join(Path(fname).parts[-2:]) if "/" in fname else fname
         rows.append(f"{tt * 1000:7.2f} ms own ({tt / total * 100:4.1f} %)  {short}:{line} {func}")
     return rows
@@ -137,7 +137,8 @@ def table(r: dict) -> list[str]:
         lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {row['samples']:,} | "
                      f"{row['samples_per_s']:,.0f} |")
     lines.append(f"| time-optimal bound alone (pick-and-place) | {r['bound_seconds'] * 1000:.2f} ms | | |")
-    lines.append(f"| robot config load (once a process; not in the plan times) | {r['robot_seconds'] * 1000:.2f} ms | | |")
+    lines.append(f"| robot config load (once a process; not in the plan times) "
+                 f"| {r['robot_seconds'] * 1000:.2f} ms | | |")
     lines.append("")
     lines.append(f"growth: the {LONG}x path takes {r['growth']:.2f} x {LONG} the time of the pick-and-place "
                  "(1.00 = linear)")

@@ -70,7 +70,7 @@ def run_once(argv: list[str], ok: tuple[int, ...] = (0,)) -> tuple[tuple[float, 
     """(seconds from the start of ``argv`` to its exit, its CPU seconds) and its stdout;
     RuntimeError on a bad exit."""
     c0, t0 = _children_cpu(), time.perf_counter()
-    p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+    p = subprocess.run(argv, capture_output=True, text=True, env=_env(),
                        cwd=str(ROOT), stdin=subprocess.DEVNULL, timeout=120)
     took, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if p.returncode not in ok:
@@ -98,7 +98,7 @@ class Stack:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.plc = f"opc.tcp://127.0.0.1:{free_port()}"
         self.recordings = tmp / "recordings"
-        self.log = open(tmp / "up.log", "a")
+        self.log = open(tmp / "up.log", "a")  # noqa: SIM115 - open while `up` runs
         self.proc: subprocess.Popen | None = None
 
     def start(self, timeout: float = 120.0) -> tuple[float, float]:
@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stack", action="store_true", help="only the commands without the stack")
     a = ap.parse_args(argv)
     try:
-        load = "load average %.2f %.2f %.2f" % os.getloadavg()
+        load = "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
     except OSError:
         load = "load average unknown"
     print(f"{load} at the start")
@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
             stack.stop()
             stack.log.close()
     try:
-        print("load average %.2f %.2f %.2f at the end" % os.getloadavg())
+        print("load average {:.2f} {:.2f} {:.2f} at the end".format(*os.getloadavg()))
     except OSError:
         pass
     return 0

@@ -61,7 +61,8 @@ def run() -> list[dict]:
 
 
 def table(rows: list[dict]) -> list[str]:
-    out = ["| trajectory | bound | user speeds | / bound | speeds blank | / bound | limits kept | plan time user / blank |",
+    out = ["| trajectory | bound | user speeds | / bound | speeds blank | / bound | limits kept "
+           "| plan time user / blank |",
            "|---|---:|---:|---:|---:|---:|---|---:|"]
     for r in rows:
         out.append(f"| {r['name']} | {r['bound']:.3f} s | {r['user']:.3f} s | {r['user_ratio']:.3f} | "

@@ -168,7 +168,7 @@ class RunFeed:
         for s in self._subs:
             try:
                 s.undeclare()
-            except Exception:  # pragma: no cover
+            except Exception:  # pragma: no cover  # noqa: BLE001 - undeclaring is best effort
                 pass
 
 

@@ -316,7 +316,7 @@ def open_session(endpoint: str | None = None, *, mode: str = "client",
         _AliveHub.forget(session)
         try:
             session.close()
-        except Exception:  # pragma: no cover - closing never matters more than the cause
+        except Exception:  # pragma: no cover  # noqa: BLE001 - closing never matters more than the cause
             pass
 
 
@@ -491,7 +491,7 @@ def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
     def on_query(query: zenoh.Query) -> None:
         try:
             query.reply(key, payload if current is None else current().to_msgpack())
-        except Exception:  # pragma: no cover - the asker may be gone
+        except Exception:  # pragma: no cover  # noqa: BLE001 - the asker may be gone
             pass
     return session.declare_queryable(key, on_query)
 

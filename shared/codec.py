@@ -278,7 +278,7 @@ def array_from_map(value: Any, field: str, *, dtype: str | None = None,
         if len(shp) != len(shape):
             raise DecodeError(f"{field}.shape", f"expected {len(shape)} dimensions "
                                                 f"{_fmt_shape(shape)}, got {len(shp)} {tuple(shp)}")
-        for i, (want, got) in enumerate(zip(shape, shp)):
+        for want, got in zip(shape, shp):
             if want is not None and want != got:
                 raise DecodeError(f"{field}.shape", f"expected {_fmt_shape(shape)}, got {tuple(shp)}")
     count = math.prod(shp)  # Python ints: no overflow

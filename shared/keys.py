@@ -13,9 +13,10 @@
 
 Robot, run and service names are one key chunk each and match the one name pattern of
 :mod:`shared.names` (1 to 128 ASCII letters, digits, ``-`` and ``_``: no ``.`` or ``..``, no
-``/``, no Zenoh wildcard or verbatim chunk, no whitespace, no look-alike).  Run ids made here sort by time: ``20261214T012345123Z-1a2b3c`` (UTC,
-millisecond resolution, 24 random bits).  ``shard_of(run, n)`` is the first 8 bytes of
-SHA-256 of the run id, big endian, modulo ``n``: stable across processes, hosts and languages.
+``/``, no Zenoh wildcard or verbatim chunk, no whitespace, no look-alike).  Run ids made here
+sort by time: ``20261214T012345123Z-1a2b3c`` (UTC, millisecond resolution, 24 random bits).
+``shard_of(run, n)`` is the first 8 bytes of SHA-256 of the run id, big endian, modulo ``n``:
+stable across processes, hosts and languages.
 """
 from __future__ import annotations
 

@@ -9,8 +9,8 @@ Declaring a message type
 ------------------------
 Message types live in this module (the generic ones) and in sibling modules named
 ``shared/*messages.py`` (``shared.plan_messages``...), which :func:`discover` imports the first
-time an unknown schema is decoded.  A message type is a class decorated with :func:`message`; its body fields are annotated once and
-the annotation is both the construction-time check and the decoder's check::
+time an unknown schema is decoded.  A message type is a class decorated with :func:`message`;
+its body fields are annotated once and the annotation is both the construction-time check and the decoder's check::
 
     @message("Trace", 1, kind="trace")
     class Trace(Message):
@@ -665,7 +665,7 @@ def _compile(cls: type[Payload]) -> None:
     globalns.setdefault("ndarray", Array)
     globalns.setdefault("Annotated", Annotated)
     globalns.setdefault("np", np)
-    localns = {k: v for k, v in vars(cls).items()}
+    localns = dict(vars(cls).items())
     specs: dict[str, Spec] = {}
     required = set()
     for f in dataclasses.fields(cls):
@@ -675,7 +675,7 @@ def _compile(cls: type[Payload]) -> None:
         if isinstance(ann, str):
             try:
                 ann = eval(ann, globalns, localns)  # noqa: S307 - our own annotations
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 - whatever eval raises, the field is named
                 raise TypeError(f"{cls.__name__}.{f.name}: cannot evaluate annotation "
                                 f"{f.type!r}: {exc}") from None
         try:
@@ -829,7 +829,7 @@ def discover() -> None:
             try:
                 importlib.import_module(f"shared.{info.name}")
             except Exception as exc:  # noqa: BLE001 - one broken module must not hide the rest
-                warnings.warn(f"shared.{info.name}: cannot import message types: {exc}")
+                warnings.warn(f"shared.{info.name}: cannot import message types: {exc}", stacklevel=2)
 
 
 def registered() -> list[type[Message]]:

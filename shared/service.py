@@ -82,10 +82,10 @@ log = logging.getLogger("deltaplan.service")
 
 
 def package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
     try:
-        from importlib.metadata import version
         return version("deltaplan")
-    except Exception:  # pragma: no cover - not installed
+    except PackageNotFoundError:  # pragma: no cover - not installed
         return "0+unknown"
 
 

@@ -91,7 +91,7 @@ class Stack:
         env.pop("DELTAPLAN_PLC_ENDPOINT", None)
         env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT)] + (
             [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        self._log = open(self.log_path, "w")
+        self._log = open(self.log_path, "w")  # noqa: SIM115 - open while `up` runs
         t0 = time.monotonic()
         # `up` dies with this process, however it dies (shared.lifetime)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,

@@ -546,7 +546,7 @@ try:
     import zenoh as _zenoh
     _PUT = _zenoh.SampleKind.PUT
     _BLOCK = _zenoh.CongestionControl.BLOCK
-except Exception:  # pragma: no cover
+except Exception:  # pragma: no cover  # noqa: BLE001 - any zenoh without these names
     _PUT = _BLOCK = None
 
 

@@ -328,6 +328,7 @@ def pose_problems(ok: np.ndarray, e: np.ndarray, q: np.ndarray, robot: RobotConf
     lo, hi = robot.position_min, robot.position_max
     for i, ax in enumerate(AXIS_NAMES):
         with np.errstate(invalid="ignore"):
-            beyond = (q[:, i] < lo[i] - ABS_TOL - REL_TOL * abs(lo[i])) | (q[:, i] > hi[i] + ABS_TOL + REL_TOL * abs(hi[i]))
+            beyond = ((q[:, i] < lo[i] - ABS_TOL - REL_TOL * abs(lo[i]))
+                      | (q[:, i] > hi[i] + ABS_TOL + REL_TOL * abs(hi[i])))
         out.append((ok & beyond, f"{ax.upper()} leaves its position range"))
     return out

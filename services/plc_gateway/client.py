@@ -274,7 +274,7 @@ class PlcClient:
         for step in (client.close_session, client.close_secure_channel):
             try:
                 await asyncio.wait_for(step(), timeout=min(self.config.timeout, 2.0))
-            except Exception:  # a dead link cannot be closed politely
+            except Exception:  # noqa: BLE001 - a dead link cannot be closed politely
                 pass
         client.disconnect_socket()
 
@@ -489,7 +489,7 @@ class PlcClient:
     async def _refusal_text(self) -> str:
         try:
             last, fault = await self._read_optional(["LastError", "FaultText"])
-        except Exception:  # the refusal matters more than its text
+        except Exception:  # noqa: BLE001 - the refusal matters more than its text
             return ""
         return str(last or fault or "")
 

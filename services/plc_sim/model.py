@@ -450,11 +450,10 @@ class PlcModel:
             self._advance_running(now)
         if self.state == PlcState.Stopping:
             self._advance_stopping(now)
-        if self.state not in (PlcState.Running, PlcState.Stopping):
-            if now > self._t_last:
-                self.actual_positions, self.actual_velocities = self.servo.hold(
-                    self.actual_positions, self._r_hold, now - self._t_last)
-                self._t_last = now
+        if self.state not in (PlcState.Running, PlcState.Stopping) and now > self._t_last:
+            self.actual_positions, self.actual_velocities = self.servo.hold(
+                self.actual_positions, self._r_hold, now - self._t_last)
+            self._t_last = now
         if (self.state == PlcState.Receiving and self.p.upload_timeout is not None
                 and now - self._t_activity > self.p.upload_timeout):
             self.last_error = self.fault_text = (

@@ -403,7 +403,7 @@ class Recorder:
         self._emit(robot, err)
 
     def _probe_outages(self, now: float) -> None:
-        for robot, outage in list(self.outages.items()):
+        for _robot, outage in list(self.outages.items()):
             if now < outage.probe_at:
                 continue
             try:

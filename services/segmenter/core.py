@@ -81,10 +81,9 @@ def validate(points: PointTable) -> None:
     for i, p in enumerate(pts):
         if p.arc and p.rho > 0:
             raise PointError(p.name, "no blend at an arc point", field="rho", value=p.rho, index=i)
-        if p.rho > 0:
-            if pts[i - 1].arc or pts[i + 1].arc:
-                raise PointError(p.name, "a blend needs a line on both sides, not an arc", field="rho",
-                                 value=p.rho, index=i)
+        if p.rho > 0 and (pts[i - 1].arc or pts[i + 1].arc):
+            raise PointError(p.name, "a blend needs a line on both sides, not an arc", field="rho",
+                             value=p.rho, index=i)
         if p.v_blend is not None and p.rho == 0:
             raise PointError(p.name, "v_blend is the speed in the middle of a blend, but this point has "
                              "no blend (rho = 0)", field="v_blend", value=p.v_blend, index=i)

@@ -124,9 +124,9 @@ def points_from_table(table: Table) -> PointTable:
         row = table.lines[i]
 
         def need(col: str) -> float:
-            value = table.cell_float(i, col)
+            value = table.cell_float(i, col)  # noqa: B023 - called within this iteration
             if value is None:
-                raise InputError("empty cell where a number belongs", path=table.path, row=row, column=col)
+                raise InputError("empty cell where a number belongs", path=table.path, row=row, column=col)  # noqa: B023 - called within this iteration
             return value
 
         name = table.rows[i][table.header.index("name")].strip() if "name" in table.header else ""

@@ -1028,7 +1028,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
     rounds = 0
     report = joint = None
     checked = checked_task = None
-    for rounds in range(max_repairs + 1):
+    for rounds in range(max_repairs + 1):  # noqa: B007 - returned after the loop
         try:
             timed = ts.time_segments(chosen, robot, laws)
             spans = ts.wrist_spans(timed, chosen, robot)

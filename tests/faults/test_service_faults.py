@@ -79,17 +79,17 @@ def test_each_stage_killed_with_a_run_in_its_hands(up):
             os.kill(old, signal.SIGSTOP)
             run = keys.new_run_id()
             box: dict = {}
-            t = threading.Thread(target=lambda: box.setdefault(
-                "o", _submit(session, POINTS, SETTINGS, NAME, run, 4.0)))
+            t = threading.Thread(target=lambda: box.setdefault(  # noqa: B023 - called within this iteration
+                "o", _submit(session, POINTS, SETTINGS, NAME, run, 4.0)))  # noqa: B023 - called within this iteration
             t.start()
-            wait_for(lambda: counter.of(run).get(INPUT[name]), 10, f"the {INPUT[name]} of {run}")
+            wait_for(lambda: counter.of(run).get(INPUT[name]), 10, f"the {INPUT[name]} of {run}")  # noqa: B023 - called within this iteration
             os.kill(old, signal.SIGKILL)
             killed = time.monotonic()
             t.join(20)
             o = box["o"]
             assert o.kind == "transport" and o.stage == name, (o.kind, o.stage, o.detail)
             assert f"the {name} did not answer" in o.detail and run in o.detail
-            wait_for(lambda: alive_pids(session, NAME).get(name) not in (None, old), 30,
+            wait_for(lambda: alive_pids(session, NAME).get(name) not in (None, old), 30,  # noqa: B023 - called within this iteration
                      f"{name} restarted")
             RESTARTS[name] = comebacks.up_after(name, killed) - killed
             # a long-lived session learns of the new subscriber a moment late (docs/deployment.md)

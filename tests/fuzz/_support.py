@@ -87,7 +87,7 @@ def nonfinite(value: Any, path: str = "value", depth: int = 0) -> list[str]:
         return []
     if isinstance(value, (bool, int, str, bytes, type(None))):
         return []
-    if isinstance(value, float) or isinstance(value, np.floating):
+    if isinstance(value, (float, np.floating)):
         return [] if math.isfinite(value) else [f"{path}={value!r}"]
     if isinstance(value, np.ndarray):
         if value.dtype.kind in "fc" and value.size and not np.isfinite(value).all():

@@ -136,7 +136,7 @@ def _seeds() -> list[Message]:
     seg = segmenter_service.handle(req, ROBOT)
     task = timescaler_service.handle(seg, ROBOT)
     joint, report = kinematics_service.handle(task, ROBOT)
-    return [m.with_envelope(**{k: v for k, v in ENVELOPE.items()}) for m in (req, seg, task, joint, report)]
+    return [m.with_envelope(**dict(ENVELOPE.items())) for m in (req, seg, task, joint, report)]
 
 
 SEEDS = _seeds()
@@ -186,7 +186,8 @@ def _mutate_array_map(node: dict, draw) -> None:
     elif key == "shape":
         shape = list(node["shape"]) if isinstance(node["shape"], list) else []
         node["shape"] = draw(st.sampled_from([
-            shape + [1], shape[:-1], [s + 1 if isinstance(s, int) else s for s in shape], [-1] + shape[1:], [2**62] + shape,
+            shape + [1], shape[:-1], [s + 1 if isinstance(s, int) else s for s in shape], [-1] + shape[1:],
+            [2**62] + shape,
             [0] + shape[1:], [True] * len(shape), [1.0] * len(shape), [1] * 9, "N", None,
             shape + [2**63 - 1, 2**63 - 1]]))
     elif key == "data":
@@ -345,7 +346,7 @@ def test_header_claiming_a_gigabyte_allocates_nothing_in_any_field(cls, header):
 
         def go():
             with pytest.raises(DecodeError):
-                decode(payload)
+                decode(payload)  # noqa: B023 - called within this iteration
         assert _peak(go) < 1 << 20, (cls.SCHEMA, name)
 
 
@@ -361,7 +362,7 @@ def test_declared_array_of_a_gigabyte_allocates_nothing():
 
             def go():
                 with pytest.raises(DecodeError):
-                    decode(payload)
+                    decode(payload)  # noqa: B023 - called within this iteration
             assert _peak(go) < 1 << 20, (cls.SCHEMA, name)
 
 

@@ -75,13 +75,14 @@ def points_csv(draw) -> str:
         v = draw(st.sampled_from([None, None, 0.0, 0.05, 0.2, 1.0])) if rho or draw(st.integers(0, 19)) == 0 else None
         vb = draw(st.sampled_from([None, 0.0, 0.03, 0.1])) if rho or draw(st.integers(0, 39)) == 0 else None
         lim = [draw(st.sampled_from([None, None, None, 0.1, 1.0, 5.0])) for _ in range(3)]
-        row = ["P%d" % i, x, y, z, rho, arc, q4, q5, v, vb, *lim]
+        row = [f"P{i}", x, y, z, rho, arc, q4, q5, v, vb, *lim]
         if draw(st.integers(0, 9)) == 0:                   # one extreme value
             row[draw(st.integers(1, len(row) - 1))] = draw(EXTREME)
         rows.append(row)
         prev = (row[1], row[2], row[3])
     header = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max"
-    cell = lambda c: "" if c is None else (str(c) if isinstance(c, (int, str)) else repr(float(c)))
+    def cell(c):
+        return "" if c is None else (str(c) if isinstance(c, (int, str)) else repr(float(c)))
     return "\n".join([header] + [",".join(cell(c) for c in row) for row in rows]) + "\n"
 
 

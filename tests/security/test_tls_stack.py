@@ -76,7 +76,7 @@ def test_the_operator_commands_the_plc_and_nobody_else_can(tls_stack, zenoh_cert
     wait_until(lambda: "trace" in _kinds(rec, run), 15, what="the recording")
     kinds = _kinds(rec, run)
     assert kinds["upload"] == 1 and kinds["execute"] == 1
-    assert {k for k in ("request", "segments", "task", "joint", "report", "status")} <= set(kinds)
+    assert {"request", "segments", "task", "joint", "report", "status"} <= set(kinds)
 
 
 def _kinds(rec, run: str) -> Counter:

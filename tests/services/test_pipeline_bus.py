@@ -138,7 +138,8 @@ def test_the_segmenter_refuses_limits_above_the_robots_with_a_named_error(stages
         assert (err.stage, err.code, err.exit_code) == ("segmenter", "limit", 2)
         assert err.message == ("segmenter: a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 "
                                "(tcp.acceleration in rl5_1450.toml)")
-        assert (err.details["field"], err.details["robot_field"], err.details["limit"]) == ("a_max", "tcp.acceleration", 10.0)
+        assert ((err.details["field"], err.details["robot_field"], err.details["limit"])
+                == ("a_max", "tcp.acceleration", 10.0))
         fast = parse_points("name,x,y,z,q4,q5,v_max\nA,0,0,-1.40,0,0,\nB,0.1,0,-1.40,0,0,1.6\n")
         with pytest.raises(RemoteError) as info:
             submit_points(s, fast, THESIS, ROBOT.name, stage_timeout=20)

@@ -2,6 +2,7 @@
 import os
 import signal
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -43,7 +44,7 @@ def _grandchild(spawn, mode, code):
 
 def test_the_kernel_signals_the_child_when_its_parent_is_sigkilled(spawn):
     middle, pid = _grandchild(spawn, "kernel", SLEEPER)
-    wait_until(lambda: open(f"/proc/{pid}/cmdline").read().startswith(sys.executable),
+    wait_until(lambda: Path(f"/proc/{pid}/cmdline").read_text().startswith(sys.executable),
                timeout=10, what="the grandchild running")
     assert not _gone(pid)
     os.kill(middle.pid, signal.SIGKILL)

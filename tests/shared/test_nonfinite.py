@@ -180,7 +180,7 @@ def test_only_documented_fields_opt_out():
              if spec.nonfinite is not None}
     assert found == OPT_OUTS
     for cls in TYPES:
-        for name, spec in cls._specs.items():
+        for _name, spec in cls._specs.items():
             if spec.nonfinite is not None:
                 assert len(spec.nonfinite) > 20  # says what the values mean
 

@@ -356,7 +356,8 @@ def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
                                                     "settings": {**LIMITS, "a_max": "50"}})
     err = json.loads(body)["error"]
     assert status == 400
-    assert (err["kind"], err["field"], err["setting"], err["value"], err["limit"]) == ("limit", "a_max", "a_max", 50, 10)
+    assert ((err["kind"], err["field"], err["setting"], err["value"], err["limit"])
+            == ("limit", "a_max", "a_max", 50, 10))
     assert err["message"] == ("a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration in "
                               "rl5_1450.toml)")
     assert err["robot_field"] == "tcp.acceleration"

@@ -47,7 +47,8 @@ def plan_and_wait(page, ok: bool | None = None) -> dict:
 
 def trace_of(page, div: str, name: str) -> dict:
     return page.evaluate("([d, n]) => { const t = document.getElementById(d).data.find(t => t.name === n);"
-                         " return t ? {x: Array.from(t.x), y: Array.from(t.y), z: t.z ? Array.from(t.z) : null} : null; }",
+                         " return t ? {x: Array.from(t.x), y: Array.from(t.y),"
+                         " z: t.z ? Array.from(t.z) : null} : null; }",
                          [div, name])
 
 
@@ -55,7 +56,8 @@ def test_typed_points_plan_into_a_path_and_a_speed_profile(page, stack):
     type_points(page, example_points())
     assert page.locator("#points-body tr[data-row]").count() == 4
     page.wait_for_function("document.getElementById('preview3d').data && "
-                           "document.getElementById('preview3d').data.some(t => t.name === 'Points' && t.x.length === 4)")
+                           "document.getElementById('preview3d').data"
+                           ".some(t => t.name === 'Points' && t.x.length === 4)")
     shot(page, "points")
     set_limits(page)
     plan = plan_and_wait(page, ok=True)
@@ -117,7 +119,8 @@ def test_a_broken_limit_is_marked_in_the_segment_table_on_the_path_and_on_the_pl
     page.click("#tab-trajectory")
     assert page.inner_text("#adjustments li >> nth=0").startswith("Would lower (Strict): ")
     marks = trace_of(page, "path3d", "Limit broken")
-    assert [v["pos"][0], v["pos"][1], v["pos"][2]] in [pytest.approx(list(p)) for p in zip(marks["x"], marks["y"], marks["z"])]
+    assert [v["pos"][0], v["pos"][1], v["pos"][2]] in [pytest.approx(list(p))
+                                                       for p in zip(marks["x"], marks["y"], marks["z"])]
     shapes = page.evaluate("document.getElementById('motion-plot').layout.shapes")
     assert any(s["line"]["color"] == "#c62828" and s["x0"] == pytest.approx(v["t"]) for s in shapes)
     assert page.locator("#violations-table tbody tr").count() == len(plan["violations"]) == 3
@@ -174,7 +177,8 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
     page.click("#tab-trajectory")
     page.wait_for_function("!document.getElementById('upload-btn').disabled")
     page.click("#upload-btn")
-    page.wait_for_function("window.deltaplanConsole.exec.last && window.deltaplanConsole.exec.last.state === 'uploaded'",
+    page.wait_for_function("window.deltaplanConsole.exec.last"
+                           " && window.deltaplanConsole.exec.last.state === 'uploaded'",
                            timeout=30_000)
     assert "Uploaded" in page.inner_text("#plc-status")
     page.click("#execute-btn")
@@ -199,7 +203,8 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
     assert robot["x"] and robot["z"][0] == pytest.approx(-1.46, abs=1e-3)  # at D, the end of the path
     dev = page.inner_text("#deviation")
     assert "largest TCP deviation" in dev and "mm" in dev
-    page.wait_for_function("(() => { const t = document.getElementById('path3d').data.find(t => t.name === 'Actual (trace)');"
+    page.wait_for_function("(() => { const t = document.getElementById('path3d').data"
+                           ".find(t => t.name === 'Actual (trace)');"
                            " return t && t.x.length > 10; })()")
     shot(page, "execution")
     assert plan["run"] == page.evaluate("window.deltaplanConsole.exec.run")

@@ -56,7 +56,7 @@ def plc_state(url: str) -> tuple[PlcState, int]:
     return asyncio.run(read())
 
 
-def test_quick_plc_restart_mid_run_is_failed_plc_restarted_not_aborted(own_router, spawn, plan):
+def test_quick_plc_restart_mid_run_is_failed_plc_restarted_not_aborted(own_router, spawn, plan):  # noqa: F811 - the imported fixture
     endpoint, _ = own_router
     url = f"opc.tcp://127.0.0.1:{free_port()}"
     sim = start_sim(spawn, url)
@@ -133,7 +133,7 @@ def _cut(ua, proxy):
     return cut
 
 
-def test_link_cut_mid_run_trips_the_plc_watchdog_and_the_run_fails_with_its_text(proxied, plan):
+def test_link_cut_mid_run_trips_the_plc_watchdog_and_the_run_fails_with_its_text(proxied, plan):  # noqa: F811 - the imported fixture
     """The reconnect takes 0.2 s at least; the watchdog (60 ms) does not wait for it."""
     endpoint, ua, sim, proxy = proxied
     with bus.open_session(endpoint) as session:
@@ -147,7 +147,7 @@ def test_link_cut_mid_run_trips_the_plc_watchdog_and_the_run_fails_with_its_text
 
 
 @pytest.mark.parametrize("proxied", [None], indirect=True)
-def test_link_cut_and_back_while_the_plc_runs_on_without_a_watchdog_ends_done(proxied, plan):
+def test_link_cut_and_back_while_the_plc_runs_on_without_a_watchdog_ends_done(proxied, plan):  # noqa: F811 - the imported fixture
     endpoint, ua, sim, proxy = proxied
     with bus.open_session(endpoint) as session:
         got = interrupt_execution(session, plan, 5, _cut(ua, proxy))
@@ -159,7 +159,7 @@ def test_link_cut_and_back_while_the_plc_runs_on_without_a_watchdog_ends_done(pr
         assert any("lost and recovered" in d and "kept running" in d for d in details), details
 
 
-def test_link_cut_and_the_plc_stops_unobserved_is_failed_connection_lost(proxied, plan):
+def test_link_cut_and_the_plc_stops_unobserved_is_failed_connection_lost(proxied, plan):  # noqa: F811 - the imported fixture
     endpoint, ua, sim, proxy = proxied
     with bus.open_session(endpoint) as session:
         async def cut_and_stop() -> None:   # one step of the loop: nothing sees in between

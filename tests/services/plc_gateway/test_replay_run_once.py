@@ -209,7 +209,7 @@ def test_a_forged_or_replayed_command_of_an_executed_run_is_refused_by_name(ua, 
             "a forged upload")
     # replayed: the recorded payloads, bit-exact, within the stale limit (what replay once did)
     for kind in ("upload", "execute"):
-        refused(lambda: session.put(keys.run_key(NAME, res.run, kind), recorded[kind]),
+        refused(lambda: session.put(keys.run_key(NAME, res.run, kind), recorded[kind]),  # noqa: B023 - called within this iteration
                 f"the recorded {kind}")
     # the command line gets the named error and exit code 2
     with pytest.raises(ExecutionError) as info:

@@ -89,8 +89,9 @@ class Collector:
                         return t, m
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"no {what} within {timeout} s; got "
-                                         f"{[(k, getattr(m, 'state', type(m).__name__)) for _t, k, m in self.items if k != 'progress']}")
+                    got = [(k, getattr(m, "state", type(m).__name__)) for _t, k, m in self.items
+                           if k != "progress"]
+                    raise AssertionError(f"no {what} within {timeout} s; got {got}")
                 self.cond.wait(min(left, 0.1))
 
     def wait_state(self, *states: str, timeout: float = 10.0):
@@ -374,7 +375,7 @@ def test_gateway_process_liveliness_and_clean_stop_on_sigint_and_sigterm(spawn, 
            for sig, path in ((signal.SIGINT, _robot_copy(tmp_path, "gw-a")),
                                                 (signal.SIGTERM, _robot_copy(tmp_path, "gw-b")))}
     with bus.open_session(endpoint) as s:
-        for sig, gw in gws.items():
+        for gw in gws.values():
             gw.wait_line(r"plc_gateway: ready", timeout=20)
         wait_until(lambda: {(r, "plc_gateway") for r in ("gw-a", "gw-b")}
                    <= set(bus.alive_services(s, None, 0.5)), what="the liveliness tokens")

@@ -31,7 +31,7 @@ BOUND = WATCHDOG_TIMEOUT + 2 * 0.005 + PlcParams.watchdog_stop_time
 SLACK = 10.0
 
 
-def test_a_sigkilled_gateway_leaves_no_unsupervised_motion(own_router, spawn, plan):
+def test_a_sigkilled_gateway_leaves_no_unsupervised_motion(own_router, spawn, plan):  # noqa: F811 - the imported fixture
     endpoint, _ = own_router
     ua = LoopThread()
     sim = PlcSimServer(sim_config(servo_tau=0.01))

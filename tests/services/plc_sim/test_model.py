@@ -58,7 +58,7 @@ def test_servo_matches_fine_integration_of_the_ode():
         a, b = prev, r[k]
         for s in range(sub):
             def f(t, y):
-                return (a + (b - a) * t / DT - y) / tau
+                return (a + (b - a) * t / DT - y) / tau  # noqa: B023 - called within this iteration
             t = s * h
             k1 = f(t, yy)
             k2 = f(t + h / 2, yy + h / 2 * k1)

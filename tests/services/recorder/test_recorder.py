@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared import keys
-from shared.messages import Abort, Error, Message, Progress, Status, Trace, Upload, message
+from shared.messages import Abort, Array, Error, Message, Progress, Status, Trace, Upload, message
 
 from services.recorder import views
 from services.recorder.mcap_io import RunWriter, read_recording, run_info

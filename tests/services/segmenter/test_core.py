@@ -72,7 +72,8 @@ def test_orientation_at_first_and_last_point():
 
 
 def test_no_blend_at_a_reorientation():
-    e = error_of("A,0,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.01,0,0,0,,\nB2,0.1,0,-1.4,0,0,30,0,,\nC,0.1,0.1,-1.4,0,0,0,0,,\n")
+    e = error_of("A,0,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.01,0,0,0,,\n"
+                 "B2,0.1,0,-1.4,0,0,30,0,,\nC,0.1,0.1,-1.4,0,0,0,0,,\n")
     assert e.point == "B" and "reorientation" in str(e)
 
 

@@ -48,7 +48,7 @@ def test_corners_without_blend_and_arcs_are_rest_points():
     assert b.duration == pytest.approx(sum(t for _, t in b.chains))
     # the first chain is one line at rest at both ends: the closed form
     assert b.chains[0][1] == pytest.approx(0.1 / 0.05 + 0.05 / 0.2, rel=1e-9)
-    for s, x in b.profiles:
+    for _s, x in b.profiles:
         assert x[0] == 0.0 and x[-1] == 0.0
 
 
@@ -135,7 +135,7 @@ def test_the_bound_is_below_toppra_and_the_plan_on_random_paths():
     """Random 3-5 point paths at the robot's limits (joint-limited): our bound with the joint
     limits only is below TOPP-RA's on the same joint path, and the full bound below the
     --fastest plan."""
-    hypothesis = pytest.importorskip("hypothesis")
+    pytest.importorskip("hypothesis")
     from hypothesis import HealthCheck, assume, given, settings
     from hypothesis import strategies as st
 
