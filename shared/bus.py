@@ -484,7 +484,7 @@ def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
     or with what ``info()`` returns at each query (a service whose health changes: the
     recorder).  Returns the queryable (keep it referenced)."""
     current = info if callable(info) else None
-    first = current() if current is not None else info
+    first = info() if callable(info) else info
     key = keys.alive_key(first.robot, first.service)
     payload = first.to_msgpack()
 
@@ -523,7 +523,7 @@ def alive_tokens(session: zenoh.Session, robot: str | None = None,
     for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
         if reply.ok is not None:
             p = keys.try_parse_key(str(reply.ok.key_expr))
-            if p is not None and p.kind == "alive":
+            if p is not None and p.kind == "alive" and p.service is not None:
                 out.add((p.robot, p.service))
     return sorted(out)
 
@@ -592,7 +592,7 @@ class _AliveHub:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         p = keys.try_parse_key(str(sample.key_expr))
-        if p is None or p.kind != "alive":
+        if p is None or p.kind != "alive" or p.service is None:
             return
         up = sample.kind == zenoh.SampleKind.PUT
         with self.cond:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import rsa
+from cryptography.hazmat.primitives.asymmetric import ec, rsa
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from shared.errors import InputError
@@ -207,7 +207,7 @@ class TrustList:
 
     @classmethod
     def from_paths(cls, paths: Iterable[str | Path]) -> TrustList:
-        certs = []
+        certs: list[x509.Certificate] = []
         for raw in paths:
             p = Path(raw)
             if p.is_dir():
@@ -257,7 +257,6 @@ class ZenohFiles:
 
 
 def _ec_key():
-    from cryptography.hazmat.primitives.asymmetric import ec
     return ec.generate_private_key(ec.SECP256R1())
 
 
@@ -298,6 +297,14 @@ def make_zenoh_ca(*, days: int = 3650, name: str = "deltaplan Zenoh CA"):
     return cert, key
 
 
+def _issuer_key(ca_cert: x509.Certificate) -> rsa.RSAPublicKey | ec.EllipticCurvePublicKey:
+    """The CA's public key: RSA (what :func:`make_ca` makes) or EC."""
+    key = ca_cert.public_key()
+    if not isinstance(key, (rsa.RSAPublicKey, ec.EllipticCurvePublicKey)):
+        raise InputError(f"the CA's key is {type(key).__name__}, not an RSA or EC key")
+    return key
+
+
 def make_zenoh_cert(name: str, ca_cert: x509.Certificate, ca_key, *, server: bool = False,
                     hosts: Sequence[str] | None = None, days: int = 365):
     """A certificate for the Zenoh identity ``name`` (its CN), signed by the CA: an end entity
@@ -325,7 +332,7 @@ def make_zenoh_cert(name: str, ca_cert: x509.Certificate, ca_key, *, server: boo
             encipher_only=False, decipher_only=False), critical=True)
         .add_extension(x509.ExtendedKeyUsage(usages), critical=False)
         .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
-        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_cert.public_key()),
+        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(_issuer_key(ca_cert)),
                        critical=False)
     )
     if server:

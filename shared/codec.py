@@ -180,7 +180,7 @@ def array_to_map(value: np.ndarray, field: str = "") -> dict[str, Any]:
     if not arr.flags.c_contiguous:
         arr = arr.copy(order="C")  # (np.ascontiguousarray would turn a 0-d array into 1-d)
     # A memoryview of the array's own buffer: msgpack copies it once, straight into the payload.
-    data = memoryview(arr.reshape(-1).view(np.uint8))
+    data = arr.reshape(-1).view(np.uint8).data
     return {"dtype": dt.str, "shape": [int(n) for n in arr.shape], "data": data}
 
 

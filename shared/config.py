@@ -234,6 +234,11 @@ def _num(table: dict[str, Any], key: str, path: str, *, positive: bool = False,
     return value
 
 
+def _vec3(table: dict[str, Any], key: str, path: str) -> tuple[float, float, float]:
+    x, y, z = _vec(table, key, path, 3)
+    return x, y, z
+
+
 def _vec(table: dict[str, Any], key: str, path: str, n: int) -> tuple[float, ...]:
     full = f"{path}.{key}"
     value = _get(table, key, full)
@@ -307,12 +312,12 @@ def parse_robot(data: dict[str, Any], source: str = "") -> RobotConfig:
         p = f"workzone.blocked[{i}]"
         if not isinstance(b, dict):
             raise ConfigError(p, "must be a table")
-        lo, hi = _vec(b, "min", p, 3), _vec(b, "max", p, 3)
+        lo, hi = _vec3(b, "min", p), _vec3(b, "max", p)
         for k in range(3):
             if not lo[k] < hi[k]:
                 raise ConfigError(f"{p}.min", f"empty box along {'xyz'[k]}: {lo[k]} >= {hi[k]}")
         boxes.append(Box(name=str(b.get("name", f"box {i}")), min=lo, max=hi))
-    workzone = WorkZone(_vec(w, "sphere_center", "workzone", 3),
+    workzone = WorkZone(_vec3(w, "sphere_center", "workzone"),
                         _num(w, "sphere_radius", "workzone", positive=True), tuple(boxes))
     plc = _table(data, "plc")
     cycle = _num(plc, "cycle", "plc", positive=True)

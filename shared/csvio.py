@@ -9,8 +9,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -115,7 +117,7 @@ def read_table(path: str | Path) -> Table:
     return parse_table(text, str(p))
 
 
-def write_table(path: str | Path, header: list[str], columns: list[np.ndarray | list[str]]) -> None:
+def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarray | list[str]]) -> None:
     """Write columns (each shape (N,)) under ``header``.  Floats are written with repr precision
     (round-trip exact); string columns as they are."""
     n = len(columns[0]) if columns else 0
@@ -130,13 +132,13 @@ def write_table(path: str | Path, header: list[str], columns: list[np.ndarray | 
         head = io.StringIO()
         csv.writer(head, lineterminator="\n").writerow(header)
         cells, varying = [], []
-        for c in columns:
-            if n and c.dtype.kind == "f" and c.dtype.itemsize == 8 and \
-                    bool((c.view(np.int64) == c.view(np.int64)[0]).all()):
-                cells.append(repr(float(c[0])))
+        for a in cast(Sequence[np.ndarray], columns):  # all arrays: checked above
+            if n and a.dtype.kind == "f" and a.dtype.itemsize == 8 and \
+                    bool((a.view(np.int64) == a.view(np.int64)[0]).all()):
+                cells.append(repr(float(a[0])))
             else:
-                cells.append("%r" if c.dtype.kind == "f" else "%s")
-                varying.append(c.tolist())
+                cells.append("%r" if a.dtype.kind == "f" else "%s")
+                varying.append(a.tolist())
         row = ",".join(cells) + "\n"
         lines = [head.getvalue()] + ([row % r for r in zip(*varying)] if varying else [row] * n)
         Path(path).write_text("".join(lines))

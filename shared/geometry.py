@@ -158,7 +158,7 @@ class PathPrimitive:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        return self.to_dict() == other.to_dict()  # type: ignore[attr-defined]
+        return self.to_dict() == other.to_dict()
 
     def __hash__(self) -> int:
         return hash(repr(self.to_dict()))
@@ -357,11 +357,11 @@ class Arc(PathPrimitive):
         return _readonly(cross3(self.u, self.v))
 
     @property
-    def start(self) -> np.ndarray:  # type: ignore[override]
+    def start(self) -> np.ndarray:
         return _readonly(self.center + self.radius * self.u)
 
     @property
-    def end(self) -> np.ndarray:  # type: ignore[override]
+    def end(self) -> np.ndarray:
         return _readonly(self.evaluate(np.array([self.length]))[0][0])
 
     def evaluate(self, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -483,12 +483,12 @@ class PHBlend(PathPrimitive):
 
     # ----------------------------------------------------------------- interface
     @property
-    def start(self) -> np.ndarray:  # type: ignore[override]
+    def start(self) -> np.ndarray:
         """corner - rho n_in (exactly; evaluate(0) gives the same point)."""
         return self._start  # type: ignore[attr-defined]
 
     @property
-    def end(self) -> np.ndarray:  # type: ignore[override]
+    def end(self) -> np.ndarray:
         """corner + rho n_out (evaluate(length) agrees to rounding, ~1e-16 relative)."""
         return self._end  # type: ignore[attr-defined]
 

@@ -67,7 +67,7 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Annotated, Any, ClassVar, Literal, TypeVar, dataclass_transform
+from typing import Annotated, Any, ClassVar, Literal, Self, TypeVar, dataclass_transform
 
 import numpy as np
 
@@ -668,7 +668,7 @@ def _compile(cls: type[Payload]) -> None:
     localns = dict(vars(cls).items())
     specs: dict[str, Spec] = {}
     required = set()
-    for f in dataclasses.fields(cls):
+    for f in dataclasses.fields(typing.cast(Any, cls)):  # a dataclass by now
         if f.name in ENVELOPE:
             continue
         ann = f.type
@@ -727,7 +727,7 @@ class Message(Payload):
 
     def with_envelope(self, *, run: str | None = None, robot: str | None = None,
                       source: str | None = None, stamp_ns: int | None = None,
-                      only_missing: bool = False) -> Message:
+                      only_missing: bool = False) -> Self:
         """A copy with envelope fields replaced (or, with ``only_missing``, filled where empty)."""
         changes: dict[str, Any] = {}
         for name, value in (("run", run), ("robot", robot), ("source", source)):
@@ -757,13 +757,13 @@ class Message(Payload):
 
     @classmethod
     def from_msgpack(cls, payload: bytes | bytearray | memoryview,
-                     limits: Limits = DEFAULT_LIMITS) -> Message:
+                     limits: Limits = DEFAULT_LIMITS) -> Self:
         """Decode a payload.  On :class:`Message` itself, any registered type; on a subclass,
         only that type (``DecodeError`` for another schema)."""
         msg = decode(payload, limits)
         if cls is not Message and not isinstance(msg, cls):
             raise DecodeError("schema", f"expected {cls.SCHEMA}, got {msg.SCHEMA}")
-        return msg
+        return typing.cast(Self, msg)
 
     def summary(self) -> str:
         return f"run={self.run} source={self.source} " + super().summary()

@@ -270,7 +270,7 @@ def crc32_of(positions: np.ndarray, velocities: np.ndarray) -> int:
     """
     p = np.ascontiguousarray(positions, dtype="<f8")
     v = np.ascontiguousarray(velocities, dtype="<f8")
-    return zlib.crc32(memoryview(v).cast("B"), zlib.crc32(memoryview(p).cast("B"))) & 0xFFFFFFFF
+    return zlib.crc32(v.data.cast("B"), zlib.crc32(p.data.cast("B"))) & 0xFFFFFFFF
 
 
 # --------------------------------------------------------------------------- machine limits

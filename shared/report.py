@@ -139,7 +139,7 @@ def _limit_fields(d: dict[str, Any]) -> dict[str, Any]:
     return {"adjustments": tuple(Adjustment.from_dict(a) for a in adjustments), "limits": limits}
 
 
-def _bound_fields(d: dict[str, Any]) -> dict[str, float | None]:
+def _bound_fields(d: dict[str, Any]) -> dict[str, Any]:
     """The optional time_optimal_bound and bound_ratio of a report's plain form (None or a
     finite positive number; InputError otherwise)."""
     out: dict[str, float | None] = {}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from shared.errors import InputError
 from shared.settings import PlanSettings
 
 KINDS = ("line", "arc", "blend", "reorient")
-_GEOMETRY = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
+_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
 
 
 def geometry_to_dict(g: Any) -> dict[str, Any] | None:
@@ -104,9 +104,10 @@ class Segment:
                 index=_index(d["index"], label, "index"), kind=kind, name=name,
                 geometry=geometry_from_dict(d["geometry"]), point=_index(d["point"], label, "point"),
                 **{k: _number(d[k], label, k) for k in ("v_start", "v_end", "v_mid", "v_max", "a_max", "j_max")},
-                position=_vector(d.get("position"), 3, label, "position"),
-                q_from=_vector(d.get("q_from"), 2, label, "q_from"),
-                q_to=_vector(d.get("q_to"), 2, label, "q_to"),
+                position=cast("tuple[float, float, float] | None",
+                              _vector(d.get("position"), 3, label, "position")),
+                q_from=cast("tuple[float, float] | None", _vector(d.get("q_from"), 2, label, "q_from")),
+                q_to=cast("tuple[float, float] | None", _vector(d.get("q_to"), 2, label, "q_to")),
                 fixed_speed=bool(d.get("fixed_speed", True)),
             )
         except KeyError as exc:

@@ -61,7 +61,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, Generic, TypeVar, cast
 
 from shared import bus, keys
 from shared.codec import DecodeError
@@ -70,7 +70,9 @@ from shared.errors import BusyError, DeltaplanError, ShortenFilter
 from shared.lifetime import ENV_PARENT, watch_parent  # noqa: F401 - re-exported for the services
 from shared.messages import Alive, Error, Message, decode
 
-Handler = Callable[[Message, RobotConfig], "Message | Sequence[Message] | None"]
+#: the message type a stage consumes (its ``input_types``; Message when it takes any)
+In = TypeVar("In", bound=Message)
+Handler = Callable[[In, RobotConfig], "Message | Sequence[Message] | None"]
 ENV_SHARD = "DELTAPLAN_SHARD"
 MAX_QUEUE = 256              # runs waiting for the worker
 MAX_QUEUE_BYTES = 512 << 20  # their payloads, bytes
@@ -147,7 +149,7 @@ class Lanes:
             return len(self.items[False]) + len(self.items[True])
 
 
-class StageService:
+class StageService(Generic[In]):
     """Runs ``handler`` for every ``input_kind`` message of ``robot``'s runs in shard ``k/n``.
 
     :param name: service name (liveliness token, ``source`` of outputs, ``stage`` of errors)
@@ -162,14 +164,14 @@ class StageService:
     :param is_large: ``is_large(message) -> bool``, after decoding: a large run
     """
 
-    def __init__(self, name: str, input_kind: str, output_kind: str | None, handler: Handler, *,
+    def __init__(self, name: str, input_kind: str, output_kind: str | None, handler: Handler[In], *,
                  robot: RobotConfig, shard: tuple[int, int] = (0, 1), version: str | None = None,
                  endpoint: str | None = None,
-                 input_types: Iterable[type[Message]] | None = None,
+                 input_types: Iterable[type[In]] | None = None,
                  max_queue: int = MAX_QUEUE, max_queue_bytes: int = MAX_QUEUE_BYTES,
                  workers: int = WORKERS, large_workers: int = LARGE_WORKERS,
                  large_bytes: int | None = LARGE_BYTES,
-                 is_large: Callable[[Message], bool] | None = None) -> None:
+                 is_large: Callable[[In], bool] | None = None) -> None:
         keys.validate_name(name, "service name")
         keys.stage_input(robot.name, input_kind)  # validates robot name and kind
         if output_kind is not None:
@@ -263,7 +265,7 @@ class StageService:
         the pick-and-place is 2.9 MB), or its Error."""
         t0 = time.perf_counter()
         try:
-            result = self.handler(msg, self.robot)
+            result = self.handler(cast(In, msg), self.robot)  # of input_types: checked at decoding
             outputs = self._outputs(result, robot, run)
         except Exception as exc:  # noqa: BLE001 - every failure becomes an Error message
             with self._admit:
@@ -283,7 +285,7 @@ class StageService:
         if self.is_large is None:
             return False
         try:
-            return bool(self.is_large(msg))
+            return bool(self.is_large(cast(In, msg)))
         except Exception:  # noqa: BLE001
             return False
 
@@ -493,9 +495,9 @@ def add_service_options(parser: argparse.ArgumentParser, *, shard: bool = True,
 
 
 def main(argv: Sequence[str] | None, *, name: str, input_kind: str, output_kind: str | None,
-         handler: Handler, version: str | None = None, description: str | None = None,
-         input_types: Iterable[type[Message]] | None = None,
-         is_large: Callable[[Message], bool] | None = None,
+         handler: Handler[In], version: str | None = None, description: str | None = None,
+         input_types: Iterable[type[In]] | None = None,
+         is_large: Callable[[In], bool] | None = None,
          large_bytes: int | None = LARGE_BYTES) -> int:
     """Command line of a stage service: ``python -m services.<stage> [--endpoint E]
     [--robot FILE] [--shard k/n]``.  Returns the exit code (2 bad config, 4 no router)."""
