@@ -1,4 +1,5 @@
-# Two commands on a fresh machine: `make demo` runs the main job (deltaplan demo), `make test` runs the tests.
+# Two commands on a fresh machine: `make demo` runs the main job (deltaplan demo), `make test` runs the tests
+# (after `make lint`: ruff and mypy, configured in pyproject.toml, zero findings).
 # Each creates .venv in the checkout when it is missing and installs the project into it; `make test`
 # also installs Debian's chromium for the console's browser tests (.ci/install-browser.sh).
 PY ?= python3
@@ -6,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo lint test bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -17,7 +18,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/deltaplan demo
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	bash .ci/install-browser.sh
 	$(BIN)/python -m pytest
 
@@ -25,4 +30,4 @@ bench: $(STAMP)
 	$(BIN)/python -m bench
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out .mypy_cache .ruff_cache
