@@ -9,12 +9,15 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from typing import TypeVar
 
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import check_points, leaves_speeds_blank
 from shared.messages import Error, Message
+from shared.plan_messages import Joint, Task
+from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
@@ -74,6 +77,18 @@ class RunWatcher:
                 self.cond.wait(left)
 
 
+_M = TypeVar("_M", bound=Message)
+
+
+def expect(msg: Message, cls: type[_M], stage: str, run: str) -> _M:
+    """``msg`` if it is a ``cls``; a message of another type on a stage's output key is a
+    TransportError naming the stage (not an AttributeError further on)."""
+    if not isinstance(msg, cls):
+        raise TransportError(f"the {stage} answered run {run} with a {msg.SCHEMA}, not a {cls.SCHEMA}",
+                             stage=stage, run=run)
+    return msg
+
+
 @dataclass(frozen=True)
 class SubmitResult:
     run: str
@@ -110,5 +125,6 @@ def submit_points(session, points: PointTable, settings: PlanSettings, robot: st
         latency = time.monotonic() - t0
     finally:
         sub.undeclare()
-    return SubmitResult(run, task_from_message(got["task"]), joint_from_message(got["joint"]),
-                        report_from_message(got["report"]), latency)
+    return SubmitResult(run, task_from_message(expect(got["task"], Task, "timescaler", run)),
+                        joint_from_message(expect(got["joint"], Joint, "kinematics", run)),
+                        report_from_message(expect(got["report"], ReportMessage, "kinematics", run)), latency)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -223,7 +224,7 @@ def deviation_report(alignment: Alignment, planned_segment: np.ndarray | None = 
         per = []
         for s in np.unique(seg):
             sel = d[seg == s]
-            item = {"segment": int(s), "points": int(sel.size), "max": float(sel.max()),
+            item: dict[str, Any] = {"segment": int(s), "points": int(sel.size), "max": float(sel.max()),
                     "rms": float(np.sqrt(np.mean(sel ** 2)))}
             if segment_names and int(s) in segment_names:
                 item["name"] = segment_names[int(s)]

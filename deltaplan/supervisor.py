@@ -148,7 +148,8 @@ class Child:
         self.line_seen = threading.Event()
         self.restarts = 0
 
-    def start(self, env: dict[str, str]) -> None:
+    def start(self, env: dict[str, str]) -> subprocess.Popen:
+        """Start the child (again); returns its process."""
         # its own identity on a TLS bus (the CN of its certificate), whatever the shell says
         env = {**env, bus.ENV_IDENTITY: self.name}
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
@@ -159,6 +160,7 @@ class Child:
         self.restart_at = None
         threading.Thread(target=self._pump, args=(self.proc,), daemon=True,
                          name=f"out-{self.name}").start()
+        return self.proc
 
     def _pump(self, proc: subprocess.Popen) -> None:
         want = self.ready_mode[5:] if self.ready_mode.startswith("line:") else None
@@ -201,12 +203,12 @@ class Supervisor:
     def _start_router(self) -> None:
         argv = [sys.executable, "-m", "shared.bus", "router", "--listen", self.options.endpoint]
         self.router = Child("router", argv, "line:router ready")
-        self.router.start(self.env)
+        proc = self.router.start(self.env)
         deadline = time.monotonic() + 15.0
         while not self.router.line_seen.wait(0.05):
             if not self.router.running():
                 raise TransportError(f"cannot start the Zenoh router on {self.options.endpoint} "
-                                     f"(exit code {self.router.proc.returncode}; is the port in use?)")
+                                     f"(exit code {proc.returncode}; is the port in use?)")
             if time.monotonic() > deadline:
                 self._stop_child(self.router)
                 raise TransportError(f"the Zenoh router on {self.options.endpoint} did not "
@@ -229,7 +231,7 @@ class Supervisor:
     @staticmethod
     def _signal(children: list[Child], sig: int) -> None:
         for c in children:
-            if c.running():
+            if c.proc is not None and c.running():
                 try:
                     c.proc.send_signal(sig)
                 except ProcessLookupError:  # pragma: no cover
@@ -273,16 +275,14 @@ class Supervisor:
             # unreachable one fails `up` before anything started.)
             first = [c for c in self.children if c.name in off_bus] if self.start_router else []
             for c in first:
-                c.start(self.env)
-                _log(f"started {c.name} (pid {c.proc.pid})")
+                _log(f"started {c.name} (pid {c.start(self.env).pid})")
             if self.start_router:
                 self._start_router()
             with bus.open_session(opts.endpoint, identity="supervisor") as session:
                 watcher = bus.AliveWatcher(session, opts.robot)
                 for c in self.children:
                     if c not in first:
-                        c.start(self.env)
-                        _log(f"started {c.name} (pid {c.proc.pid})")
+                        _log(f"started {c.name} (pid {c.start(self.env).pid})")
                 t0 = time.monotonic()
                 warned = False
                 # every 20 ms until ready (`ready` follows the last token at once), then 100 ms
@@ -293,8 +293,7 @@ class Supervisor:
                             self._schedule_restart(c, now)
                         elif c.restart_at is not None and now >= c.restart_at:
                             c.restarts += 1
-                            c.start(self.env)
-                            _log(f"restarted {c.name} (pid {c.proc.pid})")
+                            _log(f"restarted {c.name} (pid {c.start(self.env).pid})")
                     if not self.ready_printed:
                         alive = watcher.services(opts.robot)
                         waiting = [c.name for c in self.children if not self._is_ready(c, alive)]

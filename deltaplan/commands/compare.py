@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.csvio import read_table, write_table
+from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError
 
 from deltaplan.compare import align, deviation_report
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _xyz(path: str, what: str) -> tuple[np.ndarray, object]:
+def _xyz(path: str, what: str) -> tuple[np.ndarray, Table]:
     table = read_table(path)
     table.require("x", "y", "z")
     pts = np.column_stack([table.floats(c) for c in "xyz"])

@@ -186,7 +186,7 @@ def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
          f"(insecure, loopback, {scale}); log {stack.log_path}")
     took = stack.start(args.ready_timeout)
     _say(f"stack ready in {took:.1f} s")
-    settings = PlanSettings(**LIMITS)
+    settings = PlanSettings(v_max=LIMITS["v_max"], a_max=LIMITS["a_max"], j_max=LIMITS["j_max"])
     with bus.open_session(stack.endpoint) as session:
         alive = sorted(s for _r, s in bus.alive_services(session, robot.name))
         _say(f"services alive: {', '.join(alive)}")

@@ -10,6 +10,7 @@ unreachable or singular row is an error naming its line.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     table = read_table(args.input)
     groups = read_groups(table, GROUPS)
-    kw = {}
+    kw: dict[str, Any] = {}
     if len(groups) > 1:
         kw.update(vel=groups[1][:, :3], dq45=groups[1][:, 3:])
     if len(groups) > 2:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.messages import Message
+from shared.messages import Message, Progress, Trace
 
 MAX_POINTS = 20_000
 
@@ -43,7 +43,8 @@ class View:
     data: Any
 
 
-ViewFn = Callable[[Message, str], list[View]]
+#: ``fn(message, kind)``; the message is of the type name the function is registered for
+ViewFn = Callable[[Any, str], list[View]]
 _VIEWS: dict[str, ViewFn] = {}
 
 
@@ -77,7 +78,7 @@ def _floats(a: np.ndarray) -> list:
     return np.where(np.isfinite(a), a, 0.0).tolist()
 
 
-SERIES_TCP_SCHEMA = {
+SERIES_TCP_SCHEMA: dict[str, Any] = {
     "title": "deltaplan.json.TcpSeries", "type": "object",
     "description": "TCP position samples: time [s], x, y, z [m]",
     "properties": {k: _num_array_schema(u) for k, u in
@@ -85,7 +86,7 @@ SERIES_TCP_SCHEMA = {
     "required": ["t", "x", "y", "z"],
 }
 
-SERIES_JOINT_SCHEMA = {
+SERIES_JOINT_SCHEMA: dict[str, Any] = {
     "title": "deltaplan.json.JointSeries", "type": "object",
     "description": "Axis position samples: time [s], q1..q5 [rad]",
     "properties": {k: _num_array_schema(u) for k, u in
@@ -94,7 +95,7 @@ SERIES_JOINT_SCHEMA = {
     "required": ["t", "q1", "q2", "q3", "q4", "q5"],
 }
 
-PROGRESS_SCHEMA = {
+PROGRESS_SCHEMA: dict[str, Any] = {
     "title": "deltaplan.json.Progress", "type": "object",
     "description": "Live progress: sample index, time [s], TCP x, y, z [m], q1..q5 [rad]",
     "properties": {"index": {"type": "integer"},
@@ -125,7 +126,7 @@ _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
 _COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
-SCENE_UPDATE_SCHEMA = {
+SCENE_UPDATE_SCHEMA: dict[str, Any] = {
     "title": "foxglove.SceneUpdate", "type": "object",
     "description": "An update to the entities displayed in a 3D scene",
     "properties": {
@@ -205,7 +206,7 @@ def generic_views(msg: Message, kind: str) -> list[View]:
 
 
 @json_view("Progress")
-def _progress(msg: Message, kind: str) -> list[View]:
+def _progress(msg: Progress, kind: str) -> list[View]:
     data: dict[str, Any] = {"index": int(msg.index), "t": float(msg.t)}
     data.update(zip("xyz", _floats(msg.tcp)))
     data.update((f"q{i + 1}", v) for i, v in enumerate(_floats(msg.positions)))
@@ -213,7 +214,7 @@ def _progress(msg: Message, kind: str) -> list[View]:
 
 
 @json_view("Trace")
-def _trace(msg: Message, kind: str) -> list[View]:
+def _trace(msg: Trace, kind: str) -> list[View]:
     if len(msg.t) == 0:
         return []
     return [tcp_series("/trace/tcp", msg.t, msg.tcp),

@@ -1,9 +1,11 @@
 """deltaplan.client: what a stage's Error becomes for the command line."""
 import pytest
 
-from shared.messages import Error
+from shared.errors import TransportError
+from shared.messages import Error, Status
+from shared.plan_messages import Task
 
-from deltaplan.client import RemoteError
+from deltaplan.client import RemoteError, expect
 
 
 @pytest.mark.parametrize("code, exit_code", [
@@ -28,3 +30,13 @@ def test_execution_error_exit_codes(code, exit_code):
     from deltaplan.execution import ExecutionError
     err = ExecutionError("execute failed: m", code=code)
     assert (err.exit_code, err.code) == (exit_code, code)
+
+
+def test_an_answer_of_another_type_is_a_transport_error_naming_the_stage():
+    status = Status(state="done", robot="r")
+    assert expect(status, Status, "plc_gateway", "run-1") is status
+    with pytest.raises(TransportError) as err:
+        expect(status, Task, "timescaler", "run-1")
+    assert err.value.exit_code == 4
+    assert str(err.value).startswith(
+        "the timescaler answered run run-1 with a deltaplan.Status/1, not a deltaplan.Task/1")
