@@ -55,7 +55,7 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
     :func:`exceeds`)."""
     work = LimitScratch(value.shape[0]) if work is None else work
     a = np.abs(value, out=work.a)
-    lim = limit if np.ndim(limit) else float(limit)
+    lim = np.asarray(limit) if np.ndim(limit) else float(limit)
     over = np.greater(a, np.asarray(lim) * (1.0 + rel_tol) + abs_tol, out=work.over)
     if valid is not None:
         if mask_violations:
@@ -64,7 +64,7 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
     out = worst_per_segment(check, axis, over, value, limit, segment, t, names, unit, what) if over.any() else []
     if not a.size:
         return out, {"value": 0.0, "limit": 0.0, "ratio": 0.0, "t": 0.0}
-    if np.ndim(lim):
+    if isinstance(lim, np.ndarray):
         ratio = np.divide(a, np.where(lim > 0, lim, 1.0), out=work.ratio)
         k = int(np.argmax(ratio))
         peak_lim, peak_ratio = float(lim[k]), float(ratio[k])
@@ -123,11 +123,10 @@ def workzone_violations(e: np.ndarray, zone: WorkZone, segment: np.ndarray, t: n
         lo, hi = box.min, box.max
         if any(e_max[ax] - lo[ax] <= ABS_TOL or hi[ax] - e_min[ax] <= ABS_TOL for ax in range(3)):
             continue
-        depth = None
-        for ax in range(3):
+        depth = np.minimum(cols[0] - lo[0], hi[0] - cols[0])
+        for ax in (1, 2):
             x = cols[ax]
-            d = np.minimum(x - lo[ax], hi[ax] - x)
-            depth = d if depth is None else np.minimum(depth, d, out=depth)
+            np.minimum(depth, np.minimum(x - lo[ax], hi[ax] - x), out=depth)
         inside = valid & (depth > ABS_TOL)
         if not inside.any():
             continue

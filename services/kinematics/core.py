@@ -77,8 +77,11 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     names = [s.name for s in task.segments]
     ik = kin.inverse(task.pos, task.q45, robot, vel=task.vel, dq45=task.dq45, acc=task.acc, ddq45=task.ddq45,
                      jerk=task.jerk, dddq45=task.dddq45, strict=False)
-    if ik.nonfinite.any():
-        bad = np.flatnonzero(ik.nonfinite)
+    dq, ddq, dddq, nonfinite = ik.dq, ik.ddq, ik.dddq, ik.nonfinite
+    # given vel, acc and jerk (and strict=False), inverse returns every one of these
+    assert dq is not None and ddq is not None and dddq is not None and nonfinite is not None
+    if nonfinite.any():
+        bad = np.flatnonzero(nonfinite)
         raise KinematicsError(f"q, dq, ddq or dddq is not finite at {bad.size} samples (the first at t = "
                               f"{float(t[bad[0]]):.6g} s): the TCP samples are too large to compute with",
                               indices=bad, reason="overflow")
@@ -105,7 +108,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         stretch, found = unreachable_stretches(
             ~valid, {c: [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot)]
                      for c, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"),
-                                     (ik.dq, ik.ddq, ik.dddq))}, robot, seg, t, names)
+                                     (dq, ddq, dddq))}, robot, seg, t, names)
         rates_valid = valid & ~stretch
         violations += found
     work = LimitScratch(t.shape[0])             # reused by all 18 magnitude checks
@@ -113,7 +116,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     # (into one reused array, order by order)
     shaft = np.empty(t.shape[0])
     joint_peaks: dict[str, dict[str, dict[str, float]]] = {}
-    for check_name, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"), (ik.dq, ik.ddq, ik.dddq)):
+    for check_name, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"), (dq, ddq, dddq)):
         cols = [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot, out=shaft)]
         found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, rates_valid, work)
         violations += found
@@ -141,9 +144,10 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     for ax in AXIS_NAMES:
         for check_name in ("joint_velocity", "joint_acceleration", "joint_jerk"):
             peaks[f"{ax}_{check_name[6:]}"] = joint_peaks[check_name][ax]
-    m, dm = machine.to_machine(ik.q, robot, dq=ik.dq)
-    _check_finite(t, (("m", m), ("dm", dm)))      # the IK's own values are finite (ik.nonfinite above)
-    joint = JointTrajectory(t, seg, ik.q, ik.dq, ik.ddq, ik.dddq, m, dm, ik.e)
+    m, dm = machine.to_machine(ik.q, robot, dq=dq)
+    assert dm is not None  # given dq
+    _check_finite(t, (("m", m), ("dm", dm)))      # the IK's own values are finite (nonfinite above)
+    joint = JointTrajectory(t, seg, ik.q, dq, ddq, dddq, m, dm, ik.e)
     lower = getattr(task, "time_optimal_bound", None)
     ratio = task.duration / lower if lower else None
     report = Report(ok=not violations, robot=robot.name, duration=task.duration, cycle=task.cycle,

@@ -60,7 +60,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from shared import bus, keys, names
 from shared.config import load_robot
@@ -102,7 +102,7 @@ class HealthReport:
     """The recorder's health now: ``state`` (a :class:`Health` value), one line ``detail``,
     ``counters``; ``signature`` changes when something a listener must hear about changes."""
 
-    state: str
+    state: Literal["ok", "degraded"]
     detail: str
     counters: dict[str, int]
     signature: tuple
@@ -377,7 +377,7 @@ class Recorder:
         with self._lock:
             outage = self.outages.get(robot)
             new = outage is None
-            if new:
+            if outage is None:
                 outage = self.outages[robot] = Outage(
                     robot=robot, folder=folder, path=path, error=one_line(exc),
                     errno=errno_name(exc), since_ns=time.time_ns(), backoff=self.retry_min,
@@ -498,10 +498,10 @@ class Recorder:
             detail = f"last incident: {last}" if last else ""
         beat = self._beat
         stalled = beat is not None and time.monotonic() - beat > self.stalled_after
-        if stalled:         # a write that does not return (a hung disk): say so, first
+        if stalled and beat is not None:         # a write that does not return (a hung disk): say so, first
             detail = (f"the writer has not finished a step for {time.monotonic() - beat:.0f} s "
                       f"(a hung disk?); {q['queued']} messages waiting; " + detail).rstrip("; ")
-        state = Health.DEGRADED.value if outages or recent_drop or stalled else Health.OK.value
+        state: Literal["ok", "degraded"] = "degraded" if outages or recent_drop or stalled else "ok"
         return HealthReport(state, detail, counters, (state, stalled, *signature))
 
     # ------------------------------------------------------------------ the writer thread
