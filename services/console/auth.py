@@ -271,7 +271,7 @@ class Auth:
             ok = verify_password(password, user.hash if user else self._dummy) and user is not None
         finally:
             wait = self.failures.end(key, ok)
-        if not ok:
+        if not ok or user is None:
             raise LoginRefused(401, "wrong user name or password", retry_after=wait)
         now = time.monotonic()
         with self.lock:

@@ -151,4 +151,4 @@ def reach_fix(points: PointTable, task: TcpTrajectory, report: Report, robot: Ro
         return None
     axis, direction, distance, bound, reason = edge
     return ReachFix(points.points[i].name, i, axis, direction, distance, bound, reason, bool(outside[i]),
-                    tuple(float(x) for x in at))
+                    (float(at[0]), float(at[1]), float(at[2])))

@@ -69,6 +69,7 @@ def actual_motion(positions_m: np.ndarray, velocities_m: np.ndarray, robot: Robo
     if pm.shape != vm.shape:
         raise ValueError(f"trace positions {pm.shape} and velocities {vm.shape} differ in shape")
     q, dq = from_machine(pm, robot, vm)
+    assert dq is not None  # given the velocities
     t = np.arange(pm.shape[0], dtype=float) * float(cycle)
     return ActualMotion(t=t, q=q, dq=dq, tcp=tcp_of(q, robot))
 

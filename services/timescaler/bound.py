@@ -362,6 +362,7 @@ def _u_max_vec(x: np.ndarray, aa: np.ndarray, kk: np.ndarray, P: np.ndarray | No
     r = aa - kk * x * x
     u = np.sqrt(np.maximum(r, 0.0))
     if P is not None:
+        assert Q is not None  # P and Q come together
         u = np.minimum(u, _row_min(P - sign * Q * x[:, None]))
     return u
 

@@ -68,8 +68,9 @@ class QuinticLaw:
         df = f.deriv()
         if np.any(df.coef != 0.0):
             for r in df.roots():
-                if abs(r.imag) <= 1e-9 * max(abs(r.real), 1e-300) and 0.0 <= r.real <= self.duration:
-                    cand.append(float(r.real))
+                re = float(r.real)
+                if abs(r.imag) <= 1e-9 * max(abs(re), 1e-300) and 0.0 <= re <= self.duration:
+                    cand.append(re)
         values = self.evaluate(np.array(cand))[order]
         return float(values.min()), float(values.max())
 
@@ -115,7 +116,7 @@ class QuinticLaw:
         if len(coef) != 6:
             raise ValueError(f"QuinticLaw.from_dict: 6 coefficients expected, got {len(coef)}")
         return cls(float(data["length"]), float(data["v0"]), float(data["v_mid"]),
-                   float(data["duration"]), coef)  # type: ignore[arg-type]
+                   float(data["duration"]), coef)
 
 
 def _number(name: str, key: str, value: Any) -> float:

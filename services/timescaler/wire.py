@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ def task_from_message(msg: Task) -> TcpTrajectory:
     """The trajectory of a Task message, checked for what the kinematics relies on: finite
     samples, segment indices within the segment table, a positive cycle (DecodeError), and each
     segment table row (InputError, :meth:`SegmentInfo.from_dict`)."""
-    arrays = {k: np.asarray(getattr(msg, k)) for k in _ARRAYS}
+    arrays: dict[str, Any] = {k: np.asarray(getattr(msg, k)) for k in _ARRAYS}
     for k, a in arrays.items():
         if a.dtype.kind == "f" and not np.isfinite(a).all():
             raise DecodeError(k, "holds NaN or inf")
