@@ -305,7 +305,7 @@ class PlcClient:
     async def _start_time(self, client: Client) -> Any:
         """The server's ServerStatus.StartTime (mandatory in OPC UA), or None."""
         try:
-            node = client.get_node(ua.NodeId(ua.ObjectIds.Server_ServerStatus_StartTime, 0))
+            node = client.get_node(ua.NodeId(ua.ObjectIds.Server_ServerStatus_StartTime, 0))  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
             return await asyncio.wait_for(node.read_value(), timeout=self.config.timeout)
         except asyncio.CancelledError:
             raise
@@ -376,7 +376,7 @@ class PlcClient:
                     raise PlcError(f"PLC {self.endpoint} has no namespace {uri!r} (for {name}); "
                                    f"is it a deltaplan PLC, or does it need a node map?",
                                    endpoint=self.endpoint)
-                return ua.NodeId(Identifier=node.Identifier, NamespaceIndex=namespaces.index(uri),
+                return ua.NodeId(Identifier=node.Identifier, NamespaceIndex=namespaces.index(uri),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                  NodeIdType=node.NodeIdType)
             return ua.NodeId(Identifier=node.Identifier, NamespaceIndex=node.NamespaceIndex,
                              NodeIdType=node.NodeIdType)

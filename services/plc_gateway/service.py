@@ -323,6 +323,7 @@ class Gateway:
         return self.plc
 
     async def _connect_early(self) -> None:
+        assert self.plc is not None  # made just before this task
         try:
             await self.plc.connect()
             log.info("connected to the PLC at %s (%s)", self.plc_config.endpoint,
@@ -540,7 +541,7 @@ class Gateway:
             return
         self._put(msg, run, "progress")
 
-    async def _finish(self, run: str, lp: Loaded, planned_tcp: np.ndarray | None, state: str,
+    async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: str,
                       outcome: str | BaseException, *, read_trace: bool = True) -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
         a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's."""
@@ -548,6 +549,8 @@ class Gateway:
         try:
             if not read_trace:
                 raise _NoTrace("the restarted PLC holds no record of the run")
+            if lp is None:
+                raise _NoTrace("no trajectory of the run is loaded to compare it with")
             plc = await self._client()
             tp, tv = await plc.read_trace()
             motion = actual_motion(tp, tv, self.robot, lp.report.cycle)
@@ -631,13 +634,13 @@ class Gateway:
             self.loaded = None
             self._status(run, "aborted", f"{reason}: trajectory discarded from the PLC")
             return
-        st = await plc.state()
-        if st in MOVING:
+        state = await plc.state()
+        if state in MOVING:
             await plc.abort()
-            self._status(run, "aborted", f"{reason}: the PLC was moving ({st.name}) a trajectory "
+            self._status(run, "aborted", f"{reason}: the PLC was moving ({state.name}) a trajectory "
                                          f"the gateway did not start; stopped")
             return
-        self._status(run, "idle", f"nothing to abort for run {run} (the PLC is {st.name})")
+        self._status(run, "idle", f"nothing to abort for run {run} (the PLC is {state.name})")
 
     # ================================================================== queries
 
@@ -667,6 +670,7 @@ class Gateway:
     async def _shutdown(self) -> None:
         job, kind, run = self._job, self._job_kind, self._job_run
         if job is not None and not job.done():
+            assert self.plc is not None  # a job runs on the PLC client
             if kind == "abort":
                 await asyncio.wait({job}, timeout=5.0)
             else:

@@ -255,8 +255,8 @@ class PlcModel:
         if self.state != PlcState.Receiving:
             self._refuse(f"WriteChunk: no upload in progress (state {self.state.name})")
         self._t_activity = now
-        p = np.asarray(positions, dtype=float).ravel()
-        v = np.asarray(velocities, dtype=float).ravel()
+        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
+        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
         if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
             self._refuse(f"WriteChunk: at offset {offset}, {p.size} positions and {v.size} velocities "
                          f"are not the same non-zero multiple of {AXIS_COUNT}",
@@ -310,12 +310,12 @@ class PlcModel:
         lo = self.pmin - tol * np.maximum(1.0, np.abs(self.pmin))
         hi = self.pmax + tol * np.maximum(1.0, np.abs(self.pmax))
         vhi = self.vmax * (1.0 + tol)
-        checks = [
-            (pos < lo, pos, self.pmin, "position", "below the lower limit"),
-            (pos > hi, pos, self.pmax, "position", "above the upper limit"),
-            (np.abs(vel) > vhi, vel, self.vmax, "velocity", "beyond the limit +-"),
+        # (mask, values, limit, what, relation, sample offset of the values)
+        checks: list[tuple[np.ndarray, np.ndarray, np.ndarray, str, str, int]] = [
+            (pos < lo, pos, self.pmin, "position", "below the lower limit", 0),
+            (pos > hi, pos, self.pmax, "position", "above the upper limit", 0),
+            (np.abs(vel) > vhi, vel, self.vmax, "velocity", "beyond the limit +-", 0),
         ]
-        checks = [(*c, 0) for c in checks]
         dt = self.p.cycle
         if len(pos) > 1:
             # the drive's own step checks on consecutive setpoints: the velocity and the

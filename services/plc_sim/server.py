@@ -178,7 +178,7 @@ def _variant_type(name: str) -> ua.VariantType:
 def _argument(name: str, typ: str, rank: int, desc: str) -> ua.Argument:
     arg = ua.Argument()
     arg.Name = name
-    arg.DataType = ua.NodeId(_variant_type(typ).value)
+    arg.DataType = ua.NodeId(_variant_type(typ).value)  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
     arg.ValueRank = rank
     arg.ArrayDimensions = [0] if rank == 1 else []
     arg.Description = ua.LocalizedText(desc)
@@ -270,29 +270,29 @@ class PlcSimServer:
 
     async def _build(self, server: Server) -> None:
         idx = await server.register_namespace(NAMESPACE_URI)
-        obj = await server.nodes.objects.add_object(ua.NodeId(OBJECT_NAME, idx),
+        obj = await server.nodes.objects.add_object(ua.NodeId(OBJECT_NAME, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                                     ua.QualifiedName(OBJECT_NAME, idx))
         for name, (typ, rank, desc) in VARIABLES.items():
             vt = _variant_type(typ)
             value = self._value(name)
-            node = await obj.add_variable(ua.NodeId(f"{OBJECT_NAME}.{name}", idx),
+            node = await obj.add_variable(ua.NodeId(f"{OBJECT_NAME}.{name}", idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                           ua.QualifiedName(name, idx), ua.Variant(value, vt))
             await node.write_attribute(ua.AttributeIds.Description,
                                        ua.DataValue(ua.Variant(ua.LocalizedText(desc))))
             if rank == 1:
                 await node.write_value_rank(1)
-                await node.write_array_dimensions([5])
+                await node.write_array_dimensions([5])  # type: ignore[arg-type]  # asyncua annotates int, takes the list
             if name in WRITABLE_VARIABLES:
                 await node.set_writable()
             self._nodes[name] = (node.nodeid, vt)
         server.subscribe_server_callback(CallbackType.PostWrite, self._on_write)
-        handlers = {
+        handlers: dict[str, Callable[..., Any]] = {
             "BeginUpload": self._begin_upload, "WriteChunk": self._write_chunk,
             "Commit": self._commit, "Start": self._start, "Stop": self._stop,
             "Abort": self._abort, "ReadTrace": self._read_trace,
         }
         for name, (inputs, outputs) in METHODS.items():
-            await obj.add_method(ua.NodeId(f"{OBJECT_NAME}.{name}", idx), ua.QualifiedName(name, idx),
+            await obj.add_method(ua.NodeId(f"{OBJECT_NAME}.{name}", idx), ua.QualifiedName(name, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                  self._method(name, inputs, handlers[name]),
                                  [_argument(*a) for a in inputs], [_argument(*a) for a in outputs])
 
@@ -376,8 +376,9 @@ class PlcSimServer:
             gap = self.watchdog.expired(w)
             if gap is not None:
                 self.watchdog.disarm()
+                timeout = self.config.watchdog_timeout or 0.0  # set: the watchdog expired
                 reason = (f"watchdog: no heartbeat for {gap * 1000:.0f} ms (timeout "
-                          f"{self.config.watchdog_timeout * 1000:.0f} ms)")
+                          f"{timeout * 1000:.0f} ms)")
                 if m.watchdog_stop(self._clock(), reason):
                     self.watchdog_log.append((w, gap, m.current_index))
                     log.warning("%s at sample %d: stopping", reason, m.current_index)
@@ -408,7 +409,7 @@ class PlcSimServer:
 
         async def callback(parent: ua.NodeId, *args: ua.Variant) -> Any:
             if len(args) != len(kinds):
-                return ua.StatusCode(ua.StatusCodes.BadArgumentsMissing if len(args) < len(kinds)
+                return ua.StatusCode(ua.StatusCodes.BadArgumentsMissing if len(args) < len(kinds)  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                      else ua.StatusCodes.BadTooManyArguments)
             values = []
             for (arg_name, typ, rank), var in zip(kinds, args):
@@ -440,7 +441,7 @@ class PlcSimServer:
 
     def _bad_argument(self, method: str, message: str) -> ua.StatusCode:
         self.model.last_error = f"{method}: {message}"
-        return ua.StatusCode(ua.StatusCodes.BadInvalidArgument)
+        return ua.StatusCode(ua.StatusCodes.BadInvalidArgument)  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
 
     def _begin_upload(self, sample_count: int, cycle: float) -> None:
         self.model.begin_upload(sample_count, cycle, self._clock())
