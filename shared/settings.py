@@ -97,6 +97,14 @@ class PlanSettings:
                 raise InputError(f"{option_name(name)} must be a positive number, got {value!r}",
                                  column=name, value=value)
 
+    def resolved(self, name: str) -> float:
+        """The setting ``name`` (``v_max``, ``a_max``, ``j_max``, ``cycle``) of resolved settings
+        (:meth:`resolve`; a SegmentPlan's always are), as it is [SI]; a ValueError if None."""
+        value = getattr(self, name)
+        if value is None:
+            raise ValueError(f"settings not resolved: {name} is None (resolve(robot) fills it in)")
+        return value
+
     def check_robot(self, robot: RobotConfig, label: Callable[[str], str] = option_name) -> PlanSettings:
         """Refuse a TCP limit above the robot's (:class:`LimitError`; ``label`` names the setting
         in the message: the option by default, ``str`` for the field).  Returns ``self``."""

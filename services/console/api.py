@@ -240,9 +240,9 @@ def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def table_from_rows(rows: list[dict[str, Any]]) -> PointTable:
-    """Validate table rows as a points file would be (:class:`InputError` with ``row`` = CSV line;
-    table row index = ``row - FIRST_LINE``)."""
+def table_from_rows(rows: Any) -> PointTable:
+    """Validate table rows (JSON: a list of row maps) as a points file would be
+    (:class:`InputError` with ``row`` = CSV line; table row index = ``row - FIRST_LINE``)."""
     check_rows(rows)
     if not rows:
         raise InputError("the table has no points: add at least two")
@@ -300,7 +300,7 @@ def limits_json(table: PointTable) -> dict[str, str] | None:
     return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
 
 
-def parse_csv_file(text: str, filename: str = "points.csv") -> dict[str, Any]:
+def parse_csv_file(text: Any, filename: str = "points.csv") -> dict[str, Any]:
     """``{"points": rows, "settings": limits_json}`` of an imported points file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
@@ -462,7 +462,7 @@ def points_json(table: PointTable | None) -> list[dict[str, Any]]:
     out = []
     for i, p in enumerate(table.points):
         out.append({"index": i, "name": p.name, "pos": [p.x, p.y, p.z],
-                    "dir": wrist_direction(p.q4, p.q5) if p.has_orientation else None})
+                    "dir": None if p.orientation is None else wrist_direction(*p.orientation)})
     return out
 
 
@@ -483,12 +483,12 @@ def segments_json(plan: SegmentPlan | None, task: TcpTrajectory | None = None,
     names = plan.point_names if plan is not None else ()
     segs = plan.segments if plan is not None else ()
     if not segs and task is not None:  # a recording without the Segments message
-        for s in task.segments:
-            out.append({"index": s.index, "name": s.name, "kind": s.kind, "point": None, "point_name": None,
-                        "v_start": None, "v_end": None, "v_mid": None, "v_max": s.v_max, "a_max": s.a_max,
-                        "j_max": s.j_max, "t_start": s.t_start, "t_end": s.t_end, "length": s.length,
-                        "peak_speed": peak.get(s.index),
-                        "violations": [_violation_brief(v) for v in violations.get(s.index, [])]})
+        for si in task.segments:
+            out.append({"index": si.index, "name": si.name, "kind": si.kind, "point": None, "point_name": None,
+                        "v_start": None, "v_end": None, "v_mid": None, "v_max": si.v_max, "a_max": si.a_max,
+                        "j_max": si.j_max, "t_start": si.t_start, "t_end": si.t_end, "length": si.length,
+                        "peak_speed": peak.get(si.index),
+                        "violations": [_violation_brief(v) for v in violations.get(si.index, [])]})
         return out
     for s in segs:
         info = infos.get(s.index)

@@ -190,7 +190,7 @@ class Console:
         self.plans: OrderedDict[str, Planned] = OrderedDict()
         self.executions: dict[str, Execution] = {}
         self.lock = threading.RLock()
-        self.session = None
+        self.session: Any = None                      # the zenoh session while connected
         self.bus_error: str | None = None
         self.active_run: str | None = None
         self.health: dict[str, dict[str, Any]] = {}   # service -> its last health report
@@ -432,7 +432,7 @@ class Console:
         self.planned(run)
         session = self.require_session()
         cls = {"upload": Upload, "execute": Execute, "abort": Abort}[what]
-        kw = {"reason": "operator pressed Stop in the console"} if what == "abort" else {}
+        kw: dict[str, Any] = {"reason": "operator pressed Stop in the console"} if what == "abort" else {}
         msg = cls(run=run, robot=self.robot.name, source=NAME, **kw)
         with self.lock:
             ex = self._execution(run)
@@ -542,6 +542,8 @@ class Console:
         return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
 
 
+_PUT: Any
+_BLOCK: Any
 try:
     import zenoh as _zenoh
     _PUT = _zenoh.SampleKind.PUT
@@ -734,9 +736,10 @@ class Handler(BaseHTTPRequestHandler):
         if path in ("/", "/index.html"):
             target = STATIC / "index.html"
         elif path == "/static/plotly.min.js":
-            target = plotly_js()
-            if target is None:
+            js = plotly_js()
+            if js is None:
                 raise api.ApiError(404, "plotly.min.js is missing: install the plotly package or vendor the file")
+            target = js
         elif path.startswith("/static/"):
             name = path[len("/static/"):]
             if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
@@ -927,6 +930,8 @@ def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_
 
 def url_of(server: ThreadingHTTPServer) -> str:
     host, port = server.server_address[:2]
+    if isinstance(host, bytes):  # (an AF_UNIX address; not one of ours)
+        host = host.decode()
     scheme = "https" if isinstance(server.socket, ssl.SSLSocket) else "http"
     return f"{scheme}://{host}:{port}"
 
@@ -940,10 +945,10 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
     from shared.service import watch_parent
     if bool(tls_cert) != bool(tls_key):
         raise InputError("give both --tls-cert and --tls-key, or neither")
-    tls = tls_context(tls_cert, tls_key) if tls_cert else None
+    tls = tls_context(tls_cert, tls_key) if tls_cert and tls_key else None
     password_file = _auth.password_file_from(password_file)
     login = _auth.check_config(host, password_file, require_login)
-    auth = _auth.Auth.from_file(password_file) if login else None
+    auth = _auth.Auth.from_file(password_file) if login and password_file else None  # (login: a file)
     robot = load_robot(robot_file)
     if stop is None:
         stop = bus.StopFlag()

@@ -70,10 +70,11 @@ def validate(points: PointTable) -> None:
             if a.arc or b.arc:
                 raise PointError(b.name, "an arc point cannot be a reorientation (same position as "
                                  f"{a.name})", field="arc", index=i)
-            if not (a.has_orientation and b.has_orientation):
+            wa, wb = a.orientation, b.orientation
+            if wa is None or wb is None:
                 raise PointError(b.name, f"same position as {a.name} (a reorientation): define q4 and q5 "
                                  "at both points", field="q4", index=i)
-            if math.isclose(a.q4, b.q4, abs_tol=1e-12) and math.isclose(a.q5, b.q5, abs_tol=1e-12):
+            if math.isclose(wa[0], wb[0], abs_tol=1e-12) and math.isclose(wa[1], wb[1], abs_tol=1e-12):
                 raise PointError(b.name, f"repeats point {a.name} (same position and orientation)", index=i)
             for p, k in ((a, i - 1), (b, i)):
                 if p.rho > 0:
@@ -93,9 +94,9 @@ def validate(points: PointTable) -> None:
 
 
 def _limits(p: Point, settings: PlanSettings) -> tuple[float, float, float]:
-    return (p.v_max if p.v_max is not None else settings.v_max,
-            p.a_max if p.a_max is not None else settings.a_max,
-            p.j_max if p.j_max is not None else settings.j_max)
+    return (p.v_max if p.v_max is not None else settings.resolved("v_max"),
+            p.a_max if p.a_max is not None else settings.resolved("a_max"),
+            p.j_max if p.j_max is not None else settings.resolved("j_max"))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -136,7 +137,7 @@ def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits 
     lv[first] = lim[first + 2]
     length[first + 1] = 0.0
     times = min_time(length, lv[:, 0], lv[:, 1], lv[:, 2], stops)
-    check_duration(times, [p.name for p in pts[1:]], float(settings.cycle), "point", limits,
+    check_duration(times, [p.name for p in pts[1:]], float(settings.resolved("cycle")), "point", limits,
                    first_index=1)
 
 
@@ -226,6 +227,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             if turn > math.pi - REVERSAL_ANGLE:
                 raise PointError(b.name, "the path turns back on itself here; a blend cannot reverse: set "
                                  "rho to 0 to stop and go back", field="rho", value=b.rho, index=j)
+            blend: geo.Line | geo.PHBlend
             if turn < STRAIGHT_ANGLE:
                 try:
                     blend = geo.Line(end, b.position + b.rho * n_out)
@@ -249,5 +251,5 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         else:
             cur, v_in = b.position, 0.0
         j += 1
-    keyframes = tuple(Keyframe(i, p.q4, p.q5) for i, p in enumerate(pts) if p.has_orientation)
+    keyframes = tuple(Keyframe(i, *w) for i, p in enumerate(pts) if (w := p.orientation) is not None)
     return SegmentPlan(tuple(segs), keyframes, settings, tuple(p.name for p in pts))

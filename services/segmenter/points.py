@@ -55,7 +55,12 @@ class Point:
 
     @property
     def has_orientation(self) -> bool:
-        return self.q4 is not None and self.q5 is not None
+        return self.orientation is not None
+
+    @property
+    def orientation(self) -> tuple[float, float] | None:
+        """``(q4, q5)`` [rad] when both are defined, else None."""
+        return None if self.q4 is None or self.q5 is None else (self.q4, self.q5)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ class TimedSegment:
 
 
 def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, float]:
+    law: SCurve | QuinticLaw
     if seg.kind == "line":
         law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
@@ -54,6 +55,8 @@ def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, 
         law = plan_quintic(seg.length, seg.v_start, seg.v_mid, name=seg.name)
         return law, law.duration
     if seg.kind == "reorient":
+        if seg.q_from is None or seg.q_to is None:
+            raise ValueError(f"reorientation {seg.name} has no q_from / q_to")
         prof = wrist_profile(seg.q_to[0] - seg.q_from[0], seg.q_to[1] - seg.q_from[1], robot, seg.name)
         return None, 0.0 if prof is None else prof.duration
     raise ValueError(f"unknown segment kind {seg.kind!r}")
@@ -150,7 +153,7 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
                       s.kind == "arc" or (s.kind == "line" and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
-    check_duration(times, [s.name for s in segs], float(plan.settings.cycle), "segment", limits)
+    check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)
 
 
 def check_choice_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
@@ -210,7 +213,7 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     (``services.timescaler.bound``).  A plan larger than a run may be is refused first
     (:func:`check_limits`)."""
     check_limits(plan)
-    cycle = float(plan.settings.cycle)
+    cycle = float(plan.settings.resolved("cycle"))
     timed = time_segments(plan, robot, laws)
     spans = wrist_spans(timed, plan, robot)
     duration = timed[-1].t_end if timed else 0.0
@@ -237,6 +240,7 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
             vel[sl] = acc[sl] = jerk[sl] = 0.0
             continue
         local = np.clip(t[sl] - ts.t_start, 0.0, ts.duration)
+        assert ts.law is not None  # only a reorientation has no law
         s, sd, sdd, sddd = ts.law.evaluate(local)
         seg.geometry.motion(s, sd, sdd, sddd, out=(pos[sl], vel[sl], acc[sl], jerk[sl]))
     # likewise the spans cover every sample when there are any
