@@ -29,21 +29,21 @@ import tempfile
 import threading
 import time
 from collections import Counter, defaultdict
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import numpy as np
 
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from shared import bus, keys  # noqa: E402
-from shared.config import load_robot  # noqa: E402
-from shared.errors import DeltaplanError, TransportError  # noqa: E402
-from shared.settings import PlanSettings  # noqa: E402
+from shared import bus, keys
+from shared.config import load_robot
+from shared.errors import DeltaplanError, TransportError
+from shared.settings import PlanSettings
 
 ROOT = Path(__file__).resolve().parent.parent
 STACK = ("recorder", "segmenter", "timescaler", "kinematics")
@@ -211,7 +211,7 @@ def check_recordings(root: str | Path, robot: str, result: LoadResult,
     problems: list[str] = []
     for o in result.outcomes:
         path = folder / f"{o.run}.mcap"
-        want = {k: v for k, v in result.counts[o.run].items()}
+        want = dict(result.counts[o.run].items())
         while True:
             why = None
             if not path.exists():
@@ -251,7 +251,7 @@ def stack(recordings: str | Path, *, services: Sequence[str] = STACK, endpoint: 
     process)`` once it printed ``ready``; stopped (SIGTERM, then SIGKILL of its group) on exit.
     ``env``: extra environment variables; ``log``: where its stderr goes."""
     endpoint = endpoint or f"tcp/127.0.0.1:{bus.free_port()}"
-    err = open(log, "w") if log is not None else subprocess.DEVNULL
+    err = open(log, "w") if log is not None else subprocess.DEVNULL  # noqa: SIM115 - the child's stderr
     proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "up", "--endpoint", endpoint,
                              "--recordings", str(recordings), "--only", ",".join(services),
                              *args],

@@ -23,11 +23,10 @@ from pathlib import Path
 from shared.config import load_robot
 from shared.settings import PlanSettings
 
+from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points
 from services.timescaler.bound import time_optimal_bound
-
-from bench.thesis import blank_speeds
 
 THESIS = dict(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pick_and_place.csv"
@@ -99,7 +98,7 @@ def hot_spots(text: str, settings: PlanSettings, top: int = 8) -> list[str]:
     stats = pstats.Stats(prof, stream=buf).sort_stats("tottime")
     rows = []
     total = sum(v[2] for v in stats.stats.values())
-    for (fname, line, func), (cc, nc, tt, ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]:
+    for (fname, line, func), (_cc, _nc, tt, _ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]:
         short = "/".join(Path(fname).parts[-2:]) if "/" in fname else fname
         rows.append(f"{tt * 1000:7.2f} ms own ({tt / total * 100:4.1f} %)  {short}:{line} {func}")
     return rows
@@ -138,7 +137,8 @@ def table(r: dict) -> list[str]:
         lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {row['samples']:,} | "
                      f"{row['samples_per_s']:,.0f} |")
     lines.append(f"| time-optimal bound alone (pick-and-place) | {r['bound_seconds'] * 1000:.2f} ms | | |")
-    lines.append(f"| robot config load (once a process; not in the plan times) | {r['robot_seconds'] * 1000:.2f} ms | | |")
+    lines.append(f"| robot config load (once a process; not in the plan times) "
+                 f"| {r['robot_seconds'] * 1000:.2f} ms | | |")
     lines.append("")
     lines.append(f"growth: the {LONG}x path takes {r['growth']:.2f} x {LONG} the time of the pick-and-place "
                  "(1.00 = linear)")

@@ -25,8 +25,7 @@ from typing import Any, TextIO
 
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import (REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress,
-                             Status, Trace, Upload)
+from shared.messages import REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}
@@ -169,7 +168,7 @@ class RunFeed:
         for s in self._subs:
             try:
                 s.undeclare()
-            except Exception:  # pragma: no cover
+            except Exception:  # pragma: no cover  # noqa: BLE001 - undeclaring is best effort
                 pass
 
 

@@ -38,9 +38,10 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -315,7 +316,7 @@ def open_session(endpoint: str | None = None, *, mode: str = "client",
         _AliveHub.forget(session)
         try:
             session.close()
-        except Exception:  # pragma: no cover - closing never matters more than the cause
+        except Exception:  # pragma: no cover  # noqa: BLE001 - closing never matters more than the cause
             pass
 
 
@@ -483,14 +484,14 @@ def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
     or with what ``info()`` returns at each query (a service whose health changes: the
     recorder).  Returns the queryable (keep it referenced)."""
     current = info if callable(info) else None
-    first = current() if current is not None else info
+    first = info() if callable(info) else info
     key = keys.alive_key(first.robot, first.service)
     payload = first.to_msgpack()
 
     def on_query(query: zenoh.Query) -> None:
         try:
             query.reply(key, payload if current is None else current().to_msgpack())
-        except Exception:  # pragma: no cover - the asker may be gone
+        except Exception:  # pragma: no cover  # noqa: BLE001 - the asker may be gone
             pass
     return session.declare_queryable(key, on_query)
 
@@ -522,7 +523,7 @@ def alive_tokens(session: zenoh.Session, robot: str | None = None,
     for reply in session.liveliness().get(keys.alive_pattern(robot), timeout=timeout):
         if reply.ok is not None:
             p = keys.try_parse_key(str(reply.ok.key_expr))
-            if p is not None and p.kind == "alive":
+            if p is not None and p.kind == "alive" and p.service is not None:
                 out.add((p.robot, p.service))
     return sorted(out)
 
@@ -558,7 +559,7 @@ class _AliveHub:
     a session may complete with no reply.  A session with a single, never-undeclared
     liveliness subscriber has not shown either (docs/reliability.md)."""
 
-    _hubs: dict[int, "_AliveHub"] = {}
+    _hubs: dict[int, _AliveHub] = {}
     _lock = threading.Lock()
 
     def __init__(self, session: zenoh.Session) -> None:
@@ -571,7 +572,7 @@ class _AliveHub:
             keys.alive_pattern(None), self._on_sample, history=True)
 
     @classmethod
-    def of(cls, session: zenoh.Session) -> "_AliveHub":
+    def of(cls, session: zenoh.Session) -> _AliveHub:
         """The hub of ``session``, declared on first use (hubs of closed sessions dropped)."""
         with cls._lock:
             for key in [k for k, h in cls._hubs.items() if h.session.is_closed()]:
@@ -591,7 +592,7 @@ class _AliveHub:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         p = keys.try_parse_key(str(sample.key_expr))
-        if p is None or p.kind != "alive":
+        if p is None or p.kind != "alive" or p.service is None:
             return
         up = sample.kind == zenoh.SampleKind.PUT
         with self.cond:

@@ -158,7 +158,7 @@ class PathPrimitive:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        return self.to_dict() == other.to_dict()  # type: ignore[attr-defined]
+        return self.to_dict() == other.to_dict()
 
     def __hash__(self) -> int:
         return hash(repr(self.to_dict()))
@@ -247,7 +247,7 @@ class Line(PathPrimitive):
         return 0.0
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Line":
+    def from_dict(cls, d: dict[str, Any]) -> Line:
         f = cls._fields_from_dict(d)
         return cls(f["start"], f["end"])
 
@@ -290,7 +290,7 @@ class Arc(PathPrimitive):
         object.__setattr__(self, "length", radius * sweep)
 
     @classmethod
-    def through(cls, p_start: Any, p_via: Any, p_end: Any) -> "Arc":
+    def through(cls, p_start: Any, p_via: Any, p_end: Any) -> Arc:
         """The arc from ``p_start`` through ``p_via`` to ``p_end`` (thesis 3.1.2, corrected).
 
         If ``p_start == p_end`` it is the full circle with diameter start-via (thesis 3.15-3.16):
@@ -357,11 +357,11 @@ class Arc(PathPrimitive):
         return _readonly(cross3(self.u, self.v))
 
     @property
-    def start(self) -> np.ndarray:  # type: ignore[override]
+    def start(self) -> np.ndarray:
         return _readonly(self.center + self.radius * self.u)
 
     @property
-    def end(self) -> np.ndarray:  # type: ignore[override]
+    def end(self) -> np.ndarray:
         return _readonly(self.evaluate(np.array([self.length]))[0][0])
 
     def evaluate(self, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -393,7 +393,7 @@ class Arc(PathPrimitive):
         return 1.0 / self.radius
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Arc":
+    def from_dict(cls, d: dict[str, Any]) -> Arc:
         f = cls._fields_from_dict(d)
         return cls(f["center"], f["radius"], f["u"], f["v"], f["sweep"])
 
@@ -470,7 +470,7 @@ class PHBlend(PathPrimitive):
         object.__setattr__(self, "_end", _readonly(corner + rho * n_out))
 
     @classmethod
-    def at_corner(cls, corner: Any, n_in: Any, n_out: Any, rho: float) -> "PHBlend":
+    def at_corner(cls, corner: Any, n_in: Any, n_out: Any, rho: float) -> PHBlend:
         """The blend of the corner where the path arrives along ``n_in`` and leaves along ``n_out``
         (any non-zero vectors; they are normalised) at distance ``rho`` from the corner.
 
@@ -483,12 +483,12 @@ class PHBlend(PathPrimitive):
 
     # ----------------------------------------------------------------- interface
     @property
-    def start(self) -> np.ndarray:  # type: ignore[override]
+    def start(self) -> np.ndarray:
         """corner - rho n_in (exactly; evaluate(0) gives the same point)."""
         return self._start  # type: ignore[attr-defined]
 
     @property
-    def end(self) -> np.ndarray:  # type: ignore[override]
+    def end(self) -> np.ndarray:
         """corner + rho n_out (evaluate(length) agrees to rounding, ~1e-16 relative)."""
         return self._end  # type: ignore[attr-defined]
 
@@ -585,7 +585,7 @@ class PHBlend(PathPrimitive):
         return self.curve.max_curvature
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "PHBlend":
+    def from_dict(cls, d: dict[str, Any]) -> PHBlend:
         f = cls._fields_from_dict(d)
         return cls(f["corner"], f["n_in"], f["n_out"], f["rho"])
 

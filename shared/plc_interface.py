@@ -20,10 +20,11 @@ import math
 import os
 import tomllib
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -269,7 +270,7 @@ def crc32_of(positions: np.ndarray, velocities: np.ndarray) -> int:
     """
     p = np.ascontiguousarray(positions, dtype="<f8")
     v = np.ascontiguousarray(velocities, dtype="<f8")
-    return zlib.crc32(memoryview(v).cast("B"), zlib.crc32(memoryview(p).cast("B"))) & 0xFFFFFFFF
+    return zlib.crc32(v.data.cast("B"), zlib.crc32(p.data.cast("B"))) & 0xFFFFFFFF
 
 
 # --------------------------------------------------------------------------- machine limits

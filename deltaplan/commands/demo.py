@@ -91,7 +91,7 @@ class Stack:
         env.pop("DELTAPLAN_PLC_ENDPOINT", None)
         env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT)] + (
             [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        self._log = open(self.log_path, "w")
+        self._log = open(self.log_path, "w")  # noqa: SIM115 - open while `up` runs
         t0 = time.monotonic()
         # `up` dies with this process, however it dies (shared.lifetime)
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,
@@ -172,10 +172,11 @@ def _sigterm(_signum, _frame) -> None:
 
 
 def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
+    from shared.plan_files import summary, write_plan
+
     from deltaplan.client import submit_points
     from deltaplan.commands.trace import recording_files, write_trace_csv
     from deltaplan.execution import ExecutionError, deviation_lines, execute, upload
-    from shared.plan_files import summary, write_plan
     from services.segmenter.points import read_points
 
     robot = load_robot(None)
@@ -185,7 +186,7 @@ def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
          f"(insecure, loopback, {scale}); log {stack.log_path}")
     took = stack.start(args.ready_timeout)
     _say(f"stack ready in {took:.1f} s")
-    settings = PlanSettings(**LIMITS)
+    settings = PlanSettings(v_max=LIMITS["v_max"], a_max=LIMITS["a_max"], j_max=LIMITS["j_max"])
     with bus.open_session(stack.endpoint) as session:
         alive = sorted(s for _r, s in bus.alive_services(session, robot.name))
         _say(f"services alive: {', '.join(alive)}")

@@ -10,15 +10,16 @@ unreachable or singular row is an error naming its line.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
+from shared.csvio import read_table
 from shared.errors import KinematicsError
 from shared.kinematics import inverse
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.commands.fk import kinematics_input_error, read_groups, write_result
-from shared.csvio import read_table
 
 GROUPS = (("x", "y", "z", "q4", "q5"), ("vx", "vy", "vz", "dq4", "dq5"),
           ("ax", "ay", "az", "ddq4", "ddq5"))
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     table = read_table(args.input)
     groups = read_groups(table, GROUPS)
-    kw = {}
+    kw: dict[str, Any] = {}
     if len(groups) > 1:
         kw.update(vel=groups[1][:, :3], dq45=groups[1][:, 3:])
     if len(groups) > 2:

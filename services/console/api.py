@@ -14,9 +14,10 @@ import io
 import json
 import math
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,8 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
-from shared.plan_messages import Joint, PlanRequest, Report as ReportMessage, Segments, Task
+from shared.plan_messages import Joint, PlanRequest, Segments, Task
+from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -34,8 +36,7 @@ from shared.trajectory import TcpTrajectory
 
 from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import (COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points,
-                                      read_points)
+from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from services.segmenter.wire import request_from_message, segments_from_message
 from services.timescaler.wire import task_from_message
 
@@ -91,7 +92,7 @@ class ApiError(Exception):
         self.body = {"error": {"message": message, **fields}, **(extra or {})}
 
     @classmethod
-    def of(cls, status: int, fields: dict[str, Any], extra: dict[str, Any] | None = None) -> "ApiError":
+    def of(cls, status: int, fields: dict[str, Any], extra: dict[str, Any] | None = None) -> ApiError:
         """From an error map such as :func:`input_error_json` gives (its ``message`` included)."""
         fields = dict(fields)
         return cls(status, str(fields.pop("message", "error")), extra=extra, **fields)
@@ -239,9 +240,9 @@ def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def table_from_rows(rows: list[dict[str, Any]]) -> PointTable:
-    """Validate table rows as a points file would be (:class:`InputError` with ``row`` = CSV line;
-    table row index = ``row - FIRST_LINE``)."""
+def table_from_rows(rows: Any) -> PointTable:
+    """Validate table rows (JSON: a list of row maps) as a points file would be
+    (:class:`InputError` with ``row`` = CSV line; table row index = ``row - FIRST_LINE``)."""
     check_rows(rows)
     if not rows:
         raise InputError("the table has no points: add at least two")
@@ -299,7 +300,7 @@ def limits_json(table: PointTable) -> dict[str, str] | None:
     return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
 
 
-def parse_csv_file(text: str, filename: str = "points.csv") -> dict[str, Any]:
+def parse_csv_file(text: Any, filename: str = "points.csv") -> dict[str, Any]:
     """``{"points": rows, "settings": limits_json}`` of an imported points file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
@@ -328,7 +329,7 @@ def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
                             f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
     table = read_points(path)
     return {"name": name, "points": rows_from_table(table),
-            "settings": limits_json(table) or {k: "" for k in LIMIT_FIELDS}}
+            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, "")}
 
 
 def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any]:
@@ -461,7 +462,7 @@ def points_json(table: PointTable | None) -> list[dict[str, Any]]:
     out = []
     for i, p in enumerate(table.points):
         out.append({"index": i, "name": p.name, "pos": [p.x, p.y, p.z],
-                    "dir": wrist_direction(p.q4, p.q5) if p.has_orientation else None})
+                    "dir": None if p.orientation is None else wrist_direction(*p.orientation)})
     return out
 
 
@@ -482,12 +483,12 @@ def segments_json(plan: SegmentPlan | None, task: TcpTrajectory | None = None,
     names = plan.point_names if plan is not None else ()
     segs = plan.segments if plan is not None else ()
     if not segs and task is not None:  # a recording without the Segments message
-        for s in task.segments:
-            out.append({"index": s.index, "name": s.name, "kind": s.kind, "point": None, "point_name": None,
-                        "v_start": None, "v_end": None, "v_mid": None, "v_max": s.v_max, "a_max": s.a_max,
-                        "j_max": s.j_max, "t_start": s.t_start, "t_end": s.t_end, "length": s.length,
-                        "peak_speed": peak.get(s.index),
-                        "violations": [_violation_brief(v) for v in violations.get(s.index, [])]})
+        for si in task.segments:
+            out.append({"index": si.index, "name": si.name, "kind": si.kind, "point": None, "point_name": None,
+                        "v_start": None, "v_end": None, "v_mid": None, "v_max": si.v_max, "a_max": si.a_max,
+                        "j_max": si.j_max, "t_start": si.t_start, "t_end": si.t_end, "length": si.length,
+                        "peak_speed": peak.get(si.index),
+                        "violations": [_violation_brief(v) for v in violations.get(si.index, [])]})
         return out
     for s in segs:
         info = infos.get(s.index)

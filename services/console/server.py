@@ -54,12 +54,12 @@ import sys
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from http import HTTPStatus
+from http.cookies import CookieError, SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Callable
-from http.cookies import CookieError, SimpleCookie
+from typing import Any
 from urllib.parse import urlsplit
 
 from shared import bus, keys, names
@@ -67,8 +67,7 @@ from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import DeltaplanError, InputError, TransportError
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import (Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace,
-                             Upload, decode)
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload, decode
 from shared.plan_messages import Segments
 from shared.report import Report
 from shared.segments import SegmentPlan
@@ -76,10 +75,10 @@ from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from deltaplan.client import RemoteError, submit_points
+from services.console import api
+from services.console import auth as _auth
 from services.segmenter.points import PointTable
 from services.segmenter.wire import segments_from_message
-
-from services.console import api, auth as _auth
 
 log = logging.getLogger("deltaplan.console")
 
@@ -191,7 +190,7 @@ class Console:
         self.plans: OrderedDict[str, Planned] = OrderedDict()
         self.executions: dict[str, Execution] = {}
         self.lock = threading.RLock()
-        self.session = None
+        self.session: Any = None                      # the zenoh session while connected
         self.bus_error: str | None = None
         self.active_run: str | None = None
         self.health: dict[str, dict[str, Any]] = {}   # service -> its last health report
@@ -272,7 +271,7 @@ class Console:
         except DecodeError as exc:
             log.debug("%s: %s", key, exc)
             return
-        except Exception:  # noqa: BLE001 - a callback must never take the session down
+        except Exception:
             log.exception("run sample")
             return
         self._observed(key.split("/")[3], msg)
@@ -287,7 +286,7 @@ class Console:
         except DecodeError as exc:
             log.debug("%s: %s", sample.key_expr, exc)
             return
-        except Exception:  # noqa: BLE001 - a callback must never take the session down
+        except Exception:
             log.exception("replay sample")
             return
         if isinstance(msg, Progress):
@@ -433,7 +432,7 @@ class Console:
         self.planned(run)
         session = self.require_session()
         cls = {"upload": Upload, "execute": Execute, "abort": Abort}[what]
-        kw = {"reason": "operator pressed Stop in the console"} if what == "abort" else {}
+        kw: dict[str, Any] = {"reason": "operator pressed Stop in the console"} if what == "abort" else {}
         msg = cls(run=run, robot=self.robot.name, source=NAME, **kw)
         with self.lock:
             ex = self._execution(run)
@@ -488,7 +487,7 @@ class Console:
                     ex.trace = trace
                 if dev is not None:
                     ex.deviation = dev
-        except Exception:  # noqa: BLE001 - a missing answer only leaves the deviation unknown
+        except Exception:
             log.exception("asking the trace of %s", run)
 
     # ------------------------------------------------------------------ recordings
@@ -536,18 +535,20 @@ class Console:
                                    lambda k, p: session.put(k, p, congestion_control=_BLOCK), speed=float(speed),
                                    replay_id=replay_id)
                 log.info("replay %s: replayed %d messages of run %s", replay_id, n, run)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 log.exception("replay of %s failed", run)
         threading.Thread(target=work, name=f"replay-{run}", daemon=True).start()
         # the replay is watched under its own id (GET /api/plan/<replay>/execution), never as the run
         return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
 
 
+_PUT: Any
+_BLOCK: Any
 try:
     import zenoh as _zenoh
     _PUT = _zenoh.SampleKind.PUT
     _BLOCK = _zenoh.CongestionControl.BLOCK
-except Exception:  # pragma: no cover
+except Exception:  # pragma: no cover  # noqa: BLE001 - any zenoh without these names
     _PUT = _BLOCK = None
 
 
@@ -589,7 +590,7 @@ class Handler(BaseHTTPRequestHandler):
 
     # ------------------------------------------------------------------ plumbing
 
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+    def log_message(self, format: str, *args: Any) -> None:
         log.debug("%s %s", self.address_string(), format % args)
 
     def _send(self, status: int, body: bytes, ctype: str, headers: dict[str, str] | None = None) -> None:
@@ -708,25 +709,25 @@ class Handler(BaseHTTPRequestHandler):
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
         except (BrokenPipeError, ConnectionResetError):
             pass
-        except Exception as exc:  # noqa: BLE001 - the operator gets one line, the log the traceback
+        except Exception as exc:
             log.exception("%s %s", method, path)
             with contextlib.suppress(Exception):
                 self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {exc}",
                                            "text": "Something went wrong inside the console; the log has details."}})
 
-    def do_GET(self) -> None:  # noqa: N802
+    def do_GET(self) -> None:
         self._dispatch("GET")
 
-    def do_HEAD(self) -> None:  # noqa: N802
+    def do_HEAD(self) -> None:
         self._dispatch("HEAD")
 
-    def do_POST(self) -> None:  # noqa: N802
+    def do_POST(self) -> None:
         self._dispatch("POST")
 
-    def do_PUT(self) -> None:  # noqa: N802
+    def do_PUT(self) -> None:
         self._dispatch("PUT")
 
-    def do_DELETE(self) -> None:  # noqa: N802
+    def do_DELETE(self) -> None:
         self._dispatch("DELETE")
 
     # ------------------------------------------------------------------ static files
@@ -735,9 +736,10 @@ class Handler(BaseHTTPRequestHandler):
         if path in ("/", "/index.html"):
             target = STATIC / "index.html"
         elif path == "/static/plotly.min.js":
-            target = plotly_js()
-            if target is None:
+            js = plotly_js()
+            if js is None:
                 raise api.ApiError(404, "plotly.min.js is missing: install the plotly package or vendor the file")
+            target = js
         elif path.startswith("/static/"):
             name = path[len("/static/"):]
             if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
@@ -928,6 +930,8 @@ def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_
 
 def url_of(server: ThreadingHTTPServer) -> str:
     host, port = server.server_address[:2]
+    if isinstance(host, bytes):  # (an AF_UNIX address; not one of ours)
+        host = host.decode()
     scheme = "https" if isinstance(server.socket, ssl.SSLSocket) else "http"
     return f"{scheme}://{host}:{port}"
 
@@ -941,10 +945,10 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
     from shared.service import watch_parent
     if bool(tls_cert) != bool(tls_key):
         raise InputError("give both --tls-cert and --tls-key, or neither")
-    tls = tls_context(tls_cert, tls_key) if tls_cert else None
+    tls = tls_context(tls_cert, tls_key) if tls_cert and tls_key else None
     password_file = _auth.password_file_from(password_file)
     login = _auth.check_config(host, password_file, require_login)
-    auth = _auth.Auth.from_file(password_file) if login else None
+    auth = _auth.Auth.from_file(password_file) if login and password_file else None  # (login: a file)
     robot = load_robot(robot_file)
     if stop is None:
         stop = bus.StopFlag()

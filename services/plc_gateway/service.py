@@ -39,8 +39,9 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -51,9 +52,9 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import (Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace,
-                             Upload, decode)
-from shared.plan_messages import Joint, Report as ReportMessage
+from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace, Upload, decode
+from shared.plan_messages import Joint
+from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.report import Report
 from shared.service import error_from_exception, package_version, watch_parent
@@ -61,9 +62,9 @@ from shared.service import error_from_exception, package_version, watch_parent
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
-from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
+from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 
 log = logging.getLogger("plc_gateway")
 
@@ -187,7 +188,7 @@ class Gateway:
         try:
             self.session.put(keys.kind_key(self.robot.name, run, kind), msg.to_msgpack(),
                              congestion_control=cc)
-        except Exception:  # noqa: BLE001 - a closing session must not kill the job
+        except Exception:
             log.exception("publishing %s of run %s failed", kind, run)
 
     def _status(self, run: str, state: str, detail: str = "", progress: float | None = None) -> None:
@@ -323,6 +324,7 @@ class Gateway:
         return self.plc
 
     async def _connect_early(self) -> None:
+        assert self.plc is not None  # made just before this task
         try:
             await self.plc.connect()
             log.info("connected to the PLC at %s (%s)", self.plc_config.endpoint,
@@ -561,7 +563,7 @@ class Gateway:
             return
         self._put(msg, run, "progress")
 
-    async def _finish(self, run: str, lp: Loaded, planned_tcp: np.ndarray | None, state: str,
+    async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: str,
                       outcome: str | BaseException, *, read_trace: bool = True) -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
         a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's."""
@@ -569,6 +571,8 @@ class Gateway:
         try:
             if not read_trace:
                 raise _NoTrace("the restarted PLC holds no record of the run")
+            if lp is None:
+                raise _NoTrace("no trajectory of the run is loaded to compare it with")
             plc = await self._client()
             tp, tv = await plc.read_trace()
             motion = actual_motion(tp, tv, self.robot, lp.report.cycle)
@@ -652,13 +656,13 @@ class Gateway:
             self.loaded = None
             self._status(run, "aborted", f"{reason}: trajectory discarded from the PLC")
             return
-        st = await plc.state()
-        if st in MOVING:
+        state = await plc.state()
+        if state in MOVING:
             await plc.abort()
-            self._status(run, "aborted", f"{reason}: the PLC was moving ({st.name}) a trajectory "
+            self._status(run, "aborted", f"{reason}: the PLC was moving ({state.name}) a trajectory "
                                          f"the gateway did not start; stopped")
             return
-        self._status(run, "idle", f"nothing to abort for run {run} (the PLC is {st.name})")
+        self._status(run, "idle", f"nothing to abort for run {run} (the PLC is {state.name})")
 
     # ================================================================== queries
 
@@ -675,7 +679,7 @@ class Gateway:
             for msg in (entry.trace, entry.deviation):
                 if msg is not None:
                     query.reply(key, msg.to_msgpack())
-        except Exception:  # noqa: BLE001 - the asker may be gone
+        except Exception:
             log.exception("answering %s failed", getattr(query, "key_expr", "?"))
 
     # ================================================================== lifecycle
@@ -688,6 +692,7 @@ class Gateway:
     async def _shutdown(self) -> None:
         job, kind, run = self._job, self._job_kind, self._job_run
         if job is not None and not job.done():
+            assert self.plc is not None  # a job runs on the PLC client
             if kind == "abort":
                 await asyncio.wait({job}, timeout=5.0)
             else:
@@ -702,7 +707,7 @@ class Gateway:
                         await asyncio.wait_for(self.plc.abort(), self.options.stop_timeout)
                         self._status(run, "aborted", "the gateway is shutting down: upload "
                                                      "cancelled")
-                except (asyncio.TimeoutError, DeltaplanError) as exc:
+                except (TimeoutError, DeltaplanError) as exc:
                     self._status(run, "failed", f"the gateway is shutting down and could not "
                                                 f"stop the PLC: {exc}")
         if self._connect_task is not None and not self._connect_task.done():

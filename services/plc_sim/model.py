@@ -16,8 +16,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shared.plc_interface import (AXIS_COUNT, DEFAULT_CAPACITY, DEFAULT_MAX_CHUNK_SAMPLES,
-                                  STARTABLE, MachineLimits, PlcState, crc32_of, machine_limits)
+from shared.plc_interface import (
+    AXIS_COUNT,
+    DEFAULT_CAPACITY,
+    DEFAULT_MAX_CHUNK_SAMPLES,
+    STARTABLE,
+    MachineLimits,
+    PlcState,
+    crc32_of,
+    machine_limits,
+)
 
 AXIS_NAMES = ("A1", "A2", "A3", "A4", "A5")
 
@@ -84,7 +92,7 @@ class PlcParams:
             raise ValueError("capacity and max_chunk_samples must be positive")
 
     @classmethod
-    def from_robot(cls, robot, **overrides) -> "PlcParams":
+    def from_robot(cls, robot, **overrides) -> PlcParams:
         """Cycle and machine limits of a :class:`shared.config.RobotConfig`, plus overrides."""
         return replace(cls(cycle=robot.cycle, limits=machine_limits(robot)), **overrides)
 
@@ -247,8 +255,8 @@ class PlcModel:
         if self.state != PlcState.Receiving:
             self._refuse(f"WriteChunk: no upload in progress (state {self.state.name})")
         self._t_activity = now
-        p = np.asarray(positions, dtype=float).ravel()
-        v = np.asarray(velocities, dtype=float).ravel()
+        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
+        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
         if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
             self._refuse(f"WriteChunk: at offset {offset}, {p.size} positions and {v.size} velocities "
                          f"are not the same non-zero multiple of {AXIS_COUNT}",
@@ -302,12 +310,12 @@ class PlcModel:
         lo = self.pmin - tol * np.maximum(1.0, np.abs(self.pmin))
         hi = self.pmax + tol * np.maximum(1.0, np.abs(self.pmax))
         vhi = self.vmax * (1.0 + tol)
-        checks = [
-            (pos < lo, pos, self.pmin, "position", "below the lower limit"),
-            (pos > hi, pos, self.pmax, "position", "above the upper limit"),
-            (np.abs(vel) > vhi, vel, self.vmax, "velocity", "beyond the limit +-"),
+        # (mask, values, limit, what, relation, sample offset of the values)
+        checks: list[tuple[np.ndarray, np.ndarray, np.ndarray, str, str, int]] = [
+            (pos < lo, pos, self.pmin, "position", "below the lower limit", 0),
+            (pos > hi, pos, self.pmax, "position", "above the upper limit", 0),
+            (np.abs(vel) > vhi, vel, self.vmax, "velocity", "beyond the limit +-", 0),
         ]
-        checks = [(*c, 0) for c in checks]
         dt = self.p.cycle
         if len(pos) > 1:
             # the drive's own step checks on consecutive setpoints: the velocity and the
@@ -442,11 +450,10 @@ class PlcModel:
             self._advance_running(now)
         if self.state == PlcState.Stopping:
             self._advance_stopping(now)
-        if self.state not in (PlcState.Running, PlcState.Stopping):
-            if now > self._t_last:
-                self.actual_positions, self.actual_velocities = self.servo.hold(
-                    self.actual_positions, self._r_hold, now - self._t_last)
-                self._t_last = now
+        if self.state not in (PlcState.Running, PlcState.Stopping) and now > self._t_last:
+            self.actual_positions, self.actual_velocities = self.servo.hold(
+                self.actual_positions, self._r_hold, now - self._t_last)
+            self._t_last = now
         if (self.state == PlcState.Receiving and self.p.upload_timeout is not None
                 and now - self._t_activity > self.p.upload_timeout):
             self.last_error = self.fault_text = (

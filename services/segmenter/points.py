@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from shared.config import RobotConfig
+from shared.csvio import Table, parse_table, read_table
 from shared.errors import InputError, PointError, shorten
 from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
-
-from shared.csvio import Table, parse_table, read_table
 
 REQUIRED = ("x", "y", "z")
 OPTIONAL = ("name", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
@@ -57,7 +55,12 @@ class Point:
 
     @property
     def has_orientation(self) -> bool:
-        return self.q4 is not None and self.q5 is not None
+        return self.orientation is not None
+
+    @property
+    def orientation(self) -> tuple[float, float] | None:
+        """``(q4, q5)`` [rad] when both are defined, else None."""
+        return None if self.q4 is None or self.q5 is None else (self.q4, self.q5)
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,7 @@ def limits_line(table: Table) -> FileLimits | None:
                                  row=row, column=key, value=raw)
             values[key] = value
         if not values:
-            raise InputError(f"limits line: no limits (write e.g. '# limits: v_max=0.05 a_max=0.2 j_max=0.4')",
+            raise InputError("limits line: no limits (write e.g. '# limits: v_max=0.05 a_max=0.2 j_max=0.4')",
                              path=table.path, row=row)
         found = FileLimits(**values, path=table.path, row=row)
     return found
@@ -126,9 +129,9 @@ def points_from_table(table: Table) -> PointTable:
         row = table.lines[i]
 
         def need(col: str) -> float:
-            value = table.cell_float(i, col)
+            value = table.cell_float(i, col)  # noqa: B023 - called within this iteration
             if value is None:
-                raise InputError("empty cell where a number belongs", path=table.path, row=row, column=col)
+                raise InputError("empty cell where a number belongs", path=table.path, row=row, column=col)  # noqa: B023 - called within this iteration
             return value
 
         name = table.rows[i][table.header.index("name")].strip() if "name" in table.header else ""

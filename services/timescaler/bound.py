@@ -381,6 +381,7 @@ def _u_max_vec(x: np.ndarray, aa: np.ndarray, kk: np.ndarray, P: np.ndarray | No
     r = aa - kk * x * x
     u = np.sqrt(np.maximum(r, 0.0))
     if P is not None:
+        assert Q is not None  # P and Q come together
         u = np.minimum(u, _row_min(P - sign * Q * x[:, None]))
     return u
 
@@ -534,9 +535,11 @@ def _interval_times(x: np.ndarray, ds: np.ndarray, aa: np.ndarray, kk: np.ndarra
     x0, x1 = x[:-1], x[1:]
     r0, r1 = np.sqrt(np.maximum(x0, 0.0)), np.sqrt(np.maximum(x1, 0.0))
     up = x1 >= x0
-    acc = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], +1.0),
+    p0 = None if P is None else P[:-1]
+    q0 = None if Q is None else Q[:-1]
+    acc = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], p0, q0, +1.0),
                      _shifted(_u_max_vec, x0, aa, kk, P, Q, +1.0, xcap))
-    dec = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], None if P is None else P[:-1], None if Q is None else Q[:-1], -1.0),
+    dec = np.maximum(_u_max_vec(x0, aa[:-1], kk[:-1], p0, q0, -1.0),
                      _shifted(_u_max_vec, x0, aa, kk, P, Q, -1.0, xcap))
     a = np.where(up, acc, dec)
     with np.errstate(divide="ignore", invalid="ignore"):

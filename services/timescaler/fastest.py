@@ -31,8 +31,9 @@ and that plan is feasible, that plan is returned.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -171,7 +172,7 @@ class SpeedSplineLaw:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SpeedSplineLaw":
+    def from_dict(cls, d: dict[str, Any]) -> SpeedSplineLaw:
         return cls(d["length"], d["coefficients"], bool(d.get("sloped", False)), d.get("breaks"))
 
 
@@ -273,7 +274,7 @@ class _Limits:
     ja: np.ndarray
     jj: np.ndarray
 
-    def scaled(self, lam: float) -> "_Limits":
+    def scaled(self, lam: float) -> _Limits:
         return _Limits(self.v * lam, self.a * lam ** 2, self.j * lam ** 3, self.jv * lam,
                        self.ja * lam ** 2, self.jj * lam ** 3)
 
@@ -882,7 +883,7 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     if not (tau > 0 and j > 0 and base.duration > 2 * tau):
         return None
     target = 1.0 - MARGIN
-    v_e, a_e, s_e = 0.5 * j * tau * tau, j * tau, j * tau ** 3 / 6.0
+    v_e, s_e = 0.5 * j * tau * tau, j * tau ** 3 / 6.0
     length = seg.length - 2.0 * s_e
     if not (length > 0 and v_e > 0):
         return None
@@ -1197,7 +1198,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
     rounds = 0
     report = joint = None
     checked = checked_task = None
-    for rounds in range(max_repairs + 1):
+    for rounds in range(max_repairs + 1):  # noqa: B007 - returned after the loop
         try:
             timed = ts.time_segments(chosen, robot, laws)
             spans = ts.wrist_spans(timed, chosen, robot)

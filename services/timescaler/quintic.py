@@ -68,8 +68,9 @@ class QuinticLaw:
         df = f.deriv()
         if np.any(df.coef != 0.0):
             for r in df.roots():
-                if abs(r.imag) <= 1e-9 * max(abs(r.real), 1e-300) and 0.0 <= r.real <= self.duration:
-                    cand.append(float(r.real))
+                re = float(r.real)
+                if abs(r.imag) <= 1e-9 * max(abs(re), 1e-300) and 0.0 <= re <= self.duration:
+                    cand.append(re)
         values = self.evaluate(np.array(cand))[order]
         return float(values.min()), float(values.max())
 
@@ -102,7 +103,7 @@ class QuinticLaw:
                 "coefficients": [float(c) for c in self.coefficients]}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "QuinticLaw":
+    def from_dict(cls, data: dict[str, Any]) -> QuinticLaw:
         """Inverse of ``to_dict``; a missing or unknown field or a wrong coefficient count is
         a ``ValueError``."""
         names = [f.name for f in fields(cls)]
@@ -115,7 +116,7 @@ class QuinticLaw:
         if len(coef) != 6:
             raise ValueError(f"QuinticLaw.from_dict: 6 coefficients expected, got {len(coef)}")
         return cls(float(data["length"]), float(data["v0"]), float(data["v_mid"]),
-                   float(data["duration"]), coef)  # type: ignore[arg-type]
+                   float(data["duration"]), coef)
 
 
 def _number(name: str, key: str, value: Any) -> float:
@@ -189,7 +190,7 @@ def plan_quintic_duration(length: float, v0: float, duration: float, *,
         raise SegmentError(name, f"duration must be positive, got {_fmt(T)} s", value=T, limit=0.0)
     if v0 > 0.0:
         t_max = 15.0 * length / (7.0 * v0)
-        if T > t_max:
+        if t_max < T:
             raise SegmentError(
                 name, f"duration {_fmt(T)} s is too long for a blend of {_fmt(length)} m "
                 f"entered at {_fmt(v0)} m/s: the speed would become negative "

@@ -13,7 +13,7 @@ import pytest
 from shared import bus, keys
 from shared.config import load_robot
 from shared.errors import TransportError
-from shared.messages import Execute, Upload
+from shared.messages import Execute
 from shared.plc_interface import PlcState
 from shared.settings import PlanSettings
 
@@ -76,7 +76,7 @@ def test_the_operator_commands_the_plc_and_nobody_else_can(tls_stack, zenoh_cert
     wait_until(lambda: "trace" in _kinds(rec, run), 15, what="the recording")
     kinds = _kinds(rec, run)
     assert kinds["upload"] == 1 and kinds["execute"] == 1
-    assert {k for k in ("request", "segments", "task", "joint", "report", "status")} <= set(kinds)
+    assert {"request", "segments", "task", "joint", "report", "status"} <= set(kinds)
 
 
 def _kinds(rec, run: str) -> Counter:

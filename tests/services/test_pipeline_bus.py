@@ -2,9 +2,7 @@
 in-process plan bit for bit; errors come back named; a stalled stage is named; a killed stage is
 restarted by `deltaplan up` and later runs succeed; a run's recording replays bit-exactly."""
 import os
-import re
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -17,8 +15,7 @@ from shared.settings import PlanSettings
 from deltaplan.client import RemoteError, submit_points
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points, read_points
-
-from tests.conftest import PY, wait_until
+from tests.conftest import wait_until
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -141,7 +138,8 @@ def test_the_segmenter_refuses_limits_above_the_robots_with_a_named_error(stages
         assert (err.stage, err.code, err.exit_code) == ("segmenter", "limit", 2)
         assert err.message == ("segmenter: a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 "
                                "(tcp.acceleration in rl5_1450.toml)")
-        assert (err.details["field"], err.details["robot_field"], err.details["limit"]) == ("a_max", "tcp.acceleration", 10.0)
+        assert ((err.details["field"], err.details["robot_field"], err.details["limit"])
+                == ("a_max", "tcp.acceleration", 10.0))
         fast = parse_points("name,x,y,z,q4,q5,v_max\nA,0,0,-1.40,0,0,\nB,0.1,0,-1.40,0,0,1.6\n")
         with pytest.raises(RemoteError) as info:
             submit_points(s, fast, THESIS, ROBOT.name, stage_timeout=20)

@@ -13,7 +13,8 @@ import math
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared import messages as M
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite
@@ -179,7 +180,7 @@ def test_only_documented_fields_opt_out():
              if spec.nonfinite is not None}
     assert found == OPT_OUTS
     for cls in TYPES:
-        for name, spec in cls._specs.items():
+        for _name, spec in cls._specs.items():
             if spec.nonfinite is not None:
                 assert len(spec.nonfinite) > 20  # says what the values mean
 

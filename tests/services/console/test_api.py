@@ -18,14 +18,13 @@ from shared import bus, keys
 from shared.config import load_robot
 from shared.errors import InputError
 from shared.messages import Error
+from shared.plan_files import write_plan
 from shared.settings import PlanSettings
 
-from shared.plan_files import write_plan
 from deltaplan.pipeline import plan_points
 from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
 from services.segmenter.points import read_points
-
 from tests.conftest import wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
@@ -357,7 +356,8 @@ def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
                                                     "settings": {**LIMITS, "a_max": "50"}})
     err = json.loads(body)["error"]
     assert status == 400
-    assert (err["kind"], err["field"], err["setting"], err["value"], err["limit"]) == ("limit", "a_max", "a_max", 50, 10)
+    assert ((err["kind"], err["field"], err["setting"], err["value"], err["limit"])
+            == ("limit", "a_max", "a_max", 50, 10))
     assert err["message"] == ("a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration in "
                               "rl5_1450.toml)")
     assert err["robot_field"] == "tcp.acceleration"

@@ -5,10 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared import keys
-from shared.messages import Abort, Error, Message, Progress, Status, Trace, Upload, message
+from shared.messages import Abort, Array, Error, Message, Progress, Status, Trace, Upload, message
 
 from services.recorder import views
 from services.recorder.mcap_io import RunWriter, read_recording, run_info

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from shared.config import load_robot
+from shared.plan_files import summary
 from shared.report import Report
 from shared.settings import PlanSettings
 
-from shared.plan_files import summary
 from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
@@ -36,7 +36,7 @@ def segs(rows, settings=THESIS):
     (0.005, 2.0 * math.sqrt(0.005 / 0.2)),    # triangle: 2 sqrt(L / a)
 ])
 def test_straight_line_is_the_bang_bang_closed_form(length, expect):
-    plan = segs([f"A,0,0,-1.40,0,0,0,0,,", f"B,{length},0,-1.40,0,0,0,0,,"])
+    plan = segs(["A,0,0,-1.40,0,0,0,0,,", f"B,{length},0,-1.40,0,0,0,0,,"])
     assert B.time_optimal_bound(plan, ROBOT) == pytest.approx(expect, rel=1e-9)
 
 
@@ -49,7 +49,7 @@ def test_corners_without_blend_and_arcs_are_rest_points():
     assert b.duration == pytest.approx(sum(t for _, t in b.chains))
     # the first chain is one line at rest at both ends: the closed form
     assert b.chains[0][1] == pytest.approx(0.1 / 0.05 + 0.05 / 0.2, rel=1e-9)
-    for s, x in b.profiles:
+    for _s, x in b.profiles:
         assert x[0] == 0.0 and x[-1] == 0.0
 
 
@@ -233,8 +233,9 @@ def test_the_bound_is_below_toppra_and_the_plan_on_random_paths():
     once broke it: our bound with the joint limits only is below TOPP-RA's trajectory on the same
     joint path, checked between its gridpoints and slowed to keep the limits, and the full bound
     below the --fastest plan."""
-    hypothesis = pytest.importorskip("hypothesis")
-    from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
+    pytest.importorskip("hypothesis")
+    from hypothesis import HealthCheck, assume, example, given, settings
+    from hypothesis import strategies as st
 
     from shared.errors import DeltaplanError
 
