@@ -255,6 +255,7 @@ def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
     # (the same path for a still wrist); the whole-plan check sees both together
     cp = chain_path(plan, robot, (k,), jerk=True, wrist_still=True)
     d1, d2, d3 = cp.d1, cp.d2, cp.d3
+    assert cp.qs is not None and cp.qss is not None and cp.qsss is not None  # jerk=True gives all three
     data = np.hstack([d1, d2, d3, cp.qs, cp.qss, cp.qsss])
     gram = np.stack([np.einsum("ij,ij->i", a, b) for a, b in
                      ((d1, d1), (d2, d2), (d3, d3), (d1, d2), (d1, d3), (d2, d3))], axis=1)
@@ -926,6 +927,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     key = (seg.index, u_cap, m_fixed, u_fixed, m_cap, lim.v, lim.a, lim.j, tuple(lim.ja), tuple(lim.jj))
     if key in cache:
         return cache[key]
+    law: QuinticLaw | SpeedSplineLaw | None
     if m_cap is not None:
         # a given v_blend taken as a cap: the thesis law with the highest feasible mid speed up
         # to it, or the speed spline with its middle at most the cap, whichever is faster, at
@@ -1095,13 +1097,16 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
         law = laws[b]
         if law is None:
             cache.setdefault("hopeless", set()).add(b)       # nothing feasible, even slowed down
+            fixed = m_fixed[j]
             try:
-                law = plan_quintic(segs[b].length, u[j], m_fixed[j] if m_fixed[j] is not None else u[j],
+                law = plan_quintic(segs[b].length, u[j], fixed if fixed is not None else u[j],
                                    name=segs[b].name)
             except SegmentError:
                 law = None
             laws[b] = law
-        mid = m_fixed[j] if m_fixed[j] is not None else (law.v_mid if law is not None else segs[b].v_mid)
+        fixed = m_fixed[j]
+        mid = fixed if fixed is not None else (law.v_mid if law is not None else segs[b].v_mid)
+        assert mid is not None, f"{segs[b].name}: no mid speed"
         new[b] = replace(segs[b], v_start=u[j], v_end=u[j], v_mid=float(mid))
     return new, laws
 
@@ -1132,7 +1137,7 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
 
 def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], paths: dict, cache: dict,
               capped: bool = False) -> tuple[SegmentPlan, dict[int, Any]]:
-    cycle = float(plan.settings.cycle)
+    cycle = plan.settings.resolved("cycle")
     segs = list(plan.segments)
     laws: dict[int, Any] = {}
     for idx in _speed_chains(plan):
@@ -1224,6 +1229,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
             checked_task = ts.time_scale(chosen, robot, laws=laws, bound=False)
             joint, report = check(checked_task, robot)
             checked = chosen
+        assert report is not None   # the chosen plan was checked, in the loop or just above
         ok = report.ok
     except SegmentError:
         ok, duration = False, math.inf
@@ -1246,7 +1252,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
 def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> bool:
     """Whether every segment's default law keeps its limits by the local checks (a cheap
     screen before the whole default plan is checked)."""
-    cycle = float(plan.settings.cycle)
+    cycle = plan.settings.resolved("cycle")
     for ts_ in ts.time_segments(plan, robot):
         seg = ts_.segment
         if ts_.law is None or seg.index not in paths:
