@@ -26,7 +26,14 @@ def exceeds(value: np.ndarray, limit: np.ndarray | float, rel_tol: float = REL_T
     """(N,) bool: |value| above the limit beyond rounding: ``|value| > limit * (1 + rel_tol) +
     abs_tol`` (``abs_tol`` in the value's unit; the gateway's gate passes the slack that finite
     differences of a trajectory inside its limits may show)."""
-    return np.abs(value) > np.asarray(limit) * (1.0 + rel_tol) + abs_tol
+    return np.abs(value) > exceeds_threshold(limit, rel_tol, abs_tol)
+
+
+def exceeds_threshold(limit: np.ndarray | float, rel_tol: float = REL_TOL,
+                      abs_tol: np.ndarray | float = ABS_TOL) -> np.ndarray:
+    """The threshold of :func:`exceeds`: ``limit * (1 + rel_tol) + abs_tol`` (the same IEEE
+    operations, so a value exceeds its limit exactly when ``|value| > exceeds_threshold(...)``)."""
+    return np.asarray(limit) * (1.0 + rel_tol) + abs_tol
 
 
 class LimitScratch:
@@ -145,13 +152,19 @@ def workzone_violations(e: np.ndarray, zone: WorkZone, segment: np.ndarray, t: n
     return out
 
 
+def joint_position_thresholds(robot: RobotConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(5,), (5,) [rad]: a joint position is out of its box when ``q < lo_t`` or ``q > hi_t``,
+    the limits widened by ABS_TOL + REL_TOL |limit| (rounding)."""
+    lo, hi = robot.position_min, robot.position_max
+    return lo - ABS_TOL - REL_TOL * np.abs(lo), hi + ABS_TOL + REL_TOL * np.abs(hi)
+
+
 def joint_position_violations(q: np.ndarray, robot: RobotConfig, segment: np.ndarray, t: np.ndarray,
                               names: list[str], valid: np.ndarray) -> list[Violation]:
     """Joint position limits of q1..q5: q (N, 5) [rad], ``valid`` (N,) bool."""
     out: list[Violation] = []
     lo, hi = robot.position_min, robot.position_max
-    lo_t = lo - ABS_TOL - REL_TOL * np.abs(lo)      # (5,) the thresholds beyond rounding
-    hi_t = hi + ABS_TOL + REL_TOL * np.abs(hi)
+    lo_t, hi_t = joint_position_thresholds(robot)
     if not ((q < lo_t).any() or (q > hi_t).any()):   # the common case, in two passes
         return out
     for i, ax in enumerate(AXIS_NAMES):

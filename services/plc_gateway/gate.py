@@ -47,6 +47,7 @@ from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
 
 from services.kinematics.checks import (ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds,
+                                        exceeds_threshold, joint_position_thresholds,
                                         joint_position_violations)
 
 #: the gate lets a stated column pass up to limit * (1 + GATE_TOL): looser than the kinematics
@@ -119,19 +120,38 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
             "joint_acceleration": AGREEMENT_FACTOR * j * cycle / 3}
 
 
+#: samples a block of the screen (:func:`_screen`): its eight work arrays of 5 (BLOCK + 3)
+#: doubles (160 kB each) stay in the L2 cache while every check runs over the block
+BLOCK = 4096
+
+
 class GateScratch:
-    """Six work arrays (5, n) for :func:`trajectory_problem`, reusable from one trajectory to the
-    next of at most n samples.  On a long trajectory every fresh (5, N) array costs its page
-    faults (8 MB at 200 000 samples, more than the arithmetic on it), so the gate computes in
-    these six and nothing else of that size."""
+    """The screen's work arrays, reusable from one trajectory to the next of at most n samples:
+    six float arrays and a mask of 5 (b + 3) values, b = min(n, BLOCK) samples a block, and the
+    per-value thresholds tiled to that length (kept while the robot and cycle stay the same).
+    A refusal is diagnosed in fresh (5, N) arrays (:func:`_diagnose`): refusals are rare."""
 
     def __init__(self, n: int) -> None:
         self.n = int(n)
-        self.bufs = tuple(np.empty((5, self.n)) for _ in range(6))
+        self.block = max(1, min(self.n, BLOCK))
+        width = 5 * (self.block + 3)
+        self.bufs = tuple(np.empty(width) for _ in range(6))
+        self.col = np.empty(self.block + 3)
+        self.mask = np.empty(width, dtype=bool)
+        self._key: bytes | None = None
+        self._tiles: np.ndarray | None = None
 
     @classmethod
     def at_least(cls, work: "GateScratch | None", n: int) -> "GateScratch":
         return work if work is not None and work.n >= n else cls(n)
+
+    def tiles(self, thresholds: np.ndarray) -> np.ndarray:
+        """(K, 5) per-axis thresholds -> (K, 5 (block + 3)) tiled sample-major (cached)."""
+        key = thresholds.tobytes()
+        if key != self._key or self._tiles is None:
+            self._tiles = np.tile(thresholds, (1, self.block + 3))
+            self._key = key
+        return self._tiles
 
 
 def _peak(rows: np.ndarray) -> np.ndarray:
@@ -177,6 +197,14 @@ def _machine_rows(x: np.ndarray, A: np.ndarray, b: np.ndarray | None, out: np.nd
     return out
 
 
+def _step_max(robot: RobotConfig, cycle: float) -> tuple[np.ndarray, np.ndarray]:
+    """(5,) the largest machine step per cycle ``(v_max (1 + GATE_TOL) + a_max cycle / 2) cycle``
+    and (5,) v_max, of the PLC's machine limits [machine units, per cycle and per s]."""
+    lim = machine_limits(robot)
+    vmax, amax = np.asarray(lim.velocity_max), np.asarray(lim.acceleration_max)
+    return (vmax * (1.0 + GATE_TOL) + amax * cycle / 2) * cycle, vmax
+
+
 def _step_problem(m_rows: np.ndarray, robot: RobotConfig, cycle: float, work: np.ndarray) -> GateError | None:
     """6. no machine coordinate steps further in a cycle than its velocity limit allows:
     |m[k+1] - m[k]| <= (v_max (1 + GATE_TOL) + a_max cycle / 2) cycle with the PLC's machine
@@ -185,9 +213,7 @@ def _step_problem(m_rows: np.ndarray, robot: RobotConfig, cycle: float, work: np
     n = m_rows.shape[1]
     if n < 2:
         return None
-    lim = machine_limits(robot)
-    vmax, amax = np.asarray(lim.velocity_max), np.asarray(lim.acceleration_max)
-    step_max = (vmax * (1.0 + GATE_TOL) + amax * cycle / 2) * cycle     # (5,) per cycle
+    step_max, vmax = _step_max(robot, cycle)
     step = np.subtract(m_rows[:, 1:], m_rows[:, :-1], out=work[:, :n - 1])
     hit = _over(step, step_max, 0.0, 0.0)
     if hit is None:
@@ -201,19 +227,16 @@ def _step_problem(m_rows: np.ndarray, robot: RobotConfig, cycle: float, work: np
                      f"its velocity limit {vmax[j]:.6g} {unit}/s allows")
 
 
-def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,
-                       work: GateScratch | None = None) -> GateError | None:
-    """Checks 1-6 of the module docstring on a finite trajectory of consistent shapes (the
-    caller checks shapes, finiteness and the spacing of t); the first refusal, or None.
-    ``work``: scratch arrays of at least N samples to reuse (None: fresh ones).
+def _diagnose(joint: JointTrajectory, robot: RobotConfig, cycle: float) -> GateError | None:
+    """The first refusal of checks 1-6 in their order, with the sample and the value, or None
+    (the gate before its screen, unchanged but for its six fresh (5, N) arrays).
 
     Each check is a pass or two along the axis rows (contiguous) and the largest |value| of
     each row against its limit with :func:`services.kinematics.checks.exceeds` (some sample
     over the limit <=> the largest one is); the sample is located only for a refusal."""
     q = np.asarray(joint.q, dtype=float)
     n = q.shape[0]
-    w = GateScratch.at_least(work, n)
-    P, M, V, W1, W2, W3 = (buf[:, :n] for buf in w.bufs)
+    P, M, V, W1, W2, W3 = (np.empty((5, n)) for _ in range(6))
     np.copyto(P, q.T)                                  # joint rows q1..q5
     # 1. the joint box (q5 itself: its position limit is of q5), with the kinematics stage's rule
     summary = np.vstack([P.min(axis=1), P.max(axis=1)])
@@ -327,6 +350,141 @@ def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,
                 or stated_problem("joint_jerk", _axis_rows(joint.dddq, V, robot)))
 
     return derivatives_problem() or _step_problem(M, robot, cycle, W1)
+
+
+def _thresholds(robot: RobotConfig, cycle: float) -> np.ndarray:
+    """(13, 5) what the screen compares with, per axis, by the very operations of
+    :func:`_diagnose`: the joint box (low, high), the stated v, a, j, the raw 1st..3rd
+    differences, the raw agreement of v and a, the machine step (all as
+    :func:`services.kinematics.checks.exceeds_threshold`), and the machine map's diagonal and
+    offset."""
+    lo_t, hi_t = joint_position_thresholds(robot)
+    limits = [getattr(robot, attr) for _c, _w, _u, attr in JOINT_DERIVATIVE_CHECKS]
+    slack = derived_slack(robot, cycle)
+    agree = agreement_tolerance(robot, cycle)
+    checks = [check for check, _w, _u, _a in JOINT_DERIVATIVE_CHECKS]
+    scale = (cycle, cycle ** 2, cycle ** 3)
+    rows = [lo_t, hi_t]
+    rows += [exceeds_threshold(lim, GATE_TOL, ABS_TOL) for lim in limits]
+    rows += [exceeds_threshold(lim * sc, GATE_TOL, slack[c] * sc) for lim, sc, c in zip(limits, scale, checks)]
+    rows += [exceeds_threshold(agree[c] * sc, 0.0, 0.0) for sc, c in zip(scale, checks[:2])]
+    rows.append(exceeds_threshold(_step_max(robot, cycle)[0], 0.0, 0.0))
+    A, b = machine_matrix(robot)
+    rows += [np.diag(A), b]
+    return np.array([np.broadcast_to(np.asarray(r, dtype=float), (5,)) for r in rows])
+
+
+def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScratch) -> bool:
+    """True when checks 1-6 all pass, i.e. exactly when :func:`_diagnose` finds nothing (N >= 4).
+
+    The same values by the same IEEE operations as :func:`_diagnose`, on the sample-major
+    layout of the message itself (a block of (L, 5) is L * 5 contiguous values, the r-th
+    difference of every axis one subtraction of the block shifted by 5 r): no transposes.  Each
+    check is one |x| > threshold pass against the tiled per-axis thresholds, over blocks of
+    BLOCK samples (and the 3 after, for the stencils) that stay in the cache while all the
+    checks run over them.  "Some value over its threshold" is what the largest |value| of each
+    row against it says; the machine map's exact rule (1e-9 (1 + |want|)) runs only on a block
+    where |got - want| > 1e-9 somewhere, as in :func:`_diagnose`."""
+    arrs = [np.asarray(x, dtype=float) for x in (joint.q, joint.m, joint.dq, joint.dm, joint.ddq, joint.dddq)]
+    n = arrs[0].shape[0]
+    lo, hi, sv, sa, sj, dv, da, dj, av, aa, sm, diag, off = w.tiles(_thresholds(robot, cycle))
+    A = machine_matrix(robot)[0]
+    coupled = [(j, A[j, 3]) for j in range(5) if j != 3 and A[j, 3] != 0.0]
+    c4, g5 = robot.drives.coupling_a4, robot.drives.gear_a5
+    half, dt2 = 0.5 * cycle, cycle ** 2
+    X, W, P, V, D1, D2 = w.bufs
+    mask, col = w.mask, w.col
+
+    def over(x: np.ndarray, thr: np.ndarray) -> bool:
+        k = x.shape[0]
+        a = np.abs(x, out=X[:k])
+        return bool(np.greater(a, thr[:k], out=mask[:k]).any())
+
+    def shaft(x: np.ndarray, L: int) -> None:            # shaft_v5 on column 5, in place
+        r = x.reshape(L, 5)
+        g = np.multiply(r[:, 4], g5, out=col[:L])
+        np.multiply(r[:, 3], c4, out=r[:, 4])
+        r[:, 4] += g
+
+    for s in range(0, n, w.block):
+        e = min(s + w.block + 3, n)
+        L = e - s
+        if s and L <= 3:                                  # inside the block before's stencils
+            break
+        F = 5 * L
+        q, m, dq, dm, ddq, dddq = (np.ascontiguousarray(a[s:e]).reshape(F) for a in arrs)
+        # 1. the joint box
+        if np.less(q, lo[:F], out=mask[:F]).any() or np.greater(q, hi[:F], out=mask[:F]).any():
+            return False
+        # 5. m, dm the machine map of q, dq
+        for x, got, b in ((q, m, off), (dq, dm, None)):
+            want = np.multiply(x, diag[:F], out=W[:F])
+            for j, a in coupled:
+                wv = want.reshape(L, 5)
+                wv[:, j] += np.multiply(x.reshape(L, 5)[:, 3], a, out=col[:L])
+            if b is not None:
+                want += b[:F]
+            diff = np.subtract(got, want, out=X[:F])
+            np.abs(diff, out=diff)
+            if np.greater(diff, 1e-9, out=mask[:F]).any():
+                lim = np.abs(want, out=want)
+                lim += 1.0
+                lim *= 1e-9
+                if np.greater(diff, lim, out=mask[:F]).any():
+                    return False
+        # 3. the differences of q (axis space)
+        p = P[:F]
+        np.copyto(p, q)
+        shaft(p, L)
+        d1 = np.subtract(p[5:], p[:-5], out=D1[:F - 5])
+        if over(d1, dv):
+            return False
+        d2 = np.subtract(d1[5:], d1[:-5], out=D2[:F - 10])
+        if over(d2, da):
+            return False
+        if over(np.subtract(d2[5:], d2[:-5], out=P[:F - 15]), dj):
+            return False
+        # 2. and 4. the stated columns, and their agreement with the differences
+        v = V[:F]
+        np.copyto(v, dq)
+        shaft(v, L)
+        if over(v, sv):
+            return False
+        e1 = np.add(v[:-5], v[5:], out=X[:F - 5])
+        e1 *= half
+        e1 -= d1
+        if over(e1, av):
+            return False
+        np.copyto(v, ddq)
+        shaft(v, L)
+        if over(v, sa):
+            return False
+        e2 = np.multiply(v[5:-5], dt2, out=X[:F - 10])
+        e2 -= d2
+        if over(e2, aa):
+            return False
+        np.copyto(v, dddq)
+        shaft(v, L)
+        if over(v, sj):
+            return False
+        # 6. the machine step
+        if over(np.subtract(m[5:], m[:-5], out=X[:F - 5]), sm):
+            return False
+    return True
+
+
+def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,
+                       work: GateScratch | None = None) -> GateError | None:
+    """Checks 1-6 of the module docstring on a finite trajectory of consistent shapes (the
+    caller checks shapes, finiteness and the spacing of t); the first refusal, or None.
+    ``work``: scratch arrays of at least N samples to reuse (None: fresh ones).
+
+    The fast screen (:func:`_screen`) decides whether anything is refused; only then does
+    :func:`_diagnose` find the first refusal, its sample and its value (N < 4: it alone)."""
+    n = np.shape(joint.q)[0]
+    if n >= 4 and _screen(joint, robot, cycle, GateScratch.at_least(work, n)):
+        return None
+    return _diagnose(joint, robot, cycle)
 
 
 def start_problem(first: np.ndarray, actual: np.ndarray, robot: RobotConfig,
