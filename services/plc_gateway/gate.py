@@ -128,7 +128,8 @@ BLOCK = 4096
 class GateScratch:
     """The screen's work arrays, reusable from one trajectory to the next of at most n samples:
     six float arrays and a mask of 5 (b + 3) values, b = min(n, BLOCK) samples a block, and the
-    per-value thresholds tiled to that length (kept while the robot and cycle stay the same).
+    per-value thresholds tiled to that length (kept while the robot and cycle stay the same:
+    computing them costs more than screening 10 000 samples).
     A refusal is diagnosed in fresh (5, N) arrays (:func:`_diagnose`): refusals are rare."""
 
     def __init__(self, n: int) -> None:
@@ -138,19 +139,19 @@ class GateScratch:
         self.bufs = tuple(np.empty(width) for _ in range(6))
         self.col = np.empty(self.block + 3)
         self.mask = np.empty(width, dtype=bool)
-        self._key: bytes | None = None
+        self._for: tuple[RobotConfig, float] | None = None
         self._tiles: np.ndarray | None = None
 
     @classmethod
     def at_least(cls, work: "GateScratch | None", n: int) -> "GateScratch":
         return work if work is not None and work.n >= n else cls(n)
 
-    def tiles(self, thresholds: np.ndarray) -> np.ndarray:
-        """(K, 5) per-axis thresholds -> (K, 5 (block + 3)) tiled sample-major (cached)."""
-        key = thresholds.tobytes()
-        if key != self._key or self._tiles is None:
-            self._tiles = np.tile(thresholds, (1, self.block + 3))
-            self._key = key
+    def tiles(self, robot: RobotConfig, cycle: float) -> np.ndarray:
+        """(13, 5 (block + 3)): :func:`_thresholds` tiled sample-major, kept while the same
+        robot config (a frozen dataclass, the same object) and cycle come back."""
+        if self._tiles is None or self._for is None or self._for[0] is not robot or self._for[1] != cycle:
+            self._tiles = np.tile(_thresholds_of(robot, cycle), (1, self.block + 3))
+            self._for = (robot, cycle)
         return self._tiles
 
 
@@ -353,11 +354,13 @@ def _diagnose(joint: JointTrajectory, robot: RobotConfig, cycle: float) -> GateE
 
 
 def _thresholds(robot: RobotConfig, cycle: float) -> np.ndarray:
-    """(13, 5) what the screen compares with, per axis, by the very operations of
+    """(15 + C, 5) what the screen compares with, per axis, by the very operations of
     :func:`_diagnose`: the joint box (low, high), the stated v, a, j, the raw 1st..3rd
     differences, the raw agreement of v and a, the machine step (all as
     :func:`services.kinematics.checks.exceeds_threshold`), and the machine map's diagonal and
-    offset."""
+    offset; then [1, 1, 1, 1, gear_a5] and [0, 0, 0, 0, coupling_a4] (:func:`shared.kinematics.shaft_v5`
+    on the sample-major layout) and, for each of the C machine axes with a q4 term, that term
+    alone in its column."""
     lo_t, hi_t = joint_position_thresholds(robot)
     limits = [getattr(robot, attr) for _c, _w, _u, attr in JOINT_DERIVATIVE_CHECKS]
     slack = derived_slack(robot, cycle)
@@ -371,7 +374,29 @@ def _thresholds(robot: RobotConfig, cycle: float) -> np.ndarray:
     rows.append(exceeds_threshold(_step_max(robot, cycle)[0], 0.0, 0.0))
     A, b = machine_matrix(robot)
     rows += [np.diag(A), b]
+    dr = robot.drives
+    rows += [[1.0, 1.0, 1.0, 1.0, dr.gear_a5], [0.0, 0.0, 0.0, 0.0, dr.coupling_a4]]
+    for j in _coupled(A):                             # the q4 term of machine axis j alone
+        rows.append(np.where(np.arange(5) == j, A[:, 3], 0.0))
     return np.array([np.broadcast_to(np.asarray(r, dtype=float), (5,)) for r in rows])
+
+
+def _coupled(A: np.ndarray) -> list[int]:
+    """The machine axes j != 4 whose map has a q4 term (A[j, 3] != 0), in order."""
+    return [j for j in range(5) if j != 3 and A[j, 3] != 0.0]
+
+
+_LAST: tuple[RobotConfig, float, np.ndarray] | None = None
+
+
+def _thresholds_of(robot: RobotConfig, cycle: float) -> np.ndarray:
+    """:func:`_thresholds`, kept for the last robot config object (held, so never another one
+    at its address) and cycle."""
+    global _LAST
+    last = _LAST
+    if last is None or last[0] is not robot or last[1] != cycle:
+        last = _LAST = (robot, cycle, _thresholds(robot, cycle))
+    return last[2]
 
 
 def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScratch) -> bool:
@@ -387,24 +412,33 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
     where |got - want| > 1e-9 somewhere, as in :func:`_diagnose`."""
     arrs = [np.asarray(x, dtype=float) for x in (joint.q, joint.m, joint.dq, joint.dm, joint.ddq, joint.dddq)]
     n = arrs[0].shape[0]
-    lo, hi, sv, sa, sj, dv, da, dj, av, aa, sm, diag, off = w.tiles(_thresholds(robot, cycle))
-    A = machine_matrix(robot)[0]
-    coupled = [(j, A[j, 3]) for j in range(5) if j != 3 and A[j, 3] != 0.0]
-    c4, g5 = robot.drives.coupling_a4, robot.drives.gear_a5
+    tiles = w.tiles(robot, cycle)
+    lo, hi, sv, sa, sj, dv, da, dj, av, aa, sm, diag, off, gt, ct = tiles[:15]
+    coupled = [(j - 3, tile) for j, tile in zip(_coupled(machine_matrix(robot)[0]), tiles[15:])]
     half, dt2 = 0.5 * cycle, cycle ** 2
     X, W, P, V, D1, D2 = w.bufs
-    mask, col = w.mask, w.col
+    mask = w.mask
 
     def over(x: np.ndarray, thr: np.ndarray) -> bool:
         k = x.shape[0]
         a = np.abs(x, out=X[:k])
         return bool(np.greater(a, thr[:k], out=mask[:k]).any())
 
-    def shaft(x: np.ndarray, L: int) -> None:            # shaft_v5 on column 5, in place
-        r = x.reshape(L, 5)
-        g = np.multiply(r[:, 4], g5, out=col[:L])
-        np.multiply(r[:, 3], c4, out=r[:, 4])
-        r[:, 4] += g
+    def shifted_add(out: np.ndarray, x: np.ndarray, tile: np.ndarray, k: int) -> None:
+        """out[i] += x[i - k] * tile[i] (flat; k: columns to the right of the factor's)."""
+        F = out.shape[0]
+        if k > 0:
+            out[k:] += np.multiply(x[:F - k], tile[k:F], out=X[:F - k])
+        elif k < 0:
+            out[:F + k] += np.multiply(x[-k:F], tile[:F + k], out=X[:F + k])
+
+    def shaft(x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """shaft_v5 into column 5 of ``out``, the rest x: g5 q5 + c4 q4 there (the same sum
+        as shaft_v5's c4 q4 + g5 q5), x * 1 + x' * 0 = x in the other columns."""
+        F = out.shape[0]
+        np.multiply(x, gt[:F], out=out)
+        shifted_add(out, x, ct, 1)
+        return out
 
     for s in range(0, n, w.block):
         e = min(s + w.block + 3, n)
@@ -419,9 +453,8 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
         # 5. m, dm the machine map of q, dq
         for x, got, b in ((q, m, off), (dq, dm, None)):
             want = np.multiply(x, diag[:F], out=W[:F])
-            for j, a in coupled:
-                wv = want.reshape(L, 5)
-                wv[:, j] += np.multiply(x.reshape(L, 5)[:, 3], a, out=col[:L])
+            for k, tile in coupled:
+                shifted_add(want, x, tile, k)
             if b is not None:
                 want += b[:F]
             diff = np.subtract(got, want, out=X[:F])
@@ -433,9 +466,7 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
                 if np.greater(diff, lim, out=mask[:F]).any():
                     return False
         # 3. the differences of q (axis space)
-        p = P[:F]
-        np.copyto(p, q)
-        shaft(p, L)
+        p = shaft(q, P[:F])
         d1 = np.subtract(p[5:], p[:-5], out=D1[:F - 5])
         if over(d1, dv):
             return False
@@ -445,9 +476,7 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
         if over(np.subtract(d2[5:], d2[:-5], out=P[:F - 15]), dj):
             return False
         # 2. and 4. the stated columns, and their agreement with the differences
-        v = V[:F]
-        np.copyto(v, dq)
-        shaft(v, L)
+        v = shaft(dq, V[:F])
         if over(v, sv):
             return False
         e1 = np.add(v[:-5], v[5:], out=X[:F - 5])
@@ -455,16 +484,14 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
         e1 -= d1
         if over(e1, av):
             return False
-        np.copyto(v, ddq)
-        shaft(v, L)
+        shaft(ddq, v)
         if over(v, sa):
             return False
         e2 = np.multiply(v[5:-5], dt2, out=X[:F - 10])
         e2 -= d2
         if over(e2, aa):
             return False
-        np.copyto(v, dddq)
-        shaft(v, L)
+        shaft(dddq, v)
         if over(v, sj):
             return False
         # 6. the machine step
