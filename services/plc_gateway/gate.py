@@ -127,9 +127,7 @@ BLOCK = 4096
 
 class GateScratch:
     """The screen's work arrays, reusable from one trajectory to the next of at most n samples:
-    six float arrays and a mask of 5 (b + 3) values, b = min(n, BLOCK) samples a block, and the
-    per-value thresholds tiled to that length (kept while the robot and cycle stay the same:
-    computing them costs more than screening 10 000 samples).
+    six float arrays and a mask of 5 (b + 3) values, b = min(n, BLOCK) samples a block.
     A refusal is diagnosed in fresh (5, N) arrays (:func:`_diagnose`): refusals are rare."""
 
     def __init__(self, n: int) -> None:
@@ -137,22 +135,11 @@ class GateScratch:
         self.block = max(1, min(self.n, BLOCK))
         width = 5 * (self.block + 3)
         self.bufs = tuple(np.empty(width) for _ in range(6))
-        self.col = np.empty(self.block + 3)
         self.mask = np.empty(width, dtype=bool)
-        self._for: tuple[RobotConfig, float] | None = None
-        self._tiles: np.ndarray | None = None
 
     @classmethod
     def at_least(cls, work: "GateScratch | None", n: int) -> "GateScratch":
         return work if work is not None and work.n >= n else cls(n)
-
-    def tiles(self, robot: RobotConfig, cycle: float) -> np.ndarray:
-        """(13, 5 (block + 3)): :func:`_thresholds` tiled sample-major, kept while the same
-        robot config (a frozen dataclass, the same object) and cycle come back."""
-        if self._tiles is None or self._for is None or self._for[0] is not robot or self._for[1] != cycle:
-            self._tiles = np.tile(_thresholds_of(robot, cycle), (1, self.block + 3))
-            self._for = (robot, cycle)
-        return self._tiles
 
 
 def _peak(rows: np.ndarray) -> np.ndarray:
@@ -389,13 +376,14 @@ def _coupled(A: np.ndarray) -> list[int]:
 _LAST: tuple[RobotConfig, float, np.ndarray] | None = None
 
 
-def _thresholds_of(robot: RobotConfig, cycle: float) -> np.ndarray:
-    """:func:`_thresholds`, kept for the last robot config object (held, so never another one
-    at its address) and cycle."""
+def _tiles_of(robot: RobotConfig, cycle: float, block: int) -> np.ndarray:
+    """:func:`_thresholds` tiled sample-major to at least block + 3 samples, (15 + C, >= 5 (block + 3)),
+    kept for the last robot config object (held, so never another one at its address; a
+    frozen dataclass) and cycle: computing them costs more than screening 10 000 samples."""
     global _LAST
     last = _LAST
-    if last is None or last[0] is not robot or last[1] != cycle:
-        last = _LAST = (robot, cycle, _thresholds(robot, cycle))
+    if last is None or last[0] is not robot or last[1] != cycle or last[2].shape[1] < 5 * (block + 3):
+        last = _LAST = (robot, cycle, np.tile(_thresholds(robot, cycle), (1, max(block, BLOCK) + 3)))
     return last[2]
 
 
@@ -412,7 +400,7 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
     where |got - want| > 1e-9 somewhere, as in :func:`_diagnose`."""
     arrs = [np.asarray(x, dtype=float) for x in (joint.q, joint.m, joint.dq, joint.dm, joint.ddq, joint.dddq)]
     n = arrs[0].shape[0]
-    tiles = w.tiles(robot, cycle)
+    tiles = _tiles_of(robot, cycle, w.block)
     lo, hi, sv, sa, sj, dv, da, dj, av, aa, sm, diag, off, gt, ct = tiles[:15]
     coupled = [(j - 3, tile) for j, tile in zip(_coupled(machine_matrix(robot)[0]), tiles[15:])]
     half, dt2 = 0.5 * cycle, cycle ** 2
