@@ -402,7 +402,10 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
     n = arrs[0].shape[0]
     tiles = _tiles_of(robot, cycle, w.block)
     lo, hi, sv, sa, sj, dv, da, dj, av, aa, sm, diag, off, gt, ct = tiles[:15]
-    coupled = [(j - 3, tile) for j, tile in zip(_coupled(machine_matrix(robot)[0]), tiles[15:])]
+    A, b0 = machine_matrix(robot)
+    coupled = [(j - 3, tile) for j, tile in zip(_coupled(A), tiles[15:])]
+    # no offsets: want + 0.0 is want (or +0.0 for -0.0, the same |got - want| and |want|)
+    offset = bool(b0.any())
     half, dt2 = 0.5 * cycle, cycle ** 2
     X, W, P, V, D1, D2 = w.bufs
     mask = w.mask
@@ -439,7 +442,7 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
         if np.less(q, lo[:F], out=mask[:F]).any() or np.greater(q, hi[:F], out=mask[:F]).any():
             return False
         # 5. m, dm the machine map of q, dq
-        for x, got, b in ((q, m, off), (dq, dm, None)):
+        for x, got, b in ((q, m, off if offset else None), (dq, dm, None)):
             want = np.multiply(x, diag[:F], out=W[:F])
             for k, tile in coupled:
                 shifted_add(want, x, tile, k)

@@ -35,19 +35,19 @@ def verdict(err):
     return None if err is None else tuple(getattr(err, f) for f in FIELDS) + (str(err),)
 
 
-def assert_same(joint, block=None, monkeypatch=None):
+def assert_same(joint, block=None, monkeypatch=None, robot=ROBOT):
     """trajectory_problem (fresh and reused scratch) == the reference, and the screen alone
     passes exactly when the reference finds nothing."""
     if block is not None:
         monkeypatch.setattr(gate, "BLOCK", block)
-    want = verdict(gate_reference.trajectory_problem(joint, ROBOT, DT))
+    want = verdict(gate_reference.trajectory_problem(joint, robot, DT))
     n = len(joint.t)
     work = gate.GateScratch(n + 7)
     for w in (None, work, work):
-        got = verdict(gate.trajectory_problem(joint, ROBOT, DT, w))
+        got = verdict(gate.trajectory_problem(joint, robot, DT, w))
         assert got == want, (got, want)
     if n >= 4:
-        assert gate._screen(joint, ROBOT, DT, gate.GateScratch(n)) is (want is None), want
+        assert gate._screen(joint, robot, DT, gate.GateScratch(n)) is (want is None), want
     return want
 
 
@@ -202,3 +202,24 @@ def test_the_machine_step_gets_the_reference_verdict_where_it_binds(factor, monk
             v = assert_same(forged, block, monkeypatch)
             seen.add(None if v is None else v[1])
     assert "machine_step" in seen, seen
+
+
+def test_machine_offsets_and_other_couplings_get_the_reference_verdicts(monkeypatch):
+    """A robot whose machine map has offsets and a q4 term on A1 and A3 as well (the screen's
+    other branches): the honest trajectory and its forgeries, alike."""
+    machine = list(ROBOT.machine)
+    machine[0] = replace(machine[0], offset=12.5, coupling=0.25)
+    machine[2] = replace(machine[2], offset=-7.0, coupling=-0.5)
+    machine[4] = replace(machine[4], offset=3.0)
+    robot = replace(ROBOT, machine=tuple(machine))
+    joint = _base(300)
+    m, dm = to_machine(joint.q, robot, joint.dq)
+    joint = replace(joint, m=m, dm=dm)
+    seen = set()
+    for label, forged in _forgeries(joint):
+        forged = replace(forged, m=to_machine(forged.q, robot, forged.dq)[0]) if label.startswith(("step", "box")) else forged
+        if label.startswith("dq"):
+            forged = replace(forged, dm=to_machine(forged.q, robot, forged.dq)[1])
+        v = assert_same(forged, 37, monkeypatch, robot)
+        seen.add(None if v is None else v[1])
+    assert None in seen and "machine_position" in seen and "machine_velocity" in seen, seen
