@@ -4,8 +4,11 @@ trajectory.
 
 ``python -m bench.gate [--repeats K]``: the thesis pick-and-place (10 303 samples) and the
 pick-and-place there and back LEGS times (about 200 000 samples, the simulated PLC's capacity);
-for each the median plan time (in process, bench.plan's measure), the median gate time and
-their ratio.  Aim: the gate under 5 % of the plan time.  ``run()`` returns the figures.
+for each the median plan time (in process, bench.plan's measure), the median time of
+``plan_problem`` with fresh scratch arrays and with the gateway's reused ones, of the gate's
+recomputation alone (``trajectory_problem``, reused scratch; the rest of ``plan_problem`` is its
+shape, finiteness and spacing checks), and the ratios to the plan.  Aim: the gate under 5 % of
+the plan time.  ``run()`` returns the figures.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.cache import RunEntry, plan_problem
-from services.plc_gateway.gate import GateScratch
+from services.plc_gateway.gate import GateScratch, trajectory_problem
 from services.segmenter.points import parse_points
 
 from bench.plan import THESIS, long_text, pick_and_place_text
@@ -52,8 +55,9 @@ def run(repeats: int = 5, plan_repeats: int = 3) -> list[dict[str, float]]:
         t_gate = _median(lambda: plan_problem(entry, robot), repeats)        # fresh scratch each
         work = GateScratch(n)
         t_warm = _median(lambda: plan_problem(entry, robot, work), repeats)  # the gateway's case
+        t_only = _median(lambda: trajectory_problem(res.joint, robot, robot.cycle, work), repeats)
         out.append({"label": label, "samples": n, "plan_s": t_plan, "gate_s": t_gate, "warm_s": t_warm,
-                    "ratio": t_gate / t_plan})
+                    "only_s": t_only, "ratio": t_gate / t_plan, "ratio_warm": t_warm / t_plan})
     return out
 
 
@@ -64,15 +68,18 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     rows = run(a.repeats)
     print(f"{'trajectory':<16} {'samples':>9} {'plan [ms]':>10} {'gate [ms]':>10} {'reused [ms]':>12} "
-          f"{'gate / plan':>12}")
+          f"{'of it q [ms]':>13} {'gate / plan':>12} {'reused / plan':>14}")
     for r in rows:
-        print(f"{r['label']:<16} {r['samples']:>9,} {r['plan_s'] * 1e3:>10.1f} {r['gate_s'] * 1e3:>10.1f} "
-              f"{r['warm_s'] * 1e3:>12.1f} {100 * r['ratio']:>11.2f} %")
+        print(f"{r['label']:<16} {r['samples']:>9,} {r['plan_s'] * 1e3:>10.1f} {r['gate_s'] * 1e3:>10.2f} "
+              f"{r['warm_s'] * 1e3:>12.2f} {r['only_s'] * 1e3:>13.2f} {100 * r['ratio']:>11.2f} % "
+              f"{100 * r['ratio_warm']:>12.2f} %")
     print("gate: plan_problem, the whole check before an upload, with fresh scratch arrays; "
-          "reused: with the gateway's scratch kept from the run before")
-    worst = max(r["ratio"] for r in rows)
-    print(f"gate: at most {100 * worst:.2f} % of the plan time (aim under {100 * AIM:.0f} %: "
-          f"{'met' if worst < AIM else 'NOT met'})")
+          "reused: with the gateway's scratch kept from the run before; of it q: the recomputation "
+          "from q alone (trajectory_problem)")
+    for key, what in (("ratio", "fresh scratch"), ("ratio_warm", "the gateway's reused scratch")):
+        worst = max(r[key] for r in rows)
+        print(f"gate ({what}): at most {100 * worst:.2f} % of the plan time (aim under {100 * AIM:.0f} %: "
+              f"{'met' if worst < AIM else 'NOT met'})")
     return 0
 
 

@@ -30,8 +30,12 @@ as well as at them is therefore never refused, and a position step the columns d
 2 mrad in one cycle is 2000 rad/s^2, against a limit of 20.
 
 Shapes: (N, 5) sample-major in the messages, joints q1..q5 [rad] (derivatives [rad/s^r]), machine
-units as ``robot.machine``; the checks run on (5, N) axis rows.  Pure numpy, vectorised: a pass
-or two per check and its two row reductions; the cost is in bench/gate.py.
+units as ``robot.machine``.  Pure numpy, vectorised, in two parts: a screen (:func:`_screen`)
+that decides whether anything is refused, on the messages' own layout in cache-sized blocks, by
+the same IEEE operations as the diagnosis, so it passes exactly what the diagnosis passes; and,
+only for a refusal, the diagnosis (:func:`_diagnose`, on (5, N) axis rows) that names the first
+check broken, its sample and its value.  The cost is in bench/gate.py; the verdicts are held to
+the gate as it was before the screen by tests/services/plc_gateway/test_gate_reference.py.
 """
 from __future__ import annotations
 
@@ -362,7 +366,7 @@ def _thresholds(robot: RobotConfig, cycle: float) -> np.ndarray:
     A, b = machine_matrix(robot)
     rows += [np.diag(A), b]
     dr = robot.drives
-    rows += [[1.0, 1.0, 1.0, 1.0, dr.gear_a5], [0.0, 0.0, 0.0, 0.0, dr.coupling_a4]]
+    rows += [np.array([1.0, 1.0, 1.0, 1.0, dr.gear_a5]), np.array([0.0, 0.0, 0.0, 0.0, dr.coupling_a4])]
     for j in _coupled(A):                             # the q4 term of machine axis j alone
         rows.append(np.where(np.arange(5) == j, A[:, 3], 0.0))
     return np.array([np.broadcast_to(np.asarray(r, dtype=float), (5,)) for r in rows])

@@ -1,3 +1,4 @@
+# ruff: noqa
 """A frozen copy of the gate as it was before its fast screen (services/plc_gateway/gate.py at
 c494788, the whole module verbatim below this docstring): the reference the fast gate must
 agree with exactly, verdict for verdict and number for number
