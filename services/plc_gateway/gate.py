@@ -124,8 +124,9 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
             "joint_acceleration": AGREEMENT_FACTOR * j * cycle / 3}
 
 
-#: samples a block of the screen (:func:`_screen`): its eight work arrays of 5 (BLOCK + 3)
-#: doubles (160 kB each) stay in the L2 cache while every check runs over the block
+#: samples a block of the screen (:func:`_screen`): its six work arrays of 5 (BLOCK + 3) doubles
+#: (160 kB each) and the block of the six input arrays stay in the cache (L2 and L3) while every
+#: check runs over the block (4096 to 16 384 measure alike; 1024 and less pay per numpy call)
 BLOCK = 4096
 
 
@@ -387,7 +388,9 @@ def _tiles_of(robot: RobotConfig, cycle: float, block: int) -> np.ndarray:
     global _LAST
     last = _LAST
     if last is None or last[0] is not robot or last[1] != cycle or last[2].shape[1] < 5 * (block + 3):
-        last = _LAST = (robot, cycle, np.tile(_thresholds(robot, cycle), (1, max(block, BLOCK) + 3)))
+        tiles = np.tile(_thresholds(robot, cycle), (1, max(block, BLOCK) + 3))
+        tiles.flags.writeable = False                  # shared by every scratch and thread
+        last = _LAST = (robot, cycle, tiles)
     return last[2]
 
 
