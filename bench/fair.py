@@ -33,14 +33,17 @@ SQUARE = [(0.0, 0.0), (0.03, 0.0), (0.03, 0.03), (0.0, 0.03)]
 
 
 def laps(n: int) -> PointTable:
-    """``n`` points round a 3 cm square at z = -1.4 m, a 5 mm blend at each corner (entered at
-    0.45 m/s): a valid path whose every point costs work at every stage."""
+    """``n`` points round a 3 cm square at z = -1.4 m, a 5 mm blend at each corner (entered and
+    passed at 0.45 m/s, given: no speed is left blank, so the planner does not choose them with
+    its optimiser, which PLAN_LIMITS.max_fastest_points bounds): a valid path whose every point
+    costs work at every stage."""
     pts = []
     for i in range(n):
         x, y = SQUARE[i % 4]
         end = i in (0, n - 1)
         pts.append(Point(name=f"P{i}", x=x, y=y, z=-1.4, rho=0.0 if end else 0.005,
-                         v=None if end else 0.45, q4=-0.8 if end else None,
+                         v=None if end else 0.45, v_blend=None if end else 0.45,
+                         q4=-0.8 if end else None,
                          q5=0.0 if end else None))
     return PointTable(tuple(pts))
 
