@@ -348,8 +348,12 @@ def publish(session: zenoh.Session, msg: Message, key: str | None = None, *,
 def congestion_for(key: str) -> zenoh.CongestionControl:
     """BLOCK for everything (a plan or a command must never be dropped because a queue was
     full: Zenoh's default, DROP, loses large messages under load), DROP for live progress
-    (``deltaplan/<robot>/progress``: only the latest sample matters)."""
-    return zenoh.CongestionControl.DROP if key.endswith("/progress") else zenoh.CongestionControl.BLOCK
+    (``deltaplan/<robot>/progress``: only the latest sample matters).  A replay's progress
+    (``deltaplan/<robot>/replay/<replay>/<run>/progress``) is a recording played back, whose every
+    message its own file must hold: BLOCK too."""
+    parts = key.split("/")
+    live = len(parts) == 3 and parts[0] == keys.ROOT and parts[2] == "progress"
+    return zenoh.CongestionControl.DROP if live else zenoh.CongestionControl.BLOCK
 
 
 def put_raw(session: zenoh.Session, key: str, payload: bytes) -> None:

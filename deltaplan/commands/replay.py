@@ -53,8 +53,18 @@ def run(args: argparse.Namespace) -> int:
     kinds = check_kinds(k.strip() for k in args.kinds.split(","))
     identity = os.environ.get(bus.ENV_IDENTITY, "").strip() or IDENTITY
     with bus.open_session(args.endpoint, identity=identity) as session:
-        result = replay(path, lambda key, payload: bus.put_raw(session, key, payload),
-                        speed=args.speed, kinds=kinds)
+        matched: set[str] = set()
+
+        def put(key: str, payload: bytes) -> None:
+            # a just-opened session drops a put until it knows the subscribers (the recorder,
+            # a watching echo): the first put of each key waits up to 1 s for one
+            if key in matched:
+                bus.put_raw(session, key, payload)
+            else:
+                bus.put_matched(session, key, payload, 1.0)
+                matched.add(key)
+
+        result = replay(path, put, speed=args.speed, kinds=kinds)
     print(f"replay {result.replay}: replayed {result.sent} messages of run "
           f"{', '.join(result.runs) or '-'} from {path}", file=sys.stderr)
     return 0

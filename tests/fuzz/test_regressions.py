@@ -396,8 +396,10 @@ def test_fastest_with_a_huge_wrist_move_plans():
             "P2,-0.095,-0.0,-1.4577,0.0,0,0.0005,0.6,,,,1.0,\n")
     from shared.errors import RunTooLargeError
     # the TCP waits for the wrist: a million degrees take longer than a plan may last, which
-    # is said in one line naming the segment (no overflow, no NaN, no other exception)
-    with pytest.raises(RunTooLargeError, match=r"segment Blend at P1: the trajectory would last .*max_samples"):
+    # is said in one line naming the segment whose wrist span takes that long (the line out of
+    # P0, where the wrist starts its million degrees), with no overflow, NaN or other exception
+    with pytest.raises(RunTooLargeError,
+                       match=r"segment Line P0-P1: the trajectory would last .*max_samples.*this segment takes"):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))
 
 

@@ -473,6 +473,9 @@ def test_congestion_control_blocks_except_live_progress():
     import zenoh
     assert bus.congestion_for(keys.run_key(ROBOT, "r1", "joint")) == zenoh.CongestionControl.BLOCK
     assert bus.congestion_for(keys.progress_key(ROBOT)) == zenoh.CongestionControl.DROP
+    # a replay's progress is played back into its own recording: none of it may be dropped
+    replayed = keys.replay_key(ROBOT, keys.new_run_id(), "r1", "progress")
+    assert bus.congestion_for(replayed) == zenoh.CongestionControl.BLOCK
 
 
 def test_a_message_too_large_for_the_bus_is_an_error_of_the_stage_that_made_it():
