@@ -16,7 +16,7 @@ mechanisms, so that a SIGKILLed parent leaves no router or service behind:
    the process is still there :data:`GRACE` s later, ends it with ``os._exit``.  The same thread
    also bounds a stop that SIGTERM began: the parent is gone either way.
 
-So every process of a stack is gone within about ``POLL + GRACE`` = 1.7 s of its parent's death,
+So every process of a stack is gone within about ``POLL + GRACE`` = 1.1 s of its parent's death,
 usually at once (SIGTERM, then the process's own clean stop): the test is
 ``tests/deltaplan/test_supervisor.py::test_a_sigkilled_up_leaves_no_process_and_frees_its_port``.
 """
@@ -36,9 +36,9 @@ ENV_PARENT = "DELTAPLAN_PARENT_PID"
 #: prctl option: the signal a process gets when its parent (thread) dies
 PR_SET_PDEATHSIG = 1
 #: s between two looks at ``getppid()``
-POLL = 0.2
+POLL = 0.1
 #: s a process has, once its parent is gone, to stop cleanly before ``os._exit``
-GRACE = 1.5
+GRACE = 1.0
 
 log = logging.getLogger("deltaplan.lifetime")
 

@@ -449,7 +449,11 @@ def test_outputs_reach_a_subscriber_that_started_just_before(spawn, router, sess
         echo = spawn.python("-m", "deltaplan", "echo", f"deltaplan/{ROBOT}/run/{run}/segments",
                             "--endpoint", router, "--count", "1", "--timeout", "20")
         echo.wait_line("listening on", timeout=15)
-        client.ask(run=run, x=float(i))          # at once: the toy does not know echo yet
+        # the router knows echo's subscriber once another session learns of it (on a loaded
+        # machine its declaration can reach the router after echo's line): from then on it is
+        # the toy's session alone that may not know it yet
+        assert bus.wait_matching(session, f"deltaplan/{ROBOT}/run/{run}/segments", 10)
+        client.ask(run=run, x=float(i))          # at once: the toy may not know echo yet
         assert echo.wait(20) == 0, echo.stderr          # (echo knows no ToyAnswer: shows "?")
         assert echo.stdout[0].startswith(f"deltaplan/{ROBOT}/run/{run}/segments "), echo.stdout
     client.close()

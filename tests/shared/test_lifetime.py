@@ -56,7 +56,7 @@ def test_without_the_kernel_the_watch_ends_a_child_that_ignores_the_stop(spawn):
     middle.wait_line(r"^watching$", timeout=30, stream="stdout")
     assert not _gone(pid)
     os.kill(middle.pid, signal.SIGKILL)
-    # POLL + GRACE = 1.7 s after the death; a generous deadline for a loaded machine
+    # POLL + GRACE = 1.1 s after the death; a generous deadline for a loaded machine
     wait_until(lambda: _gone(pid), timeout=15, what="the grandchild gone")
 
 
