@@ -19,6 +19,7 @@ from shared.messages import Error, Message
 from shared.plan_messages import Joint, Task
 from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
+from shared.run_state import RETRY_CODES, USER_CODES
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
@@ -29,8 +30,6 @@ from services.timescaler.wire import task_from_message
 
 #: (kind awaited, the stage that produces it)
 STAGES = (("segments", "segmenter"), ("task", "timescaler"), ("joint", "kinematics"), ("report", "kinematics"))
-USER_CODES = {"point", "segment", "input", "config", "geometry", "kinematics", "decode", "too_large", "limit"}
-RETRY_CODES = {"busy", "transport"}  # the service could not take the run now: exit 4
 
 
 class RemoteError(DeltaplanError):

@@ -25,23 +25,20 @@ from typing import Any, TextIO
 
 from shared import bus, keys
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
+from shared.messages import Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
+from shared.run_state import LIMIT_CODES, PLC_CODES, REFUSAL_CODES, ErrorCode, RunState
 
-PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
-             "plc_restarted", "transport"}
-#: refusals of a command that can never succeed as sent (the run went to the PLC already): exit 2;
-#: the gateway answers them with an Error only (the run's own Status stays as it was)
+#: PLC_CODES exit 4; LIMIT_CODES (the gate's refusals) exit 3; refusals of a command that can
+#: never succeed as sent (the run went to the PLC already) exit 2: the gateway answers them with
+#: an Error only (the run's own Status stays as it was).  The groups: shared.run_state.
 REFUSED_CODES = REFUSAL_CODES
-#: the gate's refusals (services/plc_gateway/gate.py): the trajectory breaks a limit, a column
-#: does not belong to q, or it does not start where the robot is -- exit code 3
-LIMIT_CODES = {"limits", "inconsistent", "start"}
 
 
 class ExecutionError(DeltaplanError):
     """The gateway refused or failed a command: ``code`` (the gateway's), ``state`` (the final
     Status state: failed, aborted)."""
 
-    def __init__(self, message: str, *, code: str = "failed", state: str = "failed") -> None:
+    def __init__(self, message: str, *, code: str = ErrorCode.FAILED, state: str = RunState.FAILED) -> None:
         super().__init__(message, code=code, state=state)
         self.code = code
         self.state = state
@@ -182,7 +179,7 @@ def _failure(status: Status, error: Error | None, what: str, feed: RunFeed | Non
              grace: float = 0.5) -> ExecutionError:
     """The error of a failed / aborted Status.  The gateway publishes the Error just before
     the Status, but on another key, so it may arrive just after: wait ``grace`` s for it."""
-    if error is None and feed is not None and status.state == "failed":
+    if error is None and feed is not None and status.state == RunState.FAILED:
         deadline = time.monotonic() + grace
         while error is None:
             item = feed.get(deadline - time.monotonic())
@@ -190,7 +187,7 @@ def _failure(status: Status, error: Error | None, what: str, feed: RunFeed | Non
                 break
             if item[0] == "error" and isinstance(item[1], Error):
                 error = item[1]
-    code = error.code if error is not None else "failed"
+    code = error.code if error is not None else ErrorCode.FAILED
     text = status.detail or (error.message if error is not None else status.state)
     return ExecutionError(f"{what} {status.state}: {text}", code=code, state=status.state)
 
@@ -217,8 +214,8 @@ def _abort_and_wait(session: Any, feed: RunFeed, robot: str, run: str, reason: s
             stream.write("the gateway did not confirm the abort\n")
             return
         kind, msg = item
-        if kind == "status" and isinstance(msg, Status) and msg.state in ("aborted", "idle",
-                                                                           "failed", "done"):
+        if kind == "status" and isinstance(msg, Status) and msg.state in (RunState.ABORTED, RunState.IDLE,
+                                                                           RunState.FAILED, RunState.DONE):
             stream.write(f"run {run}: {msg.state}: {msg.detail}\n")
             stream.flush()
             return
@@ -263,17 +260,17 @@ def upload(session: Any, robot: str, run: str, *, timeout: float = 10.0,
             if kind != "status" or not isinstance(msg, Status):
                 continue
             deadline = time.monotonic() + timeout
-            if msg.state == "uploading":
+            if msg.state == RunState.UPLOADING:
                 frac = msg.progress or 0.0
                 if "connection to the PLC lost" in msg.detail:
                     restarts += 1
                     bar.message(f"upload: {msg.detail}")
                 last = frac
                 bar.update(frac, msg.detail if "lost" not in msg.detail else "")
-            elif msg.state == "uploaded":
+            elif msg.state == RunState.UPLOADED:
                 bar.close(msg.detail, 1.0)
                 return UploadOutcome(msg, time.monotonic() - t0, restarts)
-            elif msg.state in ("failed", "aborted"):
+            elif msg.state in (RunState.FAILED, RunState.ABORTED):
                 bar.close(msg.state, last)
                 raise _failure(msg, error, "upload", feed)
     except KeyboardInterrupt:
@@ -348,11 +345,11 @@ def execute(session: Any, robot: str, run: str, *, samples: int, cycle: float = 
                 error = msg
             elif kind == "status" and isinstance(msg, Status):
                 deadline = now + timeout
-                if msg.state == "done":
+                if msg.state == RunState.DONE:
                     bar.close(f"t = {total:6.2f} of {total:.2f} s", 1.0)
                     final = msg
                     final_wait = now + 1.0      # a moment for a trace still on its way
-                elif msg.state in ("failed", "aborted"):
+                elif msg.state in (RunState.FAILED, RunState.ABORTED):
                     bar.close(msg.state)
                     raise _failure(msg, error, "execution", feed)
             if final is not None and trace is not None and dev is not None:

@@ -42,6 +42,7 @@ import msgpack
 import numpy as np
 
 from shared.errors import DeltaplanError
+from shared.run_state import ErrorCode
 
 ALLOWED_DTYPES: frozenset[str] = frozenset({"<f8", "<i8", "<i4", "|u1", "|b1"})
 ARRAY_KEYS = frozenset({"dtype", "shape", "data"})
@@ -51,7 +52,7 @@ class DecodeError(DeltaplanError):
     """A payload is not a valid deltaplan message.  ``field`` is the dotted path of the culprit
     (``""`` for the payload as a whole)."""
 
-    code = "decode"
+    code = ErrorCode.DECODE
 
     def __init__(self, field: str, message: str) -> None:
         where = f"{field}: " if field else ""
@@ -64,7 +65,7 @@ class TooManyItemsError(DecodeError):
     points of a request...): code ``too_large``, refused before any item is decoded.
     ``limit_name`` names the limit (``max_points``), ``value`` the count, ``limit`` the limit."""
 
-    code = "too_large"
+    code = ErrorCode.TOO_LARGE
 
     def __init__(self, field: str, what: str, count: int, limit: int, limit_name: str) -> None:
         super().__init__(field, f"{count} {what}, more than the {limit} a run may have "
@@ -102,7 +103,7 @@ class NonFiniteError(DecodeError, ValueError):
         self.message_type, self.field, self.value, self.count = message_type, field, value, count
         self.index = None if index is None else tuple(int(i) for i in index)
         self.action = action
-        self.code = "decode" if action == "decode" else "encode"
+        self.code = ErrorCode.DECODE if action == "decode" else ErrorCode.ENCODE
 
     def again(self, *, message_type: str | None = None, prefix: str = "",
               action: str | None = None) -> NonFiniteError:
@@ -129,7 +130,7 @@ def first_nonfinite(arr: np.ndarray) -> tuple[tuple[int, ...], float, int] | Non
 class EncodeError(DeltaplanError):
     """A value cannot be encoded (an unsupported type or dtype).  A programming error."""
 
-    code = "encode"
+    code = ErrorCode.ENCODE
 
     def __init__(self, field: str, message: str) -> None:
         where = f"{field}: " if field else ""
@@ -141,7 +142,7 @@ class MessageTooLargeError(EncodeError):
     """A message is longer on the wire than a receiver decodes (:attr:`Limits.max_message_bytes`):
     an input too large for the bus (a trajectory too long), not a programming error."""
 
-    code = "too_large"
+    code = ErrorCode.TOO_LARGE
 
     def __init__(self, schema: str, size: int, limit: int) -> None:
         super().__init__("", f"{schema} is {size / 2**20:.1f} MiB on the wire, over the "

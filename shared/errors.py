@@ -12,6 +12,8 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+from shared.run_state import ErrorCode
+
 # Line breaks and other control characters, escaped in messages: a point name from a file or a
 # message must not start a new line in a log or on the console.
 _ESCAPES = {**{c: f"\\x{c:02x}" for c in (*range(32), 0x7F, 0x85)}, 0x0A: "\\n", 0x0D: "\\r", 0x09: "\\t",
@@ -75,7 +77,7 @@ class DeltaplanError(Exception):
     cut by :func:`shorten`, and so is every string in ``context``)."""
 
     exit_code = 2
-    code = "error"
+    code: str = ErrorCode.ERROR
 
     def __init__(self, message: str, **context: Any) -> None:
         message = shorten(str(message).translate(_ESCAPES), MAX_MESSAGE)
@@ -101,7 +103,7 @@ class DeltaplanError(Exception):
 class ConfigError(DeltaplanError):
     """A robot configuration is missing a field or holds a bad value.  ``field`` is dotted."""
 
-    code = "config"
+    code = ErrorCode.CONFIG
 
     def __init__(self, field: str, message: str, value: Any = None) -> None:
         field, value = shorten(field), shorten(value)
@@ -113,7 +115,7 @@ class ConfigError(DeltaplanError):
 class InputError(DeltaplanError):
     """A CSV input file is bad: ``row`` is the 1-based line number in the file, ``column`` its name."""
 
-    code = "input"
+    code = ErrorCode.INPUT
 
     def __init__(self, message: str, *, path: str = "", row: int | None = None,
                  column: str | None = None, value: Any = None) -> None:
@@ -134,7 +136,7 @@ class InputError(DeltaplanError):
 class PointError(DeltaplanError):
     """A point of a points file breaks a planning rule.  ``point`` is its name, ``field`` the column."""
 
-    code = "point"
+    code = ErrorCode.POINT
 
     def __init__(self, point: str, message: str, *, field: str | None = None,
                  value: Any = None, index: int | None = None) -> None:
@@ -149,7 +151,7 @@ class PointError(DeltaplanError):
 class SegmentError(DeltaplanError):
     """A segment cannot be planned (too short for the demanded speed change, bad speeds, ...)."""
 
-    code = "segment"
+    code = ErrorCode.SEGMENT
 
     def __init__(self, segment: str, message: str, *, value: Any = None, limit: Any = None,
                  index: int | None = None) -> None:
@@ -162,7 +164,7 @@ class SegmentError(DeltaplanError):
 class KinematicsError(DeltaplanError):
     """Samples that are unreachable or singular.  ``indices`` are the offending sample indices."""
 
-    code = "kinematics"
+    code = ErrorCode.KINEMATICS
 
     def __init__(self, message: str, *, indices: Any = (), reason: str = "") -> None:
         idx = [int(i) for i in list(indices)]
@@ -177,7 +179,7 @@ class LimitError(DeltaplanError):
     ``limit`` in SI units, ``robot_field`` the robot file's key (``tcp.acceleration``) and
     ``robot_file`` the file; ``point`` / ``index`` when a point's column asked for it."""
 
-    code = "limit"
+    code = ErrorCode.LIMIT
 
     def __init__(self, message: str, *, field: str, value: float, limit: float, robot_field: str,
                  robot_file: str, point: str | None = None, index: int | None = None) -> None:
@@ -191,13 +193,13 @@ class TransportError(DeltaplanError):
     """The bus or the PLC did not answer (timeout, connection refused, ...)."""
 
     exit_code = 4
-    code = "transport"
+    code = ErrorCode.TRANSPORT
 
 
 class BusyError(TransportError):
     """A service refused a run because its queue is full (admission control): try again later."""
 
-    code = "busy"
+    code = ErrorCode.BUSY
 
 
 class RunTooLargeError(DeltaplanError):
@@ -206,7 +208,7 @@ class RunTooLargeError(DeltaplanError):
     (``max_points``, ``max_samples``...), ``value`` what was asked, ``limit`` the limit;
     ``point`` or ``segment`` where the path passes it."""
 
-    code = "too_large"
+    code = ErrorCode.TOO_LARGE
 
     def __init__(self, limit_name: str, message: str, *, value: Any = None, limit: Any = None,
                  **where: Any) -> None:
@@ -218,7 +220,7 @@ class GeometryError(DeltaplanError):
     """A path primitive cannot be built (coincident points, collinear arc points, a full reversal).
     The segmenter re-raises it as a :class:`PointError` naming the point."""
 
-    code = "geometry"
+    code = ErrorCode.GEOMETRY
 
     def __init__(self, message: str, *, value: Any = None) -> None:
         value = shorten(value)
@@ -232,7 +234,7 @@ class StorageError(DeltaplanError):
     were lost so far.  The recorder publishes it as an ``Error`` of code ``storage``."""
 
     exit_code = 1
-    code = "storage"
+    code = ErrorCode.STORAGE
 
     def __init__(self, message: str, *, path: str, errno: str, lost: int = 0, **context: Any) -> None:
         super().__init__(message, path=path, errno=errno, lost=lost, **context)

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 from shared import names
 from shared.errors import DeltaplanError, shorten
+from shared.run_state import ErrorCode
 
 ROOT = "deltaplan"
 PLANNING_KINDS = ("request", "segments", "task", "joint", "report", "error")
@@ -49,14 +50,14 @@ MAX_NAME = names.MAX_NAME
 class KeyExprError(DeltaplanError):
     """A robot / run / service name or a key expression is not valid."""
 
-    code = "key"
+    code = ErrorCode.KEY
 
 
 class KeyNameError(KeyExprError, names.InvalidName):
     """A name in a key (robot, run, service) does not match :data:`shared.names.NAME_PATTERN`:
     both a :class:`KeyExprError` and a :class:`shared.names.InvalidName` naming the field."""
 
-    code = "name"
+    code = ErrorCode.NAME
 
 
 def validate_name(name: object, what: str = "name") -> str:

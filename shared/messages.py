@@ -35,6 +35,7 @@ its body fields are annotated once and the annotation is both the construction-t
 ``dict[str, T]``           a map whose values are ``T``
 ``T | None``               ``T`` or nil
 ``Literal["a", "b"]``      one of the given str / int values
+a ``StrEnum``              one of its members (its string on the wire, the member decoded)
 a ``@payload`` class       a nested typed record (a map of its fields; no envelope)
 =========================  ===================================================================
 
@@ -87,15 +88,15 @@ from shared.codec import (
     unpack,
 )
 from shared.keys import is_valid_name
+from shared.run_state import REFUSAL_CODES as REFUSAL_CODES
+from shared.run_state import TERMINAL_STATES as TERMINAL_STATES
+from shared.run_state import RunState
 
 ENVELOPE = ("schema", "run", "robot", "stamp_ns", "source")
 SCHEMA_RE = re.compile(r"^deltaplan\.([A-Za-z][A-Za-z0-9_]*)/([0-9]{1,6})$")
-# States of Status after which nothing more happens in that run (used by the recorder).
-TERMINAL_STATES = frozenset({"done", "aborted", "failed", "error"})
-# Error codes that refuse a command for a run that already went to the PLC: the refusal is
-# published on the run's error key (without a Status), and is no part of the run's outcome
-# (``deltaplan runs``, the console's runs view).
-REFUSAL_CODES = frozenset({"already_executed"})
+# TERMINAL_STATES (states of Status after which nothing more happens in that run: the recorder)
+# and REFUSAL_CODES (error codes refusing a command for a run that went to the PLC already) are
+# declared with their enums in shared.run_state and imported above for the modules that use them.
 
 
 class _Fail(Exception):
@@ -394,6 +395,27 @@ class _Literal(Spec):
         return " | ".join(repr(v) for v in self.values)
 
 
+class _Enum(Spec):
+    """A ``StrEnum`` field: the member's string on the wire, the member after decoding."""
+
+    def __init__(self, cls: type[enum.StrEnum]) -> None:
+        self.cls = cls
+
+    def check(self, value, path, dims):
+        if isinstance(value, str):
+            try:
+                return self.cls(value)
+            except ValueError:
+                pass
+        raise _Fail(path, f"expected one of {[m.value for m in self.cls]}, got {value!r}")
+
+    def encode(self, value):
+        return value.value
+
+    def describe(self):
+        return self.cls.__name__
+
+
 class Array(Spec):
     """An ndarray field: ``Array("<f8", ("N", 5))``, ``Array("<i8", 1)`` (any 1-D).
 
@@ -501,6 +523,8 @@ def compile_type(tp: Any) -> Spec:
         return simple[tp]()
     if isinstance(tp, type) and issubclass(tp, Payload):
         return _Nested(tp)
+    if isinstance(tp, type) and issubclass(tp, enum.StrEnum):
+        return _Enum(tp)
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin is Annotated:
@@ -898,9 +922,12 @@ TCP_NAN = "a NaN row: forward kinematics has no solution for the actual joint po
 
 @message("Error", 1, kind="error")
 class Error(Message):
-    """A stage could not do its job for this run.  ``code`` is the error class
-    (``point``, ``segment``, ``kinematics``, ``config``, ``input``, ``decode``, ``transport``,
-    ``internal``...), ``message`` one line; ``point`` / ``segment`` name what it is about."""
+    """A stage could not do its job for this run.  ``code`` is the error class, a
+    :class:`~shared.run_state.ErrorCode` value (``point``, ``segment``, ``kinematics``,
+    ``config``, ``input``, ``decode``, ``transport``, ``internal``...), ``message`` one line;
+    ``point`` / ``segment`` name what it is about.  ``code`` stays a ``str`` on decoding: an
+    Error of a code this version does not know (a newer stage's) still reaches the user, whose
+    command exits 1 for it."""
 
     stage: str
     code: str
@@ -914,11 +941,12 @@ class Error(Message):
 
 @message("Status", 1, kind="status")
 class Status(Message):
-    """State of a run's execution side (upload / execution).  ``state`` is one of ``idle``,
-    ``uploading``, ``uploaded``, ``executing``, ``done``, ``aborted``, ``failed``;
-    ``progress`` a fraction 0..1 of the current step when known."""
+    """State of a run's execution side (upload / execution).  ``state`` is a
+    :class:`~shared.run_state.RunState` (``idle``, ``uploading``, ``uploaded``, ``executing``,
+    ``done``, ``aborted``, ``failed``; any other string does not decode); ``progress`` a
+    fraction 0..1 of the current step when known."""
 
-    state: str
+    state: RunState
     detail: str = ""
     progress: float | None = None
     stage: str = ""

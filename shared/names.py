@@ -21,6 +21,7 @@ import re
 from pathlib import Path
 
 from shared.errors import MAX_PATH, DeltaplanError, shorten
+from shared.run_state import ErrorCode
 
 MAX_NAME = 128
 NAME_PATTERN = rf"[A-Za-z0-9_-]{{1,{MAX_NAME}}}"
@@ -32,7 +33,7 @@ class InvalidName(DeltaplanError):
     ``field`` says which name (``robot``, ``run``, ``service``, ``robot.name``...), ``value`` is
     the offending text cut for display."""
 
-    code = "name"
+    code = ErrorCode.NAME
 
     def __init__(self, field: str, value: object, why: str, *, limit: int = 60) -> None:
         shown = shorten(value if isinstance(value, str) else repr(value), limit)

@@ -51,6 +51,7 @@ from shared.plc_interface import (
     PlcState,
     resolve_password,
 )
+from shared.run_state import ErrorCode
 
 from services.plc_gateway.upload import UploadPlan, chunk_samples_for_message, iter_chunks, plan_upload, unflatten
 
@@ -89,14 +90,14 @@ class PlcError(DeltaplanError):
     """Base of the PLC client's own errors (exit code 4, like the transport errors)."""
 
     exit_code = 4
-    code = "plc"
+    code = ErrorCode.PLC
 
 
 class PlcRefusedError(PlcError):
     """The PLC refused a method call.  ``method``, ``status`` (OPC UA code name) and ``text``
     (the PLC's LastError / FaultText) say what and why."""
 
-    code = "plc_refused"
+    code = ErrorCode.PLC_REFUSED
 
     def __init__(self, method: str, text: str, status: str = "", endpoint: str = "") -> None:
         super().__init__(f"PLC refused {method}: {text}", method=method, status=status,
@@ -108,7 +109,7 @@ class PlcAccessDenied(TransportError):
     """Security refused the connection: wrong user name or password, anonymous access, an
     untrusted certificate on either side, or no endpoint with the configured security."""
 
-    code = "plc_access_denied"
+    code = ErrorCode.PLC_ACCESS_DENIED
 
 
 class _Retryable(Exception):

@@ -36,6 +36,7 @@ from enum import Enum
 from pathlib import Path
 
 from shared.errors import DeltaplanError
+from shared.run_state import ErrorCode
 
 log = logging.getLogger("plc_gateway")
 
@@ -53,7 +54,7 @@ class Done(str, Enum):
 class ExecutedStoreError(DeltaplanError):
     """The memory of executed runs cannot be read or written (``path`` names the file)."""
 
-    code = "executed_store"
+    code = ErrorCode.EXECUTED_STORE
     exit_code = 2
 
 

@@ -29,6 +29,12 @@ Zenoh callbacks only hand the raw sample to the loop.  Upload and Execute comman
 or Execute of a run already executed or aborted is refused (``already_executed``), whoever sends
 it and however fresh its stamp; the memory of those runs survives a restart
 (:mod:`~services.plc_gateway.executed`: a bounded file, fsynced before the PLC is started).
+
+The parts: which command is taken in which state and what is refused with which code is the
+pure run state machine :mod:`~services.plc_gateway.run_machine` (a table, no bus, no PLC); the
+PLC link is :class:`~services.plc_gateway.client.PlcClient`; the bus output is
+:class:`~services.plc_gateway.publisher.RunPublisher`.  :class:`Gateway` joins them: it hands
+each command to the machine and runs the job the machine starts.
 """
 from __future__ import annotations
 
@@ -44,7 +50,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import zenoh
 
 from shared import bus, keys
 from shared.codec import DecodeError, NonFiniteError
@@ -52,12 +57,13 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace, Upload, decode
+from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Trace, Upload, decode
 from shared.plan_messages import Joint
 from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.report import Report
-from shared.service import error_from_exception, package_version, watch_parent
+from shared.run_state import ErrorCode, RunState
+from shared.service import package_version, watch_parent
 
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
@@ -65,6 +71,8 @@ from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
+from services.plc_gateway.publisher import RunPublisher
+from services.plc_gateway.run_machine import IDLE, JOB_OF, Command, Decision, Job, Verdict, decide, malformed
 
 log = logging.getLogger("plc_gateway")
 
@@ -117,7 +125,7 @@ class PlcFault(DeltaplanError):
     """The PLC went to Fault while executing; the message is its FaultText."""
 
     exit_code = 4
-    code = "plc_fault"
+    code = ErrorCode.PLC_FAULT
 
 
 class PlcConnectionLost(DeltaplanError):
@@ -163,6 +171,7 @@ class Gateway:
         self.version = version or package_version()
         self.plc: PlcClient | None = None
         self.session: Any = None
+        self.out = RunPublisher(robot.name, NAME)   # the bus output (its session: run)
         self.loop: asyncio.AbstractEventLoop | None = None
         self._job: asyncio.Task | None = None
         self._job_run = ""
@@ -176,34 +185,6 @@ class Gateway:
         self._beat = (time.time_ns() // 1000) & 0xFFFFFFFF
         self._beat_at = 0.0  # time.monotonic() of the last Heartbeat written
         self._gate_work: GateScratch | None = None   # the gate's scratch, kept from run to run
-
-    # ================================================================== publishing
-
-    def _put(self, msg: Message, run: str, kind: str) -> None:
-        msg = msg.with_envelope(run=run, robot=self.robot.name, source=NAME)
-        # Zenoh's default congestion control drops a message when a link's queue stays full
-        # (seen with MB-sized messages right after start-up); statuses, errors and the trace
-        # must arrive, so they block.  Live progress is stale when late: it may be dropped.
-        cc = zenoh.CongestionControl.DROP if kind == "progress" else zenoh.CongestionControl.BLOCK
-        try:
-            self.session.put(keys.kind_key(self.robot.name, run, kind), msg.to_msgpack(),
-                             congestion_control=cc)
-        except Exception:
-            log.exception("publishing %s of run %s failed", kind, run)
-
-    def _status(self, run: str, state: str, detail: str = "", progress: float | None = None) -> None:
-        if state in ("uploaded", "done", "aborted", "failed"):
-            log.info("run %s: %s%s", run, state, f": {detail}" if detail else "")
-        self._put(Status(state=state, detail=detail, progress=progress, stage=NAME), run, "status")
-
-    def _fail(self, run: str, exc: BaseException, *, status: bool = True) -> None:
-        """Publish the Error of ``exc`` and (unless ``status`` is False) ``Status failed``."""
-        err = error_from_exception(NAME, exc)
-        self._put(err, run, "error")
-        if status:
-            self._status(run, "failed", err.message)
-        else:
-            log.info("run %s: %s", run, err.message)
 
     # ================================================================== bus input
 
@@ -246,8 +227,7 @@ class Gateway:
             elif kind == "report":
                 self.cache.update(run, report_problem=str(exc))
             else:
-                self._fail(run, GatewayRefusal("decode", f"malformed {kind} command: {exc}"),
-                           status=self._job_run != run or self._job is None or self._job.done())
+                self._refuse(run, malformed(kind, run, self._current(), str(exc)))
             return
         if kind == "joint":
             try:
@@ -269,36 +249,29 @@ class Gateway:
     def _busy(self) -> bool:
         return self._job is not None and not self._job.done()
 
+    def _current(self) -> Job:
+        """The job in progress, as the run machine sees it."""
+        if not self._busy():
+            return IDLE
+        return Job(JOB_OF[Command(self._job_kind)], self._job_run)
+
+    def _refuse(self, run: str, decision: Decision) -> None:
+        assert decision.code is not None  # a refusal has a code
+        self.out.fail(run, GatewayRefusal(decision.code, decision.message, **decision.context),
+                      status=decision.status)
+
     def _start_job(self, run: str, kind: str, msg: Message) -> None:
-        max_age = self.options.command_max_age
-        if max_age > 0:
-            age = (time.time_ns() - int(msg.stamp_ns)) / 1e9
-            if abs(age) > max_age:
-                self._fail(run, GatewayRefusal(
-                    "stale", f"{kind} command refused: stamped {age:.0f} s "
-                             f"{'ago' if age > 0 else 'in the future'} (a replay? limit "
-                             f"{max_age:g} s)"))
-                return
-        if self._busy() and self._job_run == run and self._job_kind == kind:
-            log.info("run %s: %s already in progress: duplicate ignored", run, kind)
-            return
-        done = self.executed.get(run)
-        if done is not None:
-            when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(done[1] / 1e9))
-            # an Error only, naming the command it answers: the run's own Status stays as it was
-            self._fail(run, GatewayRefusal(
-                "already_executed", f"{kind} refused: run {run} was already {done[0].value} "
-                                    f"({when}); a run goes to the PLC once: plan it again for "
-                                    f"a new run id", command=kind,
-                command_stamp_ns=int(msg.stamp_ns)), status=False)
-            return
-        if self._busy():
-            self._fail(run, GatewayRefusal(
-                "busy", f"{kind} refused: the gateway is busy with the {self._job_kind} of run "
-                        f"{self._job_run}"), status=self._job_run != run)
-            return
-        coro = self._upload(run) if kind == "upload" else self._execute(run)
-        self._set_job(run, kind, coro)
+        command = Command(kind)
+        decision = decide(command, run, self._current(), executed=self.executed.get(run),
+                          age=(time.time_ns() - int(msg.stamp_ns)) / 1e9,
+                          max_age=self.options.command_max_age, stamp_ns=int(msg.stamp_ns))
+        if decision.verdict is Verdict.IGNORE:
+            log.info("%s", decision.message)
+        elif decision.verdict is Verdict.REFUSE:
+            self._refuse(run, decision)
+        else:
+            coro = self._upload(run) if command is Command.UPLOAD else self._execute(run)
+            self._set_job(run, kind, coro)
 
     def _set_job(self, run: str, kind: str, coro) -> None:
         assert self.loop is not None
@@ -312,10 +285,10 @@ class Gateway:
         except asyncio.CancelledError:
             raise  # aborted: the abort job reports
         except DeltaplanError as exc:
-            self._fail(run, exc)
+            self.out.fail(run, exc)
         except Exception as exc:  # noqa: BLE001
             log.error("run %s: %s failed:\n%s", run, kind, traceback.format_exc().rstrip())
-            self._fail(run, exc)
+            self.out.fail(run, exc)
 
     async def _client(self) -> PlcClient:
         if self._connect_task is not None and not self._connect_task.done():
@@ -360,7 +333,7 @@ class Gateway:
             self.cache.unpin(self.loaded.run)
             self.loaded = None          # the PLC buffer is about to be overwritten
         n = int(joint.t.shape[0])
-        self._status(run, "uploading", f"{n} samples ({n * 80 / 1e6:.2f} MB) to "
+        self.out.status(run, RunState.UPLOADING, f"{n} samples ({n * 80 / 1e6:.2f} MB) to "
                                        f"{self.plc_config.endpoint}", 0.0)
         track = {"begun": False, "attempt": 1, "done": 0, "last": 0.0}
 
@@ -370,7 +343,7 @@ class Gateway:
                 lost_at = track["done"]
                 log.warning("run %s: connection to the PLC lost at %d of %d samples; uploading "
                             "again from the start (attempt %d)", run, lost_at, total, track["attempt"])
-                self._status(run, "uploading",
+                self.out.status(run, RunState.UPLOADING,
                              f"connection to the PLC lost at {lost_at} of {total} samples; "
                              f"reconnected, uploading again from the start (attempt "
                              f"{track['attempt']})", 0.0)
@@ -379,14 +352,14 @@ class Gateway:
             now = time.monotonic()
             if done == total or done == 0 or now - track["last"] >= 0.05:
                 track["last"] = now
-                self._status(run, "uploading", f"{done} of {total} samples", done / total)
+                self.out.status(run, RunState.UPLOADING, f"{done} of {total} samples", done / total)
 
         up = await plc.upload(joint.m, joint.dm, report.cycle, progress=progress)
         self.loaded = Loaded(run, joint, report, up)
         self.cache.pin(run)
         again = (f"; connection lost and recovered: {up.attempts} attempts"
                  if up.attempts > 1 else "")
-        self._status(run, "uploaded",
+        self.out.status(run, RunState.UPLOADED,
                      f"{up.samples} samples, {up.payload_bytes / 1e6:.2f} MB in "
                      f"{up.seconds * 1000:.0f} ms ({up.mb_per_s:.1f} MB/s), {up.chunks} chunks, "
                      f"CRC-32 0x{up.crc32:08X}{again}", 1.0)
@@ -430,7 +403,7 @@ class Gateway:
         lp = self.loaded
         if lp is None or lp.run != run:
             held = f" (the PLC holds run {lp.run})" if lp is not None else ""
-            raise GatewayRefusal("not_loaded", f"run {run} is not loaded on the PLC{held}; "
+            raise GatewayRefusal(ErrorCode.NOT_LOADED, f"run {run} is not loaded on the PLC{held}; "
                                                f"upload it first")
         plc = await self._client()
         st = await plc.status()
@@ -438,7 +411,7 @@ class Gateway:
             why = f": {st.fault_text}" if st.state == PlcState.Fault and st.fault_text else ""
             self.cache.unpin(run)
             self.loaded = None
-            raise GatewayRefusal("plc_state", f"run {run} not started: the PLC is "
+            raise GatewayRefusal(ErrorCode.PLC_STATE, f"run {run} not started: the PLC is "
                                               f"{st.state.name}{why}; upload it again")
         joint, cycle = lp.joint, lp.report.cycle
         await self._check_start(plc, run, joint.m[0], "started", st.actual_positions)
@@ -451,7 +424,7 @@ class Gateway:
                 self.cache.update(run, planned_tcp=planned_tcp)
         # remembered for good before the PLC is told to start: a restart must not forget it
         self.executed.mark(run, Done.EXECUTED)
-        self._status(run, "executing", f"{n} samples, {(n - 1) * cycle:.3f} s", 0.0)
+        self.out.status(run, RunState.EXECUTING, f"{n} samples, {(n - 1) * cycle:.3f} s", 0.0)
         await self._heartbeat(plc)      # arms the PLC's watchdog for this run
         await plc.start()
         conn, boot = plc.connections, plc.server_started
@@ -479,7 +452,7 @@ class Gateway:
                         log.warning("run %s: connection to the PLC lost and recovered at sample %d; "
                                     "the PLC kept running (%s)", run, idx, s.state.name)
                         conn = plc.connections
-                        self._status(run, "executing", f"connection to the PLC lost and recovered "
+                        self.out.status(run, RunState.EXECUTING, f"connection to the PLC lost and recovered "
                                                        f"at sample {idx} of {n}; the PLC kept running",
                                      idx / max(n - 1, 1))
                     else:
@@ -494,23 +467,23 @@ class Gateway:
                 if s.state == PlcState.Done:
                     break
                 if s.state == PlcState.Fault:
-                    await self._finish(run, lp, planned_tcp, "failed",
+                    await self._finish(run, lp, planned_tcp, RunState.FAILED,
                                        PlcFault(f"PLC fault during run {run} at sample {idx}: "
                                                 f"{s.fault_text or 'Fault (no fault text)'}"))
                     return
                 if s.state not in MOVING:
-                    await self._finish(run, lp, planned_tcp, "aborted",
+                    await self._finish(run, lp, planned_tcp, RunState.ABORTED,
                                        f"the PLC stopped at sample {idx} of {n} ({s.state.name}), "
                                        f"not on a deltaplan command")
                     return
                 if now - last_move > self.options.stall_timeout:
-                    await self._finish(run, lp, planned_tcp, "failed", TransportError(
+                    await self._finish(run, lp, planned_tcp, RunState.FAILED, TransportError(
                         f"PLC {self.plc_config.endpoint} stalled: sample {idx} of {n} for "
                         f"{self.options.stall_timeout:g} s while {s.state.name}"))
                     return
                 if now - last_status >= self.options.status_period:
                     last_status = now
-                    self._status(run, "executing", f"sample {idx} of {n}", idx / max(n - 1, 1))
+                    self.out.status(run, RunState.EXECUTING, f"sample {idx} of {n}", idx / max(n - 1, 1))
                 next_at += period
                 delay = next_at - time.monotonic()
                 if delay < 0:
@@ -522,7 +495,7 @@ class Gateway:
         wall = time.monotonic() - t0
         rate = count / wall if wall > 0 else float("nan")
         log.info("run %s: %d progress messages in %.2f s (%.0f Hz)", run, count, wall, rate)
-        await self._finish(run, lp, planned_tcp, "done",
+        await self._finish(run, lp, planned_tcp, RunState.DONE,
                            f"{n} samples in {wall:.2f} s; progress at {rate:.0f} Hz")
 
     async def _lost(self, run: str, lp: Loaded, planned_tcp: np.ndarray | None, s: Any,
@@ -541,17 +514,17 @@ class Gateway:
         came = (f"it came back {s.state.name} at sample {s.current_index}"
                 + (" moving a trajectory the gateway did not start: aborted" if moving else ""))
         if restarted:
-            exc = PlcConnectionLost("plc_restarted", (
+            exc = PlcConnectionLost(ErrorCode.PLC_RESTARTED, (
                 f"the PLC {self.plc_config.endpoint} restarted during run {run}: connection "
                 f"lost at sample {max(last_index, 0)} of {n}, {came}; the run did not finish "
                 f"and its outcome is unknown (plan it again: a run goes to the PLC once)"))
         else:
-            exc = PlcConnectionLost("plc_connection_lost", (
+            exc = PlcConnectionLost(ErrorCode.PLC_CONNECTION_LOST, (
                 f"connection to the PLC {self.plc_config.endpoint} lost during run {run} at "
                 f"sample {max(last_index, 0)} of {n}; {came}: the run stopped while unobserved, "
                 f"its outcome is unknown (plan it again: a run goes to the PLC once)"))
         log.warning("run %s: %s", run, exc)
-        await self._finish(run, lp, planned_tcp, "failed", exc, read_trace=not restarted)
+        await self._finish(run, lp, planned_tcp, RunState.FAILED, exc, read_trace=not restarted)
 
     def _progress(self, run: str, index: int, cycle: float, actual_m: np.ndarray) -> None:
         q, _ = from_machine(np.asarray(actual_m, dtype=float).reshape(1, 5), self.robot)
@@ -561,9 +534,9 @@ class Gateway:
         except NonFiniteError as exc:  # the PLC sent NaN / inf positions: skip, keep supervising
             log.warning("run %s: progress at sample %d not published: %s", run, index, exc)
             return
-        self._put(msg, run, "progress")
+        self.out.put(msg, run, "progress")
 
-    async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: str,
+    async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: RunState,
                       outcome: str | BaseException, *, read_trace: bool = True) -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
         a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's."""
@@ -580,17 +553,15 @@ class Gateway:
                 planned_tcp = tcp_of(lp.joint.q, self.robot)
             dev = deviation(lp.joint.q, planned_tcp, motion.q, motion.tcp, lp.report.cycle)
             trace = Trace(t=motion.t, positions=motion.q, velocities=motion.dq, tcp=motion.tcp)
-            self._put(trace, run, "trace")
+            self.out.put(trace, run, "trace")
             # No Deviation when no sample had a TCP on both sides (its figures would be NaN,
             # which a Deviation does not carry): the status says so instead.
             devmsg = (Deviation(max=dev.max, rms=dev.rms, axis_max=dev.axis_max,
                                 axis_rms=dev.axis_rms) if dev.samples else None)
             if devmsg is not None:
-                self._put(devmsg, run, "trace")
-            self.cache.update(run, trace=trace.with_envelope(run=run, robot=self.robot.name,
-                                                             source=NAME),
-                              deviation=None if devmsg is None else devmsg.with_envelope(
-                                  run=run, robot=self.robot.name, source=NAME))
+                self.out.put(devmsg, run, "trace")
+            self.cache.update(run, trace=self.out.envelope(trace, run),
+                              deviation=None if devmsg is None else self.out.envelope(devmsg, run))
             note = (f"; {dev.summary()}" if dev.samples else
                     f"; no TCP deviation: no sample of the {len(motion.t)} traced has a TCP"
                     if len(motion.t) else "")
@@ -604,21 +575,21 @@ class Gateway:
         if isinstance(outcome, BaseException):
             if isinstance(outcome, DeltaplanError):
                 outcome.message += note
-            self._fail(run, outcome)
+            self.out.fail(run, outcome)
         else:
-            self._status(run, state, outcome + note, 1.0 if state == "done" else None)
+            self.out.status(run, state, outcome + note, 1.0 if state == RunState.DONE else None)
 
     # ------------------------------------------------------------------ abort
 
     def _start_abort(self, run: str, reason: str) -> None:
-        if self._busy() and self._job_run != run:
-            self._status(run, "idle", f"nothing to abort for run {run}: the PLC is busy with the "
-                                      f"{self._job_kind} of run {self._job_run}")
+        decision = decide(Command.ABORT, run, self._current())
+        if decision.verdict is Verdict.NOTHING:
+            self.out.status(run, RunState.IDLE, decision.message)
             return
-        prev = self._job if self._busy() else None
-        prev_kind = self._job_kind if prev is not None else ""
-        if prev is not None and prev_kind == "abort":
+        if decision.verdict is Verdict.IGNORE:
             return  # already aborting this run
+        prev = self._job if decision.verdict is Verdict.PREEMPT else None
+        prev_kind = self._job_kind if prev is not None else ""
         if prev is not None:
             prev.cancel()
         self._set_job(run, "abort", self._abort(run, reason, prev, prev_kind))
@@ -642,27 +613,27 @@ class Gateway:
             self.cache.unpin(run)
             self.loaded = None
             entry = self.cache.get(run)
-            await self._finish(run, lp, entry.planned_tcp if entry else None, "aborted",
+            await self._finish(run, lp, entry.planned_tcp if entry else None, RunState.ABORTED,
                                f"{reason}: stopped at sample {st.current_index} of "
                                f"{int(lp.joint.t.shape[0]) if lp else '?'}")
             return
         if prev_kind == "upload":
             await plc.abort()
-            self._status(run, "aborted", f"{reason}: upload cancelled, the PLC holds no trajectory")
+            self.out.status(run, RunState.ABORTED, f"{reason}: upload cancelled, the PLC holds no trajectory")
             return
         if lp is not None and lp.run == run:
             await plc.abort()
             self.cache.unpin(run)
             self.loaded = None
-            self._status(run, "aborted", f"{reason}: trajectory discarded from the PLC")
+            self.out.status(run, RunState.ABORTED, f"{reason}: trajectory discarded from the PLC")
             return
         state = await plc.state()
         if state in MOVING:
             await plc.abort()
-            self._status(run, "aborted", f"{reason}: the PLC was moving ({state.name}) a trajectory "
+            self.out.status(run, RunState.ABORTED, f"{reason}: the PLC was moving ({state.name}) a trajectory "
                                          f"the gateway did not start; stopped")
             return
-        self._status(run, "idle", f"nothing to abort for run {run} (the PLC is {state.name})")
+        self.out.status(run, RunState.IDLE, f"nothing to abort for run {run} (the PLC is {state.name})")
 
     # ================================================================== queries
 
@@ -701,14 +672,14 @@ class Gateway:
                 try:
                     if kind == "execute":
                         await asyncio.wait_for(self.plc.stop(), self.options.stop_timeout)
-                        self._status(run, "aborted", "the gateway is shutting down: controlled "
+                        self.out.status(run, RunState.ABORTED, "the gateway is shutting down: controlled "
                                                      "stop of the robot")
                     else:
                         await asyncio.wait_for(self.plc.abort(), self.options.stop_timeout)
-                        self._status(run, "aborted", "the gateway is shutting down: upload "
+                        self.out.status(run, RunState.ABORTED, "the gateway is shutting down: upload "
                                                      "cancelled")
                 except (TimeoutError, DeltaplanError) as exc:
-                    self._status(run, "failed", f"the gateway is shutting down and could not "
+                    self.out.status(run, RunState.FAILED, f"the gateway is shutting down and could not "
                                                 f"stop the PLC: {exc}")
         if self._connect_task is not None and not self._connect_task.done():
             self._connect_task.cancel()
@@ -727,6 +698,7 @@ class Gateway:
         try:
             with bus.open_session(self.endpoint) as session:
                 self.session = session
+                self.out.session = session
                 self.loop = loop
                 thread.start()
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from shared import keys
 from shared.errors import DeltaplanError, InputError
 from shared.messages import Message, decode
+from shared.run_state import ErrorCode
 
 from services.recorder.mcap_io import read_recording
 
@@ -39,7 +40,7 @@ SOURCE = "replay"
 class ReplayKindError(InputError):
     """A replay was asked for a kind it never publishes (a command or a stage's input)."""
 
-    code = "replay_kind"
+    code = ErrorCode.REPLAY_KIND
 
 
 def check_kinds(kinds: Iterable[str] | None) -> tuple[str, ...]:
