@@ -30,6 +30,7 @@ from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Tr
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
 from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
+from shared.run_state import FAILED_STATES, STARTABLE_STATES, RunState
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
@@ -352,12 +353,13 @@ def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any
 
 def check_robot_limits_json(settings: PlanSettings, table: PointTable, robot: RobotConfig) -> None:
     """The console's use of the rule (shared.settings): a setting or a point's limit above the
-    robot's is a 400 naming the field (and the row)."""
+    robot's is a 422 naming the field (and the row): a well-formed request with a value the
+    robot cannot take."""
     try:
         settings.check_robot(robot, label=str)
         check_robot_limits(table, robot)
     except LimitError as exc:
-        raise ApiError.of(400, limit_error_json(exc, table)) from None
+        raise ApiError.of(422, limit_error_json(exc, table)) from None
 
 
 def settings_from_json(data: Any) -> PlanSettings:
@@ -781,6 +783,37 @@ def decode_run(rec: RecordedRun) -> DecodedRun:
     if rec.report is not None:
         report = report_from_message(rec.report)
     return DecodedRun(rec.run, table, settings, plan, task, joint, report)
+
+
+#: what the console says of each run state (the PLC panel)
+STATE_WORDS: dict[RunState, str] = {
+    RunState.IDLE: "Idle",
+    RunState.UPLOADING: "Uploading to the PLC…",
+    RunState.UPLOADED: "Uploaded. Press Start motion to run it.",
+    RunState.EXECUTING: "The robot is moving…",
+    RunState.DONE: "Done: the trajectory ran to its end.",
+    RunState.ABORTED: "Stopped.",
+    RunState.FAILED: "Failed",
+    RunState.ERROR: "Error",
+}
+#: how the progress bar shows a state: the upload's fraction, full, the motion's, a failure
+_STATE_BAR = {RunState.UPLOADING: "upload", RunState.UPLOADED: "uploaded", RunState.EXECUTING: "motion",
+              RunState.DONE: "motion", RunState.ABORTED: "motion", RunState.FAILED: "failed",
+              RunState.ERROR: "failed"}
+
+
+def run_states_json() -> dict[str, dict[str, Any]]:
+    """Every :class:`~shared.run_state.RunState` as the app shows it (``/api/info`` ``states``):
+    ``word``, ``terminal``, ``busy`` (Stop is enabled), ``startable`` (Start motion is),
+    ``failed``, ``tone`` (``ok``, ``bad`` or ``busy``: the panel's colour) and ``bar``."""
+    out: dict[str, dict[str, Any]] = {}
+    for s in RunState:
+        tone = ("ok" if s in (RunState.DONE, RunState.UPLOADED) else
+                "bad" if s in FAILED_STATES or s == RunState.ABORTED else "busy")
+        out[s.value] = {"word": STATE_WORDS[s], "terminal": s.terminal, "busy": s.busy,
+                        "startable": s in STARTABLE_STATES, "failed": s in FAILED_STATES, "tone": tone,
+                        "bar": _STATE_BAR.get(s)}
+    return out
 
 
 def execution_json(statuses: list[Status], trace: Trace | None, deviation: Deviation | None,

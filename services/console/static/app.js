@@ -7,7 +7,6 @@
 const COLS = ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"];
 const LIMITS = ["v_max", "a_max", "j_max"];
 const NUMERIC = new Set(["x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"]);
-const TERMINAL = new Set(["done", "aborted", "failed", "error"]);
 const STORE = "deltaplan-console-v1";
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
 
@@ -819,15 +818,22 @@ function renderFiles() {
 
 // ====================================================================== PLC
 
+// a run state as the server describes it (/api/info "states": shared/run_state.py's RunState)
+function runState(state) {
+  const all = (S.info && S.info.states) || {};
+  return all[state] || {word: state, terminal: false, busy: false, startable: false, failed: false, tone: "busy", bar: null};
+}
+
 function renderPlc() {
   const p = S.plan;
   const ex = S.exec.last;
   const state = ex ? ex.state : null;
-  const busy = state === "uploading" || state === "executing";
+  const rs = runState(state);
+  const busy = !!state && rs.busy;
   const gatewayUp = !!(S.info && S.info.services && S.info.services.some(s => s.includes("gateway")));
   const planOk = p && !S.stale && p.ok;
   $("upload-btn").disabled = !planOk || busy;
-  $("execute-btn").disabled = !(p && !S.stale) || !(state === "uploaded" || state === "done" || state === "aborted");
+  $("execute-btn").disabled = !(p && !S.stale) || !(!!state && rs.startable);
   const waiting = !!(ex && ex.command && !state);  // sent, no answer yet
   $("abort-btn").disabled = !(busy || waiting);
   if (isViewer()) for (const b of ["upload-btn", "execute-btn", "abort-btn"]) $(b).disabled = true;
@@ -844,23 +850,19 @@ function renderPlc() {
     else if (ex && ex.command) { st.classList.add("busy"); st.textContent = "Sent; waiting for the PLC gateway…"; }
     else st.textContent = gatewayUp ? "Ready to upload to the PLC." : "Ready to upload (the PLC gateway has not reported in yet).";
   } else {
-    const words = {uploading: "Uploading to the PLC…", uploaded: "Uploaded. Press Start motion to run it.", executing: "The robot is moving…",
-      done: "Done: the trajectory ran to its end.", aborted: "Stopped.", failed: "Failed", error: "Error", idle: "Idle"};
-    const failed = state === "failed" || state === "error";
-    st.textContent = (words[state] || state) + (failed && ex.detail ? ": " + ex.detail : "");
+    const failed = rs.failed;
+    st.textContent = (rs.word || state) + (failed && ex.detail ? ": " + ex.detail : "");
     if (!failed && ex.detail) st.append(el("div", {class: "plc-detail", text: ex.detail}));
-    if (state === "done" || state === "uploaded") st.classList.add("ok");
-    else if (state === "failed" || state === "error" || state === "aborted") st.classList.add("bad");
-    else st.classList.add("busy");
-    if (state === "uploading") { frac = ex.progress || 0; text = `upload ${Math.round(frac * 100)} %`; }
-    else if (state === "uploaded") { frac = 1; text = "uploaded"; bar.classList.add("done"); }
-    else if (state === "executing" || state === "done" || state === "aborted") {
+    st.classList.add(rs.tone);
+    if (rs.bar === "upload") { frac = ex.progress || 0; text = `upload ${Math.round(frac * 100)} %`; }
+    else if (rs.bar === "uploaded") { frac = 1; text = "uploaded"; bar.classList.add("done"); }
+    else if (rs.bar === "motion") {
       const n = ex.samples || p.samples;
       frac = ex.index !== null && ex.index !== undefined && n > 1 ? ex.index / (n - 1) : (ex.progress || 0);
       if (state === "done") { frac = Math.max(frac, ex.index !== null ? frac : 1); bar.classList.add("done"); }
       text = ex.t !== null && ex.t !== undefined ? `t = ${fmt(ex.t, 2)} s of ${fmt(p.duration, 2)} s` : (state === "done" ? "done" : "");
       if (state === "aborted") bar.classList.add("failed");
-    } else if (state === "failed" || state === "error") { frac = 1; bar.classList.add("failed"); text = state; }
+    } else if (rs.bar === "failed") { frac = 1; bar.classList.add("failed"); text = state; }
   }
   bar.style.width = `${Math.max(0, Math.min(1, frac)) * 100}%`;
   bar.dataset.fraction = String(frac);
@@ -894,10 +896,11 @@ async function plcCommand(what) {
 function settled(ex) {
   // nothing more is coming for the last command: poll slowly from then on
   const st = ex.state;
-  if (ex.no_answer || st === "failed" || st === "error" || st === "aborted") return true;
+  const rs = runState(st);
+  if (ex.no_answer || (!!st && rs.terminal && st !== "done")) return true;
   if (ex.command === "upload") return st === "uploaded";
   if (ex.command === "execute") return st === "done" && !!ex.deviation && !!ex.trace;
-  return TERMINAL.has(st) || st === "uploaded";
+  return (!!st && rs.terminal) || st === "uploaded";
 }
 
 function startPolling() {

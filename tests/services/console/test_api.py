@@ -10,6 +10,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,6 +174,25 @@ def test_without_the_bus_planning_says_so_in_plain_words(offline):
     assert status == 200 and info["bus"] is False and info["defaults"]["v_max"] == ROBOT.tcp.velocity
     status, _h, body = _req(offline + "/api/plan", {"points": example_rows(), "settings": LIMITS})
     assert status == 503 and "cannot be reached" in json.loads(body)["error"]["message"]
+
+
+def test_the_info_lists_every_run_state_the_app_shows(offline):
+    """The app gets the run states from the server (shared/run_state.py), not from a list of its own."""
+    status, _h, body = _req(offline + "/api/info", headers={})
+    states = json.loads(body)["states"]
+    assert status == 200
+    assert list(states) == ["idle", "uploading", "uploaded", "executing", "done", "aborted", "failed", "error"]
+    terminal = {s for s, v in states.items() if v["terminal"]}
+    assert terminal == {"done", "aborted", "failed", "error"}
+    assert {s for s, v in states.items() if v["busy"]} == {"uploading", "executing"}
+    assert {s for s, v in states.items() if v["startable"]} == {"uploaded", "done", "aborted"}
+    assert {s for s, v in states.items() if v["failed"]} == {"failed", "error"}
+    assert {s: v["tone"] for s, v in states.items()} == {
+        "idle": "busy", "uploading": "busy", "uploaded": "ok", "executing": "busy", "done": "ok",
+        "aborted": "bad", "failed": "bad", "error": "bad"}
+    assert all(v["word"] for v in states.values())
+    app = (Path(api.__file__).with_name("static") / "app.js").read_text()
+    assert "const TERMINAL" not in app and "info.states" in app
 
 
 def test_validation_happens_before_the_bus(offline):
@@ -351,11 +371,11 @@ def test_deltaplan_console_says_when_its_port_is_taken(spawn):
 
 # ==================================================== limits above the robot's, examples (issue 17)
 
-def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
+def test_a_setting_above_the_robots_limit_is_a_422_naming_the_field(offline):
     status, _h, body = _req(offline + "/api/plan", {"points": example_rows(),
                                                     "settings": {**LIMITS, "a_max": "50"}})
     err = json.loads(body)["error"]
-    assert status == 400
+    assert status == 422
     assert ((err["kind"], err["field"], err["setting"], err["value"], err["limit"])
             == ("limit", "a_max", "a_max", 50, 10))
     assert err["message"] == ("a_max 50 m/s^2 is above the robot's TCP limit 10 m/s^2 (tcp.acceleration in "
@@ -363,11 +383,11 @@ def test_a_setting_above_the_robots_limit_is_a_400_naming_the_field(offline):
     assert err["robot_field"] == "tcp.acceleration"
 
 
-def test_a_points_limit_above_the_robots_is_a_400_naming_its_row(offline):
+def test_a_points_limit_above_the_robots_is_a_422_naming_its_row(offline):
     rows = [dict(r, v_max="2") if r["name"] == "C" else r for r in example_rows()]
     status, _h, body = _req(offline + "/api/plan", {"points": rows, "settings": LIMITS})
     err = json.loads(body)["error"]
-    assert status == 400 and (err["field"], err["point"], err["row"]) == ("v_max", "C", 2)
+    assert status == 422 and (err["field"], err["point"], err["row"]) == ("v_max", "C", 2)
     assert "setting" not in err
     assert err["text"] == "2 m/s is above the robot's TCP limit 1.5 m/s (tcp.velocity in rl5_1450.toml)"
 

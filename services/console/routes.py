@@ -1,0 +1,144 @@
+"""The console's API routes: one method per route on :class:`ConsoleHandler`, registered with
+:func:`~services.console.handler.route` (method, path pattern, the least role that may call
+it).  Each answers JSON from :class:`~services.console.console.Console`; refusals are raised
+(:class:`~services.console.api.ApiError`, :class:`~shared.errors.DeltaplanError`) and turned
+into their status code by the handler."""
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from shared.errors import InputError
+
+from services.console import api
+from services.console import auth as _auth
+from services.console.handler import _NAME, _ROBOT, _RUN, Handler, route
+
+log = logging.getLogger("deltaplan.console")
+
+
+class ConsoleHandler(Handler):
+    """The routes (``make_server`` makes a subclass carrying the console, auth and cookie)."""
+
+    # ------------------------------------------------------------------ login
+
+    def _cookie(self, value: str, max_age: int) -> str:
+        return (f"{self.cookie}={value}; Path=/; HttpOnly; SameSite=Strict; Max-Age={max_age}"
+                + ("; Secure" if self.tls else ""))
+
+    def _who(self) -> dict[str, Any]:
+        if self.auth is None:
+            return {"login": False, "user": None, "role": "operator", "tls": self.tls}
+        u = self.user
+        return {"login": True, "user": u.user if u else None, "role": u.role if u else None, "tls": self.tls,
+                "idle_s": self.auth.idle}
+
+    @route("GET", "/api/session", need=None)
+    def get_session(self) -> None:
+        self._json(200, self._who())
+
+    @route("POST", "/api/login", need=None)
+    def post_login(self) -> None:
+        body = self._body()
+        if self.auth is None:
+            self._json(200, self._who())
+            return
+        name, password = body.get("user"), body.get("password")
+        if not isinstance(name, str) or not isinstance(password, str) or len(password) > 1024:
+            raise api.ApiError(400, "send {user, password} as text", kind="auth")
+        address = self.client_address[0]
+        try:
+            s = self.auth.login(address, name.strip(), password)
+        except _auth.LoginRefused as exc:
+            log.warning("login refused: %r from %s (%s)", name[:64], address, exc.message)
+            raise api.ApiError(exc.status, exc.message, kind="auth", login=True,
+                               retry_after=max(1, int(exc.retry_after + 0.999)) if exc.status == 429 else None,
+                               text="Wrong user name or password." if exc.status == 401 else
+                               f"Too many failed logins: wait {max(1, int(exc.retry_after + 0.999))} s.") from None
+        if self.user is not None:  # a new login replaces the session this browser had
+            self.auth.logout(self.user.token)
+        log.info("login: %s (%s) from %s", s.user, s.role, address)
+        self.user = s
+        self._json(200, self._who(), {"Set-Cookie": self._cookie(s.token, int(self.auth.lifetime))})
+
+    @route("POST", "/api/logout", need=None)
+    def post_logout(self) -> None:
+        self._body()
+        if self.auth is not None and self.user is not None:
+            self.auth.logout(self.user.token)
+            log.info("logout: %s", self.user.user)
+            self.user = None
+        self._json(200, self._who(), {"Set-Cookie": self._cookie("", 0)} if self.auth is not None else None)
+
+    # ------------------------------------------------------------------ the app
+
+    @route("GET", "/api/info")
+    def get_info(self) -> None:
+        self._json(200, self.console.info())
+
+    @route("POST", "/api/points/parse")
+    def post_parse(self) -> None:
+        body = self._body()
+        filename = body.get("filename")
+        if not (filename is None or isinstance(filename, str)) or len(filename or "") > 255:
+            raise api.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
+        try:
+            parsed = api.parse_csv_file(body.get("csv"), filename or "points.csv")
+        except InputError as exc:
+            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+        self._json(200, parsed)
+
+    @route("GET", "/api/examples")
+    def get_examples(self) -> None:
+        self._json(200, {"examples": api.list_examples()})
+
+    @route("GET", f"/api/examples/{_NAME}")
+    def get_example(self, name: str) -> None:
+        self._json(200, api.example_json(name))
+
+    @route("POST", "/api/points/csv")
+    def post_csv(self) -> None:
+        body = self._body()
+        rows = api.check_rows(body.get("points"))
+        try:
+            settings = api.settings_from_json(body.get("settings"))
+        except InputError as exc:
+            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+        # the limit fields as the file's limits line: the exported file plans as the console does
+        self._json(200, {"csv": api.limits_comment(settings) + api.rows_to_csv(rows)})
+
+    @route("POST", "/api/plan", need="operator")
+    def post_plan(self) -> None:
+        self._json(200, self.console.plan(self._body()))
+
+    @route("GET", f"/api/plan/{_RUN}")
+    def get_plan(self, run: str) -> None:
+        self._json(200, self.console.planned(run).json)
+
+    @route("GET", f"/api/plan/{_RUN}/files/{_NAME}")
+    def get_file(self, run: str, name: str) -> None:
+        data = self.console.files(run, name)
+        ctype = "application/json" if name.endswith(".json") else "text/csv; charset=utf-8"
+        self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{run}-{name}"',
+                                      "Cache-Control": "no-store"})
+
+    @route("POST", f"/api/plan/{_RUN}/(upload|execute|abort)", need="operator")
+    def post_command(self, run: str, what: str) -> None:
+        self._body()
+        self._json(200, self.console.command(run, what))
+
+    @route("GET", f"/api/plan/{_RUN}/execution")
+    def get_execution(self, run: str) -> None:
+        self._json(200, self.console.execution(run))
+
+    @route("GET", "/api/runs")
+    def get_runs(self) -> None:
+        self._json(200, self.console.runs())
+
+    @route("GET", f"/api/runs/{_ROBOT}/{_RUN}")
+    def get_run(self, robot: str, run: str) -> None:
+        self._json(200, self.console.open_run(robot, run))
+
+    @route("POST", f"/api/runs/{_ROBOT}/{_RUN}/replay", need="operator")
+    def post_replay(self, robot: str, run: str) -> None:
+        self._json(200, self.console.replay(robot, run, self._body()))
