@@ -25,6 +25,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report
+from shared.run_state import ErrorCode
 
 from services.plc_gateway.gate import GateScratch, trajectory_problem
 
@@ -145,48 +146,48 @@ def plan_problem(entry: RunEntry | None, robot: RobotConfig,
     broken), ``inconsistent`` (the joint trajectory is not the one the report describes, holds
     non-finite values, or a column that does not belong to q)."""
     if entry is None:
-        return "no_plan", "no joint trajectory and no report of this run were seen by the gateway"
+        return ErrorCode.NO_PLAN, "no joint trajectory and no report of this run were seen by the gateway"
     if entry.joint_problem:
-        return "decode", f"the joint trajectory of this run was not usable: {entry.joint_problem}"
+        return ErrorCode.DECODE, f"the joint trajectory of this run was not usable: {entry.joint_problem}"
     if entry.report_problem:
-        return "decode", f"the check report of this run was not usable: {entry.report_problem}"
+        return ErrorCode.DECODE, f"the check report of this run was not usable: {entry.report_problem}"
     if entry.joint is None:
-        return "no_plan", "no joint trajectory of this run was seen by the gateway"
+        return ErrorCode.NO_PLAN, "no joint trajectory of this run was seen by the gateway"
     if entry.report is None:
-        return "no_plan", "no check report of this run was seen by the gateway"
+        return ErrorCode.NO_PLAN, "no check report of this run was seen by the gateway"
     rep, joint = entry.report, entry.joint
     count = max(int(rep.violation_count), len(rep.violations))
     if not rep.ok or count:
         first = rep.violations[0].message if rep.violations else "report not ok"
         more = f" (and {count - 1} more)" if count > 1 else ""
-        return "limits", f"the plan breaks {count or 'a'} limit{'s' if count != 1 else ''}: {first}{more}"
+        return ErrorCode.LIMITS, f"the plan breaks {count or 'a'} limit{'s' if count != 1 else ''}: {first}{more}"
     m, dm, t, q = (np.asarray(a) for a in (joint.m, joint.dm, joint.t, joint.q))
     n = int(t.shape[0]) if t.ndim == 1 else -1
     if n < 1 or m.shape != (n, 5) or dm.shape != (n, 5) or q.shape != (n, 5):
-        return "inconsistent", (f"joint trajectory arrays have inconsistent shapes (t {t.shape}, "
+        return ErrorCode.INCONSISTENT, (f"joint trajectory arrays have inconsistent shapes (t {t.shape}, "
                                 f"m {m.shape}, dm {dm.shape}, q {q.shape})")
     if n != rep.samples:
-        return "inconsistent", f"joint trajectory has {n} samples, the report {rep.samples}"
+        return ErrorCode.INCONSISTENT, f"joint trajectory has {n} samples, the report {rep.samples}"
     if not (np.isfinite(rep.cycle) and np.isclose(rep.cycle, robot.cycle, rtol=1e-9, atol=0.0)):
-        return "inconsistent", (f"the report's cycle {rep.cycle!r} s is not the robot's "
+        return ErrorCode.INCONSISTENT, (f"the report's cycle {rep.cycle!r} s is not the robot's "
                                 f"{robot.cycle:g} s")
     if n > 1:
         steps = np.diff(t)
         if not np.allclose(steps, rep.cycle, rtol=1e-6, atol=1e-12):
             k = int(np.argmax(np.abs(steps - rep.cycle)))
-            return "inconsistent", (f"sample spacing {steps[k]:.9g} s at sample {k} is not the "
+            return ErrorCode.INCONSISTENT, (f"sample spacing {steps[k]:.9g} s at sample {k} is not the "
                                     f"report's cycle {rep.cycle:g} s")
     arrays = (("machine position", m), ("machine velocity", dm), ("joint position", q),
               ("joint velocity", joint.dq), ("joint acceleration", joint.ddq), ("joint jerk", joint.dddq))
     for label, arr in arrays:
         arr = np.asarray(arr)
         if arr.shape != (n, 5):
-            return "inconsistent", f"{label} array has shape {arr.shape}, expected ({n}, 5)"
+            return ErrorCode.INCONSISTENT, f"{label} array has shape {arr.shape}, expected ({n}, 5)"
         if np.isfinite(np.add.reduce(arr, axis=None)):   # one pass: a NaN or inf makes the sum so
             continue
         bad = ~np.isfinite(arr)
         if bad.any():
             k, j = np.argwhere(bad)[0]
-            return "inconsistent", f"A{j + 1} {label} of sample {k} is not finite"
+            return ErrorCode.INCONSISTENT, f"A{j + 1} {label} of sample {k} is not finite"
     problem = trajectory_problem(joint, robot, robot.cycle, work)
     return None if problem is None else (problem.code, str(problem))
