@@ -63,11 +63,18 @@ _TABLE = 24
 
 
 # --------------------------------------------------------------------------- BLAS threads
-def _single_thread_blas():
+_BLAS: list[Any] = []     # the threadpoolctl controller, made once (see _single_thread_blas)
+
+
+def _single_thread_blas() -> Any:
     """Context: BLAS on one thread, restored afterwards (threadpoolctl).  SLSQP solves many tiny
-    least-squares problems; BLAS threads make each one tens of times slower on a busy machine."""
-    from threadpoolctl import threadpool_limits
-    return threadpool_limits(limits=1, user_api="blas")
+    least-squares problems; BLAS threads make each one tens of times slower on a busy machine.
+    The controller (which lists the loaded libraries, ~2 ms a time) is made once, at the first
+    solve, when scipy's libraries are loaded (the caller imports scipy.optimize first)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------- the blend law
@@ -583,6 +590,11 @@ class _BlendProblem:
         self.rows1 = b1 > lim.jv * 0.999
         self.rows2 = b2 > lim.ja * 0.999
         self.rows3 = b3 > lim.jj * 0.999
+        # the joint rows as (grid index, axis) pairs by order, those of an order none of which
+        # can bind left out (as empty pairs)
+        self._orders = (1, 2, 3)
+        self._pairs = [np.nonzero(r) for r in (self.rows1, self.rows2, self.rows3)]
+        self._blocks: tuple[bytes | None, list[np.ndarray]] | None = None
         self.scale = 1.0
         self.result = None
 
@@ -599,65 +611,103 @@ class _BlendProblem:
         T = float((self.wq / v).sum())
         return T, -(self.wq / v ** 2) @ self.BqE
 
-    def constraints(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """g(w) >= 0 and its Jacobian (rows x variables)."""
+    def _row_blocks(self, active: np.ndarray | None) -> list[np.ndarray]:
+        """Indices of the rows asked for, block by block (TCP acceleration and jerk over the
+        grid, then each joint order's one-sided pairs + and -, over its rows that can bind),
+        from a mask over all the rows (None: every row); cached for the last mask."""
+        key = None if active is None else active.tobytes()
+        if self._blocks is not None and self._blocks[0] == key:
+            return self._blocks[1]
+        N = self.grid.size
+        sizes = [N, N]
+        for ii, _ in self._pairs:
+            sizes += [ii.size, ii.size]
+        if active is None:
+            out = [np.arange(n) for n in sizes]
+        else:
+            edges = np.concatenate([[0], np.cumsum(sizes)])
+            out = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
+        self._blocks = (key, out)
+        return out
+
+    def constraints(self, w: np.ndarray, active: np.ndarray | None = None,
+                    jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """g(w) >= 0 and its Jacobian (rows x variables); with ``active`` (a mask over all the
+        rows) only those rows, in their order (the same values as the full rows' subset: every
+        row is computed by the same elementwise operations); without ``jacobian`` None for it."""
         c = self.coefficients(w)
         x, y, z = self.B0 @ c, self.B1 @ c, self.B2 @ c
         B0, B1, B2 = self.B0E, self.B1E, self.B2E
         G = self.G
         lim = self.lim
         sc = self.scale
-        out, jac = [], []
+        blocks = self._row_blocks(active)
+        out: list[np.ndarray] = []
+        jac: list[np.ndarray] = []
         # TCP acceleration |d2 x^2 + d1 x y| <= a and jerk |alpha d3 + beta d2 + gamma d1| <= j
         # as norms (squares grow too fast for SLSQP's linearisation)
-        k2, c12 = G[:, 1], G[:, 3]
-        acc2 = k2 * x ** 4 + x * x * y * y + 2 * c12 * x ** 3 * y
-        dax = 4 * k2 * x ** 3 + 2 * x * y * y + 6 * c12 * x * x * y
-        day = 2 * x * x * y + 2 * c12 * x ** 3
+        ia = blocks[0]
+        xa, ya = x[ia], y[ia]
+        k2, c12 = G[ia, 1], G[ia, 3]
+        acc2 = k2 * xa ** 4 + xa * xa * ya * ya + 2 * c12 * xa ** 3 * ya
         an = np.sqrt(np.maximum(acc2, 1e-30))
-        fa = 0.5 / (an * lim.a * sc)
         out.append(1.0 - an / (lim.a * sc))
-        jac.append(-((fa * dax)[:, None] * B0 + (fa * day)[:, None] * B1))
-        al, be, ga = x ** 3, 3 * x * x * y, x * y * y + x * x * z
-        g11, g22, g33, g12, g13, g23 = G[:, 0], G[:, 1], G[:, 2], G[:, 3], G[:, 4], G[:, 5]
+        if jacobian:
+            dax = 4 * k2 * xa ** 3 + 2 * xa * ya * ya + 6 * c12 * xa * xa * ya
+            day = 2 * xa * xa * ya + 2 * c12 * xa ** 3
+            fa = 0.5 / (an * lim.a * sc)
+            jac.append(-((fa * dax)[:, None] * B0[ia] + (fa * day)[:, None] * B1[ia]))
+        ij = blocks[1]
+        xj, yj, zj = x[ij], y[ij], z[ij]
+        al, be, ga = xj ** 3, 3 * xj * xj * yj, xj * yj * yj + xj * xj * zj
+        Gj = G[ij]
+        g11, g22, g33, g12, g13, g23 = Gj[:, 0], Gj[:, 1], Gj[:, 2], Gj[:, 3], Gj[:, 4], Gj[:, 5]
         j2 = (al * al * g33 + be * be * g22 + ga * ga * g11 + 2 * al * be * g23 + 2 * al * ga * g13
               + 2 * be * ga * g12)
-        dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
-        dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
-        dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
-        djx = dal * 3 * x * x + dbe * 6 * x * y + dga * (y * y + 2 * x * z)
-        djy = dbe * 3 * x * x + dga * 2 * x * y
-        djz = dga * x * x
         jn = np.sqrt(np.maximum(j2, 1e-30))
-        fj = 0.5 / (jn * lim.j * sc)
         out.append(1.0 - jn / (lim.j * sc))
-        jac.append(-((fj * djx)[:, None] * B0 + (fj * djy)[:, None] * B1 + (fj * djz)[:, None] * B2))
+        if jacobian:
+            dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
+            dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
+            dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
+            djx = dal * 3 * xj * xj + dbe * 6 * xj * yj + dga * (yj * yj + 2 * xj * zj)
+            djy = dbe * 3 * xj * xj + dga * 2 * xj * yj
+            djz = dga * xj * xj
+            fj = 0.5 / (jn * lim.j * sc)
+            jac.append(-((fj * djx)[:, None] * B0[ij] + (fj * djy)[:, None] * B1[ij]
+                         + (fj * djz)[:, None] * B2[ij]))
         # joints (only the rows that can bind), one-sided pairs
         qs, qss, qsss = self.qs, self.qss, self.qsss
-        for rows, lim_ax, order in ((self.rows1, lim.jv, 1), (self.rows2, lim.ja * sc ** 2, 2),
-                                    (self.rows3, lim.jj * sc ** 3, 3)):
-            if not rows.any():
+        for n, (ii_all, aa_all) in enumerate(self._pairs):
+            plus, minus = blocks[2 + 2 * n], blocks[3 + 2 * n]
+            if ii_all.size == 0:
                 continue
-            ii, aa = np.nonzero(rows)
-            xs, ys, zs = x[ii], y[ii], z[ii]
-            a_, b_, c_ = qs[ii, aa], qss[ii, aa], qsss[ii, aa]
-            L = lim_ax[aa]
-            if order == 1:
-                f = a_ * xs
-                df = a_[:, None] * B0[ii]
-            elif order == 2:
-                f = a_ * xs * ys + b_ * xs * xs
-                df = (a_ * ys + 2 * b_ * xs)[:, None] * B0[ii] + (a_ * xs)[:, None] * B1[ii]
-            else:
-                f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
-                fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
-                fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
-                df = fx[:, None] * B0[ii] + fy[:, None] * B1[ii] + (a_ * xs * xs)[:, None] * B2[ii]
-            out.append(1.0 - f / L)
-            jac.append(-df / L[:, None])
-            out.append(1.0 + f / L)
-            jac.append(df / L[:, None])
-        return np.concatenate(out), np.vstack(jac)
+            order = self._orders[n]
+            lim_ax = (lim.jv, lim.ja * sc ** 2, lim.jj * sc ** 3)[order - 1]
+            for sign, pick in ((-1.0, plus), (1.0, minus)):
+                ii, aa = ii_all[pick], aa_all[pick]
+                xs, ys, zs = x[ii], y[ii], z[ii]
+                a_, b_, c_ = qs[ii, aa], qss[ii, aa], qsss[ii, aa]
+                L = lim_ax[aa]
+                if order == 1:
+                    f = a_ * xs
+                elif order == 2:
+                    f = a_ * xs * ys + b_ * xs * xs
+                else:
+                    f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
+                out.append(1.0 - f / L if sign < 0 else 1.0 + f / L)
+                if not jacobian:
+                    continue
+                if order == 1:
+                    df = a_[:, None] * B0[ii]
+                elif order == 2:
+                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0[ii] + (a_ * xs)[:, None] * B1[ii]
+                else:
+                    fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
+                    fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
+                    df = fx[:, None] * B0[ii] + fy[:, None] * B1[ii] + (a_ * xs * xs)[:, None] * B2[ii]
+                jac.append(-df / L[:, None] if sign < 0 else df / L[:, None])
+        return np.concatenate(out), (np.vstack(jac) if jacobian else None)
 
     def bounds(self, u_cap: float) -> list[tuple[float, float]]:
         hi = self.v_hi / self.v_ref
@@ -677,7 +727,7 @@ class _BlendProblem:
         """SLSQP on the rows near their limit (g < 0.6) at the start; rows that end up broken
         are added and the solve repeated (SLSQP's cost grows with the rows)."""
         w = np.asarray(w0, dtype=float)
-        g, _ = self.constraints(w)
+        g, _ = self.constraints(w, jacobian=False)
         active = g < 0.6
         cache: dict = {}
 
@@ -685,8 +735,7 @@ class _BlendProblem:
             key = x.tobytes()
             if key not in cache:
                 cache.clear()
-                gg, jj = self.constraints(x)
-                cache[key] = (gg[active], jj[active])
+                cache[key] = self.constraints(x, active)
             return cache[key]
 
         constraints = [{"type": "ineq", "fun": lambda x: cons(x)[0], "jac": lambda x: cons(x)[1]}]
@@ -709,7 +758,7 @@ class _BlendProblem:
                 res = minimize(self.objective, w, jac=True, method="SLSQP", bounds=bounds,
                                constraints=constraints, options={"maxiter": maxiter, "ftol": 1e-10})
             w = np.clip(np.asarray(res.x), [b[0] for b in bounds], [b[1] for b in bounds])
-            g, _ = self.constraints(w)
+            g, _ = self.constraints(w, jacobian=False)
             add = (g < 0.6) & ~active
             if not (add & (g < 0.0)).any():
                 break
@@ -917,6 +966,24 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     return None
 
 
+def _highest_entry_quintic(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
+                           cycle: float, m_cap: float | None, steps: int) -> QuinticLaw | None:
+    """The thesis law (:func:`_quintic_best`) at the highest entry speed in (0, u_cap) at which
+    one is feasible, by ``steps`` halvings of [0, u_cap] (feasible below, infeasible above);
+    None when none of the tried speeds is feasible.  The last resort of :func:`_blend_law` when
+    u_cap itself is infeasible."""
+    law = None
+    lo, hi = 0.0, u_cap
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        cand = _quintic_best(seg, path, lim, mid, m_fixed, cycle, m_cap)
+        if cand is not None:
+            lo, law = mid, cand
+        else:
+            hi = mid
+    return law
+
+
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
                u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
@@ -938,14 +1005,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
             if spline is not None and (law is None or spline.duration < law.duration):
                 law = spline
         if law is None and not u_fixed:
-            lo, hi = 0.0, u_cap
-            for _ in range(12):
-                mid = 0.5 * (lo + hi)
-                cand = _quintic_best(seg, path, lim, mid, None, cycle, m_cap)
-                if cand is not None:
-                    lo, law = mid, cand
-                else:
-                    hi = mid
+            law = _highest_entry_quintic(seg, path, lim, u_cap, None, cycle, m_cap, steps=12)
         cache[key] = law
         return law
     target = 1.0 - MARGIN
@@ -964,14 +1024,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     if law is None:
         law = _quintic_best(seg, path, lim, u_cap, m_fixed, cycle) if u_cap > 0 else None
         if law is None and not u_fixed:
-            lo, hi = 0.0, u_cap
-            for _ in range(10):
-                mid = 0.5 * (lo + hi)
-                cand = _quintic_best(seg, path, lim, mid, m_fixed, cycle)
-                if cand is not None:
-                    lo, law = mid, cand
-                else:
-                    hi = mid
+            law = _highest_entry_quintic(seg, path, lim, u_cap, m_fixed, cycle, None, steps=10)
     cache[key] = law
     return law
 

@@ -208,3 +208,35 @@ def test_a_given_stop_at_a_blend_is_kept():
     assert by_name["Blend at B"].v_mid == 0.02
     r = plan_points(parse_points(text, "t.csv"), ROBOT, THESIS_FAST)
     assert r.report.ok and r.report.duration >= r.task.time_optimal_bound
+
+
+# --------------------------------------------------------------------------- the blend NLP's rows
+@pytest.mark.parametrize("path, settings", [("examples/adept_cycle.csv", PlanSettings()),
+                                            ("examples/cuboid_small.csv", THESIS)])
+def test_blend_rows_asked_for_equal_the_full_rows_bit_for_bit(path, settings):
+    """The NLP evaluates only its active rows (fastest._BlendProblem.constraints with a mask):
+    values and Jacobian equal the full evaluation's rows, bit for bit, for random masks and
+    iterates, joint rows included (the Adept blends bind at the arms)."""
+    from services.timescaler.fastest import _BlendProblem, _limits, _segment_path
+    plan = build_segments(parse_points(blank_speeds(Path(path).read_text()), path), settings, ROBOT)
+    rng = np.random.default_rng(7)
+    blends = [s for s in plan.segments if s.kind == "blend"][:2]
+    assert blends
+    joint_rows = 0
+    for seg in blends:
+        lim = _limits(seg, ROBOT)
+        prob = _BlendProblem(_segment_path(plan, ROBOT, seg.index), lim, seg.length, seg.v_start, None,
+                             knots=16, u_free=True)
+        joint_rows += sum(int(r.sum()) for r in (prob.rows1, prob.rows2, prob.rows3))
+        for _ in range(5):
+            w = rng.uniform(0.05, 1.0, prob.size)
+            g, jac = prob.constraints(w)
+            assert jac is not None and jac.shape == (g.size, prob.size)
+            g_only, none = prob.constraints(w, jacobian=False)
+            assert none is None and np.array_equal(g_only, g)
+            for share in (0.0, 0.1, 0.5, 1.0):
+                mask = rng.random(g.size) < share
+                gm, jm = prob.constraints(w, mask)
+                assert jm is not None
+                assert np.array_equal(gm, g[mask]) and np.array_equal(jm, jac[mask])
+    assert path != "examples/adept_cycle.csv" or joint_rows > 0
