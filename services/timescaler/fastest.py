@@ -253,6 +253,12 @@ class _Path:
     qsss: np.ndarray
     ok: np.ndarray
     straight: bool
+    #: (N - 1, 24): data[i + 1] - data[i], the step of the linear interpolation of every column
+    #: (made once; the local checks interpolate thousands of samples per candidate law)
+    step: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.step = self.data[1:] - self.data[:-1]
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
@@ -310,8 +316,8 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
     w = ((s - g[i]) / (g[i + 1] - g[i]))[:, None]
 
     def cols(a: int, b: int) -> np.ndarray:
-        lo, hi = path.data[i, a:b], path.data[i + 1, a:b]
-        return lo + (hi - lo) * w
+        # lo + (hi - lo) w with hi - lo the path's step (the same subtraction, made once)
+        return path.data[i, a:b] + path.step[i, a:b] * w
 
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
