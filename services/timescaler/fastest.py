@@ -600,7 +600,7 @@ class _BlendProblem:
         # can bind left out (as empty pairs)
         self._orders = (1, 2, 3)
         self._pairs = [np.nonzero(r) for r in (self.rows1, self.rows2, self.rows3)]
-        self._blocks: tuple[bytes | None, list[np.ndarray]] | None = None
+        self._blocks: tuple[bytes | None, list[tuple[np.ndarray, ...]]] | None = None
         self.scale = 1.0
         self.result = None
 
@@ -617,10 +617,12 @@ class _BlendProblem:
         T = float((self.wq / v).sum())
         return T, -(self.wq / v ** 2) @ self.BqE
 
-    def _row_blocks(self, active: np.ndarray | None) -> list[np.ndarray]:
-        """Indices of the rows asked for, block by block (TCP acceleration and jerk over the
-        grid, then each joint order's one-sided pairs + and -, over its rows that can bind),
-        from a mask over all the rows (None: every row); cached for the last mask."""
+    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[np.ndarray, ...]]:
+        """The rows asked for, block by block (TCP acceleration and jerk over the grid, then each
+        joint order's one-sided pairs + and -, over its rows that can bind), from a mask over all
+        the rows (None: every row), with what the rows need that does not change with the
+        iterate gathered once: (grid indices, then the path data and the basis rows B0E, B1E,
+        B2E of those indices); cached for the last mask (SLSQP asks with one mask many times)."""
         key = None if active is None else active.tobytes()
         if self._blocks is not None and self._blocks[0] == key:
             return self._blocks[1]
@@ -629,10 +631,18 @@ class _BlendProblem:
         for ii, _ in self._pairs:
             sizes += [ii.size, ii.size]
         if active is None:
-            out = [np.arange(n) for n in sizes]
+            picks = [np.arange(n) for n in sizes]
         else:
             edges = np.concatenate([[0], np.cumsum(sizes)])
-            out = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
+            picks = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
+        G, B0, B1, B2 = self.G, self.B0E, self.B1E, self.B2E
+        ia, ij = picks[0], picks[1]
+        out: list[tuple[np.ndarray, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
+                                             (ij, G[ij], B0[ij], B1[ij], B2[ij])]
+        for n, (ii_all, aa_all) in enumerate(self._pairs):
+            for pick in (picks[2 + 2 * n], picks[3 + 2 * n]):
+                ii, aa = ii_all[pick], aa_all[pick]
+                out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii]))
         self._blocks = (key, out)
         return out
 
@@ -643,8 +653,6 @@ class _BlendProblem:
         row is computed by the same elementwise operations); without ``jacobian`` None for it."""
         c = self.coefficients(w)
         x, y, z = self.B0 @ c, self.B1 @ c, self.B2 @ c
-        B0, B1, B2 = self.B0E, self.B1E, self.B2E
-        G = self.G
         lim = self.lim
         sc = self.scale
         blocks = self._row_blocks(active)
@@ -652,9 +660,8 @@ class _BlendProblem:
         jac: list[np.ndarray] = []
         # TCP acceleration |d2 x^2 + d1 x y| <= a and jerk |alpha d3 + beta d2 + gamma d1| <= j
         # as norms (squares grow too fast for SLSQP's linearisation)
-        ia = blocks[0]
+        ia, k2, c12, B0a, B1a = blocks[0]
         xa, ya = x[ia], y[ia]
-        k2, c12 = G[ia, 1], G[ia, 3]
         acc2 = k2 * xa ** 4 + xa * xa * ya * ya + 2 * c12 * xa ** 3 * ya
         an = np.sqrt(np.maximum(acc2, 1e-30))
         out.append(1.0 - an / (lim.a * sc))
@@ -662,11 +669,10 @@ class _BlendProblem:
             dax = 4 * k2 * xa ** 3 + 2 * xa * ya * ya + 6 * c12 * xa * xa * ya
             day = 2 * xa * xa * ya + 2 * c12 * xa ** 3
             fa = 0.5 / (an * lim.a * sc)
-            jac.append(-((fa * dax)[:, None] * B0[ia] + (fa * day)[:, None] * B1[ia]))
-        ij = blocks[1]
+            jac.append(-((fa * dax)[:, None] * B0a + (fa * day)[:, None] * B1a))
+        ij, Gj, B0j, B1j, B2j = blocks[1]
         xj, yj, zj = x[ij], y[ij], z[ij]
         al, be, ga = xj ** 3, 3 * xj * xj * yj, xj * yj * yj + xj * xj * zj
-        Gj = G[ij]
         g11, g22, g33, g12, g13, g23 = Gj[:, 0], Gj[:, 1], Gj[:, 2], Gj[:, 3], Gj[:, 4], Gj[:, 5]
         j2 = (al * al * g33 + be * be * g22 + ga * ga * g11 + 2 * al * be * g23 + 2 * al * ga * g13
               + 2 * be * ga * g12)
@@ -680,20 +686,15 @@ class _BlendProblem:
             djy = dbe * 3 * xj * xj + dga * 2 * xj * yj
             djz = dga * xj * xj
             fj = 0.5 / (jn * lim.j * sc)
-            jac.append(-((fj * djx)[:, None] * B0[ij] + (fj * djy)[:, None] * B1[ij]
-                         + (fj * djz)[:, None] * B2[ij]))
+            jac.append(-((fj * djx)[:, None] * B0j + (fj * djy)[:, None] * B1j + (fj * djz)[:, None] * B2j))
         # joints (only the rows that can bind), one-sided pairs
-        qs, qss, qsss = self.qs, self.qss, self.qsss
-        for n, (ii_all, aa_all) in enumerate(self._pairs):
-            plus, minus = blocks[2 + 2 * n], blocks[3 + 2 * n]
-            if ii_all.size == 0:
+        for n, order in enumerate(self._orders):
+            if self._pairs[n][0].size == 0:
                 continue
-            order = self._orders[n]
             lim_ax = (lim.jv, lim.ja * sc ** 2, lim.jj * sc ** 3)[order - 1]
-            for sign, pick in ((-1.0, plus), (1.0, minus)):
-                ii, aa = ii_all[pick], aa_all[pick]
+            for sign, block in ((-1.0, blocks[2 + 2 * n]), (1.0, blocks[3 + 2 * n])):
+                ii, aa, a_, b_, c_, B0i, B1i, B2i = block
                 xs, ys, zs = x[ii], y[ii], z[ii]
-                a_, b_, c_ = qs[ii, aa], qss[ii, aa], qsss[ii, aa]
                 L = lim_ax[aa]
                 if order == 1:
                     f = a_ * xs
@@ -705,13 +706,13 @@ class _BlendProblem:
                 if not jacobian:
                     continue
                 if order == 1:
-                    df = a_[:, None] * B0[ii]
+                    df = a_[:, None] * B0i
                 elif order == 2:
-                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0[ii] + (a_ * xs)[:, None] * B1[ii]
+                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0i + (a_ * xs)[:, None] * B1i
                 else:
                     fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
                     fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
-                    df = fx[:, None] * B0[ii] + fy[:, None] * B1[ii] + (a_ * xs * xs)[:, None] * B2[ii]
+                    df = fx[:, None] * B0i + fy[:, None] * B1i + (a_ * xs * xs)[:, None] * B2i
                 jac.append(-df / L[:, None] if sign < 0 else df / L[:, None])
         return np.concatenate(out), (np.vstack(jac) if jacobian else None)
 
