@@ -32,7 +32,8 @@ class PlanLimits:
     #: 2-core machine, well within a client's 10 s a stage
     max_points: int = 1_000
     #: points of one request planned with ``--fastest`` (its speed optimisation costs about
-    #: 80 ms a blend)
+    #: 80 ms a blend; up to 130 ms of CPU a blend on a loaded 2-core machine, the Adept cycle's,
+    #: python -m bench.fastest; docs/design-decisions.md, "The fastest plan's time")
     max_fastest_points: int = 50
     #: samples of one run: its Joint message (280 bytes a sample) fits in the 64 MiB a receiver
     #: decodes (shared.codec.Limits.max_message_bytes): 230 s at 1 ms
