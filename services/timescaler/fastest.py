@@ -991,24 +991,6 @@ def _highest_entry_quintic(seg: Segment, path: _Path, lim: _Limits, u_cap: float
     return law
 
 
-def _free_entry_spline(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
-                       cycle: float, cache: dict) -> SpeedSplineLaw | None:
-    """:func:`_spline_law` with the entry speed free up to ``u_cap``, reusing an earlier solve
-    of the same blend under the same limits: one with a higher cap whose law enters at or below
-    ``u_cap`` is still feasible and still of least time with the lower cap (the cap only cuts
-    speeds the optimum did not use), so the NLP is not solved again.  The choice of a chain
-    lowers a junction speed to the blend's own entry speed and asks again (``_choose_chain``):
-    without this every such blend was solved twice."""
-    key = ("free spline", seg.index, m_fixed, lim.v, lim.a, lim.j, tuple(lim.jv), tuple(lim.ja), tuple(lim.jj))
-    for cap, law in cache.get(key, ()):
-        if u_cap <= cap and law.v0 <= u_cap:
-            return law
-    law = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=True)
-    if law is not None:
-        cache.setdefault(key, []).append((u_cap, law))
-    return law
-
-
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
                u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
@@ -1043,8 +1025,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     if (law is None or (not at_limit and m_fixed is None)) and seg.geometry is not None and u_cap > 0:
         # below the speed limit the blend may speed up in its middle: the spline can be faster
         # than the constant speed
-        spline = _free_entry_spline(seg, path, lim, u_cap, m_fixed, cycle, cache) if not u_fixed else \
-            _spline_law(seg, path, lim, u_cap, m_fixed, cycle)
+        spline = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=not u_fixed)
         if spline is not None and (law is None or spline.duration < law.duration):
             law = spline
     if law is None:

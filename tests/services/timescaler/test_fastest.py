@@ -19,17 +19,12 @@ from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
 from services.timescaler.fastest import (
-    MARGIN,
     SpeedSplineLaw,
     _BlendProblem,
-    _free_entry_spline,
-    _law_ratio,
     _limits,
     _segment_path,
-    _spline_law,
     choose,
 )
-from tests.limits_check import result_problems
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -251,40 +246,3 @@ def test_blend_rows_asked_for_equal_the_full_rows_bit_for_bit(path, settings):
                 assert np.array_equal(gm, g[mask]) and np.array_equal(jm, jac[mask])
     assert path != "examples/adept_cycle.csv" or joint_rows > 0
 
-
-def _square(n: int) -> str:
-    """``n`` points round a 3 cm square, 5 mm blends, every speed blank (bench: the cap)."""
-    square = [(0.0, 0.0), (0.03, 0.0), (0.03, 0.03), (0.0, 0.03)]
-    rows = [HEADER]
-    for i in range(n):
-        x, y = square[i % 4]
-        end = i in (0, n - 1)
-        rows.append(f"P{i},{x},{y},-1.4,{0 if end else 0.005},0,{-45 if end else ''},{0 if end else ''},,")
-    return "\n".join(rows) + "\n"
-
-
-def test_a_blend_solved_with_a_higher_entry_cap_is_reused_when_it_fits_the_lower():
-    """fastest._free_entry_spline: a blend whose free entry speed came out below its cap is not
-    solved again when the chain lowers the cap to (or above) that speed: the law is the same
-    object, keeps every limit by the local check, and a fresh solve at the lower cap is no
-    faster; below the law's entry speed it is solved anew; and the whole plan keeps every
-    limit by the independent check (tests/limits_check.py)."""
-    text = _square(6)
-    plan = build_segments(parse_points(text, "sq.csv"), PlanSettings(), ROBOT)
-    cycle = plan.settings.resolved("cycle")
-    seg = next(s for s in plan.segments if s.kind == "blend")
-    path, lim = _segment_path(plan, ROBOT, seg.index), _limits(seg, ROBOT)
-    cache: dict = {}
-    first = _free_entry_spline(seg, path, lim, seg.v_start, None, cycle, cache)
-    assert first is not None and first.v0 < 0.9 * seg.v_start       # the blend cannot be entered at the cap
-    between = 0.5 * (first.v0 + seg.v_start)
-    assert _free_entry_spline(seg, path, lim, between, None, cycle, cache) is first
-    assert _free_entry_spline(seg, path, lim, first.v0, None, cycle, cache) is first
-    assert _law_ratio(path, lim, first, cycle) <= 1.0 - MARGIN
-    fresh = _spline_law(seg, path, lim, between, None, cycle, u_free=True)
-    assert fresh is not None and first.duration <= fresh.duration * (1.0 + 1e-6)
-    lower = _free_entry_spline(seg, path, lim, 0.8 * first.v0, None, cycle, cache)
-    assert lower is not first and lower is not None and lower.v0 <= 0.8 * first.v0 * (1.0 + 1e-12)
-    r = plan_points(parse_points(text, "sq.csv"), ROBOT, PlanSettings())
-    assert r.report.ok, [v.message for v in r.report.violations]
-    assert not result_problems(r, ROBOT)
