@@ -309,8 +309,9 @@ def _interp(path: _Path, s: np.ndarray) -> np.ndarray:
 def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray,
            sddd: np.ndarray, tcp: bool = True, stop: float = math.inf) -> float:
     """Largest |quantity| / limit over the samples (TCP and joints; TCP skipped on a line where
-    the law's own limits already hold it); the TCP's ratio alone when it is above ``stop``
-    already (the joints cannot lower it)."""
+    the law's own limits already hold it); with ``stop``, a ratio above it as soon as one is
+    found (the TCP's, then the joints' order by order: the rest cannot lower it), else the
+    largest."""
     g = path.s
     i = np.clip(np.searchsorted(g, s, side="right") - 1, 0, g.size - 2)
     w = ((s - g[i]) / (g[i + 1] - g[i]))[:, None]
@@ -332,14 +333,19 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
                 float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j)
         if r > stop:
             return r
-    d = cols(9, 24)
-    qs, qss, qsss = d[:, 0:5], d[:, 5:10], d[:, 10:15]
-    q1 = qs * sd_
-    q2 = qs * sdd_ + qss * sd_ ** 2
+    # the joints order by order, each column block interpolated when it is needed: above
+    # ``stop`` after velocity or acceleration, the higher orders cannot lower the ratio
+    qs = cols(9, 14)
+    r = max(r, float((np.abs(qs * sd_) / lim.jv).max()))
+    if r > stop:
+        return r
+    qss = cols(14, 19)
+    r = max(r, float((np.abs(qs * sdd_ + qss * sd_ ** 2) / lim.ja).max()))
+    if r > stop:
+        return r
+    qsss = cols(19, 24)
     q3 = qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3
-    r = max(r, float((np.abs(q1) / lim.jv).max()), float((np.abs(q2) / lim.ja).max()),
-            float((np.abs(q3) / lim.jj).max()))
-    return r
+    return max(r, float((np.abs(q3) / lim.jj).max()))
 
 
 _AXES = ("A1", "A2", "A3", "A4", "the A5 shaft")

@@ -21,6 +21,7 @@ from services.timescaler import core as ts
 from services.timescaler.fastest import (
     SpeedSplineLaw,
     _BlendProblem,
+    _law_ratio,
     _limits,
     _segment_path,
     choose,
@@ -246,3 +247,32 @@ def test_blend_rows_asked_for_equal_the_full_rows_bit_for_bit(path, settings):
                 assert np.array_equal(gm, g[mask]) and np.array_equal(jm, jac[mask])
     assert path != "examples/adept_cycle.csv" or joint_rows > 0
 
+
+
+def test_the_local_check_with_a_stop_decides_as_the_full_check():
+    """fastest._ratio with ``stop`` returns early once a ratio is above it (the TCP's, then the
+    joints' order by order): the full ratio where it is at most ``stop``, else a value above
+    ``stop``, for laws below, at and above the limits on a line and a blend (joint rows)."""
+    from services.timescaler.scurve import plan_scurve
+    plan = build_segments(parse_points(Path("examples/adept_cycle.csv").read_text(), "a.csv"),
+                          PlanSettings(), ROBOT)
+    cycle = plan.settings.resolved("cycle")
+    checked = above = 0
+    for seg in plan.segments:
+        if seg.kind not in ("line", "blend"):
+            continue
+        path, lim = _segment_path(plan, ROBOT, seg.index), _limits(seg, ROBOT)
+        for scale in (0.2, 0.5, 0.8, 1.0, 1.5, 3.0):
+            law = plan_scurve(seg.length, 0.0, 0.0, seg.v_max * min(scale, 1.0), seg.a_max * scale ** 2,
+                              seg.j_max * scale ** 3)
+            for tcp in (True, False):
+                full = _law_ratio(path, lim, law, cycle, tcp)
+                for stop in (0.5 * full, 0.999 * full, full, 1.001 * full, 2.0 * full):
+                    got = _law_ratio(path, lim, law, cycle, tcp, stop=stop)
+                    if full <= stop:
+                        assert got == full
+                    else:
+                        assert got > stop
+                        above += 1
+                    checked += 1
+    assert checked > 0 and above > 0
