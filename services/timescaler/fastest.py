@@ -63,11 +63,18 @@ _TABLE = 24
 
 
 # --------------------------------------------------------------------------- BLAS threads
-def _single_thread_blas():
+_BLAS: list[Any] = []     # the threadpoolctl controller, made once (see _single_thread_blas)
+
+
+def _single_thread_blas() -> Any:
     """Context: BLAS on one thread, restored afterwards (threadpoolctl).  SLSQP solves many tiny
-    least-squares problems; BLAS threads make each one tens of times slower on a busy machine."""
-    from threadpoolctl import threadpool_limits
-    return threadpool_limits(limits=1, user_api="blas")
+    least-squares problems; BLAS threads make each one tens of times slower on a busy machine.
+    The controller (which lists the loaded libraries, ~2 ms a time) is made once, at the first
+    solve, when scipy's libraries are loaded (the caller imports scipy.optimize first)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0].limit(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------- the blend law
@@ -246,6 +253,12 @@ class _Path:
     qsss: np.ndarray
     ok: np.ndarray
     straight: bool
+    #: (N - 1, 24): data[i + 1] - data[i], the step of the linear interpolation of every column
+    #: (made once; the local checks interpolate thousands of samples per candidate law)
+    step: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.step = self.data[1:] - self.data[:-1]
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
@@ -296,15 +309,16 @@ def _interp(path: _Path, s: np.ndarray) -> np.ndarray:
 def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray,
            sddd: np.ndarray, tcp: bool = True, stop: float = math.inf) -> float:
     """Largest |quantity| / limit over the samples (TCP and joints; TCP skipped on a line where
-    the law's own limits already hold it); the TCP's ratio alone when it is above ``stop``
-    already (the joints cannot lower it)."""
+    the law's own limits already hold it); with ``stop``, a ratio above it as soon as one is
+    found (the TCP's, then the joints' order by order: the rest cannot lower it), else the
+    largest."""
     g = path.s
     i = np.clip(np.searchsorted(g, s, side="right") - 1, 0, g.size - 2)
     w = ((s - g[i]) / (g[i + 1] - g[i]))[:, None]
 
     def cols(a: int, b: int) -> np.ndarray:
-        lo, hi = path.data[i, a:b], path.data[i + 1, a:b]
-        return lo + (hi - lo) * w
+        # lo + (hi - lo) w with hi - lo the path's step (the same subtraction, made once)
+        return path.data[i, a:b] + path.step[i, a:b] * w
 
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
@@ -319,14 +333,19 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
                 float(np.sqrt(np.einsum("ij,ij->i", jerk, jerk).max())) / lim.j)
         if r > stop:
             return r
-    d = cols(9, 24)
-    qs, qss, qsss = d[:, 0:5], d[:, 5:10], d[:, 10:15]
-    q1 = qs * sd_
-    q2 = qs * sdd_ + qss * sd_ ** 2
+    # the joints order by order, each column block interpolated when it is needed: above
+    # ``stop`` after velocity or acceleration, the higher orders cannot lower the ratio
+    qs = cols(9, 14)
+    r = max(r, float((np.abs(qs * sd_) / lim.jv).max()))
+    if r > stop:
+        return r
+    qss = cols(14, 19)
+    r = max(r, float((np.abs(qs * sdd_ + qss * sd_ ** 2) / lim.ja).max()))
+    if r > stop:
+        return r
+    qsss = cols(19, 24)
     q3 = qs * sddd_ + 3.0 * qss * (sd_ * sdd_) + qsss * sd_ ** 3
-    r = max(r, float((np.abs(q1) / lim.jv).max()), float((np.abs(q2) / lim.ja).max()),
-            float((np.abs(q3) / lim.jj).max()))
-    return r
+    return max(r, float((np.abs(q3) / lim.jj).max()))
 
 
 _AXES = ("A1", "A2", "A3", "A4", "the A5 shaft")
@@ -583,6 +602,11 @@ class _BlendProblem:
         self.rows1 = b1 > lim.jv * 0.999
         self.rows2 = b2 > lim.ja * 0.999
         self.rows3 = b3 > lim.jj * 0.999
+        # the joint rows as (grid index, axis) pairs by order, those of an order none of which
+        # can bind left out (as empty pairs)
+        self._orders = (1, 2, 3)
+        self._pairs = [np.nonzero(r) for r in (self.rows1, self.rows2, self.rows3)]
+        self._blocks: tuple[bytes | None, list[tuple[np.ndarray, ...]]] | None = None
         self.scale = 1.0
         self.result = None
 
@@ -599,65 +623,104 @@ class _BlendProblem:
         T = float((self.wq / v).sum())
         return T, -(self.wq / v ** 2) @ self.BqE
 
-    def constraints(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """g(w) >= 0 and its Jacobian (rows x variables)."""
+    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[np.ndarray, ...]]:
+        """The rows asked for, block by block (TCP acceleration and jerk over the grid, then each
+        joint order's one-sided pairs + and -, over its rows that can bind), from a mask over all
+        the rows (None: every row), with what the rows need that does not change with the
+        iterate gathered once: (grid indices, then the path data and the basis rows B0E, B1E,
+        B2E of those indices); cached for the last mask (SLSQP asks with one mask many times)."""
+        key = None if active is None else active.tobytes()
+        if self._blocks is not None and self._blocks[0] == key:
+            return self._blocks[1]
+        N = self.grid.size
+        sizes = [N, N]
+        for ii, _ in self._pairs:
+            sizes += [ii.size, ii.size]
+        if active is None:
+            picks = [np.arange(n) for n in sizes]
+        else:
+            edges = np.concatenate([[0], np.cumsum(sizes)])
+            picks = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
+        G, B0, B1, B2 = self.G, self.B0E, self.B1E, self.B2E
+        ia, ij = picks[0], picks[1]
+        out: list[tuple[np.ndarray, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
+                                             (ij, G[ij], B0[ij], B1[ij], B2[ij])]
+        for n, (ii_all, aa_all) in enumerate(self._pairs):
+            for pick in (picks[2 + 2 * n], picks[3 + 2 * n]):
+                ii, aa = ii_all[pick], aa_all[pick]
+                out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii]))
+        self._blocks = (key, out)
+        return out
+
+    def constraints(self, w: np.ndarray, active: np.ndarray | None = None,
+                    jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """g(w) >= 0 and its Jacobian (rows x variables); with ``active`` (a mask over all the
+        rows) only those rows, in their order (the same values as the full rows' subset: every
+        row is computed by the same elementwise operations); without ``jacobian`` None for it."""
         c = self.coefficients(w)
         x, y, z = self.B0 @ c, self.B1 @ c, self.B2 @ c
-        B0, B1, B2 = self.B0E, self.B1E, self.B2E
-        G = self.G
         lim = self.lim
         sc = self.scale
-        out, jac = [], []
+        blocks = self._row_blocks(active)
+        out: list[np.ndarray] = []
+        jac: list[np.ndarray] = []
         # TCP acceleration |d2 x^2 + d1 x y| <= a and jerk |alpha d3 + beta d2 + gamma d1| <= j
         # as norms (squares grow too fast for SLSQP's linearisation)
-        k2, c12 = G[:, 1], G[:, 3]
-        acc2 = k2 * x ** 4 + x * x * y * y + 2 * c12 * x ** 3 * y
-        dax = 4 * k2 * x ** 3 + 2 * x * y * y + 6 * c12 * x * x * y
-        day = 2 * x * x * y + 2 * c12 * x ** 3
+        ia, k2, c12, B0a, B1a = blocks[0]
+        xa, ya = x[ia], y[ia]
+        acc2 = k2 * xa ** 4 + xa * xa * ya * ya + 2 * c12 * xa ** 3 * ya
         an = np.sqrt(np.maximum(acc2, 1e-30))
-        fa = 0.5 / (an * lim.a * sc)
         out.append(1.0 - an / (lim.a * sc))
-        jac.append(-((fa * dax)[:, None] * B0 + (fa * day)[:, None] * B1))
-        al, be, ga = x ** 3, 3 * x * x * y, x * y * y + x * x * z
-        g11, g22, g33, g12, g13, g23 = G[:, 0], G[:, 1], G[:, 2], G[:, 3], G[:, 4], G[:, 5]
+        if jacobian:
+            dax = 4 * k2 * xa ** 3 + 2 * xa * ya * ya + 6 * c12 * xa * xa * ya
+            day = 2 * xa * xa * ya + 2 * c12 * xa ** 3
+            fa = 0.5 / (an * lim.a * sc)
+            jac.append(-((fa * dax)[:, None] * B0a + (fa * day)[:, None] * B1a))
+        ij, Gj, B0j, B1j, B2j = blocks[1]
+        xj, yj, zj = x[ij], y[ij], z[ij]
+        al, be, ga = xj ** 3, 3 * xj * xj * yj, xj * yj * yj + xj * xj * zj
+        g11, g22, g33, g12, g13, g23 = Gj[:, 0], Gj[:, 1], Gj[:, 2], Gj[:, 3], Gj[:, 4], Gj[:, 5]
         j2 = (al * al * g33 + be * be * g22 + ga * ga * g11 + 2 * al * be * g23 + 2 * al * ga * g13
               + 2 * be * ga * g12)
-        dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
-        dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
-        dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
-        djx = dal * 3 * x * x + dbe * 6 * x * y + dga * (y * y + 2 * x * z)
-        djy = dbe * 3 * x * x + dga * 2 * x * y
-        djz = dga * x * x
         jn = np.sqrt(np.maximum(j2, 1e-30))
-        fj = 0.5 / (jn * lim.j * sc)
         out.append(1.0 - jn / (lim.j * sc))
-        jac.append(-((fj * djx)[:, None] * B0 + (fj * djy)[:, None] * B1 + (fj * djz)[:, None] * B2))
+        if jacobian:
+            dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
+            dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
+            dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
+            djx = dal * 3 * xj * xj + dbe * 6 * xj * yj + dga * (yj * yj + 2 * xj * zj)
+            djy = dbe * 3 * xj * xj + dga * 2 * xj * yj
+            djz = dga * xj * xj
+            fj = 0.5 / (jn * lim.j * sc)
+            jac.append(-((fj * djx)[:, None] * B0j + (fj * djy)[:, None] * B1j + (fj * djz)[:, None] * B2j))
         # joints (only the rows that can bind), one-sided pairs
-        qs, qss, qsss = self.qs, self.qss, self.qsss
-        for rows, lim_ax, order in ((self.rows1, lim.jv, 1), (self.rows2, lim.ja * sc ** 2, 2),
-                                    (self.rows3, lim.jj * sc ** 3, 3)):
-            if not rows.any():
+        for n, order in enumerate(self._orders):
+            if self._pairs[n][0].size == 0:
                 continue
-            ii, aa = np.nonzero(rows)
-            xs, ys, zs = x[ii], y[ii], z[ii]
-            a_, b_, c_ = qs[ii, aa], qss[ii, aa], qsss[ii, aa]
-            L = lim_ax[aa]
-            if order == 1:
-                f = a_ * xs
-                df = a_[:, None] * B0[ii]
-            elif order == 2:
-                f = a_ * xs * ys + b_ * xs * xs
-                df = (a_ * ys + 2 * b_ * xs)[:, None] * B0[ii] + (a_ * xs)[:, None] * B1[ii]
-            else:
-                f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
-                fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
-                fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
-                df = fx[:, None] * B0[ii] + fy[:, None] * B1[ii] + (a_ * xs * xs)[:, None] * B2[ii]
-            out.append(1.0 - f / L)
-            jac.append(-df / L[:, None])
-            out.append(1.0 + f / L)
-            jac.append(df / L[:, None])
-        return np.concatenate(out), np.vstack(jac)
+            lim_ax = (lim.jv, lim.ja * sc ** 2, lim.jj * sc ** 3)[order - 1]
+            for sign, block in ((-1.0, blocks[2 + 2 * n]), (1.0, blocks[3 + 2 * n])):
+                ii, aa, a_, b_, c_, B0i, B1i, B2i = block
+                xs, ys, zs = x[ii], y[ii], z[ii]
+                L = lim_ax[aa]
+                if order == 1:
+                    f = a_ * xs
+                elif order == 2:
+                    f = a_ * xs * ys + b_ * xs * xs
+                else:
+                    f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
+                out.append(1.0 - f / L if sign < 0 else 1.0 + f / L)
+                if not jacobian:
+                    continue
+                if order == 1:
+                    df = a_[:, None] * B0i
+                elif order == 2:
+                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0i + (a_ * xs)[:, None] * B1i
+                else:
+                    fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
+                    fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
+                    df = fx[:, None] * B0i + fy[:, None] * B1i + (a_ * xs * xs)[:, None] * B2i
+                jac.append(-df / L[:, None] if sign < 0 else df / L[:, None])
+        return np.concatenate(out), (np.vstack(jac) if jacobian else None)
 
     def bounds(self, u_cap: float) -> list[tuple[float, float]]:
         hi = self.v_hi / self.v_ref
@@ -677,7 +740,7 @@ class _BlendProblem:
         """SLSQP on the rows near their limit (g < 0.6) at the start; rows that end up broken
         are added and the solve repeated (SLSQP's cost grows with the rows)."""
         w = np.asarray(w0, dtype=float)
-        g, _ = self.constraints(w)
+        g, _ = self.constraints(w, jacobian=False)
         active = g < 0.6
         cache: dict = {}
 
@@ -685,8 +748,7 @@ class _BlendProblem:
             key = x.tobytes()
             if key not in cache:
                 cache.clear()
-                gg, jj = self.constraints(x)
-                cache[key] = (gg[active], jj[active])
+                cache[key] = self.constraints(x, active)
             return cache[key]
 
         constraints = [{"type": "ineq", "fun": lambda x: cons(x)[0], "jac": lambda x: cons(x)[1]}]
@@ -709,7 +771,7 @@ class _BlendProblem:
                 res = minimize(self.objective, w, jac=True, method="SLSQP", bounds=bounds,
                                constraints=constraints, options={"maxiter": maxiter, "ftol": 1e-10})
             w = np.clip(np.asarray(res.x), [b[0] for b in bounds], [b[1] for b in bounds])
-            g, _ = self.constraints(w)
+            g, _ = self.constraints(w, jacobian=False)
             add = (g < 0.6) & ~active
             if not (add & (g < 0.0)).any():
                 break
@@ -917,6 +979,24 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     return None
 
 
+def _highest_entry_quintic(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
+                           cycle: float, m_cap: float | None, steps: int) -> QuinticLaw | None:
+    """The thesis law (:func:`_quintic_best`) at the highest entry speed in (0, u_cap) at which
+    one is feasible, by ``steps`` halvings of [0, u_cap] (feasible below, infeasible above);
+    None when none of the tried speeds is feasible.  The last resort of :func:`_blend_law` when
+    u_cap itself is infeasible."""
+    law = None
+    lo, hi = 0.0, u_cap
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        cand = _quintic_best(seg, path, lim, mid, m_fixed, cycle, m_cap)
+        if cand is not None:
+            lo, law = mid, cand
+        else:
+            hi = mid
+    return law
+
+
 def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
                u_fixed: bool, cycle: float, cache: dict, m_cap: float | None = None) -> Any | None:
     """The fastest feasible law of a blend entered and left at a speed u <= u_cap (u == u_cap
@@ -938,14 +1018,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
             if spline is not None and (law is None or spline.duration < law.duration):
                 law = spline
         if law is None and not u_fixed:
-            lo, hi = 0.0, u_cap
-            for _ in range(12):
-                mid = 0.5 * (lo + hi)
-                cand = _quintic_best(seg, path, lim, mid, None, cycle, m_cap)
-                if cand is not None:
-                    lo, law = mid, cand
-                else:
-                    hi = mid
+            law = _highest_entry_quintic(seg, path, lim, u_cap, None, cycle, m_cap, steps=12)
         cache[key] = law
         return law
     target = 1.0 - MARGIN
@@ -964,14 +1037,7 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     if law is None:
         law = _quintic_best(seg, path, lim, u_cap, m_fixed, cycle) if u_cap > 0 else None
         if law is None and not u_fixed:
-            lo, hi = 0.0, u_cap
-            for _ in range(10):
-                mid = 0.5 * (lo + hi)
-                cand = _quintic_best(seg, path, lim, mid, m_fixed, cycle)
-                if cand is not None:
-                    lo, law = mid, cand
-                else:
-                    hi = mid
+            law = _highest_entry_quintic(seg, path, lim, u_cap, m_fixed, cycle, None, steps=10)
     cache[key] = law
     return law
 

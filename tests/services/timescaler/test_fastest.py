@@ -18,7 +18,14 @@ from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
-from services.timescaler.fastest import SpeedSplineLaw, choose
+from services.timescaler.fastest import (
+    SpeedSplineLaw,
+    _BlendProblem,
+    _law_ratio,
+    _limits,
+    _segment_path,
+    choose,
+)
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -208,3 +215,64 @@ def test_a_given_stop_at_a_blend_is_kept():
     assert by_name["Blend at B"].v_mid == 0.02
     r = plan_points(parse_points(text, "t.csv"), ROBOT, THESIS_FAST)
     assert r.report.ok and r.report.duration >= r.task.time_optimal_bound
+
+
+# --------------------------------------------------------------------------- the blend NLP's rows
+@pytest.mark.parametrize("path, settings", [("examples/adept_cycle.csv", PlanSettings()),
+                                            ("examples/cuboid_small.csv", THESIS)])
+def test_blend_rows_asked_for_equal_the_full_rows_bit_for_bit(path, settings):
+    """The NLP evaluates only its active rows (fastest._BlendProblem.constraints with a mask):
+    values and Jacobian equal the full evaluation's rows, bit for bit, for random masks and
+    iterates, joint rows included (the Adept blends bind at the arms)."""
+    plan = build_segments(parse_points(blank_speeds(Path(path).read_text()), path), settings, ROBOT)
+    rng = np.random.default_rng(7)
+    blends = [s for s in plan.segments if s.kind == "blend"][:2]
+    assert blends
+    joint_rows = 0
+    for seg in blends:
+        lim = _limits(seg, ROBOT)
+        prob = _BlendProblem(_segment_path(plan, ROBOT, seg.index), lim, seg.length, seg.v_start, None,
+                             knots=16, u_free=True)
+        joint_rows += sum(int(r.sum()) for r in (prob.rows1, prob.rows2, prob.rows3))
+        for _ in range(5):
+            w = rng.uniform(0.05, 1.0, prob.size)
+            g, jac = prob.constraints(w)
+            assert jac is not None and jac.shape == (g.size, prob.size)
+            g_only, none = prob.constraints(w, jacobian=False)
+            assert none is None and np.array_equal(g_only, g)
+            for share in (0.0, 0.1, 0.5, 1.0):
+                mask = rng.random(g.size) < share
+                gm, jm = prob.constraints(w, mask)
+                assert jm is not None
+                assert np.array_equal(gm, g[mask]) and np.array_equal(jm, jac[mask])
+    assert path != "examples/adept_cycle.csv" or joint_rows > 0
+
+
+
+def test_the_local_check_with_a_stop_decides_as_the_full_check():
+    """fastest._ratio with ``stop`` returns early once a ratio is above it (the TCP's, then the
+    joints' order by order): the full ratio where it is at most ``stop``, else a value above
+    ``stop``, for laws below, at and above the limits on a line and a blend (joint rows)."""
+    from services.timescaler.scurve import plan_scurve
+    plan = build_segments(parse_points(Path("examples/adept_cycle.csv").read_text(), "a.csv"),
+                          PlanSettings(), ROBOT)
+    cycle = plan.settings.resolved("cycle")
+    checked = above = 0
+    for seg in plan.segments:
+        if seg.kind not in ("line", "blend"):
+            continue
+        path, lim = _segment_path(plan, ROBOT, seg.index), _limits(seg, ROBOT)
+        for scale in (0.2, 0.5, 0.8, 1.0, 1.5, 3.0):
+            law = plan_scurve(seg.length, 0.0, 0.0, seg.v_max * min(scale, 1.0), seg.a_max * scale ** 2,
+                              seg.j_max * scale ** 3)
+            for tcp in (True, False):
+                full = _law_ratio(path, lim, law, cycle, tcp)
+                for stop in (0.5 * full, 0.999 * full, full, 1.001 * full, 2.0 * full):
+                    got = _law_ratio(path, lim, law, cycle, tcp, stop=stop)
+                    if full <= stop:
+                        assert got == full
+                    else:
+                        assert got > stop
+                        above += 1
+                    checked += 1
+    assert checked > 0 and above > 0
