@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
@@ -29,14 +30,41 @@ def chosen_command(argv: Sequence[str]) -> str | None:
     return None
 
 
+#: the markup of docstrings (rst literals and roles, markdown code and bold) that --help drops
+_MARKUP = re.compile(r":[a-z]+:`([^`]*)`|``([^`]*)``|`([^`]*)`|\*\*([^*]*)\*\*")
+
+
+def plain(text: str | None) -> str | None:
+    """``text`` without markup: a command's description may be its module's docstring, which
+    is written for the reader of the code (``x``, :func:`f`), and --help shows plain text."""
+    if text is None:
+        return None
+    return _MARKUP.sub(lambda m: next(g for g in m.groups() if g is not None), text)
+
+
 class _Commands(argparse._SubParsersAction):
     """The subparsers: a command's line of help (and, unless it has its own, the description
-    its --help starts with) from :data:`COMMANDS`."""
+    its --help starts with) from :data:`COMMANDS`, both as plain text."""
 
     def add_parser(self, name: str, **kwargs):
         kwargs.setdefault("help", COMMANDS.get(name))
         kwargs.setdefault("description", kwargs["help"])
+        kwargs["help"], kwargs["description"] = plain(kwargs["help"]), plain(kwargs["description"])
         return super().add_parser(name, **kwargs)
+
+
+class _Version(argparse.Action):
+    """``--version`` / ``-V``: print ``deltaplan <version>`` and exit 0; the version is looked up
+    only then (:func:`shared.version.package_version`)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version of deltaplan and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        from shared.version import package_version
+        print(f"deltaplan {package_version()}")
+        parser.exit()
 
 
 def build_parser(command: str | None = None, *, every: bool = False) -> argparse.ArgumentParser:
@@ -45,6 +73,7 @@ def build_parser(command: str | None = None, *, every: bool = False) -> argparse
     parser = argparse.ArgumentParser(
         prog="deltaplan",
         description="Trajectory planner for the 5-axis hybrid Delta robot RL5-1450.")
+    parser.add_argument("-V", "--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", action=_Commands)
     for name in COMMANDS:
         if every or name == command:

@@ -61,6 +61,8 @@ class Options:
     recordings: str
     plc_endpoint: str
     plc_insecure: bool = True
+    #: the simulated PLC's ``--time-scale`` (None: its default, ``$DELTAPLAN_PLC_TIME_SCALE`` or 1)
+    plc_time_scale: float | None = None
     #: the console's own options (``deltaplan up --console-*``); None: the console's default
     console_host: str | None = None
     console_port: int | None = None
@@ -80,6 +82,7 @@ def recorder_args(o: Options) -> list[str]:
 
 def plc_sim_args(o: Options) -> list[str]:
     out = ["--endpoint", o.plc_endpoint] + (["--robot", o.robot_file] if o.robot_file else [])
+    out += ["--time-scale", repr(o.plc_time_scale)] if o.plc_time_scale is not None else []
     return out + (["--insecure"] if o.plc_insecure else [])
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from shared.csvio import write_table
 from shared.joint_trajectory import JointTrajectory
+from shared.plural import plural
 from shared.report import Report
 from shared.trajectory import TcpTrajectory
 
@@ -45,7 +46,8 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
     leaves them blank), the bound, the meaning of the limits with ``--path-limits``, every value
     the planner lowered (``lowered: ...``), peaks and checks.  The same lines in process and
     through the bus."""
-    lines = [f"plan: {len(report.segments)} segments, {report.duration:.3f} s, {report.samples} samples "
+    lines = [f"plan: {plural(len(report.segments), 'segment')}, {report.duration:.3f} s, "
+             f"{plural(report.samples, 'sample')} "
              f"at {report.cycle * 1000:g} ms ({report.robot})"]
     for s in report.segments:
         line = f"  {s.index:3d} {s.name:<28} {s.t_start:8.3f} - {s.t_end:8.3f} s  {s.length * 1000:9.3f} mm"

@@ -69,6 +69,7 @@ from shared.config import RobotConfig, load_robot
 from shared.errors import BusyError, DeltaplanError, ShortenFilter
 from shared.lifetime import ENV_PARENT, watch_parent  # noqa: F401 - re-exported for the services
 from shared.messages import Alive, Error, Message, decode
+from shared.version import package_version
 
 #: the message type a stage consumes (its ``input_types``; Message when it takes any)
 In = TypeVar("In", bound=Message)
@@ -81,14 +82,6 @@ LARGE_WORKERS = 1            # threads serving large runs
 LARGE_BYTES = 1 << 20        # a payload over this is a large run
 
 log = logging.getLogger("deltaplan.service")
-
-
-def package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("deltaplan")
-    except PackageNotFoundError:  # pragma: no cover - not installed
-        return "0+unknown"
 
 
 def _plain_value(value: Any) -> Any:

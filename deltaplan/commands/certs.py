@@ -19,13 +19,14 @@ from shared.certs import (
     write_cert_set,
     write_zenoh_set,
 )
+from shared.cli_options import add_out_option
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("certs", description="Make an RSA-2048 key and a self-signed OPC UA "
                                             "application certificate (URI urn:deltaplan:<name>) "
                                             "per name.")
-    p.add_argument("--out", metavar="DIR", default=None,
+    add_out_option(p, metavar="DIR", default=None,
                    help="output directory (default: certs, with --zenoh certs/zenoh)")
     p.add_argument("--names", default=None,
                    help="comma-separated application names (default: "

@@ -12,6 +12,7 @@ import numpy as np
 
 from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError
+from shared.plural import plural
 
 from deltaplan.compare import align, deviation_report
 
@@ -65,15 +66,16 @@ def run(args: argparse.Namespace) -> int:
     rep["measured"] = {"file": str(args.measured), "points": int(len(measured)),
                        "scale": args.scale}
     tr = rep["transform"]
-    print(f"aligned {rep['points']} measured points to {len(planned)} planned samples: "
+    print(f"aligned {plural(rep['points'], 'measured point')} to "
+          f"{plural(len(planned), 'planned sample')}: "
           f"rotation {tr['rotation_angle_deg']:.4f} deg, translation "
-          f"({', '.join(f'{v * 1000:.3f}' for v in tr['t'])}) mm; ICP {rep['icp']['iterations']} "
-          f"iterations{'' if rep['icp']['converged'] else ' (not converged)'}")
+          f"({', '.join(f'{v * 1000:.3f}' for v in tr['t'])}) mm; ICP "
+          f"{plural(rep['icp']['iterations'], 'iteration')}{'' if rep['icp']['converged'] else ' (not converged)'}")
     print(f"deviation: max {rep['max'] * 1000:.4f} mm, RMS {rep['rms'] * 1000:.4f} mm, "
           f"95 % {rep['p95'] * 1000:.4f} mm")
     for s in rep.get("segments", []):
         label = s.get("name", f"segment {s['segment']}")
-        print(f"  {label:<28} {s['points']:6d} points  max {s['max'] * 1000:.4f} mm  "
+        print(f"  {label:<28} {plural(s['points'], 'point'):>13}  max {s['max'] * 1000:.4f} mm  "
               f"RMS {s['rms'] * 1000:.4f} mm")
     if args.out:
         Path(args.out).write_text(json.dumps(rep, indent=2) + "\n")

@@ -28,15 +28,16 @@ from pathlib import Path
 from typing import TextIO
 
 from shared import bus, lifetime
+from shared.cli_options import add_out_option, add_time_scale_option
 from shared.config import load_robot
 from shared.errors import TransportError
+from shared.plural import plural
 from shared.settings import PlanSettings
 
 from deltaplan.supervisor import REPO_ROOT, SERVICES
 
 DEFAULT_POINTS = REPO_ROOT / "examples" / "pick_and_place.csv"
 LIMITS = {"v_max": 0.05, "a_max": 0.2, "j_max": 0.4}   # the thesis's demo limits
-ENV_TIME_SCALE = "DELTAPLAN_PLC_TIME_SCALE"
 #: Services of the registry the demo does not need (the web console wants a fixed port).
 NOT_IN_DEMO = ("console",)
 
@@ -45,10 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo")
     p.add_argument("--keep", action="store_true",
                    help="leave the stack running after the demo, until Ctrl-C")
-    p.add_argument("--time-scale", type=float, default=os.environ.get(ENV_TIME_SCALE, "1"),
-                   metavar="F", help="run the simulated PLC F times faster than real time "
-                                     f"(default ${ENV_TIME_SCALE} or 1)")
-    p.add_argument("--out", metavar="DIR", default="out/demo",
+    add_time_scale_option(p)
+    add_out_option(p, metavar="DIR", default="out/demo",
                    help="folder for the plan, the trace, the log and the recordings "
                         "(default out/demo)")
     p.add_argument("--points", metavar="FILE", default=str(DEFAULT_POINTS),
@@ -82,11 +81,11 @@ class Stack:
         known = {s.name for s in SERVICES}
         skip = [n for n in NOT_IN_DEMO if n in known]
         argv = [sys.executable, "-m", "deltaplan", "up", "--endpoint", self.endpoint,
-                "--plc-endpoint", self.plc_endpoint, "--recordings", str(self.recordings.resolve())]
+                "--plc-endpoint", self.plc_endpoint, "--recordings", str(self.recordings.resolve()),
+                "--time-scale", repr(float(self.time_scale))]
         if skip:
             argv += ["--skip", ",".join(skip)]
         env = dict(os.environ)
-        env[ENV_TIME_SCALE] = repr(float(self.time_scale))
         env.pop("DELTAPLAN_ENDPOINT", None)
         env.pop("DELTAPLAN_PLC_ENDPOINT", None)
         env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT)] + (
@@ -144,9 +143,6 @@ class Stack:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.time_scale > 0:
-        from shared.errors import InputError
-        raise InputError(f"--time-scale must be positive, got {args.time_scale:g}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     previous = signal.signal(signal.SIGTERM, _sigterm)
@@ -226,7 +222,7 @@ def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
         ex = execute(session, robot.name, res.run, samples=len(res.joint.t),
                      cycle=res.report.cycle, timeout=args.timeout)
         _say(f"executed: {ex.status.detail}")
-        _say(f"live progress: {ex.progress_count} messages at {ex.progress_rate:.0f} Hz")
+        _say(f"live progress: {plural(ex.progress_count, 'message')} at {ex.progress_rate:.0f} Hz")
         if ex.deviation is not None:
             for line in deviation_lines(ex.deviation):
                 print(line)

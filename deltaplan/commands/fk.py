@@ -14,11 +14,11 @@ import argparse
 
 import numpy as np
 
+from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError, KinematicsError
 from shared.kinematics import forward
-
-from deltaplan.commands._common import add_robot_option, robot_from_args
+from shared.plural import plural
 
 JOINTS = ("q1", "q2", "q3", "q4", "q5")
 GROUPS = (JOINTS, tuple(f"d{c}" for c in JOINTS), tuple(f"dd{c}" for c in JOINTS))
@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fk", description=__doc__.split("\n\nAlso")[0],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", metavar="IN.csv", help="joint table (rad, rad/s, rad/s^2)")
-    p.add_argument("-o", "--output", metavar="OUT.csv", required=True, help="table to write")
+    add_out_option(p, metavar="OUT.csv", required=True, help="table to write")
     add_robot_option(p)
     p.set_defaults(func=run)
 
@@ -66,7 +66,7 @@ def kinematics_input_error(table: Table, err: KinematicsError, what: str) -> Inp
     """The first bad sample of ``err`` as an :class:`InputError` naming its file row."""
     i = err.indices[0]
     n = len(err.indices)
-    more = f" ({n} rows bad)" if n > 1 else ""
+    more = f" ({plural(n, 'row')} bad)" if n > 1 else ""
     return InputError(f"{err.reason} {what}{more}", path=table.path, row=table.lines[i])
 
 
@@ -91,7 +91,7 @@ def write_result(table: Table, path: str, computed: dict[str, np.ndarray]) -> st
         what.append(f"added {', '.join(added)}")
     if replaced:
         what.append(f"replaced {', '.join(replaced)}")
-    return f"wrote {len(table.rows)} rows to {path} ({'; '.join(what)})"
+    return f"wrote {plural(len(table.rows), 'row')} to {path} ({'; '.join(what)})"
 
 
 # --------------------------------------------------------------------------- command
@@ -111,5 +111,5 @@ def run(args: argparse.Namespace) -> int:
     for names, arr in zip(OUT_GROUPS, (res.tcp, res.tcp_vel, res.tcp_acc)):
         if arr is not None:
             computed.update({c: arr[:, j] for j, c in enumerate(names)})
-    print(f"fk: {write_result(table, args.output, computed)}")
+    print(f"fk: {write_result(table, args.out, computed)}")
     return 0

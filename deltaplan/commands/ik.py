@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.csvio import read_table
 from shared.errors import KinematicsError
 from shared.kinematics import inverse
 
-from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.commands.fk import kinematics_input_error, read_groups, write_result
 
 GROUPS = (("x", "y", "z", "q4", "q5"), ("vx", "vy", "vz", "dq4", "dq5"),
@@ -29,7 +29,7 @@ OUT_GROUPS = (("q1", "q2", "q3"), ("dq1", "dq2", "dq3"), ("ddq1", "ddq2", "ddq3"
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ik", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", metavar="IN.csv", help="TCP table (m, rad; m/s, rad/s; m/s^2, rad/s^2)")
-    p.add_argument("-o", "--output", metavar="OUT.csv", required=True, help="table to write")
+    add_out_option(p, metavar="OUT.csv", required=True, help="table to write")
     add_robot_option(p)
     p.set_defaults(func=run)
 
@@ -53,5 +53,5 @@ def run(args: argparse.Namespace) -> int:
     for names, arr in zip(OUT_GROUPS, (res.q, res.dq, res.ddq)):
         if arr is not None:
             computed.update({c: arr[:, j] for j, c in enumerate(names)})
-    print(f"ik: {write_result(table, args.output, computed)}")
+    print(f"ik: {write_result(table, args.out, computed)}")
     return 0

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import argparse
 
+from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
 from shared.settings import PlanSettings
 
-from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.pipeline import plan_points
 from services.kinematics.checks import Cause, cause_of
 from services.kinematics.reach import reach_fix
@@ -17,7 +17,7 @@ from services.segmenter.points import PointTable, check_robot_limits, read_point
 def add_plan_options(p: argparse.ArgumentParser) -> None:
     """The options ``plan`` and ``submit`` share."""
     p.add_argument("points", metavar="POINTS.csv", help="points file (name,x,y,z,rho,arc,q4,q5,v,v_blend)")
-    p.add_argument("-o", "--out", metavar="OUTDIR", required=True, help="folder for the output files")
+    add_out_option(p, metavar="OUTDIR", required=True, help="folder for the output files")
     add_robot_option(p)
     p.add_argument("--v-max", type=float, metavar="V",
                    help="TCP velocity limit [m/s] (default: the points file's limits line, else the robot's)")

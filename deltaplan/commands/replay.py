@@ -15,6 +15,7 @@ from pathlib import Path
 
 from shared import bus
 from shared.errors import InputError
+from shared.plural import plural
 
 from services.recorder.replay import check_kinds, replan_request, replay
 
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                 matched.add(key)
 
         result = replay(path, put, speed=args.speed, kinds=kinds)
-    print(f"replay {result.replay}: replayed {result.sent} messages of run "
+    print(f"replay {result.replay}: replayed {plural(result.sent, 'message')} of run "
           f"{', '.join(result.runs) or '-'} from {path}", file=sys.stderr)
     return 0
 

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from shared.cli_options import add_robot_option, robot_from_args
 from shared.config import default_robot_text
-
-from deltaplan.commands._common import add_robot_option, robot_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -5,10 +5,10 @@ END ``replay``: it never stands for the outcome of the run it replays."""
 from __future__ import annotations
 
 import argparse
-import os
 from datetime import UTC, datetime
 from pathlib import Path
 
+from shared.cli_options import add_recordings_option, default_recordings
 from shared.errors import InputError
 
 from services.recorder.mcap_io import find_recordings, run_info
@@ -16,8 +16,9 @@ from services.recorder.mcap_io import find_recordings, run_info
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("runs")
-    p.add_argument("dir", nargs="?", default=os.environ.get("DELTAPLAN_RECORDINGS", "recordings"),
-                   help="recordings folder (default $DELTAPLAN_RECORDINGS or ./recordings)")
+    add_recordings_option(p, "the recordings folder")
+    # the folder as a word, the old spelling (scripts and tests use it): hidden, --recordings is its name
+    p.add_argument("dir", nargs="?", default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -28,7 +29,9 @@ def _time(ns: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    root = Path(args.dir)
+    if args.dir is not None and args.recordings is not None:
+        raise InputError("give the recordings folder once: --recordings DIR")
+    root = Path(args.recordings or args.dir or default_recordings())
     if not root.exists():
         raise InputError(f"no recordings folder {str(root)!r}", path=str(root))
     files = find_recordings(root)

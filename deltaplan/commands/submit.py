@@ -9,9 +9,10 @@ import argparse
 import sys
 
 from shared import bus
+from shared.cli_options import robot_from_args
+from shared.plural import plural
 
 from deltaplan.client import submit_points
-from deltaplan.commands._common import robot_from_args
 from deltaplan.commands.plan import add_plan_options, finish, settings_from_args
 from services.segmenter.points import read_points
 
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         ex = execute(session, robot.name, result.run, samples=n, cycle=result.report.cycle,
                      timeout=args.timeout)
         print(f"executed: {ex.status.detail}")
-        print(f"progress: {ex.progress_count} messages, {ex.progress_rate:.0f} Hz")
+        print(f"progress: {plural(ex.progress_count, 'message')}, {ex.progress_rate:.0f} Hz")
         if ex.trace is not None:
             from pathlib import Path
 

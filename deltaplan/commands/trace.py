@@ -15,18 +15,24 @@ Where the trace comes from:
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
 
 from shared import bus, keys
+from shared.cli_options import (
+    add_out_option,
+    add_recordings_option,
+    add_robot_option,
+    default_recordings,
+    robot_from_args,
+)
 from shared.codec import DecodeError
 from shared.csvio import write_table
 from shared.errors import InputError, TransportError
 from shared.messages import Deviation, Trace, decode
+from shared.plural import plural
 
-from deltaplan.commands._common import add_robot_option, robot_from_args
 from services.recorder.mcap_io import find_recordings, read_recording
 
 TRACE_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in range(1, 6)]
@@ -36,11 +42,9 @@ TRACE_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in ran
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trace")
     p.add_argument("run", metavar="RUN", help="run id (or the path of a recording .mcap)")
-    p.add_argument("-o", "--out", metavar="FILE", required=True, help="CSV file to write")
+    add_out_option(p, metavar="FILE", required=True, help="CSV file to write")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--recordings", metavar="DIR", default=None,
-                     help="read the run's MCAP recording from DIR (the default source; DIR "
-                          "defaults to $DELTAPLAN_RECORDINGS or ./recordings)")
+    add_recordings_option(src, "read the run's MCAP recording from DIR, the default source")
     src.add_argument("--endpoint", metavar="LOCATOR", default=None,
                      help="ask the plc_gateway on the bus at this Zenoh router instead")
     add_robot_option(p)
@@ -79,8 +83,8 @@ def trace_from_recordings(root: str | Path, run: str) -> tuple[Trace, Deviation 
     """The last Trace (and Deviation) recorded for ``run``.  InputError when there is none."""
     files = recording_files(root, run)
     if not files:
-        raise InputError(f"no recording of run {run} in {str(root)!r} (see `deltaplan runs "
-                         f"{root}`)", path=str(root))
+        raise InputError(f"no recording of run {run} in {str(root)!r} (see deltaplan runs "
+                         f"--recordings {root})", path=str(root))
     trace: Trace | None = None
     dev: Deviation | None = None
     for f in files:
@@ -121,13 +125,13 @@ def run(args: argparse.Namespace) -> int:
         trace, dev = trace_from_bus(args.endpoint, robot.name, args.run, args.timeout)
         source = f"the plc_gateway on {args.endpoint}"
     else:
-        root = args.recordings or os.environ.get("DELTAPLAN_RECORDINGS", "recordings")
+        root = args.recordings or default_recordings()
         trace, dev, files = trace_from_recordings(root, args.run)
         source = ", ".join(str(f) for f in files)
     path = write_trace_csv(args.out, trace)
     n = len(trace.t)
     span = float(trace.t[-1]) if n else 0.0
-    print(f"run {trace.run}: {n} trace samples, {span:.3f} s, from {source}")
+    print(f"run {trace.run}: {plural(n, 'trace sample')}, {span:.3f} s, from {source}")
     if dev is not None:
         from deltaplan.execution import deviation_lines
         for line in deviation_lines(dev):

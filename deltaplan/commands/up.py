@@ -10,8 +10,14 @@ import os
 import re
 
 from shared import bus
+from shared.cli_options import (
+    add_recordings_option,
+    add_robot_option,
+    add_time_scale_option,
+    default_recordings,
+    robot_from_args,
+)
 
-from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.supervisor import DEFAULT_PLC_ENDPOINT, ENV_PLC_ENDPOINT, SERVICES, Options, Supervisor, select
 
 
@@ -19,9 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up")
     add_robot_option(p)
     bus.add_endpoint_option(p)
-    p.add_argument("--recordings", metavar="DIR",
-                   default=os.environ.get("DELTAPLAN_RECORDINGS", "recordings"),
-                   help="where the recorder writes (default $DELTAPLAN_RECORDINGS or ./recordings)")
+    add_recordings_option(p, "where the recorder writes")
+    add_time_scale_option(p)
     p.add_argument("--plc-endpoint", metavar="URL",
                    default=os.environ.get(ENV_PLC_ENDPOINT, DEFAULT_PLC_ENDPOINT),
                    help=f"OPC UA endpoint of the (simulated) PLC (default ${ENV_PLC_ENDPOINT} "
@@ -85,9 +90,10 @@ def run(args: argparse.Namespace) -> int:
             from services.console.server import tls_context
             tls_context(args.console_tls_cert, args.console_tls_key)
     options = Options(endpoint=endpoint, robot_file=args.robot, robot=robot.name,
-                      recordings=os.path.abspath(args.recordings),
+                      recordings=os.path.abspath(args.recordings or default_recordings()),
                       plc_endpoint=args.plc_endpoint,
                       plc_insecure=not args.plc_secure and _loopback(args.plc_endpoint),
+                      plc_time_scale=args.time_scale,
                       console_host=args.console_host, console_port=args.console_port,
                       console_password_file=args.console_password_file,
                       console_require_login=args.console_require_login,

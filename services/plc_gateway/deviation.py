@@ -19,6 +19,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.kinematics import forward
 from shared.machine import from_machine
+from shared.plural import plural
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class DeviationResult:
 
     def summary(self) -> str:
         return (f"TCP deviation max {self.max * 1000:.3f} mm (t = {self.max_t:.3f} s), "
-                f"RMS {self.rms * 1000:.3f} mm over {self.samples} samples")
+                f"RMS {self.rms * 1000:.3f} mm over {plural(self.samples, 'sample')}")
 
 
 def tcp_of(q: np.ndarray, robot: RobotConfig) -> np.ndarray:

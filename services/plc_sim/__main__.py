@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from shared.cli_options import add_time_scale_option
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError, ShortenFilter
 from shared.lifetime import watch_parent
@@ -42,8 +43,6 @@ from shared.plc_interface import (
 
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
-
-ENV_TIME_SCALE = "DELTAPLAN_PLC_TIME_SCALE"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,12 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="largest OPC UA message accepted (default: %(default)s)")
     p.add_argument("--tick", type=float, default=0.005, metavar="S",
                    help="timer period of the simulation [s] (default: %(default)s)")
-    p.add_argument("--time-scale", type=float, default=os.environ.get(ENV_TIME_SCALE, "1"),
-                   metavar="F",
-                   help=f"run the simulated clock F times faster than the wall clock, for tests "
-                        f"and demos (default ${ENV_TIME_SCALE} or 1); every time of the model "
-                        f"(cycle, servo, stop, upload timeout) is simulated time, so the trace is "
-                        f"the same as at 1")
+    add_time_scale_option(p)
     s = p.add_argument_group("security (Basic256Sha256 SignAndEncrypt + user name / password)")
     s.add_argument("--insecure", action="store_true",
                    help="no encryption, anonymous access: for loopback demos only")
@@ -191,8 +185,6 @@ def main(argv: list[str] | None = None) -> int:
         handler.addFilter(ShortenFilter())  # long strings cut in the log (shared.errors)
     try:
         config = config_from_args(args)
-        if not args.time_scale > 0:
-            raise InputError(f"--time-scale must be positive, got {args.time_scale!r}")
         return asyncio.run(serve(config, args.time_scale))
     except DeltaplanError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -144,7 +144,7 @@ def test_subprocess_exit_codes(tmp_path):
     ok = subprocess.run([sys.executable, "-m", "deltaplan", "ik", str(src), "-o", str(dst)],
                         cwd=ROOT, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
-    assert ok.stdout.startswith("ik: wrote 1 rows")
+    assert ok.stdout.startswith("ik: wrote 1 row to ")   # one row, singular (shared.plural)
     src.write_text("x,y,z,q4,q5\n0,0,-1.2,0,0\n0,0,-1.2,0,nope\n")
     bad = subprocess.run([sys.executable, "-m", "deltaplan", "ik", str(src), "-o", str(dst)],
                          cwd=ROOT, capture_output=True, text=True)

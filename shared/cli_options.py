@@ -1,0 +1,79 @@
+"""Command-line options shared by several commands, each declared here once.
+
+Every ``deltaplan`` command (and ``python -m services.plc_sim``) adds its shared options with
+these builders, so that one flag has one spelling and one meaning everywhere: ``-o`` is
+``--out``, the recordings folder is ``--recordings``, ``--time-scale`` is the simulated PLC's
+clock, ``--robot`` the robot config.  (The bus's ``--endpoint`` is
+:func:`shared.bus.add_endpoint_option`.)  Only argparse and os at import time: the command
+line's start-up stays that of the command run (tests/deltaplan/test_cli_imports.py).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from shared.config import RobotConfig
+
+#: where the recorder writes, and ``deltaplan runs`` / ``trace`` read, when --recordings is not given
+ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
+DEFAULT_RECORDINGS = "recordings"
+#: the simulated PLC's time scale when --time-scale is not given
+ENV_TIME_SCALE = "DELTAPLAN_PLC_TIME_SCALE"
+
+#: a parser or an argument group of one (both have ``add_argument``)
+Adder = argparse.ArgumentParser | argparse._ArgumentGroup
+
+
+def add_robot_option(parser: Adder, help: str | None = None) -> None:
+    """``--robot FILE``: the robot config (TOML); default the shipped CIIRC RL5-1450."""
+    parser.add_argument("--robot", metavar="FILE", default=None,
+                        help=help or "robot config (TOML); default: the shipped CIIRC RL5-1450")
+
+
+def robot_from_args(args: argparse.Namespace) -> RobotConfig:
+    """The robot of ``--robot`` (the default robot without one)."""
+    from shared.config import load_robot
+    return load_robot(getattr(args, "robot", None))
+
+
+def add_out_option(parser: Adder, *, metavar: str, help: str, **kwargs: Any) -> None:
+    """``-o`` / ``--out``: where a command writes (a file or a folder, as ``metavar`` says);
+    ``kwargs`` are ``required`` / ``default``."""
+    parser.add_argument("-o", "--out", metavar=metavar, help=help, **kwargs)
+
+
+def default_recordings() -> str:
+    """The recordings folder when --recordings is not given: ``$DELTAPLAN_RECORDINGS`` or
+    ``./recordings``."""
+    return os.environ.get(ENV_RECORDINGS) or DEFAULT_RECORDINGS
+
+
+def add_recordings_option(parser: Adder, help: str, *, default: str | None = None) -> None:
+    """``--recordings DIR``: the recordings folder (``<DIR>/<robot>/<run>.mcap``).  ``default``
+    None leaves the choice to :func:`default_recordings` when the command runs."""
+    parser.add_argument("--recordings", metavar="DIR", default=default,
+                        help=f"{help} (default ${ENV_RECORDINGS} or ./{DEFAULT_RECORDINGS})")
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: a finite float above 0 (else argparse's one-line error, exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return value
+
+
+def add_time_scale_option(parser: Adder) -> None:
+    """``--time-scale F``: the simulated PLC's clock runs F times faster than the wall clock
+    (default ``$DELTAPLAN_PLC_TIME_SCALE`` or 1); F must be positive and finite."""
+    parser.add_argument("--time-scale", type=positive_float, metavar="F",
+                        default=os.environ.get(ENV_TIME_SCALE) or "1",
+                        help=f"run the simulated PLC's clock F times faster than the wall clock, "
+                             f"for tests and demos (default ${ENV_TIME_SCALE} or 1); every time "
+                             f"of its model (cycle, servo, stop, upload timeout) is simulated "
+                             f"time, so the trace is the same as at 1")
