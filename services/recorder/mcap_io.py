@@ -35,7 +35,7 @@ import json
 import os
 import struct
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -325,6 +325,8 @@ class RunInfo:
     replay: str = ""        # the replay's id when the file is a replay of ``run``, else ""
     refused: int = 0        # errors that refused a command of a run gone to the PLC already
     lost: int = 0                   # messages of the run lost to a disk error before this part
+    #: what the status, error, report and trace messages say became of the run (:class:`RunEnd`)
+    end: RunEnd = field(default_factory=lambda: RunEnd())
 
     @property
     def errors(self) -> int:
@@ -345,6 +347,80 @@ class RunInfo:
         if self.kinds.get("report"):
             return "report"
         return "-"
+
+    @property
+    def result(self) -> str:
+        """What became of the run, as ``deltaplan runs`` shows it: ``replay`` for a replay's own
+        file (never the outcome of the run it replays); else the run's last terminal Status
+        (``done``, ``aborted``, ``failed``); else ``refused (<code>)`` when a stage refused it
+        with an Error (a refusal of a later command, :data:`shared.messages.REFUSAL_CODES`, is
+        not one) or ``refused (limit)`` when its plan breaks a limit (never sent to the PLC);
+        else its last Status (``uploading``, ``uploaded``, ``executing``: no end recorded in
+        this file); else ``planned`` when a report was recorded, ``-`` when nothing was."""
+        e = self.end
+        if self.replay:
+            return "replay"
+        if e.state in _ENDS:
+            return e.state
+        if self.errors > 0:
+            return f"refused ({e.error_code or 'error'})"
+        if e.plan_ok is False:
+            return "refused (limit)"
+        if e.state:
+            return e.state
+        return "planned" if self.kinds.get("report") else "-"
+
+
+#: Status states that end a run (``idle`` answers a command that had nothing to do)
+_ENDS = ("done", "aborted", "failed", "error")
+#: the kinds whose messages say what became of a run (:func:`run_end`)
+END_KINDS = ("status", "error", "report", "trace")
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """What the recorded messages of one file say became of its run: ``state`` the last Status
+    state other than ``idle`` ("" without one); ``error_code`` the code of the run's first
+    Error that is not a refusal of a later command ("" without one); ``plan_ok`` whether the
+    last report kept every limit (None without a report); ``deviation`` the last Deviation's
+    TCP max and RMS [m] (None without one)."""
+
+    state: str = ""
+    error_code: str = ""
+    plan_ok: bool | None = None
+    deviation: tuple[float, float] | None = None
+
+
+def run_end(messages: Iterable[tuple[str, bytes]]) -> RunEnd:
+    """The :class:`RunEnd` of ``(kind, payload)`` pairs in file order (the kinds of
+    :data:`END_KINDS`; others are ignored).  Payloads that do not decode are skipped; of the
+    trace key only Deviation messages are decoded (a Trace's arrays are not)."""
+    from shared.codec import unpack
+    from shared.errors import DeltaplanError
+    from shared.messages import REFUSAL_CODES, Deviation, Error, Status, decode
+    state, code, ok, dev = "", "", None, None
+    for kind, data in messages:
+        if kind not in END_KINDS:
+            continue
+        try:
+            if kind == "trace":
+                raw = unpack(data)
+                if not (isinstance(raw, dict) and str(raw.get("schema", "")).startswith("deltaplan.Deviation/")):
+                    continue
+            msg = decode(data)
+        except DeltaplanError:
+            continue
+        if isinstance(msg, Status) and msg.state != "idle":
+            state = msg.state
+        elif isinstance(msg, Error) and msg.code not in REFUSAL_CODES:
+            code = code or msg.code
+        elif isinstance(msg, Deviation):
+            dev = (float(msg.max), float(msg.rms))
+        elif kind == "report":
+            rep = getattr(msg, "report", msg)
+            got = rep.get("ok") if isinstance(rep, dict) else getattr(rep, "ok", None)
+            ok = bool(got) if got is not None else ok
+    return RunEnd(state, code, ok, dev)
 
 
 def is_refusal(data: bytes) -> bool:
@@ -394,10 +470,14 @@ def run_info(path: str | Path) -> RunInfo:
                   if ch.message_encoding == MSGPACK and _kind_of_topic(ch.topic) == "error"]
         refused = sum(is_refusal(m.data) for _s, _c, m in reader.iter_messages(topics=errors)) \
             if errors else 0          # the chunk index: only the chunks holding errors are read
+        ends = [ch.topic for ch in summary.channels.values()
+                if ch.message_encoding == MSGPACK and _kind_of_topic(ch.topic) in END_KINDS]
+        what = run_end((_kind_of_topic(c.topic), m.data)
+                       for _s, c, m in reader.iter_messages(topics=ends)) if ends else RunEnd()
         return RunInfo(path, d.get("robot", ""), d.get("run", path.stem),
                        int(d.get("part", "1") or 1), start, end, count, kinds, True,
                        meta.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""),
-                       refused, _lost(meta))
+                       refused, _lost(meta), what)
     except Exception:  # noqa: BLE001 - truncated or odd file: scan what is there
         pass
     rec = read_recording(path, data)
@@ -412,7 +492,7 @@ def run_info(path: str | Path) -> RunInfo:
     return RunInfo(path, d.get("robot", ""), d.get("run", path.stem), int(d.get("part", "1") or 1),
                    min(times), max(times), len(raw), kinds, rec.complete,
                    rec.metadata.get("deltaplan.close", {}).get("reason", ""), d.get("replay", ""),
-                   refused, _lost(rec.metadata))
+                   refused, _lost(rec.metadata), run_end((_kind_of_topic(m.topic), m.data) for m in raw))
 
 
 def _lost(meta: dict[str, dict[str, str]]) -> int:

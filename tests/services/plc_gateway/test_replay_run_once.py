@@ -171,7 +171,9 @@ def test_a_replay_right_after_a_run_leaves_the_plc_idle_and_the_recording_unchan
     runs = spawner.python("-m", "deltaplan", "runs", str(root))
     assert runs.wait(20) == 0
     rows = {r.split()[-1]: r.split() for r in runs.stdout[1:]}
-    assert rows[str(path)][-2] == "report" and rows[str(own)][-2] == "replay"
+    # ... OUTCOME DEVIATION FILE: the run done with its measured deviation, the replay a replay
+    assert rows[str(path)][-3] == "done" and rows[str(own)][-3:-1] == ["replay", "-"]
+    assert re.fullmatch(r"\d+\.\d{3}/\d+\.\d{3}mm", rows[str(path)][-2]), rows[str(path)]
     listed = [r for r in api.list_recordings(root) if r["run"] == res.run]
     assert len(listed) == 1 and listed[0]["outcome"] == "executed", listed
     assert listed[0]["files"] == [f"{NAME}/{path.name}"]

@@ -56,8 +56,9 @@ def test_recorder_process_one_file_per_run_and_runs_listing(spawn, router, sessi
     header, *rows = runs.stdout
     assert header.split()[:4] == ["ROBOT", "RUN", "START", "(UTC)"]
     by_run = {r.split()[1]: r.split() for r in rows}
-    assert by_run[a][0] == robot and by_run[a][4] == "4" and by_run[a][6] == "report"
-    assert by_run[b][4] == "1" and by_run[b][6] == "error" and by_run[b][-1] == str(fb)
+    # OUTCOME: a's report, no Status (never uploaded): planned; b's Error: refused (its code)
+    assert by_run[a][0] == robot and by_run[a][4] == "4" and by_run[a][6] == "planned"
+    assert by_run[b][4] == "1" and by_run[b][6:8] == ["refused", "(point)"] and by_run[b][-1] == str(fb)
     assert rows[0].split()[1] == a          # sorted by start time
     assert rec.stop() == 0
 
@@ -117,8 +118,9 @@ def test_replay_sends_only_observations_as_itself_into_its_own_file(spawn, route
     runs = spawn.python("-m", "deltaplan", "runs", str(tmp_path))
     assert runs.wait(20) == 0
     rows = {r.split()[-1]: r for r in runs.stdout[1:]}
-    assert f"(replay {replay_id})" in rows[str(own)] and rows[str(own)].split()[-2] == "replay"
-    assert "(replay" not in rows[str(original)] and rows[str(original)].split()[-2] != "replay"
+    # ... OUTCOME DEVIATION FILE: a replay's outcome is "replay", the run's never is
+    assert f"(replay {replay_id})" in rows[str(own)] and rows[str(own)].split()[-3] == "replay"
+    assert "(replay" not in rows[str(original)] and rows[str(original)].split()[-3] != "replay"
     assert rec.stop() == 0
 
 
@@ -153,7 +155,7 @@ def test_sigkilled_recorder_leaves_a_readable_file(spawn, router, session, tmp_p
     info = run_info(path)
     assert info.messages == 20 and not info.complete
     runs = spawn.python("-m", "deltaplan", "runs", str(tmp_path))
-    assert runs.wait(20) == 0 and runs.stdout[1].split()[-3:] == ["-", "(truncated)", str(path)]
+    assert runs.wait(20) == 0 and runs.stdout[1].split()[-4:] == ["executing", "(truncated)", "-", str(path)]
 
 
 def test_sigterm_closes_open_files_with_a_summary(spawn, router, session, tmp_path, robot):
