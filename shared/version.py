@@ -14,11 +14,12 @@ PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 UNKNOWN = "0+unknown"
 
 
-def pyproject_version(path: Path = PYPROJECT) -> str | None:
-    """``[project] version`` of ``path``; None if the file is missing, unreadable or has none."""
+def pyproject_version(path: Path | None = None) -> str | None:
+    """``[project] version`` of ``path`` (default :data:`PYPROJECT`); None if the file is
+    missing, unreadable or has none."""
     import tomllib
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads((path or PYPROJECT).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return None
     version = data.get("project", {}).get("version")

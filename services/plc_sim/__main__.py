@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no encryption, anonymous access: for loopback demos only")
     s.add_argument("--certs", metavar="DIR", type=Path,
                    default=os.environ.get("DELTAPLAN_PLC_CERTS") or None,
-                   help="directory made by `deltaplan certs`: uses server.der / server.key and "
+                   help="directory made by deltaplan certs: uses server.der / server.key and "
                         "trusts every other *.der in it (default $DELTAPLAN_PLC_CERTS, as the gateway)")
     s.add_argument("--cert", type=Path, default=None, help="server certificate (DER or PEM)")
     s.add_argument("--key", type=Path, default=None, help="server private key (PEM)")
