@@ -34,6 +34,33 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+#: a measured cloud this many times wider than the planned path looks like other units
+UNIT_RATIO = 100.0
+#: ... or this many times wider than the robot's work zone (nothing the robot does spans it)
+ZONE_RATIO = 100.0
+
+
+def extent(points: np.ndarray) -> float:
+    """The diagonal of the axis-aligned bounding box of ``points`` (N, 3) [their unit]."""
+    pts = np.asarray(points, dtype=float)
+    return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+
+
+def unit_warning(measured: np.ndarray, planned: np.ndarray, zone_diameter: float) -> str | None:
+    """One line when the measured cloud (M, 3), as it will be aligned (after ``--scale``), spans
+    more than :data:`UNIT_RATIO` times the planned path (N, 3) [m] or :data:`ZONE_RATIO` times
+    the robot's work zone (its sphere's diameter [m]): a rigid transform has no scale, so a
+    cloud in millimetres (~1000 times the metres) aligns to nothing.  None when it looks like
+    metres.  The rule does not look at where the cloud is (a tracker's origin may be far from
+    the robot's), only at its size."""
+    m, p = extent(measured), extent(planned)
+    ratio = m / p if p > 0 else math.inf
+    if ratio <= UNIT_RATIO and m <= ZONE_RATIO * zone_diameter:
+        return None
+    return (f"the measured points span {m:.6g} (after --scale), {ratio:.0f} times the planned "
+            f"path's {p:.4g} m and {m / zone_diameter:.0f} times the robot's work zone "
+            f"({zone_diameter:g} m): millimetres? give --scale 0.001")
+
 
 @dataclass(frozen=True)
 class Alignment:

@@ -6,15 +6,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from shared.cli_options import add_robot_option, robot_from_args
 from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError
 from shared.plural import plural
 
-from deltaplan.compare import align, deviation_report
+from deltaplan.compare import align, deviation_report, unit_warning
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="multiply the measured coordinates by F first (0.001 for mm; default 1)")
     p.add_argument("--max-iter", type=int, default=300, metavar="N",
                    help="ICP iterations at most (default 300)")
+    add_robot_option(p, help="robot config (TOML) whose work zone tells a measurement in "
+                             "millimetres; default: the shipped CIIRC RL5-1450")
     p.set_defaults(func=run)
 
 
@@ -58,6 +62,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.scale > 0:
         raise InputError(f"--scale must be positive, got {args.scale:g}")
     measured = measured * args.scale
+    zone = robot_from_args(args).workzone
+    warning = unit_warning(measured, planned, 2.0 * zone.sphere_radius)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     segment = ptable.floats("segment") if ptable.has("segment") else None
     alignment = align(planned, measured, max_iter=args.max_iter)
     names = _segment_names(args.planned) if segment is not None else {}

@@ -135,3 +135,37 @@ def test_compare_command_names_a_bad_file(tmp_path, capsys):
     bad.write_text("x,y\n1,2\n")
     assert cli(["compare", str(bad), str(bad)]) == 2
     assert "missing column 'z'" in capsys.readouterr().err
+
+
+def test_compare_warns_once_when_the_measurement_looks_like_millimetres(plan_dir, tmp_path, capsys):
+    """The tracker's file in mm without --scale: one warning line on stderr naming --scale, the
+    comparison runs on and its exit code is what it would be without the warning; with
+    --scale 0.001 (or a file in metres far from the robot's origin) no warning."""
+    path, _ = _planned(plan_dir)
+    rng = np.random.default_rng(8)
+    rot = Rotation.from_euler("zyx", [10, 2, -4], degrees=True).as_matrix()
+    measured, _ = _measure(path, rot, np.array([40.0, -25.0, 3.0]), 300, rng)   # tracker 47 m away
+    files = {}
+    for unit, factor in (("m", 1.0), ("mm", 1000.0)):
+        files[unit] = tmp_path / f"tracker-{unit}.csv"
+        pts = measured * factor
+        write_table(files[unit], ["x", "y", "z"], [pts[:, 0], pts[:, 1], pts[:, 2]])
+    planned = str(plan_dir / "trajectory.csv")
+
+    assert cli(["compare", planned, str(files["mm"])]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: the measured points span ") and \
+        "millimetres? give --scale 0.001" in err[0], err
+    for argv in ([str(files["mm"]), "--scale", "0.001"], [str(files["m"])]):
+        assert cli(["compare", planned, *argv]) == 0
+        assert capsys.readouterr().err == "", argv
+
+
+def test_the_unit_rule_looks_at_the_size_of_the_cloud_not_where_it_is():
+    from deltaplan.compare import unit_warning
+    path = np.column_stack([np.linspace(-0.2, 0.2, 50), np.zeros(50), np.full(50, -0.9)])
+    assert unit_warning(path + 1000.0, path, 1.2) is None          # metres, far away
+    assert unit_warning(path * 1000.0, path, 1.2) is not None      # millimetres
+    assert unit_warning(path * 50.0, path, 1.2) is None            # a 20 m cloud: 50x, not flagged
+    line = unit_warning(path * 1000.0, path, 1.2)
+    assert "1000 times the planned path's 0.4 m" in line and "(1.2 m)" in line
