@@ -155,12 +155,16 @@ class ClientSecurity:
 class RetryPolicy:
     """Reconnect with exponential back-off: ``attempts`` tries in all (1 = no retry), the
     first retry after ``initial_delay`` s, each next one ``factor`` times later, at most
-    ``max_delay`` s apart."""
+    ``max_delay`` s apart.  ``startup_grace`` [s]: until the client first connected, and for
+    this long after its first attempt, a retry is expected (the PLC, or its simulator started
+    beside the gateway, is starting): logged at info as "waiting for the PLC at ...", not as a
+    failure; the attempts and delays are the same."""
 
     attempts: int = 5
     initial_delay: float = 0.2
     max_delay: float = 5.0
     factor: float = 2.0
+    startup_grace: float = 10.0
 
     def delays(self) -> Iterable[float]:
         d = self.initial_delay
@@ -231,6 +235,8 @@ class PlcClient:
         self._chunk = self.config.chunk_samples
         self._trust: TrustList | None = None
         self._attempt = 0
+        self._ever_connected = False          # the startup grace ends with the first connection
+        self._first_try: float | None = None  # monotonic time of the first attempt [s]
         # Connections opened so far (a reconnect increments it) and the server's
         # ServerStatus.StartTime read at the last one (None: not offered): a caller that sees
         # ``connections`` change knows the link was lost in between, and a changed
@@ -435,10 +441,12 @@ class PlcClient:
         attempt = 0
         while True:
             attempt += 1
+            self._first_try = time.monotonic() if self._first_try is None else self._first_try
             try:
                 if self._client is None:
                     await self._open()
                 self._attempt = attempt
+                self._ever_connected = True
                 return await op()
             except asyncio.CancelledError:
                 raise
@@ -457,9 +465,19 @@ class PlcClient:
                     raise TransportError(f"PLC {self.endpoint} did not answer ({what}: "
                                          f"{exc.reason}); gave up {tries}",
                                          endpoint=self.endpoint, attempts=attempt) from None
-                log.warning("PLC %s: %s failed (%s); reconnecting in %.2f s (attempt %d)",
-                            self.endpoint, what, exc.reason, delay, attempt + 1)
+                if self._starting():
+                    log.info("waiting for the PLC at %s to start (%s: %s); trying again in "
+                             "%.2f s (attempt %d)", self.endpoint, what, exc.reason, delay, attempt + 1)
+                else:
+                    log.warning("PLC %s: %s failed (%s); reconnecting in %.2f s (attempt %d)",
+                                self.endpoint, what, exc.reason, delay, attempt + 1)
                 await asyncio.sleep(delay)
+
+    def _starting(self) -> bool:
+        """Whether a failed attempt is an expected one of the start-up: never connected yet,
+        and within the retry policy's ``startup_grace`` of the first attempt."""
+        first = self._first_try if self._first_try is not None else time.monotonic()
+        return not self._ever_connected and time.monotonic() - first < self.config.retry.startup_grace
 
     # ----------------------------------------------------------------- primitives
 

@@ -317,3 +317,54 @@ def _u32(x):
 
 def _begin(n):
     return _u32(n), opcua.Variant(DT, opcua.VariantType.Double)
+
+
+def test_retries_while_the_plc_starts_are_waiting_not_failures(ua, sim, caplog):
+    """The gateway started before its PLC: the PLC (the simulator behind a relay that opens
+    0.4 s after the first attempt) is not there yet.  Those first retries are logged at info as
+    waiting for the PLC, never as failures; a connection lost after the first one is a warning
+    (the grace is over)."""
+    import logging
+    caplog.set_level(logging.INFO, logger="plc_gateway.client")
+    proxy = CuttingProxy(int(sim.endpoint.rsplit(":", 1)[1]))
+    cfg = ClientConfig(proxy.endpoint, timeout=2.0,
+                       retry=RetryPolicy(attempts=10, initial_delay=0.1, max_delay=0.2))
+
+    async def main():
+        plc = PlcClient(cfg)
+        connecting = asyncio.ensure_future(plc.connect())
+        await asyncio.sleep(0.4)
+        async with proxy:
+            await connecting                       # the PLC is up: connected
+            starting = [r for r in caplog.records if r.name == "plc_gateway.client"]
+            assert await plc.state() == PlcState.Idle
+            proxy.cut()                            # now a real failure
+            assert await plc.state() == PlcState.Idle
+            await plc.disconnect()
+        return starting
+
+    starting = ua.run(main())
+    assert starting and all(r.levelno == logging.INFO for r in starting), \
+        [(r.levelname, r.getMessage()) for r in starting]
+    assert all(r.getMessage().startswith(f"waiting for the PLC at {proxy.endpoint} to start (connect: ")
+               for r in starting)
+    later = [r for r in caplog.records if r.name == "plc_gateway.client" and r not in starting]
+    assert [r.levelno for r in later] == [logging.WARNING] and "failed" in later[0].getMessage()
+
+
+def test_after_the_startup_grace_a_retry_is_a_failure(ua, caplog):
+    import logging
+    caplog.set_level(logging.INFO, logger="plc_gateway.client")
+    url = f"opc.tcp://127.0.0.1:{free_port()}"               # nobody listens, ever
+
+    async def main(grace):
+        cfg = ClientConfig(url, timeout=0.5,
+                           retry=RetryPolicy(attempts=3, initial_delay=0.01, startup_grace=grace))
+        with pytest.raises(TransportError, match="gave up after 3 attempts"):
+            await PlcClient(cfg).connect()
+
+    ua.run(main(0.0))
+    assert [r.levelno for r in caplog.records if r.name == "plc_gateway.client"] == [logging.WARNING] * 2
+    caplog.clear()
+    ua.run(main(60.0))                               # within the grace: waiting, then the error
+    assert [r.levelno for r in caplog.records if r.name == "plc_gateway.client"] == [logging.INFO] * 2
