@@ -26,7 +26,7 @@ IDENTITY = "replay"
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay")
-    p.add_argument("file", help="an MCAP file written by the recorder")
+    p.add_argument("file", metavar="FILE.mcap", help="an MCAP file written by the recorder")
     bus.add_endpoint_option(p)
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="time scale: 2 = twice as fast, 0 = no waiting (default 1)")

@@ -362,8 +362,8 @@ class RunInfo:
             return "replay"
         if e.state in _ENDS:
             return e.state
-        if self.errors > 0:
-            return f"refused ({e.error_code or 'error'})"
+        if e.error_code:
+            return f"refused ({e.error_code})"
         if e.plan_ok is False:
             return "refused (limit)"
         if e.state:

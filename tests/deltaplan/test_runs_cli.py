@@ -151,3 +151,23 @@ def test_the_recordings_folder_is_the_recordings_option_the_old_word_still_works
     assert len(err) == 1 and "no recordings folder" in err[0] and "nope" in err[0]
     assert main(["runs", "--recordings", str(tmp_path), str(tmp_path)]) == 2
     assert capsys.readouterr().err.strip() == "error: give the recordings folder once: --recordings DIR"
+
+
+def test_junk_and_forged_payloads_do_not_make_an_outcome(tmp_path, capsys, reports):
+    """Bytes that are no message, a Trace with a Deviation's schema name, a truncated Status:
+    skipped, one row per file and no traceback; the valid messages still decide."""
+    ok, _ = reports
+    rec = Recorder(tmp_path, linger=0.0, idle=60)
+    run = keys.new_run_id()
+    t0 = time.time_ns()
+    good = [m.with_envelope(robot=ROBOT, run=run, source="t") for m in (ok, Status(state="executing"))]
+    status = Status(state="done", robot=ROBOT, run=run, source="t").to_msgpack()
+    for i, (kind, payload) in enumerate([
+            ("report", good[0].to_msgpack()), ("status", good[1].to_msgpack()),
+            ("status", b"\xff\x00junk"), ("status", status[: len(status) // 2]),
+            ("trace", b"\x81\xa6schema\xb3deltaplan.Deviation/1"),          # a schema and nothing else
+            ("error", b"\x80")]):
+        rec.handle(keys.kind_key(ROBOT, run, kind), payload, t0 + i * 1000)
+    rec.close_all()
+    header, [row] = _runs(capsys, tmp_path)
+    assert (_cell(header, row, "OUTCOME"), _cell(header, row, "DEVIATION")) == ("executing", "-")
