@@ -43,6 +43,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import KinematicsError
+from shared.plural import plural
 
 __all__ = [
     "ARM_AZIMUTHS", "SINGULAR_TOL", "FKResult", "IKResult", "forward", "inverse",
@@ -154,7 +155,7 @@ def _check(kind: str, unreachable: np.ndarray, singular: np.ndarray) -> None:
     reason = "unreachable" if unreachable[first] else "singular"
     nu, ns = int(unreachable.sum()), int((singular & ~unreachable).sum())
     raise KinematicsError(
-        f"{kind}: sample {first} is {reason} ({idx.size} of {bad.size} samples bad: "
+        f"{kind}: sample {first} is {reason} ({idx.size} of {plural(bad.size, 'sample')} bad: "
         f"{nu} unreachable, {ns} singular)", indices=idx, reason=reason)
 
 

@@ -66,6 +66,7 @@ from shared import bus, keys, names
 from shared.config import load_robot
 from shared.errors import BusyError, DeltaplanError, StorageError, shorten
 from shared.messages import TERMINAL_STATES, Alive, Error, Health, Message, decode
+from shared.plural import plural
 from shared.service import error_from_exception, package_version, setup_logging, watch_parent
 
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake
@@ -397,7 +398,7 @@ class Recorder:
                   outage.lost, outage.backoff)
         err = StorageError(
             f"recorder: cannot write {path}: {one_line(exc)}; recording into {folder} paused, "
-            f"{outage.lost} messages lost so far (files cut off, readable: {files}); retrying "
+            f"{plural(outage.lost, 'message')} lost so far (files cut off, readable: {files}); retrying "
             f"with back-off from {outage.backoff:g} s", path=path, errno=outage.errno,
             lost=outage.lost, folder=str(folder), run=run, files=files)
         self._emit(robot, err)
@@ -430,7 +431,7 @@ class Recorder:
             self._gaps.popitem(last=False)
         text = (f"{outage.folder} could not be written from {utc(outage.since_ns)} to "
                 f"{utc(to_ns)} ({(to_ns - outage.since_ns) / 1e9:.1f} s, {outage.error}): "
-                f"{outage.lost} messages of {len(outage.runs)} runs lost; recording again")
+                f"{plural(outage.lost, 'message')} of {plural(len(outage.runs), 'run')} lost; recording again")
         with self._lock:
             del self.outages[outage.robot]
             self.incidents += 1
@@ -450,7 +451,7 @@ class Recorder:
         self._drop_report_at = now + DROP_REPORT_EVERY
         q = self.queue
         text = (f"recorder: queue full ({q.max_messages} messages / {q.max_bytes / 2**20:g} MiB): "
-                f"{n} messages dropped, not recorded ({dropped} in all, {q.dropped_bytes} bytes)")
+                f"{plural(n, 'message')} dropped, not recorded ({dropped} in all, {q.dropped_bytes} bytes)")
         log.error("%s", text)
         if self.robot:
             self._emit(self.robot, BusyError(text, dropped=dropped, dropped_now=n,
@@ -487,12 +488,12 @@ class Recorder:
         recent_drop = q["dropped"] and time.time_ns() - self.queue.last_drop_ns < DROP_DEGRADES * 1e9
         if outages:
             o = outages[0]
-            more = f" (and {len(outages) - 1} more folders)" if len(outages) > 1 else ""
+            more = f" (and {plural(len(outages) - 1, 'more folder')})" if len(outages) > 1 else ""
             detail = (f"cannot write {o.folder}{more}: {o.error} since {utc(o.since_ns)}; "
-                      f"{lost_now} messages lost; retrying every {o.backoff:g} s")
+                      f"{plural(lost_now, 'message')} lost; retrying every {o.backoff:g} s")
         elif recent_drop:
             detail = (f"queue full ({q['queue_limit']} messages / "
-                      f"{q['queue_limit_bytes'] / 2**20:g} MiB): {q['dropped']} messages "
+                      f"{q['queue_limit_bytes'] / 2**20:g} MiB): {plural(q['dropped'], 'message')} "
                       f"dropped, the last at {utc(self.queue.last_drop_ns)}")
         else:
             detail = f"last incident: {last}" if last else ""
@@ -500,7 +501,7 @@ class Recorder:
         stalled = beat is not None and time.monotonic() - beat > self.stalled_after
         if stalled and beat is not None:         # a write that does not return (a hung disk): say so, first
             detail = (f"the writer has not finished a step for {time.monotonic() - beat:.0f} s "
-                      f"(a hung disk?); {q['queued']} messages waiting; " + detail).rstrip("; ")
+                      f"(a hung disk?); {plural(q['queued'], 'message')} waiting; " + detail).rstrip("; ")
         state: Literal["ok", "degraded"] = "degraded" if outages or recent_drop or stalled else "ok"
         return HealthReport(state, detail, counters, (state, stalled, *signature))
 
