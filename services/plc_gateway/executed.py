@@ -36,6 +36,7 @@ from enum import Enum
 from pathlib import Path
 
 from shared.errors import DeltaplanError
+from shared.plural import plural
 
 log = logging.getLogger("plc_gateway")
 
@@ -104,9 +105,9 @@ class ExecutedRuns:
             self._remember(*parsed)
             self._lines += 1
         if bad:
-            log.warning("%s: %d line(s) of the memory of executed runs could not be read: "
-                        "skipped", self.path, bad)
-        log.info("memory of executed runs: %d runs from %s", len(self._runs), self.path)
+            log.warning("%s: %s of the memory of executed runs could not be read: "
+                        "skipped", self.path, plural(bad, "line"))
+        log.info("memory of executed runs: %s from %s", plural(len(self._runs), "run"), self.path)
 
     def _remember(self, run: str, what: Done, ns: int) -> None:
         self._runs[run] = (what, ns)

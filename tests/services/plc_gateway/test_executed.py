@@ -36,7 +36,7 @@ def test_a_torn_or_foreign_line_is_skipped_not_fatal(tmp_path, caplog):
     path.write_text("run-a\texecuted\t1700000000000000000\nrun-b\texecu")   # power cut mid-line
     mem = ExecutedRuns(path)
     assert "run-a" in mem and "run-b" not in mem
-    assert "1 line(s) of the memory of executed runs could not be read" in caplog.text
+    assert "1 line of the memory of executed runs could not be read" in caplog.text
 
 
 def test_an_unwritable_file_refuses_loudly(tmp_path):
