@@ -81,7 +81,7 @@ def recorder_args(o: Options) -> list[str]:
 
 
 def plc_sim_args(o: Options) -> list[str]:
-    out = ["--endpoint", o.plc_endpoint] + (["--robot", o.robot_file] if o.robot_file else [])
+    out = ["--plc-endpoint", o.plc_endpoint] + (["--robot", o.robot_file] if o.robot_file else [])
     out += ["--time-scale", repr(o.plc_time_scale)] if o.plc_time_scale is not None else []
     return out + (["--insecure"] if o.plc_insecure else [])
 

@@ -48,7 +48,10 @@ from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m services.plc_sim",
                                 description="Simulated PLC of the Delta robot (OPC UA server).")
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="listen URL (default: %(default)s)")
+    p.add_argument("--plc-endpoint", dest="endpoint", metavar="URL", default=DEFAULT_ENDPOINT,
+                   help="OPC UA URL to listen on (default: %(default)s)")
+    # the former name (scripts, tests and bench use it); --endpoint elsewhere is the Zenoh router
+    p.add_argument("--endpoint", dest="endpoint", help=argparse.SUPPRESS)
     p.add_argument("--robot", metavar="FILE", default=None,
                    help="robot config (TOML) for the cycle and machine limits; default: RL5-1450")
     p.add_argument("--servo-tau", type=float, default=0.01, metavar="S",

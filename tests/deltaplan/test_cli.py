@@ -63,14 +63,13 @@ def test_one_meaning_per_flag_across_commands():
             if flag == "--out":
                 assert "-o" in action.option_strings, f"{name}: --out without -o"
             assert flag not in ("--output", "--recording-dir", "--rec", "--timescale"), (name, flag)
-            if action.dest in ("recordings", "time_scale", "robot", "out", "endpoint"):
+            if action.dest in ("recordings", "time_scale", "robot", "out"):
                 seen.setdefault(action.dest, set()).add(tuple(action.option_strings))
     # each of these concepts is spelt one way wherever it appears
     assert seen["recordings"] == {("--recordings",)}
     assert seen["time_scale"] == {("--time-scale",)}
     assert seen["robot"] == {("--robot",)}
     assert seen["out"] == {("-o", "--out")}
-    assert seen["endpoint"] == {("--endpoint",)}
 
 
 @pytest.mark.parametrize("command", ["up", "demo", "plc_sim"])
@@ -104,3 +103,17 @@ def test_up_hands_its_time_scale_to_the_simulated_plc():
     without = plc_sim.args(Options(endpoint="e", robot_file=None, robot="r", recordings="/r",
                                    plc_endpoint="opc.tcp://127.0.0.1:4840"))
     assert "--time-scale" not in without
+
+
+def test_endpoint_is_the_zenoh_router_everywhere_and_plc_endpoint_the_plc():
+    """--endpoint names the Zenoh router in every command; an OPC UA URL is --plc-endpoint
+    (up, and the simulated PLC, whose former --endpoint stays a hidden alias)."""
+    for name, parser in _parsers():
+        opts = _options(parser)
+        if "--endpoint" in opts:
+            assert "Zenoh" in opts["--endpoint"].help, (name, opts["--endpoint"].help)
+        if "--plc-endpoint" in opts:
+            assert "OPC UA" in opts["--plc-endpoint"].help, (name, opts["--plc-endpoint"].help)
+    sim = plc_sim_parser()
+    url = "opc.tcp://127.0.0.1:4999"
+    assert sim.parse_args(["--plc-endpoint", url]).endpoint == sim.parse_args(["--endpoint", url]).endpoint == url
