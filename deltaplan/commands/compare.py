@@ -6,14 +6,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from shared.cli_options import add_robot_option, robot_from_args
 from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError
+from shared.plural import plural
 
-from deltaplan.compare import align, deviation_report
+from deltaplan.compare import align, deviation_report, unit_warning
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="multiply the measured coordinates by F first (0.001 for mm; default 1)")
     p.add_argument("--max-iter", type=int, default=300, metavar="N",
                    help="ICP iterations at most (default 300)")
+    add_robot_option(p, help="robot config (TOML) whose work zone tells a measurement in "
+                             "millimetres; default: the shipped CIIRC RL5-1450")
     p.set_defaults(func=run)
 
 
@@ -57,6 +62,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.scale > 0:
         raise InputError(f"--scale must be positive, got {args.scale:g}")
     measured = measured * args.scale
+    zone = robot_from_args(args).workzone
+    warning = unit_warning(measured, planned, 2.0 * zone.sphere_radius)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     segment = ptable.floats("segment") if ptable.has("segment") else None
     alignment = align(planned, measured, max_iter=args.max_iter)
     names = _segment_names(args.planned) if segment is not None else {}
@@ -65,15 +74,16 @@ def run(args: argparse.Namespace) -> int:
     rep["measured"] = {"file": str(args.measured), "points": int(len(measured)),
                        "scale": args.scale}
     tr = rep["transform"]
-    print(f"aligned {rep['points']} measured points to {len(planned)} planned samples: "
+    print(f"aligned {plural(rep['points'], 'measured point')} to "
+          f"{plural(len(planned), 'planned sample')}: "
           f"rotation {tr['rotation_angle_deg']:.4f} deg, translation "
-          f"({', '.join(f'{v * 1000:.3f}' for v in tr['t'])}) mm; ICP {rep['icp']['iterations']} "
-          f"iterations{'' if rep['icp']['converged'] else ' (not converged)'}")
+          f"({', '.join(f'{v * 1000:.3f}' for v in tr['t'])}) mm; ICP "
+          f"{plural(rep['icp']['iterations'], 'iteration')}{'' if rep['icp']['converged'] else ' (not converged)'}")
     print(f"deviation: max {rep['max'] * 1000:.4f} mm, RMS {rep['rms'] * 1000:.4f} mm, "
           f"95 % {rep['p95'] * 1000:.4f} mm")
     for s in rep.get("segments", []):
         label = s.get("name", f"segment {s['segment']}")
-        print(f"  {label:<28} {s['points']:6d} points  max {s['max'] * 1000:.4f} mm  "
+        print(f"  {label:<28} {plural(s['points'], 'point'):>13}  max {s['max'] * 1000:.4f} mm  "
               f"RMS {s['rms'] * 1000:.4f} mm")
     if args.out:
         Path(args.out).write_text(json.dumps(rep, indent=2) + "\n")

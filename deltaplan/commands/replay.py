@@ -15,6 +15,7 @@ from pathlib import Path
 
 from shared import bus
 from shared.errors import InputError
+from shared.plural import plural
 
 from services.recorder.replay import check_kinds, replan_request, replay
 
@@ -25,7 +26,7 @@ IDENTITY = "replay"
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay")
-    p.add_argument("file", help="an MCAP file written by the recorder")
+    p.add_argument("file", metavar="FILE.mcap", help="an MCAP file written by the recorder")
     bus.add_endpoint_option(p)
     p.add_argument("--speed", type=float, default=1.0, metavar="X",
                    help="time scale: 2 = twice as fast, 0 = no waiting (default 1)")
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                 matched.add(key)
 
         result = replay(path, put, speed=args.speed, kinds=kinds)
-    print(f"replay {result.replay}: replayed {result.sent} messages of run "
+    print(f"replay {result.replay}: replayed {plural(result.sent, 'message')} of run "
           f"{', '.join(result.runs) or '-'} from {path}", file=sys.stderr)
     return 0
 
