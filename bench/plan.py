@@ -4,9 +4,10 @@ and writing excluded).  The robot config is loaded once, as the CLI and the serv
 load, TOML parse and validation, is timed on its own).
 
 ``python -m bench.plan [--repeats K] [--profile]``: the median of K runs (after WARMUP untimed
-ones) for the thesis pick-and-place at its 1 ms cycle and for a path LONG = 96 times longer (the pick-and-place there
-and back, 96 legs: 989 s, just under the timescaler's cap of 10^6 samples a plan, which a path
-100 times longer would pass), samples per second, and the pick-and-place with its speeds blank (as fast as allowed);
+ones) for the thesis pick-and-place at its 1 ms cycle and for a path LONG = 22 times longer (the pick-and-place there
+and back, 22 legs: 226,632 samples, the longest multiple under the cap of a run,
+``shared.limits.Limits.max_samples`` = 230,000, which 23 legs would pass), samples per second, its aim
+(``AIM_MS`` x LONG x 1.04: linear), and the pick-and-place with its speeds blank (as fast as allowed);
 with ``--profile`` (and whenever the pick-and-place takes over 10 ms) the hot spots from
 cProfile.
 """
@@ -30,8 +31,11 @@ from services.timescaler.bound import time_optimal_bound
 
 THESIS = dict(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pick_and_place.csv"
-AIM_MS = 10.0
-LONG = 96
+AIM_MS = 5.0
+#: the longest multiple of the pick-and-place whose plan fits a run (226,632 samples <= 230,000)
+LONG = 22
+#: the long path's aim: linear in its length, with 4 % slack
+LONG_SLACK = 1.04
 
 
 def pick_and_place_text(blank: bool = False) -> str:
@@ -125,16 +129,18 @@ def run(repeats: int = 7, profile: bool = False) -> dict:
     sec, _ = _median(lambda: time_optimal_bound(plan, robot), repeats)
     robot_sec, _ = _median(load_robot, repeats)
     out = {"rows": rows, "bound_seconds": sec, "robot_seconds": robot_sec,
-           "growth": rows[1]["seconds"] / rows[0]["seconds"] / LONG}
+           "growth": rows[1]["seconds"] / rows[0]["seconds"] / LONG,
+           "aims_ms": [AIM_MS, AIM_MS * LONG * LONG_SLACK, None]}
     if profile or rows[0]["seconds"] * 1000 > AIM_MS:
         out["hot_spots"] = hot_spots(pick_and_place_text(), PlanSettings(**THESIS))
     return out
 
 
 def table(r: dict) -> list[str]:
-    lines = ["| case | plan time (median) | samples | samples / s |", "|---|---:|---:|---:|"]
-    for row in r["rows"]:
-        lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {row['samples']:,} | "
+    lines = ["| case | plan time (median) | aim | samples | samples / s |", "|---|---:|---:|---:|---:|"]
+    for row, aim in zip(r["rows"], r["aims_ms"], strict=True):
+        verdict = "" if aim is None else f"<= {aim:.0f} ms ({'met' if row['seconds'] * 1000 <= aim else 'not met'})"
+        lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {verdict} | {row['samples']:,} | "
                      f"{row['samples_per_s']:,.0f} |")
     lines.append(f"| time-optimal bound alone (pick-and-place) | {r['bound_seconds'] * 1000:.2f} ms | | |")
     lines.append(f"| robot config load (once a process; not in the plan times) "
