@@ -144,3 +144,75 @@ def test_reachable_speed_is_the_speed_an_s_curve_reaches_in_the_length():
     assert 0.0 < v < 0.05 and _part_dist(0.0, v, 0.2, 0.4) == pytest.approx(0.001, rel=1e-9)
     v = reachable_speed(0.02, 0.001, 0.2, 0.4, 0.05)                 # from a moving start
     assert 0.02 < v < 0.05 and _part_dist(0.02, v, 0.2, 0.4) == pytest.approx(0.001, rel=1e-9)
+
+
+# --------------------------------------------------------------------------- the bound beside the samples
+
+@pytest.mark.parametrize("example", ["pick_and_place", "cuboid_small", "arc_and_wrist"])
+def test_the_bound_computed_beside_the_samples_is_the_bound_computed_alone(example):
+    """time_scale computes the time-optimal bound in a worker thread while it samples: the same
+    number bit for bit as the bound computed on its own, and the same samples as without it."""
+    from services.timescaler.bound import time_optimal_bound
+    segs, task = plan(f"examples/{example}.csv", PlanSettings())
+    alone = time_optimal_bound(segs, ROBOT)
+    assert task.time_optimal_bound is not None and task.time_optimal_bound == alone
+    bare = time_scale(segs, ROBOT, bound=False)
+    assert bare.time_optimal_bound is None
+    for name in ("t", "segment", "pos", "vel", "acc", "jerk", "q45", "dq45", "ddq45", "dddq45"):
+        assert np.array_equal(getattr(task, name), getattr(bare, name)), name
+
+
+def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
+    """A plan whose sampling fails raises the sampling's error (not the bound's), after the
+    bound beside it has finished; the next plan gets its bound from the same worker."""
+    from shared.errors import SegmentError
+
+    from services.timescaler import core
+    from services.timescaler.bound import time_optimal_bound
+    rows = ("name,x,y,z,rho,q4,q5,v,v_blend\nA,0,0,-1.4,0,0,0,,\nB,0.002,0,-1.4,0.001,,,0.05,\n"
+            "C,0.002,0.1,-1.4,0,0,0,,\n")
+    bad = build_segments(parse_points(rows), THESIS, ROBOT)
+    for _ in range(3):
+        with pytest.raises(SegmentError) as info:
+            time_scale(bad, ROBOT)
+        assert info.value.segment == "Line A-B"
+    assert core._POOL is not None
+    probe = core._POOL[1].submit(lambda: "idle")
+    assert probe.result(timeout=60) == "idle"          # nothing left queued or running
+    segs, task = plan("examples/pick_and_place.csv")
+    assert task.time_optimal_bound == time_optimal_bound(segs, ROBOT)
+
+
+def test_time_scale_called_from_the_worker_computes_its_bound_inline():
+    """The single worker never waits for itself: time_scale run inside it (any caller on that
+    thread) computes the bound there, with the same result."""
+    from services.timescaler import core
+    segs, task = plan("examples/pick_and_place.csv")
+    fut = core._beside(time_scale, segs, ROBOT)
+    assert fut is not None
+    inner = fut.result(timeout=120)                   # a deadlock fails here instead of hanging
+    assert inner.time_optimal_bound == task.time_optimal_bound
+    assert np.array_equal(inner.pos, task.pos)
+
+
+def test_a_forked_child_plans_with_a_worker_of_its_own():
+    """A child forked after the parent's worker exists inherits no thread: its time_scale makes
+    a worker of its own and gets the same bound (a stale pool would wait forever)."""
+    import multiprocessing
+    segs, task = plan("examples/pick_and_place.csv")   # the parent's worker now exists
+    ctx = multiprocessing.get_context("fork")
+    parent_end, child_end = ctx.Pipe()
+
+    def child():
+        child_end.send(time_scale(segs, ROBOT).time_optimal_bound)
+
+    proc = ctx.Process(target=child)
+    proc.start()
+    try:
+        assert parent_end.poll(120), "the forked child did not answer"
+        assert parent_end.recv() == task.time_optimal_bound
+    finally:
+        proc.join(60)
+        if proc.is_alive():
+            proc.kill()
+    assert proc.exitcode == 0
