@@ -215,9 +215,7 @@ class PHQuinticBlend:
         """Newton on a 1-D array already clipped to [0, length].  Each element stops (frozen,
         with its last step applied) once its own step is below NEWTON_TOL, so the result for
         one s does not depend on the other values in the batch (bit-for-bit)."""
-        g, lo, hi = self.initial_gamma(s)
-        lo = np.broadcast_to(lo, g.shape).astype(float)     # own, writable brackets
-        hi = np.broadcast_to(hi, g.shape).astype(float)
+        g, lo, hi = self.initial_gamma(s)     # lo, hi: fresh arrays of g's shape, the brackets to update
         active = np.ones(g.shape, dtype=bool)
         all_active = True
         for _ in range(NEWTON_MAX_ITER):
