@@ -35,6 +35,7 @@ reach test is written so that NaN fails it (``not (x >= 0)`` rather than ``x < 0
 """
 from __future__ import annotations
 
+import concurrent.futures
 import threading
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -43,6 +44,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import KinematicsError
+from shared.worker import beside
 
 __all__ = [
     "ARM_AZIMUTHS", "SINGULAR_TOL", "FKResult", "IKResult", "forward", "inverse",
@@ -316,6 +318,9 @@ def axis_space(x, robot: RobotConfig) -> np.ndarray:
 #: cache (a loop over blocks of samples, not over samples).  The block's scratch arrays
 #: (:func:`_scratch`, 27 x 3 x BLOCK floats, 5.3 MB) are kept per thread and reused.
 BLOCK = 8192
+#: from this many samples on, :func:`inverse` computes the second half of them in the worker
+#: thread (:mod:`shared.worker`) while it computes the first
+SPLIT = 4096
 
 
 def inverse(tcp, q45, robot: RobotConfig, *, vel=None, dq45=None, acc=None, ddq45=None,
@@ -369,12 +374,27 @@ def inverse(tcp, q45, robot: RobotConfig, *, vel=None, dq45=None, acc=None, ddq4
             nonfinite |= bad
     g = robot.geometry
     wrist = _wrist_motion(Q45, wristd, g)
-    with np.errstate(over="ignore", invalid="ignore"):  # what overflows is reported, not warned of
-        for lo in range(0, n, BLOCK):
-            sl = slice(lo, min(lo + BLOCK, n))
-            _ik_block(g, singular_tol, H[sl], Q45[sl], [t[sl] for t in taskd], [w[sl] for w in wristd],
-                      wrist, q[sl], [a[sl] for a in dq_out], D[sl], E[sl], unreachable[sl], singular[sl],
-                      nonfinite[sl])
+
+    def blocks(start: int, stop: int) -> None:
+        """The IK of samples [start, stop), block by block (every value depends on its own
+        sample only, so any split gives the same numbers)."""
+        with np.errstate(over="ignore", invalid="ignore"):  # what overflows is reported, not warned of
+            for lo in range(start, stop, BLOCK):
+                sl = slice(lo, min(lo + BLOCK, stop))
+                _ik_block(g, singular_tol, H[sl], Q45[sl], [t[sl] for t in taskd], [w[sl] for w in wristd],
+                          wrist, q[sl], [a[sl] for a in dq_out], D[sl], E[sl], unreachable[sl], singular[sl],
+                          nonfinite[sl])
+
+    # a long trajectory: its second half in the worker thread meanwhile (shared.worker)
+    half = beside(blocks, n // 2, n) if n >= SPLIT else None
+    try:
+        blocks(0, n if half is None else n // 2)
+    except BaseException:
+        if half is not None:
+            concurrent.futures.wait([half])       # the worker is done with the arrays before they go
+        raise
+    if half is not None:
+        half.result()
     for a in [q] + dq_out:                   # joint values that overflowed (one pass an array)
         bad = _nonfinite_rows(a)
         if bad is not None:

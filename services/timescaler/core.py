@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
-import os
-import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +23,7 @@ from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
+from shared.worker import beside
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.quintic import QuinticLaw, plan_quintic
@@ -208,36 +207,6 @@ def _owner(starts: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.clip(index, 0, len(starts) - 1, out=index)
 
 
-#: the worker thread that computes the time-optimal bound while :func:`time_scale` samples (the
-#: two are independent; numpy releases the GIL in its loops, so on a second core the bound's
-#: ~2.5 ms of a 12 ms pick-and-place plan comes off the wall time): (pid that made it, pool)
-_POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
-_POOL_LOCK = threading.Lock()
-_IN_WORKER = threading.local()
-
-
-def _in_worker(fn, *args):
-    _IN_WORKER.active = True
-    try:
-        return fn(*args)
-    finally:
-        _IN_WORKER.active = False
-
-
-def _beside(fn, *args) -> concurrent.futures.Future | None:
-    """``fn(*args)`` in this process's worker thread, as a future (the pool is created on first
-    use, and anew in a forked child, which inherits no threads); None when called from the
-    worker itself (a single worker waiting for its own queue would never finish): the caller
-    computes it inline."""
-    global _POOL
-    if getattr(_IN_WORKER, "active", False):
-        return None
-    with _POOL_LOCK:
-        if _POOL is None or _POOL[0] != os.getpid():
-            _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="bound"))
-        return _POOL[1].submit(_in_worker, fn, *args)
-
-
 def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | None = None,
                bound: bool = True) -> TcpTrajectory:
     """Time-scale and sample a segment plan at the settings' cycle with the segmenter's speeds
@@ -245,10 +214,10 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     ``services.timescaler.planning``, chooses them); ``bound`` attaches the time-optimal bound
     (``services.timescaler.bound``).  A plan larger than a run may be is refused first
     (:func:`check_limits`).  The bound is computed in a worker thread while the samples are
-    made (:func:`_beside`): the same numbers; an error of the sampling comes first, as before."""
+    made (:func:`shared.worker.beside`): the same numbers; an error of the sampling comes first, as before."""
     check_limits(plan)
     cycle = float(plan.settings.resolved("cycle"))
-    pending = _beside(time_optimal_bound, plan, robot) if bound else None
+    pending = beside(time_optimal_bound, plan, robot) if bound else None
     try:
         return _sample(plan, robot, laws, cycle, bound, pending)
     finally:

@@ -435,6 +435,43 @@ def test_ik_workspace_is_per_thread_and_keeps_no_state():
             np.testing.assert_array_equal(a, b[:m])
 
 
+def test_ik_with_its_second_half_in_the_worker_is_the_ik_of_small_pieces():
+    """From SPLIT samples on, inverse computes the second half in the worker thread: the same
+    numbers and masks bit for bit as pieces too small to split (no worker), out-of-reach and
+    non-finite samples in both halves included; and called from the worker itself (the bound's
+    IK runs there) it computes inline, with the same result."""
+    from shared import kinematics as kin
+    from shared import worker
+    rng = np.random.default_rng(5)
+    n = 3 * kin.SPLIT + 5
+    tcp = np.c_[rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(-1.4, -1.2, n)]
+    q45 = rng.uniform(-1, 1, (n, 2))
+    d = [rng.normal(size=(n, k)) for k in (3, 2, 3, 2, 3, 2)]
+    for k in (3, n // 2 - 1, n // 2, n - 2):
+        tcp[k] = (3.0, 0.0, -1.3)                          # out of reach, either side of the split
+    tcp[n - 9, 2] = np.nan
+    d[2][17, 1] = np.inf
+
+    def solve(lo, hi):
+        return inverse(tcp[lo:hi], q45[lo:hi], ROBOT, vel=d[0][lo:hi], dq45=d[1][lo:hi], acc=d[2][lo:hi],
+                       ddq45=d[3][lo:hi], jerk=d[4][lo:hi], dddq45=d[5][lo:hi], strict=False)
+
+    whole = solve(0, n)
+    assert worker._POOL is not None                        # the worker took a half
+    step = kin.SPLIT - 1
+    pieces = [solve(lo, min(lo + step, n)) for lo in range(0, n, step)]
+    nested = worker.beside(solve, 0, n)
+    assert nested is not None
+    inline = nested.result(timeout=120)
+    fields = ("q", "dq", "ddq", "dddq", "d", "e", "unreachable", "singular", "nonfinite")
+    for name in fields:
+        ref = np.concatenate([getattr(p, name) for p in pieces])
+        np.testing.assert_array_equal(getattr(whole, name), ref, err_msg=name)
+        np.testing.assert_array_equal(getattr(inline, name), ref, err_msg=name)
+    assert whole.unreachable[[3, n // 2 - 1, n // 2, n - 2, n - 9, 17]].all()
+    assert whole.nonfinite[[n - 9, 17]].all()
+
+
 def test_shaft_v5_into_out_even_its_own_input():
     rng = np.random.default_rng(2)
     q4, q5 = rng.normal(size=(2, 50))

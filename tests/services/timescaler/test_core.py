@@ -165,9 +165,9 @@ def test_the_bound_computed_beside_the_samples_is_the_bound_computed_alone(examp
 def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
     """A plan whose sampling fails raises the sampling's error (not the bound's), after the
     bound beside it has finished; the next plan gets its bound from the same worker."""
+    from shared import worker
     from shared.errors import SegmentError
 
-    from services.timescaler import core
     from services.timescaler.bound import time_optimal_bound
     rows = ("name,x,y,z,rho,q4,q5,v,v_blend\nA,0,0,-1.4,0,0,0,,\nB,0.002,0,-1.4,0.001,,,0.05,\n"
             "C,0.002,0.1,-1.4,0,0,0,,\n")
@@ -176,8 +176,8 @@ def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
         with pytest.raises(SegmentError) as info:
             time_scale(bad, ROBOT)
         assert info.value.segment == "Line A-B"
-    assert core._POOL is not None
-    probe = core._POOL[1].submit(lambda: "idle")
+    assert worker._POOL is not None
+    probe = worker._POOL[1].submit(lambda: "idle")
     assert probe.result(timeout=60) == "idle"          # nothing left queued or running
     segs, task = plan("examples/pick_and_place.csv")
     assert task.time_optimal_bound == time_optimal_bound(segs, ROBOT)
@@ -186,9 +186,9 @@ def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
 def test_time_scale_called_from_the_worker_computes_its_bound_inline():
     """The single worker never waits for itself: time_scale run inside it (any caller on that
     thread) computes the bound there, with the same result."""
-    from services.timescaler import core
+    from shared import worker
     segs, task = plan("examples/pick_and_place.csv")
-    fut = core._beside(time_scale, segs, ROBOT)
+    fut = worker.beside(time_scale, segs, ROBOT)
     assert fut is not None
     inner = fut.result(timeout=120)                   # a deadlock fails here instead of hanging
     assert inner.time_optimal_bound == task.time_optimal_bound

@@ -1,0 +1,54 @@
+"""One worker thread a process, for numpy work that can run beside the caller's.
+
+The plan's stages are numpy end to end, and numpy releases the GIL inside its loops, so two
+independent pieces of one plan (the time-optimal bound beside the sampling, one half of the IK
+blocks beside the other, the machine map beside the limit checks) overlap on a second core.
+Each piece computes exactly what it computed before, so the results are the same bit for bit;
+on a machine whose cores are busy the pieces simply take turns.
+
+:func:`beside` hands a call to the worker and returns its future; it returns None when called
+from the worker itself (the single worker waiting for its own queue would never finish), and the
+caller then computes the piece inline.  The pool is made on first use, and anew in a forked
+child (which inherits no threads: a pool inherited from the parent would queue work that never
+runs).
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import os
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+#: (pid that made the pool, pool of one thread)
+_POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
+_LOCK = threading.Lock()
+_HERE = threading.local()
+
+
+def _run(fn: Callable[..., T], *args: Any) -> T:
+    _HERE.worker = True
+    try:
+        return fn(*args)
+    finally:
+        _HERE.worker = False
+
+
+def in_worker() -> bool:
+    """Whether the calling thread is this process's worker, running a piece."""
+    return bool(getattr(_HERE, "worker", False))
+
+
+def beside(fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T] | None:
+    """``fn(*args)`` in the worker thread, as a future; None when called from the worker (the
+    caller runs ``fn`` itself).  Whoever gets a future waits for it (``result()``, or
+    ``concurrent.futures.wait`` on an error path) before returning, so no piece outlives its call."""
+    global _POOL
+    if in_worker():
+        return None
+    with _LOCK:
+        if _POOL is None or _POOL[0] != os.getpid():
+            _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="deltaplan-worker"))
+        return _POOL[1].submit(_run, fn, *args)
