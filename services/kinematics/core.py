@@ -10,6 +10,8 @@ then the derivatives); the joint rates over a stretch out of reach are summarise
 """
 from __future__ import annotations
 
+import concurrent.futures
+
 import numpy as np
 
 from shared import kinematics as kin
@@ -19,6 +21,7 @@ from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report, Violation
 from shared.trajectory import LimitsMeaning, TcpTrajectory
+from shared.worker import beside
 
 from services.kinematics.checks import (
     AXIS_NAMES,
@@ -73,8 +76,7 @@ def _norm3(x: np.ndarray) -> np.ndarray:
 
 def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Report]:
     """IK of every sample, every check, machine coordinates."""
-    t, seg = task.t, task.segment
-    names = [s.name for s in task.segments]
+    t = task.t
     ik = kin.inverse(task.pos, task.q45, robot, vel=task.vel, dq45=task.dq45, acc=task.acc, ddq45=task.ddq45,
                      jerk=task.jerk, dddq45=task.dddq45, strict=False)
     dq, ddq, dddq, nonfinite = ik.dq, ik.ddq, ik.dddq, ik.nonfinite
@@ -85,6 +87,25 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         raise KinematicsError(f"q, dq, ddq or dddq is not finite at {bad.size} samples (the first at t = "
                               f"{float(t[bad[0]]):.6g} s): the TCP samples are too large to compute with",
                               indices=bad, reason="overflow")
+    # the machine map needs only q and dq: in the worker thread while the checks run (shared.worker)
+    mapped = beside(machine.to_machine, ik.q, robot, dq)
+    try:
+        joint, report = _checked(task, robot, ik, mapped)
+    except BaseException:
+        if mapped is not None:
+            concurrent.futures.wait([mapped])   # the worker is done before the arrays go
+        raise
+    return joint, report
+
+
+def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
+             mapped: concurrent.futures.Future | None) -> tuple[JointTrajectory, Report]:
+    """The checks of :func:`check` after the IK; ``mapped``: the machine map being computed
+    beside them (None: computed here)."""
+    t, seg = task.t, task.segment
+    names = [s.name for s in task.segments]
+    dq, ddq, dddq = ik.dq, ik.ddq, ik.dddq
+    assert dq is not None and ddq is not None and dddq is not None
     valid = ik.ok
     violations: list[Violation] = []
     for mask, check_name, msg in ((ik.unreachable, "reach", "the pose is out of the robot's reach"),
@@ -144,7 +165,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     for ax in AXIS_NAMES:
         for check_name in ("joint_velocity", "joint_acceleration", "joint_jerk"):
             peaks[f"{ax}_{check_name[6:]}"] = joint_peaks[check_name][ax]
-    m, dm = machine.to_machine(ik.q, robot, dq=dq)
+    m, dm = mapped.result() if mapped is not None else machine.to_machine(ik.q, robot, dq=dq)
     assert dm is not None  # given dq
     _check_finite(t, (("m", m), ("dm", dm)))      # the IK's own values are finite (nonfinite above)
     joint = JointTrajectory(t, seg, ik.q, dq, ddq, dddq, m, dm, ik.e)

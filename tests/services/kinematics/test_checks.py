@@ -68,3 +68,28 @@ def test_pose_problems_name_each_rule():
     assert got == {"the pose is out of reach": [True, False, False, False],
                    "point E enters the blocked zone 'conveyor'": [False, False, True, False],
                    "A2 leaves its position range": [False, False, False, True]}
+
+
+def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints():
+    """check computes the machine map in the worker thread while the limit checks run: m and dm
+    are the machine map of the returned joints bit for bit, and check run from the worker
+    itself (inline, no worker of its own) returns the same joints and report."""
+    from shared import machine, worker
+    from shared.settings import PlanSettings
+
+    from services.kinematics.core import check
+    from services.segmenter.core import build_segments
+    from services.segmenter.points import read_points
+    from services.timescaler.core import time_scale
+    segs = build_segments(read_points("examples/pick_and_place.csv"),
+                          PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4), ROBOT)
+    task = time_scale(segs, ROBOT)
+    joint, report = check(task, ROBOT)
+    m, dm = machine.to_machine(joint.q, ROBOT, dq=joint.dq)
+    assert np.array_equal(joint.m, m) and np.array_equal(joint.dm, dm)
+    fut = worker.beside(check, task, ROBOT)
+    assert fut is not None
+    joint2, report2 = fut.result(timeout=120)
+    for name in ("q", "dq", "ddq", "dddq", "m", "dm", "e"):
+        assert np.array_equal(getattr(joint2, name), getattr(joint, name)), name
+    assert report2 == report
