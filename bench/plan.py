@@ -89,15 +89,43 @@ def plan_once(text: str, settings: PlanSettings, robot=None):
     return plan_points(parse_points(text, "bench.csv"), robot, settings)
 
 
+def worker_effect(text: str, settings: PlanSettings, robot, repeats: int) -> dict[str, float]:
+    """Median wall time and main-thread CPU time [s] of a plan with the worker thread
+    (shared.worker) on and off, interleaved (on, off, on, ...) after WARMUP untimed plans each:
+    the main thread's CPU time is what the plan costs the caller's core, the rest ran beside it."""
+    from shared import worker
+    was = worker.ENABLED
+    times: dict[str, list[float]] = {}
+    try:
+        for k in range(WARMUP + repeats):
+            for mode in (True, False):
+                worker.ENABLED = mode
+                w0, c0 = time.perf_counter(), time.thread_time()
+                plan_once(text, settings, robot)
+                if k >= WARMUP:
+                    key = "on" if mode else "off"
+                    times.setdefault(f"{key}_wall", []).append(time.perf_counter() - w0)
+                    times.setdefault(f"{key}_main_cpu", []).append(time.thread_time() - c0)
+    finally:
+        worker.ENABLED = was
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
 def hot_spots(text: str, settings: PlanSettings, top: int = 8) -> list[str]:
-    """The functions with the most own time in one plan (cProfile)."""
+    """The functions with the most own time in one plan (cProfile), the worker thread off (the
+    profile sees one thread: with it on, the work beside shows as waits for the worker)."""
+    from shared import worker
     robot = load_robot()
     points = parse_points(text, "bench.csv")
-    plan_points(points, robot, settings)           # warm-up: the profile is of a plan like the timed ones
-    prof = cProfile.Profile()
-    prof.enable()
-    plan_points(points, robot, settings)
-    prof.disable()
+    was, worker.ENABLED = worker.ENABLED, False
+    try:
+        plan_points(points, robot, settings)       # warm-up: the profile is of a plan like the timed ones
+        prof = cProfile.Profile()
+        prof.enable()
+        plan_points(points, robot, settings)
+        prof.disable()
+    finally:
+        worker.ENABLED = was
     buf = io.StringIO()
     stats = pstats.Stats(prof, stream=buf).sort_stats("tottime")
     rows = []
@@ -128,7 +156,8 @@ def run(repeats: int = 7, profile: bool = False) -> dict:
     plan = build_segments(parse_points(pick_and_place_text(), "b.csv"), PlanSettings(**THESIS), robot)
     sec, _ = _median(lambda: time_optimal_bound(plan, robot), repeats)
     robot_sec, _ = _median(load_robot, repeats)
-    out = {"rows": rows, "bound_seconds": sec, "robot_seconds": robot_sec,
+    effect = worker_effect(pick_and_place_text(), PlanSettings(**THESIS), robot, repeats)
+    out = {"worker": effect, "rows": rows, "bound_seconds": sec, "robot_seconds": robot_sec,
            "growth": rows[1]["seconds"] / rows[0]["seconds"] / LONG,
            "aims_ms": [AIM_MS, AIM_MS * LONG * LONG_SLACK, None]}
     if profile or rows[0]["seconds"] * 1000 > AIM_MS:
@@ -145,6 +174,11 @@ def table(r: dict) -> list[str]:
     lines.append(f"| time-optimal bound alone (pick-and-place) | {r['bound_seconds'] * 1000:.2f} ms | | |")
     lines.append(f"| robot config load (once a process; not in the plan times) "
                  f"| {r['robot_seconds'] * 1000:.2f} ms | | |")
+    w = r["worker"]
+    lines.append(f"| pick-and-place, worker thread on / off (DELTAPLAN_WORKER=0), interleaved | "
+                 f"{w['on_wall'] * 1000:.1f} / {w['off_wall'] * 1000:.1f} ms | | | |")
+    lines.append(f"| the same, CPU time of the calling thread on / off | "
+                 f"{w['on_main_cpu'] * 1000:.1f} / {w['off_main_cpu'] * 1000:.1f} ms | | | |")
     lines.append("")
     lines.append(f"growth: the {LONG}x path takes {r['growth']:.2f} x {LONG} the time of the pick-and-place "
                  "(1.00 = linear)")

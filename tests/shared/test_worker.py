@@ -1,0 +1,64 @@
+"""The process's worker thread (shared.worker): pieces of a plan beside the caller's."""
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+import textwrap
+
+from tests.conftest import REPO, child_env
+
+#: plans the pick-and-place in process and prints a digest of every array and number of the
+#: result, whether a worker pool was made, and how many threads the process has
+_PLAN = textwrap.dedent("""
+    import hashlib, threading
+    import numpy as np
+    from shared import worker
+    from shared.config import load_robot
+    from shared.settings import PlanSettings
+    from deltaplan.pipeline import plan
+    from services.segmenter.points import read_points
+    r = plan(read_points("examples/pick_and_place.csv"), load_robot(), PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
+    h = hashlib.sha256()
+    for x in (r.task.t, r.task.pos, r.task.vel, r.task.acc, r.task.jerk, r.joint.q, r.joint.dq, r.joint.ddq,
+              r.joint.dddq, r.joint.m, r.joint.dm, r.joint.e):
+        h.update(np.ascontiguousarray(x).tobytes())
+    h.update(repr((r.report.duration, r.report.time_optimal_bound, sorted(r.report.peaks.items()))).encode())
+    print(h.hexdigest(), worker._POOL is not None, threading.active_count())
+""")
+
+
+def _plan_in_child(**env: str) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", _PLAN], cwd=REPO, env=child_env(**env), capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_the_worker_off_plans_the_same_numbers_inline():
+    """DELTAPLAN_WORKER=0: no worker thread is made and every piece runs inline; the plan is the
+    same bit for bit as with the worker (the default), which does make one."""
+    on = _plan_in_child()
+    off = _plan_in_child(DELTAPLAN_WORKER="0")
+    assert on[0] == off[0]
+    assert on[1] == "True" and int(on[2]) == 2
+    assert off[1] == "False" and int(off[2]) == 1
+
+
+def test_beside_is_none_inside_the_worker_and_runs_in_another_thread():
+    import threading
+
+    from shared import worker
+    fut = worker.beside(lambda: (threading.get_ident(), worker.in_worker(), worker.beside(int, "7")))
+    assert fut is not None
+    ident, inside, nested = fut.result(timeout=60)
+    assert ident != threading.get_ident() and inside and nested is None
+    assert not worker.in_worker()
+    err = worker.beside(hashlib.new, "no such hash")
+    assert err is not None
+    try:
+        err.result(timeout=60)
+    except ValueError as exc:                    # the worker's exception reaches the caller as it is
+        assert "no such hash" in str(exc) or "unsupported" in str(exc)
+    else:
+        raise AssertionError("the worker's ValueError was lost")
