@@ -39,6 +39,7 @@ the gate as it was before the screen by tests/services/plc_gateway/test_gate_ref
 """
 from __future__ import annotations
 
+import concurrent.futures
 import enum
 
 import numpy as np
@@ -49,6 +50,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.kinematics import shaft_v5
 from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
+from shared.worker import beside
 
 from services.kinematics.checks import (
     ABS_TOL,
@@ -134,6 +136,8 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
 #: (160 kB each) and the block of the six input arrays stay in the cache (L2 and L3) while every
 #: check runs over the block (4096 to 16 384 measure alike; 1024 and less pay per numpy call)
 BLOCK = 4096
+#: from this many samples on, the screen's second half runs in the worker thread (shared.worker)
+SPLIT = 4 * BLOCK
 
 
 class GateScratch:
@@ -147,6 +151,13 @@ class GateScratch:
         width = 5 * (self.block + 3)
         self.bufs = tuple(np.empty(width) for _ in range(6))
         self.mask = np.empty(width, dtype=bool)
+        self._partner: GateScratch | None = None
+
+    def partner(self) -> GateScratch:
+        """A second scratch of the same size, kept with this one: the worker's (:func:`_screen`)."""
+        if self._partner is None:
+            self._partner = GateScratch(self.n)
+        return self._partner
 
     @classmethod
     def at_least(cls, work: GateScratch | None, n: int) -> GateScratch:
@@ -420,88 +431,106 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
     # no offsets: want + 0.0 is want (or +0.0 for -0.0, the same |got - want| and |want|)
     offset = bool(b0.any())
     half, dt2 = 0.5 * cycle, cycle ** 2
-    X, W, P, V, D1, D2 = w.bufs
-    mask = w.mask
 
-    def over(x: np.ndarray, thr: np.ndarray) -> bool:
-        k = x.shape[0]
-        a = np.abs(x, out=X[:k])
-        return bool(np.greater(a, thr[:k], out=mask[:k]).any())
+    def blocks(start: int, stop: int, w: GateScratch) -> bool:
+        """The screen of the blocks starting in [start, stop) (each with its 3 samples after),
+        in the scratch ``w``."""
+        X, W, P, V, D1, D2 = w.bufs
+        mask = w.mask
 
-    def shifted_add(out: np.ndarray, x: np.ndarray, tile: np.ndarray, k: int) -> None:
-        """out[i] += x[i - k] * tile[i] (flat; k: columns to the right of the factor's)."""
-        F = out.shape[0]
-        if k > 0:
-            out[k:] += np.multiply(x[:F - k], tile[k:F], out=X[:F - k])
-        elif k < 0:
-            out[:F + k] += np.multiply(x[-k:F], tile[:F + k], out=X[:F + k])
+        def over(x: np.ndarray, thr: np.ndarray) -> bool:
+            k = x.shape[0]
+            a = np.abs(x, out=X[:k])
+            return bool(np.greater(a, thr[:k], out=mask[:k]).any())
 
-    def shaft(x: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """shaft_v5 into column 5 of ``out``, the rest x: g5 q5 + c4 q4 there (the same sum
-        as shaft_v5's c4 q4 + g5 q5), x * 1 + x' * 0 = x in the other columns."""
-        F = out.shape[0]
-        np.multiply(x, gt[:F], out=out)
-        shifted_add(out, x, ct, 1)
-        return out
+        def shifted_add(out: np.ndarray, x: np.ndarray, tile: np.ndarray, k: int) -> None:
+            """out[i] += x[i - k] * tile[i] (flat; k: columns to the right of the factor's)."""
+            F = out.shape[0]
+            if k > 0:
+                out[k:] += np.multiply(x[:F - k], tile[k:F], out=X[:F - k])
+            elif k < 0:
+                out[:F + k] += np.multiply(x[-k:F], tile[:F + k], out=X[:F + k])
 
-    for s in range(0, n, w.block):
-        e = min(s + w.block + 3, n)
-        L = e - s
-        if s and L <= 3:                                  # inside the block before's stencils
-            break
-        F = 5 * L
-        q, m, dq, dm, ddq, dddq = (np.ascontiguousarray(a[s:e]).reshape(F) for a in arrs)
-        # 1. the joint box
-        if np.less(q, lo[:F], out=mask[:F]).any() or np.greater(q, hi[:F], out=mask[:F]).any():
-            return False
-        # 5. m, dm the machine map of q, dq
-        for x, got, b in ((q, m, off if offset else None), (dq, dm, None)):
-            want = np.multiply(x, diag[:F], out=W[:F])
-            for k, tile in coupled:
-                shifted_add(want, x, tile, k)
-            if b is not None:
-                want += b[:F]
-            diff = np.subtract(got, want, out=X[:F])
-            np.abs(diff, out=diff)
-            if np.greater(diff, 1e-9, out=mask[:F]).any():
-                lim = np.abs(want, out=want)
-                lim += 1.0
-                lim *= 1e-9
-                if np.greater(diff, lim, out=mask[:F]).any():
-                    return False
-        # 3. the differences of q (axis space)
-        p = shaft(q, P[:F])
-        d1 = np.subtract(p[5:], p[:-5], out=D1[:F - 5])
-        if over(d1, dv):
-            return False
-        d2 = np.subtract(d1[5:], d1[:-5], out=D2[:F - 10])
-        if over(d2, da):
-            return False
-        if over(np.subtract(d2[5:], d2[:-5], out=P[:F - 15]), dj):
-            return False
-        # 2. and 4. the stated columns, and their agreement with the differences
-        v = shaft(dq, V[:F])
-        if over(v, sv):
-            return False
-        e1 = np.add(v[:-5], v[5:], out=X[:F - 5])
-        e1 *= half
-        e1 -= d1
-        if over(e1, av):
-            return False
-        shaft(ddq, v)
-        if over(v, sa):
-            return False
-        e2 = np.multiply(v[5:-5], dt2, out=X[:F - 10])
-        e2 -= d2
-        if over(e2, aa):
-            return False
-        shaft(dddq, v)
-        if over(v, sj):
-            return False
-        # 6. the machine step
-        if over(np.subtract(m[5:], m[:-5], out=X[:F - 5]), sm):
-            return False
-    return True
+        def shaft(x: np.ndarray, out: np.ndarray) -> np.ndarray:
+            """shaft_v5 into column 5 of ``out``, the rest x: g5 q5 + c4 q4 there (the same sum
+            as shaft_v5's c4 q4 + g5 q5), x * 1 + x' * 0 = x in the other columns."""
+            F = out.shape[0]
+            np.multiply(x, gt[:F], out=out)
+            shifted_add(out, x, ct, 1)
+            return out
+
+        for s in range(start, stop, w.block):
+            e = min(s + w.block + 3, n)
+            L = e - s
+            if s and L <= 3:                                  # inside the block before's stencils
+                break
+            F = 5 * L
+            q, m, dq, dm, ddq, dddq = (np.ascontiguousarray(a[s:e]).reshape(F) for a in arrs)
+            # 1. the joint box
+            if np.less(q, lo[:F], out=mask[:F]).any() or np.greater(q, hi[:F], out=mask[:F]).any():
+                return False
+            # 5. m, dm the machine map of q, dq
+            for x, got, b in ((q, m, off if offset else None), (dq, dm, None)):
+                want = np.multiply(x, diag[:F], out=W[:F])
+                for k, tile in coupled:
+                    shifted_add(want, x, tile, k)
+                if b is not None:
+                    want += b[:F]
+                diff = np.subtract(got, want, out=X[:F])
+                np.abs(diff, out=diff)
+                if np.greater(diff, 1e-9, out=mask[:F]).any():
+                    lim = np.abs(want, out=want)
+                    lim += 1.0
+                    lim *= 1e-9
+                    if np.greater(diff, lim, out=mask[:F]).any():
+                        return False
+            # 3. the differences of q (axis space)
+            p = shaft(q, P[:F])
+            d1 = np.subtract(p[5:], p[:-5], out=D1[:F - 5])
+            if over(d1, dv):
+                return False
+            d2 = np.subtract(d1[5:], d1[:-5], out=D2[:F - 10])
+            if over(d2, da):
+                return False
+            if over(np.subtract(d2[5:], d2[:-5], out=P[:F - 15]), dj):
+                return False
+            # 2. and 4. the stated columns, and their agreement with the differences
+            v = shaft(dq, V[:F])
+            if over(v, sv):
+                return False
+            e1 = np.add(v[:-5], v[5:], out=X[:F - 5])
+            e1 *= half
+            e1 -= d1
+            if over(e1, av):
+                return False
+            shaft(ddq, v)
+            if over(v, sa):
+                return False
+            e2 = np.multiply(v[5:-5], dt2, out=X[:F - 10])
+            e2 -= d2
+            if over(e2, aa):
+                return False
+            shaft(dddq, v)
+            if over(v, sj):
+                return False
+            # 6. the machine step
+            if over(np.subtract(m[5:], m[:-5], out=X[:F - 5]), sm):
+                return False
+        return True
+
+    # a long trajectory: the blocks of its second half in the worker thread meanwhile
+    # (shared.worker), in a scratch of their own; the same blocks, so the same verdict
+    mid = (n // 2) // w.block * w.block
+    other = beside(blocks, mid, n, w.partner()) if n >= SPLIT and mid > 0 else None
+    try:
+        ok = blocks(0, n if other is None else mid, w)
+    except BaseException:
+        if other is not None:
+            concurrent.futures.wait([other])
+        raise
+    if other is None:
+        return ok
+    return other.result() and ok                           # waited for either way
 
 
 def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,

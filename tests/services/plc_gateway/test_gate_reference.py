@@ -223,3 +223,29 @@ def test_machine_offsets_and_other_couplings_get_the_reference_verdicts(monkeypa
         v = assert_same(forged, 37, monkeypatch, robot)
         seen.add(None if v is None else v[1])
     assert None in seen and "machine_position" in seen and "machine_velocity" in seen, seen
+
+
+@pytest.mark.parametrize("n, block", [(8, 2), (9, 2), (23, 4), (64, 5), (300, 7), (301, 100), (2000, None)])
+def test_the_screen_with_its_second_half_in_the_worker_gives_the_reference_verdict(n, block, monkeypatch):
+    """From gate.SPLIT samples on, the screen's second half runs in the worker thread in a
+    scratch of its own (lowered here so that short trajectories split, around block boundaries):
+    every forgery, in either half or across the middle, gets the reference verdict."""
+    monkeypatch.setattr(gate, "SPLIT", 4)
+    joint = _base(n)
+    seen = set()
+    for _label, forged in _forgeries(joint):
+        v = assert_same(forged, block, monkeypatch)
+        seen.add(None if v is None else v[1])
+    assert None in seen and len(seen) >= 4, seen
+
+
+def test_a_real_plan_split_in_the_worker_gets_the_reference_verdicts(planned, monkeypatch):
+    monkeypatch.setattr(gate, "SPLIT", 4096)
+    n = len(planned.t)
+    assert assert_same(planned) is None
+    for s in (3, 4095, n // 2 - 1, n // 2, n // 2 + 3, n - 2):
+        for j in (0, 3, 4):
+            assert assert_same(stepped(planned, s, j, 3 * ROBOT.acceleration_max[j] * DT ** 2)) is not None
+    m = planned.m.copy()
+    m[n - 5:, 4] += 1e-6                                  # a micro lie at the very end, in the worker's half
+    assert_same(replace(planned, m=m))
