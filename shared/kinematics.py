@@ -35,7 +35,6 @@ reach test is written so that NaN fails it (``not (x >= 0)`` rather than ``x < 0
 """
 from __future__ import annotations
 
-import concurrent.futures
 import threading
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -44,7 +43,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import KinematicsError
-from shared.worker import beside
+from shared.worker import beside, settle
 
 __all__ = [
     "ARM_AZIMUTHS", "SINGULAR_TOL", "FKResult", "IKResult", "forward", "inverse",
@@ -390,8 +389,7 @@ def inverse(tcp, q45, robot: RobotConfig, *, vel=None, dq45=None, acc=None, ddq4
     try:
         blocks(0, n if half is None else n // 2)
     except BaseException:
-        if half is not None:
-            concurrent.futures.wait([half])       # the worker is done with the arrays before they go
+        settle(half)                              # the worker is done with the arrays before they go
         raise
     if half is not None:
         half.result()

@@ -18,11 +18,13 @@ are all busy, where a piece handed over only waits for a core: measured in docs/
 """
 from __future__ import annotations
 
-import concurrent.futures
 import os
 import threading
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
+
+if TYPE_CHECKING:                       # imported on first use: a command that never plans pays nothing
+    import concurrent.futures
 
 T = TypeVar("T")
 
@@ -57,5 +59,15 @@ def beside(fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T] | N
         return None
     with _LOCK:
         if _POOL is None or _POOL[0] != os.getpid():
-            _POOL = (os.getpid(), concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="deltaplan-worker"))
+            from concurrent.futures import ThreadPoolExecutor
+            _POOL = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="deltaplan-worker"))
         return _POOL[1].submit(_run, fn, *args)
+
+
+def settle(fut: concurrent.futures.Future[Any] | None) -> None:
+    """Wait until ``fut`` (of :func:`beside`, or None) has finished, whatever its outcome: on an
+    error path, before the arrays the worker reads go (its own error, if any, is dropped: the
+    caller's is the one raised)."""
+    if fut is not None:
+        from concurrent.futures import wait
+        wait([fut])

@@ -10,7 +10,7 @@ then the derivatives); the joint rates over a stretch out of reach are summarise
 """
 from __future__ import annotations
 
-import concurrent.futures
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report, Violation
 from shared.trajectory import LimitsMeaning, TcpTrajectory
-from shared.worker import beside
+from shared.worker import beside, settle
 
 from services.kinematics.checks import (
     AXIS_NAMES,
@@ -35,6 +35,9 @@ from services.kinematics.checks import (
     unreachable_stretches,
     workzone_violations,
 )
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
 
 MAX_VIOLATIONS = 200
 
@@ -92,14 +95,13 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     try:
         joint, report = _checked(task, robot, ik, mapped)
     except BaseException:
-        if mapped is not None:
-            concurrent.futures.wait([mapped])   # the worker is done before the arrays go
+        settle(mapped)                          # the worker is done before the arrays go
         raise
     return joint, report
 
 
 def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
-             mapped: concurrent.futures.Future | None) -> tuple[JointTrajectory, Report]:
+             mapped: Future | None) -> tuple[JointTrajectory, Report]:
     """The checks of :func:`check` after the IK; ``mapped``: the machine map being computed
     beside them (None: computed here)."""
     t, seg = task.t, task.segment

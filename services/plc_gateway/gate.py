@@ -39,7 +39,6 @@ the gate as it was before the screen by tests/services/plc_gateway/test_gate_ref
 """
 from __future__ import annotations
 
-import concurrent.futures
 import enum
 
 import numpy as np
@@ -50,7 +49,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.kinematics import shaft_v5
 from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
-from shared.worker import beside
+from shared.worker import beside, settle
 
 from services.kinematics.checks import (
     ABS_TOL,
@@ -525,8 +524,7 @@ def _screen(joint: JointTrajectory, robot: RobotConfig, cycle: float, w: GateScr
     try:
         ok = blocks(0, n if other is None else mid, w)
     except BaseException:
-        if other is not None:
-            concurrent.futures.wait([other])
+        settle(other)
         raise
     if other is None:
         return ok

@@ -11,10 +11,9 @@ just after the end, holds the final pose at rest.  So the spacing never jumps at
 """
 from __future__ import annotations
 
-import concurrent.futures
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,12 +22,15 @@ from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
-from shared.worker import beside
+from shared.worker import beside, settle
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
 
 
 @dataclass(frozen=True)
@@ -221,12 +223,11 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     try:
         return _sample(plan, robot, laws, cycle, bound, pending)
     finally:
-        if pending is not None:
-            concurrent.futures.wait([pending])
+        settle(pending)
 
 
 def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, cycle: float,
-            bound: bool, pending: concurrent.futures.Future | None) -> TcpTrajectory:
+            bound: bool, pending: Future | None) -> TcpTrajectory:
     """The sampling of :func:`time_scale`; ``pending``: the bound being computed beside it (None:
     computed here, after the samples, when ``bound``)."""
     timed = time_segments(plan, robot, laws)
