@@ -12,9 +12,13 @@ caller then computes the piece inline.  The pool is made on first use, and anew 
 child (which inherits no threads: a pool inherited from the parent would queue work that never
 runs).
 
-``DELTAPLAN_WORKER=0`` in the environment (read at import; or :data:`ENABLED` set False) turns the
-worker off: every piece runs inline, in order, as before (a one-core machine, or one whose cores
-are all busy, where a piece handed over only waits for a core: measured in docs/design-decisions.md).
+When to hand work over: a piece handed to the worker helps only if a core is free for it; on a
+machine whose cores are all busy it waits for one and the caller waits for it (measured in
+docs/design-decisions.md: slower than inline).  So by default (``DELTAPLAN_WORKER`` unset, or
+``auto``) :func:`beside` hands work over while the 1-minute load average is below the number of
+cores this process may use, and otherwise returns None (inline); ``DELTAPLAN_WORKER=1`` always
+hands it over, ``DELTAPLAN_WORKER=0`` never (read at import; :data:`ENABLED` True, False or None
+for auto).  The numbers are the same either way: only the wall time differs.
 """
 from __future__ import annotations
 
@@ -28,8 +32,11 @@ if TYPE_CHECKING:                       # imported on first use: a command that 
 
 T = TypeVar("T")
 
-#: whether :func:`beside` hands work to the worker at all
-ENABLED = os.environ.get("DELTAPLAN_WORKER", "1").strip() != "0"
+#: whether :func:`beside` hands work to the worker: True always, False never, None while a core
+#: is free (the load average below the cores this process may use)
+ENABLED: bool | None = {"1": True, "0": False}.get(os.environ.get("DELTAPLAN_WORKER", "auto").strip())
+#: the cores this process may run on
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 #: (pid that made the pool, pool of one thread)
 _POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
 _LOCK = threading.Lock()
@@ -44,18 +51,28 @@ def _run(fn: Callable[..., T], *args: Any) -> T:
         _HERE.worker = False
 
 
+def wanted() -> bool:
+    """Whether :func:`beside` hands work over now (:data:`ENABLED`; auto: a core is free)."""
+    if ENABLED is not None:
+        return ENABLED
+    try:
+        return os.getloadavg()[0] < CORES
+    except OSError:                     # no load average on this system: as if a core were free
+        return True
+
+
 def in_worker() -> bool:
     """Whether the calling thread is this process's worker, running a piece."""
     return bool(getattr(_HERE, "worker", False))
 
 
 def beside(fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T] | None:
-    """``fn(*args)`` in the worker thread, as a future; None when called from the worker or with
-    the worker off (:data:`ENABLED`): the caller runs ``fn`` itself.  Whoever gets a future
+    """``fn(*args)`` in the worker thread, as a future; None when called from the worker or when
+    no work is handed over (:func:`wanted`): the caller runs ``fn`` itself.  Whoever gets a future
     waits for it (``result()``, or ``concurrent.futures.wait`` on an error path) before
     returning, so no piece outlives its call."""
     global _POOL
-    if not ENABLED or in_worker():
+    if in_worker() or not wanted():
         return None
     with _LOCK:
         if _POOL is None or _POOL[0] != os.getpid():

@@ -435,13 +435,14 @@ def test_ik_workspace_is_per_thread_and_keeps_no_state():
             np.testing.assert_array_equal(a, b[:m])
 
 
-def test_ik_with_its_second_half_in_the_worker_is_the_ik_of_small_pieces():
+def test_ik_with_its_second_half_in_the_worker_is_the_ik_of_small_pieces(monkeypatch):
     """From SPLIT samples on, inverse computes the second half in the worker thread: the same
     numbers and masks bit for bit as pieces too small to split (no worker), out-of-reach and
     non-finite samples in both halves included; and called from the worker itself (the bound's
     IK runs there) it computes inline, with the same result."""
     from shared import kinematics as kin
     from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
     rng = np.random.default_rng(5)
     n = 3 * kin.SPLIT + 5
     tcp = np.c_[rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(-1.4, -1.2, n)]

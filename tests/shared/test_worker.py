@@ -37,18 +37,39 @@ def _plan_in_child(**env: str) -> list[str]:
 
 def test_the_worker_off_plans_the_same_numbers_inline():
     """DELTAPLAN_WORKER=0: no worker thread is made and every piece runs inline; the plan is the
-    same bit for bit as with the worker (the default), which does make one."""
-    on = _plan_in_child()
+    same bit for bit as with the worker always on (DELTAPLAN_WORKER=1), which does make one,
+    and as the default (auto: on while a core is free, so either)."""
+    on = _plan_in_child(DELTAPLAN_WORKER="1")
     off = _plan_in_child(DELTAPLAN_WORKER="0")
-    assert on[0] == off[0]
+    auto = _plan_in_child()
+    assert on[0] == off[0] == auto[0]
     assert on[1] == "True" and int(on[2]) == 2
     assert off[1] == "False" and int(off[2]) == 1
 
 
-def test_beside_is_none_inside_the_worker_and_runs_in_another_thread():
+def test_auto_hands_work_over_only_while_a_core_is_free(monkeypatch):
+    """Auto (the default): beside hands work over while the 1-minute load average is below the
+    cores this process may use, else returns None (the caller runs it inline); True and False
+    override the load."""
+    from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", None)
+    for load, want in ((0.0, True), (worker.CORES - 0.01, True), (worker.CORES, False), (40.0, False)):
+        monkeypatch.setattr(worker.os, "getloadavg", lambda load=load: (load, load, load))
+        assert worker.wanted() is want
+        fut = worker.beside(int, "7")
+        assert (fut is not None) is want and (fut is None or fut.result(timeout=60) == 7)
+    monkeypatch.setattr(worker, "ENABLED", True)
+    assert worker.wanted() and worker.beside(int, "3").result(timeout=60) == 3
+    monkeypatch.setattr(worker, "ENABLED", False)
+    monkeypatch.setattr(worker.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert not worker.wanted() and worker.beside(int, "3") is None
+
+
+def test_beside_is_none_inside_the_worker_and_runs_in_another_thread(monkeypatch):
     import threading
 
     from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", True)
     fut = worker.beside(lambda: (threading.get_ident(), worker.in_worker(), worker.beside(int, "7")))
     assert fut is not None
     ident, inside, nested = fut.result(timeout=60)

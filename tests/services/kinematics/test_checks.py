@@ -70,7 +70,7 @@ def test_pose_problems_name_each_rule():
                    "A2 leaves its position range": [False, False, False, True]}
 
 
-def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints():
+def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints(monkeypatch):
     """check computes the machine map in the worker thread while the limit checks run: m and dm
     are the machine map of the returned joints bit for bit, and check run from the worker
     itself (inline, no worker of its own) returns the same joints and report."""
@@ -81,6 +81,7 @@ def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints():
     from services.segmenter.core import build_segments
     from services.segmenter.points import read_points
     from services.timescaler.core import time_scale
+    monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
     segs = build_segments(read_points("examples/pick_and_place.csv"),
                           PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4), ROBOT)
     task = time_scale(segs, ROBOT)

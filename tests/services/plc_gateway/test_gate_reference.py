@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from shared import worker
 from shared.machine import to_machine
 from shared.settings import PlanSettings
 
@@ -231,6 +232,7 @@ def test_the_screen_with_its_second_half_in_the_worker_gives_the_reference_verdi
     scratch of its own (lowered here so that short trajectories split, around block boundaries):
     every forgery, in either half or across the middle, gets the reference verdict."""
     monkeypatch.setattr(gate, "SPLIT", 4)
+    monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
     joint = _base(n)
     seen = set()
     for _label, forged in _forgeries(joint):
@@ -241,6 +243,7 @@ def test_the_screen_with_its_second_half_in_the_worker_gives_the_reference_verdi
 
 def test_a_real_plan_split_in_the_worker_gets_the_reference_verdicts(planned, monkeypatch):
     monkeypatch.setattr(gate, "SPLIT", 4096)
+    monkeypatch.setattr(worker, "ENABLED", True)
     n = len(planned.t)
     assert assert_same(planned) is None
     for s in (3, 4095, n // 2 - 1, n // 2, n // 2 + 3, n - 2):

@@ -149,9 +149,11 @@ def test_reachable_speed_is_the_speed_an_s_curve_reaches_in_the_length():
 # --------------------------------------------------------------------------- the bound beside the samples
 
 @pytest.mark.parametrize("example", ["pick_and_place", "cuboid_small", "arc_and_wrist"])
-def test_the_bound_computed_beside_the_samples_is_the_bound_computed_alone(example):
+def test_the_bound_computed_beside_the_samples_is_the_bound_computed_alone(example, monkeypatch):
     """time_scale computes the time-optimal bound in a worker thread while it samples: the same
     number bit for bit as the bound computed on its own, and the same samples as without it."""
+    from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
     from services.timescaler.bound import time_optimal_bound
     segs, task = plan(f"examples/{example}.csv", PlanSettings())
     alone = time_optimal_bound(segs, ROBOT)
@@ -162,13 +164,14 @@ def test_the_bound_computed_beside_the_samples_is_the_bound_computed_alone(examp
         assert np.array_equal(getattr(task, name), getattr(bare, name)), name
 
 
-def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
+def test_a_sampling_error_comes_first_and_leaves_the_worker_free(monkeypatch):
     """A plan whose sampling fails raises the sampling's error (not the bound's), after the
     bound beside it has finished; the next plan gets its bound from the same worker."""
     from shared import worker
     from shared.errors import SegmentError
 
     from services.timescaler.bound import time_optimal_bound
+    monkeypatch.setattr(worker, "ENABLED", True)
     rows = ("name,x,y,z,rho,q4,q5,v,v_blend\nA,0,0,-1.4,0,0,0,,\nB,0.002,0,-1.4,0.001,,,0.05,\n"
             "C,0.002,0.1,-1.4,0,0,0,,\n")
     bad = build_segments(parse_points(rows), THESIS, ROBOT)
@@ -183,10 +186,11 @@ def test_a_sampling_error_comes_first_and_leaves_the_worker_free():
     assert task.time_optimal_bound == time_optimal_bound(segs, ROBOT)
 
 
-def test_time_scale_called_from_the_worker_computes_its_bound_inline():
+def test_time_scale_called_from_the_worker_computes_its_bound_inline(monkeypatch):
     """The single worker never waits for itself: time_scale run inside it (any caller on that
     thread) computes the bound there, with the same result."""
     from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", True)
     segs, task = plan("examples/pick_and_place.csv")
     fut = worker.beside(time_scale, segs, ROBOT)
     assert fut is not None
@@ -195,11 +199,15 @@ def test_time_scale_called_from_the_worker_computes_its_bound_inline():
     assert np.array_equal(inner.pos, task.pos)
 
 
-def test_a_forked_child_plans_with_a_worker_of_its_own():
+def test_a_forked_child_plans_with_a_worker_of_its_own(monkeypatch):
     """A child forked after the parent's worker exists inherits no thread: its time_scale makes
     a worker of its own and gets the same bound (a stale pool would wait forever)."""
     import multiprocessing
+
+    from shared import worker
+    monkeypatch.setattr(worker, "ENABLED", True)          # inherited by the child
     segs, task = plan("examples/pick_and_place.csv")   # the parent's worker now exists
+    assert worker._POOL is not None
     ctx = multiprocessing.get_context("fork")
     parent_end, child_end = ctx.Pipe()
 
