@@ -175,7 +175,7 @@ def table(r: dict) -> list[str]:
     lines.append(f"| robot config load (once a process; not in the plan times) "
                  f"| {r['robot_seconds'] * 1000:.2f} ms | | |")
     w = r["worker"]
-    lines.append(f"| pick-and-place, worker thread on / off (DELTAPLAN_WORKER=0), interleaved | "
+    lines.append(f"| pick-and-place, worker thread on / off (DELTAPLAN_WORKER=1 / 0), interleaved | "
                  f"{w['on_wall'] * 1000:.1f} / {w['off_wall'] * 1000:.1f} ms | | | |")
     lines.append(f"| the same, CPU time of the calling thread on / off | "
                  f"{w['on_main_cpu'] * 1000:.1f} / {w['off_main_cpu'] * 1000:.1f} ms | | | |")
