@@ -136,7 +136,7 @@ def agreement_tolerance(robot: RobotConfig, cycle: float) -> dict[str, np.ndarra
 #: check runs over the block (4096 to 16 384 measure alike; 1024 and less pay per numpy call)
 BLOCK = 4096
 #: from this many samples on, the screen's second half runs in the worker thread (shared.worker)
-SPLIT = 4 * BLOCK
+SPLIT = 2 * BLOCK
 
 
 class GateScratch:
