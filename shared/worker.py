@@ -78,7 +78,10 @@ def beside(fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T] | N
         if _POOL is None or _POOL[0] != os.getpid():
             from concurrent.futures import ThreadPoolExecutor
             _POOL = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="deltaplan-worker"))
-        return _POOL[1].submit(_run, fn, *args)
+        try:
+            return _POOL[1].submit(_run, fn, *args)
+        except RuntimeError:            # the interpreter is shutting down (atexit): no new threads
+            return None
 
 
 def settle(fut: concurrent.futures.Future[Any] | None) -> None:

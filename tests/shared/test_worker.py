@@ -83,3 +83,24 @@ def test_beside_is_none_inside_the_worker_and_runs_in_another_thread(monkeypatch
         assert "no such hash" in str(exc) or "unsupported" in str(exc)
     else:
         raise AssertionError("the worker's ValueError was lost")
+
+
+def test_a_plan_while_the_interpreter_shuts_down_runs_inline():
+    """After the interpreter began to shut down (an atexit handler) the pool takes no new work:
+    beside returns None and a whole plan still completes, inline, with its bound."""
+    code = textwrap.dedent("""
+        import atexit
+        from shared import worker
+        worker.ENABLED = True
+        assert worker.beside(int, "1").result() == 1          # the pool exists
+        def late():
+            import bench.plan as p
+            from shared.settings import PlanSettings
+            assert worker.beside(int, "2") is None
+            r = p.plan_once(p.pick_and_place_text(), PlanSettings(**p.THESIS))
+            print("late", r.report.ok, r.report.time_optimal_bound is not None)
+        atexit.register(late)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=child_env(), capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.split() == ["late", "True", "True"], (out.stdout, out.stderr)
