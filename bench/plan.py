@@ -4,9 +4,10 @@ and writing excluded).  The robot config is loaded once, as the CLI and the serv
 load, TOML parse and validation, is timed on its own).
 
 ``python -m bench.plan [--repeats K] [--profile]``: the median of K runs (after WARMUP untimed
-ones) for the thesis pick-and-place at its 1 ms cycle and for a path LONG = 96 times longer (the pick-and-place there
-and back, 96 legs: 989 s, just under the timescaler's cap of 10^6 samples a plan, which a path
-100 times longer would pass), samples per second, and the pick-and-place with its speeds blank (as fast as allowed);
+ones) for the thesis pick-and-place at its 1 ms cycle and for a path LONG = 22 times longer (the pick-and-place there
+and back, 22 legs: 226,632 samples, the longest multiple under the cap of a run,
+``shared.limits.Limits.max_samples`` = 230,000, which 23 legs would pass), samples per second, its aim
+(``AIM_MS`` x LONG x 1.04: linear), and the pick-and-place with its speeds blank (as fast as allowed);
 with ``--profile`` (and whenever the pick-and-place takes over 10 ms) the hot spots from
 cProfile.
 """
@@ -30,8 +31,11 @@ from services.timescaler.bound import time_optimal_bound
 
 THESIS = dict(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "pick_and_place.csv"
-AIM_MS = 10.0
-LONG = 96
+AIM_MS = 5.0
+#: the longest multiple of the pick-and-place whose plan fits a run (226,632 samples <= 230,000)
+LONG = 22
+#: the long path's aim: linear in its length, with 4 % slack
+LONG_SLACK = 1.04
 
 
 def pick_and_place_text(blank: bool = False) -> str:
@@ -85,15 +89,43 @@ def plan_once(text: str, settings: PlanSettings, robot=None):
     return plan_points(parse_points(text, "bench.csv"), robot, settings)
 
 
+def worker_effect(text: str, settings: PlanSettings, robot, repeats: int) -> dict[str, float]:
+    """Median wall time and main-thread CPU time [s] of a plan with the worker thread
+    (shared.worker) on and off, interleaved (on, off, on, ...) after WARMUP untimed plans each:
+    the main thread's CPU time is what the plan costs the caller's core, the rest ran beside it."""
+    from shared import worker
+    was = worker.ENABLED
+    times: dict[str, list[float]] = {}
+    try:
+        for k in range(WARMUP + repeats):
+            for mode in (True, False):
+                worker.ENABLED = mode
+                w0, c0 = time.perf_counter(), time.thread_time()
+                plan_once(text, settings, robot)
+                if k >= WARMUP:
+                    key = "on" if mode else "off"
+                    times.setdefault(f"{key}_wall", []).append(time.perf_counter() - w0)
+                    times.setdefault(f"{key}_main_cpu", []).append(time.thread_time() - c0)
+    finally:
+        worker.ENABLED = was
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
 def hot_spots(text: str, settings: PlanSettings, top: int = 8) -> list[str]:
-    """The functions with the most own time in one plan (cProfile)."""
+    """The functions with the most own time in one plan (cProfile), the worker thread off (the
+    profile sees one thread: with it on, the work beside shows as waits for the worker)."""
+    from shared import worker
     robot = load_robot()
     points = parse_points(text, "bench.csv")
-    plan_points(points, robot, settings)           # warm-up: the profile is of a plan like the timed ones
-    prof = cProfile.Profile()
-    prof.enable()
-    plan_points(points, robot, settings)
-    prof.disable()
+    was, worker.ENABLED = worker.ENABLED, False
+    try:
+        plan_points(points, robot, settings)       # warm-up: the profile is of a plan like the timed ones
+        prof = cProfile.Profile()
+        prof.enable()
+        plan_points(points, robot, settings)
+        prof.disable()
+    finally:
+        worker.ENABLED = was
     buf = io.StringIO()
     stats = pstats.Stats(prof, stream=buf).sort_stats("tottime")
     rows = []
@@ -124,21 +156,29 @@ def run(repeats: int = 7, profile: bool = False) -> dict:
     plan = build_segments(parse_points(pick_and_place_text(), "b.csv"), PlanSettings(**THESIS), robot)
     sec, _ = _median(lambda: time_optimal_bound(plan, robot), repeats)
     robot_sec, _ = _median(load_robot, repeats)
-    out = {"rows": rows, "bound_seconds": sec, "robot_seconds": robot_sec,
-           "growth": rows[1]["seconds"] / rows[0]["seconds"] / LONG}
+    effect = worker_effect(pick_and_place_text(), PlanSettings(**THESIS), robot, repeats)
+    out = {"worker": effect, "rows": rows, "bound_seconds": sec, "robot_seconds": robot_sec,
+           "growth": rows[1]["seconds"] / rows[0]["seconds"] / LONG,
+           "aims_ms": [AIM_MS, AIM_MS * LONG * LONG_SLACK, None]}
     if profile or rows[0]["seconds"] * 1000 > AIM_MS:
         out["hot_spots"] = hot_spots(pick_and_place_text(), PlanSettings(**THESIS))
     return out
 
 
 def table(r: dict) -> list[str]:
-    lines = ["| case | plan time (median) | samples | samples / s |", "|---|---:|---:|---:|"]
-    for row in r["rows"]:
-        lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {row['samples']:,} | "
+    lines = ["| case | plan time (median) | aim | samples | samples / s |", "|---|---:|---:|---:|---:|"]
+    for row, aim in zip(r["rows"], r["aims_ms"], strict=True):
+        verdict = "" if aim is None else f"<= {aim:.0f} ms ({'met' if row['seconds'] * 1000 <= aim else 'not met'})"
+        lines.append(f"| {row['case']} | {row['seconds'] * 1000:.1f} ms | {verdict} | {row['samples']:,} | "
                      f"{row['samples_per_s']:,.0f} |")
     lines.append(f"| time-optimal bound alone (pick-and-place) | {r['bound_seconds'] * 1000:.2f} ms | | |")
     lines.append(f"| robot config load (once a process; not in the plan times) "
                  f"| {r['robot_seconds'] * 1000:.2f} ms | | |")
+    w = r["worker"]
+    lines.append(f"| pick-and-place, worker thread on / off (DELTAPLAN_WORKER=1 / 0), interleaved | "
+                 f"{w['on_wall'] * 1000:.1f} / {w['off_wall'] * 1000:.1f} ms | | | |")
+    lines.append(f"| the same, CPU time of the calling thread on / off | "
+                 f"{w['on_main_cpu'] * 1000:.1f} / {w['off_main_cpu'] * 1000:.1f} ms | | | |")
     lines.append("")
     lines.append(f"growth: the {LONG}x path takes {r['growth']:.2f} x {LONG} the time of the pick-and-place "
                  "(1.00 = linear)")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,11 +22,15 @@ from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
+from shared.worker import beside, settle
 
 from services.timescaler.bound import time_optimal_bound
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
 
 
 @dataclass(frozen=True)
@@ -211,9 +215,21 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     and the thesis laws, or with ``laws`` chosen beforehand by segment index (the planning loop,
     ``services.timescaler.planning``, chooses them); ``bound`` attaches the time-optimal bound
     (``services.timescaler.bound``).  A plan larger than a run may be is refused first
-    (:func:`check_limits`)."""
+    (:func:`check_limits`).  The bound is computed in a worker thread while the samples are
+    made (:func:`shared.worker.beside`): the same numbers; an error of the sampling comes first, as before."""
     check_limits(plan)
     cycle = float(plan.settings.resolved("cycle"))
+    pending = beside(time_optimal_bound, plan, robot) if bound else None
+    try:
+        return _sample(plan, robot, laws, cycle, bound, pending)
+    finally:
+        settle(pending)
+
+
+def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, cycle: float,
+            bound: bool, pending: Future | None) -> TcpTrajectory:
+    """The sampling of :func:`time_scale`; ``pending``: the bound being computed beside it (None:
+    computed here, after the samples, when ``bound``)."""
     timed = time_segments(plan, robot, laws)
     spans = wrist_spans(timed, plan, robot)
     duration = timed[-1].t_end if timed else 0.0
@@ -260,6 +276,6 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
                               ts.segment.length, ts.segment.v_max, ts.segment.a_max, ts.segment.j_max,
                               ts.segment.v_start, ts.segment.v_end, ts.segment.v_mid)
                   for ts in timed)
-    lower = time_optimal_bound(plan, robot) if bound else None
+    lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
     return TcpTrajectory(t, index.astype(np.int64, copy=False), pos, vel, acc, jerk, q45, dq45, ddq45, dddq45,
                          infos, cycle, duration, lower)
