@@ -38,6 +38,9 @@ Degrading loudly (docs/reliability.md, "Recorder"):
   64 KiB); once that works the folder is back, each run that lost messages gets them counted
   in a ``deltaplan.gap`` metadata at the start of its next part, and the incident stays in
   the health detail.
+* A writer that falls behind (more than 8 MiB waiting: plans coming faster than their JSON
+  views can be written) writes the raw payloads only, skipping the views (counted as
+  ``views_skipped``, logged), so that it catches up and its memory stays small.
 * A queue that drops is reported with an ``Error`` of code ``busy`` (at most every 5 s while it
   goes on).  A writer step that does not return for 10 s (a hung disk) degrades the health.
 * :meth:`Recorder.health` is the recorder's health (``ok`` / ``degraded``, one line why, the
@@ -85,6 +88,7 @@ TICK_EVERY = 0.5              # s: closes, probes and reports even while the que
 STALLED_AFTER = 10.0          # s the writer may spend in one step before its health says so
 MAX_PARTS_CACHE = 10_000
 MAX_REPORTED_OUTAGES = 16     # folders out at once that each get their Error (the rest: health)
+VIEWS_BACKLOG = 8 << 20       # bytes waiting beyond which the JSON views are skipped (raw kept)
 
 
 class _Open:
@@ -117,7 +121,7 @@ class Recorder:
                  max_open: int = MAX_OPEN, max_queue: int = MAX_MESSAGES,
                  max_queue_bytes: int = MAX_BYTES, robot: str | None = None,
                  retry: tuple[float, float] = (RETRY_MIN, RETRY_MAX),
-                 stalled_after: float = STALLED_AFTER) -> None:
+                 stalled_after: float = STALLED_AFTER, views_backlog: int = VIEWS_BACKLOG) -> None:
         if max_open < 1:
             raise ValueError(f"max_open must be at least 1, got {max_open}")
         self.root = Path(root)
@@ -136,6 +140,8 @@ class Recorder:
         self.evicted = 0
         self.storage_errors = 0
         self.internal_errors = 0
+        self.views_skipped = 0              # messages written raw only: the writer was behind
+        self.views_backlog = int(views_backlog)
         self.incidents = 0                  # outages that ended
         self.last_incident = ""
         self.closed_files: deque[Path] = deque(maxlen=1000)
@@ -265,7 +271,10 @@ class Recorder:
                 entry = self._open(robot, run, keys.parse_replay_key(key))
             entry.writer.write_raw(key, payload, recv_ns, msg.SCHEMA if msg is not None else "")
             if msg is not None:
-                self._write_views(entry, msg, kind, recv_ns)
+                if self.queue.bytes > self.views_backlog:
+                    self._skip_views()
+                else:
+                    self._write_views(entry, msg, kind, recv_ns)
         except OSError as exc:
             counted = entry is not None and entry.writer.count > before
             self._storage_failure(robot, run, exc, entry, 0 if counted else 1)
@@ -286,6 +295,16 @@ class Recorder:
             entry.reason = ""
         elif entry.close_at is not None:
             entry.close_at = max(entry.close_at, now + self.linger)
+
+    def _skip_views(self) -> None:
+        """The writer is behind (more than ``views_backlog`` bytes wait): this message goes in
+        raw only.  The JSON views cost ten times the raw write (a plan: 0.26 s against 0.03 s),
+        so a writer that skips them catches up, and the queue -- the recorder's memory -- stops
+        growing long before its bound; the raw payload, the record, is always kept."""
+        self.views_skipped += 1
+        if self.views_skipped == 1 or self.views_skipped % 1000 == 0:
+            log.warning("writer behind (%d bytes waiting): JSON views skipped, raw payloads kept "
+                        "(%d messages so far)", self.queue.bytes, self.views_skipped)
 
     def _write_views(self, entry: _Open, msg: Message, kind: str, recv_ns: int) -> None:
         try:
@@ -480,7 +499,8 @@ class Recorder:
             counters = {"recorded": self.recorded, "lost": self.lost,
                         "storage_errors": self.storage_errors, "incidents": self.incidents,
                         "open_files": len(self.files), "max_open": self.max_open,
-                        "evicted": self.evicted, "internal_errors": self.internal_errors, **q}
+                        "evicted": self.evicted, "internal_errors": self.internal_errors,
+                        "views_skipped": self.views_skipped, **q}
             last = self.last_incident
             signature = (tuple(o.folder for o in outages), tuple(o.backoff for o in outages),
                          self.incidents, self._drop_episodes)

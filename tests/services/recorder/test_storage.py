@@ -1,5 +1,6 @@
 """The recorder degrading loudly, in process on real files (no Zenoh): a full disk (a real
 tmpfs filled up) and a read-only one, the bound on open files, the bounded queue."""
+import json
 import os
 import subprocess
 import threading
@@ -227,3 +228,26 @@ def test_a_full_disk_under_a_flood_of_robot_names_costs_a_bounded_number_of_erro
     small_disk.free()
     _wait_probe(rec)
     assert rec.health().state == "ok" and not rec.outages
+
+
+def test_a_writer_behind_skips_the_json_views_keeps_every_raw_payload_and_catches_up(tmp_path):
+    # a backlog of big traces (each about 150 KB, with views): beyond views_backlog bytes
+    # waiting, a message goes in raw only; as the queue drains below the bound, views again
+    rec = Recorder(tmp_path, linger=0, idle=60, robot=ROBOT, views_backlog=400_000)
+    run = keys.new_run_id()
+    key = keys.run_key(ROBOT, run, "trace")
+    payloads = [_big(run, n=1500 + i).to_msgpack() for i in range(8)]
+    size = len(payloads[0])
+    assert all(rec.enqueue(key, p, time.time_ns()) for p in payloads)
+    while (item := rec.queue.get(0.1)) is not None:
+        rec.handle(*item)
+    rec.close_all()
+    # waiting after each get: 7, 6, ... 0 payloads; views skipped while more than 400 kB wait
+    behind = sum(1 for k in range(7, -1, -1) if k * size > 400_000)
+    assert 0 < behind < 8
+    assert rec.views_skipped == behind and rec.health().counters["views_skipped"] == behind
+    recording = read_recording(tmp_path / ROBOT / f"{run}.mcap")
+    assert [m.data for m in recording.raw()] == payloads            # every payload, bit exact
+    joints = [m for m in recording.messages if m.topic == "/trace/joints"]
+    assert len(joints) == 8 - behind                                # the views of the rest
+    assert len(json.loads(joints[-1].data)["t"]) == 1507             # the last one's, in full
