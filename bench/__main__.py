@@ -105,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench.{name} failed:")
             traceback.print_exc(file=sys.stdout)
         print(f"({time.perf_counter() - t0:.1f} s)")
+    from bench import summary
+    print()
+    print("## Summary: issue 12's table, every row against its aim (measured above, in this run)")
+    for line in machine()[:1] + summary.table():
+        print(line)
     return 1 if failed else 0
 
 

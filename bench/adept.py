@@ -48,7 +48,10 @@ def table(r: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    print("\n".join(table(run())))
+    from bench import summary
+    r = run()
+    print("\n".join(table(r)))
+    summary.part("fastest", "Adept", r["seconds"], 0.050)
     return 0
 
 

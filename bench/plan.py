@@ -154,8 +154,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--profile", action="store_true")
     a = ap.parse_args(argv)
-    print("\n".join(table(run(a.repeats, a.profile))))
+    r = run(a.repeats, a.profile)
+    print("\n".join(table(r)))
+    summarise(r)
     return 0
+
+
+def summarise(r: dict) -> None:
+    """Rows ``plan``, ``long`` and the pick-and-place of ``fastest`` of the summary (bench.summary)."""
+    from bench import summary
+    pp, long, blank = r["rows"]
+    why = ""
+    if "hot_spots" in r:
+        why = "the most own time: " + r["hot_spots"][0].split("  ", 1)[-1].strip()
+    summary.record("plan", f"{pp['seconds'] * 1e3:.1f} ms ({pp['samples_per_s'] / 1e6:.2f} M samples/s)",
+                   pp["seconds"] <= 0.005, why)
+    summary.record("long", f"{long['seconds']:.2f} s ({r['growth']:.2f} x linear)", long["seconds"] <= 0.5,
+                   f"{long['seconds'] / 0.5:.1f}x the aim; {long['samples']:,} samples at "
+                   f"{long['samples_per_s'] / 1e6:.2f} M samples/s")
+    summary.part("fastest", "pick-and-place", blank["seconds"], 0.020)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ Linux only (/proc); nothing but the project and the Python standard library.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import resource
@@ -35,11 +36,14 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench import summary
 
 ROOT = Path(__file__).resolve().parent.parent
 POINTS = ROOT / "examples" / "pick_and_place.csv"
@@ -100,6 +104,7 @@ class Stack:
         self.recordings = tmp / "recordings"
         self.log = open(tmp / "up.log", "a")  # noqa: SIM115 - open while `up` runs
         self.proc: subprocess.Popen | None = None
+        self.ready_at: dict[str, float] = {}   # service -> s from the start to its "ready" log line
 
     def start(self, timeout: float = 120.0) -> tuple[float, float]:
         """Seconds from the start of ``deltaplan up`` to its line ``ready``, and the CPU seconds
@@ -107,9 +112,11 @@ class Stack:
         argv = deltaplan(["up", "--endpoint", self.endpoint, "--plc-endpoint", self.plc,
                           "--recordings", str(self.recordings), "--console-port", str(free_port())])
         t0 = time.perf_counter()
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.log, text=True, env=_env(),
+        self.ready_at = {}
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
                                      cwd=str(ROOT), stdin=subprocess.DEVNULL)
-        assert self.proc.stdout is not None
+        assert self.proc.stdout is not None and self.proc.stderr is not None
+        threading.Thread(target=self._read_log, args=(self.proc.stderr, t0), daemon=True).start()
         for line in self.proc.stdout:
             if line.strip() == "ready":
                 return time.perf_counter() - t0, self.cpu()
@@ -117,6 +124,19 @@ class Stack:
                 break
         self.stop()
         raise RuntimeError(f"deltaplan up was not ready within {timeout:g} s (log {self.log.name})")
+
+    def _read_log(self, stream, t0: float) -> None:
+        """Copy the supervisor's log into ``up.log``, noting when each service logged ``ready``."""
+        for line in stream:
+            m = re.match(r"(\w+)(?: ready|: ready)", line)
+            if m and m.group(1) not in self.ready_at:
+                self.ready_at[m.group(1)] = time.perf_counter() - t0
+            with contextlib.suppress(ValueError):     # closed at the end
+                self.log.write(line)
+
+    def slowest(self) -> tuple[str, float]:
+        """The service that logged ``ready`` last, and when [s from the start of ``up``]."""
+        return max(self.ready_at.items(), key=lambda kv: kv[1], default=("?", float("nan")))
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -161,10 +181,18 @@ class Stack:
 
     def memory(self) -> tuple[int, float, float]:
         """Number of processes, RSS and PSS summed over them [MB]."""
-        rss = pss = 0
-        pids = self.pids()
-        for pid in pids:
+        each = self.memory_of()
+        return len(each), sum(r for r, _p in each.values()), sum(p for _r, p in each.values())
+
+    def memory_of(self) -> dict[str, tuple[float, float]]:
+        """RSS and PSS [MB] of each process of the stack, by name (``up``, ``router``, the
+        services: the module after ``-m``, or the program)."""
+        out: dict[str, tuple[float, float]] = {}
+        for pid in self.pids():
             try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    argv = f.read().decode(errors="replace").split("\0")
+                rss = pss = 0
                 with open(f"/proc/{pid}/smaps_rollup") as f:
                     for line in f:
                         if line.startswith("Rss:"):
@@ -172,8 +200,13 @@ class Stack:
                         elif line.startswith("Pss:"):
                             pss += int(line.split()[1])
             except OSError:
-                pass
-        return len(pids), rss / 1024, pss / 1024
+                continue
+            name = argv[argv.index("-m") + 1] if "-m" in argv[:-1] else Path(argv[0]).name
+            name = {"deltaplan": "up"}.get(name, name.removeprefix("services."))
+            if name in out:
+                name = f"{name} ({pid})"
+            out[name] = (rss / 1024, pss / 1024)
+        return out
 
 
 def submit_overhead(endpoint: str, count: int) -> tuple[float, float]:
@@ -207,20 +240,49 @@ def _row(what: str, value: str, aim: str, met: bool | None) -> None:
     print(f"| {what} | {value} | {aim} |{mark}")
 
 
-def _seconds(what: str, runs: list[tuple[float, float]], aim: float) -> None:
+def _median(runs: list[tuple[float, float]]) -> float:
+    return statistics.median(w for w, _c in runs)
+
+
+def _seconds(what: str, runs: list[tuple[float, float]], aim: float, key: str | None = None,
+             why: str = "") -> float:
     """The median wall time against ``aim``, its range, and the median CPU time (which the
-    load of a shared machine moves much less)."""
+    load of a shared machine moves much less); recorded as row ``key`` of the summary."""
     xs = [w for w, _c in runs]
-    m = statistics.median(xs)
-    _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)}; CPU "
-               f"{statistics.median(c for _w, c in runs):.2f} s)", f"<= {aim:g} s", m <= aim)
+    m, cpu = statistics.median(xs), statistics.median(c for _w, c in runs)
+    _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)}; CPU {cpu:.2f} s)",
+         f"<= {aim:g} s", m <= aim)
+    if key is not None:
+        summary.record(key, f"{m:.2f} s (CPU {cpu:.2f} s)", m <= aim, why)
+    return m
+
+
+def python(code: str) -> list[str]:
+    return [sys.executable, "-c", code]
+
+
+def csv_seconds(tmp: Path, repeats: int = 3) -> float:
+    """Median time [s] to write the pick-and-place plan's files (shared.plan_files), in process."""
+    from shared.config import load_robot
+    from shared.plan_files import write_plan
+    from shared.settings import PlanSettings
+
+    from deltaplan.pipeline import plan_points
+    from services.segmenter.points import read_points
+    r = plan_points(read_points(POINTS), load_robot(), PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
+    xs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        write_plan(tmp / "csv", r.task, r.joint, r.report)
+        xs.append(time.perf_counter() - t0)
+    return statistics.median(xs)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.startup", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="timed runs a command (default 5)")
     ap.add_argument("--up-runs", type=int, default=3, help="timed starts of the stack (default 3)")
-    ap.add_argument("--submits", type=int, default=15, help="plans through the bus (default 15)")
+    ap.add_argument("--submits", type=int, default=50, help="plans through the bus (default 50)")
     ap.add_argument("--no-stack", action="store_true", help="only the commands without the stack")
     a = ap.parse_args(argv)
     try:
@@ -232,30 +294,63 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---:|---:|")
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp_name:
         tmp = Path(tmp_name)
-        _seconds("`deltaplan --help`", timed(deltaplan(["--help"]), a.runs), 0.15)
+        # the floors: the interpreter alone, and with what `deltaplan plan` / `--plot` import
+        bare = _median(timed(python("pass"), a.runs))
+        imports = _median(timed(python("import deltaplan.cli, deltaplan.commands.plan"), a.runs))
+        mpl = _median(timed(python("import matplotlib; matplotlib.use('Agg'); import matplotlib.pyplot"), a.runs))
+        csv = csv_seconds(tmp)
+        _row("floor: `python -c pass`; importing what `plan` imports; matplotlib.pyplot alone",
+             f"{bare:.3f} s; {imports:.3f} s; {mpl:.3f} s", "", None)
+        _row("writing the plan's files in process (trajectory.csv, machine.csv, report.json)",
+             f"{csv:.3f} s", "", None)
+        _seconds("`deltaplan --help`", timed(deltaplan(["--help"]), a.runs), 0.15, "help",
+                 f"{bare:.2f} s of it is starting the interpreter")
         plan = deltaplan(["plan", str(POINTS), "-o", str(tmp / "plan"), *THESIS])
-        _seconds("`deltaplan plan examples/pick_and_place.csv -o DIR` (thesis limits)", timed(plan, a.runs), 0.4)
-        _seconds("the same with `--plot`", timed(plan + ["--plot"], a.runs), 1.5)
+        _seconds("`deltaplan plan examples/pick_and_place.csv -o DIR` (thesis limits)", timed(plan, a.runs), 0.4,
+                 "plan_cli", f"{imports:.2f} s of it is the interpreter and the imports (numpy, the "
+                             f"planner), {csv:.2f} s writing the CSV files (380,000 numbers in Python's "
+                             f"shortest round-trip repr: the bytes stay identical)")
+        _seconds("the same with `--plot`", timed(plan + ["--plot"], a.runs), 1.5, "plot",
+                 f"plus {mpl:.2f} s importing matplotlib.pyplot")
         if a.no_stack:
             return 0
         stack = Stack(tmp)
         try:
-            ups = []
+            ups, slow = [], []
             for i in range(a.up_runs):
                 ups.append(stack.start())
+                slow.append(stack.slowest())
                 if i < a.up_runs - 1:
                     stack.stop()
+            name = max({n for n, _t in slow}, key=[n for n, _t in slow].count)
+            at = statistics.median(t for n, t in slow if n == name)
             _seconds("`deltaplan up` until `ready` (router, 7 services; CPU: all their processes)", ups,
-                     3.0)
+                     3.0, "up", f"the last service to be ready is the {name}, at {at:.2f} s (median)")
+            _row("the service ready last (median of its starts)", f"{name} at {at:.2f} s", "", None)
+            at_ready = stack.memory_of()
             n, rss, pss = stack.memory()
             _row(f"memory of the stack at ready ({n} processes: supervisor, router, 7 services)",
                  f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB", "<= 600 MB", rss <= 600)
+            summary.record("memory", f"RSS {rss:.0f} MB (PSS {pss:.0f} MB), {n} processes", rss <= 600,
+                           f"PSS, a page shared by several processes counted once: {pss:.0f} MB")
             status = timed(deltaplan(["status", "--endpoint", stack.endpoint]), a.runs)
-            _seconds("`deltaplan status`", status, 0.5)
+            _seconds("`deltaplan status`", status, 0.5, "status")
             remote, local = submit_overhead(stack.endpoint, a.submits)
-            _row("bus overhead of a plan through the bus over in process (pick-and-place)",
+            _row(f"bus overhead of a plan through the bus over in process (pick-and-place, "
+                 f"{a.submits} plans, with the recorder)",
                  f"{(remote - local) * 1e3:.1f} ms ({remote * 1e3:.1f} - {local * 1e3:.1f} ms)",
                  "<= 10 ms", remote - local <= 0.010)
+            summary.record("bus", f"{(remote - local) * 1e3:.0f} ms (with the recorder)", remote - local <= 0.010,
+                           "bench.submit has the breakdown")
+            after = stack.memory_of()
+            n, rss, pss = stack.memory()
+            _row(f"the same after {a.submits + 1} plans", f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB",
+                 "<= 600 MB", rss <= 600)
+            grew = sorted(((after[k][0] - at_ready.get(k, (0.0, 0.0))[0], k) for k in after), reverse=True)
+            _row("RSS grown by each process over those plans",
+                 ", ".join(f"{k} {d:+.0f} MB" for d, k in grew if abs(d) >= 1) or "none", "", None)
+            summary.record("memory_after", f"RSS {rss:.0f} MB (PSS {pss:.0f} MB) after {a.submits + 1} plans",
+                           rss <= 600, "grown most: " + ", ".join(f"{k} {d:+.0f} MB" for d, k in grew[:3]))
             _t, out = run_once(deltaplan(["submit", str(POINTS), "-o", str(tmp / "run"), *THESIS,
                                           "--endpoint", stack.endpoint, "--execute"]))
             m = re.search(r"^run (\S+):", out, re.MULTILINE)
@@ -272,9 +367,11 @@ def main(argv: list[str] | None = None) -> int:
                     if time.monotonic() > deadline:
                         raise
                     time.sleep(0.5)
-            _seconds("`deltaplan trace RUN` from the recording", timed(from_rec, a.runs), 1.0)
+            rec = _seconds("`deltaplan trace RUN` from the recording", timed(from_rec, a.runs), 1.0)
             over_bus = deltaplan(["trace", run, "-o", str(tmp / "trace.csv"), "--endpoint", stack.endpoint])
-            _seconds("`deltaplan trace RUN` over the bus", timed(over_bus, a.runs), 1.0)
+            bus_s = _seconds("`deltaplan trace RUN` over the bus", timed(over_bus, a.runs), 1.0)
+            summary.record("trace", f"{rec:.2f} s from the recording, {bus_s:.2f} s over the bus",
+                           max(rec, bus_s) <= 1.0)
             n, rss, pss = stack.memory()
             _row(f"the same after {a.submits + 2} plans and an execution",
                  f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB", "<= 600 MB", rss <= 600)

@@ -1,11 +1,16 @@
 """Latency of `deltaplan submit` for the pick-and-place with the stack already up, against the
-in-process plan in the same run (issue 4's aim: at most 30 ms more).
+in-process plan in the same run (issue 12's aim: at most 10 ms more), and where the difference goes.
 
     python -m bench.submit [--count 15] [--with-recorder]
 
 Starts `deltaplan up --only segmenter,timescaler,kinematics[,recorder]` on a free loopback port,
 waits for `ready`, then times N plans through the bus (request put -> report received, as
 `deltaplan submit` does, session already open) and N in-process plans (deltaplan.pipeline).
+
+The breakdown: each hop's own work, timed in this process with the very functions the stages
+run (shared.messages encode / decode, each stage's ``handle``), the median of N; what is left of
+the bus time is the transport (put, the router, get, and the scheduling of four processes on a
+shared machine).
 """
 from __future__ import annotations
 
@@ -22,11 +27,17 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
 
 from shared import bus
 from shared.config import load_robot
+from shared.messages import decode
 from shared.settings import PlanSettings
 
+from bench import summary
 from deltaplan.client import submit_points
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
+from services.kinematics import service as kinematics
+from services.segmenter import service as segmenter
+from services.segmenter.points import PointTable, read_points
+from services.segmenter.wire import request_message
+from services.timescaler import service as timescaler
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -35,6 +46,42 @@ THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
 def _pct(xs: list[float], q: float) -> float:
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+
+
+def _time(fn, count: int) -> tuple[float, object]:
+    """Median seconds of ``count`` calls of ``fn`` after one untimed call, and its result."""
+    out = fn()
+    xs = []
+    for _ in range(count):
+        t0 = time.perf_counter()
+        out = fn()
+        xs.append(time.perf_counter() - t0)
+    return statistics.median(xs), out
+
+
+def hops(points: PointTable, settings: PlanSettings, robot, count: int) -> list[tuple[str, str, float]]:
+    """``(hop, what, seconds)`` of each step of a plan through the bus but the transport: the
+    client's encode, each stage's decode, work and encode, the client's decode of what it waits
+    for (segments, task, joint, report), timed in process with the functions the stages run."""
+    env = dict(run="20260101T000000000Z-000000", robot=robot.name, source="bench")
+    out: list[tuple[str, str, float]] = []
+    req = request_message(points, settings).with_envelope(**env)
+    sec, wire = _time(req.to_msgpack, count)
+    out.append(("client", f"encode the request ({len(wire):,} B)", sec))
+    payloads = []
+    for name, stage in (("segmenter", segmenter), ("timescaler", timescaler), ("kinematics", kinematics)):
+        sec, msg = _time(lambda w=wire: decode(w), count)
+        out.append((name, "decode its input", sec))
+        sec, result = _time(lambda m=msg, st=stage: st.handle(m, robot), count)
+        out.append((name, "its own work (handle)", sec))
+        results = [r.with_envelope(**env) for r in (result if isinstance(result, list) else [result])]
+        sec, wires = _time(lambda rs=results: [r.to_msgpack() for r in rs], count)
+        out.append((name, f"encode its output ({' + '.join(f'{len(w):,}' for w in wires)} B)", sec))
+        payloads += wires
+        wire = wires[0]
+    sec, _ = _time(lambda: [decode(w) for w in payloads], count)
+    out.append(("client", "decode segments, task, joint, report", sec))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,7 +119,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"pick-and-place, {args.count} plans each ({'with' if args.with_recorder else 'without'} the recorder):")
     print(f"  submit through the bus  median {mr * 1e3:7.1f} ms   p95 {_pct(remote, 0.95) * 1e3:7.1f} ms")
     print(f"  in process              median {ml * 1e3:7.1f} ms   p95 {_pct(local, 0.95) * 1e3:7.1f} ms")
-    print(f"  bus overhead            median {(mr - ml) * 1e3:7.1f} ms   (aim: at most 30 ms)")
+    print(f"  bus overhead            median {(mr - ml) * 1e3:7.1f} ms   (aim: at most 10 ms)")
+    steps = hops(points, THESIS, robot, args.count)
+    print("each hop (in process, the stages' own functions, median):")
+    for hop, what, sec in steps:
+        print(f"  {hop:<10} {what:<52} {sec * 1e3:7.2f} ms")
+    work = sum(sec for _h, _w, sec in steps)
+    codec = sum(sec for _h, w, sec in steps if "code" in w)
+    check = next(sec for h, w, sec in steps if h == "kinematics" and "work" in w)
+    transport = mr - work
+    print(f"  {'transport':<10} {'put, route, get, schedule (bus time - the above)':<52} {transport * 1e3:7.2f} ms")
+    print(f"  the in-process plan checks the plan once; through the bus the kinematics stage checks the "
+          f"timescaler's task again: {check * 1e3:.1f} ms of the overhead")
+    summary.record("bus", f"{(mr - ml) * 1e3:.0f} ms ({mr * 1e3:.0f} - {ml * 1e3:.0f} ms)", mr - ml <= 0.010,
+                   f"the kinematics stage's second check of the plan {check * 1e3:.0f} ms, encode / decode "
+                   f"{codec * 1e3:.1f} ms, transport {transport * 1e3:.0f} ms")
     return 0
 
 

@@ -77,7 +77,12 @@ def table(rows: list[dict]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    print("\n".join(table(run())))
+    from bench import summary
+    rows = run()
+    print("\n".join(table(rows)))
+    for r in rows:
+        if r["name"].startswith("cuboid"):
+            summary.part("fastest", r["name"], r["fastest_seconds"], 0.040)
     return 0
 
 
