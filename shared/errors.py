@@ -9,8 +9,10 @@ limit (raised only where no report can be written); 4 the bus or the PLC did not
 """
 from __future__ import annotations
 
-import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import logging
 
 # Line breaks and other control characters, escaped in messages: a point name from a file or a
 # message must not start a new line in a log or on the console.
@@ -43,9 +45,12 @@ def shorten(value: Any, limit: int = MAX_SHOWN) -> Any:
 MAX_LOG_VALUE = 300
 
 
-class ShortenFilter(logging.Filter):
+class ShortenFilter:
     """Cuts long strings in a log record (its message and its arguments) with
-    :func:`shorten`: a 1 MB point name or key never fills a log whole."""
+    :func:`shorten`: a 1 MB point name or key never fills a log whole.  A filter object for
+    ``Handler.addFilter`` (logging takes any object with ``filter(record)``); not a subclass of
+    ``logging.Filter``, so that importing this module (every command does) does not import
+    logging (21 ms of a 0.4 s ``deltaplan plan``)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
         if isinstance(record.msg, str):

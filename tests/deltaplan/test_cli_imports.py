@@ -82,6 +82,19 @@ def test_a_plan_in_process_loads_neither_the_bus_nor_matplotlib_nor_scipy(tmp_pa
     assert (tmp_path / "trajectory.csv").is_file()
 
 
+def test_a_plan_in_process_does_not_import_logging(tmp_path):
+    """(shared.errors.ShortenFilter is a filter object, not a logging.Filter: every command
+    imports shared.errors, and logging with its imports was 21 ms of ``deltaplan plan``.)"""
+    code = ("import sys\nfrom deltaplan.cli import main\n"
+            f"assert main(['plan', 'examples/pick_and_place.csv', '-o', {str(tmp_path)!r}, "
+            "'--v-max', '0.05', '--a-max', '0.2', '--j-max', '0.4']) == 0\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('logging', 'traceback')))")
+    p = subprocess.run([sys.executable, "-c", code], cwd=str(REPO), capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "[]"
+
+
 @pytest.mark.parametrize("modules, allowed", [
     ("shared.bus", {"zenoh"}),                                       # the router
     ("shared.service services.segmenter.service", {"numpy", "zenoh", "msgpack"}),
