@@ -253,8 +253,17 @@ def _seconds(what: str, runs: list[tuple[float, float]], aim: float, key: str | 
     _row(what, f"{m:.3f} s (min {min(xs):.3f}, max {max(xs):.3f}, n {len(xs)}; CPU {cpu:.2f} s)",
          f"<= {aim:g} s", m <= aim)
     if key is not None:
-        summary.record(key, f"{m:.2f} s (CPU {cpu:.2f} s)", m <= aim, why)
+        summary.record(key, f"{m:.2f} s (CPU {cpu:.2f} s)", m <= aim, why or _waiting(m, cpu))
     return m
+
+
+def _waiting(wall: float, cpu: float) -> str:
+    """Why a time is over its aim when nothing else was measured: how much of it was CPU."""
+    try:
+        load = f"load average {os.getloadavg()[0]:.1f}"
+    except OSError:
+        load = "load unknown"
+    return f"{cpu:.2f} s of the {wall:.2f} s is CPU, the rest waiting (the machine: {load}; the bus)"
 
 
 def python(code: str) -> list[str]:
@@ -367,11 +376,12 @@ def main(argv: list[str] | None = None) -> int:
                     if time.monotonic() > deadline:
                         raise
                     time.sleep(0.5)
-            rec = _seconds("`deltaplan trace RUN` from the recording", timed(from_rec, a.runs), 1.0)
+            rec_runs = timed(from_rec, a.runs)
+            rec = _seconds("`deltaplan trace RUN` from the recording", rec_runs, 1.0)
             over_bus = deltaplan(["trace", run, "-o", str(tmp / "trace.csv"), "--endpoint", stack.endpoint])
             bus_s = _seconds("`deltaplan trace RUN` over the bus", timed(over_bus, a.runs), 1.0)
             summary.record("trace", f"{rec:.2f} s from the recording, {bus_s:.2f} s over the bus",
-                           max(rec, bus_s) <= 1.0)
+                           max(rec, bus_s) <= 1.0, _waiting(rec, statistics.median(c for _w, c in rec_runs)))
             n, rss, pss = stack.memory()
             _row(f"the same after {a.submits + 2} plans and an execution",
                  f"RSS {rss:.0f} MB summed, PSS {pss:.0f} MB", "<= 600 MB", rss <= 600)

@@ -48,38 +48,33 @@ def _pct(xs: list[float], q: float) -> float:
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
 
 
-def _time(fn, count: int) -> tuple[float, object]:
-    """Median seconds of ``count`` calls of ``fn`` after one untimed call, and its result."""
+def _timed(fn) -> tuple[float, object]:
+    t0 = time.perf_counter()
     out = fn()
-    xs = []
-    for _ in range(count):
-        t0 = time.perf_counter()
-        out = fn()
-        xs.append(time.perf_counter() - t0)
-    return statistics.median(xs), out
+    return time.perf_counter() - t0, out
 
 
-def hops(points: PointTable, settings: PlanSettings, robot, count: int) -> list[tuple[str, str, float]]:
-    """``(hop, what, seconds)`` of each step of a plan through the bus but the transport: the
+def hops(points: PointTable, settings: PlanSettings, robot) -> list[tuple[str, str, float]]:
+    """``(hop, what, seconds)`` of each step of one plan through the bus but the transport: the
     client's encode, each stage's decode, work and encode, the client's decode of what it waits
     for (segments, task, joint, report), timed in process with the functions the stages run."""
     env = dict(run="20260101T000000000Z-000000", robot=robot.name, source="bench")
     out: list[tuple[str, str, float]] = []
     req = request_message(points, settings).with_envelope(**env)
-    sec, wire = _time(req.to_msgpack, count)
+    sec, wire = _timed(req.to_msgpack)
     out.append(("client", f"encode the request ({len(wire):,} B)", sec))
-    payloads = []
+    payloads: list[bytes] = []
     for name, stage in (("segmenter", segmenter), ("timescaler", timescaler), ("kinematics", kinematics)):
-        sec, msg = _time(lambda w=wire: decode(w), count)
+        sec, msg = _timed(lambda w=wire: decode(w))
         out.append((name, "decode its input", sec))
-        sec, result = _time(lambda m=msg, st=stage: st.handle(m, robot), count)
+        sec, result = _timed(lambda m=msg, st=stage: st.handle(m, robot))
         out.append((name, "its own work (handle)", sec))
         results = [r.with_envelope(**env) for r in (result if isinstance(result, list) else [result])]
-        sec, wires = _time(lambda rs=results: [r.to_msgpack() for r in rs], count)
+        sec, wires = _timed(lambda rs=results: [r.to_msgpack() for r in rs])
         out.append((name, f"encode its output ({' + '.join(f'{len(w):,}' for w in wires)} B)", sec))
         payloads += wires
         wire = wires[0]
-    sec, _ = _time(lambda: [decode(w) for w in payloads], count)
+    sec, _ = _timed(lambda: [decode(w) for w in payloads])
     out.append(("client", "decode segments, task, joint, report", sec))
     return out
 
@@ -102,16 +97,18 @@ def main(argv: list[str] | None = None) -> int:
             for line in up.stdout:  # type: ignore[union-attr]
                 if line.strip() == "ready" or time.monotonic() > deadline:
                     break
-            remote, local = [], []
+            remote, local, passes = [], [], []
             with bus.open_session(endpoint) as session:
                 submit_points(session, points, THESIS, robot.name)  # warm up every stage
-                for _ in range(args.count):
+                hops(points, THESIS, robot)
+                for _ in range(args.count):      # interleaved: each figure under the same load
                     t0 = time.perf_counter()
                     submit_points(session, points, THESIS, robot.name)
                     remote.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     plan_points(points, robot, THESIS)
                     local.append(time.perf_counter() - t0)
+                    passes.append(hops(points, THESIS, robot))
         finally:
             up.terminate()
             up.wait(20)
@@ -120,15 +117,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  submit through the bus  median {mr * 1e3:7.1f} ms   p95 {_pct(remote, 0.95) * 1e3:7.1f} ms")
     print(f"  in process              median {ml * 1e3:7.1f} ms   p95 {_pct(local, 0.95) * 1e3:7.1f} ms")
     print(f"  bus overhead            median {(mr - ml) * 1e3:7.1f} ms   (aim: at most 10 ms)")
-    steps = hops(points, THESIS, robot, args.count)
-    print("each hop (in process, the stages' own functions, median):")
+    steps = [(h, w, statistics.median(p[k][2] for p in passes)) for k, (h, w, _s) in enumerate(passes[0])]
+    print("each hop (in process, the stages' own functions, median; interleaved with the plans above):")
     for hop, what, sec in steps:
         print(f"  {hop:<10} {what:<52} {sec * 1e3:7.2f} ms")
     work = sum(sec for _h, _w, sec in steps)
     codec = sum(sec for _h, w, sec in steps if "code" in w)
     check = next(sec for h, w, sec in steps if h == "kinematics" and "work" in w)
     transport = mr - work
-    print(f"  {'transport':<10} {'put, route, get, schedule (bus time - the above)':<52} {transport * 1e3:7.2f} ms")
+    print(f"  {'transport':<10} {'put, route, get, schedule (bus time - the above)':<52} {transport * 1e3:7.2f} ms"
+          + ("  (the load moved the times more than that)" if transport < 0 else ""))
     print(f"  the in-process plan checks the plan once; through the bus the kinematics stage checks the "
           f"timescaler's task again: {check * 1e3:.1f} ms of the overhead")
     summary.record("bus", f"{(mr - ml) * 1e3:.0f} ms ({mr * 1e3:.0f} - {ml * 1e3:.0f} ms)", mr - ml <= 0.010,
