@@ -7,7 +7,9 @@ Ours: plan time (bench.plan), the thesis trajectories against the time-optimal b
 (bench.startup).  Then the other benchmarks of the project
 (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate) when they
 exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
-runs just those; ``--no-external`` skips the others' benchmarks.
+runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
+(bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
+its aim, with "met" or how far and why.
 """
 from __future__ import annotations
 
