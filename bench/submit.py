@@ -79,6 +79,16 @@ def hops(points: PointTable, settings: PlanSettings, robot) -> list[tuple[str, s
     return out
 
 
+STAGES = ("segmenter", "timescaler", "kinematics")
+STEPS = ("decode_ns", "work_ns", "encode_ns", "publish_ns")
+
+
+def stage_spent(session, robot: str) -> dict[str, dict[str, int]]:
+    """Each stage's counters (shared.service: runs handled and ns spent on each step so far)."""
+    return {a.service: dict(a.counters) for a in bus.query_alive(session, robot, timeout=2.0)
+            if a.service in STAGES}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.submit", description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=15)
@@ -101,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             with bus.open_session(endpoint) as session:
                 submit_points(session, points, THESIS, robot.name)  # warm up every stage
                 hops(points, THESIS, robot)
+                before = stage_spent(session, robot.name)
                 for _ in range(args.count):      # interleaved: each figure under the same load
                     t0 = time.perf_counter()
                     submit_points(session, points, THESIS, robot.name)
@@ -109,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                     plan_points(points, robot, THESIS)
                     local.append(time.perf_counter() - t0)
                     passes.append(hops(points, THESIS, robot))
+                after = stage_spent(session, robot.name)
         finally:
             up.terminate()
             up.wait(20)
@@ -117,21 +129,32 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  submit through the bus  median {mr * 1e3:7.1f} ms   p95 {_pct(remote, 0.95) * 1e3:7.1f} ms")
     print(f"  in process              median {ml * 1e3:7.1f} ms   p95 {_pct(local, 0.95) * 1e3:7.1f} ms")
     print(f"  bus overhead            median {(mr - ml) * 1e3:7.1f} ms   (aim: at most 10 ms)")
+    per_plan = {st: {k: (after.get(st, {}).get(k, 0) - before.get(st, {}).get(k, 0)) / args.count / 1e9
+                     for k in (*STEPS, "handled")} for st in STAGES}
+    print("each stage, measured in the stage (its Alive counters, mean of the plans above) [ms]:")
+    print(f"  {'stage':<11}{'decode':>9}{'work':>9}{'encode':>9}{'put':>9}")
+    for st in STAGES:
+        d = per_plan[st]
+        print(f"  {st:<11}" + "".join(f"{d[k] * 1e3:9.2f}" for k in STEPS)
+              + ("" if round(d["handled"] * 1e9) == 1 else f"   ({d['handled'] * 1e9:.2f} runs a plan?)"))
+    in_stages = sum(per_plan[st][k] for st in STAGES for k in STEPS)
     steps = [(h, w, statistics.median(p[k][2] for p in passes)) for k, (h, w, _s) in enumerate(passes[0])]
-    print("each hop (in process, the stages' own functions, median; interleaved with the plans above):")
+    print("the same steps timed in this process (the stages' functions, median, interleaved with the plans):")
     for hop, what, sec in steps:
         print(f"  {hop:<10} {what:<52} {sec * 1e3:7.2f} ms")
-    work = sum(sec for _h, _w, sec in steps)
-    codec = sum(sec for _h, w, sec in steps if "code" in w)
-    check = next(sec for h, w, sec in steps if h == "kinematics" and "work" in w)
-    transport = mr - work
-    print(f"  {'transport':<10} {'put, route, get, schedule (bus time - the above)':<52} {transport * 1e3:7.2f} ms"
-          + ("  (the load moved the times more than that)" if transport < 0 else ""))
-    print(f"  the in-process plan checks the plan once; through the bus the kinematics stage checks the "
+    client = sum(sec for h, _w, sec in steps if h == "client")
+    transport = mr - in_stages - client
+    check = per_plan["kinematics"]["work_ns"]
+    codec = client + sum(per_plan[st][k] for st in STAGES for k in ("decode_ns", "encode_ns"))
+    put = sum(per_plan[st]["publish_ns"] for st in STAGES)
+    print(f"bus time {mr * 1e3:.1f} ms = in the stages {in_stages * 1e3:.1f} ms + the client's encode and "
+          f"decode {client * 1e3:.1f} ms + the rest, routing and waiting (the router, the Zenoh threads, "
+          f"four processes on a shared machine) {transport * 1e3:.1f} ms")
+    print(f"the in-process plan checks the plan once; through the bus the kinematics stage checks the "
           f"timescaler's task again: {check * 1e3:.1f} ms of the overhead")
     summary.record("bus", f"{(mr - ml) * 1e3:.0f} ms ({mr * 1e3:.0f} - {ml * 1e3:.0f} ms)", mr - ml <= 0.010,
-                   f"the kinematics stage's second check of the plan {check * 1e3:.0f} ms, encode / decode "
-                   f"{codec * 1e3:.1f} ms, transport {transport * 1e3:.0f} ms")
+                   f"the kinematics stage's check of the task again {check * 1e3:.0f} ms, encode / decode "
+                   f"{codec * 1e3:.1f} ms, puts {put * 1e3:.1f} ms, routing and waiting {transport * 1e3:.0f} ms")
     return 0
 
 

@@ -209,6 +209,10 @@ class StageService(Generic[In]):
         self.moved = 0           # runs found large after decoding, moved to the large lane
         self.handled = 0
         self.errors = 0
+        self.started_ns = time.time_ns()
+        #: time spent on each step of the runs so far [ns] (the Alive counters: bench.submit
+        #: reads them before and after its plans to time each hop inside the stage)
+        self.spent = {"decode_ns": 0, "work_ns": 0, "encode_ns": 0, "publish_ns": 0}
 
     # ------------------------------------------------------------------ pure logic (no Zenoh)
 
@@ -245,7 +249,9 @@ class StageService(Generic[In]):
         if not self.owns(run):
             return []
         try:
+            t0 = time.perf_counter_ns()
             msg = decode(payload)
+            self._spend("decode_ns", t0)
             if msg.robot != robot or msg.run != run:
                 raise DecodeError("run" if msg.run != run else "robot",
                                   f"envelope says robot {msg.robot!r} run {msg.run!r}, "
@@ -265,7 +271,9 @@ class StageService(Generic[In]):
         the pick-and-place is 2.9 MB), or its Error."""
         t0 = time.perf_counter()
         try:
+            t_ns = time.perf_counter_ns()
             result = self.handler(cast(In, msg), self.robot)  # of input_types: checked at decoding
+            self._spend("work_ns", t_ns)
             outputs = self._outputs(result, robot, run)
         except Exception as exc:  # noqa: BLE001 - every failure becomes an Error message
             with self._admit:
@@ -279,6 +287,12 @@ class StageService(Generic[In]):
             self.handled += 1
         log.debug("run %s: handled in %.1f ms", run, 1000 * (time.perf_counter() - t0))
         return outputs
+
+    def _spend(self, step: str, t0_ns: int) -> None:
+        """Add the time since ``t0_ns`` (``time.perf_counter_ns``) to ``spent[step]``."""
+        dt = time.perf_counter_ns() - t0_ns
+        with self._admit:
+            self.spent[step] += dt
 
     def _large(self, msg: Message) -> bool:
         """The stage's ``is_large`` (False if it fails: the handler then names what is wrong)."""
@@ -307,7 +321,9 @@ class StageService(Generic[In]):
             if kind is None:
                 raise TypeError(f"{item.SCHEMA} declares no kind and the stage has no output kind")
             item = item.with_envelope(run=run, robot=robot, source=self.service_name)
+            t0 = time.perf_counter_ns()
             wire = item.to_msgpack()  # fails here (-> Error) rather than while publishing
+            self._spend("encode_ns", t0)
             out.append((keys.kind_key(robot, run, kind), item, wire))
         return out
 
@@ -386,7 +402,9 @@ class StageService(Generic[In]):
                 return
             try:
                 for out_key, _msg, wire in self._take(item, large):
+                    t0 = time.perf_counter_ns()
                     self._publish(session, out_key, wire)
+                    self._spend("publish_ns", t0)
             except Exception:  # pragma: no cover - publishing on a closing session
                 log.exception("%s: publishing failed", item[1])
 
@@ -408,11 +426,17 @@ class StageService(Generic[In]):
             bus.put_matched(session, key, payload, self.match_wait)
 
     def alive_info(self) -> Alive:
+        """The stage's Alive now; its counters: runs handled, errors, refused, and the time spent
+        on each step so far (``decode_ns``, ``work_ns``: the handler, ``encode_ns``,
+        ``publish_ns``)."""
         k, n = self.shard
+        with self._admit:
+            counters = {"handled": self.handled, "errors": self.errors, "refused": self.refused,
+                        **self.spent}
         return Alive(service=self.service_name, version=self.version, pid=os.getpid(),
-                     host=socket.gethostname(), started_ns=time.time_ns(), shard=f"{k}/{n}",
+                     host=socket.gethostname(), started_ns=self.started_ns, shard=f"{k}/{n}",
                      input_kind=self.input_kind, output_kind=self.output_kind or "",
-                     robot=self.robot.name, source=self.service_name)
+                     robot=self.robot.name, source=self.service_name, counters=counters)
 
     def run(self, stop: bus.StopFlag | threading.Event | None = None,
             ready: Callable[[], Any] | None = None) -> int:
@@ -431,8 +455,8 @@ class StageService(Generic[In]):
                 t.start()
             sub = bus.subscribe_raw(session, keys.stage_input(self.robot.name, self.input_kind),
                                     self.admit)
-            info = self.alive_info()
-            queryable = bus.serve_alive(session, info)
+            self.started_ns = time.time_ns()
+            queryable = bus.serve_alive(session, self.alive_info)
             token = bus.declare_alive(session, self.robot.name, self.service_name)
             k, n = self.shard
             log.info("ready: robot %s, %s -> %s, shard %d/%d, %s, version %s", self.robot.name,
