@@ -7,7 +7,9 @@ Ours: plan time (bench.plan), the thesis trajectories against the time-optimal b
 (bench.startup).  Then the other benchmarks of the project
 (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest) when they
 exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
-runs just those; ``--no-external`` skips the others' benchmarks.
+runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
+(bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
+its aim, with "met" or how far and why.
 """
 from __future__ import annotations
 
@@ -106,6 +108,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench.{name} failed:")
             traceback.print_exc(file=sys.stdout)
         print(f"({time.perf_counter() - t0:.1f} s)")
+    from bench import summary
+    print()
+    print("## Summary: issue 12's table, every row against its aim (measured above, in this run)")
+    for line in machine()[:1] + summary.table():
+        print(line)
     return 1 if failed else 0
 
 
