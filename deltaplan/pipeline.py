@@ -14,8 +14,8 @@ from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
+from shared.trajectory_check import check
 
-from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import PointTable
 from services.timescaler.planning import plan_segments

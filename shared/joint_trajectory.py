@@ -1,6 +1,6 @@
 """The joint and machine trajectory: the kinematics stage's output, the PLC gateway's input.
 
-Made by ``services.kinematics.core.check``; read by the gateway, the console, the client and
+Made by ``shared.trajectory_check.check``; read by the gateway, the console, the client and
 the wire adapters.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The check report of a plan and its limit violations.
 
-``Report`` is the outcome of the kinematics stage's checks (``services.kinematics.core.check``),
-``Violation`` one limit broken (made by ``services.kinematics.checks``).  Their plain forms
+``Report`` is the outcome of the kinematics stage's checks (``shared.trajectory_check.check``),
+``Violation`` one limit broken (made by ``shared.checks``).  Their plain forms
 (``to_dict`` / ``from_dict``) are the body of a Report message; the gateway, the console, the
 client and the timescaler's fastest pass read them.
 """

@@ -1,6 +1,6 @@
 """An independent check of a planned trajectory's limits from its sampled positions alone.
 
-It shares no code with the planner's checks (services.kinematics.checks, which use the
+It shares no code with the planner's checks (shared.checks, which use the
 analytic derivatives): the TCP velocity, acceleration and jerk vectors are finite differences of
 the sampled TCP positions (first, second and third differences over the cycle), and the axes'
 the same of the sampled joint positions, in the robot's axis space (A1..A4, and the A5 input

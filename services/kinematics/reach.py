@@ -3,7 +3,7 @@ far it lies outside.
 
 The reachable zone of a wrist orientation is where the pose is reachable and not singular,
 point E is in the work zone and every axis in its range (the rules of
-``services.kinematics.checks.pose_problems``).  :func:`reach_fix` takes the report's root cause
+``shared.checks.pose_problems``).  :func:`reach_fix` takes the report's root cause
 (a stretch out of reach, a work zone or a joint position violation), finds the user point nearest
 to it (one outside the zone itself first) and searches along +-x, +-y and +-z for the nearest
 pose in the zone; the hint names the point, the axis and the distance.
@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared import kinematics as kin
+from shared.checks import Cause, cause_of, pose_problems
 from shared.config import RobotConfig
 from shared.report import Report
 from shared.trajectory import TcpTrajectory
 
-from services.kinematics.checks import Cause, cause_of, pose_problems
 from services.segmenter.points import PointTable
 
 #: the search along each axis: steps of STEP [m] up to REACH_SEARCH [m], then refined to FINE [m]

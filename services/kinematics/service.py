@@ -5,8 +5,8 @@ from shared.config import RobotConfig
 from shared.limits import PLAN_LIMITS, check_count
 from shared.messages import Message
 from shared.plan_messages import Task
+from shared.trajectory_check import check
 
-from services.kinematics.core import check
 from services.kinematics.wire import joint_message, report_message
 from services.timescaler.wire import task_from_message
 

@@ -17,7 +17,7 @@ the joint positions ``q``; everything else must follow from them:
 
 and, with the PLC's actual position, :func:`start_problem`: the first sample is where the robot
 is.  The limits are the robot config's (``shared.config.RobotConfig``), the checks those of
-``services.kinematics.checks`` with the gate's tolerances.
+``shared.checks`` with the gate's tolerances.
 
 Why differences bound a good trajectory: the first difference ``(q[k+1] - q[k]) / dt`` is the
 mean of q' over the cycle, the second difference the mean of q'' under a hat kernel over two
@@ -43,14 +43,7 @@ import enum
 
 import numpy as np
 
-from shared.config import RobotConfig
-from shared.errors import DeltaplanError
-from shared.joint_trajectory import JointTrajectory
-from shared.kinematics import shaft_v5
-from shared.machine import machine_matrix
-from shared.plc_interface import machine_limits
-
-from services.kinematics.checks import (
+from shared.checks import (
     ABS_TOL,
     AXIS_NAMES,
     JOINT_DERIVATIVE_CHECKS,
@@ -59,6 +52,12 @@ from services.kinematics.checks import (
     joint_position_thresholds,
     joint_position_violations,
 )
+from shared.config import RobotConfig
+from shared.errors import DeltaplanError
+from shared.joint_trajectory import JointTrajectory
+from shared.kinematics import shaft_v5
+from shared.machine import machine_matrix
+from shared.plc_interface import machine_limits
 
 #: the gate lets a stated column pass up to limit * (1 + GATE_TOL): looser than the kinematics
 #: stage's (1e-9), so it never refuses what the stage passed by rounding alone
@@ -231,7 +230,7 @@ def _diagnose(joint: JointTrajectory, robot: RobotConfig, cycle: float) -> GateE
     (the gate before its screen, unchanged but for its six fresh (5, N) arrays).
 
     Each check is a pass or two along the axis rows (contiguous) and the largest |value| of
-    each row against its limit with :func:`services.kinematics.checks.exceeds` (some sample
+    each row against its limit with :func:`shared.checks.exceeds` (some sample
     over the limit <=> the largest one is); the sample is located only for a refusal."""
     q = np.asarray(joint.q, dtype=float)
     n = q.shape[0]
@@ -355,7 +354,7 @@ def _thresholds(robot: RobotConfig, cycle: float) -> np.ndarray:
     """(15 + C, 5) what the screen compares with, per axis, by the very operations of
     :func:`_diagnose`: the joint box (low, high), the stated v, a, j, the raw 1st..3rd
     differences, the raw agreement of v and a, the machine step (all as
-    :func:`services.kinematics.checks.exceeds_threshold`), and the machine map's diagonal and
+    :func:`shared.checks.exceeds_threshold`), and the machine map's diagonal and
     offset; then [1, 1, 1, 1, gear_a5] and [0, 0, 0, 0, coupling_a4] (:func:`shared.kinematics.shaft_v5`
     on the sample-major layout) and, for each of the C machine axes with a q4 term, that term
     alone in its column."""

@@ -19,7 +19,7 @@ What the user's values mean (docs/planning.md, "What the speeds and limits mean"
 
 The limits always mean the whole Cartesian vector (normal parts included) and every axis,
 except the along-path meaning of ``path_limits``.  The check is the kinematics stage's
-(``services.kinematics.core.check``), handed in by the caller (the in-process pipeline and the
+(``shared.trajectory_check.check``), handed in by the caller (the in-process pipeline and the
 timescaler service), so this stage imports no other stage.
 """
 from __future__ import annotations

@@ -10,8 +10,8 @@ from __future__ import annotations
 from shared.config import RobotConfig
 from shared.limits import PLAN_LIMITS
 from shared.plan_messages import Segments, Task
+from shared.trajectory_check import check
 
-from services.kinematics.core import check
 from services.segmenter.wire import segments_from_message
 from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_message

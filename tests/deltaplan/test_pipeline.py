@@ -10,9 +10,9 @@ from shared.config import load_robot
 from shared.plan_files import summary
 from shared.report import Report
 from shared.settings import PlanSettings
+from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
-from services.kinematics.core import check
 from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points

@@ -17,7 +17,7 @@ from shared.kinematics import shaft_v5
 from shared.machine import machine_matrix
 from shared.plc_interface import machine_limits
 
-from services.kinematics.checks import (ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds,
+from shared.checks import (ABS_TOL, AXIS_NAMES, JOINT_DERIVATIVE_CHECKS, exceeds,
                                         joint_position_violations)
 
 #: the gate lets a stated column pass up to limit * (1 + GATE_TOL): looser than the kinematics
@@ -179,7 +179,7 @@ def trajectory_problem(joint: JointTrajectory, robot: RobotConfig, cycle: float,
     ``work``: scratch arrays of at least N samples to reuse (None: fresh ones).
 
     Each check is a pass or two along the axis rows (contiguous) and the largest |value| of
-    each row against its limit with :func:`services.kinematics.checks.exceeds` (some sample
+    each row against its limit with :func:`shared.checks.exceeds` (some sample
     over the limit <=> the largest one is); the sample is located only for a refusal."""
     q = np.asarray(joint.q, dtype=float)
     n = q.shape[0]

@@ -14,9 +14,9 @@ import pytest
 
 from shared.config import load_robot
 from shared.settings import PlanSettings
+from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan
-from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points
 from services.timescaler import fastest as F

@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 from shared.config import load_robot
 from shared.errors import DeltaplanError
 from shared.settings import PlanSettings
+from shared.trajectory_check import check
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
-from services.kinematics.core import check
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts

@@ -14,8 +14,8 @@ from shared.config import load_robot
 from shared.errors import InputError
 from shared.report import Report
 from shared.settings import PlanSettings
+from shared.trajectory_check import check
 
-from services.kinematics.core import check
 from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points

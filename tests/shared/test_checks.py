@@ -2,10 +2,9 @@
 import numpy as np
 import pytest
 
+from shared.checks import Cause, by_cause, cause_of, pose_problems, unreachable_stretches
 from shared.config import load_robot
 from shared.report import Violation
-
-from services.kinematics.checks import Cause, by_cause, cause_of, pose_problems, unreachable_stretches
 
 ROBOT = load_robot()
 

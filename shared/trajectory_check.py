@@ -1,4 +1,7 @@
-"""The kinematics stage: TCP trajectory -> joint and machine trajectory plus the check report.
+"""The check of a TCP trajectory: joint and machine trajectory plus the check report.
+
+The kinematics stage (services.kinematics.service) runs it on every Task; the timescaler's
+planning loop and the in-process pipeline call it too, so it lives in shared/.
 
 Inverse kinematics of every sample with velocities, accelerations and jerks (analytic Jacobian
 and its derivatives), then the checks: reachability and singularity, the work zone of point E,
@@ -6,7 +9,7 @@ joint position limits, joint velocity / acceleration / jerk limits (A5 on the co
 the TCP speed, acceleration (the whole vector: tangential and normal v^2 * kappa) and jerk against
 the segment's limits.  The violations come root cause first (reach, work zone, joint positions,
 then the derivatives); the joint rates over a stretch out of reach are summarised in one
-``not_evaluated`` line each (services.kinematics.checks).  Finally the machine coordinates for the PLC.
+``not_evaluated`` line each (shared.checks).  Finally the machine coordinates for the PLC.
 """
 from __future__ import annotations
 
@@ -14,13 +17,7 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared import machine
-from shared.config import RobotConfig
-from shared.errors import KinematicsError
-from shared.joint_trajectory import JointTrajectory
-from shared.report import Report, Violation
-from shared.trajectory import LimitsMeaning, TcpTrajectory
-
-from services.kinematics.checks import (
+from shared.checks import (
     AXIS_NAMES,
     Cause,
     LimitScratch,
@@ -32,6 +29,11 @@ from services.kinematics.checks import (
     unreachable_stretches,
     workzone_violations,
 )
+from shared.config import RobotConfig
+from shared.errors import KinematicsError
+from shared.joint_trajectory import JointTrajectory
+from shared.report import Report, Violation
+from shared.trajectory import LimitsMeaning, TcpTrajectory
 
 MAX_VIOLATIONS = 200
 
