@@ -16,16 +16,12 @@ from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import check_points, leaves_speeds_blank
 from shared.messages import Error, Message
-from shared.plan_messages import Joint, Task
-from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
-from services.kinematics.wire import joint_from_message, report_from_message
 from services.segmenter.points import PointTable
 from services.segmenter.wire import request_message
-from services.timescaler.wire import task_from_message
 
 #: (kind awaited, the stage that produces it)
 STAGES = (("segments", "segmenter"), ("task", "timescaler"), ("joint", "kinematics"), ("report", "kinematics"))
@@ -125,6 +121,6 @@ def submit_points(session, points: PointTable, settings: PlanSettings, robot: st
         latency = time.monotonic() - t0
     finally:
         sub.undeclare()
-    return SubmitResult(run, task_from_message(expect(got["task"], Task, "timescaler", run)),
-                        joint_from_message(expect(got["joint"], Joint, "kinematics", run)),
-                        report_from_message(expect(got["report"], ReportMessage, "kinematics", run)), latency)
+    return SubmitResult(run, expect(got["task"], TcpTrajectory, "timescaler", run),
+                        expect(got["joint"], JointTrajectory, "kinematics", run),
+                        expect(got["report"], Report, "kinematics", run), latency)

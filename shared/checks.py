@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from shared.config import RobotConfig, WorkZone
-from shared.report import Violation
+from shared.report import CheckName, Violation
 
 #: a value exceeds its limit when value > limit * (1 + REL_TOL) + ABS_TOL
 REL_TOL = 1e-9
@@ -85,8 +85,9 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
 def worst_per_segment(check: str, axis: str, mask: np.ndarray, value: np.ndarray, limit: np.ndarray | float,
                       segment: np.ndarray, t: np.ndarray, names: list[str], unit: str,
                       what: str) -> list[Violation]:
-    """Violations of one check on one axis: the worst sample (largest |value| / limit) of each
-    segment where ``mask`` holds.  ``value``, ``segment``, ``t`` (N,); ``limit`` scalar or (N,)."""
+    """Violations of one check (a :class:`CheckName` value) on one axis: the worst sample
+    (largest |value| / limit) of each segment where ``mask`` holds.  ``value``, ``segment``, ``t``
+    (N,); ``limit`` scalar or (N,)."""
     idx = np.flatnonzero(mask)
     if idx.size == 0:
         return []
@@ -98,8 +99,9 @@ def worst_per_segment(check: str, axis: str, mask: np.ndarray, value: np.ndarray
         sel = segs == s
         k = int(idx[sel][np.argmax(ratio[sel])])
         name = names[int(s)]
-        out.append(Violation(check, name, int(s), k, float(t[k]), axis, float(value[k]), float(lim[k]),
-                             f"{what} {abs(float(value[k])):.6g} {unit} exceeds {float(lim[k]):.6g} {unit} "
+        out.append(Violation(check=CheckName(check), segment=name, segment_index=int(s), sample=k, t=float(t[k]),
+                             axis=axis, value=float(value[k]), limit=float(lim[k]),
+                             message=f"{what} {abs(float(value[k])):.6g} {unit} exceeds {float(lim[k]):.6g} {unit} "
                              f"in {name} at t = {float(t[k]):.3f} s"))
     return out
 
@@ -119,7 +121,7 @@ def workzone_violations(e: np.ndarray, zone: WorkZone, segment: np.ndarray, t: n
     mask = dist > zone.sphere_radius * (1 + REL_TOL)
     if mask.any():
         mask &= valid
-        out += worst_per_segment("workzone", "E", mask, dist, zone.sphere_radius, segment, t, names, "m",
+        out += worst_per_segment(CheckName.WORKZONE, "E", mask, dist, zone.sphere_radius, segment, t, names, "m",
                                  "point E is outside the work sphere: distance from its centre")
     if not zone.blocked or not e.shape[0]:
         return out
@@ -144,9 +146,10 @@ def workzone_violations(e: np.ndarray, zone: WorkZone, segment: np.ndarray, t: n
             k = int(sel[np.argmax(depth[sel])])
             name = names[int(s)]
             p = e[k]
-            out.append(Violation("workzone", name, int(s), k, float(t[k]), f"E in {box.name}",
-                                 float(depth[k]), 0.0,
-                                 f"point E enters the blocked zone '{box.name}' by {depth[k] * 1000:.3f} mm at "
+            out.append(Violation(check=CheckName.WORKZONE, segment=name, segment_index=int(s), sample=k, t=float(t[k]),
+                                 axis=f"E in {box.name}",
+                                 value=float(depth[k]), limit=0.0,
+                                 message=f"point E enters the blocked zone '{box.name}' by {depth[k] * 1000:.3f} mm at "
                                  f"({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m in {name} at t = {float(t[k]):.3f} s"))
     return out
 
@@ -178,16 +181,18 @@ def joint_position_violations(q: np.ndarray, robot: RobotConfig, segment: np.nda
                     sel = idx[segs == s]
                     k = int(sel[np.argmax(np.abs(q[sel, i] - limit))])
                     name = names[int(s)]
-                    out.append(Violation("joint_position", name, int(s), k, float(t[k]), ax, float(q[k, i]),
-                                         float(limit), f"{ax} position {q[k, i]:.6g} rad is {side} its limit "
-                                         f"{limit:.6g} rad in {name} at t = {float(t[k]):.3f} s"))
+                    out.append(Violation(check=CheckName.JOINT_POSITION, segment=name, segment_index=int(s), sample=k,
+                                         t=float(t[k]), axis=ax, value=float(q[k, i]), limit=float(limit),
+                                         message=f"{ax} position {q[k, i]:.6g} rad is {side} its limit "
+                                                 f"{limit:.6g} rad in {name} at t = {float(t[k]):.3f} s"))
     return out
 
 
 #: the joint derivative checks: (check, word, unit, RobotConfig limit attribute)
-JOINT_DERIVATIVE_CHECKS = (("joint_velocity", "velocity", "rad/s", "velocity_max"),
-                           ("joint_acceleration", "acceleration", "rad/s^2", "acceleration_max"),
-                           ("joint_jerk", "jerk", "rad/s^3", "jerk_max"))
+JOINT_DERIVATIVE_CHECKS: tuple[tuple[str, str, str, str], ...] = (
+    (CheckName.JOINT_VELOCITY, "velocity", "rad/s", "velocity_max"),
+    (CheckName.JOINT_ACCELERATION, "acceleration", "rad/s^2", "acceleration_max"),
+    (CheckName.JOINT_JERK, "jerk", "rad/s^3", "jerk_max"))
 
 
 def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment: np.ndarray, t: np.ndarray,
@@ -225,8 +230,8 @@ def joint_violations(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, dddq: np.nd
     """Joint position limits (of q1..q5) and velocity / acceleration / jerk limits (of a1..a4 and the
     A5 shaft): q (N, 5) [rad]; dq, ddq, dddq (N, 5) already in axis space (column 5 = shaft v5)."""
     out = joint_position_violations(q, robot, segment, t, names, valid)
-    found, _ = joint_derivative_checks({"joint_velocity": dq, "joint_acceleration": ddq, "joint_jerk": dddq},
-                                       robot, segment, t, names, valid)
+    found, _ = joint_derivative_checks({CheckName.JOINT_VELOCITY: dq, CheckName.JOINT_ACCELERATION: ddq,
+                                        CheckName.JOINT_JERK: dddq}, robot, segment, t, names, valid)
     return out + found
 
 
@@ -242,9 +247,10 @@ class Cause(IntEnum):
 
 
 #: the cause of each check (any other check is a derivative one) and its rank inside the cause
-CHECK_CAUSE = {"reach": Cause.REACH, "singular": Cause.REACH, "not_evaluated": Cause.REACH,
-               "workzone": Cause.WORKZONE, "joint_position": Cause.POSITION}
-_RANK = {"reach": 0, "singular": 1, "not_evaluated": 2}
+CHECK_CAUSE: dict[str, Cause] = {CheckName.REACH: Cause.REACH, CheckName.SINGULAR: Cause.REACH,
+                                 CheckName.NOT_EVALUATED: Cause.REACH, CheckName.WORKZONE: Cause.WORKZONE,
+                                 CheckName.JOINT_POSITION: Cause.POSITION}
+_RANK: dict[str, int] = {CheckName.REACH: 0, CheckName.SINGULAR: 1, CheckName.NOT_EVALUATED: 2}
 
 
 def cause_of(check: str) -> Cause:
@@ -316,9 +322,10 @@ def unreachable_stretches(bad: np.ndarray, columns: dict[str, list[np.ndarray]],
         what = f"{_axes_words(axes)} {_and(words)}" if words else "the joint values"
         segs = list(dict.fromkeys(names[int(s)] for s in np.unique(segment[i0:i1])))
         s0 = int(segment[i0])
-        out.append(Violation("not_evaluated", names[s0], s0, int(i0), float(t[i0]), "joints",
-                             float(t[i1 - 1] - t[i0]), 0.0,
-                             f"{what} not evaluated over the unreachable stretch t = {float(t[i0]):.3f}-"
+        out.append(Violation(check=CheckName.NOT_EVALUATED, segment=names[s0], segment_index=s0, sample=int(i0),
+                             t=float(t[i0]), axis="joints",
+                             value=float(t[i1 - 1] - t[i0]), limit=0.0,
+                             message=f"{what} not evaluated over the unreachable stretch t = {float(t[i0]):.3f}-"
                              f"{float(t[i1 - 1]):.3f} s ({', '.join(segs[:4])}{' ...' if len(segs) > 4 else ''})"))
     return mask, out
 

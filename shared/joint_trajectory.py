@@ -1,30 +1,34 @@
 """The joint and machine trajectory: the kinematics stage's output, the PLC gateway's input.
 
-Made by ``shared.trajectory_check.check``; read by the gateway, the console, the client and
-the wire adapters.
+``JointTrajectory`` *is* the ``Joint`` message (``deltaplan.Joint/1``).  Made by
+``shared.trajectory_check.check``; read by the gateway, the console and the client.  Its
+construction check (on decode and in process alike) refuses NaN / inf and arrays whose sample
+counts differ.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
+from shared.messages import Array, Message, message
 
-@dataclass(frozen=True)
-class JointTrajectory:
-    """Joint and machine trajectory, N samples.
+
+@message("Joint", 1, kind="joint")
+class JointTrajectory(Message):
+    """Joint and machine trajectory, N samples, the ``Joint`` message.
 
     t (N,) [s]; segment (N,) int; q, dq, ddq, dddq (N, 5) joints q1..q5 [rad, rad/s, rad/s^2,
     rad/s^3]; m, dm (N, 5) machine positions and velocities (units of the robot's machine map);
     e (N, 3) point E [m].
     """
 
-    t: np.ndarray
-    segment: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    ddq: np.ndarray
-    dddq: np.ndarray
-    m: np.ndarray
-    dm: np.ndarray
-    e: np.ndarray
+    t: Annotated[np.ndarray, Array("<f8", ("N",))]
+    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
+    q: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    ddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    m: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    dm: Annotated[np.ndarray, Array("<f8", ("N", 5))]
+    e: Annotated[np.ndarray, Array("<f8", ("N", 3))]

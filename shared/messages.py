@@ -394,6 +394,30 @@ class _Literal(Spec):
         return " | ".join(repr(v) for v in self.values)
 
 
+class _Enum(Spec):
+    """A str enum field (``enum.StrEnum``): a member, or its value (converted to the member);
+    on the wire its value."""
+
+    def __init__(self, cls: type[enum.Enum]) -> None:
+        self.cls = cls
+
+    def check(self, value, path, dims):
+        if isinstance(value, self.cls):
+            return value
+        if isinstance(value, str):
+            try:
+                return self.cls(value)
+            except ValueError:
+                pass
+        raise _Fail(path, f"expected one of {[m.value for m in self.cls]}, got {value!r:.40}")
+
+    def encode(self, value):
+        return str(value.value)
+
+    def describe(self):
+        return " | ".join(repr(m.value) for m in self.cls)
+
+
 class Array(Spec):
     """An ndarray field: ``Array("<f8", ("N", 5))``, ``Array("<i8", 1)`` (any 1-D).
 
@@ -501,6 +525,8 @@ def compile_type(tp: Any) -> Spec:
         return simple[tp]()
     if isinstance(tp, type) and issubclass(tp, Payload):
         return _Nested(tp)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum) and issubclass(tp, str):
+        return _Enum(tp)
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin is Annotated:

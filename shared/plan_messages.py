@@ -1,18 +1,22 @@
 """The planning pipeline's messages: request -> segments -> task -> joint + report.
 
-Bodies carry typed point records and the cores' own plain forms (``SegmentPlan.to_dict``,
-``Report.to_dict``) and the sampled arrays; every float travels as IEEE double, so a plan through
-the bus is bit-identical to the in-process plan.  Units: SI and radians; see docs/messages.md.
+Bodies carry typed point records, the segmenter's plain form (``SegmentPlan.to_dict``) and the
+domain types themselves (``Task``, ``Joint``, ``Report``: typed records and the sampled arrays);
+every float travels as IEEE double, so a plan through the bus is bit-identical to the in-process
+plan.  Units: SI and radians; see docs/messages.md.
 """
 from __future__ import annotations
 
-from dataclasses import field
 from typing import Annotated
 
-import numpy as np
-
+from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
-from shared.messages import Array, MaxItems, Message, Payload, message, payload
+from shared.messages import MaxItems, Message, Payload, message, payload
+from shared.report import Report
+from shared.trajectory import TcpTrajectory
+
+__all__ = ["Joint", "JointTrajectory", "PlanRequest", "PointRecord", "Report", "Segments", "SettingsRecord",
+           "Task", "TcpTrajectory"]
 
 
 @payload
@@ -68,48 +72,7 @@ class Segments(Message):
     plan: dict
 
 
-@message("Task", 1, kind="task")
-class Task(Message):
-    """The sampled TCP trajectory (N samples at t = k * cycle): time [s], segment index, TCP
-    position [m], velocity [m/s], acceleration [m/s^2], jerk [m/s^3], wrist q4, q5 [rad] and their
-    derivatives; ``segments`` the segment table (name, kind, t_start, t_end [s], length [m],
-    limits); ``duration`` [s] of the continuous trajectory; ``extra`` further scalars of the plan."""
-
-    t: Annotated[np.ndarray, Array("<f8", ("N",))]
-    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
-    pos: Annotated[np.ndarray, Array("<f8", ("N", 3))]
-    vel: Annotated[np.ndarray, Array("<f8", ("N", 3))]
-    acc: Annotated[np.ndarray, Array("<f8", ("N", 3))]
-    jerk: Annotated[np.ndarray, Array("<f8", ("N", 3))]
-    q45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
-    dq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
-    ddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
-    dddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
-    segments: list[dict]
-    cycle: float
-    duration: float
-    extra: dict = field(default_factory=dict)
-
-
-@message("Joint", 1, kind="joint")
-class Joint(Message):
-    """The joint trajectory: time [s], segment index, q1..q5 [rad] and derivatives [rad/s,
-    rad/s^2, rad/s^3], machine positions and velocities (machine units), point E [m]."""
-
-    t: Annotated[np.ndarray, Array("<f8", ("N",))]
-    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
-    q: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    dq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    ddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    dddq: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    m: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    dm: Annotated[np.ndarray, Array("<f8", ("N", 5))]
-    e: Annotated[np.ndarray, Array("<f8", ("N", 3))]
-
-
-@message("Report", 1, kind="report")
-class Report(Message):
-    """The check report of a run: ``report`` is ``Report.to_dict()`` (ok, duration [s], cycle [s],
-    samples, segments, violations with check, segment, t [s], axis, value, limit, message)."""
-
-    report: dict
+# The Task, Joint and Report messages are the domain types themselves (one declaration each):
+# shared.trajectory.TcpTrajectory, shared.joint_trajectory.JointTrajectory, shared.report.Report.
+Task = TcpTrajectory
+Joint = JointTrajectory

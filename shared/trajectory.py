@@ -1,26 +1,37 @@
 """The sampled TCP trajectory: the timescaler's output and the kinematics' input.
 
 ``TcpTrajectory`` holds the samples at t = k * cycle (SI units, wrist angles in rad) and the
-segment table, a ``SegmentInfo`` per segment, that the report and the console show.  The
-timescaler (``services.timescaler.core``) makes it; the kinematics stage, the console, the
-client and the wire adapters read it.
+segment table, a ``SegmentInfo`` per segment, that the report and the console show.  It *is* the
+``Task`` message (``deltaplan.Task/1``): the timescaler (``services.timescaler.core``) makes it,
+the bus carries it as it is, the kinematics stage, the console and the client read it.  Its
+construction check (one vectorised pass a field, so it holds on decode and in process alike)
+refuses NaN / inf samples, segment indices outside the table, a cycle that is not positive, a
+negative duration or bound.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Any
+import enum
+from dataclasses import field
+from typing import Annotated
 
 import numpy as np
 
-from shared.errors import InputError
+from shared.messages import Array, Message, Payload, message, payload
 
 
-@dataclass(frozen=True)
-class SegmentInfo:
+def _non_negative(owner: str, name: str, value: int | float) -> None:
+    """TypeError naming ``owner.name`` when ``value`` is negative (the construction checks of
+    the records below; a decoded record's error also names its place in the message)."""
+    if value < 0:
+        raise TypeError(f"{owner}.{name}: must be non-negative, got {value!r}")
+
+
+@payload
+class SegmentInfo(Payload):
     """What the report says of a segment: times [s], length [m], its TCP limits and the TCP
     speeds it was sampled with [m/s] (``v_start`` / ``v_end`` at its ends, ``v_mid`` in the middle
-    of a blend; with ``--fastest`` the chosen ones; ``None`` in messages of earlier versions)."""
+    of a blend; with ``--fastest`` the chosen ones; ``None`` in messages of earlier versions).
+    ``index`` is non-negative; every float finite."""
 
     index: int
     name: str
@@ -35,53 +46,32 @@ class SegmentInfo:
     v_end: float | None = None
     v_mid: float | None = None
 
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_negative("SegmentInfo", "index", self.index)
 
-    @classmethod
-    def from_dict(cls, d: Any) -> SegmentInfo:
-        """A row of the segment table of a plain form (Task and Report messages): strict, raises
-        InputError naming the field (fields this version does not know are ignored)."""
-        if not isinstance(d, dict):
-            raise InputError(f"segment info: must be a map, got {type(d).__name__}")
-        out: dict[str, Any] = {}
-        optional = ("v_start", "v_end", "v_mid")  # added later: absent (or None) in older messages
-        for name in cls.__dataclass_fields__:
-            if name in optional and d.get(name) is None:
-                continue
-            if name not in d:
-                raise InputError(f"segment info: missing field {name!r}")
-            value = d[name]
-            if name == "index":
-                ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
-            elif name in ("name", "kind"):
-                ok = isinstance(value, str)
-            else:
-                ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-                      and math.isfinite(value))
-                value = float(value) if ok else value
-            if not ok:
-                raise InputError(f"segment info {d.get('index', '?')!r:.40}: bad {name}: {value!r:.40}")
-            out[name] = value
-        return cls(**out)
+    def to_dict(self) -> dict[str, object]:
+        """The row of report.json's segment table (every field, in order)."""
+        return self.to_plain()
 
 
-class LimitsMeaning:
+class LimitsMeaning(enum.StrEnum):
     """What the TCP acceleration and jerk limits bound: ``VECTOR`` the whole Cartesian vector
     (normal parts included; the default), ``PATH`` the motion along the path (``--path-limits``,
-    the thesis's meaning; the robot's own TCP limits still bound the vector)."""
+    the thesis's meaning; the robot's own TCP limits still bound the vector).  On the wire and
+    in report.json its value, ``"vector"`` or ``"path"``."""
 
     VECTOR = "vector"
     PATH = "path"
-    ALL = (VECTOR, PATH)
 
 
-@dataclass(frozen=True)
-class Adjustment:
+@payload
+class Adjustment(Payload):
     """A value the planner lowered so that every limit holds: ``quantity`` (``v``, ``v_blend``,
     ``v_along``, ``a_along``, ``j_along`` of the segment's motion law, ``duration`` of a wrist
-    span), ``given`` and ``used`` in SI units, ``reason`` (the limit that needed it) and a
-    one-line ``message``; with ``--strict`` each one is a refusal instead."""
+    span), ``given`` and ``used`` in SI units (finite), ``reason`` (the limit that needed it) and a
+    one-line ``message``; ``segment_index`` is non-negative.  With ``--strict`` each one is a
+    refusal instead."""
 
     segment: str
     segment_index: int
@@ -91,63 +81,57 @@ class Adjustment:
     reason: str
     message: str
 
-    def to_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _non_negative("Adjustment", "segment_index", self.segment_index)
 
-    @classmethod
-    def from_dict(cls, d: Any) -> Adjustment:
-        """Strict: InputError naming the field (unknown fields ignored)."""
-        if not isinstance(d, dict):
-            raise InputError(f"adjustment: must be a map, got {type(d).__name__}")
-        out: dict[str, Any] = {}
-        for name in cls.__dataclass_fields__:
-            if name not in d:
-                raise InputError(f"adjustment: missing field {name!r}")
-            value = d[name]
-            if name == "segment_index":
-                ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
-            elif name in ("given", "used"):
-                ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-                      and math.isfinite(value))
-                value = float(value) if ok else value
-            else:
-                ok = isinstance(value, str)
-            if not ok:
-                raise InputError(f"adjustment: bad {name}: {value!r:.40}")
-            out[name] = value
-        return cls(**out)
+    def to_dict(self) -> dict[str, object]:
+        """Its entry in report.json (every field, in order)."""
+        return self.to_plain()
 
 
-@dataclass(frozen=True)
-class TcpTrajectory:
-    """The sampled TCP trajectory.  N samples at t = k * cycle.
+@message("Task", 1, kind="task")
+class TcpTrajectory(Message):
+    """The sampled TCP trajectory, the ``Task`` message.  N samples at t = k * cycle.
 
     t (N,) [s]; segment (N,) int index into ``segments``; pos, vel, acc, jerk (N, 3) [m, m/s,
     m/s^2, m/s^3]; q45, dq45, ddq45, dddq45 (N, 2) wrist angles q4, q5 and derivatives [rad, rad/s,
-    ...]; duration: the continuous trajectory's duration [s] (t[-1] >= duration);
-    time_optimal_bound: the least time along the same path without a jerk limit [s] (None: not
-    computed); adjustments: what the planner lowered (``Adjustment``); limits: their meaning
-    (``LimitsMeaning``); strict: ``--strict`` was asked (every adjustment is then a refusal and
-    the trajectory keeps the given values).
+    ...]; cycle [s] positive; duration: the continuous trajectory's duration [s] (t[-1] >=
+    duration), non-negative; time_optimal_bound: the least time along the same path without a
+    jerk limit [s] (None: not computed), non-negative; adjustments: what the planner lowered
+    (``Adjustment``); limits: their meaning (``LimitsMeaning``); strict: ``--strict`` was asked
+    (every adjustment is then a refusal and the trajectory keeps the given values).
     """
 
-    t: np.ndarray
-    segment: np.ndarray
-    pos: np.ndarray
-    vel: np.ndarray
-    acc: np.ndarray
-    jerk: np.ndarray
-    q45: np.ndarray
-    dq45: np.ndarray
-    ddq45: np.ndarray
-    dddq45: np.ndarray
-    segments: tuple[SegmentInfo, ...]
+    t: Annotated[np.ndarray, Array("<f8", ("N",))]
+    segment: Annotated[np.ndarray, Array("<i8", ("N",))]
+    pos: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    vel: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    acc: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    jerk: Annotated[np.ndarray, Array("<f8", ("N", 3))]
+    q45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    dq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    ddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    dddq45: Annotated[np.ndarray, Array("<f8", ("N", 2))]
+    segments: list[SegmentInfo]
     cycle: float
     duration: float
     time_optimal_bound: float | None = None
-    adjustments: tuple[Adjustment, ...] = ()
-    limits: str = LimitsMeaning.VECTOR
+    adjustments: list[Adjustment] = field(default_factory=list)
+    limits: LimitsMeaning = LimitsMeaning.VECTOR
     strict: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        seg = self.segment
+        if seg.size and (int(seg.min()) < 0 or int(seg.max()) >= len(self.segments)):
+            raise TypeError(f"Task.segment: indices {int(seg.min())}..{int(seg.max())} are not all in the "
+                            f"segment table of {len(self.segments)}")
+        if not self.cycle > 0:
+            raise TypeError(f"Task.cycle: must be positive, got {self.cycle!r}")
+        _non_negative("Task", "duration", self.duration)
+        if self.time_optimal_bound is not None:
+            _non_negative("Task", "time_optimal_bound", self.time_optimal_bound)
 
     @property
     def samples(self) -> int:

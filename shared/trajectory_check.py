@@ -32,10 +32,11 @@ from shared.checks import (
 from shared.config import RobotConfig
 from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
-from shared.report import Report, Violation
+from shared.report import CheckName, Report, Violation
 from shared.trajectory import LimitsMeaning, TcpTrajectory
 
 MAX_VIOLATIONS = 200
+_JOINT_RATES = (CheckName.JOINT_VELOCITY, CheckName.JOINT_ACCELERATION, CheckName.JOINT_JERK)
 
 
 def _check_finite(t: np.ndarray, arrays: tuple[tuple[str, np.ndarray], ...]) -> None:
@@ -63,8 +64,9 @@ def strict_violations(task: TcpTrajectory) -> list[Violation]:
     for adj in task.adjustments:
         t0 = starts.get(adj.segment_index, 0.0)
         k = int(min(max(round(t0 / task.cycle), 0), max(task.samples - 1, 0)))
-        out.append(Violation("strict", adj.segment, adj.segment_index, k, float(t0), "tcp", adj.given, adj.used,
-                             f"{adj.message}: --strict keeps the given value, which breaks {adj.reason}"))
+        out.append(Violation(check=CheckName.STRICT, segment=adj.segment, segment_index=adj.segment_index, sample=k,
+                             t=float(t0), axis="tcp", value=adj.given, limit=adj.used,
+                             message=f"{adj.message}: --strict keeps the given value, which breaks {adj.reason}"))
     return out
 
 
@@ -89,8 +91,8 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
                               indices=bad, reason="overflow")
     valid = ik.ok
     violations: list[Violation] = []
-    for mask, check_name, msg in ((ik.unreachable, "reach", "the pose is out of the robot's reach"),
-                                  (ik.singular & ~ik.unreachable, "singular", "the pose is singular")):
+    for mask, check_name, msg in ((ik.unreachable, CheckName.REACH, "the pose is out of the robot's reach"),
+                                  (ik.singular & ~ik.unreachable, CheckName.SINGULAR, "the pose is singular")):
         idx = np.flatnonzero(mask)
         if not idx.size:
             continue
@@ -98,8 +100,9 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         for s in np.unique(segs):
             k = int(idx[segs == s][0])
             p = task.pos[k]
-            violations.append(Violation(check_name, names[int(s)], int(s), k, float(t[k]), "tcp", 1.0, 0.0,
-                                        f"{msg} at ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m in {names[int(s)]} "
+            violations.append(Violation(check=check_name, segment=names[int(s)], segment_index=int(s), sample=k,
+                                        t=float(t[k]), axis="tcp", value=1.0, limit=0.0,
+                                        message=f"{msg} at ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m in {names[int(s)]} "
                                         f"at t = {float(t[k]):.3f} s ({int((segs == s).sum())} samples)"))
     violations += workzone_violations(ik.e, robot.workzone, seg, t, names, valid)
     violations += joint_position_violations(ik.q, robot, seg, t, names, valid)
@@ -109,7 +112,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         # out of reach: the rates near and over the stretch are summarised, not listed
         stretch, found = unreachable_stretches(
             ~valid, {c: [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot)]
-                     for c, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"),
+                     for c, x in zip(_JOINT_RATES,
                                      (dq, ddq, dddq))}, robot, seg, t, names)
         rates_valid = valid & ~stretch
         violations += found
@@ -118,7 +121,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     # (into one reused array, order by order)
     shaft = np.empty(t.shape[0])
     joint_peaks: dict[str, dict[str, dict[str, float]]] = {}
-    for check_name, x in zip(("joint_velocity", "joint_acceleration", "joint_jerk"), (dq, ddq, dddq)):
+    for check_name, x in zip(_JOINT_RATES, (dq, ddq, dddq)):
         cols = [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot, out=shaft)]
         found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, rates_valid, work)
         violations += found
@@ -129,10 +132,10 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         # them by construction); the whole vector is bounded by the robot's own TCP limits
         limits[1] = np.full(t.shape[0], robot.tcp.acceleration)
         limits[2] = np.full(t.shape[0], robot.tcp.jerk)
-    peaks = {}
-    for (check_name, unit, what), x, lim in zip((("tcp_velocity", "m/s", "TCP speed"),
-                                                 ("tcp_acceleration", "m/s^2", "TCP acceleration"),
-                                                 ("tcp_jerk", "m/s^3", "TCP jerk")),
+    peaks: dict[str, dict[str, float]] = {}
+    for (check_name, unit, what), x, lim in zip(((CheckName.TCP_VELOCITY, "m/s", "TCP speed"),
+                                                 (CheckName.TCP_ACCELERATION, "m/s^2", "TCP acceleration"),
+                                                 (CheckName.TCP_JERK, "m/s^3", "TCP jerk")),
                                                 (task.vel, task.acc, task.jerk), limits):
         found, peaks[check_name] = limit_check(check_name, "tcp", _norm3(x), lim, seg, t, names, unit, what,
                                                all_valid, mask_violations=False, work=work)
@@ -144,16 +147,16 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
         at = next((i for i, v in enumerate(violations) if cause_of(v.check) is Cause.DERIVATIVE), len(violations))
         violations[at:at] = strict_violations(task)
     for ax in AXIS_NAMES:
-        for check_name in ("joint_velocity", "joint_acceleration", "joint_jerk"):
+        for check_name in _JOINT_RATES:
             peaks[f"{ax}_{check_name[6:]}"] = joint_peaks[check_name][ax]
     m, dm = machine.to_machine(ik.q, robot, dq=dq)
     assert dm is not None  # given dq
     _check_finite(t, (("m", m), ("dm", dm)))      # the IK's own values are finite (nonfinite above)
-    joint = JointTrajectory(t, seg, ik.q, dq, ddq, dddq, m, dm, ik.e)
-    lower = getattr(task, "time_optimal_bound", None)
+    joint = JointTrajectory(t=t, segment=seg, q=ik.q, dq=dq, ddq=ddq, dddq=dddq, m=m, dm=dm, e=ik.e)
+    lower = task.time_optimal_bound
     ratio = task.duration / lower if lower else None
     report = Report(ok=not violations, robot=robot.name, duration=task.duration, cycle=task.cycle,
-                    samples=task.samples, segments=task.segments, violations=tuple(violations[:MAX_VIOLATIONS]),
+                    samples=task.samples, segments=task.segments, violations=violations[:MAX_VIOLATIONS],
                     peaks=peaks, violation_count=len(violations), time_optimal_bound=lower,
                     bound_ratio=ratio, adjustments=task.adjustments, limits=task.limits)
     return joint, report

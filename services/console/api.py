@@ -28,17 +28,14 @@ from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
-from shared.plan_messages import Report as ReportMessage
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from services.kinematics.reach import reach_fix
-from services.kinematics.wire import joint_from_message, report_from_message
 from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from services.segmenter.wire import request_from_message, segments_from_message
-from services.timescaler.wire import task_from_message
 
 #: the table's columns, in the points file's order
 FIELDS = COLUMNS
@@ -628,7 +625,7 @@ class RecordedRun:
     segments: Segments | None = None
     task: Task | None = None
     joint: Joint | None = None
-    report: ReportMessage | None = None
+    report: Report | None = None
     error: Error | None = None
     statuses: list[Status] = field(default_factory=list)
     trace: Trace | None = None
@@ -743,7 +740,7 @@ def _collect(out: RecordedRun, msg: Message) -> None:
         out.task = msg
     elif isinstance(msg, Joint):
         out.joint = msg
-    elif isinstance(msg, ReportMessage):
+    elif isinstance(msg, Report):
         out.report = msg
     elif isinstance(msg, Error) and out.error is None and msg.code not in REFUSAL_CODES:
         out.error = msg
@@ -774,12 +771,7 @@ def decode_run(rec: RecordedRun) -> DecodedRun:
         table, settings = request_from_message(rec.request)
     if rec.segments is not None:
         plan = segments_from_message(rec.segments)
-    if rec.task is not None:
-        task = task_from_message(rec.task)
-    if rec.joint is not None:
-        joint = joint_from_message(rec.joint)
-    if rec.report is not None:
-        report = report_from_message(rec.report)
+    task, joint, report = rec.task, rec.joint, rec.report   # the domain types, checked at decoding
     return DecodedRun(rec.run, table, settings, plan, task, joint, report)
 
 

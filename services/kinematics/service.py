@@ -7,9 +7,6 @@ from shared.messages import Message
 from shared.plan_messages import Task
 from shared.trajectory_check import check
 
-from services.kinematics.wire import joint_message, report_message
-from services.timescaler.wire import task_from_message
-
 NAME, INPUT, OUTPUT = "kinematics", "task", None
 
 
@@ -18,8 +15,8 @@ def handle(msg: Task, robot: RobotConfig) -> list[Message]:
     A task of more than ``max_samples`` samples is refused before the work (shared.limits)."""
     check_count("samples", len(msg.t), "max_samples", PLAN_LIMITS.max_samples,
                 ": plan it in parts")
-    joint, report = check(task_from_message(msg), robot)
-    return [joint_message(joint), report_message(report)]
+    joint, report = check(msg, robot)    # Task is the trajectory type: checked at its decoding
+    return [joint, report]
 
 
 def is_large(msg: Task) -> bool:

@@ -53,13 +53,10 @@ from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
 from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace, Upload, decode
-from shared.plan_messages import Joint
-from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.report import Report
 from shared.service import error_from_exception, package_version, watch_parent
 
-from services.kinematics.wire import joint_from_message, report_from_message
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
@@ -70,7 +67,7 @@ log = logging.getLogger("plc_gateway")
 
 NAME = "plc_gateway"
 INPUT_KINDS = ("joint", "report", "upload", "execute", "abort")
-_TYPES: dict[str, type[Message]] = {"joint": Joint, "report": ReportMessage, "upload": Upload,
+_TYPES: dict[str, type[Message]] = {"joint": JointTrajectory, "report": Report, "upload": Upload,
                                     "execute": Execute, "abort": Abort}
 
 
@@ -251,13 +248,13 @@ class Gateway:
             return
         if kind == "joint":
             try:
-                self.cache.put_joint(run, joint_from_message(msg))  # type: ignore[arg-type]
+                self.cache.put_joint(run, msg)  # type: ignore[arg-type]  # a JointTrajectory: _TYPES["joint"]
             except Exception as exc:  # noqa: BLE001
                 self.cache.update(run, joint_problem=f"{type(exc).__name__}: {exc}")
         elif kind == "report":
             try:
-                self.cache.put_report(run, report_from_message(msg))  # type: ignore[arg-type]
-            except Exception as exc:  # noqa: BLE001 - a report dict missing fields
+                self.cache.put_report(run, msg)  # type: ignore[arg-type]  # a Report: _TYPES["report"]
+            except Exception as exc:  # noqa: BLE001 - whatever the cache refuses
                 self.cache.update(run, report_problem=f"{type(exc).__name__}: {exc}")
         elif kind == "abort":
             self._start_abort(run, getattr(msg, "reason", "") or "abort command")

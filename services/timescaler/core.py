@@ -256,10 +256,12 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
                                     ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
                                     ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
-    infos = tuple(SegmentInfo(ts.segment.index, ts.segment.name, ts.segment.kind, ts.t_start, ts.t_end,
-                              ts.segment.length, ts.segment.v_max, ts.segment.a_max, ts.segment.j_max,
-                              ts.segment.v_start, ts.segment.v_end, ts.segment.v_mid)
-                  for ts in timed)
+    infos = [SegmentInfo(index=ts.segment.index, name=ts.segment.name, kind=ts.segment.kind, t_start=ts.t_start,
+                         t_end=ts.t_end, length=ts.segment.length, v_max=ts.segment.v_max, a_max=ts.segment.a_max,
+                         j_max=ts.segment.j_max, v_start=ts.segment.v_start, v_end=ts.segment.v_end,
+                         v_mid=ts.segment.v_mid)
+             for ts in timed]
     lower = time_optimal_bound(plan, robot) if bound else None
-    return TcpTrajectory(t, index.astype(np.int64, copy=False), pos, vel, acc, jerk, q45, dq45, ddq45, dddq45,
-                         infos, cycle, duration, lower)
+    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+                         q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
+                         duration=duration, time_optimal_bound=lower)

@@ -198,28 +198,32 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
         waited.update(inside)
         first, last = segs[inside[0]], segs[inside[-1]]
         label = first.name if len(inside) == 1 else f"{first.name} .. {last.name}"
-        out.append(Adjustment(first.name, first.index, "duration", have, need, "the limits of the wrist (A4, A5 shaft)",
-                              f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
+        out.append(Adjustment(segment=first.name, segment_index=first.index, quantity="duration", given=have, used=need,
+                              reason="the limits of the wrist (A4, A5 shaft)",
+                              message=f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
                               f"(the wrist's own time under its A4 / A5 shaft limits)"))
     for k, (old, cur) in enumerate(zip(segs, new)):
         if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
             at = names[old.point] if 0 <= old.point < len(names) else "?"
             why = _reason(k, reasons, choice.why, generic)
-            out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
-                                  f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
+            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v", given=old.v_end, used=cur.v_end,
+                                  reason=why,
+                                  message=f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
-            out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
-                                  f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
+            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=old.v_mid,
+                                  used=cur.v_mid, reason=why,
+                                  message=f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         law = choice.laws.get(k)
         if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
                 and cur.v_mid >= old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
-            out.append(Adjustment(old.name, k, "v_blend", old.v_mid, low, why,
-                                  f"{old.name}: speed through the blend below the thesis law's (mid "
+            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=old.v_mid, used=low,
+                                  reason=why,
+                                  message=f"{old.name}: speed through the blend below the thesis law's (mid "
                                   f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
                                   f"{_keeps(why)}"))
         if old.kind == "arc" and isinstance(law, ArcSplineLaw) and k not in waited:
@@ -230,15 +234,17 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
             for q, lim, used, what, unit in (("v", old.v_max, top, "speed along the path", "m/s"),
                                              ("j", old.j_max, law.jerk, "jerk along the path from rest", "m/s^3")):
                 if used < lim * (1 - NOTICE):
-                    out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
-                                          f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} (a speed "
+                    out.append(Adjustment(segment=old.name, segment_index=k, quantity=f"{q}_along", given=lim,
+                                          used=used, reason=why,
+                                          message=f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} (a speed "
                                           f"spline along the arc) so that {_keeps(why)}"))
         if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
                 if used < lim * (1 - NOTICE) and math.isfinite(used):
                     why = _reason(k, reasons, choice.why, generic)
-                    out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
-                                          f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
+                    out.append(Adjustment(segment=old.name, segment_index=k, quantity=f"{q}_along", given=lim,
+                                          used=used, reason=why,
+                                          message=f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
                                           f"{_keeps(why)}"))
     return tuple(out)

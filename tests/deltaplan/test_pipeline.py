@@ -3,9 +3,11 @@ for the blanks (not the segmenter's, which leave blank speeds at the limit and b
 no slow-down), and the summary prints them."""
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 import pytest
 
+from shared.codec import pack
 from shared.config import load_robot
 from shared.plan_files import summary
 from shared.report import Report
@@ -13,7 +15,6 @@ from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
-from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points
 from services.timescaler.core import time_scale
@@ -68,14 +69,14 @@ def test_summary_prints_the_speeds_used(fastest):
         assert f"v {seg.v_start:.4f} -> {seg.v_end:.4f}" in line, line
         assert (f"mid {seg.v_mid:.4f}" in line) == (seg.kind == "blend"), line
     # the report carries them: the same lines after the round trip of the Report message
-    again = report_from_message(report_message(fastest.report).with_envelope(robot="rl5-1450"))
+    again = Report.from_msgpack(fastest.report.with_envelope(robot="rl5-1450").to_msgpack())
     assert summary(again) == lines
     # a report of an earlier version (no speeds) still reads, and prints no speeds
-    old = report_message(fastest.report).report
+    old = msgpack.unpackb(fastest.report.to_msgpack())
     for row in old["segments"]:
         for k in ("v_start", "v_end", "v_mid"):
             del row[k]
-    assert not any(" m/s" in x and " v " in x for x in summary(Report.from_dict(old)))
+    assert not any(" m/s" in x and " v " in x for x in summary(Report.from_msgpack(pack(old))))
 
 
 def test_with_path_limits_the_plan_is_the_segmenters():

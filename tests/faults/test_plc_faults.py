@@ -25,7 +25,6 @@ from shared.settings import PlanSettings
 
 from deltaplan.execution import ExecutionError, execute, upload
 from deltaplan.pipeline import plan_points
-from services.kinematics.wire import joint_message, report_message
 from services.plc_sim.server import PlcSimServer
 from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
@@ -45,7 +44,7 @@ def plan():
 def offer(session, plan) -> str:
     """A new run whose Joint and Report are on the bus (what the gateway uploads from)."""
     run = keys.new_run_id()
-    for msg in (joint_message(plan.joint), report_message(plan.report)):
+    for msg in (plan.joint, plan.report):
         bus.publish(session, msg.with_envelope(run=run, robot=NAME, source="test"), wait_matched=2.0)
     return run
 

@@ -32,11 +32,12 @@ from shared.codec import ALLOWED_DTYPES, DecodeError
 from shared.config import load_robot
 from shared.errors import DeltaplanError, TransportError
 from shared.messages import Array, Message, decode, registered
+from shared.plan_files import summary
 from shared.plan_messages import Joint, PlanRequest, Report, Segments, Task
 from shared.settings import PlanSettings
+from shared.trajectory import SegmentInfo
 
 from services.kinematics import service as kinematics_service
-from services.kinematics.wire import joint_from_message, report_from_message
 from services.segmenter import service as segmenter_service
 from services.segmenter.points import read_points
 from services.segmenter.wire import request_from_message, request_message
@@ -99,6 +100,8 @@ def _wire(spec: M.Spec, draw, dims: dict, depth: int = 0):
         return None if draw(st.booleans()) else _wire(spec.inner, draw, dims, depth)
     if isinstance(spec, M._Literal):
         return draw(st.sampled_from(spec.values))
+    if isinstance(spec, M._Enum):
+        return draw(st.sampled_from([m.value for m in spec.cls]))
     if isinstance(spec, Array):
         shape = []
         for s in spec.shape:
@@ -123,10 +126,38 @@ def _body(cls, draw, depth: int = 0) -> dict:
     return out
 
 
+#: fields a construction check wants non-negative (positive where 0 is refused too), anywhere
+NON_NEGATIVE = {"index": 0, "segment_index": 0, "sample": 0, "samples": 0, "violation_count": 0, "duration": 0,
+                "cycle": 1, "time_optimal_bound": 1, "bound_ratio": 1}
+
+
+def _keep_rules(cls, body: dict, draw) -> dict:
+    """The drawn body made to obey the cross-field construction checks of its type (non-negative
+    indices and times, a Task's segment indices within its segment table)."""
+    def fix(node):
+        if isinstance(node, list):
+            return [fix(v) for v in node]
+        if not isinstance(node, dict) or "dtype" in node:
+            return node
+        out = {}
+        for k, v in node.items():
+            if k in NON_NEGATIVE and isinstance(v, (int, float)) and not isinstance(v, bool):
+                v = abs(v) if abs(v) > 0 or not NON_NEGATIVE[k] else type(v)(1)
+            out[k] = fix(v)
+        return out
+    body = fix(body)
+    if cls is Task and "segment" in body:
+        n = body["segment"]["shape"][0]
+        body["segment"] = {"dtype": "<i8", "shape": [n], "data": bytes(8 * n)}   # all in segment 0
+        if n and not body["segments"]:
+            body["segments"] = [fix(_body(SegmentInfo, draw, 1))]
+    return body
+
+
 @st.composite
 def valid_plain(draw, cls):
     return {"schema": cls.SCHEMA, **ENVELOPE, "stamp_ns": draw(st.integers(0, 2**64 - 1)),
-            **_body(cls, draw)}
+            **_keep_rules(cls, _body(cls, draw), draw)}
 
 
 def _seeds() -> list[Message]:
@@ -262,9 +293,9 @@ def _stage(msg: Message):
     if isinstance(msg, Task):
         return lambda: kinematics_service.handle(msg, ROBOT)
     if isinstance(msg, Joint):
-        return lambda: joint_from_message(msg)
+        return lambda: msg                     # the gateway's input: its decoding is the reader
     if isinstance(msg, Report):
-        return lambda: report_from_message(msg)
+        return lambda: (summary(msg), msg.to_dict())   # what the client prints and writes
     return None
 
 

@@ -31,13 +31,12 @@ from shared.errors import (
 )
 from shared.messages import decode
 from shared.settings import PlanSettings
+from shared.trajectory import TcpTrajectory
 
 from deltaplan.pipeline import PlanResult, plan_points
-from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.points import parse_points
 from services.segmenter.wire import segments_from_message, segments_message
 from services.timescaler import core as timescaler
-from services.timescaler.wire import task_from_message, task_message
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 ROBOT = load_robot()
@@ -105,10 +104,11 @@ def _check_result(res: PlanResult) -> None:
     # through the bus: the stage adapters take back what the stages produced
     plan = segments_from_message(decode(segments_message(res.plan).with_envelope(**ENV).to_msgpack()))
     assert plan == res.plan
-    task = task_from_message(decode(task_message(res.task).with_envelope(**ENV).to_msgpack()))
+    task = decode(res.task.with_envelope(**ENV).to_msgpack())
+    assert isinstance(task, TcpTrajectory)
     assert task.samples == n and np.array_equal(task.pos, res.task.pos) and task.segments == res.task.segments
-    report = report_from_message(decode(report_message(res.report).with_envelope(**ENV).to_msgpack()))
-    assert report == res.report
+    report = decode(res.report.with_envelope(**ENV).to_msgpack())
+    assert report == res.report.with_envelope(**ENV)
 
 
 @contextlib.contextmanager

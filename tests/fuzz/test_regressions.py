@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 
+import numpy as np
 import pytest
 
 from shared.codec import NonFiniteError
@@ -221,7 +222,9 @@ def test_segments_with_a_tiny_cycle_are_refused_as_too_large():
 # --------------------------------------------------------------------------- Task, Joint, Report readers
 # found by tests/fuzz/test_messages_fuzz.py: the readers of Task (kinematics stage), Joint and
 # Report (the client) raised KeyError / TypeError / IndexError / ValueError on well-typed
-# messages that are not a trajectory or a report, or passed NaN on
+# messages that are not a trajectory or a report, or passed NaN on.  The messages are the domain
+# types since; their decoding (the construction check) is the reader, and a forgery on the wire
+# is refused there with a DecodeError naming the field.
 
 def _planned():
     from shared.config import load_robot
@@ -239,69 +242,106 @@ def _planned():
     return robot, task, joint, report
 
 
-@pytest.mark.parametrize("change, error, words", [
-    (lambda t: dict(segment=t.segment + 100), "DecodeError", "not all in the segment table"),  # IndexError
-    (lambda t: dict(segments=[]), "DecodeError", "not all in the segment table"),              # IndexError
-    (lambda t: dict(segments=[{"a": 1}]), "InputError", "missing field"),                      # TypeError
-    (lambda t: dict(segments=[{**t.segments[0], "v_max": [1.0]}] + t.segments[1:]), "InputError",
-     "bad v_max"),                                                                             # ValueError
-    (lambda t: dict(segments=[{**t.segments[0], "j_max": float("nan")}] + t.segments[1:]), "InputError",
-     "bad j_max"),                                                           # NaN limit: checked nothing
-    (lambda t: dict(pos=t.pos.copy() * float("nan")), "DecodeError", "pos: holds NaN"),       # ValueError
-    (lambda t: dict(duration=float("inf")), "DecodeError", "duration"),                        # inf report
-])
-def test_task_reader_raises_documented_errors(change, error, words):
-    from shared import errors
-    from shared.codec import DecodeError
+def _forged(msg, **changes):
+    """The wire bytes of ``msg`` with body fields replaced (arrays as array maps, records as
+    maps, ``KeyError``: the field removed), forged past every check of the sender."""
+    import msgpack
 
-    from services.kinematics.service import handle
-    robot, task, _, _ = _planned()
-    bad = _changed(task, **change(task))
-    cls = DecodeError if error == "DecodeError" else getattr(errors, error)
-    with pytest.raises(cls, match=words):
-        handle(bad, robot)
-
-
-def test_joint_reader_refuses_nan():
-    from shared.codec import DecodeError
-
-    from services.kinematics.wire import joint_from_message
-    _, _, joint, _ = _planned()
-    with pytest.raises(DecodeError, match="q: holds NaN"):
-        joint_from_message(_changed(joint, q=joint.q * float("nan")))
+    from shared.codec import array_to_map, pack
+    raw = msgpack.unpackb(msg.with_envelope(robot="rl5-1450", only_missing=True).to_msgpack())
+    for name, value in changes.items():
+        if value is KeyError:
+            raw.pop(name)
+        else:
+            raw[name] = array_to_map(value) if isinstance(value, np.ndarray) else value
+    return pack(raw)
 
 
 @pytest.mark.parametrize("change, words", [
-    (lambda r: {}, "missing field 'ok'"),                                                   # KeyError
-    (lambda r: {**r, "segments": [1]}, "segment info: must be a map"),                       # TypeError
-    (lambda r: {**r, "violations": [{}]}, "violation: missing field"),                       # KeyError
-    (lambda r: {**r, "violations": [[1]]}, "violation: must be a map"),                      # TypeError
-    (lambda r: {**r, "violations": [{**r["violations"][0], "message": float("nan")}]}, "bad message"),
-    (lambda r: {**r, "violations": [{**r["violations"][0], "value": float("nan")}]}, "bad value"),
-    (lambda r: {**r, "duration": float("nan")}, "bad duration"),
-    (lambda r: {**r, "peaks": {"tcp_jerk": {"t": float("inf")}}}, "bad peaks entry"),
+    (lambda t: dict(segment=t.segment + 100), "Task.segment: .* not all in the segment table"),   # IndexError
+    (lambda t: dict(segments=[]), "Task.segment: .* not all in the segment table"),              # IndexError
+    (lambda t: dict(segments=[{"a": 1}]), r"segments\[0\].index: missing"),                    # TypeError
+    (lambda t: dict(segments=[{**t.segments[0].to_plain(), "v_max": [1.0]}]), r"segments\[0\].v_max: expected float"),
+    (lambda t: dict(segments=[{**t.segments[0].to_plain(), "index": -1}]), "SegmentInfo.index: must be non-neg"),
+    (lambda t: dict(segments=[{**t.segments[0].to_plain(), "j_max": float("nan")}]),
+     r"segments\[0\].j_max: nan is not finite"),                           # NaN limit: checked nothing
+    (lambda t: dict(pos=t.pos.copy() * float("nan")), r"pos\[0, 0\]: nan is not finite"),     # ValueError
+    (lambda t: dict(duration=float("inf")), "duration: inf is not finite"),                  # inf report
+    (lambda t: dict(duration=-1.0), "Task.duration: must be non-negative"),
+    (lambda t: dict(cycle=0.0), "Task.cycle: must be positive"),
+    (lambda t: dict(time_optimal_bound=-1.0), "Task.time_optimal_bound: must be non-negative"),
+    (lambda t: dict(time_optimal_bound="soon"), "time_optimal_bound: expected float"),
+    (lambda t: dict(adjustments="x"), "adjustments: expected list"),
+    (lambda t: dict(adjustments=[{"segment": "A"}]), r"adjustments\[0\].segment_index: missing"),
+    (lambda t: dict(adjustments=[{**t.adjustments[0].to_plain(), "given": "fast"}]),
+     r"adjustments\[0\].given: expected float"),
+    (lambda t: dict(adjustments=[{**t.adjustments[0].to_plain(), "segment_index": -1}]),
+     "Adjustment.segment_index: must be non-negative"),
+    (lambda t: dict(limits="sideways"), r"limits: expected one of \['vector', 'path'\]"),
+    (lambda t: dict(strict=1), "strict: expected bool"),
+    (lambda t: dict(cycle=KeyError), "cycle: missing"),
 ])
-def test_report_reader_raises_input_error(change, words):
-    from shared.errors import InputError
-    from shared.plan_messages import Report
+def test_a_forged_task_is_refused_naming_the_field(change, words):
+    from shared.codec import DecodeError
+    from shared.messages import decode
+    _, task, _, _ = _planned()
+    assert task.adjustments and task.strict
+    with pytest.raises(DecodeError, match=words) as info:
+        decode(_forged(task, **change(task)))
+    assert type(info.value).__name__ in ("DecodeError", "NonFiniteError")
 
-    from services.kinematics.wire import report_from_message
+
+def test_joint_reader_refuses_nan():
+    from shared.codec import NonFiniteError
+    from shared.messages import decode
+    _, _, joint, _ = _planned()
+    with pytest.raises(NonFiniteError, match=r"decode: deltaplan.Joint/1 q\[0, 0\]: nan is not finite"):
+        decode(_forged(joint, q=joint.q * float("nan")))
+    with pytest.raises(NonFiniteError, match=r"dm\[0, 0\]: nan is not finite"):
+        _changed(joint, dm=joint.dm * float("nan")).with_envelope(robot="rl5-1450").to_msgpack()
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda r: dict(ok=KeyError), "ok: missing"),                                              # KeyError
+    (lambda r: dict(segments=[1]), r"segments\[0\]: expected a map"),                          # TypeError
+    (lambda r: dict(violations=[{}]), r"violations\[0\].check: missing"),                       # KeyError
+    (lambda r: dict(violations=[[1]]), r"violations\[0\]: expected a map"),                     # TypeError
+    (lambda r: dict(violations=[{**r.violations[0].to_plain(), "message": float("nan")}]),
+     r"violations\[0\].message: expected str"),
+    (lambda r: dict(violations=[{**r.violations[0].to_plain(), "value": float("nan")}]),
+     r"violations\[0\].value: nan is not finite"),
+    (lambda r: dict(violations=[{**r.violations[0].to_plain(), "check": "vibes"}]),
+     r"violations\[0\].check: expected one of \['reach'"),
+    (lambda r: dict(violations=[{**r.violations[0].to_plain(), "sample": -3}]),
+     "Violation.sample: must be non-negative"),
+    (lambda r: dict(duration=float("nan")), "duration: nan is not finite"),
+    (lambda r: dict(peaks={"tcp_jerk": {"t": float("inf")}}), r"peaks.tcp_jerk.t: inf is not finite"),
+    (lambda r: dict(samples=-1), "Report.samples: must be non-negative"),
+    (lambda r: dict(bound_ratio=0.0), "Report.bound_ratio: must be positive or None"),
+    (lambda r: dict(limits="both"), r"limits: expected one of \['vector', 'path'\]"),
+    (lambda r: dict(dict.fromkeys(r._specs, KeyError), report=r.to_dict()), "ok: missing"),  # the old body form
+])
+def test_a_forged_report_is_refused_naming_the_field(change, words):
+    from shared.codec import DecodeError
+    from shared.messages import decode
     _, _, _, report = _planned()
-    assert report.report["violations"]
-    with pytest.raises(InputError, match=words):
-        report_from_message(_changed(Report(report={}), report=change(report.report)))
+    assert report.violations
+    with pytest.raises(DecodeError, match=words):
+        decode(_forged(report, **change(report)))
 
 
 def test_readers_take_back_what_the_stages_wrote():
-    from shared.report import Report
-
-    from services.kinematics.wire import joint_from_message, report_from_message
-    from services.timescaler.wire import task_from_message
+    from shared.joint_trajectory import JointTrajectory
+    from shared.messages import decode
+    from shared.report import CheckName, Report
+    from shared.trajectory import LimitsMeaning, TcpTrajectory
     _, task, joint, report = _planned()
-    assert task_from_message(task).samples == task.t.shape[0]
-    assert joint_from_message(joint).q.shape == joint.q.shape
-    back = report_from_message(report)
-    assert isinstance(back, Report) and back.to_dict() == report.report
+    back_task, back_joint, back_report = (decode(_forged(m)) for m in (task, joint, report))
+    assert isinstance(back_task, TcpTrajectory) and back_task == task.with_envelope(robot="rl5-1450")
+    assert isinstance(back_joint, JointTrajectory) and np.array_equal(back_joint.q, joint.q)
+    assert isinstance(back_report, Report) and back_report.to_dict() == report.to_dict()
+    assert back_task.limits is LimitsMeaning.VECTOR and back_task.adjustments == task.adjustments
+    assert all(isinstance(v.check, CheckName) for v in back_report.violations)
 
 
 # --------------------------------------------------------------------------- shared.geometry

@@ -10,7 +10,8 @@ ROBOT = load_robot()
 
 
 def _v(check, t, axis="a1"):
-    return Violation(check, "S", 0, 0, t, axis, 1.0, 0.5, f"{check} at {t}")
+    return Violation(check=check, segment="S", segment_index=0, sample=0, t=t, axis=axis, value=1.0, limit=0.5,
+                     message=f"{check} at {t}")
 
 
 def test_causes_order_reach_work_zone_positions_then_derivatives():

@@ -27,6 +27,8 @@ TYPES = [c for c in registered() if c.__module__.startswith(("shared.", "service
 ENV = {"run": "20261214T000000000Z-nonfin", "robot": "rl5-1450", "stamp_ns": 1, "source": "test"}
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan])
 FIN = st.floats(-1e6, 1e6, allow_nan=False)
+#: float fields a construction check wants positive or non-negative (drawn positive)
+POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio"}
 KEYS = st.sampled_from(["a", "b", "c"])
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None)
 
@@ -65,7 +67,8 @@ def _plain(draw, path, top, slots, allowed, depth=0):
 def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     allowed = allowed or spec.nonfinite is not None
     if isinstance(spec, M._Float):
-        box = {"v": draw(FIN)}
+        v = draw(FIN)
+        box = {"v": (abs(v) or 1.0) if path.rsplit(".", 1)[-1] in POSITIVE else v}
         slots.append(Slot(path, top, None, allowed, lambda vals, box=box: box.__setitem__("v", vals[0])))
         return box
     if isinstance(spec, M._Str):
@@ -78,6 +81,8 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
         return draw(st.integers(0, 9))
     if isinstance(spec, M._Literal):
         return spec.values[0]
+    if isinstance(spec, M._Enum):
+        return next(iter(spec.cls)).value
     if isinstance(spec, M._PlainDict):
         return {k: _plain(draw, f"{path}.{k}", top, slots, allowed, 1)
                 for k in draw(st.lists(KEYS, min_size=1, max_size=2, unique=True))}
@@ -102,8 +107,8 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
             arr = rng.uniform(-1e3, 1e3, shape)
         elif spec.dtype == "|b1":
             arr = rng.integers(0, 2, shape).astype(bool)
-        else:
-            arr = rng.integers(0, 100, shape).astype(np.dtype(spec.dtype))
+        else:   # a Task's segment indices: within its segment table (its construction check)
+            arr = rng.integers(0, 1 if path == "segment" else 100, shape).astype(np.dtype(spec.dtype))
         node = {"dtype": spec.dtype, "shape": list(shape), "data": arr}
         if spec.dtype == "<f8" and arr.size:
             def put(vals, arr=arr):

@@ -22,7 +22,6 @@ from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
-from services.kinematics.wire import joint_message, report_message
 from services.plc_sim.server import PlcSimServer
 from services.segmenter.points import read_points
 from tests.conftest import REPO, Spawner, start_router, wait_until
@@ -440,7 +439,7 @@ def read_table_rows(path):
 def _offer(session, joint, report) -> str:
     """A new run with this Joint and Report on the bus, as a forger would put them."""
     run = keys.new_run_id()
-    for msg in (joint_message(joint), report_message(report)):
+    for msg in (joint, report):
         bus.publish(session, msg.with_envelope(run=run, robot=NAME, source="kinematics"), wait_matched=2.0)
     return run
 

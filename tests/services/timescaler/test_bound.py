@@ -3,9 +3,11 @@ lower bound of every feasible plan and of TOPP-RA's trajectory (checked between 
 and slowed to keep the limits) on the same path, the report fields."""
 import math
 
+import msgpack
 import numpy as np
 import pytest
 
+from shared.codec import pack
 from shared.config import load_robot
 from shared.plan_files import summary
 from shared.report import Report
@@ -217,14 +219,15 @@ def test_the_bound_is_below_toppra_on_the_same_joint_path(path):
     assert theirs <= ours * 1.02                   # and the same problem: close
 
 
-def test_report_carries_the_bound_through_its_plain_form():
+def test_report_carries_the_bound_through_the_wire():
     r = plan_points(read_points("examples/pick_and_place.csv"), ROBOT, THESIS)
     d = r.report.to_dict()
     assert d["time_optimal_bound"] == r.task.time_optimal_bound and d["bound_ratio"] > 1
-    back = Report.from_dict(d)
+    back = Report.from_msgpack(r.report.to_msgpack())
     assert back.time_optimal_bound == r.report.time_optimal_bound and back.bound_ratio == r.report.bound_ratio
-    older = {k: v for k, v in d.items() if k not in ("time_optimal_bound", "bound_ratio")}
-    assert Report.from_dict(older).time_optimal_bound is None
+    raw = msgpack.unpackb(r.report.to_msgpack())
+    older = {k: v for k, v in raw.items() if k not in ("time_optimal_bound", "bound_ratio")}
+    assert Report.from_msgpack(pack(older)).time_optimal_bound is None
     assert any("time-optimal bound" in line and "duration / bound" in line for line in summary(r.report))
 
 

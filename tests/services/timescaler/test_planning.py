@@ -7,20 +7,20 @@ import subprocess
 import sys
 from dataclasses import replace
 
+import msgpack
 import pytest
 
-from shared.codec import DecodeError
+from shared.codec import pack
 from shared.config import load_robot
-from shared.errors import InputError
+from shared.plan_messages import Task
 from shared.report import Report
 from shared.settings import PlanSettings
+from shared.trajectory import LimitsMeaning
 from shared.trajectory_check import check
 
-from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler.planning import plan_segments
-from services.timescaler.wire import task_from_message, task_message
 from tests.conftest import REPO
 
 ROBOT = load_robot()
@@ -63,39 +63,26 @@ def test_the_loop_uses_the_check_it_is_given():
 
 def test_adjustments_and_limits_travel_in_task_and_report():
     planned = plan_segments(build_segments(parse_points(ARC), THESIS, ROBOT), ROBOT, check)
-    msg = task_message(planned.task)
-    back = task_from_message(msg)
-    assert back.adjustments == planned.task.adjustments and back.limits == "vector" and not back.strict
-    rep = report_from_message(report_message(planned.report).with_envelope(robot=ROBOT.name))
-    assert rep.adjustments == planned.report.adjustments
+    back = Task.from_msgpack(planned.task.with_envelope(robot=ROBOT.name).to_msgpack())
+    assert back.adjustments == planned.task.adjustments and back.limits is LimitsMeaning.VECTOR and not back.strict
+    rep = Report.from_msgpack(planned.report.to_msgpack())
+    assert rep.adjustments == planned.report.adjustments and rep.adjustments
     path = plan_segments(build_segments(parse_points(ARC), replace(THESIS, path_limits=True), ROBOT), ROBOT, check)
-    assert task_from_message(task_message(path.task)).limits == "path"
-    # an older Task / Report without them reads as no adjustments, the vector meaning
-    old = planned.report.to_dict()
-    del old["adjustments"], old["limits"]
-    assert Report.from_dict(old).adjustments == () and Report.from_dict(old).limits == "vector"
+    assert Task.from_msgpack(path.task.with_envelope(robot=ROBOT.name).to_msgpack()).limits == "path"
+    # a Task / Report without them (they have defaults) reads as no adjustments, the vector meaning
+    for msg, cls in ((planned.task.with_envelope(robot=ROBOT.name), Task), (planned.report, Report)):
+        raw = msgpack.unpackb(msg.to_msgpack())
+        del raw["adjustments"], raw["limits"]
+        old = cls.from_msgpack(pack(raw))
+        assert old.adjustments == [] and old.limits is LimitsMeaning.VECTOR
 
 
-@pytest.mark.parametrize("extra, words", [
-    ({"adjustments": "x"}, "extra.adjustments: must be a list"),
-    ({"adjustments": [{"segment": "A"}]}, "adjustment: missing field"),
-    ({"adjustments": [{"segment": "A", "segment_index": 0, "quantity": "v", "given": "fast", "used": 1.0,
-                       "reason": "r", "message": "m"}]}, "adjustment: bad given"),
-    ({"limits": "sideways"}, "extra.limits: must be one of vector, path"),
-    ({"strict": 1}, "extra.strict: must be a bool"),
-])
-def test_a_malformed_task_extra_is_refused(extra, words):
+def test_the_limits_meaning_is_an_enum_with_the_wire_strings():
+    assert [str(m) for m in LimitsMeaning] == ["vector", "path"]
+    assert LimitsMeaning("path") is LimitsMeaning.PATH
     planned = plan_segments(build_segments(parse_points(ARC), THESIS, ROBOT), ROBOT, check)
-    msg = task_message(planned.task)
-    bad = replace(msg, extra={**msg.extra, **extra})
-    with pytest.raises(DecodeError, match=words):
-        task_from_message(bad)
-
-
-def test_a_malformed_report_limits_is_refused():
-    planned = plan_segments(build_segments(parse_points(ARC), THESIS, ROBOT), ROBOT, check)
-    with pytest.raises(InputError, match="report: bad limits"):
-        Report.from_dict({**planned.report.to_dict(), "limits": "both"})
-    with pytest.raises(InputError, match="adjustment: bad segment_index"):
-        Report.from_dict({**planned.report.to_dict(),
-                          "adjustments": [{**planned.report.adjustments[0].to_dict(), "segment_index": -1}]})
+    raw = msgpack.unpackb(planned.report.to_msgpack())
+    assert type(raw["limits"]) is str and raw["limits"] == "vector"
+    assert planned.report.to_dict()["limits"] == "vector"
+    with pytest.raises(TypeError, match=r"limits: expected one of \[.vector., .path.\], got .both."):
+        replace(planned.task, limits="both")
