@@ -7,8 +7,8 @@ from pathlib import Path
 
 from shared.csvio import write_table
 from shared.joint_trajectory import JointTrajectory
-from shared.report import Report
-from shared.trajectory import TcpTrajectory
+from shared.report import CheckName, Report
+from shared.trajectory import LimitsMeaning, TcpTrajectory
 
 TRAJECTORY_COLUMNS = (["t", "segment", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
                       + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in range(1, 6)]
@@ -53,15 +53,15 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
             mid = f", mid {s.v_mid:.4f}" if s.kind == "blend" and s.v_mid is not None else ""
             line += f"  v {s.v_start:.4f} -> {s.v_end:.4f}{mid} m/s"
         lines.append(line)
-    lower = getattr(report, "time_optimal_bound", None)
+    lower = report.time_optimal_bound
     if lower:
         lines.append(f"time-optimal bound {lower:.3f} s (same path, velocity and acceleration limits, no jerk "
                      f"limit): duration / bound = {report.duration / lower:.3f}")
-    if getattr(report, "limits", "vector") == "path":
+    if report.limits is LimitsMeaning.PATH:
         lines.append("limits: --path-limits: a_max / j_max bound the motion along the path (the thesis's "
                      "meaning); the whole TCP vector is checked against the robot's own TCP limits")
-    refused = any(v.check == "strict" for v in report.violations)
-    for adj in getattr(report, "adjustments", ()):
+    refused = any(v.check is CheckName.STRICT for v in report.violations)
+    for adj in report.adjustments:
         lines.append(f"{'would lower (--strict)' if refused else 'lowered'}: {adj.message}")
     p = report.peaks
     if p:

@@ -6,7 +6,9 @@ import argparse
 from shared.checks import Cause, cause_of
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
+from shared.report import CheckName
 from shared.settings import PlanSettings
+from shared.trajectory import LimitsMeaning
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.pipeline import plan_points
@@ -94,10 +96,10 @@ def violation_hint(report, task=None, points: PointTable | None = None,
     where = list(dict.fromkeys(v.segment for v in sorted(report.violations,
                                                          key=lambda v: v.segment_index)))
     at = f" in {', '.join(where[:4])}{' ...' if len(where) > 4 else ''}" if where else ""
-    if any(v.check == "strict" for v in report.violations):
+    if any(v.check is CheckName.STRICT for v in report.violations):
         return (f"hint: --strict keeps the given values{at}; without it the planner lowers them as "
                 f"the lines 'lowered: ...' of the report say (or give those values yourself)")
-    if getattr(report, "limits", "vector") == "path":
+    if report.limits is LimitsMeaning.PATH:
         return (f"hint: the robot's own limits are broken{at} with --path-limits: lower --a-max / --j-max "
                 f"or the speeds there, or plan without --path-limits (the planner then lowers them itself)")
     return (f"hint: the limits are broken{at} although the planner lowered what it could: the path "

@@ -17,7 +17,7 @@ import numpy as np
 from shared import kinematics as kin
 from shared.checks import Cause, cause_of, pose_problems
 from shared.config import RobotConfig
-from shared.report import Report
+from shared.report import CheckName, Report
 from shared.trajectory import TcpTrajectory
 
 from services.segmenter.points import PointTable
@@ -113,7 +113,7 @@ def _root_samples(report: Report, task: TcpTrajectory) -> np.ndarray:
     if not report.violations or cause_of(report.violations[0].check) is Cause.DERIVATIVE:
         return np.zeros(0, dtype=int)
     for v in report.violations:
-        if v.check == "not_evaluated":
+        if v.check is CheckName.NOT_EVALUATED:
             n = int(round(v.value / task.cycle)) + 1
             idx = np.arange(v.sample, min(v.sample + n, task.samples))
             return idx[:: max(1, idx.size // MAX_STRETCH)]

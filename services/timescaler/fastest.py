@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.checks import CHECK_CAUSE
 from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.segments import Segment, SegmentPlan
@@ -1152,7 +1153,7 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
 
 
 #: violations of the path itself (reach, work zone, axis ranges): no timing repairs them
-ROOT_CAUSES = frozenset(("reach", "singular", "not_evaluated", "workzone", "joint_position"))
+ROOT_CAUSES = frozenset(CHECK_CAUSE)
 
 #: the whole-plan check: the kinematics stage's ``check(task, robot) -> (joint, report)``
 Check = Callable[[Any, RobotConfig], tuple[Any, Any]]

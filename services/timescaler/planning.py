@@ -33,6 +33,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.limits import PLAN_LIMITS
+from shared.report import CheckName
 from shared.segments import SegmentPlan
 from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
@@ -135,9 +136,9 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
 #: must slow down); the trajectory uses the value, the report does not list it
 NOTICE = 1e-3
 
-_CHECK_LABEL = {"tcp_velocity": ("TCP speed", "m/s"), "tcp_acceleration": ("TCP acceleration", "m/s^2"),
-                "tcp_jerk": ("TCP jerk", "m/s^3"), "joint_velocity": ("velocity", "rad/s"),
-                "joint_acceleration": ("acceleration", "rad/s^2"), "joint_jerk": ("jerk", "rad/s^3")}
+_CHECK_LABEL = {CheckName.TCP_VELOCITY: ("TCP speed", "m/s"), CheckName.TCP_ACCELERATION: ("TCP acceleration", "m/s^2"),
+                CheckName.TCP_JERK: ("TCP jerk", "m/s^3"), CheckName.JOINT_VELOCITY: ("velocity", "rad/s"),
+                CheckName.JOINT_ACCELERATION: ("acceleration", "rad/s^2"), CheckName.JOINT_JERK: ("jerk", "rad/s^3")}
 _QUANTITY = (("v", "v_max", "speed along the path", "m/s"), ("a", "a_max", "acceleration along the path", "m/s^2"),
              ("j", "j_max", "jerk along the path", "m/s^3"))
 
@@ -183,7 +184,7 @@ def _reason(k: int, reasons: dict[int, str], local: dict[int, str], default: str
     return default
 
 
-def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> tuple[Adjustment, ...]:
+def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> list[Adjustment]:
     """The given values ``choice`` lowered against ``plan`` (the segmenter's): a given ``v`` at a
     blend, a given ``v_blend``, the S-curve limits (v, a, j) of lines and arcs below the
     segment's limits, and wrist spans the TCP had to wait for; ``given_report`` (the check of
@@ -247,4 +248,4 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                                           used=used, reason=why,
                                           message=f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} so that "
                                           f"{_keeps(why)}"))
-    return tuple(out)
+    return out

@@ -74,7 +74,7 @@ def test_every_limit_kept_at_the_thesis_limits(planned, name):
         assert any(a.segment == segment and words in a.message for a in r.report.adjustments), \
             [a.message for a in r.report.adjustments]
     else:
-        assert r.report.adjustments == ()
+        assert r.report.adjustments == []
 
 
 def test_the_independent_check_finds_what_the_thesis_laws_break():
@@ -125,7 +125,7 @@ def test_thesis_trajectories_are_the_thesis_laws_bit_for_bit(path, duration):
     trajectory (time_scale of the segmenter's plan) array for array."""
     r = plan(read_points(path), ROBOT, THESIS)
     thesis = time_scale(build_segments(read_points(path), THESIS, ROBOT), ROBOT)
-    assert r.report.ok and r.report.adjustments == ()
+    assert r.report.ok and r.report.adjustments == []
     for name in ("t", "segment", "pos", "vel", "acc", "jerk", "q45", "dq45", "ddq45", "dddq45"):
         assert np.array_equal(getattr(r.task, name), getattr(thesis, name)), name
     assert r.task.duration == thesis.duration
@@ -139,7 +139,7 @@ def test_path_limits_arc_has_the_thesis_along_path_profile():
     neglected) and is within the robot's own limits, so it plans."""
     settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, path_limits=True)
     r = plan(parse_points(CASES["arc"], "arc.csv"), ROBOT, settings)
-    assert r.report.ok and r.report.limits == "path" and r.report.adjustments == ()
+    assert r.report.ok and r.report.limits == "path" and r.report.adjustments == []
     seg = r.plan.segments[0]
     law = plan_scurve(seg.length, 0.0, 0.0, 0.05, 0.2, 0.4)
     assert law.t_j1 > 0 and law.t_v > 0                  # the 7 phases: jerk phases and a cruise

@@ -23,8 +23,8 @@ import pytest
 from shared import bus, keys
 from shared.config import load_robot
 from shared.messages import Error, Execute, Upload, decode
-from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import PlcState
+from shared.report import Report as ReportMessage
 from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
@@ -262,7 +262,7 @@ def test_replan_makes_a_new_run_with_a_fresh_plan(ua, stack):
     old = {m.topic.rsplit("/", 1)[1]: decode(m.data) for m in read_recording(path).raw()
            if m.topic.rsplit("/", 1)[1] == "report"}["report"]
     assert report.stamp_ns > old.stamp_ns and report.source != "replay"   # planned anew
-    assert report.report == old.report                          # the same plan again
+    assert report.to_dict() == old.to_dict()                        # the same plan again
     assert path.read_bytes() == before and _plc_counts(sim) == plc_before
 
 
