@@ -25,8 +25,16 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
 from shared.codec import Limits
 from shared.messages import Trace, decode
 from shared.plan_messages import Joint, Task
+from shared.trajectory import SegmentInfo
 
 ENV = dict(robot="rl5-1450", run="20261214T000000000Z-bench1", source="bench")
+
+
+def _segment(k: int, span: float) -> SegmentInfo:
+    """Row k of a segment table of segments ``span`` seconds long (the Task's construction check
+    wants every sample's segment in its table)."""
+    return SegmentInfo(index=k, name=f"S{k}", kind="line", t_start=k * span, t_end=(k + 1) * span, length=0.1,
+                       v_max=1.0, a_max=1.0, j_max=1.0)
 
 
 def messages(n: int, cycle: float) -> dict[str, object]:
@@ -40,7 +48,8 @@ def messages(n: int, cycle: float) -> dict[str, object]:
     joint = Joint(t=t, segment=seg, q=f(5), dq=f(5), ddq=f(5), dddq=f(5), m=f(5), dm=f(5), e=f(3),
                   **ENV)
     task = Task(t=t, segment=seg, pos=f(3), vel=f(3), acc=f(3), jerk=f(3), q45=f(2), dq45=f(2),
-                ddq45=f(2), dddq45=f(2), segments=[], cycle=cycle, duration=t[-1], **ENV)
+                ddq45=f(2), dddq45=f(2), segments=[_segment(k, n * cycle / 5) for k in range(5)], cycle=cycle,
+                duration=t[-1], **ENV)
     trace = Trace(t=t, positions=f(5), velocities=f(5), tcp=f(3), **ENV)
     return {"Joint": joint, "Task": task, "Trace": trace}
 
