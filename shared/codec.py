@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import msgpack
 import numpy as np
 
 from shared.errors import DeltaplanError
@@ -201,6 +200,7 @@ def _default(obj: Any) -> Any:
 def pack(obj: Any) -> bytes:
     """msgpack bytes of plain values (dict, list, str, int, float, bool, None, bytes) and numpy
     arrays / scalars."""
+    import msgpack  # here, not at the top: the in-process planner uses the message types without it
     try:
         return msgpack.packb(obj, use_bin_type=True, default=_default, strict_types=False)
     except EncodeError:
@@ -218,6 +218,7 @@ def _refuse_ext(code: int, data: bytes) -> Any:
 def unpack(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS) -> Any:
     """Plain msgpack values of a payload, bounded by ``limits``.  Arrays stay wire maps; see
     :func:`array_from_map` and :func:`decode_arrays`."""
+    import msgpack  # see pack
     n = len(payload)
     if n > limits.max_message_bytes:
         raise DecodeError("", f"payload of {n} bytes exceeds the limit of {limits.max_message_bytes}")
