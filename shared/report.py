@@ -12,7 +12,7 @@ from dataclasses import field
 from typing import Any
 
 from shared.messages import Message, Payload, message, payload
-from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, _non_negative
+from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, check_non_negative
 
 
 class CheckName(enum.StrEnum):
@@ -53,8 +53,8 @@ class Violation(Payload):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_negative("Violation", "segment_index", self.segment_index)
-        _non_negative("Violation", "sample", self.sample)
+        check_non_negative("Violation", "segment_index", self.segment_index)
+        check_non_negative("Violation", "sample", self.sample)
 
     def to_dict(self) -> dict[str, Any]:
         """Its entry in report.json (every field, in order; ``check`` its string)."""
@@ -87,8 +87,8 @@ class Report(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_negative("Report", "samples", self.samples)
-        _non_negative("Report", "violation_count", self.violation_count)
+        check_non_negative("Report", "samples", self.samples)
+        check_non_negative("Report", "violation_count", self.violation_count)
         for name in ("time_optimal_bound", "bound_ratio"):
             value = getattr(self, name)
             if value is not None and not value > 0:

@@ -19,7 +19,7 @@ import numpy as np
 from shared.messages import Array, Message, Payload, message, payload
 
 
-def _non_negative(owner: str, name: str, value: int | float) -> None:
+def check_non_negative(owner: str, name: str, value: int | float) -> None:
     """TypeError naming ``owner.name`` when ``value`` is negative (the construction checks of
     the records below; a decoded record's error also names its place in the message)."""
     if value < 0:
@@ -48,7 +48,7 @@ class SegmentInfo(Payload):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_negative("SegmentInfo", "index", self.index)
+        check_non_negative("SegmentInfo", "index", self.index)
 
     def to_dict(self) -> dict[str, object]:
         """The row of report.json's segment table (every field, in order)."""
@@ -83,7 +83,7 @@ class Adjustment(Payload):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _non_negative("Adjustment", "segment_index", self.segment_index)
+        check_non_negative("Adjustment", "segment_index", self.segment_index)
 
     def to_dict(self) -> dict[str, object]:
         """Its entry in report.json (every field, in order)."""
@@ -129,9 +129,9 @@ class TcpTrajectory(Message):
                             f"segment table of {len(self.segments)}")
         if not self.cycle > 0:
             raise TypeError(f"Task.cycle: must be positive, got {self.cycle!r}")
-        _non_negative("Task", "duration", self.duration)
+        check_non_negative("Task", "duration", self.duration)
         if self.time_optimal_bound is not None:
-            _non_negative("Task", "time_optimal_bound", self.time_optimal_bound)
+            check_non_negative("Task", "time_optimal_bound", self.time_optimal_bound)
 
     @property
     def samples(self) -> int:
