@@ -3,7 +3,7 @@ far it lies outside.
 
 The reachable zone of a wrist orientation is where the pose is reachable and not singular,
 point E is in the work zone and every axis in its range (the rules of
-``services.kinematics.checks.pose_problems``).  :func:`reach_fix` takes the report's root cause
+``shared.checks.pose_problems``).  :func:`reach_fix` takes the report's root cause
 (a stretch out of reach, a work zone or a joint position violation), finds the user point nearest
 to it (one outside the zone itself first) and searches along +-x, +-y and +-z for the nearest
 pose in the zone; the hint names the point, the axis and the distance.
@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared import kinematics as kin
+from shared.checks import Cause, cause_of, pose_problems
 from shared.config import RobotConfig
-from shared.report import Report
+from shared.report import CheckName, Report
 from shared.trajectory import TcpTrajectory
 
-from services.kinematics.checks import Cause, cause_of, pose_problems
 from services.segmenter.points import PointTable
 
 #: the search along each axis: steps of STEP [m] up to REACH_SEARCH [m], then refined to FINE [m]
@@ -113,7 +113,7 @@ def _root_samples(report: Report, task: TcpTrajectory) -> np.ndarray:
     if not report.violations or cause_of(report.violations[0].check) is Cause.DERIVATIVE:
         return np.zeros(0, dtype=int)
     for v in report.violations:
-        if v.check == "not_evaluated":
+        if v.check is CheckName.NOT_EVALUATED:
             n = int(round(v.value / task.cycle)) + 1
             idx = np.arange(v.sample, min(v.sample + n, task.samples))
             return idx[:: max(1, idx.size // MAX_STRETCH)]

@@ -13,7 +13,6 @@ from shared.settings import PlanSettings
 
 from deltaplan.cli import main
 from deltaplan.pipeline import plan
-from services.kinematics.wire import report_message
 from services.recorder.mcap_io import read_recording, run_info
 from services.recorder.recorder import Recorder
 from services.segmenter.points import read_points
@@ -31,7 +30,7 @@ def reports():
     broken = plan(read_points(REPO / "examples" / "arc_and_wrist.csv"), robot,
                   PlanSettings(v_max=0.1, a_max=0.5, j_max=2, strict=True)).report
     assert ok.ok and not broken.ok
-    return report_message(ok), report_message(broken)
+    return ok, broken
 
 
 def _trace(n=50):
