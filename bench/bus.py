@@ -24,18 +24,22 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared import bus, keys
-from shared.messages import Array, Message, message
+from shared.envelope import Message, message
+from shared.registry import register
+from shared.schema import Array
 
 ROBOT = "bench"
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@register
 @message("BenchPing", 1, kind="request")
 class BenchPing(Message):
     n: int
     data: Array("<f8", (None, 5))
 
 
+@register
 @message("BenchPong", 1)
 class BenchPong(Message):
     n: int

@@ -23,8 +23,9 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared.codec import Limits
-from shared.messages import Trace, decode
+from shared.messages import Trace
 from shared.plan_messages import Joint, Task
+from shared.registry import decode
 
 ENV = dict(robot="rl5-1450", run="20261214T000000000Z-bench1", source="bench")
 

@@ -19,7 +19,7 @@ from pathlib import Path
 from shared import bus, keys
 from shared.config import load_robot
 from shared.limits import PLAN_LIMITS
-from shared.messages import decode
+from shared.registry import decode
 from shared.settings import PlanSettings
 
 from bench.load import stack

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 from shared import bus, keys
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import check_points, leaves_speeds_blank
-from shared.messages import Error, Message
+from shared.messages import Error
 from shared.plan_messages import Joint, Task
 from shared.plan_messages import Report as ReportMessage
 from shared.report import Report

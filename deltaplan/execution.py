@@ -24,8 +24,9 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from shared import bus, keys
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import REFUSAL_CODES, Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
+from shared.messages import REFUSAL_CODES, Abort, Deviation, Error, Execute, Progress, Status, Trace, Upload
 
 PLC_CODES = {"plc", "plc_refused", "plc_fault", "plc_access_denied", "plc_connection_lost",
              "plc_restarted", "transport"}

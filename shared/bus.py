@@ -49,7 +49,8 @@ from shared import keys
 from shared.errors import DeltaplanError, InputError, TransportError
 
 if TYPE_CHECKING:  # the message types are imported where they are used: the router needs none
-    from shared.messages import Alive, Message
+    from shared.envelope import Message
+    from shared.messages import Alive
 
 log = logging.getLogger("deltaplan.bus")
 
@@ -437,7 +438,7 @@ def subscribe(session: zenoh.Session, keyexpr: str, callback: Handler,
     """Subscribe to decoded messages: ``callback(key, message)``; a payload that does not
     decode goes to ``on_error(key, payload, DecodeError)`` (default: one log line)."""
     from shared.codec import DecodeError
-    from shared.messages import decode
+    from shared.registry import decode
 
     def on_raw(key: str, payload: bytes, _now: int) -> None:
         try:
@@ -458,7 +459,8 @@ def ask_trace(session: zenoh.Session, robot: str, run: str, timeout: float = 3.0
     Both answer on the same key, so the get asks for every reply (no consolidation: with it
     only one of the two would survive)."""
     from shared.codec import DecodeError
-    from shared.messages import Deviation, Trace, decode
+    from shared.messages import Deviation, Trace
+    from shared.registry import decode
     trace = dev = None
     replies = session.get(keys.run_key(robot, run, "trace"), timeout=timeout,
                           consolidation=zenoh.ConsolidationMode.NONE)

@@ -11,8 +11,9 @@ from typing import Annotated
 
 import numpy as np
 
+from shared.envelope import Message, message
 from shared.limits import PLAN_LIMITS
-from shared.messages import Array, MaxItems, Message, Payload, message, payload
+from shared.schema import Array, MaxItems, Payload, payload
 
 
 @payload

@@ -66,9 +66,11 @@ from typing import Any, Generic, TypeVar, cast
 from shared import bus, keys
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
+from shared.envelope import Message
 from shared.errors import BusyError, DeltaplanError, ShortenFilter
 from shared.lifetime import ENV_PARENT, watch_parent  # noqa: F401 - re-exported for the services
-from shared.messages import Alive, Error, Message, decode
+from shared.messages import Alive, Error
+from shared.registry import decode
 
 #: the message type a stage consumes (its ``input_types``; Message when it takes any)
 In = TypeVar("In", bound=Message)

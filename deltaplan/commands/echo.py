@@ -12,7 +12,7 @@ import time
 
 from shared import bus
 from shared.errors import DeltaplanError
-from shared.messages import decode
+from shared.registry import decode
 
 
 def register(sub: argparse._SubParsersAction) -> None:

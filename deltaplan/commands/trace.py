@@ -24,7 +24,8 @@ from shared import bus, keys
 from shared.codec import DecodeError
 from shared.csvio import write_table
 from shared.errors import InputError, TransportError
-from shared.messages import Deviation, Trace, decode
+from shared.messages import Deviation, Trace
+from shared.registry import decode
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from services.recorder.mcap_io import find_recordings, read_recording

@@ -24,11 +24,13 @@ import numpy as np
 from shared import keys, names
 from shared import kinematics as kin
 from shared.config import RobotConfig
+from shared.envelope import Message
 from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
+from shared.messages import REFUSAL_CODES, Deviation, Error, Status, Trace
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
 from shared.plan_messages import Report as ReportMessage
+from shared.registry import decode
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings

@@ -65,10 +65,12 @@ from urllib.parse import urlsplit
 from shared import bus, keys, names
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
+from shared.envelope import Message
 from shared.errors import DeltaplanError, InputError, TransportError
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload, decode
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, Status, Trace, Upload
 from shared.plan_messages import Segments
+from shared.registry import decode
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings

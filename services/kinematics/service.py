@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 from shared.config import RobotConfig
+from shared.envelope import Message
 from shared.limits import PLAN_LIMITS, check_count
-from shared.messages import Message
 from shared.plan_messages import Task
 
 from services.kinematics.core import check

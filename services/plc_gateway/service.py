@@ -49,13 +49,15 @@ import zenoh
 from shared import bus, keys
 from shared.codec import DecodeError, NonFiniteError
 from shared.config import RobotConfig
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Status, Trace, Upload, decode
+from shared.messages import Abort, Alive, Deviation, Execute, Progress, Status, Trace, Upload
 from shared.plan_messages import Joint
 from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
+from shared.registry import decode
 from shared.report import Report
 from shared.service import error_from_exception, package_version, watch_parent
 

@@ -351,7 +351,8 @@ def is_refusal(data: bytes) -> bool:
     """Whether a recorded payload is an Error refusing a command for a run that had gone to
     the PLC already (:data:`shared.messages.REFUSAL_CODES`)."""
     from shared.errors import DeltaplanError
-    from shared.messages import REFUSAL_CODES, Error, decode
+    from shared.messages import REFUSAL_CODES, Error
+    from shared.registry import decode
     try:
         msg = decode(data)
     except DeltaplanError:

@@ -64,8 +64,10 @@ from typing import Any, Literal
 
 from shared import bus, keys, names
 from shared.config import load_robot
+from shared.envelope import Message
 from shared.errors import BusyError, DeltaplanError, StorageError, shorten
-from shared.messages import TERMINAL_STATES, Alive, Error, Health, Message, decode
+from shared.messages import TERMINAL_STATES, Alive, Error, Health
+from shared.registry import decode
 from shared.service import error_from_exception, package_version, setup_logging, watch_parent
 
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake

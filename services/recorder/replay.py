@@ -28,8 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared import keys
+from shared.envelope import Message
 from shared.errors import DeltaplanError, InputError
-from shared.messages import Message, decode
+from shared.registry import decode
 
 from services.recorder.mcap_io import read_recording
 

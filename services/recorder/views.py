@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.messages import Message, Progress, Trace
+from shared.envelope import Message
+from shared.messages import Progress, Trace
 
 MAX_POINTS = 20_000
 

@@ -1,4 +1,4 @@
-"""Fuzzing every msgpack decoder: every registered message type (shared.messages.registered()).
+"""Fuzzing every msgpack decoder: every registered message type (shared.registry.registered()).
 
 Inputs: valid messages of every type built from their field specs, and real pipeline messages
 (PlanRequest, Segments, Task, Joint, Report of a planned example), then mutated in their plain
@@ -27,12 +27,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from shared import messages as M
+from shared import schema as S
 from shared.codec import ALLOWED_DTYPES, DecodeError
 from shared.config import load_robot
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import Array, Message, decode, registered
 from shared.plan_messages import Joint, PlanRequest, Report, Segments, Task
+from shared.registry import decode, registered
+from shared.schema import Array
 from shared.settings import PlanSettings
 
 from services.kinematics import service as kinematics_service
@@ -74,30 +76,30 @@ def _array_map(dtype: str, shape: tuple[int, ...], draw) -> dict:
     return {"dtype": dtype, "shape": list(shape), "data": np.asarray(values, dtype=np.dtype(dtype)).tobytes()}
 
 
-def _wire(spec: M.Spec, draw, dims: dict, depth: int = 0):
+def _wire(spec: S.Spec, draw, dims: dict, depth: int = 0):
     """A valid wire (plain) value of one field spec."""
-    if isinstance(spec, M._Str):
+    if isinstance(spec, S._Str):
         return draw(st.text(max_size=8))
-    if isinstance(spec, M._Bytes):
+    if isinstance(spec, S._Bytes):
         return draw(st.binary(max_size=8))
-    if isinstance(spec, M._Bool):
+    if isinstance(spec, S._Bool):
         return draw(st.booleans())
-    if isinstance(spec, M._Int):
+    if isinstance(spec, S._Int):
         return draw(st.integers(-2**63, 2**63 - 1))
-    if isinstance(spec, M._Float):
+    if isinstance(spec, S._Float):
         return draw(FLOATS)
-    if isinstance(spec, M._PlainList):
+    if isinstance(spec, S._PlainList):
         return draw(st.lists(PLAIN, max_size=3))
-    if isinstance(spec, M._PlainDict):
+    if isinstance(spec, S._PlainDict):
         return draw(st.dictionaries(st.text(max_size=6), PLAIN, max_size=3))
-    if isinstance(spec, M._List):
+    if isinstance(spec, S._List):
         return [_wire(spec.item, draw, dims, depth + 1) for _ in range(draw(st.integers(0, 2 if depth else 3)))]
-    if isinstance(spec, M._Dict):
+    if isinstance(spec, S._Dict):
         return {draw(st.text(max_size=4)): _wire(spec.value, draw, dims, depth + 1)
                 for _ in range(draw(st.integers(0, 2)))}
-    if isinstance(spec, M._Optional):
+    if isinstance(spec, S._Optional):
         return None if draw(st.booleans()) else _wire(spec.inner, draw, dims, depth)
-    if isinstance(spec, M._Literal):
+    if isinstance(spec, S._Literal):
         return draw(st.sampled_from(spec.values))
     if isinstance(spec, Array):
         shape = []
@@ -109,7 +111,7 @@ def _wire(spec: M.Spec, draw, dims: dict, depth: int = 0):
             else:
                 shape.append(draw(st.integers(0, 4)))
         return _array_map(spec.dtype, tuple(shape), draw)
-    if isinstance(spec, M._Nested):
+    if isinstance(spec, S._Nested):
         return _body(spec.cls, draw, depth + 1)
     raise AssertionError(f"no strategy for {spec!r}")  # a new Spec kind: teach this test
 

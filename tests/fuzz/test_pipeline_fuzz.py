@@ -29,7 +29,7 @@ from shared.errors import (
     RunTooLargeError,
     SegmentError,
 )
-from shared.messages import decode
+from shared.registry import decode
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import PlanResult, plan_points

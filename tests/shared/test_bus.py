@@ -12,7 +12,8 @@ import pytest
 
 from shared import bus, keys
 from shared.errors import TransportError
-from shared.messages import Error, Trace, decode
+from shared.messages import Error, Trace
+from shared.registry import decode
 
 from tests.conftest import wait_until
 from tests.shared.toy_stage import ToyAnswer, ToyRequest

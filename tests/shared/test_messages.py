@@ -10,25 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from shared import messages as M
+from shared import schema as S
 from shared.codec import DecodeError, EncodeError
-from shared.messages import (
-    Abort,
-    Alive,
-    Array,
-    Deviation,
-    Error,
-    Execute,
-    Message,
-    Payload,
-    Progress,
-    Status,
-    Trace,
-    Upload,
-    decode,
-    message,
-    payload,
-)
+from shared.envelope import Message, message
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, Status, Trace, Upload
+from shared.registry import decode, register, registered
+from shared.schema import Array, Payload, payload
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "messages.md"
 ENV = dict(robot="rl5-1450", run="20261214T012345123Z-abcdef", source="test")
@@ -41,6 +28,7 @@ class _Item(Payload):
     tags: list[str] = ()
 
 
+@register
 @message("TestAll", 1)
 class _All(Message):
     s: str
@@ -223,9 +211,12 @@ def test_declaration_errors():
         class _Bad(Message):
             x: set
     with pytest.raises(ValueError, match="already registered"):
+        @register
         @message("Trace", 1)
         class Trace2(Message):
             x: int
+    with pytest.raises(TypeError, match="not a @message class"):
+        register(Message)
     with pytest.raises(ValueError, match="dtype"):
         Array("<f4", 1)
 
@@ -238,7 +229,7 @@ def test_summary_shows_arrays_as_dtype_and_shape():
 # ---------------------------------------------------------------- docs/messages.md in step
 
 def _ours():
-    return [c for c in M.registered() if c.__module__.startswith(("shared.", "services."))]
+    return [c for c in registered() if c.__module__.startswith(("shared.", "services."))]
 
 
 def test_docs_list_every_registered_message_and_field():
@@ -261,12 +252,12 @@ def _nested(cls):
     out = []
 
     def walk(spec):
-        if isinstance(spec, M._Nested):
+        if isinstance(spec, S._Nested):
             out.append(spec)
             for s in spec.cls._specs.values():
                 walk(s)
         for attr in ("inner", "item", "value"):
-            if isinstance(getattr(spec, attr, None), M.Spec):
+            if isinstance(getattr(spec, attr, None), S.Spec):
                 walk(getattr(spec, attr))
     for s in cls._specs.values():
         walk(s)

@@ -8,7 +8,8 @@ import pytest
 from shared import keys, names
 from shared.codec import DecodeError
 from shared.errors import ConfigError, DeltaplanError, InputError, PointError, SegmentError, ShortenFilter, shorten
-from shared.messages import Status, decode
+from shared.messages import Status
+from shared.registry import decode
 
 #: '..' and '.', a slash, Zenoh's wildcards and verbatim chunk, whitespace and control
 #: characters, empty, overlong, and unicode tricks: fullwidth dots and letters, a Cyrillic

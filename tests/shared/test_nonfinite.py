@@ -16,10 +16,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared import messages as M
+from shared import schema as S
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite
-from shared.messages import Array, Deviation, Error, Progress, Trace, decode, registered
+from shared.messages import Deviation, Error, Progress, Trace
 from shared.plan_messages import PlanRequest, PointRecord, SettingsRecord
+from shared.registry import decode, registered
+from shared.schema import Array
 
 # deltaplan's own types: other tests register toy types of their own (tests/shared/toy_stage.py,
 # the recorder's TestBadView), and which of them are registered depends on the test order
@@ -64,33 +66,33 @@ def _plain(draw, path, top, slots, allowed, depth=0):
 
 def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     allowed = allowed or spec.nonfinite is not None
-    if isinstance(spec, M._Float):
+    if isinstance(spec, S._Float):
         box = {"v": draw(FIN)}
         slots.append(Slot(path, top, None, allowed, lambda vals, box=box: box.__setitem__("v", vals[0])))
         return box
-    if isinstance(spec, M._Str):
+    if isinstance(spec, S._Str):
         return "x"
-    if isinstance(spec, M._Bytes):
+    if isinstance(spec, S._Bytes):
         return b"x"
-    if isinstance(spec, M._Bool):
+    if isinstance(spec, S._Bool):
         return draw(st.booleans())
-    if isinstance(spec, M._Int):
+    if isinstance(spec, S._Int):
         return draw(st.integers(0, 9))
-    if isinstance(spec, M._Literal):
+    if isinstance(spec, S._Literal):
         return spec.values[0]
-    if isinstance(spec, M._PlainDict):
+    if isinstance(spec, S._PlainDict):
         return {k: _plain(draw, f"{path}.{k}", top, slots, allowed, 1)
                 for k in draw(st.lists(KEYS, min_size=1, max_size=2, unique=True))}
-    if isinstance(spec, M._PlainList):
+    if isinstance(spec, S._PlainList):
         return [_plain(draw, f"{path}[{i}]", top, slots, allowed, 1)
                 for i in range(draw(st.integers(1, 2)))]
-    if isinstance(spec, M._List):
+    if isinstance(spec, S._List):
         return [_wire(spec.item, draw, dims, f"{path}[{i}]", top, slots, allowed, depth + 1)
                 for i in range(draw(st.integers(1, 2)))]
-    if isinstance(spec, M._Dict):
+    if isinstance(spec, S._Dict):
         return {k: _wire(spec.value, draw, dims, f"{path}.{k}", top, slots, allowed, depth + 1)
                 for k in draw(st.lists(KEYS, min_size=1, max_size=2, unique=True))}
-    if isinstance(spec, M._Optional):
+    if isinstance(spec, S._Optional):
         if draw(st.integers(0, 3)) == 0:
             return None
         return _wire(spec.inner, draw, dims, path, top, slots, allowed, depth)
@@ -111,7 +113,7 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
                     arr.reshape(-1)[flat] = v
             slots.append(Slot(path, top, shape, allowed, put))
         return node
-    if isinstance(spec, M._Nested):
+    if isinstance(spec, S._Nested):
         return _body(spec.cls, draw, f"{path}.", top, slots, allowed, depth + 1)
     raise AssertionError(f"no generator for {spec!r}: teach this test the new field type")
 
@@ -160,14 +162,14 @@ def corrupted(draw, cls):
 
 
 def _float_bearing(spec) -> bool:
-    if isinstance(spec, (M._Float, M._PlainDict, M._PlainList)):
+    if isinstance(spec, (S._Float, S._PlainDict, S._PlainList)):
         return True
     if isinstance(spec, Array):
         return spec.dtype == "<f8"
-    if isinstance(spec, M._Nested):
+    if isinstance(spec, S._Nested):
         return any(_float_bearing(s) for s in spec.cls._specs.values())
     return any(_float_bearing(getattr(spec, k)) for k in ("item", "value", "inner")
-               if isinstance(getattr(spec, k, None), M.Spec))
+               if isinstance(getattr(spec, k, None), S.Spec))
 
 
 def test_types_without_floats_are_the_commands_and_alive():
@@ -229,7 +231,7 @@ def test_nonfinite_is_refused_at_construction(cls, data):
     if slot is None:
         return
     spec = cls._specs[slot.top]
-    if isinstance(spec, M._Nested) or isinstance(getattr(spec, "item", None), M._Nested):
+    if isinstance(spec, S._Nested) or isinstance(getattr(spec, "item", None), S._Nested):
         return  # records are built by their own class: see test_records_name_the_field
     raw = msgpack.unpackb(payload, raw=False)
     good = decode(clean)  # the same message before the NaN went in

@@ -13,11 +13,14 @@ import time
 if __name__ == "__main__":  # run as a script: make the repository importable
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
+from shared.envelope import Message, message
 from shared.errors import PointError
-from shared.messages import Array, Message, message
+from shared.registry import register
+from shared.schema import Array
 from shared.service import main
 
 
+@register
 @message("ToyRequest", 1)
 class ToyRequest(Message):
     x: float
@@ -25,6 +28,7 @@ class ToyRequest(Message):
     fail: str = ""
 
 
+@register
 @message("ToyAnswer", 1)
 class ToyAnswer(Message):
     y: float

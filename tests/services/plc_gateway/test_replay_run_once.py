@@ -22,9 +22,10 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
-from shared.messages import Error, Execute, Upload, decode
+from shared.messages import Error, Execute, Upload
 from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import PlcState
+from shared.registry import decode
 from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points

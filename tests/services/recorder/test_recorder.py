@@ -9,7 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared import keys
-from shared.messages import Abort, Array, Error, Message, Progress, Status, Trace, Upload, message
+from shared.envelope import Message, message
+from shared.messages import Abort, Error, Progress, Status, Trace, Upload
+from shared.registry import register
+from shared.schema import Array
 
 from services.recorder import views
 from services.recorder.mcap_io import RunWriter, read_recording, run_info
@@ -108,6 +111,7 @@ def test_progress_goes_to_the_file_of_its_run_or_the_session_file(tmp_path):
     assert rec.recorded == 3
 
 
+@register
 @message("TestBadView", 1, kind="task")
 class _BadView(Message):
     x: int

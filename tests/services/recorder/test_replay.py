@@ -5,8 +5,9 @@ import pytest
 
 from shared import keys
 from shared.errors import InputError
-from shared.messages import Abort, Execute, Progress, Status, Upload, decode
+from shared.messages import Abort, Execute, Progress, Status, Upload
 from shared.plan_messages import PlanRequest
+from shared.registry import decode
 from shared.settings import PlanSettings
 
 from services.recorder.mcap_io import RunWriter

@@ -10,7 +10,9 @@ import pytest
 from mcap.reader import make_reader
 
 from shared import keys
-from shared.messages import Message, Status, Trace, message
+from shared.envelope import Message, message
+from shared.messages import Status, Trace
+from shared.registry import register
 
 from services.recorder import views
 from services.recorder.intake import Intake
@@ -178,6 +180,7 @@ def test_the_queue_is_bounded_by_messages_and_bytes_and_its_drops_are_reported(t
     assert rec.health().counters["dropped"] == 4
 
 
+@register
 @message("TestSlowView", 1, kind="task")
 class _SlowView(Message):
     x: int
