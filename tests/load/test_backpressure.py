@@ -5,7 +5,7 @@ a hung process) fills the router's queue towards it and the router stops forward
 publishers block.  Zenoh closes a link whose BLOCK push waited ``wait_before_close``; with its
 default (5 s) on both sides, the publisher's own link to the router was as likely to be closed
 as the stalled consumer's, and what the publisher had queued was silently lost (this test fails
-in 4 of 5 trials with the clients at 5 s).  shared/bus.py gives the clients a longer
+in 4 of 5 trials with the clients at 5 s).  shared/bus/config.py gives the clients a longer
 wait than the router (ROUTER_BLOCK_CLOSE_US < CLIENT_BLOCK_CLOSE_US): the router cuts the
 stalled consumer after 5 s and every other subscriber gets every message."""
 import os
