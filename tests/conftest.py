@@ -18,12 +18,22 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+#: the example point tables: tests open them by this path, never relative to the working
+#: directory, so that pytest runs from any directory
+EXAMPLES = REPO / "examples"
+#: the tests' own data files (tests/data/)
+DATA = REPO / "tests" / "data"
 PY = sys.executable
 #: the children's $XDG_STATE_HOME (the gateway's record of executed runs): the test session's own
 #: folder, never the developer's or CI's home
 STATE_HOME = tempfile.mkdtemp(prefix="deltaplan-test-state-")
 atexit.register(shutil.rmtree, STATE_HOME, True)
 os.environ["XDG_STATE_HOME"] = STATE_HOME  # also for stacks a test starts in process
+
+
+def example(name: str) -> str:
+    """The path of ``examples/<name>`` (a str, as ``read_points`` and the command line take it)."""
+    return str(EXAMPLES / name)
 
 
 def child_env(**extra: str) -> dict[str, str]:

@@ -16,7 +16,7 @@ import pytest
 
 from deltaplan import commands
 from deltaplan.cli import COMMANDS, build_parser, chosen_command
-from tests.conftest import REPO
+from tests.conftest import REPO, example
 
 HEAVY = ("numpy", "scipy", "matplotlib", "zenoh", "asyncua", "mcap", "msgpack", "cryptography")
 
@@ -76,7 +76,7 @@ def test_a_command_loads_only_what_it_uses(command, allowed):
 
 def test_a_plan_in_process_loads_neither_the_bus_nor_matplotlib_nor_scipy(tmp_path):
     code = ("from deltaplan.cli import main\n"
-            f"assert main(['plan', 'examples/pick_and_place.csv', '-o', {str(tmp_path)!r}, "
+            f"assert main(['plan', {example('pick_and_place.csv')!r}, '-o', {str(tmp_path)!r}, "
             "'--v-max', '0.05', '--a-max', '0.2', '--j-max', '0.4']) == 0")
     assert _loaded(code) == {"numpy"}
     assert (tmp_path / "trajectory.csv").is_file()

@@ -11,7 +11,6 @@ refuse it; where the wrist sets the pace the TCP waits, near the time-optimal bo
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +25,7 @@ from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler.core import time_scale
 from services.timescaler.scurve import plan_scurve
+from tests.conftest import EXAMPLES, example
 from tests.limits_check import limit_problems, result_problems
 
 ROBOT = load_robot()
@@ -40,10 +40,10 @@ LIMITS = ["--v-max", "0.05", "--a-max", "0.2", "--j-max", "0.4"]
 CASES = {
     "arc": "\n".join([HEADER, "A,0.05,0,-1.40,0,0,0,0,,", "B,0,0.05,-1.40,0,1,,,,", "C,-0.05,0,-1.40,0,0,0,0,,"]),
     "circle": "\n".join([HEADER, "A,0.05,0,-1.40,0,0,0,0,,", "B,-0.05,0,-1.40,0,1,,,,", "C,0.05,0,-1.40,0,0,0,0,,"]),
-    "blank_blends": blank_speeds(Path("examples/pick_and_place.csv").read_text()),
-    "blank_v_blend": Path("examples/pick_and_place.csv").read_text().replace("0.05,0.03\n", "0.05,\n"),
-    "fast_v_blend": Path("examples/pick_and_place.csv").read_text().replace("0.05,0.03\n", "0.05,0.05\n"),
-    "blank_cuboid": blank_speeds(Path("examples/cuboid_small.csv").read_text()),
+    "blank_blends": blank_speeds((EXAMPLES / "pick_and_place.csv").read_text()),
+    "blank_v_blend": (EXAMPLES / "pick_and_place.csv").read_text().replace("0.05,0.03\n", "0.05,\n"),
+    "fast_v_blend": (EXAMPLES / "pick_and_place.csv").read_text().replace("0.05,0.03\n", "0.05,0.05\n"),
+    "blank_cuboid": blank_speeds((EXAMPLES / "cuboid_small.csv").read_text()),
     "wrist": "\n".join([HEADER, "A,0,0,-1.40,0,0,0,0,,", "B,0.002,0,-1.40,0,0,180,30,,"]),
 }
 #: the cases with a given value the planner must lower, and the words naming it
@@ -117,12 +117,13 @@ def test_strict_keeps_blank_speeds_free(tmp_path, name):
     assert main(["plan", str(src), "-o", str(tmp_path / "out"), *LIMITS, "--strict"]) == 0
 
 
-@pytest.mark.parametrize("path, duration", [("examples/pick_and_place.csv", 10.3014),
-                                            ("examples/cuboid_small.csv", 22.767),
-                                            ("examples/cuboid_large.csv", 23.397)])
-def test_thesis_trajectories_are_the_thesis_laws_bit_for_bit(path, duration):
+@pytest.mark.parametrize("name, duration", [("pick_and_place.csv", 10.3014),
+                                            ("cuboid_small.csv", 22.767),
+                                            ("cuboid_large.csv", 23.397)])
+def test_thesis_trajectories_are_the_thesis_laws_bit_for_bit(name, duration):
     """Nothing needs lowering at the thesis speeds and limits: the plan is the thesis laws'
     trajectory (time_scale of the segmenter's plan) array for array."""
+    path = example(name)
     r = plan(read_points(path), ROBOT, THESIS)
     thesis = time_scale(build_segments(read_points(path), THESIS, ROBOT), ROBOT)
     assert r.report.ok and r.report.adjustments == ()

@@ -11,6 +11,7 @@ from shared.config import load_robot
 from shared.csvio import read_table
 
 from deltaplan.cli import main
+from tests.conftest import example
 
 THESIS = ["--v-max", "0.05", "--a-max", "0.2", "--j-max", "0.4"]
 
@@ -18,7 +19,7 @@ THESIS = ["--v-max", "0.05", "--a-max", "0.2", "--j-max", "0.4"]
 @pytest.fixture(scope="module")
 def pick(tmp_path_factory):
     out = tmp_path_factory.mktemp("pick")
-    rc = main(["plan", "examples/pick_and_place.csv", "-o", str(out), *THESIS, "--plot"])
+    rc = main(["plan", example("pick_and_place.csv"), "-o", str(out), *THESIS, "--plot"])
     return rc, out
 
 
@@ -53,7 +54,7 @@ def test_written_joints_reproduce_the_written_tcp(pick):
 def test_limit_violation_exits_3_and_names_the_segment(tmp_path, capsys):
     """With --strict the arc keeps its given jerk along the path: the TCP jerk breaks 2 m/s^3
     and the value the planner would have lowered is named (without --strict: exit 0, lowered)."""
-    rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path), "--v-max", "0.1", "--a-max", "0.5",
+    rc = main(["plan", example("arc_and_wrist.csv"), "-o", str(tmp_path), "--v-max", "0.1", "--a-max", "0.5",
                "--j-max", "2", "--strict"])
     assert rc == 3
     report = json.loads((tmp_path / "report.json").read_text())
@@ -66,7 +67,7 @@ def test_limit_violation_exits_3_and_names_the_segment(tmp_path, capsys):
     assert "violation" in out
     assert out.splitlines()[-1].startswith("hint: --strict keeps the given values in ")
     assert "Arc B-C-D" in out.splitlines()[-1]
-    rc = main(["plan", "examples/arc_and_wrist.csv", "-o", str(tmp_path / "lowered"), "--v-max", "0.1",
+    rc = main(["plan", example("arc_and_wrist.csv"), "-o", str(tmp_path / "lowered"), "--v-max", "0.1",
                "--a-max", "0.5", "--j-max", "2"])
     assert rc == 0
     assert "lowered: Arc B-C-D: jerk along the path 2 -> " in capsys.readouterr().out
@@ -129,4 +130,4 @@ def test_a_plan_larger_than_the_limits_one_line_exit_2(tmp_path, body, args, fra
 
 
 def test_bad_limit_option_exit_2(tmp_path):
-    assert main(["plan", "examples/pick_and_place.csv", "-o", str(tmp_path), "--v-max", "-1"]) == 2
+    assert main(["plan", example("pick_and_place.csv"), "-o", str(tmp_path), "--v-max", "-1"]) == 2

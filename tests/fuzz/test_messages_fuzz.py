@@ -43,6 +43,7 @@ from services.segmenter import service as segmenter_service
 from services.segmenter.points import read_points
 from services.segmenter.wire import request_from_message, request_message
 from services.timescaler import service as timescaler_service
+from tests.conftest import example
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 # extreme values (1e300 coordinates) make numpy warn of overflow on their way to the refusal
@@ -133,7 +134,7 @@ def valid_plain(draw, cls):
 
 def _seeds() -> list[Message]:
     """Real pipeline messages: a short planned example at a 10 ms cycle (a few hundred samples)."""
-    points = read_points("examples/arc_and_wrist.csv")
+    points = read_points(example("arc_and_wrist.csv"))
     req = request_message(points, PlanSettings(cycle=0.01))
     seg = segmenter_service.handle(req, ROBOT)
     task = timescaler_service.handle(seg, ROBOT)

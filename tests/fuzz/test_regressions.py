@@ -13,6 +13,8 @@ from shared.codec import NonFiniteError
 from shared.config import default_robot_text, load_robot, parse_robot
 from shared.errors import ConfigError
 
+from tests.conftest import example
+
 
 def _changed(msg, **changes):
     """``dataclasses.replace(msg, **changes)``; a NaN or inf, which the message layer refuses
@@ -92,7 +94,7 @@ def _request(**changes):
 
     from services.segmenter.points import read_points
     from services.segmenter.wire import request_message
-    req = request_message(read_points("examples/pick_and_place.csv"), PlanSettings())
+    req = request_message(read_points(example("pick_and_place.csv")), PlanSettings())
     points = list(req.points)
     points[1] = _changed(points[1], **changes)
     return dataclasses.replace(req, points=points)
@@ -127,7 +129,7 @@ def _plan_dict():
 
     from services.segmenter.core import build_segments
     from services.segmenter.points import read_points
-    plan = build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(), load_robot())
+    plan = build_segments(read_points(example("arc_and_wrist.csv")), PlanSettings(), load_robot())
     return plan.to_dict()
 
 
@@ -233,7 +235,7 @@ def _planned():
     from services.segmenter.wire import request_message
     from services.timescaler.service import handle as timescaler
     robot = load_robot()
-    req = request_message(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01, strict=True))
+    req = request_message(read_points(example("arc_and_wrist.csv")), PlanSettings(cycle=0.01, strict=True))
     task = timescaler(segmenter(req, robot), robot)
     joint, report = kinematics(task, robot)
     return robot, task, joint, report

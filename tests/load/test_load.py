@@ -12,10 +12,11 @@ from shared.settings import PlanSettings
 
 from bench.load import GOOD_RUN, check_recordings, run_load, stack
 from services.segmenter.points import parse_points, read_points
+from tests.conftest import example
 
 ROBOT = load_robot()
 RUNS = 50
-GOOD = read_points("examples/pick_and_place.csv")
+GOOD = read_points(example("pick_and_place.csv"))
 # the last point has a blend radius: the segmenter refuses it (a named RemoteError)
 BAD = parse_points("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.1,0,-1.4,0.02,0,0\n")
 

@@ -15,7 +15,7 @@ from shared.settings import PlanSettings
 from deltaplan.client import RemoteError, submit_points
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points, read_points
-from tests.conftest import wait_until
+from tests.conftest import example, wait_until
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -36,7 +36,7 @@ def stages(tmp_path_factory):
 
 def test_plan_through_the_bus_equals_the_in_process_plan(stages):
     endpoint, _ = stages
-    points = read_points("examples/pick_and_place.csv")
+    points = read_points(example("pick_and_place.csv"))
     local = plan_points(points, ROBOT, THESIS)
     with bus.open_session(endpoint) as s:
         remote = submit_points(s, points, THESIS, ROBOT.name)
@@ -97,7 +97,7 @@ def test_a_stalled_stage_is_named(stages):
     os.kill(pid, signal.SIGSTOP)
     try:
         with bus.open_session(endpoint) as s, pytest.raises(TransportError, match="the timescaler did not answer"):
-            submit_points(s, read_points("examples/pick_and_place.csv"), THESIS, ROBOT.name, stage_timeout=1.5)
+            submit_points(s, read_points(example("pick_and_place.csv")), THESIS, ROBOT.name, stage_timeout=1.5)
     finally:
         os.kill(pid, signal.SIGCONT)
 
@@ -107,7 +107,7 @@ def test_up_restarts_a_killed_stage_and_later_runs_succeed(spawn, tmp_path):
     up = spawn.python("-m", "deltaplan", "up", "--endpoint", endpoint, "--recordings", str(tmp_path / "rec"),
                       "--only", "recorder,segmenter,timescaler,kinematics")
     up.wait_line(r"^ready$", timeout=40, stream="stdout")
-    points = read_points("examples/pick_and_place.csv")
+    points = read_points(example("pick_and_place.csv"))
     with bus.open_session(endpoint) as s:
         first = submit_points(s, points, THESIS, ROBOT.name)
         alive = {a.service: a for a in bus.query_alive(s, ROBOT.name)}
@@ -130,7 +130,7 @@ def test_the_segmenter_refuses_limits_above_the_robots_with_a_named_error(stages
     (issue 17 item 4): the segmenter stage answers with an Error of code 'limit' naming the field,
     the robot file's key and value; the run goes no further."""
     endpoint, _ = stages
-    points = read_points("examples/pick_and_place.csv")
+    points = read_points(example("pick_and_place.csv"))
     with bus.open_session(endpoint) as s:
         with pytest.raises(RemoteError) as info:
             submit_points(s, points, PlanSettings(v_max=0.05, a_max=50.0, j_max=0.4), ROBOT.name, stage_timeout=20)

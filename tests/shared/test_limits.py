@@ -2,7 +2,6 @@
 alone shapes the motion; the limits are checked before the work."""
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +16,10 @@ from services.segmenter.core import check_limits
 from services.segmenter.points import read_points
 from services.timescaler import core as timescaler
 from services.timescaler.scurve import plan_scurve
+from tests.conftest import EXAMPLES
 
 ROBOT = load_robot()
-EXAMPLES = sorted(Path("examples").glob("*.csv"))
+EXAMPLE_FILES = sorted(EXAMPLES.glob("*.csv"))
 
 
 def test_min_time_is_a_lower_bound_of_the_s_curve_and_exact_for_jerk_or_speed_alone():
@@ -38,7 +38,7 @@ def test_min_time_is_a_lower_bound_of_the_s_curve_and_exact_for_jerk_or_speed_al
     assert min_time(np.array([2.0]), 0.5, 1.0, 1.0, np.array([False]))[0] == 4.0
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", EXAMPLE_FILES, ids=lambda p: p.name)
 def test_the_bound_never_refuses_a_run_that_fits(path):
     """Every example at the thesis limits and at the robot's: with max_samples set to the
     samples the run really has, neither the segmenter's nor the timescaler's bound refuses it

@@ -25,7 +25,7 @@ from deltaplan.pipeline import plan_points
 from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
 from services.segmenter.points import read_points
-from tests.conftest import wait_until
+from tests.conftest import DATA, wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
 ROBOT = load_robot(None)
@@ -392,7 +392,7 @@ def test_examples_load_with_their_limits_line(offline):
 
 
 def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
-    table = read_points("tests/data/out_of_reach.csv")
+    table = read_points(str(DATA / "out_of_reach.csv"))
     res = plan_points(table, ROBOT, PlanSettings())
     out = api.plan_json("r2", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
     assert out["violations"][0]["check"] == "reach"

@@ -9,6 +9,7 @@ from shared.settings import PlanSettings
 from deltaplan.pipeline import plan_points
 from services.kinematics.reach import ReachFix, reach_fix
 from services.segmenter.points import parse_points
+from tests.conftest import example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -34,7 +35,7 @@ def test_a_feasible_plan_and_a_rate_limit_have_no_fix():
     assert res.report.ok and reach_fix(table, res.task, res.report, ROBOT) is None
     # the pick-and-place at the robot's own limits: joint rates over their limits (today), no reach
     from services.segmenter.points import read_points
-    table = read_points("examples/pick_and_place.csv")
+    table = read_points(example("pick_and_place.csv"))
     fast = plan_points(table, ROBOT, PlanSettings(v_max=1.5, a_max=10, j_max=200))
     assert all(v.check.startswith(("joint_jerk", "joint_acc", "joint_vel", "tcp_")) for v in fast.report.violations)
     assert reach_fix(table, fast.task, fast.report, ROBOT) is None

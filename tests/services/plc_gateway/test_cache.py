@@ -10,9 +10,10 @@ from shared.settings import PlanSettings
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.cache import RunEntry, plan_problem
 from services.segmenter.points import read_points
+from tests.conftest import DATA, example
 
 ROBOT = load_robot()
-POINTS = read_points("examples/pick_and_place.csv")
+POINTS = read_points(example("pick_and_place.csv"))
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def too_fast():
 @pytest.fixture(scope="module")
 def out_of_reach():
     """B out of reach: infeasible whatever the planner does about speeds."""
-    res = plan_points(read_points("tests/data/out_of_reach.csv"), ROBOT, PlanSettings())
+    res = plan_points(read_points(str(DATA / "out_of_reach.csv")), ROBOT, PlanSettings())
     assert not res.report.ok and res.report.violations[0].check == "reach"
     return res
 

@@ -10,6 +10,7 @@ from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
+from tests.conftest import example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -27,7 +28,7 @@ def error_of(rows: str, exc=PointError):
 
 
 def test_pick_and_place_segments():
-    plan = build_segments(read_points("examples/pick_and_place.csv"), THESIS, ROBOT)
+    plan = build_segments(read_points(example("pick_and_place.csv")), THESIS, ROBOT)
     assert [s.name for s in plan.segments] == ["Line A-B", "Blend at B", "Line B-C", "Blend at C", "Line C-D"]
     l1, b1, l2, b2, l3 = plan.segments
     assert (l1.v_start, l1.v_end) == (0.0, 0.05)
@@ -145,7 +146,7 @@ def test_per_point_limit_overrides():
 
 
 def test_segment_plan_round_trips_exactly():
-    plan = build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(v_max=0.1, a_max=0.5, j_max=2),
+    plan = build_segments(read_points(example("arc_and_wrist.csv")), PlanSettings(v_max=0.1, a_max=0.5, j_max=2),
                           ROBOT)
     again = type(plan).from_dict(plan.to_dict())
     assert again.to_dict() == plan.to_dict()

@@ -5,12 +5,13 @@ import pytest
 from shared.errors import InputError
 
 from services.segmenter.points import parse_points, read_points
+from tests.conftest import example
 
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend\n"
 
 
 def test_pick_and_place_file_reads_in_radians():
-    pts = read_points("examples/pick_and_place.csv")
+    pts = read_points(example("pick_and_place.csv"))
     assert [p.name for p in pts.points] == ["A", "B", "C", "D"]
     b = pts.points[1]
     assert (b.x, b.y, b.z, b.rho, b.v, b.v_blend) == (0.0408, -0.0483, -1.35, 0.04, 0.05, 0.03)

@@ -15,10 +15,11 @@ from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import bound as B
+from tests.conftest import example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
-EXAMPLES = ("examples/pick_and_place.csv", "examples/cuboid_small.csv", "examples/cuboid_large.csv")
+THESIS_EXAMPLES = ("pick_and_place.csv", "cuboid_small.csv", "cuboid_large.csv")
 #: the robot's own TCP limits, given (the examples' limits lines are the thesis's)
 ROBOT_LIMITS = PlanSettings(ROBOT.tcp.velocity, ROBOT.tcp.acceleration, ROBOT.tcp.jerk)
 
@@ -65,7 +66,7 @@ def test_reorientation_adds_the_wrist_rest_to_rest_time():
 
 @pytest.mark.parametrize("settings", [THESIS, ROBOT_LIMITS], ids=["thesis", "robot"])
 def test_the_profile_keeps_every_limit_at_its_grid_points(settings):
-    plan = build_segments(read_points("examples/pick_and_place.csv"), settings, ROBOT)
+    plan = build_segments(read_points(example("pick_and_place.csv")), settings, ROBOT)
     b = B.bound_details(plan, ROBOT)
     (idx, _), = b.chains
     s, x = b.profiles[0]
@@ -92,7 +93,7 @@ def test_the_profile_keeps_every_limit_at_its_grid_points(settings):
 
 @pytest.mark.parametrize("settings", [THESIS, ROBOT_LIMITS], ids=["thesis", "robot"])
 def test_the_grid_error_is_small(settings, monkeypatch):
-    plan = build_segments(read_points("examples/cuboid_small.csv"), settings, ROBOT)
+    plan = build_segments(read_points(example("cuboid_small.csv")), settings, ROBOT)
     coarse = B.time_optimal_bound(plan, ROBOT)
     monkeypatch.setattr(B, "SPACING", {k: v / 4 for k, v in B.SPACING.items()})
     monkeypatch.setattr(B, "MIN_INTERVALS", {k: v * 4 for k, v in B.MIN_INTERVALS.items()})
@@ -103,8 +104,9 @@ def test_the_grid_error_is_small(settings, monkeypatch):
     assert fine - coarse <= 2.5e-3 * fine
 
 
-@pytest.mark.parametrize("path", EXAMPLES)
-def test_the_bound_is_below_the_plans_with_user_speeds_and_fastest(path):
+@pytest.mark.parametrize("name", THESIS_EXAMPLES)
+def test_the_bound_is_below_the_plans_with_user_speeds_and_fastest(name):
+    path = example(name)
     r = plan_points(read_points(path), ROBOT, THESIS)
     f = plan_points(read_points(path), ROBOT, PlanSettings(0.05, 0.2, 0.4, fastest=True))
     for res in (r, f):
@@ -208,8 +210,9 @@ def test_the_bound_is_below_a_checked_toppra_trajectory_on_a_sharp_blend(monkeyp
     assert ours <= fine <= feasible
 
 
-@pytest.mark.parametrize("path", EXAMPLES[:2])
-def test_the_bound_is_below_toppra_on_the_same_joint_path(path):
+@pytest.mark.parametrize("name", THESIS_EXAMPLES[:2])
+def test_the_bound_is_below_toppra_on_the_same_joint_path(name):
+    path = example(name)
     plan = build_segments(read_points(path), PlanSettings(), ROBOT)
     ours = B.time_optimal_bound(plan, ROBOT, tcp=False)
     theirs = toppra_duration(plan)
@@ -218,7 +221,7 @@ def test_the_bound_is_below_toppra_on_the_same_joint_path(path):
 
 
 def test_report_carries_the_bound_through_its_plain_form():
-    r = plan_points(read_points("examples/pick_and_place.csv"), ROBOT, THESIS)
+    r = plan_points(read_points(example("pick_and_place.csv")), ROBOT, THESIS)
     d = r.report.to_dict()
     assert d["time_optimal_bound"] == r.task.time_optimal_bound and d["bound_ratio"] > 1
     back = Report.from_dict(d)

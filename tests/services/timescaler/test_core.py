@@ -12,6 +12,7 @@ from shared.settings import PlanSettings
 from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler.core import time_scale, time_segments
+from tests.conftest import example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -24,7 +25,7 @@ def plan(path, settings=THESIS):
 
 @pytest.fixture(scope="module")
 def pick():
-    return plan("examples/pick_and_place.csv")
+    return plan(example("pick_and_place.csv"))
 
 
 def test_samples_are_at_k_cycle_and_end_at_rest(pick):
@@ -44,9 +45,10 @@ def test_blend_duration_is_the_thesis_formula(pick):
     assert blend.t_end - blend.t_start == pytest.approx(15 * L / (7 * 0.05 + 8 * 0.03), rel=1e-12)
 
 
-@pytest.mark.parametrize("path", ["examples/pick_and_place.csv", "examples/cuboid_small.csv",
-                                  "examples/cuboid_large.csv", "examples/arc_and_wrist.csv"])
-def test_c2_no_jump_in_velocity_or_acceleration(path):
+@pytest.mark.parametrize("name", ["pick_and_place.csv", "cuboid_small.csv", "cuboid_large.csv",
+                                  "arc_and_wrist.csv"])
+def test_c2_no_jump_in_velocity_or_acceleration(name):
+    path = example(name)
     segs, task = plan(path, THESIS if "arc" not in path else PlanSettings(v_max=0.1, a_max=0.5, j_max=2.0))
     dt = task.cycle
     amax = np.linalg.norm(task.acc, axis=1).max()
@@ -87,7 +89,7 @@ def test_joint_angles_reproduce_the_tcp(pick):
 
 
 def test_wrist_reorientation_in_place_and_synchronised():
-    segs, task = plan("examples/arc_and_wrist.csv", PlanSettings(v_max=0.1, a_max=0.5, j_max=2.0))
+    segs, task = plan(example("arc_and_wrist.csv"), PlanSettings(v_max=0.1, a_max=0.5, j_max=2.0))
     k = [s.kind for s in segs.segments].index("reorient")
     sel = task.segment == k
     assert np.ptp(task.pos[sel], axis=0).max() == 0.0

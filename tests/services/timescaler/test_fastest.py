@@ -19,6 +19,7 @@ from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
 from services.timescaler.fastest import SpeedSplineLaw, choose
+from tests.conftest import EXAMPLES, example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -26,9 +27,9 @@ THESIS_FAST = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, fastest=True)
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend"
 
 
-@pytest.mark.parametrize("path", ["examples/pick_and_place.csv", "examples/cuboid_small.csv",
-                                  "examples/cuboid_large.csv"])
-def test_thesis_trajectories_within_six_percent_of_the_bound(path):
+@pytest.mark.parametrize("name", ["pick_and_place.csv", "cuboid_small.csv", "cuboid_large.csv"])
+def test_thesis_trajectories_within_six_percent_of_the_bound(name):
+    path = example(name)
     r = plan_points(parse_points(blank_speeds(Path(path).read_text()), path), ROBOT, THESIS_FAST)
     assert r.report.ok, [v.message for v in r.report.violations]
     assert r.report.bound_ratio <= 1.06
@@ -37,13 +38,13 @@ def test_thesis_trajectories_within_six_percent_of_the_bound(path):
 
 
 def test_adept_cycle_with_the_robot_limits_is_feasible():
-    r = plan_points(read_points("examples/adept_cycle.csv"), ROBOT, PlanSettings(fastest=True))
+    r = plan_points(read_points(example("adept_cycle.csv")), ROBOT, PlanSettings(fastest=True))
     assert r.report.ok, [v.message for v in r.report.violations]
     assert r.report.duration < 2.0
 
 
 def test_arc_reorientation_and_moving_wrist_are_feasible():
-    r = plan_points(read_points("examples/arc_and_wrist.csv"), ROBOT, PlanSettings(fastest=True))
+    r = plan_points(read_points(example("arc_and_wrist.csv")), ROBOT, PlanSettings(fastest=True))
     assert r.report.ok, [v.message for v in r.report.violations]
     assert r.report.duration >= r.task.time_optimal_bound
 
@@ -130,7 +131,7 @@ def test_a_given_v_blend_is_a_slow_down_under_fastest():
     """The thesis pick-and-place with its own speeds (v 0.05, v_blend 0.03) at the RL5's limits:
     the blends stay between v_blend and the entry speed instead of rushing up and down
     around the fixed middle (0.05 -> 0.32 -> 0.03 m/s before the cap)."""
-    r = plan_points(read_points("examples/pick_and_place.csv"), ROBOT, PlanSettings(fastest=True))
+    r = plan_points(read_points(example("pick_and_place.csv")), ROBOT, PlanSettings(fastest=True))
     assert r.report.ok, [v.message for v in r.report.violations]
     speed = np.linalg.norm(r.task.vel, axis=1)
     blends = [k for k, seg in enumerate(r.task.segments) if seg.name.startswith("Blend")]
@@ -141,14 +142,14 @@ def test_a_given_v_blend_is_a_slow_down_under_fastest():
 
 
 def test_without_fastest_nothing_changes():
-    plan = build_segments(read_points("examples/pick_and_place.csv"), THESIS, ROBOT)
+    plan = build_segments(read_points(example("pick_and_place.csv")), THESIS, ROBOT)
     timed = ts.time_segments(plan, ROBOT)
     blend = timed[1]
     assert blend.duration == pytest.approx(15 * blend.segment.length / (7 * 0.05 + 8 * 0.03))
 
 
 def test_fastest_trajectory_is_c2_at_every_junction():
-    text = blank_speeds(Path("examples/cuboid_small.csv").read_text())
+    text = blank_speeds((EXAMPLES / "cuboid_small.csv").read_text())
     plan = build_segments(parse_points(text, "c.csv"), THESIS_FAST, ROBOT)
     chosen = choose(plan, ROBOT, check)
     timed = ts.time_segments(chosen.plan, ROBOT, chosen.laws)

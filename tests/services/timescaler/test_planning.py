@@ -21,7 +21,7 @@ from services.segmenter.core import build_segments
 from services.segmenter.points import parse_points, read_points
 from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_from_message, task_message
-from tests.conftest import REPO
+from tests.conftest import REPO, example
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -50,7 +50,7 @@ class CountingCheck:
 
 def test_the_loop_uses_the_check_it_is_given():
     thesis = CountingCheck()
-    planned = plan_segments(build_segments(read_points("examples/pick_and_place.csv"), THESIS, ROBOT), ROBOT,
+    planned = plan_segments(build_segments(read_points(example("pick_and_place.csv")), THESIS, ROBOT), ROBOT,
                             thesis)
     assert thesis.calls == 1 and planned.report.ok          # the given values keep every limit
     arc = CountingCheck()
