@@ -109,6 +109,7 @@ class Message(Payload):
                             "shared.registry.decode decodes any")
         raw = unpack(payload, limits)
         env = decode_envelope(raw)
+        parse_schema(env["schema"])  # a forged schema is named by its repr, on one line
         if env["schema"] != cls.SCHEMA:
             raise DecodeError("schema", f"expected {cls.SCHEMA}, got {env['schema']}")
         env.pop("schema")
@@ -151,6 +152,17 @@ def message(type_name: str, major: int = 1, *,
         return cls
 
     return wrap
+
+
+def parse_schema(schema: Any) -> tuple[str, int]:
+    """The type name and major version of a schema string ``deltaplan.<Type>/<major>``
+    (``DecodeError`` naming ``schema`` otherwise)."""
+    if not isinstance(schema, str):
+        raise DecodeError("schema", f"expected str, got {_tname(schema)}")
+    m = SCHEMA_RE.fullmatch(schema)  # not match: its $ accepts a trailing newline
+    if not m:
+        raise DecodeError("schema", f"{schema!r} is not of the form 'deltaplan.<Type>/<major>'")
+    return m.group(1), int(m.group(2))
 
 
 def decode_envelope(raw: Any) -> dict[str, Any]:

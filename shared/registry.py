@@ -13,8 +13,7 @@ from typing import Any, TypeVar
 
 from shared import messages, plan_messages
 from shared.codec import DEFAULT_LIMITS, DecodeError, Limits, unpack
-from shared.envelope import SCHEMA_RE, Message, decode_envelope
-from shared.schema import _tname
+from shared.envelope import Message, decode_envelope, parse_schema
 
 # The modules that declare the project's message types (a new one is added here).
 MODULES: tuple[types.ModuleType, ...] = (messages, plan_messages)
@@ -54,12 +53,7 @@ def registered() -> list[type[Message]]:
 
 def lookup(schema: Any) -> type[Message]:
     """The class of a schema string (``DecodeError`` on unknown type or major)."""
-    if not isinstance(schema, str):
-        raise DecodeError("schema", f"expected str, got {_tname(schema)}")
-    m = SCHEMA_RE.match(schema)
-    if not m:
-        raise DecodeError("schema", f"{schema!r} is not of the form 'deltaplan.<Type>/<major>'")
-    type_name, major = m.group(1), int(m.group(2))
+    type_name, major = parse_schema(schema)
     versions = REGISTRY.get(type_name)
     if not versions:
         raise DecodeError("schema", f"unknown message type {type_name!r} in {schema!r}")

@@ -73,3 +73,18 @@ def test_a_declared_type_decodes_only_once_registered():
 def test_from_msgpack_is_for_one_type():
     with pytest.raises(TypeError, match="shared.registry.decode"):
         Message.from_msgpack(Abort(**ENV).to_msgpack())
+    with pytest.raises(DecodeError, match="expected deltaplan.Trace/1, got deltaplan.Abort/1"):
+        Trace.from_msgpack(Abort(**ENV).to_msgpack())
+
+
+def test_a_forged_schema_is_named_on_one_line():
+    """A schema string from the wire is checked for its form before it is put in an error."""
+    import msgpack
+    raw = msgpack.unpackb(Abort(**ENV).to_msgpack())
+    for schema in ("deltaplan.Trace/1\nforged: line", "deltaplan.Trace/1\n"):
+        raw["schema"] = schema
+        forged = msgpack.packb(raw)
+        for call in (decode, Trace.from_msgpack):
+            with pytest.raises(DecodeError, match="is not of the form") as exc:
+                call(forged)
+            assert "\n" not in str(exc.value)
