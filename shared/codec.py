@@ -28,7 +28,7 @@ from the received payload.  Such arrays are **read-only**; call ``.copy()`` to m
 Every failure raises :class:`DecodeError` whose message names the field, e.g.
 ``decode: positions.shape: 12 elements of <f8 need 96 bytes, data has 95``.
 
-This module carries IEEE doubles as they are; the typed message layer (:mod:`shared.messages`)
+This module carries IEEE doubles as they are; the typed message layer (:mod:`shared.schema`)
 refuses NaN and infinities in float fields and arrays with :class:`NonFiniteError` (a
 ``DecodeError``), using :func:`first_nonfinite` (one ``np.isfinite`` pass over the decoded view).
 """
@@ -60,7 +60,7 @@ class DecodeError(DeltaplanError):
 
 
 class TooManyItemsError(DecodeError):
-    """A list field holds more items than its type allows (``MaxItems`` of shared.messages: the
+    """A list field holds more items than its type allows (``MaxItems`` of shared.schema: the
     points of a request...): code ``too_large``, refused before any item is decoded.
     ``limit_name`` names the limit (``max_points``), ``value`` the count, ``limit`` the limit."""
 
@@ -77,7 +77,7 @@ class NonFiniteError(DecodeError, ValueError):
     """A float field or float array of a message holds NaN or +-inf.  Every ``float`` field,
     ``<f8`` array and float inside a plain ``dict`` / ``list`` field must be finite unless the
     field declares what a non-finite value means there (``Array(..., nonfinite="...")``,
-    ``Annotated[T, NonFinite("...")]`` in :mod:`shared.messages`).
+    ``Annotated[T, NonFinite("...")]`` in :mod:`shared.schema`).
 
     ``message_type`` is the schema (``deltaplan.Trace/1``; the record's class name for a record
     built on its own), ``field`` the dotted path of the field, ``index`` the first offending

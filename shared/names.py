@@ -11,7 +11,7 @@ Run ids made by :func:`shared.keys.new_run_id` (``20261214T012345123Z-1a2b3c``),
 robot ``rl5-1450`` and the services' names (``plc_gateway``, ``segmenter-0of2``) all match.
 
 Where a name enters: the bus keys (:mod:`shared.keys`, building and parsing), the message
-envelope (:mod:`shared.messages`), the recorder's file paths (:mod:`services.recorder.recorder`,
+envelope (:mod:`shared.envelope`), the recorder's file paths (:mod:`services.recorder.recorder`,
 which also resolves the path and keeps it inside its folder), the console's routes, the robot
 TOML's ``robot.name`` (:mod:`shared.config`) and the command line's run ids (``deltaplan trace``).
 """

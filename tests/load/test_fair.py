@@ -34,7 +34,7 @@ def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers
     err = outcome["big"]
     assert isinstance(err, Error), err
     assert (err.stage, err.code) == ("segmenter", "too_large")
-    # refused while decoding, before a single point is read (shared.messages.MaxItems)
+    # refused while decoding, before a single point is read (shared.schema.MaxItems)
     assert err.message == (f"decode: points: 65000 points, more than the "
                            f"{PLAN_LIMITS.max_points} a run may have (max_points)")
     assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
