@@ -27,7 +27,7 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
 
 from shared import bus
 from shared.config import load_robot
-from shared.messages import decode
+from shared.registry import decode
 from shared.settings import PlanSettings
 
 from bench import summary

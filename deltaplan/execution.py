@@ -24,8 +24,9 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from shared import bus, keys
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
-from shared.messages import Abort, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload
+from shared.messages import Abort, Deviation, Error, Execute, Progress, Status, Trace, Upload
 from shared.run_state import LIMIT_CODES, PLC_CODES, REFUSAL_CODES, ErrorCode, RunState
 
 #: PLC_CODES exit 4; LIMIT_CODES (the gate's refusals) exit 3; refusals of a command that can

@@ -11,7 +11,8 @@ from typing import Annotated
 
 import numpy as np
 
-from shared.messages import Array, Message, message
+from shared.envelope import Message, message
+from shared.schema import Array
 
 
 @message("Joint", 1, kind="joint")

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
+from shared.envelope import Message, message
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
-from shared.messages import MaxItems, Message, Payload, message, payload
 from shared.report import Report
+from shared.schema import MaxItems, Payload, payload
 from shared.trajectory import TcpTrajectory
 
 __all__ = ["Joint", "JointTrajectory", "PlanRequest", "PointRecord", "Report", "Segments", "SettingsRecord",

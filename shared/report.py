@@ -11,7 +11,8 @@ import enum
 from dataclasses import field
 from typing import Any
 
-from shared.messages import Message, Payload, message, payload
+from shared.envelope import Message, message
+from shared.schema import Payload, payload
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, check_non_negative
 
 

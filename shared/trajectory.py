@@ -16,7 +16,8 @@ from typing import Annotated
 
 import numpy as np
 
-from shared.messages import Array, Message, Payload, message, payload
+from shared.envelope import Message, message
+from shared.schema import Array, Payload, payload
 
 
 def check_non_negative(owner: str, name: str, value: int | float) -> None:

@@ -30,8 +30,9 @@ from shared.cli_options import (
 from shared.codec import DecodeError
 from shared.csvio import write_table
 from shared.errors import InputError, TransportError
-from shared.messages import Deviation, Trace, decode
+from shared.messages import Deviation, Trace
 from shared.plural import plural
+from shared.registry import decode
 
 from services.recorder.mcap_io import find_recordings, read_recording
 

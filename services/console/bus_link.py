@@ -18,8 +18,10 @@ from typing import Any
 
 from shared import bus, keys
 from shared.codec import DecodeError
+from shared.envelope import Message
 from shared.errors import TransportError
-from shared.messages import Alive, Deviation, Message, Progress, Trace, decode
+from shared.messages import Alive, Deviation, Progress, Trace
+from shared.registry import decode
 
 from services.console.api import ApiError
 from services.console.state import RunViews

@@ -11,8 +11,9 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
+from shared.envelope import Message
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import Alive, Deviation, Error, Message, Progress, Status, Trace
+from shared.messages import Alive, Deviation, Error, Progress, Status, Trace
 from shared.plan_messages import Segments
 from shared.report import Report
 from shared.run_state import RunState

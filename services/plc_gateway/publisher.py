@@ -14,7 +14,8 @@ from typing import Any
 import zenoh
 
 from shared import keys
-from shared.messages import Message, Status
+from shared.envelope import Message
+from shared.messages import Status
 from shared.run_state import RunState
 from shared.service import error_from_exception
 

@@ -54,11 +54,13 @@ import numpy as np
 from shared import bus, keys
 from shared.codec import DecodeError, NonFiniteError
 from shared.config import RobotConfig
+from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import Abort, Alive, Deviation, Execute, Message, Progress, Trace, Upload, decode
+from shared.messages import Abort, Alive, Deviation, Execute, Progress, Trace, Upload
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
+from shared.registry import decode
 from shared.report import Report
 from shared.run_state import ErrorCode, RunState
 from shared.service import package_version, watch_parent

@@ -397,7 +397,8 @@ def run_end(messages: Iterable[tuple[str, bytes]]) -> RunEnd:
     trace key only Deviation messages are decoded (a Trace's arrays are not)."""
     from shared.codec import unpack
     from shared.errors import DeltaplanError
-    from shared.messages import REFUSAL_CODES, Deviation, Error, Status, decode
+    from shared.messages import REFUSAL_CODES, Deviation, Error, Status
+    from shared.registry import decode
     state, code, ok, dev = "", "", None, None
     for kind, data in messages:
         if kind not in END_KINDS:
@@ -427,7 +428,8 @@ def is_refusal(data: bytes) -> bool:
     """Whether a recorded payload is an Error refusing a command for a run that had gone to
     the PLC already (:data:`shared.messages.REFUSAL_CODES`)."""
     from shared.errors import DeltaplanError
-    from shared.messages import REFUSAL_CODES, Error, decode
+    from shared.messages import REFUSAL_CODES, Error
+    from shared.registry import decode
     try:
         msg = decode(data)
     except DeltaplanError:

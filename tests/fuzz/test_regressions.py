@@ -14,6 +14,8 @@ from shared.codec import NonFiniteError
 from shared.config import default_robot_text, load_robot, parse_robot
 from shared.errors import ConfigError
 
+from tests.conftest import example
+
 
 def _changed(msg, **changes):
     """``dataclasses.replace(msg, **changes)``; a NaN or inf, which the message layer refuses
@@ -93,7 +95,7 @@ def _request(**changes):
 
     from services.segmenter.points import read_points
     from services.segmenter.wire import request_message
-    req = request_message(read_points("examples/pick_and_place.csv"), PlanSettings())
+    req = request_message(read_points(example("pick_and_place.csv")), PlanSettings())
     points = list(req.points)
     points[1] = _changed(points[1], **changes)
     return dataclasses.replace(req, points=points)
@@ -128,7 +130,7 @@ def _plan_dict():
 
     from services.segmenter.core import build_segments
     from services.segmenter.points import read_points
-    plan = build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(), load_robot())
+    plan = build_segments(read_points(example("arc_and_wrist.csv")), PlanSettings(), load_robot())
     return plan.to_dict()
 
 
@@ -236,7 +238,7 @@ def _planned():
     from services.segmenter.wire import request_message
     from services.timescaler.service import handle as timescaler
     robot = load_robot()
-    req = request_message(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01, strict=True))
+    req = request_message(read_points(example("arc_and_wrist.csv")), PlanSettings(cycle=0.01, strict=True))
     task = timescaler(segmenter(req, robot), robot)
     joint, report = kinematics(task, robot)
     return robot, task, joint, report
@@ -283,7 +285,7 @@ def _forged(msg, **changes):
 ])
 def test_a_forged_task_is_refused_naming_the_field(change, words):
     from shared.codec import DecodeError
-    from shared.messages import decode
+    from shared.registry import decode
     _, task, _, _ = _planned()
     assert task.adjustments and task.strict
     with pytest.raises(DecodeError, match=words) as info:
@@ -293,7 +295,7 @@ def test_a_forged_task_is_refused_naming_the_field(change, words):
 
 def test_joint_reader_refuses_nan():
     from shared.codec import NonFiniteError
-    from shared.messages import decode
+    from shared.registry import decode
     _, _, joint, _ = _planned()
     with pytest.raises(NonFiniteError, match=r"decode: deltaplan.Joint/1 q\[0, 0\]: nan is not finite"):
         decode(_forged(joint, q=joint.q * float("nan")))
@@ -323,7 +325,7 @@ def test_joint_reader_refuses_nan():
 ])
 def test_a_forged_report_is_refused_naming_the_field(change, words):
     from shared.codec import DecodeError
-    from shared.messages import decode
+    from shared.registry import decode
     _, _, _, report = _planned()
     assert report.violations
     with pytest.raises(DecodeError, match=words):
@@ -332,7 +334,7 @@ def test_a_forged_report_is_refused_naming_the_field(change, words):
 
 def test_readers_take_back_what_the_stages_wrote():
     from shared.joint_trajectory import JointTrajectory
-    from shared.messages import decode
+    from shared.registry import decode
     from shared.report import CheckName, Report
     from shared.trajectory import LimitsMeaning, TcpTrajectory
     _, task, joint, report = _planned()

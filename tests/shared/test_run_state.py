@@ -11,7 +11,8 @@ import pytest
 import shared
 from shared.codec import DecodeError
 from shared.errors import DeltaplanError
-from shared.messages import TERMINAL_STATES, Status, decode
+from shared.messages import TERMINAL_STATES, Status
+from shared.registry import decode
 from shared.run_state import (
     LIMIT_CODES,
     PLC_CODES,

@@ -1,7 +1,7 @@
 """shared.service: what a stage tells about its work in its Alive (a real toy stage process on
 a real router; bench.submit reads these counters to time each hop inside the stages)."""
 from shared import bus, keys
-from shared.messages import Message
+from shared.envelope import Message
 
 from tests.conftest import wait_until
 from tests.shared.toy_stage import ToyAnswer, ToyRequest

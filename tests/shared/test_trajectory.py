@@ -12,9 +12,9 @@ import pytest
 
 from shared.config import load_robot
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import decode
 from shared.plan_messages import Joint, Task
 from shared.plan_messages import Report as ReportMessage
+from shared.registry import decode
 from shared.report import CheckName, Report, Violation
 from shared.settings import PlanSettings
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory

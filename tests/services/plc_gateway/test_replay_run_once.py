@@ -22,8 +22,9 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
-from shared.messages import Error, Execute, Upload, decode
+from shared.messages import Error, Execute, Upload
 from shared.plc_interface import PlcState
+from shared.registry import decode
 from shared.report import Report as ReportMessage
 from shared.settings import PlanSettings
 
