@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 
 from shared import bus, keys
+from shared.client import submit_points
 from shared.config import load_robot
 from shared.limits import PLAN_LIMITS
 from shared.registry import decode
 from shared.settings import PlanSettings
 
 from bench.load import stack
-from deltaplan.client import submit_points
 from services.segmenter.points import Point, PointTable, read_points
 from services.segmenter.wire import request_message
 

@@ -6,7 +6,7 @@
 Without ``--endpoint`` it starts ``deltaplan up --only recorder,segmenter,timescaler,kinematics``
 on a free loopback port with a temporary recordings folder, waits for ``ready``, then submits
 ``--runs`` runs at the same moment from as many threads (sharing ``--sessions`` Zenoh sessions)
-through :func:`deltaplan.client.submit_points`.  A separate monitor session counts every message
+through :func:`shared.client.submit_points`.  A separate monitor session counts every message
 on ``deltaplan/<robot>/run/**`` per run and kind.  Then it checks:
 
 * every run ended in a result or a named error (``RemoteError`` / ``TransportError``);
@@ -139,7 +139,7 @@ def check_counts(outcome: Outcome, counts: dict[str, int], sequence: Sequence[st
 # =========================================================================== the load
 
 def _submit(session, points, settings, robot: str, run: str, stage_timeout: float) -> Outcome:
-    from deltaplan.client import RemoteError, submit_points
+    from shared.client import RemoteError, submit_points
     t0 = time.monotonic()
     try:
         submit_points(session, points, settings, robot, run=run, stage_timeout=stage_timeout)
@@ -205,7 +205,7 @@ def check_recordings(root: str | Path, robot: str, result: LoadResult,
     """Every run of ``result`` recorded: its file reads back (tolerant reader), holds the run's
     report (or error) and the same number of messages per kind as the monitor counted.  Waits
     up to ``timeout`` s for the recorder to write them."""
-    from services.recorder.mcap_io import read_recording
+    from shared.mcap_io import read_recording
     folder = Path(root) / robot
     deadline = time.monotonic() + timeout
     problems: list[str] = []

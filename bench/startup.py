@@ -212,10 +212,10 @@ class Stack:
 def submit_overhead(endpoint: str, count: int) -> tuple[float, float]:
     """Median of a plan through the bus and of the same plan in process [s] (bench.submit's way)."""
     from shared import bus
+    from shared.client import submit_points
     from shared.config import load_robot
     from shared.settings import PlanSettings
 
-    from deltaplan.client import submit_points
     from deltaplan.pipeline import plan_points
     from services.segmenter.points import read_points
     robot = load_robot()

@@ -26,12 +26,12 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from shared import bus
+from shared.client import submit_points
 from shared.config import load_robot
 from shared.registry import decode
 from shared.settings import PlanSettings
 
 from bench import summary
-from deltaplan.client import submit_points
 from deltaplan.pipeline import plan_points
 from services.kinematics import service as kinematics
 from services.segmenter import service as segmenter

@@ -39,7 +39,7 @@ from shared.trajectory import LimitsMeaning, TcpTrajectory
 from shared.worker import beside, settle
 
 if TYPE_CHECKING:
-    from concurrent.futures import Future
+    from shared.worker import Piece
 
 MAX_VIOLATIONS = 200
 _JOINT_RATES = (CheckName.JOINT_VELOCITY, CheckName.JOINT_ACCELERATION, CheckName.JOINT_JERK)
@@ -105,7 +105,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
 
 
 def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
-             mapped: Future | None) -> tuple[JointTrajectory, Report]:
+             mapped: Piece | None) -> tuple[JointTrajectory, Report]:
     """The checks of :func:`check` after the IK; ``mapped``: the machine map being computed
     beside them (None: computed here)."""
     t, seg = task.t, task.segment

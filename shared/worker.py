@@ -23,12 +23,10 @@ for auto).  The numbers are the same either way: only the wall time differs.
 from __future__ import annotations
 
 import os
+import queue
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeVar
-
-if TYPE_CHECKING:                       # imported on first use: a command that never plans pays nothing
-    import concurrent.futures
+from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
 
@@ -37,18 +35,92 @@ T = TypeVar("T")
 ENABLED: bool | None = {"1": True, "0": False}.get(os.environ.get("DELTAPLAN_WORKER", "auto").strip())
 #: the cores this process may run on
 CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-#: (pid that made the pool, pool of one thread)
-_POOL: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
+
+
+class Piece(Generic[T]):
+    """A call handed to the worker: :meth:`result` waits for it and returns its value or raises
+    its error.  (Not ``concurrent.futures``: that package imports ``logging``, 20 ms of every
+    ``deltaplan plan``; tests/deltaplan/test_cli_imports.py.)"""
+
+    __slots__ = ("_args", "_done", "_error", "_fn", "_value")
+
+    def __init__(self, fn: Callable[..., T], args: tuple[Any, ...]) -> None:
+        self._fn: Callable[..., Any] = fn
+        self._args = args
+        self._done = threading.Event()
+        self._value: T | None = None
+        self._error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self._value = self._fn(*self._args)
+        except BaseException as exc:  # noqa: BLE001 - handed to whoever waits for the piece
+            self._error = exc
+        finally:
+            self._fn, self._args = _nothing, ()          # the worker keeps no reference to the arrays
+            self._done.set()
+
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait until the piece has run (True), or ``timeout`` seconds passed (False)."""
+        return self._done.wait(timeout)
+
+    def result(self, timeout: float | None = None) -> T:
+        """The piece's value, or its error raised here; TimeoutError after ``timeout`` seconds."""
+        if not self._done.wait(timeout):
+            raise TimeoutError(f"the worker's piece did not finish within {timeout} s")
+        if self._error is not None:
+            raise self._error
+        return self._value  # type: ignore[return-value]  # set by run() when no error
+
+
+def _nothing() -> None:
+    return None
+
+
+class _Worker:
+    """One daemon thread running the pieces of its queue in order."""
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[Piece[Any] | None] = queue.SimpleQueue()
+        self.closed = False
+        self._thread = threading.Thread(target=self._loop, name="deltaplan-worker", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        _HERE.worker = True
+        while (piece := self._queue.get()) is not None:
+            piece.run()
+
+    def submit(self, fn: Callable[..., T], *args: Any) -> Piece[T]:
+        if self.closed:
+            raise RuntimeError("the worker is closed (the interpreter is shutting down)")
+        piece = Piece(fn, args)
+        self._queue.put(piece)
+        return piece
+
+    def close(self) -> None:
+        """No new pieces; the thread ends after the queued ones."""
+        self.closed = True
+        self._queue.put(None)
+
+
+#: (pid that made the worker, the worker)
+_POOL: tuple[int, _Worker] | None = None
 _LOCK = threading.Lock()
 _HERE = threading.local()
 
 
-def _run(fn: Callable[..., T], *args: Any) -> T:
-    _HERE.worker = True
-    try:
-        return fn(*args)
-    finally:
-        _HERE.worker = False
+def _close_at_shutdown() -> None:
+    if _POOL is not None and _POOL[0] == os.getpid():
+        _POOL[1].close()
+
+
+# Before the atexit handlers run (as concurrent.futures does): a plan made by an atexit handler
+# runs inline instead of queueing for a thread that is going away.
+getattr(threading, "_register_atexit", lambda fn: None)(_close_at_shutdown)
 
 
 def wanted() -> bool:
@@ -66,28 +138,26 @@ def in_worker() -> bool:
     return bool(getattr(_HERE, "worker", False))
 
 
-def beside(fn: Callable[..., T], *args: Any) -> concurrent.futures.Future[T] | None:
-    """``fn(*args)`` in the worker thread, as a future; None when called from the worker or when
-    no work is handed over (:func:`wanted`): the caller runs ``fn`` itself.  Whoever gets a future
-    waits for it (``result()``, or ``concurrent.futures.wait`` on an error path) before
-    returning, so no piece outlives its call."""
+def beside(fn: Callable[..., T], *args: Any) -> Piece[T] | None:
+    """``fn(*args)`` in the worker thread, as a :class:`Piece`; None when called from the worker
+    or when no work is handed over (:func:`wanted`): the caller runs ``fn`` itself.  Whoever gets
+    a piece waits for it (``result()``, or :func:`settle` on an error path) before returning, so
+    no piece outlives its call."""
     global _POOL
     if in_worker() or not wanted():
         return None
     with _LOCK:
-        if _POOL is None or _POOL[0] != os.getpid():
-            from concurrent.futures import ThreadPoolExecutor
-            _POOL = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="deltaplan-worker"))
         try:
-            return _POOL[1].submit(_run, fn, *args)
-        except RuntimeError:            # the interpreter is shutting down (atexit): no new threads
+            if _POOL is None or _POOL[0] != os.getpid():
+                _POOL = (os.getpid(), _Worker())
+            return _POOL[1].submit(fn, *args)
+        except RuntimeError:            # the interpreter is shutting down: no new work, no new threads
             return None
 
 
-def settle(fut: concurrent.futures.Future[Any] | None) -> None:
-    """Wait until ``fut`` (of :func:`beside`, or None) has finished, whatever its outcome: on an
+def settle(piece: Piece[Any] | None) -> None:
+    """Wait until ``piece`` (of :func:`beside`, or None) has finished, whatever its outcome: on an
     error path, before the arrays the worker reads go (its own error, if any, is dropped: the
     caller's is the one raised)."""
-    if fut is not None:
-        from concurrent.futures import wait
-        wait([fut])
+    if piece is not None:
+        piece.wait()

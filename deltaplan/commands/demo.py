@@ -168,9 +168,9 @@ def _sigterm(_signum, _frame) -> None:
 
 
 def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
+    from shared.client import submit_points
     from shared.plan_files import summary, write_plan
 
-    from deltaplan.client import submit_points
     from deltaplan.commands.trace import recording_files, write_trace_csv
     from deltaplan.execution import ExecutionError, deviation_lines, execute, upload
     from services.segmenter.points import read_points

@@ -7,12 +7,12 @@ from shared.checks import Cause, cause_of
 from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
+from shared.reach import reach_fix
 from shared.report import CheckName
 from shared.settings import PlanSettings
 from shared.trajectory import LimitsMeaning
 
 from deltaplan.pipeline import plan_points
-from services.kinematics.reach import reach_fix
 from services.segmenter.points import PointTable, check_robot_limits, read_points
 
 
@@ -82,7 +82,7 @@ def finish(args: argparse.Namespace, task, joint, report, points: PointTable | N
 def violation_hint(report, task=None, points: PointTable | None = None,
                    robot: RobotConfig | None = None) -> str:
     """One line on what to change when a plan breaks a limit: for a root cause of reach, work
-    zone or joint range, the point to move and how far (services.kinematics.reach); for values
+    zone or joint range, the point to move and how far (shared.reach); for values
     ``--strict`` kept, what the planner would have lowered; for a derivative limit, the segments
     and what lowers their rates."""
     if report.violations and cause_of(report.violations[0].check) is not Cause.DERIVATIVE:

@@ -2,7 +2,7 @@
 
 Only the observations (joint, report, error, status, trace, progress) are sent, under
 ``deltaplan/<robot>/replay/<replay>/<run>/<kind>`` with the replay's own id and stamps
-(services.recorder.replay): no stage and no gateway takes them, the recorder writes them into a
+(shared.replay): no stage and no gateway takes them, the recorder writes them into a
 file of their own.  ``--replan`` instead plans the recorded request again, under a new run id,
 through the running services (the only thing it publishes is that request).
 """
@@ -16,8 +16,7 @@ from pathlib import Path
 from shared import bus
 from shared.errors import InputError
 from shared.plural import plural
-
-from services.recorder.replay import check_kinds, replan_request, replay
+from shared.replay import check_kinds, replan_request, replay
 
 #: The bus identity of an observation replay (docs/security.md): it may put only the replay
 #: key space.  A re-plan puts a request, which takes the operator's.
@@ -72,9 +71,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _replan(args: argparse.Namespace, path: Path) -> int:
+    from shared.client import submit_points
     from shared.plan_files import summary
 
-    from deltaplan.client import submit_points
     from services.segmenter.wire import request_from_message
 
     req = replan_request(path)

@@ -1,7 +1,7 @@
 """``deltaplan runs [--recordings DIR]``: the recorded runs, one row per file: robot, run, start,
 messages, duration, outcome, deviation, file.
 
-OUTCOME is what became of the run (:attr:`services.recorder.mcap_io.RunInfo.result`): ``done``,
+OUTCOME is what became of the run (:attr:`shared.mcap_io.RunInfo.result`): ``done``,
 ``aborted``, ``failed`` (its last Status), ``refused (<code>)`` (a stage refused it, or
 ``refused (limit)``: its plan breaks a limit), ``uploaded`` / ``executing`` (no end in this
 file), ``planned``, ``-``.  DEVIATION is the recorded Deviation's TCP max / RMS [mm] (``-``
@@ -15,8 +15,7 @@ from pathlib import Path
 
 from shared.cli_options import add_recordings_option, default_recordings
 from shared.errors import InputError
-
-from services.recorder.mcap_io import RunInfo, find_recordings, run_info
+from shared.mcap_io import RunInfo, find_recordings, run_info
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -10,9 +10,9 @@ import sys
 
 from shared import bus
 from shared.cli_options import robot_from_args
+from shared.client import submit_points
 from shared.plural import plural
 
-from deltaplan.client import submit_points
 from deltaplan.commands.plan import add_plan_options, finish, settings_from_args
 from services.segmenter.points import read_points
 

@@ -30,11 +30,10 @@ from shared.cli_options import (
 from shared.codec import DecodeError
 from shared.csvio import write_table
 from shared.errors import InputError, TransportError
+from shared.mcap_io import find_recordings, read_recording
 from shared.messages import Deviation, Trace
 from shared.plural import plural
 from shared.registry import decode
-
-from services.recorder.mcap_io import find_recordings, read_recording
 
 TRACE_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in range(1, 6)]
                  + ["x", "y", "z"])

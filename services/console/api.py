@@ -29,6 +29,7 @@ from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Status, Trace
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
+from shared.reach import reach_fix
 from shared.registry import decode
 from shared.report import Report
 from shared.run_state import FAILED_STATES, STARTABLE_STATES, RunState
@@ -36,7 +37,6 @@ from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
-from services.kinematics.reach import reach_fix
 from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from services.segmenter.wire import request_from_message, segments_from_message
 
@@ -639,7 +639,7 @@ class RecordedRun:
 
 def _recorder():
     try:
-        from services.recorder import mcap_io
+        from shared import mcap_io
     except ImportError as exc:  # pragma: no cover - the recorder is part of the project
         raise ApiError(503, f"the recorder's reader is not available ({exc})") from None
     return mcap_io
@@ -838,17 +838,17 @@ def deviation_json(dev: Deviation | None) -> dict[str, Any] | None:
 
 #: what a replay publishes: the observations of the run, never commands (upload, execute, abort
 #: would move a robot) nor stage inputs (request, segments, task: live stages would plan again),
-#: in the replay key space under the replay's own id (services.recorder.replay)
+#: in the replay key space under the replay's own id (shared.replay)
 REPLAY_KINDS = keys.OBSERVATION_KINDS
 
 
 def replay_run(root: str | Path, robot: str, run: str, put, *, speed: float = 1.0,
                kinds: Iterable[str] = REPLAY_KINDS, replay_id: str | None = None) -> int:
     """Publish a recorded run's observations again through ``put(key, payload)`` with their
-    original timing as replay ``replay_id`` (services.recorder.replay), only the ``kinds``
+    original timing as replay ``replay_id`` (shared.replay), only the ``kinds``
     given.  Returns the number of messages."""
     try:
-        from services.recorder.replay import replay
+        from shared.replay import replay
     except ImportError as exc:  # pragma: no cover
         raise ApiError(503, f"the recorder's replay is not available ({exc})") from None
     files = _run_files(Path(root), robot, run)

@@ -1,6 +1,6 @@
 """The console's operations: what the HTTP routes ask of it (plan, files, commands, the
 execution view, recorded runs, replays), on its state (:mod:`.state`) and its bus
-(:mod:`.bus_link`).  Every plan goes through the bus (:func:`deltaplan.client.submit_points`),
+(:mod:`.bus_link`).  Every plan goes through the bus (:func:`shared.client.submit_points`),
 so its numbers are the services' own."""
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from shared import bus, keys
+from shared.client import RemoteError, submit_points
 from shared.config import RobotConfig
 from shared.errors import InputError, TransportError
 from shared.messages import Abort, Error, Execute, Upload
 from shared.run_state import RunState
 
-from deltaplan.client import RemoteError, submit_points
 from services.console import api
 from services.console.bus_link import NAME, ConsoleBus
 from services.console.state import Execution, Planned, RunCollector, RunViews

@@ -7,7 +7,7 @@ The modules: :mod:`.handler` (HTTP plumbing, the route table, status codes), :mo
 
 Standard library only (``http.server.ThreadingHTTPServer``): the app is a handful of static
 files and small JSON answers on loopback, so a web framework would add a dependency and nothing
-the operator sees.  Every plan goes through the bus (:func:`deltaplan.client.submit_points`), so
+the operator sees.  Every plan goes through the bus (:func:`shared.client.submit_points`), so
 its numbers are the services' own.
 
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from services.recorder.mcap_io import CHUNK_SIZE
+from shared.mcap_io import CHUNK_SIZE
 
 RETRY_MIN, RETRY_MAX = 0.5, 30.0   # s: back-off of the probe of a folder that failed
 PROBE_BYTES = CHUNK_SIZE      # what a probe writes: one chunk must fit

@@ -22,7 +22,7 @@ several files together.
 The Zenoh callback only queues (key, payload, receive time) in a bounded queue
 (:mod:`services.recorder.intake`: 100,000 messages and 256 MiB by default; what does not fit is
 dropped and counted); one writer thread writes and, each time the queue runs empty, flushes
-every file it touched (see :mod:`services.recorder.mcap_io`).
+every file it touched (see :mod:`shared.mcap_io`).
 
 Degrading loudly (docs/reliability.md, "Recorder"):
 
@@ -69,13 +69,13 @@ from shared import bus, keys, names
 from shared.config import load_robot
 from shared.envelope import Message
 from shared.errors import BusyError, DeltaplanError, StorageError, shorten
+from shared.mcap_io import RunWriter, replay_stem
 from shared.messages import TERMINAL_STATES, Alive, Error, Health
 from shared.plural import plural
 from shared.registry import decode
 from shared.service import error_from_exception, package_version, setup_logging, watch_parent
 
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake
-from services.recorder.mcap_io import RunWriter, replay_stem
 from services.recorder.outage import MAX_GAPS, RETRY_MAX, RETRY_MIN, Outage, errno_name, one_line, probe, utc
 from services.recorder.views import views_of
 

@@ -30,7 +30,7 @@ from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
 
 if TYPE_CHECKING:
-    from concurrent.futures import Future
+    from shared.worker import Piece
 
 
 @dataclass(frozen=True)
@@ -227,7 +227,7 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
 
 
 def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, cycle: float,
-            bound: bool, pending: Future | None) -> TcpTrajectory:
+            bound: bool, pending: Piece | None) -> TcpTrajectory:
     """The sampling of :func:`time_scale`; ``pending``: the bound being computed beside it (None:
     computed here, after the samples, when ``bound``)."""
     timed = time_segments(plan, robot, laws)

@@ -8,12 +8,12 @@ import pytest
 
 from shared import keys
 from shared.config import load_robot
+from shared.mcap_io import read_recording, run_info
 from shared.messages import Deviation, Error, Status, Trace
 from shared.settings import PlanSettings
 
 from deltaplan.cli import main
 from deltaplan.pipeline import plan
-from services.recorder.mcap_io import read_recording, run_info
 from services.recorder.recorder import Recorder
 from services.segmenter.points import read_points
 from tests.conftest import REPO

@@ -5,6 +5,7 @@ and the small one answers within the client's default timeout in both cases.  Th
 (``laps``, ``beside``) is bench/fair.py's."""
 import pytest
 
+from shared.client import RemoteError, submit_points
 from shared.errors import RunTooLargeError
 from shared.limits import PLAN_LIMITS
 from shared.messages import Error
@@ -12,7 +13,6 @@ from shared.settings import PlanSettings
 
 from bench.fair import ROBOT, beside, laps
 from bench.load import stack
-from deltaplan.client import RemoteError, submit_points
 
 
 @pytest.fixture(scope="module")

@@ -11,17 +11,17 @@ from collections import Counter
 import pytest
 
 from shared import bus, keys
+from shared.client import submit_points
 from shared.config import load_robot
 from shared.errors import TransportError
+from shared.mcap_io import read_recording
 from shared.messages import Execute
 from shared.plc_interface import PlcState
 from shared.settings import PlanSettings
 
 from bench.load import stack
-from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_gateway.client import ClientConfig, PlcClient
-from services.recorder.mcap_io import read_recording
 from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
 

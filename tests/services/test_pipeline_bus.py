@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from shared import bus
+from shared.client import RemoteError, submit_points
 from shared.config import load_robot
 from shared.errors import TransportError
 from shared.settings import PlanSettings
 
-from deltaplan.client import RemoteError, submit_points
 from deltaplan.pipeline import plan_points
 from services.segmenter.points import parse_points, read_points
 from tests.conftest import example, wait_until

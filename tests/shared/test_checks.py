@@ -1,10 +1,14 @@
 """The order of violations (root cause first) and the unreachable stretch, on their own."""
+import dataclasses
+
 import numpy as np
 import pytest
 
 from shared.checks import Cause, by_cause, cause_of, pose_problems, unreachable_stretches
 from shared.config import load_robot
 from shared.report import Violation
+
+from tests.conftest import example
 
 ROBOT = load_robot()
 
@@ -76,13 +80,13 @@ def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints(monkeyp
     itself (inline, no worker of its own) returns the same joints and report."""
     from shared import machine, worker
     from shared.settings import PlanSettings
+    from shared.trajectory_check import check
 
-    from services.kinematics.core import check
     from services.segmenter.core import build_segments
     from services.segmenter.points import read_points
     from services.timescaler.core import time_scale
     monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
-    segs = build_segments(read_points("examples/pick_and_place.csv"),
+    segs = build_segments(read_points(example("pick_and_place.csv")),
                           PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4), ROBOT)
     task = time_scale(segs, ROBOT)
     joint, report = check(task, ROBOT)
@@ -93,4 +97,4 @@ def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints(monkeyp
     joint2, report2 = fut.result(timeout=120)
     for name in ("q", "dq", "ddq", "dddq", "m", "dm", "e"):
         assert np.array_equal(getattr(joint2, name), getattr(joint, name)), name
-    assert report2 == report
+    assert dataclasses.replace(report2, stamp_ns=report.stamp_ns) == report      # made at another time

@@ -86,7 +86,7 @@ def test_every_error_class_code_is_an_error_code() -> None:
 
 
 def test_the_exit_code_groups_are_the_ones_the_command_line_had() -> None:
-    # the sets deltaplan/client.py and deltaplan/execution.py listed before the enums
+    # the sets shared/client.py and deltaplan/execution.py listed before the enums
     assert set(USER_CODES) == {"point", "segment", "input", "config", "geometry", "kinematics", "decode",
                           "too_large", "limit"}
     assert set(RETRY_CODES) == {"busy", "transport"}

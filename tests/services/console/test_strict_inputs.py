@@ -12,11 +12,11 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
+from shared.mcap_io import RunWriter
 from shared.messages import Status
 
 from services.console import api
 from services.console.server import MAX_BODY, Console, make_server, url_of
-from services.recorder.mcap_io import RunWriter
 from tests.services.console.conftest import LIMITS
 
 ROBOT = load_robot(None)

@@ -21,18 +21,18 @@ import time
 import pytest
 
 from shared import bus, keys
+from shared.client import submit_points
 from shared.config import load_robot
+from shared.mcap_io import read_recording, run_info
 from shared.messages import Error, Execute, Upload
 from shared.plc_interface import PlcState
 from shared.registry import decode
 from shared.report import Report as ReportMessage
 from shared.settings import PlanSettings
 
-from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
 from services.console import api
 from services.plc_sim.server import PlcSimServer
-from services.recorder.mcap_io import read_recording, run_info
 from services.segmenter.points import read_points
 from tests.conftest import REPO, Spawner, start_router, wait_until
 from tests.services.plc_gateway.helpers import fresh, sim_config

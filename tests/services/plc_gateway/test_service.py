@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from shared import bus, keys
+from shared.client import submit_points
 from shared.config import load_robot
 from shared.machine import to_machine
 from shared.messages import Abort, Deviation, Error, Execute, Progress, Status, Trace, Upload
 from shared.plc_interface import PlcState
 from shared.settings import PlanSettings
 
-from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_sim.server import PlcSimServer
 from services.segmenter.points import read_points

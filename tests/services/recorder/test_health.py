@@ -7,9 +7,9 @@ import threading
 import time
 
 from shared import bus, keys
+from shared.mcap_io import read_recording
 from shared.messages import Alive, Error, Status
 
-from services.recorder.mcap_io import read_recording
 from tests.conftest import wait_until
 from tests.services.recorder.test_process import _closed, _recorder
 

@@ -8,10 +8,10 @@ import time
 import numpy as np
 
 from shared import bus, keys
+from shared.mcap_io import read_recording, run_info
 from shared.messages import Abort, Error, Progress, Status, Trace, Upload
 from shared.registry import decode
 
-from services.recorder.mcap_io import read_recording, run_info
 from tests.conftest import wait_until
 
 

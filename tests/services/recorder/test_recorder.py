@@ -10,12 +10,12 @@ from hypothesis import strategies as st
 
 from shared import keys
 from shared.envelope import Message, message
+from shared.mcap_io import RunWriter, read_recording, run_info
 from shared.messages import Abort, Error, Progress, Status, Trace, Upload
 from shared.registry import register
 from shared.schema import Array
 
 from services.recorder import views
-from services.recorder.mcap_io import RunWriter, read_recording, run_info
 from services.recorder.recorder import Recorder
 
 ROBOT = "rl5-1450"

@@ -12,12 +12,12 @@ from mcap.reader import make_reader
 
 from shared import keys
 from shared.envelope import Message, message
+from shared.mcap_io import read_recording, run_info
 from shared.messages import Status, Trace
 from shared.registry import register
 
 from services.recorder import views
 from services.recorder.intake import Intake
-from services.recorder.mcap_io import read_recording, run_info
 from services.recorder.recorder import Recorder
 from tests.conftest import wait_until
 

@@ -4,10 +4,10 @@ import math
 import pytest
 
 from shared.config import load_robot
+from shared.reach import ReachFix, reach_fix
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.kinematics.reach import ReachFix, reach_fix
 from services.segmenter.points import parse_points
 from tests.conftest import example
 

@@ -30,10 +30,9 @@ from pathlib import Path
 from shared import keys
 from shared.envelope import Message
 from shared.errors import DeltaplanError, InputError
+from shared.mcap_io import read_recording
 from shared.registry import decode
 from shared.run_state import ErrorCode
-
-from services.recorder.mcap_io import read_recording
 
 SOURCE = "replay"
 

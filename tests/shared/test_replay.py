@@ -1,17 +1,17 @@
-"""services.recorder.replay on real MCAP files (written by the recorder's RunWriter): what a
+"""shared.replay on real MCAP files (written by the recorder's RunWriter): what a
 replay sends and as whom, a replay of a replay, and the re-plan request."""
 import numpy as np
 import pytest
 
 from shared import keys
 from shared.errors import InputError
+from shared.mcap_io import RunWriter
 from shared.messages import Abort, Execute, Progress, Status, Upload
 from shared.plan_messages import PlanRequest
 from shared.registry import decode
+from shared.replay import ReplayKindError, check_kinds, replan_request, replay
 from shared.settings import PlanSettings
 
-from services.recorder.mcap_io import RunWriter
-from services.recorder.replay import ReplayKindError, check_kinds, replan_request, replay
 from services.segmenter.points import read_points
 from services.segmenter.wire import request_message
 from tests.conftest import REPO

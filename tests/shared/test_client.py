@@ -1,11 +1,10 @@
-"""deltaplan.client: what a stage's Error becomes for the command line."""
+"""shared.client: what a stage's Error becomes for the command line."""
 import pytest
 
+from shared.client import RemoteError, expect
 from shared.errors import TransportError
 from shared.messages import Error, Status
 from shared.plan_messages import Task
-
-from deltaplan.client import RemoteError, expect
 
 
 @pytest.mark.parametrize("code, exit_code", [
