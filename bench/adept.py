@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 
 from shared.config import load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "adept_cycle.csv"
 

@@ -20,12 +20,12 @@ from shared import bus, keys
 from shared.config import load_robot
 from shared.limits import PLAN_LIMITS
 from shared.messages import decode
+from shared.plan_messages import PlanRequest
+from shared.points import Point, PointTable, read_points
 from shared.settings import PlanSettings
 
 from bench.load import stack
 from deltaplan.client import submit_points
-from services.segmenter.points import Point, PointTable, read_points
-from services.segmenter.wire import request_message
 
 ROBOT = load_robot()
 SMALL = read_points(Path(__file__).resolve().parent.parent / "examples" / "pick_and_place.csv")
@@ -78,7 +78,7 @@ def beside(endpoint: str, big: PointTable, settings: PlanSettings, after: str,
                 answer.set()
             sub = bus.subscribe_raw(s, keys.run_key(ROBOT.name, run, "error"), on_error)
             bus.wait_matching(s, keys.run_key(ROBOT.name, run, "request"), 10.0)
-            bus.publish(s, request_message(big, settings).with_envelope(
+            bus.publish(s, PlanRequest.of(big, settings).with_envelope(
                 run=run, robot=ROBOT.name, source="test"))
             answer.wait(120)
             sub.undeclare()

@@ -17,13 +17,13 @@ import statistics
 import time
 
 from shared.config import load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from bench.plan import THESIS, long_text, pick_and_place_text
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.cache import RunEntry, plan_problem
 from services.plc_gateway.gate import GateScratch, trajectory_problem
-from services.segmenter.points import parse_points
 
 LEGS = 19
 AIM = 0.05

@@ -15,11 +15,11 @@ import time
 from pathlib import Path
 
 from shared.config import load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan
-from services.segmenter.points import parse_points
 
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend"

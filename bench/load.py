@@ -162,7 +162,7 @@ def run_load(endpoint: str, *, runs: int = 50, sessions: int = 2, points=None,
     separate monitor session (``settle`` s after the last answer, for late duplicates).
     ``points``: one points table for every run, or a list of them (run i gets table
     i mod len); default examples/pick_and_place.csv."""
-    from services.segmenter.points import read_points
+    from shared.points import read_points
     if points is None:
         points = read_points(ROOT / "examples" / "pick_and_place.csv")
     tables = list(points) if isinstance(points, (list, tuple)) else [points]
@@ -327,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.runs < 1 or a.sessions < 1:
         ap.error("--runs and --sessions must be positive")
-    from services.segmenter.points import read_points
+    from shared.points import read_points
     points = read_points(a.points)
     robot = load_robot().name
     tmp = None

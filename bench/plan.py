@@ -21,11 +21,11 @@ import time
 from pathlib import Path
 
 from shared.config import load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import parse_points
 from services.timescaler.bound import time_optimal_bound
 
 THESIS = dict(v_max=0.05, a_max=0.2, j_max=0.4)

@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 from shared.config import load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
-from services.segmenter.points import read_points
 from services.timescaler.scurve import plan_scurve
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -180,11 +180,11 @@ def submit_overhead(endpoint: str, count: int) -> tuple[float, float]:
     """Median of a plan through the bus and of the same plan in process [s] (bench.submit's way)."""
     from shared import bus
     from shared.config import load_robot
+    from shared.points import read_points
     from shared.settings import PlanSettings
 
     from deltaplan.client import submit_points
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import read_points
     robot = load_robot()
     points = read_points(POINTS)
     settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)

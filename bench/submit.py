@@ -22,11 +22,11 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
 
 from shared import bus
 from shared.config import load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
 
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)

@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 from shared.config import RobotConfig, load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import parse_points
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAJECTORIES = ("pick_and_place", "cuboid_small", "cuboid_large")

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from shared.config import load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
-from services.segmenter.points import read_points
 from services.timescaler import bound as B
 
 ROOT = Path(__file__).resolve().parent.parent

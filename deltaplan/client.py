@@ -16,15 +16,14 @@ from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import check_points, leaves_speeds_blank
 from shared.messages import Error, Message
-from shared.plan_messages import Joint, Task
+from shared.plan_messages import Joint, PlanRequest, Task
 from shared.plan_messages import Report as ReportMessage
+from shared.points import PointTable
 from shared.report import Report
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import PointTable
-from services.segmenter.wire import request_message
 from services.timescaler.wire import task_from_message
 
 #: (kind awaited, the stage that produces it)
@@ -110,7 +109,7 @@ def submit_points(session, points: PointTable, settings: PlanSettings, robot: st
     sub = bus.subscribe(session, keys.run_prefix(robot, run), watcher.on_message)
     try:
         t0 = time.monotonic()
-        req = request_message(points, settings).with_envelope(run=run, robot=robot, source="deltaplan-submit")
+        req = PlanRequest.of(points, settings).with_envelope(run=run, robot=robot, source="deltaplan-submit")
         bus.publish(session, req)
         got: dict[str, Message] = {}
         for kind, stage in STAGES:

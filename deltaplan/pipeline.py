@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from shared.config import RobotConfig
 from shared.joint_trajectory import JointTrajectory
+from shared.points import PointTable
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -17,7 +18,6 @@ from shared.trajectory import TcpTrajectory
 
 from services.kinematics.core import check
 from services.segmenter.core import build_segments
-from services.segmenter.points import PointTable
 from services.timescaler.planning import plan_segments
 
 

@@ -86,6 +86,7 @@ from shared.codec import (
     pack,
     unpack,
 )
+from shared.errors import DeltaplanError
 from shared.keys import is_valid_name
 
 ENVELOPE = ("schema", "run", "robot", "stamp_ns", "source")
@@ -134,7 +135,7 @@ class _TooMany(_Fail):
 
 class MaxItems:
     """A list field decodes at most ``maximum`` items, checked before any item is decoded:
-    ``points: Annotated[list[PointRecord], MaxItems(1000, "max_points", "points")]``; more is
+    ``points: Annotated[list[Point], MaxItems(1000, "max_points", "points")]``; more is
     a :class:`shared.codec.TooManyItemsError` (code ``too_large``) naming ``limit``.  Construction
     and encoding are not limited (a client may send what a stage refuses)."""
 
@@ -606,6 +607,11 @@ class Payload:
             raise exc.again(message_type=cls._type_label(), prefix=prefix, action="decode") from None
         except TypeError as exc:  # construction-time checks (cross-field rules in __post_init__)
             raise DecodeError(path, str(exc)) from None
+        except DecodeError:
+            raise
+        except DeltaplanError as exc:  # a record's own rule (PlanSettings: a positive limit)
+            column = exc.context.get("column")
+            raise DecodeError(f"{prefix}{column}" if isinstance(column, str) else path, exc.message) from None
 
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):

@@ -1,52 +1,21 @@
 """The planning pipeline's messages: request -> segments -> task -> joint + report.
 
-Bodies carry typed point records and the cores' own plain forms (``SegmentPlan.to_dict``,
+Bodies carry typed records (the points file's :class:`shared.points.Point`, the
+:class:`shared.settings.PlanSettings`) and the cores' own plain forms (``SegmentPlan.to_dict``,
 ``Report.to_dict``) and the sampled arrays; every float travels as IEEE double, so a plan through
 the bus is bit-identical to the in-process plan.  Units: SI and radians; see docs/messages.md.
 """
 from __future__ import annotations
 
 from dataclasses import field
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 
 from shared.limits import PLAN_LIMITS
-from shared.messages import Array, MaxItems, Message, Payload, message, payload
-
-
-@payload
-class PointRecord(Payload):
-    """One point of the points file: position [m], blend radius [m], arc flag, wrist angles
-    [rad] (None: not defined), speeds [m/s] and TCP limit overrides (None: blank), file row."""
-
-    name: str
-    x: float
-    y: float
-    z: float
-    rho: float = 0.0
-    arc: bool = False
-    q4: float | None = None
-    q5: float | None = None
-    v: float | None = None
-    v_blend: float | None = None
-    v_max: float | None = None
-    a_max: float | None = None
-    j_max: float | None = None
-    row: int = 0
-
-
-@payload
-class SettingsRecord(Payload):
-    """TCP limits [m/s, m/s^2, m/s^3] and cycle [s]; None: the robot's value."""
-
-    v_max: float | None = None
-    a_max: float | None = None
-    j_max: float | None = None
-    cycle: float | None = None
-    fastest: bool = False       # a no-op since blank speeds are always as fast as allowed
-    strict: bool = False        # keep the given speeds and limits; fail instead of lowering them
-    path_limits: bool = False   # a_max / j_max bound the motion along the path (the thesis meaning)
+from shared.messages import Array, MaxItems, Message, message
+from shared.points import Point, PointTable, check_values
+from shared.settings import PlanSettings
 
 
 @message("PlanRequest", 1, kind="request")
@@ -55,9 +24,19 @@ class PlanRequest(Message):
     More than ``max_points`` points (shared.limits) do not decode: TooManyItemsError, code
     ``too_large``, before a single point is read."""
 
-    points: Annotated[list[PointRecord], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
-    settings: SettingsRecord
+    points: Annotated[list[Point], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
+    settings: PlanSettings
     points_file: str = ""
+
+    @classmethod
+    def of(cls, points: PointTable, settings: PlanSettings, **envelope: Any) -> PlanRequest:
+        """The request of a points table (its ``source`` as ``points_file``) and settings."""
+        return cls(points=list(points.points), settings=settings, points_file=points.source, **envelope)
+
+    def table(self) -> PointTable:
+        """The points as a table, with the points file's cell rules checked
+        (:func:`shared.points.check_values`: PointError naming the point and the field)."""
+        return check_values(PointTable(tuple(self.points), self.points_file))
 
 
 @message("Segments", 1, kind="segments")

@@ -8,6 +8,7 @@ to each point's ``v_max`` / ``a_max`` / ``j_max`` and the front ends to the poin
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import PurePath
@@ -15,6 +16,7 @@ from typing import Any
 
 from shared.config import DEFAULT_ROBOT, RobotConfig
 from shared.errors import InputError, LimitError
+from shared.messages import Payload, payload
 
 #: the TCP limits a user may set, with the robot file's key under ``[tcp]`` and the unit
 TCP_LIMITS = {"v_max": ("velocity", "m/s"), "a_max": ("acceleration", "m/s^2"), "j_max": ("jerk", "m/s^3")}
@@ -70,9 +72,11 @@ class FileLimits:
                               f"{where}: limits line {name}" if where else f"limits line {name}")
 
 
-@dataclass(frozen=True)
-class PlanSettings:
+@payload
+class PlanSettings(Payload):
     """TCP limits (m/s, m/s^2, m/s^3) and the PLC cycle (s); None = take the robot's value.
+    One declaration: the planner's settings and the ``settings`` record of a ``PlanRequest``
+    (docs/messages.md).
 
     A blank speed is always as fast as every limit allows and a given one is a cap the planner
     lowers where a limit needs it (services.timescaler.planning).  ``strict``: keep the given
@@ -94,8 +98,11 @@ class PlanSettings:
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                       or not value > 0 or value == float("inf")):
+                if isinstance(value, float) and not math.isfinite(value):
+                    super().__post_init__()  # the record's rule: NonFiniteError naming the field
                 raise InputError(f"{option_name(name)} must be a positive number, got {value!r}",
                                  column=name, value=value)
+        super().__post_init__()  # the record's types (an int limit becomes a float)
 
     def resolved(self, name: str) -> float:
         """The setting ``name`` (``v_max``, ``a_max``, ``j_max``, ``cycle``) of resolved settings

@@ -173,11 +173,11 @@ def _sigterm(_signum, _frame) -> None:
 
 def _demo(args: argparse.Namespace, out: Path, stack: Stack) -> int:
     from shared.plan_files import summary, write_plan
+    from shared.points import read_points
 
     from deltaplan.client import submit_points
     from deltaplan.commands.trace import recording_files, write_trace_csv
     from deltaplan.execution import ExecutionError, deviation_lines, execute, upload
-    from services.segmenter.points import read_points
 
     robot = load_robot(None)
     points = read_points(args.points)

@@ -5,13 +5,13 @@ import argparse
 
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
+from shared.points import PointTable, check_robot_limits, read_points
 from shared.settings import PlanSettings
 
 from deltaplan.commands._common import add_robot_option, robot_from_args
 from deltaplan.pipeline import plan_points
 from services.kinematics.checks import Cause, cause_of
 from services.kinematics.reach import reach_fix
-from services.segmenter.points import PointTable, check_robot_limits, read_points
 
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:

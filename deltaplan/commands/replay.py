@@ -74,10 +74,9 @@ def _replan(args: argparse.Namespace, path: Path) -> int:
     from shared.plan_files import summary
 
     from deltaplan.client import submit_points
-    from services.segmenter.wire import request_from_message
 
     req = replan_request(path)
-    points, settings = request_from_message(req)  # type: ignore[arg-type]
+    points, settings = req.table(), req.settings
     with bus.open_session(args.endpoint) as session:
         result = submit_points(session, points, settings, req.robot, run=req.run,
                                stage_timeout=args.timeout)

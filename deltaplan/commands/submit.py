@@ -9,11 +9,11 @@ import argparse
 import sys
 
 from shared import bus
+from shared.points import read_points
 
 from deltaplan.client import submit_points
 from deltaplan.commands._common import robot_from_args
 from deltaplan.commands.plan import add_plan_options, finish, settings_from_args
-from services.segmenter.points import read_points
 
 
 def register(sub: argparse._SubParsersAction) -> None:

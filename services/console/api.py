@@ -29,6 +29,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Message, Status, Trace, decode
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
 from shared.plan_messages import Report as ReportMessage
+from shared.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -36,8 +37,7 @@ from shared.trajectory import TcpTrajectory
 
 from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
-from services.segmenter.wire import request_from_message, segments_from_message
+from services.segmenter.wire import segments_from_message
 from services.timescaler.wire import task_from_message
 
 #: the table's columns, in the points file's order
@@ -771,7 +771,7 @@ class DecodedRun:
 def decode_run(rec: RecordedRun) -> DecodedRun:
     table = settings = plan = task = joint = report = None
     if rec.request is not None:
-        table, settings = request_from_message(rec.request)
+        table, settings = rec.request.table(), rec.request.settings
     if rec.segments is not None:
         plan = segments_from_message(rec.segments)
     if rec.task is not None:

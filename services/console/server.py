@@ -69,6 +69,7 @@ from shared.errors import DeltaplanError, InputError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Abort, Alive, Deviation, Error, Execute, Message, Progress, Status, Trace, Upload, decode
 from shared.plan_messages import Segments
+from shared.points import PointTable
 from shared.report import Report
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -77,7 +78,6 @@ from shared.trajectory import TcpTrajectory
 from deltaplan.client import RemoteError, submit_points
 from services.console import api
 from services.console import auth as _auth
-from services.segmenter.points import PointTable
 from services.segmenter.wire import segments_from_message
 
 log = logging.getLogger("deltaplan.console")

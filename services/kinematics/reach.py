@@ -16,11 +16,11 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
+from shared.points import PointTable
 from shared.report import Report
 from shared.trajectory import TcpTrajectory
 
 from services.kinematics.checks import Cause, cause_of, pose_problems
-from services.segmenter.points import PointTable
 
 #: the search along each axis: steps of STEP [m] up to REACH_SEARCH [m], then refined to FINE [m]
 STEP = 1e-3

@@ -26,12 +26,16 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from shared import keys
 from shared.errors import DeltaplanError, InputError
 from shared.messages import Message, decode
 
 from services.recorder.mcap_io import read_recording
+
+if TYPE_CHECKING:
+    from shared.plan_messages import PlanRequest
 
 SOURCE = "replay"
 
@@ -148,7 +152,7 @@ def replay(path: str | Path, put: Callable[[str, bytes], object], *, speed: floa
     return ReplayResult(replay_id, len(msgs), tuple(runs))
 
 
-def replan_request(path: str | Path, run: str | None = None) -> Message:
+def replan_request(path: str | Path, run: str | None = None) -> PlanRequest:
     """The recorded plan request of ``path`` as a new run: envelope run ``run`` (default a new
     run id), source ``replay``, stamped now.  Raises :class:`InputError` when the recording
     holds no request."""

@@ -25,10 +25,9 @@ from shared import geometry as geo
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
+from shared.points import Point, PointTable, check_robot_limits
 from shared.segments import Keyframe, Segment, SegmentPlan
 from shared.settings import PlanSettings
-
-from services.segmenter.points import Point, PointTable, check_robot_limits
 
 SAME_POINT = 1e-9        # m: two points closer than this are the same position
 STRAIGHT_ANGLE = 1e-9    # rad: a corner turning less than this is collinear

@@ -6,7 +6,7 @@ from shared.limits import PLAN_LIMITS, check_points, leaves_speeds_blank
 from shared.plan_messages import PlanRequest, Segments
 
 from services.segmenter.core import build_segments
-from services.segmenter.wire import request_from_message, segments_message
+from services.segmenter.wire import segments_message
 
 NAME, INPUT, OUTPUT = "segmenter", "request", "segments"
 
@@ -15,8 +15,7 @@ def handle(msg: PlanRequest, robot: RobotConfig) -> Segments:
     """The segments of a request; too many points are refused before the points are even read
     (build_segments checks the rest of shared.limits)."""
     check_points(len(msg.points), leaves_speeds_blank(msg.points))
-    points, settings = request_from_message(msg)
-    return segments_message(build_segments(points, settings, robot))
+    return segments_message(build_segments(msg.table(), msg.settings, robot))
 
 
 def is_large(msg: PlanRequest) -> bool:

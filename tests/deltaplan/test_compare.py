@@ -13,12 +13,12 @@ from scipy.spatial.transform import Rotation
 from shared.config import load_robot
 from shared.csvio import read_table, write_table
 from shared.plan_files import write_plan
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.cli import main as cli
 from deltaplan.compare import PolylineNearest, align, coarse_starts, kabsch
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
 from tests.conftest import REPO
 
 NOISE = 20e-6          # laser tracker noise per coordinate [m]

@@ -81,7 +81,7 @@ def test_the_finite_difference_check_sees_a_broken_limit(tmp_path):
 
 
 def test_the_examples_carry_a_limits_line():
-    from services.segmenter.points import read_points
+    from shared.points import read_points
     for path in EXAMPLES:
         lim = read_points(path).limits
         assert lim is not None and None not in (lim.v_max, lim.a_max, lim.j_max), path.name

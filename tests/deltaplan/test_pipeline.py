@@ -8,6 +8,7 @@ import pytest
 
 from shared.config import load_robot
 from shared.plan_files import summary
+from shared.points import parse_points
 from shared.report import Report
 from shared.settings import PlanSettings
 
@@ -15,7 +16,6 @@ from deltaplan.pipeline import plan_points
 from services.kinematics.core import check
 from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points
 from services.timescaler.core import time_scale
 from services.timescaler.fastest import choose
 

@@ -21,13 +21,13 @@ from shared import bus, keys
 from shared.config import load_robot
 from shared.messages import Status
 from shared.plc_interface import MOVING, PlcState
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.execution import ExecutionError, execute, upload
 from deltaplan.pipeline import plan_points
 from services.kinematics.wire import joint_message, report_message
 from services.plc_sim.server import PlcSimServer
-from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
 from tests.services.plc_gateway.helpers import LoopThread, free_port, sim_config
 

@@ -18,11 +18,11 @@ import pytest
 
 from shared import bus, keys
 from shared.config import load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from bench.load import RunCounter, _submit, stack
 from services.recorder.mcap_io import find_recordings, read_recording, run_info
-from services.segmenter.points import read_points
 from tests.conftest import REPO, child_env
 from tests.faults._support import Comebacks, Stream, alive_pids, children, wait_for
 

@@ -33,13 +33,12 @@ from shared.config import load_robot
 from shared.errors import DeltaplanError, TransportError
 from shared.messages import Array, Message, decode, registered
 from shared.plan_messages import Joint, PlanRequest, Report, Segments, Task
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from services.kinematics import service as kinematics_service
 from services.kinematics.wire import joint_from_message, report_from_message
 from services.segmenter import service as segmenter_service
-from services.segmenter.points import read_points
-from services.segmenter.wire import request_from_message, request_message
 from services.timescaler import service as timescaler_service
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
@@ -114,11 +113,18 @@ def _wire(spec: M.Spec, draw, dims: dict, depth: int = 0):
     raise AssertionError(f"no strategy for {spec!r}")  # a new Spec kind: teach this test
 
 
+#: fields whose record has a rule of its own beyond the type (PlanSettings: a positive limit)
+POSITIVE = {(PlanSettings, name) for name in ("v_max", "a_max", "j_max", "cycle")}
+
+
 def _body(cls, draw, depth: int = 0) -> dict:
     dims: dict = {}
     out = {}
     for name, spec in cls._specs.items():
         if name in cls._required or draw(st.booleans()):
+            if (cls, name) in POSITIVE:
+                out[name] = draw(st.none() | st.floats(1e-6, 1e6))
+                continue
             out[name] = _wire(spec, draw, dims, depth)
     return out
 
@@ -132,7 +138,7 @@ def valid_plain(draw, cls):
 def _seeds() -> list[Message]:
     """Real pipeline messages: a short planned example at a 10 ms cycle (a few hundred samples)."""
     points = read_points("examples/arc_and_wrist.csv")
-    req = request_message(points, PlanSettings(cycle=0.01))
+    req = PlanRequest.of(points, PlanSettings(cycle=0.01))
     seg = segmenter_service.handle(req, ROBOT)
     task = timescaler_service.handle(seg, ROBOT)
     joint, report = kinematics_service.handle(task, ROBOT)
@@ -256,7 +262,7 @@ def _mutate_bytes(payload: bytes, draw) -> bytes:
 def _stage(msg: Message):
     """The stage code a decoded pipeline message goes through."""
     if isinstance(msg, PlanRequest):
-        return lambda: (request_from_message(msg), segmenter_service.handle(msg, ROBOT))
+        return lambda: (msg.table(), segmenter_service.handle(msg, ROBOT))
     if isinstance(msg, Segments):
         return lambda: timescaler_service.handle(msg, ROBOT)
     if isinstance(msg, Task):

@@ -30,11 +30,11 @@ from shared.errors import (
     SegmentError,
 )
 from shared.messages import decode
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import PlanResult, plan_points
 from services.kinematics.wire import report_from_message, report_message
-from services.segmenter.points import parse_points
 from services.segmenter.wire import segments_from_message, segments_message
 from services.timescaler import core as timescaler
 from services.timescaler.wire import task_from_message, task_message

@@ -1,4 +1,4 @@
-"""Fuzzing the points file parser (services.segmenter.points on shared.csvio).
+"""Fuzzing the points file parser (shared.points on shared.csvio).
 
 Every input either parses into a PointTable whose every number is finite and within its
 column's rules, or raises InputError with a one-line message; nothing else, within 2 s.
@@ -15,8 +15,8 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 
 from shared.errors import InputError
+from shared.points import COLUMNS, PointTable, parse_points, read_points
 
-from services.segmenter.points import COLUMNS, PointTable, parse_points, read_points
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
 _TMP = tempfile.mkdtemp(prefix="deltaplan-fuzz-points-")

@@ -88,11 +88,10 @@ def test_config_toml_that_tomllib_cannot_take_is_a_config_error(tmp_path, text):
 # so a NaN v_max reached the Segments output and a negative rho was planned
 
 def _request(**changes):
+    from shared.plan_messages import PlanRequest
+    from shared.points import read_points
     from shared.settings import PlanSettings
-
-    from services.segmenter.points import read_points
-    from services.segmenter.wire import request_message
-    req = request_message(read_points("examples/pick_and_place.csv"), PlanSettings())
+    req = PlanRequest.of(read_points("examples/pick_and_place.csv"), PlanSettings())
     points = list(req.points)
     points[1] = _changed(points[1], **changes)
     return dataclasses.replace(req, points=points)
@@ -123,10 +122,10 @@ def test_plan_request_points_follow_the_points_file_rules(changes, field):
 
 def _plan_dict():
     from shared.config import load_robot
+    from shared.points import read_points
     from shared.settings import PlanSettings
 
     from services.segmenter.core import build_segments
-    from services.segmenter.points import read_points
     plan = build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(), load_robot())
     return plan.to_dict()
 
@@ -196,10 +195,10 @@ HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max\n"
 def test_extreme_points_are_a_segment_error(rows, error, words):
     from shared import errors
     from shared.config import load_robot
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     with pytest.raises(getattr(errors, error), match=words):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))
 
@@ -225,15 +224,15 @@ def test_segments_with_a_tiny_cycle_are_refused_as_too_large():
 
 def _planned():
     from shared.config import load_robot
+    from shared.plan_messages import PlanRequest
+    from shared.points import read_points
     from shared.settings import PlanSettings
 
     from services.kinematics.service import handle as kinematics
-    from services.segmenter.points import read_points
     from services.segmenter.service import handle as segmenter
-    from services.segmenter.wire import request_message
     from services.timescaler.service import handle as timescaler
     robot = load_robot()
-    req = request_message(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01, strict=True))
+    req = PlanRequest.of(read_points("examples/arc_and_wrist.csv"), PlanSettings(cycle=0.01, strict=True))
     task = timescaler(segmenter(req, robot), robot)
     joint, report = kinematics(task, robot)
     return robot, task, joint, report
@@ -315,10 +314,10 @@ def test_a_line_whose_length_overflows_is_a_geometry_error(fastest):
     from shared.config import load_robot
     from shared.errors import GeometryError, PointError
     from shared.geometry import Line
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     with pytest.raises(GeometryError, match="too long"):
         Line([0.0, 0.0, -1.5], [1e308, 0.0, -1.5])
     rows = "P0,0,0,-1.5,0,0,0,0,,,,,\nP1,1e+308,0,-1.5,0,0,0,0,,,,,\n"
@@ -388,10 +387,10 @@ def test_a_plan_request_point_named_newline_gives_a_one_line_error():
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_fastest_with_a_huge_wrist_move_plans():
     from shared.config import load_robot
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     rows = ("P0,-0.25,0.0712,-1.25,0.0,0,-0.0,1000000.0,,,,,\nP1,0.028,0.0,-1.5,0.01,0,,,0.05,,,,5.0\n"
             "P2,-0.095,-0.0,-1.4577,0.0,0,0.0005,0.6,,,,1.0,\n")
     from shared.errors import RunTooLargeError
@@ -411,10 +410,10 @@ def test_fastest_with_a_huge_wrist_move_plans():
 def test_fastest_with_an_endless_law_is_refused_as_too_large():
     from shared.config import load_robot
     from shared.errors import RunTooLargeError
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     rows = ("P0,0.0,0.0,-1.5,0.0,0,0.0,0.0,,,,,\nP1,1000000.0,0.0,-1.5,0.0,0,,,,,,,\n"
             "P2,0.0,0.0,-1.5,0.0,1,,,,,,,\nP3,1000000.0,0.0,-1.5,0.0,0,1e+308,0.0,,,,,\n")
     with pytest.raises(RunTooLargeError, match="more than the 230000 samples"):
@@ -430,10 +429,10 @@ def test_a_subnormal_limit_is_a_segment_error(column):
     _solve_excess divided 0 by 0 (ZeroDivisionError)."""
     from shared.config import load_robot
     from shared.errors import SegmentError
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     cells = {"v_max": "", "a_max": "", "j_max": "", column: "5e-324"}
     rows = ("P0,0.0,0.25,-1.5,0.0,0,0.0,0.0,,,,,\n"
             f"P1,0.0,0.0,-1.5,0.0,0,0.0,0.0,,,{cells['v_max']},{cells['a_max']},{cells['j_max']}\n")
@@ -447,10 +446,10 @@ def test_joint_values_that_overflow_are_a_kinematics_error():
     came out NaN, and the report named only the work zone."""
     from shared.config import load_robot
     from shared.errors import KinematicsError
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     rows = "P0,1e+308,0.0,-1.5,0.0,0,0.0,0.0,,,,,\nP1,1e+308,0.0,-1.5,0.0,0,0.0,1.0,,,,,\n"
     with pytest.raises(KinematicsError, match="q is not finite at 53 samples"):
         plan_points(parse_points(HEADER + rows), load_robot(), PlanSettings(cycle=0.002))

@@ -8,10 +8,10 @@ from collections import Counter
 import pytest
 
 from shared.config import load_robot
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 
 from bench.load import GOOD_RUN, check_recordings, run_load, stack
-from services.segmenter.points import parse_points, read_points
 
 ROBOT = load_robot()
 RUNS = 50

@@ -15,6 +15,7 @@ from shared.config import load_robot
 from shared.errors import TransportError
 from shared.messages import Execute
 from shared.plc_interface import PlcState
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from bench.load import stack
@@ -22,7 +23,6 @@ from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_gateway.client import ClientConfig, PlcClient
 from services.recorder.mcap_io import read_recording
-from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
 
 ROBOT = load_robot()

@@ -10,11 +10,11 @@ import pytest
 from shared import bus
 from shared.config import load_robot
 from shared.errors import TransportError
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 
 from deltaplan.client import RemoteError, submit_points
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import parse_points, read_points
 from tests.conftest import wait_until
 
 ROBOT = load_robot()

@@ -207,10 +207,10 @@ def test_bit_identical_on_the_shipped_sizes():
 
 @pytest.mark.parametrize("example", sorted(p.stem for p in EXAMPLES.glob("*.csv")))
 def test_bit_identical_on_the_examples(example):
+    from shared.points import parse_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import parse_points
     # the adept cycle is planned at the robot's own limits (as in tests/services/timescaler)
     settings = PlanSettings(fastest=True) if example == "adept_cycle" else None
     result = plan_points(parse_points((EXAMPLES / f"{example}.csv").read_text(), f"{example}.csv"), ROBOT, settings)

@@ -19,7 +19,9 @@ from hypothesis import strategies as st
 from shared import messages as M
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite
 from shared.messages import Array, Deviation, Error, Progress, Trace, decode, registered
-from shared.plan_messages import PlanRequest, PointRecord, SettingsRecord
+from shared.plan_messages import PlanRequest
+from shared.points import Point
+from shared.settings import PlanSettings
 
 # deltaplan's own types: other tests register toy types of their own (tests/shared/toy_stage.py,
 # the recorder's TestBadView), and which of them are registered depends on the test order
@@ -292,10 +294,10 @@ def test_examples_of_the_messages():
 
 def test_records_name_the_field():
     e = dict(robot="rl5-1450", run="", source="t")
-    with pytest.raises(NonFiniteError, match=r"^PointRecord z: inf is not finite$"):
-        PointRecord(name="A", x=0.0, y=0.0, z=math.inf)
-    req = PlanRequest(points=[PointRecord(name="A", x=0.0, y=0.0, z=-1.4)] * 2,
-                      settings=SettingsRecord(), **e)
+    with pytest.raises(NonFiniteError, match=r"^Point z: inf is not finite$"):
+        Point(name="A", x=0.0, y=0.0, z=math.inf)
+    req = PlanRequest(points=[Point(name="A", x=0.0, y=0.0, z=-1.4)] * 2,
+                      settings=PlanSettings(), **e)
     raw = msgpack.unpackb(req.to_msgpack())
     raw["points"][1]["v"] = math.nan
     with pytest.raises(NonFiniteError) as info:

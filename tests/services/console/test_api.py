@@ -19,12 +19,12 @@ from shared.config import load_robot
 from shared.errors import InputError
 from shared.messages import Error
 from shared.plan_files import write_plan
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
 from services.console import api
 from services.console.server import Console, make_server, plotly_js, url_of
-from services.segmenter.points import read_points
 from tests.conftest import wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 

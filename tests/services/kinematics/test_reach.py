@@ -4,11 +4,11 @@ import math
 import pytest
 
 from shared.config import load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
 from services.kinematics.reach import ReachFix, reach_fix
-from services.segmenter.points import parse_points
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -33,7 +33,7 @@ def test_a_feasible_plan_and_a_rate_limit_have_no_fix():
     res = plan_points(table, ROBOT, THESIS)
     assert res.report.ok and reach_fix(table, res.task, res.report, ROBOT) is None
     # the pick-and-place at the robot's own limits: joint rates over their limits (today), no reach
-    from services.segmenter.points import read_points
+    from shared.points import read_points
     table = read_points("examples/pick_and_place.csv")
     fast = plan_points(table, ROBOT, PlanSettings(v_max=1.5, a_max=10, j_max=200))
     assert all(v.check.startswith(("joint_jerk", "joint_acc", "joint_vel", "tcp_")) for v in fast.report.violations)

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from shared.config import TcpLimits, load_robot
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.cache import RunEntry, plan_problem
-from services.segmenter.points import read_points
 
 ROBOT = load_robot()
 POINTS = read_points("examples/pick_and_place.csv")

@@ -18,12 +18,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared.machine import to_machine
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from bench.plan import THESIS, pick_and_place_text
 from deltaplan.pipeline import plan_points
 from services.plc_gateway import gate
-from services.segmenter.points import parse_points
 from tests.services.plc_gateway import gate_reference
 from tests.services.plc_gateway.test_gate import DT, ROBOT, sines, stepped
 

@@ -25,6 +25,7 @@ from shared.config import load_robot
 from shared.messages import Error, Execute, Upload, decode
 from shared.plan_messages import Report as ReportMessage
 from shared.plc_interface import PlcState
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
@@ -32,7 +33,6 @@ from deltaplan.execution import ExecutionError, execute, upload
 from services.console import api
 from services.plc_sim.server import PlcSimServer
 from services.recorder.mcap_io import read_recording, run_info
-from services.segmenter.points import read_points
 from tests.conftest import REPO, Spawner, start_router, wait_until
 from tests.services.plc_gateway.helpers import fresh, sim_config
 

@@ -18,13 +18,13 @@ from shared.config import load_robot
 from shared.machine import to_machine
 from shared.messages import Abort, Deviation, Error, Execute, Progress, Status, Trace, Upload
 from shared.plc_interface import PlcState
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.client import submit_points
 from deltaplan.execution import ExecutionError, execute, upload
 from services.kinematics.wire import joint_message, report_message
 from services.plc_sim.server import PlcSimServer
-from services.segmenter.points import read_points
 from tests.conftest import REPO, Spawner, start_router, wait_until
 from tests.services.plc_gateway.helpers import CuttingProxy, fresh, sim_config
 

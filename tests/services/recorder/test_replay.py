@@ -7,12 +7,11 @@ from shared import keys
 from shared.errors import InputError
 from shared.messages import Abort, Execute, Progress, Status, Upload, decode
 from shared.plan_messages import PlanRequest
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from services.recorder.mcap_io import RunWriter
 from services.recorder.replay import ReplayKindError, check_kinds, replan_request, replay
-from services.segmenter.points import read_points
-from services.segmenter.wire import request_message
 from tests.conftest import REPO
 
 ROBOT = "rl5-1450"
@@ -22,7 +21,7 @@ def _recording(path, run, with_request=True):
     w = RunWriter(path, robot=ROBOT, run=run)
     msgs = []
     if with_request:
-        req = request_message(read_points(str(REPO / "examples" / "pick_and_place.csv")),
+        req = PlanRequest.of(read_points(str(REPO / "examples" / "pick_and_place.csv")),
                               PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
         msgs.append(("request", req.with_envelope(run=run, robot=ROBOT, source="submit")))
     msgs += [("upload", Upload(run=run, robot=ROBOT)), ("execute", Execute(run=run, robot=ROBOT)),

@@ -6,10 +6,10 @@ import pytest
 
 from shared.config import load_robot
 from shared.errors import PointError, SegmentError
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points, read_points
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)

@@ -5,10 +5,9 @@ from dataclasses import replace
 import pytest
 
 from shared.errors import InputError, PointError
+from shared.plan_messages import PlanRequest
+from shared.points import MAX_POINT_NAME, parse_points
 from shared.settings import PlanSettings
-
-from services.segmenter.points import MAX_POINT_NAME, parse_points
-from services.segmenter.wire import request_from_message, request_message
 
 GOOD = "name,x,y,z\nA,0.04,-0.05,-1.46\nB,0.04,-0.05,-1.35\n"
 
@@ -32,9 +31,9 @@ def test_a_huge_name_in_a_file_is_refused_in_one_short_line(n):
 def test_a_huge_name_in_a_plan_request_is_refused_naming_the_point_cut():
     table = parse_points(GOOD, "p.csv")
     big = replace(table, points=(table.points[0], replace(table.points[1], name="N" * 1_000_000)))
-    msg = request_message(big, PlanSettings())
+    msg = PlanRequest.of(big, PlanSettings())
     with pytest.raises(PointError) as info:
-        request_from_message(msg)
+        msg.table()
     assert info.value.field == "name" and info.value.index == 1
     assert len(str(info.value)) < 400 and "(1000000 chars)" in str(info.value)
 

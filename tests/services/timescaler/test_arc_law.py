@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from shared.config import load_robot
+from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan
 from services.kinematics.core import check
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points
 from services.timescaler import fastest as F
 from services.timescaler.scurve import SCurve
 from tests.limits_check import result_problems

@@ -8,19 +8,19 @@ import pytest
 
 from shared.config import load_robot
 from shared.plan_files import summary
+from shared.points import parse_points, read_points
 from shared.report import Report
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points, read_points
 from services.timescaler import bound as B
 
 ROBOT = load_robot()
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
 EXAMPLES = ("examples/pick_and_place.csv", "examples/cuboid_small.csv", "examples/cuboid_large.csv")
 #: the robot's own TCP limits, given (the examples' limits lines are the thesis's)
-ROBOT_LIMITS = PlanSettings(ROBOT.tcp.velocity, ROBOT.tcp.acceleration, ROBOT.tcp.jerk)
+ROBOT_LIMITS = PlanSettings(v_max=ROBOT.tcp.velocity, a_max=ROBOT.tcp.acceleration, j_max=ROBOT.tcp.jerk)
 
 
 def points(rows: list[str]):
@@ -106,7 +106,7 @@ def test_the_grid_error_is_small(settings, monkeypatch):
 @pytest.mark.parametrize("path", EXAMPLES)
 def test_the_bound_is_below_the_plans_with_user_speeds_and_fastest(path):
     r = plan_points(read_points(path), ROBOT, THESIS)
-    f = plan_points(read_points(path), ROBOT, PlanSettings(0.05, 0.2, 0.4, fastest=True))
+    f = plan_points(read_points(path), ROBOT, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, fastest=True))
     for res in (r, f):
         assert res.report.ok
         assert res.task.time_optimal_bound < res.report.duration

@@ -7,10 +7,10 @@ from scipy.spatial import cKDTree
 
 from shared import kinematics as kin
 from shared.config import load_robot
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points, read_points
 from services.timescaler.core import time_scale, time_segments
 
 ROBOT = load_robot()

@@ -10,13 +10,13 @@ from hypothesis import strategies as st
 
 from shared.config import load_robot
 from shared.errors import DeltaplanError
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
 from services.kinematics.core import check
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points, read_points
 from services.timescaler import core as ts
 from services.timescaler.fastest import SpeedSplineLaw, choose
 
@@ -104,7 +104,7 @@ def test_fastest_is_never_slower_than_feasible_user_speeds(data, case):
     user_text, blank = data.draw(paths(speeds=scale))
     user = plan_or_skip(user_text, base)
     assume(user.report.ok)
-    fast = plan_or_skip(blank, PlanSettings(base.v_max, base.a_max, base.j_max, fastest=True))
+    fast = plan_or_skip(blank, PlanSettings(v_max=base.v_max, a_max=base.a_max, j_max=base.j_max, fastest=True))
     assert fast.report.ok
     assert fast.report.duration <= user.report.duration * (1 + 1e-9)
 

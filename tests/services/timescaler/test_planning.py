@@ -12,13 +12,13 @@ import pytest
 from shared.codec import DecodeError
 from shared.config import load_robot
 from shared.errors import InputError
+from shared.points import parse_points, read_points
 from shared.report import Report
 from shared.settings import PlanSettings
 
 from services.kinematics.core import check
 from services.kinematics.wire import report_from_message, report_message
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points, read_points
 from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_from_message, task_message
 from tests.conftest import REPO

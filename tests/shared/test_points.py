@@ -3,8 +3,7 @@ import math
 import pytest
 
 from shared.errors import InputError
-
-from services.segmenter.points import parse_points, read_points
+from shared.points import parse_points, read_points
 
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend\n"
 

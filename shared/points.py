@@ -19,19 +19,25 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.csvio import Table, parse_table, read_table
 from shared.errors import InputError, PointError, shorten
+from shared.messages import Payload, payload
 from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
 
 REQUIRED = ("x", "y", "z")
-OPTIONAL = ("name", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
-COLUMNS = ("name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max")
 #: the longest point name [characters]: a name is shown in every message about its point
 MAX_POINT_NAME = 100
+#: the unit of each column as the file gives it ("" for none); inside, q4 / q5 are rad
+UNITS = {"name": "", "x": "m", "y": "m", "z": "m", "rho": "m", "arc": "0/1", "q4": "deg", "q5": "deg",
+         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3"}
 
 
-@dataclass(frozen=True)
-class Point:
-    """One user point.  ``q4`` / ``q5`` in rad (None: not defined here); speeds in m/s
-    (None: blank); ``row`` is the line of the points file (0 when not from a file)."""
+@payload
+class Point(Payload):
+    """One user point, in the points file, the ``PlanRequest`` message and the segmenter alike
+    (one declaration; a nested record on the wire, see docs/messages.md): position [m], blend
+    radius [m], arc flag, wrist angles ``q4`` / ``q5`` [rad] (None: not defined here), speeds
+    [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``row`` the line of the
+    points file (0 when not from a file).  Construction checks the types and that every number
+    is finite; the cell rules (signs, q4 with q5, name length) are :func:`check_values`."""
 
     name: str
     x: float
@@ -61,6 +67,19 @@ class Point:
     def orientation(self) -> tuple[float, float] | None:
         """``(q4, q5)`` [rad] when both are defined, else None."""
         return None if self.q4 is None or self.q5 is None else (self.q4, self.q5)
+
+
+#: the columns of the points file: the fields of :class:`Point` but ``row`` (in that order)
+COLUMNS = tuple(name for name in Point._specs if name != "row")
+OPTIONAL = tuple(name for name in COLUMNS if name not in REQUIRED)
+if set(UNITS) != set(COLUMNS):  # pragma: no cover - a column added without its unit
+    raise RuntimeError(f"shared.points: UNITS and the Point fields differ: {set(UNITS) ^ set(COLUMNS)}")
+
+
+def columns() -> list[dict[str, object]]:
+    """The points file's columns for a front end (the console): ``name``, ``unit`` (as the file
+    gives it) and ``optional`` of each, in file order."""
+    return [{"name": c, "unit": UNITS[c], "optional": c not in REQUIRED} for c in COLUMNS]
 
 
 @dataclass(frozen=True)
