@@ -76,10 +76,18 @@ if set(UNITS) != set(COLUMNS):  # pragma: no cover - a column added without its 
     raise RuntimeError(f"shared.points: UNITS and the Point fields differ: {set(UNITS) ^ set(COLUMNS)}")
 
 
+def _kind(name: str) -> str:
+    described = Point._specs[name].describe().removesuffix(" | None")
+    return {"str": "text", "bool": "flag", "float": "number"}[described]
+
+
 def columns() -> list[dict[str, object]]:
-    """The points file's columns for a front end (the console): ``name``, ``unit`` (as the file
-    gives it) and ``optional`` of each, in file order."""
-    return [{"name": c, "unit": UNITS[c], "optional": c not in REQUIRED} for c in COLUMNS]
+    """The points file's columns for a front end (the console's table and its ``/api/info``),
+    in file order: ``name``; ``unit`` as the file gives it; ``optional``; ``kind`` (``text``,
+    ``flag``, ``number``, from the Point field's type); ``limit`` (a TCP limit override,
+    ``v_max`` / ``a_max`` / ``j_max``)."""
+    return [{"name": c, "unit": UNITS[c], "optional": c not in REQUIRED, "kind": _kind(c),
+             "limit": c in TCP_LIMITS} for c in COLUMNS]
 
 
 @dataclass(frozen=True)

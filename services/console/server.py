@@ -8,7 +8,8 @@ its numbers are the services' own.
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::
 
     GET  /                                   the app (static/index.html), /static/* its files
-    GET  /api/info                           robot, limits, bus state, services alive and their health
+    GET  /api/info                           robot, limits, bus state, services alive and their health,
+                                             the points table's columns
     POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
     POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
     GET  /api/examples                       the shipped examples (name, title)
@@ -62,7 +63,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from shared import bus, keys, names
+from shared import bus, keys, names, points
 from shared.codec import DecodeError
 from shared.config import RobotConfig, load_robot
 from shared.errors import DeltaplanError, InputError, TransportError
@@ -360,6 +361,7 @@ class Console:
                 "bus": self.session is not None, "bus_error": self.bus_error, "services": services,
                 "health": health,
                 "recordings": str(self.recordings),
+                "columns": points.columns(),   # the points table's columns (shared.points)
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
                              "cycle": r.cycle}}
 

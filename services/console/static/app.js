@@ -4,9 +4,36 @@
  * over the bus: this file only shows it and edits the points. */
 "use strict";
 
-const COLS = ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"];
-const LIMITS = ["v_max", "a_max", "j_max"];
-const NUMERIC = new Set(["x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"]);
+// The points table's columns come from the server (/api/info `columns`, shared.points.columns):
+// CELL_COLS the table's cells, LIMITS the per-point TCP limit overrides, NUMERIC the number columns.
+let COLUMNS = [], CELL_COLS = [], LIMITS = [], NUMERIC = new Set();
+// How the table's header shows a column (words only: which columns there are is the server's)
+const HEADINGS = {
+  name: ["Name", "A short name for the point, e.g. A, Pick, Home"],
+  rho: ["Blend radius", "Blend radius: the path rounds the corner at this point within this distance. 0 = stop at the point."],
+  arc: ["Arc", "Tick on the middle point of a 3-point arc (previous point, this point, next point)."],
+  q4: ["q4", "Wrist angle q4. Leave q4 and q5 blank to let the wrist move smoothly between the points that define them."],
+  q5: ["q5", "Wrist angle q5."],
+  v: ["Speed v", "Speed at the end of the line arriving at this point (only where the corner is blended). Blank = the speed limit."],
+  v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
+};
+
+function setColumns(columns) {
+  COLUMNS = columns;
+  CELL_COLS = columns.filter(c => !c.limit).map(c => c.name);
+  LIMITS = columns.filter(c => c.limit).map(c => c.name);
+  NUMERIC = new Set(columns.filter(c => c.kind === "number").map(c => c.name));
+  const head = $("points-head");
+  head.textContent = "";
+  head.append(el("th", {class: "idx", text: "#"}));
+  for (const c of columns.filter(c => !c.limit)) {
+    const [words, title] = HEADINGS[c.name] || [c.name, ""];
+    const th = el("th", title ? {title} : {}, words);
+    if (c.unit && c.kind === "number") th.append(" ", el("span", {class: "unit"}, `[${c.unit}]`));
+    head.append(th);
+  }
+  head.append(el("th", {class: "acts", text: "Order / delete"}));
+}
 const TERMINAL = new Set(["done", "aborted", "failed", "error"]);
 const STORE = "deltaplan-console-v1";
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
@@ -142,7 +169,7 @@ function load() {
 
 function blankRow(name) {
   const r = {name};
-  for (const c of COLS.concat(LIMITS)) if (c !== "name") r[c] = c === "arc" ? false : (c === "rho" ? "0" : "");
+  for (const c of CELL_COLS.concat(LIMITS)) if (c !== "name") r[c] = c === "arc" ? false : (c === "rho" ? "0" : "");
   return r;
 }
 function nextName() {
@@ -170,8 +197,6 @@ function show(page) {
 }
 
 // ====================================================================== points table
-
-const CELL_COLS = ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"];
 
 function renderPoints() {
   const body = $("points-body");
@@ -1017,6 +1042,7 @@ async function refreshInfo() {
   const dot = $("conn-dot"), text = $("conn-text"), box = $("conn");
   if (!r.ok) { dot.className = "dot bad"; text.textContent = "console not answering"; return; }
   S.info = r.data;
+  if (!COLUMNS.length && Array.isArray(S.info.columns)) { setColumns(S.info.columns); renderPoints(); }
   settingsPlaceholders();
   const need = ["segmenter", "timescaler", "kinematics"];
   const have = S.info.services || [];

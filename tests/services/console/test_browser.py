@@ -260,3 +260,22 @@ def test_load_example_brings_its_limits_line_and_plans_with_no_limits_typed(page
     page.click("#tab-trajectory")
     assert "Move point D" in page.inner_text("#root-hint")
     assert page.get_attribute("#dl-machine", "href") is None and page.get_attribute("#dl-report", "href")
+
+
+def test_the_points_table_is_built_from_the_servers_columns(page, stack):
+    """The console has no column list of its own: /api/info ``columns`` (shared.points) builds
+    the table's header and cells, with the points file's units."""
+    from shared.points import COLUMNS, columns
+    page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
+    assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
+    cells = [c["name"] for c in columns() if not c["limit"]]
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"]  # the thesis's table
+    assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
+    heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
+    assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Order / delete"]
+    page.click("#add-point")
+    row = page.locator('#points-body tr[data-row="0"] [data-col]')
+    row.first.wait_for()
+    assert row.evaluate_all("els => els.map(e => e.dataset.col)") == cells
+    assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
