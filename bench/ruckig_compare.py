@@ -12,6 +12,7 @@ from pathlib import Path
 
 from shared.config import load_robot
 from shared.points import read_points
+from shared.segments import SegmentKind
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
@@ -54,7 +55,7 @@ def run() -> list[dict]:
     for name, lim in CASES:
         plan = build_segments(read_points(ROOT / "examples" / f"{name}.csv"), PlanSettings(**lim), robot)
         for seg in plan.segments:
-            if seg.kind != "line":
+            if seg.kind != SegmentKind.LINE:
                 continue
             key = (round(seg.length, 12), seg.v_max, seg.a_max, seg.j_max)
             if key in seen:

@@ -16,6 +16,7 @@ import numpy as np
 
 from shared.config import load_robot
 from shared.points import read_points
+from shared.segments import SegmentKind
 from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
@@ -57,7 +58,7 @@ def toppra_duration(plan, robot, gridpoints: int = 1001) -> float:
     a = np.asarray(robot.acceleration_max)
     total = 0.0
     for idx in B.chains(plan):
-        if plan.segments[idx[0]].kind == "reorient":
+        if plan.segments[idx[0]].kind == SegmentKind.REORIENT:
             continue
         path = Path_(idx)
         inst = algorithm.TOPPRA([constraint.JointVelocityConstraint(np.vstack([-v, v]).T),

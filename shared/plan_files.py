@@ -8,6 +8,7 @@ from pathlib import Path
 from shared.csvio import write_table
 from shared.joint_trajectory import JointTrajectory
 from shared.report import Report
+from shared.segments import SegmentKind
 from shared.trajectory import TcpTrajectory
 
 TRAJECTORY_COLUMNS = (["t", "segment", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az"]
@@ -50,7 +51,7 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
     for s in report.segments:
         line = f"  {s.index:3d} {s.name:<28} {s.t_start:8.3f} - {s.t_end:8.3f} s  {s.length * 1000:9.3f} mm"
         if s.v_start is not None and s.v_end is not None:
-            mid = f", mid {s.v_mid:.4f}" if s.kind == "blend" and s.v_mid is not None else ""
+            mid = f", mid {s.v_mid:.4f}" if s.kind == SegmentKind.BLEND and s.v_mid is not None else ""
             line += f"  v {s.v_start:.4f} -> {s.v_end:.4f}{mid} m/s"
         lines.append(line)
     lower = getattr(report, "time_optimal_bound", None)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any, cast
 
 import numpy as np
@@ -18,7 +19,17 @@ from shared import geometry as geo
 from shared.errors import InputError
 from shared.settings import PlanSettings
 
-KINDS = ("line", "arc", "blend", "reorient")
+
+class SegmentKind(StrEnum):
+    """What a segment is (the one list of kinds; the wire value is the lower-case string)."""
+
+    LINE = "line"          # a straight line, S-curve speed law
+    ARC = "arc"            # a 3-point circular arc, S-curve from rest to rest
+    BLEND = "blend"        # the rounded corner at a point: PH quintic (or straight) geometry
+    REORIENT = "reorient"  # the TCP stays, the wrist turns
+
+
+KINDS = tuple(SegmentKind)
 _GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
 
 
@@ -54,7 +65,7 @@ class Segment:
     """
 
     index: int
-    kind: str
+    kind: SegmentKind
     name: str
     geometry: Any
     point: int
@@ -69,13 +80,17 @@ class Segment:
     q_to: tuple[float, float] | None = None
     fixed_speed: bool = True
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, SegmentKind):  # "line" and the like: the enum member
+            object.__setattr__(self, "kind", SegmentKind(self.kind))
+
     @property
     def length(self) -> float:
         return 0.0 if self.geometry is None else float(self.geometry.length)
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "index": self.index, "kind": self.kind, "name": self.name,
+            "index": self.index, "kind": self.kind.value, "name": self.name,
             "geometry": geometry_to_dict(self.geometry), "point": self.point,
             "v_start": self.v_start, "v_end": self.v_end, "v_mid": self.v_mid,
             "v_max": self.v_max, "a_max": self.a_max, "j_max": self.j_max,
@@ -116,9 +131,9 @@ class Segment:
             raise
         except (TypeError, ValueError) as exc:
             raise InputError(f"{label}: bad field: {exc}") from None
-        if kind == "reorient" and None in (seg.position, seg.q_from, seg.q_to):
+        if kind == SegmentKind.REORIENT and None in (seg.position, seg.q_from, seg.q_to):
             raise InputError(f"{label}: a reorientation needs position, q_from and q_to")
-        if kind != "reorient" and seg.geometry is None:
+        if kind != SegmentKind.REORIENT and seg.geometry is None:
             raise InputError(f"{label}: a {kind} needs its geometry")
         return seg
 

@@ -26,7 +26,7 @@ from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
 from shared.points import Point, PointTable, check_robot_limits
-from shared.segments import Keyframe, Segment, SegmentPlan
+from shared.segments import Keyframe, Segment, SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
 
 SAME_POINT = 1e-9        # m: two points closer than this are the same position
@@ -169,7 +169,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         a, b = pts[j - 1], pts[j]
         if _same(a, b):
             vmax, amax, jmax = _limits(b, settings)
-            add(kind="reorient", name=f"Reorientation at {b.name}", geometry=None, point=j,
+            add(kind=SegmentKind.REORIENT, name=f"Reorientation at {b.name}", geometry=None, point=j,
                 v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax,
                 position=tuple(float(x) for x in b.position), q_from=(a.q4, a.q5), q_to=(b.q4, b.q5))
             j += 1
@@ -181,7 +181,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             except GeometryError as exc:
                 raise PointError(b.name, f"arc {a.name}-{b.name}-{c.name}: {exc}", field="arc", index=j) from None
             vmax, amax, jmax = _limits(c, settings)
-            add(kind="arc", name=f"Arc {a.name}-{b.name}-{c.name}", geometry=arc, point=j + 1,
+            add(kind=SegmentKind.ARC, name=f"Arc {a.name}-{b.name}-{c.name}", geometry=arc, point=j + 1,
                 v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
             cur, v_in = c.position, 0.0
             j += 2
@@ -216,7 +216,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             line = geo.Line(cur, end)
         except GeometryError as exc:
             raise PointError(b.name, f"line {a.name}-{b.name}: {exc}", index=j) from None
-        add(kind="line", name=name, geometry=line, point=j, v_start=v_in, v_end=v_end,
+        add(kind=SegmentKind.LINE, name=name, geometry=line, point=j, v_start=v_in, v_end=v_end,
             v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=b.v is not None or b.rho == 0)
         if b.rho > 0:
             c = pts[j + 1]
@@ -244,7 +244,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             if v_end + v_mid <= 0:
                 raise SegmentError(bname, "entry speed and mid speed are both 0: the blend would take "
                                    "forever; give v or v_blend", value=0.0, index=len(segs))
-            add(kind="blend", name=bname, geometry=blend, point=j, v_start=v_end, v_end=v_end,
+            add(kind=SegmentKind.BLEND, name=bname, geometry=blend, point=j, v_start=v_end, v_end=v_end,
                 v_mid=v_mid, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=b.v_blend is not None)
             cur, v_in = b.position + b.rho * n_out, v_end
         else:

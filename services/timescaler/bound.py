@@ -47,7 +47,7 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.segments import SegmentPlan
+from shared.segments import SegmentKind, SegmentPlan
 
 __all__ = ["ChainPath", "Bound", "chains", "chain_path", "time_optimal_bound", "bound_details",
            "forward_backward", "rest_to_rest_time", "grid_counts", "joint_positions"]
@@ -103,17 +103,17 @@ def chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     out: list[list[int]] = []
     cur: list[int] = []
     for seg in plan.segments:
-        if seg.kind in ("arc", "reorient"):
+        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
             if cur:
                 out.append(cur)
                 cur = []
             out.append([seg.index])
             continue
-        if seg.kind == "line" and cur and plan.segments[cur[-1]].kind == "line":
+        if seg.kind == SegmentKind.LINE and cur and plan.segments[cur[-1]].kind == SegmentKind.LINE:
             out.append(cur)      # cannot happen for a valid plan: two lines meet only at rest
             cur = []
         cur.append(seg.index)
-        if seg.kind == "line" and seg.v_end == 0.0:
+        if seg.kind == SegmentKind.LINE and seg.v_end == 0.0:
             out.append(cur)
             cur = []
     if cur:
@@ -150,11 +150,12 @@ def _keyframe_s(plan: SegmentPlan) -> dict[int, float]:
     segs = plan.segments
     for k, seg in enumerate(segs):
         nxt = segs[k + 1] if k + 1 < len(segs) else None
-        if seg.kind == "blend":
+        if seg.kind == SegmentKind.BLEND:
             pos[seg.point] = starts[k] + 0.5 * seg.length
-        elif seg.kind == "line" and nxt is not None and nxt.kind == "blend" and nxt.point == seg.point:
+        elif (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+              and nxt.point == seg.point):
             continue
-        elif seg.kind == "reorient":
+        elif seg.kind == SegmentKind.REORIENT:
             pos.setdefault(seg.point - 1, starts[k])
             pos[seg.point] = starts[k]
         else:
@@ -164,7 +165,7 @@ def _keyframe_s(plan: SegmentPlan) -> dict[int, float]:
 
 def _chain_points(plan: SegmentPlan, indices: tuple[int, ...]) -> tuple[int, int]:
     first, last = plan.segments[indices[0]], plan.segments[indices[-1]]
-    start = first.point - (2 if first.kind == "arc" else 1)
+    start = first.point - (2 if first.kind == SegmentKind.ARC else 1)
     return start, last.point
 
 
@@ -561,7 +562,7 @@ def bound_details(plan: SegmentPlan, robot: RobotConfig, *, tcp: bool = True, jo
     seg_a = np.array([s.a_max for s in plan.segments])
     for idx in chains(plan):
         first = plan.segments[idx[0]]
-        if first.kind == "reorient":
+        if first.kind == SegmentKind.REORIENT:
             t = _reorient_time(first, robot) if joints else 0.0
             per_chain.append((idx, t))
             profiles.append((np.zeros(1), np.zeros(1)))
@@ -574,7 +575,7 @@ def bound_details(plan: SegmentPlan, robot: RobotConfig, *, tcp: bool = True, jo
         a_tcp = amax if tcp else np.full(amax.shape, np.inf)
         kappa = path.kappa if tcp else np.zeros_like(path.kappa)
         x0 = x1 = 0.0
-        if first.kind == "line" and first.v_start > 0:      # cannot happen: chains start at rest
+        if first.kind == SegmentKind.LINE and first.v_start > 0:      # cannot happen: chains start at rest
             x0 = first.v_start ** 2
         x, t = forward_backward(path.s, xcap, a_tcp, kappa, rows, x0, x1, pq)
         per_chain.append((idx, t))

@@ -20,7 +20,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
-from shared.segments import Segment, SegmentPlan
+from shared.segments import Segment, SegmentKind, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
@@ -45,16 +45,16 @@ class TimedSegment:
 
 def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, float]:
     law: SCurve | QuinticLaw
-    if seg.kind == "line":
+    if seg.kind == SegmentKind.LINE:
         law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
-    if seg.kind == "arc":
+    if seg.kind == SegmentKind.ARC:
         law = plan_scurve(seg.length, 0.0, 0.0, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
-    if seg.kind == "blend":
+    if seg.kind == SegmentKind.BLEND:
         law = plan_quintic(seg.length, seg.v_start, seg.v_mid, name=seg.name)
         return law, law.duration
-    if seg.kind == "reorient":
+    if seg.kind == SegmentKind.REORIENT:
         if seg.q_from is None or seg.q_to is None:
             raise ValueError(f"reorientation {seg.name} has no q_from / q_to")
         prof = wrist_profile(seg.q_to[0] - seg.q_from[0], seg.q_to[1] - seg.q_from[1], robot, seg.name)
@@ -88,7 +88,7 @@ def time_segments(plan: SegmentPlan, robot: RobotConfig,
 def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
     """What to change when a line is too short for the speeds at its ends: the speed it can
     reach, at the point that asks for more."""
-    if seg.kind != "line" or seg.v_start == seg.v_end or seg.length <= 0.0:
+    if seg.kind != SegmentKind.LINE or seg.v_start == seg.v_end or seg.length <= 0.0:
         return ""
     lo, hi = sorted((seg.v_start, seg.v_end))
     reach = reachable_speed(lo, seg.length, seg.a_max, seg.j_max, hi)
@@ -107,13 +107,14 @@ def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int,
     for k, ts in enumerate(timed):
         seg = ts.segment
         nxt = timed[k + 1].segment if k + 1 < len(timed) else None
-        if seg.kind == "blend":
+        if seg.kind == SegmentKind.BLEND:
             times[seg.point] = ts.t_start + 0.5 * ts.duration
-        elif seg.kind == "line" and nxt is not None and nxt.kind == "blend" and nxt.point == seg.point:
+        elif (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+              and nxt.point == seg.point):
             continue
         else:
             times[seg.point] = ts.t_end
-        if seg.kind == "reorient":
+        if seg.kind == SegmentKind.REORIENT:
             times.setdefault(seg.point - 1, ts.t_start)
     return times
 
@@ -150,7 +151,7 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
-                      s.kind == "arc" or (s.kind == "line" and s.v_start == 0 and s.v_end == 0))
+                      s.kind == SegmentKind.ARC or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)
@@ -235,7 +236,7 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
         if sl.start == sl.stop:
             continue
         seg = ts.segment
-        if seg.kind == "reorient":
+        if seg.kind == SegmentKind.REORIENT:
             pos[sl] = seg.position
             vel[sl] = acc[sl] = jerk[sl] = 0.0
             continue

@@ -39,7 +39,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import SegmentError
-from shared.segments import Segment, SegmentPlan
+from shared.segments import Segment, SegmentKind, SegmentPlan
 
 from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
@@ -260,7 +260,7 @@ def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
     gram = np.stack([np.einsum("ij,ij->i", a, b) for a, b in
                      ((d1, d1), (d2, d2), (d3, d3), (d1, d2), (d1, d3), (d2, d3))], axis=1)
     return _Path(cp.s, data, gram, cp.kappa, cp.qs, cp.qss, cp.qsss, cp.ok,
-                 plan.segments[k].kind == "line" or float(cp.kappa.max()) == 0.0)
+                 plan.segments[k].kind == SegmentKind.LINE or float(cp.kappa.max()) == 0.0)
 
 
 @dataclass(frozen=True)
@@ -1007,7 +1007,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
     segs = plan.segments
     new: dict[int, Segment] = {}
     laws: dict[int, Any] = {}
-    if segs[idx[0]].kind == "arc":
+    if segs[idx[0]].kind == SegmentKind.ARC:
         k = idx[0]
         seg = segs[k]
         lim = _limits(seg, robot, lam.get(k, 1.0))
@@ -1030,8 +1030,8 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             if spline is not None and spline.duration < fit[1].duration:
                 laws[k] = spline
         return new, laws
-    lines = [k for k in idx if segs[k].kind == "line"]
-    blends = [k for k in idx if segs[k].kind == "blend"]
+    lines = [k for k in idx if segs[k].kind == SegmentKind.LINE]
+    blends = [k for k in idx if segs[k].kind == SegmentKind.BLEND]
     lims = {k: _limits(segs[k], robot, lam.get(k, 1.0)) for k in idx}
     # junction j sits at blend j (between lines j and j + 1)
     nb = len(blends)
@@ -1119,7 +1119,7 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     cur: list[int] = []
     segs = plan.segments
     for k, seg in enumerate(segs):
-        if seg.kind in ("arc", "reorient"):
+        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
             if cur:
                 out.append(cur)
                 cur = []
@@ -1127,7 +1127,8 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
             continue
         cur.append(k)
         nxt = segs[k + 1] if k + 1 < len(segs) else None
-        if seg.kind == "line" and not (nxt is not None and nxt.kind == "blend" and nxt.point == seg.point):
+        if seg.kind == SegmentKind.LINE and not (nxt is not None and nxt.kind == SegmentKind.BLEND
+                                                 and nxt.point == seg.point):
             out.append(cur)
             cur = []
     if cur:
@@ -1141,7 +1142,7 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     segs = list(plan.segments)
     laws: dict[int, Any] = {}
     for idx in _speed_chains(plan):
-        if plan.segments[idx[0]].kind == "reorient":
+        if plan.segments[idx[0]].kind == SegmentKind.REORIENT:
             continue
         new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache, capped)
         for k, s in new.items():
@@ -1173,7 +1174,7 @@ def _stretch_wrist(timed: tuple, spans: tuple, lam: dict[int, float],
         if have < need * (1.0 + 1e-9):
             ratio = max(have / need, 0.05) * (1.0 - 2e-4)
             inside = tuple(t_seg.segment.index for t_seg in timed
-                           if t_seg.segment.kind != "reorient" and t_seg.t_end > sp.t_start + 1e-12
+                           if t_seg.segment.kind != SegmentKind.REORIENT and t_seg.t_end > sp.t_start + 1e-12
                            and t_seg.t_start < sp.t_end - 1e-12)
             for k in inside:
                 lam[k] = lam.get(k, 1.0) * ratio
@@ -1193,7 +1194,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
     segments whose wrist span is shorter than the wrist's own time are slowed by the ratio of
     the times first, and segments that still break a limit have their limits time-scaled by 0.9
     per round, until none does or ``max_repairs`` rounds."""
-    paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind != "reorient"}
+    paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind != SegmentKind.REORIENT}
     lam: dict[int, float] = {}
     waits: dict[tuple[int, ...], tuple[float, float]] = {}
     cache: dict = {}
@@ -1217,7 +1218,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
             if report.ok or any(v.check in ROOT_CAUSES for v in report.violations):
                 break       # a pose out of reach or range: slowing down cannot help, the path must change
             bad = {v.segment_index for v in report.violations if v.check not in ROOT_CAUSES}
-            bad = {k for k in bad if plan.segments[k].kind != "reorient"} - cache.get("hopeless", set())
+            bad = {k for k in bad if plan.segments[k].kind != SegmentKind.REORIENT} - cache.get("hopeless", set())
             if not bad:
                 break
             for k in bad:
@@ -1257,7 +1258,7 @@ def _locally_feasible(plan: SegmentPlan, robot: RobotConfig, paths: dict) -> boo
         seg = ts_.segment
         if ts_.law is None or seg.index not in paths:
             continue
-        r = _law_ratio(paths[seg.index], _limits(seg, robot), ts_.law, cycle, tcp=seg.kind != "line")
+        r = _law_ratio(paths[seg.index], _limits(seg, robot), ts_.law, cycle, tcp=seg.kind != SegmentKind.LINE)
         if r > 1.0 + 1e-6:
             return False
     return True

@@ -33,7 +33,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.limits import PLAN_LIMITS
-from shared.segments import SegmentPlan
+from shared.segments import SegmentKind, SegmentPlan
 from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
@@ -60,10 +60,10 @@ def _free(plan: SegmentPlan) -> bool:
     """Whether the points file leaves a speed blank where it matters (a blend's entry or mid)."""
     segs = plan.segments
     for k, seg in enumerate(segs):
-        if seg.kind == "blend" and not seg.fixed_speed:
+        if seg.kind == SegmentKind.BLEND and not seg.fixed_speed:
             return True
         nxt = segs[k + 1] if k + 1 < len(segs) else None
-        if seg.kind == "line" and not seg.fixed_speed and nxt is not None and nxt.kind == "blend":
+        if seg.kind == SegmentKind.LINE and not seg.fixed_speed and nxt is not None and nxt.kind == SegmentKind.BLEND:
             return True
     return False
 
@@ -202,19 +202,19 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                               f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
                               f"(the wrist's own time under its A4 / A5 shaft limits)"))
     for k, (old, cur) in enumerate(zip(segs, new)):
-        if old.kind == "line" and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
+        if old.kind == SegmentKind.LINE and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
             at = names[old.point] if 0 <= old.point < len(names) else "?"
             why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v", old.v_end, cur.v_end, why,
                                   f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
                                   f"{_keeps(why)}"))
-        if old.kind == "blend" and old.fixed_speed and cur.v_mid < old.v_mid * (1 - NOTICE):
+        if old.kind == SegmentKind.BLEND and old.fixed_speed and cur.v_mid < old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(old.name, k, "v_blend", old.v_mid, cur.v_mid, why,
                                   f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         law = choice.laws.get(k)
-        if old.kind == "blend" and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
+        if old.kind == SegmentKind.BLEND and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
                 and cur.v_mid >= old.v_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
@@ -222,7 +222,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                                   f"{old.name}: speed through the blend below the thesis law's (mid "
                                   f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
                                   f"{_keeps(why)}"))
-        if old.kind == "arc" and isinstance(law, ArcSplineLaw) and k not in waited:
+        if old.kind == SegmentKind.ARC and isinstance(law, ArcSplineLaw) and k not in waited:
             # the arc's speed spline (fastest.ArcSplineLaw): its highest speed below v_max, and
             # its ramps from rest at a jerk below j_max, as an S-curve's lowered limits are said
             why = _reason(k, reasons, choice.why, generic)
@@ -233,7 +233,7 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                     out.append(Adjustment(old.name, k, f"{q}_along", lim, used, why,
                                           f"{old.name}: {what} {lim:.4g} -> {used:.4g} {unit} (a speed "
                                           f"spline along the arc) so that {_keeps(why)}"))
-        if old.kind in ("line", "arc") and isinstance(law, SCurve) and k not in waited:
+        if old.kind in (SegmentKind.LINE, SegmentKind.ARC) and isinstance(law, SCurve) and k not in waited:
             for q, attr, what, unit in _QUANTITY:
                 lim, used = getattr(old, attr), getattr(law, attr)
                 if used < lim * (1 - NOTICE) and math.isfinite(used):
