@@ -15,6 +15,7 @@ import numpy as np
 from shared.limits import PLAN_LIMITS
 from shared.messages import Array, MaxItems, Message, message
 from shared.points import Point, PointTable, check_values
+from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 
 
@@ -42,9 +43,21 @@ class PlanRequest(Message):
 @message("Segments", 1, kind="segments")
 class Segments(Message):
     """The segmenter's output: ``plan`` is ``SegmentPlan.to_dict()`` (segments with geometry,
-    speeds [m/s] and limits, wrist keyframes [rad], resolved settings, point names)."""
+    speeds [m/s] and limits, wrist keyframes [rad], resolved settings, point names).  Build it
+    with :meth:`of`, read it with :meth:`segment_plan` (which checks the plan's rules)."""
 
     plan: dict
+
+    @classmethod
+    def of(cls, plan: SegmentPlan, **envelope: Any) -> Segments:
+        """The message of a segment plan."""
+        return cls(plan=plan.to_dict(), **envelope)
+
+    def segment_plan(self) -> SegmentPlan:
+        """The plan, strictly checked (:meth:`shared.segments.SegmentPlan.from_dict`: an
+        InputError naming the segment and the field: a missing or mistyped field, a NaN or
+        inf, an unknown kind, a reorientation without its angles, segments out of order...)."""
+        return SegmentPlan.from_dict(self.plan)
 
 
 @message("Task", 1, kind="task")

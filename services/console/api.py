@@ -37,7 +37,6 @@ from shared.trajectory import TcpTrajectory
 
 from services.kinematics.reach import reach_fix
 from services.kinematics.wire import joint_from_message, report_from_message
-from services.segmenter.wire import segments_from_message
 from services.timescaler.wire import task_from_message
 
 #: the table's columns, in the points file's order
@@ -773,7 +772,7 @@ def decode_run(rec: RecordedRun) -> DecodedRun:
     if rec.request is not None:
         table, settings = rec.request.table(), rec.request.settings
     if rec.segments is not None:
-        plan = segments_from_message(rec.segments)
+        plan = rec.segments.segment_plan()
     if rec.task is not None:
         task = task_from_message(rec.task)
     if rec.joint is not None:

@@ -79,7 +79,6 @@ from shared.trajectory import TcpTrajectory
 from deltaplan.client import RemoteError, submit_points
 from services.console import api
 from services.console import auth as _auth
-from services.segmenter.wire import segments_from_message
 
 log = logging.getLogger("deltaplan.console")
 
@@ -395,7 +394,7 @@ class Console:
                     stage=exc.stage, code=exc.code, message=exc.message.split(": ", 1)[-1],
                     point=exc.context.get("point"), segment=exc.context.get("segment"))
                 seg_msg = collector.segments
-                plan = segments_from_message(seg_msg) if seg_msg is not None else None
+                plan = seg_msg.segment_plan() if seg_msg is not None else None
                 segs = api.segments_json(plan) if plan is not None else None
                 raise api.ApiError.of(422, api.remote_error_json(err, table, segs),
                                       extra={"segments": segs, "run": run}) from None
@@ -407,7 +406,7 @@ class Console:
         finally:
             with contextlib.suppress(Exception):
                 sub.undeclare()
-        plan = segments_from_message(seg_msg) if seg_msg is not None else None
+        plan = seg_msg.segment_plan() if seg_msg is not None else None
         out = api.plan_json(run, result.task, result.joint, result.report, self.robot, plan=plan, table=table,
                             settings=settings, latency=result.latency)
         self._keep(Planned(run, result.task, result.joint, result.report, plan, table, settings, out))

@@ -6,7 +6,6 @@ from shared.limits import PLAN_LIMITS, check_points, leaves_speeds_blank
 from shared.plan_messages import PlanRequest, Segments
 
 from services.segmenter.core import build_segments
-from services.segmenter.wire import segments_message
 
 NAME, INPUT, OUTPUT = "segmenter", "request", "segments"
 
@@ -15,7 +14,7 @@ def handle(msg: PlanRequest, robot: RobotConfig) -> Segments:
     """The segments of a request; too many points are refused before the points are even read
     (build_segments checks the rest of shared.limits)."""
     check_points(len(msg.points), leaves_speeds_blank(msg.points))
-    return segments_message(build_segments(msg.table(), msg.settings, robot))
+    return Segments.of(build_segments(msg.table(), msg.settings, robot))
 
 
 def is_large(msg: PlanRequest) -> bool:

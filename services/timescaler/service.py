@@ -12,7 +12,6 @@ from shared.limits import PLAN_LIMITS
 from shared.plan_messages import Segments, Task
 
 from services.kinematics.core import check
-from services.segmenter.wire import segments_from_message
 from services.timescaler.planning import plan_segments
 from services.timescaler.wire import task_message
 
@@ -20,7 +19,7 @@ NAME, INPUT, OUTPUT = "timescaler", "segments", "task"
 
 
 def handle(msg: Segments, robot: RobotConfig) -> Task:
-    return task_message(plan_segments(segments_from_message(msg), robot, check).task)
+    return task_message(plan_segments(msg.segment_plan(), robot, check).task)
 
 
 def is_large(msg: Segments) -> bool:

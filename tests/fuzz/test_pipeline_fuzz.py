@@ -30,12 +30,12 @@ from shared.errors import (
     SegmentError,
 )
 from shared.messages import decode
+from shared.plan_messages import Segments
 from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import PlanResult, plan_points
 from services.kinematics.wire import report_from_message, report_message
-from services.segmenter.wire import segments_from_message, segments_message
 from services.timescaler import core as timescaler
 from services.timescaler.wire import task_from_message, task_message
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
@@ -103,7 +103,7 @@ def _check_result(res: PlanResult) -> None:
     assert np.all(np.diff(res.task.t) > 0)
     assert res.report.ok == (res.report.violation_count == 0) == (not res.report.violations)
     # through the bus: the stage adapters take back what the stages produced
-    plan = segments_from_message(decode(segments_message(res.plan).with_envelope(**ENV).to_msgpack()))
+    plan = Segments.from_msgpack(Segments.of(res.plan).with_envelope(**ENV).to_msgpack()).segment_plan()
     assert plan == res.plan
     task = task_from_message(decode(task_message(res.task).with_envelope(**ENV).to_msgpack()))
     assert task.samples == n and np.array_equal(task.pos, res.task.pos) and task.segments == res.task.segments
