@@ -36,6 +36,11 @@ its body fields are annotated once and the annotation is both the construction-t
 ``T | None``               ``T`` or nil
 ``Literal["a", "b"]``      one of the given str / int values
 a ``@payload`` class       a nested typed record (a map of its fields; no envelope)
+``A | B | None``           a tagged union of ``@payload`` classes (``None`` optional): each has
+                           a ``Literal`` field of one value under the same name, the tag (e.g.
+                           ``type: Literal["line"] = "line"``); a wire map is decoded as the
+                           class its tag names, an unknown tag is a DecodeError naming it
+a ``StrEnum`` class        one of its values on the wire (a str), the member in Python
 =========================  ===================================================================
 
 Decoding is strict: an unknown schema or major version, a missing field, a wrong type, dtype or
@@ -492,6 +497,65 @@ class _Nested(Spec):
         return self.cls.__name__
 
 
+class _Enum(Spec):
+    """A ``StrEnum`` field: the value string on the wire, the member in Python."""
+
+    def __init__(self, cls: type[enum.StrEnum]) -> None:
+        self.cls = cls
+        self.values = tuple(m.value for m in cls)
+
+    def check(self, value, path, dims):
+        if isinstance(value, self.cls):
+            return value
+        if not isinstance(value, str) or value not in self.values:
+            raise _Fail(path, f"expected one of {list(self.values)}, got {_short(value)}")
+        return self.cls(value)
+
+    def encode(self, value):
+        return value.value
+
+    def describe(self):
+        return " | ".join(repr(v) for v in self.values)
+
+
+class _Tagged(Spec):
+    """A tagged union of ``@payload`` classes: the field ``tag`` of each is a one-value
+    ``Literal`` that names it (``type: Literal["line"] = "line"``)."""
+
+    def __init__(self, classes: list[type[Payload]]) -> None:
+        tags = []
+        for cls in classes:
+            own = [n for n, s in cls._specs.items() if isinstance(s, _Literal) and len(s.values) == 1]
+            if not own:
+                raise TypeError(f"union member {cls.__name__} has no one-value Literal tag field")
+            tags.append(own[0])
+        if len(set(tags)) != 1:
+            raise TypeError(f"union members tag with different fields: {tags}")
+        self.tag = tags[0]
+        self.classes = {typing.cast(_Literal, c._specs[self.tag]).values[0]: c for c in classes}
+        if len(self.classes) != len(classes):
+            raise TypeError(f"union members share a {self.tag} value")
+
+    def check(self, value, path, dims):
+        if not isinstance(value, tuple(self.classes.values())):
+            raise _Fail(path, f"expected {self.describe()}, got {_tname(value)}")
+        return value
+
+    def encode(self, value):
+        return value.to_plain()
+
+    def decode(self, raw, path, dims, limits):
+        if not isinstance(raw, dict):
+            raise _Fail(path, f"expected a map, got {_tname(raw)}")
+        tag = raw.get(self.tag)
+        if isinstance(tag, bool) or not isinstance(tag, (str, int)) or tag not in self.classes:
+            raise _Fail(f"{path}.{self.tag}", f"expected one of {list(self.classes)}, got {_short(tag)}")
+        return self.classes[tag]._decode_fields(raw, path, limits)
+
+    def describe(self):
+        return " | ".join(c.__name__ for c in self.classes.values())
+
+
 def compile_type(tp: Any) -> Spec:
     """The :class:`Spec` of an annotation (evaluated, not a string)."""
     if isinstance(tp, Spec):
@@ -502,6 +566,8 @@ def compile_type(tp: Any) -> Spec:
         return simple[tp]()
     if isinstance(tp, type) and issubclass(tp, Payload):
         return _Nested(tp)
+    if isinstance(tp, type) and issubclass(tp, enum.StrEnum):
+        return _Enum(tp)
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin is Annotated:
@@ -523,6 +589,9 @@ def compile_type(tp: Any) -> Spec:
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1 and len(args) == 2:
             return _Optional(compile_type(rest[0]))
+        if rest and all(isinstance(a, type) and issubclass(a, Payload) for a in rest):
+            tagged = _Tagged(rest)
+            return _Optional(tagged) if len(rest) < len(args) else tagged
         raise TypeError(f"unions other than T | None are not supported: {tp!r}")
     if origin is Literal:
         return _Literal(args)

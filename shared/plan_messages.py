@@ -15,7 +15,7 @@ import numpy as np
 from shared.limits import PLAN_LIMITS
 from shared.messages import Array, MaxItems, Message, message
 from shared.points import Point, PointTable, check_values
-from shared.segments import SegmentPlan
+from shared.segments import Keyframe, SegmentPlan, SegmentRecord
 from shared.settings import PlanSettings
 
 
@@ -40,24 +40,34 @@ class PlanRequest(Message):
         return check_values(PointTable(tuple(self.points), self.points_file))
 
 
-@message("Segments", 1, kind="segments")
+@message("Segments", 2, kind="segments")
 class Segments(Message):
-    """The segmenter's output: ``plan`` is ``SegmentPlan.to_dict()`` (segments with geometry,
-    speeds [m/s] and limits, wrist keyframes [rad], resolved settings, point names).  Build it
-    with :meth:`of`, read it with :meth:`segment_plan` (which checks the plan's rules)."""
+    """The segmenter's output, the segment plan itself: ``segments`` in path order (typed
+    records, geometry a record per kind), the wrist ``keyframes`` [rad], the resolved
+    ``settings`` and the ``point_names``.  Build it with :meth:`of`, read it with
+    :meth:`segment_plan` (which checks the plan's rules).  Major 2: major 1 carried the same
+    plan as an untyped map ``plan``."""
 
-    plan: dict
+    segments: list[SegmentRecord]
+    keyframes: list[Keyframe]
+    settings: PlanSettings
+    point_names: list[str]
 
     @classmethod
     def of(cls, plan: SegmentPlan, **envelope: Any) -> Segments:
         """The message of a segment plan."""
-        return cls(plan=plan.to_dict(), **envelope)
+        return cls(segments=[SegmentRecord.of(s) for s in plan.segments], keyframes=list(plan.keyframes),
+                   settings=plan.settings, point_names=list(plan.point_names), **envelope)
 
     def segment_plan(self) -> SegmentPlan:
         """The plan, strictly checked (:meth:`shared.segments.SegmentPlan.from_dict`: an
-        InputError naming the segment and the field: a missing or mistyped field, a NaN or
-        inf, an unknown kind, a reorientation without its angles, segments out of order...)."""
-        return SegmentPlan.from_dict(self.plan)
+        InputError naming the segment and the field: a reorientation without its angles, a
+        kind without its geometry, segments out of order, a point index out of range,
+        unresolved settings...; the types and finiteness are checked at decoding)."""
+        return SegmentPlan.from_dict({
+            "segments": [s.to_plain() for s in self.segments],
+            "keyframes": [[k.point, k.q4, k.q5] for k in self.keyframes],
+            "settings": self.settings.to_dict(), "point_names": list(self.point_names)})
 
 
 @message("Task", 1, kind="task")

@@ -11,12 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 
 from shared import geometry as geo
 from shared.errors import InputError
+from shared.messages import Payload, payload
 from shared.settings import PlanSettings
 
 
@@ -31,6 +32,84 @@ class SegmentKind(StrEnum):
 
 KINDS = tuple(SegmentKind)
 _GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
+
+
+# --------------------------------------------------------------------------- wire records
+# The typed records of a Segments message (shared.plan_messages); the fields are those of the
+# geometry's ``to_dict`` and of :meth:`Segment.to_dict`, so that :meth:`SegmentRecord.segment`
+# rebuilds bit for bit what the segmenter made, through the checks of :meth:`Segment.from_dict`.
+
+@payload
+class LineGeometry(Payload):
+    """A :class:`shared.geometry.Line`: ``start``, ``end`` (3,) [m]."""
+
+    type: Literal["line"] = "line"
+    start: list[float]
+    end: list[float]
+
+
+@payload
+class ArcGeometry(Payload):
+    """A :class:`shared.geometry.Arc`: ``center`` (3,) [m], ``radius`` [m], ``u`` / ``v`` (3,)
+    unit vectors (centre to start, tangent at the start), ``sweep`` [rad]."""
+
+    type: Literal["arc"] = "arc"
+    center: list[float]
+    radius: float
+    u: list[float]
+    v: list[float]
+    sweep: float
+
+
+@payload
+class PHBlendGeometry(Payload):
+    """A :class:`shared.geometry.PHBlend`: ``corner`` (3,) [m], ``n_in`` / ``n_out`` (3,) unit
+    directions of the arriving / leaving line, ``rho`` [m]."""
+
+    type: Literal["ph_blend"] = "ph_blend"
+    corner: list[float]
+    n_in: list[float]
+    n_out: list[float]
+    rho: float
+
+
+_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry]] = {
+    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry}
+
+
+@payload
+class SegmentRecord(Payload):
+    """One segment on the wire (:class:`Segment` of the segmenter): index, kind, name,
+    geometry (a record per geometry kind; nil for a reorientation), the point it arrives at,
+    speeds [m/s] and limits [m/s, m/s^2, m/s^3], position [m] and wrist angles [rad] of a
+    reorientation, and whether its speeds are fixed."""
+
+    index: int
+    kind: SegmentKind
+    name: str
+    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | None
+    point: int
+    v_start: float
+    v_end: float
+    v_mid: float
+    v_max: float
+    a_max: float
+    j_max: float
+    position: list[float] | None = None
+    q_from: list[float] | None = None
+    q_to: list[float] | None = None
+    fixed_speed: bool = True
+
+    @classmethod
+    def of(cls, seg: Segment) -> SegmentRecord:
+        d = seg.to_dict()
+        g = d.pop("geometry")
+        return cls(**d, geometry=None if g is None else _RECORDS[g["type"]](**g))
+
+    def segment(self) -> Segment:
+        """The segment, through the checks of :meth:`Segment.from_dict` (InputError naming the
+        segment and the field)."""
+        return Segment.from_dict(self.to_plain())
 
 
 def geometry_to_dict(g: Any) -> dict[str, Any] | None:
@@ -169,9 +248,10 @@ def _vector(value: Any, n: int, label: str, field: str) -> tuple[float, ...] | N
     return tuple(_number(x, label, f"{field}[{i}]") for i, x in enumerate(value))
 
 
-@dataclass(frozen=True)
-class Keyframe:
-    """A wrist orientation the user defined at a point: (q4, q5) [rad]."""
+@payload
+class Keyframe(Payload):
+    """A wrist orientation the user defined at a point: index ``point``, (q4, q5) [rad]; a
+    record of the Segments message as it is."""
 
     point: int
     q4: float
@@ -226,7 +306,7 @@ class SegmentPlan:
             point = _index(k[0], label, "point")
             if point >= len(names):
                 raise InputError(f"segment plan: {label}: point {point} is not one of the {len(names)} points")
-            keyframes.append(Keyframe(point, _number(k[1], label, "q4"), _number(k[2], label, "q5")))
+            keyframes.append(Keyframe(point=point, q4=_number(k[1], label, "q4"), q5=_number(k[2], label, "q5")))
         settings = PlanSettings.from_dict(d["settings"])
         if None in (settings.v_max, settings.a_max, settings.j_max, settings.cycle):
             raise InputError("segment plan: settings must give v_max, a_max, j_max and cycle")

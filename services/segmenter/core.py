@@ -250,5 +250,6 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         else:
             cur, v_in = b.position, 0.0
         j += 1
-    keyframes = tuple(Keyframe(i, *w) for i, p in enumerate(pts) if (w := p.orientation) is not None)
+    keyframes = tuple(Keyframe(point=i, q4=w[0], q5=w[1]) for i, p in enumerate(pts)
+                      if (w := p.orientation) is not None)
     return SegmentPlan(tuple(segs), keyframes, settings, tuple(p.name for p in pts))

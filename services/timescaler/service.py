@@ -26,8 +26,6 @@ def is_large(msg: Segments) -> bool:
     """A large run (the stage's large lane, shared.service): over two segments a point of
     ``large_points``, or, with a speed left blank (chosen by the planning loop's optimisation,
     about 80 ms a blend), of ``large_fastest_points``."""
-    segments = msg.plan.get("segments")
-    n = len(segments) if isinstance(segments, list) else 0
-    free = isinstance(segments, list) and any(isinstance(s, dict) and s.get("fixed_speed") is False
-                                              for s in segments)
+    n = len(msg.segments)
+    free = any(not s.fixed_speed for s in msg.segments)
     return n > 2 * PLAN_LIMITS.large_points or (free and n > 2 * PLAN_LIMITS.large_fastest_points)

@@ -110,6 +110,11 @@ def _wire(spec: M.Spec, draw, dims: dict, depth: int = 0):
         return _array_map(spec.dtype, tuple(shape), draw)
     if isinstance(spec, M._Nested):
         return _body(spec.cls, draw, depth + 1)
+    if isinstance(spec, M._Tagged):
+        tag = draw(st.sampled_from(list(spec.classes)))  # the tag is always sent
+        return {**_body(spec.classes[tag], draw, depth + 1), spec.tag: tag}
+    if isinstance(spec, M._Enum):
+        return draw(st.sampled_from(spec.values))
     raise AssertionError(f"no strategy for {spec!r}")  # a new Spec kind: teach this test
 
 

@@ -120,14 +120,17 @@ def test_plan_request_points_follow_the_points_file_rules(changes, field):
 # a Segments message) let through what the timescaler then failed on with ValueError,
 # TypeError, IndexError, AttributeError or OverflowError, or sampled into NaN
 
-def _plan_dict():
+def _plan():
     from shared.config import load_robot
     from shared.points import read_points
     from shared.settings import PlanSettings
 
     from services.segmenter.core import build_segments
-    plan = build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(), load_robot())
-    return plan.to_dict()
+    return build_segments(read_points("examples/arc_and_wrist.csv"), PlanSettings(), load_robot())
+
+
+def _plan_dict():
+    return _plan().to_dict()
 
 
 def _set(path, value):
@@ -211,10 +214,10 @@ def test_segments_with_a_tiny_cycle_are_refused_as_too_large():
     from shared.plan_messages import Segments
 
     from services.timescaler.service import handle
-    d = _plan_dict()
-    d["settings"]["cycle"] = 5e-324
+    plan = _plan()
+    plan = dataclasses.replace(plan, settings=dataclasses.replace(plan.settings, cycle=5e-324))
     with pytest.raises(RunTooLargeError, match="more than the 230000 samples"):
-        handle(Segments(plan=d), load_robot())
+        handle(Segments.of(plan), load_robot())
 
 
 # --------------------------------------------------------------------------- Task, Joint, Report readers

@@ -115,6 +115,11 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
         return node
     if isinstance(spec, M._Nested):
         return _body(spec.cls, draw, f"{path}.", top, slots, allowed, depth + 1)
+    if isinstance(spec, M._Tagged):
+        cls = draw(st.sampled_from(list(spec.classes.values())))
+        return _body(cls, draw, f"{path}.", top, slots, allowed, depth + 1)
+    if isinstance(spec, M._Enum):
+        return draw(st.sampled_from(spec.values))
     raise AssertionError(f"no generator for {spec!r}: teach this test the new field type")
 
 
@@ -168,6 +173,8 @@ def _float_bearing(spec) -> bool:
         return spec.dtype == "<f8"
     if isinstance(spec, M._Nested):
         return any(_float_bearing(s) for s in spec.cls._specs.values())
+    if isinstance(spec, M._Tagged):
+        return any(_float_bearing(s) for c in spec.classes.values() for s in c._specs.values())
     return any(_float_bearing(getattr(spec, k)) for k in ("item", "value", "inner")
                if isinstance(getattr(spec, k, None), M.Spec))
 

@@ -1,9 +1,12 @@
 import math
+from pathlib import Path
 
 import pytest
 
 from shared.errors import InputError
-from shared.points import parse_points, read_points
+from shared.points import COLUMNS, parse_points, read_points
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend\n"
 
@@ -49,3 +52,24 @@ def test_comments_and_default_names():
     pts = parse_points("# c\nx,y,z\n# mid\n0,0,-1.4\n0.1,0,-1.4\n")
     assert [p.name for p in pts.points] == ["P1", "P2"]
     assert pts.points[1].row == 5
+
+
+def test_a_plan_request_carries_the_points_and_settings_records_themselves():
+    import msgpack
+
+    from shared.codec import DecodeError
+    from shared.plan_messages import PlanRequest
+    from shared.settings import PlanSettings
+    env = {"run": "20260101T000000000Z-pts001", "robot": "rl5-1450", "source": "test"}
+    table = read_points(EXAMPLES / "pick_and_place.csv")
+    settings = PlanSettings(v_max=0.05, cycle=0.002, strict=True)
+    msg = PlanRequest.from_msgpack(PlanRequest.of(table, settings, **env).to_msgpack())
+    # the limits line is no part of a request: a client folds it into the settings
+    assert msg.table().points == table.points and msg.table().source == table.source
+    assert msg.settings == settings and msg.table().points[1].q4 == table.points[1].q4
+    raw = msgpack.unpackb(msg.to_msgpack())
+    assert list(raw["points"][0]) == [*COLUMNS, "row"]  # the file's columns are the record's fields
+    raw["settings"]["v_max"] = -1.0                      # a forged request: refused at decode
+    with pytest.raises(DecodeError) as info:
+        PlanRequest.from_msgpack(msgpack.packb(raw))
+    assert info.value.field == "settings.v_max" and "--v-max must be a positive number" in str(info.value)
