@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import msgpack
 import numpy as np
 
 from shared.errors import DeltaplanError
@@ -201,6 +200,8 @@ def _default(obj: Any) -> Any:
 def pack(obj: Any) -> bytes:
     """msgpack bytes of plain values (dict, list, str, int, float, bool, None, bytes) and numpy
     arrays / scalars."""
+    import msgpack  # here, not at the top: the records (shared.points...) import this module
+    #                 in processes that never touch the wire (``deltaplan plan``)
     try:
         return msgpack.packb(obj, use_bin_type=True, default=_default, strict_types=False)
     except EncodeError:
@@ -230,6 +231,7 @@ def unpack(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIM
             raise DecodeError("", f"more than {limits.max_items} arrays, maps and their elements")
         return container
 
+    import msgpack  # see pack
     try:
         return msgpack.unpackb(
             payload, raw=False, use_list=True, strict_map_key=True, ext_hook=_refuse_ext,
