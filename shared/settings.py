@@ -94,12 +94,13 @@ class PlanSettings(Payload):
     path_limits: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("v_max", "a_max", "j_max", "cycle"):
+        names = ("v_max", "a_max", "j_max", "cycle")
+        if any(isinstance(v, float) and not math.isfinite(v) for v in map(self.__getattribute__, names)):
+            super().__post_init__()  # a NaN or inf: the records' rule, NonFiniteError naming the field
+        for name in names:
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                       or not value > 0 or value == float("inf")):
-                if isinstance(value, float) and not math.isfinite(value):
-                    super().__post_init__()  # the record's rule: NonFiniteError naming the field
                 raise InputError(f"{option_name(name)} must be a positive number, got {value!r}",
                                  column=name, value=value)
         super().__post_init__()  # the record's types (an int limit becomes a float)
