@@ -214,10 +214,10 @@ def submit_overhead(endpoint: str, count: int) -> tuple[float, float]:
     from shared import bus
     from shared.client import submit_points
     from shared.config import load_robot
+    from shared.points import read_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import read_points
     robot = load_robot()
     points = read_points(POINTS)
     settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
@@ -274,10 +274,10 @@ def csv_seconds(tmp: Path, repeats: int = 3) -> float:
     """Median time [s] to write the pick-and-place plan's files (shared.plan_files), in process."""
     from shared.config import load_robot
     from shared.plan_files import write_plan
+    from shared.points import read_points
     from shared.settings import PlanSettings
 
     from deltaplan.pipeline import plan_points
-    from services.segmenter.points import read_points
     r = plan_points(read_points(POINTS), load_robot(), PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
     xs = []
     for _ in range(repeats):

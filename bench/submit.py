@@ -28,6 +28,8 @@ if __package__ in (None, ""):  # pragma: no cover - run as a script
 from shared import bus
 from shared.client import submit_points
 from shared.config import load_robot
+from shared.plan_messages import PlanRequest
+from shared.points import PointTable, read_points
 from shared.registry import decode
 from shared.settings import PlanSettings
 
@@ -35,8 +37,6 @@ from bench import summary
 from deltaplan.pipeline import plan_points
 from services.kinematics import service as kinematics
 from services.segmenter import service as segmenter
-from services.segmenter.points import PointTable, read_points
-from services.segmenter.wire import request_message
 from services.timescaler import service as timescaler
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,7 +60,7 @@ def hops(points: PointTable, settings: PlanSettings, robot) -> list[tuple[str, s
     for (segments, task, joint, report), timed in process with the functions the stages run."""
     env = dict(run="20260101T000000000Z-000000", robot=robot.name, source="bench")
     out: list[tuple[str, str, float]] = []
-    req = request_message(points, settings).with_envelope(**env)
+    req = PlanRequest.of(points, settings).with_envelope(**env)
     sec, wire = _timed(req.to_msgpack)
     out.append(("client", f"encode the request ({len(wire):,} B)", sec))
     payloads: list[bytes] = []

@@ -17,13 +17,12 @@ from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import check_points, leaves_speeds_blank
 from shared.messages import Error
+from shared.plan_messages import PlanRequest
+from shared.points import PointTable
 from shared.report import Report
 from shared.run_state import RETRY_CODES, USER_CODES
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
-
-from services.segmenter.points import PointTable
-from services.segmenter.wire import request_message
 
 #: (kind awaited, the stage that produces it)
 STAGES = (("segments", "segmenter"), ("task", "timescaler"), ("joint", "kinematics"), ("report", "kinematics"))
@@ -106,7 +105,7 @@ def submit_points(session, points: PointTable, settings: PlanSettings, robot: st
     sub = bus.subscribe(session, keys.run_prefix(robot, run), watcher.on_message)
     try:
         t0 = time.monotonic()
-        req = request_message(points, settings).with_envelope(run=run, robot=robot, source="deltaplan-submit")
+        req = PlanRequest.of(points, settings).with_envelope(run=run, robot=robot, source="deltaplan-submit")
         bus.publish(session, req)
         got: dict[str, Message] = {}
         for kind, stage in STAGES:

@@ -1,57 +1,26 @@
 """The planning pipeline's messages: request -> segments -> task -> joint + report.
 
-Bodies carry typed point records, the segmenter's plain form (``SegmentPlan.to_dict``) and the
-domain types themselves (``Task``, ``Joint``, ``Report``: typed records and the sampled arrays);
-every float travels as IEEE double, so a plan through the bus is bit-identical to the in-process
-plan.  Units: SI and radians; see docs/messages.md.
+Bodies carry typed records (the points file's :class:`shared.points.Point`, the
+:class:`shared.settings.PlanSettings`, the segment plan's records) and the domain types themselves
+(``Task``, ``Joint``, ``Report``: typed records and the sampled arrays); every float travels as
+IEEE double, so a plan through the bus is bit-identical to the in-process plan.  Units: SI and
+radians; see docs/messages.md.
 """
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from shared.envelope import Message, message
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
+from shared.points import Point, PointTable, check_values
 from shared.report import Report
-from shared.schema import MaxItems, Payload, payload
+from shared.schema import MaxItems
+from shared.segments import Keyframe, SegmentPlan, SegmentRecord
+from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
-__all__ = ["Joint", "JointTrajectory", "PlanRequest", "PointRecord", "Report", "Segments", "SettingsRecord",
-           "Task", "TcpTrajectory"]
-
-
-@payload
-class PointRecord(Payload):
-    """One point of the points file: position [m], blend radius [m], arc flag, wrist angles
-    [rad] (None: not defined), speeds [m/s] and TCP limit overrides (None: blank), file row."""
-
-    name: str
-    x: float
-    y: float
-    z: float
-    rho: float = 0.0
-    arc: bool = False
-    q4: float | None = None
-    q5: float | None = None
-    v: float | None = None
-    v_blend: float | None = None
-    v_max: float | None = None
-    a_max: float | None = None
-    j_max: float | None = None
-    row: int = 0
-
-
-@payload
-class SettingsRecord(Payload):
-    """TCP limits [m/s, m/s^2, m/s^3] and cycle [s]; None: the robot's value."""
-
-    v_max: float | None = None
-    a_max: float | None = None
-    j_max: float | None = None
-    cycle: float | None = None
-    fastest: bool = False       # a no-op since blank speeds are always as fast as allowed
-    strict: bool = False        # keep the given speeds and limits; fail instead of lowering them
-    path_limits: bool = False   # a_max / j_max bound the motion along the path (the thesis meaning)
+__all__ = ["Joint", "JointTrajectory", "PlanRequest", "Report", "Segments", "Task", "TcpTrajectory"]
 
 
 @message("PlanRequest", 1, kind="request")
@@ -60,17 +29,49 @@ class PlanRequest(Message):
     More than ``max_points`` points (shared.limits) do not decode: TooManyItemsError, code
     ``too_large``, before a single point is read."""
 
-    points: Annotated[list[PointRecord], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
-    settings: SettingsRecord
+    points: Annotated[list[Point], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
+    settings: PlanSettings
     points_file: str = ""
 
+    @classmethod
+    def of(cls, points: PointTable, settings: PlanSettings, **envelope: Any) -> PlanRequest:
+        """The request of a points table (its ``source`` as ``points_file``) and settings."""
+        return cls(points=list(points.points), settings=settings, points_file=points.source, **envelope)
 
-@message("Segments", 1, kind="segments")
+    def table(self) -> PointTable:
+        """The points as a table, with the points file's cell rules checked
+        (:func:`shared.points.check_values`: PointError naming the point and the field)."""
+        return check_values(PointTable(tuple(self.points), self.points_file))
+
+
+@message("Segments", 2, kind="segments")
 class Segments(Message):
-    """The segmenter's output: ``plan`` is ``SegmentPlan.to_dict()`` (segments with geometry,
-    speeds [m/s] and limits, wrist keyframes [rad], resolved settings, point names)."""
+    """The segmenter's output, the segment plan itself: ``segments`` in path order (typed
+    records, geometry a record per kind), the wrist ``keyframes`` [rad], the resolved
+    ``settings`` and the ``point_names``.  Build it with :meth:`of`, read it with
+    :meth:`segment_plan` (which checks the plan's rules).  Major 2: major 1 carried the same
+    plan as an untyped map ``plan``."""
 
-    plan: dict
+    segments: list[SegmentRecord]
+    keyframes: list[Keyframe]
+    settings: PlanSettings
+    point_names: list[str]
+
+    @classmethod
+    def of(cls, plan: SegmentPlan, **envelope: Any) -> Segments:
+        """The message of a segment plan."""
+        return cls(segments=[SegmentRecord.of(s) for s in plan.segments], keyframes=list(plan.keyframes),
+                   settings=plan.settings, point_names=list(plan.point_names), **envelope)
+
+    def segment_plan(self) -> SegmentPlan:
+        """The plan, strictly checked (:meth:`shared.segments.SegmentPlan.from_dict`: an
+        InputError naming the segment and the field: a reorientation without its angles, a
+        kind without its geometry, segments out of order, a point index out of range,
+        unresolved settings...; the types and finiteness are checked at decoding)."""
+        return SegmentPlan.from_dict({
+            "segments": [s.to_plain() for s in self.segments],
+            "keyframes": [[k.point, k.q4, k.q5] for k in self.keyframes],
+            "settings": self.settings.to_dict(), "point_names": list(self.point_names)})
 
 
 # The Task, Joint and Report messages are the domain types themselves (one declaration each):

@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from shared import keys
 from shared.envelope import Message
@@ -33,6 +34,9 @@ from shared.errors import DeltaplanError, InputError
 from shared.mcap_io import read_recording
 from shared.registry import decode
 from shared.run_state import ErrorCode
+
+if TYPE_CHECKING:
+    from shared.plan_messages import PlanRequest
 
 SOURCE = "replay"
 
@@ -149,7 +153,7 @@ def replay(path: str | Path, put: Callable[[str, bytes], object], *, speed: floa
     return ReplayResult(replay_id, len(msgs), tuple(runs))
 
 
-def replan_request(path: str | Path, run: str | None = None) -> Message:
+def replan_request(path: str | Path, run: str | None = None) -> PlanRequest:
     """The recorded plan request of ``path`` as a new run: envelope run ``run`` (default a new
     run id), source ``replay``, stamped now.  Raises :class:`InputError` when the recording
     holds no request."""

@@ -1,8 +1,8 @@
 """The check report of a plan and its limit violations.
 
-``Report`` *is* the ``Report`` message (``deltaplan.Report/1``): the outcome of the checks of
-``shared.trajectory_check.check``, with its ``violations`` a list of ``Violation`` records (made
-by ``shared.checks``), each naming its check by :class:`CheckName`.  The gateway, the console, the
+``Report`` *is* the ``Report`` message (``deltaplan.Report/2``; major 1 carried it as an untyped
+map ``report``): the outcome of the checks of ``shared.trajectory_check.check``, with its
+``violations`` a list of ``Violation`` records (made by ``shared.checks``), each naming its check by :class:`CheckName`.  The gateway, the console, the
 client and the timescaler's fastest pass read it; ``to_dict`` is its report.json form.
 """
 from __future__ import annotations
@@ -62,7 +62,7 @@ class Violation(Payload):
         return self.to_plain()
 
 
-@message("Report", 1, kind="report")
+@message("Report", 2, kind="report")
 class Report(Message):
     """The outcome of a plan, the ``Report`` message: ``ok`` when no limit is broken; the
     envelope's ``robot`` names the robot checked against; ``duration`` and ``cycle`` [s],

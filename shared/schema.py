@@ -22,6 +22,10 @@ types in :mod:`shared.registry`.  Field types:
 ``Literal["a", "b"]``      one of the given str / int values
 a ``StrEnum``              one of its members (its string on the wire, the member decoded)
 a ``@payload`` class       a nested typed record (a map of its fields; no envelope)
+``A | B | None``           a tagged union of ``@payload`` classes (``None`` optional): each has
+                           a ``Literal`` field of one value under the same name, the tag (e.g.
+                           ``type: Literal["line"] = "line"``); a wire map is decoded as the
+                           class its tag names, an unknown tag is a DecodeError naming it
 =========================  ===================================================================
 
 Decoding is strict: a missing field, a wrong type, dtype or shape raise
@@ -60,6 +64,7 @@ from shared.codec import (
     array_to_map,
     first_nonfinite,
 )
+from shared.errors import DeltaplanError
 
 
 class _Fail(Exception):
@@ -98,7 +103,7 @@ class _TooMany(_Fail):
 
 class MaxItems:
     """A list field decodes at most ``maximum`` items, checked before any item is decoded:
-    ``points: Annotated[list[PointRecord], MaxItems(1000, "max_points", "points")]``; more is
+    ``points: Annotated[list[Point], MaxItems(1000, "max_points", "points")]``; more is
     a :class:`shared.codec.TooManyItemsError` (code ``too_large``) naming ``limit``.  Construction
     and encoding are not limited (a client may send what a stage refuses)."""
 
@@ -479,6 +484,44 @@ class _Nested(Spec):
         return self.cls.__name__
 
 
+class _Tagged(Spec):
+    """A tagged union of ``@payload`` classes: the field ``tag`` of each is a one-value
+    ``Literal`` that names it (``type: Literal["line"] = "line"``)."""
+
+    def __init__(self, classes: list[type[Payload]]) -> None:
+        tags = []
+        for cls in classes:
+            own = [n for n, s in cls._specs.items() if isinstance(s, _Literal) and len(s.values) == 1]
+            if not own:
+                raise TypeError(f"union member {cls.__name__} has no one-value Literal tag field")
+            tags.append(own[0])
+        if len(set(tags)) != 1:
+            raise TypeError(f"union members tag with different fields: {tags}")
+        self.tag = tags[0]
+        self.classes = {typing.cast(_Literal, c._specs[self.tag]).values[0]: c for c in classes}
+        if len(self.classes) != len(classes):
+            raise TypeError(f"union members share a {self.tag} value")
+
+    def check(self, value, path, dims):
+        if not isinstance(value, tuple(self.classes.values())):
+            raise _Fail(path, f"expected {self.describe()}, got {_tname(value)}")
+        return value
+
+    def encode(self, value):
+        return value.to_plain()
+
+    def decode(self, raw, path, dims, limits):
+        if not isinstance(raw, dict):
+            raise _Fail(path, f"expected a map, got {_tname(raw)}")
+        tag = raw.get(self.tag)
+        if isinstance(tag, bool) or not isinstance(tag, (str, int)) or tag not in self.classes:
+            raise _Fail(f"{path}.{self.tag}", f"expected one of {list(self.classes)}, got {_short(tag)}")
+        return self.classes[tag]._decode_fields(raw, path, limits)
+
+    def describe(self):
+        return " | ".join(c.__name__ for c in self.classes.values())
+
+
 def compile_type(tp: Any) -> Spec:
     """The :class:`Spec` of an annotation (evaluated, not a string)."""
     if isinstance(tp, Spec):
@@ -512,6 +555,9 @@ def compile_type(tp: Any) -> Spec:
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1 and len(args) == 2:
             return _Optional(compile_type(rest[0]))
+        if rest and all(isinstance(a, type) and issubclass(a, Payload) for a in rest):
+            tagged = _Tagged(rest)
+            return _Optional(tagged) if len(rest) < len(args) else tagged
         raise TypeError(f"unions other than T | None are not supported: {tp!r}")
     if origin is Literal:
         return _Literal(args)
@@ -598,6 +644,11 @@ class Payload:
             raise exc.again(message_type=cls._type_label(), prefix=prefix, action="decode") from None
         except TypeError as exc:  # construction-time checks (cross-field rules in __post_init__)
             raise DecodeError(path, str(exc)) from None
+        except DecodeError:
+            raise
+        except DeltaplanError as exc:  # a record's own rule (PlanSettings: a positive limit)
+            column = exc.context.get("column")
+            raise DecodeError(f"{prefix}{column}" if isinstance(column, str) else path, exc.message) from None
 
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):

@@ -2,7 +2,8 @@
 
 ``TcpTrajectory`` holds the samples at t = k * cycle (SI units, wrist angles in rad) and the
 segment table, a ``SegmentInfo`` per segment, that the report and the console show.  It *is* the
-``Task`` message (``deltaplan.Task/1``): the timescaler (``services.timescaler.core``) makes it,
+``Task`` message (``deltaplan.Task/2``; major 1 carried the bound, the adjustments and the
+limits' meaning in an untyped ``extra``): the timescaler (``services.timescaler.core``) makes it,
 the bus carries it as it is, the kinematics stage, the console and the client read it.  Its
 construction check (one vectorised pass a field, so it holds on decode and in process alike)
 refuses NaN / inf samples, segment indices outside the table, a cycle that is not positive, a
@@ -91,7 +92,7 @@ class Adjustment(Payload):
         return self.to_plain()
 
 
-@message("Task", 1, kind="task")
+@message("Task", 2, kind="task")
 class TcpTrajectory(Message):
     """The sampled TCP trajectory, the ``Task`` message.  N samples at t = k * cycle.
 

@@ -26,24 +26,7 @@ ROOTS = ("shared", "services", "deltaplan")
 
 #: (importer, imported) module pairs that break the layer rule today, with why.  Remove a line
 #: when its import goes; never add one.
-KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    ("shared.client", "services.segmenter.points"):
-        "the bus client sends a PointTable, the segmenter's format (segtypes moves it to shared/)",
-    ("shared.client", "services.segmenter.wire"):
-        "the bus client builds the request through the segmenter's translator (segtypes removes wire.py)",
-    ("services.console.api", "services.segmenter.points"):
-        "the console edits the points table with the segmenter's format (segtypes moves it to shared/)",
-    ("services.console.api", "services.segmenter.wire"):
-        "the console decodes the request / Segments through the stage's translator (segtypes)",
-    ("services.console.state", "services.segmenter.points"):
-        "the console reads uploaded points with the segmenter's format (segtypes moves it to shared/)",
-    ("services.console.console", "services.segmenter.wire"):
-        "the console decodes Segments through the stage's translator (segtypes removes wire.py)",
-    ("shared.reach", "services.segmenter.points"):
-        "the reach search edits a PointTable, the segmenter's format (segtypes moves it to shared/)",
-    ("services.timescaler.service", "services.segmenter.wire"):
-        "the timescaler decodes Segments through the segmenter's translator (segtypes removes wire.py)",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 #: Import cycles today (the sorted modules of each strongly connected component), with why.
 KNOWN_CYCLES: dict[tuple[str, ...], str] = {

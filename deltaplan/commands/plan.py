@@ -7,13 +7,13 @@ from shared.checks import Cause, cause_of
 from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
+from shared.points import PointTable, check_robot_limits, read_points
 from shared.reach import reach_fix
 from shared.report import CheckName
 from shared.settings import PlanSettings
 from shared.trajectory import LimitsMeaning
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import PointTable, check_robot_limits, read_points
 
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:

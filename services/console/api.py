@@ -29,6 +29,7 @@ from shared.errors import DeltaplanError, InputError, LimitError, shorten
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import REFUSAL_CODES, Deviation, Error, Status, Trace
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
+from shared.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
 from shared.reach import reach_fix
 from shared.registry import decode
 from shared.report import Report
@@ -36,9 +37,6 @@ from shared.run_state import FAILED_STATES, STARTABLE_STATES, RunState
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
-
-from services.segmenter.points import COLUMNS, LIMITS_LINE, PointTable, check_robot_limits, parse_points, read_points
-from services.segmenter.wire import request_from_message, segments_from_message
 
 #: the table's columns, in the points file's order
 FIELDS = COLUMNS
@@ -772,9 +770,9 @@ class DecodedRun:
 def decode_run(rec: RecordedRun) -> DecodedRun:
     table = settings = plan = task = joint = report = None
     if rec.request is not None:
-        table, settings = request_from_message(rec.request)
+        table, settings = rec.request.table(), rec.request.settings
     if rec.segments is not None:
-        plan = segments_from_message(rec.segments)
+        plan = rec.segments.segment_plan()
     task, joint, report = rec.task, rec.joint, rec.report   # the domain types, checked at decoding
     return DecodedRun(rec.run, table, settings, plan, task, joint, report)
 

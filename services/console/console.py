@@ -21,7 +21,6 @@ from shared.run_state import RunState
 from services.console import api
 from services.console.bus_link import NAME, ConsoleBus
 from services.console.state import Execution, Planned, RunCollector, RunViews
-from services.segmenter.wire import segments_from_message
 
 log = logging.getLogger("deltaplan.console")
 
@@ -95,7 +94,7 @@ class Console:
                     stage=exc.stage, code=exc.code, message=exc.message.split(": ", 1)[-1],
                     point=exc.context.get("point"), segment=exc.context.get("segment"))
                 seg_msg = collector.segments
-                plan = segments_from_message(seg_msg) if seg_msg is not None else None
+                plan = seg_msg.segment_plan() if seg_msg is not None else None
                 segs = api.segments_json(plan) if plan is not None else None
                 raise api.ApiError.of(422, api.remote_error_json(err, table, segs),
                                       extra={"segments": segs, "run": run}) from None
@@ -107,7 +106,7 @@ class Console:
         finally:
             with contextlib.suppress(Exception):
                 sub.undeclare()
-        plan = segments_from_message(seg_msg) if seg_msg is not None else None
+        plan = seg_msg.segment_plan() if seg_msg is not None else None
         out = api.plan_json(run, result.task, result.joint, result.report, self.robot, plan=plan, table=table,
                             settings=settings, latency=result.latency)
         self.views.keep(Planned(run, result.task, result.joint, result.report, plan, table, settings, out))

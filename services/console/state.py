@@ -15,13 +15,12 @@ from shared.envelope import Message
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Alive, Deviation, Error, Progress, Status, Trace
 from shared.plan_messages import Segments
+from shared.points import PointTable
 from shared.report import Report
 from shared.run_state import RunState
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
-
-from services.segmenter.points import PointTable
 
 MAX_PLANS = 24
 MAX_HEALTH = 64      # services whose health the console keeps

@@ -12,22 +12,19 @@ from shared.limits import PLAN_LIMITS
 from shared.plan_messages import Segments, Task
 from shared.trajectory_check import check
 
-from services.segmenter.wire import segments_from_message
 from services.timescaler.planning import plan_segments
 
 NAME, INPUT, OUTPUT = "timescaler", "segments", "task"
 
 
 def handle(msg: Segments, robot: RobotConfig) -> Task:
-    return plan_segments(segments_from_message(msg), robot, check).task
+    return plan_segments(msg.segment_plan(), robot, check).task
 
 
 def is_large(msg: Segments) -> bool:
     """A large run (the stage's large lane, shared.service): over two segments a point of
     ``large_points``, or, with a speed left blank (chosen by the planning loop's optimisation,
     about 80 ms a blend), of ``large_fastest_points``."""
-    segments = msg.plan.get("segments")
-    n = len(segments) if isinstance(segments, list) else 0
-    free = isinstance(segments, list) and any(isinstance(s, dict) and s.get("fixed_speed") is False
-                                              for s in segments)
+    n = len(msg.segments)
+    free = any(not s.fixed_speed for s in msg.segments)
     return n > 2 * PLAN_LIMITS.large_points or (free and n > 2 * PLAN_LIMITS.large_fastest_points)

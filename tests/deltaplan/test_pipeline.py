@@ -10,13 +10,13 @@ import pytest
 from shared.codec import pack
 from shared.config import load_robot
 from shared.plan_files import summary
+from shared.points import parse_points
 from shared.report import Report
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
 from services.segmenter.core import build_segments
-from services.segmenter.points import parse_points
 from services.timescaler.core import time_scale
 from services.timescaler.fastest import choose
 

@@ -10,12 +10,12 @@ from shared import keys
 from shared.config import load_robot
 from shared.mcap_io import read_recording, run_info
 from shared.messages import Deviation, Error, Status, Trace
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.cli import main
 from deltaplan.pipeline import plan
 from services.recorder.recorder import Recorder
-from services.segmenter.points import read_points
 from tests.conftest import REPO
 
 ROBOT = "rl5-1450"

@@ -29,13 +29,13 @@ from shared.errors import (
     RunTooLargeError,
     SegmentError,
 )
+from shared.plan_messages import Segments
+from shared.points import parse_points
 from shared.registry import decode
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from deltaplan.pipeline import PlanResult, plan_points
-from services.segmenter.points import parse_points
-from services.segmenter.wire import segments_from_message, segments_message
 from services.timescaler import core as timescaler
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
@@ -102,7 +102,7 @@ def _check_result(res: PlanResult) -> None:
     assert np.all(np.diff(res.task.t) > 0)
     assert res.report.ok == (res.report.violation_count == 0) == (not res.report.violations)
     # through the bus: the stage adapters take back what the stages produced
-    plan = segments_from_message(decode(segments_message(res.plan).with_envelope(**ENV).to_msgpack()))
+    plan = Segments.from_msgpack(Segments.of(res.plan).with_envelope(**ENV).to_msgpack()).segment_plan()
     assert plan == res.plan
     task = decode(res.task.with_envelope(**ENV).to_msgpack())
     assert isinstance(task, TcpTrajectory)

@@ -17,12 +17,12 @@ from shared.errors import TransportError
 from shared.mcap_io import read_recording
 from shared.messages import Execute
 from shared.plc_interface import PlcState
+from shared.points import read_points
 from shared.settings import PlanSettings
 
 from bench.load import stack
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_gateway.client import ClientConfig, PlcClient
-from services.segmenter.points import read_points
 from tests.conftest import REPO, wait_until
 
 ROBOT = load_robot()

@@ -38,4 +38,4 @@ def test_an_answer_of_another_type_is_a_transport_error_naming_the_stage():
         expect(status, Task, "timescaler", "run-1")
     assert err.value.exit_code == 4
     assert str(err.value).startswith(
-        "the timescaler answered run run-1 with a deltaplan.Status/1, not a deltaplan.Task/1")
+        "the timescaler answered run run-1 with a deltaplan.Status/1, not a deltaplan.Task/2")

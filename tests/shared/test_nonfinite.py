@@ -19,9 +19,11 @@ from hypothesis import strategies as st
 from shared import schema as S
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite
 from shared.messages import Deviation, Error, Progress, Trace
-from shared.plan_messages import PlanRequest, PointRecord, SettingsRecord
+from shared.plan_messages import PlanRequest
+from shared.points import Point
 from shared.registry import decode, registered
 from shared.schema import Array
+from shared.settings import PlanSettings
 
 # deltaplan's own types: other tests register toy types of their own (tests/shared/toy_stage.py,
 # the recorder's TestBadView), and which of them are registered depends on the test order
@@ -120,6 +122,11 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
         return node
     if isinstance(spec, S._Nested):
         return _body(spec.cls, draw, f"{path}.", top, slots, allowed, depth + 1)
+    if isinstance(spec, S._Tagged):
+        cls = draw(st.sampled_from(list(spec.classes.values())))
+        return _body(cls, draw, f"{path}.", top, slots, allowed, depth + 1)
+    if isinstance(spec, S._Enum):
+        return draw(st.sampled_from(spec.values))
     raise AssertionError(f"no generator for {spec!r}: teach this test the new field type")
 
 
@@ -173,6 +180,8 @@ def _float_bearing(spec) -> bool:
         return spec.dtype == "<f8"
     if isinstance(spec, S._Nested):
         return any(_float_bearing(s) for s in spec.cls._specs.values())
+    if isinstance(spec, S._Tagged):
+        return any(_float_bearing(s) for c in spec.classes.values() for s in c._specs.values())
     return any(_float_bearing(getattr(spec, k)) for k in ("item", "value", "inner")
                if isinstance(getattr(spec, k, None), S.Spec))
 
@@ -299,10 +308,10 @@ def test_examples_of_the_messages():
 
 def test_records_name_the_field():
     e = dict(robot="rl5-1450", run="", source="t")
-    with pytest.raises(NonFiniteError, match=r"^PointRecord z: inf is not finite$"):
-        PointRecord(name="A", x=0.0, y=0.0, z=math.inf)
-    req = PlanRequest(points=[PointRecord(name="A", x=0.0, y=0.0, z=-1.4)] * 2,
-                      settings=SettingsRecord(), **e)
+    with pytest.raises(NonFiniteError, match=r"^Point z: inf is not finite$"):
+        Point(name="A", x=0.0, y=0.0, z=math.inf)
+    req = PlanRequest(points=[Point(name="A", x=0.0, y=0.0, z=-1.4)] * 2,
+                      settings=PlanSettings(), **e)
     raw = msgpack.unpackb(req.to_msgpack())
     raw["points"][1]["v"] = math.nan
     with pytest.raises(NonFiniteError) as info:

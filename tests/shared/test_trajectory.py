@@ -14,13 +14,13 @@ from shared.config import load_robot
 from shared.joint_trajectory import JointTrajectory
 from shared.plan_messages import Joint, Task
 from shared.plan_messages import Report as ReportMessage
+from shared.points import read_points
 from shared.registry import decode
 from shared.report import CheckName, Report, Violation
 from shared.settings import PlanSettings
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.points import read_points
 from tests.conftest import REPO
 
 ROBOT = load_robot()
@@ -34,8 +34,8 @@ def planned():
 
 def test_one_declaration_each():
     assert Task is TcpTrajectory and Joint is JointTrajectory and ReportMessage is Report
-    assert (Task.SCHEMA, Joint.SCHEMA, Report.SCHEMA) == ("deltaplan.Task/1", "deltaplan.Joint/1",
-                                                           "deltaplan.Report/1")
+    assert (Task.SCHEMA, Joint.SCHEMA, Report.SCHEMA) == ("deltaplan.Task/2", "deltaplan.Joint/1",
+                                                           "deltaplan.Report/2")
     assert not (REPO / "services" / "timescaler" / "wire.py").exists()
     assert not (REPO / "services" / "kinematics" / "wire.py").exists()
 

@@ -17,7 +17,7 @@ _PLAN = textwrap.dedent("""
     from shared.config import load_robot
     from shared.settings import PlanSettings
     from deltaplan.pipeline import plan
-    from services.segmenter.points import read_points
+    from shared.points import read_points
     r = plan(read_points("examples/pick_and_place.csv"), load_robot(), PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
     h = hashlib.sha256()
     for x in (r.task.t, r.task.pos, r.task.vel, r.task.acc, r.task.jerk, r.joint.q, r.joint.dq, r.joint.ddq,
