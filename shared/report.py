@@ -2,8 +2,9 @@
 
 ``Report`` *is* the ``Report`` message (``deltaplan.Report/2``; major 1 carried it as an untyped
 map ``report``): the outcome of the checks of ``shared.trajectory_check.check``, with its
-``violations`` a list of ``Violation`` records (made by ``shared.checks``), each naming its check by :class:`CheckName`.  The gateway, the console, the
-client and the timescaler's fastest pass read it; ``to_dict`` is its report.json form.
+``violations`` a list of ``Violation`` records (made by ``shared.checks``), each naming its check
+by :class:`CheckName`.  The gateway, the console, the client and the timescaler's fastest pass
+read it; ``to_dict`` is its report.json form.
 """
 from __future__ import annotations
 
