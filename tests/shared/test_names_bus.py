@@ -2,6 +2,7 @@
 real router ignores a request whose run level is not a valid name (no answer, no error on a
 key built from it) and goes on answering good runs."""
 import threading
+import time
 
 from shared import bus, keys
 
@@ -31,6 +32,14 @@ def test_a_stage_ignores_requests_on_forged_run_levels(spawn, router, session):
     run = client.ask(x=2.0)               # after the forged ones, on the same session
     [answer] = client.wait(run)
     assert answer.y == 4.0
+    deadline = time.monotonic() + 10          # the observer's subscriber gets the answer on its own
+    while True:
+        with lock:
+            answered = [k for k in seen if not k.endswith("/request")]
+        if answered or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    time.sleep(0.2)                           # and nothing else arrives after it
     with lock:
         answered = [k for k in seen if not k.endswith("/request")]
     assert answered == [keys.run_key(ROBOT, run, "segments")], answered
