@@ -87,7 +87,7 @@ services:
     depends_on: []
     # Secure OPC UA: certificates made by `deltaplan certs certs` (server.der / server.key,
     # trusting the other *.der) and the password from the environment.
-    command: ["python", "-m", "services.plc_sim", "--endpoint", "opc.tcp://0.0.0.0:4840",
+    command: ["python", "-m", "services.plc_sim", "--plc-endpoint", "opc.tcp://0.0.0.0:4840",
               "--certs", "/certs"]
     environment:
       DELTAPLAN_PLC_PASSWORD: ${DELTAPLAN_PLC_PASSWORD:-}

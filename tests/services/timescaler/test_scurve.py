@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import ruckig
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from shared.errors import SegmentError
@@ -382,7 +382,11 @@ def test_profile_properties(case):
 def test_duration_equals_ruckig(case):
     # h exactly at the minimum is left out: rounding can make it infinitesimally too short for
     # ruckig, which then overshoots and comes back (seconds longer); plan_scurve accepts a
-    # displacement up to 1e-12 relative below the minimum.
+    # displacement up to 1e-12 relative below the minimum.  Displacements within 100x ruckig's
+    # position tolerance (~1e-10 m) are left out too: there ruckig may pick a profile seconds
+    # long (found: h = 4.2e-15 m between v0 = v1 = 0.9999999999999999 v_max, ruckig 4.02 s where
+    # cruising takes 4.2e-15 s); sub-10 nm moves are checked by test_profile_properties.
+    assume(case[0] >= 1e-8)
     assert_matches_ruckig(case)
 
 
