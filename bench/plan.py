@@ -209,8 +209,9 @@ def summarise(r: dict) -> None:
         why = "the most own time: " + r["hot_spots"][0].split("  ", 1)[-1].strip()
     summary.record("plan", f"{pp['seconds'] * 1e3:.1f} ms ({pp['samples_per_s'] / 1e6:.2f} M samples/s)",
                    pp["seconds"] <= 0.005, why)
-    summary.record("long", f"{long['seconds']:.2f} s ({r['growth']:.2f} x linear)", long["seconds"] <= 0.5,
-                   f"{long['seconds'] / 0.5:.1f}x the aim; {long['samples']:,} samples at "
+    long_aim = AIM_MS * LONG * LONG_SLACK / 1000
+    summary.record("long", f"{long['seconds']:.2f} s ({r['growth']:.2f} x linear)", long["seconds"] <= long_aim,
+                   f"{long['seconds'] / long_aim:.1f}x the aim; {long['samples']:,} samples at "
                    f"{long['samples_per_s'] / 1e6:.2f} M samples/s")
     summary.part("fastest", "pick-and-place", blank["seconds"], 0.020)
 
