@@ -23,7 +23,7 @@ from shared.errors import TransportError
 from shared.messages import Alive, Deviation, Progress, Trace
 from shared.registry import decode
 
-from services.console.api import ApiError
+from services.console.json_body import ApiError
 from services.console.state import RunViews
 
 log = logging.getLogger("deltaplan.console")

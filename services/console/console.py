@@ -18,7 +18,7 @@ from shared.errors import InputError, TransportError
 from shared.messages import Abort, Error, Execute, Upload
 from shared.run_state import RunState
 
-from services.console import api
+from services.console import error_json, json_body, plan_view, points_table, recordings, run_view
 from services.console.bus_link import NAME, ConsoleBus
 from services.console.state import Execution, Planned, RunCollector, RunViews
 
@@ -67,20 +67,20 @@ class Console:
                 "bus": self.link.session is not None, "bus_error": self.link.bus_error, "services": services,
                 "health": self.views.health_of(services),
                 "recordings": str(self.recordings),
-                "states": api.run_states_json(),
+                "states": run_view.run_states_json(),
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
                              "cycle": r.cycle}}
 
     def plan(self, body: dict[str, Any]) -> dict[str, Any]:
         try:
-            settings = api.settings_from_json(body.get("settings"))
+            settings = points_table.settings_from_json(body.get("settings"))
         except InputError as exc:
-            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
         try:
-            table = api.table_from_rows(body.get("points"))
+            table = points_table.table_from_rows(body.get("points"))
         except InputError as exc:
-            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=True)) from None
-        api.check_robot_limits_json(settings, table, self.robot)     # 422: above the robot's
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=True)) from None
+        error_json.check_robot_limits_json(settings, table, self.robot)     # 422: above the robot's
         session = self.link.require_session()
         run = keys.new_run_id()
         collector = RunCollector()
@@ -95,11 +95,11 @@ class Console:
                     point=exc.context.get("point"), segment=exc.context.get("segment"))
                 seg_msg = collector.segments
                 plan = seg_msg.segment_plan() if seg_msg is not None else None
-                segs = api.segments_json(plan) if plan is not None else None
-                raise api.ApiError.of(422, api.remote_error_json(err, table, segs),
+                segs = plan_view.segments_json(plan) if plan is not None else None
+                raise json_body.ApiError.of(422, error_json.remote_error_json(err, table, segs),
                                       extra={"segments": segs, "run": run}) from None
             except TransportError as exc:
-                raise api.ApiError(504, str(exc), kind="transport", stage=exc.context.get("stage"),
+                raise json_body.ApiError(504, str(exc), kind="transport", stage=exc.context.get("stage"),
                                    text=f"No answer from the {exc.context.get('stage') or 'services'}. Is `deltaplan "
                                         f"up` running?") from None
             seg_msg = collector.wait("segments", 1.0)
@@ -107,7 +107,7 @@ class Console:
             with contextlib.suppress(Exception):
                 sub.undeclare()
         plan = seg_msg.segment_plan() if seg_msg is not None else None
-        out = api.plan_json(run, result.task, result.joint, result.report, self.robot, plan=plan, table=table,
+        out = plan_view.plan_json(run, result.task, result.joint, result.report, self.robot, plan=plan, table=table,
                             settings=settings, latency=result.latency)
         self.views.keep(Planned(run, result.task, result.joint, result.report, plan, table, settings, out))
         return out
@@ -115,17 +115,17 @@ class Console:
     def planned(self, run: str) -> Planned:
         p = self.views.plan(run)
         if p is None:
-            raise api.ApiError(404, f"no plan {run} in this console (plan again, or open it from Runs)")
+            raise json_body.ApiError(404, f"no plan {run} in this console (plan again, or open it from Runs)")
         return p
 
     def files(self, run: str, name: str) -> bytes:
         p = self.planned(run)
-        files = api.plan_files(p.task, p.joint, p.report)
+        files = plan_view.plan_files(p.task, p.joint, p.report)
         if name == "machine.csv" and not p.report.ok:
-            raise api.ApiError(404, "no machine.csv: the plan breaks a limit (trajectory.csv and report.json "
+            raise json_body.ApiError(404, "no machine.csv: the plan breaks a limit (trajectory.csv and report.json "
                                     "are there for diagnosis)")
         if name not in files:
-            raise api.ApiError(404, f"no file {name!r}: choose one of {', '.join(files)}")
+            raise json_body.ApiError(404, f"no file {name!r}: choose one of {', '.join(files)}")
         return files[name]
 
     def command(self, run: str, what: str) -> dict[str, Any]:
@@ -145,7 +145,7 @@ class Console:
             ex = views.executions.get(run) or Execution()
             p = views.plans.get(run)
             samples = p.task.samples if p is not None else None
-            out = api.execution_json([], ex.trace, ex.deviation)
+            out = run_view.execution_json([], ex.trace, ex.deviation)
             out.update({"state": ex.state, "detail": ex.detail, "progress": ex.progress, "stage": ex.stage,
                         "index": ex.index, "t": ex.t, "tcp": ex.tcp, "positions": ex.positions,
                         "samples": samples, "progress_count": ex.progress_count, "history": list(ex.history),
@@ -180,22 +180,22 @@ class Console:
     # ------------------------------------------------------------------ recordings
 
     def runs(self) -> dict[str, Any]:
-        return {"recordings": str(self.recordings), "runs": api.list_recordings(self.recordings)}
+        return {"recordings": str(self.recordings), "runs": recordings.list_recordings(self.recordings)}
 
     def open_run(self, robot: str, run: str) -> dict[str, Any]:
-        rec = api.read_run(self.recordings, robot, run)
-        dec = api.decode_run(rec)
-        ex = api.execution_json(rec.statuses, rec.trace, rec.deviation)
+        rec = recordings.read_run(self.recordings, robot, run)
+        dec = recordings.decode_run(rec)
+        ex = run_view.execution_json(rec.statuses, rec.trace, rec.deviation)
         out: dict[str, Any] = {"robot": robot, "run": run, "files": [p.name for p in rec.paths],
                                "problems": rec.problems, "execution": ex, "plan": None, "error": None,
-                               "rows": api.rows_from_table(dec.table) if dec.table is not None else None,
+                               "rows": points_table.rows_from_table(dec.table) if dec.table is not None else None,
                                "settings": dec.settings.to_dict() if dec.settings is not None else None}
         if rec.error is not None:
-            segs = api.segments_json(dec.plan) if dec.plan is not None else None
-            out["error"] = api.remote_error_json(rec.error, dec.table, segs)
+            segs = plan_view.segments_json(dec.plan) if dec.plan is not None else None
+            out["error"] = error_json.remote_error_json(rec.error, dec.table, segs)
             out["segments"] = segs
         if dec.task is not None and dec.joint is not None and dec.report is not None and robot == self.robot.name:
-            plan = api.plan_json(run, dec.task, dec.joint, dec.report, self.robot, plan=dec.plan, table=dec.table,
+            plan = plan_view.plan_json(run, dec.task, dec.joint, dec.report, self.robot, plan=dec.plan, table=dec.table,
                                  settings=dec.settings)
             self.views.keep(Planned(run, dec.task, dec.joint, dec.report, dec.plan, dec.table, dec.settings, plan,
                                source="recording"))
@@ -207,21 +207,22 @@ class Console:
     def replay(self, robot: str, run: str, body: dict[str, Any]) -> dict[str, Any]:
         speed = body.get("speed", 1.0)
         if isinstance(speed, bool) or not isinstance(speed, (int, float)):
-            raise api.ApiError(400, f"speed: must be a number, not {api._jtype(speed)}", field="speed", kind="input")
+            raise json_body.ApiError(400, f"speed: must be a number, not {json_body.json_type(speed)}",
+                                     field="speed", kind="input")
         if not speed >= 0 or speed == float("inf"):
-            raise api.ApiError(422, f"speed: must be >= 0 (0: as fast as possible), not {speed!r}", field="speed",
+            raise json_body.ApiError(422, f"speed: must be >= 0 (0: as fast as possible), not {speed!r}", field="speed",
                                kind="input")
         session = self.link.require_session()
-        files = api._run_files(self.recordings, robot, run)
+        files = recordings._run_files(self.recordings, robot, run)
         if not files:
-            raise api.ApiError(404, f"no recording of run {run} (robot {robot})")
+            raise json_body.ApiError(404, f"no recording of run {run} (robot {robot})")
 
         replay_id = keys.new_run_id()
 
         def work() -> None:
             try:
                 # BLOCK, not the default DROP: a replay sends big messages back to back
-                n = api.replay_run(self.recordings, robot, run,
+                n = recordings.replay_run(self.recordings, robot, run,
                                    lambda k, p: self.link.put_blocking(session, k, p), speed=float(speed),
                                    replay_id=replay_id)
                 log.info("replay %s: replayed %d messages of run %s", replay_id, n, run)
@@ -229,4 +230,4 @@ class Console:
                 log.exception("replay of %s failed", run)
         threading.Thread(target=work, name=f"replay-{run}", daemon=True).start()
         # the replay is watched under its own id (GET /api/plan/<replay>/execution), never as the run
-        return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(api.REPLAY_KINDS)}
+        return {"run": run, "replay": replay_id, "replaying": True, "kinds": list(recordings.REPLAY_KINDS)}

@@ -26,8 +26,8 @@ from urllib.parse import urlsplit
 from shared import names
 from shared.errors import DeltaplanError
 
-from services.console import api
 from services.console import auth as _auth
+from services.console import json_body
 
 if TYPE_CHECKING:
     from services.console.console import Console
@@ -99,7 +99,7 @@ class Handler(BaseHTTPRequestHandler):
             self.wfile.write(body)
 
     def _json(self, status: int, data: Any, headers: dict[str, str] | None = None) -> None:
-        self._send(status, api.dumps(data), "application/json; charset=utf-8",
+        self._send(status, json_body.dumps(data), "application/json; charset=utf-8",
                    {"Cache-Control": "no-store", **(headers or {})})
 
     # ------------------------------------------------------------------ who is asking
@@ -122,50 +122,50 @@ class Handler(BaseHTTPRequestHandler):
             # name to 127.0.0.1 (DNS rebinding) sends that name as Host
             host = urlsplit("//" + self.headers.get("Host", "")).hostname
             if host and not _auth.is_loopback(host):
-                raise api.ApiError(403, f"the console without a login answers loopback names only, not {host!r}",
+                raise json_body.ApiError(403, f"the console without a login answers loopback names only, not {host!r}",
                                    kind="forbidden")
             if method not in ("GET", "HEAD"):
                 origin = self.headers.get("Origin")
                 if origin and urlsplit(origin).netloc != self.headers.get("Host", ""):
-                    raise api.ApiError(403, f"requests from {origin} are not accepted", kind="forbidden")
+                    raise json_body.ApiError(403, f"requests from {origin} are not accepted", kind="forbidden")
             return
         if method not in ("GET", "HEAD"):
             why = _auth.same_origin(self.headers.get("Origin"), self.headers.get("Referer"),
                                     "https" if self.tls else "http", self.headers.get("Host", ""))
             if why:
-                raise api.ApiError(403, why, kind="forbidden")
+                raise json_body.ApiError(403, why, kind="forbidden")
         self.user = self.auth.session(self._token())
         if need is None:
             return
         if self.user is None:
-            raise api.ApiError(401, "log in first", kind="auth", login=True,
+            raise json_body.ApiError(401, "log in first", kind="auth", login=True,
                                text="Your session has ended or you have not logged in: log in again.")
         if _RANK[self.user.role] < _RANK[need]:
-            raise api.ApiError(403, f"{self.user.user} is a {self.user.role}: only an {need} may do this",
+            raise json_body.ApiError(403, f"{self.user.user} is a {self.user.role}: only an {need} may do this",
                                kind="forbidden", text=f"You are logged in as a {self.user.role}: only an "
                                                        f"{need} may do this.")
 
     def _body(self) -> dict[str, Any]:
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
         if ctype != "application/json":
-            raise api.ApiError(415, "send JSON (Content-Type: application/json)")
+            raise json_body.ApiError(415, "send JSON (Content-Type: application/json)")
         if self.headers.get("Transfer-Encoding"):
             self.close_connection = True
-            raise api.ApiError(411, "send the body with a Content-Length (no Transfer-Encoding)")
+            raise json_body.ApiError(411, "send the body with a Content-Length (no Transfer-Encoding)")
         try:
             n = int(self.headers.get("Content-Length", "0"))
         except ValueError:
             n = -1
         if n < 0:  # rfile.read(-1) would read until the client closes: unbounded
             self.close_connection = True
-            raise api.ApiError(400, "bad Content-Length")
+            raise json_body.ApiError(400, "bad Content-Length")
         if n > MAX_BODY:
             self.close_connection = True  # its body is not read: the connection cannot go on
-            raise api.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
+            raise json_body.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
         raw = self.rfile.read(n) if n else b"{}"
-        data = api.loads(raw)
+        data = json_body.loads(raw)
         if not isinstance(data, dict):
-            raise api.ApiError(400, "the request must be a JSON object")
+            raise json_body.ApiError(400, "the request must be a JSON object")
         return data
 
     def _dispatch(self, method: str) -> None:
@@ -185,8 +185,8 @@ class Handler(BaseHTTPRequestHandler):
                 self._static(path)
                 return
             self._check_request(method, "viewer")  # no route: tell the unknown nothing
-            raise api.ApiError(404, f"no {method} {path}")
-        except api.ApiError as exc:
+            raise json_body.ApiError(404, f"no {method} {path}")
+        except json_body.ApiError as exc:
             retry = exc.body.get("error", {}).pop("retry_after", None)
             if retry is not None:
                 exc.body["error"]["retry_after"] = retry
@@ -228,20 +228,20 @@ class Handler(BaseHTTPRequestHandler):
         elif path == "/static/plotly.min.js":
             js = plotly_js()
             if js is None:
-                raise api.ApiError(404, "plotly.min.js is missing: install the plotly package or vendor the file")
+                raise json_body.ApiError(404, "plotly.min.js is missing: install the plotly package or vendor the file")
             target = js
         elif path.startswith("/static/"):
             name = path[len("/static/"):]
             if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.startswith("."):
-                raise api.ApiError(404, f"no file {path}")
+                raise json_body.ApiError(404, f"no file {path}")
             target = STATIC / name
         elif path == "/favicon.ico":
             self._send(204, b"", "image/x-icon")
             return
         else:
-            raise api.ApiError(404, f"no page {path}")
+            raise json_body.ApiError(404, f"no page {path}")
         if not target.is_file():
-            raise api.ApiError(404, f"no file {path}")
+            raise json_body.ApiError(404, f"no file {path}")
         ctype = mimetypes.guess_type(target.name)[0] or "application/octet-stream"
         if ctype.startswith("text/") or ctype.endswith("javascript"):
             ctype += "; charset=utf-8"

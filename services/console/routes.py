@@ -1,7 +1,7 @@
 """The console's API routes: one method per route on :class:`ConsoleHandler`, registered with
 :func:`~services.console.handler.route` (method, path pattern, the least role that may call
 it).  Each answers JSON from :class:`~services.console.console.Console`; refusals are raised
-(:class:`~services.console.api.ApiError`, :class:`~shared.errors.DeltaplanError`) and turned
+(:class:`~services.console.json_body.ApiError`, :class:`~shared.errors.DeltaplanError`) and turned
 into their status code by the handler."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from typing import Any
 
 from shared.errors import InputError
 
-from services.console import api
 from services.console import auth as _auth
+from services.console import error_json, json_body, points_table
 from services.console.handler import _NAME, _ROBOT, _RUN, Handler, route
 
 log = logging.getLogger("deltaplan.console")
@@ -45,13 +45,13 @@ class ConsoleHandler(Handler):
             return
         name, password = body.get("user"), body.get("password")
         if not isinstance(name, str) or not isinstance(password, str) or len(password) > 1024:
-            raise api.ApiError(400, "send {user, password} as text", kind="auth")
+            raise json_body.ApiError(400, "send {user, password} as text", kind="auth")
         address = self.client_address[0]
         try:
             s = self.auth.login(address, name.strip(), password)
         except _auth.LoginRefused as exc:
             log.warning("login refused: %r from %s (%s)", name[:64], address, exc.message)
-            raise api.ApiError(exc.status, exc.message, kind="auth", login=True,
+            raise json_body.ApiError(exc.status, exc.message, kind="auth", login=True,
                                retry_after=max(1, int(exc.retry_after + 0.999)) if exc.status == 429 else None,
                                text="Wrong user name or password." if exc.status == 401 else
                                f"Too many failed logins: wait {max(1, int(exc.retry_after + 0.999))} s.") from None
@@ -81,31 +81,31 @@ class ConsoleHandler(Handler):
         body = self._body()
         filename = body.get("filename")
         if not (filename is None or isinstance(filename, str)) or len(filename or "") > 255:
-            raise api.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
+            raise json_body.ApiError(400, "filename: must be text of at most 255 characters", field="filename")
         try:
-            parsed = api.parse_csv_file(body.get("csv"), filename or "points.csv")
+            parsed = points_table.parse_csv_file(body.get("csv"), filename or "points.csv")
         except InputError as exc:
-            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
         self._json(200, parsed)
 
     @route("GET", "/api/examples")
     def get_examples(self) -> None:
-        self._json(200, {"examples": api.list_examples()})
+        self._json(200, {"examples": points_table.list_examples()})
 
     @route("GET", f"/api/examples/{_NAME}")
     def get_example(self, name: str) -> None:
-        self._json(200, api.example_json(name))
+        self._json(200, points_table.example_json(name))
 
     @route("POST", "/api/points/csv")
     def post_csv(self) -> None:
         body = self._body()
-        rows = api.check_rows(body.get("points"))
+        rows = points_table.check_rows(body.get("points"))
         try:
-            settings = api.settings_from_json(body.get("settings"))
+            settings = points_table.settings_from_json(body.get("settings"))
         except InputError as exc:
-            raise api.ApiError.of(422, api.input_error_json(exc, table_rows=False)) from None
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
         # the limit fields as the file's limits line: the exported file plans as the console does
-        self._json(200, {"csv": api.limits_comment(settings) + api.rows_to_csv(rows)})
+        self._json(200, {"csv": points_table.limits_comment(settings) + points_table.rows_to_csv(rows)})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:

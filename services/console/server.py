@@ -2,7 +2,8 @@
 
 The modules: :mod:`.handler` (HTTP plumbing, the route table, status codes), :mod:`.routes`
 (the API routes), :mod:`.console` (the operations), :mod:`.state` (plans, executions, health),
-:mod:`.bus_link` (the Zenoh side), :mod:`.api` (JSON in and out, free of HTTP and Zenoh),
+:mod:`.bus_link` (the Zenoh side), :mod:`.json_body`, :mod:`.points_table`, :mod:`.error_json`,
+:mod:`.plan_view`, :mod:`.recordings`, :mod:`.run_view` (JSON in and out, free of HTTP and Zenoh),
 :mod:`.auth` (logins); this one makes and runs the server.
 
 Standard library only (``http.server.ThreadingHTTPServer``): the app is a handful of static

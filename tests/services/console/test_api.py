@@ -1,6 +1,6 @@
-"""The console's JSON API without a browser: the pure logic (services.console.api), the HTTP
-plumbing of a console without a bus, and the real stack (plan through the services, validation
-errors with their row, downloads, recorded runs and replay)."""
+"""The console's JSON API without a browser: the pure logic (services.console's json_body,
+points_table, error_json, plan_view, recordings, run_view), the HTTP plumbing of a console without a bus, and the
+real stack (plan through the services, validation errors with their row, downloads, recorded runs and replay)."""
 from __future__ import annotations
 
 import dataclasses
@@ -24,7 +24,7 @@ from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.console import api
+from services.console import error_json, json_body, plan_view, points_table, recordings
 from services.console.server import Console, make_server, plotly_js, url_of
 from tests.conftest import DATA, wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
@@ -33,7 +33,7 @@ ROBOT = load_robot(None)
 
 
 def example_rows() -> list[dict]:
-    return api.parse_csv(EXAMPLE.read_text(), EXAMPLE.name)
+    return points_table.parse_csv(EXAMPLE.read_text(), EXAMPLE.name)
 
 
 # ============================================================================ pure logic
@@ -42,7 +42,7 @@ def test_rows_round_trip_through_the_points_csv():
     rows = example_rows()
     assert [r["name"] for r in rows] == ["A", "B", "C", "D"]
     assert rows[1]["q4"] == "-49.8" and rows[1]["rho"] == "0.04" and rows[0]["v"] == ""
-    table = api.table_from_rows(rows)
+    table = points_table.table_from_rows(rows)
     original = read_points(EXAMPLE)
     for a, b in zip(table.points, original.points):
         assert (a.name, a.x, a.y, a.z, a.rho, a.arc, a.v, a.v_blend) == (b.name, b.x, b.y, b.z, b.rho, b.arc, b.v,
@@ -52,10 +52,10 @@ def test_rows_round_trip_through_the_points_csv():
 
 def test_csv_writes_limit_columns_only_when_used_and_accepts_a_decimal_comma():
     rows = example_rows()
-    assert api.rows_to_csv(rows).splitlines()[0] == "name,x,y,z,rho,arc,q4,q5,v,v_blend"
+    assert points_table.rows_to_csv(rows).splitlines()[0] == "name,x,y,z,rho,arc,q4,q5,v,v_blend"
     rows[2]["j_max"] = "0,01"
     rows[2]["arc"] = True
-    text = api.rows_to_csv(rows)
+    text = points_table.rows_to_csv(rows)
     assert text.splitlines()[0].endswith(",v_max,a_max,j_max")
     assert text.splitlines()[3].split(",")[5] == "1" and text.splitlines()[3].endswith(",,,0.01")
 
@@ -64,72 +64,73 @@ def test_a_bad_cell_names_its_table_row_and_column():
     rows = example_rows()
     rows[1]["x"] = "abc"
     with pytest.raises(InputError) as info:
-        api.table_from_rows(rows)
-    err = api.input_error_json(info.value, table_rows=True)
+        points_table.table_from_rows(rows)
+    err = error_json.input_error_json(info.value, table_rows=True)
     assert (err["row"], err["column"], err["text"]) == (1, "x", "'abc' is not a number")
     rows[1]["x"] = "0.04"
     rows[3]["name"] = "#D"
     with pytest.raises(InputError) as info:
-        api.table_from_rows(rows)
-    assert api.input_error_json(info.value, table_rows=True)["row"] == 3
+        points_table.table_from_rows(rows)
+    assert error_json.input_error_json(info.value, table_rows=True)["row"] == 3
 
 
 def test_an_imported_file_error_names_the_file_line():
     text = EXAMPLE.read_text().replace("-0.1,0.1,-1.35", "-0.1,zz,-1.35")
     with pytest.raises(InputError) as info:
-        api.parse_csv(text, "pp.csv")
-    err = api.input_error_json(info.value, table_rows=False)
+        points_table.parse_csv(text, "pp.csv")
+    err = error_json.input_error_json(info.value, table_rows=False)
     assert err["line"] == 6 and err["column"] == "y" and "row" not in err
 
 
 def test_settings_blank_is_the_robot_value_and_bad_ones_name_the_setting():
-    s = api.settings_from_json({"v_max": "0.05", "a_max": 0.2, "j_max": "", "cycle": None, "fastest": True})
+    s = points_table.settings_from_json({"v_max": "0.05", "a_max": 0.2, "j_max": "", "cycle": None, "fastest": True})
     assert s == PlanSettings(v_max=0.05, a_max=0.2, fastest=True)
     with pytest.raises(InputError) as info:
-        api.settings_from_json({"j_max": "-1"})
-    assert api.input_error_json(info.value, table_rows=False)["setting"] == "j_max"
+        points_table.settings_from_json({"j_max": "-1"})
+    assert error_json.input_error_json(info.value, table_rows=False)["setting"] == "j_max"
 
 
 def test_a_stage_error_maps_to_the_row_of_its_point_and_the_segment():
-    table = api.table_from_rows(example_rows())
+    table = points_table.table_from_rows(example_rows())
     err = Error(stage="segmenter", code="point", message="point B, field rho: no blend here", point="B",
                 details={"field": "rho", "index": 1})
-    out = api.remote_error_json(err, table, None)
+    out = error_json.remote_error_json(err, table, None)
     assert (out["row"], out["column"], out["text"]) == (1, "rho", "no blend here")
     segs = [{"index": 0, "name": "Line A-B", "point": 1}, {"index": 1, "name": "Blend at B", "point": 1}]
     err = Error(stage="timescaler", code="segment", message="segment Blend at B: too fast for a=0.2 m/s^2",
                 segment="Blend at B", details={"index": 1})
-    out = api.remote_error_json(err, table, segs)
+    out = error_json.remote_error_json(err, table, segs)
     assert (out["segment_index"], out["row"]) == (1, 1)
     assert out["text"] == "too fast for a=0.2 m/s\u00b2" and out["hint"]
 
 
 def test_plan_json_marks_each_violation_at_its_samples_tcp_position():
-    table = api.table_from_rows([dict(r, j_max="0.01") if r["name"] == "C" else r for r in example_rows()])
+    table = points_table.table_from_rows([dict(r, j_max="0.01") if r["name"] == "C" else r for r in example_rows()])
     settings = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4, strict=True)     # keeps C's speeds
     res = plan_points(table, ROBOT, settings)
-    out = api.plan_json("r1", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table, settings=settings)
+    out = plan_view.plan_json("r1", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table,
+                              settings=settings)
     assert not out["ok"] and out["violation_count"] == len(out["violations"]) >= 1
     v = next(v for v in out["violations"] if v["check"] != "strict")
     assert v["segment"] == "Blend at C" and v["check"] == "tcp_jerk" and v["plot"]["quantity"] == "jerk"
     assert v["pos"] == res.task.pos[v["sample"]].tolist()
     seg = next(s for s in out["segments"] if s["name"] == "Blend at C")
     assert seg["point_name"] == "C" and seg["j_max"] == 0.01 and seg["violations"]
-    assert len(out["series"]["t"]) <= api.MAX_SERIES + len(out["violations"]) + 1
+    assert len(out["series"]["t"]) <= plan_view.MAX_SERIES + len(out["violations"]) + 1
     assert v["sample"] * ROBOT.cycle in [pytest.approx(t) for t in out["series"]["t"]]
-    assert out["points"][1]["dir"] == pytest.approx(api.wrist_direction(math.radians(-49.8), 0.0))
-    json.loads(api.dumps(out))  # plain JSON
+    assert out["points"][1]["dir"] == pytest.approx(plan_view.wrist_direction(math.radians(-49.8), 0.0))
+    json.loads(json_body.dumps(out))  # plain JSON
 
 
 def test_wrist_direction_is_the_tool_axis():
-    assert api.wrist_direction(0.0, 0.0) == pytest.approx([0, 0, -1])
-    assert api.wrist_direction(math.pi / 2, math.pi / 2) == pytest.approx([0, 1, 0], abs=1e-15)
+    assert plan_view.wrist_direction(0.0, 0.0) == pytest.approx([0, 0, -1])
+    assert plan_view.wrist_direction(math.pi / 2, math.pi / 2) == pytest.approx([0, 1, 0], abs=1e-15)
 
 
 def test_no_recordings_folder_lists_nothing(tmp_path):
-    assert api.list_recordings(tmp_path / "none") == []
-    with pytest.raises(api.ApiError) as info:
-        api.read_run(tmp_path, "rl5-1450", "nope")
+    assert recordings.list_recordings(tmp_path / "none") == []
+    with pytest.raises(json_body.ApiError) as info:
+        recordings.read_run(tmp_path, "rl5-1450", "nope")
     assert info.value.status == 404
 
 
@@ -191,7 +192,7 @@ def test_the_info_lists_every_run_state_the_app_shows(offline):
         "idle": "busy", "uploading": "busy", "uploaded": "ok", "executing": "busy", "done": "ok",
         "aborted": "bad", "failed": "bad", "error": "bad"}
     assert all(v["word"] for v in states.values())
-    app = (Path(api.__file__).with_name("static") / "app.js").read_text()
+    app = (Path(json_body.__file__).with_name("static") / "app.js").read_text()
     assert "const TERMINAL" not in app and "info.states" in app
 
 
@@ -342,7 +343,7 @@ def test_blank_speeds_are_chosen_and_the_switches_reach_the_planner(stack):
     rows = [dict(r, v="", v_blend="") for r in example_rows()]
     status, fast = _plan(stack, rows, LIMITS)
     assert status == 200 and fast["ok"] and fast["limits"] == "vector"
-    res = plan_points(api.table_from_rows(rows), ROBOT, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
+    res = plan_points(points_table.table_from_rows(rows), ROBOT, PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4))
     used = [s["v_used"] for s in fast["segments"]]
     assert used == [{"start": i.v_start, "end": i.v_end, "mid": i.v_mid} for i in res.task.segments]
     assert any(u["mid"] != s["v_mid"] for u, s in zip(used, fast["segments"]) if s["kind"] == "blend")
@@ -408,16 +409,16 @@ def test_examples_load_with_their_limits_line(offline):
     status, _h, body = _req(offline + "/api/points/csv", {"points": example_rows(), "settings": LIMITS})
     text = json.loads(body)["csv"]
     assert status == 200 and text.startswith("# limits: v_max=0.05 a_max=0.2 j_max=0.4\nname,x,y,z,")
-    assert api.parse_csv_file(text)["settings"] == LIMITS
+    assert points_table.parse_csv_file(text)["settings"] == LIMITS
 
 
 def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
     table = read_points(str(DATA / "out_of_reach.csv"))
     res = plan_points(table, ROBOT, PlanSettings())
-    out = api.plan_json("r2", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
+    out = plan_view.plan_json("r2", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
     assert out["violations"][0]["check"] == "reach"
     assert out["hint"].startswith("Move point B: its z is 0.317 m above the reachable zone")
-    assert sorted(api.plan_files(res.task, res.joint, res.report)) == ["report.json", "trajectory.csv"]
+    assert sorted(plan_view.plan_files(res.task, res.joint, res.report)) == ["report.json", "trajectory.csv"]
 
 
 def test_a_degraded_service_shows_in_the_info(stack):

@@ -15,7 +15,7 @@ from shared.config import load_robot
 from shared.mcap_io import RunWriter
 from shared.messages import Status
 
-from services.console import api
+from services.console import json_body, recordings
 from services.console.server import MAX_BODY, Console, make_server, url_of
 from tests.services.console.conftest import LIMITS
 
@@ -99,12 +99,12 @@ def test_dot_dot_does_not_read_a_recording_outside_the_folder(console):
 
 def test_read_run_and_the_listing_keep_to_the_folder(tmp_path):
     with pytest.raises(keys.KeyExprError):
-        api.read_run(tmp_path, "..", "X")
+        recordings.read_run(tmp_path, "..", "X")
     folder = tmp_path / "recordings"
     folder.mkdir()
     w = RunWriter(folder / ROBOT.name / "evil.mcap", robot=ROBOT.name, run="..")  # forged metadata
     w.close("test")
-    assert api.list_recordings(folder) == []
+    assert recordings.list_recordings(folder) == []
 
 
 # ============================================================================ typed JSON
@@ -154,10 +154,10 @@ def test_json_nested_100k_deep_is_a_400_not_a_500(console):
                 b'{"settings": ' + b'{"a": ' * 50_000 + b"1" + b"}" * 50_001):
         status, body = _raw(console, "POST", "/api/plan", raw)
         assert status == 400 and "nested deeper than" in body["error"]["message"], (status, body)
-    deep = b'{"points": ' + b"[" * (api.MAX_DEPTH) + b"]" * (api.MAX_DEPTH) + b"}"
+    deep = b'{"points": ' + b"[" * (json_body.MAX_DEPTH) + b"]" * (json_body.MAX_DEPTH) + b"}"
     status, body = _raw(console, "POST", "/api/plan", deep)
     assert status == 400 and "nested deeper than" in body["error"]["message"]
-    ok = b'{"points": ' + b"[" * (api.MAX_DEPTH - 2) + b"]" * (api.MAX_DEPTH - 2) + b"}"
+    ok = b'{"points": ' + b"[" * (json_body.MAX_DEPTH - 2) + b"]" * (json_body.MAX_DEPTH - 2) + b"}"
     status, body = _raw(console, "POST", "/api/plan", ok)
     assert status == 400 and "nested" not in body["error"]["message"]     # the row type instead
 

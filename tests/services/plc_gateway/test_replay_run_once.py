@@ -32,7 +32,7 @@ from shared.report import Report as ReportMessage
 from shared.settings import PlanSettings
 
 from deltaplan.execution import ExecutionError, execute, upload
-from services.console import api
+from services.console import recordings
 from services.plc_sim.server import PlcSimServer
 from tests.conftest import REPO, Spawner, start_router, wait_until
 from tests.services.plc_gateway.helpers import fresh, sim_config
@@ -175,10 +175,10 @@ def test_a_replay_right_after_a_run_leaves_the_plc_idle_and_the_recording_unchan
     # ... OUTCOME DEVIATION FILE: the run done with its measured deviation, the replay a replay
     assert rows[str(path)][-3] == "done" and rows[str(own)][-3:-1] == ["replay", "-"]
     assert re.fullmatch(r"\d+\.\d{3}/\d+\.\d{3}mm", rows[str(path)][-2]), rows[str(path)]
-    listed = [r for r in api.list_recordings(root) if r["run"] == res.run]
+    listed = [r for r in recordings.list_recordings(root) if r["run"] == res.run]
     assert len(listed) == 1 and listed[0]["outcome"] == "executed", listed
     assert listed[0]["files"] == [f"{NAME}/{path.name}"]
-    opened = api.read_run(root, NAME, res.run)
+    opened = recordings.read_run(root, NAME, res.run)
     assert opened.statuses[-1].state == "done" and opened.error is None
 
 
@@ -227,9 +227,9 @@ def test_a_forged_or_replayed_command_of_an_executed_run_is_refused_by_name(ua, 
     infos = [run_info(f) for f in sorted((root / NAME).glob(f"{res.run}*.mcap"))]
     assert sum(i.refused for i in infos) == 5 and all(i.outcome == "report" or
                                                        (i.outcome == "-" and i.part > 1) for i in infos)
-    listed = [r for r in api.list_recordings(root) if r["run"] == res.run]
+    listed = [r for r in recordings.list_recordings(root) if r["run"] == res.run]
     assert listed[0]["outcome"] == "executed" and listed[0]["refused"] == 5, listed
-    opened = api.read_run(root, NAME, res.run)
+    opened = recordings.read_run(root, NAME, res.run)
     assert opened.error is None and opened.statuses[-1].state == "done"
 
     # a SIGKILLed gateway comes back remembering the run (its file, fsynced before Start)
