@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shared import bus, keys
+from shared import bus, keys, points
 from shared.client import RemoteError, submit_points
 from shared.config import RobotConfig
 from shared.errors import InputError, TransportError
@@ -68,6 +68,8 @@ class Console:
                 "health": self.views.health_of(services),
                 "recordings": str(self.recordings),
                 "states": run_view.run_states_json(),
+                "columns": points.columns(),   # the points table's columns (shared.points)
+                "segment_kinds": plan_view.segment_kinds_json(),
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
                              "cycle": r.cycle}}
 

@@ -15,7 +15,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.points import PointTable
 from shared.reach import reach_fix
 from shared.report import Report
-from shared.segments import SegmentPlan
+from shared.segments import SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
@@ -50,6 +50,24 @@ HINTS = {
 def wrist_direction(q4: float, q5: float) -> list[float]:
     """Unit vector of the tool axis for wrist angles q4, q5 [rad]."""
     return [math.sin(q5) * math.cos(q4), math.sin(q5) * math.sin(q4), -math.cos(q5)]
+
+
+#: how the Segments page shows each :class:`~shared.segments.SegmentKind` (``/api/info``
+#: ``segment_kinds``): ``word`` its name in the table; ``corner`` the rounded corner at a point,
+#: whose middle speed is the point's ``v_blend``; ``end_speed`` a segment whose end speed is the
+#: point's ``v`` when a corner at the same point follows it; ``fixed`` what the speed cell says
+#: when the point gives no speed of this segment
+SEGMENT_KINDS_SHOWN: dict[SegmentKind, dict[str, Any]] = {
+    SegmentKind.LINE: {"word": "line", "corner": False, "end_speed": True, "fixed": "stops at its end"},
+    SegmentKind.ARC: {"word": "arc", "corner": False, "end_speed": False, "fixed": "stops at its end"},
+    SegmentKind.BLEND: {"word": "blend", "corner": True, "end_speed": False, "fixed": "stops at its end"},
+    SegmentKind.REORIENT: {"word": "reorient", "corner": False, "end_speed": False, "fixed": "wrist only"},
+}
+
+
+def segment_kinds_json() -> dict[str, dict[str, Any]]:
+    """Every segment kind (its wire value) as the app shows it: see :data:`SEGMENT_KINDS_SHOWN`."""
+    return {k.value: dict(SEGMENT_KINDS_SHOWN[k]) for k in SegmentKind}
 
 
 def points_json(table: PointTable | None) -> list[dict[str, Any]]:

@@ -5,8 +5,9 @@
 "use strict";
 
 // The points table's columns come from the server (/api/info `columns`, shared.points.columns):
-// CELL_COLS the table's cells, LIMITS the per-point TCP limit overrides, NUMERIC the number columns.
-let COLUMNS = [], CELL_COLS = [], LIMITS = [], NUMERIC = new Set();
+// CELL_COLS the table's cells, LIMITS the per-point TCP limit overrides, NUMERIC the number columns,
+// FLAGS the on / off columns (a checkbox).
+let COLUMNS = [], CELL_COLS = [], LIMITS = [], NUMERIC = new Set(), FLAGS = new Set();
 // How the table's header shows a column (words only: which columns there are is the server's)
 const HEADINGS = {
   name: ["Name", "A short name for the point, e.g. A, Pick, Home"],
@@ -23,6 +24,7 @@ function setColumns(columns) {
   CELL_COLS = columns.filter(c => !c.limit).map(c => c.name);
   LIMITS = columns.filter(c => c.limit).map(c => c.name);
   NUMERIC = new Set(columns.filter(c => c.kind === "number").map(c => c.name));
+  FLAGS = new Set(columns.filter(c => c.kind === "flag").map(c => c.name));
   const head = $("points-head");
   head.textContent = "";
   head.append(el("th", {class: "idx", text: "#"}));
@@ -168,7 +170,7 @@ function load() {
 
 function blankRow(name) {
   const r = {name};
-  for (const c of CELL_COLS.concat(LIMITS)) if (c !== "name") r[c] = c === "arc" ? false : (c === "rho" ? "0" : "");
+  for (const c of CELL_COLS.concat(LIMITS)) if (c !== "name") r[c] = FLAGS.has(c) ? false : (c === "rho" ? "0" : "");
   return r;
 }
 function nextName() {
@@ -206,11 +208,11 @@ function renderPoints() {
     const tr = el("tr", {"data-row": i});
     tr.append(el("td", {class: "idx", text: String(i + 1)}));
     for (const c of CELL_COLS) {
-      const td = el("td", c === "arc" ? {class: "center"} : {});
-      if (c === "arc") {
-        const cb = el("input", {type: "checkbox", "data-col": c, "aria-label": `arc at row ${i + 1}`});
-        cb.checked = !!p.arc;
-        cb.addEventListener("change", () => { p.arc = cb.checked; changed(); });
+      const td = el("td", FLAGS.has(c) ? {class: "center"} : {});
+      if (FLAGS.has(c)) {
+        const cb = el("input", {type: "checkbox", "data-col": c, "aria-label": `${c} at row ${i + 1}`});
+        cb.checked = !!p[c];
+        cb.addEventListener("change", () => { p[c] = cb.checked; changed(); });
         td.append(cb);
       } else {
         const inp = el("input", {type: "text", "data-col": c, value: p[c] ?? "", class: c === "name" ? "name" : "",
@@ -600,7 +602,8 @@ function renderSegments() {
     const viols = segmentViolations(s);
     const p = (editable && s.point !== null && s.point !== undefined) ? S.points[s.point] || null : null;
     tr.append(el("td", {class: "idx", text: String(s.index + 1)}));
-    tr.append(el("td", {class: "segcell"}, el("span", {class: "segname", text: s.name}), el("span", {class: "kind", text: s.kind})));
+    const kind = segmentKind(s.kind);
+    tr.append(el("td", {class: "segcell"}, el("span", {class: "segname", text: s.name}), el("span", {class: "kind", text: kind.word})));
     tr.append(el("td", {class: "num", text: fmt(s.length, 4)}));
     tr.append(el("td", {class: "num", text: s.t_start !== null && s.t_start !== undefined ? `${fmt(s.t_start, 2)} – ${fmt(s.t_end, 2)}` : "–"}));
     // the speed this segment's point defines: end of a line into a blend = v, middle of a blend = v_blend
@@ -609,14 +612,14 @@ function renderSegments() {
     // the planner chooses the speeds left blank and lowers given ones where a limit needs it: say which it used
     const used = (given, u) => (s.v_used && u !== null && u !== undefined && Math.abs(u - given) > 1e-9 * Math.max(1, Math.abs(given)))
       ? [el("div", {class: "fixed used-speed", text: `planned at ${fmtg(u)} m/s`})] : [];
-    if (p && s.kind === "blend") {
+    if (p && kind.corner) {
       speedTd.append(limitInput(p, "v_blend", fmtg(s.v_mid), `blend speed of ${s.name}`), el("div", {class: "fixed", text: "middle of the blend"}),
                      ...used(s.v_mid, s.v_used && s.v_used.mid));
-    } else if (p && s.kind === "line" && next && next.kind === "blend" && next.point === s.point) {
+    } else if (p && kind.end_speed && next && segmentKind(next.kind).corner && next.point === s.point) {
       speedTd.append(limitInput(p, "v", fmtg(s.v_end), `end speed of ${s.name}`), el("div", {class: "fixed", text: "end of the line"}),
                      ...used(s.v_end, s.v_used && s.v_used.end));
     } else {
-      speedTd.append(el("span", {class: "fixed", text: s.kind === "reorient" ? "wrist only" : "stops at its end"}));
+      speedTd.append(el("span", {class: "fixed", text: kind.fixed}));
     }
     tr.append(speedTd);
     for (const k of LIMITS) {
@@ -839,6 +842,14 @@ function renderFiles() {
     if (run && (name !== "machine.csv" || S.plan.ok)) { a.href = `/api/plan/${encodeURIComponent(run)}/files/${name}`; a.classList.remove("disabled"); a.setAttribute("download", `${run}-${name}`); }
     else { a.removeAttribute("href"); a.classList.add("disabled"); }
   }
+}
+
+// a segment kind as the server describes it (/api/info "segment_kinds": shared/segments.py's SegmentKind):
+// word, corner (its point's blend speed is its middle speed), end_speed (its point's v when a corner follows),
+// fixed (the speed cell's words when the point gives none)
+function segmentKind(kind) {
+  const all = (S.info && S.info.segment_kinds) || {};
+  return all[kind] || {word: kind, corner: false, end_speed: false, fixed: ""};
 }
 
 // ====================================================================== PLC

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import threading
 import time
 import urllib.error
@@ -20,7 +21,8 @@ from shared.config import load_robot
 from shared.errors import InputError
 from shared.messages import Error
 from shared.plan_files import write_plan
-from shared.points import read_points
+from shared.points import columns, read_points
+from shared.segments import SegmentKind
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
@@ -194,6 +196,28 @@ def test_the_info_lists_every_run_state_the_app_shows(offline):
     assert all(v["word"] for v in states.values())
     app = (Path(json_body.__file__).with_name("static") / "app.js").read_text()
     assert "const TERMINAL" not in app and "info.states" in app
+
+
+def test_the_info_gives_the_segment_kinds_and_columns_the_app_shows(offline):
+    """The app gets the segment kinds (shared.segments.SegmentKind) and the table's columns
+    (shared.points.columns) from the server: app.js compares no segment kind (nor an on / off
+    column such as arc) with a literal of its own, and holds none of the server's speed-cell words."""
+    status, _h, body = _req(offline + "/api/info", headers={})
+    info = json.loads(body)
+    assert status == 200 and info["columns"] == columns()
+    kinds = info["segment_kinds"]
+    assert list(kinds) == [k.value for k in SegmentKind]
+    assert all(v["word"] and v["fixed"] for v in kinds.values())
+    assert {k for k, v in kinds.items() if v["corner"]} == {"blend"}
+    assert {k for k, v in kinds.items() if v["end_speed"]} == {"line"}
+    assert kinds["reorient"]["fixed"] == "wrist only"
+    app = (Path(json_body.__file__).with_name("static") / "app.js").read_text()
+    assert "info.segment_kinds" in app
+    for word in [k.value for k in SegmentKind] + [c["name"] for c in columns() if c["kind"] == "flag"]:
+        compared = rf"""[!=]==?\s*["'`]{word}["'`]|["'`]{word}["'`]\s*[!=]==?|case\s*["'`]{word}["'`]"""
+        assert not re.search(compared, app), f"app.js compares {word!r} with a literal of its own"
+    for v in kinds.values():
+        assert f'"{v["fixed"]}"' not in app
 
 
 def test_validation_happens_before_the_bus(offline):
