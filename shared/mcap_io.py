@@ -46,6 +46,11 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
+from shared import keys
+from shared.envelope import Message as Decoded
+from shared.errors import DeltaplanError
+from shared.registry import decode
+
 MSGPACK = "msgpack"
 JSON = "json"
 CHUNK_SIZE = 64 * 1024
@@ -251,6 +256,19 @@ class Recording:
     def raw(self) -> list[Recorded]:
         """The deltaplan messages (msgpack channels) in file order."""
         return [m for m in self.messages if m.encoding == MSGPACK]
+
+    def decoded(self, kind: str) -> Iterator[Decoded]:
+        """The deltaplan messages whose topic is of ``kind`` (the key's last part, shared.keys),
+        decoded (shared.registry), in file order; a payload that does not decode is passed over."""
+        for m in self.raw():
+            parsed = keys.try_parse_key(m.topic)
+            if parsed is None or parsed.kind != kind:
+                continue
+            try:
+                msg = decode(m.data)
+            except DeltaplanError:
+                continue
+            yield msg
 
 
 def iter_records(data: bytes, state: dict) -> Iterator[Any]:

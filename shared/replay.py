@@ -158,15 +158,7 @@ def replan_request(path: str | Path, run: str | None = None) -> PlanRequest:
     run id), source ``replay``, stamped now.  Raises :class:`InputError` when the recording
     holds no request."""
     from shared.plan_messages import PlanRequest
-    rec = read_recording(path)
-    for m in rec.raw():
-        parsed = keys.try_parse_key(m.topic)
-        if parsed is None or parsed.kind != "request":
-            continue
-        try:
-            msg = decode(m.data)
-        except DeltaplanError:
-            continue
+    for msg in read_recording(path).decoded("request"):
         if isinstance(msg, PlanRequest):
             new = keys.validate_name(run or keys.new_run_id(), "run")
             return msg.with_envelope(run=new, source=SOURCE, stamp_ns=time.time_ns())

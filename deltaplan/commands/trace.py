@@ -27,13 +27,11 @@ from shared.cli_options import (
     default_recordings,
     robot_from_args,
 )
-from shared.codec import DecodeError
 from shared.csvio import write_table
 from shared.errors import InputError, TransportError
 from shared.mcap_io import find_recordings, read_recording
 from shared.messages import Deviation, Trace
 from shared.plural import plural
-from shared.registry import decode
 
 TRACE_COLUMNS = (["t"] + [f"q{i}" for i in range(1, 6)] + [f"dq{i}" for i in range(1, 6)]
                  + ["x", "y", "z"])
@@ -88,15 +86,7 @@ def trace_from_recordings(root: str | Path, run: str) -> tuple[Trace, Deviation 
     trace: Trace | None = None
     dev: Deviation | None = None
     for f in files:
-        rec = read_recording(f)
-        for m in rec.raw():
-            parsed = keys.try_parse_key(m.topic)
-            if parsed is None or parsed.kind != "trace":
-                continue
-            try:
-                msg = decode(m.data)
-            except DecodeError:
-                continue
+        for msg in read_recording(f).decoded("trace"):
             if isinstance(msg, Trace):
                 trace, dev = msg, None
             elif isinstance(msg, Deviation):
