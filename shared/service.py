@@ -456,11 +456,8 @@ class StageService(Generic[In]):
             k, n = self.shard
             log.info("ready: robot %s, %s -> %s, shard %d/%d, %s, version %s", self.robot.name,
                      self.input_kind, self.output_kind, k, n, self.endpoint, self.version)
-            if ready is not None:
-                ready()
             try:
-                while not stop.wait(0.5):
-                    pass
+                serve_until_stopped(stop, ready)
             finally:
                 token.undeclare()
                 sub.undeclare()
@@ -474,6 +471,17 @@ class StageService(Generic[In]):
                 log.info("stopped (%d handled, %d errors, %d refused)", self.handled,
                          self.errors, self.refused)
         return 0
+
+
+def serve_until_stopped(stop: bus.StopFlag | threading.Event, ready: Callable[..., Any] | None = None,
+                        *said: Any) -> None:
+    """The serving part of a service's run: tell ``ready(*said)`` (when given) that it serves,
+    then wait until ``stop`` is set (looked at every 0.5 s).  The caller undeclares what it
+    declared in a ``finally`` around this."""
+    if ready is not None:
+        ready(*said)
+    while not stop.wait(0.5):
+        pass
 
 
 def setup_logging(name: str, level: str = "INFO", *, default: int = logging.INFO) -> None:

@@ -135,7 +135,7 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
           tls_cert: str | None = None, tls_key: str | None = None,
           ready: Callable[[str], Any] | None = None, stop: threading.Event | bus.StopFlag | None = None) -> int:
     """Run the console until SIGINT / SIGTERM (or ``stop``); prints ``console ready <url>``."""
-    from shared.service import watch_parent
+    from shared.service import serve_until_stopped, watch_parent
     if bool(tls_cert) != bool(tls_key):
         raise InputError("give both --tls-cert and --tls-key, or neither")
     tls = tls_context(tls_cert, tls_key) if tls_cert and tls_key else None
@@ -165,11 +165,8 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
     thread.start()
     line = f"console ready {url_of(server)}"
     print(line, flush=True)
-    if ready is not None:
-        ready(line)
     try:
-        while not stop.wait(0.5):
-            pass
+        serve_until_stopped(stop, ready, line)
     finally:
         server.shutdown()
         server.server_close()

@@ -63,7 +63,7 @@ from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.registry import decode
 from shared.report import Report
 from shared.run_state import ErrorCode, RunState
-from shared.service import package_version, watch_parent
+from shared.service import package_version, serve_until_stopped, watch_parent
 
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
@@ -715,11 +715,8 @@ class Gateway:
                          self.plc_config.endpoint,
                          "insecure" if self.plc_config.security is None else "secure",
                          self.endpoint, self.version)
-                if ready is not None:
-                    ready()
                 try:
-                    while not stop.wait(0.5):
-                        pass
+                    serve_until_stopped(stop, ready)
                 finally:
                     token.undeclare()
                     for s in subs:

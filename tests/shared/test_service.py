@@ -47,3 +47,24 @@ def test_a_stage_counts_its_runs_and_the_time_of_each_step_in_its_alive(spawn, r
     assert two["work_ns"] - one["work_ns"] >= 300_000_000
     assert all(two[k] > one[k] for k in ("decode_ns", "encode_ns", "publish_ns"))
     assert two["errors"] == 0 and two["refused"] == 0
+
+
+def test_serve_until_stopped_says_ready_then_waits_for_the_stop():
+    """The serving part of every service's run (shared.service): ready first, then until stop."""
+    import threading
+
+    from shared.service import serve_until_stopped
+
+    stop, said = threading.Event(), []
+    done = threading.Event()
+
+    def serve() -> None:
+        serve_until_stopped(stop, lambda *a: said.append(a), "console ready x")
+        done.set()
+
+    threading.Thread(target=serve, daemon=True).start()
+    wait_until(lambda: said == [("console ready x",)], timeout=30)
+    assert not done.wait(0.6)          # ready, and serving: not returned before the stop
+    stop.set()
+    assert done.wait(30)
+    serve_until_stopped(stop)          # no ready: returns at once once stopped
