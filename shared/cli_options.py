@@ -77,3 +77,51 @@ def add_time_scale_option(parser: Adder) -> None:
                              f"for tests and demos (default ${ENV_TIME_SCALE} or 1); every time "
                              f"of its model (cycle, servo, stop, upload timeout) is simulated "
                              f"time, so the trace is the same as at 1")
+
+
+#: where both ends of the PLC link find ``deltaplan certs``' folder when --certs is not given
+ENV_PLC_CERTS = "DELTAPLAN_PLC_CERTS"
+#: the words of the PLC security options for each end of the OPC UA link: the gateway (the
+#: client) and the simulated PLC (the server)
+_PLC_SECURITY_HELP: dict[str, dict[str, str]] = {
+    "gateway": {
+        "insecure": "no encryption, anonymous: for a simulated PLC on loopback only",
+        "certs": f"directory made by `deltaplan certs`: gateway.der / gateway.key, trusts "
+                 f"server.der (default ${ENV_PLC_CERTS})",
+        "cert": "this gateway's certificate (DER or PEM)",
+        "key": "this gateway's private key (PEM)",
+        "trust": "trusted PLC certificate file or directory (repeatable)",
+        "user": "PLC user name (default: %(default)s)",
+        "password": "file whose first line is the PLC password (default: ${env})",
+    },
+    "server": {
+        "insecure": "no encryption, anonymous access: for loopback demos only",
+        "certs": "directory made by deltaplan certs: uses server.der / server.key and "
+                 "trusts every other *.der in it (default $DELTAPLAN_PLC_CERTS, as the gateway)",
+        "cert": "server certificate (DER or PEM)",
+        "key": "server private key (PEM)",
+        "trust": "trusted client certificate file or directory (repeatable)",
+        "user": "accepted user name (default: %(default)s)",
+        "password": "file whose first line is the password (default: ${env})",
+    },
+}
+
+
+def add_plc_security_options(group: Adder, end: str) -> None:
+    """The PLC link's security options (``--insecure``, ``--certs DIR``, ``--cert``, ``--key``,
+    ``--trust`` (repeatable), ``--user``, ``--password-file``), one declaration for both ``end``\\ s
+    of the link: ``"gateway"`` (the OPC UA client) or ``"server"`` (the simulated PLC); only the
+    help words differ.  ``--certs`` defaults to ``$DELTAPLAN_PLC_CERTS``."""
+    from pathlib import Path
+
+    from shared.plc_interface import DEFAULT_USERNAME, PASSWORD_ENV
+    words = _PLC_SECURITY_HELP[end]
+    group.add_argument("--insecure", action="store_true", help=words["insecure"])
+    group.add_argument("--certs", metavar="DIR", type=Path, default=os.environ.get(ENV_PLC_CERTS) or None,
+                       help=words["certs"])
+    group.add_argument("--cert", type=Path, default=None, help=words["cert"])
+    group.add_argument("--key", type=Path, default=None, help=words["key"])
+    group.add_argument("--trust", type=Path, action="append", default=[], help=words["trust"])
+    group.add_argument("--user", default=DEFAULT_USERNAME, help=words["user"])
+    group.add_argument("--password-file", type=Path, default=None,
+                       help=words["password"].replace("{env}", PASSWORD_ENV))

@@ -23,12 +23,12 @@ import re
 import sys
 from pathlib import Path
 
+from shared.cli_options import add_plc_security_options
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
 from shared.plc_interface import (
     DEFAULT_CHUNK_SAMPLES,
     DEFAULT_ENDPOINT,
-    DEFAULT_USERNAME,
     HEARTBEAT_PERIOD,
     PASSWORD_ENV,
     load_node_map,
@@ -43,7 +43,6 @@ from services.plc_gateway.gate import START_TOLERANCE
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"
-ENV_PLC_CERTS = "DELTAPLAN_PLC_CERTS"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,18 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache-mb", type=float, default=DEFAULT_MAX_BYTES / 2**20, metavar="MB",
                    help="memory for kept runs [MiB] (default %(default)g)")
     s = p.add_argument_group("PLC security (Basic256Sha256 SignAndEncrypt + user name / password)")
-    s.add_argument("--insecure", action="store_true",
-                   help="no encryption, anonymous: for a simulated PLC on loopback only")
-    s.add_argument("--certs", metavar="DIR", type=Path, default=os.environ.get(ENV_PLC_CERTS) or None,
-                   help=f"directory made by `deltaplan certs`: gateway.der / gateway.key, trusts "
-                        f"server.der (default ${ENV_PLC_CERTS})")
-    s.add_argument("--cert", type=Path, default=None, help="this gateway's certificate (DER or PEM)")
-    s.add_argument("--key", type=Path, default=None, help="this gateway's private key (PEM)")
-    s.add_argument("--trust", type=Path, action="append", default=[],
-                   help="trusted PLC certificate file or directory (repeatable)")
-    s.add_argument("--user", default=DEFAULT_USERNAME, help="PLC user name (default: %(default)s)")
-    s.add_argument("--password-file", type=Path, default=None,
-                   help=f"file whose first line is the PLC password (default: ${PASSWORD_ENV})")
+    add_plc_security_options(s, "gateway")
     return p
 
 

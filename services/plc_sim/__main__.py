@@ -20,14 +20,13 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
-import os
 import signal
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from shared.cli_options import add_time_scale_option
+from shared.cli_options import add_plc_security_options, add_time_scale_option
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError, ShortenFilter
 from shared.lifetime import watch_parent
@@ -35,7 +34,6 @@ from shared.plc_interface import (
     DEFAULT_CAPACITY,
     DEFAULT_ENDPOINT,
     DEFAULT_MAX_CHUNK_SAMPLES,
-    DEFAULT_USERNAME,
     PASSWORD_ENV,
     WATCHDOG_TIMEOUT,
     resolve_password,
@@ -78,19 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timer period of the simulation [s] (default: %(default)s)")
     add_time_scale_option(p)
     s = p.add_argument_group("security (Basic256Sha256 SignAndEncrypt + user name / password)")
-    s.add_argument("--insecure", action="store_true",
-                   help="no encryption, anonymous access: for loopback demos only")
-    s.add_argument("--certs", metavar="DIR", type=Path,
-                   default=os.environ.get("DELTAPLAN_PLC_CERTS") or None,
-                   help="directory made by deltaplan certs: uses server.der / server.key and "
-                        "trusts every other *.der in it (default $DELTAPLAN_PLC_CERTS, as the gateway)")
-    s.add_argument("--cert", type=Path, default=None, help="server certificate (DER or PEM)")
-    s.add_argument("--key", type=Path, default=None, help="server private key (PEM)")
-    s.add_argument("--trust", type=Path, action="append", default=[],
-                   help="trusted client certificate file or directory (repeatable)")
-    s.add_argument("--user", default=DEFAULT_USERNAME, help="accepted user name (default: %(default)s)")
-    s.add_argument("--password-file", type=Path, default=None,
-                   help=f"file whose first line is the password (default: ${PASSWORD_ENV})")
+    add_plc_security_options(s, "server")
     p.add_argument("--log-level", default="WARNING", help="logging level (default: %(default)s)")
     return p
 

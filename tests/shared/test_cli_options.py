@@ -41,3 +41,26 @@ def test_out_is_o_and_recordings_defaults_to_the_environment(monkeypatch, tmp_pa
     assert cli_options.default_recordings() == "recordings"
     monkeypatch.setenv(cli_options.ENV_RECORDINGS, str(tmp_path))
     assert cli_options.default_recordings() == str(tmp_path)
+
+
+def test_the_plc_security_options_are_one_declaration_for_both_ends(monkeypatch, tmp_path):
+    """The gateway's and the simulated PLC's security options (shared.cli_options) have one
+    spelling and one meaning: the same flags and defaults, only the help words differ."""
+    from shared.cli_options import ENV_PLC_CERTS, add_plc_security_options
+    from shared.plc_interface import DEFAULT_USERNAME
+
+    from services.plc_gateway.__main__ import build_parser as gateway_parser
+    from services.plc_sim.__main__ import build_parser as sim_parser
+
+    monkeypatch.setenv(ENV_PLC_CERTS, str(tmp_path))
+    flags = ["--insecure", "--certs", "--cert", "--key", "--trust", "--user", "--password-file"]
+    for end, parser in (("gateway", gateway_parser), ("server", sim_parser)):
+        p = argparse.ArgumentParser()
+        add_plc_security_options(p, end)
+        args = p.parse_args(["--trust", "a", "--trust", "b"])
+        assert (args.insecure, args.certs, args.cert, args.key, args.user, args.password_file) == (
+            False, tmp_path, None, None, DEFAULT_USERNAME, None)
+        assert [str(t) for t in args.trust] == ["a", "b"]
+        full = parser()
+        assert all(f in full._option_string_actions for f in flags)
+        assert full.parse_args([]).certs == tmp_path
