@@ -129,19 +129,10 @@ def write_cert_set(out_dir: str | Path, names: Iterable[str] = DEFAULT_NAMES, *,
             for path in (files.cert_der, files.cert_pem, files.key):
                 if path.exists():
                     raise InputError("exists; pass --force to replace it", path=str(path))
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        os.chmod(out, 0o700)
-    except OSError as exc:
-        raise InputError(f"cannot create directory: {exc.strerror}", path=str(out)) from None
+    _private_dir(out)
     for files in plan:
         cert, key = make_self_signed(files.name, uri=files.uri, hosts=hosts, days=days)
-        key_pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                    serialization.NoEncryption())
-        fd = os.open(files.key, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(key_pem)
-        os.chmod(files.key, 0o600)
+        _write_key(files.key, key)
         files.cert_der.write_bytes(cert.public_bytes(serialization.Encoding.DER))
         files.cert_pem.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
         written.append(files)
@@ -258,6 +249,15 @@ class ZenohFiles:
 
 def _ec_key():
     return ec.generate_private_key(ec.SECP256R1())
+
+
+def _private_dir(out: Path) -> None:
+    """Create ``out`` (and its parents) for keys: mode 0700; InputError naming it if that fails."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        os.chmod(out, 0o700)
+    except OSError as exc:
+        raise InputError(f"cannot create directory: {exc.strerror}", path=str(out)) from None
 
 
 def _write_key(path: Path, key) -> None:
@@ -384,11 +384,7 @@ def write_zenoh_set(out_dir: str | Path, identities: Iterable[str] = ZENOH_IDENT
             for path in (files.cert, files.key):
                 if path.exists():
                     raise InputError("exists; pass --force to replace it", path=str(path))
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        os.chmod(out, 0o700)
-    except OSError as exc:
-        raise InputError(f"cannot create directory: {exc.strerror}", path=str(out)) from None
+    _private_dir(out)
     if have_ca and not overwrite:
         ca_cert = load_certificate(ca.cert)
         ca_key = serialization.load_pem_private_key(ca.key.read_bytes(), password=None)
