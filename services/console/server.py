@@ -16,7 +16,7 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive and their health,
                                              the run states (how the app shows each),
-                                             the points table's columns
+                                             the points table's columns, the segment kinds
     POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
     POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
     GET  /api/examples                       the shipped examples (name, title)
