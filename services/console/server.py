@@ -2,7 +2,8 @@
 
 The modules: :mod:`.handler` (HTTP plumbing, the route table, status codes), :mod:`.routes`
 (the API routes), :mod:`.console` (the operations), :mod:`.state` (plans, executions, health),
-:mod:`.bus_link` (the Zenoh side), :mod:`.api` (JSON in and out, free of HTTP and Zenoh),
+:mod:`.bus_link` (the Zenoh side), :mod:`.json_body`, :mod:`.points_table`, :mod:`.error_json`,
+:mod:`.plan_view`, :mod:`.recordings`, :mod:`.run_view` (JSON in and out, free of HTTP and Zenoh),
 :mod:`.auth` (logins); this one makes and runs the server.
 
 Standard library only (``http.server.ThreadingHTTPServer``): the app is a handful of static
@@ -15,7 +16,7 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     GET  /                                   the app (static/index.html), /static/* its files
     GET  /api/info                           robot, limits, bus state, services alive and their health,
                                              the run states (how the app shows each),
-                                             the points table's columns
+                                             the points table's columns, the segment kinds
     POST /api/points/parse      {csv}        rows (and its limits line) of an imported points file, or the bad line
     POST /api/points/csv        {points, settings}  {csv}: the table as a points file (limits line of the settings)
     GET  /api/examples                       the shipped examples (name, title)
@@ -134,7 +135,7 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
           tls_cert: str | None = None, tls_key: str | None = None,
           ready: Callable[[str], Any] | None = None, stop: threading.Event | bus.StopFlag | None = None) -> int:
     """Run the console until SIGINT / SIGTERM (or ``stop``); prints ``console ready <url>``."""
-    from shared.service import watch_parent
+    from shared.service import serve_until_stopped, watch_parent
     if bool(tls_cert) != bool(tls_key):
         raise InputError("give both --tls-cert and --tls-key, or neither")
     tls = tls_context(tls_cert, tls_key) if tls_cert and tls_key else None
@@ -164,11 +165,8 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str |
     thread.start()
     line = f"console ready {url_of(server)}"
     print(line, flush=True)
-    if ready is not None:
-        ready(line)
     try:
-        while not stop.wait(0.5):
-            pass
+        serve_until_stopped(stop, ready, line)
     finally:
         server.shutdown()
         server.server_close()
