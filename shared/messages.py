@@ -128,7 +128,9 @@ class Alive(Message):
     name, version, process id, host, shard ``k/n``, start time [ns since epoch], and the key
     kinds it consumes and produces.  ``health`` (a :class:`Health` value) says whether the
     service does its whole job now, ``detail`` one line on why not (or on its last incident),
-    ``counters`` its running totals (the recorder's: messages recorded, lost, dropped...).  A
+    ``counters`` its running totals (the recorder's: messages recorded, lost, dropped...);
+    ``link`` the state of its link outside the bus (the gateway's PLC link: ``endpoint``,
+    ``connected`` / ``secure`` ``"yes"`` or ``"no"``, ``state`` the PLC's state name).  A
     service also publishes its Alive on ``deltaplan/<robot>/health/<service>`` when the health
     changes."""
 
@@ -143,3 +145,4 @@ class Alive(Message):
     health: Literal["ok", "degraded"] = "ok"
     detail: str = ""
     counters: dict[str, int] = field(default_factory=dict)
+    link: dict[str, str] = field(default_factory=dict)

@@ -608,6 +608,15 @@ class PlcClient:
         (raw,) = await self._with_retry("read State", lambda: self._read(["State"]))
         return self.config.node_map.state_of(int(raw))
 
+    async def peek_state(self) -> PlcState:
+        """The PLC's state by one read on the open connection: no retry, no reconnect (an
+        observer's question, ``deltaplan status``, never disturbs the link).  Raises
+        ``TransportError`` when not connected."""
+        if self._client is None:
+            raise TransportError(f"PLC {self.endpoint}: not connected", endpoint=self.endpoint)
+        (raw,) = await self._read(["State"])
+        return self.config.node_map.state_of(int(raw))
+
     async def current_index(self) -> int:
         """Index of the sample being commanded."""
         (raw,) = await self._with_retry("read CurrentIndex", lambda: self._read(["CurrentIndex"]))

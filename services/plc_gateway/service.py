@@ -77,6 +77,8 @@ log = logging.getLogger("plc_gateway")
 
 NAME = "plc_gateway"
 INPUT_KINDS = ("joint", "report", "upload", "execute", "abort")
+#: the most an alive query waits for its read of the PLC's state [s] (``Gateway.plc_link``)
+LINK_READ_S = 0.5
 _TYPES: dict[str, type[Message]] = {"joint": JointTrajectory, "report": Report, "upload": Upload,
                                     "execute": Execute, "abort": Abort}
 
@@ -162,6 +164,9 @@ class Gateway:
                  version: str | None = None, executed: ExecutedRuns | None = None) -> None:
         self.robot = robot
         self.plc_config = plc
+        self._started_ns = time.time_ns()
+        #: the PLC's state name as last read for ``Alive.link`` and when [monotonic s]
+        self._link_state: tuple[str, float | None] = ("unknown", None)
         self.endpoint = bus.resolve_endpoint(endpoint)
         self.options = options or GatewayOptions()
         self.cache = cache or RunCache()
@@ -654,10 +659,34 @@ class Gateway:
 
     # ================================================================== lifecycle
 
+    def plc_link(self) -> dict[str, str]:
+        """The PLC link as ``deltaplan status`` shows it (``Alive.link``): ``endpoint``,
+        ``connected`` / ``secure`` (``yes`` / ``no``), ``state`` (the PLC's state name, read
+        now by one read without retry on the open connection, at most :data:`LINK_READ_S`;
+        else the last one read, or ``unknown``) and ``state_age_s`` (its age [s], whole)."""
+        plc, loop = self.plc, self.loop
+        connected = plc is not None and plc.connected
+        if connected and loop is not None and plc is not None:
+            try:
+                fut = asyncio.run_coroutine_threadsafe(
+                    asyncio.wait_for(plc.peek_state(), LINK_READ_S), loop)
+                self._link_state = (fut.result(LINK_READ_S + 0.5).name, time.monotonic())
+            except Exception as exc:  # noqa: BLE001 - an observer's read: keep the last state
+                log.debug("status read of the PLC's state failed: %s", exc)
+        name, at = self._link_state
+        endpoint = self.plc_config.endpoint
+        if "@" in endpoint:  # never show credentials a URL may carry: opc.tcp://user:pw@host
+            scheme, _, rest = endpoint.partition("://")
+            endpoint = f"{scheme}://{rest.rpartition('@')[2]}"
+        return {"endpoint": endpoint, "connected": "yes" if connected else "no",
+                "secure": "no" if self.plc_config.security is None else "yes",
+                "state": name, "state_age_s": "" if at is None else str(int(time.monotonic() - at))}
+
     def alive_info(self) -> Alive:
         return Alive(service=NAME, version=self.version, pid=os.getpid(), host=socket.gethostname(),
-                     started_ns=time.time_ns(), input_kind=",".join(INPUT_KINDS),
-                     output_kind="status,progress,trace,error", robot=self.robot.name, source=NAME)
+                     started_ns=self._started_ns, input_kind=",".join(INPUT_KINDS),
+                     output_kind="status,progress,trace,error", robot=self.robot.name, source=NAME,
+                     link=self.plc_link())
 
     async def _shutdown(self) -> None:
         job, kind, run = self._job, self._job_kind, self._job_run
@@ -709,7 +738,7 @@ class Gateway:
                         for k in INPUT_KINDS]
                 queryable = session.declare_queryable(
                     keys.stage_input(self.robot.name, "trace"), self._on_query)
-                alive = bus.serve_alive(session, self.alive_info())
+                alive = bus.serve_alive(session, self.alive_info)
                 token = bus.declare_alive(session, self.robot.name, NAME)
                 log.info("ready: robot %s, PLC %s (%s), %s, version %s", self.robot.name,
                          self.plc_config.endpoint,
