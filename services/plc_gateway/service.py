@@ -663,16 +663,17 @@ class Gateway:
         """The PLC link as ``deltaplan status`` shows it (``Alive.link``): ``endpoint``,
         ``connected`` / ``secure`` (``yes`` / ``no``), ``state`` (the PLC's state name, read
         now by one read without retry on the open connection, at most :data:`LINK_READ_S`;
-        else the last one read, or ``unknown``) and ``state_age_s`` (its age [s], whole)."""
+        else the last one read, or ``unknown``) and ``state_age_s`` (its age [s], whole).
+        ``connected`` is ``no`` without a session, and when that read failed (a link that is
+        cut but not yet noticed by a command)."""
         plc, loop = self.plc, self.loop
         connected = plc is not None and plc.connected
         if connected and loop is not None and plc is not None:
             try:
-                fut = asyncio.run_coroutine_threadsafe(
-                    asyncio.wait_for(plc.peek_state(), LINK_READ_S), loop)
-                self._link_state = (fut.result(LINK_READ_S + 0.5).name, time.monotonic())
+                self._link_state = (self._peek_state(plc, loop), time.monotonic())
             except Exception as exc:  # noqa: BLE001 - an observer's read: keep the last state
                 log.debug("status read of the PLC's state failed: %s", exc)
+                connected = False
         name, at = self._link_state
         endpoint = self.plc_config.endpoint
         if "@" in endpoint:  # never show credentials a URL may carry: opc.tcp://user:pw@host
@@ -681,6 +682,18 @@ class Gateway:
         return {"endpoint": endpoint, "connected": "yes" if connected else "no",
                 "secure": "no" if self.plc_config.security is None else "yes",
                 "state": name, "state_age_s": "" if at is None else str(int(time.monotonic() - at))}
+
+    @staticmethod
+    def _peek_state(plc: PlcClient, loop: asyncio.AbstractEventLoop) -> str:
+        """The PLC's state name by :meth:`PlcClient.peek_state` on the gateway's loop.  (In a
+        function of its own: the failed future, its exception and this frame form a cycle
+        that would keep the alive query, and so the asker's ``get``, open until the next
+        garbage collection; :func:`shared.bus.serve_alive` also drops each query itself.)"""
+        fut = asyncio.run_coroutine_threadsafe(asyncio.wait_for(plc.peek_state(), LINK_READ_S), loop)
+        try:
+            return fut.result(LINK_READ_S + 0.5).name
+        finally:
+            del fut
 
     def alive_info(self) -> Alive:
         return Alive(service=NAME, version=self.version, pid=os.getpid(), host=socket.gethostname(),

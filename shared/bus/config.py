@@ -88,22 +88,54 @@ def router_config(listen: str | Iterable[str], *, multicast: bool = False,
     with ``router.pem`` from ``tls_dir`` (default ``$DELTAPLAN_TLS_DIR``), and access control:
     ``acl=True`` the deltaplan policy (:func:`access_policy`), a dict another
     ``access_control`` section, ``False`` / ``None`` none (every authenticated client may do
-    everything).  Without TLS there is no identity to check, and no access control."""
+    everything).  Without TLS there is no identity to check, and no access control.  The
+    settings are :func:`router_settings`'s."""
+    conf = zenoh.Config()
+    for path, value in router_settings(listen, multicast=multicast, connect=connect,
+                                       tls_dir=tls_dir, acl=acl).items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
+
+
+def router_settings(listen: str | Iterable[str], *, multicast: bool = False,
+                    connect: Iterable[str] = (), tls_dir: str | Path | None = None,
+                    acl: dict | None | bool = True, check_files: bool = True) -> dict[str, Any]:
+    """The router's configuration as ``{path: value}`` (``path`` a Zenoh config path such as
+    ``listen/endpoints``), in the order they apply: what :func:`router_config` inserts and
+    :func:`zenohd_config` writes for the ``zenohd`` binary.  ``check_files=False``: the TLS
+    files are named but not looked for (a config for another machine or a container)."""
     eps = [validate_endpoint(e) for e in ([listen] if isinstance(listen, str) else list(listen))]
     others = [validate_endpoint(e) for e in connect]
-    conf = _base_config("router", multicast)
-    conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
-                      json.dumps(ROUTER_BLOCK_CLOSE_US))
-    conf.insert_json5("listen/endpoints", json.dumps(eps))
+    out: dict[str, Any] = {"mode": "router", "scouting/multicast/enabled": bool(multicast),
+                           "transport/link/tx/queue/congestion_control/block/wait_before_close":
+                               ROUTER_BLOCK_CLOSE_US,
+                           "listen/endpoints": eps}
     if others:
-        conf.insert_json5("connect/endpoints", json.dumps(others))
+        out["connect/endpoints"] = others
     if any(is_tls(e) for e in eps + others):
-        conf.insert_json5("transport/link/tls", json.dumps(
-            tls_settings("router", tls_dir, server=True)))
+        out["transport/link/tls"] = tls_settings("router", tls_dir, server=True,
+                                                 check_files=check_files)
         policy = access_policy() if acl is True else (acl or None)
         if policy:
-            conf.insert_json5("access_control", json.dumps(policy))
-    return conf
+            out["access_control"] = policy
+    return out
+
+
+def zenohd_config(listen: str | Iterable[str], *, tls_dir: str | Path, connect: Iterable[str] = (),
+                  acl: dict | None | bool = True) -> dict[str, Any]:
+    """The configuration file of the ``zenohd`` router binary (the ``eclipse/zenohd`` image:
+    ``zenohd -c FILE``), the same settings as deltaplan's own router (:func:`router_settings`)
+    nested into the JSON5 tree; ``tls_dir`` is where the router's ``ca.pem``, ``router.pem``
+    and ``router.key`` will be (not looked for here)."""
+    tree: dict[str, Any] = {}
+    for path, value in router_settings(listen, connect=connect, tls_dir=tls_dir, acl=acl,
+                                       check_files=False).items():
+        *parents, leaf = path.split("/")
+        node = tree
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return tree
 
 
 def is_tls(endpoint: str) -> bool:
@@ -137,16 +169,16 @@ def resolve_tls_dir(tls_dir: str | Path | None = None) -> Path:
 
 
 def tls_settings(identity: str, tls_dir: str | Path | None = None, *,
-                 server: bool = False) -> dict[str, Any]:
+                 server: bool = False, check_files: bool = True) -> dict[str, Any]:
     """The ``transport/link/tls`` section for ``identity``: the CA (``ca.pem``) that every
     peer's certificate must chain to, this identity's certificate and key
     (``<identity>.pem`` / ``.key``) as the listening side (``server``: the router) or the
     connecting side, and mutual authentication.  Raises :class:`InputError` naming a missing
-    file."""
+    file (unless ``check_files`` is False: a config for another machine)."""
     d = resolve_tls_dir(tls_dir)
     ca, cert, key = d / "ca.pem", d / f"{identity}.pem", d / f"{identity}.key"
     for path in (ca, cert, key):
-        if not path.is_file():
+        if check_files and not path.is_file():
             how = (f"--names {identity}" if path != ca and identity != "router" else "").strip()
             raise InputError(f"TLS: no {path.name} in {d} for identity {identity!r} "
                              f"(`deltaplan certs --zenoh --out {d}{' ' + how if how else ''}` "

@@ -32,10 +32,15 @@ def serve_alive(session: zenoh.Session, info: Alive | Callable[[], Alive]):
     payload = first.to_msgpack()
 
     def on_query(query: zenoh.Query) -> None:
+        # the query is dropped here, not when Python collects it: the asker's get ends when
+        # every queryable's query is gone, and a reference cycle (an exception's traceback
+        # caught in ``info()``) kept it open until the next garbage collection (20 s)
         try:
             query.reply(key, payload if current is None else current().to_msgpack())
         except Exception:  # pragma: no cover  # noqa: BLE001 - the asker may be gone
             pass
+        finally:
+            query.drop()
     return session.declare_queryable(key, on_query)
 
 

@@ -1,7 +1,10 @@
-"""The Zenoh router process: ``python -m shared.bus router --listen LOCATOR``."""
+"""The Zenoh router process: ``python -m shared.bus router --listen LOCATOR``; and the same
+router's configuration file for the ``zenohd`` binary: ``python -m shared.bus zenohd-config``
+(deploy/zenohd.json5)."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -16,6 +19,7 @@ from shared.bus.config import (
     resolve_endpoint,
     router_config,
     validate_endpoint,
+    zenohd_config,
 )
 from shared.bus.process import StopFlag
 from shared.errors import DeltaplanError, InputError, TransportError
@@ -67,8 +71,22 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--no-acl", action="store_true",
                    help="no access control on tls/ endpoints (every authenticated client may "
                         "do everything)")
+    z = sub.add_parser("zenohd-config",
+                       help="print the configuration file of the zenohd binary for the same "
+                            "router: TLS and the deltaplan access policy (deploy/zenohd.json5)")
+    z.add_argument("--listen", action="append", metavar="LOCATOR",
+                   help="endpoint to listen on, repeatable (default: tls/0.0.0.0:7447)")
+    z.add_argument("--connect", action="append", default=[], metavar="LOCATOR",
+                   help="another router to connect to (multi-host meshes)")
+    z.add_argument("--tls-dir", metavar="DIR", default="/certs/zenoh",
+                   help="where the router will find ca.pem, router.pem, router.key "
+                        "(default /certs/zenoh, as in compose.yaml; not looked for here)")
     args = parser.parse_args(argv)
     try:
+        if args.cmd == "zenohd-config":
+            print(zenohd_text(args.listen or ["tls/0.0.0.0:7447"], args.tls_dir, args.connect),
+                  end="")
+            return 0
         listen = [validate_endpoint(e) for e in (args.listen or [resolve_endpoint(None)])]
         acl: dict | bool = not args.no_acl
         if args.acl:
@@ -82,3 +100,17 @@ def main(argv: list[str] | None = None) -> int:
     except DeltaplanError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
+
+
+def zenohd_text(listen: list[str], tls_dir: str, connect: list[str] | None = None) -> str:
+    """The text of a zenohd configuration file (JSON5; here plain JSON under a header comment
+    saying how it was made): :func:`shared.bus.config.zenohd_config`."""
+    listen = [validate_endpoint(e) for e in listen]
+    args = " ".join([*(f"--listen {e}" for e in listen), *(f"--connect {e}" for e in connect or []),
+                     f"--tls-dir {tls_dir}"])
+    head = (f"// zenohd's configuration for deltaplan: mutual TLS and the access policy of\n"
+            f"// shared/bus/policy.py (docs/security.md).  Made by\n"
+            f"//   python -m shared.bus zenohd-config {args}\n"
+            f"// do not edit: tests/test_compose.py checks that it is what that command prints.\n")
+    body = json.dumps(zenohd_config(listen, tls_dir=tls_dir, connect=connect or []), indent=2)
+    return head + body + "\n"

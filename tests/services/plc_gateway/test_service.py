@@ -505,3 +505,53 @@ def test_the_first_sample_must_be_where_the_plc_says_the_robot_is(ua, stack):
         assert done.status.state == "done"
     finally:
         _reset(ua, sim)
+
+
+def _status_json(spawn, endpoint):
+    """``deltaplan status --json``; its --timeout far beyond the wait here: it must end because
+    every service answered, not because the time ran out."""
+    import json
+    p = spawn.python("-m", "deltaplan", "status", "--endpoint", endpoint, "--service",
+                     "plc_gateway", "--json", "--timeout", "600")
+    assert p.wait(60) == 0, p.stderr
+    return json.loads(p.stdout[0])
+
+
+def test_status_shows_the_plc_link_as_the_gateway_reports_it(ua, stack, spawn):
+    """``deltaplan status`` shows the gateway's PLC link (endpoint, connected, secure, the PLC's
+    state read now): Idle, then Loaded after an upload; a cut link shows as not connected
+    until the next command reconnects."""
+    endpoint, session, sim, proxy, gw = stack
+    _reset(ua, sim)
+    [plc] = _status_json(spawn, endpoint)["plc"]
+    assert plc == {"robot": NAME, "service": "plc_gateway", "endpoint": proxy.endpoint,
+                   "connected": True, "secure": False, "state": "Idle", "state_age_s": 0}
+    res = _plan(session)
+    upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+    assert sim.state == PlcState.Loaded
+    obj = _status_json(spawn, endpoint)
+    assert obj["plc"][0]["state"] == "Loaded" and obj["plc"][0]["connected"] is True
+    p = spawn.python("-m", "deltaplan", "status", "--endpoint", endpoint)
+    assert p.wait(30) == 0
+    assert f"{NAME} PLC {proxy.endpoint}: connected, insecure, state Loaded (read 0 s ago)" in p.stdout
+    try:
+        async def _cut():
+            proxy.cut()
+        ua.run(_cut())
+        [plc] = _status_json(spawn, endpoint)["plc"]
+        assert plc["connected"] is False and plc["state"] == "Loaded"     # the last state read
+    finally:
+        _reset(ua, sim)
+    # the next command reconnects (an abort of the loaded run), and status sees the link again
+    bus.publish(session, Abort(run=res.run, robot=NAME, source="test", reason="operator"))
+    wait_until(lambda: _status_json(spawn, endpoint)["plc"][0]["connected"], timeout=30,
+               what="the PLC link back")
+
+
+def test_the_plc_link_never_shows_credentials_and_says_unknown_before_connecting():
+    from services.plc_gateway.client import ClientConfig
+    from services.plc_gateway.service import Gateway
+    gw = Gateway(ROBOT, ClientConfig(endpoint="opc.tcp://user:secret@10.0.0.9:4840"))
+    assert gw.plc_link() == {"endpoint": "opc.tcp://10.0.0.9:4840", "connected": "no",
+                             "secure": "no", "state": "unknown", "state_age_s": ""}
+    assert gw.alive_info().link == gw.plc_link()
