@@ -24,7 +24,9 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from shared import bus
+from shared.cli_options import positive_float
 from shared.errors import TransportError
+from shared.names import validate_name
 
 if TYPE_CHECKING:
     from shared.messages import Alive
@@ -37,7 +39,7 @@ _SHARD = re.compile(r"-\d+of\d+")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("status")
     bus.add_endpoint_option(p)
-    p.add_argument("--timeout", type=float, default=1.0, metavar="S",
+    p.add_argument("--timeout", type=positive_float, default=1.0, metavar="S",
                    help="the most to wait for the router's and the services' answers, and with "
                         "--service for the named services to be alive (default 1 s; status "
                         "prints as soon as they are in)")
@@ -131,6 +133,8 @@ def _collect(session: Any, wanted: list[str], timeout: float) -> tuple[list[tupl
 
 
 def run(args: argparse.Namespace) -> int:
+    for name in args.service:
+        validate_name(name, "--service")
     endpoint = bus.resolve_endpoint(args.endpoint)
     with bus.open_session(endpoint) as session:
         alive, missing = _collect(session, args.service, args.timeout)

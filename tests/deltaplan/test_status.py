@@ -85,7 +85,18 @@ def test_status_without_a_router_exits_4_naming_it(spawn):
     assert p.stderr[-1].startswith(f"error: cannot reach the Zenoh router at {endpoint}")
 
 
-@pytest.mark.parametrize("argv", [["--timeout", "x"], ["--service"]])
+@pytest.mark.parametrize("argv", [["--timeout", "x"], ["--timeout", "nan"], ["--timeout", "inf"],
+                                  ["--timeout", "0"], ["--timeout", "-1"], ["--service"]])
 def test_bad_status_options_are_refused(spawn, argv):
     p = spawn.python("-m", "deltaplan", "status", *argv)
     assert p.wait(30) == 2 and "usage:" in "\n".join(p.stderr)
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "**", "x" * 200])
+def test_a_bad_service_name_is_refused_before_asking_the_bus(spawn, name):
+    from shared.bus import free_port
+    p = spawn.python("-m", "deltaplan", "status", "--service", name, "--endpoint",
+                     f"tcp/127.0.0.1:{free_port()}")                     # no router there
+    assert p.wait(30) == 2
+    [line] = p.stderr
+    assert line.startswith("error: ") and "--service" in line
