@@ -67,6 +67,11 @@ class _Version(argparse.Action):
         parser.exit()
 
 
+def module_name(command: str) -> str:
+    """The module of ``command`` under ``deltaplan/commands/`` (``plc-check``: ``plc_check``)."""
+    return command.replace("-", "_")
+
+
 def build_parser(command: str | None = None, *, every: bool = False) -> argparse.ArgumentParser:
     """The parser: the options of ``command`` (its module imported; ``every=True``: of every
     command), every other command a name with its line of help."""
@@ -77,7 +82,7 @@ def build_parser(command: str | None = None, *, every: bool = False) -> argparse
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", action=_Commands)
     for name in COMMANDS:
         if every or name == command:
-            importlib.import_module(f"deltaplan.commands.{name}").register(sub)
+            importlib.import_module(f"deltaplan.commands.{module_name(name)}").register(sub)
         else:
             sub.add_parser(name, add_help=False)
     return parser

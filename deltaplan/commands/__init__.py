@@ -4,7 +4,8 @@
 parser ``<name>`` (options, ``func(args) -> int``).  The command line imports only the module
 of the command it runs (``deltaplan --help`` none), so a command's heavy imports (numpy, Zenoh,
 OPC UA, matplotlib...) cost nothing to the others.  Adding a command: its module here and its
-line in :data:`COMMANDS` (tests/deltaplan/test_cli_imports.py checks that both exist).
+line in :data:`COMMANDS` (tests/deltaplan/test_cli_imports.py checks that both exist); a name
+with ``-`` lives in the module with ``_`` (``plc-check``: ``plc_check.py``).
 """
 
 #: name -> the line ``deltaplan --help`` shows for it (alphabetical, as listed)
@@ -20,6 +21,8 @@ COMMANDS: dict[str, str] = {
     "fk": "forward kinematics: joints (q1..q5 [+ dq, ddq]) to TCP",
     "ik": "inverse kinematics: TCP (x, y, z, q4, q5 [+ vel, acc]) to joints",
     "plan": "plan a points file in process and write trajectory.csv, machine.csv, report.json",
+    "plc-check": "run the PLC interface's conformance suite against a PLC (simulated or real) "
+                 "and print a pass / fail table; --allow-motion for the clauses that move",
     "replay": "publish a recorded run's observations again, as a replay (never its commands); --replan plans it again",
     "robot": "validate a robot config and print a summary",
     "runs": "list the recorded runs",

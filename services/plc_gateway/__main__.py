@@ -93,6 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="runs kept in memory (default %(default)s)")
     p.add_argument("--cache-mb", type=float, default=DEFAULT_MAX_BYTES / 2**20, metavar="MB",
                    help="memory for kept runs [MiB] (default %(default)g)")
+    add_security_options(p)
+    return p
+
+
+def add_security_options(p: argparse.ArgumentParser) -> None:
+    """The PLC link's security options (the gateway's, also ``deltaplan plc-check``'s): read
+    back by :func:`security_from_args`."""
     s = p.add_argument_group("PLC security (Basic256Sha256 SignAndEncrypt + user name / password)")
     s.add_argument("--insecure", action="store_true",
                    help="no encryption, anonymous: for a simulated PLC on loopback only")
@@ -106,7 +113,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--user", default=DEFAULT_USERNAME, help="PLC user name (default: %(default)s)")
     s.add_argument("--password-file", type=Path, default=None,
                    help=f"file whose first line is the PLC password (default: ${PASSWORD_ENV})")
-    return p
 
 
 def _loopback(url: str) -> bool:

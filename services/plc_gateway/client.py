@@ -541,6 +541,41 @@ class PlcClient:
             self._node(n)
         return await self._read_optional(names)
 
+    # ----------------------------------------------------------------- raw access (plc-check)
+
+    async def call(self, method: str, *args: ua.Variant) -> list[Any]:
+        """Call ``method`` with exactly these arguments, once (no retry, no validation): for the
+        conformance kit, which sends wrong arguments on purpose.  Raises PlcRefusedError (with
+        the Bad status) or TransportError."""
+        return await self._with_retry(method, lambda: self._call(method, *args), retry=False)
+
+    async def read_raw(self, names: list[str], attribute: int = ua.AttributeIds.Value
+                       ) -> dict[str, tuple[str, Any]]:
+        """Read ``attribute`` (default the Value) of each of ``names`` without judging it:
+        name -> (status code name, the ``ua.Variant`` or None); names mapped as absent are
+        left out."""
+
+        async def read() -> dict[str, tuple[str, Any]]:
+            assert self._client is not None
+            ids = [(n, self._ids.get(n)) for n in names]
+            ids = [(n, nid) for n, nid in ids if nid is not None]
+            params = ua.ReadParameters()
+            for _, nid in ids:
+                rv = ua.ReadValueId()
+                rv.NodeId = nid
+                rv.AttributeId = attribute
+                params.NodesToRead.append(rv)
+            results = await self._client.uaclient.read(params) if ids else []
+            out: dict[str, tuple[str, Any]] = {}
+            for (n, _), dv in zip(ids, results):
+                code = dv.StatusCode if dv.StatusCode is not None else ua.StatusCode()
+                if code.value in _TRANSPORT_CODES:
+                    raise _Retryable(code.name)
+                out[n] = (code.name, dv.Value)
+            return out
+
+        return await self._with_retry("read", read)
+
     # ----------------------------------------------------------------- upload
 
     async def upload(self, positions: np.ndarray, velocities: np.ndarray, cycle: float,

@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick", type=float, default=0.005, metavar="S",
                    help="timer period of the simulation [s] (default: %(default)s)")
     add_time_scale_option(p)
+    # deliberate non-conformances for the tests of `deltaplan plc-check` (model.BREAKS): hidden
+    p.add_argument("--break", dest="breaks", action="append", default=[], metavar="CLAUSE",
+                   help=argparse.SUPPRESS)
     s = p.add_argument_group("security (Basic256Sha256 SignAndEncrypt + user name / password)")
     s.add_argument("--insecure", action="store_true",
                    help="no encryption, anonymous access: for loopback demos only")
@@ -130,7 +133,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             robot, servo_tau=args.servo_tau, stop_time=args.stop_time,
             start_tolerance=args.start_tolerance, watchdog_stop_time=args.watchdog_stop_time,
             upload_timeout=args.upload_timeout if args.upload_timeout > 0 else None,
-            capacity=args.capacity, max_chunk_samples=args.max_chunk_samples)
+            capacity=args.capacity, max_chunk_samples=args.max_chunk_samples,
+            breaks=frozenset(args.breaks))
     except ValueError as exc:
         raise InputError(str(exc)) from None
     if not args.tick > 0:

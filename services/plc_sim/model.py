@@ -29,6 +29,12 @@ from shared.plc_interface import (
 
 AXIS_NAMES = ("A1", "A2", "A3", "A4", "A5")
 
+#: Deliberate non-conformances of the simulated PLC, each named after the ``deltaplan plc-check``
+#: clause that must catch it (test-only; docs/plc-interface.md, "Conformance"):
+#: ``upload-chunks-crc`` Commit accepts a wrong CRC-32; ``partial-upload-not-startable`` Commit
+#: accepts an incomplete upload; ``heartbeat-watchdog`` the watchdog never trips.
+BREAKS = ("upload-chunks-crc", "partial-upload-not-startable", "heartbeat-watchdog")
+
 
 class PlcRefused(Exception):
     """A method call the PLC refuses.  ``status`` is the OPC UA status code name to answer with;
@@ -62,6 +68,8 @@ class PlcParams:
         of the position box.
     watchdog_stop_time: duration of the stop the watchdog commands (path speed 1 -> 0 as a
         half cosine, along the path, like Stop but faster) [s].
+    breaks: deliberate non-conformances, for the tests of ``deltaplan plc-check`` only (a
+        :data:`BREAKS` name each; the hidden ``--break CLAUSE`` of ``python -m services.plc_sim``).
     """
 
     cycle: float
@@ -76,6 +84,7 @@ class PlcParams:
     step_rtol: float = 0.02
     home: tuple[float, ...] | None = None
     watchdog_stop_time: float = 0.025
+    breaks: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         if not self.cycle > 0:
@@ -90,6 +99,9 @@ class PlcParams:
             raise ValueError(f"home must be {AXIS_COUNT} finite machine positions, got {self.home!r}")
         if self.capacity < 1 or self.max_chunk_samples < 1:
             raise ValueError("capacity and max_chunk_samples must be positive")
+        unknown = sorted(set(self.breaks) - set(BREAKS))
+        if unknown:
+            raise ValueError(f"unknown breakage {unknown[0]!r} (known: {', '.join(BREAKS)})")
 
     @classmethod
     def from_robot(cls, robot, **overrides) -> PlcParams:
@@ -289,12 +301,12 @@ class PlcModel:
         if self.state != PlcState.Receiving:
             self._refuse(f"Commit: no upload in progress (state {self.state.name})")
         n = self.sample_count
-        if self.uploaded_count != n:
+        if self.uploaded_count != n and "partial-upload-not-startable" not in self.p.breaks:
             missing = int(np.argmin(self._written))
             self._refuse(f"Commit: incomplete upload, {self.uploaded_count} of {n} samples "
                          f"written (first missing: {missing})", status="BadInvalidState", fault=True)
         actual = crc32_of(self._pos, self._vel)
-        if actual != (int(crc) & 0xFFFFFFFF):
+        if actual != (int(crc) & 0xFFFFFFFF) and "upload-chunks-crc" not in self.p.breaks:
             self._refuse(f"Commit: CRC-32 mismatch: received 0x{int(crc) & 0xFFFFFFFF:08X}, "
                          f"buffer has 0x{actual:08X}", status="BadDataLost", fault=True)
         problem = self._limit_violation()

@@ -372,7 +372,7 @@ class PlcSimServer:
         m.advance(self._clock())
         if m.state not in MOVING:
             self.watchdog.disarm()
-        elif not late:
+        elif not late and "heartbeat-watchdog" not in m.p.breaks:
             gap = self.watchdog.expired(w)
             if gap is not None:
                 self.watchdog.disarm()

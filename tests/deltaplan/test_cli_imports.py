@@ -15,7 +15,7 @@ import sys
 import pytest
 
 from deltaplan import commands
-from deltaplan.cli import COMMANDS, build_parser, chosen_command
+from deltaplan.cli import COMMANDS, build_parser, chosen_command, module_name
 from tests.conftest import REPO, example
 
 HEAVY = ("numpy", "scipy", "matplotlib", "zenoh", "asyncua", "mcap", "msgpack", "cryptography")
@@ -33,11 +33,11 @@ def _loaded(code: str) -> set[str]:
 
 def test_every_command_module_has_its_line_and_every_line_its_module():
     modules = {m.name for m in pkgutil.iter_modules(commands.__path__) if not m.name.startswith("_")}
-    assert set(COMMANDS) == modules
+    assert {module_name(n) for n in COMMANDS} == modules
     parser = build_parser(every=True)
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == modules
-    for name in modules:                # each module registered the parser named after it
+    assert {module_name(n) for n in sub.choices} == modules
+    for name in COMMANDS:               # each module registered the parser named after it
         assert sub.choices[name].prog == f"deltaplan {name}"
         assert sub.choices[name].description          # its own, or its line of help
 
@@ -68,6 +68,8 @@ def test_importing_the_cli_and_its_help_load_nothing_heavy():
     ("demo", {"numpy", "zenoh", "msgpack"}),
     ("compare", {"numpy", "scipy"}),
     ("certs", {"cryptography"}),
+    # the gateway's security options come with its module (the bus client too)
+    ("plc-check", {"numpy", "zenoh", "msgpack", "asyncua", "cryptography"}),
 ])
 def test_a_command_loads_only_what_it_uses(command, allowed):
     loaded = _loaded(f"from deltaplan.cli import build_parser\nbuild_parser({command!r})")
