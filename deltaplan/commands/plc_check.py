@@ -92,7 +92,8 @@ def confirm(args: argparse.Namespace) -> None:
         raise InputError(f"--allow-motion needs a terminal to type {CONFIRM_WORD}, or --yes")
     print(f"plc-check will MOVE the robot at {args.plc}: {MOTION_MM:g} mm out and back, four "
           f"times.  Keep clear; e-stop at hand.", file=sys.stderr)
-    answer = input(f"type {CONFIRM_WORD} to go on: ")
+    print(f"type {CONFIRM_WORD} to go on: ", end="", file=sys.stderr, flush=True)  # not stdout: --json
+    answer = sys.stdin.readline()
     if answer.strip() != CONFIRM_WORD:
         raise InputError(f"not confirmed (typed {answer.strip()!r}, not {CONFIRM_WORD})")
 
