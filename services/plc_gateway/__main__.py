@@ -104,7 +104,7 @@ def add_security_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--insecure", action="store_true",
                    help="no encryption, anonymous: for a simulated PLC on loopback only")
     s.add_argument("--certs", metavar="DIR", type=Path, default=os.environ.get(ENV_PLC_CERTS) or None,
-                   help=f"directory made by `deltaplan certs`: gateway.der / gateway.key, trusts "
+                   help=f"directory made by deltaplan certs: gateway.der / gateway.key, trusts "
                         f"server.der (default ${ENV_PLC_CERTS})")
     s.add_argument("--cert", type=Path, default=None, help="this gateway's certificate (DER or PEM)")
     s.add_argument("--key", type=Path, default=None, help="this gateway's private key (PEM)")
