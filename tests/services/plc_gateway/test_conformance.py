@@ -25,13 +25,14 @@ def _verdicts(results):
 
 
 def test_the_suite_passes_without_motion_and_never_starts_a_motion(ua, sim):
+    seen = len(sim.state_log)                # the session's simulator: earlier tests ran on it
     results, state = ua.run(_suite(sim))
     verdicts = _verdicts(results)
     assert [r.clause for r in results] == [c.name for c in CLAUSES]
     assert {c for c, v in verdicts.items() if v != Verdict.PASS} == set(MOTION_CLAUSES), results
     assert all(r.detail == "needs --allow-motion" for r in results if r.clause in MOTION_CLAUSES)
     # nothing moved: the simulator never was Running and recorded no trace
-    assert PlcState.Running not in {s for _, s in sim.state_log}
+    assert PlcState.Running not in {s for _, s in sim.state_log[seen:]}
     assert sim.model.trace_count == 0
     assert state == PlcState.Idle
 
