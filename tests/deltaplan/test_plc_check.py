@@ -9,6 +9,7 @@ import asyncio
 import json
 import os
 import pty
+import signal
 import subprocess
 import sys
 
@@ -152,3 +153,29 @@ def test_no_plc_exits_4_and_bad_arguments_exit_2():
     assert proc.returncode == 2 and "--only nope: unknown clause" in proc.stderr
     proc = check("http://x:1")
     assert proc.returncode == 2 and "must look like opc.tcp://HOST:PORT" in proc.stderr
+
+
+def test_ctrl_c_mid_motion_aborts_and_leaves_the_plc_idle(plc):
+    async def interrupt() -> tuple[int, PlcState, int]:
+        async with PlcClient(plc) as c:
+            proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "plc-check", plc, "--insecure",
+                                     "--allow-motion", "--yes", "--only", "progress-rate"],
+                                    cwd=str(REPO), env=child_env(), stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+            try:
+                loop = asyncio.get_running_loop()
+                deadline = loop.time() + 60
+                while (await c.state()) != PlcState.Running:      # the motion has started
+                    assert loop.time() < deadline and proc.poll() is None, proc.communicate()
+                    await asyncio.sleep(0.002)
+                proc.send_signal(signal.SIGINT)
+                code = await loop.run_in_executor(None, proc.wait, 60)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+            st = await c.status()
+            return code, st.state, st.current_index
+    code, state, index = asyncio.run(interrupt())
+    assert code == 130
+    assert state == PlcState.Idle                           # aborted, not run to the end
+    assert index < 1000
