@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from shared.config import RobotConfig
+    from shared.joint_trajectory import JointTrajectory
 
 #: what the operator types to allow the motion clauses
 CONFIRM_WORD = "MOVE"
@@ -56,9 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def plan_motion(robot: RobotConfig):
-    """The motion clauses' planner: from actual machine positions (5,) to a trajectory
-    (positions, velocities (N, 5), machine units) out ``MOTION_MM`` along x and back, planned
-    by :func:`deltaplan.pipeline.plan` with the TCP at ``MOTION_SPEED``."""
+    """The motion clauses' planner: from actual machine positions (5,) to the joint trajectory
+    (with its machine ``m``, ``dm``) of the TCP out ``MOTION_MM`` along x and back, planned by
+    :func:`deltaplan.pipeline.plan` at ``MOTION_SPEED``."""
     import numpy as np
 
     from shared.kinematics import forward
@@ -68,7 +69,7 @@ def plan_motion(robot: RobotConfig):
 
     from deltaplan.pipeline import plan
 
-    def motion(actual: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def motion(actual: np.ndarray) -> JointTrajectory:
         q, _ = from_machine(np.asarray(actual, dtype=float).reshape(1, 5), robot)
         x, y, z = (float(c) for c in forward(q, robot).tcp[0])
         q4, q5 = float(q[0, 3]), float(q[0, 4])
@@ -79,7 +80,7 @@ def plan_motion(robot: RobotConfig):
         result = plan(pts, robot, PlanSettings(v_max=MOTION_SPEED, a_max=0.1, j_max=1.0))
         if not result.report.ok:
             raise DeltaplanError(f"the check's motion breaks a limit: {result.report.violations[0].message}")
-        return result.joint.m, result.joint.dm
+        return result.joint
 
     return motion
 
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     async def main():
         async with PlcClient(config) as plc:
             return await run_suite(plc, cycle=robot.cycle, allow_motion=args.allow_motion,
-                                   plan_motion=plan_motion(robot), only=args.only)
+                                   plan_motion=plan_motion(robot), robot=robot, only=args.only)
 
     import logging
     for noisy in ("asyncua", "plc_gateway.client"):   # the one-line error says it all

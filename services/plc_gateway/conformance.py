@@ -22,12 +22,13 @@ import math
 import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from asyncua import ua
 
 from shared.errors import DeltaplanError, TransportError
+from shared.joint_trajectory import JointTrajectory
 from shared.plc_interface import (
     AXIS_COUNT,
     HEARTBEAT_PERIOD,
@@ -40,10 +41,14 @@ from shared.plc_interface import (
 )
 
 from services.plc_gateway.client import PlcClient, PlcError, PlcRefusedError
+from services.plc_gateway.gate import start_problem, trajectory_problem
 
-#: (actual machine positions (5,)) -> (positions (N, 5), velocities (N, 5)) of a tiny motion
-#: that starts there [machine units, machine units/s], sample k at k * cycle
-MotionPlanner = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+if TYPE_CHECKING:
+    from shared.config import RobotConfig
+
+#: (actual machine positions (5,)) -> the joint trajectory of a tiny motion that starts there
+#: (its ``m``, ``dm`` (N, 5) are uploaded: machine units, machine units/s, sample k at k * cycle)
+MotionPlanner = Callable[[np.ndarray], JointTrajectory]
 
 #: samples of the hold trajectories the non-motion clauses upload
 HOLD_SAMPLES = 307
@@ -90,13 +95,15 @@ class _Skip(Exception):
 @dataclass
 class Context:
     """What the clauses share: the connected client, the PLC's cycle [s], whether motion is
-    allowed, the motion planner, and the run a motion clause leaves for the next
-    (``last_run``: positions, velocities (N, 5) of a run that ended Done)."""
+    allowed, the motion planner and the robot its motions are checked for (the gateway's gate),
+    and the run a motion clause leaves for the next (``last_run``: positions, velocities (N, 5)
+    of a run that ended Done)."""
 
     plc: PlcClient
     cycle: float
     allow_motion: bool = False
     plan_motion: MotionPlanner | None = None
+    robot: RobotConfig | None = None
     last_run: tuple[np.ndarray, np.ndarray] | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -389,13 +396,19 @@ class _Heartbeat:
 
 
 async def _load_motion(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
-    assert ctx.plan_motion is not None
+    """Plan the motion from the actual position, pass it through the gateway's gate (limits,
+    first-sample rule: nothing else reaches the PLC), upload it; the PLC is then Loaded."""
+    assert ctx.plan_motion is not None and ctx.robot is not None
     here = await ctx.plc.actual_positions()
     try:
-        p, v = ctx.plan_motion(here)
+        joint = ctx.plan_motion(here)
     except DeltaplanError as exc:
         raise ClauseFailed("a tiny motion planned from the actual position",
                            f"the planner refused: {exc}") from None
+    problem = trajectory_problem(joint, ctx.robot, ctx.cycle) or start_problem(joint.m[0], here, ctx.robot)
+    if problem is not None:
+        raise ClauseFailed("a motion the gateway's gate passes", f"not uploaded: {problem}")
+    p, v = joint.m, joint.dm
     await _reset(ctx)
     try:
         await ctx.plc.upload(p, v, ctx.cycle)
@@ -558,7 +571,7 @@ async def run_clause(ctx: Context, clause: Clause) -> ClauseResult:
     Whatever happens (also cancellation), the PLC is aborted when the clause did not pass."""
     if clause.motion and not ctx.allow_motion:
         return ClauseResult(clause.name, clause.section, Verdict.SKIP, "needs --allow-motion")
-    if clause.motion and ctx.plan_motion is None:
+    if clause.motion and (ctx.plan_motion is None or ctx.robot is None):
         return ClauseResult(clause.name, clause.section, Verdict.SKIP, "no motion planner given")
     ok = False
     try:
@@ -580,14 +593,15 @@ async def run_clause(ctx: Context, clause: Clause) -> ClauseResult:
 
 
 async def run_suite(plc: PlcClient, *, cycle: float, allow_motion: bool = False,
-                    plan_motion: MotionPlanner | None = None,
+                    plan_motion: MotionPlanner | None = None, robot: RobotConfig | None = None,
                     only: Sequence[str] | None = None) -> list[ClauseResult]:
     """Every clause (or those named in ``only``) against the connected ``plc``, in order.
-    ``cycle`` [s]: the PLC's cycle when it publishes none.  Leaves the PLC Idle."""
+    ``cycle`` [s]: the PLC's cycle when it publishes none.  The motion clauses need
+    ``allow_motion``, ``plan_motion`` and the ``robot``.  Leaves the PLC Idle."""
     values = await plc.read_raw(["Cycle"])
     if "Cycle" in values and values["Cycle"][0] == "Good":
         cycle = float(values["Cycle"][1].Value)
-    ctx = Context(plc, cycle, allow_motion, plan_motion)
+    ctx = Context(plc, cycle, allow_motion, plan_motion, robot)
     out = []
     try:
         for clause in CLAUSES:

@@ -53,3 +53,31 @@ def test_a_broken_simulator_fails_the_clause_of_its_rule(ua, sim, broken):
     assert failed[0].expected.startswith("Commit refused with"), failed[0]
     assert failed[0].actual, failed[0]
     assert state == PlcState.Idle            # aborted after the failure
+
+
+def test_a_motion_the_gate_refuses_is_never_uploaded(ua, sim):
+    """The motion clauses pass their trajectory through the gateway's gate first: one whose
+    first sample is 5 units away from the robot (A2) fails the clause and never reaches the PLC."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from shared.config import load_robot
+
+    from deltaplan.commands.plc_check import plan_motion
+
+    robot = load_robot(None)
+    real = plan_motion(robot)
+
+    def off_by_5(actual):
+        joint = real(actual)
+        return replace(joint, m=joint.m + np.array([0.0, 5.0, 0.0, 0.0, 0.0]))
+
+    seen = len(sim.state_log)
+    results, state = ua.run(_suite(sim, allow_motion=True, plan_motion=off_by_5, robot=robot,
+                                   only=["execute-abort"]))
+    (r,) = results
+    assert r.verdict == Verdict.FAIL and r.expected == "a motion the gateway's gate passes", r
+    assert r.actual.startswith("not uploaded: "), r
+    assert not {PlcState.Receiving, PlcState.Running} & {s for _, s in sim.state_log[seen:]}
+    assert state == PlcState.Idle
