@@ -34,7 +34,7 @@ MOTION_SPEED = 0.01
 def register(sub: argparse._SubParsersAction) -> None:
     from shared.cli_options import add_robot_option
 
-    from services.plc_gateway.__main__ import add_security_options
+    from services.plc_gateway.security_options import add_security_options
 
     p = sub.add_parser("plc-check")
     p.add_argument("plc", metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC")
@@ -111,9 +111,9 @@ def run(args: argparse.Namespace) -> int:
     from shared.cli_options import robot_from_args
     from shared.plc_interface import load_node_map
 
-    from services.plc_gateway.__main__ import security_from_args
     from services.plc_gateway.client import ClientConfig, PlcClient, RetryPolicy
     from services.plc_gateway.conformance import CLAUSES, Verdict, run_suite
+    from services.plc_gateway.security_options import security_from_args
 
     known = [c.name for c in CLAUSES]
     for name in args.only or ():

@@ -28,22 +28,20 @@ from shared.errors import DeltaplanError, InputError
 from shared.plc_interface import (
     DEFAULT_CHUNK_SAMPLES,
     DEFAULT_ENDPOINT,
-    DEFAULT_USERNAME,
     HEARTBEAT_PERIOD,
-    PASSWORD_ENV,
     load_node_map,
 )
 from shared.service import add_service_options, setup_logging
 
 from services.plc_gateway.cache import DEFAULT_MAX_BYTES, DEFAULT_MAX_RUNS, RunCache
-from services.plc_gateway.client import ClientConfig, ClientSecurity, RetryPolicy
+from services.plc_gateway.client import ClientConfig, RetryPolicy
 from services.plc_gateway.executed import DEFAULT_MAX_RUNS as EXECUTED_RUNS
 from services.plc_gateway.executed import ENV_EXECUTED_FILE, ExecutedRuns, default_path
 from services.plc_gateway.gate import START_TOLERANCE
+from services.plc_gateway.security_options import add_security_options, security_from_args
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"
-ENV_PLC_CERTS = "DELTAPLAN_PLC_CERTS"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,57 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def add_security_options(p: argparse.ArgumentParser) -> None:
-    """The PLC link's security options (the gateway's, also ``deltaplan plc-check``'s): read
-    back by :func:`security_from_args`."""
-    s = p.add_argument_group("PLC security (Basic256Sha256 SignAndEncrypt + user name / password)")
-    s.add_argument("--insecure", action="store_true",
-                   help="no encryption, anonymous: for a simulated PLC on loopback only")
-    s.add_argument("--certs", metavar="DIR", type=Path, default=os.environ.get(ENV_PLC_CERTS) or None,
-                   help=f"directory made by deltaplan certs: gateway.der / gateway.key, trusts "
-                        f"server.der (default ${ENV_PLC_CERTS})")
-    s.add_argument("--cert", type=Path, default=None, help="this gateway's certificate (DER or PEM)")
-    s.add_argument("--key", type=Path, default=None, help="this gateway's private key (PEM)")
-    s.add_argument("--trust", type=Path, action="append", default=[],
-                   help="trusted PLC certificate file or directory (repeatable)")
-    s.add_argument("--user", default=DEFAULT_USERNAME, help="PLC user name (default: %(default)s)")
-    s.add_argument("--password-file", type=Path, default=None,
-                   help=f"file whose first line is the PLC password (default: ${PASSWORD_ENV})")
-
-
 def _loopback(url: str) -> bool:
     m = re.match(r"^[a-z.]+://\[?([^\]/:]+)", url)
     host = m.group(1) if m else ""
     return host == "localhost" or host.startswith("127.") or host == "::1"
-
-
-def security_from_args(args: argparse.Namespace) -> ClientSecurity | None:
-    """The client's security, or None for an explicit --insecure."""
-    explicit = args.cert or args.key or args.trust
-    if args.insecure:
-        if explicit:
-            raise InputError("--insecure cannot be combined with certificate options")
-        return None
-    if explicit:
-        if not (args.cert and args.key and args.trust):
-            raise InputError("secure mode needs --cert, --key and at least one --trust "
-                             "(or --certs DIR)")
-        from shared.plc_interface import resolve_password
-        password = resolve_password(args.password_file)
-        if not password:
-            raise InputError(f"no PLC password: set ${PASSWORD_ENV} or pass --password-file FILE")
-        sec = ClientSecurity(Path(args.cert), Path(args.key), tuple(Path(t) for t in args.trust),
-                             args.user, password)
-    elif args.certs:
-        sec = ClientSecurity.from_dir(args.certs, username=args.user,
-                                      password_file=args.password_file)
-    else:
-        raise InputError("secure mode needs --certs DIR (or --cert, --key and --trust); use "
-                         "--insecure for a simulated PLC on loopback")
-    for path in (sec.certificate, sec.private_key, *sec.trust):
-        if not Path(path).exists():
-            raise InputError("does not exist", path=str(path))
-    return sec
 
 
 def main(argv: list[str] | None = None) -> int:

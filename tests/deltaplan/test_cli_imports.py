@@ -68,8 +68,7 @@ def test_importing_the_cli_and_its_help_load_nothing_heavy():
     ("demo", {"numpy", "zenoh", "msgpack"}),
     ("compare", {"numpy", "scipy"}),
     ("certs", {"cryptography"}),
-    # the gateway's security options come with its module (the bus client too)
-    ("plc-check", {"numpy", "zenoh", "msgpack", "asyncua", "cryptography"}),
+    ("plc-check", {"numpy"}),                # OPC UA only when it runs
 ])
 def test_a_command_loads_only_what_it_uses(command, allowed):
     loaded = _loaded(f"from deltaplan.cli import build_parser\nbuild_parser({command!r})")
