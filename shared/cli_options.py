@@ -86,7 +86,7 @@ ENV_PLC_CERTS = "DELTAPLAN_PLC_CERTS"
 _PLC_SECURITY_HELP: dict[str, dict[str, str]] = {
     "gateway": {
         "insecure": "no encryption, anonymous: for a simulated PLC on loopback only",
-        "certs": f"directory made by `deltaplan certs`: gateway.der / gateway.key, trusts "
+        "certs": f"directory made by deltaplan certs: gateway.der / gateway.key, trusts "
                  f"server.der (default ${ENV_PLC_CERTS})",
         "cert": "this gateway's certificate (DER or PEM)",
         "key": "this gateway's private key (PEM)",

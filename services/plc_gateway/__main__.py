@@ -23,23 +23,22 @@ import re
 import sys
 from pathlib import Path
 
-from shared.cli_options import add_plc_security_options
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError
 from shared.plc_interface import (
     DEFAULT_CHUNK_SAMPLES,
     DEFAULT_ENDPOINT,
     HEARTBEAT_PERIOD,
-    PASSWORD_ENV,
     load_node_map,
 )
 from shared.service import add_service_options, setup_logging
 
 from services.plc_gateway.cache import DEFAULT_MAX_BYTES, DEFAULT_MAX_RUNS, RunCache
-from services.plc_gateway.client import ClientConfig, ClientSecurity, RetryPolicy
+from services.plc_gateway.client import ClientConfig, RetryPolicy
 from services.plc_gateway.executed import DEFAULT_MAX_RUNS as EXECUTED_RUNS
 from services.plc_gateway.executed import ENV_EXECUTED_FILE, ExecutedRuns, default_path
 from services.plc_gateway.gate import START_TOLERANCE
+from services.plc_gateway.security_options import add_security_options, security_from_args
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"
@@ -92,8 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="runs kept in memory (default %(default)s)")
     p.add_argument("--cache-mb", type=float, default=DEFAULT_MAX_BYTES / 2**20, metavar="MB",
                    help="memory for kept runs [MiB] (default %(default)g)")
-    s = p.add_argument_group("PLC security (Basic256Sha256 SignAndEncrypt + user name / password)")
-    add_plc_security_options(s, "gateway")
+    add_security_options(p)
     return p
 
 
@@ -101,35 +99,6 @@ def _loopback(url: str) -> bool:
     m = re.match(r"^[a-z.]+://\[?([^\]/:]+)", url)
     host = m.group(1) if m else ""
     return host == "localhost" or host.startswith("127.") or host == "::1"
-
-
-def security_from_args(args: argparse.Namespace) -> ClientSecurity | None:
-    """The client's security, or None for an explicit --insecure."""
-    explicit = args.cert or args.key or args.trust
-    if args.insecure:
-        if explicit:
-            raise InputError("--insecure cannot be combined with certificate options")
-        return None
-    if explicit:
-        if not (args.cert and args.key and args.trust):
-            raise InputError("secure mode needs --cert, --key and at least one --trust "
-                             "(or --certs DIR)")
-        from shared.plc_interface import resolve_password
-        password = resolve_password(args.password_file)
-        if not password:
-            raise InputError(f"no PLC password: set ${PASSWORD_ENV} or pass --password-file FILE")
-        sec = ClientSecurity(Path(args.cert), Path(args.key), tuple(Path(t) for t in args.trust),
-                             args.user, password)
-    elif args.certs:
-        sec = ClientSecurity.from_dir(args.certs, username=args.user,
-                                      password_file=args.password_file)
-    else:
-        raise InputError("secure mode needs --certs DIR (or --cert, --key and --trust); use "
-                         "--insecure for a simulated PLC on loopback")
-    for path in (sec.certificate, sec.private_key, *sec.trust):
-        if not Path(path).exists():
-            raise InputError("does not exist", path=str(path))
-    return sec
 
 
 def main(argv: list[str] | None = None) -> int:
