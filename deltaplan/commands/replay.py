@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 from shared import bus
 from shared.errors import InputError
@@ -53,18 +55,27 @@ def run(args: argparse.Namespace) -> int:
     kinds = check_kinds(k.strip() for k in args.kinds.split(","))
     identity = os.environ.get(bus.ENV_IDENTITY, "").strip() or IDENTITY
     with bus.open_session(args.endpoint, identity=identity) as session:
-        matched: set[str] = set()
+        publishers: dict[str, Any] = {}
 
         def put(key: str, payload: bytes) -> None:
-            # a just-opened session drops a put until it knows the subscribers (the recorder,
-            # a watching echo): the first put of each key waits up to 1 s for one
-            if key in matched:
-                bus.put_raw(session, key, payload)
-            else:
-                bus.put_matched(session, key, payload, 1.0)
-                matched.add(key)
+            # one publisher a key, kept for the whole replay: a publisher undeclared right after
+            # a large put can lose what is still queued (a 12.7 MB Joint, then its Report: 1 in
+            # 7 lost); and a just-opened session drops a put until it knows the subscribers
+            # (the recorder, a watching echo), so a key's first put waits up to 1 s for one
+            pub = publishers.get(key)
+            if pub is None:
+                pub = publishers[key] = session.declare_publisher(
+                    key, congestion_control=bus.congestion_for(key))
+                deadline = time.monotonic() + 1.0
+                while not bus.is_matching(pub) and time.monotonic() < deadline:
+                    time.sleep(0.005)
+            pub.put(payload)
 
-        result = replay(path, put, speed=args.speed, kinds=kinds)
+        try:
+            result = replay(path, put, speed=args.speed, kinds=kinds)
+        finally:
+            for pub in publishers.values():
+                pub.undeclare()
     print(f"replay {result.replay}: replayed {plural(result.sent, 'message')} of run "
           f"{', '.join(result.runs) or '-'} from {path}", file=sys.stderr)
     return 0
