@@ -119,8 +119,6 @@ def _wire(spec: S.Spec, draw, dims: dict, depth: int = 0):
     if isinstance(spec, S._Tagged):
         tag = draw(st.sampled_from(list(spec.classes)))  # the tag is always sent
         return {**_body(spec.classes[tag], draw, depth + 1), spec.tag: tag}
-    if isinstance(spec, S._Enum):
-        return draw(st.sampled_from(spec.values))
     raise AssertionError(f"no strategy for {spec!r}")  # a new Spec kind: teach this test
 
 

@@ -125,8 +125,6 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     if isinstance(spec, S._Tagged):
         cls = draw(st.sampled_from(list(spec.classes.values())))
         return _body(cls, draw, f"{path}.", top, slots, allowed, depth + 1)
-    if isinstance(spec, S._Enum):
-        return draw(st.sampled_from(spec.values))
     raise AssertionError(f"no generator for {spec!r}: teach this test the new field type")
 
 
