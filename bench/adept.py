@@ -27,10 +27,10 @@ def run() -> dict:
     seconds = time.perf_counter() - t0
     rep = r.report
     p = rep.peaks
-    arms = max(p[f"a{i}_velocity"]["ratio"] for i in (1, 2, 3))
+    arms = max(p[f"a{i}_velocity"].ratio for i in (1, 2, 3))
     return {"cycle": rep.duration, "picks_per_min": 60.0 / rep.duration, "bound": rep.time_optimal_bound,
             "ratio": rep.bound_ratio, "ok": rep.ok, "violations": rep.violation_count,
-            "seconds": seconds, "tcp_speed": p["tcp_velocity"]["value"], "arm_velocity_ratio": arms,
+            "seconds": seconds, "tcp_speed": p["tcp_velocity"].value, "arm_velocity_ratio": arms,
             "tcp": (robot.tcp.velocity, robot.tcp.acceleration, robot.tcp.jerk)}
 
 

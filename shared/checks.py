@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from shared.config import RobotConfig, WorkZone
-from shared.report import CheckName, Violation
+from shared.report import NO_PEAK, CheckName, Peak, Violation
 
 #: a value exceeds its limit when value > limit * (1 + REL_TOL) + ABS_TOL
 REL_TOL = 1e-9
@@ -50,16 +50,15 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
                 t: np.ndarray, names: list[str], unit: str, what: str, valid: np.ndarray | None,
                 mask_violations: bool = True, work: LimitScratch | None = None,
                 rel_tol: float = REL_TOL, abs_tol: float = ABS_TOL
-                ) -> tuple[list[Violation], dict[str, float]]:
+                ) -> tuple[list[Violation], Peak]:
     """One magnitude check and its peak from a single pass over ``|value|``.
 
     ``value`` (N,) (a strided column is fine), ``limit`` a scalar or (N,) [the value's unit],
     ``valid`` (N,) bool or None (every sample valid), ``work`` scratch arrays of N samples (or
     None: fresh ones).  Returns the violations of :func:`worst_per_segment` (over the valid
-    samples only when ``mask_violations``) and the peak ``{"value", "limit", "ratio", "t"}``: the
-    largest ``|value| / limit`` over the valid samples (the first one on a tie; all zero for
-    N = 0).  A value is over when ``|value| > limit * (1 + rel_tol) + abs_tol`` (as
-    :func:`exceeds`)."""
+    samples only when ``mask_violations``) and the :class:`Peak`: the largest ``|value| / limit``
+    over the valid samples (the first one on a tie; all zero for N = 0).  A value is over when
+    ``|value| > limit * (1 + rel_tol) + abs_tol`` (as :func:`exceeds`)."""
     work = LimitScratch(value.shape[0]) if work is None else work
     a = np.abs(value, out=work.a)
     lim = np.asarray(limit) if np.ndim(limit) else float(limit)
@@ -70,7 +69,7 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
         np.copyto(a, 0.0, where=~valid)
     out = worst_per_segment(check, axis, over, value, limit, segment, t, names, unit, what) if over.any() else []
     if not a.size:
-        return out, {"value": 0.0, "limit": 0.0, "ratio": 0.0, "t": 0.0}
+        return out, NO_PEAK
     if isinstance(lim, np.ndarray):
         ratio = np.divide(a, np.where(lim > 0, lim, 1.0), out=work.ratio)
         k = int(np.argmax(ratio))
@@ -79,7 +78,7 @@ def limit_check(check: str, axis: str, value: np.ndarray, limit: np.ndarray | fl
         ratio = np.divide(a, lim if lim > 0 else 1.0, out=work.ratio)
         k = int(np.argmax(ratio))
         peak_lim, peak_ratio = lim, float(ratio[k])
-    return out, {"value": float(a[k]), "limit": peak_lim, "ratio": peak_ratio, "t": float(t[k])}
+    return out, Peak(value=float(a[k]), limit=peak_lim, ratio=peak_ratio, t=float(t[k]))
 
 
 def worst_per_segment(check: str, axis: str, mask: np.ndarray, value: np.ndarray, limit: np.ndarray | float,
@@ -198,7 +197,7 @@ JOINT_DERIVATIVE_CHECKS: tuple[tuple[str, str, str, str], ...] = (
 def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment: np.ndarray, t: np.ndarray,
                             names: list[str], valid: np.ndarray | None, work: LimitScratch | None = None,
                             rel_tol: float = REL_TOL, abs_tol: dict[str, np.ndarray] | None = None
-                            ) -> tuple[list[Violation], dict[str, dict[str, dict[str, float]]]]:
+                            ) -> tuple[list[Violation], dict[str, dict[str, Peak]]]:
     """Joint velocity / acceleration / jerk limits of a1..a4 and the A5 shaft, and their peaks.
 
     ``columns`` maps checks of JOINT_DERIVATIVE_CHECKS (the ones to run) to the five axis-space
@@ -208,7 +207,7 @@ def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment
     :func:`limit_check`.  Returns the violations (check by check, axis by axis) and the peaks as
     ``{check: {axis: peak}}``."""
     out: list[Violation] = []
-    peaks: dict[str, dict[str, dict[str, float]]] = {}
+    peaks: dict[str, dict[str, Peak]] = {}
     for check, word, unit, attr in JOINT_DERIVATIVE_CHECKS:
         if check not in columns:
             continue

@@ -66,11 +66,9 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
     refused = any(v.check is CheckName.STRICT for v in report.violations)
     for adj in report.adjustments:
         lines.append(f"{'would lower (--strict)' if refused else 'lowered'}: {adj.message}")
-    p = report.peaks
-    if p:
-        arms = max(p[f"a{i}_velocity"]["ratio"] for i in (1, 2, 3))
-        lines.append(f"peaks: TCP {p['tcp_velocity']['value']:.4g} m/s, {p['tcp_acceleration']['value']:.4g} m/s^2,"
-                     f" {p['tcp_jerk']['value']:.4g} m/s^3; arm joints at {arms * 100:.1f} % of their velocity limit")
+    peaks = peaks_line(report)
+    if peaks:
+        lines.append(peaks)
     if report.ok:
         lines.append("checks: ok (work zone, joint limits, joint and TCP velocity / acceleration / jerk)")
     else:
@@ -80,3 +78,18 @@ def summary(report: Report, max_violations: int = 10) -> list[str]:
         if report.violation_count > max_violations:
             lines.append(f"  ... and {report.violation_count - max_violations} more in report.json")
     return lines
+
+
+def peaks_line(report: Report) -> str | None:
+    """The summary's peaks line: the TCP speed, acceleration and jerk peaks and the arm joints'
+    largest share of their velocity limit, each part only where the report has its peaks (a
+    report from the bus need not carry every quantity); None when it has none of them."""
+    parts = []
+    tcp = [(report.peak(f"tcp_{q}"), unit) for q, unit in (("velocity", "m/s"), ("acceleration", "m/s^2"),
+                                                            ("jerk", "m/s^3"))]
+    if any(p is not None for p, _ in tcp):
+        parts.append("TCP " + ", ".join(f"{p.value:.4g} {unit}" for p, unit in tcp if p is not None))
+    arms = [p.ratio for p in (report.peak(f"a{i}_velocity") for i in (1, 2, 3)) if p is not None]
+    if arms:
+        parts.append(f"arm joints at {max(arms) * 100:.1f} % of their velocity limit")
+    return "peaks: " + "; ".join(parts) if parts else None

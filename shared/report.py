@@ -63,13 +63,40 @@ class Violation(Payload):
         return self.to_plain()
 
 
+@payload
+class Peak(Payload):
+    """The largest magnitude of one checked quantity over a plan: ``value`` |x| and ``limit`` at
+    that sample [the quantity's SI unit], ``ratio`` value / limit (0 where the limit is 0) and the
+    sample time ``t`` [s]; every field finite and non-negative.  Its report.json form is the map
+    ``{"value", "limit", "ratio", "t"}`` (the untyped map of earlier versions, the same on the
+    wire)."""
+
+    value: float
+    limit: float
+    ratio: float
+    t: float
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("value", "limit", "ratio", "t"):
+            check_non_negative("Peak", name, getattr(self, name))
+
+    def to_dict(self) -> dict[str, float]:
+        """Its entry in report.json's ``peaks``."""
+        return {"value": self.value, "limit": self.limit, "ratio": self.ratio, "t": self.t}
+
+
+#: an empty plan's peak (no sample: every field zero)
+NO_PEAK = Peak(value=0.0, limit=0.0, ratio=0.0, t=0.0)
+
+
 @message("Report", 2, kind="report")
 class Report(Message):
     """The outcome of a plan, the ``Report`` message: ``ok`` when no limit is broken; the
     envelope's ``robot`` names the robot checked against; ``duration`` and ``cycle`` [s],
     ``samples`` the sample count; ``segments`` the segment table; ``violations`` the first
     violations (root cause first) of ``violation_count``; ``peaks`` maps each checked quantity
-    to its largest magnitude, the limit, their ratio and the time; ``time_optimal_bound`` the
+    (``tcp_velocity``, ``a1_velocity``, ...) to its :class:`Peak`; ``time_optimal_bound`` the
     least time [s] along the same path under the velocity and acceleration limits without a jerk
     limit (services.timescaler.bound) and ``bound_ratio`` duration / bound (None: unknown; else
     positive); ``adjustments`` what the planner lowered and ``limits`` their meaning."""
@@ -80,7 +107,7 @@ class Report(Message):
     samples: int
     segments: list[SegmentInfo]
     violations: list[Violation]
-    peaks: dict[str, dict[str, float]] = field(default_factory=dict)
+    peaks: dict[str, Peak] = field(default_factory=dict)
     violation_count: int = 0
     time_optimal_bound: float | None = None
     bound_ratio: float | None = None
@@ -101,6 +128,15 @@ class Report(Message):
         return {"ok": self.ok, "robot": self.robot, "duration": self.duration, "cycle": self.cycle,
                 "samples": self.samples, "segments": [s.to_dict() for s in self.segments],
                 "violations": [v.to_dict() for v in self.violations],
-                "violation_count": self.violation_count, "peaks": self.peaks,
+                "violation_count": self.violation_count, "peaks": self.peaks_dict(),
                 "time_optimal_bound": self.time_optimal_bound, "bound_ratio": self.bound_ratio,
                 "adjustments": [a.to_dict() for a in self.adjustments], "limits": str(self.limits)}
+
+    def peaks_dict(self) -> dict[str, dict[str, float]]:
+        """``peaks`` in report.json's form: quantity -> ``{"value", "limit", "ratio", "t"}``."""
+        return {name: peak.to_dict() for name, peak in self.peaks.items()}
+
+    def peak(self, name: str) -> Peak | None:
+        """The peak of one quantity (``tcp_velocity``, ``a1_velocity``, ...), None when the report
+        has none for it (a report of an earlier or a foreign planner need not carry every one)."""
+        return self.peaks.get(name)

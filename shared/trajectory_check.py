@@ -34,7 +34,7 @@ from shared.checks import (
 from shared.config import RobotConfig
 from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
-from shared.report import CheckName, Report, Violation
+from shared.report import CheckName, Peak, Report, Violation
 from shared.trajectory import LimitsMeaning, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -143,7 +143,7 @@ def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
     # axis space without (N, 5) copies: columns a1..a4 as they are, the A5 shaft v5 computed
     # (into one reused array, order by order)
     shaft = np.empty(t.shape[0])
-    joint_peaks: dict[str, dict[str, dict[str, float]]] = {}
+    joint_peaks: dict[str, dict[str, Peak]] = {}
     for check_name, x in zip(_JOINT_RATES, (dq, ddq, dddq)):
         cols = [x[:, 0], x[:, 1], x[:, 2], x[:, 3], kin.shaft_v5(x[:, 3], x[:, 4], robot, out=shaft)]
         found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, rates_valid, work)
@@ -155,7 +155,7 @@ def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
         # them by construction); the whole vector is bounded by the robot's own TCP limits
         limits[1] = np.full(t.shape[0], robot.tcp.acceleration)
         limits[2] = np.full(t.shape[0], robot.tcp.jerk)
-    peaks: dict[str, dict[str, float]] = {}
+    peaks: dict[str, Peak] = {}
     for (check_name, unit, what), x, lim in zip(((CheckName.TCP_VELOCITY, "m/s", "TCP speed"),
                                                  (CheckName.TCP_ACCELERATION, "m/s^2", "TCP acceleration"),
                                                  (CheckName.TCP_JERK, "m/s^3", "TCP jerk")),

@@ -212,7 +212,7 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
         "segments": segments_json(plan, task, report), "points": points_json(table),
         "rows": rows_from_table(table) if table is not None else None,
         "settings": None if resolved is None else resolved.to_dict(),
-        "peaks": report.peaks, "series": series,
+        "peaks": report.peaks_dict(), "series": series,
         "limits": report.limits,
         "adjustments": [{"segment": a.segment, "segment_index": a.segment_index, "quantity": a.quantity,
                          "given": a.given, "used": a.used, "message": a.message} for a in report.adjustments],

@@ -151,8 +151,8 @@ def test_path_limits_arc_has_the_thesis_along_path_profile():
     np.testing.assert_allclose(r.task.pos, pos, atol=1e-12)
     tangential = np.einsum("ij,ij->i", r.task.acc, d1)
     np.testing.assert_allclose(tangential, sdd, atol=1e-12)
-    assert r.report.peaks["tcp_jerk"]["value"] > 0.4     # the vector is not bounded by 0.4 ...
-    assert r.report.peaks["tcp_jerk"]["limit"] == ROBOT.tcp.jerk      # ... but by the robot's own
+    assert r.report.peaks["tcp_jerk"].value > 0.4     # the vector is not bounded by 0.4 ...
+    assert r.report.peaks["tcp_jerk"].limit == ROBOT.tcp.jerk      # ... but by the robot's own
     problems = limit_problems(r.task.t, r.task.pos, r.joint.q, ROBOT, v_max=0.05, a_max=ROBOT.tcp.acceleration,
                               j_max=ROBOT.tcp.jerk)
     assert not problems, problems

@@ -153,6 +153,8 @@ def _keep_rules(cls, body: dict, draw) -> dict:
             return node
         out = {}
         for k, v in node.items():
+            if k == "peaks" and isinstance(v, dict):    # a Peak's fields are magnitudes, limits and times
+                v = {q: {f: abs(x) for f, x in peak.items()} for q, peak in v.items()}
             if k in NON_NEGATIVE and isinstance(v, (int, float)) and not isinstance(v, bool):
                 v = abs(v) if abs(v) > 0 or not NON_NEGATIVE[k] else type(v)(1)
             out[k] = fix(v)

@@ -261,7 +261,7 @@ def test_plan_through_the_bus_is_the_in_process_plan(stack):
     assert out["ok"] and out["duration"] == res.report.duration and out["samples"] == res.report.samples
     assert [s["name"] for s in out["segments"]] == ["Line A-B", "Blend at B", "Line B-C", "Blend at C", "Line C-D"]
     assert [s["point_name"] for s in out["segments"]] == ["B", "B", "C", "C", "D"]
-    assert out["peaks"] == json.loads(json.dumps(res.report.peaks))
+    assert out["peaks"] == json.loads(json.dumps(res.report.peaks_dict()))
     assert out["series"]["pos"][0][:3] == np.round(res.task.pos[:3 * out["stride"]:out["stride"], 0], 7).tolist()
     # the downloads are the files `deltaplan plan` writes: the trajectories byte for byte, the
     # report's checks and numbers equal
