@@ -8,9 +8,11 @@ radians; see docs/messages.md.
 """
 from __future__ import annotations
 
+from dataclasses import field
 from typing import Annotated, Any
 
 from shared.envelope import Message, message
+from shared.frames import MAX_FRAMES, Frame
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.points import Point, PointTable, check_values
@@ -32,16 +34,19 @@ class PlanRequest(Message):
     points: Annotated[list[Point], MaxItems(PLAN_LIMITS.max_points, "max_points", "points")]
     settings: PlanSettings
     points_file: str = ""
+    frames: Annotated[list[Frame], MaxItems(MAX_FRAMES, "max_frames", "frames")] = field(default_factory=list)
 
     @classmethod
     def of(cls, points: PointTable, settings: PlanSettings, **envelope: Any) -> PlanRequest:
-        """The request of a points table (its ``source`` as ``points_file``) and settings."""
-        return cls(points=list(points.points), settings=settings, points_file=points.source, **envelope)
+        """The request of a points table (its ``source`` as ``points_file``, its work-object
+        ``frames``) and settings."""
+        return cls(points=list(points.points), settings=settings, points_file=points.source,
+                   frames=list(points.frames), **envelope)
 
     def table(self) -> PointTable:
         """The points as a table, with the points file's cell rules checked
         (:func:`shared.points.check_values`: PointError naming the point and the field)."""
-        return check_values(PointTable(tuple(self.points), self.points_file))
+        return check_values(PointTable(tuple(self.points), self.points_file, frames=tuple(self.frames)))
 
 
 @message("Segments", 2, kind="segments")

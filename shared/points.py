@@ -2,16 +2,17 @@
 
 Columns ``name,x,y,z,rho,arc,q4,q5,v,v_blend`` in m, m, m, m, 0/1, deg, deg, m/s, m/s, plus the
 optional ``v_max,a_max,j_max`` (m/s, m/s^2, m/s^3) that override the TCP limits for the segments
-arriving at that point.  A comment line ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the
-TCP limits the file is meant for (:func:`limits_line`; the command line's options win over it,
-the robot's limits cap both).  Only ``x,y,z`` are required; a blank cell means "not given".  Inside,
-q4 / q5 are radians.
+arriving at that point, and ``frame``: the work-object frame ``x,y,z`` are given in (blank: the
+base frame; shared/frames.py), defined by ``# frame:`` comment lines or a frames file.  A
+comment line ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the TCP limits the file is meant
+for (:func:`limits_line`; the command line's options win over it, the robot's limits cap both).
+Only ``x,y,z`` are required; a blank cell means "not given".  Inside, q4 / q5 are radians.
 """
 from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.csvio import Table, parse_table, read_table
 from shared.errors import InputError, PointError, shorten
+from shared.frames import MAX_FRAMES, NAME, Frame, frame_line, merge, resolve
 from shared.schema import Payload, payload
 from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
 
@@ -27,7 +29,7 @@ REQUIRED = ("x", "y", "z")
 MAX_POINT_NAME = 100
 #: the unit of each column as the file gives it ("" for none); inside, q4 / q5 are rad
 UNITS = {"name": "", "x": "m", "y": "m", "z": "m", "rho": "m", "arc": "0/1", "q4": "deg", "q5": "deg",
-         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3"}
+         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "frame": ""}
 
 
 @payload
@@ -35,8 +37,10 @@ class Point(Payload):
     """One user point, in the points file, the ``PlanRequest`` message and the segmenter alike
     (one declaration; a nested record on the wire, see docs/messages.md): position [m], blend
     radius [m], arc flag, wrist angles ``q4`` / ``q5`` [rad] (None: not defined here), speeds
-    [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``row`` the line of the
-    points file (0 when not from a file).  Construction checks the types and that every number
+    [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``frame`` the name of the
+    work-object frame the position is given in (None: the base frame; the segmenter moves the
+    point into the base frame, shared/frames.py), ``row`` the line of the points file (0 when not
+    from a file).  Construction checks the types and that every number
     is finite; the cell rules (signs, q4 with q5, name length) are :func:`check_values`."""
 
     name: str
@@ -52,6 +56,7 @@ class Point(Payload):
     v_max: float | None = None
     a_max: float | None = None
     j_max: float | None = None
+    frame: str | None = None
     row: int = 0
 
     @property
@@ -92,11 +97,18 @@ def columns() -> list[dict[str, object]]:
 
 @dataclass(frozen=True)
 class PointTable:
-    """The points of a file (or a message) and the file's ``# limits:`` line (None: none)."""
+    """The points of a file (or a message), the file's ``# limits:`` line (None: none) and the
+    work-object frames its points may name (the file's ``# frame:`` lines and a frames file)."""
 
     points: tuple[Point, ...]
     source: str = ""
     limits: FileLimits | None = None
+    frames: tuple[Frame, ...] = ()
+
+    def with_frames(self, frames: tuple[Frame, ...]) -> PointTable:
+        """The table with ``frames`` (a frames file's) defined beside its own (a name defined in
+        both is an InputError)."""
+        return PointTable(self.points, self.source, self.limits, merge(self.frames, frames))
 
     def __len__(self) -> int:
         return len(self.points)
@@ -188,10 +200,31 @@ def points_from_table(table: Table) -> PointTable:
                 raise InputError(f"must be {'positive' if col in ('v_max', 'a_max', 'j_max') else 'non-negative'},"
                                  f" got {value:g}", path=table.path, row=row, column=col, value=value)
             speeds[col] = value
+        frame = table.rows[i][table.header.index("frame")].strip() if "frame" in table.header else ""
+        if frame and not NAME.fullmatch(frame):
+            raise InputError(f"frame {shorten(frame)!r} is not a frame name (a letter, then letters, digits, _ or -)",
+                             path=table.path, row=row, column="frame", value=frame)
         points.append(Point(name=name, x=x, y=y, z=z, rho=rho, arc=arc_v == 1.0,
                             q4=None if q4 is None else math.radians(q4),
-                            q5=None if q5 is None else math.radians(q5), row=row, **speeds))
-    return PointTable(tuple(points), table.path, limits_line(table))
+                            q5=None if q5 is None else math.radians(q5), frame=frame or None, row=row, **speeds))
+    return PointTable(tuple(points), table.path, limits_line(table), frame_lines(table))
+
+
+def frame_lines(table: Table) -> tuple[Frame, ...]:
+    """The frames of the file's ``# frame: NAME origin=X,Y,Z rpy=RX,RY,RZ`` comment lines
+    (:func:`shared.frames.frame_line`); InputError naming the row of a bad one or of a second
+    definition of a name."""
+    found: list[Frame] = []
+    for row, text in table.comments:
+        frame = frame_line(text, path=table.path, row=row)
+        if frame is None:
+            continue
+        if any(f.name == frame.name for f in found):
+            raise InputError(f"frame {frame.name!r} is defined twice", path=table.path, row=row)
+        found.append(frame)
+        if len(found) > MAX_FRAMES:
+            raise InputError(f"more than {MAX_FRAMES} frame lines", path=table.path, row=row)
+    return tuple(found)
 
 
 def check_values(table: PointTable) -> PointTable:
@@ -220,7 +253,27 @@ def check_values(table: PointTable) -> PointTable:
         if (p.q4 is None) != (p.q5 is None):
             raise PointError(p.name, "q4 and q5 define the orientation together: give both or neither",
                              field="q5" if p.q5 is None else "q4", index=i)
+        if p.frame is not None and not NAME.fullmatch(p.frame):
+            raise PointError(p.name, f"{shorten(p.frame)!r} is not a frame name", field="frame", value=p.frame,
+                             index=i)
+    merge(table.frames)                     # a name defined twice, too many frames
     return table
+
+
+def in_base(table: PointTable) -> PointTable:
+    """The table with every point's position in the base frame (the segmenter's first step): a
+    point whose ``frame`` names one of the table's frames is moved by it (its ``frame`` then None),
+    a blank frame or ``base`` is already there.  PointError naming the point, field ``frame``,
+    for a frame the table does not define.  q4 / q5, speeds and radii are kept (a rigid motion
+    keeps lengths, and the arcs' and blends' shapes with them)."""
+    if all(p.frame is None for p in table.points):
+        return table
+    pts = table.points
+    moved = resolve([p.frame for p in pts], np.array([[p.x, p.y, p.z] for p in pts]), table.frames,
+                    [p.name for p in pts])
+    out = tuple(p if p.frame is None else replace(p, x=float(b[0]), y=float(b[1]), z=float(b[2]), frame=None)
+                for p, b in zip(pts, moved))
+    return PointTable(out, table.source, table.limits, table.frames)
 
 
 def check_robot_limits(table: PointTable, robot: RobotConfig) -> PointTable:

@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
             "execute, report the deviation, stop",
     "echo": "print the messages passing on the bus",
     "fk": "forward kinematics: joints (q1..q5 [+ dq, ddq]) to TCP",
+    "frame": "work-object frames: calibrate one from three measured points, show a frames file",
     "ik": "inverse kinematics: TCP (x, y, z, q4, q5 [+ vel, acc]) to joints",
     "plan": "plan a points file in process and write trajectory.csv, machine.csv, report.json",
     "plc-check": "run the PLC interface's conformance suite against a PLC (simulated or real) "

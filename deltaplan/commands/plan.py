@@ -28,6 +28,9 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--j-max", type=float, metavar="J",
                    help="TCP jerk limit [m/s^3] (default: the points file's limits line, else the robot's)")
     p.add_argument("--cycle", type=float, metavar="DT", help="PLC cycle [s]")
+    p.add_argument("--frames", metavar="FILE",
+                   help="work-object frames (TOML, [frame.NAME] origin / rpy) the points' frame column may name, "
+                        "beside the points file's own '# frame:' lines")
     p.add_argument("--plot", action="store_true", help="also write PNG figures")
     p.add_argument("--strict", action="store_true",
                    help="keep the given speeds and limits exactly: fail (exit 3) naming each value the planner "
@@ -107,9 +110,18 @@ def violation_hint(report, task=None, points: PointTable | None = None,
             f"the limits")
 
 
+def points_from_args(args: argparse.Namespace) -> PointTable:
+    """The points file of the arguments, with the frames of ``--frames`` beside its own."""
+    points = read_points(args.points)
+    if getattr(args, "frames", None):
+        from shared.frames import read_frames
+        points = points.with_frames(read_frames(args.frames))
+    return points
+
+
 def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
-    points = read_points(args.points)
+    points = points_from_args(args)
     settings = settings_from_args(args, points, robot)
     result = plan_points(points, robot, settings)
     return finish(args, result.task, result.joint, result.report, points, robot)

@@ -12,9 +12,8 @@ from shared import bus
 from shared.cli_options import robot_from_args
 from shared.client import submit_points
 from shared.plural import plural
-from shared.points import read_points
 
-from deltaplan.commands.plan import add_plan_options, finish, settings_from_args
+from deltaplan.commands.plan import add_plan_options, finish, points_from_args, settings_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
-    points = read_points(args.points)
+    points = points_from_args(args)
     settings = settings_from_args(args, points, robot)
     with bus.open_session(args.endpoint) as session:
         result = submit_points(session, points, settings, robot.name, stage_timeout=args.timeout)

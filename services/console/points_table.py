@@ -116,11 +116,14 @@ def _cell(value: Any) -> str:
 
 
 def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
-    """The points CSV of table rows (dicts keyed by column; missing = blank).  The limit columns
-    are written only when some row uses them."""
+    """The points CSV of table rows (dicts keyed by column; missing = blank).  The columns after
+    the first ten (the limit overrides, ``frame``) are written only when some row uses them, the
+    limit columns together."""
     rows = check_rows(list(rows))
-    with_limits = any(_cell(r.get(c)) for r in rows for c in LIMIT_FIELDS)
-    header = list(FIELDS if with_limits else BASE_FIELDS)
+    used = {c for c in FIELDS[len(BASE_FIELDS):] if any(_cell(r.get(c)) for r in rows)}
+    if used & set(LIMIT_FIELDS):
+        used |= set(LIMIT_FIELDS)
+    header = list(BASE_FIELDS) + [c for c in FIELDS[len(BASE_FIELDS):] if c in used]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -166,7 +169,7 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
             "q4": _num_text(None if p.q4 is None else math.degrees(p.q4)),
             "q5": _num_text(None if p.q5 is None else math.degrees(p.q5)),
             "v": _num_text(p.v), "v_blend": _num_text(p.v_blend), "v_max": _num_text(p.v_max),
-            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max)})
+            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max), "frame": p.frame or ""})
     return out
 
 

@@ -25,7 +25,7 @@ from shared import geometry as geo
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
-from shared.points import Point, PointTable, check_robot_limits
+from shared.points import Point, PointTable, check_robot_limits, in_base
 from shared.segments import Keyframe, Segment, SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
 
@@ -110,8 +110,9 @@ def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits 
     :func:`shared.limits.min_time` of its length; a line with a blend at an end at least its
     length less the blend radii over v_max; an arc (its middle point and the next) from rest to
     rest over at least its two chords; blends and reorientations at least nothing.  Call after
-    :func:`validate`; the points are finite (``check_values``)."""
-    pts = points.points
+    :func:`validate`; the points are finite (``check_values``).  Points in a work-object frame
+    are taken in the base frame (:func:`shared.points.in_base`; a no-op for a table without)."""
+    pts = in_base(points).points
     check_points(len(pts), leaves_speeds_blank(pts), limits)
     n = len(pts)
     if n < 2:
@@ -151,6 +152,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     # a limit not given takes the points file's limits line, then the robot's; above the
     # robot's is refused
     settings = settings.with_file_limits(points.limits).resolve(robot)
+    points = in_base(points)                   # work-object frames: every position in the base frame
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
     check_points(len(points), leaves_speeds_blank(points.points))
     validate(points)

@@ -47,6 +47,20 @@ def test_plan_through_the_bus_equals_the_in_process_plan(stages):
     assert remote.report.to_dict() == local.report.to_dict()
 
 
+def test_points_in_a_work_object_frame_plan_the_same_through_the_bus(stages):
+    """The frames travel in the PlanRequest: the segmenter service moves the points into the
+    base frame as the in-process pipeline does, bit for bit."""
+    endpoint, _ = stages
+    points = read_points(example("fixture_frame.csv"))
+    assert points.frames and any(p.frame for p in points.points)
+    local = plan_points(points, ROBOT, THESIS)
+    with bus.open_session(endpoint) as s:
+        remote = submit_points(s, points, THESIS, ROBOT.name)
+    for name in ("t", "pos", "vel", "acc", "jerk", "q45"):
+        assert np.array_equal(getattr(remote.task, name), getattr(local.task, name)), name
+    assert np.array_equal(remote.joint.q, local.joint.q) and remote.report.to_dict() == local.report.to_dict()
+
+
 ARC = "name,x,y,z,rho,arc,q4,q5\nA,0.05,0,-1.4,0,0,0,0\nB,0,0.05,-1.4,0,1,,\nC,-0.05,0,-1.4,0,0,0,0\n"
 
 

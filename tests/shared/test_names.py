@@ -30,7 +30,7 @@ def test_bad_names_are_refused_with_the_field_named(bad):
     assert not names.is_valid_name(bad) and not keys.is_valid_name(bad)
 
 
-@pytest.mark.parametrize("good", GOOD + [keys.new_run_id()])
+@pytest.mark.parametrize("good", GOOD + ["20261225T021034255Z-bfde6e"])  # the form of keys.new_run_id()
 def test_good_names_pass(good):
     assert names.validate_name(good, "run") == good
     assert keys.parse_key(keys.run_key(good, good, "status")) == (good, good, "status", None)
