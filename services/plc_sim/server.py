@@ -262,13 +262,16 @@ class PlcSimServer:
                     raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
 
             server.set_certificate_validator(validate)
-        await self._build(server)
+        await self.build_address_space(server)
         await server.start()
         self._server = server
         await self._publish(force=True)
         self._ticker = asyncio.create_task(self._tick_loop(), name="plc_sim tick")
 
-    async def _build(self, server: Server) -> None:
+    async def build_address_space(self, server: Server) -> None:
+        """Add the interface's namespace and the DeltaRobot object (its variables with their
+        values now, its methods bound to this PLC) to ``server`` (initialised, not necessarily
+        started); services/plc_sim/nodeset.py exports the same to NodeSet2 XML."""
         idx = await server.register_namespace(NAMESPACE_URI)
         obj = await server.nodes.objects.add_object(ua.NodeId(OBJECT_NAME, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
                                                     ua.QualifiedName(OBJECT_NAME, idx))
@@ -292,9 +295,14 @@ class PlcSimServer:
             "Abort": self._abort, "ReadTrace": self._read_trace,
         }
         for name, (inputs, outputs) in METHODS.items():
-            await obj.add_method(ua.NodeId(f"{OBJECT_NAME}.{name}", idx), ua.QualifiedName(name, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
-                                 self._method(name, inputs, handlers[name]),
-                                 [_argument(*a) for a in inputs], [_argument(*a) for a in outputs])
+            method = await obj.add_method(ua.NodeId(f"{OBJECT_NAME}.{name}", idx), ua.QualifiedName(name, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
+                                          self._method(name, inputs, handlers[name]),
+                                          [_argument(*a) for a in inputs], [_argument(*a) for a in outputs])
+            for prop in await method.get_properties():
+                # InputArguments / OutputArguments are arrays of Argument (OPC 10000-3 5.6);
+                # asyncua leaves their ValueRank at 0 (one or more dimensions)
+                await prop.write_value_rank(1)
+                await prop.write_array_dimensions([0])  # type: ignore[arg-type]  # asyncua annotates int, takes the list
 
     async def power_cycle(self, params: PlcParams | None = None) -> None:
         """Restart the PLC logic as after power-up (Idle, empty buffer and trace), optionally
