@@ -23,6 +23,8 @@ COMMANDS: dict[str, str] = {
     "plan": "plan a points file in process and write trajectory.csv, machine.csv, report.json",
     "plc-check": "run the PLC interface's conformance suite against a PLC (simulated or real) "
                  "and print a pass / fail table; --allow-motion for the clauses that move",
+    "plc-nodeset": "write the PLC interface as OPC UA NodeSet2 XML (from the simulated PLC's "
+                   "address space) for OPC UA modelling tools",
     "replay": "publish a recorded run's observations again, as a replay (never its commands); --replan plans it again",
     "robot": "validate a robot config and print a summary",
     "runs": "list the recorded runs",
