@@ -1,6 +1,6 @@
 """``deltaplan plc-nodeset [-o FILE]``: write the PLC interface as OPC UA NodeSet2 XML, exported
 from the simulated PLC's address space (:mod:`services.plc_sim.nodeset`), for OPC UA modelling
-tools (UaModeler, TwinCAT OPC UA Configurator, SiOME, node-opcua, open62541) to import.
+tools and servers that read NodeSet2 (tested with node-opcua).
 
 The shipped copy is docs/deltaplan.NodeSet2.xml (``deltaplan plc-nodeset -o
 docs/deltaplan.NodeSet2.xml``).  Exit codes: 0 written, 2 bad arguments or the file cannot be

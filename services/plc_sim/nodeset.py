@@ -1,7 +1,7 @@
 """The PLC interface as an OPC UA NodeSet2 XML file, exported from the simulated PLC's own
 address space (:meth:`services.plc_sim.server.PlcSimServer.build_address_space`), for OPC UA
-modelling tools (UaModeler, TwinCAT OPC UA Configurator, SiOME, node-opcua, open62541's
-nodeset compiler) to import.
+modelling tools and servers that read NodeSet2 (tested: node-opcua loads it, and it is valid
+against the OPC Foundation's UANodeSet.xsd).
 
 What the file holds: the namespace ``urn:deltaplan:plc`` (a ``<Models>`` entry with the
 interface version), the ``DeltaRobot`` object under ``Objects``, each variable with its data
