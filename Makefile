@@ -1,7 +1,8 @@
 # Two commands on a fresh machine: `make demo` runs the main job (deltaplan demo), `make test` runs the tests
 # (after `make lint`: ruff and mypy, configured in pyproject.toml, zero findings).
 # Each creates .venv in the checkout when it is missing and installs the project into it; `make test`
-# also installs Debian's chromium for the console's browser tests (.ci/install-browser.sh).
+# also installs Debian's chromium for the console's browser tests (.ci/install-browser.sh) and the
+# test-only node packages that read recordings with @mcap/core (tests/js/install.sh).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -24,6 +25,7 @@ lint: $(STAMP)
 
 test: lint
 	bash .ci/install-browser.sh
+	bash tests/js/install.sh
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -8,14 +8,17 @@ Layout of one file (``<dir>/<robot>/<run>.mcap``):
   message encoding ``msgpack``, no MCAP schema (channel metadata ``deltaplan.schema`` names the
   deltaplan schema of its first message): the raw payloads, bit-exact, ``log_time`` =
   ``publish_time`` = receive time [ns since epoch], ``sequence`` = the channel's counter;
-* JSON channels for Foxglove (``/task/tcp``, ``/trace/joints``, ``/trace/path``, ...; see
-  :mod:`services.recorder.views`), schema encoding ``jsonschema``, message encoding ``json``.
+* JSON channels for Foxglove (``/task/tcp``, ``/trace/joints``, ``/plan/joints``, ...; see
+  :mod:`services.recorder.views`), schema encoding ``jsonschema``, message encoding ``json``;
+* Foxglove-native channels (``/tf``, ``/tcp``, ``/plan/path``, ``/workzone``...; see
+  :mod:`services.recorder.foxglove`), schema encoding ``protobuf`` (a ``FileDescriptorSet`` of
+  the schema package's ``.proto`` files), message encoding ``protobuf``.
 
 * after a disk error, the next part of the run starts with a metadata ``deltaplan.gap``:
   ``lost`` (messages of this run that never reached the disk), ``error``, ``from_ns`` /
   ``to_ns`` (the outage, ns since epoch), ``previous`` (the part cut short).
 
-Crash safety: chunks are small (64 KiB at most) and uncompressed, and the recorder calls
+Crash safety: chunks are small (64 KiB at most before compression, zstd), and the recorder calls
 :meth:`RunWriter.flush` whenever its queue runs empty, which ends the chunk in progress and
 hands it to the OS.  A SIGKILLed recorder thus loses at most the chunk it was filling.
 :func:`read_recording` reads records in file order and stops cleanly at the first record that is
@@ -40,6 +43,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import zstandard
+from google.protobuf.descriptor import Descriptor, FileDescriptor
+from google.protobuf.descriptor_pb2 import FileDescriptorProto, FileDescriptorSet
+from google.protobuf.message import Message as ProtoMessage
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Metadata, Schema
@@ -53,6 +60,8 @@ from shared.registry import decode
 
 MSGPACK = "msgpack"
 JSON = "json"
+PROTOBUF = "protobuf"
+COMPRESSION = CompressionType.ZSTD
 CHUNK_SIZE = 64 * 1024
 LIBRARY = "deltaplan-recorder"
 
@@ -109,7 +118,7 @@ class RunWriter:
         self._file = _Sink(self.path)
         try:
             self._writer = Writer(self._file, chunk_size=chunk_size,  # type: ignore[arg-type]
-                                  compression=CompressionType.NONE)
+                                  compression=COMPRESSION)
             self._writer.start(profile="", library=LIBRARY)
             meta = {"robot": robot, "run": run, "recorder": LIBRARY, "part": str(part),
                     "opened_ns": str(time.time_ns())}
@@ -183,6 +192,22 @@ class RunWriter:
         self._dirty = True
         self._done(before)
 
+    def write_protobuf(self, topic: str, message: ProtoMessage, log_ns: int) -> None:
+        """A protobuf message (e.g. ``foxglove.FrameTransforms``) on a protobuf channel; its
+        schema is the ``FileDescriptorSet`` of the message's ``.proto`` file and its imports."""
+        before = self._file.offset
+        descriptor = message.DESCRIPTOR
+        name = descriptor.full_name
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self._writer.register_schema(name, PROTOBUF, file_descriptor_set(descriptor))
+            self._schemas[name] = sid
+        cid = self._channel(topic, PROTOBUF, sid)
+        self._writer.add_message(cid, log_time=log_ns, data=message.SerializeToString(),
+                                 publish_time=log_ns, sequence=self._next_seq(cid))
+        self._dirty = True
+        self._done(before)
+
     def flush(self) -> None:
         """End the chunk in progress and hand it to the OS (what a crash can no longer lose)."""
         if self._dirty and not self.closed:
@@ -218,6 +243,26 @@ class RunWriter:
             self.closed = True
             self.written = self.count
         return lost
+
+
+def file_descriptor_set(descriptor: Descriptor) -> bytes:
+    """The serialized ``FileDescriptorSet`` of a protobuf message type: its file and every file
+    it imports, dependencies first (the MCAP ``protobuf`` schema encoding)."""
+    out = FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd: FileDescriptor) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        proto = FileDescriptorProto()
+        fd.CopyToProto(proto)
+        out.file.append(proto)
+
+    add(descriptor.file)
+    return out.SerializeToString()
 
 
 # =========================================================================== reading
@@ -285,7 +330,8 @@ def iter_records(data: bytes, state: dict) -> Iterator[Any]:
         except StopIteration:
             return
         except (McapError, CRCValidationError, struct.error, EOFError, ValueError,
-                IndexError, UnicodeDecodeError, MemoryError, OverflowError) as exc:
+                IndexError, UnicodeDecodeError, MemoryError, OverflowError,
+                zstandard.ZstdError) as exc:
             state["problem"] = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
             return
         yield record

@@ -121,9 +121,30 @@ def invert(t: np.ndarray) -> np.ndarray:
 
 
 def quaternions(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w), w >= 0, of rotation matrices (M, 3, 3): (M, 4)."""
-    from scipy.spatial.transform import Rotation
-    q = Rotation.from_matrix(r).as_quat()
+    """Unit quaternions (x, y, z, w), w >= 0, of rotation matrices (M, 3, 3): (M, 4).
+    Shepperd's method: the largest of 4w^2, 4x^2, 4y^2, 4z^2 is taken from the diagonal, the
+    other components from the off-diagonal sums over it (no precision lost near 0)."""
+    m = np.asarray(r, dtype=float).reshape(-1, 3, 3)
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    cand = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22,
+                     1 - m00 - m11 + m22], axis=1)           # 4w^2, 4x^2, 4y^2, 4z^2
+    pick = np.argmax(cand, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(m)), pick], 1e-300))
+    d10, d01 = m[:, 1, 0], m[:, 0, 1]
+    d21, d12 = m[:, 2, 1], m[:, 1, 2]
+    d02, d20 = m[:, 0, 2], m[:, 2, 0]
+    q = np.empty((len(m), 4))
+    rows = [  # (x, y, z, w) for each choice, s = 4 * the chosen component
+        (d21 - d12, d02 - d20, d10 - d01, s * s / 4),
+        (s * s / 4, d01 + d10, d02 + d20, d21 - d12),
+        (d01 + d10, s * s / 4, d12 + d21, d02 - d20),
+        (d02 + d20, d12 + d21, s * s / 4, d10 - d01),
+    ]
+    for k, row in enumerate(rows):
+        sel = pick == k
+        for c in range(4):
+            q[sel, c] = (row[c][sel] if isinstance(row[c], np.ndarray) else row[c]) / s[sel]
+    q /= np.linalg.norm(q, axis=1)[:, None]
     return np.where(q[:, 3:4] < 0, -q, q)
 
 

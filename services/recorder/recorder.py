@@ -66,7 +66,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from shared import bus, keys, names
-from shared.config import load_robot
+from shared.config import RobotConfig, load_robot
 from shared.envelope import Message
 from shared.errors import BusyError, DeltaplanError, StorageError, shorten
 from shared.mcap_io import RunWriter, replay_stem
@@ -75,6 +75,7 @@ from shared.plural import plural
 from shared.registry import decode
 from shared.service import error_from_exception, package_version, setup_logging, watch_parent
 
+from services.recorder.foxglove import Proto, RunScene, foxglove_views
 from services.recorder.intake import MAX_BYTES, MAX_MESSAGES, Intake
 from services.recorder.outage import MAX_GAPS, RETRY_MAX, RETRY_MIN, Outage, errno_name, one_line, probe, utc
 from services.recorder.views import views_of
@@ -95,10 +96,11 @@ VIEWS_BACKLOG = 8 << 20       # bytes waiting beyond which the JSON views are sk
 
 
 class _Open:
-    __slots__ = ("writer", "close_at", "reason", "last_mono")
+    __slots__ = ("writer", "close_at", "reason", "last_mono", "scene")
 
-    def __init__(self, writer: RunWriter) -> None:
+    def __init__(self, writer: RunWriter, scene: RunScene | None = None) -> None:
         self.writer = writer
+        self.scene = scene                  # a run's file: its Foxglove channels' state
         self.close_at: float | None = None
         self.reason = ""
         self.last_mono = time.monotonic()
@@ -124,7 +126,8 @@ class Recorder:
                  max_open: int = MAX_OPEN, max_queue: int = MAX_MESSAGES,
                  max_queue_bytes: int = MAX_BYTES, robot: str | None = None,
                  retry: tuple[float, float] = (RETRY_MIN, RETRY_MAX),
-                 stalled_after: float = STALLED_AFTER, views_backlog: int = VIEWS_BACKLOG) -> None:
+                 stalled_after: float = STALLED_AFTER, views_backlog: int = VIEWS_BACKLOG,
+                 model: RobotConfig | None = None) -> None:
         if max_open < 1:
             raise ValueError(f"max_open must be at least 1, got {max_open}")
         self.root = Path(root)
@@ -134,6 +137,8 @@ class Recorder:
         self.idle = float(idle)
         self.max_open = int(max_open)
         self.robot = robot                  # the recorder's own robot: where queue drops go
+        # the geometry of the Foxglove channels' robot model (its robot's runs only)
+        self.model = model if model is not None else load_robot(None)
         self.retry_min, self.retry_max = float(retry[0]), float(retry[1])
         self.files: OrderedDict[tuple[str, str], _Open] = OrderedDict()   # least recent first
         self._parts: OrderedDict[tuple[str, str], int] = OrderedDict()
@@ -230,7 +235,7 @@ class Recorder:
             log.info("recording %s (after a gap of %s messages)", path, gap["lost"])
         else:
             log.info("recording %s", path)
-        entry = self.files[(robot, run)] = _Open(writer)
+        entry = self.files[(robot, run)] = _Open(writer, RunScene(self.model) if run else None)
         return entry
 
     def _make_room(self) -> None:
@@ -313,6 +318,13 @@ class Recorder:
         try:
             for v in views_of(msg, kind):
                 entry.writer.write_json(v.topic, v.schema_name, v.schema, v.data, recv_ns)
+            if entry.scene is not None:
+                for f in foxglove_views(msg, kind, recv_ns, entry.scene):
+                    if isinstance(f, Proto):
+                        entry.writer.write_protobuf(f.topic, f.message, f.log_ns)
+                    else:
+                        entry.writer.write_json(f.topic, f.schema_name, f.schema, f.data,
+                                                recv_ns if f.log_ns is None else f.log_ns)
         except OSError:
             raise                                # the disk: handled by the caller
         except Exception as exc:  # noqa: BLE001 - a view must never stop the recording
@@ -591,14 +603,15 @@ def run(root: str | Path, *, endpoint: str | None, robot: str, keyexpr: str = "d
         linger: float = 2.0, idle: float = 120.0, max_open: int = MAX_OPEN,
         max_queue: int = MAX_MESSAGES, max_queue_bytes: int = MAX_BYTES,
         retry: tuple[float, float] = (RETRY_MIN, RETRY_MAX),
-        stop: threading.Event | bus.StopFlag | None = None) -> int:
-    """Run the recorder process until SIGINT / SIGTERM (or ``stop``).  Returns 1 if the writer
-    thread died (it must not; ``deltaplan up`` restarts the process then)."""
+        stop: threading.Event | bus.StopFlag | None = None, model: RobotConfig | None = None) -> int:
+    """Run the recorder process until SIGINT / SIGTERM (or ``stop``).  ``model``: the robot
+    config of the Foxglove channels' robot model (default: the shipped robot).  Returns 1 if
+    the writer thread died (it must not; ``deltaplan up`` restarts the process then)."""
     if stop is None:
         stop = bus.StopFlag()
     watch_parent(stop)
     rec = Recorder(root, linger=linger, idle=idle, max_open=max_open, max_queue=max_queue,
-                   max_queue_bytes=max_queue_bytes, robot=robot, retry=retry)
+                   max_queue_bytes=max_queue_bytes, robot=robot, retry=retry, model=model)
     ep = bus.resolve_endpoint(endpoint)
     code = 0
     with bus.open_session(ep) as session:
@@ -680,8 +693,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging("recorder", args.log_level)
     try:
-        robot = load_robot(args.robot).name
-        return run(args.recordings, endpoint=args.endpoint, robot=robot, keyexpr=args.keys,
+        model = load_robot(args.robot)
+        return run(args.recordings, endpoint=args.endpoint, robot=model.name, keyexpr=args.keys, model=model,
                    linger=args.linger, idle=args.idle, max_open=args.max_open,
                    max_queue=args.max_queue, max_queue_bytes=max(1, int(args.max_queue_mb * 2**20)),
                    retry=(min(RETRY_MIN, args.retry_max), args.retry_max))

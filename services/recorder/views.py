@@ -1,25 +1,24 @@
-"""JSON views of deltaplan messages, written beside the raw payloads for Foxglove.
+"""JSON views of deltaplan messages, written beside the raw payloads for Foxglove (the
+Foxglove-native channels -- transforms, poses, scenes -- are :mod:`services.recorder.foxglove`).
 
 A view function turns one decoded message into zero or more :class:`View` s (topic, schema name,
 JSON schema, data).  Register one per message type::
 
-    from services.recorder.views import json_view, tcp_series, joint_series, path_scene
+    from services.recorder.views import json_view, tcp_series, joint_series
 
     @json_view("Task")                       # the message TYPE (schema "deltaplan.Task/<major>")
     def _task(msg, kind):
-        return [tcp_series(f"/{kind}/tcp", msg.t, msg.position),
-                path_scene(f"/{kind}/path", msg.position, msg.stamp_ns)]
+        return [tcp_series(f"/{kind}/tcp", msg.t, msg.position)]
 
 Types without a registered view get the generic one: a message with a 1-D ``t`` and an ``(N, 3)``
-``tcp`` / ``pos`` / ``position`` array gets ``/<kind>/tcp`` and ``/<kind>/path``; with ``t`` and
+``tcp`` / ``pos`` / ``position`` array gets ``/<kind>/tcp``; with ``t`` and
 an ``(N, 5)`` ``positions`` / ``q`` array, ``/<kind>/joints``.  So Task (``pos``) and Joint
 (``q``) are shown without a view of their own.
 
 In Foxglove: the series topics hold whole arrays (``{"t": [...], "x": [...], ...}``); plot them in
 a Plot panel with the X axis "path (current)" = ``/task/tcp.t[:]`` and Y ``/task/tcp.x[:]``.
-``/progress`` (one message per Progress, at its receive time) plots against the timeline.  The
-``/.../path`` topics are ``foxglove.SceneUpdate`` s (a line strip of the TCP path, frame
-``base``) for the 3D panel.  Long series are decimated to at most :data:`MAX_POINTS` points;
+``/progress`` (one message per Progress, at its receive time) plots against the timeline.
+Long series are decimated to at most :data:`MAX_POINTS` points;
 the raw msgpack channel keeps every sample.
 """
 from __future__ import annotations
@@ -33,15 +32,19 @@ import numpy as np
 from shared.envelope import Message
 from shared.messages import Progress, Trace
 
-MAX_POINTS = 20_000
+MAX_POINTS = 2_000
 
 
 @dataclass(frozen=True)
 class View:
+    """One JSON message: topic, schema name and JSON schema, the data; ``log_ns`` its log time
+    [ns since epoch] (``None``: the receive time of the message it comes from)."""
+
     topic: str
     schema_name: str
     schema: dict
     data: Any
+    log_ns: int | None = None
 
 
 #: ``fn(message, kind)``; the message is of the type name the function is registered for
@@ -122,58 +125,6 @@ def joint_series(topic: str, t: np.ndarray, q: np.ndarray) -> View:
     return View(topic, SERIES_JOINT_SCHEMA["title"], SERIES_JOINT_SCHEMA, data)
 
 
-# A faithful subset of Foxglove's foxglove.SceneUpdate JSON schema: the fields we fill.
-_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
-_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
-_COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
-SCENE_UPDATE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.SceneUpdate", "type": "object",
-    "description": "An update to the entities displayed in a 3D scene",
-    "properties": {
-        "deletions": {"type": "array", "items": {"type": "object"}},
-        "entities": {"type": "array", "items": {
-            "type": "object", "properties": {
-                "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-                "lifetime": _TIME, "frame_locked": {"type": "boolean"},
-                "metadata": {"type": "array"}, "arrows": {"type": "array"},
-                "cubes": {"type": "array"}, "spheres": {"type": "array"},
-                "cylinders": {"type": "array"}, "triangles": {"type": "array"},
-                "texts": {"type": "array"}, "models": {"type": "array"},
-                "lines": {"type": "array", "items": {
-                    "type": "object", "properties": {
-                        "type": {"type": "integer", "description": "0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST"},
-                        "pose": {"type": "object", "properties": {"position": _VEC3,
-                                                                  "orientation": _QUAT}},
-                        "thickness": {"type": "number"}, "scale_invariant": {"type": "boolean"},
-                        "points": {"type": "array", "items": _VEC3}, "color": _COLOR,
-                        "colors": {"type": "array", "items": _COLOR},
-                        "indices": {"type": "array", "items": {"type": "integer"}}}}},
-            }}},
-    },
-}
-
-
-def path_scene(topic: str, xyz: np.ndarray, stamp_ns: int, *, entity: str = "path",
-               color: tuple[float, float, float, float] = (0.1, 0.6, 1.0, 1.0),
-               frame_id: str = "base") -> View:
-    """A ``foxglove.SceneUpdate`` with the TCP path as a line strip [m]."""
-    xyz = np.asarray(xyz)[_decimate(len(xyz))]
-    pts = np.where(np.isfinite(xyz), xyz, 0.0)
-    points = [{"x": x, "y": y, "z": z} for x, y, z in pts.tolist()]
-    stamp = {"sec": int(stamp_ns // 1_000_000_000), "nsec": int(stamp_ns % 1_000_000_000)}
-    line = {"type": 0, "pose": {"position": {"x": 0, "y": 0, "z": 0},
-                                "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
-            "thickness": 2.0, "scale_invariant": True, "points": points,
-            "color": dict(zip("rgba", color)), "colors": [], "indices": []}
-    ent = {"timestamp": stamp, "frame_id": frame_id, "id": entity,
-           "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],
-           "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [line],
-           "triangles": [], "texts": [], "models": []}
-    return View(topic, "foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA,
-                {"deletions": [], "entities": [ent]})
-
-
 # --------------------------------------------------------------------------- views
 
 def _arr(msg: Message, name: str, ndim: int, cols: int | None = None) -> np.ndarray | None:
@@ -186,7 +137,7 @@ def _arr(msg: Message, name: str, ndim: int, cols: int | None = None) -> np.ndar
 
 
 def generic_views(msg: Message, kind: str) -> list[View]:
-    """Views by field names: ``t`` + ``tcp`` / ``pos`` (N, 3) -> tcp series and path; ``t`` +
+    """Views by field names: ``t`` + ``tcp`` / ``pos`` (N, 3) -> tcp series; ``t`` +
     ``positions`` / ``q`` (N, 5) -> joint series."""
     out: list[View] = []
     t = _arr(msg, "t", 1)
@@ -196,7 +147,6 @@ def generic_views(msg: Message, kind: str) -> list[View]:
         tcp = _arr(msg, name, 2, 3)
         if tcp is not None and len(tcp) == len(t):
             out.append(tcp_series(f"/{kind}/tcp", t, tcp))
-            out.append(path_scene(f"/{kind}/path", tcp, msg.stamp_ns, entity=f"{kind}-path"))
             break
     for name in ("positions", "q"):
         q = _arr(msg, name, 2, 5)
@@ -219,6 +169,4 @@ def _trace(msg: Trace, kind: str) -> list[View]:
     if len(msg.t) == 0:
         return []
     return [tcp_series("/trace/tcp", msg.t, msg.tcp),
-            joint_series("/trace/joints", msg.t, msg.positions),
-            path_scene("/trace/path", msg.tcp, msg.stamp_ns, entity="trace-path",
-                       color=(1.0, 0.4, 0.1, 1.0))]
+            joint_series("/trace/joints", msg.t, msg.positions)]

@@ -104,3 +104,19 @@ def test_a_sample_of_non_finite_joints_is_not_ok_and_its_poses_stay_finite():
     p = link_poses(q, ROBOT)
     assert p.ok.tolist() == [True, False, False]
     assert np.isfinite(p.world).all()
+
+
+def test_quaternions_match_scipy_including_half_turns():
+    from scipy.spatial.transform import Rotation
+
+    from shared.robot_model import quaternions
+    rots = Rotation.concatenate([Rotation.random(500, random_state=3),
+                                 Rotation.from_rotvec(np.pi * np.eye(3)),
+                                 Rotation.from_rotvec((np.pi - 1e-9) * np.eye(3)), Rotation.identity()])
+    ref = rots.as_quat()
+    ref = np.where(ref[:, 3:4] < 0, -ref, ref)
+    got = quaternions(rots.as_matrix())
+    # a half turn's quaternion has w = 0: its sign is free
+    flip = np.isclose(ref[:, 3], 0) & (np.sum(got * ref, axis=1) < 0)
+    got[flip] *= -1
+    np.testing.assert_allclose(got, ref, atol=1e-15 * 10)

@@ -53,7 +53,8 @@ def test_one_file_per_run_raw_bit_exact_and_closed_after_the_report(tmp_path):
                                                 "deltaplan.Error/1"}
     assert [m.sequence for m in r.raw() if m.topic.endswith("/abort")] == [1, 2, 3]
     json_topics = {m.topic for m in r.messages if m.encoding == "json"}
-    assert json_topics == {"/trace/tcp", "/trace/joints", "/trace/path"}
+    assert json_topics == {"/trace/tcp", "/trace/joints", "/trace/joints_sampled"}
+    assert {m.topic for m in r.messages if m.encoding == "protobuf"} == {"/trace/path", "/workzone"}
     info = run_info(tmp_path / ROBOT / f"{a}.mcap")
     assert (info.robot, info.run, info.messages, info.outcome, info.complete) == \
         (ROBOT, a, 5, "error", True)
@@ -126,9 +127,6 @@ def test_json_views_generic_by_field_names_and_failures_do_not_stop_recording(tm
     msg = _trace(keys.new_run_id(), n=3)
     got = {v.topic: v for v in views.views_of(msg, "trace")}
     assert got["/trace/tcp"].data["x"] == pytest.approx([0, 0.05, 0.1])
-    scene = got["/trace/path"].data
-    assert scene["entities"][0]["lines"][0]["points"][2] == {"x": 0.1, "y": 0.0, "z": -0.9}
-    assert got["/trace/path"].schema_name == "foxglove.SceneUpdate"
     assert got["/trace/joints"].data["q5"] == [1.0, 1.0, 1.0]
 
     @message("TestTaskLike", 1, kind="task")
@@ -137,8 +135,7 @@ def test_json_views_generic_by_field_names_and_failures_do_not_stop_recording(tm
         pos: "Array('<f8', ('N', 3))"
         q: "Array('<f8', ('N', 5))"
     tl = TaskLike(t=[0.0, 1.0], pos=np.zeros((2, 3)), q=np.zeros((2, 5)), robot=ROBOT)
-    assert {v.topic for v in views.views_of(tl, "task")} == {"/task/tcp", "/task/path",
-                                                             "/task/joints"}
+    assert {v.topic for v in views.views_of(tl, "task")} == {"/task/tcp", "/task/joints"}
     rec = Recorder(tmp_path, linger=0, idle=60)
     run = keys.new_run_id()
     _put(rec, _BadView(x=1, robot=ROBOT, run=run))
