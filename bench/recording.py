@@ -5,8 +5,8 @@
 Plans the points (10.3 s for the thesis pick-and-place), then feeds the recorder what a run of
 the stack publishes (:func:`run_messages`: Task, Joint, Report, Status, Execute, Progress at
 ``--rate`` Hz over the run with the planned joints, Trace, Status done) with simulated receive
-times, and closes the file.  Three recorders: raw payloads only without compression (the
-floor), every channel without compression, and the recorder as it is (raw, JSON views,
+times, and closes the file.  Four recorders: raw payloads only without compression and with
+zstd (the floor), every channel without compression, and the recorder as it is (raw, JSON views,
 Foxglove channels, zstd chunks).  Prints the file size
 and the writer's CPU time (``time.process_time`` over ``handle`` and ``close``; median of
 ``--repeat``).
@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
           f"raw payloads {sum(len(p) for _k, p, _t in msgs) / 1e6:.2f} MB")
     none, zstd = mcap_io.CompressionType.NONE, mcap_io.CompressionType.ZSTD
     _measure("raw payloads only, uncompressed", msgs, robot, args.repeat, views=False, compression=none)
+    _measure("raw payloads only, zstd", msgs, robot, args.repeat, views=False, compression=zstd)
     _measure("raw + JSON views + Foxglove channels, uncompressed", msgs, robot, args.repeat, views=True,
              compression=none)
     _measure("raw + JSON views + Foxglove channels, zstd (now)", msgs, robot, args.repeat, views=True,
