@@ -57,6 +57,7 @@ from services.recorder.views import MAX_POINTS, View
 PLAN_PERIOD = 0.01          # s of trajectory time between two planned / traced samples shown
 ZONE_VIEW = 1.0             # m: the blocked boxes are drawn within the sphere's centre +- this
 PLAN_PREFIX = "plan/"
+BLOCK = 1000                # planned samples whose link poses are computed at once (~2 MB each)
 
 JOINT_SAMPLE_SCHEMA: dict[str, Any] = {
     "title": "deltaplan.json.JointSample", "type": "object",
@@ -241,10 +242,11 @@ def foxglove_views(msg: Message, kind: str, recv_ns: int, scene: RunScene) -> It
     elif isinstance(msg, JointTrajectory):
         keep = _every(msg.t, PLAN_PERIOD)
         stamps = recv_ns + np.round(msg.t[keep] * 1e9).astype(np.int64)
-        if ours:
-            poses = link_poses(msg.q[keep], scene.robot)
-            for tf, pose, k in zip(frame_transforms(poses, stamps, PLAN_PREFIX), tcp_poses(poses, stamps),
-                                   stamps[poses.ok].tolist()):
+        for lo in range(0, len(keep) if ours else 0, BLOCK):     # bounded temporaries
+            block, at = keep[lo:lo + BLOCK], stamps[lo:lo + BLOCK]
+            poses = link_poses(msg.q[block], scene.robot)
+            for tf, pose, k in zip(frame_transforms(poses, at, PLAN_PREFIX), tcp_poses(poses, at),
+                                   at[poses.ok].tolist()):
                 yield Proto("/plan/tf", tf, k)
                 yield Proto("/plan/tcp", pose, k)
         yield from joint_samples("/plan/joints", msg.t[keep], msg.q[keep], msg.dq[keep], stamps)

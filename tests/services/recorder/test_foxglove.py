@@ -224,3 +224,18 @@ def test_another_robots_runs_get_the_paths_but_no_model_channels(tmp_path):
     topics = {m.topic for m in read_recording(tmp_path / ROBOT.name / f"{run_id}.mcap").messages}
     assert not topics & {"/tf", "/tcp", "/plan/tf", "/plan/tcp", "/workzone"}
     assert {"/plan/path", "/trace/path", "/plan/joints", "/trace/joints_sampled"} <= topics
+
+
+def test_the_planned_transforms_in_blocks_are_the_same_messages(tmp_path, monkeypatch):
+    from services.recorder import foxglove
+    run_id = keys.new_run_id()
+    joint = next(m for k, m, _t in run_messages(ROOT / "examples" / "adept_cycle.csv", ROBOT, run_id)
+                 if k.endswith("/joint"))
+    scene = foxglove.RunScene(ROBOT)
+    whole = [(p.topic, p.log_ns, p.message.SerializeToString())
+             for p in foxglove.foxglove_views(joint, "joint", 1_000, scene) if isinstance(p, foxglove.Proto)]
+    monkeypatch.setattr(foxglove, "BLOCK", 7)
+    blocks = [(p.topic, p.log_ns, p.message.SerializeToString())
+              for p in foxglove.foxglove_views(joint, "joint", 1_000, foxglove.RunScene(ROBOT))
+              if isinstance(p, foxglove.Proto)]
+    assert len(whole) > 2 * 7 * 2 and blocks == whole
