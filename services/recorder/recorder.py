@@ -38,9 +38,9 @@ Degrading loudly (docs/reliability.md, "Recorder"):
   64 KiB); once that works the folder is back, each run that lost messages gets them counted
   in a ``deltaplan.gap`` metadata at the start of its next part, and the incident stays in
   the health detail.
-* A writer that falls behind (more than 8 MiB waiting: plans coming faster than their JSON
-  views can be written) writes the raw payloads only, skipping the views (counted as
-  ``views_skipped``, logged), so that it catches up and its memory stays small.
+* A writer that falls behind (more than 8 MiB waiting: plans coming faster than their views
+  can be written) writes the raw payloads only, skipping the views, JSON and Foxglove (counted
+  as ``views_skipped``, logged), so that it catches up and its memory stays small.
 * A queue that drops is reported with an ``Error`` of code ``busy`` (at most every 5 s while it
   goes on).  A writer step that does not return for 10 s (a hung disk) degrades the health.
 * :meth:`Recorder.health` is the recorder's health (``ok`` / ``degraded``, one line why, the
@@ -92,7 +92,7 @@ TICK_EVERY = 0.5              # s: closes, probes and reports even while the que
 STALLED_AFTER = 10.0          # s the writer may spend in one step before its health says so
 MAX_PARTS_CACHE = 10_000
 MAX_REPORTED_OUTAGES = 16     # folders out at once that each get their Error (the rest: health)
-VIEWS_BACKLOG = 8 << 20       # bytes waiting beyond which the JSON views are skipped (raw kept)
+VIEWS_BACKLOG = 8 << 20       # bytes waiting beyond which the views are skipped (raw kept)
 
 
 class _Open:
@@ -252,8 +252,8 @@ class Recorder:
         return self.queue.put(key, payload, recv_ns)
 
     def handle(self, key: str, payload: bytes, recv_ns: int) -> None:
-        """Write one sample (raw payload, then its JSON views) to its file.  A disk error is
-        handled here (:meth:`_storage_failure`), never raised."""
+        """Write one sample (raw payload, then its JSON views and Foxglove channels) to its
+        file.  A disk error is handled here (:meth:`_storage_failure`), never raised."""
         try:
             msg: Message | None = decode(payload)
         except DeltaplanError:
@@ -306,12 +306,12 @@ class Recorder:
 
     def _skip_views(self) -> None:
         """The writer is behind (more than ``views_backlog`` bytes wait): this message goes in
-        raw only.  The JSON views cost ten times the raw write (a plan: 0.26 s against 0.03 s),
-        so a writer that skips them catches up, and the queue -- the recorder's memory -- stops
+        raw only.  The views (JSON and Foxglove channels) cost five times the raw write (a plan:
+        0.11 s against 0.02 s), so a writer that skips them catches up, and the queue -- the recorder's memory -- stops
         growing long before its bound; the raw payload, the record, is always kept."""
         self.views_skipped += 1
         if self.views_skipped == 1 or self.views_skipped % 1000 == 0:
-            log.warning("writer behind (%d bytes waiting): JSON views skipped, raw payloads kept "
+            log.warning("writer behind (%d bytes waiting): views skipped, raw payloads kept "
                         "(%d messages so far)", self.queue.bytes, self.views_skipped)
 
     def _write_views(self, entry: _Open, msg: Message, kind: str, recv_ns: int) -> None:
