@@ -82,6 +82,10 @@ class Console:
             table = points_table.table_from_rows(body.get("points"))
         except InputError as exc:
             raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=True)) from None
+        try:
+            table = table.with_frames(points_table.frames_from_json(body.get("frames")))
+        except InputError as exc:
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
         error_json.check_robot_limits_json(settings, table, self.robot)     # 422: above the robot's
         session = self.link.require_session()
         run = keys.new_run_id()
@@ -191,6 +195,7 @@ class Console:
         out: dict[str, Any] = {"robot": robot, "run": run, "files": [p.name for p in rec.paths],
                                "problems": rec.problems, "execution": ex, "plan": None, "error": None,
                                "rows": points_table.rows_from_table(dec.table) if dec.table is not None else None,
+                               "frames": points_table.frames_text(dec.table) if dec.table is not None else "",
                                "settings": dec.settings.to_dict() if dec.settings is not None else None}
         if rec.error is not None:
             segs = plan_view.segments_json(dec.plan) if dec.plan is not None else None

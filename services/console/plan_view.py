@@ -11,8 +11,9 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
+from shared.errors import PointError
 from shared.joint_trajectory import JointTrajectory
-from shared.points import PointTable
+from shared.points import PointTable, in_base
 from shared.reach import reach_fix
 from shared.report import Report
 from shared.segments import SegmentKind, SegmentPlan
@@ -21,7 +22,7 @@ from shared.trajectory import TcpTrajectory
 
 from services.console.error_json import plain_units
 from services.console.json_body import round_list
-from services.console.points_table import rows_from_table
+from services.console.points_table import frames_text, rows_from_table
 
 #: at most this many samples go to the browser per series (the violations' samples always do)
 MAX_SERIES = 3000
@@ -71,8 +72,15 @@ def segment_kinds_json() -> dict[str, dict[str, Any]]:
 
 
 def points_json(table: PointTable | None) -> list[dict[str, Any]]:
+    """The points as the 3D view draws them: index, name, position in the base frame [m] (a point
+    in a work-object frame moved into it, as the planner does; as typed when a frame is unknown:
+    that plan's error names the point), tool axis (None: no q4 / q5)."""
     if table is None:
         return []
+    try:
+        table = in_base(table)
+    except PointError:
+        pass
     out = []
     for i, p in enumerate(table.points):
         out.append({"index": i, "name": p.name, "pos": [p.x, p.y, p.z],
@@ -211,6 +219,7 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
         "hint": None if fix is None else plain_units(fix.hint()[0].upper() + fix.hint()[1:] + "."),
         "segments": segments_json(plan, task, report), "points": points_json(table),
         "rows": rows_from_table(table) if table is not None else None,
+        "frames": frames_text(table) if table is not None else "",
         "settings": None if resolved is None else resolved.to_dict(),
         "peaks": report.peaks_dict(), "series": series,
         "limits": report.limits,

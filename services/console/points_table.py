@@ -14,6 +14,7 @@ from typing import Any
 
 from shared import names
 from shared.errors import InputError, shorten
+from shared.frames import Frame, frame_line, merge
 from shared.points import COLUMNS, LIMITS_LINE, PointTable, parse_points, read_points
 from shared.settings import PlanSettings
 
@@ -198,14 +199,57 @@ def limits_json(table: PointTable) -> dict[str, str] | None:
     return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
 
 
+#: the longest frames text a request may carry [characters]: MAX_FRAMES lines of a few hundred
+MAX_FRAMES_TEXT = 32_768
+
+
+def frames_from_json(value: Any) -> tuple[Frame, ...]:
+    """The work-object frames of a request's ``frames`` field: text, one frame a line as a points
+    file's frame line without its ``# frame:`` (``NAME origin=X,Y,Z rpy=RX,RY,RZ``: m, deg; the
+    prefix is accepted too), blank lines skipped; None or "" none.  ApiError 400 for a non-text
+    value or one over MAX_FRAMES_TEXT; InputError naming the line (``row``) for a bad frame, a
+    name defined twice or more than MAX_FRAMES."""
+    if value is None or value == "":
+        return ()
+    if not isinstance(value, str):
+        raise ApiError(400, f"frames: must be text, not {json_type(value)}", field="frames", kind="input")
+    if len(value) > MAX_FRAMES_TEXT:
+        raise ApiError(400, f"frames: over {MAX_FRAMES_TEXT} characters", field="frames", kind="input")
+    found: list[Frame] = []
+    for row, line in enumerate(value.splitlines(), start=1):
+        text = line.strip()
+        if not text:
+            continue
+        frame = frame_line(text if text.startswith("#") else f"# frame: {text}", path="frames", row=row)
+        if frame is None:
+            raise InputError("not a frame line (NAME origin=X,Y,Z rpy=RX,RY,RZ)", path="frames", row=row)
+        found.append(frame)
+    try:
+        return merge(found)
+    except InputError as exc:
+        raise InputError(str(exc), path="frames") from None
+
+
+def frames_text(table: PointTable) -> str:
+    """The table's frames as the console's frames field shows them, one a line (the inverse of
+    :func:`frames_from_json`, to the precision of a points file's frame line)."""
+    return "\n".join(f.line().removeprefix("# frame: ") for f in table.frames)
+
+
+def frames_comment(frames: tuple[Frame, ...]) -> str:
+    """The ``# frame:`` lines of ``frames`` for an exported points file ("" for none)."""
+    return "".join(f.line() + "\n" for f in frames)
+
+
 def parse_csv_file(text: Any, filename: str = "points.csv") -> dict[str, Any]:
-    """``{"points": rows, "settings": limits_json}`` of an imported points file."""
+    """``{"points": rows, "settings": limits_json, "frames": frames_text}`` of an imported points
+    file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
     if text.startswith("\ufeff"):
         text = text[1:]
     table = parse_points(text, filename or "points.csv")
-    return {"points": rows_from_table(table), "settings": limits_json(table)}
+    return {"points": rows_from_table(table), "settings": limits_json(table), "frames": frames_text(table)}
 
 
 def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
@@ -220,14 +264,15 @@ def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
 
 def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
     """One shipped example as the table and the settings fields load it: ``{"name", "points",
-    "settings"}``; its limits line fills the limit fields (blank: the robot's)."""
+    "settings", "frames"}``; its limits line fills the limit fields (blank: the robot's), its
+    frame lines the frames field."""
     path = root / f"{name}.csv"
     if not names.is_valid_name(name) or not path.is_file():
         raise ApiError(404, f"no example {shorten(name)!r}: choose one of "
                             f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
     table = read_points(path)
     return {"name": name, "points": rows_from_table(table),
-            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, "")}
+            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, ""), "frames": frames_text(table)}
 
 
 def settings_from_json(data: Any) -> PlanSettings:

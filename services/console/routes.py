@@ -104,8 +104,14 @@ class ConsoleHandler(Handler):
             settings = points_table.settings_from_json(body.get("settings"))
         except InputError as exc:
             raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
-        # the limit fields as the file's limits line: the exported file plans as the console does
-        self._json(200, {"csv": points_table.limits_comment(settings) + points_table.rows_to_csv(rows)})
+        try:
+            frames = points_table.frames_from_json(body.get("frames"))
+        except InputError as exc:
+            raise json_body.ApiError.of(422, error_json.input_error_json(exc, table_rows=False)) from None
+        # the limit fields as the file's limits line, the frames as its frame lines: the exported
+        # file plans as the console does
+        self._json(200, {"csv": points_table.limits_comment(settings) + points_table.frames_comment(frames)
+                         + points_table.rows_to_csv(rows)})
 
     @route("POST", "/api/plan", need="operator")
     def post_plan(self) -> None:

@@ -17,6 +17,7 @@ const HEADINGS = {
   q5: ["q5", "Wrist angle q5."],
   v: ["Speed v", "Speed at the end of the line arriving at this point (only where the corner is blended). Blank = the speed limit."],
   v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
+  frame: ["Frame", "The work-object frame this point's x, y, z are given in (the frames are defined below the table). Blank = the robot's base frame."],
 };
 
 function setColumns(columns) {
@@ -43,6 +44,7 @@ const S = {
   info: null,
   points: [],
   settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false},
+  frames: "",           // the work-object frames, one a line: NAME origin=X,Y,Z rpy=RX,RY,RZ (m, deg)
   plan: null,           // the last plan (or the opened recording)
   planSegments: null,   // segments of a failed plan (the segmenter's answer), else null
   stale: false,         // points or settings changed since the plan
@@ -158,13 +160,14 @@ function toast(text, ms = 2600) {
 // ====================================================================== persistence
 
 function save() {
-  try { localStorage.setItem(STORE, JSON.stringify({points: S.points, settings: S.settings})); } catch (e) { /* private mode */ }
+  try { localStorage.setItem(STORE, JSON.stringify({points: S.points, settings: S.settings, frames: S.frames})); } catch (e) { /* private mode */ }
 }
 function load() {
   try {
     const d = JSON.parse(localStorage.getItem(STORE) || "null");
     if (d && Array.isArray(d.points)) S.points = d.points;
     if (d && d.settings) Object.assign(S.settings, d.settings);
+    if (d && typeof d.frames === "string") S.frames = d.frames;
   } catch (e) { /* ignore */ }
 }
 
@@ -298,12 +301,19 @@ async function importFile(file) {
   }
   S.points = r.data.points;
   applyFileLimits(r.data.settings);
+  setFrames(r.data.frames);
   S.error = null;
   S.plan = null; S.planSegments = null; S.recorded = null; S.stale = false;
   box.classList.add("ok");
   box.textContent = `Imported ${S.points.length} points from ${file.name}.`;
   setTimeout(() => box.classList.add("hidden"), 4000);
   changed(true);
+}
+
+function setFrames(text) {
+  // the frame lines of a points file (an example's, an imported one's, a recorded run's)
+  S.frames = text || "";
+  $("set-frames").value = S.frames;
 }
 
 function applyFileLimits(settings) {
@@ -335,12 +345,13 @@ async function loadExample() {
   }
   S.points = r.data.points.map(row => ({...blankRow(row.name), ...row}));
   applyFileLimits(r.data.settings);
+  setFrames(r.data.frames);
   S.error = null; S.recorded = null;
   changed(true);
 }
 
 async function exportCsv() {
-  const r = await call("POST", "/api/points/csv", {points: S.points, settings: settingsForPlan()});
+  const r = await call("POST", "/api/points/csv", {points: S.points, settings: settingsForPlan(), frames: S.frames});
   if (!r.ok) { toast(r.data.error.message); return; }
   const blob = new Blob([r.data.csv], {type: "text/csv"});
   const a = el("a", {href: URL.createObjectURL(blob), download: "points.csv"});
@@ -369,6 +380,9 @@ function bindSettings() {
     f.checked = !!S.settings[k];
     f.addEventListener("change", () => { S.settings[k] = f.checked; changed(); });
   }
+  const fr = $("set-frames");
+  fr.value = S.frames;
+  fr.addEventListener("input", () => { S.frames = fr.value; changed(); });
 }
 
 function settingsPlaceholders() {
@@ -411,7 +425,7 @@ async function plan() {
   btn.textContent = "Planning…";
   $("plan-status").className = "plan-status";
   $("plan-status").textContent = "Planning through the services…";
-  const r = await call("POST", "/api/plan", {points: S.points, settings: settingsForPlan()});
+  const r = await call("POST", "/api/plan", {points: S.points, settings: settingsForPlan(), frames: S.frames});
   S.planning = false;
   btn.disabled = isViewer();
   btn.innerHTML = "&#9654; Plan trajectory";
@@ -484,10 +498,36 @@ function renderAll() {
 
 // ====================================================================== 3D
 
+function framesByName() {
+  // the frames field's frames, name -> {o: origin [m], r: R = Rz Ry Rx (rows)}, for the preview
+  // (the planner's rule is shared/frames.py; tests/services/console/test_browser.py checks that the
+  // preview puts every point where the planned path has it); a line that does not parse is skipped
+  const out = {};
+  for (const line of (S.frames || "").split("\n")) {
+    const m = line.replace(/^#\s*frame\s*:/i, "").trim().match(/^(\S+)(.*)$/);
+    if (!m) continue;
+    const o = (m[2].match(/origin=(\S+)/) || [])[1], a = (m[2].match(/rpy=(\S+)/) || [])[1] || "0,0,0";
+    const ov = (o || "").split(",").map(Number), av = a.split(",").map(v => Number(v) * Math.PI / 180);
+    if (ov.length !== 3 || av.length !== 3 || ov.concat(av).some(v => !Number.isFinite(v))) continue;
+    const [cx, sx, cy, sy, cz, sz] = [Math.cos(av[0]), Math.sin(av[0]), Math.cos(av[1]), Math.sin(av[1]), Math.cos(av[2]), Math.sin(av[2])];
+    out[m[1]] = {o: ov, r: [[cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
+      [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx], [-sy, cy * sx, cy * cx]]};
+  }
+  return out;
+}
+
+function inBase(p, x, y, z, frames) {
+  // a typed point's position in the base frame (its frame cell names one of the frames field's)
+  const f = p.frame ? frames[String(p.frame).trim()] : null;
+  if (!f) return [x, y, z];
+  return f.r.map((row, k) => f.o[k] + row[0] * x + row[1] * y + row[2] * z);
+}
+
 function pointsXYZ() {
   const out = {x: [], y: [], z: [], text: [], idx: []};
+  const frames = framesByName();
   S.points.forEach((p, i) => {
-    const x = num(p.x), y = num(p.y), z = num(p.z);
+    const [x, y, z] = inBase(p, num(p.x), num(p.y), num(p.z), frames);
     if ([x, y, z].some(v => v === null || Number.isNaN(v))) return;
     out.x.push(x); out.y.push(y); out.z.push(z); out.text.push(p.name || `#${i + 1}`); out.idx.push(i);
   });
@@ -508,8 +548,9 @@ function wristTrace(points) {
 
 function tablePointsWithDirs() {
   const out = [];
+  const frames = framesByName();
   for (const p of S.points) {
-    const x = num(p.x), y = num(p.y), z = num(p.z), q4 = num(p.q4), q5 = num(p.q5);
+    const [x, y, z] = inBase(p, num(p.x), num(p.y), num(p.z), frames), q4 = num(p.q4), q5 = num(p.q5);
     if ([x, y, z].some(v => v === null || Number.isNaN(v))) continue;
     let dir = null;
     if (q4 !== null && q5 !== null && !Number.isNaN(q4) && !Number.isNaN(q5)) {
@@ -1004,14 +1045,14 @@ async function openRun(robot, run) {
   stopPolling();
   if (d.plan) {
     S.plan = d.plan; S.plan.recorded = true; S.planSegments = null; S.error = null; S.stale = false;
-    S.recorded = {robot, run, rows: d.rows, settings: d.settings};
+    S.recorded = {robot, run, rows: d.rows, settings: d.settings, frames: d.frames};
     S.exec = {run, timer: null, last: {...d.execution, samples: d.plan.samples, command: null, tcp: null, index: null, t: null}, finishedAt: null};
     hideBanner();
     renderStatus();
     show("trajectory");
   } else if (d.error) {
     S.plan = null; S.error = d.error; S.planSegments = d.segments || null;
-    S.recorded = {robot, run, rows: d.rows, settings: d.settings};
+    S.recorded = {robot, run, rows: d.rows, settings: d.settings, frames: d.frames};
     showBanner(`Recorded run ${run} ended with an error: ${d.error.text || d.error.message}`, d.rows ? null : null);
     if (d.rows) loadRecordedPoints(true);
     renderAll();
@@ -1030,6 +1071,7 @@ function loadRecordedPoints(keepError) {
     for (const k of ["strict", "path_limits"]) { S.settings[k] = !!rec.settings[k]; $(`set-${k}`).checked = S.settings[k]; }
     for (const k of ["v_max", "a_max", "j_max", "cycle"]) $(`set-${k}`).value = S.settings[k];
   }
+  setFrames(rec.frames);
   if (!keepError) S.error = null;
   save();
   renderPoints();

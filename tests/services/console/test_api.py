@@ -436,6 +436,45 @@ def test_examples_load_with_their_limits_line(offline):
     assert points_table.parse_csv_file(text)["settings"] == LIMITS
 
 
+FIXTURE = EXAMPLE.parent / "fixture_frame.csv"
+
+
+def test_an_example_in_a_frame_loads_with_its_frames_and_exports_them(offline):
+    status, _h, body = _req(offline + "/api/examples/fixture_frame", headers={})
+    out = json.loads(body)
+    assert status == 200 and out["frames"] == "fixture origin=0.05,-0.02,-1.4 rpy=2,0,30"
+    assert [r["frame"] for r in out["points"]] == ["", "fixture", "fixture", "fixture", "fixture", ""]
+    status, _h, body = _req(offline + "/api/points/csv", {"points": out["points"], "settings": out["settings"],
+                                                          "frames": out["frames"]})
+    text = json.loads(body)["csv"]
+    assert status == 200 and "# frame: fixture origin=0.05,-0.02,-1.4 rpy=2,0,30\n" in text
+    assert text.splitlines()[2].endswith(",frame")      # the column only where a row uses it
+    again = points_table.parse_csv_file(text)
+    assert again["frames"] == out["frames"] and again["points"] == out["points"]
+
+
+@pytest.mark.parametrize("frames, status, words", [
+    ("fixture origin=0,0,-1.4\nplate origin=0,0", 422, "frames, row 2: frame line: origin='0,0' is not three"),
+    ("a origin=0,0,0\na origin=1,0,0", 422, "frame 'a' is defined twice"),
+    ("base origin=0,0,0", 422, "is the robot's base frame"),
+    (["a origin=0,0,0"], 400, "frames: must be text"),
+    ("x" * 40_000, 400, "frames: over 32768 characters"),
+])
+def test_bad_frames_are_refused_before_the_bus_naming_the_line(offline, frames, status, words):
+    got, _h, body = _req(offline + "/api/plan", {"points": example_rows(), "settings": LIMITS, "frames": frames})
+    assert got == status and words in json.loads(body)["error"]["message"], body
+
+
+def test_a_plan_in_a_frame_through_the_bus_is_the_in_process_plan(stack):
+    ex = points_table.example_json("fixture_frame")
+    status, out = stack.post("/api/plan", {"points": ex["points"], "settings": ex["settings"], "frames": ex["frames"]})
+    assert status == 200, out
+    table = read_points(FIXTURE)
+    res = plan_points(table, ROBOT, PlanSettings().with_file_limits(table.limits))
+    assert out["ok"] and out["duration"] == res.report.duration and out["frames"] == ex["frames"]
+    assert out["series"]["pos"][0][:3] == np.round(res.task.pos[:3 * out["stride"]:out["stride"], 0], 7).tolist()
+
+
 def test_an_unreachable_point_has_a_hint_and_no_machine_csv():
     table = read_points(str(DATA / "out_of_reach.csv"))
     res = plan_points(table, ROBOT, PlanSettings())

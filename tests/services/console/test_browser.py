@@ -5,6 +5,7 @@ Each test keeps a screenshot under test-artifacts/console/."""
 from __future__ import annotations
 
 import csv
+import math
 import time
 
 import pytest
@@ -262,6 +263,33 @@ def test_load_example_brings_its_limits_line_and_plans_with_no_limits_typed(page
     assert page.get_attribute("#dl-machine", "href") is None and page.get_attribute("#dl-report", "href")
 
 
+def test_an_example_in_a_work_object_frame_plans_and_a_wrong_frame_names_its_row(page, stack):
+    """The fixture example brings its frame into the frames field and its points' frame cells;
+    it plans; a point naming a frame that is not defined is shown at its row."""
+    page.wait_for_function("document.querySelectorAll('#example-name option').length >= 5")
+    page.select_option("#example-name", "fixture_frame")
+    page.click("#load-example")
+    page.wait_for_function("window.deltaplanConsole.points.length === 6")
+    assert page.input_value("#set-frames") == "fixture origin=0.05,-0.02,-1.4 rpy=2,0,30"
+    assert page.input_value('input[aria-label="frame at row 2"]') == "fixture"
+    plan = plan_and_wait(page, ok=True)
+    assert plan["frames"] == "fixture origin=0.05,-0.02,-1.4 rpy=2,0,30"
+    # the 3D preview puts each typed point where the planner has it, in the base frame
+    page.click("#tab-points")
+    pts = trace_of(page, "preview3d", "Points")
+    base = [p["pos"] for p in plan["points"]]
+    assert pts is not None and len(pts["x"]) == len(base) == 6
+    for i, (x, y, z) in enumerate(base):
+        assert (pts["x"][i], pts["y"][i], pts["z"][i]) == pytest.approx((x, y, z), abs=1e-9)
+    assert base[1][2] == pytest.approx(-1.4 - 0.005 * math.cos(math.radians(2)), abs=1e-9)
+    shot(page, "fixture-frame")
+    page.fill("#set-frames", "plate origin=0.05,-0.02,-1.4 rpy=2,0,30")
+    page.click("#tab-points")
+    plan_and_wait(page)
+    msg = page.inner_text("#points-body tr[data-error-row='1']")
+    assert "Point B" in msg and "unknown frame 'fixture'" in msg, msg
+
+
 def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     """The console has no column list of its own: /api/info ``columns`` (shared.points) builds
     the table's header and cells, with the points file's units."""
@@ -269,11 +297,12 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"]  # the thesis's table
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame"]  # the thesis's table
+    # and the work-object frame
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
