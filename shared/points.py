@@ -2,16 +2,18 @@
 
 Columns ``name,x,y,z,rho,arc,q4,q5,v,v_blend`` in m, m, m, m, 0/1, deg, deg, m/s, m/s, plus the
 optional ``v_max,a_max,j_max`` (m/s, m/s^2, m/s^3) that override the TCP limits for the segments
-arriving at that point.  A comment line ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the
-TCP limits the file is meant for (:func:`limits_line`; the command line's options win over it,
-the robot's limits cap both).  Only ``x,y,z`` are required; a blank cell means "not given".  Inside,
-q4 / q5 are radians.
+arriving at that point, and ``move``: how the robot gets to the point (:class:`MoveKind`: ``lin``
+the default, ``circ`` the arc flag, ``ptp`` a joint move).  A comment line
+``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the TCP limits the file is meant for
+(:func:`limits_line`; the command line's options win over it, the robot's limits cap both).
+Only ``x,y,z`` are required; a blank cell means "not given".  Inside, q4 / q5 are radians.
 """
 from __future__ import annotations
 
 import math
 import re
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +29,19 @@ REQUIRED = ("x", "y", "z")
 MAX_POINT_NAME = 100
 #: the unit of each column as the file gives it ("" for none); inside, q4 / q5 are rad
 UNITS = {"name": "", "x": "m", "y": "m", "z": "m", "rho": "m", "arc": "0/1", "q4": "deg", "q5": "deg",
-         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3"}
+         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "move": ""}
+
+
+class MoveKind(StrEnum):
+    """How the robot gets to a point (the ``move`` column; blank: ``lin``): ``lin`` a straight
+    line (blended where the point has a radius), ``circ`` the middle point of a 3-point arc (the
+    same as the arc flag), ``ptp`` a joint move from the previous point (every axis on one
+    synchronised S-curve; the TCP path is the forward kinematics of a straight line in joint
+    space, checked like any other)."""
+
+    LIN = "lin"
+    CIRC = "circ"
+    PTP = "ptp"
 
 
 @payload
@@ -36,8 +50,10 @@ class Point(Payload):
     (one declaration; a nested record on the wire, see docs/messages.md): position [m], blend
     radius [m], arc flag, wrist angles ``q4`` / ``q5`` [rad] (None: not defined here), speeds
     [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``row`` the line of the
-    points file (0 when not from a file).  Construction checks the types and that every number
-    is finite; the cell rules (signs, q4 with q5, name length) are :func:`check_values`."""
+    points file (0 when not from a file), ``move`` how the robot gets here.  Construction checks
+    the types and that every number is finite, and makes ``arc`` and ``move`` agree (``arc``
+    is ``move == circ``: a point with the arc flag is a ``circ`` move); the cell rules (signs,
+    q4 with q5, name length, the arc flag with a ``ptp`` move) are :func:`check_values`."""
 
     name: str
     x: float
@@ -52,7 +68,15 @@ class Point(Payload):
     v_max: float | None = None
     a_max: float | None = None
     j_max: float | None = None
+    move: MoveKind = MoveKind.LIN
     row: int = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.arc and self.move == MoveKind.LIN:
+            object.__setattr__(self, "move", MoveKind.CIRC)
+        elif self.move == MoveKind.CIRC and not self.arc:
+            object.__setattr__(self, "arc", True)
 
     @property
     def position(self) -> np.ndarray:
@@ -77,6 +101,8 @@ if set(UNITS) != set(COLUMNS):  # pragma: no cover - a column added without its 
 
 
 def _kind(name: str) -> str:
+    if name == "move":
+        return "choice"
     described = Point._specs[name].describe().removesuffix(" | None")
     return {"str": "text", "bool": "flag", "float": "number"}[described]
 
@@ -84,10 +110,16 @@ def _kind(name: str) -> str:
 def columns() -> list[dict[str, object]]:
     """The points file's columns for a front end (the console's table and its ``/api/info``),
     in file order: ``name``; ``unit`` as the file gives it; ``optional``; ``kind`` (``text``,
-    ``flag``, ``number``, from the Point field's type); ``limit`` (a TCP limit override,
-    ``v_max`` / ``a_max`` / ``j_max``)."""
-    return [{"name": c, "unit": UNITS[c], "optional": c not in REQUIRED, "kind": _kind(c),
-             "limit": c in TCP_LIMITS} for c in COLUMNS]
+    ``flag``, ``number``, from the Point field's type; ``choice`` for ``move``, with its
+    ``choices``); ``limit`` (a TCP limit override, ``v_max`` / ``a_max`` / ``j_max``)."""
+    out: list[dict[str, object]] = []
+    for c in COLUMNS:
+        col: dict[str, object] = {"name": c, "unit": UNITS[c], "optional": c not in REQUIRED, "kind": _kind(c),
+                                  "limit": c in TCP_LIMITS}
+        if c == "move":
+            col["choices"] = [m.value for m in MoveKind]
+        out.append(col)
+    return out
 
 
 @dataclass(frozen=True)
@@ -181,6 +213,7 @@ def points_from_table(table: Table) -> PointTable:
             col = "q5" if q5 is None else "q4"
             raise InputError("q4 and q5 define the orientation together: give both or neither",
                              path=table.path, row=row, column=col)
+        move = _move_cell(table, i, row, arc_v == 1.0)
         speeds = {}
         for col in ("v", "v_blend", "v_max", "a_max", "j_max"):
             value = table.cell_float(i, col)
@@ -190,8 +223,26 @@ def points_from_table(table: Table) -> PointTable:
             speeds[col] = value
         points.append(Point(name=name, x=x, y=y, z=z, rho=rho, arc=arc_v == 1.0,
                             q4=None if q4 is None else math.radians(q4),
-                            q5=None if q5 is None else math.radians(q5), row=row, **speeds))
+                            q5=None if q5 is None else math.radians(q5), row=row, move=move, **speeds))
     return PointTable(tuple(points), table.path, limits_line(table))
+
+
+def _move_cell(table: Table, i: int, row: int, arc: bool) -> MoveKind:
+    """The ``move`` cell of row i (blank: ``circ`` with the arc flag, else ``lin``; case and
+    spaces ignored); InputError naming the row for another word or a ``ptp`` / ``lin`` move
+    with the arc flag."""
+    text = table.rows[i][table.header.index("move")].strip().lower() if "move" in table.header else ""
+    if not text:
+        return MoveKind.CIRC if arc else MoveKind.LIN
+    try:
+        move = MoveKind(text)
+    except ValueError:
+        raise InputError(f"move must be one of {', '.join(m.value for m in MoveKind)} (blank: lin), got "
+                         f"{shorten(text)!r}", path=table.path, row=row, column="move", value=text) from None
+    if arc and move != MoveKind.CIRC:
+        raise InputError(f"the arc flag makes this point the middle of an arc (move circ), not a {move} move",
+                         path=table.path, row=row, column="move", value=text)
+    return move
 
 
 def check_values(table: PointTable) -> PointTable:
@@ -220,6 +271,9 @@ def check_values(table: PointTable) -> PointTable:
         if (p.q4 is None) != (p.q5 is None):
             raise PointError(p.name, "q4 and q5 define the orientation together: give both or neither",
                              field="q5" if p.q5 is None else "q4", index=i)
+        if p.arc and p.move != MoveKind.CIRC:
+            raise PointError(p.name, f"the arc flag makes this point the middle of an arc (move circ), not a "
+                             f"{p.move} move", field="move", value=str(p.move), index=i)
     return table
 
 

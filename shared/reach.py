@@ -19,6 +19,7 @@ from shared.checks import Cause, cause_of, pose_problems
 from shared.config import RobotConfig
 from shared.points import PointTable
 from shared.report import CheckName, Report
+from shared.segments import SegmentKind
 from shared.trajectory import TcpTrajectory
 
 #: the search along each axis: steps of STEP [m] up to REACH_SEARCH [m], then refined to FINE [m]
@@ -37,7 +38,8 @@ class ReachFix:
     ``distance`` [m] in ``direction`` (-1: lower the coordinate, +1: raise it) to reach the
     zone's edge at ``bound`` [m]; ``reason`` what fails just outside it; ``on_point`` False when
     the point itself is in the zone and only the path near it leaves (``at`` (3,) [m] the path's
-    pose the distance is of)."""
+    pose the distance is of); ``joint_move`` the name of the joint move (``ptp`` segment) that
+    path is on ("" for another kind: its path follows the joints, not the points)."""
 
     point: str
     index: int
@@ -48,6 +50,7 @@ class ReachFix:
     reason: str
     on_point: bool
     at: tuple[float, float, float]
+    joint_move: str = ""
 
     def hint(self) -> str:
         """One line: ``move point B: its z is 0.317 m above the reachable zone (...)``."""
@@ -60,6 +63,10 @@ class ReachFix:
         if self.on_point:
             return f"move point {self.point}: its {self.axis} is {self.distance:.3f} m {where} {edge}"
         p = self.at
+        if self.joint_move:
+            return (f"the joint move {self.joint_move} leaves the reachable zone at ({p[0]:.4f}, {p[1]:.4f}, "
+                    f"{p[2]:.4f}) m (its path follows the joints; beyond it {self.reason}): add a point between "
+                    f"its ends or make it a lin move")
         return (f"move point {self.point} or its neighbours: the path near it, at ({p[0]:.4f}, {p[1]:.4f}, "
                 f"{p[2]:.4f}) m, has its {self.axis} {self.distance:.3f} m {where} {edge}")
 
@@ -140,14 +147,16 @@ def reach_fix(points: PointTable, task: TcpTrajectory, report: Report, robot: Ro
     outside = ~_feasible(_problems(pos, q45, robot))
     order = np.lexsort((dist, ~outside))                                        # outside first, then nearest
     i = int(order[0])
-    if outside[i]:
-        at, wrist = pos[i], q45[i]
-    else:                      # only the path leaves: the middle of the stretch (the worst sample of one)
+    at, wrist = pos[i], q45[i]
+    joint_move = ""
+    if not outside[i]:         # only the path leaves: the middle of the stretch (the worst sample of one)
         k = int(idx[idx.size // 2])
         at, wrist = task.pos[k], task.q45[k]
+        seg = task.segments[int(task.segment[k])]
+        joint_move = seg.name if seg.kind == SegmentKind.PTP else ""
     edge = nearest_edge(np.asarray(at, dtype=float), np.asarray(wrist, dtype=float), robot)
     if edge is None:
         return None
     axis, direction, distance, bound, reason = edge
     return ReachFix(points.points[i].name, i, axis, direction, distance, bound, reason, bool(outside[i]),
-                    (float(at[0]), float(at[1]), float(at[2])))
+                    (float(at[0]), float(at[1]), float(at[2])), joint_move)

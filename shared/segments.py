@@ -2,8 +2,9 @@
 
 A segment is one piece of the path with its boundary speeds and TCP limits:
 ``line`` (S-curve), ``arc`` (S-curve from rest to rest), ``blend`` (quintic law with a mid speed;
-its geometry is a PH quintic, or a straight piece of length 2 rho at a collinear corner) and
-``reorient`` (the TCP stays, the wrist turns).  Speeds in m/s, limits in m/s, m/s^2, m/s^3,
+its geometry is a PH quintic, or a straight piece of length 2 rho at a collinear corner),
+``reorient`` (the TCP stays, the wrist turns) and ``ptp`` (a joint move from rest to rest:
+a straight line in joint space, :class:`shared.joint_move.JointMove`).  Speeds in m/s, limits in m/s, m/s^2, m/s^3,
 wrist angles in rad.
 """
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from shared import geometry as geo
 from shared.errors import InputError
+from shared.joint_move import JointMove
 from shared.schema import Payload, payload
 from shared.settings import PlanSettings
 
@@ -28,10 +30,11 @@ class SegmentKind(StrEnum):
     ARC = "arc"            # a 3-point circular arc, S-curve from rest to rest
     BLEND = "blend"        # the rounded corner at a point: PH quintic (or straight) geometry
     REORIENT = "reorient"  # the TCP stays, the wrist turns
+    PTP = "ptp"            # a joint move: all five axes on one S-curve, rest to rest
 
 
 KINDS = tuple(SegmentKind)
-_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
+_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend, "joint": JointMove}
 
 
 # --------------------------------------------------------------------------- wire records
@@ -73,8 +76,20 @@ class PHBlendGeometry(Payload):
     rho: float
 
 
-_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry]] = {
-    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry}
+@payload
+class JointGeometry(Payload):
+    """A :class:`shared.joint_move.JointMove`: joints ``q_start`` / ``q_end`` (5,) [rad] and
+    the TCP positions ``start`` / ``end`` (3,) [m] they reach."""
+
+    type: Literal["joint"] = "joint"
+    q_start: list[float]
+    q_end: list[float]
+    start: list[float]
+    end: list[float]
+
+
+_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry] | type[JointGeometry]] = {
+    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry, "joint": JointGeometry}
 
 
 @payload
@@ -87,7 +102,7 @@ class SegmentRecord(Payload):
     index: int
     kind: SegmentKind
     name: str
-    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | None
+    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | JointGeometry | None
     point: int
     v_start: float
     v_end: float
@@ -214,6 +229,9 @@ class Segment:
             raise InputError(f"{label}: a reorientation needs position, q_from and q_to")
         if kind != SegmentKind.REORIENT and seg.geometry is None:
             raise InputError(f"{label}: a {kind} needs its geometry")
+        if (kind == SegmentKind.PTP) != isinstance(seg.geometry, JointMove):
+            raise InputError(f"{label}: a {kind} {'needs' if kind == SegmentKind.PTP else 'cannot have'} a "
+                             "joint geometry")
         return seg
 
 

@@ -11,7 +11,10 @@ Validation rules (each error names the point and field):
 - two consecutive points at the same position are a reorientation: both define the orientation,
   it changes, and neither has a blend;
 - ``v_blend`` only where there is a blend; ``v`` only where the path goes on without stopping
-  (at a blend), since a line that ends at a corner or at the end stops there.
+  (at a blend), since a line that ends at a corner or at the end stops there;
+- a ``ptp`` move (a joint move from the previous point) is not at the first point, does not end
+  an arc, starts and ends at rest (no blend at either end: a stop point) and has the
+  orientation defined at both ends (its joints are the IK of both poses, which must be in reach).
 A collinear corner with a blend is planned as a straight piece of length 2 rho with the quintic
 law; a full reversal cannot be blended (error naming the point).
 """
@@ -22,10 +25,12 @@ import math
 import numpy as np
 
 from shared import geometry as geo
+from shared import kinematics as kin
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
+from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
-from shared.points import Point, PointTable, check_robot_limits
+from shared.points import MoveKind, Point, PointTable, check_robot_limits
 from shared.segments import Keyframe, Segment, SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
 
@@ -78,6 +83,23 @@ def validate(points: PointTable) -> None:
             for p, k in ((a, i - 1), (b, i)):
                 if p.rho > 0:
                     raise PointError(p.name, "no blend at a reorientation", field="rho", value=p.rho, index=k)
+    if first.move == MoveKind.PTP:
+        raise PointError(first.name, "the first point has no move to it: a ptp move goes from the point "
+                         "before", field="move", value="ptp", index=0)
+    for i in range(1, n):
+        a, b = pts[i - 1], pts[i]
+        if b.move != MoveKind.PTP:
+            continue
+        if a.arc:
+            raise PointError(b.name, f"ends the arc through {a.name}: it cannot be a ptp move as well",
+                             field="move", value="ptp", index=i)
+        for p, k in ((a, i - 1), (b, i)):
+            if p.rho > 0:
+                raise PointError(p.name, "no blend at either end of a ptp move (a joint move starts and ends "
+                                 "at rest)", field="rho", value=p.rho, index=k)
+            if not p.has_orientation:
+                raise PointError(p.name, "a ptp move needs the wrist orientation (q4, q5) at both its ends",
+                                 field="q4", index=k)
     for i, p in enumerate(pts):
         if p.arc and p.rho > 0:
             raise PointError(p.name, "no blend at an arc point", field="rho", value=p.rho, index=i)
@@ -140,6 +162,20 @@ def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits 
                    first_index=1)
 
 
+def _joint_move(a: Point, b: Point, j: int, robot: RobotConfig) -> JointMove:
+    """The joint move from point a to point b (index j): the joints of both poses by the IK;
+    PointError naming the point out of reach or singular."""
+    wa, wb = a.orientation, b.orientation
+    assert wa is not None and wb is not None  # validate: both ends define the orientation
+    ik = kin.inverse(np.array([a.position, b.position]), np.array([wa, wb]), robot, strict=False)
+    for k, (p, idx) in enumerate(((a, j - 1), (b, j))):
+        if not ik.ok[k]:
+            what = "out of the robot's reach" if ik.unreachable[k] else "singular"
+            raise PointError(p.name, f"the pose of this end of ptp move {a.name}-{b.name} is {what}", field="x",
+                             value=p.x, index=idx)
+    return JointMove(ik.q[0], ik.q[1], a.position, b.position)
+
+
 def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig) -> SegmentPlan:
     """Validate the points, check the limits of a run (:func:`check_limits`, before any work)
     and build the segments (lines, arcs, blends, reorientations).
@@ -167,6 +203,13 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     j = 1
     while j < n:
         a, b = pts[j - 1], pts[j]
+        if b.move == MoveKind.PTP:
+            vmax, amax, jmax = _limits(b, settings)
+            add(kind=SegmentKind.PTP, name=f"PTP {a.name}-{b.name}", geometry=_joint_move(a, b, j, robot),
+                point=j, v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
+            cur, v_in = b.position, 0.0
+            j += 1
+            continue
         if _same(a, b):
             vmax, amax, jmax = _limits(b, settings)
             add(kind=SegmentKind.REORIENT, name=f"Reorientation at {b.name}", geometry=None, point=j,

@@ -26,7 +26,9 @@ way by O(ds): on a 1.2 mm blend radius at the robot's limits, 0.4 % ABOVE a traj
 keeps the limits (docs/fastest.md).  Curved segments get a spacing of at most
 ``CURVED_SPACING / kappa_max``.
 
-A reorientation adds the rest-to-rest time of its wrist move under the A4 / A5-shaft
+A joint move (``ptp``) is a chain of its own and adds the rest-to-rest time of its slowest axis
+under the axes' velocity and acceleration limits.  A reorientation adds the rest-to-rest time
+of its wrist move under the A4 / A5-shaft
 velocity and acceleration limits (bang-bang, no jerk limit).
 
 The wrist along a chain: where the orientation changes between two keyframes while the TCP
@@ -47,6 +49,7 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
+from shared.joint_move import ptp_rates
 from shared.segments import SegmentKind, SegmentPlan
 
 __all__ = ["ChainPath", "Bound", "chains", "chain_path", "time_optimal_bound", "bound_details",
@@ -103,7 +106,7 @@ def chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     out: list[list[int]] = []
     cur: list[int] = []
     for seg in plan.segments:
-        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
+        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT, SegmentKind.PTP):
             if cur:
                 out.append(cur)
                 cur = []
@@ -282,6 +285,13 @@ def _reorient_time(seg, robot: RobotConfig) -> float:
     if not math.isfinite(v):
         return 0.0
     return rest_to_rest_time(1.0, v, a)
+
+
+def _ptp_time(seg, robot: RobotConfig) -> float:
+    """A joint move's least time under the axes' velocity and acceleration limits alone (its
+    normalised profile without the jerk limit and the TCP's)."""
+    v, a, _ = ptp_rates(seg.geometry.delta, robot)
+    return rest_to_rest_time(1.0, v, a) if math.isfinite(v) else 0.0
 
 
 def _row_min(a: np.ndarray) -> np.ndarray:
@@ -562,8 +572,9 @@ def bound_details(plan: SegmentPlan, robot: RobotConfig, *, tcp: bool = True, jo
     seg_a = np.array([s.a_max for s in plan.segments])
     for idx in chains(plan):
         first = plan.segments[idx[0]]
-        if first.kind == SegmentKind.REORIENT:
-            t = _reorient_time(first, robot) if joints else 0.0
+        if first.kind in (SegmentKind.REORIENT, SegmentKind.PTP):
+            t = (_reorient_time(first, robot) if first.kind == SegmentKind.REORIENT else _ptp_time(first, robot)) \
+                if joints else 0.0
             per_chain.append((idx, t))
             profiles.append((np.zeros(1), np.zeros(1)))
             total += t

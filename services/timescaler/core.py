@@ -1,8 +1,10 @@
 """The timescaler: segments -> the TCP trajectory sampled at the PLC cycle.
 
 Motion laws: S-curves on lines (boundary speeds from the segmenter) and arcs (rest to rest), the
-quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations.  The
-wrist is interpolated between the points that define it (``services.timescaler.wrist``).
+quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations, one
+normalised S-curve for all five axes on joint moves (``services.timescaler.ptp``; the TCP
+samples are the FK of the joint samples).  The wrist is interpolated between the points that
+define it (``services.timescaler.wrist``); over a joint move it follows the move's own profile.
 
 Sampling with overrun carry (thesis 3.4): the samples are the continuous piecewise trajectory
 evaluated at t_k = k * cycle, k = 0..K, with K = ceil(duration / cycle); the last sample, at or
@@ -19,12 +21,14 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
+from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentKind, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
 
 from services.timescaler.bound import time_optimal_bound
+from services.timescaler.ptp import ptp_law
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
@@ -63,6 +67,9 @@ def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, 
             raise ValueError(f"reorientation {seg.name} has no q_from / q_to")
         prof = wrist_profile(seg.q_to[0] - seg.q_from[0], seg.q_to[1] - seg.q_from[1], robot, seg.name)
         return None, 0.0 if prof is None else prof.duration
+    if seg.kind == SegmentKind.PTP:
+        law = ptp_law(seg, robot)
+        return law, law.duration
     raise ValueError(f"unknown segment kind {seg.kind!r}")
 
 
@@ -124,8 +131,10 @@ def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int,
 
 
 def wrist_spans(timed: tuple[TimedSegment, ...], plan: SegmentPlan, robot: RobotConfig) -> tuple[WristSpan, ...]:
-    """The wrist motion between consecutive keyframes."""
+    """The wrist motion between consecutive keyframes; over a joint move (whose two ends are
+    keyframes) the move's own profile, so q4 and q5 stay on the move's line in joint space."""
     times = point_times(timed, plan)
+    ptp = {ts.segment.point: ts for ts in timed if ts.segment.kind == SegmentKind.PTP}
     spans = []
     for ka, kb in zip(plan.keyframes, plan.keyframes[1:]):
         for k in (ka, kb):
@@ -133,6 +142,10 @@ def wrist_spans(timed: tuple[TimedSegment, ...], plan: SegmentPlan, robot: Robot
                 name = plan.point_names[k.point]
                 raise PointError(name, "the orientation cannot be defined at the middle point of an arc; "
                                  "define it at the arc's end points", field="q4", index=k.point)
+        move = ptp.get(kb.point)
+        if move is not None and ka.point == kb.point - 1 and isinstance(move.law, SCurve):
+            spans.append(WristSpan(move.t_start, move.t_end, (ka.q4, ka.q5), (kb.q4, kb.q5), move.law))
+            continue
         dq4, dq5 = kb.q4 - ka.q4, kb.q5 - ka.q5
         label = f"wrist {plan.point_names[ka.point]}-{plan.point_names[kb.point]}"
         spans.append(WristSpan(times[ka.point], times[kb.point], (ka.q4, ka.q5), (kb.q4, kb.q5),
@@ -155,7 +168,8 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
-                      s.kind == SegmentKind.ARC or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
+                      s.kind in (SegmentKind.ARC, SegmentKind.PTP)
+                      or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)
@@ -259,6 +273,13 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
         local = np.clip(t[sl] - ts.t_start, 0.0, ts.duration)
         assert ts.law is not None  # only a reorientation has no law
         s, sd, sdd, sddd = ts.law.evaluate(local)
+        if isinstance(seg.geometry, JointMove):
+            # the FK of the joint samples (the wrist's own samples come from its span, the
+            # move's profile: the same numbers as the move's q4, q5)
+            tcp, _, _ = seg.geometry.motion(s, sd, sdd, sddd, robot)
+            for o, x in zip((pos, vel, acc, jerk), tcp):
+                o[sl] = x
+            continue
         seg.geometry.motion(s, sd, sdd, sddd, out=(pos[sl], vel[sl], acc[sl], jerk[sl]))
     # likewise the spans cover every sample when there are any
     q45, dq45, ddq45, dddq45 = (np.empty((n, 2)) if spans else np.zeros((n, 2)) for _ in range(4))

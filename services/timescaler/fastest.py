@@ -1186,7 +1186,7 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     cur: list[int] = []
     segs = plan.segments
     for k, seg in enumerate(segs):
-        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
+        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT, SegmentKind.PTP):
             if cur:
                 out.append(cur)
                 cur = []
@@ -1209,7 +1209,7 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     segs = list(plan.segments)
     laws: dict[int, Any] = {}
     for idx in _speed_chains(plan):
-        if plan.segments[idx[0]].kind == SegmentKind.REORIENT:
+        if plan.segments[idx[0]].kind in _OWN_LAW:
             continue
         new, chain_laws = _choose_chain(plan, robot, idx, paths, lam, cycle, cache, capped)
         for k, s in new.items():
@@ -1218,6 +1218,10 @@ def _assemble(plan: SegmentPlan, robot: RobotConfig, lam: dict[int, float], path
     laws = {k: v for k, v in laws.items() if v is not None}
     return replace(plan, segments=tuple(segs)), laws
 
+
+#: segments whose law is their own, not chosen here: a reorientation (the wrist's S-curve) and
+#: a joint move (the axes' S-curve, ``services.timescaler.ptp``, which keeps the TCP limits)
+_OWN_LAW = frozenset({SegmentKind.REORIENT, SegmentKind.PTP})
 
 #: violations of the path itself (reach, work zone, axis ranges): no timing repairs them
 ROOT_CAUSES = frozenset(CHECK_CAUSE)
@@ -1241,7 +1245,7 @@ def _stretch_wrist(timed: tuple, spans: tuple, lam: dict[int, float],
         if have < need * (1.0 + 1e-9):
             ratio = max(have / need, 0.05) * (1.0 - 2e-4)
             inside = tuple(t_seg.segment.index for t_seg in timed
-                           if t_seg.segment.kind != SegmentKind.REORIENT and t_seg.t_end > sp.t_start + 1e-12
+                           if t_seg.segment.kind not in _OWN_LAW and t_seg.t_end > sp.t_start + 1e-12
                            and t_seg.t_start < sp.t_end - 1e-12)
             for k in inside:
                 lam[k] = lam.get(k, 1.0) * ratio
@@ -1261,7 +1265,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
     segments whose wrist span is shorter than the wrist's own time are slowed by the ratio of
     the times first, and segments that still break a limit have their limits time-scaled by 0.9
     per round, until none does or ``max_repairs`` rounds."""
-    paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind != SegmentKind.REORIENT}
+    paths = {s.index: _segment_path(plan, robot, s.index) for s in plan.segments if s.kind not in _OWN_LAW}
     lam: dict[int, float] = {}
     waits: dict[tuple[int, ...], tuple[float, float]] = {}
     cache: dict = {}
@@ -1285,7 +1289,7 @@ def choose(plan: SegmentPlan, robot: RobotConfig, check: Check, *, verify: bool 
             if report.ok or any(v.check in ROOT_CAUSES for v in report.violations):
                 break       # a pose out of reach or range: slowing down cannot help, the path must change
             bad = {v.segment_index for v in report.violations if v.check not in ROOT_CAUSES}
-            bad = {k for k in bad if plan.segments[k].kind != SegmentKind.REORIENT} - cache.get("hopeless", set())
+            bad = {k for k in bad if plan.segments[k].kind not in _OWN_LAW} - cache.get("hopeless", set())
             if not bad:
                 break
             for k in bad:

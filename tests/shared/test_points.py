@@ -72,3 +72,43 @@ def test_a_plan_request_carries_the_points_and_settings_records_themselves():
     with pytest.raises(DecodeError) as info:
         PlanRequest.from_msgpack(msgpack.packb(raw))
     assert info.value.field == "settings.v_max" and "--v-max must be a positive number" in str(info.value)
+
+
+# --------------------------------------------------------------------------- the move column
+
+def test_the_move_column_reads_lin_circ_ptp_and_agrees_with_the_arc_flag():
+    from shared.points import MoveKind, Point
+    pts = parse_points("name,x,y,z,arc,move\nA,0,0,-1.4,0,\nB,0.1,0,-1.4,0, PTP \nC,0,0.1,-1.4,1,\n"
+                       "D,0,0.2,-1.4,0,circ\nE,0,0.3,-1.4,0,lin\n").points
+    assert [p.move for p in pts] == [MoveKind.LIN, MoveKind.PTP, MoveKind.CIRC, MoveKind.CIRC, MoveKind.LIN]
+    assert [p.arc for p in pts] == [False, False, True, True, False]
+    # a record made either way is the same record (the arc flag is move circ)
+    assert Point(name="C", x=0, y=0, z=0, arc=True) == Point(name="C", x=0, y=0, z=0, move=MoveKind.CIRC)
+    assert Point(name="C", x=0, y=0, z=0, move="ptp").move is MoveKind.PTP
+
+
+@pytest.mark.parametrize("cells, fragment", [
+    ("0,jog", "move must be one of lin, circ, ptp (blank: lin), got 'jog'"),
+    ("1,ptp", "the arc flag makes this point the middle of an arc (move circ), not a ptp move"),
+    ("1,lin", "the arc flag makes this point the middle of an arc (move circ), not a lin move"),
+])
+def test_a_bad_move_cell_names_its_row_and_column(cells, fragment):
+    with pytest.raises(InputError) as info:
+        parse_points(f"name,x,y,z,arc,move\nA,0,0,-1.4,0,\nB,0.1,0,-1.4,{cells}\n", "m.csv")
+    assert str(info.value) == f"m.csv, row 3, column 'move': {fragment}"
+
+
+def test_a_message_point_with_the_arc_flag_and_a_ptp_move_is_refused_naming_it():
+    from shared.errors import PointError
+    from shared.points import Point, PointTable, check_values
+    bad = PointTable((Point(name="A", x=0, y=0, z=-1.4), Point(name="B", x=0, y=0, z=-1.4, arc=True, move="ptp")))
+    with pytest.raises(PointError, match="point B, field move: the arc flag makes this point"):
+        check_values(bad)
+
+
+def test_the_columns_describe_move_as_a_choice_of_its_words():
+    from shared.points import columns
+    move = [c for c in columns() if c["name"] == "move"]
+    assert move == [{"name": "move", "unit": "", "optional": True, "kind": "choice", "limit": False,
+                     "choices": ["lin", "circ", "ptp"]}]
+    assert COLUMNS[-1] == "move"

@@ -14,18 +14,19 @@ from shared.settings import PlanSettings
 
 from services.segmenter.core import build_segments
 
-ROWS = """name,x,y,z,rho,arc,q4,q5
-A,0,0,-1.4,0,0,0,0
-B,0.1,0,-1.4,0.02,0,,
-C,0.1,0.1,-1.4,0,0,,
-D,0.05,0.15,-1.4,0,1,,
-E,0,0.1,-1.4,0,0,0,0
-F,0,0.1,-1.4,0,0,30,10
+ROWS = """name,x,y,z,rho,arc,q4,q5,move
+A,0,0,-1.4,0,0,0,0,
+B,0.1,0,-1.4,0.02,0,,,
+C,0.1,0.1,-1.4,0,0,,,
+D,0.05,0.15,-1.4,0,1,,,
+E,0,0.1,-1.4,0,0,0,0,
+F,0,0.1,-1.4,0,0,30,10,
+G,0.1,0,-1.35,0,0,0,0,ptp
 """
 
 
-def test_the_kinds_are_the_four_wire_strings():
-    assert [k.value for k in SegmentKind] == ["line", "arc", "blend", "reorient"] == list(KINDS)
+def test_the_kinds_are_the_five_wire_strings():
+    assert [k.value for k in SegmentKind] == ["line", "arc", "blend", "reorient", "ptp"] == list(KINDS)
     assert SegmentKind.LINE == "line" and f"{SegmentKind.BLEND}" == "blend"
 
 
@@ -65,12 +66,13 @@ def test_a_plan_travels_typed_and_comes_back_equal():
     plan = _plan()
     msg = Segments.from_msgpack(Segments.of(plan, **ENV).to_msgpack())
     assert [type(s.geometry).__name__ for s in msg.segments] == [
-        "LineGeometry", "PHBlendGeometry", "LineGeometry", "ArcGeometry", "NoneType"]
+        "LineGeometry", "PHBlendGeometry", "LineGeometry", "ArcGeometry", "NoneType", "JointGeometry"]
     assert msg.segment_plan() == plan
     raw = _wire(plan)
     # each segment's map is the segment's plain form, its geometry the primitive's own to_dict
     assert raw["segments"] == [msgpack.unpackb(msgpack.packb(s.to_dict())) for s in plan.segments]
     assert raw["segments"][1]["geometry"] == plan.segments[1].geometry.to_dict()
+    assert raw["segments"][-1]["geometry"] == plan.segments[-1].geometry.to_dict()
     assert raw["keyframes"] == [{"point": k.point, "q4": k.q4, "q5": k.q5} for k in plan.keyframes]
 
 
@@ -98,7 +100,7 @@ def test_a_forged_segments_message_is_refused_at_decode_naming_the_field(where, 
     (("segments", 4, "q_from"), None, "segment 4: a reorientation needs position, q_from and q_to"),
     (("segments", 0, "geometry"), None, "segment 0: a line needs its geometry"),
     (("segments", 1, "index"), 7, "segment plan: segment 1 has index 7"),
-    (("keyframes", 0, "point"), 99, "keyframe 0: point 99 is not one of the 6 points"),
+    (("keyframes", 0, "point"), 99, "keyframe 0: point 99 is not one of the 7 points"),
     (("segments", 2, "q_to"), [0.1], "q_to must be a list of 2"),
 ])
 def test_a_well_typed_plan_that_breaks_a_rule_is_refused_naming_the_segment(where, value, words):

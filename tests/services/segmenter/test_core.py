@@ -156,3 +156,46 @@ def test_segment_plan_round_trips_exactly():
             s = np.linspace(0, a.length, 7)
             for x, y in zip(a.geometry.evaluate(s), b.geometry.evaluate(s)):
                 assert np.array_equal(x, y)
+
+
+# --------------------------------------------------------------------------- joint moves (ptp)
+
+PTP_HEADER = "name,x,y,z,rho,arc,q4,q5,v,v_blend,move\n"
+
+
+def build_ptp(rows: str, settings=THESIS):
+    return build_segments(parse_points(PTP_HEADER + rows), settings, ROBOT)
+
+
+def test_a_ptp_move_is_a_joint_segment_between_the_iks_of_its_two_poses():
+    from shared import kinematics as kin
+    from shared.joint_move import JointMove
+    from shared.segments import SegmentKind
+    plan = build_ptp("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.3,0,0,0,0,,,\nC,-0.1,0.1,-1.3,0,0,30,5,,,ptp\n"
+                     "D,-0.1,0.1,-1.4,0,0,30,5,,,\n")
+    assert [(s.kind, s.name) for s in plan.segments] == [
+        (SegmentKind.LINE, "Line A-B"), (SegmentKind.PTP, "PTP B-C"), (SegmentKind.LINE, "Line C-D")]
+    ptp = plan.segments[1]
+    assert isinstance(ptp.geometry, JointMove) and (ptp.v_start, ptp.v_end, ptp.point) == (0.0, 0.0, 2)
+    assert (ptp.v_max, ptp.a_max, ptp.j_max) == (0.05, 0.2, 0.4)   # the TCP limits as for any move
+    fk = kin.forward(np.array([ptp.geometry.q_start, ptp.geometry.q_end]), ROBOT).tcp
+    np.testing.assert_allclose(fk, [[0.1, 0, -1.3], [-0.1, 0.1, -1.3]], atol=1e-12)
+    np.testing.assert_allclose(ptp.geometry.q_end[3:], np.radians([30, 5]), atol=0)
+    # the lines around it stop at its ends
+    assert plan.segments[0].v_end == 0.0 and plan.segments[2].v_start == 0.0
+
+
+@pytest.mark.parametrize("rows, point, field, words", [
+    ("A,0.1,0,-1.4,0,0,0,0,,,ptp\nB,0.1,0,-1.3,0,0,0,0,,,\n", "A", "move", "the first point has no move to it"),
+    ("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.3,0,0,,,,,ptp\nC,0,0,-1.3,0,0,0,0,,,\n", "B", "q4",
+     "a ptp move needs the wrist orientation (q4, q5) at both its ends"),
+    ("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.3,0.02,0,0,0,,,\nC,0,0,-1.3,0,0,0,0,,,ptp\n", "B", "rho",
+     "no blend at either end of a ptp move"),
+    ("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.1,0.05,-1.3,0,1,,,,,\nC,0,0,-1.3,0,0,0,0,,,ptp\n", "C", "move",
+     "ends the arc through B"),
+    ("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.1,0,-0.6,0,0,0,0,,,ptp\n", "B", "x", "is out of the robot's reach"),
+])
+def test_a_ptp_move_that_breaks_a_rule_is_refused_naming_the_point(rows, point, field, words):
+    with pytest.raises(PointError) as info:
+        build_ptp(rows)
+    assert (info.value.point, info.value.field) == (point, field) and words in str(info.value)
