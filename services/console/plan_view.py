@@ -62,6 +62,7 @@ SEGMENT_KINDS_SHOWN: dict[SegmentKind, dict[str, Any]] = {
     SegmentKind.ARC: {"word": "arc", "corner": False, "end_speed": False, "fixed": "stops at its end"},
     SegmentKind.BLEND: {"word": "blend", "corner": True, "end_speed": False, "fixed": "stops at its end"},
     SegmentKind.REORIENT: {"word": "reorient", "corner": False, "end_speed": False, "fixed": "wrist only"},
+    SegmentKind.PTP: {"word": "joint move", "corner": False, "end_speed": False, "fixed": "stops at its end"},
 }
 
 

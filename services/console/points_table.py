@@ -14,7 +14,7 @@ from typing import Any
 
 from shared import names
 from shared.errors import InputError, shorten
-from shared.points import COLUMNS, LIMITS_LINE, PointTable, parse_points, read_points
+from shared.points import COLUMNS, LIMITS_LINE, MoveKind, PointTable, parse_points, read_points
 from shared.settings import PlanSettings
 
 from services.console.json_body import ApiError, json_type
@@ -117,10 +117,12 @@ def _cell(value: Any) -> str:
 
 def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     """The points CSV of table rows (dicts keyed by column; missing = blank).  The limit columns
-    are written only when some row uses them."""
+    and ``move`` are written only when some row uses them."""
     rows = check_rows(list(rows))
-    with_limits = any(_cell(r.get(c)) for r in rows for c in LIMIT_FIELDS)
-    header = list(FIELDS if with_limits else BASE_FIELDS)
+    header = list(BASE_FIELDS)
+    for extra in (LIMIT_FIELDS, ("move",)):
+        if any(_cell(r.get(c)) for r in rows for c in extra):
+            header += extra
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -157,7 +159,8 @@ def _num_text(x: float | None, digits: int = 10) -> str:
 
 
 def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
-    """Table rows (text cells, q4 / q5 in degrees, arc as bool) of a points table."""
+    """Table rows (text cells, q4 / q5 in degrees, arc as bool, ``move`` blank but for a
+    ``ptp`` move: ``circ`` is the arc flag) of a points table."""
     out = []
     for p in table.points:
         out.append({
@@ -166,7 +169,8 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
             "q4": _num_text(None if p.q4 is None else math.degrees(p.q4)),
             "q5": _num_text(None if p.q5 is None else math.degrees(p.q5)),
             "v": _num_text(p.v), "v_blend": _num_text(p.v_blend), "v_max": _num_text(p.v_max),
-            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max)})
+            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max),
+            "move": "ptp" if p.move == MoveKind.PTP else ""})
     return out
 
 

@@ -6,8 +6,9 @@
 
 // The points table's columns come from the server (/api/info `columns`, shared.points.columns):
 // CELL_COLS the table's cells, LIMITS the per-point TCP limit overrides, NUMERIC the number columns,
-// FLAGS the on / off columns (a checkbox).
-let COLUMNS = [], CELL_COLS = [], LIMITS = [], NUMERIC = new Set(), FLAGS = new Set();
+// FLAGS the on / off columns (a checkbox), CHOICES the columns of a few words (a drop-down: blank
+// and each word).
+let COLUMNS = [], CELL_COLS = [], LIMITS = [], NUMERIC = new Set(), FLAGS = new Set(), CHOICES = {};
 // How the table's header shows a column (words only: which columns there are is the server's)
 const HEADINGS = {
   name: ["Name", "A short name for the point, e.g. A, Pick, Home"],
@@ -17,6 +18,7 @@ const HEADINGS = {
   q5: ["q5", "Wrist angle q5."],
   v: ["Speed v", "Speed at the end of the line arriving at this point (only where the corner is blended). Blank = the speed limit."],
   v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
+  move: ["Move", "How the robot gets to this point: blank or lin = a straight line, circ = the arc flag, ptp = a joint move (all axes on one S-curve; the path follows the joints)."],
 };
 
 function setColumns(columns) {
@@ -25,6 +27,7 @@ function setColumns(columns) {
   LIMITS = columns.filter(c => c.limit).map(c => c.name);
   NUMERIC = new Set(columns.filter(c => c.kind === "number").map(c => c.name));
   FLAGS = new Set(columns.filter(c => c.kind === "flag").map(c => c.name));
+  CHOICES = Object.fromEntries(columns.filter(c => c.kind === "choice").map(c => [c.name, c.choices || []]));
   const head = $("points-head");
   head.textContent = "";
   head.append(el("th", {class: "idx", text: "#"}));
@@ -214,6 +217,13 @@ function renderPoints() {
         cb.checked = !!p[c];
         cb.addEventListener("change", () => { p[c] = cb.checked; changed(); });
         td.append(cb);
+      } else if (CHOICES[c]) {
+        const words = CHOICES[c].includes(p[c] ?? "") ? CHOICES[c] : CHOICES[c].concat([p[c]]);
+        const sel = el("select", {"data-col": c, "aria-label": `${c} at row ${i + 1}`},
+          el("option", {value: "", text: ""}), ...words.map(w => el("option", {value: w, text: w})));
+        sel.value = p[c] ?? "";
+        sel.addEventListener("change", () => { p[c] = sel.value; changed(); });
+        td.append(sel);
       } else {
         const inp = el("input", {type: "text", "data-col": c, value: p[c] ?? "", class: c === "name" ? "name" : "",
           inputmode: NUMERIC.has(c) ? "decimal" : undefined, "aria-label": `${c} at row ${i + 1}`, spellcheck: "false"});

@@ -62,6 +62,23 @@ def test_csv_writes_limit_columns_only_when_used_and_accepts_a_decimal_comma():
     assert text.splitlines()[3].split(",")[5] == "1" and text.splitlines()[3].endswith(",,,0.01")
 
 
+def test_the_move_column_is_written_when_used_and_a_ptp_row_comes_back_as_ptp():
+    from shared.points import MoveKind
+    rows = example_rows()
+    assert all(r["move"] == "" for r in rows) and "move" not in points_table.rows_to_csv(rows).splitlines()[0]
+    rows[2]["move"] = "ptp"
+    text = points_table.rows_to_csv(rows)
+    assert text.splitlines()[0].endswith(",v_blend,move") and text.splitlines()[3].endswith(",ptp")
+    table = points_table.table_from_rows(rows)
+    assert [p.move for p in table.points] == [MoveKind.LIN, MoveKind.LIN, MoveKind.PTP, MoveKind.LIN]
+    assert [r["move"] for r in points_table.rows_from_table(table)] == ["", "", "ptp", ""]
+    rows[2]["move"] = "jog"
+    with pytest.raises(InputError) as info:
+        points_table.table_from_rows(rows)
+    err = error_json.input_error_json(info.value, table_rows=True)
+    assert (err["row"], err["column"]) == (2, "move")
+
+
 def test_a_bad_cell_names_its_table_row_and_column():
     rows = example_rows()
     rows[1]["x"] = "abc"

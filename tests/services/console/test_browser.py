@@ -262,6 +262,27 @@ def test_load_example_brings_its_limits_line_and_plans_with_no_limits_typed(page
     assert page.get_attribute("#dl-machine", "href") is None and page.get_attribute("#dl-report", "href")
 
 
+def test_the_move_column_edits_the_ptp_transfers_of_an_example(page, stack):
+    """The pick-and-place with ptp transfers loads with its joint moves in the Move column (a
+    drop-down of the server's words); planned, its segments are joint moves; a transfer set
+    back to blank (lin) plans as a line."""
+    page.wait_for_function("document.querySelectorAll('#example-name option').length >= 5")
+    page.on("dialog", lambda d: d.accept())           # "Replace the points ...?"
+    page.select_option("#example-name", "pick_and_place_ptp")
+    page.click("#load-example")
+    page.wait_for_function("window.deltaplanConsole.points.length === 7")
+    move = page.locator('select[aria-label="move at row 3"]')
+    assert move.input_value() == "ptp"
+    assert move.locator("option").all_inner_texts() == ["", "lin", "circ", "ptp"]
+    plan = plan_and_wait(page, ok=True)
+    kinds = page.evaluate("window.deltaplanConsole.plan.segments.map(s => s.kind)")
+    assert kinds == ["line", "ptp", "line", "line", "ptp", "line"], plan.get("segments")
+    move.select_option("")
+    plan_and_wait(page, ok=True)
+    kinds = page.evaluate("window.deltaplanConsole.plan.segments.map(s => s.kind)")
+    assert kinds == ["line", "line", "line", "line", "ptp", "line"]
+
+
 def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     """The console has no column list of its own: /api/info ``columns`` (shared.points) builds
     the table's header and cells, with the points file's units."""
@@ -269,11 +290,12 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend"]  # the thesis's table
+    # the thesis's table and the move column
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "move"]
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Move", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
