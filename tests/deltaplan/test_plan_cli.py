@@ -131,3 +131,19 @@ def test_a_plan_larger_than_the_limits_one_line_exit_2(tmp_path, body, args, fra
 
 def test_bad_limit_option_exit_2(tmp_path):
     assert main(["plan", example("pick_and_place.csv"), "-o", str(tmp_path), "--v-max", "-1"]) == 2
+
+
+def test_a_ptp_move_whose_tcp_leaves_the_work_zone_exits_3_naming_the_move(tmp_path, capsys):
+    """Both ends are in the work zone and the straight line between them is too (as lin it
+    plans); the joint move's TCP path sags and point E enters the conveyor's blocked zone."""
+    rows = "name,x,y,z,q4,q5,move\nA,0,0.25,-1.5,0,0,\nB,0,-0.25,-1.5,0,0,{}\n"
+    (tmp_path / "lin.csv").write_text(rows.format(""))
+    (tmp_path / "ptp.csv").write_text(rows.format("ptp"))
+    assert main(["plan", str(tmp_path / "lin.csv"), "-o", str(tmp_path / "lin")]) == 0
+    capsys.readouterr()
+    assert main(["plan", str(tmp_path / "ptp.csv"), "-o", str(tmp_path / "ptp")]) == 3
+    out = capsys.readouterr().out.splitlines()
+    zone = [line.strip() for line in out if line.strip().startswith("workzone:")]
+    assert len(zone) == 1 and "enters the blocked zone 'conveyor'" in zone[0] and "in PTP A-B" in zone[0]
+    assert out[-1].startswith("hint: the joint move PTP A-B leaves the reachable zone at (")
+    assert out[-1].endswith("add a point between its ends or make it a lin move")

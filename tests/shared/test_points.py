@@ -85,6 +85,13 @@ def test_the_move_column_reads_lin_circ_ptp_and_agrees_with_the_arc_flag():
     # a record made either way is the same record (the arc flag is move circ)
     assert Point(name="C", x=0, y=0, z=0, arc=True) == Point(name="C", x=0, y=0, z=0, move=MoveKind.CIRC)
     assert Point(name="C", x=0, y=0, z=0, move="ptp").move is MoveKind.PTP
+    # in a PlanRequest the move is its word, decoded as the member
+    from shared.plan_messages import PlanRequest
+    from shared.points import PointTable
+    from shared.settings import PlanSettings
+    req = PlanRequest.of(PointTable(pts), PlanSettings(), run="20260101T000000000Z-pts002", robot="rl5-1450",
+                         source="test")
+    assert PlanRequest.from_msgpack(req.to_msgpack()).table().points == pts
 
 
 @pytest.mark.parametrize("cells, fragment", [
