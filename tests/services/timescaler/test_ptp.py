@@ -143,3 +143,13 @@ def test_a_wrist_turn_takes_the_a4_optimum_and_the_tcp_limits_stretch_it_only_wh
     speed = float(np.linalg.norm(capped.task.vel, axis=1).max())
     assert capped.report.ok and slow.t_end - slow.t_start > 1.9 * (seg.t_end - seg.t_start)
     assert peak / 2 * (1 - 3 * MARGIN) <= speed <= peak / 2
+
+
+def test_the_duration_bound_of_a_joint_move_is_below_its_duration(transfers):
+    """shared.limits.min_time of the chord from rest to rest at the segment's TCP limits (the
+    bound that refuses a run too long before any work) is below the move's planned duration."""
+    from shared.limits import min_time
+    for seg in ptp_segments(transfers):
+        bound = min_time(np.array([seg.length]), np.array([seg.v_max]), np.array([seg.a_max]),
+                         np.array([seg.j_max]), np.array([True]))[0]
+        assert 0.0 < bound < seg.t_end - seg.t_start
