@@ -15,7 +15,7 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 
 from shared.errors import InputError
-from shared.points import COLUMNS, PointTable, parse_points, read_points
+from shared.points import COLUMNS, MoveKind, PointTable, parse_points, read_points
 
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
@@ -55,7 +55,10 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             "q4": rng.choice(["0", "-49.8", "90", ""]), "q5": rng.choice(["0", "10", "-15", ""]),
             "v": rng.choice(["", "0.05", "0"]), "v_blend": rng.choice(["", "0.03"]),
             "v_max": rng.choice(["", "0.5"]), "a_max": rng.choice(["", "2"]), "j_max": rng.choice(["", "40"]),
+            "move": rng.choice(["", "lin", "ptp", " PTP", "circ"]),
         }
+        if value["arc"] == "1" and "arc" in cols and value["move"] not in ("", "circ"):
+            value["move"] = ""           # the arc flag is move circ
         if ("q4" in cols) != ("q5" in cols) or value["q4"] == "" or value["q5"] == "":
             value["q4"] = value["q5"] = ""
         rows.append([value[c] for c in cols])
@@ -115,6 +118,7 @@ def _check(table: PointTable | None, err: BaseException | None) -> None:
         assert isinstance(p.name, str) and p.name
         assert p.rho >= 0 and isinstance(p.arc, bool)
         assert (p.q4 is None) == (p.q5 is None)
+        assert isinstance(p.move, MoveKind) and p.arc == (p.move == MoveKind.CIRC)
         for v in (p.v, p.v_blend):
             assert v is None or v >= 0
         for v in (p.v_max, p.a_max, p.j_max):
