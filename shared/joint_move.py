@@ -94,14 +94,14 @@ class JointMove:
     def length(self) -> float:
         return float(np.linalg.norm(self.end - self.start))
 
-    max_curvature = 0.0
-
     def __eq__(self, other: object) -> bool:
+        """By value (the plain form), as the path primitives of shared.geometry."""
         if type(other) is not JointMove:
             return NotImplemented
-        return all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("q_start", "q_end", "start", "end"))
+        return self.to_dict() == other.to_dict()
 
-    __hash__ = None  # type: ignore[assignment]
+    def __hash__(self) -> int:
+        return hash(repr(self.to_dict()))
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": self.TYPE, "q_start": [float(x) for x in self.q_start],

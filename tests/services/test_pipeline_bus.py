@@ -47,6 +47,21 @@ def test_plan_through_the_bus_equals_the_in_process_plan(stages):
     assert remote.report.to_dict() == local.report.to_dict()
 
 
+def test_ptp_transfers_plan_through_the_bus_as_in_process(stages):
+    """A joint move's segments travel as JointGeometry and its points with their move: the
+    plan through the three stages equals the in-process one bit for bit."""
+    endpoint, _ = stages
+    points = read_points(example("pick_and_place_ptp.csv"))
+    settings = PlanSettings().with_file_limits(points.limits)
+    local = plan_points(points, ROBOT, settings)
+    with bus.open_session(endpoint) as s:
+        remote = submit_points(s, points, settings, ROBOT.name)
+    assert [seg.kind for seg in remote.task.segments].count("ptp") == 2
+    for name in ("pos", "vel", "acc", "jerk", "q45", "dddq45"):
+        assert np.array_equal(getattr(remote.task, name), getattr(local.task, name)), name
+    assert np.array_equal(remote.joint.q, local.joint.q) and remote.report.to_dict() == local.report.to_dict()
+
+
 ARC = "name,x,y,z,rho,arc,q4,q5\nA,0.05,0,-1.4,0,0,0,0\nB,0,0.05,-1.4,0,1,,\nC,-0.05,0,-1.4,0,0,0,0\n"
 
 

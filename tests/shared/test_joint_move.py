@@ -62,7 +62,9 @@ def test_the_profile_limits_are_the_tightest_axis_over_its_displacement():
 def test_the_geometry_travels_as_its_plain_form_and_refuses_bad_fields():
     d = geometry_to_dict(MOVE)
     assert d["type"] == "joint" and len(d["q_start"]) == 5
-    assert geometry_from_dict(d) == MOVE
+    back = geometry_from_dict(d)
+    assert back == MOVE and hash(back) == hash(MOVE) and back != JointMove(MOVE.q_end, MOVE.q_start, MOVE.end,
+                                                                          MOVE.start)
     with pytest.raises(GeometryError, match="q_end must be 5 joint angles"):
         JointMove(MOVE.q_start, [0.0, 0.0], MOVE.start, MOVE.end)
     with pytest.raises(GeometryError, match="q_start must be finite"):
