@@ -63,12 +63,14 @@ def test_the_duration_is_the_slowest_axis_own_time_optimum(dq):
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=5, max_size=5).filter(lambda d: max(map(abs, d)) > 1e-3))
 def test_no_axis_could_arrive_sooner_alone_and_every_axis_keeps_its_limits(dq):
-    """Phase-synchronised: never faster than the slowest axis alone; its profile is the
+    """Phase-synchronised: never faster than the slowest axis alone, and on this robot's limits
+    (the same jerk / acceleration ratio on every axis) within 1 % of it; its profile is the
     time-optimal one for the tightest of each limit over the axes, so each axis is within its
     own (the one that sets a limit at it)."""
     dq = np.array(dq)
     law = ptp_profile(JointMove(np.zeros(5), dq, [0, 0, -1.3], [0, 0, -1.3]), ROBOT, "m")
-    assert law.duration >= max(axis_times(dq)) * (1 - 1e-9)
+    slowest = max(axis_times(dq))
+    assert slowest * (1 - 1e-9) <= law.duration <= slowest * 1.01
     t = np.linspace(0.0, law.duration, 4001)
     _, sd, sdd, sddd = law.evaluate(t)
     shaft = ROBOT.drives.coupling_a4 * dq[3] + ROBOT.drives.gear_a5 * dq[4]
