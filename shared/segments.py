@@ -4,8 +4,8 @@ A segment is one piece of the path with its boundary speeds and TCP limits:
 ``line`` (S-curve), ``arc`` (S-curve from rest to rest), ``blend`` (quintic law with a mid speed;
 its geometry is a PH quintic, or a straight piece of length 2 rho at a collinear corner),
 ``reorient`` (the TCP stays, the wrist turns) and ``ptp`` (a joint move from rest to rest:
-a straight line in joint space, :class:`shared.joint_move.JointMove`).  Speeds in m/s, limits in m/s, m/s^2, m/s^3,
-wrist angles in rad.
+a straight line in joint space, :class:`shared.joint_move.JointMove`).  Speeds in m/s, limits
+in m/s, m/s^2, m/s^3, wrist angles in rad.
 """
 from __future__ import annotations
 

@@ -102,6 +102,8 @@ def test_a_forged_segments_message_is_refused_at_decode_naming_the_field(where, 
     (("segments", 1, "index"), 7, "segment plan: segment 1 has index 7"),
     (("keyframes", 0, "point"), 99, "keyframe 0: point 99 is not one of the 7 points"),
     (("segments", 2, "q_to"), [0.1], "q_to must be a list of 2"),
+    (("segments", 5, "kind"), "line", "segment 5: a line cannot have a joint geometry"),
+    (("segments", 0, "kind"), "ptp", "segment 0: a ptp needs a joint geometry"),
 ])
 def test_a_well_typed_plan_that_breaks_a_rule_is_refused_naming_the_segment(where, value, words):
     raw = _wire(_plan())
