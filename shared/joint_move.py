@@ -118,11 +118,11 @@ class JointMove:
             raise GeometryError(f"joint move: missing fields {missing}, unknown fields {unknown}")
         return cls(**d)
 
-    def joints(self, sigma: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def joints(self, sigma: np.ndarray) -> np.ndarray:
         """q (N, 5) [rad] at the normalised positions sigma (N,) in [0, 1]; sigma = 1 gives
         ``q_end`` exactly."""
         sigma = np.asarray(sigma, dtype=float).reshape(-1)
-        q = np.empty((sigma.shape[0], 5)) if out is None else out
+        q = np.empty((sigma.shape[0], 5))
         dq = self.delta
         for c in range(5):
             q[:, c] = self.q_start[c] + sigma * dq[c]
@@ -134,8 +134,8 @@ class JointMove:
         """The TCP and wrist motion of the move along ``sigma`` (N,) and its time derivatives
         ``sd, sdd, sddd`` (N,) [1/s, 1/s^2, 1/s^3]: ``((pos, vel, acc, jerk) each (N, 3) [m,
         m/s, m/s^2, m/s^3], (q45, dq45, ddq45, dddq45) each (N, 2) [rad, rad/s, ...], bad)``
-        with ``bad`` (N,) bool the samples the FK cannot solve (unreachable or singular; their
-        values are not meaningful)."""
+        with ``bad`` (N,) bool the samples whose values are not meaningful: the FK or IK cannot
+        solve them (unreachable or singular), or the IK's root is not the move's joints."""
         dq = self.delta
         q = self.joints(sigma)
         rates = [np.outer(x, dq) for x in (sd, sdd, sddd)]
@@ -146,12 +146,10 @@ class JointMove:
         ik = kin.inverse(fk.tcp, q45, robot, vel=fk.tcp_vel, dq45=wrist[0], acc=fk.tcp_acc, ddq45=wrist[1],
                          jerk=np.zeros_like(fk.tcp), dddq45=wrist[2], strict=False)
         assert ik.dddq is not None  # given the jerk
+        # J_arm maps the arms' rates alone: the FK velocity with the wrist still (dq4 = dq5 = 0)
         rest = np.zeros_like(q)
         rest[:, :3] = rates[2][:, :3] - ik.dddq[:, :3]
         jerk_fk = kin.forward(q, robot, dq=rest, strict=False)
         assert jerk_fk.tcp_vel is not None
-        # the wrist's part of the TCP velocity is in fk.tcp_vel; J_arm alone maps the arms'
-        # rates: the FK velocity with the wrist still (dq4 = dq5 = 0 in ``rest``)
-        # a pose whose IK is not the move's own (another root) is not meaningful either
         bad = ~fk.ok | ~ik.ok | (np.abs(ik.q[:, :3] - q[:, :3]).max(axis=1) > BRANCH_TOL)
         return (fk.tcp, fk.tcp_vel, fk.tcp_acc, jerk_fk.tcp_vel), (q45, *wrist), bad
