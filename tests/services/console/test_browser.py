@@ -290,6 +290,27 @@ def test_an_example_in_a_work_object_frame_plans_and_a_wrong_frame_names_its_row
     assert "Point B" in msg and "unknown frame 'fixture'" in msg, msg
 
 
+def test_the_move_column_edits_the_ptp_transfers_of_an_example(page, stack):
+    """The pick-and-place with ptp transfers loads with its joint moves in the Move column (a
+    drop-down of the server's words); planned, its segments are joint moves; a transfer set
+    back to blank (lin) plans as a line."""
+    page.wait_for_function("document.querySelectorAll('#example-name option').length >= 5")
+    page.on("dialog", lambda d: d.accept())           # "Replace the points ...?"
+    page.select_option("#example-name", "pick_and_place_ptp")
+    page.click("#load-example")
+    page.wait_for_function("window.deltaplanConsole.points.length === 7")
+    move = page.locator('select[aria-label="move at row 3"]')
+    assert move.input_value() == "ptp"
+    assert move.locator("option").all_inner_texts() == ["", "lin", "circ", "ptp"]
+    plan = plan_and_wait(page, ok=True)
+    kinds = page.evaluate("window.deltaplanConsole.plan.segments.map(s => s.kind)")
+    assert kinds == ["line", "ptp", "line", "line", "ptp", "line"], plan.get("segments")
+    move.select_option("")
+    plan_and_wait(page, ok=True)
+    kinds = page.evaluate("window.deltaplanConsole.plan.segments.map(s => s.kind)")
+    assert kinds == ["line", "line", "line", "line", "ptp", "line"]
+
+
 def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     """The console has no column list of its own: /api/info ``columns`` (shared.points) builds
     the table's header and cells, with the points file's units."""
@@ -297,12 +318,12 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame"]  # the thesis's table
-    # and the work-object frame
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame", "move"]
+    # the thesis's table, the work-object frame and the move column
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Move", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
