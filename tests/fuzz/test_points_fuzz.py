@@ -55,7 +55,7 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             "q4": rng.choice(["0", "-49.8", "90", ""]), "q5": rng.choice(["0", "10", "-15", ""]),
             "v": rng.choice(["", "0.05", "0"]), "v_blend": rng.choice(["", "0.03"]),
             "v_max": rng.choice(["", "0.5"]), "a_max": rng.choice(["", "2"]), "j_max": rng.choice(["", "40"]),
-            "move": rng.choice(["", "lin", "ptp", " PTP", "circ"]),
+            "move": rng.choice(["", "lin", "ptp", " PTP", "circ"]), "frame": rng.choice(["", "base", "fixture"]),
         }
         if value["arc"] == "1" and "arc" in cols and value["move"] not in ("", "circ"):
             value["move"] = ""           # the arc flag is move circ
