@@ -221,6 +221,25 @@ class RunTooLargeError(DeltaplanError):
         self.limit_name, self.value, self.limit = limit_name, value, limit
 
 
+class WindowError(DeltaplanError):
+    """A window of the windowed planner (``services.timescaler.windows``) breaks a limit, checked
+    like a whole plan (code ``limits``, exit 3: the planner stops before the window is given
+    out): ``window`` its number, ``t_start`` / ``t_end`` its time [s] on the program's clock,
+    ``check`` the first violation's check, ``segment`` / ``index`` its segment, ``value`` and
+    ``limit`` its numbers."""
+
+    exit_code = 3
+    code = ErrorCode.LIMITS
+
+    def __init__(self, message: str, *, window: int, t_start: float, t_end: float, check: str,
+                 segment: str, index: int, value: float, limit: float) -> None:
+        segment = shorten(segment, MAX_CONTEXT)
+        super().__init__(message, window=window, t_start=t_start, t_end=t_end, check=check, segment=segment,
+                         index=index, value=value, limit=limit)
+        self.window, self.t_start, self.t_end, self.check = window, t_start, t_end, check
+        self.segment, self.index, self.value, self.limit = segment, index, value, limit
+
+
 class GeometryError(DeltaplanError):
     """A path primitive cannot be built (coincident points, collinear arc points, a full reversal).
     The segmenter re-raises it as a :class:`PointError` naming the point."""

@@ -73,20 +73,28 @@ def time_segments(plan: SegmentPlan, robot: RobotConfig,
     out = []
     t = 0.0
     for seg in plan.segments:
-        try:
-            if laws is not None and seg.index in laws:
-                law = laws[seg.index]
-                duration = law.duration
-            else:
-                law, duration = _law(seg, robot)
-        except SegmentError as exc:
-            if exc.index is not None:
-                raise
-            raise SegmentError(exc.segment, exc.message.split(": ", 1)[-1] + _speed_hint(seg, plan),
-                               value=exc.value, limit=exc.limit, index=seg.index) from None
-        out.append(TimedSegment(seg, law, t, duration))
-        t += duration
+        timed = time_segment(seg, plan, robot, t, laws)
+        out.append(timed)
+        t += timed.duration
     return tuple(out)
+
+
+def time_segment(seg: Segment, plan: SegmentPlan, robot: RobotConfig, t_start: float,
+                 laws: dict[int, Any] | None = None) -> TimedSegment:
+    """Motion law of one segment of ``plan``, starting at ``t_start`` [s] (:func:`time_segments`
+    for one; raises SegmentError naming it)."""
+    try:
+        if laws is not None and seg.index in laws:
+            law = laws[seg.index]
+            duration = law.duration
+        else:
+            law, duration = _law(seg, robot)
+    except SegmentError as exc:
+        if exc.index is not None:
+            raise
+        raise SegmentError(exc.segment, exc.message.split(": ", 1)[-1] + _speed_hint(seg, plan),
+                           value=exc.value, limit=exc.limit, index=seg.index) from None
+    return TimedSegment(seg, law, t_start, duration)
 
 
 def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
@@ -236,8 +244,33 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
     duration = timed[-1].t_end if timed else 0.0
     _check_samples(timed, duration, cycle)
     k_last = max(0, math.ceil(duration / cycle - 1e-9))
+    t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = sample_range(timed, spans, cycle, 0, k_last + 1)
+    _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
+                                    ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
+                                    ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
+    infos = [SegmentInfo(index=ts.segment.index, name=ts.segment.name, kind=ts.segment.kind, t_start=ts.t_start,
+                         t_end=ts.t_end, length=ts.segment.length, v_max=ts.segment.v_max, a_max=ts.segment.a_max,
+                         j_max=ts.segment.j_max, v_start=ts.segment.v_start, v_end=ts.segment.v_end,
+                         v_mid=ts.segment.v_mid)
+             for ts in timed]
+    lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
+    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+                         q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
+                         duration=duration, time_optimal_bound=lower)
+
+
+def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], cycle: float, k0: int,
+                 n: int) -> tuple[np.ndarray, ...]:
+    """The ``n`` samples t_k = k * cycle, k = k0 .. k0 + n - 1, of the piecewise trajectory of
+    ``timed`` and the wrist ``spans``: (t (n,), segment (n,) int index into ``timed``, pos, vel,
+    acc, jerk (n, 3), q45, dq45, ddq45, dddq45 (n, 2)).  Each sample belongs to the last segment
+    (and span) starting at or before it, clipped to the ones given; so ``timed`` / ``spans`` may
+    be any run of the whole plan's that starts at or before t_k0 and reaches past the last
+    sample (or to the end): the numbers are those of the whole plan's samples (the windowed
+    planner, ``services.timescaler.windows``, samples its windows so).  No spans: the wrist
+    stays at 0."""
     # in place where possible: every fresh array of N samples costs its pages' faults
-    t = np.arange(k_last + 1, dtype=float)
+    t = np.arange(k0, k0 + n, dtype=float)
     t *= cycle
     n = t.shape[0]
     starts = np.array([ts.t_start for ts in timed])
@@ -270,15 +303,4 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
             sl = slice(int(span_edges[k]), int(span_edges[k + 1]))
             if sl.start != sl.stop:
                 sp.evaluate(t[sl], out=(q45[sl], dq45[sl], ddq45[sl], dddq45[sl]))
-    _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
-                                    ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
-                                    ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
-    infos = [SegmentInfo(index=ts.segment.index, name=ts.segment.name, kind=ts.segment.kind, t_start=ts.t_start,
-                         t_end=ts.t_end, length=ts.segment.length, v_max=ts.segment.v_max, a_max=ts.segment.a_max,
-                         j_max=ts.segment.j_max, v_start=ts.segment.v_start, v_end=ts.segment.v_end,
-                         v_mid=ts.segment.v_mid)
-             for ts in timed]
-    lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
-    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
-                         q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
-                         duration=duration, time_optimal_bound=lower)
+    return t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45

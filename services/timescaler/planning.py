@@ -42,7 +42,7 @@ from services.timescaler.core import check_choice_limits, time_scale
 from services.timescaler.fastest import ROOT_CAUSES, ArcSplineLaw, Check, Choice, SpeedSplineLaw, choose
 from services.timescaler.scurve import SCurve
 
-__all__ = ["Planned", "plan_segments", "adjustments"]
+__all__ = ["Planned", "chooses_speeds", "plan_segments", "adjustments"]
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,9 @@ class Planned:
     report: Any
 
 
-def _free(plan: SegmentPlan) -> bool:
-    """Whether the points file leaves a speed blank where it matters (a blend's entry or mid)."""
+def chooses_speeds(plan: SegmentPlan) -> bool:
+    """Whether the points file leaves a speed blank where it matters (a blend's entry or mid):
+    the planning loop then chooses the speeds over the whole plan (``services.timescaler.fastest``)."""
     segs = plan.segments
     for k, seg in enumerate(segs):
         if seg.kind == SegmentKind.BLEND and not seg.fixed_speed:
@@ -79,7 +80,7 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
         task = replace(time_scale(plan, robot), limits=LimitsMeaning.PATH, strict=settings.strict)
         joint, report = check(task, robot)
         return Planned(plan, task, joint, report)
-    free = _free(plan)
+    free = chooses_speeds(plan)
     given = None            # (task, joint, report) of the plan with the given values and thesis laws
     if not free:
         try:

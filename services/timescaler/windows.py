@@ -1,0 +1,337 @@
+"""The windowed planner: the batch plan, given out in windows of a few tenths of a second as soon
+as each is ready (issue 13, "Windows"; docs/planning.md, "Windows").
+
+:class:`WindowPlanner` is an iterator of :class:`Window`: each holds ``seconds`` of samples (the
+last one fewer) of the very trajectory the batch planning loop
+(``services.timescaler.planning.plan_segments``) makes of the same segment plan, bit for bit,
+with its global sample offset, its own segment table, and the check of the window as a whole
+plan (``check``, the kinematics stage's: IK, joint and machine values, every limit).  A window
+that breaks a limit is not given out: :class:`shared.errors.WindowError` names it (exit 3).
+
+Two ways, after what the batch plan depends on:
+
+* **Every speed given** (no blank to choose; or ``--path-limits``): each segment's motion law
+  depends on the segment alone and its start time is the sum of the durations before it, so the
+  planner times the segments one by one as far as the look-ahead needs and samples each window
+  from them (``core.sample_range``, the batch's own sampling): nothing of the program beyond the
+  look-ahead is planned.  The batch plan of such a program, when it keeps every limit, is that
+  sampling (the planning loop keeps the given values); when a window breaks a limit the batch
+  would lower given values over the whole plan, which the windows cannot follow: WindowError.
+* **Blank speeds** (``planning.chooses_speeds``): the speeds are chosen over the whole plan (the
+  blends' entry speeds by a forward-backward pass, the whole-plan check and its repair rounds,
+  the fallback to the given values when they are faster), so the look-ahead is the whole plan,
+  at most ``max_fastest_segments`` segments (the batch refuses more): it is planned by the
+  batch loop at the first window and cut into windows.
+
+**The look-ahead rule.**  A window ending at sample time t is given out only once the segments
+are timed up to a *stop point* at or after t: a segment end where the TCP is at rest (an arc's
+or a reorientation's end, a line's end that no blend follows, where its S-curve ends at v = 0
+and a = 0) at a point that defines the wrist (a keyframe, where the wrist's rest-to-rest
+S-curves meet, so the wrist is at rest too), or the program's end; and the wrist spans are known
+up to it.  So from the end of every window the planned, checked trajectory itself runs to rest
+along the path within every limit: a stop the PLC can finish if no more windows come
+(``Window.stop``, :meth:`WindowPlanner.lookahead`).  More than ``lookahead`` segments without a
+stop point after a window's end is refused (RunTooLargeError ``lookahead_segments``).
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from shared.config import RobotConfig
+from shared.errors import InputError, PointError, RunTooLargeError, WindowError
+from shared.joint_trajectory import JointTrajectory
+from shared.limits import PLAN_LIMITS
+from shared.report import Report
+from shared.segments import Segment, SegmentKind, SegmentPlan
+from shared.trajectory import LimitsMeaning, SegmentInfo, TcpTrajectory
+
+from services.timescaler import core
+from services.timescaler.fastest import Check
+from services.timescaler.planning import Planned, chooses_speeds, plan_segments
+from services.timescaler.wrist import WristSpan, wrist_profile
+
+__all__ = ["LOOKAHEAD_SEGMENTS", "Window", "WindowPlanner", "windows"]
+
+#: most segments the planner times past a window's end looking for a stop point
+LOOKAHEAD_SEGMENTS = 200
+
+
+@dataclass(frozen=True)
+class Window:
+    """One window: ``index`` 0, 1, ...; ``offset`` the global index of its first sample (its
+    samples are the batch plan's ``offset .. offset + samples - 1``); ``segment_offset`` the
+    global index of the first entry of its segment table (``task.segment + segment_offset`` are
+    the batch plan's segment indices); ``task`` its TCP samples (t on the program's clock [s];
+    ``duration`` the program time it reaches: its last sample's, the program's at the end),
+    ``joint`` and ``report`` the check of it as a whole plan; ``stop`` [s] the stop point the
+    look-ahead reached when it was given out (the program time at or after its last sample
+    where the robot is at rest); ``last`` whether it ends the program."""
+
+    index: int
+    offset: int
+    segment_offset: int
+    task: TcpTrajectory
+    joint: JointTrajectory
+    report: Report
+    stop: float
+    last: bool
+
+    @property
+    def samples(self) -> int:
+        return self.task.samples
+
+
+def _rests(seg: Segment, nxt: Segment | None, keyframe_points: frozenset[int]) -> bool:
+    """Whether the robot is at rest at the end of ``seg`` (followed by ``nxt``): the program's
+    end, or the TCP at rest at a point that defines the wrist."""
+    if nxt is None:
+        return True
+    if seg.point not in keyframe_points:
+        return False
+    if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
+        return True
+    return (seg.kind == SegmentKind.LINE and seg.v_end == 0.0
+            and not (nxt.kind == SegmentKind.BLEND and nxt.point == seg.point))
+
+
+def _info(seg: Segment, ts: core.TimedSegment) -> SegmentInfo:
+    """The segment table's row (as ``core.time_scale`` makes it)."""
+    return SegmentInfo(index=seg.index, name=seg.name, kind=seg.kind, t_start=ts.t_start, t_end=ts.t_end,
+                       length=seg.length, v_max=seg.v_max, a_max=seg.a_max, j_max=seg.j_max, v_start=seg.v_start,
+                       v_end=seg.v_end, v_mid=seg.v_mid)
+
+
+class WindowPlanner:
+    """Iterator of the :class:`Window` s of ``plan`` (see the module docstring): ``seconds`` [s]
+    a window (rounded to whole cycles, at least one), ``check(task, robot) -> (joint, report)``
+    the whole-plan check, ``lookahead`` the most segments timed past a window's end for a stop
+    point.  Constructing it plans nothing; each ``next`` plans as far as that window needs."""
+
+    def __init__(self, plan: SegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
+                 lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
+        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
+            raise InputError(f"window: the window length must be a positive number of seconds, got {seconds!r}")
+        self._plan, self._robot, self._check = plan, robot, check
+        self.cycle = float(plan.settings.resolved("cycle"))
+        #: samples of a full window
+        self.size = max(1, round(seconds / self.cycle))
+        self._lookahead = lookahead
+        settings = plan.settings
+        #: planned whole by the batch loop at the first window (blank speeds, or few segments)
+        self.whole = (not settings.path_limits and chooses_speeds(plan)) or len(plan.segments) <= whole
+        self._limits = LimitsMeaning.PATH if settings.path_limits else LimitsMeaning.VECTOR
+        self._strict = bool(settings.strict) if settings.path_limits else False
+        self._keyframes = plan.keyframes
+        self._keyframe_points = frozenset(k.point for k in plan.keyframes)
+        self._batch: Planned | None = None
+        # the timing so far (every speed given): kept segments from the owner of the current
+        # window's first sample on, the point times of the keyframes not yet used by a span,
+        # the spans kept, the stop points ahead
+        self._timed: list[core.TimedSegment] = []
+        self._starts: list[float] = []
+        self._next = 0                      # the next segment to time
+        self._t = 0.0                       # the end of the last segment timed [s]
+        self._times: dict[int, float] = {0: 0.0}
+        self._span_next = 0                 # the next keyframe pair to make a span of
+        self._spans: list[WristSpan] = []
+        self._span_starts: list[float] = []
+        self._stops: list[float] = []
+        self._k0 = 0                        # the next window's first sample
+        self._k_last: int | None = None     # the program's last sample, once every segment is timed
+        self._index = 0
+        #: segments timed so far (every speed given) or planned (blank speeds): what the look-ahead cost
+        self.segments_timed = 0
+
+    # ------------------------------------------------------------------ the iterator
+    def __iter__(self) -> Iterator[Window]:
+        return self
+
+    def __next__(self) -> Window:
+        if self._k_last is not None and self._k0 > self._k_last:
+            raise StopIteration
+        k0 = self._k0
+        k1 = k0 + self.size
+        if self.whole:
+            stop = self._chosen(k1)
+        else:
+            self._drop(k0 * self.cycle)
+            stop = self._ready((k1 - 1) * self.cycle)
+        assert self._k_last is not None or stop is not None
+        if self._k_last is not None:
+            k1 = min(k1, self._k_last + 1)
+        last = self._k_last is not None and k1 == self._k_last + 1
+        task, offset = self._slice(k0, k1 - k0, last)
+        joint, report = self._check(task, self._robot)
+        if not report.ok:
+            v = report.violations[0]
+            raise WindowError(f"window {self._index} (t = {task.t[0]:.3f}-{task.t[-1]:.3f} s): {v.message}",
+                              window=self._index, t_start=float(task.t[0]), t_end=float(task.t[-1]),
+                              check=str(v.check), segment=v.segment, index=v.segment_index + offset,
+                              value=v.value, limit=v.limit)
+        window = Window(index=self._index, offset=k0, segment_offset=offset, task=task, joint=joint, report=report,
+                        stop=self._duration() if stop is None else stop, last=last)
+        self._index += 1
+        self._k0 = k1
+        return window
+
+    def lookahead(self, k0: int, k1: int) -> TcpTrajectory:
+        """The samples k0 .. k1 - 1 of what is planned so far (from the last window's first
+        sample to the last stop point reached), unchecked: e.g. the stop from the end of the
+        last window given out (its last sample .. the first sample at or after ``Window.stop``)."""
+        k_end = self._k_last + 1 if self._k_last is not None else math.floor(self._stops[-1] / self.cycle) + 1
+        if not (0 <= k0 < k1 <= k_end) or (not self.whole and self._starts[0] > k0 * self.cycle):
+            raise IndexError(f"samples {k0}..{k1 - 1} are not in the look-ahead (up to sample {k_end - 1})")
+        return self._slice(k0, k1 - k0, self._k_last is not None and k1 == self._k_last + 1)[0]
+
+    def _duration(self) -> float:
+        if self._batch is not None:
+            return self._batch.task.duration
+        return self._t
+
+    # ------------------------------------------------------------------ blank speeds: the batch
+    def _chosen(self, k1: int) -> float | None:
+        """The whole plan by the batch loop (at the first window); the first stop point at or
+        after sample k1 - 1."""
+        if self._batch is None:
+            batch = plan_segments(self._plan, self._robot, self._check)
+            self._batch = batch
+            self.segments_timed = len(batch.plan.segments)
+            segs = batch.plan.segments
+            self._k_last = batch.task.samples - 1
+            self._stops = [batch.task.segments[k].t_end for k, seg in enumerate(segs)
+                           if _rests(seg, segs[k + 1] if k + 1 < len(segs) else None, self._keyframe_points)]
+        assert self._k_last is not None
+        t_last = (min(k1, self._k_last + 1) - 1) * self.cycle
+        at = bisect.bisect_left(self._stops, t_last)
+        return self._stops[at] if at < len(self._stops) else None
+
+    # ------------------------------------------------------------------ every speed given: timing
+    def _ready(self, t_last: float) -> float | None:
+        """Time segments until a stop point at or after ``t_last`` [s] is reached with the
+        wrist spans known up to it (None: the program's end reached first)."""
+        segs = self._plan.segments
+        past = 0
+        while True:
+            at = bisect.bisect_left(self._stops, t_last)
+            if at < len(self._stops):
+                stop = self._stops[at]
+                if self._span_next + 1 >= len(self._keyframes) or (self._spans and self._spans[-1].t_end >= stop):
+                    return stop
+            if self._next >= len(segs):
+                return None
+            if self._t >= t_last:
+                past += 1
+                if past > self._lookahead:
+                    seg = segs[self._next]
+                    raise RunTooLargeError(
+                        "lookahead_segments", f"segment {seg.name}: no stop point (the TCP at rest at a point that "
+                        f"defines the wrist) within {self._lookahead} segments after t = {t_last:.3f} s: the "
+                        "windowed planner needs one that often", value=past, limit=self._lookahead,
+                        segment=seg.name, index=seg.index)
+            self._advance()
+
+    def _advance(self) -> None:
+        """Time the next segment: its law and start, the point times, the wrist spans now
+        known, and whether the robot rests at its end (``core.time_segments``,
+        ``core.point_times`` and ``core.wrist_spans`` one segment at a time, the same numbers)."""
+        plan, segs, k = self._plan, self._plan.segments, self._next
+        seg = segs[k]
+        nxt = segs[k + 1] if k + 1 < len(segs) else None
+        ts = core.time_segment(seg, plan, self._robot, self._t)
+        self._t += ts.duration
+        self._timed.append(ts)
+        self._starts.append(ts.t_start)
+        self._next += 1
+        self.segments_timed += 1
+        times = self._times
+        if seg.kind == SegmentKind.BLEND:
+            times[seg.point] = ts.t_start + 0.5 * ts.duration
+        elif not (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+                  and nxt.point == seg.point):
+            times[seg.point] = ts.t_end
+        if seg.kind == SegmentKind.REORIENT:
+            times.setdefault(seg.point - 1, ts.t_start)
+        self._make_spans(nxt.point if nxt is not None else None)
+        if _rests(seg, nxt, self._keyframe_points):
+            self._stops.append(ts.t_end)
+        if nxt is None:
+            self._k_last = max(0, math.ceil(self._t / self.cycle - 1e-9))
+
+    def _make_spans(self, next_point: int | None) -> None:
+        """The wrist spans whose two keyframes' times are final (no segment still to come
+        arrives at them: ``next_point`` the next segment's point, None at the end)."""
+        kf, names = self._keyframes, self._plan.point_names
+        while self._span_next + 1 < len(kf):
+            ka, kb = kf[self._span_next], kf[self._span_next + 1]
+            if next_point is not None and next_point <= kb.point:
+                return
+            for key in (ka, kb):
+                if key.point not in self._times:
+                    raise PointError(names[key.point], "the orientation cannot be defined at the middle point of "
+                                     "an arc; define it at the arc's end points", field="q4", index=key.point)
+            t_a, t_b = self._times[ka.point], self._times[kb.point]
+            label = f"wrist {names[ka.point]}-{names[kb.point]}"
+            span = WristSpan(t_a, t_b, (ka.q4, ka.q5), (kb.q4, kb.q5),
+                             wrist_profile(kb.q4 - ka.q4, kb.q5 - ka.q5, self._robot, label))
+            self._spans.append(span)
+            self._span_starts.append(span.t_start)
+            self._span_next += 1
+            for p in [p for p in self._times if p < kb.point]:
+                del self._times[p]
+
+    def _drop(self, t0: float) -> None:
+        """Forget the segments and spans before the ones owning time ``t0`` [s] (the last
+        starting at or before it) and the stop points before it."""
+        for starts, items in ((self._starts, self._timed), (self._span_starts, self._spans)):
+            cut = max(bisect.bisect_right(starts, t0) - 1, 0)
+            if cut:
+                del starts[:cut]
+                del items[:cut]
+        cut = bisect.bisect_left(self._stops, t0)
+        del self._stops[:cut]
+
+    # ------------------------------------------------------------------ a window's samples
+    def _slice(self, k0: int, n: int, last: bool) -> tuple[TcpTrajectory, int]:
+        """The samples k0 .. k0 + n - 1 as a TcpTrajectory with its own segment table, and the
+        global index of the table's first segment."""
+        if self._batch is not None:
+            return self._batch_slice(k0, n, last)
+        t0 = k0 * self.cycle
+        s0 = max(bisect.bisect_right(self._starts, t0) - 1, 0)
+        timed = tuple(self._timed[s0:])
+        w0 = max(bisect.bisect_right(self._span_starts, t0) - 1, 0)
+        spans = tuple(self._spans[w0:]) if len(self._keyframes) > 1 else ()
+        t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = core.sample_range(timed, spans, self.cycle, k0, n)
+        core._check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
+                                             ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
+                                             ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
+        used = timed[: int(index[-1]) + 1]
+        infos = [_info(ts.segment, ts) for ts in used]
+        task = TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+                             q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=self.cycle,
+                             duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict)
+        return task, timed[0].segment.index
+
+    def _batch_slice(self, k0: int, n: int, last: bool) -> tuple[TcpTrajectory, int]:
+        assert self._batch is not None
+        full = self._batch.task
+        sl = slice(k0, k0 + n)
+        seg = full.segment[sl]
+        s0, s1 = int(seg[0]), int(seg[-1])
+        arrays: dict[str, Any] = {name: getattr(full, name)[sl] for name in
+                                  ("t", "pos", "vel", "acc", "jerk", "q45", "dq45", "ddq45", "dddq45")}
+        task = replace(full, segment=seg - s0, segments=full.segments[s0:s1 + 1], time_optimal_bound=None,
+                       adjustments=[], duration=full.duration if last else float(arrays["t"][-1]), **arrays)
+        return task, s0
+
+
+def windows(plan: SegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
+            lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> Iterator[Window]:
+    """The windows of ``plan`` (:class:`WindowPlanner`)."""
+    return WindowPlanner(plan, robot, check, seconds, lookahead=lookahead, whole=whole)
