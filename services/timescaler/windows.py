@@ -148,6 +148,12 @@ class WindowPlanner:
         #: segments timed so far (every speed given) or planned (blank speeds): what the look-ahead cost
         self.segments_timed = 0
 
+    @property
+    def held(self) -> int:
+        """Timed segments and wrist spans the planner holds (every speed given): the look-ahead
+        only, not the program."""
+        return len(self._timed) + len(self._spans)
+
     # ------------------------------------------------------------------ the iterator
     def __iter__(self) -> Iterator[Window]:
         return self
