@@ -120,6 +120,13 @@ def read_table(path: str | Path) -> Table:
 def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarray | list[str]]) -> None:
     """Write columns (each shape (N,)) under ``header``.  Floats are written with repr precision
     (round-trip exact); string columns as they are."""
+    Path(path).write_text(table_text(header, columns))
+
+
+def table_text(header: list[str], columns: Sequence[np.ndarray | list[str]], *, with_header: bool = True) -> str:
+    """The text :func:`write_table` writes (without the header line unless ``with_header``): the
+    rows of consecutive pieces of a table, each with its own call, concatenate to the text of the
+    whole table."""
     n = len(columns[0]) if columns else 0
     if columns and all(isinstance(c, np.ndarray) and c.ndim == 1 and c.dtype.kind in "fiub"
                        for c in columns):
@@ -130,7 +137,8 @@ def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarra
         if any(len(c) != n for c in columns):
             raise ValueError("columns of unequal length")
         head = io.StringIO()
-        csv.writer(head, lineterminator="\n").writerow(header)
+        if with_header:
+            csv.writer(head, lineterminator="\n").writerow(header)
         cells, varying = [], []
         for a in cast(Sequence[np.ndarray], columns):  # all arrays: checked above
             if n and a.dtype.kind == "f" and a.dtype.itemsize == 8 and \
@@ -141,8 +149,7 @@ def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarra
                 varying.append(a.tolist())
         row = ",".join(cells) + "\n"
         lines = [head.getvalue()] + ([row % r for r in zip(*varying)] if varying else [row] * n)
-        Path(path).write_text("".join(lines))
-        return
+        return "".join(lines)
     cols = []
     for c in columns:
         if isinstance(c, np.ndarray) and c.dtype.kind == "f":
@@ -155,6 +162,7 @@ def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarra
             raise ValueError("columns of unequal length")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
+    if with_header:
+        w.writerow(header)
     w.writerows(zip(*cols))
-    Path(path).write_text(buf.getvalue())
+    return buf.getvalue()

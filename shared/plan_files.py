@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from shared.csvio import write_table
 from shared.joint_trajectory import JointTrajectory
 from shared.plural import plural
@@ -25,20 +27,30 @@ def write_plan(outdir: str | Path, task: TcpTrajectory, joint: JointTrajectory, 
     ``outdir`` by an earlier plan is removed."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    cols = [task.t, task.segment] + [task.pos[:, i] for i in range(3)] + [task.vel[:, i] for i in range(3)] \
-        + [task.acc[:, i] for i in range(3)] + [joint.q[:, i] for i in range(5)] \
-        + [joint.dq[:, i] for i in range(5)] + [joint.ddq[:, i] for i in range(5)]
     trajectory, machine, report_path = out / "trajectory.csv", out / "machine.csv", out / "report.json"
-    write_table(trajectory, TRAJECTORY_COLUMNS, cols)
+    write_table(trajectory, TRAJECTORY_COLUMNS, trajectory_columns(task, joint))
     paths = [trajectory]
     if report.ok:
-        write_table(machine, MACHINE_COLUMNS, [joint.t] + [joint.m[:, i] for i in range(5)]
-                    + [joint.dm[:, i] for i in range(5)])
+        write_table(machine, MACHINE_COLUMNS, machine_columns(joint))
         paths.append(machine)
     else:
         machine.unlink(missing_ok=True)
     report_path.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
     return paths + [report_path]
+
+
+def trajectory_columns(task: TcpTrajectory, joint: JointTrajectory, segment: np.ndarray | None = None
+                       ) -> list[np.ndarray]:
+    """The columns of trajectory.csv (TRAJECTORY_COLUMNS), each (N,); ``segment`` the segment
+    column when not ``task.segment`` (a window's, with its offset)."""
+    return [task.t, task.segment if segment is None else segment] + [task.pos[:, i] for i in range(3)] \
+        + [task.vel[:, i] for i in range(3)] + [task.acc[:, i] for i in range(3)] + [joint.q[:, i] for i in range(5)] \
+        + [joint.dq[:, i] for i in range(5)] + [joint.ddq[:, i] for i in range(5)]
+
+
+def machine_columns(joint: JointTrajectory) -> list[np.ndarray]:
+    """The columns of machine.csv (MACHINE_COLUMNS), each (N,)."""
+    return [joint.t] + [joint.m[:, i] for i in range(5)] + [joint.dm[:, i] for i in range(5)]
 
 
 def summary(report: Report, max_violations: int = 10) -> list[str]:

@@ -1,19 +1,35 @@
-"""``deltaplan plan POINTS.csv -o OUTDIR``: plan in process and write the trajectory files."""
+"""``deltaplan plan POINTS.csv -o OUTDIR``: plan in process and write the trajectory files;
+``--windows SECONDS``: plan in windows (``services.timescaler.windows``), each written as it is
+ready."""
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
 
 from shared.checks import Cause, cause_of
 from shared.cli_options import add_out_option, add_robot_option, robot_from_args
 from shared.config import RobotConfig
-from shared.plan_files import summary, write_plan
+from shared.csvio import table_text
+from shared.errors import InputError
+from shared.plan_files import (
+    MACHINE_COLUMNS,
+    TRAJECTORY_COLUMNS,
+    machine_columns,
+    summary,
+    trajectory_columns,
+    write_plan,
+)
 from shared.points import PointTable, check_robot_limits, read_points
 from shared.reach import reach_fix
 from shared.report import CheckName
 from shared.settings import PlanSettings
 from shared.trajectory import LimitsMeaning
+from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
+from services.segmenter.core import build_segments
+from services.timescaler.windows import Window, WindowPlanner
 
 
 def add_plan_options(p: argparse.ArgumentParser) -> None:
@@ -58,6 +74,10 @@ def settings_from_args(args: argparse.Namespace, points: PointTable | None = Non
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan")
     add_plan_options(p)
+    p.add_argument("--windows", type=float, metavar="SECONDS",
+                   help="plan in windows of SECONDS each (docs/planning.md, \"Windows\"): one line a window as it "
+                        "is ready, trajectory.csv and machine.csv written window by window (the batch plan's "
+                        "files), no report.json; a window that breaks a limit: exit 3")
     p.set_defaults(func=run)
 
 
@@ -111,5 +131,48 @@ def run(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     points = read_points(args.points)
     settings = settings_from_args(args, points, robot)
+    if getattr(args, "windows", None) is not None:
+        return run_windows(args, points, robot, settings)
     result = plan_points(points, robot, settings)
     return finish(args, result.task, result.joint, result.report, points, robot)
+
+
+def run_windows(args: argparse.Namespace, points: PointTable, robot: RobotConfig, settings: PlanSettings) -> int:
+    """``--windows SECONDS``: the windows one by one, a line each (its planning and writing
+    time), appended to trajectory.csv and machine.csv (kept as ``machine.csv.part`` until the
+    last window is checked: a window that breaks a limit leaves no machine.csv, its WindowError
+    exits 3, and trajectory.csv holds the windows before it).  The files of an earlier plan in the
+    folder are removed first; no report.json (each window's check is its line)."""
+    if args.plot:
+        raise InputError("--plot needs the whole plan: plan without --windows")
+    windows = WindowPlanner(build_segments(points, settings, robot), robot, check, args.windows)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    trajectory, machine, part = out / "trajectory.csv", out / "machine.csv", out / "machine.csv.part"
+    for stale in (trajectory, machine, out / "report.json"):     # of an earlier plan in the folder
+        stale.unlink(missing_ok=True)
+    count, duration = 0, 0.0
+    t0 = time.perf_counter()
+    w: Window | None = next(windows)                # no file is written before the first window is out
+    try:
+        with trajectory.open("w") as ft, part.open("w") as fm:
+            while w is not None:
+                first = w.index == 0
+                ft.write(table_text(TRAJECTORY_COLUMNS, trajectory_columns(w.task, w.joint,
+                                                                           w.task.segment + w.segment_offset),
+                                    with_header=first))
+                fm.write(table_text(MACHINE_COLUMNS, machine_columns(w.joint), with_header=first))
+                t1 = time.perf_counter()
+                print(f"window {w.index}: t = {w.task.t[0]:.3f}-{w.task.t[-1]:.3f} s, {w.samples} samples, limits "
+                      f"kept, stop point at {w.stop:.3f} s ({(t1 - t0) * 1e3:.1f} ms)", flush=True)
+                count, duration = count + 1, w.task.duration
+                t0 = time.perf_counter()
+                w = next(windows, None)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+    part.replace(machine)
+    for adj in windows.adjustments:
+        print(f"lowered: {adj.message}")
+    print(f"{count} windows, {duration:.3f} s; wrote {trajectory}, {machine}")
+    return 0

@@ -6,7 +6,9 @@ last one fewer) of the very trajectory the batch planning loop
 (``services.timescaler.planning.plan_segments``) makes of the same segment plan, bit for bit,
 with its global sample offset, its own segment table, and the check of the window as a whole
 plan (``check``, the kinematics stage's: IK, joint and machine values, every limit).  A window
-that breaks a limit is not given out: :class:`shared.errors.WindowError` names it (exit 3).
+that breaks a limit is not given out: :class:`shared.errors.WindowError` names it (exit 3); a
+plan planned whole whose batch report is not ok (a limit, or a value ``--strict`` kept) is refused
+so at its first window, before any is given out.
 
 Two ways, after what the batch plan depends on:
 
@@ -49,7 +51,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.report import Report
 from shared.segments import Segment, SegmentKind, SegmentPlan
-from shared.trajectory import LimitsMeaning, SegmentInfo, TcpTrajectory
+from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
 from services.timescaler import core
 from services.timescaler.fastest import Check
@@ -149,6 +151,12 @@ class WindowPlanner:
         self.segments_timed = 0
 
     @property
+    def adjustments(self) -> list[Adjustment]:
+        """What the batch loop lowered (a plan planned whole, once its first window is out;
+        otherwise none: a timed plan keeps every given value)."""
+        return list(self._batch.task.adjustments) if self._batch is not None else []
+
+    @property
     def held(self) -> int:
         """Timed segments and wrist spans the planner holds (every speed given): the look-ahead
         only, not the program."""
@@ -212,6 +220,16 @@ class WindowPlanner:
             self._k_last = batch.task.samples - 1
             self._stops = [batch.task.segments[k].t_end for k, seg in enumerate(segs)
                            if _rests(seg, segs[k + 1] if k + 1 < len(segs) else None, self._keyframe_points)]
+            if not batch.report.ok:
+                # refused before any window: among the violations may be values --strict kept
+                # (strict_violations), which a window's own check does not see
+                v = batch.report.violations[0]
+                k0 = v.sample // self.size * self.size
+                k1 = min(k0 + self.size, self._k_last + 1)
+                t_start, t_end = float(batch.task.t[k0]), float(batch.task.t[k1 - 1])
+                raise WindowError(f"window {k0 // self.size} (t = {t_start:.3f}-{t_end:.3f} s): {v.message}",
+                                  window=k0 // self.size, t_start=t_start, t_end=t_end, check=str(v.check),
+                                  segment=v.segment, index=v.segment_index, value=v.value, limit=v.limit)
         assert self._k_last is not None
         t_last = (min(k1, self._k_last + 1) - 1) * self.cycle
         at = bisect.bisect_left(self._stops, t_last)

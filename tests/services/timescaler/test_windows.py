@@ -235,3 +235,16 @@ def test_a_window_length_that_is_not_a_positive_number_is_refused(seconds):
     plan = _segments(read_points(Path(REPO) / "examples" / "pick_and_place.csv"))
     with pytest.raises(InputError, match="window length"):
         WindowPlanner(plan, ROBOT, check, seconds)
+
+
+def test_a_plan_planned_whole_that_the_batch_refuses_is_refused_before_any_window():
+    """--strict keeps arc_and_wrist's given arc speed, which breaks the TCP jerk: the batch's
+    strict violation (which no window's own check sees) refuses it at the first window."""
+    points = read_points(Path(REPO) / "examples" / "arc_and_wrist.csv")
+    plan = build_segments(points, PlanSettings(strict=True).with_file_limits(points.limits), ROBOT)
+    wp = WindowPlanner(plan, ROBOT, check, 0.5)
+    with pytest.raises(WindowError) as err:
+        next(wp)
+    e = err.value
+    assert (e.window, e.check, e.segment) == (1, "strict", "Arc B-C-D")
+    assert "--strict keeps the given value" in str(e)
