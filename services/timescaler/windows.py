@@ -26,7 +26,7 @@ Two ways, after what the batch plan depends on:
   batch loop at the first window and cut into windows.
 
 **The look-ahead rule.**  A window ending at sample time t is given out only once the segments
-are timed up to a *stop point* at or after t: a segment end where the TCP is at rest (an arc's
+are timed up to a *stop point* after t: a segment end where the TCP is at rest (an arc's
 or a reorientation's end, a line's end that no blend follows, where its S-curve ends at v = 0
 and a = 0) at a point that defines the wrist (a keyframe, where the wrist's rest-to-rest
 S-curves meet, so the wrist is at rest too), or the program's end; and the wrist spans are known
@@ -237,12 +237,14 @@ class WindowPlanner:
 
     # ------------------------------------------------------------------ every speed given: timing
     def _ready(self, t_last: float) -> float | None:
-        """Time segments until a stop point at or after ``t_last`` [s] is reached with the
-        wrist spans known up to it (None: the program's end reached first)."""
+        """Time segments until a stop point after ``t_last`` [s] is reached with the wrist spans
+        known up to it (None: the program's end reached first).  After, not at: a sample at a
+        segment's end belongs to the next segment (the last one starting at or before it), which
+        must then be timed too."""
         segs = self._plan.segments
         past = 0
         while True:
-            at = bisect.bisect_left(self._stops, t_last)
+            at = bisect.bisect_right(self._stops, t_last)
             if at < len(self._stops):
                 stop = self._stops[at]
                 if self._span_next + 1 >= len(self._keyframes) or (self._spans and self._spans[-1].t_end >= stop):

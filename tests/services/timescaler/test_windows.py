@@ -193,7 +193,7 @@ def test_from_every_window_end_the_look_ahead_runs_to_rest_within_the_limits():
             assert w.stop == w.task.duration <= w.task.t[-1]
             assert np.all(w.task.vel[-1] == 0.0) and np.all(w.task.acc[-1] == 0.0) and np.all(w.task.dq45[-1] == 0.0)
             continue
-        assert w.stop >= w.task.t[-1]
+        assert w.stop > w.task.t[-1]
         stop = wp.lookahead(end, math.floor(w.stop / wp.cycle + 1e-9) + 1)
         _, rep = check(stop, ROBOT)
         assert rep.ok, rep.violations[:1]
@@ -248,3 +248,21 @@ def test_a_plan_planned_whole_that_the_batch_refuses_is_refused_before_any_windo
     e = err.value
     assert (e.window, e.check, e.segment) == (1, "strict", "Arc B-C-D")
     assert "--strict keeps the given value" in str(e)
+
+
+def test_a_window_ending_exactly_at_a_stop_point_samples_it_as_the_batch_does():
+    """A cycle dividing the time of the stop at D exactly, and a window whose last sample is
+    that instant: the sample belongs to the segment after the stop (the last starting at or
+    before it), so the look-ahead must reach past it (with the stop at D itself the window's
+    last jerk was the arriving line's, not the batch's)."""
+    points = parse_points(LAP)
+    timed = core.time_segments(_segments(points), ROBOT)
+    at_d = next(ts.t_end for ts in timed if ts.segment.name == "Line C-D")
+    k = next(k for k in range(2000, 3000) if k * (at_d / k) == at_d)
+    cycle = at_d / k
+    plan = build_segments(points, PlanSettings(cycle=cycle).with_file_limits(points.limits), ROBOT)
+    batch = plan_segments(plan, ROBOT, check)
+    wp = WindowPlanner(plan, ROBOT, check, (k + 1) * cycle, whole=0)
+    ws = list(wp)
+    assert ws[0].task.t[-1] == at_d and ws[0].stop > at_d
+    _assert_batch(ws, batch.task, batch.joint, k + 1)
