@@ -3,7 +3,9 @@
 Time to the first window (0.5 s of samples, checked) for the 10 s pick-and-place, a 10 min and
 a 1 h loop of the small cuboid (examples/cuboid_small.csv repeated: 27 and 159 laps of 22.767 s,
 every speed given, a stop at A each lap), against the batch plan of the same; the planning time
-of a window against its duration over the first ``--windows`` windows (median and worst).  The
+of a window against its duration over the first ``--windows`` windows (median and worst), and
+the peak memory the planner allocates over them (tracemalloc, a second pass; the segment plan
+made before): the same for 10 min and 1 h, the look-ahead's, not the program's.  The
 batch of the loops cannot be measured: a run holds at most 230,000 samples (230 s at 1 ms,
 ``shared.limits.PlanLimits.max_samples``), the loops have 0.6 M and 3.6 M; the batch's time is
 then extrapolated from the one-lap batch (linear in samples, bench.plan), marked so.
@@ -16,6 +18,7 @@ import argparse
 import math
 import statistics
 import time
+import tracemalloc
 from dataclasses import replace
 from pathlib import Path
 
@@ -73,7 +76,14 @@ def first_window(plan: SegmentPlan, robot: RobotConfig, windows: int) -> dict:
         if w is None:
             break
         each.append(time.perf_counter() - t1)
-    return {"first": first, "timed": timed, "each": each, "whole": wp.whole}
+    tracemalloc.start()                          # a second pass, traced: the memory the planner allocates
+    wp = WindowPlanner(plan, robot, check, SECONDS)
+    for _ in range(windows):
+        if next(wp, None) is None:
+            break
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return {"first": first, "timed": timed, "each": each, "whole": wp.whole, "peak": peak, "held": wp.held}
 
 
 def run(windows: int) -> list[dict]:
@@ -108,15 +118,17 @@ def run(windows: int) -> list[dict]:
 
 def table(rows: list[dict]) -> list[str]:
     out = [f"| program | segments | duration | batch plan | first window ({SECONDS:g} s) | segments timed "
-           "for it | window planning time: median / worst (share of the window's duration) |",
-           "|---|---:|---:|---:|---:|---:|---:|"]
+           "for it | window planning time: median / worst (share of the window's duration) | peak memory "
+           "allocated over the windows (tracemalloc) |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         batch = f"{r['batch'] * 1e3:.0f} ms" + (" (extrapolated from a lap)" if r["extrapolated"] else "")
         med = statistics.median(r["each"]) if r["each"] else math.nan
         worst = max(r["each"]) if r["each"] else math.nan
         share = f"{med * 1e3:.1f} / {worst * 1e3:.1f} ms ({med / SECONDS * 100:.1f} / {worst / SECONDS * 100:.1f} %)"
         out.append(f"| {r['name']}{' (planned whole)' if r['whole'] else ''} | {r['segments']} | "
-                   f"{r['duration']:.1f} s | {batch} | {r['first'] * 1e3:.1f} ms | {r['timed']} | {share} |")
+                   f"{r['duration']:.1f} s | {batch} | {r['first'] * 1e3:.1f} ms | {r['timed']} | {share} | "
+                   f"{r['peak'] / 1e6:.1f} MB |")
     return out
 
 

@@ -89,12 +89,13 @@ class Window:
         return self.task.samples
 
 
-def _rests(seg: Segment, nxt: Segment | None, keyframe_points: frozenset[int]) -> bool:
-    """Whether the robot is at rest at the end of ``seg`` (followed by ``nxt``): the program's
-    end, or the TCP at rest at a point that defines the wrist."""
+def _rests(seg: Segment, nxt: Segment | None, keyframe: bool) -> bool:
+    """Whether the robot is at rest at the end of ``seg`` (followed by ``nxt``; ``keyframe``: its
+    point defines the wrist): the program's end, or the TCP at rest at a point that defines the
+    wrist."""
     if nxt is None:
         return True
-    if seg.point not in keyframe_points:
+    if not keyframe:
         return False
     if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
         return True
@@ -130,7 +131,7 @@ class WindowPlanner:
         self._limits = LimitsMeaning.PATH if settings.path_limits else LimitsMeaning.VECTOR
         self._strict = bool(settings.strict) if settings.path_limits else False
         self._keyframes = plan.keyframes
-        self._keyframe_points = frozenset(k.point for k in plan.keyframes)
+        self._key = 0                       # the first keyframe at or after the last segment's point
         self._batch: Planned | None = None
         # the timing so far (every speed given): kept segments from the owner of the current
         # window's first sample on, the point times of the keyframes not yet used by a span,
@@ -219,7 +220,7 @@ class WindowPlanner:
             segs = batch.plan.segments
             self._k_last = batch.task.samples - 1
             self._stops = [batch.task.segments[k].t_end for k, seg in enumerate(segs)
-                           if _rests(seg, segs[k + 1] if k + 1 < len(segs) else None, self._keyframe_points)]
+                           if _rests(seg, segs[k + 1] if k + 1 < len(segs) else None, self._keyframe(seg.point))]
             if not batch.report.ok:
                 # refused before any window: among the violations may be values --strict kept
                 # (strict_violations), which a window's own check does not see
@@ -284,10 +285,18 @@ class WindowPlanner:
         if seg.kind == SegmentKind.REORIENT:
             times.setdefault(seg.point - 1, ts.t_start)
         self._make_spans(nxt.point if nxt is not None else None)
-        if _rests(seg, nxt, self._keyframe_points):
+        if _rests(seg, nxt, self._keyframe(seg.point)):
             self._stops.append(ts.t_end)
         if nxt is None:
             self._k_last = max(0, math.ceil(self._t / self.cycle - 1e-9))
+
+    def _keyframe(self, point: int) -> bool:
+        """Whether ``point`` defines the wrist; ``point`` never below the last one asked (the
+        keyframes are in path order: a pointer, not a set of the program's points)."""
+        kf = self._keyframes
+        while self._key < len(kf) and kf[self._key].point < point:
+            self._key += 1
+        return self._key < len(kf) and kf[self._key].point == point
 
     def _make_spans(self, next_point: int | None) -> None:
         """The wrist spans whose two keyframes' times are final (no segment still to come
