@@ -266,3 +266,23 @@ def test_a_window_ending_exactly_at_a_stop_point_samples_it_as_the_batch_does():
     ws = list(wp)
     assert ws[0].task.t[-1] == at_d and ws[0].stop > at_d
     _assert_batch(ws, batch.task, batch.joint, k + 1)
+
+
+def test_the_memory_the_planner_allocates_does_not_grow_with_the_program():
+    """tracemalloc over the first 12 windows of 30 and of 1000 laps (2 min and 67 min, 10,000
+    segments): the same peak, the look-ahead's (the segment plans made before, the IK's
+    workspace by a first window); one int a point of the program would add 170 kB."""
+    import tracemalloc
+
+    lap = _segments(parse_points(LAP))
+    next(WindowPlanner(lap, ROBOT, check, 0.5, whole=0))
+    peaks = []
+    for laps in (30, 1000):
+        plan = repeat_plan(lap, laps)
+        tracemalloc.start()
+        wp = WindowPlanner(plan, ROBOT, check, 0.5)
+        for _ in range(12):
+            next(wp)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] <= 1.05 * peaks[0] + 20_000, peaks
