@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shared.config import load_robot
-from shared.errors import DeltaplanError, InputError, RunTooLargeError, SegmentError, WindowError
+from shared.errors import DeltaplanError, InputError, PointError, RunTooLargeError, SegmentError, WindowError
 from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
@@ -131,7 +131,8 @@ def test_timed_windows_are_the_batch_plan_where_it_keeps_the_given_speeds(text, 
     """Generated tables, timed segment by segment: where the plan with the given speeds keeps
     every limit the batch is it and the windows are it bit for bit; where it breaks one (the batch
     lowers speeds over the whole plan) a window is refused by name; a segment that cannot be timed
-    is the batch's own SegmentError."""
+    or a keyframe that cannot be placed is the batch's own error (unless a window before it breaks a
+    limit first)."""
     try:
         plan = _segments(parse_points(text))
     except DeltaplanError:
@@ -140,10 +141,15 @@ def test_timed_windows_are_the_batch_plan_where_it_keeps_the_given_speeds(text, 
     size = max(1, round(seconds / cycle))
     try:
         given_task = core.time_scale(plan, ROBOT, bound=False)
-    except SegmentError as exc:
-        with pytest.raises(SegmentError) as got:
+    except (SegmentError, PointError) as exc:
+        # the batch's own error (a line too short for its speeds, a keyframe at an arc's middle),
+        # or a window before it breaking a limit first
+        with pytest.raises((type(exc), WindowError)) as got:
             list(WindowPlanner(plan, ROBOT, check, seconds, whole=0))
-        assert str(got.value) == str(exc)
+        if isinstance(got.value, WindowError):
+            assert not isinstance(exc, SegmentError) or got.value.index < exc.index
+        else:
+            assert str(got.value) == str(exc)
         return
     given_joint, given_report = check(given_task, ROBOT)
     wp = WindowPlanner(plan, ROBOT, check, seconds, whole=0)
