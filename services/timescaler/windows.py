@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from shared.config import RobotConfig
-from shared.errors import InputError, PointError, RunTooLargeError, WindowError
+from shared.errors import DeltaplanError, InputError, PointError, RunTooLargeError, WindowError
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.report import Report
@@ -150,6 +150,7 @@ class WindowPlanner:
         self._index = 0
         #: segments timed so far (every speed given) or planned (blank speeds): what the look-ahead cost
         self.segments_timed = 0
+        self._failed: DeltaplanError | None = None
 
     @property
     def adjustments(self) -> list[Adjustment]:
@@ -168,8 +169,17 @@ class WindowPlanner:
         return self
 
     def __next__(self) -> Window:
+        if self._failed is not None:
+            raise self._failed                  # once refused, every later window is too
         if self._k_last is not None and self._k0 > self._k_last:
             raise StopIteration
+        try:
+            return self._window()
+        except DeltaplanError as exc:
+            self._failed = exc
+            raise
+
+    def _window(self) -> Window:
         k0 = self._k0
         k1 = k0 + self.size
         if self.whole:
@@ -199,6 +209,8 @@ class WindowPlanner:
         """The samples k0 .. k1 - 1 of what is planned so far (from the last window's first
         sample to the last stop point reached), unchecked: e.g. the stop from the end of the
         last window given out (its last sample .. the first sample at or after ``Window.stop``)."""
+        if self._k_last is None and not self._stops:
+            raise IndexError("nothing is planned yet")
         k_end = self._k_last + 1 if self._k_last is not None else math.floor(self._stops[-1] / self.cycle) + 1
         if not (0 <= k0 < k1 <= k_end) or (not self.whole and self._starts[0] > k0 * self.cycle):
             raise IndexError(f"samples {k0}..{k1 - 1} are not in the look-ahead (up to sample {k_end - 1})")
@@ -211,8 +223,8 @@ class WindowPlanner:
 
     # ------------------------------------------------------------------ blank speeds: the batch
     def _chosen(self, k1: int) -> float | None:
-        """The whole plan by the batch loop (at the first window); the first stop point at or
-        after sample k1 - 1."""
+        """The whole plan by the batch loop (at the first window); the first stop point after
+        sample k1 - 1."""
         if self._batch is None:
             batch = plan_segments(self._plan, self._robot, self._check)
             self._batch = batch
@@ -233,7 +245,7 @@ class WindowPlanner:
                                   segment=v.segment, index=v.segment_index, value=v.value, limit=v.limit)
         assert self._k_last is not None
         t_last = (min(k1, self._k_last + 1) - 1) * self.cycle
-        at = bisect.bisect_left(self._stops, t_last)
+        at = bisect.bisect_right(self._stops, t_last)
         return self._stops[at] if at < len(self._stops) else None
 
     # ------------------------------------------------------------------ every speed given: timing

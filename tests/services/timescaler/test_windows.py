@@ -180,6 +180,9 @@ def test_a_window_that_breaks_a_limit_is_refused_with_its_name():
     assert e.value > e.limit == 10.0 and 0.5 <= e.t_start <= e.t_end < 1.0
     assert str(e).startswith("window 1 (t = 0.500-0.999 s): TCP jerk 10.0995 m/s^3 exceeds 10 m/s^3 in Arc B-C-D")
     assert e.exit_code == 3 and e.to_dict()["code"] == "limits"
+    with pytest.raises(WindowError) as again:                # no window after a refused one
+        next(wp)
+    assert again.value is e
 
 
 def test_from_every_window_end_the_look_ahead_runs_to_rest_within_the_limits():
@@ -254,6 +257,9 @@ def test_a_plan_planned_whole_that_the_batch_refuses_is_refused_before_any_windo
     e = err.value
     assert (e.window, e.check, e.segment) == (1, "strict", "Arc B-C-D")
     assert "--strict keeps the given value" in str(e)
+    with pytest.raises(WindowError) as again:                # and stays refused
+        next(wp)
+    assert again.value is e
 
 
 def test_a_window_ending_exactly_at_a_stop_point_samples_it_as_the_batch_does():
