@@ -1,8 +1,9 @@
 """The windowed planner (services.timescaler.windows): the windows, concatenated, are the batch
-plan bit for bit (every example; generated tables; a program longer than the batch optimises);
-every window is checked like a whole plan and refused by name when it breaks a limit; from every
-window's end the look-ahead runs to rest within the limits; the first window of a long program
-plans only its look-ahead."""
+plan bit for bit (every example; generated tables; a program longer than the batch optimises),
+and their highest peaks are its peaks; every window is checked like a whole plan and refused by
+name when it breaks a limit; from every window's end the look-ahead runs to rest within the
+limits; the first window of a long program plans only its look-ahead, and the planner's memory
+does not grow with the program."""
 from __future__ import annotations
 
 import math
@@ -49,9 +50,10 @@ def _segments(points):
     return build_segments(points, PlanSettings().with_file_limits(points.limits), ROBOT)
 
 
-def _assert_batch(ws: list[Window], task, joint, size: int) -> None:
+def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None:
     """The windows, concatenated, are ``task`` / ``joint`` bit for bit, in windows of ``size``
-    samples (the last one fewer), contiguous, the last one flagged."""
+    samples (the last one fewer), contiguous, the last one flagged; with ``report`` (the batch's)
+    the highest of the windows' peaks is each of its peaks."""
     assert [w.index for w in ws] == list(range(len(ws)))
     assert [w.offset for w in ws] == [i * size for i in range(len(ws))]
     assert all(w.samples == size for w in ws[:-1]) and 1 <= ws[-1].samples <= size
@@ -69,6 +71,9 @@ def _assert_batch(ws: list[Window], task, joint, size: int) -> None:
         assert np.array_equal(got, getattr(joint, name)), name
     assert all(w.report.ok for w in ws)
     assert ws[-1].task.duration == task.duration
+    if report is not None:
+        for key, peak in report.peaks.items():
+            assert max(w.report.peaks[key]["value"] for w in ws) == peak["value"], key
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
@@ -77,7 +82,7 @@ def test_the_windows_of_every_example_are_its_batch_plan_bit_for_bit(path):
     batch = batch_plan(points, ROBOT, PlanSettings().with_file_limits(points.limits))
     wp = WindowPlanner(_segments(points), ROBOT, check, 0.5)
     ws = list(wp)
-    _assert_batch(ws, batch.task, batch.joint, 500)
+    _assert_batch(ws, batch.task, batch.joint, 500, batch.report)
 
 
 @pytest.mark.parametrize("name", ["pick_and_place.csv", "cuboid_small.csv"])
@@ -87,7 +92,7 @@ def test_timed_windows_of_the_examples_that_keep_their_speeds_are_the_batch_plan
     batch = batch_plan(points, ROBOT, PlanSettings().with_file_limits(points.limits))
     wp = WindowPlanner(_segments(points), ROBOT, check, 0.37, whole=0)
     assert not wp.whole
-    _assert_batch(list(wp), batch.task, batch.joint, 370)
+    _assert_batch(list(wp), batch.task, batch.joint, 370, batch.report)
 
 
 def test_a_program_longer_than_the_batch_optimises_is_timed_in_windows_bit_for_bit():
@@ -99,7 +104,7 @@ def test_a_program_longer_than_the_batch_optimises_is_timed_in_windows_bit_for_b
     assert batch.report.ok and not batch.task.adjustments
     wp = WindowPlanner(plan, ROBOT, check, 0.25)
     assert not wp.whole
-    _assert_batch(list(wp), batch.task, batch.joint, 250)
+    _assert_batch(list(wp), batch.task, batch.joint, 250, batch.report)
 
 
 def _num(lo: float, hi: float):
