@@ -71,9 +71,10 @@ def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None
         assert np.array_equal(got, getattr(joint, name)), name
     assert all(w.report.ok for w in ws)
     assert ws[-1].task.duration == task.duration
-    if report is not None:
-        for key, peak in report.peaks.items():
-            assert max(w.report.peaks[key]["value"] for w in ws) == peak["value"], key
+    if report is not None:                      # report.json's form of the peaks
+        peaks = [w.report.to_dict()["peaks"] for w in ws]
+        for key, peak in report.to_dict()["peaks"].items():
+            assert max(p[key]["value"] for p in peaks) == peak["value"], key
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
