@@ -1,15 +1,16 @@
 """The benchmark suite: ``python -m bench`` (or ``make bench``) prints one table after another.
 
-Ours: plan time (bench.plan), the thesis trajectories against the time-optimal bound (bench.thesis),
-arcs and wrist-heavy moves in the default mode (bench.limits), the Adept cycle (bench.adept),
-TOPP-RA on the same paths (bench.toppra_compare), ruckig on every line (bench.ruckig_compare), the
-start-up of the command line and the stack as whole processes (bench.startup) and the windowed
-planner's first window against the batch plan (bench.windows).  Then the other benchmarks of the
-project (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate,
-bench.fastest) when they exist and expose main(); each one missing is a line saying so.  ``--only
-NAME`` (repeatable) runs just those; ``--no-external`` skips the others' benchmarks.  Last, the
-summary (bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it,
-against its aim, with "met" or how far and why.
+Ours: plan time (bench.plan), the windowed planner against the batch plan (bench.windows), the
+thesis trajectories against the time-optimal bound
+(bench.thesis), arcs and wrist-heavy moves in the default mode (bench.limits), the Adept cycle
+(bench.adept), TOPP-RA on the same paths (bench.toppra_compare), ruckig on every line
+(bench.ruckig_compare) and the start-up of the command line and the stack as whole processes
+(bench.startup).  Then the other benchmarks of the project
+(bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest) when they
+exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
+runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
+(bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
+its aim, with "met" or how far and why.
 """
 from __future__ import annotations
 
@@ -25,13 +26,13 @@ import traceback
 OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup", "windows")
 EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
+          "windows": "Windowed planning: time to the first window against the batch plan (bench.windows)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and speeds blank",
           "limits": "Every limit kept, default mode: thesis paths, arcs, wrist-heavy moves against the bound",
           "adept": "Adept cycle with the robot's TCP limits, speeds blank",
           "toppra_compare": "Time-optimal bound against TOPP-RA on the same joint path",
           "ruckig_compare": "S-curve against ruckig, every line rest to rest",
           "startup": "Start-up and whole processes: the command line and the stack (bench.startup)",
-          "windows": "Windowed planning: time to the first window against the batch plan (bench.windows)",
           "kinematics": "Kinematics (bench.kinematics)", "codec": "Message encode / decode (bench.codec)",
           "bus": "Bus (bench.bus)", "submit": "submit against in-process (bench.submit)",
           "upload": "Upload (bench.upload)",
