@@ -33,7 +33,7 @@ from shared.errors import InputError
 if TYPE_CHECKING:
     from shared.config import RobotConfig
 
-INTERFACE_VERSION = "1.1"
+INTERFACE_VERSION = "1.2"
 NAMESPACE_URI = "urn:deltaplan:plc"
 OBJECT_NAME = "DeltaRobot"
 AXIS_COUNT = 5
@@ -44,6 +44,8 @@ DEFAULT_MAX_CHUNK_SAMPLES = 10000  # the simulated PLC's largest accepted chunk
 DEFAULT_CAPACITY = 200_000         # samples the simulated PLC can hold (200 s at 1 ms)
 DEFAULT_USERNAME = "deltaplan"
 PASSWORD_ENV = "DELTAPLAN_PLC_PASSWORD"
+DEFAULT_STREAM_CAPACITY = 4000    # samples of the simulated PLC's streaming ring buffer (4 s at 1 ms)
+DEFAULT_STREAM_STOP_TIME = 0.5     # s, the simulated PLC's feed hold (controlled stop of a stream)
 #: Bytes of one sample on the wire: 5 positions + 5 velocities, float64.
 SAMPLE_BYTES = 2 * AXIS_COUNT * 8
 
@@ -59,6 +61,23 @@ class PlcState(enum.IntEnum):
     Stopped = 5     # at rest after a Stop; trajectory still loaded (startable from sample 0)
     Done = 6        # last sample reached; trajectory still loaded (startable again)
     Fault = 7       # a refused upload / start; FaultText says why; cleared by Abort or BeginUpload
+
+
+class StreamState(enum.IntEnum):
+    """Value of the ``StreamState`` variable (Int32): where a stream (``BeginStream``) is.
+
+    The holds (Holding) are controlled stops along the buffered path, the feed hold of
+    docs/plc-interface.md ("Streaming mode"); what ended them is the state after them."""
+
+    Off = 0         # no stream: batch mode (or nothing loaded)
+    Filling = 1     # BeginStream accepted; StreamWrite fills the ring; startable when enough
+    Streaming = 2   # running, more samples expected
+    Ending = 3      # running, EndStream marked the final sample
+    Ended = 4       # the final sample was commanded (State Done)
+    Holding = 5     # a feed hold (underrun, refused write, Stop, watchdog) is under way
+    Underrun = 6    # stopped along the path after the ring ran dry before the end (State Fault)
+    Refused = 7     # stopped along the path after a refused StreamWrite (State Fault)
+    Stopped = 8     # stopped along the path by Stop (State Stopped) or the watchdog (State Fault)
 
 
 #: States from which Start is accepted.
@@ -96,6 +115,16 @@ VARIABLES: Mapping[str, tuple[str, int, str]] = MappingProxyType({
     "MovesToStart": ("Boolean", -1, "true: Start brings the axes to sample 0 itself, so the first "
                                     "sample need not be where the robot is (the simulated PLC "
                                     "without --start-tolerance)"),
+    "StreamState": ("Int32", -1, "StreamState: 0 Off, 1 Filling, 2 Streaming, 3 Ending, 4 Ended, "
+                                 "5 Holding, 6 Underrun, 7 Refused, 8 Stopped"),
+    "StreamCapacity": ("UInt32", -1, "samples the streaming ring buffer holds"),
+    "StreamLowWater": ("UInt32", -1, "samples ahead of the commanded one the PLC needs for its feed "
+                                     "hold; a stream not ended that reaches it stops (underrun)"),
+    "StreamWriteIndex": ("UInt32", -1, "samples written since BeginStream (the next StreamWrite's "
+                                       "Index); advanced by the client's StreamWrite calls"),
+    "StreamReadIndex": ("UInt32", -1, "sample of the stream being commanded (advanced by the PLC)"),
+    "StreamEndIndex": ("UInt32", -1, "the final sample count given by EndStream; 0 = not ended"),
+    "StreamStopTime": ("Double", -1, "duration of the feed hold [s]"),
 })
 
 #: Variables a client writes (all others are read-only for clients).
@@ -118,17 +147,33 @@ METHODS: Mapping[str, tuple[tuple[tuple[str, str, int, str], ...], tuple[tuple[s
         "Start": ((), ()),
         "Stop": ((), ()),
         "Abort": ((), ()),
+        "BeginStream": ((("Cycle", "Double", -1, "sample spacing [s]; must equal the PLC cycle"),), ()),
+        "StreamWrite": ((("Index", "UInt32", -1, "absolute index of the first sample: must equal "
+                                                 "StreamWriteIndex"),
+                         ("Positions", "Double", 1, "5*count machine positions, sample-major"),
+                         ("Velocities", "Double", 1, "5*count machine velocities, sample-major"),
+                         ("Crc32", "UInt32", -1, "CRC-32 of these samples (see crc32_of)")), ()),
+        "EndStream": ((("FinalCount", "UInt32", -1, "samples of the whole stream: must equal "
+                                                     "StreamWriteIndex"),), ()),
         "ReadTrace": ((("Offset", "UInt32", -1, "first recorded cycle"),
                        ("Count", "UInt32", -1, "cycles to read (at most MaxChunkSamples)")),
                       (("Positions", "Double", 1, "5*count actual machine positions, sample-major"),
                        ("Velocities", "Double", 1, "5*count actual machine velocities, sample-major"))),
     })
 
+#: The streaming mode's variables and methods (interface 1.2): a PLC without streaming maps them
+#: to "" (it keeps the batch upload).
+STREAM_VARIABLES = frozenset({"StreamState", "StreamCapacity", "StreamLowWater", "StreamWriteIndex",
+                              "StreamReadIndex", "StreamEndIndex", "StreamStopTime"})
+STREAM_METHODS = frozenset({"BeginStream", "StreamWrite", "EndStream"})
+#: Methods a gateway may map to "" (the streaming ones).
+OPTIONAL_METHODS = STREAM_METHODS
+
 #: Variables a gateway may map to "" when the real controller does not offer them.
 OPTIONAL_VARIABLES = frozenset({"InterfaceVersion", "LastError", "Cycle", "MaxChunkSamples",
                                 "Capacity", "PositionMin", "PositionMax", "VelocityMax",
                                 "TraceCount", "UploadedCount", "Heartbeat", "WatchdogTimeout",
-                                "MovesToStart"})
+                                "MovesToStart", *STREAM_VARIABLES})
 
 
 def default_node_id(name: str) -> str:
@@ -223,7 +268,7 @@ def load_node_map(path: str | Path | None) -> NodeMap:
             raise bad(f"nodes.{key}", f"unknown element (known: {', '.join(nodes)})", key)
         if not isinstance(value, str):
             raise bad(f"nodes.{key}", f"must be a node-id string, got {value!r}", value)
-        if value == "" and key not in OPTIONAL_VARIABLES:
+        if value == "" and key not in OPTIONAL_VARIABLES and key not in OPTIONAL_METHODS:
             raise bad(f"nodes.{key}", "is mandatory and cannot be absent", value)
         nodes[key] = value
     states = dict(base.states)

@@ -34,6 +34,8 @@ from shared.plc_interface import (
     DEFAULT_CAPACITY,
     DEFAULT_ENDPOINT,
     DEFAULT_MAX_CHUNK_SAMPLES,
+    DEFAULT_STREAM_CAPACITY,
+    DEFAULT_STREAM_STOP_TIME,
     PASSWORD_ENV,
     WATCHDOG_TIMEOUT,
     resolve_password,
@@ -68,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="duration of the watchdog's stop along the path [s] (default %(default)s)")
     p.add_argument("--capacity", type=int, default=DEFAULT_CAPACITY,
                    help="largest trajectory [samples] (default: %(default)s)")
+    p.add_argument("--stream-capacity", type=int, default=DEFAULT_STREAM_CAPACITY, metavar="N",
+                   help="slots of the streaming ring buffer [samples] (default: %(default)s)")
+    p.add_argument("--stream-stop-time", type=float, default=DEFAULT_STREAM_STOP_TIME, metavar="S",
+                   help="duration of a stream's feed hold [s]; sets StreamLowWater (default: %(default)s)")
     p.add_argument("--max-chunk-samples", type=int, default=DEFAULT_MAX_CHUNK_SAMPLES,
                    help="largest WriteChunk / ReadTrace [samples] (default: %(default)s)")
     p.add_argument("--max-message-size", type=int, default=16 * 1024 * 1024, metavar="BYTES",
@@ -120,6 +126,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             start_tolerance=args.start_tolerance, watchdog_stop_time=args.watchdog_stop_time,
             upload_timeout=args.upload_timeout if args.upload_timeout > 0 else None,
             capacity=args.capacity, max_chunk_samples=args.max_chunk_samples,
+            stream_capacity=args.stream_capacity, stream_stop_time=args.stream_stop_time,
             breaks=frozenset(args.breaks))
     except ValueError as exc:
         raise InputError(str(exc)) from None

@@ -20,12 +20,18 @@ from shared.plc_interface import (
     AXIS_COUNT,
     DEFAULT_CAPACITY,
     DEFAULT_MAX_CHUNK_SAMPLES,
+    DEFAULT_STREAM_CAPACITY,
+    DEFAULT_STREAM_STOP_TIME,
     STARTABLE,
     MachineLimits,
     PlcState,
+    StreamState,
     crc32_of,
     machine_limits,
 )
+
+from services.plc_sim.feed_hold import hold_cycles, hold_samples, hold_setpoints
+from services.plc_sim.ring import Ring
 
 AXIS_NAMES = ("A1", "A2", "A3", "A4", "A5")
 
@@ -70,6 +76,9 @@ class PlcParams:
         half cosine, along the path, like Stop but faster) [s].
     breaks: deliberate non-conformances, for the tests of ``deltaplan plc-check`` only (a
         :data:`BREAKS` name each; the hidden ``--break CLAUSE`` of ``python -m services.plc_sim``).
+    stream_capacity: slots of the streaming ring buffer [samples].
+    stream_stop_time: duration of the feed hold of a stream (underrun, refused write, Stop) [s];
+        the low-water mark is the samples it needs (:attr:`low_water`).
     """
 
     cycle: float
@@ -85,6 +94,13 @@ class PlcParams:
     home: tuple[float, ...] | None = None
     watchdog_stop_time: float = 0.025
     breaks: frozenset[str] = frozenset()
+    stream_capacity: int = DEFAULT_STREAM_CAPACITY
+    stream_stop_time: float = DEFAULT_STREAM_STOP_TIME
+
+    @property
+    def low_water(self) -> int:
+        """``StreamLowWater``: samples ahead of the commanded one the feed hold needs."""
+        return hold_samples(self.stream_stop_time, self.cycle)
 
     def __post_init__(self) -> None:
         if not self.cycle > 0:
@@ -99,6 +115,12 @@ class PlcParams:
             raise ValueError(f"home must be {AXIS_COUNT} finite machine positions, got {self.home!r}")
         if self.capacity < 1 or self.max_chunk_samples < 1:
             raise ValueError("capacity and max_chunk_samples must be positive")
+        if not self.stream_stop_time >= self.watchdog_stop_time:
+            raise ValueError(f"the stream stop time {self.stream_stop_time!r} s must be at least the "
+                             f"watchdog's {self.watchdog_stop_time!r} s")
+        if self.stream_capacity < self.low_water + 2:
+            raise ValueError(f"a stream capacity of {self.stream_capacity} samples does not exceed the "
+                             f"low-water mark {self.low_water} (stream stop time {self.stream_stop_time:g} s)")
         unknown = sorted(set(self.breaks) - set(BREAKS))
         if unknown:
             raise ValueError(f"unknown breakage {unknown[0]!r} (known: {', '.join(BREAKS)})")
@@ -220,6 +242,10 @@ class PlcModel:
         self._k_stop = 0       # cycle at which Stop was accepted
         self._u_stop = 0.0     # path index at Stop
         self._r_last = centre.copy()  # reference of the last processed cycle
+        # streaming mode (BeginStream): the ring of setpoints, None in batch mode
+        self.ring: Ring | None = None
+        self.stream_state = StreamState.Off
+        self._stream_fault = StreamState.Refused   # the stream state a hold with a reason ends in
 
     # ----------------------------------------------------------------- refusals
 
@@ -229,6 +255,8 @@ class PlcModel:
             self.state = PlcState.Fault
             self.fault_text = message
             self._loaded = False
+            if self.ring is not None:
+                self.stream_state = StreamState.Refused
         raise PlcRefused(message, status=status, fault=fault)
 
     # ----------------------------------------------------------------- upload
@@ -242,6 +270,8 @@ class PlcModel:
         self._t_activity = now
         self.fault_text = ""
         self._loaded = False
+        self.ring = None
+        self.stream_state = StreamState.Off
         self.sample_count = 0
         self.uploaded_count = 0
         self.state = PlcState.Receiving
@@ -309,16 +339,16 @@ class PlcModel:
         if actual != (int(crc) & 0xFFFFFFFF) and "upload-chunks-crc" not in self.p.breaks:
             self._refuse(f"Commit: CRC-32 mismatch: received 0x{int(crc) & 0xFFFFFFFF:08X}, "
                          f"buffer has 0x{actual:08X}", status="BadDataLost", fault=True)
-        problem = self._limit_violation()
+        problem = self._limit_violation(self._pos, self._vel)
         if problem:
             self._refuse(f"Commit: {problem}", status="BadOutOfRange", fault=True)
         self._loaded = True
         self.state = PlcState.Loaded
 
-    def _limit_violation(self) -> str:
-        """First limit the buffer breaks, as text; "" if none."""
+    def _limit_violation(self, pos: np.ndarray, vel: np.ndarray, base: int = 0) -> str:
+        """First limit the samples ``pos``, ``vel`` (n, 5) break, as text naming the sample
+        (``base`` + its row); "" if none."""
         tol = self.p.limit_rtol
-        pos, vel = self._pos, self._vel
         lo = self.pmin - tol * np.maximum(1.0, np.abs(self.pmin))
         hi = self.pmax + tol * np.maximum(1.0, np.abs(self.pmax))
         vhi = self.vmax * (1.0 + tol)
@@ -343,28 +373,136 @@ class PlcModel:
         for mask, values, limit, what, relation, offset in checks:
             if mask.any():
                 k, j = np.argwhere(mask)[0]
-                return (f"{AXIS_NAMES[j]} {what} {values[k, j]:.6g} at sample {k + offset} is "
+                return (f"{AXIS_NAMES[j]} {what} {values[k, j]:.6g} at sample {base + k + offset} is "
                         f"{relation} {limit[j]:.6g}")
         return ""
 
-    # ----------------------------------------------------------------- execution
+    # ----------------------------------------------------------------- streaming
 
-    def start(self, now: float) -> None:
-        """Run the loaded trajectory from sample 0.  Refused (and Fault) unless a complete,
-        verified trajectory is loaded; refused without Fault while the robot moves."""
+    def begin_stream(self, cycle: float, now: float) -> None:
+        """Start a stream (docs/plc-interface.md, "Streaming mode"): an empty ring, write index
+        0, State Receiving, StreamState Filling.  Discards any loaded trajectory and clears a
+        Fault.  Refused while the robot moves."""
         self.advance(now)
         if self.state in (PlcState.Running, PlcState.Stopping):
-            self._refuse(f"Start: already moving (state {self.state.name})")
-        if self.state not in STARTABLE or not self._loaded:
-            if self.state == PlcState.Fault:
-                reason = f"PLC in Fault ({self.fault_text})"
-            elif self.state == PlcState.Receiving:
-                reason = (f"upload not committed ({self.uploaded_count} of {self.sample_count} "
-                          f"samples received)")
-            else:
-                reason = f"no trajectory loaded (state {self.state.name})"
-            self._refuse(f"Start: {reason}", fault=self.state != PlcState.Fault)
-        first = self._pos[0]
+            self._refuse(f"BeginStream: the robot is moving (state {self.state.name})")
+        self._t_activity = now
+        self.fault_text = ""
+        self._loaded = False
+        self.sample_count = self.uploaded_count = 0
+        self._pos = np.empty((0, AXIS_COUNT))
+        self._vel = np.empty((0, AXIS_COUNT))
+        self._written = np.zeros(0, dtype=bool)
+        self.ring = Ring(self.p.stream_capacity)
+        self.stream_state = StreamState.Filling
+        self._stream_fault = StreamState.Refused
+        self.state = PlcState.Receiving
+        if not (math.isfinite(cycle) and math.isclose(cycle, self.p.cycle, rel_tol=1e-9)):
+            self._refuse(f"BeginStream: cycle {cycle!r} s does not match the PLC cycle {self.p.cycle!r} s",
+                         status="BadInvalidArgument", fault=True)
+
+    def _refuse_stream(self, message: str, status: str) -> None:
+        """A bad StreamWrite: before Start, Fault at once; while running, a feed hold along the
+        buffered path, then Fault (``FaultText`` = ``message`` and where it stopped)."""
+        if self.state == PlcState.Running:
+            self.last_error = message
+            self._stream_fault = StreamState.Refused
+            self._begin_stop(self.p.stream_stop_time, message)
+            raise PlcRefused(message, status=status, fault=True)
+        self._refuse(message, status=status, fault=True)
+
+    def stream_write(self, index: int, positions, velocities, crc: int, now: float) -> None:
+        """Append ``count`` samples at absolute ``index`` (must be the write index): flat
+        sample-major sequences of 5 * count values and their CRC-32 (``crc32_of``).  Refused
+        without Fault: another index, a full ring, no stream taking samples.  Refused into a
+        feed hold and Fault (:meth:`_refuse_stream`): a malformed write, a wrong CRC, a value
+        beyond a limit or a step the drive's checks refuse (across the previous write too)."""
+        self.advance(now)
+        ring = self.ring
+        if (ring is None or ring.end_index is not None
+                or self.stream_state not in (StreamState.Filling, StreamState.Streaming)):
+            ended = f", ended at {ring.end_index}" if ring is not None and ring.end_index else ""
+            self._refuse(f"StreamWrite: no stream takes samples (state {self.state.name}, stream "
+                         f"{self.stream_state.name}{ended})")
+        assert ring is not None
+        self._t_activity = now
+        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
+        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
+        if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
+            self._refuse_stream(f"StreamWrite: at index {index}, {p.size} positions and {v.size} "
+                                f"velocities are not the same non-zero multiple of {AXIS_COUNT}",
+                                "BadInvalidArgument")
+        count = p.size // AXIS_COUNT
+        if count > self.p.max_chunk_samples:
+            self._refuse_stream(f"StreamWrite: at index {index}, {count} samples exceed "
+                                f"MaxChunkSamples {self.p.max_chunk_samples}", "BadInvalidArgument")
+        w = ring.write_index
+        if index != w:
+            self._refuse(f"StreamWrite: Index {index} is not the write index {w}",
+                         status="BadOutOfRange")
+        free = ring.free(self.current_index if self.state == PlcState.Running else 0)
+        if count > free:
+            self._refuse(f"StreamWrite: the ring is full: {count} samples at {index}, {free} free "
+                         f"(capacity {ring.capacity}, read index {self.current_index})",
+                         status="BadOutOfRange")
+        p = p.reshape(count, AXIS_COUNT)
+        v = v.reshape(count, AXIS_COUNT)
+        for label, arr in (("position", p), ("velocity", v)):
+            finite = np.isfinite(arr)
+            if not finite.all():
+                k, j = np.argwhere(~finite)[0]
+                self._refuse_stream(f"StreamWrite: {AXIS_NAMES[j]} {label} of sample {index + k} "
+                                    f"is not finite", "BadInvalidArgument")
+        actual = crc32_of(p, v)
+        if actual != (int(crc) & 0xFFFFFFFF):
+            self._refuse_stream(f"StreamWrite: CRC-32 mismatch at index {index}: received "
+                                f"0x{int(crc) & 0xFFFFFFFF:08X}, the samples have 0x{actual:08X}",
+                                "BadDataLost")
+        tp, tv = ring.tail(2)
+        problem = self._limit_violation(np.vstack([tp, p]), np.vstack([tv, v]), base=w - tp.shape[0])
+        if problem:
+            self._refuse_stream(f"StreamWrite: {problem}", "BadOutOfRange")
+        ring.write(p, v)
+        self.sample_count = self.uploaded_count = ring.write_index
+
+    def end_stream(self, final_count: int, now: float) -> None:
+        """Mark the end of the stream: ``final_count`` must be the samples written.  The PLC then
+        runs to the final sample (Done) and no longer holds on a dry ring."""
+        self.advance(now)
+        ring = self.ring
+        if (ring is None or ring.end_index is not None
+                or self.stream_state not in (StreamState.Filling, StreamState.Streaming)):
+            self._refuse(f"EndStream: no stream to end (state {self.state.name}, stream "
+                         f"{self.stream_state.name})")
+        assert ring is not None
+        if final_count != ring.write_index or final_count < 1:
+            self._refuse(f"EndStream: FinalCount {final_count} is not the {ring.write_index} samples "
+                         f"written", status="BadOutOfRange")
+        ring.end_index = int(final_count)
+        if self.state == PlcState.Running:
+            self.stream_state = StreamState.Ending
+
+    def _start_stream(self, now: float) -> None:
+        ring = self.ring
+        assert ring is not None
+        low = self.p.low_water
+        if ring.write_index == 0 or (ring.end_index is None and ring.ahead(0) <= low):
+            self._refuse(f"Start: the stream holds {ring.write_index} samples; it needs more than "
+                         f"{low + 1} (the low-water mark {low} after the first) or EndStream")
+        first = ring.samples(np.zeros(1, dtype=np.int64))[0][0]
+        self._place(first)
+        if self._trace_p.shape[0] < ring.capacity:
+            self._trace_p = np.empty((ring.capacity, AXIS_COUNT))
+            self._trace_v = np.empty((ring.capacity, AXIS_COUNT))
+        self._begin_run(first, now)
+        self.stream_state = StreamState.Streaming if ring.end_index is None else StreamState.Ending
+        self._advance_stream(now)
+
+    # ----------------------------------------------------------------- execution
+
+    def _place(self, first: np.ndarray) -> None:
+        """The first-sample rule at Start: refuse (Fault) a first sample further than the start
+        tolerance, or (no tolerance) place the simulated axes at it."""
         if self.p.start_tolerance is not None:
             off = np.abs(self.actual_positions - first)
             if (off > self.p.start_tolerance).any():
@@ -375,11 +513,8 @@ class PlcModel:
             self.actual_positions = first.copy()
             self.actual_velocities = np.zeros(AXIS_COUNT)
         self._placed = True
-        n = self.sample_count
-        cap = n + max(self._stop_cycles, int(math.ceil(self.p.watchdog_stop_time / self.p.cycle))) + 1
-        if self._trace_p.shape[0] < cap:
-            self._trace_p = np.empty((cap, AXIS_COUNT))
-            self._trace_v = np.empty((cap, AXIS_COUNT))
+
+    def _begin_run(self, first: np.ndarray, now: float) -> None:
         self._trace_p[0] = self.actual_positions
         self._trace_v[0] = self.actual_velocities
         self.trace_count = 1
@@ -388,6 +523,34 @@ class PlcModel:
         self._r_last = first.copy()
         self.current_index = 0
         self.state = PlcState.Running
+
+    def start(self, now: float) -> None:
+        """Run the loaded trajectory from sample 0.  Refused (and Fault) unless a complete,
+        verified trajectory is loaded; refused without Fault while the robot moves."""
+        self.advance(now)
+        if self.state in (PlcState.Running, PlcState.Stopping):
+            self._refuse(f"Start: already moving (state {self.state.name})")
+        if (self.ring is not None and self.state == PlcState.Receiving
+                and self.stream_state == StreamState.Filling):
+            self._start_stream(now)
+            return
+        if self.state not in STARTABLE or not self._loaded:
+            if self.state == PlcState.Fault:
+                reason = f"PLC in Fault ({self.fault_text})"
+            elif self.state == PlcState.Receiving:
+                reason = (f"upload not committed ({self.uploaded_count} of {self.sample_count} "
+                          f"samples received)")
+            else:
+                reason = f"no trajectory loaded (state {self.state.name})"
+            self._refuse(f"Start: {reason}", fault=self.state != PlcState.Fault)
+        first = self._pos[0]
+        self._place(first)
+        n = self.sample_count
+        cap = n + max(self._stop_cycles, int(math.ceil(self.p.watchdog_stop_time / self.p.cycle))) + 1
+        if self._trace_p.shape[0] < cap:
+            self._trace_p = np.empty((cap, AXIS_COUNT))
+            self._trace_v = np.empty((cap, AXIS_COUNT))
+        self._begin_run(first, now)
         if n == 1:
             self._finish(PlcState.Done, self._t0)
             self.advance(now)
@@ -398,7 +561,7 @@ class PlcModel:
         self.advance(now)
         if self.state != PlcState.Running:
             return
-        self._begin_stop(self.p.stop_time, "")
+        self._begin_stop(self.p.stop_time if self.ring is None else self.p.stream_stop_time, "")
         self.advance(now)
 
     def watchdog_stop(self, now: float, reason: str) -> bool:
@@ -410,6 +573,7 @@ class PlcModel:
         if self.state != PlcState.Running:
             return False
         self.last_error = reason
+        self._stream_fault = StreamState.Stopped
         self.watchdog_trips.append((now, self._k, reason))
         self._begin_stop(self.p.watchdog_stop_time, reason)
         self.advance(now)
@@ -421,12 +585,17 @@ class PlcModel:
         self._stop_T = duration
         self._stop_n = int(math.ceil(duration / self.p.cycle - 1e-9))
         self._stop_reason = reason
+        if self.ring is not None:
+            self.stream_state = StreamState.Holding
         if self._stop_n == 0:
             self._end_stop(self._t0 + self._k * self.p.cycle)
             return
         self.state = PlcState.Stopping
 
     def _end_stop(self, t_end: float) -> None:
+        if self.ring is not None:
+            self.stream_state = self._stream_fault if self._stop_reason else StreamState.Stopped
+            self._loaded = False        # a ring cannot be started again from its sample 0
         if self._stop_reason:
             self.fault_text = self.last_error = (f"{self._stop_reason}; stopped along the path at "
                                                  f"sample {self.current_index}")
@@ -445,6 +614,8 @@ class PlcModel:
         self.state = PlcState.Idle
         self.fault_text = ""
         self._loaded = False
+        self.ring = None
+        self.stream_state = StreamState.Off
         self.sample_count = 0
         self.uploaded_count = 0
         self._written = np.zeros(0, dtype=bool)
@@ -473,6 +644,8 @@ class PlcModel:
                 f"({self.uploaded_count} of {self.sample_count} samples)")
             self.state = PlcState.Fault
             self._loaded = False
+            if self.ring is not None:
+                self.stream_state = StreamState.Refused
 
     def _target_cycle(self, now: float) -> int:
         return int(math.floor((now - self._t0) / self.p.cycle + 1e-9))
@@ -480,6 +653,12 @@ class PlcModel:
     def _record(self, y: np.ndarray, v: np.ndarray) -> None:
         n = self.trace_count
         m = y.shape[0]
+        if n + m > self._trace_p.shape[0]:       # a stream: the trace grows with the run
+            cap = max(2 * self._trace_p.shape[0], n + m)
+            for name in ("_trace_p", "_trace_v"):
+                grown = np.empty((cap, AXIS_COUNT))
+                grown[:n] = getattr(self, name)[:n]
+                setattr(self, name, grown)
         self._trace_p[n:n + m] = y
         self._trace_v[n:n + m] = v
         self.trace_count = n + m
@@ -487,6 +666,9 @@ class PlcModel:
         self.actual_velocities = v[-1].copy()
 
     def _advance_running(self, now: float) -> None:
+        if self.ring is not None:
+            self._advance_stream(now)
+            return
         last = self.sample_count - 1
         target = min(self._target_cycle(now), last)
         if target <= self._k:
@@ -501,7 +683,61 @@ class PlcModel:
         if target == last:
             self._finish(PlcState.Done, self._t0 + last * self.p.cycle)
 
+    def _advance_stream(self, now: float) -> None:
+        """Run the ring up to ``now``: to the final sample (Done) once ended; else up to the
+        trip cycle, the one that leaves exactly LowWater samples ahead, and past it into the
+        feed hold (underrun) when no sample came in time."""
+        ring = self.ring
+        assert ring is not None
+        low, end = self.p.low_water, ring.end_index
+        cycle_now = self._target_cycle(now)
+        last = end - 1 if end is not None else ring.write_index - 1 - low
+        target = min(cycle_now, last)
+        if target > self._k:
+            r, v = ring.samples(np.arange(self._k + 1, target + 1))
+            y, vy = self.servo.run(self.actual_positions, self._r_last, r, v)
+            self._record(y, vy)
+            self._k = target
+            self._r_last = r[-1].copy()
+            self.current_index = target
+        if end is not None and self._k >= end - 1:
+            self.stream_state = StreamState.Ended
+            self._finish(PlcState.Done, self._t0 + self._k * self.p.cycle)
+        elif end is None and cycle_now > last:
+            reason = (f"stream underrun: {ring.ahead(self._k)} samples ahead at sample {self._k} "
+                      f"(low-water mark {low}), {ring.write_index} written, no EndStream")
+            self.last_error = reason
+            self._stream_fault = StreamState.Underrun
+            self._begin_stop(self.p.stream_stop_time, reason)
+            self.advance(now)
+
+    def _advance_stream_hold(self, now: float) -> None:
+        """The feed hold of a stream (services/plc_sim/feed_hold.py) up to ``now``."""
+        ring = self.ring
+        assert ring is not None
+        dt, T = self.p.cycle, self._stop_T
+        k_end = self._k_stop + hold_cycles(T, dt)
+        target = min(self._target_cycle(now), k_end)
+        if target <= self._k:
+            return
+        k = np.arange(self._k + 1, target + 1)
+        last = ring.write_index - 1
+        r, v, u = hold_setpoints(ring.samples, self._k_stop, k - self._k_stop, T, dt, last=last)
+        y, vy = self.servo.run(self.actual_positions, self._r_last, r, v)
+        self._record(y, vy)
+        self._k = int(k[-1])
+        self._r_last = r[-1].copy()
+        self.current_index = int(min(math.floor(u[-1] + 1e-9), last))
+        if ring.end_index is not None and u[-1] >= last:
+            self.stream_state = StreamState.Ended
+            self._finish(PlcState.Done, self._t0 + self._k * dt)
+        elif self._k >= k_end:
+            self._end_stop(self._t0 + self._k * dt)
+
     def _advance_stopping(self, now: float) -> None:
+        if self.ring is not None:
+            self._advance_stream_hold(now)
+            return
         dt, T = self.p.cycle, self._stop_T
         last = self.sample_count - 1
         k_end = self._k_stop + self._stop_n

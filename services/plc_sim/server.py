@@ -290,6 +290,8 @@ class PlcSimServer:
             "BeginUpload": self._begin_upload, "WriteChunk": self._write_chunk,
             "Commit": self._commit, "Start": self._start, "Stop": self._stop,
             "Abort": self._abort, "ReadTrace": self._read_trace,
+            "BeginStream": self._begin_stream, "StreamWrite": self._stream_write,
+            "EndStream": self._end_stream,
         }
         for name, (inputs, outputs) in METHODS.items():
             await obj.add_method(ua.NodeId(f"{OBJECT_NAME}.{name}", idx), ua.QualifiedName(name, idx),  # type: ignore[arg-type]  # asyncua annotates its own int/str subclasses
@@ -324,6 +326,13 @@ class PlcSimServer:
             "Capacity": p.capacity,
             "WatchdogTimeout": float(self.config.watchdog_timeout or 0.0),
             "MovesToStart": p.start_tolerance is None,
+            "StreamState": int(m.stream_state),
+            "StreamCapacity": p.stream_capacity,
+            "StreamLowWater": p.low_water,
+            "StreamWriteIndex": m.ring.write_index if m.ring is not None else 0,
+            "StreamReadIndex": m.current_index if m.ring is not None else 0,
+            "StreamEndIndex": (m.ring.end_index or 0) if m.ring is not None else 0,
+            "StreamStopTime": float(p.stream_stop_time),
         }
         if name == "Heartbeat":
             return int(self.watchdog.last_value or 0)
@@ -451,6 +460,15 @@ class PlcSimServer:
 
     def _commit(self, crc: int) -> None:
         self.model.commit(crc, self._clock())
+
+    def _begin_stream(self, cycle: float) -> None:
+        self.model.begin_stream(cycle, self._clock())
+
+    def _stream_write(self, index: int, positions: list, velocities: list, crc: int) -> None:
+        self.model.stream_write(index, positions, velocities, crc, self._clock())
+
+    def _end_stream(self, final_count: int) -> None:
+        self.model.end_stream(final_count, self._clock())
 
     def _start(self) -> None:
         self.model.start(self._clock())
