@@ -46,14 +46,25 @@ from shared.plc_interface import (
     DEFAULT_USERNAME,
     INTERFACE_VERSION,
     OBJECT_NAME,
+    STREAM_METHODS,
+    STREAM_VARIABLES,
     MachineLimits,
     NodeMap,
     PlcState,
+    StreamState,
+    crc32_of,
     resolve_password,
 )
 from shared.run_state import ErrorCode
 
-from services.plc_gateway.upload import UploadPlan, chunk_samples_for_message, iter_chunks, plan_upload, unflatten
+from services.plc_gateway.upload import (
+    UploadPlan,
+    as_wire_arrays,
+    chunk_samples_for_message,
+    iter_chunks,
+    plan_upload,
+    unflatten,
+)
 
 log = logging.getLogger("plc_gateway.client")
 T = TypeVar("T")
@@ -220,6 +231,36 @@ class PlcStatus:
     fault_text: str
     actual_positions: np.ndarray
     actual_velocities: np.ndarray
+
+
+@dataclass(frozen=True)
+class StreamLimits:
+    """What a streaming PLC offers: ring ``capacity`` and ``low_water`` mark [samples], the
+    feed hold's ``stop_time`` [s]."""
+
+    capacity: int
+    low_water: int
+    stop_time: float
+
+
+@dataclass(frozen=True)
+class StreamStatus:
+    """One consistent read of a stream: the PLC's state, the stream's, its indices (write:
+    samples written; read: the sample commanded; end: the final count, 0 = not ended), the
+    fault text and the actual positions (5,)."""
+
+    state: PlcState
+    stream_state: StreamState
+    write_index: int
+    read_index: int
+    end_index: int
+    fault_text: str
+    actual_positions: np.ndarray
+
+    @property
+    def ahead(self) -> int:
+        """Samples buffered after the commanded one."""
+        return self.write_index - 1 - self.read_index
 
 
 # --------------------------------------------------------------------------- the client
@@ -732,6 +773,62 @@ class PlcClient:
                          None if up is None else int(up), None if tc is None else int(tc),
                          str(fault or ""), _axes(ap),
                          _axes(av) if av is not None else np.full(AXIS_COUNT, np.nan))
+
+    # ----------------------------------------------------------------- streaming
+
+    def has_streaming(self) -> bool:
+        """Whether the node map (and, once connected, the PLC) offers the streaming mode."""
+        return all(self._ids.get(n) is not None for n in (*STREAM_METHODS, *STREAM_VARIABLES))
+
+    async def stream_limits(self) -> StreamLimits:
+        """The ring's capacity, low-water mark and feed-hold time; ``PlcError`` when the PLC
+        has no streaming mode (it keeps the batch upload)."""
+        async def read() -> list[Any]:
+            if not self.has_streaming():
+                raise PlcError(f"PLC {self.endpoint} has no streaming mode (interface 1.2 "
+                               f"StreamWrite ...): use the batch upload", endpoint=self.endpoint)
+            return await self._read_optional(["StreamCapacity", "StreamLowWater", "StreamStopTime"])
+        try:
+            cap, low, stop = await self._with_retry("read stream limits", read)
+        except PlcError as exc:
+            if "BadNodeIdUnknown" in str(exc):
+                raise PlcError(f"PLC {self.endpoint} has no streaming mode (it answers "
+                               f"BadNodeIdUnknown): use the batch upload", endpoint=self.endpoint) from None
+            raise
+        return StreamLimits(int(cap), int(low), float(stop))
+
+    async def begin_stream(self, cycle: float) -> None:
+        """BeginStream: an empty ring, write index 0 (refused while the robot moves)."""
+        await self._with_retry("BeginStream", lambda: self._call(
+            "BeginStream", ua.Variant(float(cycle), ua.VariantType.Double)))
+
+    async def stream_write(self, index: int, positions: np.ndarray, velocities: np.ndarray) -> int:
+        """StreamWrite of samples (count, 5) at absolute ``index`` with their CRC-32; returns the
+        next index.  Not retried (a lost reply may have stored them: read the write index)."""
+        try:
+            p, v = as_wire_arrays(positions, velocities)
+        except ValueError as exc:
+            raise InputError(f"stream window at {index}: {exc}") from None
+        args = (ua.Variant(int(index), ua.VariantType.UInt32),
+                ua.Variant(p.reshape(-1).tolist(), ua.VariantType.Double, is_array=True),
+                ua.Variant(v.reshape(-1).tolist(), ua.VariantType.Double, is_array=True),
+                ua.Variant(crc32_of(p, v), ua.VariantType.UInt32))
+        await self._with_retry("StreamWrite", lambda: self._call("StreamWrite", *args), retry=False)
+        return int(index) + p.shape[0]
+
+    async def end_stream(self, final_count: int) -> None:
+        """EndStream: the stream has ``final_count`` samples; the PLC runs to the last."""
+        await self._with_retry("EndStream", lambda: self._call(
+            "EndStream", ua.Variant(int(final_count), ua.VariantType.UInt32)))
+
+    async def stream_status(self) -> StreamStatus:
+        """State, stream state, indices, fault text and actual positions in one Read."""
+        names = ["State", "StreamState", "StreamWriteIndex", "StreamReadIndex", "StreamEndIndex",
+                 "FaultText", "ActualPositions"]
+        st, ss, w, r, e, fault, ap = await self._with_retry("read stream status",
+                                                            lambda: self._read(names))
+        return StreamStatus(self.config.node_map.state_of(int(st)), StreamState(int(ss)), int(w),
+                            int(r), int(e), str(fault or ""), _axes(ap))
 
     async def limits(self) -> MachineLimits | None:
         """The machine limits the PLC checks at Commit, or None if it does not publish them."""

@@ -34,6 +34,7 @@ from shared.plc_interface import (
     HEARTBEAT_PERIOD,
     INTERFACE_VERSION,
     METHODS,
+    OPTIONAL_METHODS,
     OPTIONAL_VARIABLES,
     VARIABLES,
     PlcState,
@@ -211,13 +212,20 @@ async def address_space(ctx: Context) -> str:
                            ", ".join(f"{n}: {values.get(n, ('not mapped',))[0]}" for n in missing))
     absent = sorted(n for n in VARIABLES if n not in values or values[n][0] != "Good")
     methods = await ctx.plc.read_raw(list(METHODS), ua.AttributeIds.NodeClass)
-    bad = [n for n in METHODS if n not in methods or methods[n][0] != "Good"
-           or getattr(methods[n][1], "Value", None) != ua.NodeClass.Method]
+    # an optional (streaming) method may be absent -- not mapped, or unknown to the server --
+    # but one that is there must be a Method
+    absent_methods = sorted(n for n in OPTIONAL_METHODS
+                            if n not in methods or methods[n][0] == "BadNodeIdUnknown")
+    bad = [n for n in METHODS if n not in absent_methods and (
+           n not in methods or methods[n][0] != "Good"
+           or getattr(methods[n][1], "Value", None) != ua.NodeClass.Method)]
     if bad:
         raise ClauseFailed("every method a Method node",
                            ", ".join(f"{n}: {methods.get(n, ('not mapped',))[0]}" for n in bad))
     ctx.info["values"] = values
-    return (f"{len(VARIABLES) - len(absent)} variables, {len(METHODS)} methods"
+    absent += absent_methods
+    return (f"{len(VARIABLES) - len(absent) + len(absent_methods)} variables, "
+            f"{len(METHODS) - len(absent_methods)} methods"
             + (f"; optional absent: {', '.join(absent)}" if absent else ""))
 
 

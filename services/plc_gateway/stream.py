@@ -1,0 +1,283 @@
+"""Streaming a trajectory into the PLC's ring buffer while the robot moves
+(docs/plc-interface.md, "Streaming mode"; docs/gateway.md, "Streaming").
+
+The source is a sequence of joint-trajectory windows (:class:`Window`: its first sample's index
+in the stream and a :class:`~shared.joint_trajectory.JointTrajectory` of its samples);
+``None`` from the source means "no window ready yet, ask again".  Until the windowed planner
+produces them, :func:`windows_of` cuts a whole planned trajectory into windows.
+
+:func:`stream_to_plc` runs one stream: BeginStream; every window through the gate
+(:func:`window_problem`: the batch gate on the window with the previous window's last three
+samples in front, so the steps across the boundary are checked too) before its StreamWrite;
+Start once the ring holds the low-water mark plus a lead (or the whole stream); then, every
+``period``, a Heartbeat, one status read and as many windows as the ring has room for, until
+EndStream and Done.  A window the gate refuses is never written: before Start the PLC is
+aborted (nothing moved); while moving the gateway calls Stop, which on a stream is the PLC's
+feed hold along the buffered path, and raises :class:`StreamRefused` once the robot is at rest.
+"""
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Awaitable, Callable, Iterable, Iterator
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from shared.config import RobotConfig
+from shared.errors import DeltaplanError, TransportError
+from shared.joint_trajectory import JointTrajectory
+from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, PlcState, StreamState
+from shared.run_state import ErrorCode
+
+from services.plc_gateway.client import PlcClient, StreamLimits, StreamStatus
+from services.plc_gateway.gate import START_TOLERANCE, GateError, start_problem, trajectory_problem
+
+#: samples of the previous window the gate sees in front of a window (the jerk's stencil)
+OVERLAP = 3
+#: the sample arrays of a JointTrajectory (each sliced alike)
+_ARRAYS = ("t", "segment", "q", "dq", "ddq", "dddq", "m", "dm", "e")
+#: default window length [samples] (0.25 s at 1 ms)
+WINDOW_SAMPLES = 250
+
+
+@dataclass(frozen=True)
+class Window:
+    """Samples ``offset .. offset + len(joint.t) - 1`` of a stream."""
+
+    offset: int
+    joint: JointTrajectory
+
+    @property
+    def samples(self) -> int:
+        return int(np.shape(self.joint.t)[0])
+
+
+def slice_joint(joint: JointTrajectory, start: int, stop: int) -> JointTrajectory:
+    """Samples ``start .. stop - 1`` of ``joint`` (every array column sliced alike)."""
+    arrays: dict[str, Any] = {name: np.ascontiguousarray(getattr(joint, name)[start:stop])
+                              for name in _ARRAYS}
+    return replace(joint, **arrays)
+
+
+def windows_of(joint: JointTrajectory, samples: int = WINDOW_SAMPLES) -> Iterator[Window]:
+    """A whole planned trajectory as consecutive windows of ``samples`` (the last shorter)."""
+    if samples < 1:
+        raise ValueError(f"a window needs at least 1 sample, got {samples!r}")
+    n = int(np.shape(joint.t)[0])
+    for offset in range(0, n, samples):
+        yield Window(offset, slice_joint(joint, offset, min(offset + samples, n)))
+
+
+def _concat(a: JointTrajectory, b: JointTrajectory) -> JointTrajectory:
+    arrays: dict[str, Any] = {name: np.concatenate([getattr(a, name), getattr(b, name)])
+                              for name in _ARRAYS}
+    return replace(a, **arrays)
+
+
+def window_problem(window: Window, previous: JointTrajectory | None, robot: RobotConfig,
+                   cycle: float) -> GateError | None:
+    """The gate (services/plc_gateway/gate.py, checks 1-6) on ``window`` with the last
+    :data:`OVERLAP` samples of ``previous`` in front of it; the first refusal or None.  Its
+    ``first`` / ``last`` are the samples' indices in the stream, ``context["counted_from"]``
+    the stream sample the gate's own text counts from."""
+    head = 0
+    joint = window.joint
+    if previous is not None and np.shape(previous.t)[0]:
+        tail = slice_joint(previous, max(np.shape(previous.t)[0] - OVERLAP, 0), np.shape(previous.t)[0])
+        head = int(np.shape(tail.t)[0])
+        joint = _concat(tail, joint)
+    problem = trajectory_problem(joint, robot, cycle)
+    if problem is not None:
+        shift = window.offset - head
+        problem.first += shift
+        problem.last += shift
+        problem.sample = problem.first
+        problem.context.update(sample=problem.first, last=problem.last, counted_from=shift)
+    return problem
+
+
+class StreamRefused(DeltaplanError):
+    """A window failed the gate: it never reached the PLC.  ``code`` is the gate's
+    (``limits``, ``inconsistent``, ``start``); the message names the window and the sample."""
+
+    exit_code = 3
+
+    def __init__(self, code: str, message: str, **context: object) -> None:
+        super().__init__(message, **context)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class StreamOptions:
+    """period: the feeder's loop (a Heartbeat, a status read, the writes) [s].  lead: samples
+    beyond the low-water mark written before Start (the ring's margin while the feeder keeps
+    up).  stall_timeout: a moving PLC whose read index stays put this long fails the run [s].
+    start_tolerance: the first-sample rule [machine units]."""
+
+    period: float = HEARTBEAT_PERIOD
+    lead: int = 2 * WINDOW_SAMPLES
+    stall_timeout: float = 5.0
+    start_tolerance: float = START_TOLERANCE
+
+
+@dataclass
+class StreamReport:
+    """How a stream went: samples and windows written, seconds from BeginStream to the accepted
+    Start (``first_motion_s``) and to the end (``seconds``), the ring's fill over the run
+    (``fill``: (seconds since Start, samples ahead of the commanded one) per status read), and
+    the final status."""
+
+    samples: int = 0
+    windows: int = 0
+    first_motion_s: float = float("nan")
+    seconds: float = float("nan")
+    fill: list[tuple[float, int]] = field(default_factory=list)
+    final: StreamStatus | None = None
+
+    @property
+    def min_ahead(self) -> int:
+        """The fewest samples the ring held ahead while running before the end was written."""
+        return min((a for _, a in self.fill), default=0)
+
+
+StatusCallback = Callable[[StreamStatus], object]
+
+
+async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: RobotConfig,
+                        cycle: float, *, options: StreamOptions | None = None,
+                        beat: Callable[[], Awaitable[object]] | None = None,
+                        on_status: StatusCallback | None = None) -> StreamReport:
+    """Stream the windows of ``source`` to ``plc`` and supervise the motion to its end.
+
+    ``beat``: writes a new Heartbeat (default: a counter of this call's own).  ``on_status``:
+    called with every status read while the robot moves (progress).  Returns the
+    :class:`StreamReport` when the PLC is no longer moving (Done, or Stopped / Fault with the
+    reason in ``report.final``); raises :class:`StreamRefused` for a window the gate refuses
+    (after the controlled stop), ``PlcError`` for a PLC without streaming, ``TransportError``
+    for a stall."""
+    opt = options or StreamOptions()
+    counter = [int(time.time_ns() // 1000) & 0xFFFFFFFF]
+
+    async def own_beat() -> None:
+        counter[0] = (counter[0] + 1) & 0xFFFFFFFF
+        await plc.heartbeat(counter[0])
+
+    heartbeat = beat or own_beat
+    limits: StreamLimits = await plc.stream_limits()
+    report = StreamReport()
+    windows = iter(source)
+    exhausted = False
+    pending: Window | None = None
+    previous: JointTrajectory | None = None
+    written = 0
+    moving = False
+
+    async def refuse(problem: GateError, window: Window) -> None:
+        if moving:
+            await plc.stop()
+            st = await _wait_still(plc, opt)
+            where = f"; the robot stopped along the path at sample {st.read_index}"
+        else:
+            await plc.abort()
+            where = "; nothing was started"
+        raise StreamRefused(problem.code, f"stream window at samples {window.offset}.."
+                                          f"{window.offset + window.samples - 1} refused by the "
+                                          f"gate at stream sample {problem.first}: {problem} (the "
+                                          f"gate counts from stream sample "
+                                          f"{problem.context.get('counted_from', 0)}){where}",
+                            window=window.offset, sample=problem.first)
+
+    async def feed(room: int, until: int | None = None) -> None:
+        """Gate and write windows while they fit into ``room`` samples (and, given ``until``,
+        until that many are written)."""
+        nonlocal exhausted, pending, previous, written
+        while not exhausted and (until is None or written < until):
+            if pending is None:
+                try:
+                    pending = next(windows)
+                except StopIteration:
+                    exhausted = True
+                    await plc.end_stream(written)
+                    return
+                if pending is None:
+                    return                       # nothing ready yet
+                if pending.offset != written:
+                    raise StreamRefused(ErrorCode.INCONSISTENT, f"stream window at {pending.offset} "
+                                        f"does not follow sample {written - 1}")
+            if pending.samples > room:
+                return
+            problem = (await _first_sample_rule(plc, pending, robot, opt) if written == 0
+                       else None) or window_problem(pending, previous, robot, cycle)
+            if problem is not None:
+                await refuse(problem, pending)
+            written = await plc.stream_write(written, pending.joint.m, pending.joint.dm)
+            room -= pending.samples
+            previous, pending = pending.joint, None
+            report.windows += 1
+            report.samples = written
+
+    t_begin = time.monotonic()
+    await plc.begin_stream(cycle)
+    start_at = limits.low_water + 2 + opt.lead        # samples in the ring before Start
+    while not exhausted and written < start_at:
+        before = written
+        await feed(limits.capacity - written, start_at)
+        if written == before and not exhausted:
+            if pending is not None:
+                break                            # the ring is full (a lead beyond its capacity)
+            await asyncio.sleep(opt.period)      # the source has nothing ready yet
+    if not exhausted and written <= limits.low_water + 1:
+        await plc.abort()
+        raise StreamRefused(ErrorCode.PLC_STATE, f"the PLC's ring of {limits.capacity} samples cannot "
+                            f"hold its low-water mark {limits.low_water} and the next window")
+    await heartbeat()                             # arms the PLC's watchdog for this run
+    await plc.start()
+    moving = True
+    t0 = time.monotonic()
+    report.first_motion_s = t0 - t_begin
+    last_index, last_move = -1, t0
+    try:
+        while True:
+            await heartbeat()
+            st = await plc.stream_status()
+            now = time.monotonic()
+            if on_status is not None:
+                on_status(st)
+            if st.state not in MOVING:
+                report.final = st
+                break
+            if st.end_index == 0:
+                report.fill.append((now - t0, st.ahead))
+            if st.read_index != last_index:
+                last_index, last_move = st.read_index, now
+            elif now - last_move > opt.stall_timeout:
+                raise TransportError(f"PLC {plc.endpoint} stalled: stream sample {st.read_index} for "
+                                     f"{opt.stall_timeout:g} s while {st.state.name}")
+            if st.state == PlcState.Running and st.stream_state == StreamState.Streaming:
+                await feed(limits.capacity - (written - st.read_index))
+            await asyncio.sleep(max(opt.period - (time.monotonic() - now), 0.0))
+    finally:
+        report.seconds = time.monotonic() - t_begin
+    return report
+
+
+async def _first_sample_rule(plc: PlcClient, window: Window, robot: RobotConfig,
+                             opt: StreamOptions) -> GateError | None:
+    """The batch rule for the stream's first sample (skipped when the PLC moves to the start)."""
+    if await plc.moves_to_start():
+        return None
+    return start_problem(window.joint.m[0], await plc.actual_positions(), robot, opt.start_tolerance)
+
+
+async def _wait_still(plc: PlcClient, opt: StreamOptions, timeout: float = 10.0) -> StreamStatus:
+    """Status reads until the PLC no longer moves (heartbeats go on meanwhile)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        st = await plc.stream_status()
+        if st.state not in MOVING:
+            return st
+        if time.monotonic() > deadline:
+            raise TransportError(f"PLC {plc.endpoint} still {st.state.name} {timeout:g} s after Stop")
+        await asyncio.sleep(opt.period)

@@ -1,0 +1,121 @@
+"""Streaming to the real simulated PLC over OPC UA on loopback (its clock at 4x, ideal axes):
+a streamed run executes exactly the batch setpoints while the ring never held the program; a
+paused source ends in the feed hold, reported as an underrun; a bad window never reaches the
+PLC and stops the robot along the path; a PLC without streaming is told apart."""
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from shared.plc_interface import STREAM_METHODS, STREAM_VARIABLES, NodeMap, PlcState, StreamState
+from shared.points import read_points
+from shared.settings import PlanSettings
+
+from deltaplan.pipeline import plan
+from services.plc_gateway.client import ClientConfig, PlcClient, PlcError
+from services.plc_gateway.stream import StreamRefused, Window, slice_joint, stream_to_plc, windows_of
+from services.plc_sim.model import PlcParams
+from services.plc_sim.server import PlcSimServer
+from tests.services.plc_gateway.helpers import ROBOT, sim_config
+from tests.services.plc_sim.setpoint_limits import assert_smooth_hold, assert_within_limits
+
+SCALE = 4.0
+
+
+@pytest.fixture(scope="module")
+def pick():
+    pts = read_points("examples/pick_and_place.csv")
+    return plan(pts, ROBOT, PlanSettings().with_file_limits(pts.limits)).joint
+
+
+@pytest.fixture(scope="module")
+def fast_sim(ua):
+    """A simulated PLC whose clock runs at SCALE times the wall clock (as --time-scale)."""
+    t0 = time.monotonic()
+    sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    ua.run(sim.start())
+    yield sim
+    ua.run(sim.stop())
+
+
+@pytest.fixture
+def sim(ua, fast_sim):
+    ua.run(fast_sim.power_cycle(PlcParams.from_robot(ROBOT, servo_tau=0.0)))
+    return fast_sim
+
+
+async def _stream(sim, source, **kw):
+    async with PlcClient(ClientConfig(sim.endpoint)) as plc:
+        report = await stream_to_plc(plc, source, ROBOT, ROBOT.cycle, **kw)
+        trace, _ = await plc.read_trace()
+        return report, trace
+
+
+def test_a_streamed_run_executes_the_batch_setpoints(ua, sim, pick):
+    n = len(pick.t)
+    report, trace = ua.run(_stream(sim, windows_of(pick, 250)))
+    final = report.final
+    assert final.state == PlcState.Done and final.stream_state == StreamState.Ended
+    assert report.samples == n == final.write_index and report.windows == -(-n // 250)
+    np.testing.assert_array_equal(trace, pick.m)        # ideal axes: the trace is the setpoints
+    low, cap = sim.model.p.low_water, sim.model.p.stream_capacity
+    assert cap < n                                       # the program never fitted the ring
+    assert report.min_ahead > low                        # the feeder kept it above the mark
+    assert max(a for _, a in report.fill) <= cap
+
+
+def _paused_after(joint, samples):
+    """Windows of the first ``samples``, then a source with nothing ready (a paused planner)."""
+    yield from windows_of(slice_joint(joint, 0, samples), 250)
+    while True:
+        yield None
+
+
+def test_a_paused_source_ends_in_the_feed_hold_reported_as_underrun(ua, sim, pick):
+    report, trace = ua.run(_stream(sim, _paused_after(pick, 3000)))
+    final = report.final
+    low = sim.model.p.low_water
+    assert final.state == PlcState.Fault and final.stream_state == StreamState.Underrun
+    assert final.fault_text.startswith(f"stream underrun: {low} samples ahead at sample {3000 - 1 - low} ")
+    assert "stopped along the path at sample" in final.fault_text
+    np.testing.assert_array_equal(trace[:3000 - low], pick.m[:3000 - low])
+    assert_within_limits(trace, ROBOT)
+    assert_smooth_hold(trace, pick.m[:3000], sim.model.p.stream_stop_time, ROBOT)
+
+
+def _forged(joint, bad_window):
+    for w in windows_of(joint, 250):
+        if w.offset == 250 * bad_window:
+            m = np.array(w.joint.m)
+            m[100, 0] += 2.0                             # 2 deg on A1 the joints do not show
+            w = Window(w.offset, replace(w.joint, m=m))
+        yield w
+
+
+def test_a_forged_window_is_refused_and_the_robot_stops_along_the_path(ua, sim, pick):
+    with pytest.raises(StreamRefused) as exc:
+        ua.run(_stream(sim, _forged(pick, 8)))
+    text = str(exc.value)
+    assert exc.value.code == "inconsistent"
+    assert text.startswith("stream window at samples 2000..2249 refused by the gate at stream sample 2100: ")
+    assert "(the gate counts from stream sample 1997)" in text
+    assert "stopped along the path at sample" in text
+    m = sim.model
+    assert m.state == PlcState.Stopped and m.stream_state == StreamState.Stopped
+    assert m.ring.write_index == 2000                    # nothing of the window reached the PLC
+    executed = m._trace_p[:m.trace_count]
+    assert_within_limits(executed, ROBOT)
+
+
+def test_a_plc_without_streaming_is_told_apart(ua, sim, pick):
+    nodes = dict(NodeMap().nodes)
+    nodes.update(dict.fromkeys((*STREAM_METHODS, *STREAM_VARIABLES), ""))
+
+    async def go():
+        async with PlcClient(ClientConfig(sim.endpoint, node_map=NodeMap(nodes=nodes))) as plc:
+            assert not plc.has_streaming()
+            await stream_to_plc(plc, windows_of(pick), ROBOT, ROBOT.cycle)
+    with pytest.raises(PlcError, match="has no streaming mode"):
+        ua.run(go())
+    assert sim.model.state == PlcState.Idle
