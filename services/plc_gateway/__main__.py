@@ -40,6 +40,7 @@ from services.plc_gateway.executed import ENV_EXECUTED_FILE, ExecutedRuns, defau
 from services.plc_gateway.gate import START_TOLERANCE
 from services.plc_gateway.security_options import add_security_options, security_from_args
 from services.plc_gateway.service import NAME, Gateway, GatewayOptions
+from services.plc_gateway.stream import WINDOW_SAMPLES
 
 ENV_PLC_ENDPOINT = "DELTAPLAN_PLC_ENDPOINT"
 
@@ -87,6 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-period", type=float, default=HEARTBEAT_PERIOD, metavar="S",
                    help="a new Heartbeat to the PLC's watchdog this often while a run executes "
                         "[s] (default %(default)s)")
+    p.add_argument("--stream", action="store_true",
+                   help="use the PLC's streaming mode: Upload checks and stages a run, Execute "
+                        "streams it in windows into the PLC's ring while the robot moves "
+                        "(docs/gateway.md, Streaming)")
+    p.add_argument("--stream-window", type=int, default=WINDOW_SAMPLES, metavar="N",
+                   help="samples per streamed window (default %(default)s)")
     p.add_argument("--cache-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
                    help="runs kept in memory (default %(default)s)")
     p.add_argument("--cache-mb", type=float, default=DEFAULT_MAX_BYTES / 2**20, metavar="MB",
@@ -125,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
                                      command_max_age=args.command_max_age,
                                      plan_wait=args.plan_wait, stall_timeout=args.stall_timeout,
                                      start_tolerance=args.start_tolerance,
-                                     heartbeat_period=args.heartbeat_period)
+                                     heartbeat_period=args.heartbeat_period,
+                                     stream=args.stream, stream_window=args.stream_window)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         cache = RunCache(args.cache_runs, int(args.cache_mb * 2**20))

@@ -66,12 +66,13 @@ from shared.run_state import ErrorCode, RunState
 from shared.service import package_version, serve_until_stopped, watch_parent
 
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
-from services.plc_gateway.client import ClientConfig, PlcClient, UploadReport
+from services.plc_gateway.client import ClientConfig, PlcClient, StreamStatus, UploadReport
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.publisher import RunPublisher
 from services.plc_gateway.run_machine import IDLE, JOB_OF, Command, Decision, Job, Verdict, decide, malformed
+from services.plc_gateway.stream import WINDOW_SAMPLES, StreamOptions, StreamRefused, stream_to_plc, windows_of
 
 log = logging.getLogger("plc_gateway")
 
@@ -93,7 +94,9 @@ class GatewayOptions:
     for the controlled stop when the gateway shuts down during an execution [s].
     start_tolerance: the first-sample rule's largest |first sample - actual position| per
     axis [machine units].  heartbeat_period: how often a new Heartbeat goes to the PLC while
-    a run executes [s] (the PLC's watchdog stops the motion when they stop)."""
+    a run executes [s] (the PLC's watchdog stops the motion when they stop).  stream: run
+    in the PLC's streaming mode (services/plc_gateway/stream.py): Upload checks and stages the
+    run, Execute streams it in windows of ``stream_window`` samples into the PLC's ring."""
 
     progress_rate: float = 100.0
     status_period: float = 0.1
@@ -103,6 +106,8 @@ class GatewayOptions:
     stop_timeout: float = 3.0
     start_tolerance: float = START_TOLERANCE
     heartbeat_period: float = HEARTBEAT_PERIOD
+    stream: bool = False
+    stream_window: int = WINDOW_SAMPLES
 
     def __post_init__(self) -> None:
         if not self.progress_rate > 0:
@@ -110,6 +115,8 @@ class GatewayOptions:
         if not self.heartbeat_period > 0 or not self.start_tolerance >= 0:
             raise ValueError(f"heartbeat period must be positive and start tolerance not negative, "
                              f"got {self.heartbeat_period!r}, {self.start_tolerance!r}")
+        if self.stream_window < 1:
+            raise ValueError(f"a stream window needs at least 1 sample, got {self.stream_window!r}")
 
 
 class GatewayRefusal(DeltaplanError):
@@ -148,12 +155,13 @@ class _NoTrace(Exception):
 
 @dataclass
 class Loaded:
-    """The trajectory on the PLC: run, what was uploaded and how."""
+    """The trajectory on the PLC: run, what was uploaded and how (``upload`` None: staged for
+    streaming, nothing on the PLC yet)."""
 
     run: str
     joint: JointTrajectory
     report: Report
-    upload: UploadReport
+    upload: UploadReport | None
 
 
 class Gateway:
@@ -337,6 +345,15 @@ class Gateway:
             self.cache.unpin(self.loaded.run)
             self.loaded = None          # the PLC buffer is about to be overwritten
         n = int(joint.t.shape[0])
+        if self.options.stream:
+            ring = await plc.stream_limits()    # a PLC without streaming: PlcError, failed
+            self.loaded = Loaded(run, joint, report, None)
+            self.cache.pin(run)
+            self.out.status(run, RunState.UPLOADED,
+                            f"{n} samples staged for streaming in windows of "
+                            f"{self.options.stream_window} (the PLC's ring: {ring.capacity} samples, "
+                            f"low-water mark {ring.low_water}); nothing written to the PLC yet", 1.0)
+            return
         self.out.status(run, RunState.UPLOADING, f"{n} samples ({n * 80 / 1e6:.2f} MB) to "
                                        f"{self.plc_config.endpoint}", 0.0)
         track = {"begun": False, "attempt": 1, "done": 0, "last": 0.0}
@@ -409,6 +426,9 @@ class Gateway:
             held = f" (the PLC holds run {lp.run})" if lp is not None else ""
             raise GatewayRefusal(ErrorCode.NOT_LOADED, f"run {run} is not loaded on the PLC{held}; "
                                                f"upload it first")
+        if lp.upload is None:
+            await self._execute_stream(run, lp)
+            return
         plc = await self._client()
         st = await plc.status()
         if st.state not in STARTABLE:
@@ -420,12 +440,7 @@ class Gateway:
         joint, cycle = lp.joint, lp.report.cycle
         await self._check_start(plc, run, joint.m[0], "started", st.actual_positions)
         n = int(joint.t.shape[0])
-        entry = self.cache.get(run)
-        planned_tcp = entry.planned_tcp if entry is not None else None
-        if planned_tcp is None or len(planned_tcp) != n:
-            planned_tcp = tcp_of(joint.q, self.robot)
-            if entry is not None:
-                self.cache.update(run, planned_tcp=planned_tcp)
+        planned_tcp = self._planned_tcp(run, joint)
         # remembered for good before the PLC is told to start: a restart must not forget it
         self.executed.mark(run, Done.EXECUTED)
         self.out.status(run, RunState.EXECUTING, f"{n} samples, {(n - 1) * cycle:.3f} s", 0.0)
@@ -501,6 +516,78 @@ class Gateway:
         log.info("run %s: %d progress messages in %.2f s (%.0f Hz)", run, count, wall, rate)
         await self._finish(run, lp, planned_tcp, RunState.DONE,
                            f"{n} samples in {wall:.2f} s; progress at {rate:.0f} Hz")
+
+    def _planned_tcp(self, run: str, joint: JointTrajectory) -> np.ndarray:
+        """The planned TCP (N, 3) of ``joint`` by FK, computed once per run (cached)."""
+        n = int(joint.t.shape[0])
+        entry = self.cache.get(run)
+        planned_tcp = entry.planned_tcp if entry is not None else None
+        if planned_tcp is None or len(planned_tcp) != n:
+            planned_tcp = tcp_of(joint.q, self.robot)
+            if entry is not None:
+                self.cache.update(run, planned_tcp=planned_tcp)
+        return planned_tcp
+
+    async def _execute_stream(self, run: str, lp: Loaded) -> None:
+        """Execute a staged run in the PLC's streaming mode: the windows of its trajectory, each
+        through the gate, into the ring while the robot moves (:func:`stream_to_plc`); progress
+        and Status executing (with the ring's fill) as in a batch run; then trace, deviation and
+        the final Status.  The ring is spent either way: the run is no longer loaded."""
+        plc = await self._client()
+        joint, cycle = lp.joint, lp.report.cycle
+        n = int(joint.t.shape[0])
+        planned_tcp = self._planned_tcp(run, joint)
+        self.executed.mark(run, Done.EXECUTED)
+        self.cache.unpin(run)
+        self.loaded = None
+        self.out.status(run, RunState.EXECUTING, f"{n} samples, {(n - 1) * cycle:.3f} s, streamed in "
+                                                 f"windows of {self.options.stream_window}", 0.0)
+        progress_period = 1.0 / self.options.progress_rate
+        clock = {"progress": 0.0, "status": 0.0, "count": 0}
+
+        def on_status(st: StreamStatus) -> None:
+            now = time.monotonic()
+            if now >= clock["progress"] or st.state not in MOVING:
+                clock["progress"] = max(clock["progress"] + progress_period, now)
+                clock["count"] += 1
+                self._progress(run, st.read_index, cycle, st.actual_positions)
+            if now - clock["status"] >= self.options.status_period and st.state in MOVING:
+                clock["status"] = now
+                self.out.status(run, RunState.EXECUTING, f"sample {st.read_index} of {n}; ring "
+                                                         f"{max(st.ahead, 0)} samples ahead",
+                                st.read_index / max(n - 1, 1))
+
+        options = StreamOptions(period=min(progress_period, self.options.heartbeat_period),
+                                stall_timeout=self.options.stall_timeout,
+                                start_tolerance=self.options.start_tolerance)
+        beating = asyncio.create_task(self._keep_beating(plc))
+        try:
+            rep = await stream_to_plc(plc, windows_of(joint, self.options.stream_window), self.robot,
+                                      cycle, options=options, beat=lambda: self._heartbeat(plc),
+                                      on_status=on_status)
+        except StreamRefused as exc:
+            await self._finish(run, lp, planned_tcp, RunState.FAILED, exc)
+            return
+        finally:
+            beating.cancel()
+        fin = rep.final
+        assert fin is not None      # set when the PLC stopped moving
+        how = (f"{rep.windows} windows, first motion {rep.first_motion_s * 1000:.0f} ms after "
+               f"BeginStream, the ring at least {rep.min_ahead} samples ahead")
+        if fin.state == PlcState.Done:
+            rate = clock["count"] / rep.seconds if rep.seconds > 0 else float("nan")
+            await self._finish(run, lp, planned_tcp, RunState.DONE,
+                               f"{n} samples streamed in {rep.seconds:.2f} s ({how}); progress at "
+                               f"{rate:.0f} Hz")
+        elif fin.state == PlcState.Fault:
+            await self._finish(run, lp, planned_tcp, RunState.FAILED,
+                               PlcFault(f"PLC fault during run {run} at sample {fin.read_index}: "
+                                        f"{fin.fault_text or 'Fault (no fault text)'} ({how})"))
+        else:
+            await self._finish(run, lp, planned_tcp, RunState.ABORTED,
+                               f"the PLC stopped at sample {fin.read_index} of {n} "
+                               f"({fin.state.name}, stream {fin.stream_state.name}), not on a "
+                               f"deltaplan command")
 
     async def _lost(self, run: str, lp: Loaded, planned_tcp: np.ndarray | None, s: Any,
                     last_index: int, n: int, restarted: bool) -> None:

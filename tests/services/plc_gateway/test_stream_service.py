@@ -1,0 +1,78 @@
+"""The gateway in streaming mode end to end: a Zenoh router, the planning stages and the gateway
+(``--stream``) as processes; the simulated PLC (ideal axes, 20x faster than real time) on this
+test's event loop.  Upload stages the run without touching the PLC; Execute streams it through
+a ring smaller than the program, with progress, trace and deviation as in a batch run, and
+the PLC executes exactly the planned setpoints."""
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+
+from shared import bus
+from shared.client import submit_points
+from shared.machine import to_machine
+from shared.messages import Progress, Status
+from shared.plc_interface import PlcState, StreamState
+
+from deltaplan.execution import execute, upload
+from services.plc_sim.server import PlcSimServer
+from tests.conftest import Spawner, start_router
+from tests.services.plc_gateway.helpers import ROBOT, fresh, sim_config
+from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS, Collector, _warm_up
+
+SCALE = 20.0
+
+
+@pytest.fixture(scope="module")
+def stream_stack(ua):
+    spawner = Spawner()
+    t0 = time.monotonic()
+    sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    try:
+        ua.run(sim.start())
+        endpoint, _router = start_router(spawner)
+        for stage in ("segmenter", "timescaler", "kinematics"):
+            spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
+        gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
+                            sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
+                            name="plc_gateway")
+        with bus.open_session(endpoint) as session:
+            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway"],
+                           timeout=20)
+            gw.wait_line(r"connected to the PLC", timeout=10)
+            _warm_up(session)
+            yield session, sim
+    finally:
+        spawner.close()
+        ua.run(sim.stop())
+
+
+def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
+    session, sim = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    n = len(res.joint.t)
+    assert n > sim.model.p.stream_capacity              # it could not be held at once
+    col = Collector(session, res.run)
+    try:
+        up = upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+        assert "staged for streaming in windows of 250" in up.status.detail
+        assert sim.state == PlcState.Idle                  # nothing went to the PLC yet
+        ex = execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
+        col.wait_state("done")
+    finally:
+        col.close()
+    assert sim.state == PlcState.Done and sim.model.stream_state == StreamState.Ended
+    assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
+    executing = [m.detail for m in col.of("status", Status) if m.state == "executing"]
+    assert any("samples ahead" in d for d in executing)
+    idx = [p.index for p in col.of("progress", Progress)]
+    assert len(idx) >= 20 and idx == sorted(idx) and idx[-1] == n - 1
+    # ideal axes: the trace is what the PLC commanded, the planned setpoints
+    m_actual, _ = to_machine(ex.trace.positions, ROBOT)
+    assert ex.trace.positions.shape == (n, 5)
+    np.testing.assert_allclose(m_actual, res.joint.m, rtol=0, atol=1e-9)
+    assert ex.deviation.max < 1e-6
