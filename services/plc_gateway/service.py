@@ -572,8 +572,8 @@ class Gateway:
             beating.cancel()
         fin = rep.final
         assert fin is not None      # set when the PLC stopped moving
-        how = (f"{rep.windows} windows, first motion {rep.first_motion_s * 1000:.0f} ms after "
-               f"BeginStream, the ring at least {rep.min_ahead} samples ahead")
+        how = (f"{rep.windows} windows, first motion after {rep.first_motion_s * 1000:.0f} ms, "
+               f"the ring at least {rep.min_ahead} samples ahead")
         if fin.state == PlcState.Done:
             rate = clock["count"] / rep.seconds if rep.seconds > 0 else float("nan")
             await self._finish(run, lp, planned_tcp, RunState.DONE,

@@ -31,7 +31,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, PlcState, StreamState
 from shared.run_state import ErrorCode
 
-from services.plc_gateway.client import PlcClient, StreamLimits, StreamStatus
+from services.plc_gateway.client import PlcClient, PlcRefusedError, StreamLimits, StreamStatus
 from services.plc_gateway.gate import START_TOLERANCE, GateError, start_problem, trajectory_problem
 
 #: samples of the previous window the gate sees in front of a window (the jerk's stencil)
@@ -124,7 +124,7 @@ class StreamOptions:
 
 @dataclass
 class StreamReport:
-    """How a stream went: samples and windows written, seconds from BeginStream to the accepted
+    """How a stream went: samples and windows written, seconds from the call to the accepted
     Start (``first_motion_s``) and to the end (``seconds``), the ring's fill over the run
     (``fill``: (seconds since Start, samples ahead of the commanded one) per status read), and
     the final status."""
@@ -157,6 +157,7 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     reason in ``report.final``); raises :class:`StreamRefused` for a window the gate refuses
     (after the controlled stop), ``PlcError`` for a PLC without streaming, ``TransportError``
     for a stall."""
+    t_begin = time.monotonic()
     opt = options or StreamOptions()
     counter = [int(time.time_ns() // 1000) & 0xFFFFFFFF]
 
@@ -164,7 +165,11 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
         counter[0] = (counter[0] + 1) & 0xFFFFFFFF
         await plc.heartbeat(counter[0])
 
-    heartbeat = beat or own_beat
+    beats = {"at": 0.0}
+
+    async def heartbeat() -> None:
+        beats["at"] = time.monotonic()
+        await (beat or own_beat)()
     limits: StreamLimits = await plc.stream_limits()
     report = StreamReport()
     windows = iter(source)
@@ -173,6 +178,7 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     previous: JointTrajectory | None = None
     written = 0
     moving = False
+    closed = False          # the PLC takes no more samples
 
     async def refuse(problem: GateError, window: Window) -> None:
         if moving:
@@ -192,8 +198,8 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     async def feed(room: int, until: int | None = None) -> None:
         """Gate and write windows while they fit into ``room`` samples (and, given ``until``,
         until that many are written)."""
-        nonlocal exhausted, pending, previous, written
-        while not exhausted and (until is None or written < until):
+        nonlocal exhausted, pending, previous, written, closed
+        while not exhausted and not closed and (until is None or written < until):
             if pending is None:
                 try:
                     pending = next(windows)
@@ -208,17 +214,27 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
                                         f"does not follow sample {written - 1}")
             if pending.samples > room:
                 return
+            if time.monotonic() - beats["at"] >= opt.period:
+                await heartbeat()                # many windows in a row: keep the watchdog fed
             problem = (await _first_sample_rule(plc, pending, robot, opt) if written == 0
                        else None) or window_problem(pending, previous, robot, cycle)
             if problem is not None:
                 await refuse(problem, pending)
-            written = await plc.stream_write(written, pending.joint.m, pending.joint.dm)
+            try:
+                written = await plc.stream_write(written, pending.joint.m, pending.joint.dm)
+            except PlcRefusedError:
+                st = await plc.stream_status()
+                if st.stream_state in (StreamState.Filling, StreamState.Streaming):
+                    if moving:                   # a refusal the feeder did not expect: the
+                        await plc.stop()         # robot does not go on unfed (the feed hold)
+                    raise
+                closed = True                    # the PLC stopped taking samples (a hold began
+                return                           # after the last status read): supervise it
             room -= pending.samples
             previous, pending = pending.joint, None
             report.windows += 1
             report.samples = written
 
-    t_begin = time.monotonic()
     await plc.begin_stream(cycle)
     start_at = limits.low_water + 2 + opt.lead        # samples in the ring before Start
     while not exhausted and written < start_at:

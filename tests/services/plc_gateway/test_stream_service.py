@@ -66,9 +66,9 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
     finally:
         col.close()
     assert sim.state == PlcState.Done and sim.model.stream_state == StreamState.Ended
-    assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
     executing = [m.detail for m in col.of("status", Status) if m.state == "executing"]
     assert any("samples ahead" in d for d in executing)
+    assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
     idx = [p.index for p in col.of("progress", Progress)]
     assert len(idx) >= 20 and idx == sorted(idx) and idx[-1] == n - 1
     # ideal axes: the trace is what the PLC commanded, the planned setpoints

@@ -10,7 +10,7 @@ from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan
-from services.plc_sim.feed_hold import hold_samples
+from services.plc_sim.feed_hold import hold_cycles, hold_samples, hold_setpoints
 from services.plc_sim.model import PlcModel, PlcParams, PlcRefused
 from tests.services.plc_sim.setpoint_limits import assert_smooth_hold, assert_within_limits
 
@@ -189,3 +189,21 @@ def test_stop_on_a_stream_is_the_feed_hold(pick):
     assert_smooth_hold(m._trace_p[:m.trace_count], p, m.p.stream_stop_time, ROBOT)
     with pytest.raises(PlcRefused):
         m.start(3.0)                                          # a ring does not start again
+
+
+def test_the_feed_hold_keeps_the_limits_from_every_trip_point(pick):
+    """The hold of services/plc_sim/feed_hold.py from every 97th sample of the program: the
+    path up to the trip and the hold, checked as executed setpoints."""
+    p, v = pick
+    T = PlcParams.from_robot(ROBOT).stream_stop_time
+
+    def samples(idx):
+        return p[idx], v[idx]
+
+    steps = np.arange(1, hold_cycles(T, DT) + 3)
+    for k0 in range(3, len(p) - hold_samples(T, DT), 97):
+        hold, _, u = hold_setpoints(samples, k0, steps, T, DT)
+        assert u[-1] == pytest.approx(k0 + T / (2 * DT)) and u[-1] <= k0 + hold_samples(T, DT) - 1
+        executed = np.vstack([p[k0 - 3:k0 + 1], hold])
+        assert_within_limits(executed, ROBOT)
+        assert_smooth_hold(executed, p, T, ROBOT)
