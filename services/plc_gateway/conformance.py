@@ -38,10 +38,11 @@ from shared.plc_interface import (
     OPTIONAL_VARIABLES,
     VARIABLES,
     PlcState,
+    StreamState,
     crc32_of,
 )
 
-from services.plc_gateway.client import PlcClient, PlcError, PlcRefusedError
+from services.plc_gateway.client import PlcClient, PlcError, PlcRefusedError, StreamLimits
 from services.plc_gateway.gate import start_problem, trajectory_problem
 
 if TYPE_CHECKING:
@@ -403,9 +404,9 @@ class _Heartbeat:
         return time.monotonic()
 
 
-async def _load_motion(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
-    """Plan the motion from the actual position, pass it through the gateway's gate (limits,
-    first-sample rule: nothing else reaches the PLC), upload it; the PLC is then Loaded."""
+async def _gated_motion(ctx: Context) -> JointTrajectory:
+    """Plan the motion from the actual position and pass it through the gateway's gate (limits,
+    first-sample rule: nothing else reaches the PLC)."""
     assert ctx.plan_motion is not None and ctx.robot is not None
     here = await ctx.plc.actual_positions()
     try:
@@ -416,6 +417,12 @@ async def _load_motion(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
     problem = trajectory_problem(joint, ctx.robot, ctx.cycle) or start_problem(joint.m[0], here, ctx.robot)
     if problem is not None:
         raise ClauseFailed("a motion the gateway's gate passes", f"not uploaded: {problem}")
+    return joint
+
+
+async def _load_motion(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+    """The gated motion (:func:`_gated_motion`) uploaded; the PLC is then Loaded."""
+    joint = await _gated_motion(ctx)
     p, v = joint.m, joint.dm
     await _reset(ctx)
     try:
@@ -549,6 +556,114 @@ async def heartbeat_watchdog(ctx: Context) -> str:
     return f"Fault {took * 1000:.0f} ms after the last heartbeat at sample {idx} of {len(p)}: {text}"
 
 
+# --------------------------------------------------------------------------- streaming mode
+
+async def _stream_limits(ctx: Context) -> StreamLimits:
+    """The PLC's ring; the clause is skipped on a PLC without the (optional) streaming mode."""
+    if not ctx.plc.has_streaming():
+        raise _Skip("no streaming mode: its nodes are not mapped")
+    try:
+        return await ctx.plc.stream_limits()
+    except PlcError as exc:
+        raise _Skip(f"no streaming mode ({exc})") from None
+
+
+def _stream_args(index: int, p: np.ndarray, v: np.ndarray, crc: int | None = None) -> tuple[ua.Variant, ...]:
+    return (_u32(index), _arr(p), _arr(v), _u32(crc32_of(p, v) if crc is None else crc))
+
+
+async def _expect_stream(ctx: Context, state: PlcState, stream: StreamState, write_index: int,
+                         after: str) -> None:
+    st = await ctx.plc.stream_status()
+    if (st.state, st.stream_state, st.write_index) != (state, stream, write_index):
+        raise ClauseFailed(f"State {state.name}, StreamState {stream.name}, StreamWriteIndex "
+                           f"{write_index} after {after}",
+                           f"they are {st.state.name}, {st.stream_state.name}, {st.write_index}"
+                           + (f" ({st.fault_text})" if st.fault_text else ""))
+
+
+async def _stream_fill(ctx: Context, p: np.ndarray, v: np.ndarray, start: int, stop: int) -> None:
+    step = max(1, min(1000, ctx.plc.chunk_samples))
+    for off in range(start, stop, step):
+        end = min(off + step, stop)
+        await _expect_ok(ctx, "StreamWrite", *_stream_args(off, p[off:end], v[off:end]))
+
+
+#: the largest ring the stream-ring clause fills to the brim (a bigger one is not filled)
+STREAM_FILL_MAX = 100_000
+
+
+async def stream_ring(ctx: Context) -> str:
+    lim = await _stream_limits(ctx)
+    await _reset(ctx)
+    full = lim.capacity <= STREAM_FILL_MAX
+    p, v = await _hold(ctx, lim.capacity + 1 if full else HOLD_SAMPLES)
+    await _expect_ok(ctx, "BeginStream", _f64(ctx.cycle))
+    await _expect_stream(ctx, PlcState.Receiving, StreamState.Filling, 0, "BeginStream")
+    await _stream_fill(ctx, p, v, 0, 100)
+    await _expect_stream(ctx, PlcState.Receiving, StreamState.Filling, 100, "a StreamWrite of 100 samples")
+    await _expect_refused(ctx, "StreamWrite", {"BadOutOfRange"}, "an Index other than StreamWriteIndex",
+                          *_stream_args(50, p[50:150], v[50:150]))
+    await _expect_stream(ctx, PlcState.Receiving, StreamState.Filling, 100,
+                         "a StreamWrite at the wrong index (refused without Fault)")
+    if lim.low_water + 2 > 100:
+        await _expect_refused(ctx, "Start", {"BadInvalidState"},
+                              f"100 samples, fewer than StreamLowWater {lim.low_water} + 2")
+        await _expect_stream(ctx, PlcState.Receiving, StreamState.Filling, 100,
+                             "Start on too few samples (refused without Fault)")
+    n = len(p) - 1 if full else len(p)
+    await _stream_fill(ctx, p, v, 100, n)
+    if full:
+        await _expect_refused(ctx, "StreamWrite", {"BadOutOfRange"}, f"a full ring of {lim.capacity}",
+                              *_stream_args(n, p[n:], v[n:]))
+    await _expect_refused(ctx, "EndStream", {"BadOutOfRange"}, "a FinalCount other than the samples written",
+                          _u32(n - 1))
+    await _expect_ok(ctx, "EndStream", _u32(n))
+    end = (await ctx.plc.stream_status()).end_index
+    if end != n:
+        raise ClauseFailed(f"StreamEndIndex {n} after EndStream", f"it is {end}")
+    await _expect_refused(ctx, "StreamWrite", {"BadInvalidState"}, "the stream has ended",
+                          *_stream_args(n, p[:1], v[:1]))
+    await _expect_ok(ctx, "BeginStream", _f64(ctx.cycle))
+    await _expect_refused(ctx, "StreamWrite", {"BadDataLost"}, "a wrong CRC-32",
+                          *_stream_args(0, p[:10], v[:10], crc32_of(p[:10], v[:10]) ^ 1))
+    await _expect_stream(ctx, PlcState.Fault, StreamState.Refused, 0, "a StreamWrite with a wrong CRC-32")
+    await _reset(ctx)
+    await _expect_stream(ctx, PlcState.Idle, StreamState.Off, 0, "Abort")
+    return (f"ring of {lim.capacity} samples, low-water mark {lim.low_water}: {n} written in order"
+            + (", full refused" if full else f" (not filled: more than {STREAM_FILL_MAX})")
+            + "; wrong index, early Start, wrong count refused without Fault; a wrong CRC into Fault")
+
+
+async def stream_underrun(ctx: Context) -> str:
+    lim = await _stream_limits(ctx)
+    joint = await _gated_motion(ctx)
+    p, v = joint.m, joint.dm
+    written = lim.low_water + 2 + 200
+    if len(p) <= written + 1:
+        raise _Skip(f"the motion ({len(p)} samples) is too short for a low-water mark of {lim.low_water}")
+    await _reset(ctx)
+    await _expect_ok(ctx, "BeginStream", _f64(ctx.cycle))
+    await _stream_fill(ctx, p, v, 0, written)
+    hb = _Heartbeat(ctx.plc)
+    try:
+        await _start(ctx, hb)
+        bound = written * ctx.cycle * 1.5 + lim.stop_time * 1.5 + 1.0
+        await _wait(ctx, {PlcState.Fault, PlcState.Done, PlcState.Stopped, PlcState.Idle}, bound)
+    finally:
+        await hb.stop()
+    st = await ctx.plc.stream_status()
+    if (st.state, st.stream_state) != (PlcState.Fault, StreamState.Underrun):
+        raise ClauseFailed(f"Fault with StreamState Underrun within {bound:.1f} s of a stream of "
+                           f"{written} samples with no end", f"the PLC is {st.state.name}, stream "
+                           f"{st.stream_state.name} at sample {st.read_index}")
+    if st.read_index >= written - 1 or not st.fault_text:
+        raise ClauseFailed(f"stopped before the last sample written ({written - 1}), saying why",
+                           f"stopped at sample {st.read_index}, FaultText {st.fault_text!r}")
+    await _reset(ctx)
+    return f"{written} samples of the {len(p)}-sample motion, no end: {st.fault_text}"
+
+
 #: every clause, in the order they run
 CLAUSES: tuple[Clause, ...] = (
     Clause("address-space", "Address space", address_space),
@@ -563,6 +678,8 @@ CLAUSES: tuple[Clause, ...] = (
     Clause("progress-rate", "Execution, Stop, trace: Running", progress_rate, motion=True),
     Clause("trace", "Execution, Stop, trace: Trace", trace, motion=True),
     Clause("heartbeat-watchdog", "Heartbeat and watchdog", heartbeat_watchdog, motion=True),
+    Clause("stream-ring", "Streaming mode: Nodes, Rules", stream_ring),
+    Clause("stream-underrun", "Streaming mode: Rules (underrun, feed hold)", stream_underrun, motion=True),
 )
 MOTION_CLAUSES = frozenset(c.name for c in CLAUSES if c.motion)
 

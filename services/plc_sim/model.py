@@ -38,8 +38,10 @@ AXIS_NAMES = ("A1", "A2", "A3", "A4", "A5")
 #: Deliberate non-conformances of the simulated PLC, each named after the ``deltaplan plc-check``
 #: clause that must catch it (test-only; docs/plc-interface.md, "Conformance"):
 #: ``upload-chunks-crc`` Commit accepts a wrong CRC-32; ``partial-upload-not-startable`` Commit
-#: accepts an incomplete upload; ``heartbeat-watchdog`` the watchdog never trips.
-BREAKS = ("upload-chunks-crc", "partial-upload-not-startable", "heartbeat-watchdog")
+#: accepts an incomplete upload; ``heartbeat-watchdog`` the watchdog never trips; ``stream-ring``
+#: StreamWrite takes any Index; ``stream-underrun`` a dry ring ends Done, without the feed hold.
+BREAKS = ("upload-chunks-crc", "partial-upload-not-startable", "heartbeat-watchdog", "stream-ring",
+          "stream-underrun")
 
 
 class PlcRefused(Exception):
@@ -437,7 +439,7 @@ class PlcModel:
             self._refuse_stream(f"StreamWrite: at index {index}, {count} samples exceed "
                                 f"MaxChunkSamples {self.p.max_chunk_samples}", "BadInvalidArgument")
         w = ring.write_index
-        if index != w:
+        if index != w and "stream-ring" not in self.p.breaks:
             self._refuse(f"StreamWrite: Index {index} is not the write index {w}",
                          status="BadOutOfRange")
         free = ring.free(self.current_index if self.state == PlcState.Running else 0)
@@ -702,6 +704,9 @@ class PlcModel:
             self.current_index = target
         if end is not None and self._k >= end - 1:
             self.stream_state = StreamState.Ended
+            self._finish(PlcState.Done, self._t0 + self._k * self.p.cycle)
+        elif end is None and cycle_now > last and "stream-underrun" in self.p.breaks:
+            self.stream_state = StreamState.Ended      # the broken PLC: stops dead, calls it done
             self._finish(PlcState.Done, self._t0 + self._k * self.p.cycle)
         elif end is None and cycle_now > last:
             reason = (f"stream underrun: {ring.ahead(self._k)} samples ahead at sample {self._k} "

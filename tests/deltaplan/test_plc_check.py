@@ -126,7 +126,7 @@ def test_on_a_terminal_motion_needs_the_typed_word(plc):
 
 
 @pytest.mark.parametrize("broken", ["upload-chunks-crc", "partial-upload-not-startable",
-                                    "heartbeat-watchdog"])
+                                    "heartbeat-watchdog", "stream-underrun"])
 def test_a_broken_simulator_fails_naming_the_clause(broken):
     spawner = Spawner()
     try:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from shared.plc_interface import PlcState
+from shared.plc_interface import STREAM_METHODS, STREAM_VARIABLES, NodeMap, PlcState
 
 from services.plc_gateway.client import ClientConfig, ClientSecurity, PlcClient
 from services.plc_gateway.conformance import CLAUSES, MOTION_CLAUSES, Verdict, run_suite
@@ -14,8 +14,11 @@ from services.plc_sim.model import BREAKS
 from tests.services.plc_gateway.helpers import PASSWORD, fresh
 
 
-async def _suite(sim, security=None, **kw):
-    async with PlcClient(ClientConfig(sim.endpoint, security=security)) as plc:
+async def _suite(sim, security=None, node_map=None, **kw):
+    cfg = ClientConfig(sim.endpoint, security=security)
+    if node_map is not None:
+        cfg = ClientConfig(sim.endpoint, security=security, node_map=node_map)
+    async with PlcClient(cfg) as plc:
         results = await run_suite(plc, cycle=0.001, **kw)
         return results, await plc.state()
 
@@ -50,7 +53,8 @@ def test_a_broken_simulator_fails_the_clause_of_its_rule(ua, sim, broken):
     results, state = ua.run(_suite(sim))
     failed = [r for r in results if r.verdict == Verdict.FAIL]
     assert [r.clause for r in failed] == [broken]
-    assert failed[0].expected.startswith("Commit refused with"), failed[0]
+    method = "StreamWrite" if broken.startswith("stream") else "Commit"
+    assert failed[0].expected.startswith(f"{method} refused with"), failed[0]
     assert failed[0].actual, failed[0]
     assert state == PlcState.Idle            # aborted after the failure
 
@@ -80,4 +84,15 @@ def test_a_motion_the_gate_refuses_is_never_uploaded(ua, sim):
     assert r.verdict == Verdict.FAIL and r.expected == "a motion the gateway's gate passes", r
     assert r.actual.startswith("not uploaded: "), r
     assert not {PlcState.Receiving, PlcState.Running} & {s for _, s in sim.state_log[seen:]}
+    assert state == PlcState.Idle
+
+
+def test_a_plc_without_streaming_passes_with_the_stream_clauses_skipped(ua, sim):
+    nodes = {**NodeMap().nodes, **dict.fromkeys((*STREAM_METHODS, *STREAM_VARIABLES), "")}
+    results, state = ua.run(_suite(sim, node_map=NodeMap(nodes=nodes),
+                                   only=["address-space", "stream-ring"]))
+    (space, ring) = results
+    assert space.verdict == Verdict.PASS and "optional absent: " in space.detail
+    assert "BeginStream" in space.detail and "StreamWriteIndex" in space.detail
+    assert ring.verdict == Verdict.SKIP and ring.detail == "no streaming mode: its nodes are not mapped"
     assert state == PlcState.Idle
