@@ -155,8 +155,9 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     called with every status read while the robot moves (progress).  Returns the
     :class:`StreamReport` when the PLC is no longer moving (Done, or Stopped / Fault with the
     reason in ``report.final``); raises :class:`StreamRefused` for a window the gate refuses
-    (after the controlled stop), ``PlcError`` for a PLC without streaming, ``TransportError``
-    for a stall."""
+    or one that does not follow the last (after the controlled stop), ``PlcError`` for a PLC
+    without streaming, ``TransportError`` for a stall or a lost PLC.  Whatever ends the feeding
+    while the robot moves, the PLC's own feed hold stops it at the low-water mark."""
     t_begin = time.monotonic()
     opt = options or StreamOptions()
     counter = [int(time.time_ns() // 1000) & 0xFFFFFFFF]
@@ -170,6 +171,7 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     async def heartbeat() -> None:
         beats["at"] = time.monotonic()
         await (beat or own_beat)()
+
     limits: StreamLimits = await plc.stream_limits()
     report = StreamReport()
     windows = iter(source)
@@ -180,14 +182,17 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     moving = False
     closed = False          # the PLC takes no more samples
 
-    async def refuse(problem: GateError, window: Window) -> None:
+    async def halt() -> str:
+        """Stop what was streamed: the feed hold when moving (waited for), else Abort."""
         if moving:
             await plc.stop()
-            st = await _wait_still(plc, opt)
-            where = f"; the robot stopped along the path at sample {st.read_index}"
-        else:
-            await plc.abort()
-            where = "; nothing was started"
+            st = await _wait_still(plc, heartbeat, opt)
+            return f"; the robot stopped along the path at sample {st.read_index}"
+        await plc.abort()
+        return "; nothing was started"
+
+    async def refuse(problem: GateError, window: Window) -> None:
+        where = await halt()
         raise StreamRefused(problem.code, f"stream window at samples {window.offset}.."
                                           f"{window.offset + window.samples - 1} refused by the "
                                           f"gate at stream sample {problem.first}: {problem} (the "
@@ -210,8 +215,9 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
                 if pending is None:
                     return                       # nothing ready yet
                 if pending.offset != written:
+                    where = await halt()
                     raise StreamRefused(ErrorCode.INCONSISTENT, f"stream window at {pending.offset} "
-                                        f"does not follow sample {written - 1}")
+                                        f"does not follow sample {written - 1}{where}")
             if pending.samples > room:
                 return
             if time.monotonic() - beats["at"] >= opt.period:
@@ -287,10 +293,12 @@ async def _first_sample_rule(plc: PlcClient, window: Window, robot: RobotConfig,
     return start_problem(window.joint.m[0], await plc.actual_positions(), robot, opt.start_tolerance)
 
 
-async def _wait_still(plc: PlcClient, opt: StreamOptions, timeout: float = 10.0) -> StreamStatus:
-    """Status reads until the PLC no longer moves (heartbeats go on meanwhile)."""
+async def _wait_still(plc: PlcClient, heartbeat: Callable[[], Awaitable[None]], opt: StreamOptions,
+                      timeout: float = 10.0) -> StreamStatus:
+    """A Heartbeat and a status read every period until the PLC no longer moves."""
     deadline = time.monotonic() + timeout
     while True:
+        await heartbeat()
         st = await plc.stream_status()
         if st.state not in MOVING:
             return st

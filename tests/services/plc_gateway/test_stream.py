@@ -119,3 +119,17 @@ def test_a_plc_without_streaming_is_told_apart(ua, sim, pick):
     with pytest.raises(PlcError, match="has no streaming mode"):
         ua.run(go())
     assert sim.model.state == PlcState.Idle
+
+
+def test_a_window_that_does_not_follow_stops_the_stream(ua, sim, pick):
+    def gap():
+        for w in windows_of(pick, 250):
+            if w.offset != 250 * 20:                         # one window left out
+                yield w
+
+    with pytest.raises(StreamRefused) as exc:
+        ua.run(_stream(sim, gap()))
+    assert exc.value.code == "inconsistent"
+    assert str(exc.value).startswith("stream window at 5250 does not follow sample 4999; the robot "
+                                     "stopped along the path at sample ")
+    assert sim.model.state == PlcState.Stopped and sim.model.ring.write_index == 5000
