@@ -1,8 +1,8 @@
 """The gateway in streaming mode end to end: a Zenoh router, the planning stages and the gateway
 (``--stream``) as processes; the simulated PLC (ideal axes, 20x faster than real time) on this
-test's event loop.  Upload stages the run without touching the PLC; Execute streams it through
-a ring smaller than the program, with progress, trace and deviation as in a batch run, and
-the PLC executes exactly the planned setpoints."""
+test's event loop, and the recorder.  Upload stages the run without touching the PLC; Execute
+streams it through a ring smaller than the program, with progress, trace and deviation as in a
+batch run, recorded as one; the PLC executes exactly the planned setpoints."""
 from __future__ import annotations
 
 import io
@@ -14,7 +14,8 @@ import pytest
 from shared import bus
 from shared.client import submit_points
 from shared.machine import to_machine
-from shared.messages import Progress, Status
+from shared.mcap_io import read_recording
+from shared.messages import Progress, Status, Trace
 from shared.plc_interface import PlcState, StreamState
 
 from deltaplan.execution import execute, upload
@@ -27,8 +28,9 @@ SCALE = 20.0
 
 
 @pytest.fixture(scope="module")
-def stream_stack(ua):
+def stream_stack(ua, tmp_path_factory):
     spawner = Spawner()
+    recordings = tmp_path_factory.mktemp("recordings")
     t0 = time.monotonic()
     sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
     try:
@@ -36,22 +38,24 @@ def stream_stack(ua):
         endpoint, _router = start_router(spawner)
         for stage in ("segmenter", "timescaler", "kinematics"):
             spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
+        spawner.python("-m", "services.recorder", "--endpoint", endpoint, "--recordings",
+                       str(recordings), name="recorder")
         gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
                             sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
                             name="plc_gateway")
         with bus.open_session(endpoint) as session:
-            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway"],
-                           timeout=20)
+            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway",
+                                           "recorder"], timeout=20)
             gw.wait_line(r"connected to the PLC", timeout=10)
             _warm_up(session)
-            yield session, sim
+            yield session, sim, recordings
     finally:
         spawner.close()
         ua.run(sim.stop())
 
 
 def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
-    session, sim = stream_stack
+    session, sim, recordings = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     res = submit_points(session, POINTS, THESIS, NAME)
     n = len(res.joint.t)
@@ -76,3 +80,15 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
     assert ex.trace.positions.shape == (n, 5)
     np.testing.assert_allclose(m_actual, res.joint.m, rtol=0, atol=1e-9)
     assert ex.deviation.max < 1e-6
+    # the recording holds the streamed run as a batch one: its trace and its progress
+    path = recordings / NAME / f"{res.run}.mcap"
+    deadline = time.monotonic() + 10.0
+    while True:
+        rec = read_recording(path) if path.exists() else None
+        traces = list(rec.decoded("trace")) if rec is not None else []
+        if any(isinstance(t, Trace) for t in traces) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    [trace] = [t for t in traces if isinstance(t, Trace)]
+    np.testing.assert_array_equal(trace.positions, ex.trace.positions)
+    assert len([p for p in rec.decoded("progress") if isinstance(p, Progress)]) >= 20
