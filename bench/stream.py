@@ -84,10 +84,18 @@ async def _measure(url: str, joint, robot, repeats: int) -> dict[str, object]:
             reports.append(report)
         limits = await plc.stream_limits()
     fill = np.array([a for r in reports[1:] for _, a in r.fill])
+    last = reports[-1].fill
+    # the fill of the last run at every second of the robot's time (the first read after it)
+    scale = (len(joint.t) * cycle) / max(reports[-1].seconds - reports[-1].first_motion_s, 1e-9)
+    series = []
+    for second in range(int(len(joint.t) * cycle) + 1):
+        after = [a for t, a in last if t * scale >= second]
+        if after:
+            series.append((second, after[0]))
     return {"batch_s": statistics.median(batch[1:]), "stream_s": statistics.median(streamed[1:]),
             "fill_min": int(fill.min()), "fill_median": float(np.median(fill)),
             "fill_max": int(fill.max()), "low_water": limits.low_water, "capacity": limits.capacity,
-            "reads": len(fill), "samples": int(len(joint.t))}
+            "reads": len(fill), "samples": int(len(joint.t)), "series": series}
 
 
 def run(repeats: int = 3, time_scale: float = 1.0) -> dict[str, object]:
@@ -118,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ring fill while streaming ({f['reads']} status reads, capacity {f['capacity']}, low-water "
           f"mark {f['low_water']}): min {f['fill_min']}, median {f['fill_median']:.0f}, max "
           f"{f['fill_max']} samples ahead")
+    print("fill of the last run by robot time: " + ", ".join(f"{s} s {a}" for s, a in f["series"]))
     return 0
 
 
