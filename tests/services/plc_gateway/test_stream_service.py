@@ -1,5 +1,5 @@
 """The gateway in streaming mode end to end: a Zenoh router, the planning stages and the gateway
-(``--stream``) as processes; the simulated PLC (ideal axes, 20x faster than real time) on this
+(``--stream``) as processes; the simulated PLC (ideal axes, 4x faster than real time) on this
 test's event loop, and the recorder.  Upload stages the run without touching the PLC; Execute
 streams it through a ring smaller than the program, with progress, trace and deviation as in a
 batch run, recorded as one; the PLC executes exactly the planned setpoints."""
@@ -24,7 +24,7 @@ from tests.conftest import Spawner, start_router
 from tests.services.plc_gateway.helpers import ROBOT, fresh, sim_config
 from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS, Collector, _warm_up
 
-SCALE = 20.0
+SCALE = 4.0          # the PLC at 20x underran under a load average of 21 (2 cores)
 
 
 @pytest.fixture(scope="module")
