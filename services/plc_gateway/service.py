@@ -716,7 +716,9 @@ class Gateway:
             await plc.abort()
             self.cache.unpin(run)
             self.loaded = None
-            self.out.status(run, RunState.ABORTED, f"{reason}: trajectory discarded from the PLC")
+            what = ("the run staged for streaming discarded (nothing was on the PLC)"
+                    if lp.upload is None else "trajectory discarded from the PLC")
+            self.out.status(run, RunState.ABORTED, f"{reason}: {what}")
             return
         state = await plc.state()
         if state in MOVING:

@@ -15,10 +15,10 @@ from shared import bus
 from shared.client import submit_points
 from shared.machine import to_machine
 from shared.mcap_io import read_recording
-from shared.messages import Progress, Status, Trace
+from shared.messages import Abort, Progress, Status, Trace
 from shared.plc_interface import PlcState, StreamState
 
-from deltaplan.execution import execute, upload
+from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_sim.server import PlcSimServer
 from tests.conftest import Spawner, start_router
 from tests.services.plc_gateway.helpers import ROBOT, fresh, sim_config
@@ -92,3 +92,21 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
     [trace] = [t for t in traces if isinstance(t, Trace)]
     np.testing.assert_array_equal(trace.positions, ex.trace.positions)
     assert len([p for p in rec.decoded("progress") if isinstance(p, Progress)]) >= 20
+
+
+def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    col = Collector(session, res.run)
+    try:
+        upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+        bus.publish(session, Abort(run=res.run, robot=NAME, source="test", reason="operator"))
+        _t, st = col.wait_state("aborted")
+    finally:
+        col.close()
+    assert st.detail == "operator: the run staged for streaming discarded (nothing was on the PLC)"
+    assert sim.state == PlcState.Idle and sim.model.ring is None and sim.model.trace_count == 0
+    with pytest.raises(ExecutionError) as info:             # nothing left to execute
+        execute(session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(), tty=False)
+    assert info.value.code == "already_executed", info.value      # an aborted run never runs
