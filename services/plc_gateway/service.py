@@ -532,14 +532,13 @@ class Gateway:
         """Execute a staged run in the PLC's streaming mode: the windows of its trajectory, each
         through the gate, into the ring while the robot moves (:func:`stream_to_plc`); progress
         and Status executing (with the ring's fill) as in a batch run; then trace, deviation and
-        the final Status.  The ring is spent either way: the run is no longer loaded."""
+        the final Status.  The ring is spent either way: the run is no longer loaded once the
+        stream ended (an Abort meanwhile finds it loaded, for its trace, and unloads it)."""
         plc = await self._client()
         joint, cycle = lp.joint, lp.report.cycle
         n = int(joint.t.shape[0])
         planned_tcp = self._planned_tcp(run, joint)
         self.executed.mark(run, Done.EXECUTED)
-        self.cache.unpin(run)
-        self.loaded = None
         self.out.status(run, RunState.EXECUTING, f"{n} samples, {(n - 1) * cycle:.3f} s, streamed in "
                                                  f"windows of {self.options.stream_window}", 0.0)
         progress_period = 1.0 / self.options.progress_rate
@@ -565,11 +564,18 @@ class Gateway:
             rep = await stream_to_plc(plc, windows_of(joint, self.options.stream_window), self.robot,
                                       cycle, options=options, beat=lambda: self._heartbeat(plc),
                                       on_status=on_status)
+        except asyncio.CancelledError:
+            raise                        # an Abort: it reads the loaded run, then unloads it
         except StreamRefused as exc:
+            self._unload(run)
             await self._finish(run, lp, planned_tcp, RunState.FAILED, exc)
             return
+        except BaseException:
+            self._unload(run)
+            raise
         finally:
             beating.cancel()
+        self._unload(run)
         fin = rep.final
         assert fin is not None      # set when the PLC stopped moving
         how = (f"{rep.windows} windows, first motion after {rep.first_motion_s * 1000:.0f} ms, "
@@ -588,6 +594,11 @@ class Gateway:
                                f"the PLC stopped at sample {fin.read_index} of {n} "
                                f"({fin.state.name}, stream {fin.stream_state.name}), not on a "
                                f"deltaplan command")
+
+    def _unload(self, run: str) -> None:
+        if self.loaded is not None and self.loaded.run == run:
+            self.loaded = None
+        self.cache.unpin(run)
 
     async def _lost(self, run: str, lp: Loaded, planned_tcp: np.ndarray | None, s: Any,
                     last_index: int, n: int, restarted: bool) -> None:

@@ -15,7 +15,7 @@ from shared import bus
 from shared.client import submit_points
 from shared.machine import to_machine
 from shared.mcap_io import read_recording
-from shared.messages import Abort, Progress, Status, Trace
+from shared.messages import Abort, Execute, Progress, Status, Trace
 from shared.plc_interface import PlcState, StreamState
 
 from deltaplan.execution import ExecutionError, execute, upload
@@ -110,3 +110,27 @@ def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_s
     with pytest.raises(ExecutionError) as info:             # nothing left to execute
         execute(session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(), tty=False)
     assert info.value.code == "already_executed", info.value      # an aborted run never runs
+
+
+def test_abort_during_a_streamed_run_stops_it_with_the_trace_of_what_ran(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    n = len(res.joint.t)
+    upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+    col = Collector(session, res.run)
+    try:
+        bus.publish(session, Execute(run=res.run, robot=NAME, source="test"))
+        col.wait(lambda k, m: k == "progress" and m.index > n // 3, what="progress past 1/3")
+        bus.publish(session, Abort(run=res.run, robot=NAME, source="test", reason="operator"))
+        _t, st = col.wait_state("aborted", "failed", "done")
+        col.wait(lambda k, m: k == "trace" and isinstance(m, Trace), what="the trace")
+    finally:
+        col.close()
+    assert st.state == "aborted" and st.detail.startswith("operator: stopped at sample"), st.detail
+    assert sim.state == PlcState.Idle and sim.model.stream_state == StreamState.Off
+    stopped_at = sim.model.trace_count
+    assert n // 3 < stopped_at < n
+    trace = col.of("trace", Trace)[-1]
+    m_actual, _ = to_machine(trace.positions, ROBOT)
+    np.testing.assert_allclose(m_actual, res.joint.m[:stopped_at], rtol=0, atol=1e-9)
