@@ -72,9 +72,12 @@ def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None
     assert all(w.report.ok for w in ws)
     assert ws[-1].task.duration == task.duration
     if report is not None:                      # report.json's form of the peaks
+        # the batch's peak is the first sample of the highest ratio: of the windows' peaks, the
+        # first with the highest ratio (two samples may share a ratio with values an ulp apart)
         peaks = [w.report.to_dict()["peaks"] for w in ws]
         for key, peak in report.to_dict()["peaks"].items():
-            assert max(p[key]["value"] for p in peaks) == peak["value"], key
+            best = max((p[key] for p in peaks), key=lambda p: p["ratio"])
+            assert best == peak, key
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
