@@ -29,6 +29,23 @@ CONNECT_TIMEOUT_MS = 1500
 #: up to 20 s while the router itself does not read (stalled; a dead one closes the link).
 ROUTER_BLOCK_CLOSE_US = 5_000_000
 CLIENT_BLOCK_CLOSE_US = 20_000_000
+#: How a link that goes silent (a cable pulled, a host's network down) is noticed and how soon
+#: it is made again (docs/deployment.md, "Lost links").  Each side of a session closes it when
+#: it has heard nothing from the other for its own lease, and sends ``KEEP_ALIVE`` keep-alives
+#: per lease so that a quiet link is not taken for a dead one.  The router's lease is 3 s: a
+#: host that drops off the network loses its subscriptions and liveliness tokens on the router
+#: (``deltaplan status``, every watcher) within 3 s, not Zenoh's 10 s.  The clients keep Zenoh's
+#: 10 s: while the router waits up to :data:`ROUTER_BLOCK_CLOSE_US` (5 s, 10 s for two) for a
+#: stalled consumer it goes quiet towards the others, and a client lease shorter than that
+#: closed healthy links and lost their messages (tests/load/test_backpressure.py failed with 3 s).
+#: A client whose session closed connects again after ``RETRY_INIT_MS``, then at most every
+#: ``RETRY_MAX_MS`` (Zenoh's 1 s growing to 4 s); a router meshed with ``--connect`` likewise.
+#: Measured across hosts: tests/multihost/test_four_hosts.py.
+ROUTER_LEASE_MS = 3000
+CLIENT_LEASE_MS = 10000
+KEEP_ALIVE = 4
+RETRY_INIT_MS = 250
+RETRY_MAX_MS = 1000
 ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 ENV_TLS_DIR = "DELTAPLAN_TLS_DIR"
 ENV_IDENTITY = "DELTAPLAN_IDENTITY"
@@ -58,7 +75,18 @@ def _base_config(mode: str, multicast: bool) -> zenoh.Config:
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "true" if multicast else "false")
+    for path, value in link_settings(router=mode == "router").items():
+        conf.insert_json5(path, json.dumps(value))
     return conf
+
+
+def link_settings(router: bool = False) -> dict[str, Any]:
+    """The lease, keep-alive and reconnect settings of a deltaplan client or (``router``) the
+    router, as ``{path: value}`` (see :data:`ROUTER_LEASE_MS`)."""
+    lease = ROUTER_LEASE_MS if router else CLIENT_LEASE_MS
+    return {"transport/link/tx/lease": lease, "transport/link/tx/keep_alive": KEEP_ALIVE,
+            "connect/retry": {"period_init_ms": RETRY_INIT_MS, "period_max_ms": RETRY_MAX_MS,
+                              "period_increase_factor": 2}}
 
 
 def client_config(endpoint: str | None = None, *, multicast: bool = False,
@@ -107,6 +135,7 @@ def router_settings(listen: str | Iterable[str], *, multicast: bool = False,
     eps = [validate_endpoint(e) for e in ([listen] if isinstance(listen, str) else list(listen))]
     others = [validate_endpoint(e) for e in connect]
     out: dict[str, Any] = {"mode": "router", "scouting/multicast/enabled": bool(multicast),
+                           **link_settings(router=True),
                            "transport/link/tx/queue/congestion_control/block/wait_before_close":
                                ROUTER_BLOCK_CLOSE_US,
                            "listen/endpoints": eps}

@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,6 +115,24 @@ def test_configs_and_endpoint_resolution(monkeypatch):
     assert json.loads(r.get_json("scouting/multicast/enabled")) is False
     with pytest.raises(TransportError, match="not a Zenoh locator"):
         bus.resolve_endpoint("localhost:7447")
+
+
+def test_the_router_has_a_short_lease_the_clients_zenohs_and_all_reconnect_quickly():
+    """The lease, keep-alive and reconnect of docs/deployment.md ("Lost links"): the router's
+    (deltaplan's own and deploy/zenohd.json5 as Zenoh reads it) a 3 s lease, the clients'
+    Zenoh's 10 s, longer than the router's wait for a stalled consumer (5 s); everyone tries to
+    connect again after 250 ms, then every second.  tests/multihost/test_four_hosts.py measures
+    what they give across hosts, tests/load/test_backpressure.py what the clients' lease keeps."""
+    import zenoh
+    retry = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+    zenohd = Path(__file__).resolve().parents[2] / "deploy" / "zenohd.json5"
+    routers = (bus.router_config("tcp/127.0.0.1:9"),
+               bus.router_config("tcp/127.0.0.1:9", connect=["tcp/10.0.0.6:7447"]),
+               zenoh.Config.from_file(str(zenohd)))
+    for conf, lease in ((bus.client_config("tcp/127.0.0.1:9"), 10000), *((r, 3000) for r in routers)):
+        assert json.loads(conf.get_json("transport/link/tx/lease")) == lease
+        assert json.loads(conf.get_json("transport/link/tx/keep_alive")) == 4
+        assert json.loads(conf.get_json("connect/retry")) == retry
 
 
 def test_unreachable_router_is_a_transport_error_naming_the_endpoint():
