@@ -169,9 +169,20 @@ class Network:
 
     def close(self) -> None:
         """Stop the processes (SIGTERM, then SIGKILL), delete the namespaces; idempotent."""
-        for p in reversed(self.procs):
-            p.stop(timeout=3.0)
+        for p in self.procs:                     # all at once: they stop in parallel
+            if p.popen.poll() is None:
+                try:
+                    p.popen.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 3.0
+        for p in self.procs:
+            try:
+                p.popen.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
             p.kill_group()
+            p.stop(signal.SIGKILL, timeout=2.0)
         self.procs.clear()
         _remove(list(reversed(self._made)))
         self._made.clear()

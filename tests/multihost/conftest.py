@@ -147,20 +147,19 @@ def deployment(request, tmp_path_factory) -> Iterator[Deployment]:
             router = net.run("router", [PY, "-m", "tests.multihost._zenohd", str(conf)],
                              env=dep.env("router"), name="zenohd")
         router.wait_line(r"^router ready", timeout=20, stream="stdout")
-        # 4. the cell host: the recorder first, the PLC (simulated), the gateway
+        # 4. the cell host: the recorder first, the PLC (simulated), then the gateway;
+        # 5. the planning host; 7. a watcher on the operator host, for the whole test
         dep.service("cell", "recorder", "--recordings", str(dep.recordings))
         plc = "opc.tcp://127.0.0.1:4840"
         sim = dep.service("cell", "plc_sim", "--plc-endpoint", plc, "--insecure",
                           DELTAPLAN_PLC_TIME_SCALE=TIME_SCALE)
-        sim.wait_line(r"^plc_sim ready", timeout=30, stream="stdout")
-        dep.service("cell", "plc_gateway", "--plc", plc, "--insecure")
-        # 5. the planning host
         for name in PLANNING:
             dep.service("planning", name)
-        # 7. check, from the operator host, for the whole test
         dep.watch = net.run("operator", [PY, "-m", "tests.multihost._watch", "--every", "0.1",
                                          "--timeout", "0.3"], env=dep.env("operator"),
                             name="watcher")
+        sim.wait_line(r"^plc_sim ready", timeout=30, stream="stdout")
+        dep.service("cell", "plc_gateway", "--plc", plc, "--insecure")
         dep.wait_usable(0.0, timeout=60)
         yield dep
 
