@@ -7,6 +7,8 @@ import subprocess
 
 import pytest
 
+from tests.conftest import PY, REPO, child_env
+from tests.multihost import _netns
 from tests.multihost._netns import PREFIX, Network, remove_stale, unavailable
 
 REASON = unavailable()
@@ -58,3 +60,28 @@ def test_what_a_dead_test_process_left_is_removed_and_a_live_ones_kept():
     finally:
         for name in (stale, live):
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
+
+
+def test_ctrl_c_in_the_middle_of_a_test_leaves_no_namespace():
+    """A KeyboardInterrupt that skips every teardown (the network is never left by ``with``):
+    the interpreter's exit removes it."""
+    code = ("import os, signal, time\n"
+            "from tests.multihost._netns import Network\n"
+            "net = Network(['alpha']).__enter__()\n"
+            "net.run('alpha', ['sleep', '60'])\n"
+            "print(net.switch, net.namespace('alpha'), flush=True)\n"
+            "os.kill(os.getpid(), signal.SIGINT)\n"
+            "time.sleep(30)\n")
+    done = subprocess.run([PY, "-c", code], capture_output=True, text=True, timeout=30,
+                          env=child_env(), cwd=str(REPO))
+    assert "KeyboardInterrupt" in done.stderr, done.stderr
+    names = set(done.stdout.split())
+    assert len(names) == 2 and not names & _namespaces(), (names, done.stderr)
+
+
+def test_without_root_the_tests_skip_saying_why(monkeypatch):
+    monkeypatch.setattr(_netns.os, "geteuid", lambda: 1000)
+    assert "need root" in (unavailable() or "")
+    monkeypatch.undo()
+    monkeypatch.setattr(_netns.shutil, "which", lambda tool: None if tool == "ip" else "/bin/x")
+    assert "no `ip` command (iproute2)" in (unavailable() or "")
