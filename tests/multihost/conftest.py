@@ -12,6 +12,7 @@ Over TLS each host gets only the certificates of its row of that page's table (a
 own), the router's naming 10.77.0.1."""
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import time
@@ -44,6 +45,24 @@ TIME_SCALE = "4"
 CUT_S = 4.0
 
 REASON = unavailable()
+#: set (CI does, .ci/run: root on the same kind of machine) to fail rather than skip the
+#: multi-host tests when namespaces cannot be made, so that they never stop running unseen
+REQUIRE_ENV = "DELTAPLAN_REQUIRE_NETNS"
+
+
+def hosts_or_skip() -> None:
+    """Skip the test, naming why, where network namespaces cannot be made (fail it instead
+    with ``$DELTAPLAN_REQUIRE_NETNS`` set)."""
+    if REASON is None:
+        return
+    if os.environ.get(REQUIRE_ENV):
+        pytest.fail(f"${REQUIRE_ENV} is set, but {REASON}")
+    pytest.skip(REASON)
+
+
+@pytest.fixture(autouse=True)
+def _hosts_can_be_made() -> None:
+    hosts_or_skip()
 
 
 @dataclass
@@ -128,8 +147,7 @@ def _certs(base: Path, router_ip: str) -> Path:
 
 @pytest.fixture(scope="module", params=["tcp", "tls"])
 def deployment(request, tmp_path_factory) -> Iterator[Deployment]:
-    if REASON is not None:
-        pytest.skip(REASON)
+    hosts_or_skip()                 # set up before the autouse fixture: it is module-scoped
     transport = request.param
     work = tmp_path_factory.mktemp(f"four-hosts-{transport}")
     with Network(HOSTS) as net:

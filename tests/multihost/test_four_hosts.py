@@ -11,20 +11,15 @@ import json
 import re
 import time
 
-import pytest
-
 from tests.conftest import PY, wait_until
 from tests.multihost.conftest import (
     CELL,
     CUT_S,
     EXAMPLES,
     PLANNING,
-    REASON,
     SERVICES,
     kinds_recorded,
 )
-
-pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
 
 #: a short motion (1.6 s planned, 0.4 s on the PLC at TIME_SCALE 4) and a longer one (10.3 s,
 #: 2.6 s) to cut the links in the middle of

@@ -11,9 +11,6 @@ from tests.conftest import PY, REPO, child_env
 from tests.multihost import _netns
 from tests.multihost._netns import PREFIX, Network, remove_stale, unavailable
 
-REASON = unavailable()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
-
 
 def _namespaces() -> set[str]:
     out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=True)
