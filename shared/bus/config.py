@@ -30,17 +30,18 @@ CONNECT_TIMEOUT_MS = 1500
 ROUTER_BLOCK_CLOSE_US = 5_000_000
 CLIENT_BLOCK_CLOSE_US = 20_000_000
 #: How a link that goes silent (a cable pulled, a host's network down) is noticed and how soon
-#: it is made again (docs/deployment.md, "Lost links").  Each side of a session closes it when
-#: it has heard nothing from the other for its own lease, and sends ``KEEP_ALIVE`` keep-alives
-#: per lease so that a quiet link is not taken for a dead one.  The router's lease is 3 s: a
-#: host that drops off the network loses its subscriptions and liveliness tokens on the router
-#: (``deltaplan status``, every watcher) within 3 s, not Zenoh's 10 s.  The clients keep Zenoh's
-#: 10 s: while the router waits up to :data:`ROUTER_BLOCK_CLOSE_US` (5 s, 10 s for two) for a
-#: stalled consumer it goes quiet towards the others, and a client lease shorter than that
-#: closed healthy links and lost their messages (tests/load/test_backpressure.py failed with 3 s).
-#: A client whose session closed connects again after ``RETRY_INIT_MS``, then at most every
-#: ``RETRY_MAX_MS`` (Zenoh's 1 s growing to 4 s); a router meshed with ``--connect`` likewise.
-#: Measured across hosts: tests/multihost/test_four_hosts.py.
+#: it is made again (docs/deployment.md, "Lost links").  The lease a process announces is how
+#: long its peer waits for a word from it before closing the session; it sends ``KEEP_ALIVE``
+#: keep-alives per lease, so a quiet link is never taken for a dead one.  The router announces
+#: 3 s: a client that hears nothing from it for 3 s closes its session, and when the link
+#: returns it connects again on a fresh connection, instead of waiting (up to Zenoh's 10 s)
+#: for the old connection, whose TCP retransmission timer has backed off to seconds.  The
+#: clients announce Zenoh's 10 s, so the router keeps a silent client's session for 10 s: while
+#: the router waits up to :data:`ROUTER_BLOCK_CLOSE_US` for a stalled consumer it stops reading
+#: the other clients, and with 3 s it closed healthy ones and lost their messages
+#: (tests/load/test_backpressure.py failed).  A client whose session closed connects again after
+#: ``RETRY_INIT_MS``, then at most every ``RETRY_MAX_MS`` (Zenoh's 1 s growing to 4 s); a router
+#: meshed with ``--connect`` likewise.  Measured across hosts: tests/multihost/test_four_hosts.py.
 ROUTER_LEASE_MS = 3000
 CLIENT_LEASE_MS = 10000
 KEEP_ALIVE = 4

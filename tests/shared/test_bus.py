@@ -118,10 +118,10 @@ def test_configs_and_endpoint_resolution(monkeypatch):
 
 
 def test_the_router_has_a_short_lease_the_clients_zenohs_and_all_reconnect_quickly():
-    """The lease, keep-alive and reconnect of docs/deployment.md ("Lost links"): the router's
-    (deltaplan's own and deploy/zenohd.json5 as Zenoh reads it) a 3 s lease, the clients'
-    Zenoh's 10 s, longer than the router's wait for a stalled consumer (5 s); everyone tries to
-    connect again after 250 ms, then every second.  tests/multihost/test_four_hosts.py measures
+    """The lease, keep-alive and reconnect of docs/deployment.md ("Lost links"): the router
+    (deltaplan's own and deploy/zenohd.json5 as Zenoh reads it) announces a 3 s lease, the
+    clients Zenoh's 10 s, longer than the router's wait for a stalled consumer (5 s); everyone
+    tries to connect again after 250 ms, then every second.  tests/multihost/test_four_hosts.py measures
     what they give across hosts, tests/load/test_backpressure.py what the clients' lease keeps."""
     import zenoh
     retry = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
