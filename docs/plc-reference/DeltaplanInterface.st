@@ -246,7 +246,8 @@ END_VAR
 VAR
     k, a : UDINT;
     crc : DWORD;
-    step, acc, lo, hi : LREAL;
+    p1, p2 : LREAL;                     (* positions of samples k-1 and k-2 *)
+    sProblem : STRING(255);
 END_VAR
     IF eState <> E_DeltaState.Receiving THEN
         Commit := Refuse(UA_BAD_INVALID_STATE, 'Commit: no upload in progress', FALSE);
@@ -279,35 +280,16 @@ END_VAR
     (* 3. machine limits, and the drive's step checks on consecutive setpoints *)
     FOR k := 0 TO SampleCount - 1 DO
         FOR a := 0 TO 4 DO
-            lo := PositionMin[a] - LIMIT_RTOL * MAX(1.0, ABS(PositionMin[a]));
-            hi := PositionMax[a] + LIMIT_RTOL * MAX(1.0, ABS(PositionMax[a]));
-            IF aPos[k, a] < lo OR aPos[k, a] > hi THEN
-                Commit := Refuse(UA_BAD_OUT_OF_RANGE, CONCAT('Commit: position beyond the limits at sample ',
-                                                             UDINT_TO_STRING(k)), TRUE);
-                RETURN;
-            END_IF
-            IF ABS(aVel[k, a]) > VelocityMax[a] * (1.0 + LIMIT_RTOL) THEN
-                Commit := Refuse(UA_BAD_OUT_OF_RANGE, CONCAT('Commit: velocity beyond the limit at sample ',
-                                                             UDINT_TO_STRING(k)), TRUE);
-                RETURN;
-            END_IF
             IF k >= 1 THEN
-                step := ABS(aPos[k, a] - aPos[k - 1, a]) / Cycle;
-                IF step > VelocityMax[a] * (1.0 + 1.0E-6) + AccelerationMax[a] * Cycle / 2.0 THEN
-                    Commit := Refuse(UA_BAD_OUT_OF_RANGE,
-                                     CONCAT('Commit: velocity from consecutive setpoints beyond the limit at sample ',
-                                            UDINT_TO_STRING(k)), TRUE);
-                    RETURN;
-                END_IF
+                p1 := aPos[k - 1, a];
             END_IF
             IF k >= 2 THEN
-                acc := ABS(aPos[k, a] - 2.0 * aPos[k - 1, a] + aPos[k - 2, a]) / (Cycle * Cycle);
-                IF acc > AccelerationMax[a] * (1.0 + STEP_RTOL) THEN
-                    Commit := Refuse(UA_BAD_OUT_OF_RANGE,
-                                     CONCAT('Commit: acceleration from consecutive setpoints beyond the limit at sample ',
-                                            UDINT_TO_STRING(k - 1)), TRUE);
-                    RETURN;
-                END_IF
+                p2 := aPos[k - 2, a];
+            END_IF
+            sProblem := SampleViolation(k, a, aPos[k, a], aVel[k, a], p1, p2);
+            IF sProblem <> '' THEN
+                Commit := Refuse(UA_BAD_OUT_OF_RANGE, CONCAT('Commit: ', sProblem), TRUE);
+                RETURN;
             END_IF
         END_FOR
     END_FOR
@@ -449,6 +431,52 @@ VAR_INPUT
 END_VAR
     (* NaN <> NaN; an infinity minus itself is NaN *)
     IsFinite := (x = x) AND ((x - x) = 0.0);
+END_METHOD
+
+METHOD PRIVATE SampleViolation : STRING(255)
+VAR_INPUT
+    k : UDINT;                  (* absolute index of the sample *)
+    a : UDINT;                  (* axis 0..4 = A1..A5 *)
+    p : LREAL;                  (* its position [machine units] *)
+    v : LREAL;                  (* its velocity [machine units/s] *)
+    p1 : LREAL;                 (* the position of sample k-1 (read when k >= 1) *)
+    p2 : LREAL;                 (* the position of sample k-2 (read when k >= 2) *)
+END_VAR
+VAR
+    lo, hi, step, acc : LREAL;
+END_VAR
+    (* the checks at Commit (docs/plc-interface.md, "Checks at Commit"), one sample and axis
+       at a time: the machine limits, and the drive's step checks on consecutive setpoints.
+       '' = none broken; else the first broken one and the sample it names. Commit and
+       StreamWrite both use it: the rule lives here. *)
+    SampleViolation := '';
+    lo := PositionMin[a] - LIMIT_RTOL * MAX(1.0, ABS(PositionMin[a]));
+    hi := PositionMax[a] + LIMIT_RTOL * MAX(1.0, ABS(PositionMax[a]));
+    IF p < lo OR p > hi THEN
+        SampleViolation := CONCAT('position beyond the limits at sample ', UDINT_TO_STRING(k));
+        RETURN;
+    END_IF
+    IF ABS(v) > VelocityMax[a] * (1.0 + LIMIT_RTOL) THEN
+        SampleViolation := CONCAT('velocity beyond the limit at sample ', UDINT_TO_STRING(k));
+        RETURN;
+    END_IF
+    IF k >= 1 THEN
+        step := ABS(p - p1) / Cycle;
+        IF step > VelocityMax[a] * (1.0 + 1.0E-6) + AccelerationMax[a] * Cycle / 2.0 THEN
+            SampleViolation := CONCAT('velocity from consecutive setpoints beyond the limit at sample ',
+                                      UDINT_TO_STRING(k));
+            RETURN;
+        END_IF
+    END_IF
+    IF k >= 2 THEN
+        acc := ABS(p - 2.0 * p1 + p2) / (Cycle * Cycle);
+        IF acc > AccelerationMax[a] * (1.0 + STEP_RTOL) THEN
+            (* the sample named is the centre of the second difference *)
+            SampleViolation := CONCAT('acceleration from consecutive setpoints beyond the limit at sample ',
+                                      UDINT_TO_STRING(k - 1));
+            RETURN;
+        END_IF
+    END_IF
 END_METHOD
 
 METHOD PRIVATE CrcAddLreal : DWORD
