@@ -56,6 +56,10 @@ class PlanLimits:
 
 
 PLAN_LIMITS = PlanLimits()
+#: a run streamed in windows (``deltaplan stream``): its samples are never held whole nor sent as
+#: one message (the PLC's ring holds a few seconds), so their count is not bounded; the points
+#: file is read and segmented whole, so its points are (100,000: a few tens of MB of segments)
+STREAM_LIMITS = PlanLimits(max_points=100_000, max_samples=2**62)
 
 
 def check_count(what: str, count: int, limit_name: str, limit: int, hint: str = "") -> None:

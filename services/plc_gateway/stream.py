@@ -109,6 +109,18 @@ class StreamRefused(DeltaplanError):
         self.code = code
 
 
+class SourceRefused(StreamRefused):
+    """The source itself refused its next window (the windowed planner's WindowError, a
+    PointError...): nothing of it reached the PLC, which was stopped as for a gate refusal.
+    Keeps the source error's ``exit_code``; ``cause`` is that error."""
+
+    def __init__(self, cause: DeltaplanError, where: str) -> None:
+        super().__init__(str(cause.code), f"{cause}{where}",
+                         **cause.context)
+        self.cause = cause
+        self.exit_code = cause.exit_code
+
+
 @dataclass(frozen=True)
 class StreamOptions:
     """period: the feeder's loop (a Heartbeat, a status read, the writes) [s].  lead: samples
@@ -120,6 +132,9 @@ class StreamOptions:
     lead: int = 2 * WINDOW_SAMPLES
     stall_timeout: float = 5.0
     start_tolerance: float = START_TOLERANCE
+    #: keep every status read's fill in ``StreamReport.fill`` (False: only the least, for a
+    #: run of any length in bounded memory)
+    keep_fill: bool = True
 
 
 @dataclass
@@ -127,7 +142,8 @@ class StreamReport:
     """How a stream went: samples and windows written, seconds from the call to the accepted
     Start (``first_motion_s``) and to the end (``seconds``), the ring's fill over the run
     (``fill``: (seconds since Start, samples ahead of the commanded one) per status read), and
-    the final status."""
+    the final status; ``least_ahead`` the fewest samples ahead over those reads (None before
+    one), kept also when ``StreamOptions.keep_fill`` is False."""
 
     samples: int = 0
     windows: int = 0
@@ -135,11 +151,12 @@ class StreamReport:
     seconds: float = float("nan")
     fill: list[tuple[float, int]] = field(default_factory=list)
     final: StreamStatus | None = None
+    least_ahead: int | None = None
 
     @property
     def min_ahead(self) -> int:
         """The fewest samples the ring held ahead while running before the end was written."""
-        return min((a for _, a in self.fill), default=0)
+        return 0 if self.least_ahead is None else self.least_ahead
 
 
 StatusCallback = Callable[[StreamStatus], object]
@@ -212,6 +229,9 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
                     exhausted = True
                     await plc.end_stream(written)
                     return
+                except DeltaplanError as exc:     # the source refused its next window (a limit)
+                    where = await halt()
+                    raise SourceRefused(exc, where) from exc
                 if pending is None:
                     return                       # nothing ready yet
                 if pending.offset != written:
@@ -271,7 +291,10 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
                 report.final = st
                 break
             if st.end_index == 0:
-                report.fill.append((now - t0, st.ahead))
+                if opt.keep_fill:
+                    report.fill.append((now - t0, st.ahead))
+                if report.least_ahead is None or st.ahead < report.least_ahead:
+                    report.least_ahead = st.ahead
             if st.read_index != last_index:
                 last_index, last_move = st.read_index, now
             elif now - last_move > opt.stall_timeout:
@@ -291,6 +314,32 @@ async def _first_sample_rule(plc: PlcClient, window: Window, robot: RobotConfig,
     if await plc.moves_to_start():
         return None
     return start_problem(window.joint.m[0], await plc.actual_positions(), robot, opt.start_tolerance)
+
+
+async def controlled_stop(plc: PlcClient, beat: Callable[[], Awaitable[object]] | None = None,
+                          options: StreamOptions | None = None) -> tuple[str, StreamStatus]:
+    """Stop a stream from outside :func:`stream_to_plc` (its task cancelled, e.g. Ctrl-C): a
+    moving PLC gets Stop (on a stream the feed hold along the buffered path), waited for with a
+    Heartbeat every period; a stream still filling, Abort (nothing moved).  Returns what was
+    done ("stopped" / "aborted" / "idle") and the final status."""
+    opt = options or StreamOptions()
+    counter = [int(time.time_ns() // 1000 + 7) & 0xFFFFFFFF]
+
+    async def heartbeat() -> None:
+        if beat is not None:
+            await beat()
+            return
+        counter[0] = (counter[0] + 1) & 0xFFFFFFFF
+        await plc.heartbeat(counter[0])
+
+    st = await plc.stream_status()
+    if st.state in MOVING:
+        await plc.stop()
+        return "stopped", await _wait_still(plc, heartbeat, opt)
+    if st.stream_state == StreamState.Filling:
+        await plc.abort()
+        return "aborted", await plc.stream_status()
+    return "idle", st
 
 
 async def _wait_still(plc: PlcClient, heartbeat: Callable[[], Awaitable[None]], opt: StreamOptions,

@@ -177,9 +177,10 @@ def _joint_move(a: Point, b: Point, j: int, robot: RobotConfig) -> JointMove:
     return JointMove(ik.q[0], ik.q[1], a.position, b.position)
 
 
-def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig) -> SegmentPlan:
-    """Validate the points, check the limits of a run (:func:`check_limits`, before any work)
-    and build the segments (lines, arcs, blends, reorientations).
+def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig,
+                   limits: PlanLimits = PLAN_LIMITS) -> SegmentPlan:
+    """Validate the points, check the limits of a run (:func:`check_limits` with ``limits``,
+    before any work) and build the segments (lines, arcs, blends, reorientations).
 
     Speeds: a line ends at its point's ``v`` (blank: the line's v_max) when a blend follows,
     else at rest; a blend keeps its entry speed at both ends and passes its middle at
@@ -190,9 +191,9 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     settings = settings.with_file_limits(points.limits).resolve(robot)
     points = in_base(points)                   # work-object frames: every position in the base frame
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
-    check_points(len(points), leaves_speeds_blank(points.points))
+    check_points(len(points), leaves_speeds_blank(points.points), limits)
     validate(points)
-    check_limits(points, settings)
+    check_limits(points, settings, limits)
     pts = points.points
     n = len(pts)
     segs: list[Segment] = []
