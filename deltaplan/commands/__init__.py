@@ -30,6 +30,8 @@ COMMANDS: dict[str, str] = {
     "robot": "validate a robot config and print a summary",
     "runs": "list the recorded runs",
     "status": "list the services alive on the bus",
+    "stream": "plan a points file in windows and stream it to the PLC while it is planned; "
+              "--execute moves the robot (without: a dry run)",
     "submit": "plan through the running services (deltaplan up) and write the files; "
               "--upload / --execute send the run to the PLC",
     "trace": "write the actual motion (PLC trace, TCP from FK) of an executed run as CSV",

@@ -32,10 +32,12 @@ from services.segmenter.core import build_segments
 from services.timescaler.windows import Window, WindowPlanner
 
 
-def add_plan_options(p: argparse.ArgumentParser) -> None:
-    """The options ``plan`` and ``submit`` share."""
+def add_plan_options(p: argparse.ArgumentParser, *, files: bool = True) -> None:
+    """The options ``plan``, ``submit`` and (``files=False``: without ``-o`` and ``--plot``)
+    ``stream`` share."""
     p.add_argument("points", metavar="POINTS.csv", help="points file (name,x,y,z,rho,arc,q4,q5,v,v_blend)")
-    add_out_option(p, metavar="OUTDIR", required=True, help="folder for the output files")
+    if files:
+        add_out_option(p, metavar="OUTDIR", required=True, help="folder for the output files")
     add_robot_option(p)
     p.add_argument("--v-max", type=float, metavar="V",
                    help="TCP velocity limit [m/s] (default: the points file's limits line, else the robot's)")
@@ -47,7 +49,8 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", metavar="FILE",
                    help="work-object frames (TOML, [frame.NAME] origin / rpy) the points' frame column may name, "
                         "beside the points file's own '# frame:' lines")
-    p.add_argument("--plot", action="store_true", help="also write PNG figures")
+    if files:
+        p.add_argument("--plot", action="store_true", help="also write PNG figures")
     p.add_argument("--strict", action="store_true",
                    help="keep the given speeds and limits exactly: fail (exit 3) naming each value the planner "
                         "would have lowered to keep every limit, instead of lowering it")

@@ -13,10 +13,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import sys
 from typing import TYPE_CHECKING
 
 from shared.errors import DeltaplanError, InputError
+
+from deltaplan.confirm import CONFIRM_WORD, confirm_motion
 
 if TYPE_CHECKING:
     import numpy as np
@@ -24,8 +25,6 @@ if TYPE_CHECKING:
     from shared.config import RobotConfig
     from shared.joint_trajectory import JointTrajectory
 
-#: what the operator types to allow the motion clauses
-CONFIRM_WORD = "MOVE"
 #: the motion clauses' move: out and back along x [m], at this TCP speed [m/s]
 MOTION_MM = 3.0
 MOTION_SPEED = 0.01
@@ -87,16 +86,10 @@ def plan_motion(robot: RobotConfig):
 
 def confirm(args: argparse.Namespace) -> None:
     """The typed confirmation of ``--allow-motion`` (InputError when not given)."""
-    if not args.allow_motion or args.yes:
+    if not args.allow_motion:
         return
-    if not sys.stdin.isatty():
-        raise InputError(f"--allow-motion needs a terminal to type {CONFIRM_WORD}, or --yes")
-    print(f"plc-check will MOVE the robot at {args.plc}: {MOTION_MM:g} mm out and back, four "
-          f"times.  Keep clear; e-stop at hand.", file=sys.stderr)
-    print(f"type {CONFIRM_WORD} to go on: ", end="", file=sys.stderr, flush=True)  # not stdout: --json
-    answer = sys.stdin.readline()
-    if answer.strip() != CONFIRM_WORD:
-        raise InputError(f"not confirmed (typed {answer.strip()!r}, not {CONFIRM_WORD})")
+    confirm_motion("--allow-motion", f"plc-check will MOVE the robot at {args.plc}: {MOTION_MM:g} mm out "
+                   f"and back, four times.", args.yes)
 
 
 def _table(results) -> str:

@@ -121,6 +121,24 @@ class SourceRefused(StreamRefused):
         self.exit_code = cause.exit_code
 
 
+def refusal(problem: GateError, window: Window, where: str = "") -> StreamRefused:
+    """The :class:`StreamRefused` of ``window`` refused by the gate (``problem``, of
+    :func:`window_problem` or the first-sample rule); ``where`` what became of the PLC."""
+    return StreamRefused(problem.code, f"stream window at samples {window.offset}.."
+                                       f"{window.offset + window.samples - 1} refused by the "
+                                       f"gate at stream sample {problem.first}: {problem} (the "
+                                       f"gate counts from stream sample "
+                                       f"{problem.context.get('counted_from', 0)}){where}",
+                         window=window.offset, sample=problem.first)
+
+
+async def first_sample_problem(plc: PlcClient, window: Window, robot: RobotConfig,
+                               options: StreamOptions | None = None) -> GateError | None:
+    """The batch rule for the stream's first sample (skipped when the PLC moves to the start):
+    read-only, nothing written to the PLC."""
+    return await _first_sample_rule(plc, window, robot, options or StreamOptions())
+
+
 @dataclass(frozen=True)
 class StreamOptions:
     """period: the feeder's loop (a Heartbeat, a status read, the writes) [s].  lead: samples
@@ -157,6 +175,14 @@ class StreamReport:
     def min_ahead(self) -> int:
         """The fewest samples the ring held ahead while running before the end was written."""
         return 0 if self.least_ahead is None else self.least_ahead
+
+    def note(self, seconds: float, ahead: int, keep: bool = True) -> None:
+        """One status read's fill: ``ahead`` samples, ``seconds`` after Start (kept in
+        ``fill`` when ``keep``)."""
+        if keep:
+            self.fill.append((seconds, ahead))
+        if self.least_ahead is None or ahead < self.least_ahead:
+            self.least_ahead = ahead
 
 
 StatusCallback = Callable[[StreamStatus], object]
@@ -200,22 +226,10 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     closed = False          # the PLC takes no more samples
 
     async def halt() -> str:
-        """Stop what was streamed: the feed hold when moving (waited for), else Abort."""
-        if moving:
-            await plc.stop()
-            st = await _wait_still(plc, heartbeat, opt)
-            return f"; the robot stopped along the path at sample {st.read_index}"
-        await plc.abort()
-        return "; nothing was started"
+        return await _halt(plc, moving, heartbeat, opt)
 
     async def refuse(problem: GateError, window: Window) -> None:
-        where = await halt()
-        raise StreamRefused(problem.code, f"stream window at samples {window.offset}.."
-                                          f"{window.offset + window.samples - 1} refused by the "
-                                          f"gate at stream sample {problem.first}: {problem} (the "
-                                          f"gate counts from stream sample "
-                                          f"{problem.context.get('counted_from', 0)}){where}",
-                            window=window.offset, sample=problem.first)
+        raise refusal(problem, window, await halt())
 
     async def feed(room: int, until: int | None = None) -> None:
         """Gate and write windows while they fit into ``room`` samples (and, given ``until``,
@@ -291,10 +305,7 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
                 report.final = st
                 break
             if st.end_index == 0:
-                if opt.keep_fill:
-                    report.fill.append((now - t0, st.ahead))
-                if report.least_ahead is None or st.ahead < report.least_ahead:
-                    report.least_ahead = st.ahead
+                report.note(now - t0, st.ahead, opt.keep_fill)
             if st.read_index != last_index:
                 last_index, last_move = st.read_index, now
             elif now - last_move > opt.stall_timeout:
@@ -306,6 +317,18 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
     finally:
         report.seconds = time.monotonic() - t_begin
     return report
+
+
+async def _halt(plc: PlcClient, moving: bool, heartbeat: Callable[[], Awaitable[None]],
+                opt: StreamOptions) -> str:
+    """Stop what was streamed: the feed hold when moving (waited for), else Abort; what became
+    of the robot, for the refusal's text."""
+    if moving:
+        await plc.stop()
+        st = await _wait_still(plc, heartbeat, opt)
+        return f"; the robot stopped along the path at sample {st.read_index}"
+    await plc.abort()
+    return "; nothing was started"
 
 
 async def _first_sample_rule(plc: PlcClient, window: Window, robot: RobotConfig,

@@ -1,0 +1,205 @@
+"""``deltaplan stream POINTS.csv --plc opc.tcp://HOST:PORT [--execute [--yes]] [--windows S]``:
+plan a points file in windows (``services.timescaler.windows.WindowPlanner``) and stream each
+window's machine samples (``JointTrajectory.m`` / ``dm``, the very columns a batch upload sends)
+into the PLC's ring while the robot moves (``services.plc_gateway.stream.stream_to_plc``), so
+the motion starts once the first windows are out, whatever the program's length.
+
+Every window passes the planner's own check (every limit, as a whole plan) and the gateway's
+gate (``stream.window_problem``, checks 1-6, the step from the window before included; the
+first-sample rule at the first): a window that fails is refused by name; before the PLC's Start
+(the first ``low-water + lead`` samples) nothing moved (Abort), after it the PLC's feed hold
+stops the robot along the path already buffered.  Without ``--execute`` it is a dry run: every
+window planned and gated, the PLC only read (its ring, the robot's position), nothing written.
+
+Exit codes (README, "Command line"): 0 Done (or a dry run without a refusal), 2 invalid input,
+3 a window refused (a limit, the gate), 4 the PLC did not answer, faulted (its fault text), ran
+dry (Underrun: the planner did not keep up) or stopped without deltaplan asking; Ctrl-C stops
+the path with the PLC's Stop (the feed hold), waits for rest and exits 130.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+import time
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
+from shared.errors import DeltaplanError, InputError
+from shared.run_state import ErrorCode
+
+from deltaplan.commands.plan import add_plan_options, points_from_args, settings_from_args
+
+if TYPE_CHECKING:
+    from shared.config import RobotConfig
+
+    from services.plc_gateway.client import ClientConfig
+    from services.plc_gateway.stream import Window
+    from services.timescaler.windows import Window as PlannedWindow
+    from services.timescaler.windows import WindowPlanner
+
+#: default window length [s]
+WINDOW_SECONDS = 0.25
+#: exit code of a run ended by Ctrl-C (the shell's 128 + SIGINT, as the command line's)
+INTERRUPTED = 130
+
+
+class StreamFailed(DeltaplanError):
+    """The PLC ended a stream other than Done: a Fault (its text), an Underrun (the feed hold
+    after the ring ran down to its low-water mark), or a Stop deltaplan did not ask for."""
+
+    exit_code = 4
+    code = ErrorCode.PLC_FAULT
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from services.plc_gateway.security_options import add_security_options
+
+    p = sub.add_parser("stream", description=__doc__.split("\n\n")[0])
+    add_plan_options(p, files=False)
+    p.add_argument("--plc", required=True, metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC")
+    p.add_argument("--execute", action="store_true",
+                   help="stream to the PLC and move the robot (asks to type MOVE first); without it a dry run: "
+                        "every window planned and checked, nothing written to the PLC")
+    p.add_argument("--yes", action="store_true", help="with --execute: do not ask for MOVE (tests, CI)")
+    p.add_argument("--windows", type=float, default=WINDOW_SECONDS, metavar="SECONDS",
+                   help="window length [s] (default %(default)s; docs/planning.md, \"Windows\")")
+    p.add_argument("--node-map", metavar="FILE", default=None,
+                   help="node-id mapping of a real controller (TOML, docs/plc-interface.md)")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="OPC UA request timeout [s] (default %(default)s)")
+    add_security_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shared.cli_options import robot_from_args
+    from shared.limits import STREAM_LIMITS
+    from shared.plc_interface import load_node_map
+    from shared.trajectory_check import check
+
+    from deltaplan.confirm import confirm_motion
+    from services.plc_gateway.client import ClientConfig, RetryPolicy
+    from services.plc_gateway.security_options import security_from_args
+    from services.segmenter.core import build_segments
+    from services.timescaler.windows import WindowPlanner
+
+    if not args.plc.startswith("opc.tcp://"):
+        raise InputError(f"--plc: the PLC endpoint must look like opc.tcp://HOST:PORT, got {args.plc!r}")
+    if not args.timeout > 0:
+        raise InputError(f"--timeout must be positive, got {args.timeout!r}")
+    robot = robot_from_args(args)
+    points = points_from_args(args)
+    settings = settings_from_args(args, points, robot)
+    config = ClientConfig(endpoint=args.plc, security=security_from_args(args),
+                          node_map=load_node_map(args.node_map), timeout=args.timeout,
+                          retry=RetryPolicy(attempts=2, initial_delay=0.2, startup_grace=0.0),
+                          application_name="deltaplan stream")
+    planner = WindowPlanner(build_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
+    if args.execute:
+        confirm_motion("--execute", f"stream will MOVE the robot at {args.plc} along {args.points}.", args.yes)
+    import logging
+    for noisy in ("asyncua", "plc_gateway.client"):   # the one-line error says it all
+        logging.getLogger(noisy).setLevel(logging.ERROR)
+    go = _execute if args.execute else _dry_run
+    return asyncio.run(go(config, planner, robot))
+
+
+def _timed(planner: WindowPlanner) -> Iterator[tuple[float, PlannedWindow]]:
+    """The planner's windows with the seconds each took to plan (its errors raised as they come)."""
+    while True:
+        t0 = time.perf_counter()
+        try:
+            w = next(planner)
+        except StopIteration:
+            return
+        yield time.perf_counter() - t0, w
+
+
+def _line(w: PlannedWindow, seconds: float, ring: str) -> str:
+    return (f"window {w.index}: t = {w.task.t[0]:.3f}-{w.task.t[-1]:.3f} s, {w.samples} samples, planned in "
+            f"{seconds * 1e3:.1f} ms, {ring}")
+
+
+async def _dry_run(config: ClientConfig, planner: WindowPlanner, robot: RobotConfig) -> int:
+    """Every window planned and through the gate; the PLC read (its ring, the first-sample rule),
+    never written."""
+    from services.plc_gateway.client import PlcClient
+    from services.plc_gateway.stream import Window, first_sample_problem, refusal, window_problem
+
+    async with PlcClient(config) as plc:
+        limits = await plc.stream_limits()
+        previous = None
+        count = samples = 0
+        for seconds, w in _timed(planner):
+            win = Window(w.offset, w.joint)
+            problem = (await first_sample_problem(plc, win, robot) if w.index == 0
+                       else None) or window_problem(win, previous, robot, planner.cycle)
+            if problem is not None:
+                raise refusal(problem, win, "; dry run: nothing was written to the PLC")
+            print(_line(w, seconds, "gate passed (dry run: not written)"), flush=True)
+            previous, count, samples = win.joint, count + 1, samples + win.samples
+    print(f"dry run: {count} windows, {samples} samples, {(samples - 1) * planner.cycle:.3f} s planned and "
+          f"checked against the gate; nothing written to the PLC {config.endpoint} (its ring: "
+          f"{limits.capacity} samples, low-water mark {limits.low_water}); --execute streams it")
+    return 0
+
+
+async def _execute(config: ClientConfig, planner: WindowPlanner, robot: RobotConfig) -> int:
+    """Stream the windows as they are planned; Ctrl-C (SIGINT) a path Stop and exit 130."""
+    from shared.plc_interface import PlcState, StreamState
+
+    from services.plc_gateway.client import PlcClient, StreamStatus
+    from services.plc_gateway.stream import StreamOptions, Window, controlled_stop, stream_to_plc
+
+    seen = {"read": 0}
+
+    def on_status(st: StreamStatus) -> None:
+        seen["read"] = max(st.read_index, 0)
+
+    def source(capacity: int) -> Iterator[Window]:
+        for seconds, w in _timed(planner):
+            ahead = max(w.offset - seen["read"], 0)      # written and not yet commanded
+            print(_line(w, seconds, f"ring {ahead} of {capacity} samples before it"), flush=True)
+            yield Window(w.offset, w.joint)
+
+    async with PlcClient(config) as plc:
+        limits = await plc.stream_limits()
+        options = StreamOptions(keep_fill=False)
+        task = asyncio.ensure_future(stream_to_plc(plc, source(limits.capacity), robot, planner.cycle,
+                                                   options=options, on_status=on_status))
+        loop = asyncio.get_running_loop()
+        interrupted = asyncio.Event()
+
+        def on_sigint() -> None:
+            interrupted.set()
+            task.cancel()
+        loop.add_signal_handler(signal.SIGINT, on_sigint)
+        try:
+            report = await task
+        except asyncio.CancelledError:
+            if not interrupted.is_set():
+                raise
+            what, st = await controlled_stop(plc, options=options)
+            done = {"stopped": f"path Stop (feed hold): the robot at rest at sample {st.read_index}",
+                    "aborted": "the stream aborted before Start: nothing moved",
+                    "idle": f"the PLC {st.state.name}"}[what]
+            print(f"interrupted: {done}", file=sys.stderr)
+            return INTERRUPTED
+        finally:
+            loop.remove_signal_handler(signal.SIGINT)
+    fin = report.final
+    assert fin is not None
+    how = (f"{report.samples} samples in {report.windows} windows, first motion after "
+           f"{report.first_motion_s * 1e3:.0f} ms, {report.seconds:.2f} s in all, the ring at least "
+           f"{report.min_ahead} samples ahead")
+    if fin.state == PlcState.Done:
+        print(f"Done: {how}")
+        return 0
+    if fin.stream_state == StreamState.Underrun:
+        raise StreamFailed(f"Underrun: {fin.fault_text or 'the ring ran down to its low-water mark'} ({how})")
+    if fin.state == PlcState.Fault:
+        raise StreamFailed(f"Fault at sample {fin.read_index}: {fin.fault_text or 'no fault text'} ({how})")
+    raise StreamFailed(f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
+                       f"{fin.stream_state.name}) without deltaplan asking ({how})")
