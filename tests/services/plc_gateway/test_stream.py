@@ -8,13 +8,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from shared.errors import WindowError
 from shared.plc_interface import STREAM_METHODS, STREAM_VARIABLES, NodeMap, PlcState, StreamState
 from shared.points import read_points
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan
 from services.plc_gateway.client import ClientConfig, PlcClient, PlcError
-from services.plc_gateway.stream import StreamRefused, Window, slice_joint, stream_to_plc, windows_of
+from services.plc_gateway.stream import (
+    SourceRefused,
+    StreamRefused,
+    Window,
+    slice_joint,
+    stream_to_plc,
+    windows_of,
+)
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer
 from tests.services.plc_gateway.helpers import ROBOT, sim_config
@@ -133,3 +141,25 @@ def test_a_window_that_does_not_follow_stops_the_stream(ua, sim, pick):
     assert str(exc.value).startswith("stream window at 5250 does not follow sample 4999; the robot "
                                      "stopped along the path at sample ")
     assert sim.model.state == PlcState.Stopped and sim.model.ring.write_index == 5000
+
+
+def _failing_after(joint, samples):
+    """Windows of the first ``samples``, then the windowed planner's refusal of the next."""
+    yield from windows_of(slice_joint(joint, 0, samples), 250)
+    raise WindowError("window 12 (t = 3.000-3.249 s): a limit", window=12, t_start=3.0, t_end=3.249,
+                      check="velocity", segment="Line A-B", index=0, value=2.0, limit=1.0)
+
+
+def test_a_source_refusal_while_moving_stops_the_robot_along_the_path(ua, sim, pick):
+    with pytest.raises(SourceRefused) as exc:
+        ua.run(_stream(sim, _failing_after(pick, 3000)))
+    text = str(exc.value)
+    assert exc.value.exit_code == 3 and isinstance(exc.value.cause, WindowError)
+    assert text.startswith("window 12 (t = 3.000-3.249 s): a limit; the robot stopped along the path at sample ")
+    m = sim.model
+    assert m.state == PlcState.Stopped and m.stream_state == StreamState.Stopped
+    assert m.ring.write_index == 3000                    # nothing after the refusal was written
+    executed = m._trace_p[:m.trace_count]
+    assert len(executed) > 1                             # it moved: Stop was the feed hold, not Abort
+    assert_within_limits(executed, ROBOT)
+    assert_smooth_hold(executed, pick.m[:3000], m.p.stream_stop_time, ROBOT)
