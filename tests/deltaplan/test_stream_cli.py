@@ -12,6 +12,7 @@ import io
 import signal
 import subprocess
 import sys
+import time
 import tracemalloc
 
 import numpy as np
@@ -136,20 +137,27 @@ def test_exit_codes(plc, tmp_path):
     assert above.returncode == 2 and above.stderr.count("\n") == 1, above.stderr
 
 
-def test_ctrl_c_is_a_path_stop_and_exit_130(plc, tmp_path):
+def _moving(plc: str, tmp_path) -> subprocess.Popen:
+    """``deltaplan stream --execute`` of two laps of the small cuboid (45 s), returned once it
+    printed window 20 (5 s of program: past the Start, at about 1 s)."""
     loop = tmp_path / "loop.csv"
     rows = (REPO / "examples/cuboid_small.csv").read_text().splitlines()
     header = [r for r in rows if r.startswith("#") or r.startswith("name,")]
     body = [r for r in rows if r and not r.startswith("#") and not r.startswith("name,")]
-    loop.write_text("\n".join(header + body + body[1:]) + "\n")          # two laps, 45 s
+    loop.write_text("\n".join(header + body + body[1:]) + "\n")
     proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "stream", str(loop), "--plc", plc, "--insecure",
                              "--execute", "--yes"], cwd=str(REPO), env=child_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if line.startswith("window 20:"):
+            break
+    return proc
+
+
+def test_ctrl_c_is_a_path_stop_and_exit_130(plc, tmp_path):
+    proc = _moving(plc, tmp_path)
     try:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.startswith("window 20:"):                # 5 s of program: past the Start (at about 1 s)
-                break
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -162,10 +170,26 @@ def test_ctrl_c_is_a_path_stop_and_exit_130(plc, tmp_path):
     assert 0 < st["read"] < st["write"]                      # stopped along the path, before its end
 
 
+def test_a_plc_fault_while_streaming_is_one_line_and_exit_4(plc, tmp_path):
+    proc = _moving(plc, tmp_path)
+    try:
+        proc.send_signal(signal.SIGSTOP)                 # no Heartbeat for 0.5 s: the PLC's watchdog trips
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGCONT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 4, err
+    assert err.count("\n") == 1 and err.startswith("error: Fault at sample "), err
+    assert "watchdog" in err.lower(), err
+    assert snapshot(plc)["state"] == PlcState.Fault
+
+
 def _peak(url: str, laps: int) -> int:
     """Peak memory [bytes] allocated (tracemalloc) while the dry run streams ``laps`` laps of the
-    small cuboid (15 segments, 22.8 s a lap) in 2 s windows, the segment plan already built."""
-    planner = WindowPlanner(repeat_plan(example_plan("cuboid_small.csv", ROBOT), laps), ROBOT, check, 2.0)
+    small cuboid (15 segments, 22.8 s a lap) in 4 s windows, the segment plan already built."""
+    planner = WindowPlanner(repeat_plan(example_plan("cuboid_small.csv", ROBOT), laps), ROBOT, check, 4.0)
     tracemalloc.start()
     try:
         with contextlib.redirect_stdout(io.StringIO()):
