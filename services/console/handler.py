@@ -1,7 +1,8 @@
-"""The console's HTTP plumbing (standard library ``http.server``): the route table, who is
-asking (host, origin, session, role), the JSON body (typed, bounded), the one place where an
-error becomes its status code, and the static files.  The routes themselves are
-:mod:`.routes`.
+"""The console's HTTP plumbing, on Starlette (ASGI, served by uvicorn: :mod:`.server`): the
+route table, who is asking (host, origin, session, role), the JSON body (typed, bounded), the
+one place where an error becomes its status code, and the static files.  The routes themselves
+are :mod:`.routes`; each runs in a worker thread (they wait on the bus and on scrypt), one
+:class:`Handler` a request.
 
 Status codes of a refusal: 400 the request is not what the route takes (not JSON, not an
 object, nested too deep, a bad ``Content-Length``, a field of the wrong JSON type or an unknown
@@ -9,6 +10,10 @@ one, text beyond its bound, a bad name in the path); 422 a well-formed request w
 invalid (any :class:`~shared.errors.DeltaplanError` a route raises: a cell that is no number, a
 point that breaks a rule, a limit above the robot's); 401 / 403 who is asking; 404 nothing
 there; 413 / 415 / 411 the body's size, type and framing; 503 / 504 the bus.
+
+Paths are matched as the client sent them (``raw_path``, not percent-decoded), so a name in a
+route is checked as sent: ``%2e%2e`` and ``a%2fb`` are names :mod:`shared.names` refuses (400),
+never a path that reaches elsewhere.
 """
 from __future__ import annotations
 
@@ -17,11 +22,20 @@ import importlib.util
 import logging
 import mimetypes
 import re
+from collections.abc import Awaitable, Callable
 from http.cookies import CookieError, SimpleCookie
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import urlsplit
+
+import anyio.from_thread
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.convertors import Convertor, register_url_convertor
+from starlette.requests import Request
+from starlette.responses import Response
+from starlette.routing import Route
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from shared import names
 from shared.errors import DeltaplanError
@@ -49,54 +63,80 @@ def plotly_js() -> Path | None:
     p = STATIC / "plotly.min.js"
     return p if p.is_file() else None
 
-_ROUTES: list[tuple[str, re.Pattern, str, str | None]] = []
+#: (method, Starlette path, route method's name, the least role); made by :func:`route`
+_ROUTES: list[tuple[str, str, str, str | None]] = []
 #: what a role may reach; None: anyone (the login itself)
 _RANK = {None: 0, "viewer": 1, "operator": 2}
+#: the path parameters that are names (shared.names): checked before the route runs
+_NAMES = ("robot", "run")
 
 
-def route(method: str, pattern: str, need: str | None = "viewer"):
-    """An API route; ``need`` the least role that may call it when the console has a login."""
+def route(method: str, path: str, need: str | None = "viewer"):
+    """An API route (a Starlette path, ``{run}`` a parameter); ``need`` the least role that may
+    call it when the console has a login."""
     def wrap(fn):
-        _ROUTES.append((method, re.compile(f"^{pattern}$"), fn.__name__, need))
+        _ROUTES.append((method, path, fn.__name__, need))
         return fn
     return wrap
 
 
-_NAME = r"([^/]+)"
-#: route parts that are names (shared.names): checked, by their group name, before the handler
-_RUN = r"(?P<run>[^/]+)"
-_ROBOT = r"(?P<robot>[^/]+)"
+class _CommandConvertor(Convertor):
+    """The commands of a plan's path (``/api/plan/<run>/upload``)."""
+
+    regex = "upload|execute|abort"
+
+    def convert(self, value: str) -> str:
+        return value
+
+    def to_string(self, value: str) -> str:
+        return value
 
 
-class Handler(BaseHTTPRequestHandler):
-    server_version = "deltaplan-console"
-    protocol_version = "HTTP/1.1"
-    timeout = 60  # s without a byte from the client (a TLS handshake included): the connection is dropped
-    console: Console  # set on the subclass made by make_server
-    auth: _auth.Auth | None = None  # None: no login (loopback only)
-    tls: bool = False
-    cookie: str = "deltaplan-console"
-    user: _auth.Session | None = None
+register_url_convertor("command", _CommandConvertor())
+
+
+class Handler:
+    """One request as the routes see it: its headers, client, session, and the answer they give
+    (``_json`` / ``_send`` set :attr:`response`).  ``make_app`` makes a subclass carrying the
+    console, auth, TLS flag and cookie name."""
+
+    console: ClassVar[Console]  # set on the subclass made by make_app
+    auth: ClassVar[_auth.Auth | None] = None  # None: no login (loopback only)
+    tls: ClassVar[bool] = False
+    cookie: ClassVar[str] = "deltaplan-console"
+
+    def __init__(self, request: Request) -> None:
+        self.request = request
+        self.command = request.method
+        self.headers = request.headers
+        client = request.client
+        self.client_address = (client.host, client.port) if client is not None else ("", 0)
+        self.user: _auth.Session | None = None
+        self.close_connection = False
+        self.response: Response | None = None
 
     # ------------------------------------------------------------------ plumbing
 
-    def log_message(self, format: str, *args: Any) -> None:
-        log.debug("%s %s", self.address_string(), format % args)
-
-    def _send(self, status: int, body: bytes, ctype: str, headers: dict[str, str] | None = None) -> None:
-        self.send_response(status)
-        self.send_header("Content-Type", ctype)
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("X-Content-Type-Options", "nosniff")
+    def _send(self, status: int, body: bytes | Response, ctype: str = "",
+              headers: dict[str, str] | None = None) -> None:
+        """The answer: ``body`` with its type, or a ready response (a stream), with the headers
+        every answer has."""
+        if isinstance(body, Response):
+            response = body
+        else:
+            response = Response(body, status, media_type=None)
+            response.headers["Content-Type"] = ctype
+        h = response.headers
+        h["X-Content-Type-Options"] = "nosniff"
         # no framing (a page elsewhere cannot overlay the buttons) and no Referer to other sites
-        self.send_header("X-Frame-Options", "DENY")
-        self.send_header("Content-Security-Policy", "frame-ancestors 'none'")
-        self.send_header("Referrer-Policy", "same-origin")
+        h["X-Frame-Options"] = "DENY"
+        h["Content-Security-Policy"] = "frame-ancestors 'none'"
+        h["Referrer-Policy"] = "same-origin"
         for k, v in (headers or {}).items():
-            self.send_header(k, v)
-        self.end_headers()
-        if self.command != "HEAD":
-            self.wfile.write(body)
+            h[k] = v
+        if self.close_connection:
+            h["Connection"] = "close"
+        self.response = response
 
     def _json(self, status: int, data: Any, headers: dict[str, str] | None = None) -> None:
         self._send(status, json_body.dumps(data), "application/json; charset=utf-8",
@@ -162,24 +202,25 @@ class Handler(BaseHTTPRequestHandler):
         if n > MAX_BODY:
             self.close_connection = True  # its body is not read: the connection cannot go on
             raise json_body.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
-        raw = self.rfile.read(n) if n else b"{}"
+        # (in a worker thread: the body is read on the event loop; h11 reads exactly n bytes)
+        raw = anyio.from_thread.run(self.request.body) if n else b"{}"
         data = json_body.loads(raw)
         if not isinstance(data, dict):
             raise json_body.ApiError(400, "the request must be a JSON object")
         return data
 
-    def _dispatch(self, method: str) -> None:
-        path = urlsplit(self.path).path
+    def dispatch(self, name: str | None, need: str | None, params: dict[str, str]) -> None:
+        """Run route ``name`` (None: no route; the page's files on GET) and set the answer:
+        every refusal becomes its status code here."""
+        method, path = self.command, self.request.scope["path"]
         try:
-            for m, rx, name, need in _ROUTES:
-                if m == method or (m == "GET" and method == "HEAD"):
-                    match = rx.match(path)
-                    if match:
-                        self._check_request(method, need)
-                        for part, value in match.groupdict().items():
-                            names.validate_name(value, part)  # '..', '%2e%2e', look-alikes: 400
-                        getattr(self, name)(*match.groups())
-                        return
+            if name is not None:
+                self._check_request(method, need)
+                for part in _NAMES:
+                    if part in params:
+                        names.validate_name(params[part], part)  # '..', '%2e%2e', look-alikes: 400
+                getattr(self, name)(**params)
+                return
             if method in ("GET", "HEAD") and not path.startswith("/api/"):
                 self._check_request(method, None)  # the page and its files: the login form is on it
                 self._static(path)
@@ -197,28 +238,11 @@ class Handler(BaseHTTPRequestHandler):
                                        "field": exc.field}})
         except DeltaplanError as exc:
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
-        except (BrokenPipeError, ConnectionResetError):
-            pass
         except Exception as exc:
             log.exception("%s %s", method, path)
             with contextlib.suppress(Exception):
                 self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {exc}",
                                            "text": "Something went wrong inside the console; the log has details."}})
-
-    def do_GET(self) -> None:
-        self._dispatch("GET")
-
-    def do_HEAD(self) -> None:
-        self._dispatch("HEAD")
-
-    def do_POST(self) -> None:
-        self._dispatch("POST")
-
-    def do_PUT(self) -> None:
-        self._dispatch("PUT")
-
-    def do_DELETE(self) -> None:
-        self._dispatch("DELETE")
 
     # ------------------------------------------------------------------ static files
 
@@ -247,3 +271,36 @@ class Handler(BaseHTTPRequestHandler):
             ctype += "; charset=utf-8"
         cache = "max-age=86400" if target.name == "plotly.min.js" else "no-cache"
         self._send(200, target.read_bytes(), ctype, {"Cache-Control": cache})
+
+
+# ====================================================================== the ASGI app
+
+def _endpoint(handler: type[Handler], name: str | None, need: str | None
+              ) -> Callable[[Request], Awaitable[Response]]:
+    async def endpoint(request: Request) -> Response:
+        h = handler(request)
+        params = {k: str(v) for k, v in request.path_params.items()} if name is not None else {}
+        await run_in_threadpool(h.dispatch, name, need, params)
+        assert h.response is not None
+        return h.response
+    return endpoint
+
+
+def _raw_path(app: ASGIApp) -> ASGIApp:
+    """Route on the path as the client sent it (not percent-decoded): see the module's doc."""
+    async def asgi(scope: Scope, receive: Receive, send: Send) -> None:
+        raw = scope.get("raw_path")
+        if scope["type"] in ("http", "websocket") and raw:
+            scope = {**scope, "path": raw.decode("latin-1").split("?", 1)[0]}
+        await app(scope, receive, send)
+    return asgi
+
+
+def make_app(handler: type[Handler]) -> ASGIApp:
+    """The ASGI app of ``handler`` (a subclass carrying console, auth, tls and cookie): its
+    routes (:func:`route`), then the page's files and a 404 for the rest."""
+    routes = [Route(path, _endpoint(handler, name, need), methods=[method])
+              for method, path, name, need in _ROUTES]
+    routes.append(Route("/{path:path}", _endpoint(handler, None, None),
+                        methods=["GET", "HEAD", "POST", "PUT", "DELETE"]))
+    return _raw_path(Starlette(routes=routes))

@@ -12,7 +12,7 @@ from shared.errors import InputError
 
 from services.console import auth as _auth
 from services.console import error_json, json_body, points_table
-from services.console.handler import _NAME, _ROBOT, _RUN, Handler, route
+from services.console.handler import Handler, route
 
 log = logging.getLogger("deltaplan.console")
 
@@ -92,7 +92,7 @@ class ConsoleHandler(Handler):
     def get_examples(self) -> None:
         self._json(200, {"examples": points_table.list_examples()})
 
-    @route("GET", f"/api/examples/{_NAME}")
+    @route("GET", "/api/examples/{name}")
     def get_example(self, name: str) -> None:
         self._json(200, points_table.example_json(name))
 
@@ -111,23 +111,23 @@ class ConsoleHandler(Handler):
     def post_plan(self) -> None:
         self._json(200, self.console.plan(self._body()))
 
-    @route("GET", f"/api/plan/{_RUN}")
+    @route("GET", "/api/plan/{run}")
     def get_plan(self, run: str) -> None:
         self._json(200, self.console.planned(run).json)
 
-    @route("GET", f"/api/plan/{_RUN}/files/{_NAME}")
+    @route("GET", "/api/plan/{run}/files/{name}")
     def get_file(self, run: str, name: str) -> None:
         data = self.console.files(run, name)
         ctype = "application/json" if name.endswith(".json") else "text/csv; charset=utf-8"
         self._send(200, data, ctype, {"Content-Disposition": f'attachment; filename="{run}-{name}"',
                                       "Cache-Control": "no-store"})
 
-    @route("POST", f"/api/plan/{_RUN}/(upload|execute|abort)", need="operator")
+    @route("POST", "/api/plan/{run}/{what:command}", need="operator")
     def post_command(self, run: str, what: str) -> None:
         self._body()
         self._json(200, self.console.command(run, what))
 
-    @route("GET", f"/api/plan/{_RUN}/execution")
+    @route("GET", "/api/plan/{run}/execution")
     def get_execution(self, run: str) -> None:
         self._json(200, self.console.execution(run))
 
@@ -135,10 +135,10 @@ class ConsoleHandler(Handler):
     def get_runs(self) -> None:
         self._json(200, self.console.runs())
 
-    @route("GET", f"/api/runs/{_ROBOT}/{_RUN}")
+    @route("GET", "/api/runs/{robot}/{run}")
     def get_run(self, robot: str, run: str) -> None:
         self._json(200, self.console.open_run(robot, run))
 
-    @route("POST", f"/api/runs/{_ROBOT}/{_RUN}/replay", need="operator")
+    @route("POST", "/api/runs/{robot}/{run}/replay", need="operator")
     def post_replay(self, robot: str, run: str) -> None:
         self._json(200, self.console.replay(robot, run, self._body()))

@@ -52,21 +52,22 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import socket
 import ssl
 import sys
 import threading
 from collections.abc import Callable
-from http.server import ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 from shared import bus
 from shared.config import load_robot
-from shared.errors import DeltaplanError, InputError, TransportError
+from shared.errors import DeltaplanError, InputError, TransportError, shorten
 
 from services.console import auth as _auth
+from services.console import json_body
 from services.console.console import Console
-from services.console.handler import MAX_BODY, plotly_js
+from services.console.handler import MAX_BODY, make_app, plotly_js
 from services.console.routes import ConsoleHandler
 
 log = logging.getLogger("deltaplan.console")
@@ -75,18 +76,6 @@ NAME = "console"
 DEFAULT_HOST = _auth.DEFAULT_HOST
 DEFAULT_PORT = 8080
 ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
-
-
-class _Server(ThreadingHTTPServer):
-    daemon_threads = True
-
-    def handle_error(self, request, client_address) -> None:
-        # a client that goes away or fails the TLS handshake is not the console's problem
-        exc = sys.exc_info()[1]
-        if isinstance(exc, (ssl.SSLError, ConnectionError, TimeoutError, OSError)):
-            log.debug("%s: %s", client_address[0], exc)
-        else:
-            log.exception("request from %s", client_address[0])
 
 
 def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
@@ -106,27 +95,91 @@ def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
     return ctx
 
 
+def _protocol() -> type:
+    """uvicorn's h11 protocol, its own refusals (a request h11 cannot parse: a bad
+    ``Content-Length``, a malformed header) answered as the console answers, in JSON naming
+    what was wrong, and the connection closed."""
+    import h11
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class ConsoleH11(H11Protocol):
+        def send_400_response(self, msg: str) -> None:
+            exc = sys.exc_info()[1]     # (called in uvicorn's ``except h11.RemoteProtocolError``)
+            why = shorten(str(exc)) if exc is not None and str(exc) else msg
+            body = json_body.dumps({"error": {"message": f"not a valid HTTP request: {why}", "kind": "input"}})
+            headers = [(b"content-type", b"application/json; charset=utf-8"),
+                       (b"content-length", str(len(body)).encode()), (b"connection", b"close"),
+                       (b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY")]
+            for event in (h11.Response(status_code=400, headers=headers, reason=b"Bad Request"),
+                          h11.Data(data=body), h11.EndOfMessage()):
+                self.transport.write(self.conn.send(event) or b"")
+            self.transport.close()
+
+    return ConsoleH11
+
+
+class ConsoleServer:
+    """The console's HTTP(S) server: the Starlette app (:func:`~.handler.make_app`) on uvicorn,
+    on a socket bound when made (so a taken port is an ``OSError`` at once).  ``serve_forever``
+    runs it in the calling thread (its own event loop) until ``shutdown`` (from another thread),
+    which waits for it to stop; ``server_close`` closes the socket."""
+
+    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None) -> None:
+        import uvicorn
+        self.socket, self.tls = sock, tls
+        self.server_address = sock.getsockname()
+        config = uvicorn.Config(app, http=_protocol(), log_config=None, access_log=False, lifespan="off",
+                                server_header=False, timeout_keep_alive=60,
+                                # open event streams end within a second of a shutdown
+                                timeout_graceful_shutdown=1)
+        config.load()
+        config.ssl = tls     # our context (TLS 1.2 at least), not one uvicorn makes of file names
+        self._uvicorn = uvicorn.Server(config)
+        self._started = threading.Event()
+        self._stopped = threading.Event()
+
+    def serve_forever(self, poll_interval: float = 0.25) -> None:
+        """Serve until :meth:`shutdown` (``poll_interval``: kept for the callers of the
+        standard library's server; uvicorn looks every 0.1 s)."""
+        self._started.set()
+        try:
+            self._uvicorn.run(sockets=[self.socket])
+        finally:
+            self._stopped.set()
+
+    def shutdown(self) -> None:
+        self._uvicorn.should_exit = True
+        if self._started.is_set():
+            self._stopped.wait(10.0)
+
+    def server_close(self) -> None:
+        self.socket.close()
+
+
 def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
-                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None) -> ThreadingHTTPServer:
+                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None) -> ConsoleServer:
     """The HTTP(S) server of ``console`` (bound, not yet serving).  ``auth`` None: no login (keep
     it on loopback).  ``OSError`` if the port is taken."""
-    server = _Server((host, port), ConsoleHandler, bind_and_activate=True)
-    port = server.server_address[1]
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(128)
+    except OSError:
+        sock.close()
+        raise
+    port = sock.getsockname()[1]
     name = f"__Host-deltaplan-console-{port}" if tls is not None else f"deltaplan-console-{port}"
-    server.RequestHandlerClass = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
-                                                                     "tls": tls is not None, "cookie": name})
-    if tls is not None:
-        # the handshake happens in the request's own thread (a slow client holds up only itself)
-        server.socket = tls.wrap_socket(server.socket, server_side=True, do_handshake_on_connect=False)
-    return server
+    handler = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
+                                                         "tls": tls is not None, "cookie": name})
+    return ConsoleServer(make_app(handler), sock, tls)
 
 
-def url_of(server: ThreadingHTTPServer) -> str:
+def url_of(server: ConsoleServer) -> str:
     host, port = server.server_address[:2]
-    if isinstance(host, bytes):  # (an AF_UNIX address; not one of ours)
-        host = host.decode()
-    scheme = "https" if isinstance(server.socket, ssl.SSLSocket) else "http"
-    return f"{scheme}://{host}:{port}"
+    scheme = "https" if server.tls is not None else "http"
+    return f"{scheme}://{'[' + host + ']' if ':' in host else host}:{port}"
 
 
 def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str | None = None,
@@ -229,5 +282,5 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
 
 
-__all__ = ["MAX_BODY", "Console", "add_options", "main", "make_server", "plotly_js", "run_from_args", "serve",
-           "tls_context", "url_of"]
+__all__ = ["MAX_BODY", "Console", "ConsoleServer", "add_options", "main", "make_server", "plotly_js",
+           "run_from_args", "serve", "tls_context", "url_of"]

@@ -155,9 +155,9 @@ def _req(url, body=None, headers=None, method=None):
                                  headers=headers if headers is not None else {"Content-Type": "application/json"})
     try:
         with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, dict(r.headers), r.read()
+            return r.status, r.headers, r.read()   # (names case-insensitive, as HTTP has them)
     except urllib.error.HTTPError as e:
-        return e.code, dict(e.headers), e.read()
+        return e.code, e.headers, e.read()
 
 
 def test_the_app_and_plotly_are_served_locally(offline):
