@@ -6,19 +6,22 @@ into their status code by the handler."""
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, ClassVar
 
 from shared.errors import InputError
 
 from services.console import auth as _auth
-from services.console import error_json, json_body, points_table
+from services.console import error_json, json_body, live, points_table
 from services.console.handler import Handler, route
 
 log = logging.getLogger("deltaplan.console")
 
 
 class ConsoleHandler(Handler):
-    """The routes (``make_server`` makes a subclass carrying the console, auth and cookie)."""
+    """The routes (``make_server`` makes a subclass carrying the console, auth, cookie and the
+    event streams open)."""
+
+    streams: ClassVar[live.Streams] = live.Streams()   # make_server gives each server its own
 
     # ------------------------------------------------------------------ login
 
@@ -130,6 +133,20 @@ class ConsoleHandler(Handler):
     @route("GET", "/api/plan/{run}/execution")
     def get_execution(self, run: str) -> None:
         self._json(200, self.console.execution(run))
+
+    @route("GET", "/api/plan/{run}/events")
+    def get_events(self, run: str) -> None:
+        """The execution of ``run`` pushed as server-sent events (:mod:`.live`) while the page
+        watches; the session is checked again each second (a logout ends the stream).  At most
+        :data:`~.live.MAX_STREAMS_PER_SESSION` of a session, :data:`~.live.MAX_STREAMS` in all
+        (429)."""
+        if self.command == "HEAD":
+            self._send(200, b"", "text/event-stream", {"Cache-Control": "no-store"})
+            return
+        token, auth = self._token(), self.auth
+        alive = (lambda: True) if auth is None else (lambda: auth.session(token) is not None)
+        self._send(200, live.event_stream(self.console, run, alive, self.streams,
+                                          token if auth is not None else None))
 
     @route("GET", "/api/runs")
     def get_runs(self) -> None:

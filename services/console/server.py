@@ -65,7 +65,7 @@ from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError, TransportError, shorten
 
 from services.console import auth as _auth
-from services.console import json_body
+from services.console import json_body, live
 from services.console.console import Console
 from services.console.handler import MAX_BODY, make_app, plotly_js
 from services.console.routes import ConsoleHandler
@@ -124,14 +124,15 @@ class ConsoleServer:
     runs it in the calling thread (its own event loop) until ``shutdown`` (from another thread),
     which waits for it to stop; ``server_close`` closes the socket."""
 
-    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None) -> None:
+    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None,
+                 streams: live.Streams | None = None) -> None:
         import uvicorn
-        self.socket, self.tls = sock, tls
+        self.socket, self.tls, self.streams = sock, tls, streams
         self.server_address = sock.getsockname()
         config = uvicorn.Config(app, http=_protocol(), log_config=None, access_log=False, lifespan="off",
                                 server_header=False, timeout_keep_alive=60,
-                                # open event streams end within a second of a shutdown
-                                timeout_graceful_shutdown=1)
+                                # (open event streams end at once: shutdown stops them)
+                                timeout_graceful_shutdown=2)
         config.load()
         config.ssl = tls     # our context (TLS 1.2 at least), not one uvicorn makes of file names
         self._uvicorn = uvicorn.Server(config)
@@ -148,6 +149,8 @@ class ConsoleServer:
             self._stopped.set()
 
     def shutdown(self) -> None:
+        if self.streams is not None:
+            self.streams.stop()
         self._uvicorn.should_exit = True
         if self._started.is_set():
             self._stopped.wait(10.0)
@@ -157,9 +160,11 @@ class ConsoleServer:
 
 
 def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
-                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None) -> ConsoleServer:
+                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None,
+                streams: live.Streams | None = None) -> ConsoleServer:
     """The HTTP(S) server of ``console`` (bound, not yet serving).  ``auth`` None: no login (keep
-    it on loopback).  ``OSError`` if the port is taken."""
+    it on loopback).  ``streams``: the bound of its event streams (default
+    :class:`~.live.Streams`'s).  ``OSError`` if the port is taken."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     try:
@@ -171,9 +176,11 @@ def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_
         raise
     port = sock.getsockname()[1]
     name = f"__Host-deltaplan-console-{port}" if tls is not None else f"deltaplan-console-{port}"
+    streams = streams if streams is not None else live.Streams()
     handler = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
-                                                         "tls": tls is not None, "cookie": name})
-    return ConsoleServer(make_app(handler), sock, tls)
+                                                         "tls": tls is not None, "cookie": name,
+                                                         "streams": streams})
+    return ConsoleServer(make_app(handler), sock, tls, streams)
 
 
 def url_of(server: ConsoleServer) -> str:

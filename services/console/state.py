@@ -2,12 +2,15 @@
 and the health the services reported.  No HTTP, no Zenoh: the bus adapter
 (:mod:`.bus_link`) hands decoded messages to :class:`RunViews`; :mod:`.console` reads them.
 All of it is guarded by :attr:`RunViews.lock` (the HTTP threads and the Zenoh callbacks share it).
+Whoever pushes the execution to a browser (:mod:`.live`) listens (:meth:`RunViews.listen`): told
+each Progress with its fields, and that something else of a run changed.
 """
 from __future__ import annotations
 
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +31,10 @@ MAX_HEALTH = 64      # services whose health the console keeps
 MAX_EXECUTIONS = 4 * MAX_PLANS
 #: Status history entries kept per run
 MAX_HISTORY = 50
+
+#: what a listener is told: (run, kind, fields); kind "progress" (fields: index, t, tcp,
+#: positions, progress_count) or "change" (fields None: read the execution again)
+Listener = Callable[[str, str, "dict[str, Any] | None"], None]
 
 @dataclass
 class Planned:
@@ -106,6 +113,24 @@ class RunViews:
         self.health: dict[str, dict[str, Any]] = {}
         self.active_run: str | None = None
         self.lock = threading.RLock()
+        self.listeners: list[Listener] = []
+
+    # ------------------------------------------------------------------ listeners
+
+    def listen(self, fn: Listener) -> None:
+        """Tell ``fn`` of every change (called under :attr:`lock`, from the bus's threads: it must
+        return at once)."""
+        with self.lock:
+            self.listeners.append(fn)
+
+    def unlisten(self, fn: Listener) -> None:
+        with self.lock:
+            if fn in self.listeners:
+                self.listeners.remove(fn)
+
+    def _tell(self, run: str, kind: str, fields: dict[str, Any] | None = None) -> None:
+        for fn in self.listeners:
+            fn(run, kind, fields)
 
     # ------------------------------------------------------------------ plans
 
@@ -138,9 +163,11 @@ class RunViews:
         elif isinstance(msg, Trace):
             with self.lock:
                 self.execution(run).trace = msg
+                self._tell(run, "change")
         elif isinstance(msg, Deviation):
             with self.lock:
                 self.execution(run).deviation = msg
+                self._tell(run, "change")
 
     def on_status(self, run: str, msg: Status) -> None:
         with self.lock:
@@ -150,6 +177,7 @@ class RunViews:
             if not ex.history or ex.history[-1]["state"] != msg.state or ex.history[-1]["detail"] != msg.detail:
                 ex.history.append({"state": msg.state, "detail": msg.detail, "stamp_ns": msg.stamp_ns})
                 del ex.history[:-MAX_HISTORY]
+            self._tell(run, "change")
 
     def on_progress(self, msg: Progress) -> None:
         """Live progress: of its run, else of the active run."""
@@ -163,6 +191,9 @@ class RunViews:
             ex.positions = [float(x) for x in msg.positions]
             ex.progress_count += 1
             ex.updated_mono = time.monotonic()
+            if self.listeners:
+                self._tell(run, "progress", {"index": ex.index, "t": ex.t, "tcp": ex.tcp, "positions": ex.positions,
+                                             "progress_count": ex.progress_count})
 
     def command_sent(self, run: str, what: str) -> None:
         """An Upload / Execute / Abort of ``run`` is about to be published: what the view
@@ -178,6 +209,7 @@ class RunViews:
             if what in ("upload", "execute"):
                 ex.asked_trace = False
                 self.active_run = run
+            self._tell(run, "change")
 
     # ------------------------------------------------------------------ health
 

@@ -51,7 +51,7 @@ const S = {
   group: "tcp",
   quantity: "velocity",
   recorded: null,       // {robot, run} when the plan shown was opened from Runs
-  exec: {run: null, timer: null, last: null, finishedAt: null},
+  exec: {run: null, source: null, last: null, finishedAt: null},
   planning: false,
   who: null,            // {login, user, role, tls}: from /api/session
   started: false,
@@ -129,11 +129,12 @@ async function login(e) {
   $("login-password").value = "";
   renderWho();
   if (!S.started) startApp(); else refreshInfo();
+  if (S.exec.resume) { S.exec.resume = false; startWatching(); }   // the live view the 401 stopped
 }
 
 async function logout() {
   await call("POST", "/api/logout", {});
-  stopPolling();
+  stopWatching();
   showLogin("You have logged out.");
 }
 
@@ -420,8 +421,8 @@ async function plan() {
   S.reshaped = false;
   if (r.ok) {
     S.plan = r.data; S.planSegments = null; S.error = null; S.stale = false; S.recorded = null;
-    stopPolling();
-    S.exec = {run: r.data.run, timer: null, last: null, finishedAt: null};
+    stopWatching();
+    S.exec = {run: r.data.run, source: null, last: null, finishedAt: null};
   } else {
     S.error = r.data.error || {message: "planning failed"};
     S.planSegments = r.data.segments || null;
@@ -926,11 +927,13 @@ async function plcCommand(what) {
   if (what === "upload" || what === "execute") {
     if (S.exec.last) { S.exec.last.command = what; if (what === "upload") { S.exec.last.state = null; S.exec.last.deviation = null; S.exec.last.trace = null; } }
   }
-  startPolling();
+  // the stream of this run goes on (opened at the upload, it has every Progress of the execute)
+  if (!S.exec.source || S.exec.watched !== run) startWatching();
+  else renderPlc();
 }
 
 function settled(ex) {
-  // nothing more is coming for the last command: poll slowly from then on
+  // nothing more is coming for the last command (the path then shows the trace)
   const st = ex.state;
   const rs = runState(st);
   if (ex.no_answer || (!!st && rs.terminal && st !== "done")) return true;
@@ -939,29 +942,83 @@ function settled(ex) {
   return (!!st && rs.terminal) || st === "uploaded";
 }
 
-function startPolling() {
-  stopPolling();
-  const tick = async () => {
-    const run = S.exec.run;
-    if (!run) return;
-    const r = await call("GET", `/api/plan/${encodeURIComponent(run)}/execution`);
-    if (run !== S.exec.run) return;
-    let wait = 100;
-    if (r.ok) {
-      const prev = S.exec.last;
-      S.exec.last = r.data;
-      renderPlc();
-      if (S.page === "trajectory" && S.plan) updateLive(prev, r.data);
-      if (settled(r.data)) {
-        if (!S.exec.finishedAt) { S.exec.finishedAt = Date.now(); if (S.page === "trajectory" && S.plan) renderPath3d(); }
-        wait = 1000;
-      } else S.exec.finishedAt = null;
+// the run's execution, pushed by the server (server-sent events from GET /api/plan/<run>/events,
+// fed by the bus): an "execution" event is the whole view, a "progress" event one Progress of the
+// robot (100 a second from the gateway). The bar is drawn at most once a frame; the robot in the
+// 3D view after a pause of LIVE_3D_MS, or twice as long as its last redraw took if longer (a WebGL
+// redraw can cost more than a frame: on a busy machine it must not take every frame). No polling.
+const LIVE_3D_MS = 150;
+function startWatching() {
+  stopWatching();
+  const run = S.exec.run;
+  if (!run) return;
+  const url = `/api/plan/${encodeURIComponent(run)}/execution`;
+  const es = new EventSource(`/api/plan/${encodeURIComponent(run)}/events`);
+  S.exec.source = es; S.exec.watched = run;
+  S.exec.progressEvents = 0;
+  let drawn = S.exec.last, drawnAt = 0, pause = LIVE_3D_MS, drawing = false;
+  const draw = (now) => {
+    S.exec.frame = null;
+    const ex = S.exec.last;
+    if (run !== S.exec.run || !ex) return;
+    renderPlc();
+    if (S.page !== "trajectory" || !S.plan) return;
+    const newTrace = !!ex.trace && !(drawn && drawn.trace);
+    if (!newTrace && drawn && String(drawn.tcp) === String(ex.tcp)) return;   // nothing moved
+    if (!drawing && (now - drawnAt >= pause || newTrace)) {
+      const t0 = performance.now();
+      updateLive(drawn, ex);
+      drawn = ex; drawing = true;
+      S.exec.redraws = (S.exec.redraws || 0) + 1;
+      // (the redraw has ended when the frame after it is painted)
+      requestAnimationFrame(() => requestAnimationFrame(() => {
+        drawnAt = performance.now(); drawing = false;
+        pause = Math.max(LIVE_3D_MS, 2 * (drawnAt - t0));
+      }));
     }
-    S.exec.timer = setTimeout(tick, wait);
+    later();   // the bar next frame, the robot's newest pose a little later
   };
-  S.exec.timer = setTimeout(tick, 50);
+  function later() { if (!S.exec.frame) S.exec.frame = requestAnimationFrame(draw); }
+  es.addEventListener("execution", e => {
+    if (run !== S.exec.run) return;
+    const ex = JSON.parse(e.data);
+    S.exec.last = ex;
+    if (settled(ex)) {
+      if (!S.exec.finishedAt) { S.exec.finishedAt = Date.now(); if (S.page === "trajectory" && S.plan) renderPath3d(); }
+    } else S.exec.finishedAt = null;
+    later();
+  });
+  es.addEventListener("progress", e => {
+    if (run !== S.exec.run || !S.exec.last) return;
+    S.exec.last = {...S.exec.last, ...JSON.parse(e.data)};
+    S.exec.progressEvents += 1;
+    later();
+  });
+  // the stream ended (its "end" event: the session ended, the console is stopping) or the server
+  // refused it (401, 403, 429: too many open): one plain request says how things stand. A 401
+  // shows the login, and the stream opens again after it; else it is opened again later, twice
+  // as late each time (5 s to 60 s). A dropped connection EventSource reopens by itself.
+  const refused = async (why) => {
+    if (run !== S.exec.run) return;
+    stopWatching();
+    const r = await call("GET", url);
+    if (run !== S.exec.run || S.exec.source) return;
+    if (r.status === 401) { S.exec.resume = true; return; }
+    if (r.ok) { S.exec.last = r.data; renderPlc(); }
+    const wait = S.exec.retry = Math.min(60000, (S.exec.retry || 2500) * 2);
+    toast(`The live view of the run stopped${why ? ": " + why : ""}. It reconnects in ${Math.round(wait / 1000)} s.`, 4000);
+    S.exec.retryTimer = setTimeout(() => { if (run === S.exec.run && !S.exec.source) startWatching(); }, wait);
+  };
+  es.addEventListener("open", () => { S.exec.retry = 0; });
+  es.addEventListener("end", e => refused(JSON.parse(e.data).reason));
+  es.onerror = () => { if (es.readyState === EventSource.CLOSED) refused(""); };
 }
-function stopPolling() { if (S.exec.timer) clearTimeout(S.exec.timer); S.exec.timer = null; }
+function stopWatching() {
+  if (S.exec.source) S.exec.source.close();
+  if (S.exec.frame) cancelAnimationFrame(S.exec.frame);
+  if (S.exec.retryTimer) clearTimeout(S.exec.retryTimer);
+  S.exec.source = null; S.exec.frame = null; S.exec.retryTimer = null;
+}
 
 function updateLive(prev, ex) {
   const div = $("path3d");
@@ -1001,11 +1058,11 @@ async function openRun(robot, run) {
   const r = await call("GET", `/api/runs/${encodeURIComponent(robot)}/${encodeURIComponent(run)}`);
   if (!r.ok) { toast(r.data.error.message); return; }
   const d = r.data;
-  stopPolling();
+  stopWatching();
   if (d.plan) {
     S.plan = d.plan; S.plan.recorded = true; S.planSegments = null; S.error = null; S.stale = false;
     S.recorded = {robot, run, rows: d.rows, settings: d.settings};
-    S.exec = {run, timer: null, last: {...d.execution, samples: d.plan.samples, command: null, tcp: null, index: null, t: null}, finishedAt: null};
+    S.exec = {run, source: null, last: {...d.execution, samples: d.plan.samples, command: null, tcp: null, index: null, t: null}, finishedAt: null};
     hideBanner();
     renderStatus();
     show("trajectory");
@@ -1044,7 +1101,7 @@ async function replayRun(robot, run) {
   if (S.plan && S.plan.run === run) {
     S.exec.run = r.data.replay;   // the replay is watched under its own id, never as the run
     S.exec.last = null;
-    startPolling();
+    startWatching();
   }
   toast(`Replaying run ${run} on the bus as replay ${r.data.replay}.`);
 }
@@ -1070,7 +1127,7 @@ async function refreshInfo() {
     box.title = degraded.map(([n, h]) => `${n}: ${h.detail}`).join("\n");
   }
   else { dot.className = "dot ok"; text.textContent = `${S.info.robot}: services ready`; box.title = have.join(", "); }
-  if (S.page === "trajectory" && !S.exec.timer) renderPlc();
+  if (S.page === "trajectory" && !S.exec.source) renderPlc();
 }
 
 // ====================================================================== start

@@ -210,6 +210,49 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
     assert plan["run"] == page.evaluate("window.deltaplanConsole.exec.run")
 
 
+def test_the_progress_bar_moves_with_progress_pushed_not_polled(page, stack_with_plc):
+    """The page receives every Progress the console got (one event each, on the stream it opened
+    at the upload) and asks nothing about the execution meanwhile; the bar moves forward only.
+    The bar's positions are recorded as the page draws them (a MutationObserver), the events'
+    arrival in the page: neither is sampled."""
+    asked = []
+    page.on("request", lambda r: asked.append(r.url) if "/execution" in r.url else None)
+    page.click("#load-example")
+    set_limits(page)
+    plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("!document.getElementById('upload-btn').disabled")
+    page.click("#upload-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last"
+                           " && window.deltaplanConsole.exec.last.state === 'uploaded'", timeout=30_000)
+    page.evaluate("""() => {
+        const w = window.watched = {fractions: [], times: []}, exec = window.deltaplanConsole.exec;
+        const bar = document.getElementById('plc-bar');
+        new MutationObserver(() => {
+          if (exec.last && exec.last.state === 'executing') w.fractions.push(Number(bar.dataset.fraction));
+        }).observe(bar, {attributes: true, attributeFilter: ['data-fraction']});
+        exec.source.addEventListener('progress', () => w.times.push(performance.now()));
+      }""")
+    page.click("#execute-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last.state === 'done'"
+                           " && window.deltaplanConsole.exec.last.deviation", timeout=60_000)
+    # every Progress the console received (its count in the execution view) reached the page
+    page.wait_for_function("window.deltaplanConsole.exec.progressEvents"
+                           " === window.deltaplanConsole.exec.last.progress_count", timeout=10_000)
+    events = page.evaluate("window.deltaplanConsole.exec.progressEvents")
+    fractions, times = page.evaluate("[window.watched.fractions, window.watched.times]")
+    moving = sorted(set(fractions))
+    rate = (len(times) - 1) / (times[-1] - times[0]) * 1000
+    print(f"\nthe bar took {len(moving)} positions while executing; {events} progress events pushed, "
+          f"received at {rate:.0f} Hz")
+    assert events >= 20 and len(times) == events
+    assert len(moving) >= 5 and 0 < moving[-1] <= 1, moving
+    assert fractions == sorted(fractions), "the bar never goes back"
+    assert asked == [], f"the page asked for the execution: {asked[:3]}"
+    assert float(page.get_attribute("#plc-bar", "data-fraction")) == pytest.approx(1.0, abs=1e-3)
+    shot(page, "progress-pushed")
+
+
 def test_recorded_runs_open_with_their_plots(page, stack):
     page.click("#load-example")
     set_limits(page)
