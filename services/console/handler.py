@@ -17,7 +17,6 @@ never a path that reaches elsewhere.
 """
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import logging
 import mimetypes
@@ -28,17 +27,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import urlsplit
 
-import anyio.from_thread
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.convertors import Convertor, register_url_convertor
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import Response
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from shared import names
-from shared.errors import DeltaplanError
+from shared.errors import DeltaplanError, shorten
 
 from services.console import auth as _auth
 from services.console import json_body
@@ -49,7 +47,10 @@ if TYPE_CHECKING:
 log = logging.getLogger("deltaplan.console")
 
 STATIC = Path(__file__).with_name("static")
+#: the largest request body a route takes [bytes] (a route may take less: the login)
 MAX_BODY = 8 * 1024 * 1024
+#: the largest body of the routes anyone may call, logged in or not (login, logout) [bytes]
+MAX_OPEN_BODY = 16 * 1024
 
 
 def plotly_js() -> Path | None:
@@ -63,21 +64,30 @@ def plotly_js() -> Path | None:
     p = STATIC / "plotly.min.js"
     return p if p.is_file() else None
 
-#: (method, Starlette path, route method's name, the least role); made by :func:`route`
-_ROUTES: list[tuple[str, str, str, str | None]] = []
+#: (method, Starlette path, route method's name, the least role, its largest body [bytes]);
+#: made by :func:`route`
+_ROUTES: list[tuple[str, str, str, str | None, int]] = []
 #: what a role may reach; None: anyone (the login itself)
 _RANK = {None: 0, "viewer": 1, "operator": 2}
 #: the path parameters that are names (shared.names): checked before the route runs
 _NAMES = ("robot", "run")
 
 
-def route(method: str, path: str, need: str | None = "viewer"):
+def route(method: str, path: str, need: str | None = "viewer", *, max_body: int | None = None):
     """An API route (a Starlette path, ``{run}`` a parameter); ``need`` the least role that may
-    call it when the console has a login."""
+    call it when the console has a login.  A route of any method but GET takes a JSON body
+    (:meth:`Handler._body`) of at most ``max_body`` bytes (default :data:`MAX_BODY`, or
+    :data:`MAX_OPEN_BODY` for a route anyone may call)."""
+    limit = max_body if max_body is not None else MAX_OPEN_BODY if need is None else MAX_BODY
+
     def wrap(fn):
-        _ROUTES.append((method, path, fn.__name__, need))
+        _ROUTES.append((method, path, fn.__name__, need, limit))
         return fn
     return wrap
+
+
+def _size(n: int) -> str:
+    return f"{n // (1024 * 1024)} MiB" if n >= 1024 * 1024 else f"{n // 1024} KiB"
 
 
 class _CommandConvertor(Convertor):
@@ -114,6 +124,7 @@ class Handler:
         self.user: _auth.Session | None = None
         self.close_connection = False
         self.response: Response | None = None
+        self.raw_body = b""   # read on the event loop before the route runs (_read_body)
 
     # ------------------------------------------------------------------ plumbing
 
@@ -185,7 +196,12 @@ class Handler:
                                kind="forbidden", text=f"You are logged in as a {self.user.role}: only an "
                                                        f"{need} may do this.")
 
-    def _body(self) -> dict[str, Any]:
+    async def _read_body(self, limit: int) -> bytes:
+        """The request's body, read on the event loop (no worker thread waits on a slow
+        client; uvicorn's protocol bounds the time it takes, :mod:`.server`), after its type,
+        framing and size were checked from the headers alone: 415 not JSON, 411 a
+        ``Transfer-Encoding``, 400 a bad ``Content-Length``, 413 over ``limit`` bytes (never
+        read)."""
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
         if ctype != "application/json":
             raise json_body.ApiError(415, "send JSON (Content-Type: application/json)")
@@ -196,53 +212,76 @@ class Handler:
             n = int(self.headers.get("Content-Length", "0"))
         except ValueError:
             n = -1
-        if n < 0:  # rfile.read(-1) would read until the client closes: unbounded
+        if n < 0:
             self.close_connection = True
             raise json_body.ApiError(400, "bad Content-Length")
-        if n > MAX_BODY:
+        if n > limit:
             self.close_connection = True  # its body is not read: the connection cannot go on
-            raise json_body.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
-        # (in a worker thread: the body is read on the event loop; h11 reads exactly n bytes)
-        raw = anyio.from_thread.run(self.request.body) if n else b"{}"
-        data = json_body.loads(raw)
+            raise json_body.ApiError(413, f"request larger than {_size(limit)}")
+        if n == 0:
+            return b""
+        try:
+            return await self.request.body()      # (h11 hands over exactly n bytes)
+        except ClientDisconnect:
+            self.close_connection = True
+            raise json_body.ApiError(400, "the request's body did not arrive whole") from None
+
+    def _body(self) -> dict[str, Any]:
+        """The request's JSON object (a route of any method but GET; its bytes were read and
+        checked by :meth:`_read_body`); no body is ``{}``."""
+        data = json_body.loads(self.raw_body or b"{}")
         if not isinstance(data, dict):
             raise json_body.ApiError(400, "the request must be a JSON object")
         return data
 
-    def dispatch(self, name: str | None, need: str | None, params: dict[str, str]) -> None:
-        """Run route ``name`` (None: no route; the page's files on GET) and set the answer:
-        every refusal becomes its status code here."""
-        method, path = self.command, self.request.scope["path"]
+    async def answer(self, name: str | None, need: str | None, params: dict[str, str], limit: int) -> Response:
+        """Answer with route ``name`` (None: no route; the page's files on GET): who is asking
+        and the names in the path are checked and the body read on the event loop, then the
+        route runs in a worker thread.  Every refusal becomes its status code here."""
         try:
             if name is not None:
-                self._check_request(method, need)
+                self._check_request(self.command, need)
                 for part in _NAMES:
                     if part in params:
                         names.validate_name(params[part], part)  # '..', '%2e%2e', look-alikes: 400
-                getattr(self, name)(**params)
-                return
-            if method in ("GET", "HEAD") and not path.startswith("/api/"):
-                self._check_request(method, None)  # the page and its files: the login form is on it
-                self._static(path)
-                return
-            self._check_request(method, "viewer")  # no route: tell the unknown nothing
-            raise json_body.ApiError(404, f"no {method} {path}")
-        except json_body.ApiError as exc:
+                if self.command not in ("GET", "HEAD"):
+                    self.raw_body = await self._read_body(limit)
+            await run_in_threadpool(self._run, name, params)
+        except Exception as exc:  # noqa: BLE001 - each kind its status code in _refuse; none escapes
+            self._refuse(exc)
+        assert self.response is not None
+        return self.response
+
+    def _run(self, name: str | None, params: dict[str, str]) -> None:
+        if name is not None:
+            getattr(self, name)(**params)
+            return
+        method, path = self.command, self.request.scope["path"]
+        if method in ("GET", "HEAD") and not path.startswith("/api/"):
+            self._check_request(method, None)  # the page and its files: the login form is on it
+            self._static(path)
+            return
+        self._check_request(method, "viewer")  # no route: tell the unknown nothing
+        raise json_body.ApiError(404, f"no {method} {path}")
+
+    def _refuse(self, exc: Exception) -> None:
+        """The answer to a refusal: its status code and one-line JSON (never a traceback)."""
+        if isinstance(exc, json_body.ApiError):
             retry = exc.body.get("error", {}).pop("retry_after", None)
             if retry is not None:
                 exc.body["error"]["retry_after"] = retry
             headers = {"Retry-After": str(retry)} if retry is not None else None
             self._json(exc.status, exc.body, headers)
-        except names.InvalidName as exc:
+        elif isinstance(exc, names.InvalidName):
             self._json(400, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code,
                                        "field": exc.field}})
-        except DeltaplanError as exc:
+        elif isinstance(exc, DeltaplanError):
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
-        except Exception as exc:
-            log.exception("%s %s", method, path)
-            with contextlib.suppress(Exception):
-                self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {exc}",
-                                           "text": "Something went wrong inside the console; the log has details."}})
+        else:
+            log.error("%s %s", self.command, self.request.scope["path"], exc_info=exc)
+            first = shorten(str(exc).strip().split("\n", 1)[0])    # (one line: the log has the traceback)
+            self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {first}",
+                                       "text": "Something went wrong inside the console; the log has details."}})
 
     # ------------------------------------------------------------------ static files
 
@@ -275,14 +314,11 @@ class Handler:
 
 # ====================================================================== the ASGI app
 
-def _endpoint(handler: type[Handler], name: str | None, need: str | None
+def _endpoint(handler: type[Handler], name: str | None, need: str | None, limit: int
               ) -> Callable[[Request], Awaitable[Response]]:
     async def endpoint(request: Request) -> Response:
-        h = handler(request)
         params = {k: str(v) for k, v in request.path_params.items()} if name is not None else {}
-        await run_in_threadpool(h.dispatch, name, need, params)
-        assert h.response is not None
-        return h.response
+        return await handler(request).answer(name, need, params, limit)
     return endpoint
 
 
@@ -298,9 +334,13 @@ def _raw_path(app: ASGIApp) -> ASGIApp:
 
 def make_app(handler: type[Handler]) -> ASGIApp:
     """The ASGI app of ``handler`` (a subclass carrying console, auth, tls and cookie): its
-    routes (:func:`route`), then the page's files and a 404 for the rest."""
-    routes = [Route(path, _endpoint(handler, name, need), methods=[method])
-              for method, path, name, need in _ROUTES]
-    routes.append(Route("/{path:path}", _endpoint(handler, None, None),
-                        methods=["GET", "HEAD", "POST", "PUT", "DELETE"]))
-    return _raw_path(Starlette(routes=routes))
+    routes (:func:`route`); any other path or method is the page's files on GET, else a 404,
+    answered by the handler as every answer (its checks first, JSON, the headers)."""
+    routes = [Route(path, _endpoint(handler, name, need, limit), methods=[method])
+              for method, path, name, need, limit in _ROUTES]
+    other = _endpoint(handler, None, None, 0)
+
+    async def no_route(request: Request, _exc: Exception) -> Response:
+        return await other(request)
+    # (Starlette's own 404 and 405, of a path no route has and of a method a route does not take)
+    return _raw_path(Starlette(routes=routes, exception_handlers={404: no_route, 405: no_route}))

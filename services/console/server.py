@@ -50,6 +50,7 @@ through the operator's browser.  ``--tls-cert`` / ``--tls-key`` serve HTTPS.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import logging
 import os
 import socket
@@ -95,14 +96,58 @@ def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
     return ctx
 
 
-def _protocol() -> type:
-    """uvicorn's h11 protocol, its own refusals (a request h11 cannot parse: a bad
-    ``Content-Length``, a malformed header) answered as the console answers, in JSON naming
-    what was wrong, and the connection closed."""
+#: seconds a client may take to send a whole request (head and body) once its first byte came
+REQUEST_TIMEOUT_S = 30.0
+#: seconds a connection may stay open without a request (after connecting, between requests)
+IDLE_TIMEOUT_S = 15
+#: connections (and requests in progress) at once; one more request is answered 503
+MAX_CONNECTIONS = 128
+
+
+def _protocol(request_timeout: float) -> type:
+    """uvicorn's h11 protocol with two changes.  A request must arrive whole within
+    ``request_timeout`` s of its first byte, else the connection is closed (uvicorn has no
+    such bound: a client sending a header line a minute, or a body a byte a minute, would keep
+    its connection, and a route reading that body, forever); and a connection that never sends
+    a byte is closed after uvicorn's keep-alive time, as between requests.  Its own refusals (a
+    request h11 cannot parse: a bad ``Content-Length``, a malformed header, a head over 16 KiB)
+    are answered as the console answers, in JSON naming what was wrong, and the connection
+    closed."""
     import h11
     from uvicorn.protocols.http.h11_impl import H11Protocol
 
     class ConsoleH11(H11Protocol):
+        request_timer: asyncio.TimerHandle | None = None
+
+        def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+            super().connection_made(transport)
+            self.timeout_keep_alive_task = self.loop.call_later(self.timeout_keep_alive,
+                                                                self.timeout_keep_alive_handler)
+
+        def data_received(self, data: bytes) -> None:
+            arriving = self.conn.their_state is h11.IDLE     # (the first bytes of a request)
+            super().data_received(data)
+            if self.conn.their_state in (h11.IDLE, h11.SEND_BODY) and not self.transport.is_closing():
+                if arriving and self.request_timer is None:
+                    self.request_timer = self.loop.call_later(request_timeout, self.request_timed_out)
+            else:
+                self.stop_request_timer()
+
+        def stop_request_timer(self) -> None:
+            if self.request_timer is not None:
+                self.request_timer.cancel()
+                self.request_timer = None
+
+        def request_timed_out(self) -> None:
+            self.request_timer = None
+            if not self.transport.is_closing():
+                log.debug("%s: the request did not arrive within %.0f s: closed", self.client, request_timeout)
+                self.transport.close()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self.stop_request_timer()
+            super().connection_lost(exc)
+
         def send_400_response(self, msg: str) -> None:
             exc = sys.exc_info()[1]     # (called in uvicorn's ``except h11.RemoteProtocolError``)
             why = shorten(str(exc)) if exc is not None and str(exc) else msg
@@ -122,15 +167,20 @@ class ConsoleServer:
     """The console's HTTP(S) server: the Starlette app (:func:`~.handler.make_app`) on uvicorn,
     on a socket bound when made (so a taken port is an ``OSError`` at once).  ``serve_forever``
     runs it in the calling thread (its own event loop) until ``shutdown`` (from another thread),
-    which waits for it to stop; ``server_close`` closes the socket."""
+    which waits for it to stop; ``server_close`` closes the socket.  The bounds of a client:
+    ``request_timeout`` s to send a request, ``idle_timeout`` s without one, ``max_connections``
+    at once (:data:`REQUEST_TIMEOUT_S`, :data:`IDLE_TIMEOUT_S`, :data:`MAX_CONNECTIONS`).
+    ``streams``: the app's event streams, ended first by ``shutdown``."""
 
-    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None,
-                 streams: live.Streams | None = None) -> None:
+    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None, *,
+                 request_timeout: float = REQUEST_TIMEOUT_S, idle_timeout: int = IDLE_TIMEOUT_S,
+                 max_connections: int = MAX_CONNECTIONS, streams: live.Streams | None = None) -> None:
         import uvicorn
         self.socket, self.tls, self.streams = sock, tls, streams
         self.server_address = sock.getsockname()
-        config = uvicorn.Config(app, http=_protocol(), log_config=None, access_log=False, lifespan="off",
-                                server_header=False, timeout_keep_alive=60,
+        config = uvicorn.Config(app, http=_protocol(request_timeout), log_config=None, access_log=False,
+                                lifespan="off", server_header=False, timeout_keep_alive=idle_timeout,
+                                limit_concurrency=max_connections,
                                 # (open event streams end at once: shutdown stops them)
                                 timeout_graceful_shutdown=2)
         config.load()
@@ -161,10 +211,11 @@ class ConsoleServer:
 
 def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
                 auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None,
-                streams: live.Streams | None = None) -> ConsoleServer:
+                streams: live.Streams | None = None, **bounds: Any) -> ConsoleServer:
     """The HTTP(S) server of ``console`` (bound, not yet serving).  ``auth`` None: no login (keep
     it on loopback).  ``streams``: the bound of its event streams (default
-    :class:`~.live.Streams`'s).  ``OSError`` if the port is taken."""
+    :class:`~.live.Streams`'s); ``bounds``: those of :class:`ConsoleServer`.  ``OSError`` if the
+    port is taken."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     try:
@@ -180,7 +231,7 @@ def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_
     handler = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
                                                          "tls": tls is not None, "cookie": name,
                                                          "streams": streams})
-    return ConsoleServer(make_app(handler), sock, tls, streams)
+    return ConsoleServer(make_app(handler), sock, tls, streams=streams, **bounds)
 
 
 def url_of(server: ConsoleServer) -> str:
