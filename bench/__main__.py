@@ -5,7 +5,8 @@ Ours: plan time (bench.plan), the thesis trajectories against the time-optimal b
 (bench.adept), TOPP-RA on the same paths (bench.toppra_compare), ruckig on every line
 (bench.ruckig_compare) and the start-up of the command line and the stack as whole processes
 (bench.startup).  Then the other benchmarks of the project
-(bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest) when they
+(bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest,
+bench.console_live) when they
 exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
 runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
 (bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
@@ -23,7 +24,7 @@ import time
 import traceback
 
 OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup")
-EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest")
+EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest", "console_live")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and speeds blank",
           "limits": "Every limit kept, default mode: thesis paths, arcs, wrist-heavy moves against the bound",
@@ -35,7 +36,8 @@ TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks 
           "bus": "Bus (bench.bus)", "submit": "submit against in-process (bench.submit)",
           "upload": "Upload (bench.upload)",
           "gate": "The gateway's gate against the plan time (bench.gate)",
-          "fastest": "The fastest plan against its aims, and the cost the fastest-points cap bounds (bench.fastest)"}
+          "fastest": "The fastest plan against its aims, and the cost the fastest-points cap bounds (bench.fastest)",
+          "console_live": "The console's live progress: bus to server-sent event, rate, latency (bench.console_live)"}
 
 
 def machine() -> list[str]:
