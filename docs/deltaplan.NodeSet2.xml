@@ -4,7 +4,7 @@
     <Uri>urn:deltaplan:plc</Uri>
   </NamespaceUris>
   <Models>
-    <Model ModelUri="urn:deltaplan:plc" Version="1.1">
+    <Model ModelUri="urn:deltaplan:plc" Version="1.2">
       <RequiredModel ModelUri="http://opcfoundation.org/UA/" Version="1.04" />
     </Model>
   </Models>
@@ -46,12 +46,22 @@
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.Heartbeat</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.WatchdogTimeout</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.MovesToStart</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamState</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamCapacity</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamLowWater</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamWriteIndex</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamReadIndex</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamEndIndex</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamStopTime</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.BeginUpload</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.WriteChunk</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.Commit</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.Start</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.Stop</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.Abort</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.BeginStream</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.StreamWrite</Reference>
+      <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.EndStream</Reference>
       <Reference ReferenceType="HasComponent">ns=1;s=DeltaRobot.ReadTrace</Reference>
     </References>
   </UAObject>
@@ -63,7 +73,7 @@
       <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
     </References>
     <Value>
-      <uax:String>1.1</uax:String>
+      <uax:String>1.2</uax:String>
     </Value>
   </UAVariable>
   <UAVariable NodeId="ns=1;s=DeltaRobot.State" BrowseName="1:State" ParentNodeId="ns=1;s=DeltaRobot" DataType="Int32">
@@ -294,6 +304,83 @@
       <uax:Boolean>true</uax:Boolean>
     </Value>
   </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamState" BrowseName="1:StreamState" ParentNodeId="ns=1;s=DeltaRobot" DataType="Int32">
+    <DisplayName>StreamState</DisplayName>
+    <Description>StreamState: 0 Off, 1 Filling, 2 Streaming, 3 Ending, 4 Ended, 5 Holding, 6 Underrun, 7 Refused, 8 Stopped</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:Int32>0</uax:Int32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamCapacity" BrowseName="1:StreamCapacity" ParentNodeId="ns=1;s=DeltaRobot" DataType="UInt32">
+    <DisplayName>StreamCapacity</DisplayName>
+    <Description>samples the streaming ring buffer holds</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:UInt32>4000</uax:UInt32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamLowWater" BrowseName="1:StreamLowWater" ParentNodeId="ns=1;s=DeltaRobot" DataType="UInt32">
+    <DisplayName>StreamLowWater</DisplayName>
+    <Description>samples ahead of the commanded one the PLC needs for its feed hold; a stream not ended that reaches it stops (underrun)</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:UInt32>251</uax:UInt32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamWriteIndex" BrowseName="1:StreamWriteIndex" ParentNodeId="ns=1;s=DeltaRobot" DataType="UInt32">
+    <DisplayName>StreamWriteIndex</DisplayName>
+    <Description>samples written since BeginStream (the next StreamWrite's Index); advanced by the client's StreamWrite calls</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:UInt32>0</uax:UInt32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamReadIndex" BrowseName="1:StreamReadIndex" ParentNodeId="ns=1;s=DeltaRobot" DataType="UInt32">
+    <DisplayName>StreamReadIndex</DisplayName>
+    <Description>sample of the stream being commanded (advanced by the PLC)</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:UInt32>0</uax:UInt32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamEndIndex" BrowseName="1:StreamEndIndex" ParentNodeId="ns=1;s=DeltaRobot" DataType="UInt32">
+    <DisplayName>StreamEndIndex</DisplayName>
+    <Description>the final sample count given by EndStream; 0 = not ended</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:UInt32>0</uax:UInt32>
+    </Value>
+  </UAVariable>
+  <UAVariable NodeId="ns=1;s=DeltaRobot.StreamStopTime" BrowseName="1:StreamStopTime" ParentNodeId="ns=1;s=DeltaRobot" DataType="Double">
+    <DisplayName>StreamStopTime</DisplayName>
+    <Description>duration of the feed hold [s]</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=63</Reference>
+    </References>
+    <Value>
+      <uax:Double>0.5</uax:Double>
+    </Value>
+  </UAVariable>
   <UAMethod NodeId="ns=1;s=DeltaRobot.BeginUpload" BrowseName="1:BeginUpload" ParentNodeId="ns=1;s=DeltaRobot">
     <DisplayName>BeginUpload</DisplayName>
     <Description>BeginUpload</Description>
@@ -496,16 +583,197 @@
       <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
     </References>
   </UAMethod>
+  <UAMethod NodeId="ns=1;s=DeltaRobot.BeginStream" BrowseName="1:BeginStream" ParentNodeId="ns=1;s=DeltaRobot">
+    <DisplayName>BeginStream</DisplayName>
+    <Description>BeginStream</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasProperty">ns=1;i=4</Reference>
+    </References>
+  </UAMethod>
+  <UAVariable NodeId="ns=1;i=4" BrowseName="0:InputArguments" ParentNodeId="ns=1;s=DeltaRobot.BeginStream" ValueRank="1" ArrayDimensions="0" DataType="Argument">
+    <DisplayName>InputArguments</DisplayName>
+    <Description>InputArguments</Description>
+    <References>
+      <Reference ReferenceType="HasProperty" IsForward="false">ns=1;s=DeltaRobot.BeginStream</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=68</Reference>
+      <Reference ReferenceType="HasModellingRule">i=78</Reference>
+    </References>
+    <Value>
+      <uax:ListOfExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>Cycle</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=11</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>-1</uax:ValueRank>
+              <uax:ArrayDimensions />
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>sample spacing [s]; must equal the PLC cycle</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+      </uax:ListOfExtensionObject>
+    </Value>
+  </UAVariable>
+  <UAMethod NodeId="ns=1;s=DeltaRobot.StreamWrite" BrowseName="1:StreamWrite" ParentNodeId="ns=1;s=DeltaRobot">
+    <DisplayName>StreamWrite</DisplayName>
+    <Description>StreamWrite</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasProperty">ns=1;i=5</Reference>
+    </References>
+  </UAMethod>
+  <UAVariable NodeId="ns=1;i=5" BrowseName="0:InputArguments" ParentNodeId="ns=1;s=DeltaRobot.StreamWrite" ValueRank="1" ArrayDimensions="0" DataType="Argument">
+    <DisplayName>InputArguments</DisplayName>
+    <Description>InputArguments</Description>
+    <References>
+      <Reference ReferenceType="HasProperty" IsForward="false">ns=1;s=DeltaRobot.StreamWrite</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=68</Reference>
+      <Reference ReferenceType="HasModellingRule">i=78</Reference>
+    </References>
+    <Value>
+      <uax:ListOfExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>Index</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=7</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>-1</uax:ValueRank>
+              <uax:ArrayDimensions />
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>absolute index of the first sample: must equal StreamWriteIndex</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>Positions</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=11</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>1</uax:ValueRank>
+              <uax:ArrayDimensions>
+                <uax:UInt32>0</uax:UInt32>
+              </uax:ArrayDimensions>
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>5*count machine positions, sample-major</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>Velocities</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=11</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>1</uax:ValueRank>
+              <uax:ArrayDimensions>
+                <uax:UInt32>0</uax:UInt32>
+              </uax:ArrayDimensions>
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>5*count machine velocities, sample-major</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>Crc32</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=7</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>-1</uax:ValueRank>
+              <uax:ArrayDimensions />
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>CRC-32 of these samples (see crc32_of)</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+      </uax:ListOfExtensionObject>
+    </Value>
+  </UAVariable>
+  <UAMethod NodeId="ns=1;s=DeltaRobot.EndStream" BrowseName="1:EndStream" ParentNodeId="ns=1;s=DeltaRobot">
+    <DisplayName>EndStream</DisplayName>
+    <Description>EndStream</Description>
+    <References>
+      <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
+      <Reference ReferenceType="HasProperty">ns=1;i=6</Reference>
+    </References>
+  </UAMethod>
+  <UAVariable NodeId="ns=1;i=6" BrowseName="0:InputArguments" ParentNodeId="ns=1;s=DeltaRobot.EndStream" ValueRank="1" ArrayDimensions="0" DataType="Argument">
+    <DisplayName>InputArguments</DisplayName>
+    <Description>InputArguments</Description>
+    <References>
+      <Reference ReferenceType="HasProperty" IsForward="false">ns=1;s=DeltaRobot.EndStream</Reference>
+      <Reference ReferenceType="HasTypeDefinition">i=68</Reference>
+      <Reference ReferenceType="HasModellingRule">i=78</Reference>
+    </References>
+    <Value>
+      <uax:ListOfExtensionObject>
+        <uax:ExtensionObject>
+          <uax:TypeId>
+            <uax:Identifier>i=297</uax:Identifier>
+          </uax:TypeId>
+          <uax:Body>
+            <uax:Argument>
+              <uax:Name>FinalCount</uax:Name>
+              <uax:DataType>
+                <uax:Identifier>i=7</uax:Identifier>
+              </uax:DataType>
+              <uax:ValueRank>-1</uax:ValueRank>
+              <uax:ArrayDimensions />
+              <uax:Description>
+                <uax:Locale />
+                <uax:Text>samples of the whole stream: must equal StreamWriteIndex</uax:Text>
+              </uax:Description>
+            </uax:Argument>
+          </uax:Body>
+        </uax:ExtensionObject>
+      </uax:ListOfExtensionObject>
+    </Value>
+  </UAVariable>
   <UAMethod NodeId="ns=1;s=DeltaRobot.ReadTrace" BrowseName="1:ReadTrace" ParentNodeId="ns=1;s=DeltaRobot">
     <DisplayName>ReadTrace</DisplayName>
     <Description>ReadTrace</Description>
     <References>
       <Reference ReferenceType="HasComponent" IsForward="false">ns=1;s=DeltaRobot</Reference>
-      <Reference ReferenceType="HasProperty">ns=1;i=4</Reference>
-      <Reference ReferenceType="HasProperty">ns=1;i=5</Reference>
+      <Reference ReferenceType="HasProperty">ns=1;i=7</Reference>
+      <Reference ReferenceType="HasProperty">ns=1;i=8</Reference>
     </References>
   </UAMethod>
-  <UAVariable NodeId="ns=1;i=4" BrowseName="0:InputArguments" ParentNodeId="ns=1;s=DeltaRobot.ReadTrace" ValueRank="1" ArrayDimensions="0" DataType="Argument">
+  <UAVariable NodeId="ns=1;i=7" BrowseName="0:InputArguments" ParentNodeId="ns=1;s=DeltaRobot.ReadTrace" ValueRank="1" ArrayDimensions="0" DataType="Argument">
     <DisplayName>InputArguments</DisplayName>
     <Description>InputArguments</Description>
     <References>
@@ -556,7 +824,7 @@
       </uax:ListOfExtensionObject>
     </Value>
   </UAVariable>
-  <UAVariable NodeId="ns=1;i=5" BrowseName="0:OutputArguments" ParentNodeId="ns=1;s=DeltaRobot.ReadTrace" ValueRank="1" ArrayDimensions="0" DataType="Argument">
+  <UAVariable NodeId="ns=1;i=8" BrowseName="0:OutputArguments" ParentNodeId="ns=1;s=DeltaRobot.ReadTrace" ValueRank="1" ArrayDimensions="0" DataType="Argument">
     <DisplayName>OutputArguments</DisplayName>
     <Description>OutputArguments</Description>
     <References>
