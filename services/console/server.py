@@ -1,15 +1,16 @@
-"""The console: an HTTP server (standard library) with a JSON API, and a Zenoh client behind it.
+"""The console: an HTTP server (Starlette on uvicorn) with a JSON API, and a Zenoh client behind it.
 
 The modules: :mod:`.handler` (HTTP plumbing, the route table, status codes), :mod:`.routes`
 (the API routes), :mod:`.console` (the operations), :mod:`.state` (plans, executions, health),
 :mod:`.bus_link` (the Zenoh side), :mod:`.json_body`, :mod:`.points_table`, :mod:`.error_json`,
 :mod:`.plan_view`, :mod:`.recordings`, :mod:`.run_view` (JSON in and out, free of HTTP and Zenoh),
-:mod:`.auth` (logins); this one makes and runs the server.
+:mod:`.live` (the event streams), :mod:`.auth` (logins); this one makes and runs the server.
 
-Standard library only (``http.server.ThreadingHTTPServer``): the app is a handful of static
-files and small JSON answers on loopback, so a web framework would add a dependency and nothing
-the operator sees.  Every plan goes through the bus (:func:`shared.client.submit_points`), so
-its numbers are the services' own.
+Starlette (ASGI) on uvicorn: the routes run in worker threads, the live progress is pushed as
+server-sent events (:mod:`.live`: a coroutine each, no thread), and uvicorn's h11 protocol is
+given the bounds it lacks (a request must arrive whole within :data:`REQUEST_TIMEOUT_S`, an idle
+connection is closed after :data:`IDLE_TIMEOUT_S`).  Every plan goes through the bus
+(:func:`shared.client.submit_points`), so its numbers are the services' own.
 
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::
 
@@ -29,9 +30,10 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     POST /api/plan/<run>/upload|execute|abort
                                              publish Upload / Execute / Abort on the bus
     GET  /api/plan/<run>/execution           status, progress, live TCP, trace, deviation
+    GET  /api/plan/<run>/events              the same pushed as server-sent events, every Progress one
     GET  /api/runs                           the recorded runs
     GET  /api/runs/<robot>/<run>             open one: its plan (as /api/plan) and execution
-    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/execution
+    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/events
                                              publish its outcome on the bus again (background)
 
     GET  /api/session                        whether a login is needed, who is logged in, the role
