@@ -73,12 +73,12 @@ _RANK = {None: 0, "viewer": 1, "operator": 2}
 _NAMES = ("robot", "run")
 
 
-def route(method: str, path: str, need: str | None = "viewer", *, max_body: int | None = None):
+def route(method: str, path: str, need: str | None = "viewer"):
     """An API route (a Starlette path, ``{run}`` a parameter); ``need`` the least role that may
     call it when the console has a login.  A route of any method but GET takes a JSON body
-    (:meth:`Handler._body`) of at most ``max_body`` bytes (default :data:`MAX_BODY`, or
-    :data:`MAX_OPEN_BODY` for a route anyone may call)."""
-    limit = max_body if max_body is not None else MAX_OPEN_BODY if need is None else MAX_BODY
+    (:meth:`Handler._body`) of at most :data:`MAX_BODY` bytes, :data:`MAX_OPEN_BODY` for a route
+    anyone may call."""
+    limit = MAX_OPEN_BODY if need is None else MAX_BODY
 
     def wrap(fn):
         _ROUTES.append((method, path, fn.__name__, need, limit))
