@@ -232,3 +232,38 @@ def test_the_count_of_streams_is_exact_under_races():
     for t in threads:
         t.join()
     assert 1 <= peak[0] <= 5 and len(streams) == 0 and not streams.count
+
+
+def test_a_stopping_console_ends_its_streams_saying_so():
+    """shutdown ends every open stream with an ``end`` event first (not by cutting it off at the
+    graceful-shutdown timeout), then stops."""
+    console = Console(ROBOT, endpoint=f"tcp/127.0.0.1:{bus.free_port()}", recordings="/nonexistent")
+    streams = live.Streams()
+    server = make_server(console, "127.0.0.1", 0, streams=streams)
+    serving_thread = threading.Thread(target=server.serve_forever, daemon=True)
+    serving_thread.start()
+    try:
+        url = url_of(server)
+        held = [_open(url, "/api/plan/R1/events") for _ in range(3)]
+        got = [_read(r) for _conn, r in held]
+        assert [next(g)[1] for g in got] == ["execution"] * 3 and len(streams) == 3
+        stopper = threading.Thread(target=server.shutdown)
+        stopper.start()
+        for g in got:
+            assert next(g)[1:] == ("end", {"reason": "the console is stopping"})
+        stopper.join(GIVE_UP_S)
+        serving_thread.join(GIVE_UP_S)
+        assert not serving_thread.is_alive() and len(streams) == 0
+        assert _refused(streams)
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def _refused(streams: live.Streams) -> bool:
+    """A stopped Streams opens no more (429)."""
+    try:
+        streams.open(None)
+    except json_body.ApiError as exc:
+        return exc.status == 429
+    return False
