@@ -7,7 +7,7 @@ thesis trajectories against the time-optimal bound
 (bench.ruckig_compare) and the start-up of the command line and the stack as whole processes
 (bench.startup).  Then the other benchmarks of the project
 (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest,
-bench.recording, bench.stream, bench.stream_cli) when they
+bench.recording, bench.stream, bench.stream_cli, bench.console_live) when they
 exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
 runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
 (bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
@@ -25,7 +25,8 @@ import time
 import traceback
 
 OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup", "windows")
-EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest", "recording", "stream", "stream_cli")
+EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest", "recording", "stream",
+            "stream_cli", "console_live")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
           "windows": "Windowed planning: time to the first window against the batch plan (bench.windows)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and speeds blank",
@@ -42,7 +43,8 @@ TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks 
                         "and its memory (bench.stream_cli)",
           "gate": "The gateway's gate against the plan time (bench.gate)",
           "fastest": "The fastest plan against its aims, and the cost the fastest-points cap bounds (bench.fastest)",
-          "recording": "A run's recording: size and the recorder's CPU (bench.recording)"}
+          "recording": "A run's recording: size and the recorder's CPU (bench.recording)",
+          "console_live": "The console's live progress: bus to server-sent event, rate, latency (bench.console_live)"}
 
 
 def machine() -> list[str]:

@@ -1,7 +1,8 @@
-"""The console's HTTP plumbing (standard library ``http.server``): the route table, who is
-asking (host, origin, session, role), the JSON body (typed, bounded), the one place where an
-error becomes its status code, and the static files.  The routes themselves are
-:mod:`.routes`.
+"""The console's HTTP plumbing, on Starlette (ASGI, served by uvicorn: :mod:`.server`): the
+route table, who is asking (host, origin, session, role), the JSON body (typed, bounded), the
+one place where an error becomes its status code, and the static files.  The routes themselves
+are :mod:`.routes`; each runs in a worker thread (they wait on the bus and on scrypt), one
+:class:`Handler` a request.
 
 Status codes of a refusal: 400 the request is not what the route takes (not JSON, not an
 object, nested too deep, a bad ``Content-Length``, a field of the wrong JSON type or an unknown
@@ -9,22 +10,33 @@ one, text beyond its bound, a bad name in the path); 422 a well-formed request w
 invalid (any :class:`~shared.errors.DeltaplanError` a route raises: a cell that is no number, a
 point that breaks a rule, a limit above the robot's); 401 / 403 who is asking; 404 nothing
 there; 413 / 415 / 411 the body's size, type and framing; 503 / 504 the bus.
+
+Paths are matched as the client sent them (``raw_path``, not percent-decoded), so a name in a
+route is checked as sent: ``%2e%2e`` and ``a%2fb`` are names :mod:`shared.names` refuses (400),
+never a path that reaches elsewhere.
 """
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import logging
 import mimetypes
 import re
+from collections.abc import Awaitable, Callable
 from http.cookies import CookieError, SimpleCookie
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import urlsplit
 
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.convertors import Convertor, register_url_convertor
+from starlette.requests import ClientDisconnect, Request
+from starlette.responses import Response
+from starlette.routing import Route
+from starlette.types import ASGIApp, Receive, Scope, Send
+
 from shared import names
-from shared.errors import DeltaplanError
+from shared.errors import DeltaplanError, shorten
 
 from services.console import auth as _auth
 from services.console import json_body
@@ -35,7 +47,10 @@ if TYPE_CHECKING:
 log = logging.getLogger("deltaplan.console")
 
 STATIC = Path(__file__).with_name("static")
+#: the largest request body a route takes [bytes] (a route may take less: the login)
 MAX_BODY = 8 * 1024 * 1024
+#: the largest body of the routes anyone may call, logged in or not (login, logout) [bytes]
+MAX_OPEN_BODY = 16 * 1024
 
 
 def plotly_js() -> Path | None:
@@ -49,54 +64,90 @@ def plotly_js() -> Path | None:
     p = STATIC / "plotly.min.js"
     return p if p.is_file() else None
 
-_ROUTES: list[tuple[str, re.Pattern, str, str | None]] = []
+#: (method, Starlette path, route method's name, the least role, its largest body [bytes]);
+#: made by :func:`route`
+_ROUTES: list[tuple[str, str, str, str | None, int]] = []
 #: what a role may reach; None: anyone (the login itself)
 _RANK = {None: 0, "viewer": 1, "operator": 2}
+#: the path parameters that are names (shared.names): checked before the route runs
+_NAMES = ("robot", "run")
 
 
-def route(method: str, pattern: str, need: str | None = "viewer"):
-    """An API route; ``need`` the least role that may call it when the console has a login."""
+def route(method: str, path: str, need: str | None = "viewer"):
+    """An API route (a Starlette path, ``{run}`` a parameter); ``need`` the least role that may
+    call it when the console has a login.  A route of any method but GET takes a JSON body
+    (:meth:`Handler._body`) of at most :data:`MAX_BODY` bytes, :data:`MAX_OPEN_BODY` for a route
+    anyone may call."""
+    limit = MAX_OPEN_BODY if need is None else MAX_BODY
+
     def wrap(fn):
-        _ROUTES.append((method, re.compile(f"^{pattern}$"), fn.__name__, need))
+        _ROUTES.append((method, path, fn.__name__, need, limit))
         return fn
     return wrap
 
 
-_NAME = r"([^/]+)"
-#: route parts that are names (shared.names): checked, by their group name, before the handler
-_RUN = r"(?P<run>[^/]+)"
-_ROBOT = r"(?P<robot>[^/]+)"
+def _size(n: int) -> str:
+    return f"{n // (1024 * 1024)} MiB" if n >= 1024 * 1024 else f"{n // 1024} KiB"
 
 
-class Handler(BaseHTTPRequestHandler):
-    server_version = "deltaplan-console"
-    protocol_version = "HTTP/1.1"
-    timeout = 60  # s without a byte from the client (a TLS handshake included): the connection is dropped
-    console: Console  # set on the subclass made by make_server
-    auth: _auth.Auth | None = None  # None: no login (loopback only)
-    tls: bool = False
-    cookie: str = "deltaplan-console"
-    user: _auth.Session | None = None
+class _CommandConvertor(Convertor):
+    """The commands of a plan's path (``/api/plan/<run>/upload``)."""
+
+    regex = "upload|execute|abort"
+
+    def convert(self, value: str) -> str:
+        return value
+
+    def to_string(self, value: str) -> str:
+        return value
+
+
+register_url_convertor("command", _CommandConvertor())
+
+
+class Handler:
+    """One request as the routes see it: its headers, client, session, and the answer they give
+    (``_json`` / ``_send`` set :attr:`response`).  ``make_app`` makes a subclass carrying the
+    console, auth, TLS flag and cookie name."""
+
+    console: ClassVar[Console]  # set on the subclass made by make_app
+    auth: ClassVar[_auth.Auth | None] = None  # None: no login (loopback only)
+    tls: ClassVar[bool] = False
+    cookie: ClassVar[str] = "deltaplan-console"
+
+    def __init__(self, request: Request) -> None:
+        self.request = request
+        self.command = request.method
+        self.headers = request.headers
+        client = request.client
+        self.client_address = (client.host, client.port) if client is not None else ("", 0)
+        self.user: _auth.Session | None = None
+        self.close_connection = False
+        self.response: Response | None = None
+        self.raw_body = b""   # read on the event loop before the route runs (_read_body)
 
     # ------------------------------------------------------------------ plumbing
 
-    def log_message(self, format: str, *args: Any) -> None:
-        log.debug("%s %s", self.address_string(), format % args)
-
-    def _send(self, status: int, body: bytes, ctype: str, headers: dict[str, str] | None = None) -> None:
-        self.send_response(status)
-        self.send_header("Content-Type", ctype)
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("X-Content-Type-Options", "nosniff")
+    def _send(self, status: int, body: bytes | Response, ctype: str = "",
+              headers: dict[str, str] | None = None) -> None:
+        """The answer: ``body`` with its type, or a ready response (a stream), with the headers
+        every answer has."""
+        if isinstance(body, Response):
+            response = body
+        else:
+            response = Response(body, status, media_type=None)
+            response.headers["Content-Type"] = ctype
+        h = response.headers
+        h["X-Content-Type-Options"] = "nosniff"
         # no framing (a page elsewhere cannot overlay the buttons) and no Referer to other sites
-        self.send_header("X-Frame-Options", "DENY")
-        self.send_header("Content-Security-Policy", "frame-ancestors 'none'")
-        self.send_header("Referrer-Policy", "same-origin")
+        h["X-Frame-Options"] = "DENY"
+        h["Content-Security-Policy"] = "frame-ancestors 'none'"
+        h["Referrer-Policy"] = "same-origin"
         for k, v in (headers or {}).items():
-            self.send_header(k, v)
-        self.end_headers()
-        if self.command != "HEAD":
-            self.wfile.write(body)
+            h[k] = v
+        if self.close_connection:
+            h["Connection"] = "close"
+        self.response = response
 
     def _json(self, status: int, data: Any, headers: dict[str, str] | None = None) -> None:
         self._send(status, json_body.dumps(data), "application/json; charset=utf-8",
@@ -145,7 +196,12 @@ class Handler(BaseHTTPRequestHandler):
                                kind="forbidden", text=f"You are logged in as a {self.user.role}: only an "
                                                        f"{need} may do this.")
 
-    def _body(self) -> dict[str, Any]:
+    async def _read_body(self, limit: int) -> bytes:
+        """The request's body, read on the event loop (no worker thread waits on a slow
+        client; uvicorn's protocol bounds the time it takes, :mod:`.server`), after its type,
+        framing and size were checked from the headers alone: 415 not JSON, 411 a
+        ``Transfer-Encoding``, 400 a bad ``Content-Length``, 413 over ``limit`` bytes (never
+        read)."""
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
         if ctype != "application/json":
             raise json_body.ApiError(415, "send JSON (Content-Type: application/json)")
@@ -156,69 +212,76 @@ class Handler(BaseHTTPRequestHandler):
             n = int(self.headers.get("Content-Length", "0"))
         except ValueError:
             n = -1
-        if n < 0:  # rfile.read(-1) would read until the client closes: unbounded
+        if n < 0:
             self.close_connection = True
             raise json_body.ApiError(400, "bad Content-Length")
-        if n > MAX_BODY:
+        if n > limit:
             self.close_connection = True  # its body is not read: the connection cannot go on
-            raise json_body.ApiError(413, f"request larger than {MAX_BODY // (1024 * 1024)} MiB")
-        raw = self.rfile.read(n) if n else b"{}"
-        data = json_body.loads(raw)
+            raise json_body.ApiError(413, f"request larger than {_size(limit)}")
+        if n == 0:
+            return b""
+        try:
+            return await self.request.body()      # (h11 hands over exactly n bytes)
+        except ClientDisconnect:
+            self.close_connection = True
+            raise json_body.ApiError(400, "the request's body did not arrive whole") from None
+
+    def _body(self) -> dict[str, Any]:
+        """The request's JSON object (a route of any method but GET; its bytes were read and
+        checked by :meth:`_read_body`); no body is ``{}``."""
+        data = json_body.loads(self.raw_body or b"{}")
         if not isinstance(data, dict):
             raise json_body.ApiError(400, "the request must be a JSON object")
         return data
 
-    def _dispatch(self, method: str) -> None:
-        path = urlsplit(self.path).path
+    async def answer(self, name: str | None, need: str | None, params: dict[str, str], limit: int) -> Response:
+        """Answer with route ``name`` (None: no route; the page's files on GET): who is asking
+        and the names in the path are checked and the body read on the event loop, then the
+        route runs in a worker thread.  Every refusal becomes its status code here."""
         try:
-            for m, rx, name, need in _ROUTES:
-                if m == method or (m == "GET" and method == "HEAD"):
-                    match = rx.match(path)
-                    if match:
-                        self._check_request(method, need)
-                        for part, value in match.groupdict().items():
-                            names.validate_name(value, part)  # '..', '%2e%2e', look-alikes: 400
-                        getattr(self, name)(*match.groups())
-                        return
-            if method in ("GET", "HEAD") and not path.startswith("/api/"):
-                self._check_request(method, None)  # the page and its files: the login form is on it
-                self._static(path)
-                return
-            self._check_request(method, "viewer")  # no route: tell the unknown nothing
-            raise json_body.ApiError(404, f"no {method} {path}")
-        except json_body.ApiError as exc:
+            if name is not None:
+                self._check_request(self.command, need)
+                for part in _NAMES:
+                    if part in params:
+                        names.validate_name(params[part], part)  # '..', '%2e%2e', look-alikes: 400
+                if self.command not in ("GET", "HEAD"):
+                    self.raw_body = await self._read_body(limit)
+            await run_in_threadpool(self._run, name, params)
+        except Exception as exc:  # noqa: BLE001 - each kind its status code in _refuse; none escapes
+            self._refuse(exc)
+        assert self.response is not None
+        return self.response
+
+    def _run(self, name: str | None, params: dict[str, str]) -> None:
+        if name is not None:
+            getattr(self, name)(**params)
+            return
+        method, path = self.command, self.request.scope["path"]
+        if method in ("GET", "HEAD") and not path.startswith("/api/"):
+            self._check_request(method, None)  # the page and its files: the login form is on it
+            self._static(path)
+            return
+        self._check_request(method, "viewer")  # no route: tell the unknown nothing
+        raise json_body.ApiError(404, f"no {method} {path}")
+
+    def _refuse(self, exc: Exception) -> None:
+        """The answer to a refusal: its status code and one-line JSON (never a traceback)."""
+        if isinstance(exc, json_body.ApiError):
             retry = exc.body.get("error", {}).pop("retry_after", None)
             if retry is not None:
                 exc.body["error"]["retry_after"] = retry
             headers = {"Retry-After": str(retry)} if retry is not None else None
             self._json(exc.status, exc.body, headers)
-        except names.InvalidName as exc:
+        elif isinstance(exc, names.InvalidName):
             self._json(400, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code,
                                        "field": exc.field}})
-        except DeltaplanError as exc:
+        elif isinstance(exc, DeltaplanError):
             self._json(422, {"error": {"message": str(exc), "text": str(exc), "kind": exc.code}})
-        except (BrokenPipeError, ConnectionResetError):
-            pass
-        except Exception as exc:
-            log.exception("%s %s", method, path)
-            with contextlib.suppress(Exception):
-                self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {exc}",
-                                           "text": "Something went wrong inside the console; the log has details."}})
-
-    def do_GET(self) -> None:
-        self._dispatch("GET")
-
-    def do_HEAD(self) -> None:
-        self._dispatch("HEAD")
-
-    def do_POST(self) -> None:
-        self._dispatch("POST")
-
-    def do_PUT(self) -> None:
-        self._dispatch("PUT")
-
-    def do_DELETE(self) -> None:
-        self._dispatch("DELETE")
+        else:
+            log.error("%s %s", self.command, self.request.scope["path"], exc_info=exc)
+            first = shorten(str(exc).strip().split("\n", 1)[0])    # (one line: the log has the traceback)
+            self._json(500, {"error": {"message": f"internal error: {type(exc).__name__}: {first}",
+                                       "text": "Something went wrong inside the console; the log has details."}})
 
     # ------------------------------------------------------------------ static files
 
@@ -247,3 +310,37 @@ class Handler(BaseHTTPRequestHandler):
             ctype += "; charset=utf-8"
         cache = "max-age=86400" if target.name == "plotly.min.js" else "no-cache"
         self._send(200, target.read_bytes(), ctype, {"Cache-Control": cache})
+
+
+# ====================================================================== the ASGI app
+
+def _endpoint(handler: type[Handler], name: str | None, need: str | None, limit: int
+              ) -> Callable[[Request], Awaitable[Response]]:
+    async def endpoint(request: Request) -> Response:
+        params = {k: str(v) for k, v in request.path_params.items()} if name is not None else {}
+        return await handler(request).answer(name, need, params, limit)
+    return endpoint
+
+
+def _raw_path(app: ASGIApp) -> ASGIApp:
+    """Route on the path as the client sent it (not percent-decoded): see the module's doc."""
+    async def asgi(scope: Scope, receive: Receive, send: Send) -> None:
+        raw = scope.get("raw_path")
+        if scope["type"] in ("http", "websocket") and raw:
+            scope = {**scope, "path": raw.decode("latin-1").split("?", 1)[0]}
+        await app(scope, receive, send)
+    return asgi
+
+
+def make_app(handler: type[Handler]) -> ASGIApp:
+    """The ASGI app of ``handler`` (a subclass carrying console, auth, tls and cookie): its
+    routes (:func:`route`); any other path or method is the page's files on GET, else a 404,
+    answered by the handler as every answer (its checks first, JSON, the headers)."""
+    routes = [Route(path, _endpoint(handler, name, need, limit), methods=[method])
+              for method, path, name, need, limit in _ROUTES]
+    other = _endpoint(handler, None, None, 0)
+
+    async def no_route(request: Request, _exc: Exception) -> Response:
+        return await other(request)
+    # (Starlette's own 404 and 405, of a path no route has and of a method a route does not take)
+    return _raw_path(Starlette(routes=routes, exception_handlers={404: no_route, 405: no_route}))
