@@ -12,7 +12,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ import numpy as np
 
 from shared.errors import ConfigError, DeltaplanError, shorten
 from shared.names import InvalidName, validate_name
+from shared.tools import Tool, parse_tools
 
 AXES = ("a1", "a2", "a3", "a4", "a5")
 DEFAULT_ROBOT = "rl5_1450.toml"
@@ -39,11 +40,26 @@ class Geometry:
     r5: float
     q0: float
     tool_length: float = 0.0
+    #: the tool selected (``RobotConfig.with_tool``); None: the default tool, ``tool_length``
+    #: along the swivel arm.  A named tool replaces ``tool_length`` (shared/tools.py).
+    tool: Tool | None = None
 
     @property
     def r5_tcp(self) -> float:
-        """Swivel arm length to the TCP: r5 plus the tool length [m]."""
-        return self.r5 + self.tool_length
+        """Distance of the TCP from the A5 axis in the swivel arm's plane [m]: r5 plus the tool
+        length, or the selected tool's ``rho`` (:meth:`shared.tools.Tool.wrist`)."""
+        if self.tool is None:
+            return self.r5 + self.tool_length
+        return self.tool.wrist(self.r5)[0]
+
+    @property
+    def tool_shift(self) -> tuple[float, float]:
+        """``(psi, w)`` of the selected tool (:meth:`shared.tools.Tool.wrist`): the angle [rad]
+        added to q5 and the offset [m] along the A5 axis; (0, 0) for the default tool."""
+        if self.tool is None:
+            return 0.0, 0.0
+        _, psi, w = self.tool.wrist(self.r5)
+        return psi, w
 
 
 @dataclass(frozen=True)
@@ -121,6 +137,27 @@ class RobotConfig:
     cycle: float
     machine: tuple[MachineAxis, ...]
     source: str = ""
+    #: the ``[tool.NAME]`` tables of the file (shared/tools.py); ``with_tool`` selects one
+    tools: tuple[Tool, ...] = ()
+
+    @property
+    def tool(self) -> Tool | None:
+        """The selected tool (None: the default, ``geometry.tool_length``)."""
+        return self.geometry.tool
+
+    def with_tool(self, name: str | None) -> RobotConfig:
+        """This robot with the tool ``name`` of its ``[tool.NAME]`` tables selected (None: the
+        default tool); ConfigError naming the tool and the defined ones for an unknown name."""
+        if name is None:
+            return self if self.geometry.tool is None else replace(self, geometry=replace(self.geometry, tool=None))
+        if self.geometry.tool is not None and self.geometry.tool.name == name:
+            return self
+        for tool in self.tools:
+            if tool.name == name:
+                return replace(self, geometry=replace(self.geometry, tool=tool))
+        known = ", ".join(t.name for t in self.tools) or "none"
+        raise ConfigError(f"tool.{name}", f"unknown tool (the robot config defines: {known}; a tool is a "
+                          "[tool.NAME] table)", name)
 
     # Convenience arrays, shape (5,), for vectorised checks.
     @property
@@ -159,6 +196,7 @@ SCHEMA: dict[str, Any] = {
     "workzone": {"sphere_center": None, "sphere_radius": None, "blocked": [("name", "min", "max")]},
     "plc": ("cycle",),
     "machine": dict.fromkeys(AXES, _MACHINE_KEYS),
+    "tool": None,                     # [tool.NAME] tables of any name: shared.tools.parse_tools
 }
 
 
@@ -278,8 +316,10 @@ def parse_robot(data: dict[str, Any], source: str = "") -> RobotConfig:
     except InvalidName as exc:  # the one name rule (shared.names), as a config error
         raise ConfigError("robot.name", exc.message.split(": ", 1)[1], exc.value) from None
     g = _table(data, "geometry")
+    lengths: dict[str, Any] = {k: _num(g, k, "geometry", positive=True)
+                               for k in ("r0", "l1", "l2", "r3", "r4", "h4", "r5")}
     geometry = Geometry(
-        **{k: _num(g, k, "geometry", positive=True) for k in ("r0", "l1", "l2", "r3", "r4", "h4", "r5")},
+        **lengths,
         q0=_num(g, "q0", "geometry"),
         tool_length=_num(g, "tool_length", "geometry", nonnegative=True, default=0.0),
     )
@@ -336,7 +376,7 @@ def parse_robot(data: dict[str, Any], source: str = "") -> RobotConfig:
                                    coupling=_num(t, "coupling", p, default=0.0)))
     return RobotConfig(name=name, description=str(robot.get("description", "")), geometry=geometry,
                        drives=drives, axes=tuple(axes), tcp=tcp, workzone=workzone, cycle=cycle,
-                       machine=tuple(machine), source=source)
+                       machine=tuple(machine), source=source, tools=parse_tools(data.get("tool", {})))
 
 
 def load_robot(path: str | Path | None = None) -> RobotConfig:

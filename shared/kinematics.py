@@ -195,18 +195,23 @@ def _stack(x, y, z) -> np.ndarray:
 
 
 def _wrist_terms(q45: np.ndarray, r4: float, h4: float, r5: float,
-                 derivs: list[np.ndarray]):
+                 derivs: list[np.ndarray], shift: tuple[float, float] = (0.0, 0.0)):
     """Wrist offset ``W = H - D`` (eq. 2.2) and its time derivatives up to ``len(derivs)``.
 
-    ``q45`` (N, 2); ``derivs``: [dq45, ddq45, dddq45] prefix, each (N, 2).  Returns
-    ``(terms, cos q4, sin q4)``: ``terms`` a list of (x, y, z) component triples, each (N,), for
-    orders 0..len(derivs).
+    ``q45`` (N, 2); ``derivs``: [dq45, ddq45, dddq45] prefix, each (N, 2); ``shift``: a tool's
+    ``(psi, w)`` (``Geometry.tool_shift``, with ``r5`` the tool's ``rho``): q5 + psi in place of
+    q5, and ``w`` [m] constant along the A5 axis.  Returns ``(terms, cos q4, sin q4)``:
+    ``terms`` a list of (x, y, z) component triples, each (N,), for orders 0..len(derivs).
 
     Horizontal part: ``u(t) g(t)`` with ``u = r4 + r5 sin q5`` and ``g = exp(i q4)``; with
     ``a = q4'``: ``g' = i a g``, ``g'' = (i a' - a^2) g``, ``g''' = (i a'' - 3 a a' - i a^3) g``;
-    the product rule gives a complex coefficient (re, im) multiplying g.
+    the product rule gives a complex coefficient (re, im) multiplying g (:func:`_add_sideways`
+    adds the terms of ``i w g``, only for a tool that has a ``w``).
     """
+    psi, w = shift
     q4, q5 = q45[:, 0], q45[:, 1]
+    if psi:
+        q5 = q5 + psi
     c4, s4, c5, s5 = np.cos(q4), np.sin(q4), np.cos(q5), np.sin(q5)
     u = r4 + r5 * s5
     out = [(u * c4, u * s4, -h4 - r5 * c5)]
@@ -231,7 +236,31 @@ def _wrist_terms(q45: np.ndarray, r4: float, h4: float, r5: float,
         re = u3 - 3.0 * a * (u1 * a + u * a1)
         im = 3.0 * (u2 * a + u1 * a1) + u * (a2 - aa * a)
         out.append((*rot(re, im), r5 * (s5 * (b2 - bbb) + 3.0 * c5 * b * b1)))
+    if w:
+        out = _add_sideways(out, w, q45.shape[0], derivs, rot)
     return out, c4, s4
+
+
+def _add_sideways(out: list, w: float, n: int, derivs: list[np.ndarray], rot) -> list:
+    """``out`` (the terms of :func:`_wrist_terms`) with those of ``i w g`` added, ``w`` [m] a
+    constant offset along the A5 axis, ``g = exp(i q4)``, ``a = q4'``: the coefficients of g are
+    ``i w``, ``-a w``, ``-a' w - i a^2 w`` and ``(a^3 - a'') w - 3 i a a' w``."""
+    zero = np.zeros(n)
+    coeffs = [(zero, zero + w)]
+    if len(derivs) >= 1:
+        a = derivs[0][:, 0]
+        coeffs.append((-w * a, zero))
+    if len(derivs) >= 2:
+        a1 = derivs[1][:, 0]
+        coeffs.append((-w * a1, -w * a * a))
+    if len(derivs) >= 3:
+        a2 = derivs[2][:, 0]
+        coeffs.append((w * (a * a * a - a2), -3.0 * w * a * a1))
+    result = []
+    for (x, y, z), (re, im) in zip(out, coeffs):
+        dx, dy = rot(re, im)
+        result.append((x + dx, y + dy, z))
+    return result
 
 
 def _wrist_motion(q45: np.ndarray, derivs: list[np.ndarray], g) -> tuple[bool, tuple | None]:
@@ -244,7 +273,7 @@ def _wrist_motion(q45: np.ndarray, derivs: list[np.ndarray], g) -> tuple[bool, t
     element are bit-identical to the same element of an array); else None."""
     still = not any(d.any() for d in derivs)
     if still and q45.shape[0] and all((q45[:, k] == q45[0, k]).all() for k in range(q45.shape[1])):
-        terms, c4, s4 = _wrist_terms(q45[:1], g.r4, g.h4, g.r5_tcp, [])
+        terms, c4, s4 = _wrist_terms(q45[:1], g.r4, g.h4, g.r5_tcp, [], g.tool_shift)
         return still, (tuple(float(x[0]) for x in terms[0]), float(c4[0]), float(s4[0]))
     return still, None
 
@@ -256,7 +285,7 @@ def _wrist_block(q45: np.ndarray, derivs: list[np.ndarray], wrist: tuple[bool, t
     if fixed is not None:
         W0, c4, s4 = fixed
         return [W0] + [None] * len(derivs), c4, s4
-    terms, c4, s4 = _wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [] if still else derivs)
+    terms, c4, s4 = _wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [] if still else derivs, g.tool_shift)
     return terms + [None] * (len(derivs) + 1 - len(terms)), c4, s4
 
 
@@ -266,7 +295,7 @@ def wrist_offset(q45, robot: RobotConfig) -> np.ndarray:
     """``H - D`` of eq. 2.2 for wrist joints ``q45`` (N, 2) [rad]; returns (N, 3) [m]."""
     g = robot.geometry
     q45 = _array(q45, None, 2, "q45")
-    return _stack(*_wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [])[0][0])
+    return _stack(*_wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [], g.tool_shift)[0][0])
 
 
 def point_e(d, q4, robot: RobotConfig) -> np.ndarray:
@@ -689,7 +718,7 @@ def _fk_block(g, tol, Q, derivs, D, E, tcp, dd_out, tcp_out, unreachable, singul
                 for k in range(3)]
 
     q45 = Q[:, 3:]
-    W, c4, s4 = _wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [d[:, 3:] for d in derivs])
+    W, c4, s4 = _wrist_terms(q45, g.r4, g.h4, g.r5_tcp, [d[:, 3:] for d in derivs], g.tool_shift)
     D[:, 0], D[:, 1], D[:, 2] = Dx, Dy, Dz
     tcp[:, 0], tcp[:, 1], tcp[:, 2] = Dx + W[0][0], Dy + W[0][1], Dz + W[0][2]
     E[:, 0] = Dx + g.r4 * c4
