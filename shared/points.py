@@ -3,7 +3,9 @@
 Columns ``name,x,y,z,rho,arc,q4,q5,v,v_blend`` in m, m, m, m, 0/1, deg, deg, m/s, m/s, plus the
 optional ``v_max,a_max,j_max`` (m/s, m/s^2, m/s^3) that override the TCP limits for the segments
 arriving at that point, and ``frame``: the work-object frame ``x,y,z`` are given in (blank: the
-base frame; shared/frames.py), defined by ``# frame:`` comment lines or a frames file.  A
+base frame; shared/frames.py), defined by ``# frame:`` comment lines or a frames file, and
+``axis_x,axis_y,axis_z``: the direction of the tool's axis (in the point's frame, any length) in
+place of q4 / q5, solved for them by :func:`orient` (shared/tools.py).  A
 comment line ``# limits: v_max=0.05 a_max=0.2 j_max=0.4`` gives the TCP limits the file is meant
 for (:func:`limits_line`; the command line's options win over it, the robot's limits cap both).
 Only ``x,y,z`` are required; a blank cell means "not given".  Inside, q4 / q5 are radians.
@@ -23,13 +25,17 @@ from shared.errors import InputError, PointError, shorten
 from shared.frames import MAX_FRAMES, NAME, Frame, frame_line, merge, resolve
 from shared.schema import Payload, payload
 from shared.settings import TCP_LIMITS, FileLimits, check_robot_limit
+from shared.tools import AxisUnreachable, solve_axis
 
 REQUIRED = ("x", "y", "z")
 #: the longest point name [characters]: a name is shown in every message about its point
 MAX_POINT_NAME = 100
 #: the unit of each column as the file gives it ("" for none); inside, q4 / q5 are rad
 UNITS = {"name": "", "x": "m", "y": "m", "z": "m", "rho": "m", "arc": "0/1", "q4": "deg", "q5": "deg",
-         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "frame": ""}
+         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "frame": "",
+         "axis_x": "", "axis_y": "", "axis_z": ""}
+#: the columns of a tool-axis direction (all three or none; instead of q4 / q5)
+AXIS = ("axis_x", "axis_y", "axis_z")
 
 
 @payload
@@ -39,7 +45,9 @@ class Point(Payload):
     radius [m], arc flag, wrist angles ``q4`` / ``q5`` [rad] (None: not defined here), speeds
     [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``frame`` the name of the
     work-object frame the position is given in (None: the base frame; the segmenter moves the
-    point into the base frame, shared/frames.py), ``row`` the line of the points file (0 when not
+    point into the base frame, shared/frames.py), ``axis_x`` / ``axis_y`` / ``axis_z`` the
+    direction of the tool's axis in that frame (None: not given; instead of q4 / q5, which the
+    segmenter solves from it: :func:`orient`), ``row`` the line of the points file (0 when not
     from a file).  Construction checks the types and that every number
     is finite; the cell rules (signs, q4 with q5, name length) are :func:`check_values`."""
 
@@ -57,12 +65,22 @@ class Point(Payload):
     a_max: float | None = None
     j_max: float | None = None
     frame: str | None = None
+    axis_x: float | None = None
+    axis_y: float | None = None
+    axis_z: float | None = None
     row: int = 0
 
     @property
     def position(self) -> np.ndarray:
         """(3,) [m]"""
         return np.array([self.x, self.y, self.z])
+
+    @property
+    def axis(self) -> np.ndarray | None:
+        """(3,) the tool-axis direction given (not normalised), or None."""
+        if self.axis_x is None or self.axis_y is None or self.axis_z is None:
+            return None
+        return np.array([self.axis_x, self.axis_y, self.axis_z])
 
     @property
     def has_orientation(self) -> bool:
@@ -200,6 +218,11 @@ def points_from_table(table: Table) -> PointTable:
                 raise InputError(f"must be {'positive' if col in ('v_max', 'a_max', 'j_max') else 'non-negative'},"
                                  f" got {value:g}", path=table.path, row=row, column=col, value=value)
             speeds[col] = value
+        axis = [table.cell_float(i, col) for col in AXIS]
+        if any(a is not None for a in axis):
+            _check_axis(axis, q4 is not None,
+                        lambda msg, col, row=row: InputError(msg, path=table.path, row=row, column=col))
+            speeds.update(zip(AXIS, axis))
         frame = table.rows[i][table.header.index("frame")].strip() if "frame" in table.header else ""
         if frame and not NAME.fullmatch(frame):
             raise InputError(f"frame {shorten(frame)!r} is not a frame name (a letter, then letters, digits, _ or -)",
@@ -208,6 +231,20 @@ def points_from_table(table: Table) -> PointTable:
                             q4=None if q4 is None else math.radians(q4),
                             q5=None if q5 is None else math.radians(q5), frame=frame or None, row=row, **speeds))
     return PointTable(tuple(points), table.path, limits_line(table), frame_lines(table))
+
+
+def _check_axis(axis: list[float | None], has_q45: bool, error) -> None:
+    """The rules of a tool-axis direction: all three columns or none, not with q4 / q5, not the
+    zero vector; ``error(message, column)`` makes the exception to raise."""
+    missing = [c for c, a in zip(AXIS, axis) if a is None]
+    if missing:
+        raise error("axis_x, axis_y and axis_z give the tool's axis direction together: give all three or none",
+                    missing[0])
+    if has_q45:
+        raise error("give the orientation either as q4, q5 or as the tool axis axis_x, axis_y, axis_z, not both",
+                    "axis_x")
+    if not any(axis):
+        raise error("the tool axis (0, 0, 0) is not a direction", "axis_x")
 
 
 def frame_lines(table: Table) -> tuple[Frame, ...]:
@@ -237,7 +274,7 @@ def check_values(table: PointTable) -> PointTable:
         if len(p.name) > MAX_POINT_NAME:
             raise PointError(p.name, f"name longer than {MAX_POINT_NAME} characters ({len(p.name)})",
                              field="name", index=i)
-        for col in ("x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"):
+        for col in ("x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max", *AXIS):
             value = getattr(p, col)
             if value is None and col not in REQUIRED:
                 continue
@@ -253,6 +290,10 @@ def check_values(table: PointTable) -> PointTable:
         if (p.q4 is None) != (p.q5 is None):
             raise PointError(p.name, "q4 and q5 define the orientation together: give both or neither",
                              field="q5" if p.q5 is None else "q4", index=i)
+        axis = [getattr(p, c) for c in AXIS]
+        if any(a is not None for a in axis):
+            _check_axis(axis, p.q4 is not None,
+                        lambda msg, col, p=p, i=i: PointError(p.name, msg, field=col, index=i))
         if p.frame is not None and not NAME.fullmatch(p.frame):
             raise PointError(p.name, f"{shorten(p.frame)!r} is not a frame name", field="frame", value=p.frame,
                              index=i)
@@ -271,9 +312,49 @@ def in_base(table: PointTable) -> PointTable:
     pts = table.points
     moved = resolve([p.frame for p in pts], np.array([[p.x, p.y, p.z] for p in pts]), table.frames,
                     [p.name for p in pts])
-    out = tuple(p if p.frame is None else replace(p, x=float(b[0]), y=float(b[1]), z=float(b[2]), frame=None)
+    by_name = {f.name: f for f in table.frames}
+    out = tuple(p if p.frame is None else _axis_in_base(replace(p, x=float(b[0]), y=float(b[1]), z=float(b[2]),
+                                                                frame=None), p.frame, by_name)
                 for p, b in zip(pts, moved))
     return PointTable(out, table.source, table.limits, table.frames)
+
+
+def _axis_in_base(p: Point, name: str, frames: dict[str, Frame]) -> Point:
+    """``p`` with its tool axis turned from the frame ``name`` into the base frame (``p`` itself
+    when it has none, or the frame is the base)."""
+    axis, frame = p.axis, frames.get(name)
+    if axis is None or frame is None:
+        return p
+    ax, ay, az = (float(a) for a in frame.matrix @ axis)
+    return replace(p, axis_x=ax, axis_y=ay, axis_z=az)
+
+
+def orient(table: PointTable, robot: RobotConfig) -> PointTable:
+    """The table with every tool-axis direction (base frame: after :func:`in_base`) replaced by
+    the wrist angles q4 / q5 that turn the robot's selected tool to it
+    (:func:`shared.tools.solve_axis`, within the A4 and A5 position ranges; of two solutions the
+    one nearest the previous point's orientation, the first point's reference being (0, 0)).
+    PointError naming the point, field ``axis_x``, when no q4 / q5 reaches the direction."""
+    if all(p.axis is None for p in table.points):
+        return table
+    q4_range, q5_range = robot.axes[3].position, robot.axes[4].position
+    ref = (0.0, 0.0)
+    out = []
+    for i, p in enumerate(table.points):
+        axis = p.axis
+        if axis is not None:
+            try:
+                q4, q5 = solve_axis(axis, robot.tool, q4_range, q5_range, ref)
+            except AxisUnreachable as exc:
+                tool = f"tool {robot.tool.name}" if robot.tool is not None else "the default tool"
+                raise PointError(p.name, f"no q4 / q5 turns {tool} to the axis "
+                                 f"({', '.join(f'{a:g}' for a in axis)}): {exc}", field="axis_x",
+                                 value=tuple(float(a) for a in axis), index=i) from None
+            p = replace(p, q4=q4, q5=q5, axis_x=None, axis_y=None, axis_z=None)
+        if p.orientation is not None:
+            ref = p.orientation
+        out.append(p)
+    return PointTable(tuple(out), table.source, table.limits, table.frames)
 
 
 def check_robot_limits(table: PointTable, robot: RobotConfig) -> PointTable:

@@ -25,7 +25,7 @@ from shared import geometry as geo
 from shared.config import RobotConfig
 from shared.errors import GeometryError, PointError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
-from shared.points import Point, PointTable, check_robot_limits, in_base
+from shared.points import Point, PointTable, check_robot_limits, in_base, orient
 from shared.segments import Keyframe, Segment, SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
 
@@ -152,7 +152,9 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     # a limit not given takes the points file's limits line, then the robot's; above the
     # robot's is refused
     settings = settings.with_file_limits(points.limits).resolve(robot)
+    robot = robot.with_tool(settings.tool)     # the points are the TCP of this tool (shared/tools.py)
     points = in_base(points)                   # work-object frames: every position in the base frame
+    points = orient(points, robot)             # tool-axis directions: q4 / q5
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
     check_points(len(points), leaves_speeds_blank(points.points))
     validate(points)

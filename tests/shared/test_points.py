@@ -1,4 +1,5 @@
 import math
+import re
 
 import pytest
 
@@ -72,3 +73,38 @@ def test_a_plan_request_carries_the_points_and_settings_records_themselves():
     with pytest.raises(DecodeError) as info:
         PlanRequest.from_msgpack(msgpack.packb(raw))
     assert info.value.field == "settings.v_max" and "--v-max must be a positive number" in str(info.value)
+
+
+# --------------------------------------------------------------------------- tool-axis columns
+
+def test_tool_axis_columns_read_and_are_turned_by_the_points_frame():
+    from shared.points import in_base
+    table = parse_points("# frame: plate origin=0,0,-1.3 rpy=0,0,90\n"
+                         "name,x,y,z,q4,q5,frame,axis_x,axis_y,axis_z\n"
+                         "A,0,0,-1.3,0,0,,,,\n"
+                         "B,0.1,0,0,,,plate,1,0,-1\n")
+    b = table.points[1]
+    assert (b.axis_x, b.axis_y, b.axis_z) == (1.0, 0.0, -1.0) and b.orientation is None
+    moved = in_base(table).points[1]
+    assert (moved.axis_x, moved.axis_y, moved.axis_z) == pytest.approx((0.0, 1.0, -1.0), abs=1e-15)
+    assert (moved.x, moved.y, moved.z) == pytest.approx((0.0, 0.1, -1.3), abs=1e-15)
+
+
+@pytest.mark.parametrize("header, cells, column, words", [
+    ("axis_x,axis_y", "1,0", "axis_z", "give all three or none"),
+    ("q4,q5,axis_x,axis_y,axis_z", "0,0,1,0,0", "axis_x", "either as q4, q5 or as the tool axis"),
+    ("axis_x,axis_y,axis_z", "0,0,0", "axis_x", "(0, 0, 0) is not a direction"),
+])
+def test_bad_tool_axis_cells_name_row_and_column(header, cells, column, words):
+    with pytest.raises(InputError, match=rf"row 2, column '{column}': .*{re.escape(words)}"):
+        parse_points(f"x,y,z,{header}\n0,0,-1.3,{cells}\n", "p.csv")
+
+
+def test_the_axis_rules_hold_for_points_of_a_message():
+    from shared.errors import PointError
+    from shared.points import Point, PointTable, check_values
+    with pytest.raises(PointError, match=r"point B, field axis_z: .*give all three or none"):
+        check_values(PointTable((Point(name="B", x=0.0, y=0.0, z=-1.3, axis_x=1.0, axis_y=0.0),)))
+    with pytest.raises(PointError, match=r"point B, field axis_x: .*either as q4, q5 or as the tool axis"):
+        check_values(PointTable((Point(name="B", x=0.0, y=0.0, z=-1.3, q4=0.0, q5=0.0, axis_x=1.0, axis_y=0.0,
+                                       axis_z=0.0),)))
