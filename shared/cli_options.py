@@ -33,9 +33,18 @@ def add_robot_option(parser: Adder, help: str | None = None) -> None:
 
 
 def robot_from_args(args: argparse.Namespace) -> RobotConfig:
-    """The robot of ``--robot`` (the default robot without one)."""
+    """The robot of ``--robot`` (the default robot without one), with the tool of ``--tool``
+    selected where the command has that option (ConfigError, exit 2, for an unknown tool)."""
     from shared.config import load_robot
-    return load_robot(getattr(args, "robot", None))
+    return load_robot(getattr(args, "robot", None)).with_tool(getattr(args, "tool", None))
+
+
+def add_tool_option(parser: Adder) -> None:
+    """``--tool NAME``: the robot config's ``[tool.NAME]`` tool whose TCP the positions are;
+    default the geometry's ``tool_length`` along the swivel arm (shared/tools.py)."""
+    parser.add_argument("--tool", metavar="NAME", default=None,
+                        help="the robot config's [tool.NAME] tool whose TCP the positions are (default: "
+                             "geometry.tool_length along the swivel arm)")
 
 
 def add_out_option(parser: Adder, *, metavar: str, help: str, **kwargs: Any) -> None:

@@ -123,6 +123,7 @@ def _root_samples(report: Report, task: TcpTrajectory) -> np.ndarray:
 def reach_fix(points: PointTable, task: TcpTrajectory, report: Report, robot: RobotConfig) -> ReachFix | None:
     """What to move for the report's root cause (None when it is a derivative limit or no pose
     in the zone is near): the point nearest to the stretch, one outside the zone first."""
+    robot = robot.with_tool(task.tool)
     idx = _root_samples(report, task)
     if not idx.size or not points.points:
         return None

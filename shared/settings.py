@@ -83,7 +83,8 @@ class PlanSettings(Payload):
     speeds and limits and fail instead of lowering them.  ``path_limits``: a_max / j_max (and the
     points' a / j) bound the motion along the path only, as in the thesis; the robot's own TCP
     and joint limits still bound the whole vector.  ``fastest``: accepted for compatibility, a
-    no-op (what ``--fastest`` did is the default)."""
+    no-op (what ``--fastest`` did is the default).  ``tool``: the name of the robot's tool whose
+    TCP the points are for (None: the default tool)."""
 
     v_max: float | None = None
     a_max: float | None = None
@@ -92,6 +93,9 @@ class PlanSettings(Payload):
     fastest: bool = False
     strict: bool = False
     path_limits: bool = False
+    #: the robot config's tool (a ``[tool.NAME]`` table) whose TCP the points are for; None:
+    #: the default tool (``geometry.tool_length``); shared/tools.py
+    tool: str | None = None
 
     def __post_init__(self) -> None:
         names = ("v_max", "a_max", "j_max", "cycle")

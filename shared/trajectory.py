@@ -102,7 +102,8 @@ class TcpTrajectory(Message):
     duration), non-negative; time_optimal_bound: the least time along the same path without a
     jerk limit [s] (None: not computed), non-negative; adjustments: what the planner lowered
     (``Adjustment``); limits: their meaning (``LimitsMeaning``); strict: ``--strict`` was asked
-    (every adjustment is then a refusal and the trajectory keeps the given values).
+    (every adjustment is then a refusal and the trajectory keeps the given values); tool: the
+    robot's tool whose TCP ``pos`` is (None: the default tool; shared/tools.py).
     """
 
     t: Annotated[np.ndarray, Array("<f8", ("N",))]
@@ -122,6 +123,7 @@ class TcpTrajectory(Message):
     adjustments: list[Adjustment] = field(default_factory=list)
     limits: LimitsMeaning = LimitsMeaning.VECTOR
     strict: bool = False
+    tool: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -82,7 +82,8 @@ def _norm3(x: np.ndarray) -> np.ndarray:
 
 
 def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Report]:
-    """IK of every sample, every check, machine coordinates."""
+    """IK of every sample (of the TCP of the task's tool), every check, machine coordinates."""
+    robot = robot.with_tool(task.tool)
     t = task.t
     ik = kin.inverse(task.pos, task.q45, robot, vel=task.vel, dq45=task.dq45, acc=task.acc, ddq45=task.ddq45,
                      jerk=task.jerk, dddq45=task.dddq45, strict=False)

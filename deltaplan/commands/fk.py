@@ -1,10 +1,12 @@
-"""``deltaplan fk IN.csv -o OUT.csv [--robot FILE]``: forward kinematics of a joint table.
+"""``deltaplan fk IN.csv -o OUT.csv [--robot FILE] [--tool NAME]``: forward kinematics of a joint table.
 
 IN has columns q1..q5 [rad], optionally dq1..dq5 [rad/s] and ddq1..ddq5 [rad/s^2] (each group
 all or none; ddq needs dq).  OUT has every input column unchanged (unknown ones passed through
 as text) plus the TCP x, y, z [m] and, where given, vx, vy, vz [m/s] and ax, ay, az [m/s^2].
 A computed column that is already in IN (e.g. ``x`` of a file written by ``deltaplan ik``) is
-replaced in place.  Floats are written round-trip exact.
+replaced in place.  Floats are written round-trip exact.  With ``--tool`` the TCP is that tool's
+(a ``[tool.NAME]`` table of the robot config) and OUT also has its axis direction axis_x,
+axis_y, axis_z (unit, base frame; the points file's columns).
 
 Also holds the table helpers that ``deltaplan ik`` shares.
 """
@@ -14,15 +16,18 @@ import argparse
 
 import numpy as np
 
-from shared.cli_options import add_out_option, add_robot_option, robot_from_args
+from shared.cli_options import add_out_option, add_robot_option, add_tool_option, robot_from_args
 from shared.csvio import Table, read_table, write_table
 from shared.errors import InputError, KinematicsError
 from shared.kinematics import forward
 from shared.plural import plural
+from shared.tools import tool_axes
 
 JOINTS = ("q1", "q2", "q3", "q4", "q5")
 GROUPS = (JOINTS, tuple(f"d{c}" for c in JOINTS), tuple(f"dd{c}" for c in JOINTS))
 OUT_GROUPS = (("x", "y", "z"), ("vx", "vy", "vz"), ("ax", "ay", "az"))
+#: the columns of the tool's axis direction (with --tool)
+TOOL_AXIS = ("axis_x", "axis_y", "axis_z")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", metavar="IN.csv", help="joint table (rad, rad/s, rad/s^2)")
     add_out_option(p, metavar="OUT.csv", required=True, help="table to write")
     add_robot_option(p)
+    add_tool_option(p)
     p.set_defaults(func=run)
 
 
@@ -111,5 +117,8 @@ def run(args: argparse.Namespace) -> int:
     for names, arr in zip(OUT_GROUPS, (res.tcp, res.tcp_vel, res.tcp_acc)):
         if arr is not None:
             computed.update({c: arr[:, j] for j, c in enumerate(names)})
+    if robot.tool is not None:
+        axes = tool_axes(groups[0][:, 3:], robot.tool)
+        computed.update({c: axes[:, j] for j, c in enumerate(TOOL_AXIS)})
     print(f"fk: {write_result(table, args.out, computed)}")
     return 0

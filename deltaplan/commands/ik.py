@@ -1,11 +1,12 @@
-"""``deltaplan ik IN.csv -o OUT.csv [--robot FILE]``: inverse kinematics of a TCP table.
+"""``deltaplan ik IN.csv -o OUT.csv [--robot FILE] [--tool NAME]``: inverse kinematics of a TCP table.
 
 IN has columns x, y, z [m], q4, q5 [rad], optionally vx, vy, vz [m/s] with dq4, dq5 [rad/s] and
 ax, ay, az [m/s^2] with ddq4, ddq5 [rad/s^2] (each group all or none; acceleration needs
 velocity).  OUT has every input column unchanged (unknown ones passed through as text) plus
 q1, q2, q3 [rad] and, where given, dq1..dq3 [rad/s] and ddq1..ddq3 [rad/s^2].  A computed
 column that is already in IN is replaced in place.  Floats are written round-trip exact.  An
-unreachable or singular row is an error naming its line.
+unreachable or singular row is an error naming its line.  With ``--tool`` x, y, z are the TCP
+of that tool (a ``[tool.NAME]`` table of the robot config).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.cli_options import add_out_option, add_robot_option, robot_from_args
+from shared.cli_options import add_out_option, add_robot_option, add_tool_option, robot_from_args
 from shared.csvio import read_table
 from shared.errors import KinematicsError
 from shared.kinematics import inverse
@@ -31,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", metavar="IN.csv", help="TCP table (m, rad; m/s, rad/s; m/s^2, rad/s^2)")
     add_out_option(p, metavar="OUT.csv", required=True, help="table to write")
     add_robot_option(p)
+    add_tool_option(p)
     p.set_defaults(func=run)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 from shared.checks import Cause, cause_of
-from shared.cli_options import add_out_option, add_robot_option, robot_from_args
+from shared.cli_options import add_out_option, add_robot_option, add_tool_option, robot_from_args
 from shared.config import RobotConfig
 from shared.plan_files import summary, write_plan
 from shared.points import PointTable, check_robot_limits, read_points
@@ -21,6 +21,7 @@ def add_plan_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("points", metavar="POINTS.csv", help="points file (name,x,y,z,rho,arc,q4,q5,v,v_blend)")
     add_out_option(p, metavar="OUTDIR", required=True, help="folder for the output files")
     add_robot_option(p)
+    add_tool_option(p)
     p.add_argument("--v-max", type=float, metavar="V",
                    help="TCP velocity limit [m/s] (default: the points file's limits line, else the robot's)")
     p.add_argument("--a-max", type=float, metavar="A",
@@ -50,7 +51,8 @@ def settings_from_args(args: argparse.Namespace, points: PointTable | None = Non
     (:class:`LimitError`, exit 2, naming the robot file's value)."""
     settings = PlanSettings(v_max=args.v_max, a_max=args.a_max, j_max=args.j_max, cycle=args.cycle,
                             strict=bool(getattr(args, "strict", False)),
-                            path_limits=bool(getattr(args, "path_limits", False)))
+                            path_limits=bool(getattr(args, "path_limits", False)),
+                            tool=getattr(args, "tool", None))
     if robot is not None:
         settings.check_robot(robot)
         if points is not None:

@@ -219,6 +219,7 @@ def time_scale(plan: SegmentPlan, robot: RobotConfig, *, laws: dict[int, Any] | 
     (:func:`check_limits`).  The bound is computed in a worker thread while the samples are
     made (:func:`shared.worker.beside`): the same numbers; an error of the sampling comes first, as before."""
     check_limits(plan)
+    robot = robot.with_tool(plan.settings.tool)     # the TCP is the tool's (shared/tools.py)
     cycle = float(plan.settings.resolved("cycle"))
     pending = beside(time_optimal_bound, plan, robot) if bound else None
     try:
@@ -281,4 +282,4 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
     lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
     return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
                          q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
-                         duration=duration, time_optimal_bound=lower)
+                         duration=duration, time_optimal_bound=lower, tool=plan.settings.tool)
