@@ -14,7 +14,8 @@ from typing import Any
 
 from shared import names
 from shared.errors import InputError, shorten
-from shared.points import COLUMNS, LIMITS_LINE, PointTable, parse_points, read_points
+from shared.frames import Frame, frame_line, merge
+from shared.points import COLUMNS, LIMITS_LINE, MoveKind, PointTable, parse_points, read_points
 from shared.settings import PlanSettings
 
 from services.console.json_body import ApiError, json_type
@@ -117,7 +118,7 @@ def _cell(value: Any) -> str:
 
 def rows_to_csv(rows: Iterable[dict[str, Any]]) -> str:
     """The points CSV of table rows (dicts keyed by column; missing = blank).  The columns after
-    the first ten (the limit overrides, ``frame``) are written only when some row uses them, the
+    the first ten (the limit overrides, ``frame``, ``move``) are written only when some row uses them, the
     limit columns together."""
     rows = check_rows(list(rows))
     used = {c for c in FIELDS[len(BASE_FIELDS):] if any(_cell(r.get(c)) for r in rows)}
@@ -160,7 +161,8 @@ def _num_text(x: float | None, digits: int = 10) -> str:
 
 
 def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
-    """Table rows (text cells, q4 / q5 in degrees, arc as bool) of a points table."""
+    """Table rows (text cells, q4 / q5 in degrees, arc as bool, ``move`` blank but for a
+    ``ptp`` move: ``circ`` is the arc flag) of a points table."""
     out = []
     for p in table.points:
         out.append({
@@ -169,7 +171,8 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
             "q4": _num_text(None if p.q4 is None else math.degrees(p.q4)),
             "q5": _num_text(None if p.q5 is None else math.degrees(p.q5)),
             "v": _num_text(p.v), "v_blend": _num_text(p.v_blend), "v_max": _num_text(p.v_max),
-            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max), "frame": p.frame or ""})
+            "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max), "frame": p.frame or "",
+            "move": "ptp" if p.move == MoveKind.PTP else ""})
     return out
 
 
@@ -198,14 +201,57 @@ def limits_json(table: PointTable) -> dict[str, str] | None:
     return {k: _num_text(getattr(lim, k)) for k in LIMIT_FIELDS}
 
 
+#: the longest frames text a request may carry [characters]: MAX_FRAMES lines of a few hundred
+MAX_FRAMES_TEXT = 32_768
+
+
+def frames_from_json(value: Any) -> tuple[Frame, ...]:
+    """The work-object frames of a request's ``frames`` field: text, one frame a line as a points
+    file's frame line without its ``# frame:`` (``NAME origin=X,Y,Z rpy=RX,RY,RZ``: m, deg; the
+    prefix is accepted too), blank lines skipped; None or "" none.  ApiError 400 for a non-text
+    value or one over MAX_FRAMES_TEXT; InputError naming the line (``row``) for a bad frame, a
+    name defined twice or more than MAX_FRAMES."""
+    if value is None or value == "":
+        return ()
+    if not isinstance(value, str):
+        raise ApiError(400, f"frames: must be text, not {json_type(value)}", field="frames", kind="input")
+    if len(value) > MAX_FRAMES_TEXT:
+        raise ApiError(400, f"frames: over {MAX_FRAMES_TEXT} characters", field="frames", kind="input")
+    found: list[Frame] = []
+    for row, line in enumerate(value.splitlines(), start=1):
+        text = line.strip()
+        if not text:
+            continue
+        frame = frame_line(text if text.startswith("#") else f"# frame: {text}", path="frames", row=row)
+        if frame is None:
+            raise InputError("not a frame line (NAME origin=X,Y,Z rpy=RX,RY,RZ)", path="frames", row=row)
+        found.append(frame)
+    try:
+        return merge(found)
+    except InputError as exc:
+        raise InputError(str(exc), path="frames") from None
+
+
+def frames_text(table: PointTable) -> str:
+    """The table's frames as the console's frames field shows them, one a line (the inverse of
+    :func:`frames_from_json`, to the precision of a points file's frame line)."""
+    return "\n".join(f.line().removeprefix("# frame: ") for f in table.frames)
+
+
+def frames_comment(frames: tuple[Frame, ...]) -> str:
+    """The ``# frame:`` lines of ``frames`` for an exported points file ("" for none)."""
+    return "".join(f.line() + "\n" for f in frames)
+
+
 def parse_csv_file(text: Any, filename: str = "points.csv") -> dict[str, Any]:
-    """``{"points": rows, "settings": limits_json}`` of an imported points file."""
+    """``{"points": rows, "settings": limits_json, "frames": frames_text}`` of an imported points
+    file."""
     if not isinstance(text, str):
         raise ApiError(400, "csv: must be the text of the file")
     if text.startswith("\ufeff"):
         text = text[1:]
     table = parse_points(text, filename or "points.csv")
-    return {"points": rows_from_table(table), "settings": limits_json(table)}
+    return {"points": rows_from_table(table), "settings": limits_json(table), "frames": frames_text(table)}
 
 
 def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
@@ -220,14 +266,15 @@ def list_examples(root: Path = EXAMPLES) -> list[dict[str, str]]:
 
 def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
     """One shipped example as the table and the settings fields load it: ``{"name", "points",
-    "settings"}``; its limits line fills the limit fields (blank: the robot's)."""
+    "settings", "frames"}``; its limits line fills the limit fields (blank: the robot's), its
+    frame lines the frames field."""
     path = root / f"{name}.csv"
     if not names.is_valid_name(name) or not path.is_file():
         raise ApiError(404, f"no example {shorten(name)!r}: choose one of "
                             f"{', '.join(e['name'] for e in list_examples(root)) or 'none (no examples folder)'}")
     table = read_points(path)
     return {"name": name, "points": rows_from_table(table),
-            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, "")}
+            "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, ""), "frames": frames_text(table)}
 
 
 def settings_from_json(data: Any) -> PlanSettings:

@@ -1,8 +1,10 @@
 """The timescaler: segments -> the TCP trajectory sampled at the PLC cycle.
 
 Motion laws: S-curves on lines (boundary speeds from the segmenter) and arcs (rest to rest), the
-quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations.  The
-wrist is interpolated between the points that define it (``services.timescaler.wrist``).
+quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations, one
+normalised S-curve for all five axes on joint moves (``services.timescaler.ptp``; the TCP
+samples are the FK of the joint samples).  The wrist is interpolated between the points that
+define it (``services.timescaler.wrist``); over a joint move it follows the move's own profile.
 
 Sampling with overrun carry (thesis 3.4): the samples are the continuous piecewise trajectory
 evaluated at t_k = k * cycle, k = 0..K, with K = ceil(duration / cycle); the last sample, at or
@@ -19,12 +21,14 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
+from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import Segment, SegmentKind, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
 
 from services.timescaler.bound import time_optimal_bound
+from services.timescaler.ptp import ptp_law
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
 from services.timescaler.wrist import WristSpan, wrist_profile
@@ -63,6 +67,9 @@ def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, 
             raise ValueError(f"reorientation {seg.name} has no q_from / q_to")
         prof = wrist_profile(seg.q_to[0] - seg.q_from[0], seg.q_to[1] - seg.q_from[1], robot, seg.name)
         return None, 0.0 if prof is None else prof.duration
+    if seg.kind == SegmentKind.PTP:
+        law = ptp_law(seg, robot)
+        return law, law.duration
     raise ValueError(f"unknown segment kind {seg.kind!r}")
 
 
@@ -73,20 +80,28 @@ def time_segments(plan: SegmentPlan, robot: RobotConfig,
     out = []
     t = 0.0
     for seg in plan.segments:
-        try:
-            if laws is not None and seg.index in laws:
-                law = laws[seg.index]
-                duration = law.duration
-            else:
-                law, duration = _law(seg, robot)
-        except SegmentError as exc:
-            if exc.index is not None:
-                raise
-            raise SegmentError(exc.segment, exc.message.split(": ", 1)[-1] + _speed_hint(seg, plan),
-                               value=exc.value, limit=exc.limit, index=seg.index) from None
-        out.append(TimedSegment(seg, law, t, duration))
-        t += duration
+        timed = time_segment(seg, plan, robot, t, laws)
+        out.append(timed)
+        t += timed.duration
     return tuple(out)
+
+
+def time_segment(seg: Segment, plan: SegmentPlan, robot: RobotConfig, t_start: float,
+                 laws: dict[int, Any] | None = None) -> TimedSegment:
+    """Motion law of one segment of ``plan``, starting at ``t_start`` [s] (:func:`time_segments`
+    for one; raises SegmentError naming it)."""
+    try:
+        if laws is not None and seg.index in laws:
+            law = laws[seg.index]
+            duration = law.duration
+        else:
+            law, duration = _law(seg, robot)
+    except SegmentError as exc:
+        if exc.index is not None:
+            raise
+        raise SegmentError(exc.segment, exc.message.split(": ", 1)[-1] + _speed_hint(seg, plan),
+                           value=exc.value, limit=exc.limit, index=seg.index) from None
+    return TimedSegment(seg, law, t_start, duration)
 
 
 def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
@@ -124,8 +139,10 @@ def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int,
 
 
 def wrist_spans(timed: tuple[TimedSegment, ...], plan: SegmentPlan, robot: RobotConfig) -> tuple[WristSpan, ...]:
-    """The wrist motion between consecutive keyframes."""
+    """The wrist motion between consecutive keyframes; over a joint move (whose two ends are
+    keyframes) the move's own profile, so q4 and q5 stay on the move's line in joint space."""
     times = point_times(timed, plan)
+    ptp = {ts.segment.point: ts for ts in timed if ts.segment.kind == SegmentKind.PTP}
     spans = []
     for ka, kb in zip(plan.keyframes, plan.keyframes[1:]):
         for k in (ka, kb):
@@ -133,6 +150,10 @@ def wrist_spans(timed: tuple[TimedSegment, ...], plan: SegmentPlan, robot: Robot
                 name = plan.point_names[k.point]
                 raise PointError(name, "the orientation cannot be defined at the middle point of an arc; "
                                  "define it at the arc's end points", field="q4", index=k.point)
+        move = ptp.get(kb.point)
+        if move is not None and ka.point == kb.point - 1 and isinstance(move.law, SCurve):
+            spans.append(WristSpan(move.t_start, move.t_end, (ka.q4, ka.q5), (kb.q4, kb.q5), move.law))
+            continue
         dq4, dq5 = kb.q4 - ka.q4, kb.q5 - ka.q5
         label = f"wrist {plan.point_names[ka.point]}-{plan.point_names[kb.point]}"
         spans.append(WristSpan(times[ka.point], times[kb.point], (ka.q4, ka.q5), (kb.q4, kb.q5),
@@ -155,7 +176,8 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
-                      s.kind == SegmentKind.ARC or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
+                      s.kind in (SegmentKind.ARC, SegmentKind.PTP)
+                      or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)
@@ -237,8 +259,33 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
     duration = timed[-1].t_end if timed else 0.0
     _check_samples(timed, duration, cycle)
     k_last = max(0, math.ceil(duration / cycle - 1e-9))
+    t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = sample_range(timed, spans, cycle, 0, k_last + 1, robot)
+    _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
+                                    ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
+                                    ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
+    infos = [SegmentInfo(index=ts.segment.index, name=ts.segment.name, kind=ts.segment.kind, t_start=ts.t_start,
+                         t_end=ts.t_end, length=ts.segment.length, v_max=ts.segment.v_max, a_max=ts.segment.a_max,
+                         j_max=ts.segment.j_max, v_start=ts.segment.v_start, v_end=ts.segment.v_end,
+                         v_mid=ts.segment.v_mid)
+             for ts in timed]
+    lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
+    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+                         q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
+                         duration=duration, time_optimal_bound=lower, tool=plan.settings.tool)
+
+
+def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], cycle: float, k0: int,
+                 n: int, robot: RobotConfig) -> tuple[np.ndarray, ...]:
+    """The ``n`` samples t_k = k * cycle, k = k0 .. k0 + n - 1, of the piecewise trajectory of
+    ``timed`` and the wrist ``spans``: (t (n,), segment (n,) int index into ``timed``, pos, vel,
+    acc, jerk (n, 3), q45, dq45, ddq45, dddq45 (n, 2)).  Each sample belongs to the last segment
+    (and span) starting at or before it, clipped to the ones given; so ``timed`` / ``spans`` may
+    be any run of the whole plan's that starts at or before t_k0 and reaches past the last
+    sample (or to the end): the numbers are those of the whole plan's samples (the windowed
+    planner, ``services.timescaler.windows``, samples its windows so).  No spans: the wrist
+    stays at 0."""
     # in place where possible: every fresh array of N samples costs its pages' faults
-    t = np.arange(k_last + 1, dtype=float)
+    t = np.arange(k0, k0 + n, dtype=float)
     t *= cycle
     n = t.shape[0]
     starts = np.array([ts.t_start for ts in timed])
@@ -260,6 +307,13 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
         local = np.clip(t[sl] - ts.t_start, 0.0, ts.duration)
         assert ts.law is not None  # only a reorientation has no law
         s, sd, sdd, sddd = ts.law.evaluate(local)
+        if isinstance(seg.geometry, JointMove):
+            # the FK of the joint samples (the wrist's own samples come from its span, the
+            # move's profile: the same numbers as the move's q4, q5)
+            tcp, _, _ = seg.geometry.motion(s, sd, sdd, sddd, robot)
+            for o, x in zip((pos, vel, acc, jerk), tcp):
+                o[sl] = x
+            continue
         seg.geometry.motion(s, sd, sdd, sddd, out=(pos[sl], vel[sl], acc[sl], jerk[sl]))
     # likewise the spans cover every sample when there are any
     q45, dq45, ddq45, dddq45 = (np.empty((n, 2)) if spans else np.zeros((n, 2)) for _ in range(4))
@@ -271,15 +325,4 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
             sl = slice(int(span_edges[k]), int(span_edges[k + 1]))
             if sl.start != sl.stop:
                 sp.evaluate(t[sl], out=(q45[sl], dq45[sl], ddq45[sl], dddq45[sl]))
-    _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
-                                    ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
-                                    ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
-    infos = [SegmentInfo(index=ts.segment.index, name=ts.segment.name, kind=ts.segment.kind, t_start=ts.t_start,
-                         t_end=ts.t_end, length=ts.segment.length, v_max=ts.segment.v_max, a_max=ts.segment.a_max,
-                         j_max=ts.segment.j_max, v_start=ts.segment.v_start, v_end=ts.segment.v_end,
-                         v_mid=ts.segment.v_mid)
-             for ts in timed]
-    lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
-    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
-                         q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
-                         duration=duration, time_optimal_bound=lower, tool=plan.settings.tool)
+    return t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45

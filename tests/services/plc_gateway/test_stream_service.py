@@ -1,0 +1,136 @@
+"""The gateway in streaming mode end to end: a Zenoh router, the planning stages and the gateway
+(``--stream``) as processes; the simulated PLC (ideal axes, 4x faster than real time) on this
+test's event loop, and the recorder.  Upload stages the run without touching the PLC; Execute
+streams it through a ring smaller than the program, with progress, trace and deviation as in a
+batch run, recorded as one; the PLC executes exactly the planned setpoints."""
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+
+from shared import bus
+from shared.client import submit_points
+from shared.machine import to_machine
+from shared.mcap_io import read_recording
+from shared.messages import Abort, Execute, Progress, Status, Trace
+from shared.plc_interface import PlcState, StreamState
+
+from deltaplan.execution import ExecutionError, execute, upload
+from services.plc_sim.server import PlcSimServer
+from tests.conftest import Spawner, start_router
+from tests.services.plc_gateway.helpers import ROBOT, fresh, sim_config
+from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS, Collector, _warm_up
+
+SCALE = 4.0          # the PLC at 20x underran under a load average of 21 (2 cores)
+
+
+@pytest.fixture(scope="module")
+def stream_stack(ua, tmp_path_factory):
+    spawner = Spawner()
+    recordings = tmp_path_factory.mktemp("recordings")
+    t0 = time.monotonic()
+    sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    try:
+        ua.run(sim.start())
+        endpoint, _router = start_router(spawner)
+        for stage in ("segmenter", "timescaler", "kinematics"):
+            spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
+        spawner.python("-m", "services.recorder", "--endpoint", endpoint, "--recordings",
+                       str(recordings), name="recorder")
+        gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
+                            sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
+                            name="plc_gateway")
+        with bus.open_session(endpoint) as session:
+            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway",
+                                           "recorder"], timeout=20)
+            gw.wait_line(r"connected to the PLC", timeout=10)
+            _warm_up(session)
+            yield session, sim, recordings
+    finally:
+        spawner.close()
+        ua.run(sim.stop())
+
+
+def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
+    session, sim, recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    n = len(res.joint.t)
+    assert n > sim.model.p.stream_capacity              # it could not be held at once
+    col = Collector(session, res.run)
+    try:
+        up = upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+        assert "staged for streaming in windows of 250" in up.status.detail
+        assert sim.state == PlcState.Idle                  # nothing went to the PLC yet
+        ex = execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
+        col.wait_state("done")
+    finally:
+        col.close()
+    assert sim.state == PlcState.Done and sim.model.stream_state == StreamState.Ended
+    executing = [m.detail for m in col.of("status", Status) if m.state == "executing"]
+    assert any("samples ahead" in d for d in executing)
+    assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
+    idx = [p.index for p in col.of("progress", Progress)]
+    assert len(idx) >= 20 and idx == sorted(idx) and idx[-1] == n - 1
+    # ideal axes: the trace is what the PLC commanded, the planned setpoints
+    m_actual, _ = to_machine(ex.trace.positions, ROBOT)
+    assert ex.trace.positions.shape == (n, 5)
+    np.testing.assert_allclose(m_actual, res.joint.m, rtol=0, atol=1e-9)
+    assert ex.deviation.max < 1e-6
+    # the recording holds the streamed run as a batch one: its trace and its progress
+    path = recordings / NAME / f"{res.run}.mcap"
+    deadline = time.monotonic() + 10.0
+    while True:
+        rec = read_recording(path) if path.exists() else None
+        traces = list(rec.decoded("trace")) if rec is not None else []
+        if any(isinstance(t, Trace) for t in traces) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    [trace] = [t for t in traces if isinstance(t, Trace)]
+    np.testing.assert_array_equal(trace.positions, ex.trace.positions)
+    assert len([p for p in rec.decoded("progress") if isinstance(p, Progress)]) >= 20
+
+
+def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    col = Collector(session, res.run)
+    try:
+        upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+        bus.publish(session, Abort(run=res.run, robot=NAME, source="test", reason="operator"))
+        _t, st = col.wait_state("aborted")
+    finally:
+        col.close()
+    assert st.detail == "operator: the run staged for streaming discarded (nothing was on the PLC)"
+    assert sim.state == PlcState.Idle and sim.model.ring is None and sim.model.trace_count == 0
+    with pytest.raises(ExecutionError) as info:             # nothing left to execute
+        execute(session, NAME, res.run, samples=len(res.joint.t), stream=io.StringIO(), tty=False)
+    assert info.value.code == "already_executed", info.value      # an aborted run never runs
+
+
+def test_abort_during_a_streamed_run_stops_it_with_the_trace_of_what_ran(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    res = submit_points(session, POINTS, THESIS, NAME)
+    n = len(res.joint.t)
+    upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
+    col = Collector(session, res.run)
+    try:
+        bus.publish(session, Execute(run=res.run, robot=NAME, source="test"))
+        col.wait(lambda k, m: k == "progress" and m.index > n // 3, what="progress past 1/3")
+        bus.publish(session, Abort(run=res.run, robot=NAME, source="test", reason="operator"))
+        _t, st = col.wait_state("aborted", "failed", "done")
+        col.wait(lambda k, m: k == "trace" and isinstance(m, Trace), what="the trace")
+    finally:
+        col.close()
+    assert st.state == "aborted" and st.detail.startswith("operator: stopped at sample"), st.detail
+    assert sim.state == PlcState.Idle and sim.model.stream_state == StreamState.Off
+    stopped_at = sim.model.trace_count
+    assert n // 3 < stopped_at < n
+    trace = col.of("trace", Trace)[-1]
+    m_actual, _ = to_machine(trace.positions, ROBOT)
+    np.testing.assert_allclose(m_actual, res.joint.m[:stopped_at], rtol=0, atol=1e-9)
