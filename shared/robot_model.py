@@ -20,7 +20,9 @@ docs/kinematics.md, origin O at the shafts' upper universal joint, z up):
 * ``wrist_a5`` -- origin F = D + Rz(q4) (r4, 0, -h4), R = Rz(q4) Ry(-q5): the swivel arm turns
   about its local -y axis by q5 and points along its local -z;
 * ``tool`` -- origin the flange, r5 along the swivel arm's -z; same orientation;
-* ``tcp`` -- origin H, ``tool_length`` further along -z: FK's TCP.
+* ``tcp`` -- origin H, ``tool_length`` further along -z: FK's TCP; with a tool selected
+  (``RobotConfig.with_tool``, shared/tools.py) the tool's TCP, its -z the tool's axis
+  (:meth:`shared.tools.Tool.link`).
 
 Arrays: joints ``q`` (N, 5) [rad]; world poses ``(N, L, 4, 4)`` homogeneous matrices [m];
 parent-relative transforms ``(N, L, 7)`` = translation x, y, z [m] + quaternion x, y, z, w.
@@ -191,6 +193,11 @@ def link_poses(q: np.ndarray, robot: RobotConfig) -> LinkPoses:
     down = -r5[:, :, 2]                                        # the swivel arm's direction
     world[:, INDEX["tool"], :3, :3] = r5
     world[:, INDEX["tool"], :3, 3] = f + g.r5 * down
-    world[:, INDEX["tcp"], :3, :3] = r5
-    world[:, INDEX["tcp"], :3, 3] = f + g.r5_tcp * down
+    if g.tool is None:                                         # tool_length along the arm
+        world[:, INDEX["tcp"], :3, :3] = r5
+        world[:, INDEX["tcp"], :3, 3] = f + g.r5_tcp * down
+    else:                                                      # a [tool.NAME] (shared/tools.py)
+        shift, turn = g.tool.link()
+        world[:, INDEX["tcp"], :3, :3] = r5 @ turn
+        world[:, INDEX["tcp"], :3, 3] = world[:, INDEX["tool"], :3, 3] + r5 @ shift
     return LinkPoses(world=world, ok=ok)

@@ -70,6 +70,14 @@ class Tool:
         """(3,) the tool's axis (its frame's z) in the flange frame, unit."""
         return self.rotation[:, 2]
 
+    def link(self) -> tuple[np.ndarray, np.ndarray]:
+        """The TCP frame in the robot model's ``tool`` link frame (shared/robot_model.py: origin
+        the flange, R = Rz(q4) Ry(-q5), the swivel arm along its -z; that is the flange frame
+        times R0): translation ``R0 t`` (3,) [m] and rotation ``R0 R_t R0`` (3, 3), so that the
+        ``tcp`` link's origin is the TCP and its -z the tool's axis (the default tool's: the
+        swivel arm's, as before)."""
+        return FLANGE_AT_ZERO @ np.array(self.offset), FLANGE_AT_ZERO @ self.rotation @ FLANGE_AT_ZERO
+
     def wrist(self, r5: float) -> tuple[float, float, float]:
         """``(rho, psi, w)`` of the TCP for a swivel arm ``r5`` [m]: the TCP seen from the A5
         axis point F at q4 = q5 = 0 is ``b = (0, 0, -r5) + R0 t = (t_x, -t_y, -r5 - t_z)``;

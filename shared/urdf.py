@@ -70,6 +70,14 @@ def _visuals(name: str, robot: RobotConfig) -> list[str]:
     if name == "wrist_a5":
         return [_visual(_cylinder(0.03, 0.06), "wrist", rpy=_ALONG_Y),
                 _visual(_cylinder(0.02, g.r5), "wrist", (0, 0, -g.r5 / 2))]
+    if name == "tool" and g.tool is not None:
+        # a rod from the flange to the TCP of the selected tool (shared/tools.py)
+        shift = g.tool.link()[0]
+        length = float(np.linalg.norm(shift))
+        if length == 0.0:
+            return []
+        turn = Rotation.align_vectors([shift], [[0.0, 0.0, 1.0]])[0]
+        return [_visual(_cylinder(0.01, length), "tool", shift / 2, turn.as_euler("xyz"))]
     if name == "tool" and g.tool_length > 0:
         return [_visual(_cylinder(0.01, g.tool_length), "tool", (0, 0, -g.tool_length / 2))]
     return []
@@ -106,7 +114,12 @@ def _joints(robot: RobotConfig) -> list[str]:
                       '<axis xyz="0 -1 0"/>' + _limit(*ax[4].position,
                                                       ax[4].velocity / robot.drives.gear_a5)))
     out.append(_joint("flange", "fixed", "wrist_a5", "tool", _origin((0.0, 0.0, -g.r5))))
-    out.append(_joint("tool_tip", "fixed", "tool", "tcp", _origin((0.0, 0.0, -g.tool_length))))
+    if g.tool is None:
+        tip = _origin((0.0, 0.0, -g.tool_length))
+    else:                               # the selected tool's TCP frame (Tool.link)
+        shift, turn = g.tool.link()
+        tip = _origin(shift, Rotation.from_matrix(turn).as_euler("xyz"))
+    out.append(_joint("tool_tip", "fixed", "tool", "tcp", tip))
     return out
 
 

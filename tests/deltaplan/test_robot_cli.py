@@ -76,3 +76,25 @@ def test_urdf_unwritable_path_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["robot", "--urdf", str(tmp_path / "no" / "such" / "r.urdf")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cannot write" in err and "r.urdf" in err
+
+
+def test_urdf_with_a_tool_puts_the_tcp_link_at_the_tools_tcp(tmp_path, capsys):
+    robot = tmp_path / "tools.toml"
+    robot.write_text(default_robot_text() + "\n[tool.gripper]\noffset = [0.04, -0.015, 0.08]\n"
+                     "rpy = [0.2, 0.5235987755982988, -0.4]\n")
+    out = tmp_path / "gripper.urdf"
+    assert main(["robot", "--robot", str(robot), "--tool", "gripper", "--urdf", str(out)]) == 0
+    urdf = _load(out)
+    tool = urdf.link_map["tool"]
+    assert [v.geometry.cylinder.length for v in tool.visuals] == [pytest.approx(np.linalg.norm([0.04, 0.015, 0.08]))]
+    gripper = load_robot(robot).with_tool("gripper")
+    for q in np.random.default_rng(3).uniform([-0.5, -0.5, -0.5, -3, -1.2], [0.8, 0.8, 0.8, 3, 1.2], (4, 5)):
+        urdf.update_cfg({f"a{i + 1}": float(q[i]) for i in range(5)})
+        ours = link_poses(q[None], gripper)
+        below = np.linalg.inv(ours.world[0, INDEX["platform"]]) @ ours.world[0, INDEX["tcp"]]
+        np.testing.assert_allclose(urdf.get_transform("tcp", "platform"), below, atol=1e-12)
+        fk = forward(q[None], gripper)
+        np.testing.assert_allclose(urdf.get_transform("tcp", "platform")[:3, 3] + fk.d[0], fk.tcp[0], atol=1e-9)
+    # the summary lists the tools
+    assert main(["robot", "--robot", str(robot), "--tool", "gripper"]) == 0
+    assert "tool gripper (selected): offset=[0.04, -0.015, 0.08] m" in capsys.readouterr().out

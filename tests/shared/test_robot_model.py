@@ -120,3 +120,22 @@ def test_quaternions_match_scipy_including_half_turns():
     flip = np.isclose(ref[:, 3], 0) & (np.sum(got * ref, axis=1) < 0)
     got[flip] *= -1
     np.testing.assert_allclose(got, ref, atol=1e-15 * 10)
+
+
+@settings(max_examples=40, deadline=None)
+@given(joints, st.tuples(*[st.floats(-0.08, 0.08)] * 2, st.floats(-0.05, 0.15)),
+       st.tuples(*[st.floats(-math.pi, math.pi)] * 3))
+def test_with_a_tool_the_tcp_link_is_the_tools_tcp_and_its_minus_z_the_tools_axis(q, offset, rpy):
+    import dataclasses
+
+    from shared.tools import Tool, tool_axes
+    robot = dataclasses.replace(ROBOT, tools=(Tool("t", offset, rpy),)).with_tool("t")
+    q = _reachable(q)
+    p, bare = link_poses(q, robot), link_poses(q, ROBOT)
+    fk = forward(q, robot)
+    np.testing.assert_allclose(p.world[:, INDEX["tcp"], :3, 3], fk.tcp, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(-p.world[:, INDEX["tcp"], :3, 2], tool_axes(q[:, 3:], robot.tool), rtol=0,
+                               atol=1e-12)
+    # every other link is the robot's without the tool
+    others = [INDEX[link.name] for link in LINKS if link.name != "tcp"]
+    assert np.array_equal(p.world[:, others], bare.world[:, others])
