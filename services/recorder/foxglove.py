@@ -46,6 +46,7 @@ from google.protobuf.message import Message as ProtoMessage
 
 from shared.config import RobotConfig
 from shared.envelope import Message
+from shared.errors import ConfigError
 from shared.joint_trajectory import JointTrajectory
 from shared.messages import Progress, Trace
 from shared.report import Report
@@ -85,12 +86,30 @@ class Proto:
 class RunScene:
     """What the Foxglove channels of one open file remember: ``origin_ns`` the execution's
     time origin (receive time of a progress minus its t) [ns], ``plan_tcp`` (N, 3) [m] the
-    Task's TCP positions until the Report, ``zone`` whether ``/workzone`` was written."""
+    Task's TCP positions until the Report, ``zone`` whether ``/workzone`` was written,
+    ``tool`` the run's tool (the Task's ``tool``: the ``tcp`` link is its TCP)."""
 
     robot: RobotConfig
     origin_ns: int | None = None
     plan_tcp: np.ndarray | None = None
     zone: bool = False
+    tool: str | None = None
+    #: the robot with the run's tool selected (:meth:`select_tool`); None: ``robot``
+    tooled: RobotConfig | None = None
+
+    @property
+    def model(self) -> RobotConfig:
+        """The robot whose link poses the run's channels show."""
+        return self.robot if self.tooled is None else self.tooled
+
+    def select_tool(self, tool: str | None) -> None:
+        """The run's tool (a Task's ``tool``); one the recorder's robot config does not define
+        leaves the default tool (the links but the ``tcp`` are the same either way)."""
+        self.tool = tool
+        try:
+            self.tooled = self.robot.with_tool(tool)
+        except ConfigError:
+            self.tooled = None
 
 
 def _stamp(target: Any, ns: int) -> None:
@@ -235,7 +254,7 @@ def foxglove_views(msg: Message, kind: str, recv_ns: int, scene: RunScene) -> It
         if scene.origin_ns is None:
             scene.origin_ns = recv_ns - int(round(float(msg.t) * 1e9))
         if ours:
-            poses = link_poses(msg.positions[None], scene.robot)
+            poses = link_poses(msg.positions[None], scene.model)
             stamps = np.array([recv_ns])
             yield from (Proto("/tf", m, recv_ns) for m in frame_transforms(poses, stamps))
             yield from (Proto("/tcp", m, recv_ns) for m in tcp_poses(poses, stamps))
@@ -244,7 +263,7 @@ def foxglove_views(msg: Message, kind: str, recv_ns: int, scene: RunScene) -> It
         stamps = recv_ns + np.round(msg.t[keep] * 1e9).astype(np.int64)
         for lo in range(0, len(keep) if ours else 0, BLOCK):     # bounded temporaries
             block, at = keep[lo:lo + BLOCK], stamps[lo:lo + BLOCK]
-            poses = link_poses(msg.q[block], scene.robot)
+            poses = link_poses(msg.q[block], scene.model)
             for tf, pose, k in zip(frame_transforms(poses, at, PLAN_PREFIX), tcp_poses(poses, at),
                                    at[poses.ok].tolist()):
                 yield Proto("/plan/tf", tf, k)
@@ -258,6 +277,7 @@ def _paths(msg: Message, recv_ns: int, scene: RunScene) -> Iterator[Proto | View
     """The channels of a Task, Trace or Report (no robot geometry needed)."""
     if isinstance(msg, TcpTrajectory):
         scene.plan_tcp = msg.pos
+        scene.select_tool(msg.tool)
         yield Proto("/plan/path", line_strip_scene(msg.pos, recv_ns, "plan-path",
                                                    _color(0.1, 0.6, 1.0)), recv_ns)
     elif isinstance(msg, Trace):

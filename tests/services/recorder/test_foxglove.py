@@ -239,3 +239,31 @@ def test_the_planned_transforms_in_blocks_are_the_same_messages(tmp_path, monkey
               for p in foxglove.foxglove_views(joint, "joint", 1_000, foxglove.RunScene(ROBOT))
               if isinstance(p, foxglove.Proto)]
     assert len(whole) > 2 * 7 * 2 and blocks == whole
+
+
+def test_a_runs_tool_moves_the_planned_tcp_link_to_the_tools_tcp():
+    """The Task names the run's tool: the /plan/tcp poses that follow are that tool's TCP (the
+    planned path), not the flange; a recorder whose config lacks the tool keeps the default."""
+    from shared.points import read_points
+    from shared.settings import PlanSettings
+    from shared.tools import Tool
+
+    from deltaplan.pipeline import plan
+    from services.recorder import foxglove
+    robot = dataclasses.replace(ROBOT, tools=(Tool("probe", (0.03, 0.0, 0.1), (0.0, 0.4, 0.0)),))
+    points = read_points(ROOT / "examples" / "adept_cycle.csv")
+    planned = plan(points, robot, PlanSettings(tool="probe").with_file_limits(points.limits))
+    env = {"robot": robot.name, "run": keys.new_run_id()}
+    task, joint = (m.with_envelope(source="test", **env) for m in (planned.task, planned.joint))
+
+    def plan_tcp(scene):
+        list(foxglove.foxglove_views(task, "task", 1_000, scene))
+        poses = [p.message.pose.position for p in foxglove.foxglove_views(joint, "joint", 1_000, scene)
+                 if isinstance(p, foxglove.Proto) and p.topic == "/plan/tcp"]
+        return np.array([[p.x, p.y, p.z] for p in poses])
+
+    keep = foxglove._every(joint.t, foxglove.PLAN_PERIOD)
+    got = plan_tcp(foxglove.RunScene(robot))
+    assert got.shape == (len(keep), 3) and np.abs(got - task.pos[keep]).max() < 1e-9
+    bare = plan_tcp(foxglove.RunScene(ROBOT))                    # no [tool.probe] here: the flange
+    np.testing.assert_allclose(bare, forward(joint.q[keep], ROBOT).tcp, atol=1e-12)
