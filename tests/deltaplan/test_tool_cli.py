@@ -46,7 +46,8 @@ def _table(path: Path) -> dict[str, np.ndarray]:
 
 def test_fk_of_the_planned_joints_gives_the_planned_tcp_of_a_tool(robot_file):
     robot = load_robot(robot_file).with_tool("gripper")
-    for name in ("arc_and_wrist.csv", "pick_and_place.csv"):      # wrist motion along lines, arcs, blends
+    # wrist motion along lines, arcs, blends; joint moves (ptp) whose ends are the IK of the tool's TCP
+    for name in ("arc_and_wrist.csv", "pick_and_place.csv", "pick_and_place_ptp.csv"):
         result = plan(read_points(example(name)), load_robot(robot_file),
                       PlanSettings(tool="gripper").with_file_limits(read_points(example(name)).limits))
         assert result.report.ok and result.task.tool == "gripper"
@@ -57,6 +58,10 @@ def test_fk_of_the_planned_joints_gives_the_planned_tcp_of_a_tool(robot_file):
         offset = np.array(robot.tool.offset)
         tcp = flange + np.einsum("nij,j->ni", np.array([flange_rotation(a, b) for a, b in q[:, 3:]]), offset)
         assert np.abs(tcp - result.task.pos).max() < 1e-9
+        # the tool's TCP passes through every stop point (the ends of the joint moves too)
+        for p in read_points(example(name)).points:
+            if not p.rho and not p.arc:       # the robot stops there: within 1 um of a sample
+                assert np.linalg.norm(result.task.pos - p.position, axis=1).min() < 1e-6, (name, p.name)
         # the tool moves the joints: the flange is at least the offset's length off the path
         assert np.linalg.norm(flange - result.task.pos, axis=1).min() > 0.08
 

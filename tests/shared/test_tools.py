@@ -197,3 +197,14 @@ def test_bad_tool_tables_name_the_field(extra, words):
 def test_no_tool_gives_the_unknown_tool_error():
     with pytest.raises(ConfigError, match=r"tool.any: unknown tool \(the robot config defines: none;"):
         ROBOT.with_tool("any")
+
+
+@settings(max_examples=40, deadline=None)
+@given(rpy=st.tuples(*[st.floats(-math.pi, math.pi)] * 3), q4=st.floats(-3.0, 3.0), q5=st.floats(-1.5, 1.5))
+def test_the_rotations_are_scipys(rpy, q4, q5):
+    # independent truth: scipy's extrinsic "xyz" (R = Rz Ry Rx, the frames' convention) and the
+    # flange frame Rz(q4) R0 Ry(q5) with R0 = Rx(180 deg)
+    from scipy.spatial.transform import Rotation
+    assert np.allclose(Tool("t", rpy=rpy).rotation, Rotation.from_euler("xyz", rpy).as_matrix(), atol=1e-14)
+    want = (Rotation.from_euler("z", q4) * Rotation.from_euler("x", math.pi) * Rotation.from_euler("y", q5))
+    assert np.allclose(flange_rotation(q4, q5), want.as_matrix(), atol=1e-14)
