@@ -149,4 +149,4 @@ class PlanSettings(Payload):
     def from_dict(cls, data: dict[str, Any]) -> PlanSettings:
         return cls(**{k: data.get(k) for k in ("v_max", "a_max", "j_max", "cycle")},
                    fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
-                   path_limits=bool(data.get("path_limits", False)))
+                   path_limits=bool(data.get("path_limits", False)), tool=data.get("tool"))

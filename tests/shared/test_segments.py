@@ -114,3 +114,16 @@ def test_a_well_typed_plan_that_breaks_a_rule_is_refused_naming_the_segment(wher
     msg = Segments.from_msgpack(msgpack.packb(raw))
     with pytest.raises(InputError, match=words):
         msg.segment_plan()
+
+
+def test_the_segments_message_keeps_every_setting_and_the_tool():
+    """The timescaler service reads the settings back from the Segments message: all of them,
+    the tool too (it selects the tool and writes it into the Task)."""
+    import dataclasses
+
+    from shared.tools import Tool
+    robot = dataclasses.replace(load_robot(), tools=(Tool("probe", (0.0, 0.0, 0.1)),))
+    plan = build_segments(parse_points(ROWS, "k.csv"), PlanSettings(strict=True, path_limits=True, tool="probe"),
+                          robot)
+    back = Segments.from_msgpack(Segments.of(plan, **ENV).to_msgpack()).segment_plan()
+    assert back.settings == plan.settings and back.settings.tool == "probe"
