@@ -135,3 +135,15 @@ def test_ik_then_fk_with_a_tool_round_trip(tmp_path, robot_file, capsys):
     flange = _table(tmp_path / "flange.csv")
     assert "axis_x" not in flange and np.abs(flange["z"] - cols["z"]).min() > 0.01
     capsys.readouterr()
+
+
+def test_plan_in_windows_with_a_tool_is_the_batch_plan(tmp_path, robot_file, capsys):
+    common = [example("pick_and_place_ptp.csv"), "--robot", str(robot_file), "--tool", "gripper"]
+    assert main(["plan", *common, "-o", str(tmp_path / "batch")]) == 0
+    assert main(["plan", *common, "-o", str(tmp_path / "win"), "--windows", "0.5"]) == 0
+    capsys.readouterr()
+    for name in ("trajectory.csv", "machine.csv"):
+        assert (tmp_path / "win" / name).read_bytes() == (tmp_path / "batch" / name).read_bytes(), name
+    # and it is the tool's plan, not the flange's
+    assert main(["plan", *common[:3], "-o", str(tmp_path / "bare")]) == 0
+    assert (tmp_path / "bare" / "machine.csv").read_bytes() != (tmp_path / "batch" / "machine.csv").read_bytes()
