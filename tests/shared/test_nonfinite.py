@@ -31,8 +31,10 @@ TYPES = [c for c in registered() if c.__module__.startswith(("shared.", "service
 ENV = {"run": "20261214T000000000Z-nonfin", "robot": "rl5-1450", "stamp_ns": 1, "source": "test"}
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan])
 FIN = st.floats(-1e6, 1e6, allow_nan=False)
-#: float fields a construction check wants positive or non-negative (drawn positive)
-POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio"}
+#: float fields a construction check wants positive or non-negative (drawn positive; the
+#: settings' limits, refused at 0, and a Peak's fields among them)
+POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio", "v_max", "a_max", "j_max",
+            "value", "limit", "ratio", "t"}
 KEYS = st.sampled_from(["a", "b", "c"])
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None)
 
@@ -243,8 +245,8 @@ def test_nonfinite_is_refused_at_construction(cls, data):
     if slot is None:
         return
     spec = cls._specs[slot.top]
-    if isinstance(spec, S._Nested) or isinstance(getattr(spec, "item", None), S._Nested):
-        return  # records are built by their own class: see test_records_name_the_field
+    if isinstance(spec, S._Nested) or any(isinstance(getattr(spec, k, None), S._Nested) for k in ("item", "value")):
+        return  # records (alone, in a list or a map) are built by their own class: see test_records_name_the_field
     raw = msgpack.unpackb(payload, raw=False)
     good = decode(clean)  # the same message before the NaN went in
     kwargs = {name: getattr(good, name) for name in ("run", "robot", "source", *cls._specs)}
