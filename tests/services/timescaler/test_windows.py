@@ -72,9 +72,12 @@ def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None
     assert all(w.report.ok for w in ws)
     assert ws[-1].task.duration == task.duration
     if report is not None:                      # report.json's form of the peaks
+        # the batch's peak is the first sample of the largest ratio |x| / limit: the first
+        # window's of the largest ratio (two samples may tie in ratio and differ in value by
+        # an ulp: pick_and_place_ptp.csv's A5 shaft velocity at t = 0.785 s and 2.539 s)
         peaks = [w.report.to_dict()["peaks"] for w in ws]
         for key, peak in report.to_dict()["peaks"].items():
-            assert max(p[key]["value"] for p in peaks) == peak["value"], key
+            assert max((p[key] for p in peaks), key=lambda x: x["ratio"]) == peak, key
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
