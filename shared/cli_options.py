@@ -36,15 +36,24 @@ def robot_from_args(args: argparse.Namespace) -> RobotConfig:
     """The robot of ``--robot`` (the default robot without one), with the tool of ``--tool``
     selected where the command has that option (ConfigError, exit 2, for an unknown tool)."""
     from shared.config import load_robot
-    return load_robot(getattr(args, "robot", None)).with_tool(getattr(args, "tool", None))
+    robot = load_robot(getattr(args, "robot", None))
+    if getattr(args, "tools", None):
+        from shared.tools import read_tools
+        robot = robot.with_tools(read_tools(args.tools))
+    return robot.with_tool(getattr(args, "tool", None))
 
 
 def add_tool_option(parser: Adder) -> None:
-    """``--tool NAME``: the robot config's ``[tool.NAME]`` tool whose TCP the positions are;
-    default the geometry's ``tool_length`` along the swivel arm (shared/tools.py)."""
+    """``--tool NAME``: the robot config's (or ``--tools FILE``'s) ``[tool.NAME]`` tool whose TCP
+    the positions are; default the geometry's ``tool_length`` along the swivel arm
+    (shared/tools.py).  ``--tools FILE``: a tools file of ``[tool.NAME]`` tables beside the
+    robot config's."""
     parser.add_argument("--tool", metavar="NAME", default=None,
                         help="the robot config's [tool.NAME] tool whose TCP the positions are (default: "
                              "geometry.tool_length along the swivel arm)")
+    parser.add_argument("--tools", metavar="FILE", default=None,
+                        help="a tools file (TOML, [tool.NAME] tables: offset [m], rpy [rad]) beside the robot "
+                             "config's tools")
 
 
 def add_out_option(parser: Adder, *, metavar: str, help: str, **kwargs: Any) -> None:

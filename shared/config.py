@@ -145,6 +145,19 @@ class RobotConfig:
         """The selected tool (None: the default, ``geometry.tool_length``)."""
         return self.geometry.tool
 
+    def with_tools(self, tools: tuple[Tool, ...]) -> RobotConfig:
+        """This robot with ``tools`` (a tools file's, shared.tools.read_tools) defined beside its
+        own ``[tool.NAME]`` tables; ConfigError naming a tool defined in both, or more than
+        MAX_TOOLS in all."""
+        from shared.tools import MAX_TOOLS
+        own = {t.name for t in self.tools}
+        for tool in tools:
+            if tool.name in own:
+                raise ConfigError(f"tool.{tool.name}", "defined in the robot config and in the tools file", tool.name)
+        if len(self.tools) + len(tools) > MAX_TOOLS:
+            raise ConfigError("tool", f"{len(self.tools) + len(tools)} tools, at most {MAX_TOOLS}")
+        return replace(self, tools=self.tools + tuple(tools))
+
     def with_tool(self, name: str | None) -> RobotConfig:
         """This robot with the tool ``name`` of its ``[tool.NAME]`` tables selected (None: the
         default tool); ConfigError naming the tool and the defined ones for an unknown name."""

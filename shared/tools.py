@@ -17,20 +17,23 @@ see a tool only through :meth:`Tool.wrist`: the TCP's wrist offset is eq. 2.2 wi
 replaced by ``rho``, q5 by ``q5 + psi`` and a constant sideways term ``w`` along the A5 axis.
 
 Tools are ``[tool.NAME]`` tables of the robot config (``offset = [x, y, z]`` in m, ``rpy = [rx,
-ry, rz]`` in rad, :func:`parse_tools`); ``RobotConfig.with_tool(NAME)`` selects one.
+ry, rz]`` in rad, :func:`parse_tools`) or of a tools file of such tables only (:func:`read_tools`,
+added by ``RobotConfig.with_tools``); ``RobotConfig.with_tool(NAME)`` selects one.
 :func:`solve_axis` gives q4 / q5 for a desired tool-axis direction (closed form).
 """
 from __future__ import annotations
 
 import math
 import re
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shared.errors import ConfigError, shorten
+from shared.errors import ConfigError, InputError, shorten
 
 #: a tool's name: a letter, then letters, digits, ``_`` or ``-`` (at most 64)
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
@@ -234,3 +237,29 @@ def parse_tools(tables: Any) -> tuple[Tool, ...]:
         out.append(Tool(name=name, offset=_triple(body, "offset", field, (0.0, 0.0, 0.0)),
                         rpy=_triple(body, "rpy", field, (0.0, 0.0, 0.0))))
     return tuple(out)
+
+
+def parse_tools_file(text: str, path: str = "<tools>") -> tuple[Tool, ...]:
+    """The tools of a tools file's text: TOML of ``[tool.NAME]`` tables only, each as in the robot
+    config (:func:`parse_tools`: ``offset`` [m], ``rpy`` [rad]).  InputError naming the file and
+    the dotted field for anything else."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not TOML: {exc}", path=path) from None
+    unknown = [k for k in data if k != "tool"]
+    if unknown:
+        raise InputError(f"unknown table {shorten(unknown[0])!r} (a tools file has [tool.NAME] tables)", path=path)
+    try:
+        return parse_tools(data.get("tool", {}))
+    except ConfigError as exc:      # the same rules as the robot config's, named in this file
+        raise InputError(exc.message.removeprefix("robot config: "), path=path, value=exc.value) from None
+
+
+def read_tools(path: str | Path) -> tuple[Tool, ...]:
+    """The tools of a tools file (:func:`parse_tools_file`); InputError when it cannot be read."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the tools file: {exc}", path=str(path)) from None
+    return parse_tools_file(text, str(path))

@@ -11,6 +11,7 @@ import sys
 from shared import bus
 from shared.cli_options import robot_from_args
 from shared.client import submit_points
+from shared.errors import InputError
 from shared.plural import plural
 
 from deltaplan.commands.plan import add_plan_options, finish, points_from_args, settings_from_args
@@ -31,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "tools", None):
+        # the stages resolve settings.tool in their own robot config: a file here never reaches them
+        raise InputError("--tools: the services resolve --tool in their own robot config; define the tool "
+                         "there ([tool.NAME] of the robot file of `deltaplan up --robot FILE`)", path=args.tools)
     robot = robot_from_args(args)
     points = points_from_args(args)
     settings = settings_from_args(args, points, robot)

@@ -147,3 +147,53 @@ def test_plan_in_windows_with_a_tool_is_the_batch_plan(tmp_path, robot_file, cap
     # and it is the tool's plan, not the flange's
     assert main(["plan", *common[:3], "-o", str(tmp_path / "bare")]) == 0
     assert (tmp_path / "bare" / "machine.csv").read_bytes() != (tmp_path / "batch" / "machine.csv").read_bytes()
+
+
+# --------------------------------------------------------------------------- a tools file
+
+def test_a_tools_file_gives_the_same_plan_as_the_robot_configs_tool(tmp_path, robot_file, capsys):
+    tools = tmp_path / "tools.toml"
+    tools.write_text(TOOLS.replace("gripper", "gripper2").replace("probe", "probe2"))
+    src = example("pick_and_place.csv")
+    assert main(["plan", src, "-o", str(tmp_path / "config"), "--robot", str(robot_file), "--tool", "gripper"]) == 0
+    assert main(["plan", src, "-o", str(tmp_path / "file"), "--tools", str(tools), "--tool", "gripper2"]) == 0
+    for name in ("trajectory.csv", "machine.csv"):
+        assert (tmp_path / "file" / name).read_bytes() == (tmp_path / "config" / name).read_bytes(), name
+    # fk of a tools file's tool, and the summary lists a tools file's tools beside the config's
+    (tmp_path / "q.csv").write_text("q1,q2,q3,q4,q5\n0.1,0.2,0.3,0.4,0.5\n")
+    for args, out in (([], "a"), (["--robot", str(robot_file)], "b")):
+        assert main(["fk", str(tmp_path / "q.csv"), "-o", str(tmp_path / f"{out}.csv"), "--tools", str(tools),
+                     "--tool", "probe2", *args]) == 0
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert main(["robot", "--robot", str(robot_file), "--tools", str(tools)]) == 0
+    listed = [line.split(":")[0].strip() for line in capsys.readouterr().out.splitlines() if "  tool " in line]
+    assert listed == ["tool gripper", "tool probe", "tool gripper2", "tool probe2"]
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[tool.g]\noffset = [0, 0]\n", "tools.toml: tool.g.offset: must be a list of 3 finite numbers"),
+    ("[tool.g]\nrpy = [0, 0, 0]\n", "tools.toml: tool.g.offset: missing"),
+    ("[frame.g]\norigin = [0, 0, 0]\n", "tools.toml: unknown table 'frame' (a tools file has [tool.NAME] tables)"),
+    ("[tool.g\n", "tools.toml: not TOML"),
+    ("[tool.gripper]\noffset = [0, 0, 0.1]\n", "robot config: tool.gripper: defined in the robot config and in the "
+                                               "tools file"),
+])
+def test_a_bad_tools_file_is_a_one_line_error_naming_it(tmp_path, robot_file, capsys, text, words):
+    tools = tmp_path / "tools.toml"
+    tools.write_text(text)
+    args = ["plan", example("adept_cycle.csv"), "-o", str(tmp_path / "out"), "--robot", str(robot_file),
+            "--tools", str(tools)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_submit_refuses_a_tools_file_naming_where_the_tool_belongs(tmp_path, capsys):
+    tools = tmp_path / "tools.toml"
+    tools.write_text(TOOLS)
+    args = ["submit", example("adept_cycle.csv"), "-o", str(tmp_path / "out"), "--tools", str(tools),
+            "--tool", "gripper", "--endpoint", "tcp/127.0.0.1:1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {tools}: --tools: the services resolve --tool in their own robot config")
+    assert len(err.splitlines()) == 1
