@@ -11,7 +11,6 @@ from shared.cli_options import add_robot_option, add_tool_option, robot_from_arg
 from shared.config import default_robot_text
 from shared.errors import InputError
 from shared.robot_model import LINKS
-from shared.urdf import urdf_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     r = robot_from_args(args)
     if args.urdf is not None:
+        from shared.urdf import urdf_text  # scipy: only for the URDF
         text = urdf_text(r)
         if args.urdf == "-":
             sys.stdout.write(text)
