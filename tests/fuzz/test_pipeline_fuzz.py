@@ -8,11 +8,15 @@ RunTooLargeError), within
 plans also survives the bus: the segments, task and report messages decode back into equal core
 objects.  Paths are small (2-5 points, tens of cm, cycles of 2-4 ms) so a few hundred plans
 take seconds; one input in ten gets an extreme value (huge or tiny coordinates, speeds and
-limits, repeated, collinear or reversing points); one point in five is a joint move (ptp).
+limits, repeated, collinear or reversing points); one point in five is a joint move (ptp); one
+orientation in four is a tool-axis direction (some pointing up: no wrist reaches them); one
+plan in three is for a tool.
 """
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -33,13 +37,15 @@ from shared.plan_messages import Segments
 from shared.points import parse_points
 from shared.registry import decode
 from shared.settings import PlanSettings
+from shared.tools import Tool
 from shared.trajectory import TcpTrajectory
 
 from deltaplan.pipeline import PlanResult, plan_points
 from services.timescaler import core as timescaler
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
-ROBOT = load_robot()
+#: the shipped robot with a tool its settings may name (TCP beside the flange, axis bent 30 deg)
+ROBOT = dataclasses.replace(load_robot(), tools=(Tool("gripper", (0.04, -0.015, 0.08), (0.0, math.radians(30), 0.0)),))
 DOCUMENTED = (InputError, PointError, SegmentError, GeometryError, KinematicsError, LimitError,
               RunTooLargeError)
 ENV = dict(robot="rl5-1450", run="20260101T000000000Z-fuzz02")
@@ -71,16 +77,20 @@ def points_csv(draw) -> str:
             orient = not orient
         q4 = draw(_num(-90, 90)) if orient else None
         q5 = draw(_num(-30, 30)) if orient else None
+        axis = [None, None, None]
+        if orient and draw(st.integers(0, 3)) == 0:         # the tool's axis instead of q4 / q5
+            q4 = q5 = None
+            axis = [draw(_num(-0.8, 0.8)), draw(_num(-0.8, 0.8)), draw(st.sampled_from([-1.0, -1.0, -1.0, 1.0]))]
         v = draw(st.sampled_from([None, None, 0.0, 0.05, 0.2, 1.0])) if rho or draw(st.integers(0, 19)) == 0 else None
         vb = draw(st.sampled_from([None, 0.0, 0.03, 0.1])) if rho or draw(st.integers(0, 39)) == 0 else None
         lim = [draw(st.sampled_from([None, None, None, 0.1, 1.0, 5.0])) for _ in range(3)]
         move = "ptp" if i > 0 and not arc and draw(st.integers(0, 4)) == 0 else None   # a joint move
-        row = [f"P{i}", x, y, z, rho, arc, q4, q5, v, vb, *lim, move]
-        if draw(st.integers(0, 9)) == 0:                   # one extreme value
-            row[draw(st.integers(1, len(row) - 2))] = draw(EXTREME)
+        row = [f"P{i}", x, y, z, rho, arc, q4, q5, v, vb, *lim, *axis, move]
+        if draw(st.integers(0, 9)) == 0:                   # one extreme value (in the axis if given)
+            row[draw(st.integers(1, len(row) - (2 if axis[0] is not None else 5)))] = draw(EXTREME)
         rows.append(row)
         prev = (row[1], row[2], row[3])
-    header = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max,move"
+    header = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max,axis_x,axis_y,axis_z,move"
     def cell(c):
         return "" if c is None else (str(c) if isinstance(c, (int, str)) else repr(float(c)))
     return "\n".join([header] + [",".join(cell(c) for c in row) for row in rows]) + "\n"
@@ -90,7 +100,7 @@ SETTINGS = st.builds(
     PlanSettings,
     v_max=st.sampled_from([None, 0.05, 0.5, 1.5]), a_max=st.sampled_from([None, 1.0, 10.0]),
     j_max=st.sampled_from([None, 20.0, 200.0]), cycle=st.sampled_from([0.002, 0.004]),
-    fastest=st.booleans())
+    fastest=st.booleans(), tool=st.sampled_from([None, None, "gripper"]))
 
 
 def _check_result(res: PlanResult) -> None:
@@ -141,4 +151,6 @@ def test_plans_of_random_points_files_are_results_or_documented_errors(text, set
     event("report ok" if res.report.ok else "report with violations")
     if any(s.kind == "ptp" for s in res.task.segments):
         event("planned with a joint move")
+    if res.task.tool is not None:
+        event("planned with a tool")
     _check_result(res)

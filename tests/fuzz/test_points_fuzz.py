@@ -15,7 +15,7 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 
 from shared.errors import InputError
-from shared.points import COLUMNS, MoveKind, PointTable, parse_points, read_points
+from shared.points import AXIS, COLUMNS, MoveKind, PointTable, parse_points, read_points
 
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
@@ -61,6 +61,11 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             value["move"] = ""           # the arc flag is move circ
         if ("q4" in cols) != ("q5" in cols) or value["q4"] == "" or value["q5"] == "":
             value["q4"] = value["q5"] = ""
+        # a tool-axis direction: all three columns or none, and not beside q4 / q5
+        axis = rng.choice([("", "", ""), ("0", "0", "-1"), ("0.3", "-0.2", "-1"), ("1", "0", "0")])
+        if not all(c in cols for c in AXIS) or value["q4"] != "":
+            axis = ("", "", "")
+        value.update(zip(AXIS, axis))
         rows.append([value[c] for c in cols])
     return cols, rows
 
@@ -119,6 +124,8 @@ def _check(table: PointTable | None, err: BaseException | None) -> None:
         assert p.rho >= 0 and isinstance(p.arc, bool)
         assert (p.q4 is None) == (p.q5 is None)
         assert isinstance(p.move, MoveKind) and p.arc == (p.move == MoveKind.CIRC)
+        axis = [p.axis_x, p.axis_y, p.axis_z]      # a tool axis: all three, no q4 / q5, not zero
+        assert axis == [None] * 3 or (None not in axis and p.q4 is None and any(axis))
         for v in (p.v, p.v_blend):
             assert v is None or v >= 0
         for v in (p.v_max, p.a_max, p.j_max):
