@@ -32,6 +32,8 @@ from shared.codec import ALLOWED_DTYPES, DecodeError
 from shared.config import load_robot
 from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
+from shared.frames import NAME as FRAME_NAME
+from shared.frames import Frame
 from shared.plan_files import summary
 from shared.plan_messages import Joint, PlanRequest, Report, Segments, Task
 from shared.points import read_points
@@ -124,6 +126,8 @@ def _wire(spec: S.Spec, draw, dims: dict, depth: int = 0):
 
 #: fields whose record has a rule of its own beyond the type (PlanSettings: a positive limit)
 POSITIVE = {(PlanSettings, name) for name in ("v_max", "a_max", "j_max", "cycle")}
+#: names a record refuses at construction unless they follow a rule (a frame's: shared.frames.NAME)
+NAMED = {(Frame, "name"): st.from_regex(FRAME_NAME, fullmatch=True).filter(lambda n: len(n) <= 64)}
 
 
 def _body(cls, draw, depth: int = 0) -> dict:
@@ -133,6 +137,9 @@ def _body(cls, draw, depth: int = 0) -> dict:
         if name in cls._required or draw(st.booleans()):
             if (cls, name) in POSITIVE:
                 out[name] = draw(st.none() | st.floats(1e-6, 1e6))
+                continue
+            if (cls, name) in NAMED:
+                out[name] = draw(NAMED[cls, name])
                 continue
             out[name] = _wire(spec, draw, dims, depth)
     return out
