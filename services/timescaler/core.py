@@ -283,7 +283,7 @@ def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], 
     be any run of the whole plan's that starts at or before t_k0 and reaches past the last
     sample (or to the end): the numbers are those of the whole plan's samples (the windowed
     planner, ``services.timescaler.windows``, samples its windows so).  No spans: the wrist
-    stays at 0."""
+    stays at 0.  ``robot``: the kinematics of a joint move's TCP (its FK)."""
     # in place where possible: every fresh array of N samples costs its pages' faults
     t = np.arange(k0, k0 + n, dtype=float)
     t *= cycle
