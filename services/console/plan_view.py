@@ -11,13 +11,14 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import PointError
+from shared.errors import ConfigError, PointError
 from shared.joint_trajectory import JointTrajectory
 from shared.points import PointTable, in_base
 from shared.reach import reach_fix
 from shared.report import Report
 from shared.segments import SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
+from shared.tools import Tool, tool_axis
 from shared.trajectory import TcpTrajectory
 
 from services.console.error_json import plain_units
@@ -48,9 +49,10 @@ HINTS = {
 
 # =========================================================================== plan -> JSON
 
-def wrist_direction(q4: float, q5: float) -> list[float]:
-    """Unit vector of the tool axis for wrist angles q4, q5 [rad]."""
-    return [math.sin(q5) * math.cos(q4), math.sin(q5) * math.sin(q4), -math.cos(q5)]
+def wrist_direction(q4: float, q5: float, tool: Tool | None = None) -> list[float]:
+    """Unit vector of the tool's axis for wrist angles q4, q5 [rad] (None: the default tool;
+    :func:`shared.tools.tool_axis`)."""
+    return [float(c) for c in tool_axis(q4, q5, tool)]
 
 
 #: how the Segments page shows each :class:`~shared.segments.SegmentKind` (``/api/info``
@@ -72,10 +74,19 @@ def segment_kinds_json() -> dict[str, dict[str, Any]]:
     return {k.value: dict(SEGMENT_KINDS_SHOWN[k]) for k in SegmentKind}
 
 
-def points_json(table: PointTable | None) -> list[dict[str, Any]]:
+def _tool(robot: RobotConfig, name: str | None) -> Tool | None:
+    """The robot's tool ``name`` (None: the default, or one the console's config lacks)."""
+    try:
+        return robot.with_tool(name).tool
+    except ConfigError:
+        return None
+
+
+def points_json(table: PointTable | None, tool: Tool | None = None) -> list[dict[str, Any]]:
     """The points as the 3D view draws them: index, name, position in the base frame [m] (a point
     in a work-object frame moved into it, as the planner does; as typed when a frame is unknown:
-    that plan's error names the point), tool axis (None: no q4 / q5)."""
+    that plan's error names the point), axis of ``tool`` (the ``axis_x..z`` given, unit, in the
+    base frame; else of q4 / q5; None: neither)."""
     if table is None:
         return []
     try:
@@ -84,8 +95,12 @@ def points_json(table: PointTable | None) -> list[dict[str, Any]]:
         pass
     out = []
     for i, p in enumerate(table.points):
-        out.append({"index": i, "name": p.name, "pos": [p.x, p.y, p.z],
-                    "dir": None if p.orientation is None else wrist_direction(*p.orientation)})
+        axis = p.axis
+        if axis is not None:
+            direction: list[float] | None = [float(c) for c in axis / np.linalg.norm(axis)]
+        else:
+            direction = None if p.orientation is None else wrist_direction(*p.orientation, tool)
+        out.append({"index": i, "name": p.name, "pos": [p.x, p.y, p.z], "dir": direction})
     return out
 
 
@@ -218,7 +233,7 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
         "cycle": report.cycle, "samples": n, "stride": stride, "latency": latency,
         "violation_count": report.violation_count, "violations": violations,
         "hint": None if fix is None else plain_units(fix.hint()[0].upper() + fix.hint()[1:] + "."),
-        "segments": segments_json(plan, task, report), "points": points_json(table),
+        "segments": segments_json(plan, task, report), "points": points_json(table, _tool(robot, task.tool)),
         "rows": rows_from_table(table) if table is not None else None,
         "frames": frames_text(table) if table is not None else "",
         "settings": None if resolved is None else resolved.to_dict(),

@@ -17,6 +17,7 @@ from shared.errors import InputError, shorten
 from shared.frames import Frame, frame_line, merge
 from shared.points import COLUMNS, LIMITS_LINE, MoveKind, PointTable, parse_points, read_points
 from shared.settings import PlanSettings
+from shared.tools import NAME as TOOL_NAME
 
 from services.console.json_body import ApiError, json_type
 
@@ -30,7 +31,7 @@ TABLE_SOURCE = "console table"
 
 #: the longest text accepted in one table cell or setting (a point name has its own limit)
 MAX_CELL = 1000
-SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest", "strict", "path_limits")
+SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest", "strict", "path_limits", "tool")
 #: the switches among them (bools; ``fastest`` accepted, no effect)
 SWITCHES = ("fastest", "strict", "path_limits")
 
@@ -95,6 +96,10 @@ def check_settings(data: Any) -> dict[str, Any]:
             if not (v is None or isinstance(v, bool)):
                 raise ApiError(400, f"{where}: must be true or false, not {json_type(v)}", field=where,
                                kind="input")
+        elif k == "tool":           # a [tool.NAME] of the services' robot config (shared/tools.py)
+            if not (v is None or (isinstance(v, str) and (not v.strip() or TOOL_NAME.fullmatch(v.strip())))):
+                raise ApiError(400, f"{where}: must be a tool name (a letter, then letters, digits, _ or -) or "
+                               f"blank, not {shorten(repr(v))}", field=where, kind="input")
         else:
             _text_or_number(v, where)
     return data
@@ -278,9 +283,10 @@ def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
 
 
 def settings_from_json(data: Any) -> PlanSettings:
-    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "strict", "path_limits"}``; blank /
-    null = the robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s.
-    ``fastest`` is accepted and has no effect (blank speeds are always as fast as allowed)."""
+    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "strict", "path_limits", "tool"}``;
+    blank / null = the robot's value (``tool``: the default tool); numbers may come as text
+    (decimal comma allowed).  ``cycle`` in s.  ``fastest`` is accepted and has no effect (blank
+    speeds are always as fast as allowed)."""
     data = check_settings(data)
     values: dict[str, Any] = {}
     for name in ("v_max", "a_max", "j_max", "cycle"):
@@ -297,4 +303,5 @@ def settings_from_json(data: Any) -> PlanSettings:
             raise InputError(f"must be a positive number, got {text}", column=name, value=text)
         values[name] = value
     return PlanSettings(**values, fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
-                        path_limits=bool(data.get("path_limits", False)))
+                        path_limits=bool(data.get("path_limits", False)),
+                        tool=(data.get("tool") or "").strip() or None)

@@ -521,3 +521,24 @@ def test_a_degraded_service_shows_in_the_info(stack):
         finally:
             bus.put_matched(session, key, base.to_msgpack(), 5.0)
         wait_until(lambda: health().get("health") == "ok", what="the recorder ok again")
+
+
+def test_the_settings_name_a_tool_and_the_points_show_its_axis():
+    import dataclasses
+
+    from shared.tools import Tool, tool_axis
+    assert points_table.settings_from_json({"tool": " probe "}).tool == "probe"
+    assert points_table.settings_from_json({"tool": ""}).tool is None
+    # a point with q4 / q5 shows the planned tool's axis; one with an axis shows that axis, unit
+    robot = dataclasses.replace(ROBOT, tools=(Tool("probe", (0.03, 0.0, 0.1), (0.0, 0.5, 0.0)),))
+    table = points_table.table_from_rows([
+        {"name": "A", "x": "0", "y": "0", "z": "-1.35", "q4": "0", "q5": "0"},
+        {"name": "B", "x": "0.1", "y": "0", "z": "-1.35", "axis_x": "0.3", "axis_y": "0.4", "axis_z": "-1.2"}])
+    res = plan_points(table, robot, PlanSettings(tool="probe"))
+    out = plan_view.plan_json("r1", res.task, res.joint, res.report, robot, plan=res.plan, table=table)
+    assert out["points"][0]["dir"] == pytest.approx(tool_axis(0.0, 0.0, robot.tools[0]).tolist(), abs=1e-15)
+    assert out["points"][0]["dir"] != pytest.approx([0, 0, -1])
+    assert out["points"][1]["dir"] == pytest.approx([0.3 / 1.3, 0.4 / 1.3, -1.2 / 1.3], abs=1e-15)
+    # a console whose robot lacks the tool shows the default tool's axis
+    bare = plan_view.plan_json("r1", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
+    assert bare["points"][0]["dir"] == pytest.approx([0, 0, -1])

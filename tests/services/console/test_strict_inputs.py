@@ -118,6 +118,8 @@ def test_read_run_and_the_listing_keep_to_the_folder(tmp_path):
     ({**LIMITS, "v_mxa": 1}, "settings.v_mxa"),              # unknown setting
     ([1, 2], "settings"),
     ({**LIMITS, "v_max": "1" * 5000}, "settings.v_max"),
+    ({**LIMITS, "tool": 3}, "settings.tool"),                # a tool is a name
+    ({**LIMITS, "tool": "no tool"}, "settings.tool"),
 ])
 def test_wrong_types_in_settings_are_a_400_naming_the_field(console, settings, field):
     status, body = _post(console, "/api/plan", {"points": ROWS, "settings": settings})
