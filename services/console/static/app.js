@@ -20,6 +20,9 @@ const HEADINGS = {
   v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
   frame: ["Frame", "The work-object frame this point's x, y, z are given in (the frames are defined below the table). Blank = the robot's base frame."],
   move: ["Move", "How the robot gets to this point: blank or lin = a straight line, circ = the arc flag, ptp = a joint move (all axes on one S-curve; the path follows the joints)."],
+  axis_x: ["Tool axis x", "The direction of the tool's axis (x, y, z, any length, in the point's frame) instead of q4 / q5: the planner solves the wrist angles. Give all three or none."],
+  axis_y: ["Tool axis y", "The tool axis direction's y."],
+  axis_z: ["Tool axis z", "The tool axis direction's z (straight down: 0, 0, -1)."],
 };
 
 function setColumns(columns) {

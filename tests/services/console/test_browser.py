@@ -318,12 +318,14 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame", "move"]
-    # the thesis's table, the work-object frame and the move column
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame", "move",
+                     "axis_x", "axis_y", "axis_z"]
+    # the thesis's table, the work-object frame, the move column and the tool axis
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Move", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Move", "Tool axis x",
+                     "Tool axis y", "Tool axis z", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
