@@ -120,7 +120,8 @@ class WindowPlanner:
                  lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
         if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
             raise InputError(f"window: the window length must be a positive number of seconds, got {seconds!r}")
-        self._plan, self._robot, self._check = plan, robot, check
+        # the TCP is the settings' tool's (shared/tools.py), as in the batch plan
+        self._plan, self._robot, self._check = plan, robot.with_tool(plan.settings.tool), check
         self.cycle = float(plan.settings.resolved("cycle"))
         #: samples of a full window
         self.size = max(1, round(seconds / self.cycle))
@@ -363,7 +364,8 @@ class WindowPlanner:
         infos = [_info(ts.segment, ts) for ts in used]
         task = TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
                              q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=self.cycle,
-                             duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict)
+                             duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict,
+                             tool=self._plan.settings.tool)
         return task, timed[0].segment.index
 
     def _batch_slice(self, k0: int, n: int, last: bool) -> tuple[TcpTrajectory, int]:
