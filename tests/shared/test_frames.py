@@ -84,14 +84,19 @@ def test_a_tilted_frame_moves_the_points_and_plans_within_every_limit():
 @given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-1.5, -1.0), st.floats(-0.3, 0.3),
        st.floats(-0.3, 0.3), ANGLE, st.integers(0, 2**32 - 1))
 def test_calibration_recovers_a_known_frame_from_noisy_points(x, y, z, rx, ry, rz, seed):
-    """Three points touched 200 mm apart with 20 um of noise (a laser tracker's order): the
-    frame comes back within 0.1 mm and 0.5 mrad, exactly without noise."""
+    """Three points touched 200 mm apart, each within 20 um of its place (a laser tracker's
+    order): the frame comes back within 0.1 mm and 0.5 mrad, exactly without noise.  The bound:
+    an axis through two points 0.2 m apart, each off by at most 20 um, turns by at most
+    2 * 20 um / 0.2 m = 0.2 mrad; x and the xy plane together at most sqrt(2) times that."""
     true = Frame(name="fx", x=x, y=y, z=z, rx=rx, ry=ry, rz=rz)
     local = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.05, 0.2, 0.0]])
     exact = calibrate("fx", *true.to_base(local))
     assert np.allclose(exact.origin, true.origin, atol=1e-15)
     assert np.allclose(exact.matrix, true.matrix, atol=1e-12)
-    noisy = true.to_base(local) + np.random.default_rng(seed).normal(scale=20e-6, size=(3, 3))
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(size=(3, 3))                 # directions, then lengths up to 20 um
+    noise *= 20e-6 * rng.uniform(0.0, 1.0, (3, 1)) / np.linalg.norm(noise, axis=1, keepdims=True)
+    noisy = true.to_base(local) + noise
     got = calibrate("fx", *noisy)
     assert np.linalg.norm(got.origin - true.origin) < 1e-4
     angle = Rotation.from_matrix(got.matrix.T @ true.matrix).magnitude()
