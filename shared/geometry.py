@@ -1,4 +1,5 @@
-"""Path primitives parametrised by arc length: :class:`Line`, :class:`Arc`, :class:`PHBlend`.
+"""Path primitives parametrised by arc length: :class:`Line`, :class:`Arc`, :class:`PHBlend`,
+:class:`G2Blend`.
 
 Common interface (what the timescaler uses), for a primitive ``p``:
 
@@ -16,7 +17,7 @@ Common interface (what the timescaler uses), for a primitive ``p``:
 ``p.to_dict()`` / ``cls.from_dict(d)``  plain floats and lists; the round trip is bit-exact
                                 (the fields are stored as given and every derived quantity is
                                 recomputed by the same deterministic code).  ``to_dict`` carries
-                                a ``"type"`` key ("line", "arc", "ph_blend"); ``from_dict``
+                                a ``"type"`` key ("line", "arc", "ph_blend", "g2_blend"); ``from_dict``
                                 accepts the dict with or without it.
 
 All arrays are float64; all evaluation is vectorised (no per-sample Python loops).  Units: SI.
@@ -30,10 +31,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from shared.bezier import QuinticBezier
 from shared.errors import GeometryError
 from shared.ph import CHUNK, PHQuinticBlend
 
-__all__ = ["PathPrimitive", "Line", "Arc", "PHBlend", "primitive_from_dict", "cross3",
+__all__ = ["PathPrimitive", "Line", "Arc", "PHBlend", "G2Blend", "primitive_from_dict", "cross3",
            "POINT_TOL", "COLLINEAR_TOL", "STRAIGHT_TOL", "REVERSAL_TOL", "UNIT_TOL"]
 
 POINT_TOL = 1e-12       # m (scaled by max(1, |coordinates|)): two points closer are the same point
@@ -351,6 +353,21 @@ class Arc(PathPrimitive):
             theta_f = 2 * math.pi
         return cls(center, radius, u, v, theta_f)
 
+    def part(self, s0: float, s1: float) -> Arc:
+        """The same circle from arc length ``s0`` to ``s1`` (0 <= s0 < s1 <= length) [m]: the
+        arc cut by the blends at its ends.  GeometryError for an empty or reversed range."""
+        if not 0.0 <= s0 < s1 <= self.length * (1 + 1e-15):
+            raise GeometryError(f"arc part [{s0:.6g}, {s1:.6g}] m is not within the arc's length "
+                                f"{self.length:.6g} m", value=s1)
+        theta = s0 / self.radius
+        c, sn = math.cos(theta), math.sin(theta)
+        u = c * self.u + sn * self.v
+        v = c * self.v - sn * self.u
+        u = u / np.linalg.norm(u)
+        v = v - (v @ u) * u
+        v = v / np.linalg.norm(v)
+        return Arc(self.center, self.radius, u, v, min((s1 - s0) / self.radius, 2 * math.pi))
+
     @property
     def normal(self) -> np.ndarray:
         """Unit normal of the arc's plane; the arc runs counter-clockwise about it."""
@@ -590,7 +607,132 @@ class PHBlend(PathPrimitive):
         return cls(f["corner"], f["n_in"], f["n_out"], f["rho"])
 
 
-_TYPES: dict[str, type[PathPrimitive]] = {"line": Line, "arc": Arc, "ph_blend": PHBlend}
+# --------------------------------------------------------------------------- G2 blend
+#: the speed factors lambda (|r'| at the ends over the chord) the G2 blend chooses among
+G2_FACTORS = tuple(0.5 + 0.05 * k for k in range(21))
+#: samples of the checks of a G2 blend candidate (within rho of the corner, regular)
+G2_SAMPLES = 401
+
+
+@dataclass(frozen=True, eq=False)
+class G2Blend(PathPrimitive):
+    """Quintic Bezier corner blend where a line meets an arc or two arcs meet (docs/ph-blend.md,
+    "G2 blend"): G2 at both ends, i.e. position, unit tangent and curvature VECTOR of the piece
+    it leaves and of the piece it joins.  ``p0..p5``: the control points (3,) [m], stored as
+    given; build it with :meth:`joining`.  Arc length by quadrature (shared.bezier)."""
+
+    p0: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    p3: np.ndarray
+    p4: np.ndarray
+    p5: np.ndarray
+    length: float = field(init=False, repr=False)
+    curve: QuinticBezier = field(init=False, repr=False)
+
+    TYPE: ClassVar[str] = "g2_blend"
+    _FIELDS: ClassVar[tuple[str, ...]] = ("p0", "p1", "p2", "p3", "p4", "p5")
+
+    def __post_init__(self) -> None:
+        for name in self._FIELDS:
+            object.__setattr__(self, name, _vec3(getattr(self, name), f"blend {name}"))
+        cp = np.array([getattr(self, n) for n in self._FIELDS])
+        if float(np.linalg.norm(cp[1] - cp[0])) <= 0.0 or float(np.linalg.norm(cp[5] - cp[4])) <= 0.0:
+            raise GeometryError("G2 blend: a zero tangent at an end (p1 = p0 or p5 = p4)", value=cp.tolist())
+        curve = QuinticBezier(cp)
+        sig = curve.sigma(np.linspace(0.0, 1.0, G2_SAMPLES))
+        if not (np.all(np.isfinite(sig)) and float(sig.min()) > 1e-9 * float(sig.max())):
+            raise GeometryError("G2 blend: the curve is not regular (its parametric speed vanishes)",
+                                value=float(sig.min()))
+        object.__setattr__(self, "curve", curve)
+        object.__setattr__(self, "length", curve.length)
+        object.__setattr__(self, "_kmax", float(curve.curvature_grid().max()))
+
+    @staticmethod
+    def control_points(p_a: np.ndarray, t_a: np.ndarray, k_a: np.ndarray, p_b: np.ndarray, t_b: np.ndarray,
+                       k_b: np.ndarray, speed: float) -> np.ndarray:
+        """(6, 3) control points of the quintic with r(0) = p_a, r'(0) = speed t_a,
+        r''(0) = speed^2 k_a, r(1) = p_b, r'(1) = speed t_b, r''(1) = speed^2 k_b (t unit
+        tangents, k curvature vectors, k . t = 0): then the curvature vector at each end is k."""
+        b1 = p_a + (speed / 5.0) * t_a
+        b2 = 2.0 * b1 - p_a + (speed * speed / 20.0) * k_a
+        b4 = p_b - (speed / 5.0) * t_b
+        b3 = 2.0 * b4 - p_b + (speed * speed / 20.0) * k_b
+        return np.array([p_a, b1, b2, b3, b4, p_b])
+
+    @classmethod
+    def joining(cls, arriving: Line | Arc, leaving: Line | Arc, corner: Any, rho: float) -> G2Blend:
+        """The blend from the end of ``arriving`` to the start of ``leaving`` (the two pieces
+        already cut at distance ``rho`` [m] along each from ``corner``, the point where the
+        uncut pieces meet): G2 at both ends; of the end speeds G2_FACTORS x chord, the one with
+        the least maximum curvature among those whose curve stays within rho of the corner
+        (so within rho of the path).  GeometryError for a full reversal or when no candidate
+        stays within rho."""
+        c = _vec3(corner, "blend corner")
+        p_a = np.array(arriving.end, dtype=np.float64)
+        p_b = np.array(leaving.start, dtype=np.float64)
+        _, d1a, d2a, _ = arriving.evaluate(np.array([arriving.length]))
+        _, d1b, d2b, _ = leaving.evaluate(np.array([0.0]))
+        t_a, k_a, t_b, k_b = d1a[0], d2a[0], d1b[0], d2b[0]
+        turn = math.atan2(float(np.linalg.norm(cross3(t_a, t_b))), float(t_a @ t_b))
+        if turn > math.pi - REVERSAL_TOL:
+            raise GeometryError(f"full reversal at the corner (turning angle pi - {math.pi - turn:.3g} rad): "
+                                "a blend cannot turn back on itself", value=turn)
+        chord = float(np.linalg.norm(p_b - p_a))
+        if not chord > 0.0:
+            raise GeometryError("the blend's ends coincide: the blend radius is too small", value=chord)
+        best: tuple[float, np.ndarray] | None = None
+        u = np.linspace(0.0, 1.0, G2_SAMPLES)
+        for lam in G2_FACTORS:
+            cp = cls.control_points(p_a, t_a, k_a, p_b, t_b, k_b, lam * chord)
+            curve = QuinticBezier(cp)
+            pos, r1, _, _ = curve.derivatives(u)
+            sig = np.linalg.norm(r1, axis=1)
+            if not float(sig.min()) > 1e-9 * float(sig.max()):
+                continue
+            if float(np.max(np.linalg.norm(pos - c, axis=1))) > rho * (1.0 + 1e-9):
+                continue
+            kmax = float(curve.curvature_grid().max())
+            if best is None or kmax < best[0]:
+                best = (kmax, cp)
+        if best is None:
+            raise GeometryError(f"no G2 blend within rho = {rho:g} m of the corner here: make rho smaller",
+                                value=rho)
+        return cls(*best[1])
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.p0
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.p5
+
+    def start_tangent(self) -> np.ndarray:
+        return _unit(self.p1 - self.p0, "blend start tangent")
+
+    def end_tangent(self) -> np.ndarray:
+        return _unit(self.p5 - self.p4, "blend end tangent")
+
+    def evaluate(self, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.curve.evaluate(self._s(s))
+
+    def curvature(self, s: Any) -> np.ndarray:
+        d2 = self.evaluate(s)[2]
+        return np.sqrt(np.einsum("ij,ij->i", d2, d2))
+
+    @property
+    def max_curvature(self) -> float:
+        """Largest curvature on a grid of G2_SAMPLES parameters, 1/m."""
+        return self._kmax  # type: ignore[attr-defined]
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> G2Blend:
+        f = cls._fields_from_dict(d)
+        return cls(*(f[n] for n in cls._FIELDS))
+
+
+_TYPES: dict[str, type[PathPrimitive]] = {"line": Line, "arc": Arc, "ph_blend": PHBlend, "g2_blend": G2Blend}
 
 
 def primitive_from_dict(d: dict[str, Any]) -> PathPrimitive:

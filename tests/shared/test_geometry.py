@@ -1,4 +1,4 @@
-"""Path primitives (shared.geometry): Line, Arc, PHBlend."""
+"""Path primitives (shared.geometry): Line, Arc, PHBlend, G2Blend."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.integrate import quad
 
 from shared.errors import GeometryError
-from shared.geometry import Arc, Line, PHBlend, primitive_from_dict
+from shared.geometry import Arc, G2Blend, Line, PHBlend, primitive_from_dict
 
 EPS = np.finfo(float).eps
 EDGE = 1e-6  # rad: closest tested approach to straight-through / full reversal
@@ -581,3 +581,164 @@ def test_evaluate_column_by_column_is_the_outer_form():
     for j, (got, (x, y)) in enumerate(zip(blend.evaluate(s), blend.curve.evaluate_components(s))):
         want = np.multiply.outer(x, ex) + np.multiply.outer(y, ey)
         np.testing.assert_array_equal(got, want + blend.start if j == 0 else want)
+
+
+# ------------------------------------------------------------------ G2 blend (line-arc, arc-arc)
+def _dist_to_line(q: np.ndarray, line: Line) -> np.ndarray:
+    """Distance (N,) of points q (N, 3) to the segment, from its end points (independent of Line)."""
+    a, b = np.asarray(line.start), np.asarray(line.end)
+    t = np.clip((q - a) @ (b - a) / float((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(q - (a + t[:, None] * (b - a)), axis=1)
+
+
+def _dist_to_arc(q: np.ndarray, arc: Arc) -> np.ndarray:
+    """Distance (N,) of points q (N, 3) to the arc: the circle's nearest point if its angle is in
+    the sweep, else the nearer end point (the arc is the set {c + r (cos t u + sin t v)})."""
+    c, u, v = np.asarray(arc.center), np.asarray(arc.u), np.asarray(arc.v)
+    w = np.cross(u, v)
+    rel = q - c
+    x, y, z = rel @ u, rel @ v, rel @ w
+    theta = np.arctan2(y, x) % (2 * math.pi)
+    inside = np.hypot(np.hypot(x, y) - arc.radius, z)
+    ends = np.minimum(np.linalg.norm(q - c - arc.radius * u, axis=1),
+                      np.linalg.norm(q - c - arc.radius * (math.cos(arc.sweep) * u + math.sin(arc.sweep) * v), axis=1))
+    return np.where(theta <= arc.sweep, np.minimum(inside, ends), ends)
+
+
+def _distance(q: np.ndarray, piece) -> np.ndarray:
+    return _dist_to_line(q, piece) if isinstance(piece, Line) else _dist_to_arc(q, piece)
+
+
+def _cut(piece, s0: float, s1: float):
+    if isinstance(piece, Line):
+        d = (np.asarray(piece.end) - np.asarray(piece.start)) / piece.length
+        return Line(np.asarray(piece.start) + s0 * d, np.asarray(piece.start) + s1 * d)
+    return piece.part(s0, s1)
+
+
+unit3 = st.tuples(*[st.floats(-1, 1)] * 3).map(np.array).filter(lambda v: np.linalg.norm(v) > 0.2).map(
+    lambda v: v / np.linalg.norm(v))
+
+
+@st.composite
+def corners(draw, kinds: tuple[str, str]):
+    """Two uncut pieces meeting at the corner (0.1, -0.2, -1.3): a line or an arc each (any plane,
+    radius 5 mm .. 0.5 m, sweep up to 2 pi), and a blend radius within both."""
+    corner = np.array([0.1, -0.2, -1.3])
+    pieces = []
+    for side, kind in enumerate(kinds):
+        d = draw(unit3)
+        if kind == "line":
+            length = draw(st.floats(0.02, 0.5))
+            a, b = (corner - length * d, corner) if side == 0 else (corner, corner + length * d)
+            pieces.append(Line(a, b))
+        else:
+            radius = draw(st.floats(0.005, 0.5))
+            sweep = draw(st.floats(0.3, 2 * math.pi - 0.05))
+            nrm = draw(unit3)
+            assume(np.linalg.norm(np.cross(d, nrm)) > 0.2)
+            u = np.cross(nrm, d)
+            u /= np.linalg.norm(u)                        # centre -> corner, tangent d at the corner
+            v = np.cross(np.cross(u, d), u)
+            v /= np.linalg.norm(v)
+            arc = Arc(corner - radius * u, radius, u, v, sweep)
+            if side == 0:                                 # the arriving arc ends at the corner
+                back = Arc(arc.center, radius, *_rotated(u, v, -sweep), sweep)
+                pieces.append(back)
+            else:
+                pieces.append(arc)
+    turn = math.acos(float(np.clip(pieces[0].end_tangent() @ pieces[1].start_tangent(), -1, 1)))
+    assume(turn < math.pi - 0.1)
+    rho = draw(st.floats(0.05, 0.8)) * min(p.length for p in pieces)
+    return corner, pieces[0], pieces[1], rho
+
+
+def _rotated(u: np.ndarray, v: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
+    c, s = math.cos(theta), math.sin(theta)
+    uu = c * u + s * v
+    vv = c * v - s * u
+    uu /= np.linalg.norm(uu)
+    vv = vv - (vv @ uu) * uu
+    return uu, vv / np.linalg.norm(vv)
+
+
+def _check_g2(corner, arriving, leaving, rho) -> G2Blend:
+    cut_in = _cut(arriving, 0.0, arriving.length - rho)
+    cut_out = _cut(leaving, rho, leaving.length)
+    blend = G2Blend.joining(cut_in, cut_out, corner, rho)
+    p, d1, d2, _ = blend.evaluate(np.array([0.0, blend.length]))
+    # on the path, rho along each piece from the corner (the uncut pieces evaluated there)
+    pa, ta, ka, _ = arriving.evaluate(np.array([arriving.length - rho]))
+    pb, tb, kb, _ = leaving.evaluate(np.array([rho]))
+    assert np.linalg.norm(p[0] - pa[0]) < 1e-9 and np.linalg.norm(p[1] - pb[0]) < 1e-9
+    np.testing.assert_allclose(d1, np.vstack([ta, tb]), atol=1e-9)                # G1
+    kscale = max(1.0, float(np.linalg.norm(ka)), float(np.linalg.norm(kb)))
+    np.testing.assert_allclose(d2, np.vstack([ka, kb]), atol=1e-7 * kscale)      # G2: the curvature vector
+    # within rho of the path: every sample's distance to the union of the uncut pieces
+    q = blend.evaluate(np.linspace(0.0, blend.length, 2001))[0]
+    dist = np.minimum(_distance(q, arriving), _distance(q, leaving))
+    assert float(dist.max()) <= rho * (1 + 1e-9)
+    return blend
+
+
+@pytest.mark.parametrize("kinds", [("line", "arc"), ("arc", "line"), ("arc", "arc")])
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_g2_blend_is_on_the_path_g2_and_within_rho(kinds, data):
+    corner, arriving, leaving, rho = data.draw(corners(kinds))
+    try:
+        blend = _check_g2(corner, arriving, leaving, rho)
+    except GeometryError as exc:                 # refused, then with the one-line reason
+        assert "within rho" in str(exc) and "\n" not in str(exc)
+        return
+    # arc length: the quadrature table against scipy's adaptive integral of |r'(u)|
+    total, _ = quad(lambda u: float(blend.curve.sigma(np.array([u]))[0]), 0.0, 1.0, epsabs=0, epsrel=1e-13,
+                    limit=200)
+    assert math.isclose(blend.length, total, rel_tol=1e-11)
+    s = np.linspace(0.0, blend.length, 37)
+    np.testing.assert_allclose(blend.curve.arc_length(blend.curve.parameter(s)), s, rtol=0,
+                               atol=1e-14 * blend.length + 1e-18)
+
+
+def test_g2_blend_derivatives_round_trip_and_curvature():
+    arc = Arc.through([0.1, 0, -1.4], [0.15, 0.05, -1.4], [0.1, 0.1, -1.4])
+    corner = np.array([0.1, 0.0, -1.4])
+    blend = _check_g2(corner, Line([0, 0, -1.4], corner), arc, 0.02)
+    check_derivatives(blend, 20.0, rtol=1e-5)
+    check_arc_length_parametrised(blend)
+    round_trip(blend)
+    assert primitive_from_dict(blend.to_dict()) == blend
+    # the line is straight (0), the arc 1 / 0.05: the least peak the blend can have is 20 1/m
+    assert blend.max_curvature == pytest.approx(20.0, rel=1e-6)
+    np.testing.assert_allclose(blend.curvature(np.array([0.0, blend.length])), [0.0, 20.0], atol=1e-9)
+
+
+def test_g2_blend_batch_independent():
+    arc = Arc.through([0.1, 0, -1.4], [0.15, 0.05, -1.4], [0.1, 0.1, -1.4])
+    blend = G2Blend.joining(Line([0, 0, -1.4], [0.08, 0, -1.4]), arc.part(0.02, arc.length), [0.1, 0, -1.4], 0.02)
+    s = np.linspace(0.0, blend.length, 50)
+    whole = blend.evaluate(s)
+    for i in (0, 17, 49):
+        one = blend.evaluate(s[i:i + 1])
+        for a, b in zip(whole, one):
+            assert np.array_equal(a[i], b[0])
+
+
+def test_g2_blend_refuses_a_reversal_and_a_corner_farther_than_rho():
+    arc = Arc.through([0.1, 0, -1.4], [0.15, 0.05, -1.4], [0.1, 0.1, -1.4])
+    line = Line([0, 0, -1.4], [0.08, 0, -1.4])
+    with pytest.raises(GeometryError, match="within rho"):      # ends 2 cm from a corner rho = 1 cm away
+        G2Blend.joining(line, arc.part(0.02, arc.length), [0.1, 0, -1.4], 0.01)
+    back = Line([0.2, 0, -1.4], [0.1, 0, -1.4])
+    with pytest.raises(GeometryError, match="reversal"):
+        G2Blend.joining(Line([0, 0, -1.4], [0.1, 0, -1.4]), back, [0.1, 0, -1.4], 0.01)
+
+
+def test_arc_part_is_the_same_circle():
+    arc = Arc.through([0.1, 0, -1.4], [0.15, 0.05, -1.4], [0.1, 0.1, -1.4])
+    part = arc.part(0.01, arc.length - 0.03)
+    assert part.length == pytest.approx(arc.length - 0.04, abs=1e-15)
+    s = np.linspace(0.0, part.length, 11)
+    np.testing.assert_allclose(part.evaluate(s)[0], arc.evaluate(s + 0.01)[0], atol=1e-15)
+    with pytest.raises(GeometryError):
+        arc.part(0.1, 0.05)
