@@ -83,7 +83,8 @@ def leaves_speeds_blank(points: Any) -> bool:
     for p in points:
         rho = getattr(p, "rho", 0)
         if isinstance(rho, (int, float)) and not isinstance(rho, bool) and rho > 0 \
-                and (getattr(p, "v", None) is None or getattr(p, "v_blend", None) is None):
+                and (getattr(p, "v", None) is None
+                     or (getattr(p, "v_blend", None) is None and getattr(p, "p", None) is None)):
             return True
     return False
 

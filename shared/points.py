@@ -1,6 +1,8 @@
 """The points file: one row per point (thesis Tables 4.1-4.2).
 
 Columns ``name,x,y,z,rho,arc,q4,q5,v,v_blend`` in m, m, m, m, 0/1, deg, deg, m/s, m/s, plus the
+optional ``p`` (the thesis's relative slow-down of a blend, 0..1: v_mid = (1 - p) v_entry, eq.
+3.32; exclusive with ``v_blend``), the
 optional ``v_max,a_max,j_max`` (m/s, m/s^2, m/s^3) that override the TCP limits for the segments
 arriving at that point, and ``frame``: the work-object frame ``x,y,z`` are given in (blank: the
 base frame; shared/frames.py), defined by ``# frame:`` comment lines or a frames file.  A
@@ -29,7 +31,7 @@ REQUIRED = ("x", "y", "z")
 MAX_POINT_NAME = 100
 #: the unit of each column as the file gives it ("" for none); inside, q4 / q5 are rad
 UNITS = {"name": "", "x": "m", "y": "m", "z": "m", "rho": "m", "arc": "0/1", "q4": "deg", "q5": "deg",
-         "v": "m/s", "v_blend": "m/s", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "frame": ""}
+         "v": "m/s", "v_blend": "m/s", "p": "", "v_max": "m/s", "a_max": "m/s^2", "j_max": "m/s^3", "frame": ""}
 
 
 @payload
@@ -37,7 +39,8 @@ class Point(Payload):
     """One user point, in the points file, the ``PlanRequest`` message and the segmenter alike
     (one declaration; a nested record on the wire, see docs/messages.md): position [m], blend
     radius [m], arc flag, wrist angles ``q4`` / ``q5`` [rad] (None: not defined here), speeds
-    [m/s] and TCP limit overrides [m/s, m/s^2, m/s^3] (None: blank), ``frame`` the name of the
+    [m/s], ``p`` the relative slow-down of the blend (0..1, None: blank) and TCP limit
+    overrides [m/s, m/s^2, m/s^3] (None: blank), ``frame`` the name of the
     work-object frame the position is given in (None: the base frame; the segmenter moves the
     point into the base frame, shared/frames.py), ``row`` the line of the points file (0 when not
     from a file).  Construction checks the types and that every number
@@ -53,6 +56,7 @@ class Point(Payload):
     q5: float | None = None
     v: float | None = None
     v_blend: float | None = None
+    p: float | None = None
     v_max: float | None = None
     a_max: float | None = None
     j_max: float | None = None
@@ -200,6 +204,11 @@ def points_from_table(table: Table) -> PointTable:
                 raise InputError(f"must be {'positive' if col in ('v_max', 'a_max', 'j_max') else 'non-negative'},"
                                  f" got {value:g}", path=table.path, row=row, column=col, value=value)
             speeds[col] = value
+        slow = table.cell_float(i, "p")
+        if slow is not None and not 0.0 <= slow <= 1.0:
+            raise InputError(f"the relative slow-down p must be in [0, 1], got {slow:g}", path=table.path, row=row,
+                             column="p", value=slow)
+        speeds["p"] = slow
         frame = table.rows[i][table.header.index("frame")].strip() if "frame" in table.header else ""
         if frame and not NAME.fullmatch(frame):
             raise InputError(f"frame {shorten(frame)!r} is not a frame name (a letter, then letters, digits, _ or -)",
@@ -229,7 +238,8 @@ def frame_lines(table: Table) -> tuple[Frame, ...]:
 
 def check_values(table: PointTable) -> PointTable:
     """The cell rules of :func:`points_from_table` for points that come from elsewhere (a
-    ``PlanRequest`` message): every number finite, ``rho``, ``v``, ``v_blend`` not negative,
+    ``PlanRequest`` message): every number finite, ``rho``, ``v``, ``v_blend`` not negative, ``p``
+    in [0, 1],
     ``v_max``, ``a_max``, ``j_max`` positive, q4 and q5 given together, the name at most
     MAX_POINT_NAME characters.  Returns ``table``;
     raises :class:`PointError` naming the point and the field."""
@@ -237,7 +247,7 @@ def check_values(table: PointTable) -> PointTable:
         if len(p.name) > MAX_POINT_NAME:
             raise PointError(p.name, f"name longer than {MAX_POINT_NAME} characters ({len(p.name)})",
                              field="name", index=i)
-        for col in ("x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "v_max", "a_max", "j_max"):
+        for col in ("x", "y", "z", "rho", "q4", "q5", "v", "v_blend", "p", "v_max", "a_max", "j_max"):
             value = getattr(p, col)
             if value is None and col not in REQUIRED:
                 continue
@@ -247,6 +257,9 @@ def check_values(table: PointTable) -> PointTable:
             if col in ("rho", "v", "v_blend") and value < 0:
                 raise PointError(p.name, f"must be non-negative, got {value:g}", field=col, value=value,
                                  index=i)
+            if col == "p" and not 0.0 <= value <= 1.0:
+                raise PointError(p.name, f"the relative slow-down p must be in [0, 1], got {value:g}", field=col,
+                                 value=value, index=i)
             if col in ("v_max", "a_max", "j_max") and value <= 0:
                 raise PointError(p.name, f"must be positive, got {value:g}", field=col, value=value,
                                  index=i)

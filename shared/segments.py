@@ -2,7 +2,8 @@
 
 A segment is one piece of the path with its boundary speeds and TCP limits:
 ``line`` (S-curve), ``arc`` (S-curve from rest to rest), ``blend`` (quintic law with a mid speed;
-its geometry is a PH quintic, or a straight piece of length 2 rho at a collinear corner) and
+its geometry is a PH quintic between two lines, a straight piece of length 2 rho at a collinear
+corner, or a G2 quintic Bezier where a line meets an arc or two arcs meet) and
 ``reorient`` (the TCP stays, the wrist turns).  Speeds in m/s, limits in m/s, m/s^2, m/s^3,
 wrist angles in rad.
 """
@@ -31,7 +32,19 @@ class SegmentKind(StrEnum):
 
 
 KINDS = tuple(SegmentKind)
-_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend}
+#: the kinds that run an S-curve between speeds at their ends (a line; an arc that meets a blend)
+PIECES = (SegmentKind.LINE, SegmentKind.ARC)
+
+
+def meets_blend(segments: tuple[Segment, ...] | list[Segment], k: int) -> bool:
+    """Whether segment k (a line or an arc) meets a blend at an end, so that it runs at speed
+    there: the segment before it is a blend, or the one after is the blend at its end point."""
+    seg = segments[k]
+    before = segments[k - 1] if k > 0 else None
+    after = segments[k + 1] if k + 1 < len(segments) else None
+    return (before is not None and before.kind == SegmentKind.BLEND) or (
+        after is not None and after.kind == SegmentKind.BLEND and after.point == seg.point)
+_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend, "g2_blend": geo.G2Blend}
 
 
 # --------------------------------------------------------------------------- wire records
@@ -73,8 +86,22 @@ class PHBlendGeometry(Payload):
     rho: float
 
 
-_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry]] = {
-    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry}
+@payload
+class G2BlendGeometry(Payload):
+    """A :class:`shared.geometry.G2Blend`: the control points ``p0`` .. ``p5`` (3,) [m] of the
+    quintic Bezier blend where a line meets an arc or two arcs meet."""
+
+    type: Literal["g2_blend"] = "g2_blend"
+    p0: list[float]
+    p1: list[float]
+    p2: list[float]
+    p3: list[float]
+    p4: list[float]
+    p5: list[float]
+
+
+_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry] | type[G2BlendGeometry]] = {
+    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry, "g2_blend": G2BlendGeometry}
 
 
 @payload
@@ -82,12 +109,12 @@ class SegmentRecord(Payload):
     """One segment on the wire (:class:`Segment` of the segmenter): index, kind, name,
     geometry (a record per geometry kind; nil for a reorientation), the point it arrives at,
     speeds [m/s] and limits [m/s, m/s^2, m/s^3], position [m] and wrist angles [rad] of a
-    reorientation, and whether its speeds are fixed."""
+    reorientation, whether its speeds are fixed, and a blend's relative slow-down p (nil: none)."""
 
     index: int
     kind: SegmentKind
     name: str
-    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | None
+    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | G2BlendGeometry | None
     point: int
     v_start: float
     v_end: float
@@ -99,6 +126,7 @@ class SegmentRecord(Payload):
     q_from: list[float] | None = None
     q_to: list[float] | None = None
     fixed_speed: bool = True
+    slow_down: float | None = None
 
     @classmethod
     def of(cls, seg: Segment) -> SegmentRecord:
@@ -140,7 +168,8 @@ class Segment:
     ``point``: index of the user point the segment arrives at (for a blend: the corner point);
     ``v_start`` / ``v_end``: TCP speed at the ends [m/s]; ``v_mid``: blend mid speed [m/s];
     ``position``: (3,) the TCP position for ``reorient``; ``q_from`` / ``q_to``: (q4, q5) [rad]
-    for ``reorient``.
+    for ``reorient``; ``slow_down``: a blend's relative slow-down p (thesis 3.32, v_mid =
+    (1 - p) v_start, kept when the planner chooses the entry speed), None: none.
     """
 
     index: int
@@ -158,6 +187,7 @@ class Segment:
     q_from: tuple[float, float] | None = None
     q_to: tuple[float, float] | None = None
     fixed_speed: bool = True
+    slow_down: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.kind, SegmentKind):  # "line" and the like: the enum member
@@ -176,7 +206,7 @@ class Segment:
             "position": None if self.position is None else list(self.position),
             "q_from": None if self.q_from is None else list(self.q_from),
             "q_to": None if self.q_to is None else list(self.q_to),
-            "fixed_speed": self.fixed_speed,
+            "fixed_speed": self.fixed_speed, "slow_down": self.slow_down,
         }
 
     @classmethod
@@ -203,6 +233,7 @@ class Segment:
                 q_from=cast("tuple[float, float] | None", _vector(d.get("q_from"), 2, label, "q_from")),
                 q_to=cast("tuple[float, float] | None", _vector(d.get("q_to"), 2, label, "q_to")),
                 fixed_speed=bool(d.get("fixed_speed", True)),
+                slow_down=None if d.get("slow_down") is None else _number(d["slow_down"], label, "slow_down"),
             )
         except KeyError as exc:
             raise InputError(f"{label}: missing field {exc}") from None

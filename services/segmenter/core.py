@@ -5,12 +5,16 @@ Validation rules (each error names the point and field):
 - no two arc flags in a row; an arc's middle point is neither the first nor the last point, and
   carries no blend; the three points of an arc are distinct (the first and last may coincide:
   full circle) and not collinear;
-- a blend needs a line on both sides (not next to an arc or a reorientation);
-- blends on one line must not overlap (rho_a + rho_b < line length);
+- a blend joins two lines (a PH quintic), or a line and an arc or two arcs (a G2 quintic
+  Bezier: shared.geometry.G2Blend), never a reorientation;
+- blends on one line or arc must not overlap (rho_a + rho_b < its length; on an arc rho is
+  measured along the arc);
+- ``v_blend`` and ``p`` (the thesis's relative slow-down, v_mid = (1 - p) v_entry, eq. 3.32)
+  exclude each other;
 - the orientation (q4 and q5 together) is defined at the first and the last point;
 - two consecutive points at the same position are a reorientation: both define the orientation,
   it changes, and neither has a blend;
-- ``v_blend`` only where there is a blend; ``v`` only where the path goes on without stopping
+- ``v_blend`` and ``p`` only where there is a blend; ``v`` only where the path goes on without stopping
   (at a blend), since a line that ends at a corner or at the end stops there.
 A collinear corner with a blend is planned as a straight piece of length 2 rho with the quintic
 law; a full reversal cannot be blended (error naming the point).
@@ -18,6 +22,7 @@ law; a full reversal cannot be blended (error naming the point).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -81,9 +86,12 @@ def validate(points: PointTable) -> None:
     for i, p in enumerate(pts):
         if p.arc and p.rho > 0:
             raise PointError(p.name, "no blend at an arc point", field="rho", value=p.rho, index=i)
-        if p.rho > 0 and (pts[i - 1].arc or pts[i + 1].arc):
-            raise PointError(p.name, "a blend needs a line on both sides, not an arc", field="rho",
-                             value=p.rho, index=i)
+        if p.v_blend is not None and p.p is not None:
+            raise PointError(p.name, "give v_blend (the blend's middle speed) or p (its relative slow-down), "
+                             "not both", field="p", value=p.p, index=i)
+        if p.p is not None and p.rho == 0:
+            raise PointError(p.name, "p is the relative slow-down of a blend, but this point has no blend "
+                             "(rho = 0)", field="p", value=p.p, index=i)
         if p.v_blend is not None and p.rho == 0:
             raise PointError(p.name, "v_blend is the speed in the middle of a blend, but this point has "
                              "no blend (rho = 0)", field="v_blend", value=p.v_blend, index=i)
@@ -102,14 +110,107 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def _end_speed(p: Point, vmax: float, name: str, index: int) -> float:
+    """The speed a line or arc ends at into the blend at ``p``: its ``v``, blank: ``vmax``."""
+    v_end = p.v if p.v is not None else vmax
+    if v_end > vmax:
+        raise SegmentError(name, f"v = {v_end:g} m/s at {p.name} is above the {name.split()[0].lower()}'s "
+                           f"v_max {vmax:g} m/s", value=v_end, limit=vmax, index=index)
+    return v_end
+
+
+def _check_start_speed(v_in: float, vmax: float, name: str, index: int) -> None:
+    if v_in > vmax * (1 + 1e-12):
+        raise SegmentError(name, f"starts at {v_in:g} m/s (the speed of the blend before it), above "
+                           f"its v_max {vmax:g} m/s", value=v_in, limit=vmax, index=index)
+
+
+def mid_speed(p: Point, v_entry: float) -> float:
+    """The middle speed of the blend at ``p`` [m/s] entered at ``v_entry``: ``v_blend``; else
+    ``(1 - p) v_entry`` with the thesis's relative slow-down p (eq. 3.32, p = (v0 - v_M) / v0);
+    else ``v_entry`` (no slow-down)."""
+    if p.v_blend is not None:
+        return p.v_blend
+    if p.p is not None:
+        return (1.0 - p.p) * v_entry
+    return v_entry
+
+
+def _blend_fields(b: Point, j: int, blend: geo.PathPrimitive, v_end: float, vmax: float, amax: float,
+                  jmax: float, index: int) -> dict[str, Any]:
+    """The fields of the blend segment at point ``b`` (index ``j``), entered at ``v_end``."""
+    bname = f"Blend at {b.name}"
+    v_mid = mid_speed(b, v_end)
+    if v_mid > vmax * (1 + 1e-12):
+        raise SegmentError(bname, f"v_blend = {v_mid:g} m/s is above v_max {vmax:g} m/s",
+                           value=v_mid, limit=vmax, index=index)
+    if v_end + v_mid <= 0:
+        raise SegmentError(bname, "entry speed and mid speed are both 0: the blend would take "
+                           "forever; give v or v_blend", value=0.0, index=index)
+    return dict(kind=SegmentKind.BLEND, name=bname, geometry=blend, point=j, v_start=v_end, v_end=v_end,
+                v_mid=v_mid, v_max=vmax, a_max=amax, j_max=jmax,
+                fixed_speed=b.v_blend is not None or b.p is not None,
+                slow_down=b.p if b.v_blend is None else None)
+
+
+def _arc_piece(pts: tuple[Point, ...], k: int) -> geo.Arc:
+    """The arc from point k through k + 1 to k + 2, cut by the blends at its ends (rho along
+    the arc); PointError naming the point for bad geometry or blends that do not fit."""
+    a, b, c = pts[k], pts[k + 1], pts[k + 2]
+    try:
+        arc = geo.Arc.through(a.position, b.position, c.position)
+    except GeometryError as exc:
+        raise PointError(b.name, f"arc {a.name}-{b.name}-{c.name}: {exc}", field="arc", index=k + 1) from None
+    rho_a = a.rho if k > 0 else 0.0
+    rho_c = c.rho if k + 2 < len(pts) - 1 else 0.0
+    if rho_a == 0 and rho_c == 0:
+        return arc
+    if rho_a + rho_c >= arc.length - SAME_POINT:
+        if rho_a > 0 and rho_c > 0:
+            msg = (f"the blends at {a.name} and {c.name} overlap on arc {a.name}-{b.name}-{c.name}: "
+                   f"{rho_a:g} + {rho_c:g} m >= {arc.length:.6g} m along the arc; make the radii smaller")
+        else:
+            msg = (f"blend radius {max(rho_a, rho_c):g} m reaches past the end of arc {a.name}-{b.name}-{c.name} "
+                   f"({arc.length:.6g} m along the arc)")
+        bad, i = (c, k + 2) if rho_c > 0 else (a, k)
+        raise PointError(bad.name, msg, field="rho", value=bad.rho, index=i)
+    return arc.part(rho_a, arc.length - rho_c)
+
+
+def _cut_piece(pts: tuple[Point, ...], k: int) -> geo.Line | geo.Arc:
+    """The piece leaving point k (a line to k + 1, or the arc through k + 1 when it is an arc
+    point) cut by the blends at its ends: the same numbers as the segment built for it."""
+    if pts[k + 1].arc:
+        return _arc_piece(pts, k)
+    a, b = pts[k], pts[k + 1]
+    length = float(np.linalg.norm(b.position - a.position))
+    if a.rho + b.rho >= length - SAME_POINT:
+        if a.rho > 0 and b.rho > 0:
+            msg = (f"the blends at {a.name} and {b.name} overlap on line {a.name}-{b.name}: "
+                   f"{a.rho:g} + {b.rho:g} m >= {length:.6g} m; make the radii smaller")
+        else:
+            msg = f"blend radius {a.rho:g} m reaches past the end of line {a.name}-{b.name} ({length:.6g} m)"
+        raise PointError(a.name, msg, field="rho", value=a.rho, index=k)
+    n = _unit(b.position - a.position)
+    return geo.Line(a.position + a.rho * n, b.position - b.rho * n)
+
+
+def _g2_blend(arriving: geo.Line | geo.Arc, leaving: geo.Line | geo.Arc, b: Point, j: int) -> geo.G2Blend:
+    try:
+        return geo.G2Blend.joining(arriving, leaving, b.position, b.rho)
+    except GeometryError as exc:
+        raise PointError(b.name, f"blend: {exc}", field="rho", value=b.rho, index=j) from None
+
+
 def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits = PLAN_LIMITS) -> None:
     """RunTooLargeError before any work for a request larger than a run may be (:mod:`shared.limits`):
     too many points, or a path whose duration is surely above ``max_samples`` samples.  The
     bound, per leg between two points (the leg's limits: the arriving point's overrides, else
     ``settings``, resolved): a line from rest to rest (no blend at either end) at least
     :func:`shared.limits.min_time` of its length; a line with a blend at an end at least its
-    length less the blend radii over v_max; an arc (its middle point and the next) from rest to
-    rest over at least its two chords; blends and reorientations at least nothing.  Call after
+    length less the blend radii over v_max; an arc (its middle point and the next) over at least
+    its two chords less the blend radii at its ends (from rest to rest where it has none);
+    blends and reorientations at least nothing.  Call after
     :func:`validate`; the points are finite (``check_values``).  Points in a work-object frame
     are taken in the base frame (:func:`shared.points.in_base`; a no-op for a table without)."""
     pts = in_base(points).points
@@ -132,8 +233,10 @@ def check_limits(points: PointTable, settings: PlanSettings, limits: PlanLimits 
     # of the arc's end point k+2, from rest to rest; its second leg then counts nothing
     first = np.flatnonzero(arc[1:-1]) if n > 2 else np.array([], dtype=int)
     first = first[first + 1 < n - 1]
-    length[first] = leg[first] + leg[first + 1]
-    stops[first] = True
+    # cut by the blends at its ends (rho along the arc, so the chords less the radii stay below)
+    arc_in, arc_out = rho_in[first], rho[first + 2]
+    length[first] = np.maximum(leg[first] + leg[first + 1] - arc_in - arc_out, 0.0)
+    stops[first] = (arc_in == 0) & (arc_out == 0)
     lv[first] = lim[first + 2]
     length[first + 1] = 0.0
     times = min_time(length, lv[:, 0], lv[:, 1], lv[:, 2], stops)
@@ -178,14 +281,26 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             continue
         if b.arc:
             c = pts[j + 1]
-            try:
-                arc = geo.Arc.through(cur, b.position, c.position)
-            except GeometryError as exc:
-                raise PointError(b.name, f"arc {a.name}-{b.name}-{c.name}: {exc}", field="arc", index=j) from None
+            arc = _arc_piece(pts, j - 1)
             vmax, amax, jmax = _limits(c, settings)
-            add(kind=SegmentKind.ARC, name=f"Arc {a.name}-{b.name}-{c.name}", geometry=arc, point=j + 1,
-                v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
-            cur, v_in = c.position, 0.0
+            name = f"Arc {a.name}-{b.name}-{c.name}"
+            if (a.rho == 0 or j - 1 == 0) and c.rho == 0:     # from rest to rest
+                add(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1,
+                    v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
+                cur, v_in = c.position, 0.0
+                j += 2
+                continue
+            v_end = _end_speed(c, vmax, name, len(segs)) if c.rho > 0 else 0.0
+            _check_start_speed(v_in, vmax, name, len(segs))
+            add(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1, v_start=v_in, v_end=v_end,
+                v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=c.v is not None or c.rho == 0)
+            if c.rho > 0:
+                nxt = _cut_piece(pts, j + 1)
+                g2 = _g2_blend(arc, nxt, c, j + 1)
+                add(**_blend_fields(c, j + 1, g2, v_end, vmax, amax, jmax, len(segs)))
+                cur, v_in = nxt.start, v_end
+            else:
+                cur, v_in = c.position, 0.0
             j += 2
             continue
         # a line a -> b, shortened by the blends at its ends
@@ -204,27 +319,23 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         end = b.position - b.rho * n_in
         vmax, amax, jmax = _limits(b, settings)
         name = f"Line {a.name}-{b.name}"
-        if b.rho > 0:
-            v_end = b.v if b.v is not None else vmax
-            if v_end > vmax:
-                raise SegmentError(name, f"v = {v_end:g} m/s at {b.name} is above the line's v_max "
-                                   f"{vmax:g} m/s", value=v_end, limit=vmax, index=len(segs))
-        else:
-            v_end = 0.0
-        if v_in > vmax * (1 + 1e-12):
-            raise SegmentError(name, f"starts at {v_in:g} m/s (the speed of the blend before it), above "
-                               f"its v_max {vmax:g} m/s", value=v_in, limit=vmax, index=len(segs))
+        v_end = _end_speed(b, vmax, name, len(segs)) if b.rho > 0 else 0.0
+        _check_start_speed(v_in, vmax, name, len(segs))
         try:
             line = geo.Line(cur, end)
         except GeometryError as exc:
             raise PointError(b.name, f"line {a.name}-{b.name}: {exc}", index=j) from None
         add(kind=SegmentKind.LINE, name=name, geometry=line, point=j, v_start=v_in, v_end=v_end,
             v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=b.v is not None or b.rho == 0)
-        if b.rho > 0:
+        if b.rho > 0 and pts[j + 1].arc:                  # a line into an arc: the G2 blend
+            nxt = _cut_piece(pts, j)
+            blend_g2 = _g2_blend(line, nxt, b, j)
+            add(**_blend_fields(b, j, blend_g2, v_end, vmax, amax, jmax, len(segs)))
+            cur, v_in = nxt.start, v_end
+        elif b.rho > 0:
             c = pts[j + 1]
             n_out = _unit(c.position - b.position)
             turn = math.atan2(float(np.linalg.norm(geo.cross3(n_in, n_out))), float(n_in @ n_out))
-            bname = f"Blend at {b.name}"
             if turn > math.pi - REVERSAL_ANGLE:
                 raise PointError(b.name, "the path turns back on itself here; a blend cannot reverse: set "
                                  "rho to 0 to stop and go back", field="rho", value=b.rho, index=j)
@@ -239,15 +350,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
                     blend = geo.PHBlend.at_corner(b.position, n_in, n_out, b.rho)
                 except GeometryError as exc:
                     raise PointError(b.name, f"blend: {exc}", field="rho", value=b.rho, index=j) from None
-            v_mid = b.v_blend if b.v_blend is not None else v_end
-            if v_mid > vmax * (1 + 1e-12):
-                raise SegmentError(bname, f"v_blend = {v_mid:g} m/s is above v_max {vmax:g} m/s",
-                                   value=v_mid, limit=vmax, index=len(segs))
-            if v_end + v_mid <= 0:
-                raise SegmentError(bname, "entry speed and mid speed are both 0: the blend would take "
-                                   "forever; give v or v_blend", value=0.0, index=len(segs))
-            add(kind=SegmentKind.BLEND, name=bname, geometry=blend, point=j, v_start=v_end, v_end=v_end,
-                v_mid=v_mid, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=b.v_blend is not None)
+            add(**_blend_fields(b, j, blend, v_end, vmax, amax, jmax, len(segs)))
             cur, v_in = b.position + b.rho * n_out, v_end
         else:
             cur, v_in = b.position, 0.0

@@ -47,7 +47,7 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.segments import SegmentKind, SegmentPlan
+from shared.segments import PIECES, SegmentKind, SegmentPlan, meets_blend
 
 __all__ = ["ChainPath", "Bound", "chains", "chain_path", "time_optimal_bound", "bound_details",
            "forward_backward", "rest_to_rest_time", "grid_counts", "joint_positions"]
@@ -98,22 +98,22 @@ class Bound:
 
 def chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     """Segment indices grouped into rest-to-rest chains, in path order.  A reorientation is a
-    chain of its own, and so is an arc; a line that ends at rest (no blend after it, or a user
-    speed 0 at the blend) closes its chain."""
+    chain of its own, and so is an arc that meets no blend; a line (or an arc) that ends at rest
+    (no blend after it, or a user speed 0 at the blend) closes its chain."""
     out: list[list[int]] = []
     cur: list[int] = []
-    for seg in plan.segments:
-        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
+    for k, seg in enumerate(plan.segments):
+        if seg.kind == SegmentKind.REORIENT or (seg.kind == SegmentKind.ARC and not meets_blend(plan.segments, k)):
             if cur:
                 out.append(cur)
                 cur = []
             out.append([seg.index])
             continue
-        if seg.kind == SegmentKind.LINE and cur and plan.segments[cur[-1]].kind == SegmentKind.LINE:
-            out.append(cur)      # cannot happen for a valid plan: two lines meet only at rest
+        if seg.kind in PIECES and cur and plan.segments[cur[-1]].kind in PIECES:
+            out.append(cur)      # cannot happen for a valid plan: two pieces meet only at rest
             cur = []
         cur.append(seg.index)
-        if seg.kind == SegmentKind.LINE and seg.v_end == 0.0:
+        if seg.kind in PIECES and seg.v_end == 0.0:
             out.append(cur)
             cur = []
     if cur:
@@ -152,7 +152,7 @@ def _keyframe_s(plan: SegmentPlan) -> dict[int, float]:
         nxt = segs[k + 1] if k + 1 < len(segs) else None
         if seg.kind == SegmentKind.BLEND:
             pos[seg.point] = starts[k] + 0.5 * seg.length
-        elif (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+        elif (seg.kind in PIECES and nxt is not None and nxt.kind == SegmentKind.BLEND
               and nxt.point == seg.point):
             continue
         elif seg.kind == SegmentKind.REORIENT:

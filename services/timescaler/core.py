@@ -1,6 +1,7 @@
 """The timescaler: segments -> the TCP trajectory sampled at the PLC cycle.
 
-Motion laws: S-curves on lines (boundary speeds from the segmenter) and arcs (rest to rest), the
+Motion laws: S-curves on lines and arcs (boundary speeds from the segmenter: an arc runs from
+rest to rest unless it meets a blend), the
 quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations.  The
 wrist is interpolated between the points that define it (``services.timescaler.wrist``).
 
@@ -20,7 +21,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
-from shared.segments import Segment, SegmentKind, SegmentPlan
+from shared.segments import PIECES, Segment, SegmentKind, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -52,8 +53,8 @@ def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, 
     if seg.kind == SegmentKind.LINE:
         law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
-    if seg.kind == SegmentKind.ARC:
-        law = plan_scurve(seg.length, 0.0, 0.0, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
+    if seg.kind == SegmentKind.ARC:     # from rest to rest, or at the speeds of the blends it meets
+        law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
     if seg.kind == SegmentKind.BLEND:
         law = plan_quintic(seg.length, seg.v_start, seg.v_mid, name=seg.name)
@@ -113,7 +114,7 @@ def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int,
         nxt = timed[k + 1].segment if k + 1 < len(timed) else None
         if seg.kind == SegmentKind.BLEND:
             times[seg.point] = ts.t_start + 0.5 * ts.duration
-        elif (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+        elif (seg.kind in PIECES and nxt is not None and nxt.kind == SegmentKind.BLEND
               and nxt.point == seg.point):
             continue
         else:
@@ -155,7 +156,7 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
-                      s.kind == SegmentKind.ARC or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
+                      s.kind in PIECES and s.v_start == 0 and s.v_end == 0)
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)

@@ -40,7 +40,7 @@ import numpy as np
 from shared.checks import CHECK_CAUSE
 from shared.config import RobotConfig
 from shared.errors import SegmentError
-from shared.segments import Segment, SegmentKind, SegmentPlan
+from shared.segments import PIECES, Segment, SegmentKind, SegmentPlan, meets_blend
 
 from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
@@ -836,10 +836,14 @@ def _quintic_best(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: fl
 
 def _end_caps(path: _Path, lim: _Limits) -> float:
     """Largest speed a blend can be entered with at all: at its ends the path's own jerk
-    d3 v^3 (the curvature rising from zero) and the joint velocity and acceleration at
-    constant speed must fit."""
+    d3 v^3 (the curvature rising from zero), the normal acceleration d2 v^2 (a G2 blend meets
+    an arc's curvature there) and the joint velocity and acceleration at constant speed must
+    fit."""
     cap = math.inf
     for i in (0, path.s.size - 1):
+        k2 = math.sqrt(max(path.gram[i, 1], 0.0))                          # |d2|
+        if k2 > 0:
+            cap = min(cap, math.sqrt(lim.a / k2), (lim.j / k2 ** 2) ** (1 / 3))
         n3 = math.sqrt(max(path.gram[i, 2] - path.gram[i, 4] ** 2, 0.0))    # d3 across d1
         if n3 > 0:
             cap = min(cap, (lim.j / n3) ** (1 / 3))
@@ -1074,7 +1078,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
     segs = plan.segments
     new: dict[int, Segment] = {}
     laws: dict[int, Any] = {}
-    if segs[idx[0]].kind == SegmentKind.ARC:
+    if segs[idx[0]].kind == SegmentKind.ARC and len(idx) == 1:     # an arc from rest to rest
         k = idx[0]
         seg = segs[k]
         lim = _limits(seg, robot, lam.get(k, 1.0))
@@ -1097,7 +1101,7 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             if spline is not None and spline.duration < fit[1].duration:
                 laws[k] = spline
         return new, laws
-    lines = [k for k in idx if segs[k].kind == SegmentKind.LINE]
+    lines = [k for k in idx if segs[k].kind in PIECES]    # lines and the arcs that meet a blend
     blends = [k for k in idx if segs[k].kind == SegmentKind.BLEND]
     lims = {k: _limits(segs[k], robot, lam.get(k, 1.0)) for k in idx}
     # junction j sits at blend j (between lines j and j + 1)
@@ -1133,9 +1137,16 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
                 if not fixed_u[j]:
                     u[j] = min(u[j], reachable_speed(nxt, segs[k].length, sl[k].a, sl[k].j, max(u[j], nxt)))
                 nxt = u[j]
-        # blends with entry speeds up to these (lowered where a blend cannot take more)
+        # blends with entry speeds up to these (lowered where a blend cannot take more); a
+        # relative slow-down p keeps the middle at (1 - p) of the entry speed
         lowered = False
         for j, b in enumerate(blends):
+            p = segs[b].slow_down
+            if p is not None and segs[b].fixed_speed:
+                if capped:
+                    m_cap[j] = (1.0 - p) * u[j]
+                else:
+                    m_fixed[j] = (1.0 - p) * u[j]
             law = _blend_law(segs[b], paths[b], lims[b], u[j], m_fixed[j], fixed_u[j], cycle, cache, m_cap[j])
             laws[b] = law
             if law is not None and not fixed_u[j] and law.v0 < u[j] * (1.0 - 1e-12):
@@ -1186,7 +1197,7 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
     cur: list[int] = []
     segs = plan.segments
     for k, seg in enumerate(segs):
-        if seg.kind in (SegmentKind.ARC, SegmentKind.REORIENT):
+        if seg.kind == SegmentKind.REORIENT or (seg.kind == SegmentKind.ARC and not meets_blend(segs, k)):
             if cur:
                 out.append(cur)
                 cur = []
@@ -1194,8 +1205,8 @@ def _speed_chains(plan: SegmentPlan) -> list[tuple[int, ...]]:
             continue
         cur.append(k)
         nxt = segs[k + 1] if k + 1 < len(segs) else None
-        if seg.kind == SegmentKind.LINE and not (nxt is not None and nxt.kind == SegmentKind.BLEND
-                                                 and nxt.point == seg.point):
+        if seg.kind in PIECES and not (nxt is not None and nxt.kind == SegmentKind.BLEND
+                                       and nxt.point == seg.point):
             out.append(cur)
             cur = []
     if cur:

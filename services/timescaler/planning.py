@@ -34,7 +34,7 @@ from shared.config import RobotConfig
 from shared.errors import SegmentError
 from shared.limits import PLAN_LIMITS
 from shared.report import CheckName
-from shared.segments import SegmentKind, SegmentPlan
+from shared.segments import PIECES, SegmentKind, SegmentPlan
 from shared.trajectory import Adjustment, LimitsMeaning, TcpTrajectory
 
 from services.timescaler.bound import time_optimal_bound
@@ -64,7 +64,7 @@ def _free(plan: SegmentPlan) -> bool:
         if seg.kind == SegmentKind.BLEND and not seg.fixed_speed:
             return True
         nxt = segs[k + 1] if k + 1 < len(segs) else None
-        if seg.kind == SegmentKind.LINE and not seg.fixed_speed and nxt is not None and nxt.kind == SegmentKind.BLEND:
+        if seg.kind in PIECES and not seg.fixed_speed and nxt is not None and nxt.kind == SegmentKind.BLEND:
             return True
     return False
 
@@ -204,28 +204,30 @@ def adjustments(plan: SegmentPlan, choice: Choice, given_report: Any = None) -> 
                               message=f"{label}: {have:.3f} -> {need:.3f} s so that the TCP arrives with the wrist "
                               f"(the wrist's own time under its A4 / A5 shaft limits)"))
     for k, (old, cur) in enumerate(zip(segs, new)):
-        if old.kind == SegmentKind.LINE and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
+        if old.kind in PIECES and old.fixed_speed and old.v_end > 0 and cur.v_end < old.v_end * (1 - NOTICE):
             at = names[old.point] if 0 <= old.point < len(names) else "?"
             why = _reason(k, reasons, choice.why, generic)
             out.append(Adjustment(segment=old.name, segment_index=k, quantity="v", given=old.v_end, used=cur.v_end,
                                   reason=why,
                                   message=f"{old.name}: speed v at {at} {old.v_end:.4f} -> {cur.v_end:.4f} m/s so that "
                                   f"{_keeps(why)}"))
-        if old.kind == SegmentKind.BLEND and old.fixed_speed and cur.v_mid < old.v_mid * (1 - NOTICE):
+        # a relative slow-down p: the middle speed given is (1 - p) of the entry speed used
+        given_mid = old.v_mid if old.slow_down is None else (1.0 - old.slow_down) * cur.v_start
+        if old.kind == SegmentKind.BLEND and old.fixed_speed and cur.v_mid < given_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
-            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=old.v_mid,
+            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=given_mid,
                                   used=cur.v_mid, reason=why,
-                                  message=f"{old.name}: mid speed {old.v_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
+                                  message=f"{old.name}: mid speed {given_mid:.4f} -> {cur.v_mid:.4f} m/s so that "
                                   f"{_keeps(why)}"))
         law = choice.laws.get(k)
         if old.kind == SegmentKind.BLEND and old.fixed_speed and isinstance(law, SpeedSplineLaw) \
-                and cur.v_mid >= old.v_mid * (1 - NOTICE):
+                and cur.v_mid >= given_mid * (1 - NOTICE):
             why = _reason(k, reasons, choice.why, generic)
             low = float(np.min(law.spline(np.linspace(0.0, law.length, 201))))
-            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=old.v_mid, used=low,
+            out.append(Adjustment(segment=old.name, segment_index=k, quantity="v_blend", given=given_mid, used=low,
                                   reason=why,
                                   message=f"{old.name}: speed through the blend below the thesis law's (mid "
-                                  f"{old.v_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
+                                  f"{given_mid:.4f} m/s kept, lowest {low:.4f} m/s) so that "
                                   f"{_keeps(why)}"))
         if old.kind == SegmentKind.ARC and isinstance(law, ArcSplineLaw) and k not in waited:
             # the arc's speed spline (fastest.ArcSplineLaw): its highest speed below v_max, and

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from shared import geometry as geo
 from shared.config import load_robot
 from shared.errors import PointError, SegmentError
 from shared.points import parse_points, read_points
@@ -60,9 +61,61 @@ def test_no_blend_at_an_arc_point():
     assert e.point == "B" and "arc point" in str(e)
 
 
-def test_blend_needs_lines_on_both_sides():
-    e = error_of("A,0,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.02,0,,,,\nC,0.1,0.1,-1.4,0,1,,,,\nD,0,0.1,-1.4,0,0,0,0,,\n")
-    assert e.point == "B" and "line on both sides" in str(e)
+def test_a_line_into_an_arc_is_a_g2_blend_cut_rho_along_each():
+    # A-B a line along +x into the half circle B-C-D (centre (0.1, 0.05), r 0.05); blend at B
+    plan = build("A,0,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.02,0,,,,\nC,0.15,0.05,-1.4,0,1,,,,\nD,0.1,0.1,-1.4,0,0,0,0,,\n")
+    assert [s.name for s in plan.segments] == ["Line A-B", "Blend at B", "Arc B-C-D"]
+    line, blend, arc = plan.segments
+    assert isinstance(blend.geometry, geo.G2Blend)
+    np.testing.assert_array_equal(line.geometry.end, [0.08, 0.0, -1.4])
+    assert arc.geometry.length == pytest.approx(0.05 * math.pi - 0.02, abs=1e-15)
+    assert arc.geometry.radius == pytest.approx(0.05, abs=1e-15)
+    np.testing.assert_array_equal(blend.geometry.start, line.geometry.end)
+    np.testing.assert_array_equal(blend.geometry.end, arc.geometry.start)
+    # the arc runs from the blend's speed (v_max, v blank at B) to rest at D
+    assert (line.v_end, blend.v_start, blend.v_mid, arc.v_start, arc.v_end) == (0.05, 0.05, 0.05, 0.05, 0.0)
+
+
+def test_arc_arc_and_arc_line_blends():
+    plan = build_segments(read_points(example("line_arc_blends.csv")), PlanSettings(), ROBOT)
+    kinds = [(s.kind.value, type(s.geometry).__name__) for s in plan.segments]
+    assert kinds == [("line", "Line"), ("blend", "G2Blend"), ("arc", "Arc"), ("blend", "G2Blend"),
+                     ("arc", "Arc"), ("blend", "G2Blend"), ("line", "Line")]
+    segs = plan.segments
+    for a, b in zip(segs, segs[1:]):      # each blend starts at its arriving piece's end, exactly
+        np.testing.assert_array_equal(a.geometry.end, b.geometry.start)
+    # F: v = 0.1, p = 0.3: the blend's middle at (1 - p) v (thesis 3.32)
+    assert segs[5].v_mid == pytest.approx(0.07, rel=1e-15) and segs[5].fixed_speed
+
+
+def test_an_arc_too_short_for_its_blends_names_the_point():
+    # the half circle B-C-D is 0.157 m long: blends of 0.09 m at both ends overlap on it
+    rows = ("A,-0.1,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.09,0,,,,\nC,0.15,0.05,-1.4,0,1,,,,\n"
+            "D,0.1,0.1,-1.4,0.09,0,,,,\nE,0,0.1,-1.4,0,0,0,0,,\n")
+    e = error_of(rows)
+    assert e.point == "D" and e.field == "rho" and "overlap on arc B-C-D" in str(e)
+    e = error_of("A,0,0,-1.4,0,0,0,0,,\nB,0.1,0,-1.4,0.2,0,,,,\nC,0.15,0.05,-1.4,0,1,,,,\nD,0.1,0.1,-1.4,0,0,0,0,,\n")
+    assert e.point == "B" and e.field == "rho"
+    assert "\n" not in str(e)
+
+
+def test_p_and_v_blend_exclude_each_other():
+    head = "name,x,y,z,rho,arc,q4,q5,v,v_blend,p\n"
+    rows = "A,0,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.02,0,,,,0.03,0.2\nC,0.1,0.1,-1.4,0,0,0,0,,,\n"
+    with pytest.raises(PointError) as info:
+        build_segments(parse_points(head + rows), THESIS, ROBOT)
+    assert info.value.point == "B" and info.value.field == "p" and "not both" in str(info.value)
+    rows = "A,0,0,-1.4,0,0,0,0,,,0.2\nB,0.1,0,-1.4,0,0,0,0,,,\n"
+    with pytest.raises(PointError) as info:
+        build_segments(parse_points(head + rows), THESIS, ROBOT)
+    assert info.value.point == "A" and info.value.field == "p"
+
+
+def test_p_slows_a_line_line_blend_relative_to_its_entry():
+    head = "name,x,y,z,rho,arc,q4,q5,v,v_blend,p\n"
+    rows = "A,0,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.02,0,,,0.04,,0.25\nC,0.1,0.1,-1.4,0,0,0,0,,,\n"
+    blend = build_segments(parse_points(head + rows), THESIS, ROBOT).segments[1]
+    assert (blend.v_start, blend.v_mid) == (0.04, 0.75 * 0.04)
 
 
 def test_orientation_at_first_and_last_point():

@@ -8,6 +8,7 @@ import sys
 from dataclasses import replace
 
 import msgpack
+import numpy as np
 import pytest
 
 from shared.codec import pack
@@ -86,3 +87,70 @@ def test_the_limits_meaning_is_an_enum_with_the_wire_strings():
     assert planned.report.to_dict()["limits"] == "vector"
     with pytest.raises(TypeError, match=r"limits: expected one of \[.vector., .path.\], got .both."):
         replace(planned.task, limits="both")
+
+
+# ------------------------------------------------------------------ blends with arcs (issue 16, item 4)
+LINE_ARC = ("name,x,y,z,rho,arc,q4,q5,v,v_blend,p\nA,-0.05,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.03,0,,,,,\n"
+            "C,0.15,0.05,-1.42,0,1,,,,,\nD,0.1,0.1,-1.44,0,0,20,5,,,\n")
+ARC_LINE = ("name,x,y,z,rho,arc,q4,q5,v,v_blend,p\nA,0.1,0.1,-1.4,0,0,0,0,,,\nB,0.15,0.05,-1.4,0,1,,,,,\n"
+            "C,0.1,0,-1.4,0.02,0,,,0.08,,0.25\nD,0.1,-0.1,-1.35,0,0,0,0,,,\n")
+ARC_ARC = ("name,x,y,z,rho,arc,q4,q5,v,v_blend,p\nA,0,0,-1.4,0,0,0,0,,,\nB,0.04,0.04,-1.4,0,1,,,,,\n"
+           "C,0.08,0,-1.4,0.015,0,,,,,\nD,0.12,0.01,-1.38,0,1,,,,,\nE,0.15,0,-1.4,0,0,0,0,,,\n")
+
+
+@pytest.mark.parametrize("rows", [LINE_ARC, ARC_LINE, ARC_ARC], ids=["line-arc", "arc-line", "arc-arc"])
+def test_blends_with_arcs_are_c2_across_every_merge_and_keep_every_limit(rows):
+    """The planned samples alone (finite differences of the positions, not the planner's
+    derivative columns) keep the TCP speed, acceleration and jerk and every axis limit: a jump
+    of velocity or acceleration at a merge would show as a third difference of order
+    jump / cycle, far above the jerk limit (the check can fail:
+    test_the_finite_difference_check_sees_an_acceleration_jump)."""
+    from deltaplan.pipeline import plan
+    from tests.limits_check import result_problems
+    points = parse_points(rows)
+    result = plan(points, ROBOT, PlanSettings(v_max=0.15, a_max=1.0, j_max=10.0))
+    kinds = [s.kind.value for s in result.plan.segments]
+    assert "blend" in kinds and "arc" in kinds
+    assert result.report.ok, [v.message for v in result.report.violations]
+    assert not result_problems(result, ROBOT)
+    task = result.task
+    # the arc next to a blend runs at speed at that end: the merge is not a stop
+    for k, seg in enumerate(result.plan.segments):
+        if seg.kind == "blend":
+            t0 = task.segments[k].t_start
+            i = int(np.searchsorted(task.t, t0))
+            assert np.linalg.norm(task.vel[i]) > 0.2 * seg.v_start > 0
+
+
+def test_the_finite_difference_check_sees_an_acceleration_jump():
+    """A path that turns from a line onto a circle of 5 cm at 0.1 m/s without a curvature
+    transition jumps in acceleration by v^2 / r = 0.2 m/s^2: the third differences at 1 ms see
+    200 m/s^3, far above a jerk limit of 10."""
+    from tests.limits_check import limit_problems
+    dt, v, r = 1e-3, 0.1, 0.05
+    t = np.arange(0, 0.4, dt)
+    s = v * t
+    on_line = s < 0.02
+    theta = (s - 0.02) / r
+    pos = np.where(on_line[:, None], np.column_stack([s, 0 * s, 0 * s - 1.4]),
+                   np.column_stack([0.02 + r * np.sin(theta), r * (1 - np.cos(theta)), 0 * s - 1.4]))
+    problems = limit_problems(t, pos, None, ROBOT, v_max=0.15, a_max=1.0, j_max=10.0)
+    assert any("jerk" in p for p in problems) and not any("speed" in p for p in problems)
+
+
+def test_a_relative_slow_down_follows_the_entry_speed_the_planner_chooses():
+    """p = 0.4 (thesis 3.32): the blend's middle at (1 - p) of its entry speed, whatever entry the
+    planner chooses for the blank v; where a limit needs less, the lowering is an adjustment from
+    (1 - p) v_entry."""
+    from deltaplan.pipeline import plan
+    rows = ("name,x,y,z,rho,arc,q4,q5,v,v_blend,p\nA,0,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.02,0,,,,,0.4\n"
+            "C,0.1,0.1,-1.4,0,0,0,0,,,\n")
+    easy = plan(parse_points(rows), ROBOT, PlanSettings(v_max=0.1, a_max=1.0, j_max=10.0))
+    blend = easy.plan.segments[1]
+    assert easy.report.ok and blend.v_start == pytest.approx(0.1) and blend.v_mid == pytest.approx(0.06, rel=1e-12)
+    fast = plan(parse_points(rows), ROBOT, PlanSettings(v_max=0.5, a_max=1.0, j_max=10.0))
+    blend = fast.plan.segments[1]
+    assert fast.report.ok and blend.v_start < 0.3                 # the corner needs a lower entry
+    assert blend.v_mid <= 0.6 * blend.v_start * (1 + 1e-12)
+    lowered = [a for a in fast.task.adjustments if a.quantity == "v_blend"]
+    assert all(a.given == pytest.approx(0.6 * blend.v_start, rel=1e-12) for a in lowered)
