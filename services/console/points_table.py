@@ -168,7 +168,7 @@ def rows_from_table(table: PointTable) -> list[dict[str, Any]]:
             "rho": _num_text(p.rho) if p.rho else "0", "arc": bool(p.arc),
             "q4": _num_text(None if p.q4 is None else math.degrees(p.q4)),
             "q5": _num_text(None if p.q5 is None else math.degrees(p.q5)),
-            "v": _num_text(p.v), "v_blend": _num_text(p.v_blend), "v_max": _num_text(p.v_max),
+            "v": _num_text(p.v), "v_blend": _num_text(p.v_blend), "p": _num_text(p.p), "v_max": _num_text(p.v_max),
             "a_max": _num_text(p.a_max), "j_max": _num_text(p.j_max), "frame": p.frame or ""})
     return out
 

@@ -72,3 +72,34 @@ def test_a_plan_request_carries_the_points_and_settings_records_themselves():
     with pytest.raises(DecodeError) as info:
         PlanRequest.from_msgpack(msgpack.packb(raw))
     assert info.value.field == "settings.v_max" and "--v-max must be a positive number" in str(info.value)
+
+
+def test_the_relative_slow_down_p_column():
+    head = "name,x,y,z,rho,arc,q4,q5,v,v_blend,p\n"
+    pts = parse_points(head + "A,0,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.02,0,,,,,0.25\nC,0.1,0.1,-1.4,0,0,0,0,,,\n")
+    assert [p.p for p in pts.points] == [None, 0.25, None]
+    for bad in ("1.5", "-0.1"):
+        with pytest.raises(InputError) as info:
+            parse_points(head + f"A,0,0,-1.4,0,0,0,0,,,{bad}\n", "p.csv")
+        assert "row 2" in str(info.value) and "'p'" in str(info.value) and "[0, 1]" in str(info.value)
+
+
+def test_a_request_point_with_p_out_of_range_names_the_point_and_one_without_p_decodes():
+    import dataclasses
+
+    import msgpack
+
+    from shared.errors import PointError
+    from shared.plan_messages import PlanRequest
+    from shared.points import PointTable, check_values
+    from shared.settings import PlanSettings
+    table = read_points(EXAMPLES / "pick_and_place.csv")
+    bad = PointTable(tuple(dataclasses.replace(p, p=2.0) if p.name == "B" else p for p in table.points))
+    with pytest.raises(PointError) as info:
+        check_values(bad)
+    assert info.value.point == "B" and info.value.field == "p"
+    env = {"run": "20260101T000000000Z-pts002", "robot": "rl5-1450", "source": "test"}
+    raw = msgpack.unpackb(PlanRequest.of(table, PlanSettings(), **env).to_msgpack())
+    for point in raw["points"]:
+        del point["p"]                   # a sender of before the p field: p is blank
+    assert [p.p for p in PlanRequest.from_msgpack(msgpack.packb(raw)).table().points] == [None] * 4

@@ -17,6 +17,7 @@ const HEADINGS = {
   q5: ["q5", "Wrist angle q5."],
   v: ["Speed v", "Speed at the end of the line arriving at this point (only where the corner is blended). Blank = the speed limit."],
   v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
+  p: ["Slow-down p", "Relative slow-down of the blend (0 to 1): its middle speed is (1 - p) times its entry speed. Instead of a blend speed."],
 };
 
 function setColumns(columns) {

@@ -28,7 +28,7 @@ from shared.settings import PlanSettings
 from deltaplan.pipeline import plan_points
 from services.console import error_json, json_body, plan_view, points_table, recordings
 from services.console.server import Console, make_server, plotly_js, url_of
-from tests.conftest import DATA, wait_until
+from tests.conftest import DATA, REPO, wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
 ROBOT = load_robot(None)
@@ -50,6 +50,15 @@ def test_rows_round_trip_through_the_points_csv():
         assert (a.name, a.x, a.y, a.z, a.rho, a.arc, a.v, a.v_blend) == (b.name, b.x, b.y, b.z, b.rho, b.arc, b.v,
                                                                          b.v_blend)
         assert math.isclose(a.q4, b.q4, abs_tol=1e-15) and a.q5 == b.q5
+
+
+def test_the_relative_slow_down_p_round_trips_through_the_points_csv():
+    path = REPO / "examples" / "line_arc_blends.csv"
+    rows = points_table.parse_csv(path.read_text(), path.name)
+    text = points_table.rows_to_csv(rows)
+    assert text.splitlines()[0].split(",")[10] == "p"
+    again = points_table.table_from_rows(points_table.parse_csv(text, path.name))
+    assert [p.p for p in again.points] == [p.p for p in read_points(path).points] == [None] * 5 + [0.3, None]
 
 
 def test_csv_writes_limit_columns_only_when_used_and_accepts_a_decimal_comma():
