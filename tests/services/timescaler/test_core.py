@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from shared import kinematics as kin
@@ -226,3 +228,103 @@ def test_a_forked_child_plans_with_a_worker_of_its_own(monkeypatch):
         if proc.is_alive():
             proc.kill()
     assert proc.exitcode == 0
+
+
+# ------------------------------------------------------------------ blends with arcs (issue 16, item 4)
+def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: v turned by angle [rad] about the unit axis."""
+    return (v * math.cos(angle) + np.cross(axis, v) * math.sin(angle)
+            + axis * float(axis @ v) * (1 - math.cos(angle)))
+
+
+def _arc_points(start: np.ndarray, tangent: np.ndarray, normal: np.ndarray, radius: float, sweep: float):
+    """Via and end point of the arc from ``start`` along ``tangent`` about ``normal``, and its end tangent."""
+    u = -np.cross(normal, tangent)                       # centre -> start
+    centre = start - radius * u
+    via = centre + radius * (math.cos(sweep / 2) * u + math.sin(sweep / 2) * tangent)
+    end = centre + radius * (math.cos(sweep) * u + math.sin(sweep) * tangent)
+    return via, end, math.cos(sweep) * tangent - math.sin(sweep) * u
+
+
+@st.composite
+def arc_programs(draw):
+    """A line into an arc (blend), the arc into a second arc (blend), that arc into a line
+    (blend): any radii 3..10 cm, sweeps, corner angles and tilts of the arcs' planes."""
+    rows, k = [], 0
+    pos = np.array([-0.05, -0.05, -1.40])
+    tangent = np.array([1.0, 0.0, 0.0])
+
+    def row(p, rho=0.0, arc=0, wrist=False):
+        nonlocal k
+        k += 1
+        q = "0,0" if wrist else ","
+        rows.append(f"P{k},{float(p[0])!r},{float(p[1])!r},{float(p[2])!r},{float(rho)!r},{arc},{q},,")
+
+    start = pos - 0.1 * tangent
+    row(start, wrist=True)
+    arcs = []
+    turn_in = draw(st.floats(-2.0, 2.0))
+    for _ in range(2):
+        tilt = draw(st.floats(0.0, 0.8))
+        normal = _rotate(np.array([0.0, 0.0, 1.0]), tangent, tilt)
+        normal -= (normal @ tangent) * tangent
+        normal /= np.linalg.norm(normal)
+        radius, sweep = draw(st.floats(0.03, 0.1)), draw(st.floats(1.2, 2.5))
+        arcs.append(radius * sweep)
+        via, end, t_end = _arc_points(pos, tangent, normal, radius, sweep)
+        rho = draw(st.floats(0.15, 0.3)) * radius * sweep
+        row(pos, rho)
+        row(via, arc=1)
+        pos, tangent = end, _rotate(t_end, normal, draw(st.floats(-1.5, 1.5)))
+    row(pos, draw(st.floats(0.15, 0.3)) * arcs[-1])
+    row(pos + 0.1 * _rotate(tangent, np.array([0.0, 0.0, 1.0]), turn_in), wrist=True)
+    return HEADER_ARCS + "\n".join(rows) + "\n"
+
+
+HEADER_ARCS = "name,x,y,z,rho,arc,q4,q5,v,v_blend\n"
+
+
+@settings(max_examples=8, deadline=None)
+@given(rows=arc_programs())
+def test_blends_with_arcs_are_continuous_in_velocity_and_acceleration(rows):
+    """Finite differences of the sampled positions alone (not the derivative columns), at every
+    merge: the step of the second difference across the merge is no larger than the steps just
+    before and after it (the jerk times the cycle); a jump of acceleration there, v^2 times a
+    jump of curvature (0.025..0.08 m/s^2 for the arcs' 10..33 1/m at 0.05 m/s), would stand out
+    (test_the_merge_check_sees_a_curvature_jump).  Every blend starts and ends on its neighbours."""
+    segs = build_segments(parse_points(rows), THESIS, ROBOT)
+    kinds = [s.kind.value for s in segs.segments]
+    assert kinds.count("blend") == 3 and kinds.count("arc") == 2
+    for a, b in zip(segs.segments, segs.segments[1:]):
+        assert np.linalg.norm(a.geometry.end - b.geometry.start) < 1e-9
+    task = time_scale(segs, ROBOT, bound=False)
+    _assert_smooth_merges(task.t, task.pos, [s.t_start for s in task.segments[1:]])
+
+
+def _assert_smooth_merges(t: np.ndarray, pos: np.ndarray, merges: list[float]) -> None:
+    """A jump of velocity or acceleration at a merge time is a step of the second difference of
+    at least the acceleration jump (of a velocity jump: that over the cycle)."""
+    dt = float(t[1] - t[0])
+    acc = np.diff(pos, n=2, axis=0) / dt ** 2
+    step = np.linalg.norm(np.diff(acc, axis=0), axis=1)       # step[j]: samples j .. j + 3
+    noise = 16 * np.finfo(float).eps * float(np.abs(pos).max()) / dt ** 2
+    for tm in merges:
+        i = int(np.searchsorted(t, tm))                        # first sample at or after the merge
+        if i < 12 or i + 8 > step.shape[0]:
+            continue
+        across = step[i - 3:i].max()
+        around = max(step[i - 9:i - 3].max(), step[i:i + 6].max())
+        assert across <= 1.5 * around + noise, (tm, across, around)
+
+
+def test_the_merge_check_sees_a_curvature_jump():
+    """A line onto a circle of 5 cm at 0.05 m/s without a transition: the acceleration jumps by
+    v^2 / r = 0.05 m/s^2 at the merge, and the check says so."""
+    dt, v, r = 1e-3, 0.05, 0.05
+    t = np.arange(0, 0.4, dt)
+    s = v * t
+    theta = (s - 0.01) / r
+    pos = np.where((s < 0.01)[:, None], np.column_stack([s, 0 * s, 0 * s - 1.4]),
+                   np.column_stack([0.01 + r * np.sin(theta), r * (1 - np.cos(theta)), 0 * s - 1.4]))
+    with pytest.raises(AssertionError):
+        _assert_smooth_merges(t, pos, [0.2])
