@@ -15,7 +15,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shared.geometry import Arc, Line, PHBlend
+from shared.geometry import Arc, G2Blend, Line, PHBlend
 
 
 def best_time(fn, repeats: int) -> float:
@@ -27,7 +27,18 @@ def best_time(fn, repeats: int) -> float:
     return best
 
 
+def _g2() -> G2Blend:
+    """The line-arc blend of examples/line_arc_blends.csv at B (rho 20 mm, r 50 mm)."""
+    arc = Arc.through([0.1, 0.0, -1.4], [0.15, 0.05, -1.4], [0.1, 0.1, -1.4])
+    return G2Blend.joining(Line([0.0, 0.0, -1.4], [0.08, 0.0, -1.4]), arc.part(0.02, arc.length),
+                           [0.1, 0.0, -1.4], 0.02)
+
+
 def main() -> None:
+    t0 = time.perf_counter()
+    for _ in range(20):
+        _g2()
+    print(f"G2Blend.joining (21 candidates): {(time.perf_counter() - t0) / 20 * 1e3:.2f} ms")
     blend = PHBlend.at_corner([0.1, 0.2, -0.9], [1.0, 0.0, 0.0], [0.0, 0.6, 0.8], 0.02)
     prims = {
         "PHBlend.evaluate": (blend, blend.evaluate),
@@ -35,6 +46,7 @@ def main() -> None:
         "PHBlend.curvature": (blend, blend.curvature),
         "Arc.evaluate": (arc := Arc.through([0, 0, -0.9], [0.1, 0.1, -0.9], [0.2, 0, -0.85]), arc.evaluate),
         "Line.evaluate": (line := Line([0, 0, -0.9], [0.3, 0.2, -0.8]), line.evaluate),
+        "G2Blend.evaluate": (g2 := _g2(), g2.evaluate),
     }
     print(f"numpy {np.__version__}, python {sys.version.split()[0]}")
     for n in (100_000, 1_000_000):
@@ -48,6 +60,10 @@ def main() -> None:
     s = np.linspace(0.0, blend.length, 1_000_000)
     err = np.max(np.abs(blend.curve.arc_length(blend.gamma(s)) - s)) / blend.length
     print(f"\nPH blend: length {blend.length:.6g} m, max |s(gamma(s)) - s| / L = {err:.2e}")
+    g2 = _g2()
+    s = np.linspace(0.0, g2.length, 1_000_000)
+    err = np.max(np.abs(g2.curve.arc_length(g2.curve.parameter(s)) - s)) / g2.length
+    print(f"G2 blend: length {g2.length:.6g} m, max |S(u(s)) - s| / L = {err:.2e}")
 
 
 if __name__ == "__main__":
