@@ -1,11 +1,13 @@
 """Segments: the segmenter's output and the timescaler's input.
 
 A segment is one piece of the path with its boundary speeds and TCP limits:
-``line`` (S-curve), ``arc`` (S-curve from rest to rest), ``blend`` (quintic law with a mid speed;
-its geometry is a PH quintic between two lines, a straight piece of length 2 rho at a collinear
-corner, or a G2 quintic Bezier where a line meets an arc or two arcs meet) and
-``reorient`` (the TCP stays, the wrist turns).  Speeds in m/s, limits in m/s, m/s^2, m/s^3,
-wrist angles in rad.
+``line`` (S-curve), ``arc`` (S-curve, from rest to rest unless it meets a blend), ``blend``
+(quintic law with a mid speed; its geometry is a PH quintic between two lines, a straight piece
+of length 2 rho at a collinear corner, or a G2 quintic Bezier where a line meets an arc or two
+arcs meet),
+``reorient`` (the TCP stays, the wrist turns) and ``ptp`` (a joint move from rest to rest:
+a straight line in joint space, :class:`shared.joint_move.JointMove`).  Speeds in m/s, limits
+in m/s, m/s^2, m/s^3, wrist angles in rad.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from shared import geometry as geo
 from shared.errors import InputError
+from shared.joint_move import JointMove
 from shared.schema import Payload, payload
 from shared.settings import PlanSettings
 
@@ -26,9 +29,10 @@ class SegmentKind(StrEnum):
     """What a segment is (the one list of kinds; the wire value is the lower-case string)."""
 
     LINE = "line"          # a straight line, S-curve speed law
-    ARC = "arc"            # a 3-point circular arc, S-curve from rest to rest
-    BLEND = "blend"        # the rounded corner at a point: PH quintic (or straight) geometry
+    ARC = "arc"            # a 3-point circular arc, S-curve (from rest to rest unless it meets a blend)
+    BLEND = "blend"        # the rounded corner at a point: PH quintic, G2 Bezier (or straight) geometry
     REORIENT = "reorient"  # the TCP stays, the wrist turns
+    PTP = "ptp"            # a joint move: all five axes on one S-curve, rest to rest
 
 
 KINDS = tuple(SegmentKind)
@@ -44,7 +48,10 @@ def meets_blend(segments: tuple[Segment, ...] | list[Segment], k: int) -> bool:
     after = segments[k + 1] if k + 1 < len(segments) else None
     return (before is not None and before.kind == SegmentKind.BLEND) or (
         after is not None and after.kind == SegmentKind.BLEND and after.point == seg.point)
-_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend, "g2_blend": geo.G2Blend}
+
+
+_GEOMETRY: dict[str, Any] = {"line": geo.Line, "arc": geo.Arc, "ph_blend": geo.PHBlend, "g2_blend": geo.G2Blend,
+                             "joint": JointMove}
 
 
 # --------------------------------------------------------------------------- wire records
@@ -100,8 +107,22 @@ class G2BlendGeometry(Payload):
     p5: list[float]
 
 
-_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry] | type[G2BlendGeometry]] = {
-    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry, "g2_blend": G2BlendGeometry}
+@payload
+class JointGeometry(Payload):
+    """A :class:`shared.joint_move.JointMove`: joints ``q_start`` / ``q_end`` (5,) [rad] and
+    the TCP positions ``start`` / ``end`` (3,) [m] they reach."""
+
+    type: Literal["joint"] = "joint"
+    q_start: list[float]
+    q_end: list[float]
+    start: list[float]
+    end: list[float]
+
+
+_RECORDS: dict[str, type[LineGeometry] | type[ArcGeometry] | type[PHBlendGeometry] | type[G2BlendGeometry]
+               | type[JointGeometry]] = {
+    "line": LineGeometry, "arc": ArcGeometry, "ph_blend": PHBlendGeometry, "g2_blend": G2BlendGeometry,
+    "joint": JointGeometry}
 
 
 @payload
@@ -114,7 +135,7 @@ class SegmentRecord(Payload):
     index: int
     kind: SegmentKind
     name: str
-    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | G2BlendGeometry | None
+    geometry: LineGeometry | ArcGeometry | PHBlendGeometry | G2BlendGeometry | JointGeometry | None
     point: int
     v_start: float
     v_end: float
@@ -245,6 +266,9 @@ class Segment:
             raise InputError(f"{label}: a reorientation needs position, q_from and q_to")
         if kind != SegmentKind.REORIENT and seg.geometry is None:
             raise InputError(f"{label}: a {kind} needs its geometry")
+        if (kind == SegmentKind.PTP) != isinstance(seg.geometry, JointMove):
+            raise InputError(f"{label}: a {kind} {'needs' if kind == SegmentKind.PTP else 'cannot have'} a "
+                             "joint geometry")
         return seg
 
 
