@@ -258,7 +258,7 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
     duration = timed[-1].t_end if timed else 0.0
     _check_samples(timed, duration, cycle)
     k_last = max(0, math.ceil(duration / cycle - 1e-9))
-    t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = sample_range(timed, spans, cycle, 0, k_last + 1)
+    t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = sample_range(timed, spans, cycle, 0, k_last + 1, robot)
     _check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
                                     ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
                                     ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
@@ -274,7 +274,7 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
 
 
 def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], cycle: float, k0: int,
-                 n: int) -> tuple[np.ndarray, ...]:
+                 n: int, robot: RobotConfig) -> tuple[np.ndarray, ...]:
     """The ``n`` samples t_k = k * cycle, k = k0 .. k0 + n - 1, of the piecewise trajectory of
     ``timed`` and the wrist ``spans``: (t (n,), segment (n,) int index into ``timed``, pos, vel,
     acc, jerk (n, 3), q45, dq45, ddq45, dddq45 (n, 2)).  Each sample belongs to the last segment
@@ -282,7 +282,7 @@ def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], 
     be any run of the whole plan's that starts at or before t_k0 and reaches past the last
     sample (or to the end): the numbers are those of the whole plan's samples (the windowed
     planner, ``services.timescaler.windows``, samples its windows so).  No spans: the wrist
-    stays at 0."""
+    stays at 0.  ``robot``: the FK of a joint move's samples."""
     # in place where possible: every fresh array of N samples costs its pages' faults
     t = np.arange(k0, k0 + n, dtype=float)
     t *= cycle

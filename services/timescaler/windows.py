@@ -354,7 +354,8 @@ class WindowPlanner:
         timed = tuple(self._timed[s0:])
         w0 = max(bisect.bisect_right(self._span_starts, t0) - 1, 0)
         spans = tuple(self._spans[w0:]) if len(self._keyframes) > 1 else ()
-        t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = core.sample_range(timed, spans, self.cycle, k0, n)
+        t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = core.sample_range(timed, spans, self.cycle, k0, n,
+                                                                                    self._robot)
         core._check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
                                              ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
                                              ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
