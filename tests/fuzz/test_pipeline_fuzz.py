@@ -8,7 +8,8 @@ RunTooLargeError), within
 plans also survives the bus: the segments, task and report messages decode back into equal core
 objects.  Paths are small (2-5 points, tens of cm, cycles of 2-4 ms) so a few hundred plans
 take seconds; one input in ten gets an extreme value (huge or tiny coordinates, speeds and
-limits, repeated, collinear or reversing points); one point in five is a joint move (ptp).
+limits, repeated, collinear or reversing points); one point in five is a joint move (ptp); a
+blend may have a relative slow-down p and meet an arc (a G2 blend).
 """
 from __future__ import annotations
 
@@ -73,14 +74,15 @@ def points_csv(draw) -> str:
         q5 = draw(_num(-30, 30)) if orient else None
         v = draw(st.sampled_from([None, None, 0.0, 0.05, 0.2, 1.0])) if rho or draw(st.integers(0, 19)) == 0 else None
         vb = draw(st.sampled_from([None, 0.0, 0.03, 0.1])) if rho or draw(st.integers(0, 39)) == 0 else None
+        slow = draw(st.sampled_from([None, None, 0.0, 0.3, 1.0])) if rho or draw(st.integers(0, 39)) == 0 else None
         lim = [draw(st.sampled_from([None, None, None, 0.1, 1.0, 5.0])) for _ in range(3)]
         move = "ptp" if i > 0 and not arc and draw(st.integers(0, 4)) == 0 else None   # a joint move
-        row = [f"P{i}", x, y, z, rho, arc, q4, q5, v, vb, *lim, move]
+        row = [f"P{i}", x, y, z, rho, arc, q4, q5, v, vb, slow, *lim, move]
         if draw(st.integers(0, 9)) == 0:                   # one extreme value
             row[draw(st.integers(1, len(row) - 2))] = draw(EXTREME)
         rows.append(row)
         prev = (row[1], row[2], row[3])
-    header = "name,x,y,z,rho,arc,q4,q5,v,v_blend,v_max,a_max,j_max,move"
+    header = "name,x,y,z,rho,arc,q4,q5,v,v_blend,p,v_max,a_max,j_max,move"
     def cell(c):
         return "" if c is None else (str(c) if isinstance(c, (int, str)) else repr(float(c)))
     return "\n".join([header] + [",".join(cell(c) for c in row) for row in rows]) + "\n"
@@ -141,4 +143,6 @@ def test_plans_of_random_points_files_are_results_or_documented_errors(text, set
     event("report ok" if res.report.ok else "report with violations")
     if any(s.kind == "ptp" for s in res.task.segments):
         event("planned with a joint move")
+    if any(type(s.geometry).__name__ == "G2Blend" for s in res.plan.segments):
+        event("planned with a blend beside an arc")
     _check_result(res)

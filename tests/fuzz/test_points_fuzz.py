@@ -54,6 +54,7 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             "rho": rng.choice(["0", "0.02", ""]), "arc": rng.choice(["0", "1", ""]),
             "q4": rng.choice(["0", "-49.8", "90", ""]), "q5": rng.choice(["0", "10", "-15", ""]),
             "v": rng.choice(["", "0.05", "0"]), "v_blend": rng.choice(["", "0.03"]),
+            "p": rng.choice(["", "0", "0.3", "1"]),
             "v_max": rng.choice(["", "0.5"]), "a_max": rng.choice(["", "2"]), "j_max": rng.choice(["", "40"]),
             "move": rng.choice(["", "lin", "ptp", " PTP", "circ"]), "frame": rng.choice(["", "base", "fixture"]),
         }
@@ -121,6 +122,7 @@ def _check(table: PointTable | None, err: BaseException | None) -> None:
         assert isinstance(p.move, MoveKind) and p.arc == (p.move == MoveKind.CIRC)
         for v in (p.v, p.v_blend):
             assert v is None or v >= 0
+        assert p.p is None or 0 <= p.p <= 1
         for v in (p.v_max, p.a_max, p.j_max):
             assert v is None or v > 0
         assert p.row >= 2

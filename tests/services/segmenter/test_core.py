@@ -252,3 +252,26 @@ def test_a_ptp_move_that_breaks_a_rule_is_refused_naming_the_point(rows, point, 
     with pytest.raises(PointError) as info:
         build_ptp(rows)
     assert (info.value.point, info.value.field) == (point, field) and words in str(info.value)
+
+
+def test_a_ptp_move_next_to_an_arc_is_not_blended_it_stops_there():
+    """A blend joins lines and arcs, never a joint move (its TCP path is not known before the
+    joints are): a radius where an arc meets a ptp move, at either end of the arc, is refused
+    naming the point; with rho 0 the arc runs from rest to rest and the move starts and ends
+    there."""
+    from shared.segments import SegmentKind
+    arc_then_ptp = ("A,0.1,0,-1.4,0,0,0,0,,,\nB,0.15,0.05,-1.4,0,1,,,,,\nC,0.1,0.1,-1.4,{rho},0,0,0,,,\n"
+                    "D,0,0.1,-1.3,0,0,0,0,,,ptp\n")
+    ptp_then_arc = ("A,0,0,-1.3,0,0,0,0,,,\nB,0.1,0,-1.4,{rho},0,0,0,,,ptp\nC,0.15,0.05,-1.4,0,1,,,,,\n"
+                    "D,0.1,0.1,-1.4,0,0,0,0,,,\n")
+    for rows, point in ((arc_then_ptp, "C"), (ptp_then_arc, "B")):
+        with pytest.raises(PointError) as info:
+            build_ptp(rows.format(rho=0.02))
+        assert (info.value.point, info.value.field) == (point, "rho")
+        assert "no blend at either end of a ptp move" in str(info.value)
+        plan = build_ptp(rows.format(rho=0))
+        kinds = [s.kind for s in plan.segments]
+        assert set(kinds) == {SegmentKind.ARC, SegmentKind.PTP}
+        arc = plan.segments[kinds.index(SegmentKind.ARC)]
+        assert (arc.v_start, arc.v_end) == (0.0, 0.0)
+        assert not any(s.kind == SegmentKind.BLEND for s in plan.segments)
