@@ -14,12 +14,16 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import PurePath
 from typing import Any
 
-from shared.config import DEFAULT_ROBOT, RobotConfig
+from shared.config import AXES, DEFAULT_ROBOT, RobotConfig
 from shared.errors import InputError, LimitError
 from shared.schema import Payload, payload
 
 #: the TCP limits a user may set, with the robot file's key under ``[tcp]`` and the unit
 TCP_LIMITS = {"v_max": ("velocity", "m/s"), "a_max": ("acceleration", "m/s^2"), "j_max": ("jerk", "m/s^3")}
+#: the axis limits a session may set (five values each, A1..A5; A5 of its shaft as in the robot
+#: file), with the robot file's key under ``[axes.aN]`` and the unit
+AXIS_LIMITS = {"axis_v_max": ("velocity", "rad/s"), "axis_a_max": ("acceleration", "rad/s^2"),
+               "axis_j_max": ("jerk", "rad/s^3")}
 
 
 def option_name(name: str) -> str:
@@ -51,6 +55,27 @@ def check_robot_limit(robot: RobotConfig, name: str, value: float | None, what: 
         raise LimitError(f"{what} {value:g} {unit} is above the robot's TCP limit {limit:g} {unit} "
                          f"(tcp.{attr} in {where})", field=name, value=float(value), limit=limit,
                          robot_field=f"tcp.{attr}", robot_file=where, point=point, index=index)
+
+
+def check_robot_axis_limits(robot: RobotConfig, name: str, values: list[float | None] | None, what: str) -> None:
+    """The same rule for the axes: each of the five ``values`` of the axis limit ``name``
+    (``axis_v_max``, ``axis_a_max``, ``axis_j_max``) [rad/s, rad/s^2, rad/s^3; None: the
+    robot's] may not exceed the robot's (``robot.axes``); InputError for a list that is not one
+    value per axis.  LimitError naming the axis and the robot file's value, e.g.
+    "axis_v_max A2 9 rad/s is above the robot's limit 6 rad/s (axes.a2.velocity in rl5_1450.toml)"."""
+    if values is None:
+        return
+    if len(values) != len(robot.axes):
+        raise InputError(f"{what} must give the {len(robot.axes)} axes A1..A{len(robot.axes)} (null: the robot's), "
+                         f"got {len(values)} values", column=name, value=values)
+    attr, unit = AXIS_LIMITS[name]
+    for axis, value, lim in zip(AXES, values, robot.axes):
+        limit = float(getattr(lim, attr))
+        if value is not None and value > limit:
+            where = robot_file(robot)
+            raise LimitError(f"{what} {axis.upper()} {value:g} {unit} is above the robot's limit {limit:g} {unit} "
+                             f"(axes.{axis}.{attr} in {where})", field=name, value=float(value), limit=limit,
+                             robot_field=f"axes.{axis}.{attr}", robot_file=where, index=AXES.index(axis))
 
 
 @dataclass(frozen=True)
@@ -92,8 +117,24 @@ class PlanSettings(Payload):
     fastest: bool = False
     strict: bool = False
     path_limits: bool = False
+    axis_v_max: list[float | None] | None = None
+    axis_a_max: list[float | None] | None = None
+    axis_j_max: list[float | None] | None = None
 
     def __post_init__(self) -> None:
+        if any(isinstance(v, float) and not math.isfinite(v)
+               for name in AXIS_LIMITS if isinstance(getattr(self, name), (list, tuple)) for v in getattr(self, name)):
+            super().__post_init__()  # a NaN or inf: the records' rule, NonFiniteError naming the field
+        for name in AXIS_LIMITS:
+            values = getattr(self, name)
+            if values is None:
+                continue
+            if not isinstance(values, (list, tuple)) or not all(
+                    v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                  and v > 0) for v in values):
+                raise InputError(f"{name} must be a list of positive numbers or nulls (A1..A5; null: the "
+                                 f"robot's), got {values!r}", column=name, value=values)
+            object.__setattr__(self, name, [None if v is None else float(v) for v in values])
         names = ("v_max", "a_max", "j_max", "cycle")
         if any(isinstance(v, float) and not math.isfinite(v) for v in map(self.__getattribute__, names)):
             super().__post_init__()  # a NaN or inf: the records' rule, NonFiniteError naming the field
@@ -118,7 +159,25 @@ class PlanSettings(Payload):
         in the message: the option by default, ``str`` for the field).  Returns ``self``."""
         for name in TCP_LIMITS:
             check_robot_limit(robot, name, getattr(self, name), label(name))
+        for name in AXIS_LIMITS:
+            check_robot_axis_limits(robot, name, getattr(self, name), label(name))
         return self
+
+    def axes_of(self, robot: RobotConfig) -> RobotConfig:
+        """``robot`` with the axis limits of these settings (a None the robot's; each at most the robot's:
+        :meth:`check_robot` first, LimitError above); ``robot`` itself when none is set.  Every
+        stage plans and checks with it, so a session's lower axis limits bound the whole plan."""
+        if all(getattr(self, n) is None for n in AXIS_LIMITS):
+            return robot
+        self.check_robot(robot, label=str)
+        axes = list(robot.axes)
+        for name, (attr, _unit) in AXIS_LIMITS.items():
+            values = getattr(self, name)
+            if values is not None:
+                axes = [a if v is None else replace(a, velocity=v) if attr == "velocity" else
+                        replace(a, acceleration=v) if attr == "acceleration" else replace(a, jerk=v)
+                        for a, v in zip(axes, values)]
+        return replace(robot, axes=tuple(axes))
 
     def with_file_limits(self, limits: FileLimits | None) -> PlanSettings:
         """Each TCP limit left None takes the points file's limits line (an explicit setting
@@ -143,6 +202,6 @@ class PlanSettings(Payload):
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlanSettings:
-        return cls(**{k: data.get(k) for k in ("v_max", "a_max", "j_max", "cycle")},
+        return cls(**{k: data.get(k) for k in ("v_max", "a_max", "j_max", "cycle", *AXIS_LIMITS)},
                    fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
                    path_limits=bool(data.get("path_limits", False)))

@@ -102,7 +102,11 @@ class TcpTrajectory(Message):
     duration), non-negative; time_optimal_bound: the least time along the same path without a
     jerk limit [s] (None: not computed), non-negative; adjustments: what the planner lowered
     (``Adjustment``); limits: their meaning (``LimitsMeaning``); strict: ``--strict`` was asked
-    (every adjustment is then a refusal and the trajectory keeps the given values).
+    (every adjustment is then a refusal and the trajectory keeps the given values);
+    axis_v_max, axis_a_max, axis_j_max: the session's axis limits the plan was made for (5 values,
+    A1..A5, rad/s, rad/s^2, rad/s^3; None, or a None in the list: the robot's), which the
+    kinematics stage checks it against (``shared.settings.PlanSettings.axes_of``: refused above
+    the robot's).
     """
 
     t: Annotated[np.ndarray, Array("<f8", ("N",))]
@@ -122,6 +126,9 @@ class TcpTrajectory(Message):
     adjustments: list[Adjustment] = field(default_factory=list)
     limits: LimitsMeaning = LimitsMeaning.VECTOR
     strict: bool = False
+    axis_v_max: list[float | None] | None = None
+    axis_a_max: list[float | None] | None = None
+    axis_j_max: list[float | None] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -35,6 +35,7 @@ from shared.config import RobotConfig
 from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
 from shared.report import CheckName, Peak, Report, Violation
+from shared.settings import AXIS_LIMITS, PlanSettings
 from shared.trajectory import LimitsMeaning, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -82,7 +83,10 @@ def _norm3(x: np.ndarray) -> np.ndarray:
 
 
 def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Report]:
-    """IK of every sample, every check, machine coordinates."""
+    """IK of every sample, every check, machine coordinates.  The joint limits are the robot's,
+    or the session's lower axis limits the task carries (``task.axis_v_max`` ...; LimitError for
+    one above the robot's: nothing beyond the robot reaches the PLC)."""
+    robot = PlanSettings(**{name: getattr(task, name) for name in AXIS_LIMITS}).axes_of(robot)
     t = task.t
     ik = kin.inverse(task.pos, task.q45, robot, vel=task.vel, dq45=task.dq45, acc=task.acc, ddq45=task.ddq45,
                      jerk=task.jerk, dddq45=task.dddq45, strict=False)

@@ -297,6 +297,7 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     # a limit not given takes the points file's limits line, then the robot's; above the
     # robot's is refused
     settings = settings.with_file_limits(points.limits).resolve(robot)
+    robot = settings.axes_of(robot)            # the session's axis limits (at most the robot's)
     points = in_base(points)                   # work-object frames: every position in the base frame
     check_robot_limits(points, robot)          # and a point's, or the file's limits line
     check_points(len(points), leaves_speeds_blank(points.points))

@@ -76,6 +76,7 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
     cannot be timed at all (with ``strict`` or ``path_limits``: given speeds a line cannot
     reach)."""
     settings = plan.settings
+    robot = settings.axes_of(robot)       # the session's axis limits (at most the robot's)
     if settings.path_limits:
         task = replace(time_scale(plan, robot), limits=LimitsMeaning.PATH, strict=settings.strict)
         joint, report = check(task, robot)

@@ -51,6 +51,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.report import Report
 from shared.segments import Segment, SegmentKind, SegmentPlan
+from shared.settings import AXIS_LIMITS
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
 from services.timescaler import core
@@ -120,7 +121,7 @@ class WindowPlanner:
                  lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
         if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
             raise InputError(f"window: the window length must be a positive number of seconds, got {seconds!r}")
-        self._plan, self._robot, self._check = plan, robot, check
+        self._plan, self._robot, self._check = plan, plan.settings.axes_of(robot), check
         self.cycle = float(plan.settings.resolved("cycle"))
         #: samples of a full window
         self.size = max(1, round(seconds / self.cycle))
@@ -363,7 +364,8 @@ class WindowPlanner:
         infos = [_info(ts.segment, ts) for ts in used]
         task = TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
                              q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=self.cycle,
-                             duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict)
+                             duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict,
+                             **{name: getattr(self._plan.settings, name) for name in AXIS_LIMITS})
         return task, timed[0].segment.index
 
     def _batch_slice(self, k0: int, n: int, last: bool) -> tuple[TcpTrajectory, int]:

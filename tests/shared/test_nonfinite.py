@@ -32,7 +32,8 @@ ENV = {"run": "20261214T000000000Z-nonfin", "robot": "rl5-1450", "stamp_ns": 1, 
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan])
 FIN = st.floats(-1e6, 1e6, allow_nan=False)
 #: float fields a construction check wants positive or non-negative (drawn positive)
-POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio"}
+POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio", "v_max", "a_max", "j_max", "t", "ratio", "limit", "value",
+            "axis_v_max", "axis_a_max", "axis_j_max"}
 KEYS = st.sampled_from(["a", "b", "c"])
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None)
 
@@ -72,7 +73,7 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     allowed = allowed or spec.nonfinite is not None
     if isinstance(spec, S._Float):
         v = draw(FIN)
-        box = {"v": (abs(v) or 1.0) if path.rsplit(".", 1)[-1] in POSITIVE else v}
+        box = {"v": (abs(v) or 1.0) if path.rsplit(".", 1)[-1].split("[")[0] in POSITIVE else v}
         slots.append(Slot(path, top, None, allowed, lambda vals, box=box: box.__setitem__("v", vals[0])))
         return box
     if isinstance(spec, S._Str):
