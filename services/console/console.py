@@ -71,7 +71,11 @@ class Console:
                 "columns": points.columns(),   # the points table's columns (shared.points)
                 "segment_kinds": plan_view.segment_kinds_json(),
                 "defaults": {"v_max": r.tcp.velocity, "a_max": r.tcp.acceleration, "j_max": r.tcp.jerk,
-                             "cycle": r.cycle}}
+                             "cycle": r.cycle,
+                             # the robot's axis limits, A1..A5 (a session may set lower ones)
+                             "axis_v_max": [a.velocity for a in r.axes],
+                             "axis_a_max": [a.acceleration for a in r.axes],
+                             "axis_j_max": [a.jerk for a in r.axes]}}
 
     def plan(self, body: dict[str, Any]) -> dict[str, Any]:
         try:

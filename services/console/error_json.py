@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from shared.config import RobotConfig
+from shared.config import AXES, RobotConfig
 from shared.errors import InputError, LimitError
 from shared.messages import Error
 from shared.points import PointTable, check_robot_limits
-from shared.settings import PlanSettings
+from shared.settings import AXIS_LIMITS, PlanSettings
 
 from services.console.json_body import ApiError
 from services.console.points_table import FIRST_LINE
@@ -17,7 +17,8 @@ FIELD_WORDS = {
     "name": "name", "x": "x", "y": "y", "z": "z", "rho": "blend radius (rho)", "arc": "arc",
     "q4": "wrist angle q4", "q5": "wrist angle q5", "v": "speed v", "v_blend": "blend speed v_blend",
     "v_max": "speed limit v_max", "a_max": "acceleration limit a_max", "j_max": "jerk limit j_max",
-    "cycle": "cycle",
+    "cycle": "cycle", "p": "relative slow-down p", "axis_v_max": "axis velocity limit",
+    "axis_a_max": "axis acceleration limit", "axis_j_max": "axis jerk limit",
 }
 FIELD_WORDS["limits"] = "limits line"
 
@@ -51,6 +52,10 @@ def input_error_json(exc: InputError, *, table_rows: bool) -> dict[str, Any]:
             out["line"] = exc.row
     if exc.column in ("v_max", "a_max", "j_max", "cycle") and exc.row is None:
         out["setting"] = exc.column
+    setting, _, axis = (exc.column or "").partition(".")
+    if setting in AXIS_LIMITS and axis in AXES and exc.row is None:      # axis_v_max.a2: that axis
+        out.update(setting=setting, axis=AXES.index(axis), field=setting,
+                   field_words=f"{FIELD_WORDS[setting]} of {axis.upper()}")
     return out
 
 
@@ -96,6 +101,8 @@ def limit_error_json(exc: LimitError, table: PointTable | None) -> dict[str, Any
                            "limit": exc.limit, "robot_field": exc.robot_field, "robot_file": exc.robot_file}
     if exc.point is None:
         out["setting"] = exc.field
+        if exc.field in AXIS_LIMITS and exc.index is not None:           # the axis (0 = A1)
+            out["axis"] = exc.index
     else:
         out["point"] = exc.point
         prefix = f"point {exc.point}, field {exc.field}: "

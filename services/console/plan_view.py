@@ -11,13 +11,13 @@ import numpy as np
 
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import PointError
+from shared.errors import LimitError, PointError
 from shared.joint_trajectory import JointTrajectory
 from shared.points import PointTable, in_base
 from shared.reach import reach_fix
 from shared.report import Report
 from shared.segments import SegmentKind, SegmentPlan
-from shared.settings import PlanSettings
+from shared.settings import AXIS_LIMITS, PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from services.console.error_json import plain_units
@@ -170,6 +170,15 @@ def _plot_of(v) -> dict[str, Any]:
     return {"group": "tcp", "quantity": "position", "axis": None}
 
 
+def _session_axes(task: TcpTrajectory, robot: RobotConfig) -> RobotConfig:
+    """``robot`` with the axis limits ``task`` was planned for (a recording asking for more than
+    this robot's: the robot's own)."""
+    try:
+        return PlanSettings(**{name: getattr(task, name) for name in AXIS_LIMITS}).axes_of(robot)
+    except LimitError:
+        return robot
+
+
 def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Report, robot: RobotConfig, *,
               plan: SegmentPlan | None = None, table: PointTable | None = None,
               settings: PlanSettings | None = None, latency: float | None = None,
@@ -226,8 +235,9 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
         "limits": report.limits,
         "adjustments": [{"segment": a.segment, "segment_index": a.segment_index, "quantity": a.quantity,
                          "given": a.given, "used": a.used, "message": a.message} for a in report.adjustments],
+        # the axis limits the plan was made for: the session's, where it set lower ones
         "axis_limits": [{"position": [a * deg for a in ax.position], "velocity": ax.velocity * deg,
-                         "acceleration": ax.acceleration * deg} for ax in robot.axes],
+                         "acceleration": ax.acceleration * deg} for ax in _session_axes(task, robot).axes],
     }
 
 

@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from shared import names
+from shared.config import AXES
 from shared.errors import InputError, shorten
 from shared.frames import Frame, frame_line, merge
 from shared.points import COLUMNS, LIMITS_LINE, MoveKind, PointTable, parse_points, read_points
-from shared.settings import PlanSettings
+from shared.settings import AXIS_LIMITS, PlanSettings
 
 from services.console.json_body import ApiError, json_type
 
@@ -30,7 +31,7 @@ TABLE_SOURCE = "console table"
 
 #: the longest text accepted in one table cell or setting (a point name has its own limit)
 MAX_CELL = 1000
-SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest", "strict", "path_limits")
+SETTINGS = ("v_max", "a_max", "j_max", "cycle", "fastest", "strict", "path_limits", *AXIS_LIMITS)
 #: the switches among them (bools; ``fastest`` accepted, no effect)
 SWITCHES = ("fastest", "strict", "path_limits")
 
@@ -95,6 +96,15 @@ def check_settings(data: Any) -> dict[str, Any]:
             if not (v is None or isinstance(v, bool)):
                 raise ApiError(400, f"{where}: must be true or false, not {json_type(v)}", field=where,
                                kind="input")
+        elif k in AXIS_LIMITS:     # a session's axis limits: null or one cell per axis, A1..A5
+            if v is None:
+                continue
+            if not isinstance(v, list) or len(v) != len(AXES):
+                raise ApiError(400, f"{where}: must be a list of {len(AXES)} cells (A1..A5) or null, not "
+                               f"{json_type(v)}" + (f" of {len(v)}" if isinstance(v, list) else ""), field=where,
+                               kind="input")
+            for axis, cell in zip(AXES, v):
+                _text_or_number(cell, f"{where}.{axis}")
         else:
             _text_or_number(v, where)
     return data
@@ -277,24 +287,33 @@ def example_json(name: str, root: Path = EXAMPLES) -> dict[str, Any]:
             "settings": limits_json(table) or dict.fromkeys(LIMIT_FIELDS, ""), "frames": frames_text(table)}
 
 
+def _setting_number(raw: Any, name: str) -> float | None:
+    """A setting's cell: blank -> None, else a positive number (InputError naming ``name``)."""
+    text = _cell(raw)
+    if text == "":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{shorten(text)!r} is not a number", column=name, value=text) from None
+    if not math.isfinite(value) or value <= 0:
+        raise InputError(f"must be a positive number, got {text}", column=name, value=text)
+    return value
+
+
 def settings_from_json(data: Any) -> PlanSettings:
-    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "strict", "path_limits"}``; blank /
-    null = the robot's value; numbers may come as text (decimal comma allowed).  ``cycle`` in s.
-    ``fastest`` is accepted and has no effect (blank speeds are always as fast as allowed)."""
+    """PlanSettings of ``{"v_max", "a_max", "j_max", "cycle", "strict", "path_limits",
+    "axis_v_max", "axis_a_max", "axis_j_max"}``; blank / null = the robot's value; numbers may
+    come as text (decimal comma allowed).  ``cycle`` in s; an axis limit a list of five cells
+    (A1..A5, rad/s, rad/s^2, rad/s^3; a bad one is named ``axis_v_max.a2``).  ``fastest`` is
+    accepted and has no effect (blank speeds are always as fast as allowed)."""
     data = check_settings(data)
     values: dict[str, Any] = {}
     for name in ("v_max", "a_max", "j_max", "cycle"):
-        raw = data.get(name)
-        text = _cell(raw)
-        if text == "":
-            values[name] = None
-            continue
-        try:
-            value = float(text)
-        except ValueError:
-            raise InputError(f"{shorten(text)!r} is not a number", column=name, value=text) from None
-        if not math.isfinite(value) or value <= 0:
-            raise InputError(f"must be a positive number, got {text}", column=name, value=text)
-        values[name] = value
+        values[name] = _setting_number(data.get(name), name)
+    for name in AXIS_LIMITS:            # a blank axis: the robot's; every axis blank: null
+        cells = data.get(name)
+        axes = [_setting_number(c, f"{name}.{axis}") for axis, c in zip(AXES, cells)] if cells else []
+        values[name] = axes if any(a is not None for a in axes) else None
     return PlanSettings(**values, fastest=bool(data.get("fastest", False)), strict=bool(data.get("strict", False)),
                         path_limits=bool(data.get("path_limits", False)))

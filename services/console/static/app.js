@@ -42,12 +42,15 @@ function setColumns(columns) {
   head.append(el("th", {class: "acts", text: "Order / delete"}));
 }
 const STORE = "deltaplan-console-v1";
+// a session's axis limits: five cells each (A1..A5; blank = the robot's), rows of #axis-limits
+const AXIS_SETTINGS = ["axis_v_max", "axis_a_max", "axis_j_max"];
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
 
 const S = {
   info: null,
   points: [],
-  settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false},
+  settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false,
+    axis_v_max: ["", "", "", "", ""], axis_a_max: ["", "", "", "", ""], axis_j_max: ["", "", "", "", ""]},
   frames: "",           // the work-object frames, one a line: NAME origin=X,Y,Z rpy=RX,RY,RZ (m, deg)
   plan: null,           // the last plan (or the opened recording)
   planSegments: null,   // segments of a failed plan (the segmenter's answer), else null
@@ -171,6 +174,7 @@ function load() {
     const d = JSON.parse(localStorage.getItem(STORE) || "null");
     if (d && Array.isArray(d.points)) S.points = d.points;
     if (d && d.settings) Object.assign(S.settings, d.settings);
+    for (const k of AXIS_SETTINGS) if (!Array.isArray(S.settings[k]) || S.settings[k].length !== 5) S.settings[k] = ["", "", "", "", ""];
     if (d && typeof d.frames === "string") S.frames = d.frames;
   } catch (e) { /* ignore */ }
 }
@@ -373,6 +377,33 @@ async function exportCsv() {
 
 // ====================================================================== settings
 
+function axisInput(k, i) { return $(`set-${k}-${i}`); }
+
+function bindAxisLimits() {
+  for (const k of AXIS_SETTINGS) {
+    const row = document.querySelector(`#axis-limits tr[data-setting="${k}"]`);
+    for (let i = 0; i < 5; i++) {
+      const inp = el("input", {type: "text", inputmode: "decimal", id: `set-${k}-${i}`, "data-setting": k, "data-axis": String(i)});
+      inp.value = S.settings[k][i] ?? "";
+      inp.addEventListener("input", () => {
+        S.settings[k][i] = inp.value;
+        const v = num(inp.value);
+        const bad = Number.isNaN(v) || (v !== null && v <= 0);     // above the robot's: the server's 422
+        inp.classList.toggle("bad", bad);
+        $("axis-limits-err").textContent = bad ? `A${i + 1}: type a positive number, or leave it blank.` : "";
+        changed();
+      });
+      row.append(el("td", {}, inp));
+    }
+  }
+}
+
+function axisLimitsForPlan() {
+  const out = {};
+  for (const k of AXIS_SETTINGS) out[k] = S.settings[k].some(c => String(c ?? "").trim() !== "") ? S.settings[k].slice() : null;
+  return out;
+}
+
 function bindSettings() {
   for (const k of ["v_max", "a_max", "j_max", "cycle"]) {
     const inp = $(`set-${k}`);
@@ -391,6 +422,7 @@ function bindSettings() {
     f.checked = !!S.settings[k];
     f.addEventListener("change", () => { S.settings[k] = f.checked; changed(); });
   }
+  bindAxisLimits();
   const fr = $("set-frames");
   fr.value = S.frames;
   fr.addEventListener("input", () => { S.frames = fr.value; changed(); });
@@ -403,13 +435,17 @@ function settingsPlaceholders() {
   $("set-a_max").placeholder = `robot: ${fmtg(d.a_max)}`;
   $("set-j_max").placeholder = `robot: ${fmtg(d.j_max)}`;
   $("set-cycle").placeholder = `robot: ${fmtg(d.cycle * 1000)}`;
+  for (const k of AXIS_SETTINGS) for (let i = 0; i < 5; i++) {
+    const inp = axisInput(k, i);
+    if (inp && d[k]) inp.placeholder = `robot: ${fmtg(d[k][i])}`;
+  }
 }
 
 function settingsForPlan() {
   const cyc = num(S.settings.cycle);
   return {v_max: S.settings.v_max, a_max: S.settings.a_max, j_max: S.settings.j_max,
     cycle: (cyc === null || Number.isNaN(cyc)) ? S.settings.cycle : cyc / 1000,
-    strict: !!S.settings.strict, path_limits: !!S.settings.path_limits};
+    strict: !!S.settings.strict, path_limits: !!S.settings.path_limits, ...axisLimitsForPlan()};
 }
 
 function markSettingError(err) {
@@ -419,6 +455,13 @@ function markSettingError(err) {
     inp.classList.toggle("bad", mine);
     inp.parentElement.querySelector(".field-err").textContent = mine ? (err.text || err.message) : "";
   }
+  let axisErr = "";
+  for (const k of AXIS_SETTINGS) for (let i = 0; i < 5; i++) {
+    const mine = !!err && err.setting === k && (err.axis === undefined || err.axis === null || err.axis === i);
+    axisInput(k, i).classList.toggle("bad", mine);
+    if (mine) axisErr = err.text || err.message;
+  }
+  $("axis-limits-err").textContent = axisErr;
 }
 
 // ====================================================================== planning
@@ -1081,6 +1124,11 @@ function loadRecordedPoints(keepError) {
     S.settings.cycle = rec.settings.cycle ? String(rec.settings.cycle * 1000) : "";
     for (const k of ["strict", "path_limits"]) { S.settings[k] = !!rec.settings[k]; $(`set-${k}`).checked = S.settings[k]; }
     for (const k of ["v_max", "a_max", "j_max", "cycle"]) $(`set-${k}`).value = S.settings[k];
+    for (const k of AXIS_SETTINGS) {
+      const got = Array.isArray(rec.settings[k]) ? rec.settings[k] : [null, null, null, null, null];
+      S.settings[k] = got.map(v => v === null || v === undefined ? "" : String(v));
+      for (let i = 0; i < 5; i++) axisInput(k, i).value = S.settings[k][i];
+    }
   }
   setFrames(rec.frames);
   if (!keepError) S.error = null;

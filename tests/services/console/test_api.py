@@ -530,3 +530,55 @@ def test_a_degraded_service_shows_in_the_info(stack):
         finally:
             bus.put_matched(session, key, base.to_msgpack(), 5.0)
         wait_until(lambda: health().get("health") == "ok", what="the recorder ok again")
+
+
+# ==================================================== a session's axis limits (issue 16, item 5)
+
+def test_axis_limit_settings_are_five_cells_blank_the_robots_and_a_bad_one_names_its_axis():
+    s = points_table.settings_from_json({"axis_v_max": ["0.5", "", None, "1,5", 2], "axis_a_max": ["", "", "", "", ""]})
+    assert s == PlanSettings(axis_v_max=[0.5, None, None, 1.5, 2.0])          # every cell blank: null
+    with pytest.raises(InputError) as info:
+        points_table.settings_from_json({"axis_j_max": ["", "", "fast", "", ""]})
+    err = error_json.input_error_json(info.value, table_rows=False)
+    assert (err["setting"], err["axis"], err["field_words"]) == ("axis_j_max", 2, "axis jerk limit of A3")
+    assert err["text"] == "'fast' is not a number"
+    for bad in (["1"] * 4, "1", {"a1": 1}, [True, "", "", "", ""]):
+        with pytest.raises(json_body.ApiError) as api:
+            points_table.check_settings({"axis_v_max": bad})
+        assert api.value.status == 400 and "settings.axis_v_max" in str(api.value.body)
+
+
+def test_the_info_gives_the_robots_axis_limits(offline):
+    _status, _h, body = _req(offline + "/api/info", headers={})
+    d = json.loads(body)["defaults"]
+    assert d["axis_v_max"] == [a.velocity for a in ROBOT.axes]
+    assert d["axis_a_max"] == [a.acceleration for a in ROBOT.axes] and d["axis_j_max"] == [a.jerk for a in ROBOT.axes]
+
+
+def test_an_axis_limit_above_the_robots_is_a_422_naming_the_axis(offline):
+    above = ROBOT.axes[1].velocity + 1
+    status, _h, body = _req(offline + "/api/plan", {"points": example_rows(),
+                                                    "settings": {**LIMITS, "axis_v_max": ["", str(above), "", "", ""]}})
+    err = json.loads(body)["error"]
+    assert status == 422
+    assert ((err["kind"], err["setting"], err["axis"], err["value"], err["limit"], err["robot_field"])
+            == ("limit", "axis_v_max", 1, above, ROBOT.axes[1].velocity, "axes.a2.velocity"))
+    assert err["message"] == (f"axis_v_max A2 {above:g} rad/s is above the robot's limit "
+                              f"{ROBOT.axes[1].velocity:g} rad/s (axes.a2.velocity in rl5_1450.toml)")
+
+
+def test_a_sessions_axis_limits_reach_every_stage_through_the_bus(stack):
+    """The session's lower arm velocity through the bus: the plan is the in-process plan with the
+    same settings (slower than without, every arm joint within the limit), and its settings say so."""
+    fast = {"v_max": "0.5", "a_max": "2", "j_max": "20"}
+    rows = [dict(r, v="", v_blend="") for r in example_rows()]
+    status, free = _plan(stack, rows, fast)
+    assert status == 200 and free["ok"]
+    status, out = _plan(stack, rows, {**fast, "axis_v_max": ["0.4", "0.4", "0.4", "", ""]})
+    assert status == 200 and out["ok"], out
+    want = plan_points(points_table.table_from_rows(rows), ROBOT,
+                       PlanSettings(v_max=0.5, a_max=2, j_max=20, axis_v_max=[0.4, 0.4, 0.4, None, None]))
+    assert out["duration"] == want.report.duration > free["duration"]
+    assert float(np.abs(want.joint.dq[:, :3]).max()) <= 0.4 * (1 + 1e-9)
+    assert out["settings"]["axis_v_max"] == [0.4, 0.4, 0.4, None, None]
+    assert out["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))

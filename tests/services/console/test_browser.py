@@ -330,3 +330,32 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     row.first.wait_for()
     assert row.evaluate_all("els => els.map(e => e.dataset.col)") == cells
     assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
+
+
+def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, stack):
+    """Issue 16 item 5: the axis limits of the session (blank = the robot's, shown in grey) reach
+    the planner and the plan keeps them; one above the robot's is refused at its cell; the blend
+    at B slowed down by p = 0.4 passes its middle at 0.6 of its entry speed."""
+    page.set_input_files("#import-file", str(EXAMPLE))
+    page.wait_for_selector("#points-body tr[data-row='3']")
+    page.fill('input[aria-label="v_blend at row 2"]', "")
+    page.fill('input[aria-label="p at row 2"]', "0.4")
+    set_limits(page, {"v_max": "0.5", "a_max": "2", "j_max": "20"})
+    assert page.get_attribute("#set-axis_v_max-0", "placeholder") == "robot: 3"
+    assert page.get_attribute("#set-axis_j_max-4", "placeholder") == "robot: 9750"
+    for i in range(3):
+        page.fill(f"#set-axis_v_max-{i}", "0.4")
+    plan = plan_and_wait(page, ok=True)
+    assert plan["settings"]["axis_v_max"] == [0.4, 0.4, 0.4, None, None]
+    assert plan["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))
+    blend = next(s for s in plan["segments"] if s["name"] == "Blend at B")["v_used"]
+    assert blend["mid"] == pytest.approx(0.6 * blend["start"], rel=1e-9)
+    page.fill("#set-axis_v_max-1", "9")                  # above the robot's 3 rad/s
+    plan_and_wait(page)
+    assert "bad" in page.get_attribute("#set-axis_v_max-1", "class")
+    assert "bad" not in (page.get_attribute("#set-axis_v_max-0", "class") or "")
+    assert "above the robot's limit 3 rad/s" in page.inner_text("#axis-limits-err")
+    shot(page, "axis-limits-refused")
+    page.fill("#set-axis_v_max-1", "")
+    plan_and_wait(page, ok=True)
+    assert page.inner_text("#axis-limits-err") == ""
