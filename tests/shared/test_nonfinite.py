@@ -32,8 +32,8 @@ ENV = {"run": "20261214T000000000Z-nonfin", "robot": "rl5-1450", "stamp_ns": 1, 
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan])
 FIN = st.floats(-1e6, 1e6, allow_nan=False)
 #: float fields a construction check wants positive or non-negative (drawn positive)
-POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio", "v_max", "a_max", "j_max", "t", "ratio", "limit", "value",
-            "axis_v_max", "axis_a_max", "axis_j_max"}
+POSITIVE = {"cycle", "duration", "time_optimal_bound", "bound_ratio", "v_max", "a_max", "j_max", "t", "ratio",
+            "limit", "value", "axis_v_max", "axis_a_max", "axis_j_max"}
 KEYS = st.sampled_from(["a", "b", "c"])
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, database=None)
 
