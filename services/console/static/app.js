@@ -709,7 +709,9 @@ function renderSegments() {
       ? [el("div", {class: "fixed used-speed", text: `planned at ${fmtg(u)} m/s`})] : [];
     if (p && kind.corner) {
       speedTd.append(limitInput(p, "v_blend", fmtg(s.v_mid), `blend speed of ${s.name}`), el("div", {class: "fixed", text: "middle of the blend"}),
-                     ...used(s.v_mid, s.v_used && s.v_used.mid));
+                     ...used(s.v_mid, s.v_used && s.v_used.mid),
+                     // or the thesis's relative slow-down p (0..1): the middle at (1 - p) of the entry speed
+                     limitInput(p, "p", "", `slow-down p of ${s.name}`), el("div", {class: "fixed", text: "or slow-down p (0–1)"}));
     } else if (p && kind.end_speed && next && segmentKind(next.kind).corner && next.point === s.point) {
       speedTd.append(limitInput(p, "v", fmtg(s.v_end), `end speed of ${s.name}`), el("div", {class: "fixed", text: "end of the line"}),
                      ...used(s.v_end, s.v_used && s.v_used.end));

@@ -350,6 +350,9 @@ def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, s
     assert plan["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))
     blend = next(s for s in plan["segments"] if s["name"] == "Blend at B")["v_used"]
     assert blend["mid"] == pytest.approx(0.6 * blend["start"], rel=1e-9)
+    # the Segments page edits the same p, beside the blend speed
+    assert page.input_value('input[aria-label="slow-down p of Blend at B"]') == "0.4"
+    assert page.input_value('input[aria-label="blend speed of Blend at B"]') == ""
     page.fill("#set-axis_v_max-1", "9")                  # above the robot's 3 rad/s
     plan_and_wait(page)
     assert "bad" in page.get_attribute("#set-axis_v_max-1", "class")
