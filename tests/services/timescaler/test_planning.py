@@ -154,3 +154,65 @@ def test_a_relative_slow_down_follows_the_entry_speed_the_planner_chooses():
     assert blend.v_mid <= 0.6 * blend.v_start * (1 + 1e-12)
     lowered = [a for a in fast.task.adjustments if a.quantity == "v_blend"]
     assert all(a.given == pytest.approx(0.6 * blend.v_start, rel=1e-12) for a in lowered)
+
+
+def _distance_to_segment(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    t = np.clip((q - a) @ (b - a) / float((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(q - (a + t[:, None] * (b - a)), axis=1)
+
+
+def _distance_to_circle_arc(q: np.ndarray, p0, p1, p2) -> np.ndarray:
+    """Distance of q (N, 3) to the arc p0 -> p1 -> p2, from a dense polyline of the circle through
+    the three points (its own construction: centre from the perpendicular bisectors)."""
+    p0, p1, p2 = (np.asarray(p, dtype=float) for p in (p0, p1, p2))
+    n = np.cross(p1 - p0, p2 - p0)
+    n /= np.linalg.norm(n)
+    # centre c in the plane with |c - p0| = |c - p1| = |c - p2|
+    m = np.array([p1 - p0, p2 - p0, n])
+    rhs = np.array([(p1 @ p1 - p0 @ p0) / 2, (p2 @ p2 - p0 @ p0) / 2, n @ p0])
+    c = np.linalg.solve(m, rhs)
+    u = (p0 - c) / np.linalg.norm(p0 - c)
+    v = np.cross(n, u)
+    sweep = np.arctan2((p2 - c) @ v, (p2 - c) @ u) % (2 * np.pi)
+    theta = np.linspace(0.0, sweep, 20001)
+    pts = c + np.linalg.norm(p0 - c) * (np.cos(theta)[:, None] * u + np.sin(theta)[:, None] * v)
+    from scipy.spatial import cKDTree
+    return cKDTree(pts).query(q)[0]
+
+
+def test_the_line_arc_example_leaves_the_path_by_less_than_each_blend_radius_and_is_c2():
+    """examples/line_arc_blends.csv planned: every sample of a blend is within that point's rho of
+    the uncut path (the lines and the circles through the given points, rebuilt here), the
+    samples next to every merge have no jump of velocity or acceleration (finite differences of
+    the positions: a step of the second difference no larger than the jerk limit times the cycle,
+    where a curvature jump of 1 / r would make v^2 / r), and the blends meet the circles'
+    curvature 1 / 0.05 m."""
+    from deltaplan.pipeline import plan
+    points = read_points(example("line_arc_blends.csv"))
+    res = plan(points, ROBOT, PlanSettings().with_file_limits(points.limits))
+    assert res.report.ok
+    pts = [p.position for p in points.points]
+    t, pos, dt = res.task.t, res.task.pos, res.task.cycle
+    pieces = {1: ("line", 0, 1), 3: ("arc", 1, 3), 5: ("arc", 3, 5)}   # the piece arriving at each blend
+    for seg, info in zip(res.plan.segments, res.task.segments):
+        if seg.kind != "blend":
+            continue
+        j = seg.point
+        inside = pos[(t >= info.t_start) & (t <= info.t_end)]
+        arriving = pieces[j]
+        d_in = (_distance_to_segment(inside, pts[arriving[1]], pts[arriving[2]]) if arriving[0] == "line"
+                else _distance_to_circle_arc(inside, pts[j - 2], pts[j - 1], pts[j]))
+        d_out = (_distance_to_circle_arc(inside, pts[j], pts[j + 1], pts[j + 2]) if points.points[j + 1].arc
+                 else _distance_to_segment(inside, pts[j], pts[j + 1]))
+        assert inside.shape[0] > 10
+        assert float(np.minimum(d_in, d_out).max()) <= points.points[j].rho
+        ends = seg.geometry.curvature(np.array([0.0, seg.geometry.length]))
+        want = [0.0 if not points.points[j - 1].arc else 20.0, 20.0 if points.points[j + 1].arc else 0.0]
+        np.testing.assert_allclose(ends, want, atol=1e-6)
+    acc = np.diff(pos, n=2, axis=0) / dt ** 2
+    step = np.linalg.norm(np.diff(acc, axis=0), axis=1)
+    j_max = PlanSettings().with_file_limits(points.limits).j_max
+    for info in res.task.segments[1:]:
+        i = int(np.searchsorted(t, info.t_start))
+        assert float(step[i - 4:i + 2].max()) <= j_max * dt * (1 + 1e-6), info.name
+    assert float(np.linalg.norm(np.diff(pos, axis=0), axis=1).max()) / dt <= 0.2 * (1 + 1e-9)
