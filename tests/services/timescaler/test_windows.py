@@ -74,7 +74,10 @@ def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None
     if report is not None:                      # report.json's form of the peaks
         peaks = [w.report.to_dict()["peaks"] for w in ws]
         for key, peak in report.to_dict()["peaks"].items():
-            assert max(p[key]["value"] for p in peaks) == peak["value"], key
+            # a peak is the first sample of the highest value / limit (shared.checks): so is the
+            # first window's of the highest ratio (two samples 1 ulp apart may share a ratio)
+            best = max((p[key] for p in peaks), key=lambda q: q["ratio"])
+            assert best == peak, key
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
