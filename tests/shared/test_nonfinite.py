@@ -244,8 +244,8 @@ def test_nonfinite_is_refused_at_construction(cls, data):
     if slot is None:
         return
     spec = cls._specs[slot.top]
-    if isinstance(spec, S._Nested) or isinstance(getattr(spec, "item", None), S._Nested):
-        return  # records are built by their own class: see test_records_name_the_field
+    if isinstance(spec, S._Nested) or any(isinstance(getattr(spec, k, None), S._Nested) for k in ("item", "value")):
+        return  # records (in a list or a map too) are built by their own class: see test_records_name_the_field
     raw = msgpack.unpackb(payload, raw=False)
     good = decode(clean)  # the same message before the NaN went in
     kwargs = {name: getattr(good, name) for name in ("run", "robot", "source", *cls._specs)}
