@@ -1,9 +1,10 @@
 """Spatial quintic Bezier curve parametrised by arc length (the G2 blend of docs/ph-blend.md).
 
 The curve ``r(u) = sum_k C(5, k) u^k (1 - u)^(5 - k) b_k``, u in [0, 1], control points
-``b_0..b_5`` (6, 3) [m], is held in the power basis ``r(u) = sum_k c_k u^k`` (so r(0) = b_0
-exactly).  Unlike the PH quintic (shared/ph.py) its parametric speed ``sigma(u) = |r'(u)|`` is
-not a polynomial, so the arc length ``S(u) = int_0^u sigma`` is computed by Gauss-Legendre
+``b_0..b_5`` (6, 3) [m], is held in the power basis ``r(u) = b_0 + sum_k c_k u^k`` of the points
+relative to b_0 (so r(0) = b_0 exactly, and the coefficients do not cancel the position).
+Unlike the PH quintic (shared/ph.py) its parametric speed ``sigma(u) = |r'(u)|`` is not a
+polynomial, so the arc length ``S(u) = int_0^u sigma`` is computed by Gauss-Legendre
 quadrature: a table at ``PANELS`` equal panels of u (``NODES`` nodes each), and inside a panel
 the same rule on [u_k, u].  ``S`` is smooth and increasing (sigma > 0 is checked when the curve
 is built: :func:`G2 blend <shared.geometry.G2Blend>`), so the parameter of an arc length ``s``
@@ -71,7 +72,10 @@ class QuinticBezier:
     def __init__(self, control_points: Any) -> None:
         cp = np.array(control_points, dtype=np.float64).reshape(6, 3)
         self.control_points = cp
-        c = bernstein_to_power(cp)
+        # the power basis of the points relative to b_0 (sum of the Bernstein basis = 1), so the
+        # alternating sums cancel nothing of the curve's absolute position: a 0.4 mm blend at
+        # z = -1.3 m keeps its end curvature to ~1e-10 1/m, not ~1e-5
+        c = bernstein_to_power(cp - cp[0])
         c[0] = cp[0]
         self._c = c
         self._c1 = c[1:] * np.arange(1, 6)[:, None]           # r'   (5, 3)

@@ -742,3 +742,20 @@ def test_arc_part_is_the_same_circle():
     np.testing.assert_allclose(part.evaluate(s)[0], arc.evaluate(s + 0.01)[0], atol=1e-15)
     with pytest.raises(GeometryError):
         arc.part(0.1, 0.05)
+
+
+def test_a_tiny_g2_blend_far_from_the_origin_keeps_its_end_curvatures():
+    """A 0.19 mm blend from a 5 mm circle onto a line at z = -1.3 m (a case hypothesis found):
+    held in the power basis of its absolute control points the line end's curvature came out
+    2.6e-5 1/m instead of 0 (alternating sums of 1.3 m cancelling to a curve 0.4 mm wide); of
+    the points relative to b_0, below 1e-9 1/m, and the arc end's 200 1/m to 1e-9 relative."""
+    corner = np.array([0.1, -0.2, -1.3])
+    r, rho = 0.005, 0.0001904296875
+    centre = corner - np.array([r, 0.0, 0.0])
+    arc = Arc.through(*[centre + r * np.array([math.cos(t), math.sin(t), 0.0]) for t in (-0.3, -0.15, 0.0)])
+    d = np.array([math.cos(2.0), math.sin(2.0), 0.0])
+    blend = G2Blend.joining(arc.part(0.0, arc.length - rho), Line(corner + rho * d, corner + 0.3 * d), corner, rho)
+    _, _, d2, _ = blend.evaluate(np.array([0.0, blend.length]))
+    k_arc = arc.evaluate(np.array([arc.length - rho]))[2][0]
+    assert float(np.linalg.norm(d2[1])) < 1e-9
+    assert float(np.linalg.norm(d2[0] - k_arc)) < 1e-9 * float(np.linalg.norm(k_arc))
