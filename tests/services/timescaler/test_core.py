@@ -272,7 +272,9 @@ def arc_programs(draw):
         radius, sweep = draw(st.floats(0.03, 0.1)), draw(st.floats(1.2, 2.5))
         arcs.append(radius * sweep)
         via, end, t_end = _arc_points(pos, tangent, normal, radius, sweep)
-        rho = draw(st.floats(0.15, 0.3)) * radius * sweep
+        # the point where this arc starts ends the piece before it (the line, or the first arc):
+        # its radius fits both (at most 0.3 of each, so two blends never meet on an arc)
+        rho = draw(st.floats(0.15, 0.3)) * min(arcs)
         row(pos, rho)
         row(via, arc=1)
         pos, tangent = end, _rotate(t_end, normal, draw(st.floats(-1.5, 1.5)))
