@@ -103,7 +103,11 @@ class TcpTrajectory(Message):
     jerk limit [s] (None: not computed), non-negative; adjustments: what the planner lowered
     (``Adjustment``); limits: their meaning (``LimitsMeaning``); strict: ``--strict`` was asked
     (every adjustment is then a refusal and the trajectory keeps the given values); tool: the
-    robot's tool whose TCP ``pos`` is (None: the default tool; shared/tools.py).
+    robot's tool whose TCP ``pos`` is (None: the default tool; shared/tools.py);
+    axis_v_max, axis_a_max, axis_j_max: the session's axis limits the plan was made for (5 values,
+    A1..A5, rad/s, rad/s^2, rad/s^3; None, or a None in the list: the robot's), which the
+    kinematics stage checks it against (``shared.settings.PlanSettings.axes_of``: refused above
+    the robot's).
     """
 
     t: Annotated[np.ndarray, Array("<f8", ("N",))]
@@ -124,6 +128,9 @@ class TcpTrajectory(Message):
     limits: LimitsMeaning = LimitsMeaning.VECTOR
     strict: bool = False
     tool: str | None = None
+    axis_v_max: list[float | None] | None = None
+    axis_a_max: list[float | None] | None = None
+    axis_j_max: list[float | None] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()

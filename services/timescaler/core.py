@@ -1,10 +1,11 @@
 """The timescaler: segments -> the TCP trajectory sampled at the PLC cycle.
 
-Motion laws: S-curves on lines (boundary speeds from the segmenter) and arcs (rest to rest), the
-quintic law with a mid speed on blends, a synchronised wrist S-curve on reorientations, one
-normalised S-curve for all five axes on joint moves (``services.timescaler.ptp``; the TCP
-samples are the FK of the joint samples).  The wrist is interpolated between the points that
-define it (``services.timescaler.wrist``); over a joint move it follows the move's own profile.
+Motion laws: S-curves on lines and arcs (boundary speeds from the segmenter: an arc runs from
+rest to rest unless it meets a blend), the quintic law with a mid speed on blends, a
+synchronised wrist S-curve on reorientations, one normalised S-curve for all five axes on joint
+moves (``services.timescaler.ptp``; the TCP samples are the FK of the joint samples).  The wrist
+is interpolated between the points that define it (``services.timescaler.wrist``); over a joint
+move it follows the move's own profile.
 
 Sampling with overrun carry (thesis 3.4): the samples are the continuous piecewise trajectory
 evaluated at t_k = k * cycle, k = 0..K, with K = ceil(duration / cycle); the last sample, at or
@@ -23,7 +24,8 @@ from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
-from shared.segments import Segment, SegmentKind, SegmentPlan
+from shared.segments import PIECES, Segment, SegmentKind, SegmentPlan
+from shared.settings import AXIS_LIMITS
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -56,8 +58,8 @@ def _law(seg: Segment, robot: RobotConfig) -> tuple[SCurve | QuinticLaw | None, 
     if seg.kind == SegmentKind.LINE:
         law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
-    if seg.kind == SegmentKind.ARC:
-        law = plan_scurve(seg.length, 0.0, 0.0, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
+    if seg.kind == SegmentKind.ARC:     # from rest to rest, or at the speeds of the blends it meets
+        law = plan_scurve(seg.length, seg.v_start, seg.v_end, seg.v_max, seg.a_max, seg.j_max, name=seg.name)
         return law, law.duration
     if seg.kind == SegmentKind.BLEND:
         law = plan_quintic(seg.length, seg.v_start, seg.v_mid, name=seg.name)
@@ -128,7 +130,7 @@ def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int,
         nxt = timed[k + 1].segment if k + 1 < len(timed) else None
         if seg.kind == SegmentKind.BLEND:
             times[seg.point] = ts.t_start + 0.5 * ts.duration
-        elif (seg.kind == SegmentKind.LINE and nxt is not None and nxt.kind == SegmentKind.BLEND
+        elif (seg.kind in PIECES and nxt is not None and nxt.kind == SegmentKind.BLEND
               and nxt.point == seg.point):
             continue
         else:
@@ -176,8 +178,7 @@ def check_limits(plan: SegmentPlan, limits: PlanLimits = PLAN_LIMITS) -> None:
     segs = plan.segments
     check_count("segments", len(segs), "max_segments", limits.max_segments, ": plan it in parts")
     rows = np.array([(s.length, s.v_max, s.a_max, s.j_max,
-                      s.kind in (SegmentKind.ARC, SegmentKind.PTP)
-                      or (s.kind == SegmentKind.LINE and s.v_start == 0 and s.v_end == 0))
+                      s.kind == SegmentKind.PTP or (s.kind in PIECES and s.v_start == 0 and s.v_end == 0))
                      for s in segs], dtype=float).reshape(-1, 5)
     times = min_time(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] > 0)
     check_duration(times, [s.name for s in segs], float(plan.settings.resolved("cycle")), "segment", limits)
@@ -269,7 +270,8 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
                          v_mid=ts.segment.v_mid)
              for ts in timed]
     lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
-    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+    axes = {name: getattr(plan.settings, name) for name in AXIS_LIMITS}
+    return TcpTrajectory(**axes, t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
                          q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
                          duration=duration, time_optimal_bound=lower, tool=plan.settings.tool)
 

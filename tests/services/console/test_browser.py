@@ -361,16 +361,49 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame", "move",
+    # the thesis's table, its relative slow-down p, the work-object frame, the move column and the
+    # tool axis
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "p", "frame", "move",
                      "axis_x", "axis_y", "axis_z"]
-    # the thesis's table, the work-object frame, the move column and the tool axis
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Move", "Tool axis x",
-                     "Tool axis y", "Tool axis z", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Slow-down p", "Frame", "Move",
+                     "Tool axis x", "Tool axis y", "Tool axis z", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
     assert row.evaluate_all("els => els.map(e => e.dataset.col)") == cells
     assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
+
+
+def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, stack):
+    """Issue 16 item 5: the axis limits of the session (blank = the robot's, shown in grey) reach
+    the planner and the plan keeps them; one above the robot's is refused at its cell; the blend
+    at B slowed down by p = 0.4 passes its middle at 0.6 of its entry speed."""
+    page.set_input_files("#import-file", str(EXAMPLE))
+    page.wait_for_selector("#points-body tr[data-row='3']")
+    page.fill('input[aria-label="v_blend at row 2"]', "")
+    page.fill('input[aria-label="p at row 2"]', "0.4")
+    set_limits(page, {"v_max": "0.5", "a_max": "2", "j_max": "20"})
+    assert page.get_attribute("#set-axis_v_max-0", "placeholder") == "robot: 3"
+    assert page.get_attribute("#set-axis_j_max-4", "placeholder") == "robot: 9750"
+    for i in range(3):
+        page.fill(f"#set-axis_v_max-{i}", "0.4")
+    plan = plan_and_wait(page, ok=True)
+    assert plan["settings"]["axis_v_max"] == [0.4, 0.4, 0.4, None, None]
+    assert plan["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))
+    blend = next(s for s in plan["segments"] if s["name"] == "Blend at B")["v_used"]
+    assert blend["mid"] == pytest.approx(0.6 * blend["start"], rel=1e-9)
+    # the Segments page edits the same p, beside the blend speed
+    assert page.input_value('input[aria-label="slow-down p of Blend at B"]') == "0.4"
+    assert page.input_value('input[aria-label="blend speed of Blend at B"]') == ""
+    page.fill("#set-axis_v_max-1", "9")                  # above the robot's 3 rad/s
+    plan_and_wait(page)
+    assert "bad" in page.get_attribute("#set-axis_v_max-1", "class")
+    assert "bad" not in (page.get_attribute("#set-axis_v_max-0", "class") or "")
+    assert "above the robot's limit 3 rad/s" in page.inner_text("#axis-limits-err")
+    shot(page, "axis-limits-refused")
+    page.fill("#set-axis_v_max-1", "")
+    plan_and_wait(page, ok=True)
+    assert page.inner_text("#axis-limits-err") == ""
