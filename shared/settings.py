@@ -15,7 +15,7 @@ from pathlib import PurePath
 from typing import Any
 
 from shared.config import AXES, DEFAULT_ROBOT, RobotConfig
-from shared.errors import InputError, LimitError
+from shared.errors import InputError, LimitError, shorten
 from shared.schema import Payload, payload
 
 #: the TCP limits a user may set, with the robot file's key under ``[tcp]`` and the unit
@@ -24,6 +24,19 @@ TCP_LIMITS = {"v_max": ("velocity", "m/s"), "a_max": ("acceleration", "m/s^2"), 
 #: file), with the robot file's key under ``[axes.aN]`` and the unit
 AXIS_LIMITS = {"axis_v_max": ("velocity", "rad/s"), "axis_a_max": ("acceleration", "rad/s^2"),
                "axis_j_max": ("jerk", "rad/s^3")}
+
+
+def axis_limits_problem(name: str, values: Any) -> str | None:
+    """What is wrong with the axis limits ``values`` of the setting ``name`` (one of
+    AXIS_LIMITS), or None: the rule of :class:`PlanSettings` and of the Task that carries them
+    (a list of one positive finite number or None per axis, A1..A5; a shorter or longer list
+    would leave axes without a limit)."""
+    if isinstance(values, (list, tuple)) and len(values) == len(AXES) and all(
+            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0)
+            for v in values):
+        return None
+    return (f"{name} must be a list of {len(AXES)} positive numbers or nulls (A1..A5; null: the robot's), "
+            f"got {shorten(repr(values))}")
 
 
 def option_name(name: str) -> str:
@@ -133,11 +146,9 @@ class PlanSettings(Payload):
             values = getattr(self, name)
             if values is None:
                 continue
-            if not isinstance(values, (list, tuple)) or not all(
-                    v is None or (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                                  and v > 0) for v in values):
-                raise InputError(f"{name} must be a list of positive numbers or nulls (A1..A5; null: the "
-                                 f"robot's), got {values!r}", column=name, value=values)
+            problem = axis_limits_problem(name, values)
+            if problem:
+                raise InputError(problem, column=name, value=values)
             object.__setattr__(self, name, [None if v is None else float(v) for v in values])
         names = ("v_max", "a_max", "j_max", "cycle")
         if any(isinstance(v, float) and not math.isfinite(v) for v in map(self.__getattribute__, names)):

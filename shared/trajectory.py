@@ -19,6 +19,7 @@ import numpy as np
 
 from shared.envelope import Message, message
 from shared.schema import Array, Payload, payload
+from shared.settings import AXIS_LIMITS, axis_limits_problem
 
 
 def check_non_negative(owner: str, name: str, value: int | float) -> None:
@@ -143,6 +144,11 @@ class TcpTrajectory(Message):
         check_non_negative("Task", "duration", self.duration)
         if self.time_optimal_bound is not None:
             check_non_negative("Task", "time_optimal_bound", self.time_optimal_bound)
+        for name in AXIS_LIMITS:
+            values = getattr(self, name)
+            problem = None if values is None else axis_limits_problem(name, values)
+            if problem:
+                raise TypeError(f"Task.{problem}")
 
     @property
     def samples(self) -> int:

@@ -39,7 +39,7 @@ from shared.plan_messages import Joint, PlanRequest, Report, Segments, Task
 from shared.points import read_points
 from shared.registry import decode, registered
 from shared.schema import Array
-from shared.settings import PlanSettings
+from shared.settings import AXIS_LIMITS, PlanSettings
 from shared.trajectory import SegmentInfo
 
 from services.kinematics import service as kinematics_service
@@ -162,6 +162,9 @@ def _keep_rules(cls, body: dict, draw) -> dict:
         for k, v in node.items():
             if k == "peaks" and isinstance(v, dict):    # a Peak's fields are magnitudes, limits and times
                 v = {q: {f: abs(x) for f, x in peak.items()} for q, peak in v.items()}
+            if k in AXIS_LIMITS and isinstance(v, list):     # one positive limit or null per axis
+                v = ([x if x is None else abs(x) or 1.0 for x in v if x is None or isinstance(x, float)]
+                     + [None] * 5)[:5]
             if k in NON_NEGATIVE and isinstance(v, (int, float)) and not isinstance(v, bool):
                 v = abs(v) if abs(v) > 0 or not NON_NEGATIVE[k] else type(v)(1)
             out[k] = fix(v)

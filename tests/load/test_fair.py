@@ -6,9 +6,11 @@ and the small one answers within the client's default timeout in both cases.  Th
 import pytest
 
 from shared.client import RemoteError, submit_points
+from shared.codec import DEFAULT_LIMITS
 from shared.errors import RunTooLargeError
 from shared.limits import PLAN_LIMITS
 from shared.messages import Error
+from shared.points import Point
 from shared.settings import PlanSettings
 
 from bench.fair import ROBOT, beside, laps
@@ -28,21 +30,29 @@ def _planned(result):
     assert result.report.samples == result.joint.t.shape[0] == result.task.t.shape[0] > 1000
 
 
-def test_a_65000_point_request_is_refused_with_the_limit_and_a_small_one_answers(endpoint):
-    first, outcome, _ = beside(endpoint, laps(65_000), PlanSettings(v_max=0.75), "request")
+@pytest.mark.parametrize("n", [20_000, 65_000])
+def test_a_huge_point_request_is_refused_at_decode_and_a_small_one_answers(endpoint, n):
+    """The attack of issue 11 (65,000 points on the bus beside the pick-and-place) and a smaller
+    one: each refused while decoding, before a single point is read: 20,000 points by
+    max_points (shared.schema.MaxItems, code too_large); 65,000 by the decoder's budget of
+    arrays, maps and elements first (20 fields a point: shared.codec.Limits.max_items)."""
+    first, outcome, _ = beside(endpoint, laps(n), PlanSettings(v_max=0.75), "request")
     _planned(outcome["small"])
     err = outcome["big"]
     assert isinstance(err, Error), err
-    assert (err.stage, err.code) == ("segmenter", "too_large")
-    # refused while decoding, before a single point is read (shared.schema.MaxItems)
-    assert err.message == (f"decode: points: 65000 points, more than the "
-                           f"{PLAN_LIMITS.max_points} a run may have (max_points)")
-    assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
+    if n * (1 + len(Point._specs)) <= DEFAULT_LIMITS.max_items:     # a map costs 1 + its keys
+        assert (err.stage, err.code) == ("segmenter", "too_large")
+        assert err.message == (f"decode: points: {n} points, more than the "
+                               f"{PLAN_LIMITS.max_points} a run may have (max_points)")
+        assert err.details["limit_name"] == "max_points" and err.details["limit"] == PLAN_LIMITS.max_points
+    else:
+        assert (err.stage, err.code) == ("segmenter", "decode")
+        assert err.message == f"decode: more than {DEFAULT_LIMITS.max_items} arrays, maps and their elements"
     assert RemoteError(err).exit_code == 2                     # deltaplan submit's exit code
     # the client itself refuses it before sending anything
-    with pytest.raises(RunTooLargeError, match=r"^65000 points, more than the 1000 a run may "
+    with pytest.raises(RunTooLargeError, match=rf"^{n} points, more than the 1000 a run may "
                                                r"have \(max_points\)"):
-        submit_points(None, laps(65_000), PlanSettings(), ROBOT.name)
+        submit_points(None, laps(n), PlanSettings(), ROBOT.name)
 
 
 def test_a_large_request_does_not_hold_up_a_small_one_beside_it(endpoint):

@@ -24,7 +24,7 @@ FAST = dict(v_max=0.5, a_max=2.0, j_max=20.0)
 def test_an_axis_limit_is_a_list_of_positive_numbers_or_nulls(values):
     with pytest.raises(InputError) as info:
         PlanSettings(axis_a_max=values)
-    assert info.value.column == "axis_a_max" and "a list of positive numbers or nulls (A1..A5" in str(info.value)
+    assert info.value.column == "axis_a_max" and "a list of 5 positive numbers or nulls (A1..A5" in str(info.value)
     assert PlanSettings(axis_a_max=[1, None, 2, None, None]).axis_a_max == [1.0, None, 2.0, None, None]
     with pytest.raises(NonFiniteError):                  # the records' rule names the NaN or inf
         PlanSettings(axis_a_max=[1.0, 1.0, float("inf"), 1.0, 1.0])
@@ -32,11 +32,29 @@ def test_an_axis_limit_is_a_list_of_positive_numbers_or_nulls(values):
 
 @pytest.mark.parametrize("count", [4, 6])
 def test_an_axis_limit_gives_one_value_per_axis_of_the_robot(count):
-    settings = PlanSettings(axis_v_max=[1.0] * count)
+    """Refused at construction (so at decode too): a shorter list would leave axes unlimited."""
     with pytest.raises(InputError) as info:
-        settings.resolve(ROBOT)
+        PlanSettings(axis_v_max=[1.0] * count)
     assert info.value.column == "axis_v_max"
-    assert f"the 5 axes A1..A5 (null: the robot's), got {count}" in str(info.value)
+    assert "axis_v_max must be a list of 5 positive numbers or nulls (A1..A5" in str(info.value)
+
+
+@pytest.mark.parametrize("count", [4, 6])
+def test_a_task_with_axis_limits_not_one_per_axis_does_not_decode(count):
+    """A forged Task (its limits shortened on the wire) is refused at decode, naming the field."""
+    import msgpack
+
+    from shared.codec import DecodeError
+    from shared.trajectory import TcpTrajectory
+
+    from deltaplan.pipeline import plan
+    task = plan(read_points(example("pick_and_place.csv")), ROBOT, PlanSettings(cycle=0.01, axis_a_max=[2.0] * 5)).task
+    task = task.with_envelope(run="20260101T000000000Z-forge1", robot="rl5-1450", source="test")
+    raw = msgpack.unpackb(task.to_msgpack(), raw=False)
+    assert raw["axis_a_max"] == [2.0] * 5
+    raw["axis_a_max"] = [2.0] * count
+    with pytest.raises(DecodeError, match="axis_a_max must be a list of 5 positive"):
+        TcpTrajectory.from_msgpack(msgpack.packb(raw, use_bin_type=True))
 
 
 def test_an_axis_limit_above_the_robots_is_a_limit_error_naming_the_axis_and_the_robot_file():
