@@ -194,6 +194,21 @@ JOINT_DERIVATIVE_CHECKS: tuple[tuple[str, str, str, str], ...] = (
     (CheckName.JOINT_JERK, "jerk", "rad/s^3", "jerk_max"))
 
 
+def joint_limit_band(robot: RobotConfig, check: str) -> tuple[np.ndarray, np.ndarray]:
+    """(5,), (5,): the band a joint check holds each axis in, in the check's unit: for
+    ``joint_position`` [position_min, position_max] of q1..q5 [rad]; for a check of
+    JOINT_DERIVATIVE_CHECKS -limit .. +limit of a1..a4 and the A5 shaft v5 (its robot attribute).
+    A value is out of the band beyond rounding as :func:`exceeds` and
+    :func:`joint_position_thresholds` say."""
+    if check == CheckName.JOINT_POSITION:
+        return robot.position_min, robot.position_max
+    for name, _word, _unit, attr in JOINT_DERIVATIVE_CHECKS:
+        if name == check:
+            limit = np.asarray(getattr(robot, attr), dtype=np.float64)
+            return -limit, limit
+    raise ValueError(f"not a joint check: {check!r}")
+
+
 def joint_derivative_checks(columns: dict[str, Any], robot: RobotConfig, segment: np.ndarray, t: np.ndarray,
                             names: list[str], valid: np.ndarray | None, work: LimitScratch | None = None,
                             rel_tol: float = REL_TOL, abs_tol: dict[str, np.ndarray] | None = None

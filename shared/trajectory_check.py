@@ -81,6 +81,19 @@ def _norm3(x: np.ndarray) -> np.ndarray:
     return np.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + x[:, 2] ** 2)
 
 
+def tcp_limit_table(task: TcpTrajectory, robot: RobotConfig) -> np.ndarray:
+    """(S, 3): the TCP speed [m/s], acceleration [m/s^2] and jerk [m/s^3] limit each of the S
+    segments of ``task`` is checked against (row k of segment index k): the segment's ``v_max``,
+    ``a_max``, ``j_max``; with ``--path-limits`` (``LimitsMeaning.PATH``) the segments' a / j
+    bound the motion along the path (their laws keep them by construction) and the whole vector
+    is checked against the robot's own TCP acceleration and jerk."""
+    table = np.array([[s.v_max, s.a_max, s.j_max] for s in task.segments], dtype=np.float64).reshape(-1, 3)
+    if task.limits == LimitsMeaning.PATH:
+        table[:, 1] = robot.tcp.acceleration
+        table[:, 2] = robot.tcp.jerk
+    return table
+
+
 def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Report]:
     """IK of every sample, every check, machine coordinates."""
     t = task.t
@@ -149,12 +162,8 @@ def _checked(task: TcpTrajectory, robot: RobotConfig, ik: kin.IKResult,
         found, order_peaks = joint_derivative_checks({check_name: cols}, robot, seg, t, names, rates_valid, work)
         violations += found
         joint_peaks.update(order_peaks)
-    limits = [np.array([getattr(s, k) for s in task.segments])[seg] for k in ("v_max", "a_max", "j_max")]
-    if task.limits == LimitsMeaning.PATH:
-        # --path-limits: the segments' a / j bound the motion along the path (their laws keep
-        # them by construction); the whole vector is bounded by the robot's own TCP limits
-        limits[1] = np.full(t.shape[0], robot.tcp.acceleration)
-        limits[2] = np.full(t.shape[0], robot.tcp.jerk)
+    table = tcp_limit_table(task, robot)
+    limits = [table[seg, 0], table[seg, 1], table[seg, 2]]
     peaks: dict[str, Peak] = {}
     for (check_name, unit, what), x, lim in zip(((CheckName.TCP_VELOCITY, "m/s", "TCP speed"),
                                                  (CheckName.TCP_ACCELERATION, "m/s^2", "TCP acceleration"),

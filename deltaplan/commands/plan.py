@@ -91,11 +91,12 @@ def finish(args: argparse.Namespace, task, joint, report, points: PointTable | N
            robot: RobotConfig | None = None) -> int:
     """Write the files and the summary; exit 0 when feasible, 3 when a limit is broken (then
     without machine.csv, and with a hint on what to change: with ``points`` and ``robot`` it
-    names the point to move when the root cause is reach, the work zone or a joint range)."""
+    names the point to move when the root cause is reach, the work zone or a joint range).
+    ``--plot`` figures are written either way: a refused plan's mark where it breaks."""
     paths = write_plan(args.out, task, joint, report)
     if args.plot:
         from deltaplan.plots import write_plots
-        paths += write_plots(args.out, task, joint, report)
+        paths += write_plots(args.out, task, joint, report, robot if robot is not None else robot_from_args(args))
     for line in summary(report):
         print(line)
     print("wrote " + ", ".join(str(p) for p in paths))
