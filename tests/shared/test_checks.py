@@ -98,3 +98,40 @@ def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints(monkeyp
     for name in ("q", "dq", "ddq", "dddq", "m", "dm", "e"):
         assert np.array_equal(getattr(joint2, name), getattr(joint, name)), name
     assert dataclasses.replace(report2, stamp_ns=report.stamp_ns) == report      # made at another time
+
+
+def test_the_joint_bands_are_the_robot_files_limits():
+    """Typed from shared/robots/rl5_1450.toml: A5's rates of the shaft, its position of q5."""
+    from shared.checks import joint_limit_band
+    lo, hi = joint_limit_band(ROBOT, "joint_position")
+    assert lo.tolist() == [-1.0, -1.0, -1.0, -6.283185307179586, -1.5707963267948966]
+    assert hi.tolist() == [1.2, 1.2, 1.2, 6.283185307179586, 1.5707963267948966]
+    for check, limits in (("joint_velocity", [3, 3, 3, 5, 78]), ("joint_acceleration", [20, 20, 20, 30, 487.5]),
+                          ("joint_jerk", [400, 400, 400, 600, 9750])):
+        lo, hi = joint_limit_band(ROBOT, check)
+        assert hi.tolist() == limits and lo.tolist() == [-x for x in limits]
+    with pytest.raises(ValueError, match="tcp_jerk"):
+        joint_limit_band(ROBOT, "tcp_jerk")
+
+
+def test_the_tcp_limit_table_is_what_the_check_compares():
+    """Each segment's v / a / j; with --path-limits a and j of the robot (10, 200); and a TCP
+    violation's limit is its segment's entry."""
+    from shared.points import read_points
+    from shared.settings import PlanSettings
+    from shared.trajectory_check import tcp_limit_table
+
+    from deltaplan.pipeline import plan_points
+    points = read_points(example("arc_and_wrist.csv"))
+    for path_limits, a, j in ((False, 0.5, 2.0), (True, 10.0, 200.0)):
+        result = plan_points(points, ROBOT, PlanSettings(v_max=0.1, a_max=0.5, j_max=2.0, strict=True,
+                                                         path_limits=path_limits))
+        table = tcp_limit_table(result.task, ROBOT)
+        assert table.shape == (len(result.task.segments), 3)
+        assert table[:, 0].tolist() == [s.v_max for s in result.task.segments]
+        assert set(table[:, 1]) == {a} and set(table[:, 2]) == {j}
+        column = {"tcp_velocity": 0, "tcp_acceleration": 1, "tcp_jerk": 2}
+        tcp = [v for v in result.report.violations if v.check in column]
+        assert tcp or path_limits
+        for v in tcp:
+            assert v.limit == table[v.segment_index, column[v.check]]
