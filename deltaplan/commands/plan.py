@@ -50,7 +50,9 @@ def add_plan_options(p: argparse.ArgumentParser, *, files: bool = True) -> None:
                    help="work-object frames (TOML, [frame.NAME] origin / rpy) the points' frame column may name, "
                         "beside the points file's own '# frame:' lines")
     if files:
-        p.add_argument("--plot", action="store_true", help="also write PNG figures")
+        p.add_argument("--plot", action="store_true",
+                       help="also write PNG figures (path.png, tcp.png, joints.png: the limits dashed, each "
+                            "violation marked at its t and value; for a plan that breaks a limit too)")
     p.add_argument("--strict", action="store_true",
                    help="keep the given speeds and limits exactly: fail (exit 3) naming each value the planner "
                         "would have lowered to keep every limit, instead of lowering it")
