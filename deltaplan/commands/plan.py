@@ -51,7 +51,9 @@ def add_plan_options(p: argparse.ArgumentParser, *, files: bool = True) -> None:
                    help="work-object frames (TOML, [frame.NAME] origin / rpy) the points' frame column may name, "
                         "beside the points file's own '# frame:' lines")
     if files:
-        p.add_argument("--plot", action="store_true", help="also write PNG figures")
+        p.add_argument("--plot", action="store_true",
+                       help="also write PNG figures (path.png, tcp.png, joints.png: the limits dashed, each "
+                            "violation marked at its t and value; for a plan that breaks a limit too)")
     p.add_argument("--strict", action="store_true",
                    help="keep the given speeds and limits exactly: fail (exit 3) naming each value the planner "
                         "would have lowered to keep every limit, instead of lowering it")
@@ -93,11 +95,12 @@ def finish(args: argparse.Namespace, task, joint, report, points: PointTable | N
            robot: RobotConfig | None = None) -> int:
     """Write the files and the summary; exit 0 when feasible, 3 when a limit is broken (then
     without machine.csv, and with a hint on what to change: with ``points`` and ``robot`` it
-    names the point to move when the root cause is reach, the work zone or a joint range)."""
+    names the point to move when the root cause is reach, the work zone or a joint range).
+    ``--plot`` figures are written either way: a refused plan's mark where it breaks."""
     paths = write_plan(args.out, task, joint, report)
     if args.plot:
         from deltaplan.plots import write_plots
-        paths += write_plots(args.out, task, joint, report)
+        paths += write_plots(args.out, task, joint, report, robot if robot is not None else robot_from_args(args))
     for line in summary(report):
         print(line)
     print("wrote " + ", ".join(str(p) for p in paths))
