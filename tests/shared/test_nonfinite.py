@@ -18,12 +18,13 @@ from hypothesis import strategies as st
 
 from shared import schema as S
 from shared.codec import DecodeError, NonFiniteError, first_nonfinite
+from shared.config import AXES
 from shared.messages import Deviation, Error, Progress, Trace
 from shared.plan_messages import PlanRequest
 from shared.points import Point
 from shared.registry import decode, registered
 from shared.schema import Array
-from shared.settings import PlanSettings
+from shared.settings import AXIS_LIMITS, PlanSettings
 
 # deltaplan's own types: other tests register toy types of their own (tests/shared/toy_stage.py,
 # the recorder's TestBadView), and which of them are registered depends on the test order
@@ -95,9 +96,10 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     if isinstance(spec, S._PlainList):
         return [_plain(draw, f"{path}[{i}]", top, slots, allowed, 1)
                 for i in range(draw(st.integers(1, 2)))]
-    if isinstance(spec, S._List):
+    if isinstance(spec, S._List):        # a session's axis limits: one per axis (their rule)
+        n = len(AXES) if path.rsplit(".", 1)[-1] in AXIS_LIMITS else draw(st.integers(1, 2))
         return [_wire(spec.item, draw, dims, f"{path}[{i}]", top, slots, allowed, depth + 1)
-                for i in range(draw(st.integers(1, 2)))]
+                for i in range(n)]
     if isinstance(spec, S._Dict):
         return {k: _wire(spec.value, draw, dims, f"{path}.{k}", top, slots, allowed, depth + 1)
                 for k in draw(st.lists(KEYS, min_size=1, max_size=2, unique=True))}
