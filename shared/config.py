@@ -93,6 +93,18 @@ class WorkZone:
     sphere_radius: float
     blocked: tuple[Box, ...] = ()
 
+    def blocked_within(self, half: float) -> tuple[Box, ...]:
+        """The blocked boxes as a view draws them: each cut to the cube of half side ``half``
+        [m] around the sphere's centre (a wall given as 10 m deep is drawn as deep as the view),
+        the ones outside that cube left out."""
+        c = np.asarray(self.sphere_center, dtype=float)
+        out = []
+        for box in self.blocked:
+            lo, hi = np.maximum(box.min, c - half), np.minimum(box.max, c + half)
+            if (hi > lo).all():
+                out.append(Box(box.name, tuple(map(float, lo)), tuple(map(float, hi))))  # type: ignore[arg-type]
+        return tuple(out)
+
 
 @dataclass(frozen=True)
 class MachineAxis:

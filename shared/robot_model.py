@@ -24,9 +24,13 @@ docs/kinematics.md, origin O at the shafts' upper universal joint, z up):
 
 Arrays: joints ``q`` (N, 5) [rad]; world poses ``(N, L, 4, 4)`` homogeneous matrices [m];
 parent-relative transforms ``(N, L, 7)`` = translation x, y, z [m] + quaternion x, y, z, w.
+
+The links' looks (:func:`link_shapes`): simple shapes (cylinders, boxes) in each link's frame,
+the one description the URDF (:mod:`shared.urdf`) and the console's 3D view draw.
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -65,6 +69,59 @@ LINKS: tuple[Link, ...] = _links()
 LINK_NAMES: tuple[str, ...] = tuple(link.name for link in LINKS)
 INDEX: dict[str, int] = {name: k for k, name in enumerate(LINK_NAMES)}
 PARENT_INDEX: tuple[int, ...] = tuple(INDEX[link.parent] if link.parent else -1 for link in LINKS)
+
+
+class ShapeKind(str, enum.Enum):
+    """What a :class:`Shape` is: a URDF ``cylinder`` (along its local z) or ``box``."""
+
+    CYLINDER = "cylinder"
+    BOX = "box"
+
+
+#: the shapes' colours, RGBA in 0..1 (the URDF's materials)
+MATERIALS: dict[str, tuple[float, float, float, float]] = {
+    "frame": (0.55, 0.57, 0.6, 1.0), "arm": (0.95, 0.55, 0.1, 1.0), "rod": (0.75, 0.75, 0.78, 1.0),
+    "wrist": (0.2, 0.45, 0.85, 1.0), "tool": (0.85, 0.15, 0.15, 1.0)}
+#: rpy turning a cylinder (along z) along the link's x, and along its y [rad]
+ALONG_X = (0.0, math.pi / 2, 0.0)
+ALONG_Y = (math.pi / 2, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Shape:
+    """One simple shape of a link, as a URDF ``<visual>``: ``kind``; ``size`` the cylinder's
+    (radius, length) or the box's (x, y, z) [m]; placed in the link's frame at ``xyz`` [m]
+    turned by ``rpy`` (roll, pitch, yaw about fixed x, y, z) [rad]; ``material`` a key of
+    :data:`MATERIALS`."""
+
+    link: str
+    kind: ShapeKind
+    size: tuple[float, ...]
+    material: str
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def link_shapes(robot: RobotConfig) -> tuple[Shape, ...]:
+    """Every link's shapes, in :data:`LINKS` order (a link may have none: ``tcp``; ``tool`` only
+    with a ``tool_length``); sizes from the geometry, the thicknesses estimated (display only)."""
+    g = robot.geometry
+    cyl, box = ShapeKind.CYLINDER, ShapeKind.BOX
+    out = [Shape("base", cyl, (g.r0 + 0.04, 0.02), "frame")]
+    for i in (1, 2, 3):
+        out += [Shape(f"upper_arm_{i}", cyl, (0.03, g.l1), "arm", (g.l1 / 2, 0.0, 0.0), ALONG_X),
+                Shape(f"upper_arm_{i}", cyl, (0.04, 0.08), "arm", rpy=ALONG_Y)]
+        out += [Shape(f"forearm_{i}{s}", cyl, (0.012, g.l2), "rod", (g.l2 / 2, 0.0, 0.0), ALONG_X)
+                for s in "ab"]
+    out += [Shape("platform", cyl, (g.r3, 0.02), "frame"),
+            Shape("wrist_a4", box, (g.r4 + 0.04, 0.04, 0.03), "wrist", (g.r4 / 2, 0.0, -0.015)),
+            Shape("wrist_a4", cyl, (0.02, g.h4), "wrist", (g.r4, 0.0, -g.h4 / 2)),
+            Shape("wrist_a5", cyl, (0.03, 0.06), "wrist", rpy=ALONG_Y),
+            Shape("wrist_a5", cyl, (0.02, g.r5), "wrist", (0.0, 0.0, -g.r5 / 2))]
+    if g.tool_length > 0:
+        out.append(Shape("tool", cyl, (0.01, g.tool_length), "tool", (0.0, 0.0, -g.tool_length / 2)))
+    order = {name: k for k, name in enumerate(LINK_NAMES)}
+    return tuple(sorted(out, key=lambda s: order[s.link]))
 
 
 def rot_z(a: np.ndarray) -> np.ndarray:

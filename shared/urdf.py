@@ -19,13 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from shared.config import RobotConfig
 from shared.kinematics import ARM_AZIMUTHS
-from shared.robot_model import INDEX, LINKS, link_poses
-
-_COLORS = {"frame": (0.55, 0.57, 0.6, 1.0), "arm": (0.95, 0.55, 0.1, 1.0),
-           "rod": (0.75, 0.75, 0.78, 1.0), "wrist": (0.2, 0.45, 0.85, 1.0),
-           "tool": (0.85, 0.15, 0.15, 1.0)}
-_ALONG_X = (0.0, math.pi / 2, 0.0)        # rpy turning a URDF cylinder (along z) along x
-_ALONG_Y = (math.pi / 2, 0.0, 0.0)
+from shared.robot_model import INDEX, LINKS, MATERIALS, Shape, ShapeKind, link_poses, link_shapes
 
 
 def _f(x: float) -> str:
@@ -40,39 +34,14 @@ def _origin(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> str:
     return f'<origin xyz="{_v(xyz)}" rpy="{_v(rpy)}"/>'
 
 
-def _visual(geometry: str, material: str, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> str:
-    return (f'    <visual>{_origin(xyz, rpy)}<geometry>{geometry}</geometry>'
-            f'<material name="{material}"/></visual>')
-
-
-def _cylinder(radius: float, length: float) -> str:
-    return f'<cylinder radius="{_f(radius)}" length="{_f(length)}"/>'
-
-
-def _box(x: float, y: float, z: float) -> str:
-    return f'<box size="{_v((x, y, z))}"/>'
-
-
-def _visuals(name: str, robot: RobotConfig) -> list[str]:
-    g = robot.geometry
-    if name == "base":
-        return [_visual(_cylinder(g.r0 + 0.04, 0.02), "frame")]
-    if name.startswith("upper_arm_"):
-        return [_visual(_cylinder(0.03, g.l1), "arm", (g.l1 / 2, 0, 0), _ALONG_X),
-                _visual(_cylinder(0.04, 0.08), "arm", rpy=_ALONG_Y)]
-    if name.startswith("forearm_"):
-        return [_visual(_cylinder(0.012, g.l2), "rod", (g.l2 / 2, 0, 0), _ALONG_X)]
-    if name == "platform":
-        return [_visual(_cylinder(g.r3, 0.02), "frame")]
-    if name == "wrist_a4":
-        return [_visual(_box(g.r4 + 0.04, 0.04, 0.03), "wrist", (g.r4 / 2, 0, -0.015)),
-                _visual(_cylinder(0.02, g.h4), "wrist", (g.r4, 0, -g.h4 / 2))]
-    if name == "wrist_a5":
-        return [_visual(_cylinder(0.03, 0.06), "wrist", rpy=_ALONG_Y),
-                _visual(_cylinder(0.02, g.r5), "wrist", (0, 0, -g.r5 / 2))]
-    if name == "tool" and g.tool_length > 0:
-        return [_visual(_cylinder(0.01, g.tool_length), "tool", (0, 0, -g.tool_length / 2))]
-    return []
+def _visual(shape: Shape) -> str:
+    if shape.kind is ShapeKind.CYLINDER:
+        radius, length = shape.size
+        geometry = f'<cylinder radius="{_f(radius)}" length="{_f(length)}"/>'
+    else:
+        geometry = f'<box size="{_v(shape.size)}"/>'
+    return (f'    <visual>{_origin(shape.xyz, shape.rpy)}<geometry>{geometry}</geometry>'
+            f'<material name="{shape.material}"/></visual>')
 
 
 def _joint(name: str, kind: str, parent: str, child: str, origin: str, extra: str = "") -> str:
@@ -118,10 +87,11 @@ def urdf_text(robot: RobotConfig) -> str:
              'forearms and the platform are placed by deltaplan\'s kinematics (floating joints '
              'here: a Delta\'s closed chain is not a tree) -->',
              f'<robot name={quoteattr(robot.name)}>']
-    for name, (r, gr, b, a) in _COLORS.items():
+    for name, (r, gr, b, a) in MATERIALS.items():
         lines.append(f'  <material name="{name}"><color rgba="{_v((r, gr, b, a))}"/></material>')
+    shapes = link_shapes(robot)
     for link in LINKS:
-        vis = _visuals(link.name, robot)
+        vis = [_visual(sh) for sh in shapes if sh.link == link.name]
         if vis:
             lines += [f'  <link name="{link.name}">', *vis, '  </link>']
         else:

@@ -161,12 +161,8 @@ def workzone_scene(robot: RobotConfig, stamp_ns: int) -> SceneUpdate:
     s.pose.position.x, s.pose.position.y, s.pose.position.z = z.sphere_center
     s.pose.orientation.w = 1.0
     s.size.x = s.size.y = s.size.z = 2 * z.sphere_radius
-    c = np.asarray(z.sphere_center)
-    for box in z.blocked:
-        lo = np.maximum(box.min, c - ZONE_VIEW)
-        hi = np.minimum(box.max, c + ZONE_VIEW)
-        if not (hi > lo).all():
-            continue
+    for box in z.blocked_within(ZONE_VIEW):
+        lo, hi = np.asarray(box.min), np.asarray(box.max)
         cube = ent.cubes.add(color=_color(0.9, 0.2, 0.2, 0.15))
         cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = map(float, (lo + hi) / 2)
         cube.pose.orientation.w = 1.0

@@ -53,3 +53,16 @@ def test_unreadable_file(tmp_path):
     bad.write_text("[robot\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_robot(bad)
+
+
+def test_blocked_boxes_are_cut_to_the_view_around_the_sphere():
+    from shared.config import Box, WorkZone
+    robot = load_robot(None)
+    cut = {b.name: b for b in robot.workzone.blocked_within(0.6)}      # centre (0, 0, -0.95)
+    assert cut["cage wall +x"].min == pytest.approx((0.55, -0.6, -1.55))
+    assert cut["cage wall +x"].max == pytest.approx((0.6, 0.6, -0.35))
+    assert cut["conveyor"].max == pytest.approx((0.6, 0.6, -1.25))
+    assert cut["tool holder"] == next(b for b in robot.workzone.blocked if b.name == "tool holder")
+    zone = WorkZone((0.0, 0.0, 0.0), 1.0, (Box("far", (5.0, 5.0, 5.0), (6.0, 6.0, 6.0)),
+                                            Box("edge", (0.5, -1.0, -1.0), (2.0, 1.0, 1.0))))
+    assert [(b.name, b.min, b.max) for b in zone.blocked_within(1.0)] == [("edge", (0.5, -1.0, -1.0), (1.0, 1.0, 1.0))]

@@ -120,3 +120,20 @@ def test_quaternions_match_scipy_including_half_turns():
     flip = np.isclose(ref[:, 3], 0) & (np.sum(got * ref, axis=1) < 0)
     got[flip] *= -1
     np.testing.assert_allclose(got, ref, atol=1e-15 * 10)
+
+
+def test_link_shapes_are_sized_by_the_geometry_and_a_tool_appears_with_a_tool_length():
+    import dataclasses
+
+    from shared.robot_model import LINK_NAMES, ShapeKind, link_shapes
+    shapes = link_shapes(ROBOT)
+    assert [s.link for s in shapes] == sorted((s.link for s in shapes), key=LINK_NAMES.index)
+    rods = [s for s in shapes if s.link.startswith("forearm_")]
+    assert len(rods) == 6
+    assert {(s.kind, s.size[1], s.xyz) for s in rods} == {(ShapeKind.CYLINDER, G.l2, (G.l2 / 2, 0, 0))}
+    arms = [s for s in shapes if s.link == "upper_arm_1"]
+    assert [s.size[1] for s in arms] == [G.l1, 0.08]
+    assert not [s for s in shapes if s.link in ("tool", "tcp")]        # tool_length 0: no tool
+    long = dataclasses.replace(ROBOT, geometry=dataclasses.replace(G, tool_length=0.05))
+    tool = [s for s in link_shapes(long) if s.link == "tool"]
+    assert [(s.size, s.xyz) for s in tool] == [((0.01, 0.05), (0.0, 0.0, -0.025))]
