@@ -23,6 +23,7 @@ from shared.trajectory import TcpTrajectory
 from services.console.error_json import plain_units
 from services.console.json_body import round_list
 from services.console.points_table import frames_text, rows_from_table
+from services.console.robot_view import plan_robot_json
 
 #: at most this many samples go to the browser per series (the violations' samples always do)
 MAX_SERIES = 3000
@@ -228,6 +229,8 @@ def plan_json(run: str, task: TcpTrajectory, joint: JointTrajectory, report: Rep
                          "given": a.given, "used": a.used, "message": a.message} for a in report.adjustments],
         "axis_limits": [{"position": [a * deg for a in ax.position], "velocity": ax.velocity * deg,
                          "acceleration": ax.acceleration * deg} for ax in robot.axes],
+        # the robot at evenly spaced planned samples (services.console.robot_view)
+        "robot_poses": plan_robot_json(joint, robot),
     }
 
 

@@ -11,7 +11,7 @@ from typing import Any
 from shared.errors import InputError
 
 from services.console import auth as _auth
-from services.console import error_json, json_body, points_table
+from services.console import error_json, json_body, points_table, robot_view
 from services.console.handler import _NAME, _ROBOT, _RUN, Handler, route
 
 log = logging.getLogger("deltaplan.console")
@@ -148,3 +148,14 @@ class ConsoleHandler(Handler):
     @route("POST", f"/api/runs/{_ROBOT}/{_RUN}/replay", need="operator")
     def post_replay(self, robot: str, run: str) -> None:
         self._json(200, self.console.replay(robot, run, self._body()))
+
+    # ------------------------------------------------------------------ the robot model
+
+    @route("GET", "/api/robot")
+    def get_robot(self) -> None:
+        self._json(200, robot_view.model_json(self.console.robot))
+
+    @route("POST", "/api/robot/poses")
+    def post_robot_poses(self) -> None:
+        q = robot_view.joints_from_json(self._body().get("q"))
+        self._json(200, robot_view.poses_json(q, self.console.robot))

@@ -521,3 +521,23 @@ def test_a_degraded_service_shows_in_the_info(stack):
         finally:
             bus.put_matched(session, key, base.to_msgpack(), 5.0)
         wait_until(lambda: health().get("health") == "ok", what="the recorder ok again")
+
+
+def test_the_robot_model_and_its_poses_are_served_as_robot_view_makes_them(offline):
+    """GET /api/robot is the model of shared.robot_model's shapes and the config's work zone;
+    POST /api/robot/poses answers link_poses for the joints sent (FK consistency), bounded."""
+    from shared.robot_model import link_poses
+
+    from services.console import robot_view
+    status, _h, body = _req(offline + "/api/robot", headers={})
+    assert status == 200 and json.loads(body) == json.loads(json_body.dumps(robot_view.model_json(ROBOT)))
+    q = [[0.3, -0.2, 0.1, 1.0, 0.4], [0.0, 0.0, 0.0, 0.0, 0.0]]
+    status, _h, body = _req(offline + "/api/robot/poses", {"q": q})
+    out = json.loads(body)
+    want = link_poses(np.array(q), ROBOT).world[:, :, :3, :4].reshape(2, -1, 12)
+    assert status == 200 and out["ok"] == [True, True]
+    np.testing.assert_allclose(np.asarray(out["poses"]), want, rtol=0, atol=5e-7)
+    status, _h, body = _req(offline + "/api/robot/poses", {"q": [[0, 0, 0, 0]]})
+    assert status == 400 and json.loads(body)["error"]["field"] == "q"
+    status, _h, body = _req(offline + "/api/robot/poses", {"q": [[0] * 5] * (robot_view.MAX_POSE_REQUEST + 1)})
+    assert status == 400 and "at most" in json.loads(body)["error"]["message"]
