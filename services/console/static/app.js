@@ -42,6 +42,7 @@ function setColumns(columns) {
 }
 const STORE = "deltaplan-console-v1";
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
+const LIMIT_SCALE = 4;   // an axis limit beyond this many times the plotted values starts hidden
 
 const S = {
   info: null,
@@ -444,6 +445,7 @@ async function plan() {
   S.reshaped = false;
   if (r.ok) {
     S.plan = r.data; S.planSegments = null; S.error = null; S.stale = false; S.recorded = null;
+    S.scrub = 0; S.robotAt = null;
     stopPolling();
     S.exec = {run: r.data.run, timer: null, last: null, finishedAt: null};
   } else {
@@ -813,9 +815,117 @@ function renderPath3d() {
   const live = S.exec.last && S.exec.last.tcp;
   traces.push({type: "scatter3d", mode: "markers", x: live ? [live[0]] : [], y: live ? [live[1]] : [], z: live ? [live[2]] : [],
     name: "Robot TCP", marker: {size: 10, color: "#e4572e", line: {color: "#fff", width: 2}}, hoverinfo: "name", showlegend: !!live});
+  traces.push(...robotTraces());
   Plotly.react("path3d", traces, {margin: {l: 0, r: 0, t: 10, b: 0}, scene: scene(s.pos[0], s.pos[1], pts ? labels(pts.map(q => q.name), pts.map(q => q.pos[0]), pts.map(q => q.pos[1]), pts.map(q => q.pos[2])) : []),
     uirevision: "path",
     legend: {x: 0, y: 1, bgcolor: "rgba(255,255,255,.7)"}, font: {size: 13}}, {responsive: true, displaylogo: false});
+}
+
+// ---------------------------------------------------------------------- the robot in the 3D view
+// The robot's model and its work zone come from the server (GET /api/robot:
+// services/console/robot_view.py, the shapes of shared/robot_model.py) and so do its link poses:
+// the plan's robot_poses (evenly spaced planned samples, picked with the slider under the view)
+// and POST /api/robot/poses for the live joints of the execution or a replay. This file never
+// computes the kinematics: it places each vertex of the mesh by its link's pose (12 numbers, the
+// rows of [R | p]).
+
+async function loadRobot() {
+  const r = await call("GET", "/api/robot");
+  if (!r.ok) return;
+  S.robot = r.data;
+  if (S.page === "trajectory" && S.plan) renderPath3d();
+}
+
+function robotXYZ(pose) {
+  const m = S.robot.mesh, x = [], y = [], z = [];
+  m.vertices.forEach((v, k) => {
+    const T = pose[m.vertex_link[k]];
+    x.push(T[0] * v[0] + T[1] * v[1] + T[2] * v[2] + T[3]);
+    y.push(T[4] * v[0] + T[5] * v[1] + T[6] * v[2] + T[7]);
+    z.push(T[8] * v[0] + T[9] * v[1] + T[10] * v[2] + T[11]);
+  });
+  return {x, y, z};
+}
+
+function meshTrace(name, vertices, faces, extra) {
+  return {type: "mesh3d", name, x: vertices.map(v => v[0]), y: vertices.map(v => v[1]), z: vertices.map(v => v[2]),
+    i: faces.map(f => f[0]), j: faces.map(f => f[1]), k: faces.map(f => f[2]), showlegend: true, hoverinfo: "name", ...extra};
+}
+
+function robotPose() {
+  // the pose drawn: the live one (execution or replay) unless the slider was moved since, else the
+  // planned sample the slider is at: {pose, t, live}
+  const rp = S.plan && S.plan.robot_poses;
+  if (S.exec.pose && S.robotAt !== "plan") return {...S.exec.pose, live: true};
+  if (!rp || !rp.poses.length) return null;
+  const k = Math.max(0, Math.min(rp.poses.length - 1, S.scrub || 0));
+  return {pose: rp.poses[k], t: rp.t[k], live: false};
+}
+
+function robotTraces() {
+  if (!S.robot) return [];
+  const z = S.robot.workzone, m = S.robot.mesh;
+  const boxes = {vertices: [], faces: []};
+  for (const b of z.blocked) {
+    const n = boxes.vertices.length;
+    boxes.vertices.push(...b.vertices);
+    boxes.faces.push(...b.faces.map(f => f.map(i => i + n)));
+  }
+  const at = robotPose();
+  const xyz = at && at.pose ? robotXYZ(at.pose) : {x: [], y: [], z: []};
+  renderScrub(at);
+  return [
+    meshTrace("Work zone (point E)", z.sphere.vertices, z.sphere.faces, {color: "#2e9e4f", opacity: 0.07, hoverinfo: "skip"}),
+    meshTrace("Blocked", boxes.vertices, boxes.faces, {color: "#c62828", opacity: 0.09,
+      text: z.blocked.map(b => b.name).join(", "), hoverinfo: "name+text"}),
+    {type: "mesh3d", name: "Robot", ...xyz, i: m.faces.map(f => f[0]), j: m.faces.map(f => f[1]), k: m.faces.map(f => f[2]),
+      facecolor: m.face_color, flatshading: true, lighting: {ambient: 0.55, diffuse: 0.8, specular: 0.1}, showlegend: true, hoverinfo: "name"},
+  ];
+}
+
+function renderScrub(at) {
+  const rp = S.plan && S.plan.robot_poses, inp = $("robot-scrub");
+  if (!inp) return;
+  inp.max = String(rp ? Math.max(0, rp.poses.length - 1) : 0);
+  inp.value = String(S.scrub || 0);
+  inp.disabled = !rp || !rp.poses.length;
+  inp.oninput = () => { S.scrub = Number(inp.value); S.robotAt = "plan"; redrawRobot(); };
+  $("robot-scrub-text").textContent = !at ? "" : at.live ? `live, t = ${fmt(at.t, 2)} s` : `planned, t = ${fmt(at.t, 2)} s`;
+}
+
+function redrawRobot() {
+  const div = $("path3d");
+  if (!div.data || !S.robot) return;
+  const k = div.data.findIndex(t => t.name === "Robot");
+  const at = robotPose();
+  renderScrub(at);
+  if (k < 0 || !at || !at.pose) return;
+  const xyz = robotXYZ(at.pose);
+  Plotly.restyle(div, {x: [xyz.x], y: [xyz.y], z: [xyz.z]}, [k]);
+}
+
+function liveRobot(ex) {
+  // the robot at the newest actual joints: one request at a time, the newest joints next
+  if (!S.robot || !ex || !ex.positions) return;
+  const run = S.exec.run;
+  S.exec.poseWanted = {q: ex.positions, t: ex.t, run};
+  if (S.exec.poseAsking) return;
+  const ask = async () => {
+    const want = S.exec.poseWanted;
+    S.exec.poseWanted = null;
+    S.exec.poseAsking = true;
+    const r = await call("POST", "/api/robot/poses", {q: [want.q]});
+    S.exec.poseAsking = false;
+    if (want.run !== S.exec.run) return;
+    if (r.ok && r.data.ok[0]) {
+      S.exec.pose = {pose: r.data.poses[0], t: want.t, q: want.q};
+      S.robotAt = "live";
+      S.exec.poseCount = (S.exec.poseCount || 0) + 1;
+      if (S.page === "trajectory") redrawRobot();
+    }
+    if (S.exec.poseWanted) ask();
+  };
+  ask();
 }
 
 function renderMotion() {
@@ -844,7 +954,20 @@ function renderMotion() {
     }
   } else {
     const key = {position: "q", velocity: "dq", acceleration: "ddq"}[q];
-    for (let i = 0; i < 5; i++) traces.push({x: s.t, y: s[key][i], name: i === 4 && q !== "position" ? "A5 shaft" : `A${i + 1}`, line: {color: colors[i]}});
+    for (let i = 0; i < 5; i++) traces.push({x: s.t, y: s[key][i], name: i === 4 && q !== "position" ? "A5 shaft" : `A${i + 1}`, line: {color: colors[i]}, legendgroup: `a${i}`});
+    // each axis's limits (the robot config's, plan_json's axis_limits [deg]): dotted lines in its
+    // colour; a limit more than LIMIT_SCALE times the largest value plotted would flatten the
+    // curves: it starts hidden (a click on its legend entry shows it)
+    const t0 = s.t[0], t1 = s.t[s.t.length - 1];
+    const peak = Math.max(1e-9, ...s[key].map(col => Math.max(...col.map(Math.abs))));
+    (p.axis_limits || []).forEach((L, i) => {
+      const [lo, hi] = q === "position" ? L.position : q === "velocity" ? [-L.velocity, L.velocity] : [-L.acceleration, L.acceleration];
+      traces.push({x: [t0, t1, null, t0, t1], y: [lo, lo, null, hi, hi], mode: "lines",
+        name: `${i === 4 && q !== "position" ? "A5 shaft" : `A${i + 1}`} limits`, legendgroup: `a${i}`,
+        hoverinfo: "skip",
+        visible: Math.max(Math.abs(lo), Math.abs(hi)) > LIMIT_SCALE * peak ? "legendonly" : true,
+        line: {color: colors[i], dash: "dot", width: 1.5}});
+    });
     ytitle = {position: "axis position [deg]", velocity: "axis velocity [deg/s]", acceleration: "axis acceleration [deg/s²]"}[q];
   }
   // violations shown by this plot: a marker at (t, value); every violation: a dashed line at t
@@ -1017,6 +1140,7 @@ function stopPolling() { if (S.exec.timer) clearTimeout(S.exec.timer); S.exec.ti
 function updateLive(prev, ex) {
   const div = $("path3d");
   if (!div.data) return;
+  liveRobot(ex);
   const live = div.data.findIndex(t => t.name === "Robot TCP"), actual = div.data.findIndex(t => t.name === "Actual (trace)");
   if (ex.tcp && live >= 0) Plotly.restyle(div, {x: [[ex.tcp[0]]], y: [[ex.tcp[1]]], z: [[ex.tcp[2]]], showlegend: true}, [live]);
   if (ex.trace && !(prev && prev.trace) && actual >= 0) Plotly.restyle(div, {x: [ex.trace.tcp[0]], y: [ex.trace.tcp[1]], z: [ex.trace.tcp[2]], showlegend: true}, [actual]);
@@ -1167,6 +1291,7 @@ function startApp() {
   $("execute-btn").addEventListener("click", () => plcCommand("execute"));
   $("abort-btn").addEventListener("click", () => plcCommand("abort"));
   $("runs-refresh").addEventListener("click", loadRuns);
+  loadRobot();
   bindSettings();
   renderPoints();
   renderStatus();

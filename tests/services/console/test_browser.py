@@ -329,3 +329,97 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     row.first.wait_for()
     assert row.evaluate_all("els => els.map(e => e.dataset.col)") == cells
     assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
+
+
+def robot_bottom(page) -> tuple[float, float, float]:
+    """The centre of the drawn robot's lowest vertices: with the tool axis straight down (q5 = 0)
+    the bottom cap of the swivel arm, whose centre is the flange, the TCP (no tool length)."""
+    r = trace_of(page, "path3d", "Robot")
+    zmin = min(r["z"])
+    low = [k for k, z in enumerate(r["z"]) if abs(z - zmin) < 1e-6]
+    return (sum(r["x"][k] for k in low) / len(low), sum(r["y"][k] for k in low) / len(low), zmin)
+
+
+def test_the_3d_view_draws_the_robot_and_its_work_zone_to_scale_and_the_axis_limits(page, stack):
+    """Issue 14 part 3: the robot (GET /api/robot's mesh at the plan's link poses), the work zone
+    and the path, axes to scale; the slider puts the robot at a planned time; the axis plots
+    show each axis's limits."""
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("document.getElementById('path3d').data"
+                           ".some(t => t.name === 'Robot' && t.x.length > 0)")
+    layout = page.evaluate("document.getElementById('path3d').layout.scene.aspectmode")
+    assert layout == "data"
+    _st, model = stack.get_json("/api/robot")
+    names = page.evaluate("document.getElementById('path3d').data.map(t => t.name)")
+    assert {"Path", "Actual (trace)", "Robot", "Work zone (point E)", "Blocked"} <= set(names)
+    assert len(trace_of(page, "path3d", "Robot")["x"]) == len(model["mesh"]["vertices"])
+    zone = trace_of(page, "path3d", "Work zone (point E)")
+    sphere = model["workzone"]["sphere"]
+    assert max(zone["z"]) == pytest.approx(sphere["center"][2] + sphere["radius"], abs=1e-6)
+    assert min(zone["z"]) == pytest.approx(sphere["center"][2] - sphere["radius"], abs=1e-6)
+    assert len(trace_of(page, "path3d", "Blocked")["x"]) == 8 * len(model["workzone"]["blocked"]) > 0
+    first, last = plan["points"][0]["pos"], plan["points"][-1]["pos"]
+    assert robot_bottom(page) == pytest.approx(tuple(first), abs=1e-5)       # at A, the start
+    shot(page, "robot-start")
+    page.eval_on_selector("#robot-scrub", "e => { e.value = e.max; e.dispatchEvent(new Event('input')); }")
+    assert robot_bottom(page) == pytest.approx(tuple(last), abs=1e-5)        # at D, the end
+    assert page.inner_text("#robot-scrub-text") == f"planned, t = {plan['duration']:.2f} s"
+    shot(page, "robot-end")
+    for label in ("Axes", "Position"):
+        page.click(f"#page-trajectory .toggle button:text-is('{label}')")
+    peak = max(abs(v) for col in plan["series"]["q"] for v in col)
+    shown = page.evaluate("Object.fromEntries(document.getElementById('motion-plot').data"
+                          ".map(t => [t.name, t.visible === undefined ? true : t.visible]))")
+    for i, lim in enumerate(plan["axis_limits"]):
+        line = trace_of(page, "motion-plot", f"A{i + 1} limits")
+        lo, hi = lim["position"]
+        assert line["y"] == [pytest.approx(lo), pytest.approx(lo), None, pytest.approx(hi), pytest.approx(hi)]
+        # a limit far beyond the curves starts hidden (its legend entry shows it)
+        assert shown[f"A{i + 1} limits"] == (True if max(-lo, hi) <= 4 * peak else "legendonly")
+    assert plan["axis_limits"][0]["position"][0] == pytest.approx(-math.degrees(1.0))
+    assert shown["A1 limits"] is True and shown["A4 limits"] == "legendonly"     # +-57..69 deg; +-360 deg
+    shot(page, "axis-limits")
+    page.click("#page-trajectory .toggle button:text-is('Velocity')")
+    shaft = trace_of(page, "motion-plot", "A5 shaft limits")
+    assert shaft["y"][0] == pytest.approx(-math.degrees(78.0)) and shaft["y"][3] == pytest.approx(math.degrees(78.0))
+
+
+def test_the_robot_in_the_3d_view_follows_the_live_joints_of_the_execution(page, stack_with_plc):
+    """While the simulated PLC runs the plan, the robot is drawn at the actual joints of the
+    progress (their link poses from POST /api/robot/poses): the flange drawn is FK's TCP of
+    those joints, and it moves."""
+    import numpy as np
+
+    from shared.config import load_robot
+    from shared.kinematics import forward
+    robot = load_robot(None)
+    page.click("#load-example")
+    set_limits(page)
+    plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("!document.getElementById('upload-btn').disabled")
+    page.click("#upload-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last"
+                           " && window.deltaplanConsole.exec.last.state === 'uploaded'", timeout=30_000)
+    page.click("#execute-btn")
+    drawn = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        got = page.evaluate("(() => { const S = window.deltaplanConsole; const p = S.exec.pose;"
+                            " return {q: p ? p.q : null, state: S.exec.last && S.exec.last.state}; })()")
+        if got["q"] is not None:
+            bottom = robot_bottom(page)
+            q = page.evaluate("window.deltaplanConsole.exec.pose.q")
+            if q == got["q"]:              # the trace was drawn for these joints
+                tcp = forward(np.array([q]), robot).tcp[0]
+                assert bottom == pytest.approx(tuple(tcp), abs=1e-5)
+                drawn.append(tuple(round(b, 4) for b in bottom))
+        if got["state"] == "done" and len(drawn) >= 3:
+            break
+        page.wait_for_timeout(150)
+    assert len(set(drawn)) >= 3, f"the robot should move with the progress: {drawn}"
+    assert page.inner_text("#robot-scrub-text").startswith("live, t = ")
+    shot(page, "robot-live")
