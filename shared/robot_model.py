@@ -20,7 +20,9 @@ docs/kinematics.md, origin O at the shafts' upper universal joint, z up):
 * ``wrist_a5`` -- origin F = D + Rz(q4) (r4, 0, -h4), R = Rz(q4) Ry(-q5): the swivel arm turns
   about its local -y axis by q5 and points along its local -z;
 * ``tool`` -- origin the flange, r5 along the swivel arm's -z; same orientation;
-* ``tcp`` -- origin H, ``tool_length`` further along -z: FK's TCP.
+* ``tcp`` -- origin H, ``tool_length`` further along -z: FK's TCP; with a tool selected
+  (``RobotConfig.with_tool``, shared/tools.py) the tool's TCP, its -z the tool's axis
+  (:meth:`shared.tools.Tool.link`).
 
 Arrays: joints ``q`` (N, 5) [rad]; world poses ``(N, L, 4, 4)`` homogeneous matrices [m];
 parent-relative transforms ``(N, L, 7)`` = translation x, y, z [m] + quaternion x, y, z, w.
@@ -35,6 +37,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from shared.config import RobotConfig
 from shared.kinematics import ARM_AZIMUTHS, forward
@@ -104,7 +107,8 @@ class Shape:
 
 def link_shapes(robot: RobotConfig) -> tuple[Shape, ...]:
     """Every link's shapes, in :data:`LINKS` order (a link may have none: ``tcp``; ``tool`` only
-    with a ``tool_length``); sizes from the geometry, the thicknesses estimated (display only)."""
+    with a ``tool_length`` or a selected tool: a rod from the flange to its TCP); sizes from the
+    geometry, the thicknesses estimated (display only)."""
     g = robot.geometry
     cyl, box = ShapeKind.CYLINDER, ShapeKind.BOX
     out = [Shape("base", cyl, (g.r0 + 0.04, 0.02), "frame")]
@@ -118,7 +122,15 @@ def link_shapes(robot: RobotConfig) -> tuple[Shape, ...]:
             Shape("wrist_a4", cyl, (0.02, g.h4), "wrist", (g.r4, 0.0, -g.h4 / 2)),
             Shape("wrist_a5", cyl, (0.03, 0.06), "wrist", rpy=ALONG_Y),
             Shape("wrist_a5", cyl, (0.02, g.r5), "wrist", (0.0, 0.0, -g.r5 / 2))]
-    if g.tool_length > 0:
+    if g.tool is not None:
+        # a rod from the flange to the TCP of the selected tool (shared/tools.py)
+        shift = g.tool.link()[0]
+        length = float(np.linalg.norm(shift))
+        if length > 0.0:
+            turn = Rotation.align_vectors([shift], [[0.0, 0.0, 1.0]])[0]
+            out.append(Shape("tool", cyl, (0.01, length), "tool", tuple(map(float, shift / 2)),  # type: ignore[arg-type]
+                             tuple(map(float, turn.as_euler("xyz")))))  # type: ignore[arg-type]
+    elif g.tool_length > 0:
         out.append(Shape("tool", cyl, (0.01, g.tool_length), "tool", (0.0, 0.0, -g.tool_length / 2)))
     order = {name: k for k, name in enumerate(LINK_NAMES)}
     return tuple(sorted(out, key=lambda s: order[s.link]))
@@ -248,6 +260,11 @@ def link_poses(q: np.ndarray, robot: RobotConfig) -> LinkPoses:
     down = -r5[:, :, 2]                                        # the swivel arm's direction
     world[:, INDEX["tool"], :3, :3] = r5
     world[:, INDEX["tool"], :3, 3] = f + g.r5 * down
-    world[:, INDEX["tcp"], :3, :3] = r5
-    world[:, INDEX["tcp"], :3, 3] = f + g.r5_tcp * down
+    if g.tool is None:                                         # tool_length along the arm
+        world[:, INDEX["tcp"], :3, :3] = r5
+        world[:, INDEX["tcp"], :3, 3] = f + g.r5_tcp * down
+    else:                                                      # a [tool.NAME] (shared/tools.py)
+        shift, turn = g.tool.link()
+        world[:, INDEX["tcp"], :3, :3] = r5 @ turn
+        world[:, INDEX["tcp"], :3, 3] = world[:, INDEX["tool"], :3, 3] + r5 @ shift
     return LinkPoses(world=world, ok=ok)

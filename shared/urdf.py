@@ -75,7 +75,12 @@ def _joints(robot: RobotConfig) -> list[str]:
                       '<axis xyz="0 -1 0"/>' + _limit(*ax[4].position,
                                                       ax[4].velocity / robot.drives.gear_a5)))
     out.append(_joint("flange", "fixed", "wrist_a5", "tool", _origin((0.0, 0.0, -g.r5))))
-    out.append(_joint("tool_tip", "fixed", "tool", "tcp", _origin((0.0, 0.0, -g.tool_length))))
+    if g.tool is None:
+        tip = _origin((0.0, 0.0, -g.tool_length))
+    else:                               # the selected tool's TCP frame (Tool.link)
+        shift, turn = g.tool.link()
+        tip = _origin(shift, Rotation.from_matrix(turn).as_euler("xyz"))
+    out.append(_joint("tool_tip", "fixed", "tool", "tcp", tip))
     return out
 
 

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from shared.checks import Cause, cause_of
-from shared.cli_options import add_out_option, add_robot_option, robot_from_args
+from shared.cli_options import add_out_option, add_robot_option, add_tool_option, robot_from_args
 from shared.config import RobotConfig
 from shared.csvio import table_text
 from shared.errors import InputError
@@ -39,6 +39,7 @@ def add_plan_options(p: argparse.ArgumentParser, *, files: bool = True) -> None:
     if files:
         add_out_option(p, metavar="OUTDIR", required=True, help="folder for the output files")
     add_robot_option(p)
+    add_tool_option(p)
     p.add_argument("--v-max", type=float, metavar="V",
                    help="TCP velocity limit [m/s] (default: the points file's limits line, else the robot's)")
     p.add_argument("--a-max", type=float, metavar="A",
@@ -69,7 +70,8 @@ def settings_from_args(args: argparse.Namespace, points: PointTable | None = Non
     (:class:`LimitError`, exit 2, naming the robot file's value)."""
     settings = PlanSettings(v_max=args.v_max, a_max=args.a_max, j_max=args.j_max, cycle=args.cycle,
                             strict=bool(getattr(args, "strict", False)),
-                            path_limits=bool(getattr(args, "path_limits", False)))
+                            path_limits=bool(getattr(args, "path_limits", False)),
+                            tool=getattr(args, "tool", None))
     if robot is not None:
         settings.check_robot(robot)
         if points is not None:

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from shared.config import RobotConfig
+from shared.errors import ConfigError
 from shared.joint_trajectory import JointTrajectory
 from shared.robot_model import INDEX, LINK_NAMES, LINKS, MATERIALS, Shape, ShapeKind, link_poses, link_shapes
 
@@ -85,6 +86,15 @@ def shape_mesh(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
     return v @ r.T + np.asarray(shape.xyz), f
 
 
+def with_tool(robot: RobotConfig, name: str | None) -> RobotConfig:
+    """``robot`` with the tool ``name`` selected (a plan's ``task.tool``); the default tool for
+    None or a name this console's config lacks (a recording made elsewhere)."""
+    try:
+        return robot.with_tool(name)
+    except ConfigError:
+        return robot.with_tool(None)
+
+
 def _rgb(material: str) -> str:
     r, g, b, _a = MATERIALS[material]
     return f"rgb({round(r * 255)},{round(g * 255)},{round(b * 255)})"
@@ -106,7 +116,7 @@ def model_json(robot: RobotConfig) -> dict[str, Any]:
         colors += [_rgb(sh.material)] * len(f)
         base += len(v)
     return {
-        "robot": robot.name,
+        "robot": robot.name, "tool": robot.tool.name if robot.tool is not None else None,
         "links": [{"name": link.name, "parent": link.parent, "joint": link.joint} for link in LINKS],
         "shapes": [{"link": s.link, "kind": s.kind.value, "size": list(s.size), "material": s.material,
                     "xyz": list(s.xyz), "rpy": list(s.rpy)} for s in shapes],
@@ -153,8 +163,10 @@ def plan_poses_json(joint: JointTrajectory, max_poses: int = MAX_POSES) -> dict[
 
 
 def plan_robot_json(joint: JointTrajectory, robot: RobotConfig, max_poses: int = MAX_POSES) -> dict[str, Any]:
-    """The robot along a plan: :func:`plan_poses_json`'s samples with their link poses."""
+    """The robot along a plan: :func:`plan_poses_json`'s samples with their link poses, and
+    ``tool`` the tool selected in ``robot`` (its model: GET /api/robot?tool=NAME)."""
     out = plan_poses_json(joint, max_poses)
+    out["tool"] = robot.tool.name if robot.tool is not None else None
     out.update(poses_json(joint.q[out["index"]], robot) if out["index"] else
                {"links": list(LINK_NAMES), "ok": [], "poses": []})
     return out

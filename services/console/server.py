@@ -1,15 +1,16 @@
-"""The console: an HTTP server (standard library) with a JSON API, and a Zenoh client behind it.
+"""The console: an HTTP server (Starlette on uvicorn) with a JSON API, and a Zenoh client behind it.
 
 The modules: :mod:`.handler` (HTTP plumbing, the route table, status codes), :mod:`.routes`
 (the API routes), :mod:`.console` (the operations), :mod:`.state` (plans, executions, health),
 :mod:`.bus_link` (the Zenoh side), :mod:`.json_body`, :mod:`.points_table`, :mod:`.error_json`,
 :mod:`.plan_view`, :mod:`.recordings`, :mod:`.run_view` (JSON in and out, free of HTTP and Zenoh),
-:mod:`.auth` (logins); this one makes and runs the server.
+:mod:`.live` (the event streams), :mod:`.auth` (logins); this one makes and runs the server.
 
-Standard library only (``http.server.ThreadingHTTPServer``): the app is a handful of static
-files and small JSON answers on loopback, so a web framework would add a dependency and nothing
-the operator sees.  Every plan goes through the bus (:func:`shared.client.submit_points`), so
-its numbers are the services' own.
+Starlette (ASGI) on uvicorn: the routes run in worker threads, the live progress is pushed as
+server-sent events (:mod:`.live`: a coroutine each, no thread), and uvicorn's h11 protocol is
+given the bounds it lacks (a request must arrive whole within :data:`REQUEST_TIMEOUT_S`, an idle
+connection is closed after :data:`IDLE_TIMEOUT_S`).  Every plan goes through the bus
+(:func:`shared.client.submit_points`), so its numbers are the services' own.
 
 Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text", ...}}``)::
 
@@ -29,9 +30,10 @@ Endpoints (JSON unless said otherwise; errors are ``{"error": {"message", "text"
     POST /api/plan/<run>/upload|execute|abort
                                              publish Upload / Execute / Abort on the bus
     GET  /api/plan/<run>/execution           status, progress, live TCP, trace, deviation
+    GET  /api/plan/<run>/events              the same pushed as server-sent events, every Progress one
     GET  /api/runs                           the recorded runs
     GET  /api/runs/<robot>/<run>             open one: its plan (as /api/plan) and execution
-    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/execution
+    POST /api/runs/<robot>/<run>/replay {speed}   -> {replay}: watch GET /api/plan/<replay>/events
                                              publish its outcome on the bus again (background)
 
     GET  /api/session                        whether a login is needed, who is logged in, the role
@@ -50,23 +52,25 @@ through the operator's browser.  ``--tls-cert`` / ``--tls-key`` serve HTTPS.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import logging
 import os
+import socket
 import ssl
 import sys
 import threading
 from collections.abc import Callable
-from http.server import ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 from shared import bus
 from shared.config import load_robot
-from shared.errors import DeltaplanError, InputError, TransportError
+from shared.errors import DeltaplanError, InputError, TransportError, shorten
 
 from services.console import auth as _auth
+from services.console import json_body, live
 from services.console.console import Console
-from services.console.handler import MAX_BODY, plotly_js
+from services.console.handler import MAX_BODY, make_app, plotly_js
 from services.console.routes import ConsoleHandler
 
 log = logging.getLogger("deltaplan.console")
@@ -75,18 +79,6 @@ NAME = "console"
 DEFAULT_HOST = _auth.DEFAULT_HOST
 DEFAULT_PORT = 8080
 ENV_RECORDINGS = "DELTAPLAN_RECORDINGS"
-
-
-class _Server(ThreadingHTTPServer):
-    daemon_threads = True
-
-    def handle_error(self, request, client_address) -> None:
-        # a client that goes away or fails the TLS handshake is not the console's problem
-        exc = sys.exc_info()[1]
-        if isinstance(exc, (ssl.SSLError, ConnectionError, TimeoutError, OSError)):
-            log.debug("%s: %s", client_address[0], exc)
-        else:
-            log.exception("request from %s", client_address[0])
 
 
 def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
@@ -106,27 +98,148 @@ def tls_context(cert: str | Path, key: str | Path) -> ssl.SSLContext:
     return ctx
 
 
+#: seconds a client may take to send a whole request (head and body) once its first byte came
+REQUEST_TIMEOUT_S = 30.0
+#: seconds a connection may stay open without a request (after connecting, between requests)
+IDLE_TIMEOUT_S = 15
+#: connections (and requests in progress) at once; one more request is answered 503
+MAX_CONNECTIONS = 128
+
+
+def _protocol(request_timeout: float) -> type:
+    """uvicorn's h11 protocol with two changes.  A request must arrive whole within
+    ``request_timeout`` s of its first byte, else the connection is closed (uvicorn has no
+    such bound: a client sending a header line a minute, or a body a byte a minute, would keep
+    its connection, and a route reading that body, forever); and a connection that never sends
+    a byte is closed after uvicorn's keep-alive time, as between requests.  Its own refusals (a
+    request h11 cannot parse: a bad ``Content-Length``, a malformed header, a head over 16 KiB)
+    are answered as the console answers, in JSON naming what was wrong, and the connection
+    closed."""
+    import h11
+    from uvicorn.protocols.http.h11_impl import H11Protocol
+
+    class ConsoleH11(H11Protocol):
+        request_timer: asyncio.TimerHandle | None = None
+
+        def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+            super().connection_made(transport)
+            self.timeout_keep_alive_task = self.loop.call_later(self.timeout_keep_alive,
+                                                                self.timeout_keep_alive_handler)
+
+        def data_received(self, data: bytes) -> None:
+            arriving = self.conn.their_state is h11.IDLE     # (the first bytes of a request)
+            super().data_received(data)
+            if self.conn.their_state in (h11.IDLE, h11.SEND_BODY) and not self.transport.is_closing():
+                if arriving and self.request_timer is None:
+                    self.request_timer = self.loop.call_later(request_timeout, self.request_timed_out)
+            else:
+                self.stop_request_timer()
+
+        def stop_request_timer(self) -> None:
+            if self.request_timer is not None:
+                self.request_timer.cancel()
+                self.request_timer = None
+
+        def request_timed_out(self) -> None:
+            self.request_timer = None
+            if not self.transport.is_closing():
+                log.debug("%s: the request did not arrive within %.0f s: closed", self.client, request_timeout)
+                self.transport.close()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self.stop_request_timer()
+            super().connection_lost(exc)
+
+        def send_400_response(self, msg: str) -> None:
+            exc = sys.exc_info()[1]     # (called in uvicorn's ``except h11.RemoteProtocolError``)
+            why = shorten(str(exc)) if exc is not None and str(exc) else msg
+            body = json_body.dumps({"error": {"message": f"not a valid HTTP request: {why}", "kind": "input"}})
+            headers = [(b"content-type", b"application/json; charset=utf-8"),
+                       (b"content-length", str(len(body)).encode()), (b"connection", b"close"),
+                       (b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY")]
+            for event in (h11.Response(status_code=400, headers=headers, reason=b"Bad Request"),
+                          h11.Data(data=body), h11.EndOfMessage()):
+                self.transport.write(self.conn.send(event) or b"")
+            self.transport.close()
+
+    return ConsoleH11
+
+
+class ConsoleServer:
+    """The console's HTTP(S) server: the Starlette app (:func:`~.handler.make_app`) on uvicorn,
+    on a socket bound when made (so a taken port is an ``OSError`` at once).  ``serve_forever``
+    runs it in the calling thread (its own event loop) until ``shutdown`` (from another thread),
+    which waits for it to stop; ``server_close`` closes the socket.  The bounds of a client:
+    ``request_timeout`` s to send a request, ``idle_timeout`` s without one, ``max_connections``
+    at once (:data:`REQUEST_TIMEOUT_S`, :data:`IDLE_TIMEOUT_S`, :data:`MAX_CONNECTIONS`).
+    ``streams``: the app's event streams, ended first by ``shutdown``."""
+
+    def __init__(self, app: Any, sock: socket.socket, tls: ssl.SSLContext | None, *,
+                 request_timeout: float = REQUEST_TIMEOUT_S, idle_timeout: int = IDLE_TIMEOUT_S,
+                 max_connections: int = MAX_CONNECTIONS, streams: live.Streams | None = None) -> None:
+        import uvicorn
+        self.socket, self.tls, self.streams = sock, tls, streams
+        self.server_address = sock.getsockname()
+        config = uvicorn.Config(app, http=_protocol(request_timeout), log_config=None, access_log=False,
+                                lifespan="off", server_header=False, timeout_keep_alive=idle_timeout,
+                                limit_concurrency=max_connections,
+                                # (open event streams end at once: shutdown stops them)
+                                timeout_graceful_shutdown=2)
+        config.load()
+        config.ssl = tls     # our context (TLS 1.2 at least), not one uvicorn makes of file names
+        self._uvicorn = uvicorn.Server(config)
+        self._started = threading.Event()
+        self._stopped = threading.Event()
+
+    def serve_forever(self, poll_interval: float = 0.25) -> None:
+        """Serve until :meth:`shutdown` (``poll_interval``: kept for the callers of the
+        standard library's server; uvicorn looks every 0.1 s)."""
+        self._started.set()
+        try:
+            self._uvicorn.run(sockets=[self.socket])
+        finally:
+            self._stopped.set()
+
+    def shutdown(self) -> None:
+        if self.streams is not None:
+            self.streams.stop()
+        self._uvicorn.should_exit = True
+        if self._started.is_set():
+            self._stopped.wait(10.0)
+
+    def server_close(self) -> None:
+        self.socket.close()
+
+
 def make_server(console: Console, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
-                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None) -> ThreadingHTTPServer:
+                auth: _auth.Auth | None = None, tls: ssl.SSLContext | None = None,
+                streams: live.Streams | None = None, **bounds: Any) -> ConsoleServer:
     """The HTTP(S) server of ``console`` (bound, not yet serving).  ``auth`` None: no login (keep
-    it on loopback).  ``OSError`` if the port is taken."""
-    server = _Server((host, port), ConsoleHandler, bind_and_activate=True)
-    port = server.server_address[1]
+    it on loopback).  ``streams``: the bound of its event streams (default
+    :class:`~.live.Streams`'s); ``bounds``: those of :class:`ConsoleServer`.  ``OSError`` if the
+    port is taken."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(128)
+    except OSError:
+        sock.close()
+        raise
+    port = sock.getsockname()[1]
     name = f"__Host-deltaplan-console-{port}" if tls is not None else f"deltaplan-console-{port}"
-    server.RequestHandlerClass = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
-                                                                     "tls": tls is not None, "cookie": name})
-    if tls is not None:
-        # the handshake happens in the request's own thread (a slow client holds up only itself)
-        server.socket = tls.wrap_socket(server.socket, server_side=True, do_handshake_on_connect=False)
-    return server
+    streams = streams if streams is not None else live.Streams()
+    handler = type("ConsoleHandler", (ConsoleHandler,), {"console": console, "auth": auth,
+                                                         "tls": tls is not None, "cookie": name,
+                                                         "streams": streams})
+    return ConsoleServer(make_app(handler), sock, tls, streams=streams, **bounds)
 
 
-def url_of(server: ThreadingHTTPServer) -> str:
+def url_of(server: ConsoleServer) -> str:
     host, port = server.server_address[:2]
-    if isinstance(host, bytes):  # (an AF_UNIX address; not one of ours)
-        host = host.decode()
-    scheme = "https" if isinstance(server.socket, ssl.SSLSocket) else "http"
-    return f"{scheme}://{host}:{port}"
+    scheme = "https" if server.tls is not None else "http"
+    return f"{scheme}://{'[' + host + ']' if ':' in host else host}:{port}"
 
 
 def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, endpoint: str | None = None,
@@ -229,5 +342,5 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
 
 
-__all__ = ["MAX_BODY", "Console", "add_options", "main", "make_server", "plotly_js", "run_from_args", "serve",
-           "tls_context", "url_of"]
+__all__ = ["MAX_BODY", "Console", "ConsoleServer", "add_options", "main", "make_server", "plotly_js",
+           "run_from_args", "serve", "tls_context", "url_of"]

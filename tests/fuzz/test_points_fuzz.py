@@ -15,7 +15,7 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 
 from shared.errors import InputError
-from shared.points import COLUMNS, MoveKind, PointTable, parse_points, read_points
+from shared.points import AXIS, COLUMNS, MoveKind, PointTable, parse_points, read_points
 
 from tests.fuzz._support import assert_finite, check_error, fuzz, outcome
 
@@ -54,6 +54,7 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             "rho": rng.choice(["0", "0.02", ""]), "arc": rng.choice(["0", "1", ""]),
             "q4": rng.choice(["0", "-49.8", "90", ""]), "q5": rng.choice(["0", "10", "-15", ""]),
             "v": rng.choice(["", "0.05", "0"]), "v_blend": rng.choice(["", "0.03"]),
+            "p": rng.choice(["", "0", "0.3", "1"]),
             "v_max": rng.choice(["", "0.5"]), "a_max": rng.choice(["", "2"]), "j_max": rng.choice(["", "40"]),
             "move": rng.choice(["", "lin", "ptp", " PTP", "circ"]), "frame": rng.choice(["", "base", "fixture"]),
         }
@@ -61,6 +62,11 @@ def _valid_table(rng: random.Random) -> tuple[list[str], list[list[str]]]:
             value["move"] = ""           # the arc flag is move circ
         if ("q4" in cols) != ("q5" in cols) or value["q4"] == "" or value["q5"] == "":
             value["q4"] = value["q5"] = ""
+        # a tool-axis direction: all three columns or none, and not beside q4 / q5
+        axis = rng.choice([("", "", ""), ("0", "0", "-1"), ("0.3", "-0.2", "-1"), ("1", "0", "0")])
+        if not all(c in cols for c in AXIS) or value["q4"] != "":
+            axis = ("", "", "")
+        value.update(zip(AXIS, axis))
         rows.append([value[c] for c in cols])
     return cols, rows
 
@@ -119,8 +125,11 @@ def _check(table: PointTable | None, err: BaseException | None) -> None:
         assert p.rho >= 0 and isinstance(p.arc, bool)
         assert (p.q4 is None) == (p.q5 is None)
         assert isinstance(p.move, MoveKind) and p.arc == (p.move == MoveKind.CIRC)
+        axis = [p.axis_x, p.axis_y, p.axis_z]      # a tool axis: all three, no q4 / q5, not zero
+        assert axis == [None] * 3 or (None not in axis and p.q4 is None and any(axis))
         for v in (p.v, p.v_blend):
             assert v is None or v >= 0
+        assert p.p is None or 0 <= p.p <= 1
         for v in (p.v_max, p.a_max, p.j_max):
             assert v is None or v > 0
         assert p.row >= 2

@@ -1,4 +1,5 @@
 import math
+import re
 
 import pytest
 
@@ -74,6 +75,37 @@ def test_a_plan_request_carries_the_points_and_settings_records_themselves():
     assert info.value.field == "settings.v_max" and "--v-max must be a positive number" in str(info.value)
 
 
+def test_the_relative_slow_down_p_column():
+    head = "name,x,y,z,rho,arc,q4,q5,v,v_blend,p\n"
+    pts = parse_points(head + "A,0,0,-1.4,0,0,0,0,,,\nB,0.1,0,-1.4,0.02,0,,,,,0.25\nC,0.1,0.1,-1.4,0,0,0,0,,,\n")
+    assert [p.p for p in pts.points] == [None, 0.25, None]
+    for bad in ("1.5", "-0.1"):
+        with pytest.raises(InputError) as info:
+            parse_points(head + f"A,0,0,-1.4,0,0,0,0,,,{bad}\n", "p.csv")
+        assert "row 2" in str(info.value) and "'p'" in str(info.value) and "[0, 1]" in str(info.value)
+
+
+def test_a_request_point_with_p_out_of_range_names_the_point_and_one_without_p_decodes():
+    import dataclasses
+
+    import msgpack
+
+    from shared.errors import PointError
+    from shared.plan_messages import PlanRequest
+    from shared.points import PointTable, check_values
+    from shared.settings import PlanSettings
+    table = read_points(EXAMPLES / "pick_and_place.csv")
+    bad = PointTable(tuple(dataclasses.replace(p, p=2.0) if p.name == "B" else p for p in table.points))
+    with pytest.raises(PointError) as info:
+        check_values(bad)
+    assert info.value.point == "B" and info.value.field == "p"
+    env = {"run": "20260101T000000000Z-pts002", "robot": "rl5-1450", "source": "test"}
+    raw = msgpack.unpackb(PlanRequest.of(table, PlanSettings(), **env).to_msgpack())
+    for point in raw["points"]:
+        del point["p"]                   # a sender of before the p field: p is blank
+    assert [p.p for p in PlanRequest.from_msgpack(msgpack.packb(raw)).table().points] == [None] * 4
+
+
 # --------------------------------------------------------------------------- the move column
 
 def test_the_move_column_reads_lin_circ_ptp_and_agrees_with_the_arc_flag():
@@ -118,4 +150,39 @@ def test_the_columns_describe_move_as_a_choice_of_its_words():
     move = [c for c in columns() if c["name"] == "move"]
     assert move == [{"name": "move", "unit": "", "optional": True, "kind": "choice", "limit": False,
                      "choices": ["lin", "circ", "ptp"]}]
-    assert COLUMNS[-1] == "move"
+    assert COLUMNS[-4:] == ("move", "axis_x", "axis_y", "axis_z")   # the tool axis after the move
+
+
+# --------------------------------------------------------------------------- tool-axis columns
+
+def test_tool_axis_columns_read_and_are_turned_by_the_points_frame():
+    from shared.points import in_base
+    table = parse_points("# frame: plate origin=0,0,-1.3 rpy=0,0,90\n"
+                         "name,x,y,z,q4,q5,frame,axis_x,axis_y,axis_z\n"
+                         "A,0,0,-1.3,0,0,,,,\n"
+                         "B,0.1,0,0,,,plate,1,0,-1\n")
+    b = table.points[1]
+    assert (b.axis_x, b.axis_y, b.axis_z) == (1.0, 0.0, -1.0) and b.orientation is None
+    moved = in_base(table).points[1]
+    assert (moved.axis_x, moved.axis_y, moved.axis_z) == pytest.approx((0.0, 1.0, -1.0), abs=1e-15)
+    assert (moved.x, moved.y, moved.z) == pytest.approx((0.0, 0.1, -1.3), abs=1e-15)
+
+
+@pytest.mark.parametrize("header, cells, column, words", [
+    ("axis_x,axis_y", "1,0", "axis_z", "give all three or none"),
+    ("q4,q5,axis_x,axis_y,axis_z", "0,0,1,0,0", "axis_x", "either as q4, q5 or as the tool axis"),
+    ("axis_x,axis_y,axis_z", "0,0,0", "axis_x", "(0, 0, 0) is not a direction"),
+])
+def test_bad_tool_axis_cells_name_row_and_column(header, cells, column, words):
+    with pytest.raises(InputError, match=rf"row 2, column '{column}': .*{re.escape(words)}"):
+        parse_points(f"x,y,z,{header}\n0,0,-1.3,{cells}\n", "p.csv")
+
+
+def test_the_axis_rules_hold_for_points_of_a_message():
+    from shared.errors import PointError
+    from shared.points import Point, PointTable, check_values
+    with pytest.raises(PointError, match=r"point B, field axis_z: .*give all three or none"):
+        check_values(PointTable((Point(name="B", x=0.0, y=0.0, z=-1.3, axis_x=1.0, axis_y=0.0),)))
+    with pytest.raises(PointError, match=r"point B, field axis_x: .*either as q4, q5 or as the tool axis"):
+        check_values(PointTable((Point(name="B", x=0.0, y=0.0, z=-1.3, q4=0.0, q5=0.0, axis_x=1.0, axis_y=0.0,
+                                       axis_z=0.0),)))

@@ -137,3 +137,20 @@ def test_link_shapes_are_sized_by_the_geometry_and_a_tool_appears_with_a_tool_le
     long = dataclasses.replace(ROBOT, geometry=dataclasses.replace(G, tool_length=0.05))
     tool = [s for s in link_shapes(long) if s.link == "tool"]
     assert [(s.size, s.xyz) for s in tool] == [((0.01, 0.05), (0.0, 0.0, -0.025))]
+@settings(max_examples=40, deadline=None)
+@given(joints, st.tuples(*[st.floats(-0.08, 0.08)] * 2, st.floats(-0.05, 0.15)),
+       st.tuples(*[st.floats(-math.pi, math.pi)] * 3))
+def test_with_a_tool_the_tcp_link_is_the_tools_tcp_and_its_minus_z_the_tools_axis(q, offset, rpy):
+    import dataclasses
+
+    from shared.tools import Tool, tool_axes
+    robot = dataclasses.replace(ROBOT, tools=(Tool("t", offset, rpy),)).with_tool("t")
+    q = _reachable(q)
+    p, bare = link_poses(q, robot), link_poses(q, ROBOT)
+    fk = forward(q, robot)
+    np.testing.assert_allclose(p.world[:, INDEX["tcp"], :3, 3], fk.tcp, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(-p.world[:, INDEX["tcp"], :3, 2], tool_axes(q[:, 3:], robot.tool), rtol=0,
+                               atol=1e-12)
+    # every other link is the robot's without the tool
+    others = [INDEX[link.name] for link in LINKS if link.name != "tcp"]
+    assert np.array_equal(p.world[:, others], bare.world[:, others])

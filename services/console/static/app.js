@@ -18,8 +18,12 @@ const HEADINGS = {
   q5: ["q5", "Wrist angle q5."],
   v: ["Speed v", "Speed at the end of the line arriving at this point (only where the corner is blended). Blank = the speed limit."],
   v_blend: ["Blend speed", "Speed in the middle of the blend at this point. Blank = no slow-down."],
+  p: ["Slow-down p", "Relative slow-down of the blend (0 to 1): its middle speed is (1 - p) times its entry speed. Instead of a blend speed."],
   frame: ["Frame", "The work-object frame this point's x, y, z are given in (the frames are defined below the table). Blank = the robot's base frame."],
   move: ["Move", "How the robot gets to this point: blank or lin = a straight line, circ = the arc flag, ptp = a joint move (all axes on one S-curve; the path follows the joints)."],
+  axis_x: ["Tool axis x", "The direction of the tool's axis (x, y, z, any length, in the point's frame) instead of q4 / q5: the planner solves the wrist angles. Give all three or none."],
+  axis_y: ["Tool axis y", "The tool axis direction's y."],
+  axis_z: ["Tool axis z", "The tool axis direction's z (straight down: 0, 0, -1)."],
 };
 
 function setColumns(columns) {
@@ -41,13 +45,17 @@ function setColumns(columns) {
   head.append(el("th", {class: "acts", text: "Order / delete"}));
 }
 const STORE = "deltaplan-console-v1";
+// a session's axis limits: five cells each (A1..A5; blank = the robot's), rows of #axis-limits
+const AXIS_SETTINGS = ["axis_v_max", "axis_a_max", "axis_j_max"];
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
-const LIMIT_SCALE = 4;   // an axis limit beyond this many times the plotted values starts hidden
+const LIMIT_SCALE = 4;
+const LIVE_ROBOT_LATE_MS = 400;  // a live pose no progress update drew is drawn this late   // an axis limit beyond this many times the plotted values starts hidden
 
 const S = {
   info: null,
   points: [],
-  settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false},
+  settings: {v_max: "", a_max: "", j_max: "", cycle: "", strict: false, path_limits: false,
+    axis_v_max: ["", "", "", "", ""], axis_a_max: ["", "", "", "", ""], axis_j_max: ["", "", "", "", ""]},
   frames: "",           // the work-object frames, one a line: NAME origin=X,Y,Z rpy=RX,RY,RZ (m, deg)
   plan: null,           // the last plan (or the opened recording)
   planSegments: null,   // segments of a failed plan (the segmenter's answer), else null
@@ -57,7 +65,7 @@ const S = {
   group: "tcp",
   quantity: "velocity",
   recorded: null,       // {robot, run} when the plan shown was opened from Runs
-  exec: {run: null, timer: null, last: null, finishedAt: null},
+  exec: {run: null, source: null, last: null, finishedAt: null},
   planning: false,
   who: null,            // {login, user, role, tls}: from /api/session
   started: false,
@@ -135,11 +143,12 @@ async function login(e) {
   $("login-password").value = "";
   renderWho();
   if (!S.started) startApp(); else refreshInfo();
+  if (S.exec.resume) { S.exec.resume = false; startWatching(); }   // the live view the 401 stopped
 }
 
 async function logout() {
   await call("POST", "/api/logout", {});
-  stopPolling();
+  stopWatching();
   showLogin("You have logged out.");
 }
 
@@ -171,6 +180,7 @@ function load() {
     const d = JSON.parse(localStorage.getItem(STORE) || "null");
     if (d && Array.isArray(d.points)) S.points = d.points;
     if (d && d.settings) Object.assign(S.settings, d.settings);
+    for (const k of AXIS_SETTINGS) if (!Array.isArray(S.settings[k]) || S.settings[k].length !== 5) S.settings[k] = ["", "", "", "", ""];
     if (d && typeof d.frames === "string") S.frames = d.frames;
   } catch (e) { /* ignore */ }
 }
@@ -373,6 +383,33 @@ async function exportCsv() {
 
 // ====================================================================== settings
 
+function axisInput(k, i) { return $(`set-${k}-${i}`); }
+
+function bindAxisLimits() {
+  for (const k of AXIS_SETTINGS) {
+    const row = document.querySelector(`#axis-limits tr[data-setting="${k}"]`);
+    for (let i = 0; i < 5; i++) {
+      const inp = el("input", {type: "text", inputmode: "decimal", id: `set-${k}-${i}`, "data-setting": k, "data-axis": String(i)});
+      inp.value = S.settings[k][i] ?? "";
+      inp.addEventListener("input", () => {
+        S.settings[k][i] = inp.value;
+        const v = num(inp.value);
+        const bad = Number.isNaN(v) || (v !== null && v <= 0);     // above the robot's: the server's 422
+        inp.classList.toggle("bad", bad);
+        $("axis-limits-err").textContent = bad ? `A${i + 1}: type a positive number, or leave it blank.` : "";
+        changed();
+      });
+      row.append(el("td", {}, inp));
+    }
+  }
+}
+
+function axisLimitsForPlan() {
+  const out = {};
+  for (const k of AXIS_SETTINGS) out[k] = S.settings[k].some(c => String(c ?? "").trim() !== "") ? S.settings[k].slice() : null;
+  return out;
+}
+
 function bindSettings() {
   for (const k of ["v_max", "a_max", "j_max", "cycle"]) {
     const inp = $(`set-${k}`);
@@ -391,6 +428,7 @@ function bindSettings() {
     f.checked = !!S.settings[k];
     f.addEventListener("change", () => { S.settings[k] = f.checked; changed(); });
   }
+  bindAxisLimits();
   const fr = $("set-frames");
   fr.value = S.frames;
   fr.addEventListener("input", () => { S.frames = fr.value; changed(); });
@@ -403,13 +441,17 @@ function settingsPlaceholders() {
   $("set-a_max").placeholder = `robot: ${fmtg(d.a_max)}`;
   $("set-j_max").placeholder = `robot: ${fmtg(d.j_max)}`;
   $("set-cycle").placeholder = `robot: ${fmtg(d.cycle * 1000)}`;
+  for (const k of AXIS_SETTINGS) for (let i = 0; i < 5; i++) {
+    const inp = axisInput(k, i);
+    if (inp && d[k]) inp.placeholder = `robot: ${fmtg(d[k][i])}`;
+  }
 }
 
 function settingsForPlan() {
   const cyc = num(S.settings.cycle);
   return {v_max: S.settings.v_max, a_max: S.settings.a_max, j_max: S.settings.j_max,
     cycle: (cyc === null || Number.isNaN(cyc)) ? S.settings.cycle : cyc / 1000,
-    strict: !!S.settings.strict, path_limits: !!S.settings.path_limits};
+    strict: !!S.settings.strict, path_limits: !!S.settings.path_limits, ...axisLimitsForPlan()};
 }
 
 function markSettingError(err) {
@@ -419,6 +461,13 @@ function markSettingError(err) {
     inp.classList.toggle("bad", mine);
     inp.parentElement.querySelector(".field-err").textContent = mine ? (err.text || err.message) : "";
   }
+  let axisErr = "";
+  for (const k of AXIS_SETTINGS) for (let i = 0; i < 5; i++) {
+    const mine = !!err && err.setting === k && (err.axis === undefined || err.axis === null || err.axis === i);
+    axisInput(k, i).classList.toggle("bad", mine);
+    if (mine) axisErr = err.text || err.message;
+  }
+  $("axis-limits-err").textContent = axisErr;
 }
 
 // ====================================================================== planning
@@ -446,8 +495,8 @@ async function plan() {
   if (r.ok) {
     S.plan = r.data; S.planSegments = null; S.error = null; S.stale = false; S.recorded = null;
     S.scrub = 0; S.robotAt = null;
-    stopPolling();
-    S.exec = {run: r.data.run, timer: null, last: null, finishedAt: null};
+    stopWatching();
+    S.exec = {run: r.data.run, source: null, last: null, finishedAt: null};
   } else {
     S.error = r.data.error || {message: "planning failed"};
     S.planSegments = r.data.segments || null;
@@ -667,7 +716,9 @@ function renderSegments() {
       ? [el("div", {class: "fixed used-speed", text: `planned at ${fmtg(u)} m/s`})] : [];
     if (p && kind.corner) {
       speedTd.append(limitInput(p, "v_blend", fmtg(s.v_mid), `blend speed of ${s.name}`), el("div", {class: "fixed", text: "middle of the blend"}),
-                     ...used(s.v_mid, s.v_used && s.v_used.mid));
+                     ...used(s.v_mid, s.v_used && s.v_used.mid),
+                     // or the thesis's relative slow-down p (0..1): the middle at (1 - p) of the entry speed
+                     limitInput(p, "p", "", `slow-down p of ${s.name}`), el("div", {class: "fixed", text: "or slow-down p (0–1)"}));
     } else if (p && kind.end_speed && next && segmentKind(next.kind).corner && next.point === s.point) {
       speedTd.append(limitInput(p, "v", fmtg(s.v_end), `end speed of ${s.name}`), el("div", {class: "fixed", text: "end of the line"}),
                      ...used(s.v_end, s.v_used && s.v_used.end));
@@ -829,9 +880,11 @@ function renderPath3d() {
 // computes the kinematics: it places each vertex of the mesh by its link's pose (12 numbers, the
 // rows of [R | p]).
 
-async function loadRobot() {
-  const r = await call("GET", "/api/robot");
-  if (!r.ok) return;
+async function loadRobot(tool) {
+  // the model with the tool a plan was made with (robot_poses.tool; null: the default tool)
+  S.robotTool = tool || null;
+  const r = await call("GET", "/api/robot" + (tool ? `?tool=${encodeURIComponent(tool)}` : ""));
+  if (!r.ok || (tool || null) !== S.robotTool) return;
   S.robot = r.data;
   if (S.page === "trajectory" && S.plan) renderPath3d();
 }
@@ -863,6 +916,8 @@ function robotPose() {
 }
 
 function robotTraces() {
+  const tool = (S.plan && S.plan.robot_poses && S.plan.robot_poses.tool) || null;
+  if (tool !== (S.robotTool === undefined ? null : S.robotTool)) loadRobot(tool);
   if (!S.robot) return [];
   const z = S.robot.workzone, m = S.robot.mesh;
   const boxes = {vertices: [], faces: []};
@@ -873,6 +928,7 @@ function robotTraces() {
   }
   const at = robotPose();
   const xyz = at && at.pose ? robotXYZ(at.pose) : {x: [], y: [], z: []};
+  if (at && at.live) S.exec.poseDrawn = S.exec.pose;
   renderScrub(at);
   return [
     meshTrace("Work zone (point E)", z.sphere.vertices, z.sphere.faces, {color: "#2e9e4f", opacity: 0.07, hoverinfo: "skip"}),
@@ -905,10 +961,13 @@ function redrawRobot() {
 }
 
 function liveRobot(ex) {
-  // the robot at the newest actual joints: one request at a time, the newest joints next
-  if (!S.robot || !ex || !ex.positions) return;
+  // ask the link poses of the newest actual joints (one request at a time, the newest joints
+  // next); they are drawn by the next updateLive, in the same redraw as the TCP marker, so the
+  // live view's pacing (a redraw costs what it costs) counts them; if no update comes, soon
+  if (!S.robot || !ex || !ex.positions || String(ex.positions) === S.exec.poseAsked) return;
   const run = S.exec.run;
-  S.exec.poseWanted = {q: ex.positions, t: ex.t, run};
+  S.exec.poseAsked = String(ex.positions);
+  S.exec.poseWanted = {q: ex.positions, t: ex.t, tcp: ex.tcp, run};
   if (S.exec.poseAsking) return;
   const ask = async () => {
     const want = S.exec.poseWanted;
@@ -918,14 +977,27 @@ function liveRobot(ex) {
     S.exec.poseAsking = false;
     if (want.run !== S.exec.run) return;
     if (r.ok && r.data.ok[0]) {
-      S.exec.pose = {pose: r.data.poses[0], t: want.t, q: want.q};
-      S.robotAt = "live";
+      S.exec.pose = {pose: r.data.poses[0], t: want.t, q: want.q, tcp: want.tcp};
       S.exec.poseCount = (S.exec.poseCount || 0) + 1;
-      if (S.page === "trajectory") redrawRobot();
+      clearTimeout(S.exec.poseTimer);
+      S.exec.poseTimer = setTimeout(() => { if (S.page === "trajectory" && S.exec.pose !== S.exec.poseDrawn) updateLive(S.exec.last, S.exec.last || {}); }, LIVE_ROBOT_LATE_MS);
     }
     if (S.exec.poseWanted) ask();
   };
   ask();
+}
+
+function liveRobotUpdate(div) {
+  // the robot's vertices at the newest live pose not yet drawn (and its sample's TCP), or null
+  const p = S.exec.pose;
+  if (!S.robot || !p || p === S.exec.poseDrawn) return null;
+  const k = div.data.findIndex(t => t.name === "Robot");
+  if (k < 0) return null;
+  S.exec.poseDrawn = p;
+  S.robotAt = "live";
+  clearTimeout(S.exec.poseTimer);
+  renderScrub(robotPose());
+  return {k, xyz: robotXYZ(p.pose), tcp: p.tcp};
 }
 
 function renderMotion() {
@@ -1100,11 +1172,13 @@ async function plcCommand(what) {
   if (what === "upload" || what === "execute") {
     if (S.exec.last) { S.exec.last.command = what; if (what === "upload") { S.exec.last.state = null; S.exec.last.deviation = null; S.exec.last.trace = null; } }
   }
-  startPolling();
+  // the stream of this run goes on (opened at the upload, it has every Progress of the execute)
+  if (!S.exec.source || S.exec.watched !== run) startWatching();
+  else renderPlc();
 }
 
 function settled(ex) {
-  // nothing more is coming for the last command: poll slowly from then on
+  // nothing more is coming for the last command (the path then shows the trace)
   const st = ex.state;
   const rs = runState(st);
   if (ex.no_answer || (!!st && rs.terminal && st !== "done")) return true;
@@ -1113,37 +1187,98 @@ function settled(ex) {
   return (!!st && rs.terminal) || st === "uploaded";
 }
 
-function startPolling() {
-  stopPolling();
-  const tick = async () => {
-    const run = S.exec.run;
-    if (!run) return;
-    const r = await call("GET", `/api/plan/${encodeURIComponent(run)}/execution`);
-    if (run !== S.exec.run) return;
-    let wait = 100;
-    if (r.ok) {
-      const prev = S.exec.last;
-      S.exec.last = r.data;
-      renderPlc();
-      if (S.page === "trajectory" && S.plan) updateLive(prev, r.data);
-      if (settled(r.data)) {
-        if (!S.exec.finishedAt) { S.exec.finishedAt = Date.now(); if (S.page === "trajectory" && S.plan) renderPath3d(); }
-        wait = 1000;
-      } else S.exec.finishedAt = null;
+// the run's execution, pushed by the server (server-sent events from GET /api/plan/<run>/events,
+// fed by the bus): an "execution" event is the whole view, a "progress" event one Progress of the
+// robot (100 a second from the gateway). The bar is drawn at most once a frame; the robot in the
+// 3D view after a pause of LIVE_3D_MS, or twice as long as its last redraw took if longer (a WebGL
+// redraw can cost more than a frame: on a busy machine it must not take every frame). No polling.
+const LIVE_3D_MS = 150;
+function startWatching() {
+  stopWatching();
+  const run = S.exec.run;
+  if (!run) return;
+  const url = `/api/plan/${encodeURIComponent(run)}/execution`;
+  const es = new EventSource(`/api/plan/${encodeURIComponent(run)}/events`);
+  S.exec.source = es; S.exec.watched = run;
+  S.exec.progressEvents = 0;
+  let drawn = S.exec.last, drawnAt = 0, pause = LIVE_3D_MS, drawing = false;
+  const draw = (now) => {
+    S.exec.frame = null;
+    const ex = S.exec.last;
+    if (run !== S.exec.run || !ex) return;
+    renderPlc();
+    if (S.page !== "trajectory" || !S.plan) return;
+    const newTrace = !!ex.trace && !(drawn && drawn.trace);
+    if (!newTrace && drawn && String(drawn.tcp) === String(ex.tcp)) return;   // nothing moved
+    if (!drawing && (now - drawnAt >= pause || newTrace)) {
+      const t0 = performance.now();
+      updateLive(drawn, ex);
+      drawn = ex; drawing = true;
+      S.exec.redraws = (S.exec.redraws || 0) + 1;
+      // (the redraw has ended when the frame after it is painted)
+      requestAnimationFrame(() => requestAnimationFrame(() => {
+        drawnAt = performance.now(); drawing = false;
+        pause = Math.max(LIVE_3D_MS, 2 * (drawnAt - t0));
+      }));
     }
-    S.exec.timer = setTimeout(tick, wait);
+    later();   // the bar next frame, the robot's newest pose a little later
   };
-  S.exec.timer = setTimeout(tick, 50);
+  function later() { if (!S.exec.frame) S.exec.frame = requestAnimationFrame(draw); }
+  es.addEventListener("execution", e => {
+    if (run !== S.exec.run) return;
+    const ex = JSON.parse(e.data);
+    S.exec.last = ex;
+    if (settled(ex)) {
+      if (!S.exec.finishedAt) { S.exec.finishedAt = Date.now(); if (S.page === "trajectory" && S.plan) renderPath3d(); }
+    } else S.exec.finishedAt = null;
+    later();
+  });
+  es.addEventListener("progress", e => {
+    if (run !== S.exec.run || !S.exec.last) return;
+    S.exec.last = {...S.exec.last, ...JSON.parse(e.data)};
+    S.exec.progressEvents += 1;
+    later();
+  });
+  // the stream ended (its "end" event: the session ended, the console is stopping) or the server
+  // refused it (401, 403, 429: too many open): one plain request says how things stand. A 401
+  // shows the login, and the stream opens again after it; else it is opened again later, twice
+  // as late each time (5 s to 60 s). A dropped connection EventSource reopens by itself.
+  const refused = async (why) => {
+    if (run !== S.exec.run) return;
+    stopWatching();
+    const r = await call("GET", url);
+    if (run !== S.exec.run || S.exec.source) return;
+    if (r.status === 401) { S.exec.resume = true; return; }
+    if (r.ok) { S.exec.last = r.data; renderPlc(); }
+    const wait = S.exec.retry = Math.min(60000, (S.exec.retry || 2500) * 2);
+    toast(`The live view of the run stopped${why ? ": " + why : ""}. It reconnects in ${Math.round(wait / 1000)} s.`, 4000);
+    S.exec.retryTimer = setTimeout(() => { if (run === S.exec.run && !S.exec.source) startWatching(); }, wait);
+  };
+  es.addEventListener("open", () => { S.exec.retry = 0; });
+  es.addEventListener("end", e => refused(JSON.parse(e.data).reason));
+  es.onerror = () => { if (es.readyState === EventSource.CLOSED) refused(""); };
 }
-function stopPolling() { if (S.exec.timer) clearTimeout(S.exec.timer); S.exec.timer = null; }
+function stopWatching() {
+  if (S.exec.source) S.exec.source.close();
+  if (S.exec.frame) cancelAnimationFrame(S.exec.frame);
+  if (S.exec.retryTimer) clearTimeout(S.exec.retryTimer);
+  S.exec.source = null; S.exec.frame = null; S.exec.retryTimer = null;
+}
 
 function updateLive(prev, ex) {
   const div = $("path3d");
   if (!div.data) return;
-  liveRobot(ex);
   const live = div.data.findIndex(t => t.name === "Robot TCP"), actual = div.data.findIndex(t => t.name === "Actual (trace)");
-  if (ex.tcp && live >= 0) Plotly.restyle(div, {x: [[ex.tcp[0]]], y: [[ex.tcp[1]]], z: [[ex.tcp[2]]], showlegend: true}, [live]);
+  // the robot and its TCP marker in one redraw, both of the newest sample whose link poses came
+  // (liveRobot asks them; a sample behind the progress); without the model the marker alone
+  const robot = liveRobotUpdate(div);
+  const tcp = robot ? robot.tcp : ex.tcp;
+  const upd = {x: [], y: [], z: []}, idx = [];
+  if (tcp && live >= 0) { upd.x.push([tcp[0]]); upd.y.push([tcp[1]]); upd.z.push([tcp[2]]); idx.push(live); }
+  if (robot) { upd.x.push(robot.xyz.x); upd.y.push(robot.xyz.y); upd.z.push(robot.xyz.z); idx.push(robot.k); }
+  if (idx.length) Plotly.restyle(div, {...upd, showlegend: true}, idx);
   if (ex.trace && !(prev && prev.trace) && actual >= 0) Plotly.restyle(div, {x: [ex.trace.tcp[0]], y: [ex.trace.tcp[1]], z: [ex.trace.tcp[2]], showlegend: true}, [actual]);
+  liveRobot(ex);
 }
 
 // ====================================================================== runs
@@ -1176,11 +1311,11 @@ async function openRun(robot, run) {
   const r = await call("GET", `/api/runs/${encodeURIComponent(robot)}/${encodeURIComponent(run)}`);
   if (!r.ok) { toast(r.data.error.message); return; }
   const d = r.data;
-  stopPolling();
+  stopWatching();
   if (d.plan) {
     S.plan = d.plan; S.plan.recorded = true; S.planSegments = null; S.error = null; S.stale = false;
     S.recorded = {robot, run, rows: d.rows, settings: d.settings, frames: d.frames};
-    S.exec = {run, timer: null, last: {...d.execution, samples: d.plan.samples, command: null, tcp: null, index: null, t: null}, finishedAt: null};
+    S.exec = {run, source: null, last: {...d.execution, samples: d.plan.samples, command: null, tcp: null, index: null, t: null}, finishedAt: null};
     hideBanner();
     renderStatus();
     show("trajectory");
@@ -1204,6 +1339,11 @@ function loadRecordedPoints(keepError) {
     S.settings.cycle = rec.settings.cycle ? String(rec.settings.cycle * 1000) : "";
     for (const k of ["strict", "path_limits"]) { S.settings[k] = !!rec.settings[k]; $(`set-${k}`).checked = S.settings[k]; }
     for (const k of ["v_max", "a_max", "j_max", "cycle"]) $(`set-${k}`).value = S.settings[k];
+    for (const k of AXIS_SETTINGS) {
+      const got = Array.isArray(rec.settings[k]) ? rec.settings[k] : [null, null, null, null, null];
+      S.settings[k] = got.map(v => v === null || v === undefined ? "" : String(v));
+      for (let i = 0; i < 5; i++) axisInput(k, i).value = S.settings[k][i];
+    }
   }
   setFrames(rec.frames);
   if (!keepError) S.error = null;
@@ -1220,7 +1360,7 @@ async function replayRun(robot, run) {
   if (S.plan && S.plan.run === run) {
     S.exec.run = r.data.replay;   // the replay is watched under its own id, never as the run
     S.exec.last = null;
-    startPolling();
+    startWatching();
   }
   toast(`Replaying run ${run} on the bus as replay ${r.data.replay}.`);
 }
@@ -1246,7 +1386,7 @@ async function refreshInfo() {
     box.title = degraded.map(([n, h]) => `${n}: ${h.detail}`).join("\n");
   }
   else { dot.className = "dot ok"; text.textContent = `${S.info.robot}: services ready`; box.title = have.join(", "); }
-  if (S.page === "trajectory" && !S.exec.timer) renderPlc();
+  if (S.page === "trajectory" && !S.exec.source) renderPlc();
 }
 
 // ====================================================================== start

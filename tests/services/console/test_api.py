@@ -28,7 +28,7 @@ from shared.settings import PlanSettings
 from deltaplan.pipeline import plan_points
 from services.console import error_json, json_body, plan_view, points_table, recordings
 from services.console.server import Console, make_server, plotly_js, url_of
-from tests.conftest import DATA, wait_until
+from tests.conftest import DATA, REPO, wait_until
 from tests.services.console.conftest import EXAMPLE, LIMITS
 
 ROBOT = load_robot(None)
@@ -50,6 +50,15 @@ def test_rows_round_trip_through_the_points_csv():
         assert (a.name, a.x, a.y, a.z, a.rho, a.arc, a.v, a.v_blend) == (b.name, b.x, b.y, b.z, b.rho, b.arc, b.v,
                                                                          b.v_blend)
         assert math.isclose(a.q4, b.q4, abs_tol=1e-15) and a.q5 == b.q5
+
+
+def test_the_relative_slow_down_p_round_trips_through_the_points_csv():
+    path = REPO / "examples" / "line_arc_blends.csv"
+    rows = points_table.parse_csv(path.read_text(), path.name)
+    text = points_table.rows_to_csv(rows)
+    assert text.splitlines()[0].split(",")[10] == "p"
+    again = points_table.table_from_rows(points_table.parse_csv(text, path.name))
+    assert [p.p for p in again.points] == [p.p for p in read_points(path).points] == [None] * 5 + [0.3, None]
 
 
 def test_csv_writes_limit_columns_only_when_used_and_accepts_a_decimal_comma():
@@ -172,9 +181,9 @@ def _req(url, body=None, headers=None, method=None):
                                  headers=headers if headers is not None else {"Content-Type": "application/json"})
     try:
         with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, dict(r.headers), r.read()
+            return r.status, r.headers, r.read()   # (names case-insensitive, as HTTP has them)
     except urllib.error.HTTPError as e:
-        return e.code, dict(e.headers), e.read()
+        return e.code, e.headers, e.read()
 
 
 def test_the_app_and_plotly_are_served_locally(offline):
@@ -541,3 +550,74 @@ def test_the_robot_model_and_its_poses_are_served_as_robot_view_makes_them(offli
     assert status == 400 and json.loads(body)["error"]["field"] == "q"
     status, _h, body = _req(offline + "/api/robot/poses", {"q": [[0] * 5] * (robot_view.MAX_POSE_REQUEST + 1)})
     assert status == 400 and "at most" in json.loads(body)["error"]["message"]
+def test_the_settings_name_a_tool_and_the_points_show_its_axis():
+    import dataclasses
+
+    from shared.tools import Tool, tool_axis
+    assert points_table.settings_from_json({"tool": " probe "}).tool == "probe"
+    assert points_table.settings_from_json({"tool": ""}).tool is None
+    # a point with q4 / q5 shows the planned tool's axis; one with an axis shows that axis, unit
+    robot = dataclasses.replace(ROBOT, tools=(Tool("probe", (0.03, 0.0, 0.1), (0.0, 0.5, 0.0)),))
+    table = points_table.table_from_rows([
+        {"name": "A", "x": "0", "y": "0", "z": "-1.35", "q4": "0", "q5": "0"},
+        {"name": "B", "x": "0.1", "y": "0", "z": "-1.35", "axis_x": "0.3", "axis_y": "0.4", "axis_z": "-1.2"}])
+    res = plan_points(table, robot, PlanSettings(tool="probe"))
+    out = plan_view.plan_json("r1", res.task, res.joint, res.report, robot, plan=res.plan, table=table)
+    assert out["points"][0]["dir"] == pytest.approx(tool_axis(0.0, 0.0, robot.tools[0]).tolist(), abs=1e-15)
+    assert out["points"][0]["dir"] != pytest.approx([0, 0, -1])
+    assert out["points"][1]["dir"] == pytest.approx([0.3 / 1.3, 0.4 / 1.3, -1.2 / 1.3], abs=1e-15)
+    # a console whose robot lacks the tool shows the default tool's axis
+    bare = plan_view.plan_json("r1", res.task, res.joint, res.report, ROBOT, plan=res.plan, table=table)
+    assert bare["points"][0]["dir"] == pytest.approx([0, 0, -1])
+
+
+# ==================================================== a session's axis limits (issue 16, item 5)
+
+def test_axis_limit_settings_are_five_cells_blank_the_robots_and_a_bad_one_names_its_axis():
+    s = points_table.settings_from_json({"axis_v_max": ["0.5", "", None, "1,5", 2], "axis_a_max": ["", "", "", "", ""]})
+    assert s == PlanSettings(axis_v_max=[0.5, None, None, 1.5, 2.0])          # every cell blank: null
+    with pytest.raises(InputError) as info:
+        points_table.settings_from_json({"axis_j_max": ["", "", "fast", "", ""]})
+    err = error_json.input_error_json(info.value, table_rows=False)
+    assert (err["setting"], err["axis"], err["field_words"]) == ("axis_j_max", 2, "axis jerk limit of A3")
+    assert err["text"] == "'fast' is not a number"
+    for bad in (["1"] * 4, "1", {"a1": 1}, [True, "", "", "", ""]):
+        with pytest.raises(json_body.ApiError) as api:
+            points_table.check_settings({"axis_v_max": bad})
+        assert api.value.status == 400 and "settings.axis_v_max" in str(api.value.body)
+
+
+def test_the_info_gives_the_robots_axis_limits(offline):
+    _status, _h, body = _req(offline + "/api/info", headers={})
+    d = json.loads(body)["defaults"]
+    assert d["axis_v_max"] == [a.velocity for a in ROBOT.axes]
+    assert d["axis_a_max"] == [a.acceleration for a in ROBOT.axes] and d["axis_j_max"] == [a.jerk for a in ROBOT.axes]
+
+
+def test_an_axis_limit_above_the_robots_is_a_422_naming_the_axis(offline):
+    above = ROBOT.axes[1].velocity + 1
+    status, _h, body = _req(offline + "/api/plan", {"points": example_rows(),
+                                                    "settings": {**LIMITS, "axis_v_max": ["", str(above), "", "", ""]}})
+    err = json.loads(body)["error"]
+    assert status == 422
+    assert ((err["kind"], err["setting"], err["axis"], err["value"], err["limit"], err["robot_field"])
+            == ("limit", "axis_v_max", 1, above, ROBOT.axes[1].velocity, "axes.a2.velocity"))
+    assert err["message"] == (f"axis_v_max A2 {above:g} rad/s is above the robot's limit "
+                              f"{ROBOT.axes[1].velocity:g} rad/s (axes.a2.velocity in rl5_1450.toml)")
+
+
+def test_a_sessions_axis_limits_reach_every_stage_through_the_bus(stack):
+    """The session's lower arm velocity through the bus: the plan is the in-process plan with the
+    same settings (slower than without, every arm joint within the limit), and its settings say so."""
+    fast = {"v_max": "0.5", "a_max": "2", "j_max": "20"}
+    rows = [dict(r, v="", v_blend="") for r in example_rows()]
+    status, free = _plan(stack, rows, fast)
+    assert status == 200 and free["ok"]
+    status, out = _plan(stack, rows, {**fast, "axis_v_max": ["0.4", "0.4", "0.4", "", ""]})
+    assert status == 200 and out["ok"], out
+    want = plan_points(points_table.table_from_rows(rows), ROBOT,
+                       PlanSettings(v_max=0.5, a_max=2, j_max=20, axis_v_max=[0.4, 0.4, 0.4, None, None]))
+    assert out["duration"] == want.report.duration > free["duration"]
+    assert float(np.abs(want.joint.dq[:, :3]).max()) <= 0.4 * (1 + 1e-9)
+    assert out["settings"]["axis_v_max"] == [0.4, 0.4, 0.4, None, None]
+    assert out["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))

@@ -202,6 +202,10 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
     assert "Done" in page.inner_text("#plc-status")
     robot = trace_of(page, "path3d", "Robot TCP")
     assert robot["x"] and robot["z"][0] == pytest.approx(-1.46, abs=1e-3)  # at D, the end of the path
+    # the robot drawn at the last actual joints: its flange at D too
+    page.wait_for_function("(() => { const e = window.deltaplanConsole.exec;"
+                           " return e.poseDrawn && String(e.poseDrawn.q) === String(e.last.positions); })()")
+    assert robot_bottom(page) == pytest.approx((-0.15, 0.15, -1.46), abs=1e-3)
     dev = page.inner_text("#deviation")
     assert "largest TCP deviation" in dev and "mm" in dev
     page.wait_for_function("(() => { const t = document.getElementById('path3d').data"
@@ -209,6 +213,49 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
                            " return t && t.x.length > 10; })()")
     shot(page, "execution")
     assert plan["run"] == page.evaluate("window.deltaplanConsole.exec.run")
+
+
+def test_the_progress_bar_moves_with_progress_pushed_not_polled(page, stack_with_plc):
+    """The page receives every Progress the console got (one event each, on the stream it opened
+    at the upload) and asks nothing about the execution meanwhile; the bar moves forward only.
+    The bar's positions are recorded as the page draws them (a MutationObserver), the events'
+    arrival in the page: neither is sampled."""
+    asked = []
+    page.on("request", lambda r: asked.append(r.url) if "/execution" in r.url else None)
+    page.click("#load-example")
+    set_limits(page)
+    plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("!document.getElementById('upload-btn').disabled")
+    page.click("#upload-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last"
+                           " && window.deltaplanConsole.exec.last.state === 'uploaded'", timeout=30_000)
+    page.evaluate("""() => {
+        const w = window.watched = {fractions: [], times: []}, exec = window.deltaplanConsole.exec;
+        const bar = document.getElementById('plc-bar');
+        new MutationObserver(() => {
+          if (exec.last && exec.last.state === 'executing') w.fractions.push(Number(bar.dataset.fraction));
+        }).observe(bar, {attributes: true, attributeFilter: ['data-fraction']});
+        exec.source.addEventListener('progress', () => w.times.push(performance.now()));
+      }""")
+    page.click("#execute-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last.state === 'done'"
+                           " && window.deltaplanConsole.exec.last.deviation", timeout=60_000)
+    # every Progress the console received (its count in the execution view) reached the page
+    page.wait_for_function("window.deltaplanConsole.exec.progressEvents"
+                           " === window.deltaplanConsole.exec.last.progress_count", timeout=10_000)
+    events = page.evaluate("window.deltaplanConsole.exec.progressEvents")
+    fractions, times = page.evaluate("[window.watched.fractions, window.watched.times]")
+    moving = sorted(set(fractions))
+    rate = (len(times) - 1) / (times[-1] - times[0]) * 1000
+    print(f"\nthe bar took {len(moving)} positions while executing; {events} progress events pushed, "
+          f"received at {rate:.0f} Hz")
+    assert events >= 20 and len(times) == events
+    assert len(moving) >= 5 and 0 < moving[-1] <= 1, moving
+    assert fractions == sorted(fractions), "the bar never goes back"
+    assert asked == [], f"the page asked for the execution: {asked[:3]}"
+    assert float(page.get_attribute("#plc-bar", "data-fraction")) == pytest.approx(1.0, abs=1e-3)
+    shot(page, "progress-pushed")
 
 
 def test_recorded_runs_open_with_their_plots(page, stack):
@@ -318,12 +365,15 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     page.wait_for_function("window.deltaplanConsole.info && window.deltaplanConsole.info.columns")
     assert page.evaluate("window.deltaplanConsole.info.columns") == columns()
     cells = [c["name"] for c in columns() if not c["limit"]]
-    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "frame", "move"]
-    # the thesis's table, the work-object frame and the move column
+    # the thesis's table, its relative slow-down p, the work-object frame, the move column and the
+    # tool axis
+    assert cells == ["name", "x", "y", "z", "rho", "arc", "q4", "q5", "v", "v_blend", "p", "frame", "move",
+                     "axis_x", "axis_y", "axis_z"]
     assert [c for c in COLUMNS if c not in cells] == ["v_max", "a_max", "j_max"]
     heads = [h.strip() for h in page.locator("#points-head th").all_inner_texts()]
     assert heads == ["#", "Name", "x [m]", "y [m]", "z [m]", "Blend radius [m]", "Arc", "q4 [deg]",
-                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Frame", "Move", "Order / delete"]
+                     "q5 [deg]", "Speed v [m/s]", "Blend speed [m/s]", "Slow-down p", "Frame", "Move",
+                     "Tool axis x", "Tool axis y", "Tool axis z", "Order / delete"]
     page.click("#add-point")
     row = page.locator('#points-body tr[data-row="0"] [data-col]')
     row.first.wait_for()
@@ -387,39 +437,71 @@ def test_the_3d_view_draws_the_robot_and_its_work_zone_to_scale_and_the_axis_lim
     assert shaft["y"][0] == pytest.approx(-math.degrees(78.0)) and shaft["y"][3] == pytest.approx(math.degrees(78.0))
 
 
-def test_the_robot_in_the_3d_view_follows_the_live_joints_of_the_execution(page, stack_with_plc):
-    """While the simulated PLC runs the plan, the robot is drawn at the actual joints of the
-    progress (their link poses from POST /api/robot/poses): the flange drawn is FK's TCP of
-    those joints, and it moves."""
+def test_the_robot_in_the_3d_view_follows_the_live_joints_of_the_progress(page, stack):
+    """The robot is drawn at the actual joints of each Progress of the run watched (their link
+    poses from POST /api/robot/poses, drawn with the next live update or soon after): the
+    flange drawn is FK's TCP of those joints. The Progress
+    is published by the test, one at a time (a robot's 100 a second would be drawn as often as
+    the WebGL redraw allows, which headless chromium makes slow: a count would be a timing)."""
     import numpy as np
 
+    from shared import bus, keys
     from shared.config import load_robot
     from shared.kinematics import forward
+    from shared.messages import Progress
     robot = load_robot(None)
     page.click("#load-example")
     set_limits(page)
-    plan_and_wait(page, ok=True)
+    plan = plan_and_wait(page, ok=True)
     page.click("#tab-trajectory")
-    page.wait_for_function("!document.getElementById('upload-btn').disabled")
-    page.click("#upload-btn")
-    page.wait_for_function("window.deltaplanConsole.exec.last"
-                           " && window.deltaplanConsole.exec.last.state === 'uploaded'", timeout=30_000)
-    page.click("#execute-btn")
-    drawn = []
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        got = page.evaluate("(() => { const S = window.deltaplanConsole; const p = S.exec.pose;"
-                            " return {q: p ? p.q : null, state: S.exec.last && S.exec.last.state}; })()")
-        if got["q"] is not None:
-            bottom = robot_bottom(page)
-            q = page.evaluate("window.deltaplanConsole.exec.pose.q")
-            if q == got["q"]:              # the trace was drawn for these joints
-                tcp = forward(np.array([q]), robot).tcp[0]
-                assert bottom == pytest.approx(tuple(tcp), abs=1e-5)
-                drawn.append(tuple(round(b, 4) for b in bottom))
-        if got["state"] == "done" and len(drawn) >= 3:
-            break
-        page.wait_for_timeout(150)
-    assert len(set(drawn)) >= 3, f"the robot should move with the progress: {drawn}"
-    assert page.inner_text("#robot-scrub-text").startswith("live, t = ")
+    page.wait_for_function("document.getElementById('path3d').data.some(t => t.name === 'Robot' && t.x.length)")
+    page.click("#upload-btn")                     # the app watches the run's events from here on
+    page.wait_for_function("window.deltaplanConsole.exec.source && window.deltaplanConsole.exec.last")
+    joints = np.array([[-0.3, -0.5, -0.1, 1.0, 0.0], [0.1, -0.4, -0.7, -2.0, 0.0]])   # q5 = 0: tool axis down
+    tcp = forward(joints, robot).tcp
+    with bus.open_session(stack.endpoint) as session:
+        for k, (q, p) in enumerate(zip(joints, tcp)):
+            msg = Progress(index=k, t=0.5 * k, positions=q, tcp=p).with_envelope(
+                run=plan["run"], robot=robot.name, source="test")
+            bus.publish(session, msg, keys.progress_key(robot.name), wait_matched=2.0)
+            page.wait_for_function("(q) => { const p = window.deltaplanConsole.exec.poseDrawn;"
+                                   " return p && p.q.every((x, i) => Math.abs(x - q[i]) < 1e-12); }",
+                                   arg=q.tolist())
+            assert robot_bottom(page) == pytest.approx(tuple(p), abs=1e-5)
+            assert page.inner_text("#robot-scrub-text") == f"live, t = {0.5 * k:.2f} s"
     shot(page, "robot-live")
+    # the slider goes back to the plan; the next Progress takes the robot again
+    page.eval_on_selector("#robot-scrub", "e => { e.value = e.max; e.dispatchEvent(new Event('input')); }")
+    assert robot_bottom(page) == pytest.approx(tuple(plan["points"][-1]["pos"]), abs=1e-5)
+
+
+def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, stack):
+    """Issue 16 item 5: the axis limits of the session (blank = the robot's, shown in grey) reach
+    the planner and the plan keeps them; one above the robot's is refused at its cell; the blend
+    at B slowed down by p = 0.4 passes its middle at 0.6 of its entry speed."""
+    page.set_input_files("#import-file", str(EXAMPLE))
+    page.wait_for_selector("#points-body tr[data-row='3']")
+    page.fill('input[aria-label="v_blend at row 2"]', "")
+    page.fill('input[aria-label="p at row 2"]', "0.4")
+    set_limits(page, {"v_max": "0.5", "a_max": "2", "j_max": "20"})
+    assert page.get_attribute("#set-axis_v_max-0", "placeholder") == "robot: 3"
+    assert page.get_attribute("#set-axis_j_max-4", "placeholder") == "robot: 9750"
+    for i in range(3):
+        page.fill(f"#set-axis_v_max-{i}", "0.4")
+    plan = plan_and_wait(page, ok=True)
+    assert plan["settings"]["axis_v_max"] == [0.4, 0.4, 0.4, None, None]
+    assert plan["axis_limits"][0]["velocity"] == pytest.approx(math.degrees(0.4))
+    blend = next(s for s in plan["segments"] if s["name"] == "Blend at B")["v_used"]
+    assert blend["mid"] == pytest.approx(0.6 * blend["start"], rel=1e-9)
+    # the Segments page edits the same p, beside the blend speed
+    assert page.input_value('input[aria-label="slow-down p of Blend at B"]') == "0.4"
+    assert page.input_value('input[aria-label="blend speed of Blend at B"]') == ""
+    page.fill("#set-axis_v_max-1", "9")                  # above the robot's 3 rad/s
+    plan_and_wait(page)
+    assert "bad" in page.get_attribute("#set-axis_v_max-1", "class")
+    assert "bad" not in (page.get_attribute("#set-axis_v_max-0", "class") or "")
+    assert "above the robot's limit 3 rad/s" in page.inner_text("#axis-limits-err")
+    shot(page, "axis-limits-refused")
+    page.fill("#set-axis_v_max-1", "")
+    plan_and_wait(page, ok=True)
+    assert page.inner_text("#axis-limits-err") == ""

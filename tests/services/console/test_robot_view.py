@@ -135,3 +135,19 @@ def test_bad_joints_are_refused_naming_the_sample(q, words):
     with pytest.raises(json_body.ApiError) as info:
         robot_view.joints_from_json(q)
     assert info.value.status == 400 and words in str(info.value)
+
+
+def test_a_plans_tool_is_drawn_and_posed_and_an_unknown_tool_is_the_default():
+    import dataclasses
+
+    from shared.tools import Tool
+    robot = dataclasses.replace(ROBOT, tools=(Tool("probe", (0.03, 0.0, 0.1), (0.0, 0.5, 0.0)),))
+    probe = robot_view.with_tool(robot, "probe")
+    model = robot_view.model_json(probe)
+    assert model["tool"] == "probe" and [s["link"] for s in model["shapes"]].count("tool") == 1
+    assert robot_view.model_json(ROBOT)["tool"] is None
+    assert robot_view.with_tool(robot, "nope").tool is None                   # a recording's unknown tool
+    out = robot_view.poses_json(JOINTS, probe)
+    tcp = np.asarray(out["poses"])[:, INDEX["tcp"]].reshape(-1, 3, 4)[:, :, 3]
+    np.testing.assert_allclose(tcp, forward(JOINTS, probe).tcp, atol=2e-6)   # the probe's TCP
+    assert not np.allclose(tcp, forward(JOINTS, ROBOT).tcp, atol=1e-3)

@@ -76,7 +76,9 @@ def _assert_batch(ws: list[Window], task, joint, size: int, report=None) -> None
         # first with the highest ratio (two samples may share a ratio with values an ulp apart)
         peaks = [w.report.to_dict()["peaks"] for w in ws]
         for key, peak in report.to_dict()["peaks"].items():
-            best = max((p[key] for p in peaks), key=lambda p: p["ratio"])
+            # a peak is the first sample of the highest value / limit (shared.checks): so is the
+            # first window's of the highest ratio (two samples 1 ulp apart may share a ratio)
+            best = max((p[key] for p in peaks), key=lambda q: q["ratio"])
             assert best == peak, key
 
 
