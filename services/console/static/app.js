@@ -48,8 +48,8 @@ const STORE = "deltaplan-console-v1";
 // a session's axis limits: five cells each (A1..A5; blank = the robot's), rows of #axis-limits
 const AXIS_SETTINGS = ["axis_v_max", "axis_a_max", "axis_j_max"];
 const WRIST_LEN = 0.03;  // m: length of the tool-axis line in the 3D views
-const LIMIT_SCALE = 4;
-const LIVE_ROBOT_LATE_MS = 400;  // a live pose no progress update drew is drawn this late   // an axis limit beyond this many times the plotted values starts hidden
+const LIMIT_SCALE = 4;   // an axis limit beyond this many times the plotted values starts hidden
+const LIVE_ROBOT_LATE_MS = 400;  // a live pose no progress update drew is drawn this late
 
 const S = {
   info: null,
@@ -1027,7 +1027,7 @@ function renderMotion() {
   } else {
     const key = {position: "q", velocity: "dq", acceleration: "ddq"}[q];
     for (let i = 0; i < 5; i++) traces.push({x: s.t, y: s[key][i], name: i === 4 && q !== "position" ? "A5 shaft" : `A${i + 1}`, line: {color: colors[i]}, legendgroup: `a${i}`});
-    // each axis's limits (the robot config's, plan_json's axis_limits [deg]): dotted lines in its
+    // each axis's limits (plan_json's axis_limits [deg]: the session's, else the robot's): dotted lines in its
     // colour; a limit more than LIMIT_SCALE times the largest value plotted would flatten the
     // curves: it starts hidden (a click on its legend entry shows it)
     const t0 = s.t[0], t1 = s.t[s.t.length - 1];
