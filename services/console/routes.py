@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 from shared.errors import InputError
 
 from services.console import auth as _auth
-from services.console import error_json, json_body, live, points_table
+from services.console import error_json, json_body, live, points_table, robot_view
 from services.console.handler import Handler, route
 
 log = logging.getLogger("deltaplan.console")
@@ -165,3 +165,15 @@ class ConsoleHandler(Handler):
     @route("POST", "/api/runs/{robot}/{run}/replay", need="operator")
     def post_replay(self, robot: str, run: str) -> None:
         self._json(200, self.console.replay(robot, run, self._body()))
+
+    # ------------------------------------------------------------------ the robot model
+
+    @route("GET", "/api/robot")
+    def get_robot(self) -> None:
+        tool = self.request.query_params.get("tool") or None      # a plan's tool (robot_poses.tool)
+        self._json(200, robot_view.model_json(robot_view.with_tool(self.console.robot, tool)))
+
+    @route("POST", "/api/robot/poses")
+    def post_robot_poses(self) -> None:
+        q = robot_view.joints_from_json(self._body().get("q"))
+        self._json(200, robot_view.poses_json(q, self.console.robot))

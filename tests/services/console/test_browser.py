@@ -202,6 +202,10 @@ def test_upload_and_execute_on_the_simulated_plc(page, stack_with_plc):
     assert "Done" in page.inner_text("#plc-status")
     robot = trace_of(page, "path3d", "Robot TCP")
     assert robot["x"] and robot["z"][0] == pytest.approx(-1.46, abs=1e-3)  # at D, the end of the path
+    # the robot drawn at the last actual joints: its flange at D too
+    page.wait_for_function("(() => { const e = window.deltaplanConsole.exec;"
+                           " return e.poseDrawn && String(e.poseDrawn.q) === String(e.last.positions); })()")
+    assert robot_bottom(page) == pytest.approx((-0.15, 0.15, -1.46), abs=1e-3)
     dev = page.inner_text("#deviation")
     assert "largest TCP deviation" in dev and "mm" in dev
     page.wait_for_function("(() => { const t = document.getElementById('path3d').data"
@@ -375,6 +379,100 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     row.first.wait_for()
     assert row.evaluate_all("els => els.map(e => e.dataset.col)") == cells
     assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
+
+
+def robot_bottom(page) -> tuple[float, float, float]:
+    """The centre of the drawn robot's lowest vertices: with the tool axis straight down (q5 = 0)
+    the bottom cap of the swivel arm, whose centre is the flange, the TCP (no tool length)."""
+    r = trace_of(page, "path3d", "Robot")
+    zmin = min(r["z"])
+    low = [k for k, z in enumerate(r["z"]) if abs(z - zmin) < 1e-6]
+    return (sum(r["x"][k] for k in low) / len(low), sum(r["y"][k] for k in low) / len(low), zmin)
+
+
+def test_the_3d_view_draws_the_robot_and_its_work_zone_to_scale_and_the_axis_limits(page, stack):
+    """Issue 14 part 3: the robot (GET /api/robot's mesh at the plan's link poses), the work zone
+    and the path, axes to scale; the slider puts the robot at a planned time; the axis plots
+    show each axis's limits."""
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("document.getElementById('path3d').data"
+                           ".some(t => t.name === 'Robot' && t.x.length > 0)")
+    layout = page.evaluate("document.getElementById('path3d').layout.scene.aspectmode")
+    assert layout == "data"
+    _st, model = stack.get_json("/api/robot")
+    names = page.evaluate("document.getElementById('path3d').data.map(t => t.name)")
+    assert {"Path", "Actual (trace)", "Robot", "Work zone (point E)", "Blocked"} <= set(names)
+    assert len(trace_of(page, "path3d", "Robot")["x"]) == len(model["mesh"]["vertices"])
+    zone = trace_of(page, "path3d", "Work zone (point E)")
+    sphere = model["workzone"]["sphere"]
+    assert max(zone["z"]) == pytest.approx(sphere["center"][2] + sphere["radius"], abs=1e-6)
+    assert min(zone["z"]) == pytest.approx(sphere["center"][2] - sphere["radius"], abs=1e-6)
+    assert len(trace_of(page, "path3d", "Blocked")["x"]) == 8 * len(model["workzone"]["blocked"]) > 0
+    first, last = plan["points"][0]["pos"], plan["points"][-1]["pos"]
+    assert robot_bottom(page) == pytest.approx(tuple(first), abs=1e-5)       # at A, the start
+    shot(page, "robot-start")
+    page.eval_on_selector("#robot-scrub", "e => { e.value = e.max; e.dispatchEvent(new Event('input')); }")
+    assert robot_bottom(page) == pytest.approx(tuple(last), abs=1e-5)        # at D, the end
+    assert page.inner_text("#robot-scrub-text") == f"planned, t = {plan['duration']:.2f} s"
+    shot(page, "robot-end")
+    for label in ("Axes", "Position"):
+        page.click(f"#page-trajectory .toggle button:text-is('{label}')")
+    peak = max(abs(v) for col in plan["series"]["q"] for v in col)
+    shown = page.evaluate("Object.fromEntries(document.getElementById('motion-plot').data"
+                          ".map(t => [t.name, t.visible === undefined ? true : t.visible]))")
+    for i, lim in enumerate(plan["axis_limits"]):
+        line = trace_of(page, "motion-plot", f"A{i + 1} limits")
+        lo, hi = lim["position"]
+        assert line["y"] == [pytest.approx(lo), pytest.approx(lo), None, pytest.approx(hi), pytest.approx(hi)]
+        # a limit far beyond the curves starts hidden (its legend entry shows it)
+        assert shown[f"A{i + 1} limits"] == (True if max(-lo, hi) <= 4 * peak else "legendonly")
+    assert plan["axis_limits"][0]["position"][0] == pytest.approx(-math.degrees(1.0))
+    assert shown["A1 limits"] is True and shown["A4 limits"] == "legendonly"     # +-57..69 deg; +-360 deg
+    shot(page, "axis-limits")
+    page.click("#page-trajectory .toggle button:text-is('Velocity')")
+    shaft = trace_of(page, "motion-plot", "A5 shaft limits")
+    assert shaft["y"][0] == pytest.approx(-math.degrees(78.0)) and shaft["y"][3] == pytest.approx(math.degrees(78.0))
+
+
+def test_the_robot_in_the_3d_view_follows_the_live_joints_of_the_progress(page, stack):
+    """The robot is drawn at the actual joints of each Progress of the run watched (their link
+    poses from POST /api/robot/poses, drawn with the next live update or soon after): the
+    flange drawn is FK's TCP of those joints. The Progress
+    is published by the test, one at a time (a robot's 100 a second would be drawn as often as
+    the WebGL redraw allows, which headless chromium makes slow: a count would be a timing)."""
+    import numpy as np
+
+    from shared import bus, keys
+    from shared.config import load_robot
+    from shared.kinematics import forward
+    from shared.messages import Progress
+    robot = load_robot(None)
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    page.click("#tab-trajectory")
+    page.wait_for_function("document.getElementById('path3d').data.some(t => t.name === 'Robot' && t.x.length)")
+    page.click("#upload-btn")                     # the app watches the run's events from here on
+    page.wait_for_function("window.deltaplanConsole.exec.source && window.deltaplanConsole.exec.last")
+    joints = np.array([[-0.3, -0.5, -0.1, 1.0, 0.0], [0.1, -0.4, -0.7, -2.0, 0.0]])   # q5 = 0: tool axis down
+    tcp = forward(joints, robot).tcp
+    with bus.open_session(stack.endpoint) as session:
+        for k, (q, p) in enumerate(zip(joints, tcp)):
+            msg = Progress(index=k, t=0.5 * k, positions=q, tcp=p).with_envelope(
+                run=plan["run"], robot=robot.name, source="test")
+            bus.publish(session, msg, keys.progress_key(robot.name), wait_matched=2.0)
+            page.wait_for_function("(q) => { const p = window.deltaplanConsole.exec.poseDrawn;"
+                                   " return p && p.q.every((x, i) => Math.abs(x - q[i]) < 1e-12); }",
+                                   arg=q.tolist())
+            assert robot_bottom(page) == pytest.approx(tuple(p), abs=1e-5)
+            assert page.inner_text("#robot-scrub-text") == f"live, t = {0.5 * k:.2f} s"
+    shot(page, "robot-live")
+    # the slider goes back to the plan; the next Progress takes the robot again
+    page.eval_on_selector("#robot-scrub", "e => { e.value = e.max; e.dispatchEvent(new Event('input')); }")
+    assert robot_bottom(page) == pytest.approx(tuple(plan["points"][-1]["pos"]), abs=1e-5)
 
 
 def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, stack):
