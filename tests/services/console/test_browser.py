@@ -262,7 +262,8 @@ def test_recorded_runs_open_with_their_plots(page, stack):
     page.click("#load-example")
     set_limits(page)
     plan = plan_and_wait(page, ok=True)
-    assert page.locator("#segments-body input[data-limit]").count() == 5 * 3 + 4
+    # per segment v_max, a_max, j_max; the speeds v of B, C, D... and v_blend, p of the two blends
+    assert page.locator("#segments-body input[data-limit]").count() == 5 * 3 + 4 + 2
     # reordering the points moves the points the segments arrive at: no editing until planned again
     page.click("#tab-points")
     page.click('button[aria-label="move row 2 down"]')
