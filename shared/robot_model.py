@@ -37,7 +37,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from shared.config import RobotConfig
 from shared.kinematics import ARM_AZIMUTHS, forward
@@ -127,6 +126,7 @@ def link_shapes(robot: RobotConfig) -> tuple[Shape, ...]:
         shift = g.tool.link()[0]
         length = float(np.linalg.norm(shift))
         if length > 0.0:
+            from scipy.spatial.transform import Rotation  # here: the services load no scipy (a tool's rod only)
             turn = Rotation.align_vectors([shift], [[0.0, 0.0, 1.0]])[0]
             out.append(Shape("tool", cyl, (0.01, length), "tool", tuple(map(float, shift / 2)),  # type: ignore[arg-type]
                              tuple(map(float, turn.as_euler("xyz")))))  # type: ignore[arg-type]

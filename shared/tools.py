@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from shared.errors import ConfigError, InputError, shorten
+from shared.frames import rotation
 
 #: a tool's name: a letter, then letters, digits, ``_`` or ``-`` (at most 64)
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
@@ -44,14 +45,6 @@ MAX_TOOLS = 64
 #: [rad] how far a solved q4 / q5 may lie outside the axis range and still be taken (clipped
 #: into it): the rounding of acos / atan2 at a direction on the range's edge
 RANGE_SLACK = 1e-9
-
-
-def _rpy_matrix(rx: float, ry: float, rz: float) -> np.ndarray:
-    """``Rz(rz) Ry(ry) Rx(rx)`` (3, 3) (the convention of shared.frames.rotation)."""
-    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
-    return np.array([[cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
-                     [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
-                     [-sy, cy * sx, cy * cx]])
 
 
 @dataclass(frozen=True)
@@ -66,7 +59,7 @@ class Tool:
     @property
     def rotation(self) -> np.ndarray:
         """(3, 3) the tool frame's axes (columns) in the flange frame."""
-        return _rpy_matrix(*self.rpy)
+        return rotation(*self.rpy)
 
     @property
     def axis(self) -> np.ndarray:

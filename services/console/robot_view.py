@@ -13,10 +13,10 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from shared.config import RobotConfig
 from shared.errors import ConfigError
+from shared.frames import rotation
 from shared.joint_trajectory import JointTrajectory
 from shared.robot_model import INDEX, LINK_NAMES, LINKS, MATERIALS, Shape, ShapeKind, link_poses, link_shapes
 
@@ -82,7 +82,7 @@ def shape_mesh(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
     else:
         half = np.asarray(shape.size) / 2
         v, f = _box(-half, half)
-    r = Rotation.from_euler("xyz", shape.rpy).as_matrix()      # URDF rpy: about fixed x, y, z
+    r = rotation(*shape.rpy)      # URDF rpy: about fixed x, y, z (Rz Ry Rx)
     return v @ r.T + np.asarray(shape.xyz), f
 
 
