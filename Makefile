@@ -3,7 +3,8 @@
 # Each creates .venv in the checkout when it is missing and installs the project into it; `make test`
 # also installs Debian's chromium for the console's browser tests (.ci/install-browser.sh), node-opcua,
 # the independent OPC UA server of the NodeSet2 test (.ci/install-node-opcua.sh), and the test-only
-# node packages that read recordings with @mcap/core (tests/js/install.sh).
+# node packages that read recordings with @mcap/core (tests/js/install.sh).  The tests run on two
+# workers (pytest-xdist), a test file to a worker: most of the suite waits on real processes.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -28,7 +29,7 @@ test: lint
 	bash .ci/install-browser.sh
 	bash .ci/install-node-opcua.sh
 	bash tests/js/install.sh
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
