@@ -476,6 +476,58 @@ def test_the_robot_in_the_3d_view_follows_the_live_joints_of_the_progress(page, 
     assert robot_bottom(page) == pytest.approx(tuple(plan["points"][-1]["pos"]), abs=1e-5)
 
 
+def test_the_robot_in_the_3d_view_follows_a_replay_of_a_recorded_run(page, stack):
+    """The Replay button of a recorded run opens its plan and watches the replay under its own
+    id: each Progress in the replay key space (``deltaplan/<robot>/replay/<replay>/<run>/progress``,
+    what a replay publishes, envelope run = the replay's id) reaches the page over the replay's
+    event stream and moves the robot drawn, its flange at FK's TCP of the joints; the recorded
+    run's own execution view never gets it. The run replayed is a planned one (its replay sends
+    its report and joints); the Progress is published by the test, one at a time, as in the live
+    test above (no timing)."""
+    import numpy as np
+
+    from shared import bus, keys
+    from shared.config import load_robot
+    from shared.kinematics import forward
+    from shared.messages import Progress
+    robot = load_robot(None)
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    page.click("#tab-runs")
+    row = f"#runs-body tr[data-run='{plan['run']}']"
+    deadline = time.monotonic() + 15
+    while page.locator(row).count() == 0:
+        assert time.monotonic() < deadline, "the run was not recorded"
+        page.wait_for_timeout(300)
+        page.click("#runs-refresh")
+    with page.expect_response(lambda r: r.url.endswith("/replay")) as answer:
+        page.click(f"{row} button:text-is('Replay')")
+    replay = answer.value.json()["replay"]
+    assert replay != plan["run"]
+    page.wait_for_function("(r) => { const e = window.deltaplanConsole.exec;"
+                           " return e.run === r && e.watched === r && e.source && e.last; }", arg=replay)
+    page.wait_for_selector("#page-trajectory:not(.hidden)")
+    page.wait_for_function("document.getElementById('path3d').data.some(t => t.name === 'Robot' && t.x.length)")
+    joints = np.array([[0.2, -0.6, -0.3, 0.5, 0.0], [-0.4, -0.2, -0.5, -1.0, 0.0]])   # q5 = 0: tool axis down
+    tcp = forward(joints, robot).tcp
+    key = keys.replay_key(robot.name, replay, plan["run"], "progress")
+    with bus.open_session(stack.endpoint) as session:
+        for k, (q, p) in enumerate(zip(joints, tcp)):
+            msg = Progress(index=k, t=0.25 * k, positions=q, tcp=p).with_envelope(
+                run=replay, robot=robot.name, source="replay")
+            bus.publish(session, msg, key, wait_matched=2.0)
+            page.wait_for_function("(q) => { const p = window.deltaplanConsole.exec.poseDrawn;"
+                                   " return p && p.q.every((x, i) => Math.abs(x - q[i]) < 1e-12); }",
+                                   arg=q.tolist())
+            assert robot_bottom(page) == pytest.approx(tuple(p), abs=1e-5)
+            assert page.inner_text("#robot-scrub-text") == f"live, t = {0.25 * k:.2f} s"
+    shot(page, "robot-replay")
+    assert page.evaluate("window.deltaplanConsole.exec.last.progress_count") == len(joints)
+    _st, own = stack.get_json(f"/api/plan/{plan['run']}/execution")
+    assert own["progress_count"] == 0 and own["tcp"] is None, "a replay is never shown as the run"
+
+
 def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, stack):
     """Issue 16 item 5: the axis limits of the session (blank = the robot's, shown in grey) reach
     the planner and the plan keeps them; one above the robot's is refused at its cell; the blend
