@@ -12,6 +12,7 @@ at time ``t0 + k * cycle`` and commands sample k; the trace holds the actual sta
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -194,6 +195,17 @@ class FirstOrderServo:
         return y1, (r - y1) / self.tau
 
 
+def _nonfinite(method: str, start: int, p: np.ndarray, v: np.ndarray) -> str | None:
+    """The refusal of the first NaN or inf in the (count, 5) positions, then velocities, of a
+    WriteChunk / StreamWrite from sample ``start``; None when all are finite."""
+    for label, arr in (("position", p), ("velocity", v)):
+        finite = np.isfinite(arr)
+        if not finite.all():
+            k, j = np.argwhere(~finite)[0]
+            return f"{method}: {AXIS_NAMES[j]} {label} of sample {start + k} is not finite"
+    return None
+
+
 class PlcModel:
     """State machine, buffer, execution and trace of the simulated PLC.
 
@@ -292,6 +304,23 @@ class PlcModel:
         self._vel = np.zeros((n, AXIS_COUNT))
         self._written = np.zeros(n, dtype=bool)
 
+    def _samples(self, method: str, at: str, start: int, positions, velocities,
+                 refuse: Callable[[str, str], None]) -> tuple[np.ndarray, np.ndarray]:
+        """The (count, 5) positions and velocities of a WriteChunk / StreamWrite of the flat
+        sample-major ``positions`` / ``velocities`` from sample ``start`` (``at``: "offset" or
+        "index", as the method names it); ``refuse(message, status)`` for arrays of wrong or
+        different lengths and for more than MaxChunkSamples."""
+        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
+        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
+        if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
+            refuse(f"{method}: at {at} {start}, {p.size} positions and {v.size} velocities are not the "
+                   f"same non-zero multiple of {AXIS_COUNT}", "BadInvalidArgument")
+        count = p.size // AXIS_COUNT
+        if count > self.p.max_chunk_samples:
+            refuse(f"{method}: at {at} {start}, {count} samples exceed MaxChunkSamples "
+                   f"{self.p.max_chunk_samples}", "BadInvalidArgument")
+        return p.reshape(count, AXIS_COUNT), v.reshape(count, AXIS_COUNT)
+
     def write_chunk(self, offset: int, positions, velocities, now: float) -> None:
         """Store ``count`` samples at ``offset``: ``positions`` and ``velocities`` are flat
         sequences of 5 * count values, sample-major.  Any bad chunk faults the upload."""
@@ -299,27 +328,16 @@ class PlcModel:
         if self.state != PlcState.Receiving:
             self._refuse(f"WriteChunk: no upload in progress (state {self.state.name})")
         self._t_activity = now
-        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
-        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
-        if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
-            self._refuse(f"WriteChunk: at offset {offset}, {p.size} positions and {v.size} velocities "
-                         f"are not the same non-zero multiple of {AXIS_COUNT}",
-                         status="BadInvalidArgument", fault=True)
-        count = p.size // AXIS_COUNT
-        if count > self.p.max_chunk_samples:
-            self._refuse(f"WriteChunk: at offset {offset}, {count} samples exceed MaxChunkSamples "
-                         f"{self.p.max_chunk_samples}", status="BadInvalidArgument", fault=True)
+        def fault(message: str, status: str) -> None:
+            self._refuse(message, status=status, fault=True)
+        p, v = self._samples("WriteChunk", "offset", offset, positions, velocities, fault)
+        count = p.shape[0]
         if offset < 0 or offset + count > self.sample_count:
             self._refuse(f"WriteChunk: samples {offset}..{offset + count - 1} are outside "
                          f"0..{self.sample_count - 1}", status="BadOutOfRange", fault=True)
-        p = p.reshape(count, AXIS_COUNT)
-        v = v.reshape(count, AXIS_COUNT)
-        for label, arr in (("position", p), ("velocity", v)):
-            finite = np.isfinite(arr)
-            if not finite.all():
-                k, j = np.argwhere(~finite)[0]
-                self._refuse(f"WriteChunk: {AXIS_NAMES[j]} {label} of sample {offset + k} is "
-                             f"not finite", status="BadInvalidArgument", fault=True)
+        problem = _nonfinite("WriteChunk", offset, p, v)
+        if problem:
+            fault(problem, "BadInvalidArgument")
         sl = slice(offset, offset + count)
         self._pos[sl] = p
         self._vel[sl] = v
@@ -428,16 +446,8 @@ class PlcModel:
                          f"{self.stream_state.name}{ended})")
         assert ring is not None
         self._t_activity = now
-        p: np.ndarray = np.asarray(positions, dtype=float).ravel()
-        v: np.ndarray = np.asarray(velocities, dtype=float).ravel()
-        if p.size != v.size or p.size % AXIS_COUNT or p.size == 0:
-            self._refuse_stream(f"StreamWrite: at index {index}, {p.size} positions and {v.size} "
-                                f"velocities are not the same non-zero multiple of {AXIS_COUNT}",
-                                "BadInvalidArgument")
-        count = p.size // AXIS_COUNT
-        if count > self.p.max_chunk_samples:
-            self._refuse_stream(f"StreamWrite: at index {index}, {count} samples exceed "
-                                f"MaxChunkSamples {self.p.max_chunk_samples}", "BadInvalidArgument")
+        p, v = self._samples("StreamWrite", "index", index, positions, velocities, self._refuse_stream)
+        count = p.shape[0]
         w = ring.write_index
         if index != w and "stream-ring" not in self.p.breaks:
             self._refuse(f"StreamWrite: Index {index} is not the write index {w}",
@@ -447,14 +457,9 @@ class PlcModel:
             self._refuse(f"StreamWrite: the ring is full: {count} samples at {index}, {free} free "
                          f"(capacity {ring.capacity}, read index {self.current_index})",
                          status="BadOutOfRange")
-        p = p.reshape(count, AXIS_COUNT)
-        v = v.reshape(count, AXIS_COUNT)
-        for label, arr in (("position", p), ("velocity", v)):
-            finite = np.isfinite(arr)
-            if not finite.all():
-                k, j = np.argwhere(~finite)[0]
-                self._refuse_stream(f"StreamWrite: {AXIS_NAMES[j]} {label} of sample {index + k} "
-                                    f"is not finite", "BadInvalidArgument")
+        problem = _nonfinite("StreamWrite", index, p, v)
+        if problem:
+            self._refuse_stream(problem, "BadInvalidArgument")
         actual = crc32_of(p, v)
         if actual != (int(crc) & 0xFFFFFFFF):
             self._refuse_stream(f"StreamWrite: CRC-32 mismatch at index {index}: received "
