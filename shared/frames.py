@@ -180,18 +180,26 @@ def frame_line(text: str, *, path: str = "", row: int = 0) -> Frame | None:
         raise InputError(f"frame line: {str(exc).removeprefix('Frame.name: ')}", path=path, row=row) from None
 
 
-def parse_frames(text: str, path: str = "<frames>") -> tuple[Frame, ...]:
-    """The frames of a frames file's text: TOML with a table ``[frame.NAME]`` per frame holding
-    ``origin = [x, y, z]`` [m] and optionally ``rpy = [rx, ry, rz]`` [deg].  InputError naming
-    the file and the dotted field for anything else."""
+def kind_tables(text: str, path: str, kind: str) -> object:
+    """The ``[KIND.NAME]`` tables of a TOML file that holds only those (a frames file, a tools
+    file): the value under ``kind`` ({} when absent; its type is the caller's to check).
+    InputError naming the file for text that is not TOML or for another top-level table."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not TOML: {exc}", path=path) from None
-    unknown = [k for k in data if k != "frame"]
+    unknown = [k for k in data if k != kind]
     if unknown:
-        raise InputError(f"unknown table {shorten(unknown[0])!r} (a frames file has [frame.NAME] tables)", path=path)
-    tables = data.get("frame", {})
+        raise InputError(f"unknown table {shorten(unknown[0])!r} (a {kind}s file has [{kind}.NAME] tables)",
+                         path=path)
+    return data.get(kind, {})
+
+
+def parse_frames(text: str, path: str = "<frames>") -> tuple[Frame, ...]:
+    """The frames of a frames file's text: TOML with a table ``[frame.NAME]`` per frame holding
+    ``origin = [x, y, z]`` [m] and optionally ``rpy = [rx, ry, rz]`` [deg].  InputError naming
+    the file and the dotted field for anything else."""
+    tables = kind_tables(text, path, "frame")
     if not isinstance(tables, dict):
         raise InputError("frame: expected [frame.NAME] tables", path=path)
     out = []

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from shared.errors import ConfigError, InputError, shorten
-from shared.frames import rotation
+from shared.frames import kind_tables, rotation
 
 #: a tool's name: a letter, then letters, digits, ``_`` or ``-`` (at most 64)
 NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
@@ -236,15 +235,9 @@ def parse_tools_file(text: str, path: str = "<tools>") -> tuple[Tool, ...]:
     """The tools of a tools file's text: TOML of ``[tool.NAME]`` tables only, each as in the robot
     config (:func:`parse_tools`: ``offset`` [m], ``rpy`` [rad]).  InputError naming the file and
     the dotted field for anything else."""
+    tables = kind_tables(text, path, "tool")
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"not TOML: {exc}", path=path) from None
-    unknown = [k for k in data if k != "tool"]
-    if unknown:
-        raise InputError(f"unknown table {shorten(unknown[0])!r} (a tools file has [tool.NAME] tables)", path=path)
-    try:
-        return parse_tools(data.get("tool", {}))
+        return parse_tools(tables)
     except ConfigError as exc:      # the same rules as the robot config's, named in this file
         raise InputError(exc.message.removeprefix("robot config: "), path=path, value=exc.value) from None
 
