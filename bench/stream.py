@@ -20,13 +20,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import os
-import socket
 import statistics
-import subprocess
-import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +30,7 @@ from shared.config import load_robot
 from shared.points import read_points
 from shared.settings import PlanSettings
 
+from bench.upload import endpoint, plc_sim_process
 from deltaplan.pipeline import plan
 from services.plc_gateway.client import ClientConfig, PlcClient
 from services.plc_gateway.gate import trajectory_problem
@@ -43,27 +39,8 @@ from services.plc_gateway.stream import stream_to_plc, windows_of
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"opc.tcp://127.0.0.1:{s.getsockname()[1]}"
-
-
-@contextlib.contextmanager
-def _sim_process(url: str, time_scale: float) -> Iterator[None]:
-    args = ["--endpoint", url, "--insecure", "--servo-tau", "0", "--time-scale", str(time_scale)]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "services.plc_sim", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None
-        line = proc.stdout.readline().strip()
-        if not line.startswith("plc_sim ready"):
-            raise RuntimeError(f"plc_sim did not start: {line}")
-        yield
-    finally:
-        proc.terminate()
-        proc.wait(10)
+def _sim_process(url: str, time_scale: float) -> contextlib.AbstractContextManager[None]:
+    return plc_sim_process(["--endpoint", url, "--insecure", "--servo-tau", "0", "--time-scale", str(time_scale)])
 
 
 async def _measure(url: str, joint, robot, repeats: int) -> dict[str, object]:
@@ -105,7 +82,7 @@ def run(repeats: int = 3, time_scale: float = 1.0) -> dict[str, object]:
     t0 = time.perf_counter()
     joint = plan(pts, robot, PlanSettings().with_file_limits(pts.limits)).joint
     plan_s = time.perf_counter() - t0
-    url = _endpoint()
+    url = endpoint()
     with _sim_process(url, time_scale):
         figures = asyncio.run(_measure(url, joint, robot, repeats))
     return {"plan_s": plan_s, "time_scale": time_scale, **figures}

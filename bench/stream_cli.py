@@ -30,7 +30,8 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from bench.stream import ROOT, _endpoint, _sim_process
+from bench.stream import ROOT, _sim_process
+from bench.upload import endpoint
 
 #: (name, laps of the small cuboid, or None for the pick-and-place)
 PROGRAMS = (("10 s pick-and-place", None), ("10 min cuboid loop", 27), ("1 h cuboid loop", 159))
@@ -90,7 +91,7 @@ def dry_run_peak(url: str, points: Path) -> tuple[int, float]:
 
 def run(repeats: int = 3) -> list[dict[str, object]]:
     """Per program: its name, points, median seconds to Start, dry-run peak [bytes] and seconds."""
-    url = _endpoint()
+    url = endpoint()
     rows = []
     with tempfile.TemporaryDirectory() as tmp, _sim_process(url, 1.0):
         programs = [(name, ROOT / "examples" / "pick_and_place.csv" if laps is None

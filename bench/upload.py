@@ -35,20 +35,22 @@ PASSWORD = "bench-password"
 DURATIONS = (10.0, 100.0)  # s of trajectory
 
 
-def _endpoint() -> str:
+def endpoint() -> str:
+    """A free loopback OPC UA endpoint."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"opc.tcp://127.0.0.1:{s.getsockname()[1]}"
 
 
 @contextlib.contextmanager
-def _sim_process(url: str, certs: Path | None) -> Iterator[None]:
-    args = ["--endpoint", url, "--capacity", "200000"]
-    args += ["--certs", str(certs)] if certs else ["--insecure"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "DELTAPLAN_PLC_PASSWORD": PASSWORD}
-    proc = subprocess.Popen([sys.executable, "-m", "services.plc_sim", *args], cwd=ROOT, env=env,
+def plc_sim_process(args: list[str], **env: str) -> Iterator[None]:
+    """``python -m services.plc_sim ARGS`` as its own process (``env`` added to this one's) for
+    the block; RuntimeError with its first line and its stderr when it does not say ready."""
+    proc = subprocess.Popen([sys.executable, "-m", "services.plc_sim", *args], cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT), **env},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        assert proc.stdout is not None and proc.stderr is not None
         line = proc.stdout.readline().strip()
         if not line.startswith("plc_sim ready"):
             raise RuntimeError(f"plc_sim did not start: {line} {proc.stderr.read()}")
@@ -56,6 +58,12 @@ def _sim_process(url: str, certs: Path | None) -> Iterator[None]:
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def _sim_process(url: str, certs: Path | None) -> contextlib.AbstractContextManager[None]:
+    args = ["--endpoint", url, "--capacity", "200000"]
+    args += ["--certs", str(certs)] if certs else ["--insecure"]
+    return plc_sim_process(args, DELTAPLAN_PLC_PASSWORD=PASSWORD)
 
 
 async def _measure(url: str, certs: Path | None, chunk: int, repeats: int,
@@ -95,7 +103,7 @@ def run(repeats: int = 3, chunk: int = DEFAULT_CHUNK_SAMPLES,
         certs = Path(tmp)
         write_cert_set(certs, ["server", "gateway"])
         for secure in (False, True):
-            url = _endpoint()
+            url = endpoint()
             c = certs if secure else None
             ctx = contextlib.nullcontext() if in_process else _sim_process(url, c)
             with ctx:
