@@ -178,6 +178,11 @@ class PlanSettings(Payload):
             check_robot_axis_limits(robot, name, getattr(self, name), label(name))
         return self
 
+    def axis_limits(self) -> dict[str, Any]:
+        """The session's axis limits by field name (AXIS_LIMITS: a list of five or None), as a Task
+        carries them."""
+        return {name: getattr(self, name) for name in AXIS_LIMITS}
+
     def axes_of(self, robot: RobotConfig) -> RobotConfig:
         """``robot`` with the axis limits of these settings (a None the robot's; each at most the robot's:
         :meth:`check_robot` first, LimitError above); ``robot`` itself when none is set.  Every

@@ -19,7 +19,7 @@ import numpy as np
 
 from shared.envelope import Message, message
 from shared.schema import Array, Payload, payload
-from shared.settings import AXIS_LIMITS, axis_limits_problem
+from shared.settings import AXIS_LIMITS, PlanSettings, axis_limits_problem
 
 
 def check_non_negative(owner: str, name: str, value: int | float) -> None:
@@ -153,3 +153,8 @@ class TcpTrajectory(Message):
     @property
     def samples(self) -> int:
         return int(self.t.shape[0])
+
+    def axis_settings(self) -> PlanSettings:
+        """The session's axis limits this plan was made for, as settings (their ``axes_of``
+        gives the robot they bound: at most the robot's, LimitError above)."""
+        return PlanSettings(**{name: getattr(self, name) for name in AXIS_LIMITS})

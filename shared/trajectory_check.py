@@ -35,7 +35,6 @@ from shared.config import RobotConfig
 from shared.errors import KinematicsError
 from shared.joint_trajectory import JointTrajectory
 from shared.report import CheckName, Peak, Report, Violation
-from shared.settings import AXIS_LIMITS, PlanSettings
 from shared.trajectory import LimitsMeaning, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -100,7 +99,7 @@ def check(task: TcpTrajectory, robot: RobotConfig) -> tuple[JointTrajectory, Rep
     joint limits are the robot's, or the session's lower axis limits the task carries
     (``task.axis_v_max`` ...; LimitError for one above the robot's: nothing beyond the robot
     reaches the PLC)."""
-    robot = PlanSettings(**{name: getattr(task, name) for name in AXIS_LIMITS}).axes_of(robot.with_tool(task.tool))
+    robot = task.axis_settings().axes_of(robot.with_tool(task.tool))
     t = task.t
     ik = kin.inverse(task.pos, task.q45, robot, vel=task.vel, dq45=task.dq45, acc=task.acc, ddq45=task.ddq45,
                      jerk=task.jerk, dddq45=task.dddq45, strict=False)

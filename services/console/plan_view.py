@@ -17,7 +17,7 @@ from shared.points import PointTable, in_base
 from shared.reach import reach_fix
 from shared.report import Report
 from shared.segments import SegmentKind, SegmentPlan
-from shared.settings import AXIS_LIMITS, PlanSettings
+from shared.settings import PlanSettings
 from shared.tools import Tool, tool_axis
 from shared.trajectory import TcpTrajectory
 
@@ -190,7 +190,7 @@ def _session_axes(task: TcpTrajectory, robot: RobotConfig) -> RobotConfig:
     """``robot`` with the axis limits ``task`` was planned for (a recording asking for more than
     this robot's: the robot's own)."""
     try:
-        return PlanSettings(**{name: getattr(task, name) for name in AXIS_LIMITS}).axes_of(robot)
+        return task.axis_settings().axes_of(robot)
     except LimitError:
         return robot
 

@@ -25,7 +25,6 @@ from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
 from shared.segments import PIECES, Segment, SegmentKind, SegmentPlan
-from shared.settings import AXIS_LIMITS
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
 
@@ -270,10 +269,10 @@ def _sample(plan: SegmentPlan, robot: RobotConfig, laws: dict[int, Any] | None, 
                          v_mid=ts.segment.v_mid)
              for ts in timed]
     lower = pending.result() if pending is not None else time_optimal_bound(plan, robot) if bound else None
-    axes = {name: getattr(plan.settings, name) for name in AXIS_LIMITS}
-    return TcpTrajectory(**axes, t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
+    return TcpTrajectory(t=t, segment=index.astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc, jerk=jerk,
                          q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=cycle,
-                         duration=duration, time_optimal_bound=lower, tool=plan.settings.tool)
+                         duration=duration, time_optimal_bound=lower, tool=plan.settings.tool,
+                         **plan.settings.axis_limits())
 
 
 def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], cycle: float, k0: int,

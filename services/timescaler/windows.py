@@ -51,7 +51,6 @@ from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.report import Report
 from shared.segments import Segment, SegmentKind, SegmentPlan
-from shared.settings import AXIS_LIMITS
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
 from services.timescaler import core
@@ -369,7 +368,7 @@ class WindowPlanner:
                              q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos, cycle=self.cycle,
                              duration=self._t if last else float(t[-1]), limits=self._limits, strict=self._strict,
                              tool=self._plan.settings.tool,
-                             **{name: getattr(self._plan.settings, name) for name in AXIS_LIMITS})
+                             **self._plan.settings.axis_limits())
         return task, timed[0].segment.index
 
     def _batch_slice(self, k0: int, n: int, last: bool) -> tuple[TcpTrajectory, int]:
