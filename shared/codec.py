@@ -17,7 +17,8 @@ Decoding is strict and bounded:
 * the whole payload holds at most :attr:`Limits.max_items` containers and container elements,
   so small msgpack values cannot amplify into many Python objects (an empty map is one byte on
   the wire and about 70 bytes in memory);
-* no msgpack ext types (they are refused, including msgpack timestamps);
+* no msgpack ext types (they are refused, including msgpack timestamps; a recording's stored
+  arrays are read with ``stored=True``, below);
 * an array map must have exactly the keys above, an allowed dtype, a shape of at most
   :attr:`Limits.max_ndim` non-negative ints whose product is at most
   :attr:`Limits.max_array_elements`, and ``len(data) == prod(shape) * itemsize``.
@@ -28,6 +29,27 @@ from the received payload.  Such arrays are **read-only**; call ``.copy()`` to m
 Every failure raises :class:`DecodeError` whose message names the field, e.g.
 ``decode: positions.shape: 12 elements of <f8 need 96 bytes, data has 95``.
 
+Stored form (recordings)
+------------------------
+A recording keeps each payload in its *stored form* (:func:`stored_form`, what
+:class:`shared.mcap_io.RunWriter` writes), which compresses about twice as well: every array map
+whose data is at least :data:`STORED_MIN_BYTES` long becomes a msgpack ext value of type
+:data:`EXT_ARRAY_V1` (1), the rest of the payload staying as it was::
+
+    ext 1:  dtype (3 ASCII bytes, an allowed one) | ndim (u8) | ndim x u64 LE dims | body
+
+The body is the array's values as unsigned integers of their width, viewed as ``(N, M)`` (N =
+the first dimension, M the rest; one row for a 0-d array), taken column by column (M columns of
+N), each column as its first value followed by the differences of consecutive values (modulo
+2 ** bits: exact for any bit pattern, NaN and -0.0 included), and then byte-shuffled (blosc's
+transpose: the first byte of every value, then the second ...).  A smooth float64 series has
+the same high bytes from sample to sample, so its differences are runs of zero bytes.
+:func:`wire_form` undoes it and gives back the received wire payload bit for bit;
+:func:`stored_form` checks that before it returns a stored form (else it keeps the payload as
+received).  The bus never carries ext values: :func:`unpack` refuses them unless told
+``stored=True`` (the recording's reader, through :func:`wire_form`).  A new layout is a new ext
+type (2, ...), so that old recordings keep reading.
+
 This module carries IEEE doubles as they are; the typed message layer (:mod:`shared.schema`)
 refuses NaN and infinities in float fields and arrays with :class:`NonFiniteError` (a
 ``DecodeError``), using :func:`first_nonfinite` (one ``np.isfinite`` pass over the decoded view).
@@ -35,6 +57,7 @@ refuses NaN and infinities in float fields and arrays with :class:`NonFiniteErro
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +68,10 @@ from shared.run_state import ErrorCode
 
 ALLOWED_DTYPES: frozenset[str] = frozenset({"<f8", "<i8", "<i4", "|u1", "|b1"})
 ARRAY_KEYS = frozenset({"dtype", "shape", "data"})
+#: msgpack ext type of an array in a recording's stored form, layout version 1 (module docstring)
+EXT_ARRAY_V1 = 1
+#: arrays with less data than this [bytes] stay wire maps in the stored form
+STORED_MIN_BYTES = 1024
 
 
 class DecodeError(DeltaplanError):
@@ -216,9 +243,17 @@ def _refuse_ext(code: int, data: bytes) -> Any:
     raise DecodeError("", f"msgpack ext type {code} is not allowed")
 
 
-def unpack(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS) -> Any:
+def unpack(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS, *,
+           stored: bool = False) -> Any:
     """Plain msgpack values of a payload, bounded by ``limits``.  Arrays stay wire maps; see
-    :func:`array_from_map` and :func:`decode_arrays`."""
+    :func:`array_from_map` and :func:`decode_arrays`.  ``stored``: the payload is a recording's
+    stored form; its :data:`EXT_ARRAY_V1` values become wire maps again (any other ext type is
+    refused all the same)."""
+    return _unpack(payload, limits, stored)[0]
+
+
+def _unpack(payload: bytes | bytearray | memoryview, limits: Limits, stored: bool) -> tuple[Any, int]:
+    """:func:`unpack`'s value and the number of stored arrays it held."""
     import msgpack  # see pack
     n = len(payload)
     if n > limits.max_message_bytes:
@@ -230,20 +265,40 @@ def unpack(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIM
         budget[0] -= 1 + len(container)
         if budget[0] < 0:
             raise DecodeError("", f"more than {limits.max_items} arrays, maps and their elements")
+        if stored and any(isinstance(v, msgpack.Timestamp)        # ext -1 skips the ext hook
+                          for v in (container.values() if isinstance(container, dict) else container)):
+            raise DecodeError("", "msgpack ext type -1 (timestamp) is not allowed")
         return container
 
+    exts = [0]
+
+    def stored_array(code: int, data: bytes) -> Any:
+        if code != EXT_ARRAY_V1:
+            _refuse_ext(code, data)
+        value = _array_map_of_ext(data, limits)
+        count(value["shape"])
+        exts[0] += 1
+        return count(value)
+
     try:
-        return msgpack.unpackb(
-            payload, raw=False, use_list=True, strict_map_key=True, ext_hook=_refuse_ext,
+        value = msgpack.unpackb(
+            payload, raw=False, use_list=True, strict_map_key=True,
+            ext_hook=stored_array if stored else _refuse_ext,
             max_bin_len=bin_limit, max_str_len=min(n, limits.max_str_len),
             max_array_len=min(n, limits.max_container_len),
-            max_map_len=min(n, limits.max_container_len), max_ext_len=0,
+            max_map_len=min(n, limits.max_container_len), max_ext_len=bin_limit if stored else 0,
             timestamp=0, object_hook=count, list_hook=count)
+        if isinstance(value, msgpack.Timestamp):
+            raise DecodeError("", "msgpack ext type -1 (timestamp) is not allowed")
+        return value, exts[0]
     except DecodeError:
         raise
     except msgpack.ExtraData:
         raise DecodeError("", "trailing bytes after the msgpack value") from None
     except (ValueError, TypeError, msgpack.UnpackException, RecursionError) as exc:
+        if "max_ext_len" in str(exc):
+            raise DecodeError("", "msgpack ext types are not allowed (a recording's stored "
+                                  "arrays are read with shared.codec.wire_form)") from None
         raise DecodeError("", f"not valid msgpack ({type(exc).__name__}: {exc})") from None
 
 
@@ -312,6 +367,121 @@ def decode_arrays(value: Any, field: str = "", limits: Limits = DEFAULT_LIMITS) 
     if isinstance(value, list):
         return [decode_arrays(v, f"{field}[{i}]", limits) for i, v in enumerate(value)]
     return value
+
+
+# --------------------------------------------------------------------------- stored form
+
+_EXT_HEAD = struct.Struct("<3sB")
+_DIM = struct.Struct("<Q")
+
+
+def _columns(count: int, shape: list[int]) -> tuple[int, int]:
+    """``(N, M)``: the rows (first dimension) and columns (the rest) an array's values are
+    differenced in (one row of one value for a 0-d array)."""
+    if not shape:
+        return 1, 1
+    n = shape[0]
+    return n, (count // n if n else 0)
+
+
+def _ext_of_array(arr: np.ndarray) -> bytes:
+    """The :data:`EXT_ARRAY_V1` data of a C-contiguous little-endian array of an allowed dtype."""
+    size = arr.dtype.itemsize
+    shape = [int(s) for s in arr.shape]
+    n, m = _columns(arr.size, shape)
+    cols = arr.reshape(n, m).view(f"<u{size}").T              # (M, N): column by column
+    diff = np.empty((m, n), dtype=f"<u{size}")
+    if n:
+        diff[:, 0] = cols[:, 0]
+        np.subtract(cols[:, 1:], cols[:, :-1], out=diff[:, 1:])   # unsigned: modulo 2 ** bits
+    body = diff.reshape(-1).view(np.uint8).reshape(-1, size).T.tobytes()   # byte-shuffled
+    head = _EXT_HEAD.pack(arr.dtype.str.encode("ascii"), len(shape)) + b"".join(_DIM.pack(s) for s in shape)
+    return head + body
+
+
+def _array_map_of_ext(data: bytes, limits: Limits) -> dict[str, Any]:
+    """The wire map of one :data:`EXT_ARRAY_V1` value (bounded like a wire array)."""
+    field = f"ext {EXT_ARRAY_V1}"
+    if len(data) < _EXT_HEAD.size:
+        raise DecodeError(field, f"{len(data)} bytes: too short for a stored array")
+    dt_bytes, ndim = _EXT_HEAD.unpack_from(data)
+    dt = dt_bytes.decode("ascii", "replace")
+    if dt not in ALLOWED_DTYPES:
+        raise DecodeError(f"{field}.dtype", f"{dt!r} is not one of {sorted(ALLOWED_DTYPES)}")
+    if ndim > limits.max_ndim:
+        raise DecodeError(f"{field}.shape", f"{ndim} dimensions, more than {limits.max_ndim}")
+    start = _EXT_HEAD.size + ndim * _DIM.size
+    if len(data) < start:
+        raise DecodeError(f"{field}.shape", f"{len(data)} bytes: too short for {ndim} dimensions")
+    shape = [_DIM.unpack_from(data, _EXT_HEAD.size + i * _DIM.size)[0] for i in range(ndim)]
+    count = math.prod(shape)
+    if count > limits.max_array_elements:
+        raise DecodeError(f"{field}.shape", f"{count} elements exceed the limit of "
+                                            f"{limits.max_array_elements}")
+    size = np.dtype(dt).itemsize
+    if len(data) - start != count * size:
+        raise DecodeError(f"{field}.data", f"{count} elements of {dt} need {count * size} "
+                                           f"bytes, data has {len(data) - start}")
+    n, m = _columns(count, shape)
+    planes = np.frombuffer(data, dtype=np.uint8, offset=start).reshape(size, count)
+    cols = planes.T.copy().view(f"<u{size}").reshape(m, n)      # un-shuffled, (M, N)
+    np.cumsum(cols, axis=1, dtype=cols.dtype, out=cols)         # modulo 2 ** bits, as made
+    return {"dtype": dt, "shape": shape, "data": cols.T.tobytes()}
+
+
+def _to_stored(value: Any) -> tuple[Any, int]:
+    """``value`` with its long array maps as ext values, and how many were replaced."""
+    import msgpack  # see pack
+    if is_array_map(value):
+        try:
+            arr = array_from_map(value, "")
+        except DecodeError:
+            return value, 0                                     # left as received
+        if arr.nbytes < STORED_MIN_BYTES:
+            return value, 0
+        return msgpack.ExtType(EXT_ARRAY_V1, _ext_of_array(arr)), 1
+    if isinstance(value, dict):
+        out, n = {}, 0
+        for k, v in value.items():
+            out[k], m = _to_stored(v)
+            n += m
+        return out, n
+    if isinstance(value, list):
+        items = [_to_stored(v) for v in value]
+        return [v for v, _m in items], sum(m for _v, m in items)
+    return value, 0
+
+
+def stored_form(payload: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """The stored form of a wire payload (module docstring): its long arrays as
+    :data:`EXT_ARRAY_V1` values.  ``payload`` itself when it has none, does not decode, or
+    would not come back bit for bit from :func:`wire_form` (a sender's msgpack other than
+    this codec's)."""
+    import msgpack  # see pack
+    if len(payload) < STORED_MIN_BYTES:
+        return payload
+    try:
+        value = unpack(payload, limits)
+    except DecodeError:
+        return payload
+    value, n = _to_stored(value)
+    if not n:
+        return payload
+    out = msgpack.packb(value, use_bin_type=True)
+    try:
+        same = wire_form(out, limits) == payload
+    except DecodeError:
+        same = False
+    return out if same else payload
+
+
+def wire_form(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """The wire payload of a recorded one: its :data:`EXT_ARRAY_V1` values back as array
+    maps, bit for bit what was received.  A payload without any (a wire payload, a recording of
+    before the stored form) is returned as it is; one that is not msgpack raises
+    :class:`DecodeError` (like :func:`unpack`)."""
+    value, exts = _unpack(payload, limits, True)
+    return pack(value) if exts else bytes(payload)
 
 
 def _fmt_shape(shape: tuple[int | None, ...]) -> str:

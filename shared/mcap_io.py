@@ -6,8 +6,11 @@ Layout of one file (``<dir>/<robot>/<run>.mcap``):
   second metadata ``deltaplan.close`` with ``reason`` and ``closed_ns``;
 * one channel per key expression (topic = the key, e.g. ``deltaplan/rl5-1450/run/<run>/task``),
   message encoding ``msgpack``, no MCAP schema (channel metadata ``deltaplan.schema`` names the
-  deltaplan schema of its first message): the raw payloads, bit-exact, ``log_time`` =
-  ``publish_time`` = receive time [ns since epoch], ``sequence`` = the channel's counter;
+  deltaplan schema of its first message): the raw payloads in their stored form
+  (:func:`shared.codec.stored_form`: the arrays of 1 KiB and more as msgpack ext values, delta
+  coded and byte-shuffled, which zstd compresses about twice as well; :func:`read_recording`
+  gives back the received payloads bit for bit), ``log_time`` = ``publish_time`` = receive time
+  [ns since epoch], ``sequence`` = the channel's counter;
 * JSON channels for Foxglove (``/task/tcp``, ``/trace/joints``, ``/plan/joints``, ...; see
   :mod:`services.recorder.views`), schema encoding ``jsonschema``, message encoding ``json``;
 * Foxglove-native channels (``/tf``, ``/tcp``, ``/plan/path``, ``/workzone``...; see
@@ -54,6 +57,7 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
 from shared import keys
+from shared.codec import DecodeError, stored_form, wire_form
 from shared.envelope import Message as Decoded
 from shared.errors import DeltaplanError
 from shared.registry import decode
@@ -167,11 +171,13 @@ class RunWriter:
         return self._seq[cid]
 
     def write_raw(self, key: str, payload: bytes, log_ns: int, schema: str = "") -> None:
-        """A raw msgpack payload on the channel of its key expression."""
+        """A raw msgpack payload on the channel of its key expression, in its stored form
+        (:func:`shared.codec.stored_form`: the long arrays as ext values; read back as the wire
+        payload by :func:`read_recording`)."""
         before = self._file.offset
         cid = self._channel(key, MSGPACK, 0, {"deltaplan.schema": schema} if schema else {})
         self.count += 1
-        self._writer.add_message(cid, log_time=log_ns, data=payload, publish_time=log_ns,
+        self._writer.add_message(cid, log_time=log_ns, data=stored_form(payload), publish_time=log_ns,
                                  sequence=self._next_seq(cid))
         self.last_ns = max(self.last_ns, log_ns)
         self._dirty = True
@@ -316,6 +322,17 @@ class Recording:
             yield msg
 
 
+def recorded_payload(data: bytes) -> bytes:
+    """The wire payload of a msgpack channel's message as the file holds it (its stored form,
+    :func:`shared.codec.wire_form`; a file of before the stored form holds the wire payload
+    itself).  Bytes that are not msgpack are returned as they are (a reader's decode refuses
+    them, as it did)."""
+    try:
+        return wire_form(data)
+    except DecodeError:
+        return data
+
+
 def iter_records(data: bytes, state: dict) -> Iterator[Any]:
     """Records of an MCAP file's bytes in file order (chunks opened, CRCs checked); stops
     without raising at a truncated or corrupt record and leaves the reason in
@@ -353,10 +370,12 @@ def read_recording(path: str | Path, data: bytes | None = None) -> Recording:
             if ch is None:
                 continue
             sch = rec.schemas.get(ch.schema_id)
+            data = bytes(record.data)
             rec.messages.append(Recorded(
                 topic=ch.topic, encoding=ch.message_encoding, log_time=record.log_time,
                 publish_time=record.publish_time, sequence=record.sequence,
-                data=bytes(record.data), schema_name=sch.name if sch else
+                data=recorded_payload(data) if ch.message_encoding == MSGPACK else data,
+                schema_name=sch.name if sch else
                 ch.metadata.get("deltaplan.schema", "")))
         elif isinstance(record, Footer):
             rec.complete = True
@@ -534,11 +553,12 @@ def run_info(path: str | Path) -> RunInfo:
         d = meta.get("deltaplan", {})
         errors = [ch.topic for ch in summary.channels.values()
                   if ch.message_encoding == MSGPACK and _kind_of_topic(ch.topic) == "error"]
-        refused = sum(is_refusal(m.data) for _s, _c, m in reader.iter_messages(topics=errors)) \
+        refused = sum(is_refusal(recorded_payload(m.data))
+                      for _s, _c, m in reader.iter_messages(topics=errors)) \
             if errors else 0          # the chunk index: only the chunks holding errors are read
         ends = [ch.topic for ch in summary.channels.values()
                 if ch.message_encoding == MSGPACK and _kind_of_topic(ch.topic) in END_KINDS]
-        what = run_end((_kind_of_topic(c.topic), m.data)
+        what = run_end((_kind_of_topic(c.topic), recorded_payload(m.data))
                        for _s, c, m in reader.iter_messages(topics=ends)) if ends else RunEnd()
         return RunInfo(path, d.get("robot", ""), d.get("run", path.stem),
                        int(d.get("part", "1") or 1), start, end, count, kinds, True,

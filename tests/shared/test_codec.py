@@ -10,6 +10,8 @@ from hypothesis.extra import numpy as hnp
 
 from shared.codec import (
     ALLOWED_DTYPES,
+    EXT_ARRAY_V1,
+    STORED_MIN_BYTES,
     DecodeError,
     EncodeError,
     Limits,
@@ -17,7 +19,9 @@ from shared.codec import (
     array_to_map,
     decode_arrays,
     pack,
+    stored_form,
     unpack,
+    wire_form,
 )
 
 DTYPES = sorted(ALLOWED_DTYPES)
@@ -199,5 +203,123 @@ def test_mutated_array_payload_raises_only_decode_error(noise, pos):
         raw = unpack(bytes(good))
         if isinstance(raw, dict) and "a" in raw:
             array_from_map(raw["a"], "a")
+    except DecodeError:
+        pass
+
+
+# --------------------------------------------------------------------------- the stored form
+
+def _ext_values(value):
+    """The ExtType values inside plain msgpack values (read without any ext hook)."""
+    if isinstance(value, msgpack.ExtType):
+        return [value]
+    if isinstance(value, dict):
+        return [e for v in value.values() for e in _ext_values(v)]
+    if isinstance(value, list):
+        return [e for v in value for e in _ext_values(v)]
+    return []
+
+
+def _raw_ext(payload):
+    return _ext_values(msgpack.unpackb(payload, raw=False))
+
+
+def test_the_stored_layout_of_a_small_array_by_hand():
+    """Columns differenced modulo 2 ** 64, then byte planes: [[1, 10], [3, 7]] (int64) is the
+    values 1, 2 (column 0: 1, 3 - 1) and 10, -3 (column 1: 10, 7 - 10 = 2 ** 64 - 3), so the
+    first byte plane is 01 02 0a fd and the seven others 00 00 00 ff."""
+    from shared.codec import _ext_of_array
+    arr = np.array([[1, 10], [3, 7]], dtype="<i8")
+    head = b"<i8" + bytes([2]) + struct.pack("<QQ", 2, 2)
+    body = bytes([1, 2, 10, 0xFD]) + bytes([0, 0, 0, 0xFF]) * 7
+    assert _ext_of_array(arr) == head + body
+
+
+def test_long_arrays_are_stored_as_ext_values_and_come_back_bit_for_bit():
+    t = np.arange(2000) * 0.001
+    q = np.stack([np.sin(t + k) for k in range(5)], axis=1)
+    small = np.array([0.0, -0.0, np.nan])
+    payload = pack({"schema": "x/1", "t": t, "q": q, "small": small, "name": "a"})
+    stored = stored_form(payload)
+    ext = _raw_ext(stored)
+    assert [e.code for e in ext] == [EXT_ARRAY_V1, EXT_ARRAY_V1]   # t and q; small stays a map
+    assert len(stored) < len(payload)                               # 3 bytes of header less
+    assert wire_form(stored) == payload
+    assert wire_form(payload) == payload                            # nothing stored: as it is
+    import zstandard
+    z = zstandard.ZstdCompressor(level=3)
+    assert len(z.compress(stored)) < 0.7 * len(z.compress(payload))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from(DTYPES).flatmap(
+    lambda dt: hnp.arrays(np.dtype(dt), hnp.array_shapes(min_dims=0, max_dims=3, min_side=0,
+                                                          max_side=40),
+                          elements=None if dt != "<f8" else st.floats(allow_nan=True,
+                                                                      allow_infinity=True))))
+def test_stored_form_round_trips_every_dtype_and_shape(arr):
+    """Any bit pattern (NaN, -0.0, inf, wrapping differences) of any allowed dtype and shape;
+    the arrays are tiled to pass the stored threshold."""
+    big = np.tile(arr.reshape(-1), max(1, -(-STORED_MIN_BYTES // max(1, arr.nbytes)))) \
+        if arr.size else arr
+    payload = pack({"a": arr, "b": big.reshape(-1, *arr.shape[1:]) if arr.ndim and arr.size else big})
+    stored = stored_form(payload)
+    assert wire_form(stored) == payload
+    back = unpack(stored, stored=True)
+    for key, want in (("a", arr), ("b", big)):
+        got = array_from_map(back[key], key)
+        assert got.dtype == want.dtype and got.size == want.size
+        assert got.tobytes() == np.ascontiguousarray(want).tobytes()
+    if big.nbytes >= STORED_MIN_BYTES:
+        assert _raw_ext(stored)
+
+
+def test_the_wire_refuses_stored_arrays_and_the_reader_takes_only_its_own_ext():
+    stored = stored_form(pack({"a": np.arange(1000.0)}))
+    with pytest.raises(DecodeError, match="ext types are not allowed.*wire_form"):
+        unpack(stored)
+    assert np.array_equal(array_from_map(unpack(stored, stored=True)["a"], "a"), np.arange(1000.0))
+    with pytest.raises(DecodeError, match="ext type 5 is not allowed"):
+        unpack(msgpack.packb({"a": msgpack.ExtType(5, b"abcd")}), stored=True)
+    for ts in (msgpack.Timestamp(1, 2), [msgpack.Timestamp(1, 2)], {"t": msgpack.Timestamp(1, 2)}):
+        with pytest.raises(DecodeError, match="timestamp"):
+            unpack(msgpack.packb(ts), stored=True)
+
+
+@pytest.mark.parametrize("data, field, words", [
+    (b"<f", "ext 1", "too short"),
+    (b"<f4" + bytes([1]) + struct.pack("<Q", 1) + bytes(4), "ext 1.dtype", "not one of"),
+    (b"<f8" + bytes([9]), "ext 1.shape", "9 dimensions"),
+    (b"<f8" + bytes([2]) + struct.pack("<Q", 2), "ext 1.shape", "too short for 2 dimensions"),
+    (b"<f8" + bytes([1]) + struct.pack("<Q", 3) + bytes(16), "ext 1.data", "need 24 bytes, data has 16"),
+    (b"<f8" + bytes([2]) + struct.pack("<QQ", 2**40, 2**40), "ext 1.shape", "exceed the limit"),
+])
+def test_a_bad_stored_array_names_what_is_wrong(data, field, words):
+    with pytest.raises(DecodeError, match=words) as err:
+        unpack(msgpack.packb({"a": msgpack.ExtType(EXT_ARRAY_V1, data)}), stored=True)
+    assert err.value.field == field
+
+
+def test_a_payload_that_would_not_come_back_the_same_is_kept_as_received():
+    """A sender's msgpack other than this codec's (a float32 number): re-packed it would be a
+    float64, so the stored form keeps the bytes received."""
+    arr = np.arange(1000.0)
+    payload = msgpack.packb({"x": 0.5, "a": {"dtype": "<f8", "shape": [1000],
+                                              "data": arr.tobytes()}}, use_single_float=True)
+    assert stored_form(payload) is payload
+    assert stored_form(b"not msgpack at all" * 100) == b"not msgpack at all" * 100
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(min_size=1, max_size=40), st.integers(0, 10_000))
+def test_a_mutated_stored_payload_raises_only_decode_error(noise, pos):
+    good = bytearray(stored_form(pack({"a": np.arange(300.0), "b": np.arange(300)})))
+    pos = pos % len(good)
+    good[pos:pos + len(noise)] = noise
+    try:
+        raw = unpack(bytes(good), stored=True)
+        if isinstance(raw, dict):
+            for v in raw.values():
+                array_from_map(v, "v")
     except DecodeError:
         pass

@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from shared import keys
 from shared.config import load_robot
 from shared.kinematics import forward
-from shared.mcap_io import read_recording
+from shared.mcap_io import read_recording, recorded_payload
 from shared.registry import decode
 from shared.replay import replay_messages
 from shared.report import CheckName, Violation
@@ -69,8 +69,8 @@ def _classes(schemas) -> dict[int, type]:
 
 def _decoded(path: Path) -> list[tuple[str, int, object]]:
     """(topic, log time, message) of every Foxglove / JSON message, decoded against the file's
-    own schema with the mcap package's indexed reader; the raw payloads through deltaplan's
-    registry."""
+    own schema with the mcap package's indexed reader; the raw payloads (their stored form)
+    through deltaplan's codec and registry."""
     out = []
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -89,7 +89,7 @@ def _decoded(path: Path) -> list[tuple[str, int, object]]:
                 jsonschema.validate(m, json.loads(schema.data))
             else:
                 assert channel.message_encoding == "msgpack"
-                m = decode(msg.data)
+                m = decode(recorded_payload(msg.data))     # the stored form: shared.codec.wire_form
             out.append((channel.topic, msg.log_time, m))
     return out
 
