@@ -36,14 +36,19 @@ A recording keeps each payload in its *stored form* (:func:`stored_form`, what
 whose data is at least :data:`STORED_MIN_BYTES` long becomes a msgpack ext value of type
 :data:`EXT_ARRAY_V1` (1), the rest of the payload staying as it was::
 
-    ext 1:  dtype (3 ASCII bytes, an allowed one) | ndim (u8) | ndim x u64 LE dims | body
+    ext 1:  dtype (3 ASCII bytes, an allowed one) | order k (u8, <= 8) | ndim (u8)
+            | ndim x u64 LE dims | body
 
-The body is the array's values as unsigned integers of their width, viewed as ``(N, M)`` (N =
-the first dimension, M the rest; one row for a 0-d array), taken column by column (M columns of
-N), each column as its first value followed by the differences of consecutive values (modulo
-2 ** bits: exact for any bit pattern, NaN and -0.0 included), and then byte-shuffled (blosc's
-transpose: the first byte of every value, then the second ...).  A smooth float64 series has
-the same high bytes from sample to sample, so its differences are runs of zero bytes.
+The body is the array's values as unsigned integers of their width (the bit patterns), viewed as
+``(N, M)`` (N = the first dimension, M the rest; one row for a 0-d array), taken column by
+column (M columns of N); each column differenced k times (each time: its first value, then the
+differences of consecutive values, modulo 2 ** bits: exact for any bit pattern, NaN and -0.0
+included), the results as zigzag codes of their two's complement (small magnitudes, either
+sign, become small numbers), and then byte-shuffled (blosc's transpose: the first byte of every
+value, then the second ...).  A sampled trajectory is smooth, so the k-th differences of its
+float64 bit patterns are small and the shuffled high bytes long runs of zeros; k is chosen per
+array (:func:`_order`: fewest non-zero bytes on a sample of it), 5 to 7 for a plan's
+positions and velocities.
 :func:`wire_form` undoes it and gives back the received wire payload bit for bit;
 :func:`stored_form` checks that before it returns a stored form (else it keeps the payload as
 received).  The bus never carries ext values: :func:`unpack` refuses them unless told
@@ -371,8 +376,12 @@ def decode_arrays(value: Any, field: str = "", limits: Limits = DEFAULT_LIMITS) 
 
 # --------------------------------------------------------------------------- stored form
 
-_EXT_HEAD = struct.Struct("<3sB")
+_EXT_HEAD = struct.Struct("<3sBB")
 _DIM = struct.Struct("<Q")
+#: the most differences a stored array's columns are taken to
+MAX_ORDER = 8
+#: the order is chosen on this many windows of :data:`_WINDOW` consecutive samples
+_WINDOWS, _WINDOW = 8, 256
 
 
 def _columns(count: int, shape: list[int]) -> tuple[int, int]:
@@ -384,19 +393,62 @@ def _columns(count: int, shape: list[int]) -> tuple[int, int]:
     return n, (count // n if n else 0)
 
 
+def _difference(cols: np.ndarray) -> np.ndarray:
+    """Each row's first value and its consecutive differences (modulo 2 ** bits)."""
+    out = np.empty_like(cols)
+    if cols.shape[1]:
+        out[:, 0] = cols[:, 0]
+        np.subtract(cols[:, 1:], cols[:, :-1], out=out[:, 1:])
+    return out
+
+
+def _zigzag(u: np.ndarray) -> np.ndarray:
+    """Unsigned ints as zigzag codes of their two's complement (-1 -> 1, 1 -> 2, -2 -> 3 ...)."""
+    bits = 8 * u.dtype.itemsize
+    signed = u.view(f"<i{u.dtype.itemsize}")
+    return ((signed << 1) ^ (signed >> (bits - 1))).view(u.dtype)
+
+
+def _unzigzag(z: np.ndarray) -> np.ndarray:
+    sign = (z & 1).view(f"<i{z.dtype.itemsize}")
+    return (z >> 1) ^ (-sign).view(z.dtype)
+
+
+def _order(cols: np.ndarray) -> int:
+    """How many times to difference ``cols`` (M, N): the order, up to :data:`MAX_ORDER`, whose
+    zigzag codes have the fewest non-zero bytes on a few windows of consecutive samples (within
+    a percent of the best order by the compressed size on the recorded plans)."""
+    n = cols.shape[1]
+    if n < 2:
+        return 0
+    width = min(n, _WINDOW)
+    starts = np.unique(np.linspace(0, n - width, _WINDOWS).astype(int))
+    sample = np.ascontiguousarray(np.concatenate([cols[:, a:a + width] for a in starts], axis=0))
+    best, best_cost = 0, None
+    for k in range(MAX_ORDER + 1):
+        cost = int(np.count_nonzero(_zigzag(sample).view(np.uint8)))
+        if best_cost is None or cost < best_cost:
+            best, best_cost = k, cost
+        elif cost > best_cost:
+            break                               # past the best: more differences only add noise
+        sample = _difference(sample)
+    return best
+
+
 def _ext_of_array(arr: np.ndarray) -> bytes:
     """The :data:`EXT_ARRAY_V1` data of a C-contiguous little-endian array of an allowed dtype."""
     size = arr.dtype.itemsize
     shape = [int(s) for s in arr.shape]
     n, m = _columns(arr.size, shape)
     cols = arr.reshape(n, m).view(f"<u{size}").T              # (M, N): column by column
-    diff = np.empty((m, n), dtype=f"<u{size}")
-    if n:
-        diff[:, 0] = cols[:, 0]
-        np.subtract(cols[:, 1:], cols[:, :-1], out=diff[:, 1:])   # unsigned: modulo 2 ** bits
-    body = diff.reshape(-1).view(np.uint8).reshape(-1, size).T.tobytes()   # byte-shuffled
-    head = _EXT_HEAD.pack(arr.dtype.str.encode("ascii"), len(shape)) + b"".join(_DIM.pack(s) for s in shape)
-    return head + body
+    order = _order(cols)
+    codes = np.ascontiguousarray(cols)
+    for _ in range(order):
+        codes = _difference(codes)                            # unsigned: modulo 2 ** bits
+    codes = _zigzag(codes)
+    body = codes.reshape(-1).view(np.uint8).reshape(-1, size).T.tobytes()   # byte-shuffled
+    head = _EXT_HEAD.pack(arr.dtype.str.encode("ascii"), order, len(shape))
+    return head + b"".join(_DIM.pack(s) for s in shape) + body
 
 
 def _array_map_of_ext(data: bytes, limits: Limits) -> dict[str, Any]:
@@ -404,10 +456,12 @@ def _array_map_of_ext(data: bytes, limits: Limits) -> dict[str, Any]:
     field = f"ext {EXT_ARRAY_V1}"
     if len(data) < _EXT_HEAD.size:
         raise DecodeError(field, f"{len(data)} bytes: too short for a stored array")
-    dt_bytes, ndim = _EXT_HEAD.unpack_from(data)
+    dt_bytes, order, ndim = _EXT_HEAD.unpack_from(data)
     dt = dt_bytes.decode("ascii", "replace")
     if dt not in ALLOWED_DTYPES:
         raise DecodeError(f"{field}.dtype", f"{dt!r} is not one of {sorted(ALLOWED_DTYPES)}")
+    if order > MAX_ORDER:
+        raise DecodeError(f"{field}.order", f"{order} differences, more than {MAX_ORDER}")
     if ndim > limits.max_ndim:
         raise DecodeError(f"{field}.shape", f"{ndim} dimensions, more than {limits.max_ndim}")
     start = _EXT_HEAD.size + ndim * _DIM.size
@@ -424,8 +478,9 @@ def _array_map_of_ext(data: bytes, limits: Limits) -> dict[str, Any]:
                                            f"bytes, data has {len(data) - start}")
     n, m = _columns(count, shape)
     planes = np.frombuffer(data, dtype=np.uint8, offset=start).reshape(size, count)
-    cols = planes.T.copy().view(f"<u{size}").reshape(m, n)      # un-shuffled, (M, N)
-    np.cumsum(cols, axis=1, dtype=cols.dtype, out=cols)         # modulo 2 ** bits, as made
+    cols = _unzigzag(planes.T.copy().view(f"<u{size}").reshape(m, n))   # un-shuffled, (M, N)
+    for _ in range(order):
+        np.cumsum(cols, axis=1, dtype=cols.dtype, out=cols)   # modulo 2 ** bits, as made
     return {"dtype": dt, "shape": shape, "data": cols.T.tobytes()}
 
 

@@ -225,14 +225,16 @@ def _raw_ext(payload):
 
 
 def test_the_stored_layout_of_a_small_array_by_hand():
-    """Columns differenced modulo 2 ** 64, then byte planes: [[1, 10], [3, 7]] (int64) is the
-    values 1, 2 (column 0: 1, 3 - 1) and 10, -3 (column 1: 10, 7 - 10 = 2 ** 64 - 3), so the
-    first byte plane is 01 02 0a fd and the seven others 00 00 00 ff."""
+    """[[1, 10], [3, 7], [5, 4]] (int64), its columns 1, 3, 5 and 10, 7, 4: once differenced
+    1, 2, 2 and 10, -3, -3 (zigzag 2, 4, 4 and 20, 5, 5: six non-zero bytes), twice 1, 1, 0 and
+    10, -13, 0 (zigzag 2, 2, 0 and 20, 25, 0: four), three times 1, 0, -1 and 10, -23, 13 (five):
+    order 2, the first byte plane 02 02 00 14 19 00, the seven others zeros."""
     from shared.codec import _ext_of_array
-    arr = np.array([[1, 10], [3, 7]], dtype="<i8")
-    head = b"<i8" + bytes([2]) + struct.pack("<QQ", 2, 2)
-    body = bytes([1, 2, 10, 0xFD]) + bytes([0, 0, 0, 0xFF]) * 7
+    arr = np.array([[1, 10], [3, 7], [5, 4]], dtype="<i8")
+    head = b"<i8" + bytes([2, 2]) + struct.pack("<QQ", 3, 2)
+    body = bytes([2, 2, 0, 20, 25, 0]) + bytes(6) * 7
     assert _ext_of_array(arr) == head + body
+    assert wire_form(msgpack.packb({"a": msgpack.ExtType(EXT_ARRAY_V1, head + body)})) == pack({"a": arr})
 
 
 def test_long_arrays_are_stored_as_ext_values_and_come_back_bit_for_bit():
@@ -288,11 +290,12 @@ def test_the_wire_refuses_stored_arrays_and_the_reader_takes_only_its_own_ext():
 
 @pytest.mark.parametrize("data, field, words", [
     (b"<f", "ext 1", "too short"),
-    (b"<f4" + bytes([1]) + struct.pack("<Q", 1) + bytes(4), "ext 1.dtype", "not one of"),
-    (b"<f8" + bytes([9]), "ext 1.shape", "9 dimensions"),
-    (b"<f8" + bytes([2]) + struct.pack("<Q", 2), "ext 1.shape", "too short for 2 dimensions"),
-    (b"<f8" + bytes([1]) + struct.pack("<Q", 3) + bytes(16), "ext 1.data", "need 24 bytes, data has 16"),
-    (b"<f8" + bytes([2]) + struct.pack("<QQ", 2**40, 2**40), "ext 1.shape", "exceed the limit"),
+    (b"<f4" + bytes([0, 1]) + struct.pack("<Q", 1) + bytes(4), "ext 1.dtype", "not one of"),
+    (b"<f8" + bytes([9, 1]) + struct.pack("<Q", 1) + bytes(8), "ext 1.order", "9 differences"),
+    (b"<f8" + bytes([0, 9]), "ext 1.shape", "9 dimensions"),
+    (b"<f8" + bytes([0, 2]) + struct.pack("<Q", 2), "ext 1.shape", "too short for 2 dimensions"),
+    (b"<f8" + bytes([0, 1]) + struct.pack("<Q", 3) + bytes(16), "ext 1.data", "need 24 bytes, data has 16"),
+    (b"<f8" + bytes([0, 2]) + struct.pack("<QQ", 2**40, 2**40), "ext 1.shape", "exceed the limit"),
 ])
 def test_a_bad_stored_array_names_what_is_wrong(data, field, words):
     with pytest.raises(DecodeError, match=words) as err:
