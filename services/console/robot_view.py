@@ -30,6 +30,8 @@ MAX_POSES = 120
 #: at most this many joint samples per POST /api/robot/poses
 MAX_POSE_REQUEST = 1000
 DIGITS = 6
+#: the joints [rad] the robot is drawn at when no plan gives its pose (every axis at 0)
+REST_Q = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def _cylinder(radius: float, length: float, sides: int = SIDES) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +106,9 @@ def model_json(robot: RobotConfig) -> dict[str, Any]:
     """The robot's model for the browser: the links (name, parent), the shapes of
     :func:`~shared.robot_model.link_shapes` as given, and all of them as one mesh in the links'
     own frames (``vertices`` V x 3 [m], ``vertex_link`` V link indices, ``faces`` F x 3,
-    ``face_color`` F CSS colours), and the work zone (:func:`workzone_json`)."""
+    ``face_color`` F CSS colours), the work zone (:func:`workzone_json`) and ``rest`` the links'
+    poses at :data:`REST_Q` (every axis at 0: what the Points page's preview shows before a
+    plan)."""
     shapes = link_shapes(robot)
     verts, links, faces, colors = [], [], [], []
     base = 0
@@ -123,6 +127,7 @@ def model_json(robot: RobotConfig) -> dict[str, Any]:
         "mesh": {"vertices": np.round(np.concatenate(verts), DIGITS).tolist(), "vertex_link": links,
                  "faces": np.concatenate(faces).astype(int).tolist(), "face_color": colors},
         "workzone": workzone_json(robot),
+        "rest": {"q": list(REST_Q), "pose": poses_json(np.array([REST_Q]), robot)["poses"][0]},
     }
 
 

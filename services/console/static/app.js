@@ -671,6 +671,7 @@ function renderPreview() {
     if (k >= 0) traces.push({type: "scatter3d", mode: "markers", x: [P.x[k]], y: [P.y[k]], z: [P.z[k]], name: "Point with a problem",
       marker: {size: 11, color: "#c62828", symbol: "circle-open", line: {width: 4, color: "#c62828"}}, hoverinfo: "name"});
   }
+  traces.push(...previewRobotTraces());
   Plotly.react("preview3d", traces, {margin: {l: 0, r: 0, t: 10, b: 0}, scene: scene(P.x, P.y, labels(P.text, P.x, P.y, P.z)), uirevision: "preview",
     legend: {x: 0, y: 1, bgcolor: "rgba(255,255,255,.7)"}, font: {size: 13}}, {responsive: true, displaylogo: false});
 }
@@ -887,6 +888,7 @@ async function loadRobot(tool) {
   if (!r.ok || (tool || null) !== S.robotTool) return;
   S.robot = r.data;
   if (S.page === "trajectory" && S.plan) renderPath3d();
+  if (S.page === "points") renderPreview();
 }
 
 function robotXYZ(pose) {
@@ -915,10 +917,32 @@ function robotPose() {
   return {pose: rp.poses[k], t: rp.t[k], live: false};
 }
 
-function robotTraces() {
+function modelForPlan() {
+  // the robot's model with the plan's tool (asked for when it is not the one loaded); false until it is there
   const tool = (S.plan && S.plan.robot_poses && S.plan.robot_poses.tool) || null;
   if (tool !== (S.robotTool === undefined ? null : S.robotTool)) loadRobot(tool);
-  if (!S.robot) return [];
+  return !!S.robot;
+}
+
+function robotTraces() {
+  // the trajectory page's 3D view: the robot at the live pose or the slider's planned sample
+  if (!modelForPlan()) return [];
+  const at = robotPose();
+  if (at && at.live) S.exec.poseDrawn = S.exec.pose;
+  renderScrub(at);
+  return robotMeshTraces(at);
+}
+
+function previewRobotTraces() {
+  // the Points page's preview: the same robot and work zone, at the plan's pose (as the
+  // trajectory page shows it) or, before a plan, at rest (every axis at 0: GET /api/robot's rest)
+  if (!modelForPlan()) return [];
+  return robotMeshTraces(robotPose() || {pose: S.robot.rest.pose, t: null, live: false});
+}
+
+function robotMeshTraces(at) {
+  // the work zone (its sphere and blocked boxes) and the robot at the link poses at.pose: the
+  // traces of both 3D views, drawn here only
   const z = S.robot.workzone, m = S.robot.mesh;
   const boxes = {vertices: [], faces: []};
   for (const b of z.blocked) {
@@ -926,10 +950,7 @@ function robotTraces() {
     boxes.vertices.push(...b.vertices);
     boxes.faces.push(...b.faces.map(f => f.map(i => i + n)));
   }
-  const at = robotPose();
   const xyz = at && at.pose ? robotXYZ(at.pose) : {x: [], y: [], z: []};
-  if (at && at.live) S.exec.poseDrawn = S.exec.pose;
-  renderScrub(at);
   return [
     meshTrace("Work zone (point E)", z.sphere.vertices, z.sphere.faces, {color: "#2e9e4f", opacity: 0.07, hoverinfo: "skip"}),
     meshTrace("Blocked", boxes.vertices, boxes.faces, {color: "#c62828", opacity: 0.09,

@@ -8,6 +8,7 @@ import csv
 import math
 import time
 
+import numpy as np
 import pytest
 
 from tests.services.console.conftest import EXAMPLE, LIMITS, shot
@@ -382,10 +383,10 @@ def test_the_points_table_is_built_from_the_servers_columns(page, stack):
     assert page.evaluate("Object.keys(window.deltaplanConsole.points[0]).sort()") == sorted(COLUMNS)
 
 
-def robot_bottom(page) -> tuple[float, float, float]:
+def robot_bottom(page, div: str = "path3d") -> tuple[float, float, float]:
     """The centre of the drawn robot's lowest vertices: with the tool axis straight down (q5 = 0)
     the bottom cap of the swivel arm, whose centre is the flange, the TCP (no tool length)."""
-    r = trace_of(page, "path3d", "Robot")
+    r = trace_of(page, div, "Robot")
     zmin = min(r["z"])
     low = [k for k, z in enumerate(r["z"]) if abs(z - zmin) < 1e-6]
     return (sum(r["x"][k] for k in low) / len(low), sum(r["y"][k] for k in low) / len(low), zmin)
@@ -558,3 +559,36 @@ def test_a_session_edits_the_axis_limits_and_a_blends_relative_slow_down(page, s
     page.fill("#set-axis_v_max-1", "")
     plan_and_wait(page, ok=True)
     assert page.inner_text("#axis-limits-err") == ""
+
+
+def test_the_points_preview_draws_the_robot_and_its_work_zone_to_scale(page, stack):
+    """Issue 14, the Points page: its preview draws the same robot and work zone as the
+    trajectory's 3D view (GET /api/robot's mesh and zone, axes to scale), at rest (every axis at
+    0) before a plan and at the plan's start once there is one."""
+    from shared.config import load_robot
+    from shared.kinematics import forward
+    page.wait_for_function("document.getElementById('preview3d').data && document.getElementById('preview3d')"
+                           ".data.some(t => t.name === 'Robot' && t.x.length > 0)")
+    _st, model = stack.get_json("/api/robot")
+    assert page.evaluate("document.getElementById('preview3d').layout.scene.aspectmode") == "data"
+    names = page.evaluate("document.getElementById('preview3d').data.map(t => t.name)")
+    assert {"Points", "Robot", "Work zone (point E)", "Blocked"} <= set(names)
+    assert len(trace_of(page, "preview3d", "Robot")["x"]) == len(model["mesh"]["vertices"])
+    zone = trace_of(page, "preview3d", "Work zone (point E)")
+    sphere = model["workzone"]["sphere"]
+    assert max(zone["z"]) == pytest.approx(sphere["center"][2] + sphere["radius"], abs=1e-6)
+    assert min(zone["z"]) == pytest.approx(sphere["center"][2] - sphere["radius"], abs=1e-6)
+    assert len(trace_of(page, "preview3d", "Blocked")["x"]) == 8 * len(model["workzone"]["blocked"]) > 0
+    # at rest: the flange where forward kinematics puts it with every axis at 0
+    rest = forward(np.zeros((1, 5)), load_robot(None)).tcp[0]
+    assert model["rest"]["q"] == [0.0] * 5
+    assert robot_bottom(page, "preview3d") == pytest.approx(tuple(rest), abs=1e-5)
+    shot(page, "points-robot-rest")
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    page.click("#tab-points")
+    page.wait_for_function("(a) => { const r = document.getElementById('preview3d').data.find(t => t.name === 'Robot');"
+                           " return r && Math.abs(Math.min(...r.z) - a) < 1e-6; }", arg=plan["points"][0]["pos"][2])
+    assert robot_bottom(page, "preview3d") == pytest.approx(tuple(plan["points"][0]["pos"]), abs=1e-5)
+    shot(page, "points-robot-plan")

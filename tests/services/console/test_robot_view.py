@@ -151,3 +151,13 @@ def test_a_plans_tool_is_drawn_and_posed_and_an_unknown_tool_is_the_default():
     tcp = np.asarray(out["poses"])[:, INDEX["tcp"]].reshape(-1, 3, 4)[:, :, 3]
     np.testing.assert_allclose(tcp, forward(JOINTS, probe).tcp, atol=2e-6)   # the probe's TCP
     assert not np.allclose(tcp, forward(JOINTS, ROBOT).tcp, atol=1e-3)
+
+
+def test_the_rest_pose_is_every_axis_at_zero_and_puts_the_tcp_where_fk_does():
+    """What the Points page's preview draws before a plan: the links' poses at q = 0."""
+    model = robot_view.model_json(ROBOT)
+    assert model["rest"]["q"] == [0.0] * 5
+    pose = np.asarray(model["rest"]["pose"])               # L x 12, the rows of [R | p]
+    assert pose.shape == (len(LINK_NAMES), 12)
+    tcp = pose[INDEX["tcp"]].reshape(3, 4)[:, 3]
+    np.testing.assert_allclose(tcp, forward(np.zeros((1, 5)), ROBOT).tcp[0], rtol=0, atol=1e-6)
