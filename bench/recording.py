@@ -1,15 +1,19 @@
 """Size and recorder CPU of one run's recording (no bus: the recorder's writer in process).
 
     python -m bench.recording [--points examples/pick_and_place.csv] [--rate 100] [--repeat 3]
+                              [--channels]
 
 Plans the points (10.3 s for the thesis pick-and-place), then feeds the recorder what a run of
 the stack publishes (:func:`run_messages`: Task, Joint, Report, Status, Execute, Progress at
 ``--rate`` Hz over the run with the planned joints, Trace, Status done) with simulated receive
 times, and closes the file.  Four recorders: raw payloads only without compression and with
 zstd (the floor), every channel without compression, and the recorder as it is (raw, JSON views,
-Foxglove channels, zstd chunks).  Prints the file size
-and the writer's CPU time (``time.process_time`` over ``handle`` and ``close``; median of
-``--repeat``).
+Foxglove channels, zstd chunks), each also with the raw payloads written as received ("wire
+arrays", as before the stored form of :mod:`shared.codec`).  Prints the file size and the
+writer's CPU time (``time.process_time`` over ``handle`` and ``close``; median of
+``--repeat``).  ``--channels``: where the bytes of the recorder's file go, per channel: the
+bytes of its messages as written, and those compressed with zstd as one stream (what chunks
+could do at best), and the file's chunk and index records.
 """
 from __future__ import annotations
 
@@ -80,9 +84,12 @@ def record(folder: Path, messages: list[tuple[str, bytes, int]], robot: RobotCon
     return time.process_time() - cpu
 
 
-def _measure(label: str, messages, robot, repeat: int, *, views: bool, compression) -> None:
-    old = mcap_io.COMPRESSION
+def _measure(label: str, messages, robot, repeat: int, *, views: bool, compression,
+             stored: bool = True) -> None:
+    old, old_stored = mcap_io.COMPRESSION, mcap_io.stored_form
     mcap_io.COMPRESSION = compression
+    if not stored:
+        mcap_io.stored_form = lambda payload: payload      # type: ignore[assignment]
     try:
         sizes, cpus = [], []
         for _ in range(repeat):
@@ -90,9 +97,58 @@ def _measure(label: str, messages, robot, repeat: int, *, views: bool, compressi
                 cpus.append(record(Path(tmp), messages, robot, views=views))
                 sizes.append(sum(p.stat().st_size for p in Path(tmp).rglob("*.mcap")))
     finally:
-        mcap_io.COMPRESSION = old
-    print(f"{label:<52} {sizes[0] / 1e6:8.2f} MB {statistics.median(cpus):8.2f} s CPU "
+        mcap_io.COMPRESSION, mcap_io.stored_form = old, old_stored   # type: ignore[assignment]
+    print(f"{label:<64} {sizes[0] / 1e6:8.2f} MB {statistics.median(cpus):8.2f} s CPU "
           f"(min {min(cpus):.2f})")
+
+
+def channel_sizes(path: Path) -> tuple[dict[str, tuple[int, int, int]], dict[str, int]]:
+    """Where the bytes of the file ``path`` go: per topic (messages, bytes as written, bytes of
+    them zstd-compressed (level 3) as one stream), and the file's own records: ``chunks`` (the
+    compressed chunk data), ``chunk headers``, ``message indexes``, ``chunk indexes``."""
+    import io
+
+    import zstandard
+    from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex
+    from mcap.stream_reader import StreamReader
+    data = path.read_bytes()
+    by: dict[str, list[bytes]] = {}
+    records = {"chunks": 0, "chunk headers": 0, "message indexes": 0, "chunk indexes": 0}
+    topics: dict[int, str] = {}
+    for rec in StreamReader(io.BytesIO(data), emit_chunks=True).records:
+        if isinstance(rec, Chunk):
+            records["chunks"] += len(rec.data)
+            records["chunk headers"] += 9 + 8 * 4 + 4 + 4 + len(rec.compression) + 8
+        elif isinstance(rec, MessageIndex):
+            records["message indexes"] += 9 + 2 + 4 + 16 * len(rec.records)
+        elif isinstance(rec, ChunkIndex):
+            records["chunk indexes"] += 9 + 8 * 5 + 4 + 10 * len(rec.message_index_offsets) + 4 \
+                + len(rec.compression) + 16
+    for rec in StreamReader(io.BytesIO(data)).records:        # the chunks opened
+        if isinstance(rec, Channel):
+            topics[rec.id] = rec.topic
+        elif isinstance(rec, Message):
+            by.setdefault(topics.get(rec.channel_id, str(rec.channel_id)), []).append(rec.data)
+    z = zstandard.ZstdCompressor(level=3)
+    out = {t: (len(v), sum(map(len, v)), len(z.compress(b"".join(v)))) for t, v in by.items()}
+    return out, records
+
+
+def print_channels(messages, robot) -> None:
+    """The :func:`channel_sizes` of the recorder's file of ``messages``, largest first."""
+    with tempfile.TemporaryDirectory() as tmp:
+        record(Path(tmp), messages, robot)
+        [path] = Path(tmp).rglob("*.mcap")
+        per, records = channel_sizes(path)
+        size = path.stat().st_size
+    print(f"\n{'channel':<44} {'messages':>8} {'written':>10} {'zstd alone':>11}")
+    for topic, (n, raw, packed) in sorted(per.items(), key=lambda kv: -kv[1][2]):
+        name = topic if len(topic) <= 44 else "..." + topic[-41:]
+        print(f"{name:<44} {n:8d} {raw / 1e6:7.3f} MB {packed / 1e6:8.3f} MB")
+    print(f"{'sum':<44} {sum(n for n, _r, _p in per.values()):8d} "
+          f"{sum(r for _n, r, _p in per.values()) / 1e6:7.3f} MB "
+          f"{sum(p for _n, _r, p in per.values()) / 1e6:8.3f} MB")
+    print(f"file {size / 1e6:.3f} MB: " + ", ".join(f"{k} {v / 1e6:.3f} MB" for k, v in records.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=Path, default=ROOT / "examples" / "pick_and_place.csv")
     ap.add_argument("--rate", type=float, default=100.0, help="progress messages per second")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--channels", action="store_true",
+                    help="also print where the bytes of the file go, per channel")
     args = ap.parse_args(argv)
     robot = load_robot()
     run = keys.new_run_id()
@@ -109,11 +167,17 @@ def main(argv: list[str] | None = None) -> int:
           f"raw payloads {sum(len(p) for _k, p, _t in msgs) / 1e6:.2f} MB")
     none, zstd = mcap_io.CompressionType.NONE, mcap_io.CompressionType.ZSTD
     _measure("raw payloads only, uncompressed", msgs, robot, args.repeat, views=False, compression=none)
+    _measure("raw payloads only, zstd, wire arrays", msgs, robot, args.repeat, views=False,
+             compression=zstd, stored=False)
     _measure("raw payloads only, zstd", msgs, robot, args.repeat, views=False, compression=zstd)
     _measure("raw + JSON views + Foxglove channels, uncompressed", msgs, robot, args.repeat, views=True,
              compression=none)
+    _measure("raw + JSON views + Foxglove channels, zstd, wire arrays", msgs, robot, args.repeat,
+             views=True, compression=zstd, stored=False)
     _measure("raw + JSON views + Foxglove channels, zstd (now)", msgs, robot, args.repeat, views=True,
              compression=zstd)
+    if args.channels:
+        print_channels(msgs, robot)
     return 0
 
 
