@@ -77,6 +77,9 @@ ARRAY_KEYS = frozenset({"dtype", "shape", "data"})
 EXT_ARRAY_V1 = 1
 #: arrays with less data than this [bytes] stay wire maps in the stored form
 STORED_MIN_BYTES = 1024
+#: payloads longer than this [bytes] are stored as received (bounds the recorder's memory:
+#: :func:`stored_form` holds about four times the payload; a 1 ms plan of 58 s is 16 MiB)
+STORED_MAX_BYTES = 16 * 1024 * 1024
 
 
 class DecodeError(DeltaplanError):
@@ -436,16 +439,21 @@ def _order(cols: np.ndarray) -> int:
 
 
 def _ext_of_array(arr: np.ndarray) -> bytes:
-    """The :data:`EXT_ARRAY_V1` data of a C-contiguous little-endian array of an allowed dtype."""
+    """The :data:`EXT_ARRAY_V1` data of a C-contiguous little-endian array of an allowed dtype
+    (at most three arrays of its size alive at once, the body included)."""
     size = arr.dtype.itemsize
     shape = [int(s) for s in arr.shape]
     n, m = _columns(arr.size, shape)
     cols = arr.reshape(n, m).view(f"<u{size}").T              # (M, N): column by column
     order = _order(cols)
-    codes = np.ascontiguousarray(cols)
+    codes = np.array(cols, order="C")                          # a copy: worked in place
     for _ in range(order):
         codes = _difference(codes)                            # unsigned: modulo 2 ** bits
-    codes = _zigzag(codes)
+    signed = codes.view(f"<i{size}")
+    sign = signed >> (8 * size - 1)                           # zigzag, in place
+    signed <<= 1
+    signed ^= sign
+    del sign
     body = codes.reshape(-1).view(np.uint8).reshape(-1, size).T.tobytes()   # byte-shuffled
     head = _EXT_HEAD.pack(arr.dtype.str.encode("ascii"), order, len(shape))
     return head + b"".join(_DIM.pack(s) for s in shape) + body
@@ -484,50 +492,62 @@ def _array_map_of_ext(data: bytes, limits: Limits) -> dict[str, Any]:
     return {"dtype": dt, "shape": shape, "data": cols.T.tobytes()}
 
 
-def _to_stored(value: Any) -> tuple[Any, int]:
-    """``value`` with its long array maps as ext values, and how many were replaced."""
+_MAP_ORDER = ["dtype", "shape", "data"]      # the key order array_to_map writes
+
+
+def _to_stored(value: Any, limits: Limits) -> int:
+    """Replace, in place, the long array maps inside ``value`` (a dict or list) by ext values
+    that give back their exact wire bytes; how many were replaced.  Each replaced array's data
+    is let go at once, so the payload's arrays are never held twice."""
     import msgpack  # see pack
-    if is_array_map(value):
-        try:
-            arr = array_from_map(value, "")
-        except DecodeError:
-            return value, 0                                     # left as received
-        if arr.nbytes < STORED_MIN_BYTES:
-            return value, 0
-        return msgpack.ExtType(EXT_ARRAY_V1, _ext_of_array(arr)), 1
-    if isinstance(value, dict):
-        out, n = {}, 0
-        for k, v in value.items():
-            out[k], m = _to_stored(v)
-            n += m
-        return out, n
-    if isinstance(value, list):
-        items = [_to_stored(v) for v in value]
-        return [v for v, _m in items], sum(m for _v, m in items)
-    return value, 0
+    n = 0
+    items = value.items() if isinstance(value, dict) else enumerate(value)
+    for k, v in list(items):
+        if is_array_map(v):
+            if list(v) != _MAP_ORDER:                   # another encoder's key order: as received
+                continue
+            try:
+                arr = array_from_map(v, "", limits=limits)
+            except DecodeError:
+                continue                                # left as received
+            if arr.nbytes < STORED_MIN_BYTES:
+                continue
+            ext = _ext_of_array(arr)
+            if _array_map_of_ext(ext, limits) != v:     # dtype, shape and data as they came
+                continue
+            value[k] = msgpack.ExtType(EXT_ARRAY_V1, ext)
+            n += 1
+        elif isinstance(v, (dict, list)):
+            n += _to_stored(v, limits)
+    return n
 
 
 def stored_form(payload: bytes, limits: Limits = DEFAULT_LIMITS) -> bytes:
     """The stored form of a wire payload (module docstring): its long arrays as
-    :data:`EXT_ARRAY_V1` values.  ``payload`` itself when it has none, does not decode, or
-    would not come back bit for bit from :func:`wire_form` (a sender's msgpack other than
-    this codec's)."""
+    :data:`EXT_ARRAY_V1` values, from which :func:`wire_form` gives back ``payload`` bit for
+    bit.  ``payload`` itself when it has none, does not decode, is not this codec's msgpack
+    (packing what it decodes to would not give it back: another sender's float32, key order
+    ...) or is longer than :data:`STORED_MAX_BYTES`.  Memory: about four times the payload at
+    its peak (its decoded values, the msgpack packer's buffers, the stored bytes) besides the
+    payload itself."""
     import msgpack  # see pack
-    if len(payload) < STORED_MIN_BYTES:
+    if not STORED_MIN_BYTES <= len(payload) <= STORED_MAX_BYTES:
         return payload
     try:
         value = unpack(payload, limits)
     except DecodeError:
         return payload
-    value, n = _to_stored(value)
-    if not n:
+    if not isinstance(value, (dict, list)):
         return payload
-    out = msgpack.packb(value, use_bin_type=True)
-    try:
-        same = wire_form(out, limits) == payload
-    except DecodeError:
-        same = False
-    return out if same else payload
+    packer = msgpack.Packer(use_bin_type=True, autoreset=False)
+    packer.pack(value)
+    same = packer.getbuffer() == memoryview(payload)     # compared without a copy
+    del packer
+    if not same:
+        return payload
+    if not _to_stored(value, limits):
+        return payload
+    return msgpack.packb(value, use_bin_type=True)
 
 
 def wire_form(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIMITS) -> bytes:

@@ -326,3 +326,30 @@ def test_a_mutated_stored_payload_raises_only_decode_error(noise, pos):
                 array_from_map(v, "v")
     except DecodeError:
         pass
+
+
+def test_another_key_order_or_a_payload_over_the_bound_is_kept_as_received(monkeypatch):
+    arr = np.arange(1000.0)
+    other = msgpack.packb({"a": {"shape": [1000], "dtype": "<f8", "data": arr.tobytes()}})
+    assert stored_form(other) is other                 # re-packed it would be dtype, shape, data
+    payload = pack({"a": arr})
+    assert stored_form(payload) != payload
+    import shared.codec as codec
+    monkeypatch.setattr(codec, "STORED_MAX_BYTES", len(payload) - 1)
+    assert stored_form(payload) is payload
+
+
+def test_the_stored_form_holds_at_most_five_times_the_payload():
+    """A 3 MB payload of five long float64 arrays (a plan's size): tracemalloc's peak while it
+    is stored, the payload itself not counted."""
+    t = np.arange(75_000) * 1e-3
+    payload = pack({f"a{k}": np.sin(t * (k + 1)) for k in range(5)})
+    assert 2.9e6 < len(payload) < 3.1e6
+    tracemalloc.start()
+    try:
+        stored = stored_form(payload)
+        _cur, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert stored != payload and wire_form(stored) == payload
+    assert peak <= 5 * len(payload)
