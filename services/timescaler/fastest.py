@@ -61,6 +61,9 @@ _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
 #: table intervals per knot interval for the inverse s(t)
 _TABLE = 24
+#: the blend NLP starts with the rows whose g (1 - quantity / limit) is below this; rows that
+#: end up broken are added from those below it too (``_BlendProblem.solve``)
+SCREEN = 0.6
 
 
 # --------------------------------------------------------------------------- BLAS threads
@@ -257,9 +260,16 @@ class _Path:
     #: (N - 1, 24): data[i + 1] - data[i], the step of the linear interpolation of every column
     #: (made once; the local checks interpolate thousands of samples per candidate law)
     step: np.ndarray = field(init=False, repr=False)
+    #: (first column, last + 1) -> contiguous copies of those columns of ``data`` and ``step``
+    #: (the local checks gather them by row: ``np.take`` of a contiguous block is twice as fast
+    #: as fancy-indexing a column slice, and gives the same values)
+    blocks: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.step = self.data[1:] - self.data[:-1]
+        self.blocks = {ab: (np.ascontiguousarray(self.data[:, ab[0]:ab[1]]),
+                            np.ascontiguousarray(self.step[:, ab[0]:ab[1]]))
+                       for ab in ((0, 9), (9, 14), (14, 19), (19, 24))}
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
@@ -319,7 +329,8 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
 
     def cols(a: int, b: int) -> np.ndarray:
         # lo + (hi - lo) w with hi - lo the path's step (the same subtraction, made once)
-        return path.data[i, a:b] + path.step[i, a:b] * w
+        lo, step = path.blocks[(a, b)]
+        return np.take(lo, i, axis=0) + np.take(step, i, axis=0) * w
 
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
@@ -386,9 +397,37 @@ def _law_samples(law: Any, cycle: float) -> np.ndarray:
 
 
 def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True,
-               stop: float = math.inf) -> float:
-    s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+               stop: float = math.inf, memo: dict | None = None) -> float:
+    """:func:`_ratio` over the law's local samples (:func:`_law_samples`); with a ``memo`` (a
+    plan's), a law already evaluated at this cycle is not evaluated again (the same law object:
+    see :func:`_speed_spline`)."""
+    key = ("samples", id(law), cycle)
+    if memo is not None and key in memo:
+        s, sd, sdd, sddd = memo[key][1]
+    else:
+        s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+        if memo is not None:
+            memo[key] = (law, (s, sd, sdd, sddd))     # the law kept with it: its id stays its own
     return _ratio(path, lim, s, sd, sdd, sddd, tcp, stop)
+
+
+def _speed_spline(length: float, coefficients: np.ndarray, memo: dict | None) -> SpeedSplineLaw:
+    """``SpeedSplineLaw(length, coefficients)``; with a ``memo`` (a plan's), one object for equal
+    length and coefficients (bit for bit), which is what a new one would compute (the congruent
+    blends of a cuboid get equal coefficients from the NLP's memo).  Raises ValueError as the
+    law does."""
+    if memo is None:
+        return SpeedSplineLaw(length, coefficients)
+    key = ("spline", float(length), np.asarray(coefficients, dtype=float).tobytes())
+    if key not in memo:
+        try:
+            memo[key] = SpeedSplineLaw(length, coefficients)
+        except ValueError as e:
+            memo[key] = e
+    got = memo[key]
+    if isinstance(got, ValueError):
+        raise got
+    return got
 
 
 # --------------------------------------------------------------------------- S-curve limits
@@ -546,8 +585,10 @@ class _BlendProblem:
     def __init__(self, path: _Path, lim: _Limits, length: float, u: float, m_fixed: float | None,
                  knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None,
                  c_ends: tuple[float, ...] | None = None, breaks: Any = None,
-                 v_ref: float | None = None) -> None:
+                 v_ref: float | None = None, memo: dict | None = None) -> None:
         self.path, self.lim, self.L, self.u, self.m_fixed = path, lim, length, u, m_fixed
+        #: solves already made in this plan, by their inputs' exact bytes (see :meth:`solve`)
+        self.memo = memo
         self.m_cap = m_cap
         K = knots
         self.K = K
@@ -737,12 +778,40 @@ class _BlendProblem:
             b[0] = (0.02, u_cap / self.v_ref)
         return b
 
+    def inputs(self, w0: np.ndarray, u_cap: float | None, maxiter: int) -> tuple:
+        """Everything :meth:`solve` reads, as exact bytes and numbers: the basis rows, the
+        quadrature, the fixed coefficients, the path data of the rows that enter the NLP (the
+        TCP's Gram columns on the grid, the joint derivatives only at the joint rows that can
+        bind), the limits, the scale, the bounds, the start and the iteration cap.  Two problems
+        with equal inputs run the same floating-point operations (SLSQP and BLAS on one thread
+        are deterministic), so their results are equal bit for bit: the congruent blends of a
+        cuboid at the thesis limits, whose joint rows cannot bind, are one solve."""
+        lim = self.lim
+        arrays = [self.B0, self.B1, self.B2, self.Bq, self.wq, self.E, self.c_fixed, self.Bmid, self.G,
+                  lim.jv, lim.ja, lim.jj, np.asarray(w0, dtype=float)]
+        for ii, aa in self._pairs:
+            arrays += [ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa]]
+        scalars = (self.v_ref, self.v_hi, self.scale, lim.v, lim.a, lim.j, self.m_fixed, self.m_cap,
+                   self.u_free, self.u if u_cap is None else u_cap, maxiter, SCREEN)
+        return tuple((a.dtype.str, a.shape, a.tobytes()) for a in map(np.ascontiguousarray, arrays)) + scalars
+
     def solve(self, w0: np.ndarray, u_cap: float | None = None, maxiter: int = 60) -> np.ndarray:
-        """SLSQP on the rows near their limit (g < 0.6) at the start; rows that end up broken
-        are added and the solve repeated (SLSQP's cost grows with the rows)."""
+        """SLSQP on the rows near their limit (g < SCREEN) at the start; rows that end up broken
+        are added and the solve repeated (SLSQP's cost grows with the rows).  With a ``memo``, a
+        solve whose inputs (:meth:`inputs`) were solved before in the plan returns that result
+        (the same bits) without running SLSQP again."""
+        if self.memo is None:
+            return self._solve(w0, u_cap, maxiter)
+        key = self.inputs(w0, u_cap, maxiter)
+        if key not in self.memo:
+            self.memo[key] = (self._solve(w0, u_cap, maxiter), self.result)
+        w, self.result = self.memo[key]
+        return w.copy()
+
+    def _solve(self, w0: np.ndarray, u_cap: float | None, maxiter: int) -> np.ndarray:
         w = np.asarray(w0, dtype=float)
         g, _ = self.constraints(w, jacobian=False)
-        active = g < 0.6
+        active = g < SCREEN
         cache: dict = {}
 
         def cons(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -773,7 +842,7 @@ class _BlendProblem:
                                constraints=constraints, options={"maxiter": maxiter, "ftol": 1e-10})
             w = np.clip(np.asarray(res.x), [b[0] for b in bounds], [b[1] for b in bounds])
             g, _ = self.constraints(w, jacobian=False)
-            add = (g < 0.6) & ~active
+            add = (g < SCREEN) & ~active
             if not (add & (g < 0.0)).any():
                 break
             active |= add
@@ -876,15 +945,17 @@ def _constant_cap(path: _Path, lim: _Limits) -> float:
 
 def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
                 cycle: float, knots: int | None = None, u_free: bool = False,
-                m_cap: float | None = None) -> SpeedSplineLaw | None:
+                m_cap: float | None = None, memo: dict | None = None) -> SpeedSplineLaw | None:
     """The speed B-spline of least time from the NLP (started at constant speed u; with
     ``u_free`` the end speed is a variable up to u), checked on the law's samples; the grid
     limits are tightened and the NLP re-run when a peak between the grid points breaks the
     margin.  None when no feasible spline is found."""
     target = 1.0 - MARGIN
-    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap)
+    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap,
+                         memo=memo)
     if knots is None and (prob.rows1.any() or prob.rows2.any() or prob.rows3.any()):
-        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap)
+        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap,
+                             memo=memo)
     if any(lo > hi for lo, hi in prob.bounds(u)):
         return None  # the feasible speeds are below the NLP's floor of 2 % of v_ref: no spline
     start = u if m_fixed is None else min(u, m_fixed)
@@ -892,14 +963,14 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
     for _ in range(4):
         w = prob.solve(w0, u_cap=u)
         try:
-            law = SpeedSplineLaw(seg.length, prob.coefficients(w))
+            law = _speed_spline(seg.length, prob.coefficients(w), memo)
         except ValueError:
             return None
         if m_fixed is not None and abs(law.v_mid - m_fixed) > 1e-9 * max(m_fixed, 1e-9):
             return None
         if m_cap is not None and law.v_mid > m_cap * (1.0 + 1e-9):
             return None
-        r = _law_ratio(path, lim, law, cycle)
+        r = _law_ratio(path, lim, law, cycle, memo=memo)
         if r <= target:
             return law
         if r > 1.2:                          # the NLP failed, not a peak between grid points
@@ -939,7 +1010,7 @@ ARC_RAMP = 0.25
 
 def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCurve,
                 knots: int = ARC_KNOTS, grade: float = ARC_GRADE, jerk: float | None = None,
-                tau: float | None = None) -> ArcSplineLaw | None:
+                tau: float | None = None, memo: dict | None = None) -> ArcSplineLaw | None:
     """A rest-to-rest arc law faster than the fitted S-curve ``base`` where the normal parts
     bind: the start of ``base``'s own first jerk phase from rest (ARC_RAMP of it: feasible, as
     it is the S-curve's), then the
@@ -959,7 +1030,7 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     ends = _arc_ends(length, knots, grade, j, tau)
     shifted = replace(path, s=path.s - s_e)
     prob = _BlendProblem(shifted, lim, length, v_e, None, knots=knots, per=ARC_PER, c_ends=ends, breaks=br,
-                         v_ref=max(base.v_lim, v_e))
+                         v_ref=max(base.v_lim, v_e), memo=memo)
     if any(lo > hi for lo, hi in prob.bounds(v_e)):
         return None
     t_b = np.linspace(0.0, base.duration, 2001)
@@ -982,6 +1053,17 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
         prob.scale *= (target / r) * (1.0 - 2e-4)
         w0 = w
     return None
+
+
+#: whether a plan's NLP solves and speed splines are shared by equal inputs (``_memo``); off,
+#: every blend is solved on its own (the reference the tests compare with, bit for bit)
+REUSE = True
+
+
+def _memo(cache: dict) -> dict | None:
+    """The plan's memo of NLP solves and speed splines (in ``cache``, so it lives as long as one
+    ``choose``), or None with :data:`REUSE` off."""
+    return cache.setdefault("nlp", {}) if REUSE else None
 
 
 def _highest_entry_quintic(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
@@ -1019,7 +1101,8 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
         # the entry speed u_cap or, when neither is feasible there, the highest lower one
         law = _quintic_best(seg, path, lim, u_cap, None, cycle, m_cap) if u_cap + m_cap > 0 else None
         if (law is None or law.v_mid < m_cap * (1.0 - 1e-9)) and seg.geometry is not None and u_cap > 0:
-            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap)
+            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap,
+                                 memo=_memo(cache))
             if spline is not None and (law is None or spline.duration < law.duration):
                 law = spline
         if law is None and not u_fixed:
@@ -1036,7 +1119,8 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     if (law is None or (not at_limit and m_fixed is None)) and seg.geometry is not None and u_cap > 0:
         # below the speed limit the blend may speed up in its middle: the spline can be faster
         # than the constant speed
-        spline = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=not u_fixed)
+        spline = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=not u_fixed,
+                             memo=_memo(cache))
         if spline is not None and (law is None or spline.duration < law.duration):
             law = spline
     if law is None:
@@ -1095,7 +1179,8 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             if key in cache:
                 spline = cache[key]
             elif fit[0].v < lim.v * (1.0 - 1e-6) or fit[0].a < lim.a * (1.0 - 1e-6):
-                spline = cache[key] = _arc_spline(seg, paths[k], lim, cycle, fit[1])
+                spline = cache[key] = _arc_spline(seg, paths[k], lim, cycle, fit[1],
+                                                  memo=_memo(cache))
             else:
                 spline = None
             if spline is not None and spline.duration < fit[1].duration:

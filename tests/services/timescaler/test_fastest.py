@@ -277,3 +277,44 @@ def test_the_local_check_with_a_stop_decides_as_the_full_check():
                         above += 1
                     checked += 1
     assert checked > 0 and above > 0
+
+
+# --------------------------------------------------------------------------- the plan's NLP memo
+def _chosen(text: str, settings: PlanSettings, reuse: bool, monkeypatch) -> tuple[dict, int]:
+    """The chosen laws' samples of a plan with fastest.REUSE on or off, and how many NLP solves
+    ran SLSQP."""
+    from services.timescaler import fastest
+    runs = []
+    inner = fastest._BlendProblem._solve
+
+    def counted(self, *a):
+        runs.append(1)
+        return inner(self, *a)
+
+    monkeypatch.setattr(fastest, "REUSE", reuse)
+    monkeypatch.setattr(fastest._BlendProblem, "_solve", counted)
+    plan = build_segments(parse_points(text, "memo.csv"), settings, ROBOT)
+    choice = choose(plan, ROBOT, check, capped=True)
+    out = {k: np.vstack(law.evaluate(np.linspace(0.0, law.duration, 777))) for k, law in choice.laws.items()}
+    out["t"] = np.array([choice.task.t[-1]])
+    out["v"] = np.array([s.v_start for s in choice.plan.segments] + [s.v_mid or 0.0 for s in choice.plan.segments])
+    return out, len(runs)
+
+
+@pytest.mark.parametrize("name, settings", [("cuboid_small.csv", THESIS), ("cuboid_large.csv", THESIS),
+                                            ("adept_cycle.csv", PlanSettings())])
+def test_the_nlp_memo_gives_the_plan_without_it_bit_for_bit(name, settings, monkeypatch):
+    """fastest.REUSE: a solve (or a speed spline) whose inputs are equal bit for bit to one made
+    before in the plan is not made again; every law, speed and the duration equal those of the
+    plan with every blend solved on its own, bit for bit.  The seven congruent blends of a cuboid
+    at the thesis limits (joint rows that cannot bind) are one solve each time they are asked."""
+    text = blank_speeds(Path(example(name)).read_text())
+    ref, ref_runs = _chosen(text, settings, False, monkeypatch)
+    got, runs = _chosen(text, settings, True, monkeypatch)
+    assert ref.keys() == got.keys()
+    for k in ref:
+        assert np.array_equal(ref[k], got[k]), k
+    if name.startswith("cuboid"):
+        assert runs * 7 == ref_runs        # seven blends, one set of solves
+    else:
+        assert runs == ref_runs            # the Adept blends differ at the arms: nothing shared
