@@ -665,12 +665,13 @@ class _BlendProblem:
         T = float((self.wq / v).sum())
         return T, -(self.wq / v ** 2) @ self.BqE
 
-    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[np.ndarray, ...]]:
+    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[Any, ...]]:
         """The rows asked for, block by block (TCP acceleration and jerk over the grid, then each
-        joint order's one-sided pairs + and -, over its rows that can bind), from a mask over all
-        the rows (None: every row), with what the rows need that does not change with the
-        iterate gathered once: (grid indices, then the path data and the basis rows B0E, B1E,
-        B2E of those indices); cached for the last mask (SLSQP asks with one mask many times)."""
+        joint order's one-sided pairs - and + over its rows that can bind, as one block: the -
+        rows first, their count last), from a mask over all the rows (None: every row), with
+        what the rows need that does not change with the iterate gathered once: (grid indices,
+        then the path data and the basis rows B0E, B1E, B2E of those indices); cached for the
+        last mask (SLSQP asks with one mask many times)."""
         key = None if active is None else active.tobytes()
         if self._blocks is not None and self._blocks[0] == key:
             return self._blocks[1]
@@ -685,12 +686,14 @@ class _BlendProblem:
             picks = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
         G, B0, B1, B2 = self.G, self.B0E, self.B1E, self.B2E
         ia, ij = picks[0], picks[1]
-        out: list[tuple[np.ndarray, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
-                                             (ij, G[ij], B0[ij], B1[ij], B2[ij])]
+        out: list[tuple[Any, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
+                                      (ij, G[ij], B0[ij], B1[ij], B2[ij])]
         for n, (ii_all, aa_all) in enumerate(self._pairs):
-            for pick in (picks[2 + 2 * n], picks[3 + 2 * n]):
-                ii, aa = ii_all[pick], aa_all[pick]
-                out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii]))
+            minus, plus = picks[2 + 2 * n], picks[3 + 2 * n]
+            ii = np.concatenate([ii_all[minus], ii_all[plus]])
+            aa = np.concatenate([aa_all[minus], aa_all[plus]])
+            out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii],
+                        minus.size))
         self._blocks = (key, out)
         return out
 
@@ -698,35 +701,44 @@ class _BlendProblem:
                     jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """g(w) >= 0 and its Jacobian (rows x variables); with ``active`` (a mask over all the
         rows) only those rows, in their order (the same values as the full rows' subset: every
-        row is computed by the same elementwise operations); without ``jacobian`` None for it."""
+        row is computed by the same elementwise operations); without ``jacobian`` None for it.
+        The rows are written into one array (and the Jacobian into one matrix) block by block,
+        the Jacobian's sums in place: the same operations in the same order as summing
+        temporaries, so the same bits."""
         c = self.coefficients(w)
         x, y, z = self.B0 @ c, self.B1 @ c, self.B2 @ c
         lim = self.lim
         sc = self.scale
         blocks = self._row_blocks(active)
-        out: list[np.ndarray] = []
-        jac: list[np.ndarray] = []
+        rows = sum(int(b[0].size) for b in blocks)
+        g = np.empty(rows)
+        J = np.empty((rows, self.size)) if jacobian else None
         # TCP acceleration |d2 x^2 + d1 x y| <= a and jerk |alpha d3 + beta d2 + gamma d1| <= j
         # as norms (squares grow too fast for SLSQP's linearisation)
         ia, k2, c12, B0a, B1a = blocks[0]
+        r0, r1 = 0, ia.size
         xa, ya = x[ia], y[ia]
         acc2 = k2 * xa ** 4 + xa * xa * ya * ya + 2 * c12 * xa ** 3 * ya
         an = np.sqrt(np.maximum(acc2, 1e-30))
-        out.append(1.0 - an / (lim.a * sc))
-        if jacobian:
+        g[r0:r1] = 1.0 - an / (lim.a * sc)
+        if J is not None:
             dax = 4 * k2 * xa ** 3 + 2 * xa * ya * ya + 6 * c12 * xa * xa * ya
             day = 2 * xa * xa * ya + 2 * c12 * xa ** 3
             fa = 0.5 / (an * lim.a * sc)
-            jac.append(-((fa * dax)[:, None] * B0a + (fa * day)[:, None] * B1a))
+            Jb = J[r0:r1]
+            np.multiply((fa * dax)[:, None], B0a, out=Jb)
+            Jb += (fa * day)[:, None] * B1a
+            np.negative(Jb, out=Jb)
         ij, Gj, B0j, B1j, B2j = blocks[1]
+        r0, r1 = r1, r1 + ij.size
         xj, yj, zj = x[ij], y[ij], z[ij]
         al, be, ga = xj ** 3, 3 * xj * xj * yj, xj * yj * yj + xj * xj * zj
         g11, g22, g33, g12, g13, g23 = Gj[:, 0], Gj[:, 1], Gj[:, 2], Gj[:, 3], Gj[:, 4], Gj[:, 5]
         j2 = (al * al * g33 + be * be * g22 + ga * ga * g11 + 2 * al * be * g23 + 2 * al * ga * g13
               + 2 * be * ga * g12)
         jn = np.sqrt(np.maximum(j2, 1e-30))
-        out.append(1.0 - jn / (lim.j * sc))
-        if jacobian:
+        g[r0:r1] = 1.0 - jn / (lim.j * sc)
+        if J is not None:
             dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
             dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
             dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
@@ -734,35 +746,47 @@ class _BlendProblem:
             djy = dbe * 3 * xj * xj + dga * 2 * xj * yj
             djz = dga * xj * xj
             fj = 0.5 / (jn * lim.j * sc)
-            jac.append(-((fj * djx)[:, None] * B0j + (fj * djy)[:, None] * B1j + (fj * djz)[:, None] * B2j))
-        # joints (only the rows that can bind), one-sided pairs
+            Jb = J[r0:r1]
+            np.multiply((fj * djx)[:, None], B0j, out=Jb)
+            Jb += (fj * djy)[:, None] * B1j
+            Jb += (fj * djz)[:, None] * B2j
+            np.negative(Jb, out=Jb)
+        # joints (only the rows that can bind), one-sided pairs: g = 1 - f / L on the - rows,
+        # 1 + f / L on the + rows, the Jacobian -df / L and df / L ((-a) / b is -(a / b))
         for n, order in enumerate(self._orders):
-            if self._pairs[n][0].size == 0:
+            ii, aa, a_, b_, c_, B0i, B1i, B2i, k_minus = blocks[2 + n]
+            if ii.size == 0:
                 continue
+            r0, r1 = r1, r1 + ii.size
             lim_ax = (lim.jv, lim.ja * sc ** 2, lim.jj * sc ** 3)[order - 1]
-            for sign, block in ((-1.0, blocks[2 + 2 * n]), (1.0, blocks[3 + 2 * n])):
-                ii, aa, a_, b_, c_, B0i, B1i, B2i = block
-                xs, ys, zs = x[ii], y[ii], z[ii]
-                L = lim_ax[aa]
-                if order == 1:
-                    f = a_ * xs
-                elif order == 2:
-                    f = a_ * xs * ys + b_ * xs * xs
-                else:
-                    f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
-                out.append(1.0 - f / L if sign < 0 else 1.0 + f / L)
-                if not jacobian:
-                    continue
-                if order == 1:
-                    df = a_[:, None] * B0i
-                elif order == 2:
-                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0i + (a_ * xs)[:, None] * B1i
-                else:
-                    fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
-                    fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
-                    df = fx[:, None] * B0i + fy[:, None] * B1i + (a_ * xs * xs)[:, None] * B2i
-                jac.append(-df / L[:, None] if sign < 0 else df / L[:, None])
-        return np.concatenate(out), (np.vstack(jac) if jacobian else None)
+            xs, ys, zs = x[ii], y[ii], z[ii]
+            L = lim_ax[aa]
+            if order == 1:
+                f = a_ * xs
+            elif order == 2:
+                f = a_ * xs * ys + b_ * xs * xs
+            else:
+                f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
+            q = f / L
+            g[r0:r0 + k_minus] = 1.0 - q[:k_minus]
+            g[r0 + k_minus:r1] = 1.0 + q[k_minus:]
+            if J is None:
+                continue
+            Jb = J[r0:r1]
+            if order == 1:
+                np.multiply(a_[:, None], B0i, out=Jb)
+            elif order == 2:
+                np.multiply((a_ * ys + 2 * b_ * xs)[:, None], B0i, out=Jb)
+                Jb += (a_ * xs)[:, None] * B1i
+            else:
+                fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
+                fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
+                np.multiply(fx[:, None], B0i, out=Jb)
+                Jb += fy[:, None] * B1i
+                Jb += (a_ * xs * xs)[:, None] * B2i
+            np.divide(Jb, L[:, None], out=Jb)
+            np.negative(Jb[:k_minus], out=Jb[:k_minus])
+        return g, J
 
     def bounds(self, u_cap: float) -> list[tuple[float, float]]:
         hi = self.v_hi / self.v_ref
