@@ -46,6 +46,8 @@ from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
+from services.timescaler.slsqp import Result, minimize_slsqp
+from services.timescaler.slsqp import direct as slsqp_direct
 
 __all__ = ["KNOTS", "MARGIN", "ArcSplineLaw", "Choice", "SpeedSplineLaw", "choose"]
 
@@ -650,7 +652,7 @@ class _BlendProblem:
         self._pairs = [np.nonzero(r) for r in (self.rows1, self.rows2, self.rows3)]
         self._blocks: tuple[bytes | None, list[tuple[np.ndarray, ...]]] | None = None
         self.scale = 1.0
-        self.result = None
+        self.result: Result | None = None
 
     @property
     def size(self) -> int:
@@ -845,25 +847,24 @@ class _BlendProblem:
                 cache[key] = self.constraints(x, active)
             return cache[key]
 
-        constraints = [{"type": "ineq", "fun": lambda x: cons(x)[0], "jac": lambda x: cons(x)[1]}]
+        eq = extra = None
+        bm = self.Bmid @ self.E
+        rest = float(self.Bmid @ self.c_fixed)
         if self.m_fixed is not None:
-            bm = self.Bmid @ self.E
-            rest = float(self.Bmid @ self.c_fixed)
-            constraints.append({"type": "eq",
-                                "fun": lambda x: np.array([bm @ x + rest / self.v_ref - self.m_fixed / self.v_ref]),
-                                "jac": lambda x: bm[None, :]})
+            m_fixed = self.m_fixed
+
+            def eq(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                return np.array([bm @ x + rest / self.v_ref - m_fixed / self.v_ref]), bm[None, :]
         if self.m_cap is not None:        # the middle at most the given v_blend
-            bm = self.Bmid @ self.E
-            rest = float(self.Bmid @ self.c_fixed)
-            constraints.append({"type": "ineq",
-                                "fun": lambda x: np.array([self.m_cap / self.v_ref - rest / self.v_ref - bm @ x]),
-                                "jac": lambda x: -bm[None, :]})
+            m_cap = self.m_cap
+
+            def extra(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                return np.array([m_cap / self.v_ref - rest / self.v_ref - bm @ x]), -bm[None, :]
         bounds = self.bounds(self.u if u_cap is None else u_cap)
-        from scipy.optimize import minimize  # scipy only where the optimiser runs (start-up)
+        slsqp_direct()          # scipy.optimize imported (its libraries loaded) before the BLAS limit
         for _ in range(4):
             with _single_thread_blas():
-                res = minimize(self.objective, w, jac=True, method="SLSQP", bounds=bounds,
-                               constraints=constraints, options={"maxiter": maxiter, "ftol": 1e-10})
+                res = minimize_slsqp(self.objective, w, bounds, cons, eq, extra, maxiter=maxiter, ftol=1e-10)
             w = np.clip(np.asarray(res.x), [b[0] for b in bounds], [b[1] for b in bounds])
             g, _ = self.constraints(w, jacobian=False)
             add = (g < SCREEN) & ~active
