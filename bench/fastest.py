@@ -7,7 +7,9 @@ own run only, to measure).  CPU time (``time.process_time``) beside the wall tim
 machine the wall time mostly measures the other processes.
 
 ``python -m bench.fastest [--repeats K] [--points N ...]`` (default: 5 repeats after one untimed
-run; squares of 10 and 50 points, one run each; ``--points 200`` for the cap's figure).
+run; squares of 10 and 50 points, one run each; ``--points 200`` for the cap's figure).  The
+medians of the wall times are the summary's ``fastest`` row (bench.summary), in place of the
+single plans bench.plan, bench.thesis and bench.adept time.
 """
 from __future__ import annotations
 
@@ -33,6 +35,11 @@ from services.timescaler import planning
 ROOT = Path(__file__).resolve().parent.parent
 THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
 SQUARE = ((0.0, 0.0), (0.03, 0.0), (0.03, 0.03), (0.0, 0.03))
+
+
+#: the summary's names of the cases (bench.summary's ``fastest`` row: bench.plan, bench.thesis
+#: and bench.adept record one plan each under these names; this bench's medians replace them)
+SHORT = ("pick-and-place", "cuboid_small", "cuboid_large", "Adept")
 
 
 def cases() -> list[tuple[str, str, PlanSettings, float]]:
@@ -61,7 +68,8 @@ def fastest_cap(points: int) -> Iterator[None]:
     measurement beyond the cap; the checks take the limits as a default argument)."""
     cap = max(points, limits_mod.PLAN_LIMITS.max_fastest_points)
     big = dataclasses.replace(limits_mod.PLAN_LIMITS, max_fastest_points=cap)
-    funcs = (limits_mod.check_points, segmenter_core.check_limits, timescaler_core.check_choice_limits)
+    funcs = (limits_mod.check_points, segmenter_core.check_limits, segmenter_core.build_segments,
+             timescaler_core.check_choice_limits)
     saved = [f.__defaults__ for f in funcs]
     saved_planning = planning.PLAN_LIMITS
     try:
@@ -121,7 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--points", type=int, nargs="*", default=[10, 50])
     a = ap.parse_args(argv)
-    print("\n".join(table(run(a.repeats, tuple(a.points)))))
+    rows = run(a.repeats, tuple(a.points))
+    print("\n".join(table(rows)))
+    from bench import summary
+    for name, r in zip(SHORT, rows):
+        summary.part("fastest", name, r["wall"], r["aim"])
     return 0
 
 

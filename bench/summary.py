@@ -26,7 +26,8 @@ class Aim:
 AIMS: tuple[Aim, ...] = (
     Aim("plan", "in-process plan, pick-and-place at 1 ms (checks and bound included)",
         "<= 5 ms (>= 2 M samples/s)", "bench.plan"),
-    Aim("fastest", "`--fastest` pick-and-place / cuboids / Adept cycle", "<= 20 / 40 / 40 / 50 ms",
+    Aim("fastest", "the fastest plan (speeds blank, the default): pick-and-place / cuboids / Adept cycle",
+        "<= 20 / 40 / 40 / 50 ms",
         "bench.plan, bench.thesis, bench.adept"),
     Aim("long", "22x longer path (96x no longer fits one run: 230,000 samples)",
         "<= 5 ms x 22 x 1.04 = 114 ms, linear", "bench.plan"),

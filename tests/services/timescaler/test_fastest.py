@@ -318,3 +318,59 @@ def test_the_nlp_memo_gives_the_plan_without_it_bit_for_bit(name, settings, monk
         assert runs * 7 == ref_runs        # seven blends, one set of solves
     else:
         assert runs == ref_runs            # the Adept blends differ at the arms: nothing shared
+
+
+#: durations [s] of main at bdf6412 (before the memo and the direct SLSQP loop), every speed
+#: blank: the plan-time work changed no result, so these are kept to the last bit
+REFERENCE_DURATIONS = {
+    "pick_and_place thesis": 9.465489538013063,
+    "cuboid_small thesis": 21.563129975639587,
+    "adept_cycle robot": 1.617368649160186,
+    "line_arc_blends robot": 3.1044238385727,
+    "half arc r 100 mm robot": 0.5030043578167129,
+    "10 points round a 3 cm square robot": 1.591437231992329,
+}
+
+
+def _reference_case(name: str) -> tuple[str, PlanSettings]:
+    from bench.fastest import square
+    what, limits = name.rsplit(" ", 1)
+    settings = THESIS if limits == "thesis" else PlanSettings()
+    if what.startswith("half arc"):
+        return "\n".join([HEADER, "A,0.1,0,-1.40,0,0,0,0,,", "B,0,0.1,-1.40,0,1,,,,",
+                          "C,-0.1,0,-1.40,0,0,0,0,,"]), settings
+    if what.startswith("10 points"):
+        return square(10), settings
+    return blank_speeds(Path(example(f"{what}.csv")).read_text()), settings
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE_DURATIONS))
+def test_the_durations_are_those_before_the_plan_time_work_bit_for_bit(name):
+    """The thesis paths, the Adept cycle, an arc (its speed spline's NLP), the example with
+    lines, arcs and blends and the 3 cm square, speeds blank: the durations equal main's at
+    bdf6412 exactly (tolerance 0: the memo and the SLSQP loop change no bit)."""
+    text, settings = _reference_case(name)
+    r = plan_points(parse_points(text, "ref.csv"), ROBOT, settings)
+    assert r.report.ok
+    assert r.report.duration == REFERENCE_DURATIONS[name]
+
+
+@settings(max_examples=6, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(paths(), st.sampled_from(["thesis", "robot"]))
+def test_random_corners_plan_the_same_with_and_without_the_memo(texts, which):
+    """Random corner paths (hypothesis), speeds blank: the plan with fastest.REUSE (a plan's
+    equal NLPs solved once) has the duration and the speeds of the plan with every blend solved
+    on its own, bit for bit (tolerance 0)."""
+    from services.timescaler import fastest
+    _, blank = texts
+    s = THESIS if which == "thesis" else PlanSettings()
+    got = plan_or_skip(blank, s)
+    fastest.REUSE = False
+    try:
+        ref = plan_or_skip(blank, s)
+    finally:
+        fastest.REUSE = True
+    assert got.report.duration == ref.report.duration
+    assert [(x.v_start, x.v_end, x.v_mid) for x in got.plan.segments] == \
+        [(x.v_start, x.v_end, x.v_mid) for x in ref.plan.segments]
