@@ -46,6 +46,8 @@ from services.timescaler import core as ts
 from services.timescaler.bound import chain_path
 from services.timescaler.quintic import QuinticLaw, plan_quintic
 from services.timescaler.scurve import SCurve, plan_scurve, reachable_speed
+from services.timescaler.slsqp import Result, minimize_slsqp
+from services.timescaler.slsqp import direct as slsqp_direct
 
 __all__ = ["KNOTS", "MARGIN", "ArcSplineLaw", "Choice", "SpeedSplineLaw", "choose"]
 
@@ -61,6 +63,9 @@ _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
 #: table intervals per knot interval for the inverse s(t)
 _TABLE = 24
+#: the blend NLP starts with the rows whose g (1 - quantity / limit) is below this; rows that
+#: end up broken are added from those below it too (``_BlendProblem.solve``)
+SCREEN = 0.6
 
 
 # --------------------------------------------------------------------------- BLAS threads
@@ -257,9 +262,16 @@ class _Path:
     #: (N - 1, 24): data[i + 1] - data[i], the step of the linear interpolation of every column
     #: (made once; the local checks interpolate thousands of samples per candidate law)
     step: np.ndarray = field(init=False, repr=False)
+    #: (first column, last + 1) -> contiguous copies of those columns of ``data`` and ``step``
+    #: (the local checks gather them by row: ``np.take`` of a contiguous block is twice as fast
+    #: as fancy-indexing a column slice, and gives the same values)
+    blocks: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.step = self.data[1:] - self.data[:-1]
+        self.blocks = {ab: (np.ascontiguousarray(self.data[:, ab[0]:ab[1]]),
+                            np.ascontiguousarray(self.step[:, ab[0]:ab[1]]))
+                       for ab in ((0, 9), (9, 14), (14, 19), (19, 24))}
 
 
 def _segment_path(plan: SegmentPlan, robot: RobotConfig, k: int) -> _Path:
@@ -319,7 +331,8 @@ def _ratio(path: _Path, lim: _Limits, s: np.ndarray, sd: np.ndarray, sdd: np.nda
 
     def cols(a: int, b: int) -> np.ndarray:
         # lo + (hi - lo) w with hi - lo the path's step (the same subtraction, made once)
-        return path.data[i, a:b] + path.step[i, a:b] * w
+        lo, step = path.blocks[(a, b)]
+        return np.take(lo, i, axis=0) + np.take(step, i, axis=0) * w
 
     sd_, sdd_, sddd_ = sd[:, None], sdd[:, None], sddd[:, None]
     r = 0.0
@@ -386,9 +399,37 @@ def _law_samples(law: Any, cycle: float) -> np.ndarray:
 
 
 def _law_ratio(path: _Path, lim: _Limits, law: Any, cycle: float, tcp: bool = True,
-               stop: float = math.inf) -> float:
-    s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+               stop: float = math.inf, memo: dict | None = None) -> float:
+    """:func:`_ratio` over the law's local samples (:func:`_law_samples`); with a ``memo`` (a
+    plan's), a law already evaluated at this cycle is not evaluated again (the same law object:
+    see :func:`_speed_spline`)."""
+    key = ("samples", id(law), cycle)
+    if memo is not None and key in memo:
+        s, sd, sdd, sddd = memo[key][1]
+    else:
+        s, sd, sdd, sddd = law.evaluate(_law_samples(law, cycle))
+        if memo is not None:
+            memo[key] = (law, (s, sd, sdd, sddd))     # the law kept with it: its id stays its own
     return _ratio(path, lim, s, sd, sdd, sddd, tcp, stop)
+
+
+def _speed_spline(length: float, coefficients: np.ndarray, memo: dict | None) -> SpeedSplineLaw:
+    """``SpeedSplineLaw(length, coefficients)``; with a ``memo`` (a plan's), one object for equal
+    length and coefficients (bit for bit), which is what a new one would compute (the congruent
+    blends of a cuboid get equal coefficients from the NLP's memo).  Raises ValueError as the
+    law does."""
+    if memo is None:
+        return SpeedSplineLaw(length, coefficients)
+    key = ("spline", float(length), np.asarray(coefficients, dtype=float).tobytes())
+    if key not in memo:
+        try:
+            memo[key] = SpeedSplineLaw(length, coefficients)
+        except ValueError as e:
+            memo[key] = e
+    got = memo[key]
+    if isinstance(got, ValueError):
+        raise got
+    return got
 
 
 # --------------------------------------------------------------------------- S-curve limits
@@ -546,8 +587,10 @@ class _BlendProblem:
     def __init__(self, path: _Path, lim: _Limits, length: float, u: float, m_fixed: float | None,
                  knots: int = KNOTS, per: int = 6, u_free: bool = False, m_cap: float | None = None,
                  c_ends: tuple[float, ...] | None = None, breaks: Any = None,
-                 v_ref: float | None = None) -> None:
+                 v_ref: float | None = None, memo: dict | None = None) -> None:
         self.path, self.lim, self.L, self.u, self.m_fixed = path, lim, length, u, m_fixed
+        #: solves already made in this plan, by their inputs' exact bytes (see :meth:`solve`)
+        self.memo = memo
         self.m_cap = m_cap
         K = knots
         self.K = K
@@ -609,7 +652,7 @@ class _BlendProblem:
         self._pairs = [np.nonzero(r) for r in (self.rows1, self.rows2, self.rows3)]
         self._blocks: tuple[bytes | None, list[tuple[np.ndarray, ...]]] | None = None
         self.scale = 1.0
-        self.result = None
+        self.result: Result | None = None
 
     @property
     def size(self) -> int:
@@ -624,12 +667,13 @@ class _BlendProblem:
         T = float((self.wq / v).sum())
         return T, -(self.wq / v ** 2) @ self.BqE
 
-    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[np.ndarray, ...]]:
+    def _row_blocks(self, active: np.ndarray | None) -> list[tuple[Any, ...]]:
         """The rows asked for, block by block (TCP acceleration and jerk over the grid, then each
-        joint order's one-sided pairs + and -, over its rows that can bind), from a mask over all
-        the rows (None: every row), with what the rows need that does not change with the
-        iterate gathered once: (grid indices, then the path data and the basis rows B0E, B1E,
-        B2E of those indices); cached for the last mask (SLSQP asks with one mask many times)."""
+        joint order's one-sided pairs - and + over its rows that can bind, as one block: the -
+        rows first, their count last), from a mask over all the rows (None: every row), with
+        what the rows need that does not change with the iterate gathered once: (grid indices,
+        then the path data and the basis rows B0E, B1E, B2E of those indices); cached for the
+        last mask (SLSQP asks with one mask many times)."""
         key = None if active is None else active.tobytes()
         if self._blocks is not None and self._blocks[0] == key:
             return self._blocks[1]
@@ -644,12 +688,14 @@ class _BlendProblem:
             picks = [np.flatnonzero(active[edges[k]:edges[k + 1]]) for k in range(len(sizes))]
         G, B0, B1, B2 = self.G, self.B0E, self.B1E, self.B2E
         ia, ij = picks[0], picks[1]
-        out: list[tuple[np.ndarray, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
-                                             (ij, G[ij], B0[ij], B1[ij], B2[ij])]
+        out: list[tuple[Any, ...]] = [(ia, G[ia, 1], G[ia, 3], B0[ia], B1[ia]),
+                                      (ij, G[ij], B0[ij], B1[ij], B2[ij])]
         for n, (ii_all, aa_all) in enumerate(self._pairs):
-            for pick in (picks[2 + 2 * n], picks[3 + 2 * n]):
-                ii, aa = ii_all[pick], aa_all[pick]
-                out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii]))
+            minus, plus = picks[2 + 2 * n], picks[3 + 2 * n]
+            ii = np.concatenate([ii_all[minus], ii_all[plus]])
+            aa = np.concatenate([aa_all[minus], aa_all[plus]])
+            out.append((ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa], B0[ii], B1[ii], B2[ii],
+                        minus.size))
         self._blocks = (key, out)
         return out
 
@@ -657,35 +703,44 @@ class _BlendProblem:
                     jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """g(w) >= 0 and its Jacobian (rows x variables); with ``active`` (a mask over all the
         rows) only those rows, in their order (the same values as the full rows' subset: every
-        row is computed by the same elementwise operations); without ``jacobian`` None for it."""
+        row is computed by the same elementwise operations); without ``jacobian`` None for it.
+        The rows are written into one array (and the Jacobian into one matrix) block by block,
+        the Jacobian's sums in place: the same operations in the same order as summing
+        temporaries, so the same bits."""
         c = self.coefficients(w)
         x, y, z = self.B0 @ c, self.B1 @ c, self.B2 @ c
         lim = self.lim
         sc = self.scale
         blocks = self._row_blocks(active)
-        out: list[np.ndarray] = []
-        jac: list[np.ndarray] = []
+        rows = sum(int(b[0].size) for b in blocks)
+        g = np.empty(rows)
+        J = np.empty((rows, self.size)) if jacobian else None
         # TCP acceleration |d2 x^2 + d1 x y| <= a and jerk |alpha d3 + beta d2 + gamma d1| <= j
         # as norms (squares grow too fast for SLSQP's linearisation)
         ia, k2, c12, B0a, B1a = blocks[0]
+        r0, r1 = 0, ia.size
         xa, ya = x[ia], y[ia]
         acc2 = k2 * xa ** 4 + xa * xa * ya * ya + 2 * c12 * xa ** 3 * ya
         an = np.sqrt(np.maximum(acc2, 1e-30))
-        out.append(1.0 - an / (lim.a * sc))
-        if jacobian:
+        g[r0:r1] = 1.0 - an / (lim.a * sc)
+        if J is not None:
             dax = 4 * k2 * xa ** 3 + 2 * xa * ya * ya + 6 * c12 * xa * xa * ya
             day = 2 * xa * xa * ya + 2 * c12 * xa ** 3
             fa = 0.5 / (an * lim.a * sc)
-            jac.append(-((fa * dax)[:, None] * B0a + (fa * day)[:, None] * B1a))
+            Jb = J[r0:r1]
+            np.multiply((fa * dax)[:, None], B0a, out=Jb)
+            Jb += (fa * day)[:, None] * B1a
+            np.negative(Jb, out=Jb)
         ij, Gj, B0j, B1j, B2j = blocks[1]
+        r0, r1 = r1, r1 + ij.size
         xj, yj, zj = x[ij], y[ij], z[ij]
         al, be, ga = xj ** 3, 3 * xj * xj * yj, xj * yj * yj + xj * xj * zj
         g11, g22, g33, g12, g13, g23 = Gj[:, 0], Gj[:, 1], Gj[:, 2], Gj[:, 3], Gj[:, 4], Gj[:, 5]
         j2 = (al * al * g33 + be * be * g22 + ga * ga * g11 + 2 * al * be * g23 + 2 * al * ga * g13
               + 2 * be * ga * g12)
         jn = np.sqrt(np.maximum(j2, 1e-30))
-        out.append(1.0 - jn / (lim.j * sc))
-        if jacobian:
+        g[r0:r1] = 1.0 - jn / (lim.j * sc)
+        if J is not None:
             dal = 2 * al * g33 + 2 * be * g23 + 2 * ga * g13
             dbe = 2 * be * g22 + 2 * al * g23 + 2 * ga * g12
             dga = 2 * ga * g11 + 2 * al * g13 + 2 * be * g12
@@ -693,35 +748,47 @@ class _BlendProblem:
             djy = dbe * 3 * xj * xj + dga * 2 * xj * yj
             djz = dga * xj * xj
             fj = 0.5 / (jn * lim.j * sc)
-            jac.append(-((fj * djx)[:, None] * B0j + (fj * djy)[:, None] * B1j + (fj * djz)[:, None] * B2j))
-        # joints (only the rows that can bind), one-sided pairs
+            Jb = J[r0:r1]
+            np.multiply((fj * djx)[:, None], B0j, out=Jb)
+            Jb += (fj * djy)[:, None] * B1j
+            Jb += (fj * djz)[:, None] * B2j
+            np.negative(Jb, out=Jb)
+        # joints (only the rows that can bind), one-sided pairs: g = 1 - f / L on the - rows,
+        # 1 + f / L on the + rows, the Jacobian -df / L and df / L ((-a) / b is -(a / b))
         for n, order in enumerate(self._orders):
-            if self._pairs[n][0].size == 0:
+            ii, aa, a_, b_, c_, B0i, B1i, B2i, k_minus = blocks[2 + n]
+            if ii.size == 0:
                 continue
+            r0, r1 = r1, r1 + ii.size
             lim_ax = (lim.jv, lim.ja * sc ** 2, lim.jj * sc ** 3)[order - 1]
-            for sign, block in ((-1.0, blocks[2 + 2 * n]), (1.0, blocks[3 + 2 * n])):
-                ii, aa, a_, b_, c_, B0i, B1i, B2i = block
-                xs, ys, zs = x[ii], y[ii], z[ii]
-                L = lim_ax[aa]
-                if order == 1:
-                    f = a_ * xs
-                elif order == 2:
-                    f = a_ * xs * ys + b_ * xs * xs
-                else:
-                    f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
-                out.append(1.0 - f / L if sign < 0 else 1.0 + f / L)
-                if not jacobian:
-                    continue
-                if order == 1:
-                    df = a_[:, None] * B0i
-                elif order == 2:
-                    df = (a_ * ys + 2 * b_ * xs)[:, None] * B0i + (a_ * xs)[:, None] * B1i
-                else:
-                    fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
-                    fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
-                    df = fx[:, None] * B0i + fy[:, None] * B1i + (a_ * xs * xs)[:, None] * B2i
-                jac.append(-df / L[:, None] if sign < 0 else df / L[:, None])
-        return np.concatenate(out), (np.vstack(jac) if jacobian else None)
+            xs, ys, zs = x[ii], y[ii], z[ii]
+            L = lim_ax[aa]
+            if order == 1:
+                f = a_ * xs
+            elif order == 2:
+                f = a_ * xs * ys + b_ * xs * xs
+            else:
+                f = a_ * (xs * ys * ys + xs * xs * zs) + 3 * b_ * xs * xs * ys + c_ * xs ** 3
+            q = f / L
+            g[r0:r0 + k_minus] = 1.0 - q[:k_minus]
+            g[r0 + k_minus:r1] = 1.0 + q[k_minus:]
+            if J is None:
+                continue
+            Jb = J[r0:r1]
+            if order == 1:
+                np.multiply(a_[:, None], B0i, out=Jb)
+            elif order == 2:
+                np.multiply((a_ * ys + 2 * b_ * xs)[:, None], B0i, out=Jb)
+                Jb += (a_ * xs)[:, None] * B1i
+            else:
+                fx = a_ * (ys * ys + 2 * xs * zs) + 6 * b_ * xs * ys + 3 * c_ * xs * xs
+                fy = a_ * 2 * xs * ys + 3 * b_ * xs * xs
+                np.multiply(fx[:, None], B0i, out=Jb)
+                Jb += fy[:, None] * B1i
+                Jb += (a_ * xs * xs)[:, None] * B2i
+            np.divide(Jb, L[:, None], out=Jb)
+            np.negative(Jb[:k_minus], out=Jb[:k_minus])
+        return g, J
 
     def bounds(self, u_cap: float) -> list[tuple[float, float]]:
         hi = self.v_hi / self.v_ref
@@ -737,12 +804,40 @@ class _BlendProblem:
             b[0] = (0.02, u_cap / self.v_ref)
         return b
 
+    def inputs(self, w0: np.ndarray, u_cap: float | None, maxiter: int) -> tuple:
+        """Everything :meth:`solve` reads, as exact bytes and numbers: the basis rows, the
+        quadrature, the fixed coefficients, the path data of the rows that enter the NLP (the
+        TCP's Gram columns on the grid, the joint derivatives only at the joint rows that can
+        bind), the limits, the scale, the bounds, the start and the iteration cap.  Two problems
+        with equal inputs run the same floating-point operations (SLSQP and BLAS on one thread
+        are deterministic), so their results are equal bit for bit: the congruent blends of a
+        cuboid at the thesis limits, whose joint rows cannot bind, are one solve."""
+        lim = self.lim
+        arrays = [self.B0, self.B1, self.B2, self.Bq, self.wq, self.E, self.c_fixed, self.Bmid, self.G,
+                  lim.jv, lim.ja, lim.jj, np.asarray(w0, dtype=float)]
+        for ii, aa in self._pairs:
+            arrays += [ii, aa, self.qs[ii, aa], self.qss[ii, aa], self.qsss[ii, aa]]
+        scalars = (self.v_ref, self.v_hi, self.scale, lim.v, lim.a, lim.j, self.m_fixed, self.m_cap,
+                   self.u_free, self.u if u_cap is None else u_cap, maxiter, SCREEN)
+        return tuple((a.dtype.str, a.shape, a.tobytes()) for a in map(np.ascontiguousarray, arrays)) + scalars
+
     def solve(self, w0: np.ndarray, u_cap: float | None = None, maxiter: int = 60) -> np.ndarray:
-        """SLSQP on the rows near their limit (g < 0.6) at the start; rows that end up broken
-        are added and the solve repeated (SLSQP's cost grows with the rows)."""
+        """SLSQP on the rows near their limit (g < SCREEN) at the start; rows that end up broken
+        are added and the solve repeated (SLSQP's cost grows with the rows).  With a ``memo``, a
+        solve whose inputs (:meth:`inputs`) were solved before in the plan returns that result
+        (the same bits) without running SLSQP again."""
+        if self.memo is None:
+            return self._solve(w0, u_cap, maxiter)
+        key = self.inputs(w0, u_cap, maxiter)
+        if key not in self.memo:
+            self.memo[key] = (self._solve(w0, u_cap, maxiter), self.result)
+        w, self.result = self.memo[key]
+        return w.copy()
+
+    def _solve(self, w0: np.ndarray, u_cap: float | None, maxiter: int) -> np.ndarray:
         w = np.asarray(w0, dtype=float)
         g, _ = self.constraints(w, jacobian=False)
-        active = g < 0.6
+        active = g < SCREEN
         cache: dict = {}
 
         def cons(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -752,28 +847,27 @@ class _BlendProblem:
                 cache[key] = self.constraints(x, active)
             return cache[key]
 
-        constraints = [{"type": "ineq", "fun": lambda x: cons(x)[0], "jac": lambda x: cons(x)[1]}]
+        eq = extra = None
+        bm = self.Bmid @ self.E
+        rest = float(self.Bmid @ self.c_fixed)
         if self.m_fixed is not None:
-            bm = self.Bmid @ self.E
-            rest = float(self.Bmid @ self.c_fixed)
-            constraints.append({"type": "eq",
-                                "fun": lambda x: np.array([bm @ x + rest / self.v_ref - self.m_fixed / self.v_ref]),
-                                "jac": lambda x: bm[None, :]})
+            m_fixed = self.m_fixed
+
+            def eq(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                return np.array([bm @ x + rest / self.v_ref - m_fixed / self.v_ref]), bm[None, :]
         if self.m_cap is not None:        # the middle at most the given v_blend
-            bm = self.Bmid @ self.E
-            rest = float(self.Bmid @ self.c_fixed)
-            constraints.append({"type": "ineq",
-                                "fun": lambda x: np.array([self.m_cap / self.v_ref - rest / self.v_ref - bm @ x]),
-                                "jac": lambda x: -bm[None, :]})
+            m_cap = self.m_cap
+
+            def extra(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                return np.array([m_cap / self.v_ref - rest / self.v_ref - bm @ x]), -bm[None, :]
         bounds = self.bounds(self.u if u_cap is None else u_cap)
-        from scipy.optimize import minimize  # scipy only where the optimiser runs (start-up)
+        slsqp_direct()          # scipy.optimize imported (its libraries loaded) before the BLAS limit
         for _ in range(4):
             with _single_thread_blas():
-                res = minimize(self.objective, w, jac=True, method="SLSQP", bounds=bounds,
-                               constraints=constraints, options={"maxiter": maxiter, "ftol": 1e-10})
+                res = minimize_slsqp(self.objective, w, bounds, cons, eq, extra, maxiter=maxiter, ftol=1e-10)
             w = np.clip(np.asarray(res.x), [b[0] for b in bounds], [b[1] for b in bounds])
             g, _ = self.constraints(w, jacobian=False)
-            add = (g < 0.6) & ~active
+            add = (g < SCREEN) & ~active
             if not (add & (g < 0.0)).any():
                 break
             active |= add
@@ -876,15 +970,17 @@ def _constant_cap(path: _Path, lim: _Limits) -> float:
 
 def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: float | None,
                 cycle: float, knots: int | None = None, u_free: bool = False,
-                m_cap: float | None = None) -> SpeedSplineLaw | None:
+                m_cap: float | None = None, memo: dict | None = None) -> SpeedSplineLaw | None:
     """The speed B-spline of least time from the NLP (started at constant speed u; with
     ``u_free`` the end speed is a variable up to u), checked on the law's samples; the grid
     limits are tightened and the NLP re-run when a peak between the grid points breaks the
     margin.  None when no feasible spline is found."""
     target = 1.0 - MARGIN
-    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap)
+    prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=knots or KNOTS, u_free=u_free, m_cap=m_cap,
+                         memo=memo)
     if knots is None and (prob.rows1.any() or prob.rows2.any() or prob.rows3.any()):
-        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap)
+        prob = _BlendProblem(path, lim, seg.length, u, m_fixed, knots=KNOTS_JOINTS, u_free=u_free, m_cap=m_cap,
+                             memo=memo)
     if any(lo > hi for lo, hi in prob.bounds(u)):
         return None  # the feasible speeds are below the NLP's floor of 2 % of v_ref: no spline
     start = u if m_fixed is None else min(u, m_fixed)
@@ -892,14 +988,14 @@ def _spline_law(seg: Segment, path: _Path, lim: _Limits, u: float, m_fixed: floa
     for _ in range(4):
         w = prob.solve(w0, u_cap=u)
         try:
-            law = SpeedSplineLaw(seg.length, prob.coefficients(w))
+            law = _speed_spline(seg.length, prob.coefficients(w), memo)
         except ValueError:
             return None
         if m_fixed is not None and abs(law.v_mid - m_fixed) > 1e-9 * max(m_fixed, 1e-9):
             return None
         if m_cap is not None and law.v_mid > m_cap * (1.0 + 1e-9):
             return None
-        r = _law_ratio(path, lim, law, cycle)
+        r = _law_ratio(path, lim, law, cycle, memo=memo)
         if r <= target:
             return law
         if r > 1.2:                          # the NLP failed, not a peak between grid points
@@ -939,7 +1035,7 @@ ARC_RAMP = 0.25
 
 def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCurve,
                 knots: int = ARC_KNOTS, grade: float = ARC_GRADE, jerk: float | None = None,
-                tau: float | None = None) -> ArcSplineLaw | None:
+                tau: float | None = None, memo: dict | None = None) -> ArcSplineLaw | None:
     """A rest-to-rest arc law faster than the fitted S-curve ``base`` where the normal parts
     bind: the start of ``base``'s own first jerk phase from rest (ARC_RAMP of it: feasible, as
     it is the S-curve's), then the
@@ -959,7 +1055,7 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
     ends = _arc_ends(length, knots, grade, j, tau)
     shifted = replace(path, s=path.s - s_e)
     prob = _BlendProblem(shifted, lim, length, v_e, None, knots=knots, per=ARC_PER, c_ends=ends, breaks=br,
-                         v_ref=max(base.v_lim, v_e))
+                         v_ref=max(base.v_lim, v_e), memo=memo)
     if any(lo > hi for lo, hi in prob.bounds(v_e)):
         return None
     t_b = np.linspace(0.0, base.duration, 2001)
@@ -982,6 +1078,17 @@ def _arc_spline(seg: Segment, path: _Path, lim: _Limits, cycle: float, base: SCu
         prob.scale *= (target / r) * (1.0 - 2e-4)
         w0 = w
     return None
+
+
+#: whether a plan's NLP solves and speed splines are shared by equal inputs (``_memo``); off,
+#: every blend is solved on its own (the reference the tests compare with, bit for bit)
+REUSE = True
+
+
+def _memo(cache: dict) -> dict | None:
+    """The plan's memo of NLP solves and speed splines (in ``cache``, so it lives as long as one
+    ``choose``), or None with :data:`REUSE` off."""
+    return cache.setdefault("nlp", {}) if REUSE else None
 
 
 def _highest_entry_quintic(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: float | None,
@@ -1019,7 +1126,8 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
         # the entry speed u_cap or, when neither is feasible there, the highest lower one
         law = _quintic_best(seg, path, lim, u_cap, None, cycle, m_cap) if u_cap + m_cap > 0 else None
         if (law is None or law.v_mid < m_cap * (1.0 - 1e-9)) and seg.geometry is not None and u_cap > 0:
-            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap)
+            spline = _spline_law(seg, path, lim, u_cap, None, cycle, u_free=not u_fixed, m_cap=m_cap,
+                                 memo=_memo(cache))
             if spline is not None and (law is None or spline.duration < law.duration):
                 law = spline
         if law is None and not u_fixed:
@@ -1036,7 +1144,8 @@ def _blend_law(seg: Segment, path: _Path, lim: _Limits, u_cap: float, m_fixed: f
     if (law is None or (not at_limit and m_fixed is None)) and seg.geometry is not None and u_cap > 0:
         # below the speed limit the blend may speed up in its middle: the spline can be faster
         # than the constant speed
-        spline = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=not u_fixed)
+        spline = _spline_law(seg, path, lim, u_cap, m_fixed, cycle, u_free=not u_fixed,
+                             memo=_memo(cache))
         if spline is not None and (law is None or spline.duration < law.duration):
             law = spline
     if law is None:
@@ -1095,7 +1204,8 @@ def _choose_chain(plan: SegmentPlan, robot: RobotConfig, idx: tuple[int, ...], p
             if key in cache:
                 spline = cache[key]
             elif fit[0].v < lim.v * (1.0 - 1e-6) or fit[0].a < lim.a * (1.0 - 1e-6):
-                spline = cache[key] = _arc_spline(seg, paths[k], lim, cycle, fit[1])
+                spline = cache[key] = _arc_spline(seg, paths[k], lim, cycle, fit[1],
+                                                  memo=_memo(cache))
             else:
                 spline = None
             if spline is not None and spline.duration < fit[1].duration:
