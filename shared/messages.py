@@ -18,7 +18,7 @@ from shared.envelope import Message, message
 from shared.run_state import REFUSAL_CODES as REFUSAL_CODES
 from shared.run_state import TERMINAL_STATES as TERMINAL_STATES
 from shared.run_state import RunState
-from shared.schema import Array, NonFinite
+from shared.schema import Array, NonFinite, Payload, payload
 
 # TERMINAL_STATES (states of Status after which nothing more happens in that run: the recorder)
 # and REFUSAL_CODES (error codes refusing a command for a run that went to the PLC already) are
@@ -80,16 +80,42 @@ class Abort(Message):
     reason: str = ""
 
 
+@payload
+class RingFill(Payload):
+    """The PLC's ring buffer in streaming mode (docs/plc-interface.md, "Streaming mode") at one
+    status read [samples]: ``ahead`` written and not yet commanded (after the commanded one),
+    the ring's ``capacity`` and its ``low_water`` mark (below it the PLC holds the feed)."""
+
+    ahead: int
+    capacity: int
+    low_water: int
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in ("ahead", "capacity", "low_water"):
+            if getattr(self, name) < 0:
+                raise TypeError(f"RingFill.{name}: {getattr(self, name)} samples is negative")
+
+
 @message("Progress", 1, kind="progress")
 class Progress(Message):
     """Live progress while a trajectory runs (``deltaplan/<robot>/progress``): the sample index
     being executed, its trajectory time [s], the actual axis positions q1..q5 [rad] and the
-    TCP position [m]."""
+    TCP position [m].  ``ring``: the PLC's ring buffer of a streamed run (:class:`RingFill`);
+    None for a batch run (the whole trajectory uploaded, no ring) and in messages from before
+    the field (added within major 1 with its default)."""
 
     index: int
     t: float
     positions: Annotated[np.ndarray, Array("<f8", (5,))]
     tcp: Annotated[np.ndarray, Array("<f8", (3,), nonfinite=TCP_NAN)]
+    ring: RingFill | None = None
+
+    @property
+    def streamed(self) -> int | None:
+        """Samples written to the ring so far (the commanded one, those before it and those
+        ahead); None for a batch run."""
+        return None if self.ring is None else self.index + 1 + self.ring.ahead
 
 
 @message("Trace", 1, kind="trace")

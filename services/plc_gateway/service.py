@@ -58,7 +58,7 @@ from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import Abort, Alive, Deviation, Execute, Progress, Trace, Upload
+from shared.messages import Abort, Alive, Deviation, Execute, Progress, RingFill, Trace, Upload
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.registry import decode
 from shared.report import Report
@@ -549,7 +549,9 @@ class Gateway:
             if now >= clock["progress"] or st.state not in MOVING:
                 clock["progress"] = max(clock["progress"] + progress_period, now)
                 clock["count"] += 1
-                self._progress(run, st.read_index, cycle, st.actual_positions)
+                self._progress(run, st.read_index, cycle, st.actual_positions,
+                               RingFill(ahead=max(st.ahead, 0), capacity=limits.capacity,
+                                        low_water=limits.low_water))
             if now - clock["status"] >= self.options.status_period and st.state in MOVING:
                 clock["status"] = now
                 self.out.status(run, RunState.EXECUTING, f"sample {st.read_index} of {n}; ring "
@@ -561,6 +563,7 @@ class Gateway:
                                 start_tolerance=self.options.start_tolerance)
         beating = asyncio.create_task(self._keep_beating(plc))
         try:
+            limits = await plc.stream_limits()  # the ring of every Progress (Progress.ring)
             rep = await stream_to_plc(plc, windows_of(joint, self.options.stream_window), self.robot,
                                       cycle, options=options, beat=lambda: self._heartbeat(plc),
                                       on_status=on_status)
@@ -628,11 +631,14 @@ class Gateway:
         log.warning("run %s: %s", run, exc)
         await self._finish(run, lp, planned_tcp, RunState.FAILED, exc, read_trace=not restarted)
 
-    def _progress(self, run: str, index: int, cycle: float, actual_m: np.ndarray) -> None:
+    def _progress(self, run: str, index: int, cycle: float, actual_m: np.ndarray,
+                  ring: RingFill | None = None) -> None:
+        """Publish one Progress of sample ``index``; ``ring`` the PLC's ring of a streamed
+        run (None: a batch run)."""
         q, _ = from_machine(np.asarray(actual_m, dtype=float).reshape(1, 5), self.robot)
         tcp = tcp_of(q, self.robot)[0]  # NaN when FK has no solution (Progress.tcp allows it)
         try:
-            msg = Progress(index=index, t=index * cycle, positions=q[0], tcp=tcp)
+            msg = Progress(index=index, t=index * cycle, positions=q[0], tcp=tcp, ring=ring)
         except NonFiniteError as exc:  # the PLC sent NaN / inf positions: skip, keep supervising
             log.warning("run %s: progress at sample %d not published: %s", run, index, exc)
             return

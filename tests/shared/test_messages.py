@@ -10,10 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from shared import keys
 from shared import schema as S
 from shared.codec import DecodeError, EncodeError
 from shared.envelope import Message, message
-from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, Status, Trace, Upload
+from shared.mcap_io import RunWriter, read_recording
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, RingFill, Status, Trace, Upload
 from shared.registry import decode, register, registered
 from shared.schema import Array, Payload, payload
 
@@ -69,6 +71,8 @@ def _samples():
         Deviation(max=1e-4, rms=2e-5, axis_max=np.ones(5), axis_rms=np.ones(5), **ENV),
         Alive(service="recorder", version="0.1.0", pid=1, host="h", started_ns=5, **ENV),
         _all(),
+        Progress(index=12, t=0.012, positions=np.arange(5.0), tcp=[0.1, 0.2, -0.9],
+                 ring=RingFill(ahead=700, capacity=2000, low_water=100), **ENV),
     ]
 
 
@@ -182,6 +186,43 @@ def test_optional_fields_may_be_missing_and_unknown_fields_are_ignored():
     sent = _all(extra=2.0)
     back = decode(_wire(sent, extra=KeyError, future_field=[1, 2]))
     assert back.extra == 0.5 and back == _all(extra=0.5, stamp_ns=sent.stamp_ns)
+
+
+def _f8(values):
+    a = np.asarray(values, dtype="<f8")
+    return {"dtype": "<f8", "shape": list(a.shape), "data": a.tobytes()}
+
+
+def test_a_progress_from_before_the_ring_decodes_as_a_batch_run(tmp_path):
+    """A Progress/1 as the gateway sent it before ``ring`` (written by hand here, not by the
+    class), on the wire and in a recording: it decodes, with no ring and nothing streamed."""
+    old = {"schema": "deltaplan.Progress/1", "run": ENV["run"], "robot": ENV["robot"],
+           "stamp_ns": 5, "source": "plc_gateway", "index": 7, "t": 0.007,
+           "positions": _f8([0.1, 0.2, 0.3, 0.4, 0.5]), "tcp": _f8([0.0, 0.1, -0.9])}
+    wire = msgpack.packb(old, use_bin_type=True)
+    back = decode(wire)
+    assert isinstance(back, Progress) and back.ring is None and back.streamed is None
+    assert (back.index, back.t) == (7, 0.007) and back.positions.tolist() == [0.1, 0.2, 0.3, 0.4, 0.5]
+    w = RunWriter(tmp_path / "old.mcap", robot=ENV["robot"], run=ENV["run"])
+    w.write_raw(keys.kind_key(ENV["robot"], ENV["run"], "progress"), wire, 1_000_000_000, "")
+    w.close("test")
+    assert list(read_recording(tmp_path / "old.mcap").decoded("progress")) == [back]
+
+
+def test_a_streamed_progress_carries_the_ring_and_counts_what_was_streamed():
+    ring = RingFill(ahead=250, capacity=2000, low_water=100)
+    msg = Progress(index=1000, t=1.0, positions=np.zeros(5), tcp=np.zeros(3), ring=ring, **ENV)
+    raw = msgpack.unpackb(msg.to_msgpack())
+    assert raw["ring"] == {"ahead": 250, "capacity": 2000, "low_water": 100}
+    assert msg.streamed == 1251                # samples 0..1000 commanded and 250 after it
+    for name in ("ahead", "capacity", "low_water"):
+        bad = dict(raw["ring"], **{name: -1})
+        with pytest.raises(DecodeError) as info:
+            decode(_wire(msg, ring=bad))
+        assert f"RingFill.{name}: -1 samples is negative" in str(info.value)
+    with pytest.raises(DecodeError) as info:
+        decode(_wire(msg, ring={"ahead": 1, "capacity": 2000}))
+    assert info.value.field == "ring.low_water" and "missing" in str(info.value)
 
 
 def test_not_a_map_and_wrong_type_for_class():

@@ -192,6 +192,7 @@ def test_upload_execute_trace_and_deviation_within_the_servo_following_error(ua,
     assert ex.progress_rate >= 50.0
     idx = [p.index for p in prog]
     assert idx == sorted(idx) and idx[-1] == n - 1
+    assert all(p.ring is None and p.streamed is None for p in prog)      # a batch run: no ring
     last = prog[-1]
     assert np.allclose(last.positions, res.joint.q[-1], atol=1e-3)
     assert np.linalg.norm(last.tcp - res.task.pos[-1]) < 1e-3

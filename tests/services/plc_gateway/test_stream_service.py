@@ -73,8 +73,16 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
     executing = [m.detail for m in col.of("status", Status) if m.state == "executing"]
     assert any("samples ahead" in d for d in executing)
     assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
-    idx = [p.index for p in col.of("progress", Progress)]
+    progress = col.of("progress", Progress)
+    idx = [p.index for p in progress]
     assert len(idx) >= 20 and idx == sorted(idx) and idx[-1] == n - 1
+    # every Progress carries the ring: the PLC's own capacity and low-water mark, the samples
+    # ahead within the ring and the program, all of it streamed at the end
+    cap, low = sim.model.p.stream_capacity, sim.model.p.low_water
+    assert all(p.ring is not None and (p.ring.capacity, p.ring.low_water) == (cap, low) for p in progress)
+    assert all(0 <= p.ring.ahead < cap and p.streamed <= n for p in progress)
+    assert max(p.ring.ahead for p in progress) > low         # it started above the mark
+    assert progress[-1].streamed == n and progress[-1].ring.ahead == 0
     # ideal axes: the trace is what the PLC commanded, the planned setpoints
     m_actual, _ = to_machine(ex.trace.positions, ROBOT)
     assert ex.trace.positions.shape == (n, 5)
@@ -91,7 +99,8 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
         time.sleep(0.1)
     [trace] = [t for t in traces if isinstance(t, Trace)]
     np.testing.assert_array_equal(trace.positions, ex.trace.positions)
-    assert len([p for p in rec.decoded("progress") if isinstance(p, Progress)]) >= 20
+    recorded = [p for p in rec.decoded("progress") if isinstance(p, Progress)]
+    assert len(recorded) >= 20 and all(p.ring is not None for p in recorded)
 
 
 def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_stack):
