@@ -159,7 +159,7 @@ class Console:
             out.update({"state": ex.state, "detail": ex.detail, "progress": ex.progress, "stage": ex.stage,
                         "index": ex.index, "t": ex.t, "tcp": ex.tcp, "positions": ex.positions,
                         "samples": samples, "progress_count": ex.progress_count, "history": list(ex.history),
-                        "command": ex.command})
+                        "command": ex.command, "ring": ex.ring, "streaming": ex.ring is not None})
             waiting = (ex.command_mono is not None and ex.updated_mono < ex.command_mono
                        and time.monotonic() - ex.command_mono > NO_ANSWER_S)
             ask = (ex.state in (RunState.DONE, RunState.ABORTED) and (ex.deviation is None or ex.trace is None)
@@ -195,7 +195,7 @@ class Console:
     def open_run(self, robot: str, run: str) -> dict[str, Any]:
         rec = recordings.read_run(self.recordings, robot, run)
         dec = recordings.decode_run(rec)
-        ex = run_view.execution_json(rec.statuses, rec.trace, rec.deviation)
+        ex = run_view.execution_json(rec.statuses, rec.trace, rec.deviation, rings=rec.rings)
         out: dict[str, Any] = {"robot": robot, "run": run, "files": [p.name for p in rec.paths],
                                "problems": rec.problems, "execution": ex, "plan": None, "error": None,
                                "rows": points_table.rows_from_table(dec.table) if dec.table is not None else None,
@@ -229,6 +229,7 @@ class Console:
             raise json_body.ApiError(404, f"no recording of run {run} (robot {robot})")
 
         replay_id = keys.new_run_id()
+        self.views.replaying(replay_id, run)     # its plan (the cycle of its ring) is the run's
 
         def work() -> None:
             try:

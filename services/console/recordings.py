@@ -11,7 +11,7 @@ from shared import keys, names
 from shared.envelope import Message
 from shared.errors import DeltaplanError
 from shared.joint_trajectory import JointTrajectory
-from shared.messages import REFUSAL_CODES, Deviation, Error, Status, Trace
+from shared.messages import REFUSAL_CODES, Deviation, Error, Progress, Status, Trace
 from shared.plan_messages import Joint, PlanRequest, Segments, Task
 from shared.points import PointTable
 from shared.registry import decode
@@ -21,6 +21,7 @@ from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
 from services.console.json_body import ApiError
+from services.console.run_view import RingPoint, ring_point
 
 # =========================================================================== recordings
 
@@ -40,6 +41,8 @@ class RecordedRun:
     statuses: list[Status] = field(default_factory=list)
     trace: Trace | None = None
     deviation: Deviation | None = None
+    #: the PLC ring of each Progress of a streamed run (run_view.ring_point), in file order
+    rings: list[RingPoint] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
 
 
@@ -160,6 +163,10 @@ def _collect(out: RecordedRun, msg: Message) -> None:
         out.trace = msg
     elif isinstance(msg, Deviation):
         out.deviation = msg
+    elif isinstance(msg, Progress):
+        point = ring_point(msg)
+        if point is not None:
+            out.rings.append(point)
 
 
 @dataclass

@@ -25,6 +25,8 @@ from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 
+from services.console import run_view
+
 MAX_PLANS = 24
 MAX_HEALTH = 64      # services whose health the console keeps
 #: executions kept (the oldest goes first)
@@ -33,7 +35,7 @@ MAX_EXECUTIONS = 4 * MAX_PLANS
 MAX_HISTORY = 50
 
 #: what a listener is told: (run, kind, fields); kind "progress" (fields: index, t, tcp,
-#: positions, progress_count) or "change" (fields None: read the execution again)
+#: positions, progress_count, ring) or "change" (fields None: read the execution again)
 Listener = Callable[[str, str, "dict[str, Any] | None"], None]
 
 @dataclass
@@ -64,6 +66,8 @@ class Execution:
     tcp: list[float] | None = None
     positions: list[float] | None = None
     progress_count: int = 0
+    #: the PLC ring of the last Progress (run_view.ring_json; None: none had one, a batch run)
+    ring: dict[str, Any] | None = None
     history: list[dict[str, Any]] = field(default_factory=list)
     trace: Trace | None = None
     deviation: Deviation | None = None
@@ -112,6 +116,8 @@ class RunViews:
         self.executions: dict[str, Execution] = {}
         self.health: dict[str, dict[str, Any]] = {}
         self.active_run: str | None = None
+        #: replay id -> the recorded run it replays (whose plan gives a replay's cycle)
+        self.replays: OrderedDict[str, str] = OrderedDict()
         self.lock = threading.RLock()
         self.listeners: list[Listener] = []
 
@@ -144,6 +150,18 @@ class RunViews:
     def plan(self, run: str) -> Planned | None:
         with self.lock:
             return self.plans.get(run)
+
+    def replaying(self, replay: str, run: str) -> None:
+        """Replay ``replay`` publishes the recorded ``run``: its plan is the replay's."""
+        with self.lock:
+            self.replays[replay] = run
+            while len(self.replays) > MAX_EXECUTIONS:
+                self.replays.popitem(last=False)
+
+    def plan_of(self, run: str) -> Planned | None:
+        """The plan of ``run``, or of the run a replay ``run`` replays (the caller holds
+        :attr:`lock`)."""
+        return self.plans.get(run) or self.plans.get(self.replays.get(run, ""))
 
     # ------------------------------------------------------------------ executions
 
@@ -190,10 +208,14 @@ class RunViews:
             ex.tcp = [float(x) for x in msg.tcp]
             ex.positions = [float(x) for x in msg.positions]
             ex.progress_count += 1
+            if msg.ring is not None:
+                p = self.plan_of(run)
+                ex.ring = run_view.ring_json(msg.ring, msg.streamed, p.report.cycle if p else None,
+                                             p.task.samples if p else None)
             ex.updated_mono = time.monotonic()
             if self.listeners:
                 self._tell(run, "progress", {"index": ex.index, "t": ex.t, "tcp": ex.tcp, "positions": ex.positions,
-                                             "progress_count": ex.progress_count})
+                                             "progress_count": ex.progress_count, "ring": ex.ring})
 
     def command_sent(self, run: str, what: str) -> None:
         """An Upload / Execute / Abort of ``run`` is about to be published: what the view
@@ -202,9 +224,10 @@ class RunViews:
             ex = self.execution(run)
             if what == "upload":
                 ex.state, ex.detail, ex.progress, ex.index, ex.t, ex.tcp = None, "", None, None, None, None
-                ex.trace, ex.deviation, ex.progress_count = None, None, 0
+                ex.trace, ex.deviation, ex.progress_count, ex.ring = None, None, 0, None
             if what == "execute":
                 ex.index, ex.t, ex.tcp, ex.trace, ex.deviation, ex.progress_count = None, None, None, None, None, 0
+                ex.ring = None
             ex.command, ex.command_mono = what, time.monotonic()
             if what in ("upload", "execute"):
                 ex.asked_trace = False
