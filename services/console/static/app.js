@@ -1160,6 +1160,74 @@ function renderPlc() {
       el("tr", {}, el("td", {text: "RMS [deg]"}), ...d.axis_rms.map(x => el("td", {text: fmt(x * 180 / Math.PI, 4)}))));
     dev.append(tbl);
   } else dev.classList.add("hidden");
+  renderRing(ex);
+}
+
+// ---------------------------------------------------------------------- the PLC ring (streaming)
+// A streamed run's Progress carries the PLC ring (run_view.ring_json: ahead, capacity, low_water,
+// streamed, in seconds too, and the tone the gauge takes). The gauge shows the newest; the plot
+// the fill over the run: of a recording its ring_history, live (an execution or a replay) the
+// rings of the progress events this page received (S.exec.ringSeries). The gauge is set at every
+// progress event (a few style changes, painted with the next frame), the plot redrawn at most
+// every RING_PLOT_MS.
+const RING_PLOT_MS = 500;      // the fill plot is redrawn at most this often while live
+const RING_SERIES_MAX = 4000;  // points kept live (beyond: every other one goes)
+const RING_DRAWN_MAX = 2000;   // gauge states kept in S.exec.gaugeDrawn (for the tests)
+
+function ringSeriesAdd(t, ring) {
+  const rs = S.exec.ringSeries || (S.exec.ringSeries = {t: [], ahead: [], capacity: ring.capacity, low_water: ring.low_water});
+  rs.t.push(t); rs.ahead.push(ring.ahead);
+  rs.capacity = ring.capacity; rs.low_water = ring.low_water; rs.streamed = ring.streamed;
+  if (rs.t.length > RING_SERIES_MAX) { rs.t = rs.t.filter((_, i) => i % 2 === 0); rs.ahead = rs.ahead.filter((_, i) => i % 2 === 0); }
+}
+
+function renderRing(ex) {
+  const box = $("ring");
+  const ring = ex && ex.ring;
+  const history = (ex && ex.ring_history) || S.exec.ringSeries || null;
+  const streaming = !!(ring || history || (ex && ex.streaming));
+  box.classList.toggle("hidden", !streaming);
+  if (!streaming) return;
+  const samples = (ring && ring.samples) || (ex && ex.samples) || (S.plan && S.plan.samples);
+  const streamed = ring ? ring.streamed : (history ? history.streamed : null);
+  $("ring-streamed").textContent = streamed !== null && streamed !== undefined
+    ? `${streamed} of ${samples} samples streamed into the PLC's ring` : "";
+  const gauge = $("ring-gauge");
+  gauge.classList.toggle("hidden", !ring);
+  if (ring) {
+    const frac = ring.capacity > 0 ? ring.ahead / ring.capacity : 0;
+    gauge.className = `ring-gauge ${ring.tone}`;
+    $("ring-fill").style.width = `${Math.max(0, Math.min(1, frac)) * 100}%`;
+    $("ring-low").style.left = `${ring.capacity > 0 ? ring.low_water / ring.capacity * 100 : 0}%`;
+    const secs = (x) => x !== null && x !== undefined ? ` (${fmt(x, 3)} s)` : "";
+    $("ring-text").textContent = `${ring.ahead} samples${secs(ring.ahead_s)} ahead of ${ring.capacity}; low-water mark ${ring.low_water}${secs(ring.low_water_s)}`;
+    gauge.dataset.ahead = String(ring.ahead); gauge.dataset.capacity = String(ring.capacity);
+    gauge.dataset.lowWater = String(ring.low_water); gauge.dataset.tone = ring.tone;
+    const drawn = S.exec.gaugeDrawn || (S.exec.gaugeDrawn = []);
+    const last = drawn[drawn.length - 1];
+    if (!last || last.index !== ex.index || last.ahead !== ring.ahead) {
+      drawn.push({index: ex.index, ahead: ring.ahead, capacity: ring.capacity, low_water: ring.low_water, tone: ring.tone,
+                  width: $("ring-fill").style.width, text: $("ring-text").textContent});
+      if (drawn.length > RING_DRAWN_MAX) drawn.shift();
+    }
+  }
+  const now = performance.now();
+  if (history && history.t.length && (!S.exec.ringPlotAt || now - S.exec.ringPlotAt >= RING_PLOT_MS || (ex && runState(ex.state).terminal))) {
+    S.exec.ringPlotAt = now;
+    renderRingPlot(history);
+  }
+}
+
+function renderRingPlot(h) {
+  const t0 = h.t[0], t1 = h.t[h.t.length - 1];
+  const traces = [
+    {x: h.t, y: h.ahead, name: "Samples ahead", mode: "lines", line: {color: "#1f6feb", width: 2}},
+    {x: [t0, t1], y: [h.low_water, h.low_water], name: "Low-water mark", mode: "lines", line: {color: "#c62828", width: 1.5, dash: "dash"}, hoverinfo: "skip"},
+    {x: [t0, t1], y: [h.capacity, h.capacity], name: "Capacity", mode: "lines", line: {color: "#8c959f", width: 1, dash: "dot"}, hoverinfo: "skip"},
+  ];
+  Plotly.react("ring-plot", traces, {margin: {l: 60, r: 20, t: 10, b: 40}, xaxis: {title: {text: "time [s]"}},
+    yaxis: {title: {text: "ahead [samples]"}, rangemode: "tozero"}, legend: {orientation: "h", x: 0, y: -0.35}, font: {size: 12}},
+    {responsive: true, displaylogo: false});
 }
 
 async function plcCommand(what) {
@@ -1201,6 +1269,7 @@ function startWatching() {
   const es = new EventSource(`/api/plan/${encodeURIComponent(run)}/events`);
   S.exec.source = es; S.exec.watched = run;
   S.exec.progressEvents = 0;
+  S.exec.ringSeries = null; S.exec.gaugeDrawn = []; S.exec.ringPlotAt = 0;
   let drawn = S.exec.last, drawnAt = 0, pause = LIVE_3D_MS, drawing = false;
   const draw = (now) => {
     S.exec.frame = null;
@@ -1235,8 +1304,10 @@ function startWatching() {
   });
   es.addEventListener("progress", e => {
     if (run !== S.exec.run || !S.exec.last) return;
-    S.exec.last = {...S.exec.last, ...JSON.parse(e.data)};
+    const d = JSON.parse(e.data);
+    S.exec.last = {...S.exec.last, ...d};
     S.exec.progressEvents += 1;
+    if (d.ring) { ringSeriesAdd(d.t, d.ring); renderRing(S.exec.last); }   // cheap: each one, not each frame
     later();
   });
   // the stream ended (its "end" event: the session ended, the console is stopping) or the server
@@ -1354,9 +1425,11 @@ function loadRecordedPoints(keepError) {
 }
 
 async function replayRun(robot, run) {
+  // the run is opened first: the console then holds its plan, whose cycle gives the replayed
+  // ring's seconds
+  await openRun(robot, run);
   const r = await call("POST", `/api/runs/${encodeURIComponent(robot)}/${encodeURIComponent(run)}/replay`, {speed: 1.0});
   if (!r.ok) { toast(r.data.error.text || r.data.error.message); return; }
-  await openRun(robot, run);
   if (S.plan && S.plan.run === run) {
     S.exec.run = r.data.replay;   // the replay is watched under its own id, never as the run
     S.exec.last = null;

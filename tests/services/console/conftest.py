@@ -4,6 +4,7 @@ ports, started once for the console tests and torn down at the end.  The browser
 Debian's chromium (/usr/bin/chromium) with playwright; playwright never downloads a browser."""
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import shutil
@@ -11,6 +12,7 @@ import tempfile
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,8 +107,11 @@ def start_console(spawner: Spawner, *args: str, host: str = "127.0.0.1") -> tupl
     raise RuntimeError("the console did not start")
 
 
-@pytest.fixture(scope="package")
-def stack(tmp_path_factory):
+@contextlib.contextmanager
+def running_stack(tmp_path_factory, gateway_args: tuple[str, ...] = ()) -> Iterator[Stack]:
+    """The whole stack as processes (router, planning, recorder, the simulated PLC at 4x time
+    scale and the gateway when they exist, the console), torn down on leaving; ``gateway_args``
+    go to the gateway (``--stream``: the streaming mode)."""
     spawner = Spawner()
     try:
         endpoint, _router = start_router(spawner)
@@ -122,7 +127,8 @@ def stack(tmp_path_factory):
             sim = spawner.python("-m", "services.plc_sim", "--endpoint", plc, "--insecure", "--time-scale", "4",
                                  name="plc_sim")
             sim.wait_line(r"^plc_sim ready", timeout=20, stream="stdout")
-            spawner.python("-m", "services.plc_gateway", *ep, "--plc", plc, "--insecure", name="plc_gateway")
+            spawner.python("-m", "services.plc_gateway", *ep, "--plc", plc, "--insecure", *gateway_args,
+                           name="plc_gateway")
         console = None
         for _attempt in range(3):
             port = _free_port()
@@ -148,6 +154,12 @@ def stack(tmp_path_factory):
         yield s
     finally:
         spawner.close()
+
+
+@pytest.fixture(scope="package")
+def stack(tmp_path_factory):
+    with running_stack(tmp_path_factory) as s:
+        yield s
 
 
 @pytest.fixture
@@ -187,9 +199,10 @@ def browser_context():
     shutil.rmtree(user_data, ignore_errors=True)
 
 
-@pytest.fixture
-def page(browser_context, stack):
-    """A fresh page on the console with nothing saved from earlier tests."""
+@contextlib.contextmanager
+def console_page(browser_context, stack: Stack):
+    """A fresh page on ``stack``'s console with nothing saved from earlier tests; no JavaScript
+    error on it when it closes."""
     pg = browser_context.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
@@ -200,6 +213,13 @@ def page(browser_context, stack):
     yield pg
     pg.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
+
+
+@pytest.fixture
+def page(browser_context, stack):
+    """A fresh page on the console with nothing saved from earlier tests."""
+    with console_page(browser_context, stack) as pg:
+        yield pg
 
 
 def shot(page, name: str) -> Path:
