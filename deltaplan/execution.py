@@ -332,7 +332,7 @@ def execute(session: Any, robot: str, run: str, *, samples: int, cycle: float = 
                 first = first if first is not None else now
                 latest = now
                 frac = msg.index / max(samples - 1, 1)
-                bar.update(frac, f"t = {msg.t:6.2f} of {total:.2f} s")
+                bar.update(frac, progress_note(msg, total, cycle))
             elif kind == "trace":
                 if isinstance(msg, Trace):
                     trace = msg
@@ -365,6 +365,18 @@ def execute(session: Any, robot: str, run: str, *, samples: int, cycle: float = 
         raise
     finally:
         feed.close()
+
+
+def progress_note(msg: Progress, total: float, cycle: float) -> str:
+    """The execution bar's note for one Progress: its time of the ``total`` [s]; of a streamed
+    run also the PLC ring's fill (``Progress.ring``): the samples ahead of the commanded one,
+    in seconds at ``cycle`` [s], of the ring's capacity, and its low-water mark."""
+    note = f"t = {msg.t:6.2f} of {total:.2f} s"
+    ring = msg.ring
+    if ring is not None:
+        note += (f"; ring {ring.ahead} ahead ({ring.ahead * cycle:.3f} s) of {ring.capacity}, "
+                 f"low-water {ring.low_water}")
+    return note
 
 
 def deviation_lines(dev: Deviation) -> list[str]:

@@ -19,6 +19,7 @@ from shared.messages import Progress
 from shared.points import read_points
 from shared.settings import PlanSettings
 
+from deltaplan.commands.trace import recording_files
 from deltaplan.execution import execute, upload
 from services.console import run_view
 from tests.services.console.conftest import ARTIFACTS, EXAMPLE, console_page, missing_module, running_stack, shot
@@ -72,12 +73,6 @@ def card_shot(page, name: str) -> None:
     the whole page with its 3D view, so it can be taken while the robot moves."""
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.locator(".card", has=page.locator("#ring")).screenshot(path=str(ARTIFACTS / f"{name}.png"))
-
-
-def _part(path) -> int:
-    """The part number of a run's recording file: <run>.mcap 1, <run>.<n>.mcap n."""
-    middle = path.name.split(".")[1:-1]
-    return int(middle[0]) if middle and middle[0].isdigit() else 1
 
 
 def _wait_done(page) -> dict:
@@ -161,11 +156,9 @@ def streamed_run(stream_stack):
         upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
         execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
     # the recording (the run's part files: the recorder starts a part after a pause of the run)
-    folder = stream_stack.recordings / NAME
     deadline = time.monotonic() + 15
     while True:
-        parts = [read_recording(f) for f in sorted(folder.glob(f"{res.run}*.mcap"), key=_part)
-                 if ".replay-" not in f.name]
+        parts = [read_recording(f) for f in recording_files(stream_stack.recordings, res.run)]
         recorded = [p for rec in parts for p in rec.decoded("progress") if isinstance(p, Progress)]
         if recorded and all(rec.complete for rec in parts):
             return res, recorded

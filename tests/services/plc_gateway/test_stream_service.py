@@ -6,6 +6,7 @@ batch run, recorded as one; the PLC executes exactly the planned setpoints."""
 from __future__ import annotations
 
 import io
+import re
 import time
 
 import numpy as np
@@ -13,11 +14,13 @@ import pytest
 
 from shared import bus
 from shared.client import submit_points
+from shared.csvio import read_table
 from shared.machine import to_machine
 from shared.mcap_io import read_recording
 from shared.messages import Abort, Execute, Progress, Status, Trace
 from shared.plc_interface import PlcState, StreamState
 
+from deltaplan.cli import main
 from deltaplan.execution import ExecutionError, execute, upload
 from services.plc_sim.server import PlcSimServer
 from tests.conftest import Spawner, start_router
@@ -48,14 +51,14 @@ def stream_stack(ua, tmp_path_factory):
                                            "recorder"], timeout=20)
             gw.wait_line(r"connected to the PLC", timeout=10)
             _warm_up(session)
-            yield session, sim, recordings
+            yield session, sim, recordings, endpoint
     finally:
         spawner.close()
         ua.run(sim.stop())
 
 
-def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
-    session, sim, recordings = stream_stack
+def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack, tmp_path):
+    session, sim, recordings, endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     res = submit_points(session, POINTS, THESIS, NAME)
     n = len(res.joint.t)
@@ -65,11 +68,17 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
         up = upload(session, NAME, res.run, stream=io.StringIO(), tty=False)
         assert "staged for streaming in windows of 250" in up.status.detail
         assert sim.state == PlcState.Idle                  # nothing went to the PLC yet
-        ex = execute(session, NAME, res.run, samples=n, stream=io.StringIO(), tty=False)
+        line = io.StringIO()
+        ex = execute(session, NAME, res.run, samples=n, stream=line, tty=False)
         col.wait_state("done")
     finally:
         col.close()
     assert sim.state == PlcState.Done and sim.model.stream_state == StreamState.Ended
+    # the CLI's progress line shows the ring's fill (samples and seconds ahead, of its capacity)
+    ring_lines = [ln for ln in line.getvalue().splitlines() if "; ring " in ln]
+    assert ring_lines, line.getvalue()
+    assert re.search(rf"; ring \d+ ahead \(\d+\.\d{{3}} s\) of {sim.model.p.stream_capacity}, low-water "
+                     rf"{sim.model.p.low_water}$", ring_lines[0]), ring_lines[0]
     executing = [m.detail for m in col.of("status", Status) if m.state == "executing"]
     assert any("samples ahead" in d for d in executing)
     assert "samples streamed in" in ex.status.detail and "ring at least" in ex.status.detail
@@ -101,10 +110,21 @@ def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):
     np.testing.assert_array_equal(trace.positions, ex.trace.positions)
     recorded = [p for p in rec.decoded("progress") if isinstance(p, Progress)]
     assert len(recorded) >= 20 and all(p.ring is not None for p in recorded)
+    # deltaplan trace RUN of the streamed run: from its recording and from the gateway's memory,
+    # the trace the execution returned, sample for sample
+    for source in (["--recordings", str(recordings)], ["--endpoint", endpoint]):
+        out = tmp_path / f"trace-{source[0][2:]}.csv"
+        assert main(["trace", res.run, "-o", str(out), *source]) == 0
+        table = read_table(out)
+        cells = np.array(table.rows, dtype=float)
+        assert list(table.header[:6]) == ["t", "q1", "q2", "q3", "q4", "q5"] and cells.shape == (n, 14)
+        np.testing.assert_array_equal(cells[:, 0], ex.trace.t)
+        np.testing.assert_array_equal(cells[:, 1:6], ex.trace.positions)
+        np.testing.assert_array_equal(cells[:, 11:14], ex.trace.tcp)
 
 
 def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_stack):
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     res = submit_points(session, POINTS, THESIS, NAME)
     col = Collector(session, res.run)
@@ -122,7 +142,7 @@ def test_abort_of_a_staged_run_discards_it_and_the_plc_is_untouched(ua, stream_s
 
 
 def test_abort_during_a_streamed_run_stops_it_with_the_trace_of_what_ran(ua, stream_stack):
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     res = submit_points(session, POINTS, THESIS, NAME)
     n = len(res.joint.t)
