@@ -101,8 +101,11 @@ SERIES_JOINT_SCHEMA: dict[str, Any] = {
 
 PROGRESS_SCHEMA: dict[str, Any] = {
     "title": "deltaplan.json.Progress", "type": "object",
-    "description": "Live progress: sample index, time [s], TCP x, y, z [m], q1..q5 [rad]",
-    "properties": {"index": {"type": "integer"},
+    "description": "Live progress: sample index, time [s], TCP x, y, z [m], q1..q5 [rad]; of a "
+                   "streamed run the PLC ring's fill [samples]: ahead, capacity, low_water, "
+                   "streamed",
+    "properties": {**{k: {"type": "integer"} for k in ("index", "ahead", "capacity", "low_water",
+                                                        "streamed")},
                    **{k: {"type": "number"} for k in ("t", "x", "y", "z", "q1", "q2", "q3",
                                                        "q4", "q5")}},
 }
@@ -161,6 +164,9 @@ def _progress(msg: Progress, kind: str) -> list[View]:
     data: dict[str, Any] = {"index": int(msg.index), "t": float(msg.t)}
     data.update(zip("xyz", _floats(msg.tcp)))
     data.update((f"q{i + 1}", v) for i, v in enumerate(_floats(msg.positions)))
+    if msg.ring is not None:          # a streamed run: the ring's fill plots against the timeline
+        data.update(ahead=msg.ring.ahead, capacity=msg.ring.capacity, low_water=msg.ring.low_water,
+                    streamed=msg.streamed)
     return [View("/progress", PROGRESS_SCHEMA["title"], PROGRESS_SCHEMA, data)]
 
 

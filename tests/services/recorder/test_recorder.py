@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from shared import keys
 from shared.envelope import Message, message
 from shared.mcap_io import RunWriter, read_recording, run_info
-from shared.messages import Abort, Error, Progress, Status, Trace, Upload
+from shared.messages import Abort, Error, Progress, RingFill, Status, Trace, Upload
 from shared.registry import register
 from shared.schema import Array
 
@@ -142,6 +142,21 @@ def test_json_views_generic_by_field_names_and_failures_do_not_stop_recording(tm
     _put(rec, _BadView(x=2, robot=ROBOT, run=run))
     rec.close_all()
     assert len(read_recording(tmp_path / ROBOT / f"{run}.mcap").raw()) == 2
+
+
+def test_the_progress_view_of_a_streamed_run_has_the_rings_fill_and_a_batch_runs_not():
+    env = dict(run=keys.new_run_id(), robot="rl5-1450", source="plc_gateway")
+    q, tcp = np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([0.0, 0.1, -0.9])
+    batch = Progress(index=7, t=0.007, positions=q, tcp=tcp, **env)
+    streamed = Progress(index=7, t=0.007, positions=q, tcp=tcp,
+                        ring=RingFill(ahead=300, capacity=4000, low_water=251), **env)
+    [b] = views.views_of(batch, "progress")
+    [s] = views.views_of(streamed, "progress")
+    assert b.topic == s.topic == "/progress"
+    assert b.data == {"index": 7, "t": 0.007, "x": 0.0, "y": 0.1, "z": -0.9, "q1": 0.1, "q2": 0.2, "q3": 0.3,
+                      "q4": 0.4, "q5": 0.5}
+    assert s.data == {**b.data, "ahead": 300, "capacity": 4000, "low_water": 251, "streamed": 308}
+    assert set(s.data) <= set(s.schema["properties"])
 
 
 def test_json_views_decimate_long_series():
