@@ -208,10 +208,9 @@ class RunViews:
             ex.tcp = [float(x) for x in msg.tcp]
             ex.positions = [float(x) for x in msg.positions]
             ex.progress_count += 1
-            if msg.ring is not None:
-                p = self.plan_of(run)
-                ex.ring = run_view.ring_json(msg.ring, msg.streamed, p.report.cycle if p else None,
-                                             p.task.samples if p else None)
+            p = self.plan_of(run) if msg.ring is not None else None
+            ex.ring = run_view.ring_json(msg.ring, msg.streamed, p.report.cycle if p else None,
+                                         p.task.samples if p else None)
             ex.updated_mono = time.monotonic()
             if self.listeners:
                 self._tell(run, "progress", {"index": ex.index, "t": ex.t, "tcp": ex.tcp, "positions": ex.positions,

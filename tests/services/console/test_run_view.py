@@ -85,9 +85,11 @@ def test_each_progress_event_carries_the_ring_in_seconds_of_the_plan_or_of_the_r
     assert fields["ring"] == run_view.ring_json(RingFill(ahead=900, capacity=4000, low_water=251), 911, 0.002, 10303)
     assert fields["ring"]["ahead_s"] == 1.8
     assert views.executions[ENV["run"]].ring == fields["ring"]
-    # a batch run's progress has no ring; an Execute forgets the last one
+    # an Execute forgets the last ring; a batch run's progress has none
     views.command_sent(ENV["run"], "execute")
-    views.on_progress(_progress(11, None))
+    assert views.executions[ENV["run"]].ring is None
+    views.on_progress(_progress(11, 900))
+    views.on_progress(_progress(12, None))
     assert told[-1][2]["ring"] is None and views.executions[ENV["run"]].ring is None
     # a replay's progress: the cycle and samples of the run it replays
     views.replaying("20261214T012345999Z-replay", ENV["run"])
