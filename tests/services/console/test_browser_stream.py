@@ -203,3 +203,42 @@ def test_a_recorded_streamed_run_shows_its_fill_and_its_replay_drives_the_gauge(
     assert all((d["index"], d["ahead"], d["capacity"], d["low_water"]) in rings for d in drawn), drawn[:3]
     assert all(d["text"] == _gauge_text(d, cycle) for d in drawn)
     card_shot(page, "stream-replay")
+
+
+def test_the_gauge_turns_amber_near_the_low_water_mark_and_red_at_it(stream_page, stream_stack):
+    """The gauge's colour is run_view's tone of each Progress: published here by the test, one
+    at a time, for the uploaded (staged, not started) run (a real stream at 4x never comes near
+    the mark: the feeder keeps the ring full)."""
+    import numpy as np
+
+    from shared.messages import RingFill
+    page = stream_page
+    page.click("#load-example")
+    set_limits(page)
+    plan = plan_and_wait(page, ok=True)
+    n = plan["samples"]
+    page.click("#tab-trajectory")
+    page.wait_for_function("!document.getElementById('upload-btn').disabled")
+    page.click("#upload-btn")
+    page.wait_for_function("window.deltaplanConsole.exec.last"
+                           " && window.deltaplanConsole.exec.last.state === 'uploaded'", timeout=30_000)
+    colours = {"ok": "rgb(26, 127, 55)", "near": "rgb(212, 167, 44)", "low": "rgb(198, 40, 40)",
+               "end": "rgb(140, 149, 159)"}
+    # (index, ahead, tone): 2 x 251 = 502 ahead is still ok, 501 near, 251 low; the last sample
+    # written (index + 1 + ahead = n) ends the warnings
+    cases = [(1000, 3000, "ok"), (2000, 502, "ok"), (3000, 501, "near"), (4000, 251, "low"), (4100, 0, "low"),
+             (n - 101, 100, "end")]
+    with bus.open_session(stream_stack.endpoint) as session:
+        for index, ahead, tone in cases:
+            msg = Progress(index=index, t=index * plan["cycle"], positions=np.zeros(5), tcp=np.zeros(3),
+                           ring=RingFill(ahead=ahead, capacity=4000, low_water=251)).with_envelope(
+                run=plan["run"], robot=NAME, source="test")
+            bus.publish(session, msg, keys.progress_key(NAME), wait_matched=2.0)
+            page.wait_for_function("(a) => document.getElementById('ring-gauge').dataset.ahead === String(a)",
+                                   arg=ahead)
+            assert page.get_attribute("#ring-gauge", "data-tone") == tone, (index, ahead)
+            fill = page.eval_on_selector("#ring-fill", "e => getComputedStyle(e).backgroundColor")
+            assert fill == colours[tone], (index, ahead, fill)
+            if ahead == 251:
+                card_shot(page, "stream-gauge-low")
+    assert page.inner_text("#ring-streamed") == f"{n} of {n} samples streamed into the PLC's ring"
