@@ -288,6 +288,16 @@ def sample_range(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], 
     # in place where possible: every fresh array of N samples costs its pages' faults
     t = np.arange(k0, k0 + n, dtype=float)
     t *= cycle
+    return sample_times(timed, spans, t, robot)
+
+
+def sample_times(timed: tuple[TimedSegment, ...], spans: tuple[WristSpan, ...], t: np.ndarray,
+                 robot: RobotConfig) -> tuple[np.ndarray, ...]:
+    """The samples of :func:`sample_range` at any non-decreasing times ``t`` (n,) [s] on the
+    trajectory's clock instead of the grid k * cycle (the online changes,
+    ``services.timescaler.online``, re-time the path by a rate and sample it at tau(t)): the
+    same tuple, with ``t`` itself first (not copied).  On the grid it is :func:`sample_range`,
+    which calls it."""
     n = t.shape[0]
     starts = np.array([ts.t_start for ts in timed])
     # a zero-duration segment owns no sample: searchsorted picks the last segment starting at or before t

@@ -25,7 +25,7 @@ timescaler service), so this stage imports no other stage.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -49,12 +49,16 @@ __all__ = ["Planned", "chooses_speeds", "plan_segments", "adjustments"]
 class Planned:
     """The outcome of the loop: ``plan`` the segment plan sampled (with the speeds used),
     ``task`` the trajectory (with its adjustments, limits meaning and strict flag, and the
-    time-optimal bound), ``joint`` and ``report`` what ``check`` made of ``task``."""
+    time-optimal bound), ``joint`` and ``report`` what ``check`` made of ``task``; ``laws`` the
+    motion laws chosen by segment index that ``task`` was sampled with (``core.time_scale(plan,
+    robot, laws=laws)``; empty: the thesis laws), so the same trajectory can be sampled at other
+    times (``core.time_segments``, ``core.wrist_spans``, ``core.sample_times``)."""
 
     plan: SegmentPlan
     task: TcpTrajectory
     joint: Any
     report: Any
+    laws: dict[int, Any] = field(default_factory=dict)
 
 
 def chooses_speeds(plan: SegmentPlan) -> bool:
@@ -112,13 +116,13 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
         if given is None:        # blanks in the file: chosen, with the given values fixed
             kept = choose(plan, robot, check, capped=False)
             base = kept.task if kept.task is not None else time_scale(kept.plan, robot, laws=kept.laws, bound=False)
-            out_plan = kept.plan
+            out_plan, out_laws = kept.plan, kept.laws
         else:                    # the given values and the thesis laws
-            base, out_plan = given[0], plan
+            base, out_plan, out_laws = given[0], plan, {}
         task = replace(base, time_optimal_bound=time_optimal_bound(out_plan, robot), adjustments=changes,
                        strict=True)
         joint, report = check(task, robot)
-        return Planned(out_plan, task, joint, report)
+        return Planned(out_plan, task, joint, report, out_laws)
     lower = time_optimal_bound(choice.plan, robot)
     task = replace(task, time_optimal_bound=lower, adjustments=changes, strict=settings.strict)
     if choice.report is not None and choice.task is not None:
@@ -126,9 +130,9 @@ def plan_segments(plan: SegmentPlan, robot: RobotConfig, check: Check) -> Planne
         # (what check would make of them; no strict refusal can be due here)
         report = replace(choice.report, time_optimal_bound=lower, adjustments=changes,
                          bound_ratio=task.duration / lower if lower else None)
-        return Planned(choice.plan, task, choice.joint, report)
+        return Planned(choice.plan, task, choice.joint, report, choice.laws)
     joint, report = check(task, robot)
-    return Planned(choice.plan, task, joint, report)
+    return Planned(choice.plan, task, joint, report, choice.laws)
 
 
 # --------------------------------------------------------------------------- the adjustments

@@ -154,6 +154,9 @@ class WindowPlanner:
         #: segments timed so far (every speed given) or planned (blank speeds): what the look-ahead cost
         self.segments_timed = 0
         self._failed: DeltaplanError | None = None
+        # a plan planned whole, sampled at other times (sample_at): its laws and spans
+        self._batch_timed: tuple[core.TimedSegment, ...] | None = None
+        self._batch_spans: tuple[WristSpan, ...] = ()
 
     @property
     def adjustments(self) -> list[Adjustment]:
@@ -218,6 +221,61 @@ class WindowPlanner:
         if not (0 <= k0 < k1 <= k_end) or (not self.whole and self._starts[0] > k0 * self.cycle):
             raise IndexError(f"samples {k0}..{k1 - 1} are not in the look-ahead (up to sample {k_end - 1})")
         return self._slice(k0, k1 - k0, self._k_last is not None and k1 == self._k_last + 1)[0]
+
+    # ------------------------------------------------------------------ other sample times
+    def next_stop(self, tau: float) -> float:
+        """The first stop point [s] at or after the program time ``tau`` (the look-ahead rule's:
+        the planned trajectory at rest there; the program's end at the latest), timing segments
+        as far as it needs.  ``tau`` at or after the first sample of the last window given out
+        (or of the last :meth:`sample_at`)."""
+        if self.whole:
+            self._chosen(0)
+        else:
+            self._ready(tau)
+        at = bisect.bisect_left(self._stops, tau)
+        return self._stops[at] if at < len(self._stops) else self._duration()
+
+    def end(self) -> float | None:
+        """The program's duration [s] once every segment is timed (planned whole: at the first
+        window or :meth:`next_stop` / :meth:`sample_at`), else None."""
+        return self._duration() if self._k_last is not None else None
+
+    def sample_at(self, tau: np.ndarray) -> tuple[TcpTrajectory, int]:
+        """The planned trajectory at the program times ``tau`` (n,) [s], non-decreasing, on its
+        clock (not the grid: ``core.sample_times``), unchecked, its ``t`` being ``tau`` and its
+        ``duration`` ``tau[-1]``, with the global index of its segment table's first entry (as
+        ``Window.segment_offset``); at the grid times k * cycle the numbers are the windows' bit
+        for bit.  Times the segments up to a stop point after ``tau[-1]`` (the look-ahead rule)
+        and forgets those before ``tau[0]``: ``tau`` never before the last call's first time or
+        the last window's first sample.  Beyond the program's end the pose is held at rest."""
+        tau = np.asarray(tau, dtype=float)
+        if self.whole:
+            self._chosen(0)
+            assert self._batch is not None
+            if self._batch_timed is None:
+                batch = self._batch
+                self._batch_timed = core.time_segments(batch.plan, self._robot, batch.laws)
+                self._batch_spans = (core.wrist_spans(self._batch_timed, batch.plan, self._robot)
+                                     if len(batch.plan.keyframes) > 1 else ())
+            timed, spans = self._batch_timed, self._batch_spans
+        else:
+            self._drop(float(tau[0]))
+            self._ready(float(tau[-1]))
+            s0 = max(bisect.bisect_right(self._starts, float(tau[0])) - 1, 0)
+            timed = tuple(self._timed[s0:])
+            w0 = max(bisect.bisect_right(self._span_starts, float(tau[0])) - 1, 0)
+            spans = tuple(self._spans[w0:]) if len(self._keyframes) > 1 else ()
+        t, index, pos, vel, acc, jerk, q45, dq45, ddq45, dddq45 = core.sample_times(timed, spans, tau, self._robot)
+        core._check_finite(t, index, timed, (("position", pos), ("velocity", vel), ("acceleration", acc),
+                                             ("jerk", jerk), ("wrist angles", q45), ("wrist velocity", dq45),
+                                             ("wrist acceleration", ddq45), ("wrist jerk", dddq45)))
+        s0, s1 = int(index[0]), int(index[-1])
+        infos = [_info(ts.segment, ts) for ts in timed[s0:s1 + 1]]
+        task = TcpTrajectory(t=t, segment=(index - s0).astype(np.int64, copy=False), pos=pos, vel=vel, acc=acc,
+                             jerk=jerk, q45=q45, dq45=dq45, ddq45=ddq45, dddq45=dddq45, segments=infos,
+                             cycle=self.cycle, duration=float(t[-1]), limits=self._limits, strict=self._strict,
+                             tool=self._plan.settings.tool, **self._plan.settings.axis_limits())
+        return task, timed[0].segment.index + s0
 
     def _duration(self) -> float:
         if self._batch is not None:
