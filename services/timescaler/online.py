@@ -38,7 +38,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, WindowError
-from shared.limits import STREAM_LIMITS
+from shared.limits import PLAN_LIMITS, STREAM_LIMITS
 from shared.points import Point, PointTable, in_base
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -54,11 +54,14 @@ __all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "
 #: (at x = 1/2 and x = (3 - sqrt 3) / 6)
 SLOPE = 1.875
 CURVE = 10.0 / math.sqrt(3.0)
+#: max of s(x) s'(x) on [0, 1] (= max of (1 - s) |s'|, the rate times its slope going down or up;
+#: at x = 0.6298, 1.1948: so |3 r r' q''| <= 3 PRODUCT |q''| / T)
+PRODUCT = 1.1949
 #: the share of each TCP limit the rate's own terms may take in the derived ramp length
 SHARE = 0.5
 #: a ramp the check refuses is made this much longer, at most RAMP_TRIES times
-LENGTHEN = 1.5
-RAMP_TRIES = 10
+LENGTHEN = 1.3
+RAMP_TRIES = 12
 
 
 class CommandKind(enum.Enum):
@@ -95,13 +98,13 @@ def smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
 
 def ramp_length(speed: float, accel: float, a_max: float, j_max: float) -> float:
     """The rate ramp's length T [s] for a path moving at ``speed`` [m/s] with ``accel`` [m/s^2]
-    (|q'|, |q''| where the ramp starts or ends) under the TCP limits ``a_max``, ``j_max``: the
-    rate's own terms take at most :data:`SHARE` of each limit, r' q' <= SLOPE v / T of a_max,
-    r'' q' <= CURVE v / T^2 and 3 r r' q'' <= 3 SLOPE a / T of j_max (docs/planning.md,
-    "Online changes").  The check of the ramp confirms it (the path's own terms are scaled by
+    (|q'|, |q''| where the ramp starts or ends) under the TCP limits ``a_max``, ``j_max``: each of
+    the rate's own terms takes at most :data:`SHARE` of its limit, |r' q'| <= SLOPE v / T of
+    a_max, |r'' q'| <= CURVE v / T^2 and |3 r r' q''| <= 3 PRODUCT a / T of j_max
+    (docs/planning.md, "Online changes").  The check of the ramp confirms it (the path's own terms are scaled by
     r^2, r^3 <= 1; the axes' limits are the check's)."""
     return max(SLOPE * speed / (SHARE * a_max), math.sqrt(CURVE * speed / (SHARE * j_max)),
-               3.0 * SLOPE * accel / (SHARE * j_max))
+               3.0 * PRODUCT * accel / (SHARE * j_max))
 
 
 def retime(task: TcpTrajectory, r: np.ndarray, r1: np.ndarray, r2: np.ndarray, t: np.ndarray) -> TcpTrajectory:
@@ -153,13 +156,13 @@ class _Leg:
     ``name`` its last point's name."""
 
     def __init__(self, label: str, plan: SegmentPlan, table: PointTable, robot: RobotConfig, check: Check,
-                 seconds: float, cycle: float) -> None:
+                 seconds: float, cycle: float, whole: int) -> None:
         self.label, self.plan = label, plan
         self.base: int | None = None
         self.aligned, self.done = True, False
         self.first: Window | None = None
         self._check, self._cycle = check, cycle
-        self.planner = WindowPlanner(plan, robot, self.check, seconds)
+        self.planner = WindowPlanner(plan, robot, self.check, seconds, whole=whole)
         last = in_base(table).points[-1]
         kf = plan.keyframes
         wrist = (kf[-1].q4, kf[-1].q5) if len(kf) > 1 else (0.0, 0.0)   # as core.sample_range: no spans, 0
@@ -194,22 +197,24 @@ class OnlineProgram:
     and ``robot`` as for the batch plan (appended points are planned with the same settings and
     the points file's limits line, unless theirs has one), ``check(task, robot) -> (joint,
     report)`` the whole-plan check, ``window_s`` [s] the window length.  ``follow``: appends are
-    accepted until :meth:`close` (False: created closed, the program is ``points``).  Not thread
+    accepted until :meth:`close` (False: created closed, the program is ``points``).  ``whole``:
+    a leg of at most this many segments is planned whole (``WindowPlanner``'s).  Not thread
     safe: one caller asks for windows and gives the commands."""
 
     def __init__(self, points: PointTable, settings: PlanSettings, robot: RobotConfig, check: Check,
-                 window_s: float = 0.25, *, follow: bool = True) -> None:
+                 window_s: float = 0.25, *, follow: bool = True,
+                 whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
         from services.segmenter.core import build_segments
         self._build = build_segments
         self._settings, self._robot_in, self._check_fn = settings, robot, check
         self._table = points
-        self._seconds = window_s
+        self._seconds, self._whole = window_s, whole
         plan = build_segments(points, settings, robot, STREAM_LIMITS)
         self.cycle = float(plan.settings.resolved("cycle"))
         self._plan_settings = plan.settings
         # the robot the planner checks with: the tool's TCP, the session's axis limits
         self._robot = plan.settings.axes_of(robot.with_tool(plan.settings.tool))
-        self._legs: list[_Leg] = [_Leg("the program", plan, points, robot, check, window_s, self.cycle)]
+        self._legs: list[_Leg] = [_Leg("the program", plan, points, robot, check, window_s, self.cycle, whole)]
         self.size = self._legs[0].planner.size
         self._closed = not follow
         self._given = 0
@@ -226,6 +231,7 @@ class OnlineProgram:
         self._pose: tuple[np.ndarray, np.ndarray] | None = None
         self._failed: DeltaplanError | None = None
         self._last_refusal: WindowError | None = None   # the check's refusal of the last ramp tried
+        self._refused_at = 0                              # and its sample (in the ramp)
 
     # ------------------------------------------------------------------ the stream
     def given(self) -> int:
@@ -370,9 +376,12 @@ class OnlineProgram:
             return k, (k - leg.base) * self.cycle
         return k, self._tau0 + (k - self._k0) * self.cycle
 
-    def _stop_ramp(self, leg: _Leg, k: int, tau: float) -> tuple[_Ramp, bool]:
+    def _stop_ramp(self, leg: _Leg, k: int, tau: float) -> tuple[_Ramp, bool, int]:
         """The stop from stream sample ``k`` at leg time ``tau``: the rate ramp, or the plan to its
-        next stop point when that is at rest sooner (True)."""
+        next stop point when that is at rest sooner (True); and the sample where the rate leaves
+        1.  A ramp the check refuses near its start (the path at a limit there: anything the
+        rate adds breaks it) starts after the refused sample instead (the plan at rate 1 until
+        then); refused later, it is made :data:`LENGTHEN` longer."""
         planner = leg.planner
         stop = planner.next_stop(tau)
         m_plan = max(math.ceil((stop - tau) / self.cycle - 1e-9), 0)
@@ -380,17 +389,23 @@ class OnlineProgram:
         speed, accel = float(np.linalg.norm(here.vel[0])), float(np.linalg.norm(here.acc[0]))
         s = self._plan_settings
         n = max(2, math.ceil(ramp_length(speed, accel, s.resolved("a_max"), s.resolved("j_max")) / self.cycle))
+        delay = 0
         for _ in range(RAMP_TRIES):
-            if n >= m_plan:
+            if delay + n >= m_plan:
                 break
-            x = np.arange(n + 1, dtype=float) / n
+            m = np.arange(delay + n + 1, dtype=float)
+            x = np.clip((m - delay) / n, 0.0, 1.0)
             sm, s1, s2, big = smoothstep(x)
             length = n * self.cycle
-            ramp = self._ramp(planner, k, tau + length * (x - big), 1.0 - sm, -s1 / length,
-                              -s2 / length ** 2, f"stop ramp {length:.3f} s")
+            tau_m = tau + np.minimum(m, delay) * self.cycle + length * (x - big)
+            ramp = self._ramp(planner, k, tau_m, 1.0 - sm, -s1 / length, -s2 / length ** 2,
+                              f"stop ramp {length:.3f} s")
             if ramp is not None:
-                return ramp, False
-            n = math.ceil(n * LENGTHEN)
+                return ramp, False, k + delay
+            if self._refused_at - delay < 0.5 * n:
+                delay = self._refused_at + 1
+            else:
+                n = math.ceil(n * LENGTHEN)
         m = np.arange(m_plan + 1, dtype=float)
         tau_m = np.minimum(tau + m * self.cycle, stop)
         rate = (m < m_plan).astype(float)
@@ -399,7 +414,7 @@ class OnlineProgram:
         if ramp is None:        # the look-ahead rule's stop, which its windows passed: not expected
             assert self._last_refusal is not None
             raise self._last_refusal
-        return ramp, True
+        return ramp, True, k + m_plan
 
     def _resume_ramp(self, leg: _Leg, k: int, tau: float) -> _Ramp:
         """The ramp 0 -> 1 from rest at leg time ``tau``, its first sample at stream sample ``k``
@@ -436,6 +451,7 @@ class OnlineProgram:
         _, report = self._check_fn(task, self._robot)
         if not report.ok:
             self._last_refusal = _refused(f"the {what} from sample {k}", task, report, self._index)
+            self._refused_at = int(report.violations[0].sample)
             return None
         return _Ramp(k, task, offset, float(tau[-1]), what, ends)
 
@@ -454,14 +470,16 @@ class OnlineProgram:
             return self._effect(CommandKind.STOP, self._given, "stop: at rest already (the program waits "
                                 f"at sample {self._given}; resume continues it)")
         k, tau = self._state()
-        ramp, planned = self._stop_ramp(leg, k, tau)
+        ramp, planned, k = self._stop_ramp(leg, k, tau)
         self._ramps.append(ramp)
         self._mode, self._tau0, self._at_stop = _Mode.REST, ramp.tau_end, planned
         leg.aligned = False
         self._stopped = True
-        how = "the planned motion to its stop point" if planned else f"ramp to rest ({ramp.what})"
-        return self._effect(CommandKind.STOP, k, f"stop: {how} from sample {k} (t = {k * self.cycle:.3f} s), "
-                            f"at rest at {ramp.task.t[-1]:.3f} s")
+        if planned:
+            return self._effect(CommandKind.STOP, k, f"stop: the planned motion to its stop point, at rest "
+                                f"from sample {k} (t = {k * self.cycle:.3f} s)")
+        return self._effect(CommandKind.STOP, k, f"stop: ramp to rest ({ramp.what}) from sample {k} (t = "
+                            f"{k * self.cycle:.3f} s), at rest at {ramp.task.t[-1]:.3f} s")
 
     def resume(self) -> Effect:
         """Continue after a stop: the rate ramps 0 -> 1 from where the robot is at rest."""
@@ -514,7 +532,7 @@ class OnlineProgram:
             pose = self._rest_pose(leg)
         elif self._mode == _Mode.RUN:
             k, tau = self._state()
-            ramp, planned = self._stop_ramp(leg, k, tau)
+            ramp, planned, k = self._stop_ramp(leg, k, tau)
             pose = (ramp.task.pos[-1].copy(), ramp.task.q45[-1].copy())
         else:           # stopping or at rest: where it comes to rest
             last = self._ramps[-1].task if self._ramps else None
@@ -550,8 +568,9 @@ class OnlineProgram:
         return raw.pos[0].copy(), raw.q45[0].copy()
 
     def _leg(self, points: PointTable, pose: tuple[np.ndarray, np.ndarray], name: str, label: str) -> _Leg:
-        """A leg from rest at ``pose`` through ``points``, checked as far as its first window (a
-        leg of at most ``max_fastest_segments`` segments, or with blank speeds: all of it)."""
+        """A leg from rest at ``pose`` through ``points``, checked before it is taken: whole (at
+        most ``max_fastest_segments`` segments, or blank speeds: planned whole), else as far as
+        its first window (the later ones as they come, as the windowed planner's)."""
         if not isinstance(points, PointTable) or not points.points:
             raise InputError(f"{label}: no points")
         pos, q45 = pose
@@ -559,9 +578,16 @@ class OnlineProgram:
                       q5=float(q45[1]))
         table = PointTable((start, *points.points), points.source, points.limits or self._table.limits,
                            points.frames or self._table.frames)
-        plan = self._build(table, self._settings, self._robot_in, STREAM_LIMITS)
-        leg = _Leg(label, plan, table, self._robot_in, self._check_fn, self._seconds, self.cycle)
-        leg.first = next(leg.planner)
+        try:
+            plan = self._build(table, self._settings, self._robot_in, STREAM_LIMITS)
+            # planned whole when it may be (checked whole before the command is taken)
+            whole = max(self._whole, PLAN_LIMITS.max_fastest_segments)
+            leg = _Leg(label, plan, table, self._robot_in, self._check_fn, self._seconds, self.cycle, whole)
+            leg.first = next(leg.planner)
+        except DeltaplanError as exc:       # say which command: its times are from its own start
+            exc.message = f"{label}: {exc.message}"
+            exc.args = (exc.message,)
+            raise
         return leg
 
     def _effect(self, kind: CommandKind, k: int, detail: str) -> Effect:
