@@ -229,6 +229,7 @@ class OnlineProgram:
         self._at_stop = False                # REST at a stop point of the plan (resume at rate 1 at once)
         # the pose of the last sample given (position [m], q45 [rad]); None before the first
         self._pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._tail: tuple[TcpTrajectory, int] | None = None     # its last sample, for a hold
         self._failed: DeltaplanError | None = None
         self._last_refusal: WindowError | None = None   # the check's refusal of the last ramp tried
         self._refused_at = 0                              # and its sample (in the ramp)
@@ -263,6 +264,40 @@ class OnlineProgram:
         except DeltaplanError as exc:
             self._failed = exc
             raise
+
+    def hold(self, samples: int | None = None) -> Window | None:
+        """``samples`` (default: a window's) at rest at the pose of the last sample given, on the
+        stream's counter and checked: what keeps a streaming PLC's ring above its low-water mark
+        while nothing moves (stopped and at rest, or the end given and appends may come: where
+        :meth:`next_window` gives None).  None when the robot is not waiting at rest (a window
+        is ready or being stopped into; nothing given yet; finished).  The commands go on from
+        the end of the hold (it is given out: committed)."""
+        n = self.size if samples is None else samples
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError(f"hold: the samples must be a positive count, got {samples!r}")
+        if self._failed is not None or self._tail is None or self.finished() or not self._waiting():
+            return None
+        tail, segment_offset = self._tail
+        t = _times(self._given, n, self.cycle)
+        arrays: dict[str, Any] = {name: np.repeat(getattr(tail, name)[-1:], n, axis=0) for name in ("pos", "q45")}
+        for name in ("vel", "acc", "jerk", "dq45", "ddq45", "dddq45"):
+            arrays[name] = np.zeros((n, 3 if name in ("vel", "acc", "jerk") else 2))
+        task = replace(tail, t=t, segment=np.zeros(n, dtype=np.int64), duration=float(t[-1]), **arrays)
+        joint, report = self._check_fn(task, self._robot)
+        if not report.ok:
+            raise _refused(f"hold window {self._index}", task, report, self._index)
+        w = Window(index=self._index, offset=self._given, segment_offset=segment_offset, task=task,
+                   joint=joint, report=report, stop=float(t[-1]), last=False)
+        return self._out(w)
+
+    def _waiting(self) -> bool:
+        """Whether :meth:`next_window` has nothing to give with the robot at rest (no side effects)."""
+        leg = self._legs[0]
+        if leg.done:
+            return self._stopped or len(self._legs) == 1
+        if leg.base is None:
+            return self._stopped
+        return not self._ramps and self._mode == _Mode.REST
 
     def _next(self) -> Window | None:
         while self._legs[0].done and len(self._legs) > 1 and not self._stopped:
@@ -301,6 +336,8 @@ class OnlineProgram:
         self._index += 1
         self._given = w.offset + w.samples
         self._pose = (w.task.pos[-1].copy(), w.task.q45[-1].copy())
+        tail, s0 = _slice(w.task, w.samples - 1, w.samples)
+        self._tail = (tail, w.segment_offset + s0)
         return w
 
     def _aligned_window(self, leg: _Leg) -> Window:

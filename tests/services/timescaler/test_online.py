@@ -417,8 +417,8 @@ def test_commands_at_random_times_keep_the_stream_c2_within_the_limits(commands,
         if command in ("append", "retarget"):
             try:
                 effect = getattr(prog, command)(parse_points(MORE if command == "append" else OTHER))
-            except PointError as exc:       # from where it stopped, G may need the blend to reverse
-                assert "turns back on itself" in str(exc)
+            except PointError as exc:       # from where it stopped, G's blend may not fit (or reverse)
+                assert exc.point == "G" and exc.field == "rho" and str(exc).startswith("retarget"), exc
                 continue
             target = np.array([0.0, 0.08, -1.43]) if command == "append" else np.array([0.06, 0.06, -1.42])
         else:
@@ -433,3 +433,29 @@ def test_commands_at_random_times_keep_the_stream_c2_within_the_limits(commands,
     _fd_check(ws)
     np.testing.assert_allclose(ws[-1].task.pos[-1], target, atol=1e-12)
     _at_rest(ws[-1])
+
+
+def test_a_hold_keeps_the_pose_at_rest_and_the_commands_go_on_after_it():
+    prog = _program()
+    assert prog.hold() is None                    # nothing given yet
+    ws = _take(prog, [], 2)
+    assert prog.hold() is None                    # moving: a window is ready
+    prog.stop()
+    assert prog.hold() is None                    # stopping
+    _drain(prog, ws)
+    rest = ws[-1]
+    ws.append(prog.hold(7))
+    assert ws[-1].offset == rest.offset + rest.samples and ws[-1].samples == 7 and prog.given() == ws[-1].offset + 7
+    assert np.array_equal(ws[-1].task.pos, np.repeat(rest.task.pos[-1:], 7, axis=0)) and ws[-1].report.ok
+    _at_rest(ws[-1])
+    prog.resume()
+    _drain(prog, ws)
+    ws.append(prog.hold())                        # waiting at the end for appends
+    prog.append(parse_points(MORE))
+    _drain(prog, ws)
+    prog.close()
+    assert prog.finished() and prog.hold() is None
+    _fd_check(ws)
+    np.testing.assert_allclose(ws[-1].task.pos[-1], [0.0, 0.08, -1.43], atol=1e-12)
+    with pytest.raises(InputError, match="positive"):
+        _program().hold(0)
