@@ -11,6 +11,15 @@ first-sample rule at the first): a window that fails is refused by name; before 
 stops the robot along the path already buffered.  Without ``--execute`` it is a dry run: every
 window planned and gated, the PLC only read (its ring, the robot's position), nothing written.
 
+``--follow FILE|-`` keeps the program open for more points (``services.timescaler.online``):
+the lines of FILE (tailed: read as they are written) or of stdin, a header line of the points
+file's columns first, each batch of complete lines appended to the program's end (a line with
+its effect; a bad line is one line ``error: ...; the motion continues``); a line ``end`` (or
+EOF on stdin) closes the program, which then ends after its last point.  While it waits for
+points at rest the ring is kept filled with samples at rest (``OnlineProgram.hold``), and it
+is filled only about a window beyond what the PLC's Start and feed hold need, so appended
+points follow soon after they come.
+
 Exit codes (README, "Command line"): 0 Done (or a dry run without a refusal), 2 invalid input,
 3 a window refused (a limit, the gate), 4 the PLC did not answer, faulted (its fault text), ran
 dry (Underrun: the planner did not keep up) or stopped without deltaplan asking; Ctrl-C stops
@@ -23,7 +32,7 @@ import asyncio
 import signal
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING
 
 from shared.errors import DeltaplanError, InputError
@@ -36,6 +45,7 @@ if TYPE_CHECKING:
 
     from services.plc_gateway.client import ClientConfig
     from services.plc_gateway.stream import Window
+    from services.timescaler.online import OnlineProgram
     from services.timescaler.windows import Window as PlannedWindow
     from services.timescaler.windows import WindowPlanner
 
@@ -65,6 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--yes", action="store_true", help="with --execute: do not ask for MOVE (tests, CI)")
     p.add_argument("--windows", type=float, default=WINDOW_SECONDS, metavar="SECONDS",
                    help="window length [s] (default %(default)s; docs/planning.md, \"Windows\")")
+    p.add_argument("--follow", metavar="FILE|-", default=None,
+                   help="keep the program open: append the points of FILE's new lines (tailed) or of stdin (-) as "
+                        "they come, a header line of the points file's columns first; a line 'end' (or EOF on "
+                        "stdin) ends it")
     p.add_argument("--node-map", metavar="FILE", default=None,
                    help="node-id mapping of a real controller (TOML, docs/plc-interface.md)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S",
@@ -96,7 +110,13 @@ def run(args: argparse.Namespace) -> int:
                           node_map=load_node_map(args.node_map), timeout=args.timeout,
                           retry=RetryPolicy(attempts=2, initial_delay=0.2, startup_grace=0.0),
                           application_name="deltaplan stream")
-    planner = WindowPlanner(build_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
+    if args.follow is not None:
+        from services.timescaler.online import OnlineProgram
+        follower = Follower(args.follow)
+        planner: WindowPlanner | _Online = _Online(OnlineProgram(points, settings, robot, check, args.windows),
+                                                  follower)
+    else:
+        planner = WindowPlanner(build_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
     if args.execute:
         confirm_motion("--execute", f"stream will MOVE the robot at {args.plc} along {args.points}.", args.yes)
     import logging
@@ -106,7 +126,124 @@ def run(args: argparse.Namespace) -> int:
     return asyncio.run(go(config, planner, robot))
 
 
-def _timed(planner: WindowPlanner) -> Iterator[tuple[float, PlannedWindow]]:
+class Follower:
+    """The lines of FILE (tailed: at its end it waits for more) or of stdin (``-``), read in a
+    thread as they come: :meth:`take` returns the complete lines so far (their line numbers)
+    and whether the input ended (EOF on stdin, or a line ``end``)."""
+
+    POLL = 0.02          # [s] between reads at the end of a tailed file
+
+    def __init__(self, path: str) -> None:
+        import queue
+        import threading
+        self.path = "<stdin>" if path == "-" else path
+        if path == "-":
+            self._file, self._tail = sys.stdin, False
+        else:
+            try:
+                self._file, self._tail = open(path, encoding="utf-8", newline=""), True   # noqa: SIM115
+            except OSError as exc:
+                raise InputError(f"--follow: cannot read {path}: {exc.strerror}", path=path) from None
+        self._queue: queue.SimpleQueue[tuple[int, str] | None] = queue.SimpleQueue()
+        self.ended = False
+        threading.Thread(target=self._read, name="follow", daemon=True).start()
+
+    def _read(self) -> None:
+        buf, n = "", 0
+        try:
+            while True:
+                chunk = self._file.readline()
+                if not chunk:
+                    if not self._tail:
+                        break
+                    time.sleep(self.POLL)
+                    continue
+                buf += chunk
+                if not buf.endswith("\n"):
+                    continue                     # a line being written: wait for its end
+                line, buf, n = buf.rstrip("\r\n"), "", n + 1
+                if line.strip() == "end":
+                    break
+                self._queue.put((n, line))
+        finally:
+            self._queue.put(None)
+
+    def take(self) -> list[tuple[int, str]]:
+        """The complete lines read since the last call (sets :attr:`ended` at the input's end)."""
+        out: list[tuple[int, str]] = []
+        while not self._queue.empty():
+            item = self._queue.get()
+            if item is None:
+                self.ended = True
+            else:
+                out.append(item)
+        return out
+
+
+class _Online:
+    """An :class:`~services.timescaler.online.OnlineProgram` fed by a :class:`Follower`: a thread
+    appends each batch of complete lines (a line with its effect, or a one-line error: the motion
+    continues) and closes the program at the input's end, changing it under :attr:`lock`, so
+    planning an appended part never holds up the PLC's heartbeat: the executing source takes
+    the lock without waiting, and an appended part is planned beside it
+    (``OnlineProgram.plan_append``), only added under the lock.  Iterates its
+    windows, waiting for input while it has none (the dry run)."""
+
+    def __init__(self, program: OnlineProgram, follower: Follower) -> None:
+        import threading
+        self.program, self.follower = program, follower
+        self.cycle = program.cycle
+        self.lock = threading.Lock()
+        self._header: tuple[int, str] | None = None
+        self.closed = False
+        threading.Thread(target=self._follow, name="append", daemon=True).start()
+
+    def _follow(self) -> None:
+        while not self.closed:
+            time.sleep(Follower.POLL)
+            lines = self.follower.take()
+            rows = [(n, line) for n, line in lines if line.strip() and not line.lstrip().startswith("#")]
+            if rows and self._header is None:
+                self._header, rows = rows[0], rows[1:]
+            if rows:
+                self._append(lines)
+            with self.lock:
+                if self.follower.ended:
+                    self.closed = True
+                    self.program.close()
+                    print("follow: end of input: the program ends at its last point", flush=True)
+
+    def _append(self, lines: list[tuple[int, str]]) -> None:
+        from shared.points import parse_points
+        assert self._header is not None
+        first = next(n for n, line in lines if n > self._header[0])
+        body = [line for n, line in lines if n >= first]
+        # the header, then comment lines up to the batch's first line: the parser's rows are the file's lines
+        text = "\n".join([self._header[1], *["#"] * (first - 2), *body]) + "\n"
+        try:
+            planned = self.program.plan_append(parse_points(text, self.follower.path))   # beside the stream
+            with self.lock:
+                effect = self.program.take_append(planned)
+        except DeltaplanError as exc:
+            print(f"error: {exc}; the motion continues", file=sys.stderr, flush=True)
+            return
+        print(f"{effect.detail} (at sample {effect.sample}, t = {effect.t:.3f} s)", flush=True)
+
+    def __iter__(self) -> _Online:
+        return self
+
+    def __next__(self) -> PlannedWindow:
+        while True:
+            with self.lock:
+                if self.program.finished():
+                    raise StopIteration
+                w = self.program.next_window()
+            if w is not None:
+                return w
+            time.sleep(Follower.POLL)
+
+
+def _timed(planner: WindowPlanner | _Online) -> Iterator[tuple[float, PlannedWindow]]:
     """The planner's windows with the seconds each took to plan (its errors raised as they come)."""
     while True:
         t0 = time.perf_counter()
@@ -122,7 +259,7 @@ def _line(w: PlannedWindow, seconds: float, ring: str) -> str:
             f"{seconds * 1e3:.1f} ms, {ring}")
 
 
-async def _dry_run(config: ClientConfig, planner: WindowPlanner, robot: RobotConfig) -> int:
+async def _dry_run(config: ClientConfig, planner: WindowPlanner | _Online, robot: RobotConfig) -> int:
     """Every window planned and through the gate; the PLC read (its ring, the first-sample rule),
     never written."""
     from services.plc_gateway.client import PlcClient
@@ -146,7 +283,7 @@ async def _dry_run(config: ClientConfig, planner: WindowPlanner, robot: RobotCon
     return 0
 
 
-async def _execute(config: ClientConfig, planner: WindowPlanner, robot: RobotConfig) -> int:
+async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot: RobotConfig) -> int:
     """Stream the windows as they are planned; Ctrl-C (SIGINT) a path Stop and exit 130."""
     from shared.plc_interface import PlcState, StreamState
 
@@ -164,11 +301,45 @@ async def _execute(config: ClientConfig, planner: WindowPlanner, robot: RobotCon
             print(_line(w, seconds, f"ring {ahead} of {capacity} samples before it"), flush=True)
             yield Window(w.offset, w.joint)
 
+    def online(online: _Online, capacity: int, target: int) -> Iterator[Window | None]:
+        """The program's windows while the ring holds fewer than ``target`` samples ahead (so
+        appended points come soon), samples at rest while it waits for points."""
+        program, holding = online.program, False
+        while True:
+            if not online.lock.acquire(blocking=False):
+                yield None                      # points being appended: the ring's lead meanwhile
+                continue
+            try:
+                if program.finished():
+                    return
+                ahead = program.given() - seen["read"]
+                t0 = time.perf_counter()
+                w = program.next_window() if ahead < target else None
+                hold = program.hold() if w is None and ahead < target else None
+            finally:
+                online.lock.release()
+            if w is None:
+                if hold is not None and not holding:
+                    print(f"holding at rest from sample {hold.offset} (t = {hold.offset * program.cycle:.3f} s): "
+                          f"waiting for points", flush=True)
+                holding = holding or hold is not None
+                yield None if hold is None else Window(hold.offset, hold.joint)
+                continue
+            holding = False
+            print(_line(w, time.perf_counter() - t0, f"ring {max(ahead, 0)} of {capacity} samples before it"),
+                  flush=True)
+            yield Window(w.offset, w.joint)
+
     async with PlcClient(config) as plc:
         limits = await plc.stream_limits()
         options = StreamOptions(keep_fill=False)
-        task = asyncio.ensure_future(stream_to_plc(plc, source(limits.capacity), robot, planner.cycle,
-                                                   options=options, on_status=on_status))
+        if isinstance(planner, _Online):
+            target = limits.low_water + 2 + options.lead + planner.program.size
+            feed: Iterable[Window | None] = online(planner, limits.capacity, target)
+        else:
+            feed = source(limits.capacity)
+        task = asyncio.ensure_future(stream_to_plc(plc, feed, robot, planner.cycle, options=options,
+                                                   on_status=on_status))
         loop = asyncio.get_running_loop()
         interrupted = asyncio.Event()
 

@@ -47,8 +47,8 @@ from shared.trajectory import TcpTrajectory
 from services.timescaler.fastest import Check
 from services.timescaler.windows import Window, WindowPlanner
 
-__all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "ramp_length", "retime",
-           "smoothstep"]
+__all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "PlannedAppend", "ramp_length",
+           "retime", "smoothstep"]
 
 #: max |s'(x)| and max |s''(x)| of the quintic smoothstep s = 10 x^3 - 15 x^4 + 6 x^5 on [0, 1]
 #: (at x = 1/2 and x = (3 - sqrt 3) / 6)
@@ -148,6 +148,19 @@ class _Ramp:
         return self.first + self.task.samples - 1
 
 
+@dataclass(frozen=True)
+class PlannedAppend:
+    """An append planned and checked (:meth:`OnlineProgram.plan_append`), not yet added."""
+
+    after: _Leg
+    leg: _Leg
+    count: int
+
+    @property
+    def points(self) -> PointTable:
+        return self.leg.appended
+
+
 class _Leg:
     """One leg: its plan, its planner, ``base`` the stream sample of its sample 0 (None until it
     starts), ``aligned`` while every window is the planner's own, ``done`` once its last sample is
@@ -161,6 +174,7 @@ class _Leg:
         self.base: int | None = None
         self.aligned, self.done = True, False
         self.first: Window | None = None
+        self.appended = table                # the points given for it (without the start point)
         self._check, self._cycle = check, cycle
         self.planner = WindowPlanner(plan, robot, self.check, seconds, whole=whole)
         last = in_base(table).points[-1]
@@ -546,13 +560,31 @@ class OnlineProgram:
 
     def append(self, points: PointTable) -> Effect:
         """Points after the program's last point, joined at rest there (a leg of their own)."""
+        return self.take_append(self.plan_append(points))
+
+    def plan_append(self, points: PointTable) -> PlannedAppend:
+        """What :meth:`append` adds, planned and checked without changing the program: the slow
+        part of an append, which a caller may run in another thread while this one gives out
+        windows (it reads only the program's last leg); :meth:`take_append` adds it."""
         if self._closed:
             raise InputError("append: the program is closed: no more points are taken")
         prev = self._legs[-1]
         leg = self._leg(points, prev.end, prev.name, f"append {self._appends + 1}")
+        return PlannedAppend(prev, leg, len(points.points))
+
+    def take_append(self, planned: PlannedAppend) -> Effect:
+        """Add an append planned by :meth:`plan_append` (planned again if the program's end
+        changed meanwhile)."""
+        if self._closed:
+            raise InputError("append: the program is closed: no more points are taken")
+        prev = self._legs[-1]
+        if planned.after is not prev:
+            planned = PlannedAppend(prev, self._leg(planned.points, prev.end, prev.name,
+                                                    f"append {self._appends + 1}"), planned.count)
+        leg = planned.leg
         self._legs.append(leg)
         self._appends += 1
-        n = len(points.points)
+        n = planned.count
         k = self._given
         return self._effect(CommandKind.APPEND, k, f"append: {n} point{'s' * (n != 1)} after point {prev.name} "
                             f"(from rest there), {leg.planner.segments_timed or len(leg.plan.segments)} "
@@ -620,9 +652,10 @@ class OnlineProgram:
             # planned whole when it may be (checked whole before the command is taken)
             whole = max(self._whole, PLAN_LIMITS.max_fastest_segments)
             leg = _Leg(label, plan, table, self._robot_in, self._check_fn, self._seconds, self.cycle, whole)
+            leg.appended = points
             leg.first = next(leg.planner)
-        except DeltaplanError as exc:       # say which command: its times are from its own start
-            exc.message = f"{label}: {exc.message}"
+        except DeltaplanError as exc:       # say which command (a window's times are from its own start)
+            exc.message = f"{label}{' (its own times)' if isinstance(exc, WindowError) else ''}: {exc.message}"
             exc.args = (exc.message,)
             raise
         return leg

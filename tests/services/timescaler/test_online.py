@@ -362,8 +362,8 @@ def test_retarget_stops_on_the_path_and_reaches_the_new_points(text, whole, at):
 
 # --------------------------------------------------------------------------- refusals
 BAD = [
-    pytest.param("name,x,y,z,q4,q5\nE,0.05,0.05,-0.60,10,0\n", (WindowError,), "append 1: .*out of the robot's reach",
-                 id="out-of-reach"),
+    pytest.param("name,x,y,z,q4,q5\nE,0.05,0.05,-0.60,10,0\n", (WindowError,),
+                 "append 1 \\(its own times\\): .*out of the robot's reach", id="out-of-reach"),
     pytest.param("name,x,y,z,q4,q5\nE,0.05,0.05,-1.40,,\n", (PointError,), "point E, field q4", id="no-wrist"),
     pytest.param("name,x,y,z,rho,q4,q5\nE,0.05,0.05,-1.40,0.5,,\nF,0.06,0.05,-1.40,0,0,0\n", (PointError,),
                  "append 1: point E, field rho: blend radius 0.5 m reaches past", id="blend-too-large"),
