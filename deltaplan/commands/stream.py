@@ -16,9 +16,9 @@ the lines of FILE (tailed: read as they are written) or of stdin, a header line 
 file's columns first, each batch of complete lines appended to the program's end (a line with
 its effect; a bad line is one line ``error: ...; the motion continues``); a line ``end`` (or
 EOF on stdin) closes the program, which then ends after its last point.  While it waits for
-points at rest the ring is kept filled with samples at rest (``OnlineProgram.hold``), and it
-is filled only about a window beyond what the PLC's Start and feed hold need, so appended
-points follow soon after they come.
+points at rest the ring is kept filled with samples at rest (``OnlineProgram.hold``), only
+about a window beyond what the PLC's Start and feed hold need, so appended points follow soon
+after they come.
 
 Exit codes (README, "Command line"): 0 Done (or a dry run without a refusal), 2 invalid input,
 3 a window refused (a limit, the gate), 4 the PLC did not answer, faulted (its fault text), ran
@@ -302,8 +302,8 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
             yield Window(w.offset, w.joint)
 
     def online(online: _Online, capacity: int, target: int) -> Iterator[Window | None]:
-        """The program's windows while the ring holds fewer than ``target`` samples ahead (so
-        appended points come soon), samples at rest while it waits for points."""
+        """The program's windows as the ring has room (the feeder asks), and while it waits for
+        points samples at rest up to ``target`` ahead only (an appended point starts after them)."""
         program, holding = online.program, False
         while True:
             if not online.lock.acquire(blocking=False):
@@ -314,7 +314,7 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
                     return
                 ahead = program.given() - seen["read"]
                 t0 = time.perf_counter()
-                w = program.next_window() if ahead < target else None
+                w = program.next_window()
                 hold = program.hold() if w is None and ahead < target else None
             finally:
                 online.lock.release()

@@ -205,3 +205,98 @@ def test_the_memory_does_not_grow_with_the_program(plc):
     whole = 21 * 22_767 * 8 * 5 * 8                         # the long program's 8 arrays of (n, 5) floats
     assert long < 1.25 * short + 200_000, (short, long)     # 3x the program, not 3x the memory
     assert long < whole / 20, (long, whole)
+
+
+class _Lines:
+    """The lines of a child's pipe, read in a thread; :meth:`wait` for one that starts so."""
+
+    def __init__(self, pipe) -> None:
+        import threading
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        threading.Thread(target=self._read, args=(pipe,), daemon=True).start()
+
+    def _read(self, pipe) -> None:
+        for line in pipe:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+
+    def wait(self, prefix: str, timeout: float = 30.0) -> str:
+        with self._cond:
+            assert self._cond.wait_for(lambda: any(x.startswith(prefix) for x in self.lines), timeout), (
+                prefix, self.lines[-3:])
+            return next(x for x in self.lines if x.startswith(prefix))
+
+
+def _axes_fd_check(q: np.ndarray, cycle: float = 0.001) -> None:
+    """Finite differences of joint samples (N, 5) within every axis's limits (A5: its shaft),
+    the jerk by 1 % (between samples a ramp's jerk passes its sampled values a little:
+    tests/services/timescaler/test_online.py, SLACK)."""
+    from shared import kinematics as kin
+    axes = np.column_stack([q[:, :4], kin.shaft_v5(q[:, 3], q[:, 4], ROBOT)])
+    for n, field, slack in ((1, "velocity", 1e-6), (2, "acceleration", 1e-4), (3, "jerk", 1e-2)):
+        d = np.abs(np.diff(axes, n, axis=0)) / cycle ** n
+        lim = np.array([getattr(ax, field) for ax in ROBOT.axes])
+        assert (d <= lim * (1 + slack) + 1e-6).all(), (field, d.max(axis=0), lim)
+
+
+def test_follow_appends_points_while_it_moves_and_refuses_a_bad_line(plc, tmp_path):
+    """``--follow FILE``: points written to the file while the robot moves are appended (a line
+    with the effect); a point out of reach and a NaN are one-line errors and the motion goes on;
+    ``end`` ends the program after its last point.  The executed setpoints (the simulator's
+    trace) keep every axis limit by finite differences and end at the appended point."""
+    from shared import kinematics as kin
+    from shared.machine import from_machine
+    more = tmp_path / "more.csv"
+    more.write_text("name,x,y,z,q4,q5\n")
+    proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "stream", PICK, "--plc", plc, "--insecure", "--execute",
+                             "--yes", "--follow", str(more)], cwd=str(REPO), env=child_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        out, err = _Lines(proc.stdout), _Lines(proc.stderr)
+        out.wait("window 24:")                  # 6 s of program, the ring holds 4 s: the robot moves
+        with more.open("a") as f:
+            f.write("E,0.05,0.05,-1.40,10,0\nF,0.0,0.08,-1.43,0,-5\n")
+        line = out.wait("append: ")
+        assert line.startswith("append: 2 points after point D (from rest there), 2 segments; the program now "
+                               "ends at point F (at sample "), line
+        with more.open("a") as f:
+            f.write("G,0.9,0.0,-1.45,0,0\n")
+        reach = err.wait("error: ")
+        with more.open("a") as f:
+            f.write("H,nan,0,-1.4,0,0\n")
+        nan = err.wait(f"error: {more}, row 5")
+        with more.open("a") as f:
+            f.write("end\n")
+        assert proc.wait(timeout=60) == 0, (out.lines[-4:], err.lines)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert reach.startswith("error: append 2 (its own times): window ") and "out of the robot's reach" in reach
+    assert reach.endswith("; the motion continues") and " in Line F-G at t = " in reach
+    assert nan == f"error: {more}, row 5, column 'x': 'nan' is not a finite number; the motion continues"
+    assert len([x for x in err.lines if x]) == 2, err.lines
+    assert out.lines[-1].startswith("Done: ")
+    assert "follow: end of input: the program ends at its last point" in out.lines
+    st = snapshot(plc)
+    assert st["state"] == PlcState.Done and st["stream"] == StreamState.Ended
+    q, _ = from_machine(trace(plc), ROBOT)
+    assert q.shape[0] == st["write"]
+    _axes_fd_check(q)
+    target = kin.inverse(np.array([[0.0, 0.08, -1.43]]), np.radians([[0.0, -5.0]]), ROBOT).q
+    np.testing.assert_allclose(q[-1], target[0], atol=1e-9)
+
+
+def test_follow_stdin_in_a_dry_run_appends_and_ends_at_eof(plc):
+    before = snapshot(plc)
+    proc = subprocess.run([sys.executable, "-m", "deltaplan", "stream", PICK, "--plc", plc, "--insecure", "--follow",
+                           "-"], cwd=str(REPO), env=child_env(), capture_output=True, text=True, timeout=120,
+                          input="# more points\nname,x,y,z,q4,q5\nE,0.05,0.05,-1.40,10,0\nF,0.0,0.08,-1.43,0,-5\n")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    assert any(x.startswith("append: 2 points after point D (from rest there)") for x in lines), lines
+    assert "follow: end of input: the program ends at its last point" in lines
+    windows = [x for x in lines if x.endswith("gate passed (dry run: not written)")]
+    assert len(windows) > 42 and lines[-1].startswith(f"dry run: {len(windows)} windows, ")
+    assert snapshot(plc) == before
