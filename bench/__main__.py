@@ -1,6 +1,7 @@
 """The benchmark suite: ``python -m bench`` (or ``make bench``) prints one table after another.
 
 Ours: plan time (bench.plan), the windowed planner against the batch plan (bench.windows), the
+online changes' commands to their effects (bench.online), the
 thesis trajectories against the time-optimal bound
 (bench.thesis), arcs and wrist-heavy moves in the default mode (bench.limits), the Adept cycle
 (bench.adept), TOPP-RA on the same paths (bench.toppra_compare), ruckig on every line
@@ -24,11 +25,12 @@ import sys
 import time
 import traceback
 
-OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup", "windows")
+OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup", "windows", "online")
 EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest", "recording", "stream",
             "stream_cli", "console_live")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
           "windows": "Windowed planning: time to the first window against the batch plan (bench.windows)",
+          "online": "Online changes: stop, resume, append, retarget, the time to each one's Effect (bench.online)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and speeds blank",
           "limits": "Every limit kept, default mode: thesis paths, arcs, wrist-heavy moves against the bound",
           "adept": "Adept cycle with the robot's TCP limits, speeds blank",
