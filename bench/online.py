@@ -17,6 +17,7 @@ from shared.points import PointTable, parse_points, read_points
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
+from services.segmenter.core import build_segments
 from services.timescaler.online import OnlineProgram
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -60,7 +61,7 @@ def measure(points: PointTable, robot: RobotConfig, repeat: int) -> dict[str, li
     more, other = parse_points(APPEND), parse_points(RETARGET)
     for _ in range(repeat):
         for at in AT:
-            prog = OnlineProgram(points, settings, robot, check, 0.25)
+            prog = OnlineProgram(points, settings, robot, check, 0.25, segments=build_segments)
             _take(prog, at)
             k = prog.given()
             t0 = time.perf_counter()

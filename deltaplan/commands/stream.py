@@ -113,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
     if args.follow is not None:
         from services.timescaler.online import OnlineProgram
         follower = Follower(args.follow)
-        planner: WindowPlanner | _Online = _Online(OnlineProgram(points, settings, robot, check, args.windows),
-                                                  follower)
+        program = OnlineProgram(points, settings, robot, check, args.windows, segments=build_segments)
+        planner: WindowPlanner | _Online = _Online(program, follower)
     else:
         planner = WindowPlanner(build_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
     if args.execute:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -38,7 +39,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, WindowError
-from shared.limits import PLAN_LIMITS, STREAM_LIMITS
+from shared.limits import PLAN_LIMITS, STREAM_LIMITS, PlanLimits
 from shared.points import Point, PointTable, in_base
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
@@ -47,8 +48,11 @@ from shared.trajectory import TcpTrajectory
 from services.timescaler.fastest import Check
 from services.timescaler.windows import Window, WindowPlanner
 
-__all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "PlannedAppend", "ramp_length",
-           "retime", "smoothstep"]
+#: builds a leg's segment plan: ``services.segmenter.core.build_segments``
+Segmenter = Callable[[PointTable, PlanSettings, RobotConfig, PlanLimits], SegmentPlan]
+
+__all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "PlannedAppend", "Segmenter",
+           "ramp_length", "retime", "smoothstep"]
 
 #: max |s'(x)| and max |s''(x)| of the quintic smoothstep s = 10 x^3 - 15 x^4 + 6 x^5 on [0, 1]
 #: (at x = 1/2 and x = (3 - sqrt 3) / 6)
@@ -210,20 +214,22 @@ class OnlineProgram:
     """The stream of windows of ``points`` that accepts commands (module docstring).  ``settings``
     and ``robot`` as for the batch plan (appended points are planned with the same settings and
     the points file's limits line, unless theirs has one), ``check(task, robot) -> (joint,
-    report)`` the whole-plan check, ``window_s`` [s] the window length.  ``follow``: appends are
+    report)`` the whole-plan check, ``window_s`` [s] the window length.  ``segments(points,
+    settings, robot, limits) -> SegmentPlan`` builds a leg's segments (the segmenter's
+    ``build_segments``, passed in by the caller as ``check`` is: a stage imports no other
+    stage, docs/architecture.md).  ``follow``: appends are
     accepted until :meth:`close` (False: created closed, the program is ``points``).  ``whole``:
     a leg of at most this many segments is planned whole (``WindowPlanner``'s).  Not thread
     safe: one caller asks for windows and gives the commands."""
 
     def __init__(self, points: PointTable, settings: PlanSettings, robot: RobotConfig, check: Check,
-                 window_s: float = 0.25, *, follow: bool = True,
+                 window_s: float = 0.25, *, segments: Segmenter, follow: bool = True,
                  whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
-        from services.segmenter.core import build_segments
-        self._build = build_segments
+        self._build = segments
         self._settings, self._robot_in, self._check_fn = settings, robot, check
         self._table = points
         self._seconds, self._whole = window_s, whole
-        plan = build_segments(points, settings, robot, STREAM_LIMITS)
+        plan = segments(points, settings, robot, STREAM_LIMITS)
         self.cycle = float(plan.settings.resolved("cycle"))
         self._plan_settings = plan.settings
         # the robot the planner checks with: the tool's TCP, the session's axis limits

@@ -59,7 +59,8 @@ def _settings(points):
 
 def _program(text=GIVEN, whole=100, follow=True, seconds=0.25):
     points = parse_points(text)
-    return OnlineProgram(points, _settings(points), ROBOT, check, seconds, follow=follow, whole=whole)
+    return OnlineProgram(points, _settings(points), ROBOT, check, seconds, segments=build_segments, follow=follow,
+                         whole=whole)
 
 
 def _drain(prog, out, most=10_000):
