@@ -134,11 +134,12 @@ class _Mode(enum.Enum):
     DONE = "done"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Ramp:
     """Stream samples ``first .. first + task.samples - 1``, sampled and re-timed (stream ``t``);
     ``tau_end`` the leg time of its last sample; ``segment_offset`` as a Window's; ``ends``
-    whether it reaches the leg's end (at rest there)."""
+    whether it reaches the leg's end (at rest there); ``tau`` (n,) and ``rates`` (r, r', r''),
+    each (n,), what it was sampled with (a command during it starts from them)."""
 
     first: int
     task: TcpTrajectory
@@ -146,6 +147,8 @@ class _Ramp:
     tau_end: float
     what: str
     ends: bool = False          # it reaches the leg's end
+    tau: np.ndarray | None = None
+    rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def last(self) -> int:
@@ -510,7 +513,50 @@ class OnlineProgram:
             self._last_refusal = _refused(f"the {what} from sample {k}", task, report, self._index)
             self._refused_at = int(report.violations[0].sample)
             return None
-        return _Ramp(k, task, offset, float(tau[-1]), what, ends)
+        return _Ramp(k, task, offset, float(tau[-1]), what, ends, tau, (r, r1, r2))
+
+    def _transition(self, planner: WindowPlanner, k: int, tau: float, state: tuple[float, float, float],
+                    target: float, what: str) -> _Ramp | None:
+        """A ramp from the rate ``state`` (r, r' [1/s], r'' [1/s^2]) at stream sample ``k``, leg
+        time ``tau``, to the rate ``target`` (0: at rest, 1: at speed) with r' = r'' = 0 there: the
+        quintic R(x), x = (t - t_k) / T, with R(0) = r, R'(0) = r' T, R''(0) = r'' T^2 (C2 with
+        the ramp it cuts short), never below 0 (the path never runs backwards); tau = tau_k + T
+        int_0^x R.  T by :func:`ramp_length`, lengthened while the check refuses; None if no
+        length passes."""
+        here, _ = planner.sample_at(np.array([tau]))
+        speed, accel = float(np.linalg.norm(here.vel[0])), float(np.linalg.norm(here.acc[0]))
+        s = self._plan_settings
+        n = max(2, math.ceil(ramp_length(speed, accel, s.resolved("a_max"), s.resolved("j_max")) / self.cycle))
+        r0, r1, r2 = state
+        ends = np.array([[1.0, 1.0, 1.0], [3.0, 4.0, 5.0], [6.0, 12.0, 20.0]])
+        for _ in range(RAMP_TRIES):
+            length = n * self.cycle
+            c0, c1, c2 = r0, r1 * length, 0.5 * r2 * length ** 2
+            c3, c4, c5 = np.linalg.solve(ends, [target - c0 - c1 - c2, -c1 - 2 * c2, -2 * c2])
+            poly = np.polynomial.Polynomial([c0, c1, c2, c3, c4, c5])
+            x = np.arange(n + 1, dtype=float) / n
+            rate = poly(x)
+            if rate.min() >= 0.0:
+                ramp = self._ramp(planner, k, tau + length * poly.integ()(x), rate, poly.deriv()(x) / length,
+                                  poly.deriv(2)(x) / length ** 2, f"{what} {length:.3f} s")
+                if ramp is not None:
+                    return ramp
+            n = math.ceil(n * LENGTHEN)
+        return None
+
+    def _cut_short(self, target: float) -> _Ramp | None:
+        """The ramp in progress (the only one queued) cut short at the first sample not given by
+        a transition to ``target`` (see :meth:`_transition`); None when there is none to cut or
+        no transition passes."""
+        if len(self._ramps) != 1:
+            return None
+        cur = self._ramps[0]
+        i = self._given - cur.first
+        if cur.tau is None or cur.rates is None or not 0 <= i < cur.task.samples:
+            return None
+        state = (float(cur.rates[0][i]), float(cur.rates[1][i]), float(cur.rates[2][i]))
+        what = "stop ramp" if target == 0.0 else "resume ramp"
+        return self._transition(self._legs[0].planner, self._given, float(cur.tau[i]), state, target, what)
 
     # ------------------------------------------------------------------ the commands
     def stop(self) -> Effect:
@@ -526,8 +572,9 @@ class OnlineProgram:
                                     f"{self._ramps[-1].task.t[-1]:.3f} s; the next points wait for resume")
             return self._effect(CommandKind.STOP, self._given, "stop: at rest already (the program waits "
                                 f"at sample {self._given}; resume continues it)")
-        k, tau = self._state()
-        ramp, planned, k = self._stop_ramp(leg, k, tau)
+        ramp, planned, k, now = self._stop_now(leg)
+        if now:
+            self._ramps.clear()             # the resume ramp in progress, cut short
         self._ramps.append(ramp)
         self._mode, self._tau0, self._at_stop = _Mode.REST, ramp.tau_end, planned
         leg.aligned = False
@@ -538,8 +585,18 @@ class OnlineProgram:
         return self._effect(CommandKind.STOP, k, f"stop: ramp to rest ({ramp.what}) from sample {k} (t = "
                             f"{k * self.cycle:.3f} s), at rest at {ramp.task.t[-1]:.3f} s")
 
+    def _stop_now(self, leg: _Leg) -> tuple[_Ramp, bool, int, bool]:
+        """The stop from the first sample not given: a resume ramp in progress cut short
+        (True last), else from where the ramps queued end (:meth:`_stop_ramp`)."""
+        cut = self._cut_short(0.0) if self._ramps else None
+        if cut is not None:
+            return cut, False, self._given, True
+        k, tau = self._state()
+        return (*self._stop_ramp(leg, k, tau), False)
+
     def resume(self) -> Effect:
-        """Continue after a stop: the rate ramps 0 -> 1 from where the robot is at rest."""
+        """Continue after a stop: the rate ramps 0 -> 1 from where the robot is at rest (a stop
+        ramp in progress: from where it is, at once)."""
         k = self._ramps[-1].last + 1 if self._ramps else self._given
         if not self._stopped:
             return self._effect(CommandKind.RESUME, k, "resume: not stopped; nothing changes")
@@ -547,6 +604,26 @@ class OnlineProgram:
         if self._mode != _Mode.REST or leg.done or leg.base is None:
             self._stopped = False
             return self._effect(CommandKind.RESUME, self._given, f"resume: continues at sample {self._given}")
+        if self._ramps and len(self._ramps) == 1:
+            cur, i = self._ramps[0], self._given - self._ramps[0].first
+            if cur.rates is not None and cur.tau is not None and 0 <= i < cur.task.samples \
+                    and cur.rates[0][i] == 1.0 and cur.rates[1][i] == 0.0 and cur.rates[2][i] == 0.0:
+                # the stop has not left rate 1 yet: it is called off, the plan goes on
+                self._mode, self._k0, self._tau0 = _Mode.RUN, self._given, float(cur.tau[i])
+                self._ramps.clear()
+                self._stopped = False
+                return self._effect(CommandKind.RESUME, self._given, f"resume: the stop is called off before "
+                                    f"it changed a sample; the plan goes on at sample {self._given}")
+            up = self._cut_short(1.0)
+            if up is not None:
+                self._ramps.clear()
+                self._ramps.append(up)
+                self._mode, self._k0, self._tau0, self._stopped = _Mode.RUN, up.last, up.tau_end, False
+                if up.ends:
+                    self._mode = _Mode.DONE
+                return self._effect(CommandKind.RESUME, self._given, f"resume: {up.what} from sample "
+                                    f"{self._given} (t = {self._given * self.cycle:.3f} s), the stop cut short, "
+                                    f"at speed at {up.task.t[-1]:.3f} s")
         tau = self._tau0
         if self._at_stop:
             # at rest at a stop point: the plan's own start from rest, at rate 1
@@ -602,12 +679,11 @@ class OnlineProgram:
         leg = self._legs[0]
         k = self._given
         ramp: _Ramp | None = None
-        planned = False
+        planned = now = False
         if leg.done or leg.base is None or self._mode == _Mode.DONE and not self._ramps:
             pose = self._rest_pose(leg)
         elif self._mode == _Mode.RUN:
-            k, tau = self._state()
-            ramp, planned, k = self._stop_ramp(leg, k, tau)
+            ramp, planned, k, now = self._stop_now(leg)
             pose = (ramp.task.pos[-1].copy(), ramp.task.q45[-1].copy())
         else:           # stopping or at rest: where it comes to rest
             last = self._ramps[-1].task if self._ramps else None
@@ -620,6 +696,8 @@ class OnlineProgram:
             self._reset(_Mode.RUN)
         else:
             if ramp is not None:
+                if now:
+                    self._ramps.clear()         # the resume ramp in progress, cut short
                 self._ramps.append(ramp)
                 leg.aligned = False
             if not leg.done:

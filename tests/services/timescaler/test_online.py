@@ -407,11 +407,12 @@ COMMANDS = st.lists(st.tuples(st.integers(0, 4), st.sampled_from(["stop", "resum
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(commands=COMMANDS, whole=st.sampled_from([0, 100]))
-def test_commands_at_random_times_keep_the_stream_c2_within_the_limits(commands, whole):
-    prog = _program(GIVEN, whole)
+@given(commands=COMMANDS, mode=st.sampled_from([(GIVEN, 0), (GIVEN, 100), (BLANK, 100)]))
+def test_commands_at_random_times_keep_the_stream_c2_within_the_limits(commands, mode):
+    text, whole = mode
+    prog = _program(text, whole)
     ws: list = []
-    target = np.array([0.04, -0.05, -1.46])
+    target = np.array([p.position for p in parse_points(text).points][-1])
     for gap, command in commands:
         _take(prog, ws, gap)
         k = prog.given()
@@ -460,3 +461,37 @@ def test_a_hold_keeps_the_pose_at_rest_and_the_commands_go_on_after_it():
     np.testing.assert_allclose(ws[-1].task.pos[-1], [0.0, 0.08, -1.43], atol=1e-12)
     with pytest.raises(InputError, match="positive"):
         _program().hold(0)
+
+
+@pytest.mark.parametrize("whole", [0, 100])
+def test_a_stop_during_a_resume_and_a_resume_during_a_stop_take_effect_at_once(whole):
+    prog = _program(GIVEN, whole, follow=False)
+    ws = _take(prog, [], 3)
+    prog.stop()
+    _drain(prog, ws)
+    prog.resume()
+    _take(prog, ws, 1)                            # into the resume ramp
+    k = prog.given()
+    effect = prog.stop()
+    assert effect.sample == k and "stop ramp" in effect.detail, effect
+    _take(prog, ws, 1)                            # into that stop ramp
+    k = prog.given()
+    effect = prog.resume()
+    assert effect.sample == k and effect.kind == CommandKind.RESUME, effect
+    _drain(prog, ws)
+    assert prog.finished()
+    _fd_check(ws)
+    assert _off_path(GIVEN, _cat(ws, "pos")).max() < 1e-9
+    np.testing.assert_allclose(ws[-1].task.pos[-1], _reference(GIVEN, whole)[-1], atol=1e-12)
+
+
+def test_a_resume_before_the_stop_changed_a_sample_calls_it_off():
+    prog, twin = _program(BLANK, follow=False), _program(BLANK, follow=False)
+    ws, ref = _take(prog, [], 1), _take(twin, [], 1)
+    effect = prog.stop()
+    assert effect.sample > prog.given()           # the path at its jerk limit: the ramp starts later
+    assert "called off" in prog.resume().detail and not prog.stopped
+    _drain(prog, ws)
+    _drain(twin, ref)
+    np.testing.assert_allclose(_cat(ws, "pos"), _cat(ref, "pos"), rtol=0, atol=1e-12)
+    _fd_check(ws)
