@@ -495,3 +495,18 @@ def test_a_resume_before_the_stop_changed_a_sample_calls_it_off():
     _drain(twin, ref)
     np.testing.assert_allclose(_cat(ws, "pos"), _cat(ref, "pos"), rtol=0, atol=1e-12)
     _fd_check(ws)
+
+
+def test_an_append_planned_aside_is_planned_again_when_the_end_changed_meanwhile():
+    prog = _program()
+    ws = _take(prog, [], 2)
+    planned = prog.plan_append(parse_points(OTHER))     # from A, the program's end
+    assert prog.given() == ws[-1].offset + ws[-1].samples and "after point A" in prog.append(parse_points(MORE)).detail
+    assert "after point F" in prog.take_append(planned).detail      # planned again from F
+    _drain(prog, ws)
+    prog.close()
+    assert prog.finished()
+    _fd_check(ws)
+    pos = _cat(ws, "pos")
+    np.testing.assert_allclose(pos[-1], [0.06, 0.06, -1.42], atol=1e-12)
+    assert np.linalg.norm(pos - [0.0, 0.08, -1.43], axis=1).min() < 1e-6        # F on the way
