@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import signal
 import sys
 import time
@@ -129,42 +130,50 @@ def run(args: argparse.Namespace) -> int:
 class Follower:
     """The lines of FILE (tailed: at its end it waits for more) or of stdin (``-``), read in a
     thread as they come: :meth:`take` returns the complete lines so far (their line numbers)
-    and whether the input ended (EOF on stdin, or a line ``end``)."""
+    and whether the input ended (EOF on stdin, or a line ``end``).  It reads whatever is there
+    at once (``os.read``), so lines written together are taken together: one batch."""
 
     POLL = 0.02          # [s] between reads at the end of a tailed file
+    CHUNK = 1 << 16      # [bytes] a read at most
 
     def __init__(self, path: str) -> None:
         import queue
         import threading
         self.path = "<stdin>" if path == "-" else path
         if path == "-":
-            self._file, self._tail = sys.stdin, False
+            self._fd, self._tail = sys.stdin.fileno(), False
         else:
             try:
-                self._file, self._tail = open(path, encoding="utf-8", newline=""), True   # noqa: SIM115
+                self._fd, self._tail = os.open(path, os.O_RDONLY), True
             except OSError as exc:
                 raise InputError(f"--follow: cannot read {path}: {exc.strerror}", path=path) from None
-        self._queue: queue.SimpleQueue[tuple[int, str] | None] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[list[tuple[int, str]] | None] = queue.SimpleQueue()
         self.ended = False
         threading.Thread(target=self._read, name="follow", daemon=True).start()
 
     def _read(self) -> None:
+        import codecs
+        decode = codecs.getincrementaldecoder("utf-8")(errors="replace")
         buf, n = "", 0
         try:
             while True:
-                chunk = self._file.readline()
+                chunk = os.read(self._fd, self.CHUNK)
                 if not chunk:
                     if not self._tail:
                         break
                     time.sleep(self.POLL)
                     continue
-                buf += chunk
-                if not buf.endswith("\n"):
-                    continue                     # a line being written: wait for its end
-                line, buf, n = buf.rstrip("\r\n"), "", n + 1
-                if line.strip() == "end":
-                    break
-                self._queue.put((n, line))
+                buf += decode.decode(chunk)
+                *complete, buf = buf.split("\n")        # the last: a line being written
+                batch: list[tuple[int, str]] = []
+                for line in complete:
+                    n += 1
+                    if line.strip() == "end":
+                        self._queue.put(batch)
+                        return
+                    batch.append((n, line.rstrip("\r")))
+                if batch:
+                    self._queue.put(batch)
         finally:
             self._queue.put(None)
 
@@ -176,7 +185,7 @@ class Follower:
             if item is None:
                 self.ended = True
             else:
-                out.append(item)
+                out.extend(item)
         return out
 
 
