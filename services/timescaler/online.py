@@ -22,9 +22,13 @@ q(tau(t)) with velocity r q', acceleration r^2 q'' + r' q', jerk r^3 q''' + 3 r 
 :func:`ramp_length`), so r, r' and r'' are continuous and zero at rest; or the planned
 trajectory itself up to its next stop point, when it is at rest there sooner.  A resume ramps
 the rate 0 -> 1 the same way (from a stop point at rest: at once, the plan's own start).
-Ramps are sampled and checked as a whole when the command comes (a ramp the check refuses is
-lengthened by :data:`LENGTHEN` up to :data:`RAMP_TRIES` times; a stop then falls back to the
-planned stop point), so a command that cannot be kept is refused before anything changes.
+Ramps are sampled and checked as a whole when the command comes (a ramp the check refuses in
+its first half starts after the refused sample, later it is lengthened by :data:`LENGTHEN`, up
+to :data:`RAMP_TRIES` tries; a stop then falls back to the planned stop point), so a command
+that cannot be kept is refused before anything changes.  A command during a ramp cuts it short
+from the rate, its slope and curvature there (``_transition``).  ``hold`` gives samples at rest
+while the program waits (a PLC's ring must not run dry); ``plan_append`` plans an append aside
+(beside the thread that gives out windows), ``take_append`` adds it.
 """
 from __future__ import annotations
 
@@ -80,8 +84,10 @@ class CommandKind(enum.Enum):
 @dataclass(frozen=True)
 class Effect:
     """What a command did: ``sample`` the stream sample index from which the stream changes (the
-    first sample not yet given when it came, or later when a ramp in progress runs first), ``t``
-    its stream time [s] (sample * cycle), ``detail`` one line saying what and until when."""
+    first sample not yet given when it came, or later: a stop ramp that the path's limits refuse
+    where it would start begins where they accept it; an append's points follow the program's
+    end, which may be later still), ``t`` its stream time [s] (sample * cycle), ``detail`` one
+    line saying what and until when."""
 
     kind: CommandKind
     sample: int
