@@ -402,8 +402,9 @@ def test_a_nan_in_appended_points_is_refused_by_the_parser_naming_the_cell():
 
 
 # --------------------------------------------------------------------------- at random
-COMMANDS = st.lists(st.tuples(st.integers(0, 4), st.sampled_from(["stop", "resume", "append", "retarget"])),
-                    min_size=1, max_size=5)
+COMMANDS = st.lists(st.tuples(st.integers(0, 4),
+                              st.sampled_from(["stop", "resume", "append", "retarget", "hold"])),
+                    min_size=1, max_size=6)
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -416,6 +417,12 @@ def test_commands_at_random_times_keep_the_stream_c2_within_the_limits(commands,
     for gap, command in commands:
         _take(prog, ws, gap)
         k = prog.given()
+        if command == "hold":                       # samples at rest, when the program waits
+            w = prog.hold(37)
+            if w is not None:
+                ws.append(w)
+                _at_rest(w)
+            continue
         if command in ("append", "retarget"):
             try:
                 effect = getattr(prog, command)(parse_points(MORE if command == "append" else OTHER))
