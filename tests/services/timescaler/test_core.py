@@ -330,3 +330,24 @@ def test_the_merge_check_sees_a_curvature_jump():
                    np.column_stack([0.01 + r * np.sin(theta), r * (1 - np.cos(theta)), 0 * s - 1.4]))
     with pytest.raises(AssertionError):
         _assert_smooth_merges(t, pos, [0.2])
+
+
+def test_sample_times_at_the_grid_is_sample_range_and_between_it_is_the_same_curve():
+    """``core.sample_times``: at t = k * cycle the numbers of ``sample_range`` bit for bit; at the
+    midpoints the positions are the curve's (central differences of the half-step samples give
+    the velocity at the grid to O(j h^2))."""
+    from services.timescaler import core
+    segs = build_segments(read_points(example("pick_and_place.csv")), THESIS, ROBOT)
+    timed = core.time_segments(segs, ROBOT)
+    spans = core.wrist_spans(timed, segs, ROBOT)
+    n = math.ceil(timed[-1].t_end / 0.001) + 1
+    grid = core.sample_range(timed, spans, 0.001, 0, n, ROBOT)
+    again = core.sample_times(timed, spans, np.arange(n, dtype=float) * 0.001, ROBOT)
+    for a, b in zip(grid, again):
+        assert np.array_equal(a, b)
+    h = 1e-4
+    t = np.arange(1, n - 1, dtype=float) * 0.001
+    plus = core.sample_times(timed, spans, t + h / 2, ROBOT)
+    minus = core.sample_times(timed, spans, t - h / 2, ROBOT)
+    np.testing.assert_allclose((plus[2] - minus[2]) / h, grid[3][1:-1], atol=0.4 * h * h / 6 * 10)
+    np.testing.assert_allclose((plus[6] - minus[6]) / h, grid[7][1:-1], atol=1e-6)

@@ -216,3 +216,19 @@ def test_the_line_arc_example_leaves_the_path_by_less_than_each_blend_radius_and
         i = int(np.searchsorted(t, info.t_start))
         assert float(step[i - 4:i + 2].max()) <= j_max * dt * (1 + 1e-6), info.name
     assert float(np.linalg.norm(np.diff(pos, axis=0), axis=1).max()) / dt <= 0.2 * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("name", ["pick_and_place.csv", "cuboid_small.csv", "adept_cycle.csv"])
+def test_the_laws_the_loop_keeps_sample_its_trajectory_again_bit_for_bit(name):
+    """``Planned.laws``: the plan's segments timed with them and sampled at the grid are the
+    loop's own trajectory (what the online changes sample at other times)."""
+    from services.timescaler import core
+    robot = load_robot()
+    pts = read_points(example(name))
+    settings = PlanSettings().with_file_limits(pts.limits)
+    planned = plan_segments(build_segments(pts, settings, robot), settings.resolve(robot).axes_of(robot), check)
+    timed = core.time_segments(planned.plan, robot, planned.laws)
+    spans = core.wrist_spans(timed, planned.plan, robot) if len(planned.plan.keyframes) > 1 else ()
+    out = core.sample_range(timed, spans, planned.task.cycle, 0, planned.task.samples, robot)
+    for name_, got in zip(("t", "segment", "pos", "vel", "acc", "jerk", "q45", "dq45", "ddq45", "dddq45"), out):
+        assert np.array_equal(got, getattr(planned.task, name_)), name_

@@ -309,3 +309,22 @@ def test_the_memory_the_planner_allocates_does_not_grow_with_the_program():
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
     assert peaks[1] <= 1.05 * peaks[0] + 20_000, peaks
+
+
+@pytest.mark.parametrize("whole", [0, 100])
+def test_sample_at_the_grid_times_is_the_windows_bit_for_bit(whole):
+    """``WindowPlanner.sample_at``: a second planner sampled at each window's grid times gives
+    that window's numbers and segments (the online changes sample the same trajectory off the
+    grid); ``next_stop`` is a stop point at or after the time asked, ``end`` the duration."""
+    plan = _segments(parse_points(LAP))
+    ws = list(WindowPlanner(plan, ROBOT, check, 0.25, whole=whole))
+    other = WindowPlanner(plan, ROBOT, check, 0.25, whole=whole)
+    for w in ws:
+        stop = other.next_stop(float(w.task.t[0]))
+        assert stop >= w.task.t[0]
+        task, offset = other.sample_at(np.arange(w.offset, w.offset + w.samples, dtype=float) * other.cycle)
+        for name in TCP:
+            assert np.array_equal(getattr(task, name), getattr(w.task, name)), name
+        assert np.array_equal(task.segment + offset, w.task.segment + w.segment_offset)
+    assert other.end() == ws[-1].task.duration
+    assert other.next_stop(ws[-1].task.duration) == ws[-1].task.duration
