@@ -34,7 +34,7 @@ import signal
 import sys
 import time
 from collections.abc import Iterable, Iterator
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 from shared.errors import DeltaplanError, InputError
 from shared.run_state import ErrorCode
@@ -54,6 +54,14 @@ if TYPE_CHECKING:
 WINDOW_SECONDS = 0.25
 #: exit code of a run ended by Ctrl-C (the shell's 128 + SIGINT, as the command line's)
 INTERRUPTED = 130
+
+
+def _say(text: str, file: TextIO | None = None) -> None:
+    """One line to ``file`` (default stdout) in one write, flushed: the follow thread and the
+    stream print side by side, and ``print`` writes a line and its newline apart."""
+    out = sys.stdout if file is None else file
+    out.write(f"{text}\n")
+    out.flush()
 
 
 class StreamFailed(DeltaplanError):
@@ -220,7 +228,7 @@ class _Online:
                 if self.follower.ended:
                     self.closed = True
                     self.program.close()
-                    print("follow: end of input: the program ends at its last point", flush=True)
+                    _say("follow: end of input: the program ends at its last point")
 
     def _append(self, lines: list[tuple[int, str]]) -> None:
         from shared.points import parse_points
@@ -234,9 +242,9 @@ class _Online:
             with self.lock:
                 effect = self.program.take_append(planned)
         except DeltaplanError as exc:
-            print(f"error: {exc}; the motion continues", file=sys.stderr, flush=True)
+            _say(f"error: {exc}; the motion continues", file=sys.stderr)
             return
-        print(f"{effect.detail} (at sample {effect.sample}, t = {effect.t:.3f} s)", flush=True)
+        _say(f"{effect.detail} (at sample {effect.sample}, t = {effect.t:.3f} s)")
 
     def __iter__(self) -> _Online:
         return self
@@ -284,9 +292,9 @@ async def _dry_run(config: ClientConfig, planner: WindowPlanner | _Online, robot
                        else None) or window_problem(win, previous, robot, planner.cycle)
             if problem is not None:
                 raise refusal(problem, win, "; dry run: nothing was written to the PLC")
-            print(_line(w, seconds, "gate passed (dry run: not written)"), flush=True)
+            _say(_line(w, seconds, "gate passed (dry run: not written)"))
             previous, count, samples = win.joint, count + 1, samples + win.samples
-    print(f"dry run: {count} windows, {samples} samples, {(samples - 1) * planner.cycle:.3f} s planned and "
+    _say(f"dry run: {count} windows, {samples} samples, {(samples - 1) * planner.cycle:.3f} s planned and "
           f"checked against the gate; nothing written to the PLC {config.endpoint} (its ring: "
           f"{limits.capacity} samples, low-water mark {limits.low_water}); --execute streams it")
     return 0
@@ -307,7 +315,7 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
     def source(capacity: int) -> Iterator[Window]:
         for seconds, w in _timed(planner):
             ahead = max(w.offset - seen["read"], 0)      # written and not yet commanded
-            print(_line(w, seconds, f"ring {ahead} of {capacity} samples before it"), flush=True)
+            _say(_line(w, seconds, f"ring {ahead} of {capacity} samples before it"))
             yield Window(w.offset, w.joint)
 
     def online(online: _Online, capacity: int, target: int) -> Iterator[Window | None]:
@@ -329,14 +337,13 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
                 online.lock.release()
             if w is None:
                 if hold is not None and not holding:
-                    print(f"holding at rest from sample {hold.offset} (t = {hold.offset * program.cycle:.3f} s): "
-                          f"waiting for points", flush=True)
+                    _say(f"holding at rest from sample {hold.offset} (t = {hold.offset * program.cycle:.3f} s): "
+                         f"waiting for points")
                 holding = holding or hold is not None
                 yield None if hold is None else Window(hold.offset, hold.joint)
                 continue
             holding = False
-            print(_line(w, time.perf_counter() - t0, f"ring {max(ahead, 0)} of {capacity} samples before it"),
-                  flush=True)
+            _say(_line(w, time.perf_counter() - t0, f"ring {max(ahead, 0)} of {capacity} samples before it"))
             yield Window(w.offset, w.joint)
 
     async with PlcClient(config) as plc:
@@ -365,7 +372,7 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
             done = {"stopped": f"path Stop (feed hold): the robot at rest at sample {st.read_index}",
                     "aborted": "the stream aborted before Start: nothing moved",
                     "idle": f"the PLC {st.state.name}"}[what]
-            print(f"interrupted: {done}", file=sys.stderr)
+            _say(f"interrupted: {done}", file=sys.stderr)
             return INTERRUPTED
         finally:
             loop.remove_signal_handler(signal.SIGINT)
@@ -375,7 +382,7 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
            f"{report.first_motion_s * 1e3:.0f} ms, {report.seconds:.2f} s in all, the ring at least "
            f"{report.min_ahead} samples ahead")
     if fin.state == PlcState.Done:
-        print(f"Done: {how}")
+        _say(f"Done: {how}")
         return 0
     if fin.stream_state == StreamState.Underrun:
         raise StreamFailed(f"Underrun: {fin.fault_text or 'the ring ran down to its low-water mark'} ({how})")
