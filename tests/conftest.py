@@ -29,6 +29,9 @@ PY = sys.executable
 STATE_HOME = tempfile.mkdtemp(prefix="deltaplan-test-state-")
 atexit.register(shutil.rmtree, STATE_HOME, True)
 os.environ["XDG_STATE_HOME"] = STATE_HOME  # also for stacks a test starts in process
+#: no cache of the OPC UA standard address space (services/plc_sim/aspace_cache.py) shared between
+#: tests, nor the developer's: off for every child; a test of the cache gives its own folder
+os.environ["DELTAPLAN_CACHE_DIR"] = "off"
 
 
 def example(name: str) -> str:
@@ -43,6 +46,7 @@ def child_env(**extra: str) -> dict[str, str]:
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["PYTHONUNBUFFERED"] = "1"
     env["XDG_STATE_HOME"] = STATE_HOME
+    env["DELTAPLAN_CACHE_DIR"] = "off"     # see above
     env.update(extra)
     return env
 

@@ -14,6 +14,9 @@ Insecure, explicitly (loopback demo)::
 
 Prints one line ``plc_sim ready <endpoint>`` when it listens.  Under ``deltaplan up``
 (``$DELTAPLAN_PARENT_PID`` set) it also stops when that parent process is gone.
+
+The OPC UA standard address space comes from a cache in ``$DELTAPLAN_CACHE_DIR`` (``off``: none),
+else ``$XDG_CACHE_HOME/deltaplan`` or ``~/.cache/deltaplan`` (services/plc_sim/aspace_cache.py).
 """
 from __future__ import annotations
 
@@ -41,6 +44,7 @@ from shared.plc_interface import (
     resolve_password,
 )
 
+from services.plc_sim.aspace_cache import default_cache_dir
 from services.plc_sim.model import PlcParams
 from services.plc_sim.server import PlcSimServer, ServerSecurity, SimConfig
 
@@ -136,7 +140,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         raise InputError(f"--watchdog-timeout must not be negative, got {args.watchdog_timeout!r}")
     return SimConfig(params=params, endpoint=args.endpoint, security=security_from_args(args),
                      tick=args.tick, max_message_size=args.max_message_size,
-                     watchdog_timeout=args.watchdog_timeout or None)
+                     watchdog_timeout=args.watchdog_timeout or None,
+                     address_space_cache=default_cache_dir())
 
 
 def scaled_clock(scale: float) -> Callable[[], float]:

@@ -18,10 +18,10 @@ import gc
 import hmac
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import urlparse
 
 import numpy as np
@@ -48,15 +48,17 @@ from shared.plc_interface import (
     PlcState,
 )
 
+from services.plc_sim import aspace_cache
 from services.plc_sim.model import PlcModel, PlcParams, PlcRefused
 from services.plc_sim.watchdog import Watchdog
 
 log = logging.getLogger("plc_sim")
 
 SIM_APPLICATION_URI = "urn:deltaplan:plc_sim"
+T = TypeVar("T")
 
 
-async def _without_gc(init) -> None:
+async def _without_gc(init: Awaitable[T]) -> T:
     """Await ``init`` (asyncua's ``Server.init``: the OPC UA standard address space, some 6,000
     nodes and 500,000 objects, built on a worker thread) with the cyclic garbage collector off:
     its passes over the growing heap, which holds no garbage yet, were a third of the simulated
@@ -64,7 +66,7 @@ async def _without_gc(init) -> None:
     enabled = gc.isenabled()
     gc.disable()
     try:
-        await init
+        return await init
     finally:
         if enabled:
             gc.enable()
@@ -98,6 +100,8 @@ class SimConfig:
     max_message_size: largest OPC UA message accepted [bytes] (a real controller's limit).
     watchdog_timeout: the heartbeat timeout [s of wall time] (services/plc_sim/watchdog.py);
     ``None``: no watchdog.
+    address_space_cache: the folder of the cache of asyncua's standard address space
+    (services/plc_sim/aspace_cache.py); ``None``: built at every start.
     """
 
     params: PlcParams
@@ -106,6 +110,7 @@ class SimConfig:
     tick: float = 0.005
     max_message_size: int = 16 * 1024 * 1024
     watchdog_timeout: float | None = WATCHDOG_TIMEOUT
+    address_space_cache: Path | None = None
 
 
 class _PasswordUsers(UserManager):
@@ -231,7 +236,8 @@ class PlcSimServer:
         server.limits = TransportLimits(max_recv_buffer=65535, max_send_buffer=65535,
                                         max_chunk_count=cfg.max_message_size // 65535 + 1,
                                         max_message_size=cfg.max_message_size)
-        await _without_gc(server.init())
+        how = await _without_gc(aspace_cache.init_server(server, cfg.address_space_cache))
+        log.info("standard address space: %s (cache %s)", how, cfg.address_space_cache)
         # No 1 Hz ServerStatus.CurrentTime task: it makes stop() wait up to a second.
         server.disable_clock(True)
         server.set_endpoint(cfg.endpoint)
