@@ -9,12 +9,14 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
 import numpy as np
+import orjson
 
 from shared.errors import InputError, shorten
 
@@ -117,6 +119,43 @@ def read_table(path: str | Path) -> Table:
     return parse_table(text, str(p))
 
 
+_SMALL = re.compile(r"0\.0000(0*)(\d+)")   # orjson's 0.0000123 (below 1e-4); a literal start: fast
+_EXP1 = re.compile(r"e-(\d)(?!\d)")        # orjson's e-9
+
+
+def _scientific(m: re.Match[str]) -> str:
+    """``0.0000123`` -> ``1.23e-05`` (the sign stays in front); in ``10.00001`` no change."""
+    at = m.start()
+    if at and m.string[at - 1] in "0123456789":
+        return m.group(0)
+    zeros, digits = m.groups()
+    return f"{digits[0]}{'.' + digits[1:] if len(digits) > 1 else ''}e-{len(zeros) + 5:02d}"
+
+
+def float_rows(block: np.ndarray) -> list[str]:
+    """The rows of ``block`` (shape (N, K), floats) as text, each ``",".join(repr(float(x)) for x
+    in row)``: Python's shortest round-trip repr, the same text, 10 times faster.  orjson writes
+    the same shortest digits (the closest shortest decimal, as Python's dtoa) in a format that
+    differs from repr in two places only: below 1e-4 it stays positional (``0.0000123``, repr
+    ``1.23e-05``) and its negative exponents have one digit (``3.4e-9``, repr ``3.4e-09``);
+    both are rewritten here.  A block with a value not finite (orjson: ``null``) goes through
+    repr."""
+    block = np.ascontiguousarray(block, dtype=np.float64)
+    if block.ndim != 2:
+        raise ValueError(f"float_rows takes a block of shape (N, K), not {block.shape}")
+    if not len(block):
+        return []
+    if not bool(np.isfinite(block).all()):
+        return [",".join(map(repr, row)) for row in block.tolist()]
+    text = orjson.dumps(block, option=orjson.OPT_SERIALIZE_NUMPY).decode()[2:-2]
+    return _SMALL.sub(_scientific, _EXP1.sub(r"e-0\1", text)).split("],[")
+
+
+def float_reprs(a: np.ndarray) -> list[str]:
+    """``[repr(float(x)) for x in a]`` (shape (N,)), as :func:`float_rows`."""
+    return float_rows(np.asarray(a).reshape(-1, 1))
+
+
 def write_table(path: str | Path, header: list[str], columns: Sequence[np.ndarray | list[str]]) -> None:
     """Write columns (each shape (N,)) under ``header``.  Floats are written with repr precision
     (round-trip exact); string columns as they are."""
@@ -130,30 +169,34 @@ def table_text(header: list[str], columns: Sequence[np.ndarray | list[str]], *, 
     n = len(columns[0]) if columns else 0
     if columns and all(isinstance(c, np.ndarray) and c.ndim == 1 and c.dtype.kind in "fiub"
                        for c in columns):
-        # numbers only (no cell to quote): one %-format a row, %r of a float being its repr, a
-        # column of one value (bit for bit: a still wrist, -0.0 is not 0.0) written into the
-        # format once: the same text as the csv writer's below in half the time (a plan's
-        # 380,000 cells)
+        # numbers only (no cell to quote): the floats' reprs by rows of orjson's text
+        # (float_rows), the same text as the csv writer's below in a fifth of the time (a
+        # plan's 380,000 cells)
         if any(len(c) != n for c in columns):
             raise ValueError("columns of unequal length")
         head = io.StringIO()
         if with_header:
             csv.writer(head, lineterminator="\n").writerow(header)
-        cells, varying = [], []
-        for a in cast(Sequence[np.ndarray], columns):  # all arrays: checked above
-            if n and a.dtype.kind == "f" and a.dtype.itemsize == 8 and \
-                    bool((a.view(np.int64) == a.view(np.int64)[0]).all()):
-                cells.append(repr(float(a[0])))
-            else:
-                cells.append("%r" if a.dtype.kind == "f" else "%s")
-                varying.append(a.tolist())
-        row = ",".join(cells) + "\n"
-        lines = [head.getvalue()] + ([row % r for r in zip(*varying)] if varying else [row] * n)
-        return "".join(lines)
+        if not n:
+            return head.getvalue()
+        # each run of float columns one block of row texts (float_rows), the others str()
+        pieces: list[list[str]] = []
+        run: list[np.ndarray] = []
+        for a in [*cast(Sequence[np.ndarray], columns), None]:  # all arrays: checked above
+            if a is not None and a.dtype.kind == "f":
+                run.append(a)
+                continue
+            if run:
+                pieces.append(float_rows(np.column_stack(run)))
+                run = []
+            if a is not None:
+                pieces.append([str(x) for x in a.tolist()])
+        rows = pieces[0] if len(pieces) == 1 else list(map(",".join, zip(*pieces)))
+        return head.getvalue() + "\n".join(rows) + "\n"
     cols = []
     for c in columns:
         if isinstance(c, np.ndarray) and c.dtype.kind == "f":
-            cols.append([repr(float(x)) for x in c.tolist()])
+            cols.append(float_reprs(c))
         elif isinstance(c, np.ndarray):
             cols.append([str(x) for x in c.tolist()])
         else:
