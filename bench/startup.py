@@ -10,6 +10,7 @@ use; Python's cache of compiled modules on, as on a user's machine, even when
 
 * ``deltaplan --help``; ``deltaplan plan examples/pick_and_place.csv -o DIR`` at the thesis limits
   (v 0.05, a 0.2, j 0.4), and the same with ``--plot``;
+* the simulated PLC alone until ready, its standard address space built and from its cache;
 * ``deltaplan up`` (router, recorder, segmenter, timescaler, kinematics, simulated PLC,
   plc_gateway, console on free loopback ports) until it prints ``ready`` (``--up-runs`` starts);
 * on the last stack: the memory of every process of the stack (the supervisor and its
@@ -287,6 +288,34 @@ def csv_seconds(tmp: Path, repeats: int = 3) -> float:
     return statistics.median(xs)
 
 
+def plc_sim_start(cache: str, runs: int) -> list[tuple[float, float]]:
+    """(wall, CPU) [s] of ``python -m services.plc_sim --insecure`` from its start to its line
+    ``plc_sim ready``, with ``$DELTAPLAN_CACHE_DIR`` = ``cache`` (``off``: the standard address
+    space built at each start), after one untimed start (which builds the cache)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = []
+    for i in range(runs + 1):
+        env = {**_env(), "DELTAPLAN_CACHE_DIR": cache}
+        t0 = time.perf_counter()
+        p = subprocess.Popen([sys.executable, "-m", "services.plc_sim", "--insecure", "--plc-endpoint",
+                              f"opc.tcp://127.0.0.1:{free_port()}"], stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env, cwd=str(ROOT), text=True)
+        try:
+            assert p.stdout is not None
+            line = p.stdout.readline()
+            wall = time.perf_counter() - t0
+            with open(f"/proc/{p.pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        finally:
+            p.terminate()
+            p.wait(30)
+        if not line.startswith("plc_sim ready"):
+            raise RuntimeError(f"plc_sim did not start (cache {cache})")
+        if i:
+            out.append((wall, (int(fields[11]) + int(fields[12])) / tick))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.startup", description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5, help="timed runs a command (default 5)")
@@ -318,13 +347,20 @@ def main(argv: list[str] | None = None) -> int:
         _seconds("`deltaplan plan examples/pick_and_place.csv -o DIR` (thesis limits)", timed(plan, a.runs), 0.4,
                  "plan_cli", f"{imports:.2f} s of it is the interpreter and the imports (numpy, the "
                              f"planner), {csv:.2f} s writing the CSV files (380,000 numbers in Python's "
-                             f"shortest round-trip repr: the bytes stay identical)")
+                             f"shortest round-trip repr, from orjson's text: the bytes stay identical)")
         _seconds("the same with `--plot`", timed(plan + ["--plot"], a.runs), 1.5, "plot",
                  f"plus {mpl:.2f} s importing matplotlib.pyplot")
         if a.no_stack:
             return 0
+        off, hit = plc_sim_start("off", a.up_runs), plc_sim_start(str(tmp / "cache"), a.up_runs)
+        _row("the simulated PLC alone until ready: its OPC UA standard address space built; from "
+             "the cache (services/plc_sim/aspace_cache.py)",
+             f"{_median(off):.2f} s (CPU {statistics.median(c for _w, c in off):.2f} s); "
+             f"{_median(hit):.2f} s (CPU {statistics.median(c for _w, c in hit):.2f} s)", "", None)
         stack = Stack(tmp)
         try:
+            stack.start()      # untimed, as every row: it also builds the user's address-space cache once
+            stack.stop()
             ups, slow = [], []
             for i in range(a.up_runs):
                 ups.append(stack.start())
