@@ -20,13 +20,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import shared.limits as limits_mod
+from shared import segmenting as segmenter_core
 from shared.config import load_robot
 from shared.points import parse_points
 from shared.settings import PlanSettings
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan
-from services.segmenter import core as segmenter_core
 from services.timescaler import core as timescaler_core
 from services.timescaler import planning
 

@@ -152,7 +152,7 @@ def run(repeats: int = 7, profile: bool = False) -> dict:
                      "samples_per_s": result.report.samples / sec, "duration": result.report.duration,
                      "ok": result.report.ok})
     # the bound alone, on the pick-and-place plan
-    from services.segmenter.core import build_segments
+    from shared.segmenting import build_segments
     plan = build_segments(parse_points(pick_and_place_text(), "b.csv"), PlanSettings(**THESIS), robot)
     sec, _ = _median(lambda: time_optimal_bound(plan, robot), repeats)
     robot_sec, _ = _median(load_robot, repeats)

@@ -12,10 +12,10 @@ from pathlib import Path
 
 from shared.config import load_robot
 from shared.points import read_points
+from shared.segmenting import build_segments
 from shared.segments import SegmentKind
 from shared.settings import PlanSettings
 
-from services.segmenter.core import build_segments
 from services.timescaler.scurve import plan_scurve
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -16,10 +16,10 @@ import numpy as np
 
 from shared.config import load_robot
 from shared.points import read_points
+from shared.segmenting import build_segments
 from shared.segments import SegmentKind
 from shared.settings import PlanSettings
 
-from services.segmenter.core import build_segments
 from services.timescaler import bound as B
 
 ROOT = Path(__file__).resolve().parent.parent

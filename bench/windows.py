@@ -24,12 +24,12 @@ from pathlib import Path
 
 from shared.config import RobotConfig, load_robot
 from shared.points import read_points
+from shared.segmenting import build_segments
 from shared.segments import Keyframe, SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan as batch_plan
-from services.segmenter.core import build_segments
 from services.timescaler.windows import WindowPlanner
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

@@ -12,12 +12,12 @@ from shared.config import RobotConfig
 from shared.joint_trajectory import JointTrajectory
 from shared.points import PointTable
 from shared.report import Report
+from shared.segmenting import build_segments
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.trajectory import TcpTrajectory
 from shared.trajectory_check import check
 
-from services.segmenter.core import build_segments
 from services.timescaler.planning import plan_segments
 
 

@@ -23,12 +23,12 @@ from shared.plan_files import (
 from shared.points import PointTable, check_robot_limits, read_points
 from shared.reach import reach_fix
 from shared.report import CheckName
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory import LimitsMeaning
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.core import build_segments
 from services.timescaler.windows import Window, WindowPlanner
 
 

@@ -77,12 +77,12 @@ def run(args: argparse.Namespace) -> int:
     from shared.cli_options import robot_from_args
     from shared.limits import STREAM_LIMITS
     from shared.plc_interface import load_node_map
+    from shared.segmenting import build_segments
     from shared.trajectory_check import check
 
     from deltaplan.confirm import confirm_motion
     from services.plc_gateway.client import ClientConfig, RetryPolicy
     from services.plc_gateway.security_options import security_from_args
-    from services.segmenter.core import build_segments
     from services.timescaler.windows import WindowPlanner
 
     if not args.plc.startswith("opc.tcp://"):

@@ -4,8 +4,7 @@ from __future__ import annotations
 from shared.config import RobotConfig
 from shared.limits import PLAN_LIMITS, check_points, leaves_speeds_blank
 from shared.plan_messages import PlanRequest, Segments
-
-from services.segmenter.core import build_segments
+from shared.segmenting import build_segments
 
 NAME, INPUT, OUTPUT = "segmenter", "request", "segments"
 

@@ -17,12 +17,12 @@ import pytest
 
 from shared.config import load_robot
 from shared.points import parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 
 from bench.thesis import blank_speeds
 from deltaplan.cli import main
 from deltaplan.pipeline import plan
-from services.segmenter.core import build_segments
 from services.timescaler.core import time_scale
 from services.timescaler.scurve import plan_scurve
 from tests.conftest import EXAMPLES, example

@@ -12,11 +12,11 @@ from shared.config import load_robot
 from shared.plan_files import summary
 from shared.points import parse_points
 from shared.report import Report
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.core import build_segments
 from services.timescaler.core import time_scale
 from services.timescaler.fastest import choose
 

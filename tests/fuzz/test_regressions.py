@@ -126,9 +126,8 @@ def test_plan_request_points_follow_the_points_file_rules(changes, field):
 def _plan():
     from shared.config import load_robot
     from shared.points import read_points
+    from shared.segmenting import build_segments
     from shared.settings import PlanSettings
-
-    from services.segmenter.core import build_segments
     return build_segments(read_points(example("arc_and_wrist.csv")), PlanSettings(), load_robot())
 
 

@@ -80,10 +80,10 @@ def test_the_machine_map_made_beside_the_checks_is_the_map_of_the_joints(monkeyp
     itself (inline, no worker of its own) returns the same joints and report."""
     from shared import machine, worker
     from shared.points import read_points
+    from shared.segmenting import build_segments
     from shared.settings import PlanSettings
     from shared.trajectory_check import check
 
-    from services.segmenter.core import build_segments
     from services.timescaler.core import time_scale
     monkeypatch.setattr(worker, "ENABLED", True)          # whatever the machine's load
     segs = build_segments(read_points(example("pick_and_place.csv")),

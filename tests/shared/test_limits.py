@@ -10,10 +10,10 @@ from shared.config import load_robot
 from shared.errors import RunTooLargeError, SegmentError
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, min_time
 from shared.points import read_points
+from shared.segmenting import check_limits
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.core import check_limits
 from services.timescaler import core as timescaler
 from services.timescaler.scurve import plan_scurve
 from tests.conftest import EXAMPLES

@@ -9,10 +9,9 @@ from shared.config import load_robot
 from shared.errors import InputError
 from shared.plan_messages import Segments
 from shared.points import parse_points
+from shared.segmenting import build_segments
 from shared.segments import KINDS, Segment, SegmentKind, SegmentPlan
 from shared.settings import PlanSettings
-
-from services.segmenter.core import build_segments
 
 ROWS = """name,x,y,z,rho,arc,q4,q5,move
 A,0,0,-1.4,0,0,0,0,

@@ -14,11 +14,11 @@ import pytest
 
 from shared.config import load_robot
 from shared.points import parse_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan
-from services.segmenter.core import build_segments
 from services.timescaler import fastest as F
 from services.timescaler.scurve import SCurve
 from tests.limits_check import result_problems

@@ -12,10 +12,10 @@ from shared.config import load_robot
 from shared.plan_files import summary
 from shared.points import parse_points, read_points
 from shared.report import Report
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 
 from deltaplan.pipeline import plan_points
-from services.segmenter.core import build_segments
 from services.timescaler import bound as B
 from tests.conftest import example
 

@@ -10,9 +10,9 @@ from scipy.spatial import cKDTree
 from shared import kinematics as kin
 from shared.config import load_robot
 from shared.points import parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 
-from services.segmenter.core import build_segments
 from services.timescaler.core import time_scale, time_segments
 from tests.conftest import example
 

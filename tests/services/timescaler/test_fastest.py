@@ -11,12 +11,12 @@ from hypothesis import strategies as st
 from shared.config import load_robot
 from shared.errors import DeltaplanError
 from shared.points import parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from bench.thesis import blank_speeds
 from deltaplan.pipeline import plan_points
-from services.segmenter.core import build_segments
 from services.timescaler import core as ts
 from services.timescaler.fastest import (
     SpeedSplineLaw,

@@ -16,11 +16,11 @@ from shared.config import load_robot
 from shared.plan_messages import Task
 from shared.points import parse_points, read_points
 from shared.report import Report
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory import LimitsMeaning
 from shared.trajectory_check import check
 
-from services.segmenter.core import build_segments
 from services.timescaler.planning import plan_segments
 from tests.conftest import REPO, example
 

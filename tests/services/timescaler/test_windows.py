@@ -17,12 +17,12 @@ from hypothesis import strategies as st
 from shared.config import load_robot
 from shared.errors import DeltaplanError, InputError, PointError, RunTooLargeError, SegmentError, WindowError
 from shared.points import parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from bench.windows import repeat_plan
 from deltaplan.pipeline import plan as batch_plan
-from services.segmenter.core import build_segments
 from services.timescaler import core
 from services.timescaler.planning import plan_segments
 from services.timescaler.windows import Window, WindowPlanner

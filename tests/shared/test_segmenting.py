@@ -8,9 +8,9 @@ from shared import geometry as geo
 from shared.config import load_robot
 from shared.errors import PointError, SegmentError
 from shared.points import parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 
-from services.segmenter.core import build_segments
 from tests.conftest import example
 
 ROBOT = load_robot()

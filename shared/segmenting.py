@@ -1,4 +1,6 @@
-"""The segmenter: points + settings -> segments (thesis 3.5.1).
+"""The segmenting: points + settings -> segments (thesis 3.5.1).  The segmenter stage's work,
+and the timescaler's for a streamed run (its online program joins appended points to the
+program where it is timed): so in shared, one implementation for both.
 
 Validation rules (each error names the point and field):
 - a path needs two points; no blend at the first or last point;
