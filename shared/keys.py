@@ -2,7 +2,7 @@
 
 ::
 
-    deltaplan/<robot>/run/<run>/<kind>     kind in RUN_KINDS
+    deltaplan/<robot>/run/<run>/<kind>     kind in RUN_KINDS (planning, execution, streaming)
     deltaplan/<robot>/progress             live progress while a trajectory runs
     deltaplan/<robot>/alive/<service>      liveliness token (and Alive queryable) of a service
     deltaplan/<robot>/replay/<replay>/<run>/<kind>
@@ -34,13 +34,17 @@ from shared.run_state import ErrorCode
 ROOT = "deltaplan"
 PLANNING_KINDS = ("request", "segments", "task", "joint", "report", "error")
 EXECUTION_KINDS = ("upload", "execute", "abort", "status", "trace")
-RUN_KINDS = PLANNING_KINDS + EXECUTION_KINDS
+#: a streamed run (shared/stream_messages.py): the request, the windows of each stage, the
+#: online commands and their acknowledgements
+STREAM_KINDS = ("stream", "task_window", "joint_window", "command", "ack")
+RUN_KINDS = PLANNING_KINDS + EXECUTION_KINDS + STREAM_KINDS
 ROBOT_KINDS = ("progress",)
 # What a replay may publish (in its own key space): outputs and observations, never a command
-# (upload, execute, abort) nor a stage's input (request, segments, task).
-COMMAND_KINDS = ("upload", "execute", "abort")
-INPUT_KINDS = ("request", "segments", "task")
-OBSERVATION_KINDS = ("joint", "report", "error", "status", "trace", "progress")
+# (upload, execute, abort, command) nor a stage's input (request, segments, task, stream,
+# task_window).
+COMMAND_KINDS = ("upload", "execute", "abort", "command")
+INPUT_KINDS = ("request", "segments", "task", "stream", "task_window")
+OBSERVATION_KINDS = ("joint", "report", "error", "status", "trace", "progress", "joint_window", "ack")
 REPLAY = "replay"
 
 RUN_ID_RE = re.compile(r"^(\d{8}T\d{9}Z)-([0-9a-f]{6})$")

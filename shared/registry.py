@@ -11,12 +11,13 @@ from __future__ import annotations
 import types
 from typing import Any, TypeVar
 
-from shared import joint_trajectory, messages, plan_messages, report, trajectory
+from shared import joint_trajectory, messages, plan_messages, report, stream_messages, trajectory
 from shared.codec import DEFAULT_LIMITS, DecodeError, Limits, unpack
 from shared.envelope import Message, decode_envelope, parse_schema
 
 # The modules that declare the project's message types (a new one is added here).
-MODULES: tuple[types.ModuleType, ...] = (messages, plan_messages, trajectory, joint_trajectory, report)
+MODULES: tuple[types.ModuleType, ...] = (messages, plan_messages, trajectory, joint_trajectory, report,
+                                         stream_messages)
 
 REGISTRY: dict[str, dict[int, type[Message]]] = {}
 

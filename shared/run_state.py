@@ -84,6 +84,7 @@ class ErrorCode(StrEnum):
     STALE = "stale"                  # a command stamped too long ago (a replay?)
     ALREADY_EXECUTED = "already_executed"  # a run goes to the PLC once
     NOT_LOADED = "not_loaded"        # Execute of a run that is not on the PLC
+    NO_STREAM = "no_stream"          # a stream command for a run that is not streaming
     PLC_STATE = "plc_state"          # the PLC is in no state to start
     EXECUTED_STORE = "executed_store"  # the file of executed runs cannot be written
     FAILED = "failed"                # a command failed without an Error saying why

@@ -76,6 +76,8 @@ from shared.version import package_version
 #: the message type a stage consumes (its ``input_types``; Message when it takes any)
 In = TypeVar("In", bound=Message)
 Handler = Callable[[In, RobotConfig], "Message | Sequence[Message] | None"]
+#: ``attach(session, service) -> close`` (StageService's ``attach``)
+Attach = Callable[[Any, "StageService[Any]"], Callable[[], None]]
 ENV_SHARD = "DELTAPLAN_SHARD"
 MAX_QUEUE = 256              # runs waiting for the worker
 MAX_QUEUE_BYTES = 512 << 20  # their payloads, bytes
@@ -157,6 +159,11 @@ class StageService(Generic[In]):
     :param workers: threads serving small runs; ``large_workers``: large runs
     :param large_bytes: a payload over this many bytes is a large run (None: no byte rule)
     :param is_large: ``is_large(message) -> bool``, after decoding: a large run
+    :param also: more run kinds consumed by the same handler, through the same lanes (the
+        kinematics stage's ``task_window``: the handler tells the types apart)
+    :param attach: ``attach(session, service) -> close``: more of the stage on its session
+        (the timescaler's stream host, services/timescaler/stream_service.py), called once the
+        subscriptions are declared; ``close()`` on the way out
     """
 
     def __init__(self, name: str, input_kind: str, output_kind: str | None, handler: Handler[In], *,
@@ -166,9 +173,14 @@ class StageService(Generic[In]):
                  max_queue: int = MAX_QUEUE, max_queue_bytes: int = MAX_QUEUE_BYTES,
                  workers: int = WORKERS, large_workers: int = LARGE_WORKERS,
                  large_bytes: int | None = LARGE_BYTES,
-                 is_large: Callable[[In], bool] | None = None) -> None:
+                 is_large: Callable[[In], bool] | None = None,
+                 also: Iterable[str] = (),
+                 attach: Attach | None = None) -> None:
         keys.validate_name(name, "service name")
         keys.stage_input(robot.name, input_kind)  # validates robot name and kind
+        self.also = tuple(also)
+        for kind in self.also:
+            keys.stage_input(robot.name, kind)
         if output_kind is not None:
             keys.stage_input(robot.name, output_kind)
         k, n = shard
@@ -189,6 +201,7 @@ class StageService(Generic[In]):
         self.version = version or package_version()
         self.endpoint = bus.resolve_endpoint(endpoint)
         self.input_types = tuple(input_types) if input_types is not None else None
+        self.attach = attach
         self.lanes = Lanes()
         self.workers, self.large_workers = workers, large_workers
         self.large_bytes, self.is_large = large_bytes, is_large
@@ -430,7 +443,8 @@ class StageService(Generic[In]):
                         **self.spent}
         return Alive(service=self.service_name, version=self.version, pid=os.getpid(),
                      host=socket.gethostname(), started_ns=self.started_ns, shard=f"{k}/{n}",
-                     input_kind=self.input_kind, output_kind=self.output_kind or "",
+                     input_kind=",".join((self.input_kind, *self.also)),
+                     output_kind=self.output_kind or "",
                      robot=self.robot.name, source=self.service_name, counters=counters)
 
     def run(self, stop: bus.StopFlag | threading.Event | None = None,
@@ -448,8 +462,9 @@ class StageService(Generic[In]):
                        for i in range(count)]
             for t in threads:
                 t.start()
-            sub = bus.subscribe_raw(session, keys.stage_input(self.robot.name, self.input_kind),
-                                    self.admit)
+            subs = [bus.subscribe_raw(session, keys.stage_input(self.robot.name, kind), self.admit)
+                    for kind in (self.input_kind, *self.also)]
+            close = self.attach(session, self) if self.attach is not None else None
             self.started_ns = time.time_ns()
             queryable = bus.serve_alive(session, self.alive_info)
             token = bus.declare_alive(session, self.robot.name, self.service_name)
@@ -460,7 +475,10 @@ class StageService(Generic[In]):
                 serve_until_stopped(stop, ready)
             finally:
                 token.undeclare()
-                sub.undeclare()
+                for sub in subs:
+                    sub.undeclare()
+                if close is not None:
+                    close()
                 queryable.undeclare()
                 self.lanes.close()
                 deadline = time.monotonic() + 5.0
@@ -525,7 +543,8 @@ def main(argv: Sequence[str] | None, *, name: str, input_kind: str, output_kind:
          handler: Handler[In], version: str | None = None, description: str | None = None,
          input_types: Iterable[type[In]] | None = None,
          is_large: Callable[[In], bool] | None = None,
-         large_bytes: int | None = LARGE_BYTES) -> int:
+         large_bytes: int | None = LARGE_BYTES, also: Iterable[str] = (),
+         attach: Attach | None = None) -> int:
     """Command line of a stage service: ``python -m services.<stage> [--endpoint E]
     [--robot FILE] [--shard k/n]``.  Returns the exit code (2 bad config, 4 no router)."""
     parser = argparse.ArgumentParser(
@@ -542,7 +561,8 @@ def main(argv: Sequence[str] | None, *, name: str, input_kind: str, output_kind:
                                max_queue=args.max_queue,
                                max_queue_bytes=int(args.max_queue_mb * 2**20),
                                workers=args.workers, large_workers=args.large_workers,
-                               large_bytes=large_bytes, is_large=is_large)
+                               large_bytes=large_bytes, is_large=is_large, also=also,
+                               attach=attach)
         if shard[1] > 1:
             setup_logging(service.service_name, args.log_level)
         return service.run()

@@ -58,13 +58,15 @@ from shared.envelope import Message
 from shared.errors import DeltaplanError, TransportError
 from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
-from shared.messages import Abort, Alive, Deviation, Execute, Progress, Trace, Upload
+from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, Trace, Upload
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
 from shared.registry import decode
 from shared.report import Report
 from shared.run_state import ErrorCode, RunState
 from shared.service import package_version, serve_until_stopped, watch_parent
+from shared.stream_messages import JointWindow
 
+from services.plc_gateway.bus_stream import BusStreams
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, StreamStatus, UploadReport
 from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
@@ -72,16 +74,26 @@ from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.publisher import RunPublisher
 from services.plc_gateway.run_machine import IDLE, JOB_OF, Command, Decision, Job, Verdict, decide, malformed
-from services.plc_gateway.stream import WINDOW_SAMPLES, StreamOptions, StreamRefused, stream_to_plc, windows_of
+from services.plc_gateway.stream import (
+    WINDOW_SAMPLES,
+    StreamOptions,
+    StreamRefused,
+    StreamReport,
+    stream_to_plc,
+    windows_of,
+)
 
 log = logging.getLogger("plc_gateway")
 
 NAME = "plc_gateway"
-INPUT_KINDS = ("joint", "report", "upload", "execute", "abort")
+INPUT_KINDS = ("joint", "report", "upload", "execute", "abort", "joint_window", "error")
+#: why a streamed run has no trace (its program is not held: bounded memory)
+NO_STREAM_TRACE = "a run streamed from the bus is not held whole, so it is not traced"
 #: the most an alive query waits for its read of the PLC's state [s] (``Gateway.plc_link``)
 LINK_READ_S = 0.5
 _TYPES: dict[str, type[Message]] = {"joint": JointTrajectory, "report": Report, "upload": Upload,
-                                    "execute": Execute, "abort": Abort}
+                                    "execute": Execute, "abort": Abort, "joint_window": JointWindow,
+                                    "error": Error}
 
 
 @dataclass(frozen=True)
@@ -197,6 +209,8 @@ class Gateway:
         self._beat = (time.time_ns() // 1000) & 0xFFFFFFFF
         self._beat_at = 0.0  # time.monotonic() of the last Heartbeat written
         self._gate_work: GateScratch | None = None   # the gate's scratch, kept from run to run
+        #: the streamed runs' joint windows as they come (docs/streaming.md)
+        self.streams = BusStreams()
 
     # ================================================================== bus input
 
@@ -223,6 +237,8 @@ class Gateway:
         if parsed.robot != self.robot.name:
             return
         run, kind = parsed.run, parsed.kind
+        if kind == "error" and not self.streams.has(run):
+            return                               # the planning errors of runs not streaming here
         try:
             msg = decode(payload)
             if msg.robot != parsed.robot or msg.run != run:
@@ -236,6 +252,8 @@ class Gateway:
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
             if kind == "joint":
                 self.cache.update(run, joint_problem=str(exc))
+            elif kind in ("joint_window", "error"):
+                self.streams.problem(run, f"a bad {kind} message: {exc}")
             elif kind == "report":
                 self.cache.update(run, report_problem=str(exc))
             else:
@@ -251,6 +269,11 @@ class Gateway:
                 self.cache.put_report(run, msg)  # type: ignore[arg-type]  # a Report: _TYPES["report"]
             except Exception as exc:  # noqa: BLE001 - whatever the cache refuses
                 self.cache.update(run, report_problem=f"{type(exc).__name__}: {exc}")
+        elif kind == "joint_window":
+            self.streams.put(run, msg)  # type: ignore[arg-type]  # a JointWindow: _TYPES
+        elif kind == "error":
+            if getattr(msg, "source", "") != NAME:
+                self.streams.error(run, msg)  # type: ignore[arg-type]  # an Error: _TYPES
         elif kind == "abort":
             self._start_abort(run, getattr(msg, "reason", "") or "abort command")
         else:
@@ -422,6 +445,9 @@ class Gateway:
 
     async def _execute(self, run: str) -> None:
         lp = self.loaded
+        if (lp is None or lp.run != run) and await self._wait_for_stream(run):
+            await self._execute_bus_stream(run)
+            return
         if lp is None or lp.run != run:
             held = f" (the PLC holds run {lp.run})" if lp is not None else ""
             raise GatewayRefusal(ErrorCode.NOT_LOADED, f"run {run} is not loaded on the PLC{held}; "
@@ -595,6 +621,84 @@ class Gateway:
                                f"({fin.state.name}, stream {fin.stream_state.name}), not on a "
                                f"deltaplan command")
 
+    async def _wait_for_stream(self, run: str) -> bool:
+        """Whether ``run`` is a streamed run (its joint windows come over the bus), waiting up
+        to ``plan_wait`` for its first window."""
+        deadline = time.monotonic() + self.options.plan_wait
+        while not self.streams.has(run):
+            if time.monotonic() >= deadline:
+                return False
+            await asyncio.sleep(0.005)
+        return True
+
+    async def _execute_bus_stream(self, run: str) -> None:
+        """Execute a streamed run: its joint windows, as the kinematics stage publishes them,
+        each through the gate into the PLC's ring while the robot moves (:func:`stream_to_plc`,
+        its source the run's queue); Progress (``index`` the sample executed: the timescaler
+        paces the windows by it) and Status executing with the ring's fill as in a batch run;
+        then the final Status.  The gateway holds no more of the program than the queue: no
+        trace or deviation is read (a program of any length).  A PLC without streaming fails
+        the run by name (``PlcError``)."""
+        plc = await self._client()
+        ring = await plc.stream_limits()         # a PLC without streaming: PlcError, failed
+        self.executed.mark(run, Done.EXECUTED)
+        cycle = 0.0
+        entry = self.streams.get(run)
+        if entry is not None and entry.windows:
+            cycle = float(entry.windows[0].report.cycle)
+        if not cycle > 0:
+            self.streams.drop(run)
+            raise GatewayRefusal(ErrorCode.NO_PLAN, f"run {run} not started: no window of its stream "
+                                                    f"arrived within {self.options.plan_wait:g} s")
+        self.out.status(run, RunState.EXECUTING, f"streamed from the bus into the PLC's ring of "
+                                                 f"{ring.capacity} samples", 0.0)
+        progress_period = 1.0 / self.options.progress_rate
+        clock = {"progress": 0.0, "status": 0.0}
+
+        def on_status(st: StreamStatus) -> None:
+            now = time.monotonic()
+            if now >= clock["progress"] or st.state not in MOVING:
+                clock["progress"] = max(clock["progress"] + progress_period, now)
+                self._progress(run, st.read_index, cycle, st.actual_positions)
+            if now - clock["status"] >= self.options.status_period and st.state in MOVING:
+                clock["status"] = now
+                self.out.status(run, RunState.EXECUTING, f"sample {st.read_index}; ring "
+                                                         f"{max(st.ahead, 0)} samples ahead")
+
+        options = StreamOptions(period=min(progress_period, self.options.heartbeat_period),
+                                stall_timeout=self.options.stall_timeout,
+                                start_tolerance=self.options.start_tolerance, keep_fill=False)
+        beating = asyncio.create_task(self._keep_beating(plc))
+        try:
+            rep = await stream_to_plc(plc, self.streams.source(run), self.robot, cycle, options=options,
+                                      beat=lambda: self._heartbeat(plc), on_status=on_status)
+        except StreamRefused as exc:
+            await self._finish(run, None, None, RunState.FAILED, exc, no_trace=NO_STREAM_TRACE)
+            return
+        finally:
+            beating.cancel()
+            self.streams.drop(run)
+        await self._finish_stream(run, rep)
+
+    async def _finish_stream(self, run: str, rep: StreamReport) -> None:
+        """The final Status of a streamed run from how its stream ended."""
+        fin = rep.final
+        assert fin is not None      # set when the PLC stopped moving
+        how = (f"{rep.samples} samples in {rep.windows} windows, first motion after "
+               f"{rep.first_motion_s * 1000:.0f} ms, the ring at least {rep.min_ahead} samples ahead")
+        if fin.state == PlcState.Done:
+            await self._finish(run, None, None, RunState.DONE, f"streamed in {rep.seconds:.2f} s ({how})",
+                               no_trace=NO_STREAM_TRACE)
+        elif fin.state == PlcState.Fault:
+            await self._finish(run, None, None, RunState.FAILED,
+                               PlcFault(f"PLC fault during run {run} at sample {fin.read_index}: "
+                                        f"{fin.fault_text or 'Fault (no fault text)'} ({how})"),
+                               no_trace=NO_STREAM_TRACE)
+        else:
+            await self._finish(run, None, None, RunState.ABORTED,
+                               f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
+                               f"{fin.stream_state.name}), not on a deltaplan command", no_trace=NO_STREAM_TRACE)
+
     def _unload(self, run: str) -> None:
         if self.loaded is not None and self.loaded.run == run:
             self.loaded = None
@@ -639,11 +743,14 @@ class Gateway:
         self.out.put(msg, run, "progress")
 
     async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: RunState,
-                      outcome: str | BaseException, *, read_trace: bool = True) -> None:
+                      outcome: str | BaseException, *, read_trace: bool = True, no_trace: str = "") -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
-        a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's."""
+        a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's;
+        ``no_trace``: why no trace is read (a streamed run's)."""
         note = ""
         try:
+            if no_trace:
+                raise _NoTrace(no_trace)
             if not read_trace:
                 raise _NoTrace("the restarted PLC holds no record of the run")
             if lp is None:
@@ -709,6 +816,12 @@ class Gateway:
         lp = self.loaded
         if prev_kind in ("execute", "upload") or (lp is not None and lp.run == run):
             self._mark_aborted(run)
+        if prev_kind == "execute" and (lp is None or lp.run != run):     # a run streamed from the bus
+            await plc.abort()
+            st = await plc.status()
+            await self._finish(run, None, None, RunState.ABORTED, f"{reason}: stopped at stream sample "
+                                                                  f"{st.current_index}", no_trace=NO_STREAM_TRACE)
+            return
         if prev_kind == "execute":
             await plc.abort()
             st = await plc.status()

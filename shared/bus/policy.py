@@ -9,10 +9,10 @@ from shared import keys
 #: Who may put what (the run kinds of each identity's outputs).  Every authenticated identity
 #: may subscribe, query and receive everything under ``deltaplan/**``; see docs/security.md.
 PUT_RIGHTS: dict[str, tuple[str, ...]] = {
-    "commands": ("request", "upload", "execute", "abort"),
+    "commands": ("request", "upload", "execute", "abort", "stream", "command"),
     "segmenter": ("segments", "error"),
-    "timescaler": ("task", "error"),
-    "kinematics": ("joint", "report", "error"),
+    "timescaler": ("task", "task_window", "ack", "error"),
+    "kinematics": ("joint", "report", "joint_window", "error"),
     "plc_gateway": ("status", "trace", "error"),
 }
 OPERATORS = ("operator", "console")
@@ -33,7 +33,8 @@ def access_policy(robot: str = "*", *, operators: Iterable[str] = OPERATORS) -> 
     * every authenticated identity: subscribe, query, liveliness subscribe / query on
       ``deltaplan/**``, and receive (egress) everything there;
     * ``operators`` (``operator``, ``console``): put the commands ``request``, ``upload``,
-      ``execute``, ``abort``, and replays (``deltaplan/<robot>/replay/**``); never a stage's
+      ``execute``, ``abort``, the stream requests and commands ``stream``, ``command``, and
+      replays (``deltaplan/<robot>/replay/**``); never a stage's
       or the gateway's outputs;
     * ``replay`` (``deltaplan replay``): put replays only;
     * each stage its outputs and ``error``; ``plc_gateway`` ``status``, ``trace``, ``error``,

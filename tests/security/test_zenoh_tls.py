@@ -29,14 +29,14 @@ REPLAY = f"deltaplan/{ROBOT}/replay/{keys.new_run_id()}/{RUN}/status"   # a repl
 
 # The policy, written out independently of the code that builds it: who may put which kind
 # ("replay": a key of the replay key space, which no service consumes).
-OPERATOR = {"request", "upload", "execute", "abort", "replay"}
+OPERATOR = {"request", "upload", "execute", "abort", "stream", "command", "replay"}
 MAY_PUT = {
     "operator": OPERATOR,
     "console": OPERATOR,
     "replay": {"replay"},         # deltaplan replay: replays only, never a command
     "segmenter": {"segments", "error"},
-    "timescaler": {"task", "error"},
-    "kinematics": {"joint", "report", "error"},
+    "timescaler": {"task", "task_window", "ack", "error"},
+    "kinematics": {"joint", "report", "joint_window", "error"},
     "plc_gateway": {"status", "trace", "error", "progress"},
     "recorder": {"health"},       # deltaplan/<robot>/health/recorder only
     "supervisor": set(),

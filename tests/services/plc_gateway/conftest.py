@@ -1,11 +1,18 @@
 import logging
+import time
 
 import pytest
 
+from shared import bus
 from shared.certs import write_cert_set
 
 from services.plc_sim.server import PlcSimServer
+from tests.conftest import Spawner, start_router
 from tests.services.plc_gateway.helpers import LoopThread, fresh, server_security, sim_config
+
+#: the simulated PLC's clock in the stream stack, times the wall clock (at 20x it underran under
+#: a load average of 21 on 2 cores)
+SCALE = 4.0
 
 
 @pytest.fixture(scope="session")
@@ -71,3 +78,34 @@ def _quiet_asyncua():
     logger.setLevel(logging.CRITICAL)
     yield
     logger.setLevel(old)
+
+
+@pytest.fixture(scope="module")
+def stream_stack(ua, tmp_path_factory):
+    """A Zenoh router, the planning stages, the recorder and the gateway (``--stream``) as
+    processes; the simulated PLC (ideal axes, :data:`SCALE` x real time) on the test's loop.
+    Yields (session, sim, recordings)."""
+    from tests.services.plc_gateway.test_service import NAME, _warm_up
+    spawner = Spawner()
+    recordings = tmp_path_factory.mktemp("recordings")
+    t0 = time.monotonic()
+    sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    try:
+        ua.run(sim.start())
+        endpoint, _router = start_router(spawner)
+        for stage in ("segmenter", "timescaler", "kinematics"):
+            spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
+        spawner.python("-m", "services.recorder", "--endpoint", endpoint, "--recordings",
+                       str(recordings), name="recorder")
+        gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
+                            sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
+                            name="plc_gateway")
+        with bus.open_session(endpoint) as session:
+            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway",
+                                           "recorder"], timeout=20)
+            gw.wait_line(r"connected to the PLC", timeout=10)
+            _warm_up(session)
+            yield session, sim, recordings
+    finally:
+        spawner.close()
+        ua.run(sim.stop())

@@ -19,39 +19,8 @@ from shared.messages import Abort, Execute, Progress, Status, Trace
 from shared.plc_interface import PlcState, StreamState
 
 from deltaplan.execution import ExecutionError, execute, upload
-from services.plc_sim.server import PlcSimServer
-from tests.conftest import Spawner, start_router
-from tests.services.plc_gateway.helpers import ROBOT, fresh, sim_config
-from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS, Collector, _warm_up
-
-SCALE = 4.0          # the PLC at 20x underran under a load average of 21 (2 cores)
-
-
-@pytest.fixture(scope="module")
-def stream_stack(ua, tmp_path_factory):
-    spawner = Spawner()
-    recordings = tmp_path_factory.mktemp("recordings")
-    t0 = time.monotonic()
-    sim = PlcSimServer(sim_config(servo_tau=0.0), clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
-    try:
-        ua.run(sim.start())
-        endpoint, _router = start_router(spawner)
-        for stage in ("segmenter", "timescaler", "kinematics"):
-            spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
-        spawner.python("-m", "services.recorder", "--endpoint", endpoint, "--recordings",
-                       str(recordings), name="recorder")
-        gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
-                            sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
-                            name="plc_gateway")
-        with bus.open_session(endpoint) as session:
-            bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway",
-                                           "recorder"], timeout=20)
-            gw.wait_line(r"connected to the PLC", timeout=10)
-            _warm_up(session)
-            yield session, sim, recordings
-    finally:
-        spawner.close()
-        ua.run(sim.stop())
+from tests.services.plc_gateway.helpers import ROBOT, fresh
+from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS, Collector
 
 
 def test_a_streamed_run_over_the_bus_executes_the_plan(ua, stream_stack):

@@ -1,0 +1,240 @@
+"""A client of a streamed run (docs/streaming.md): start a stream through the running services,
+change it while the robot moves, wait for its end.
+
+::
+
+    from shared import bus
+    from shared.stream_client import StreamClient
+
+    with bus.open_session(endpoint) as session, StreamClient(session, "rl5-1450") as client:
+        h = client.start(points, settings, on_progress=lambda p: print(p.index))
+        effect = h.append(more_points)     # an Effect: the stream sample and time it takes effect
+        h.stop(); h.resume()
+        outcome = h.wait()                 # the run's final Status (done / aborted / failed)
+
+:meth:`StreamClient.start` puts the :class:`~shared.stream_messages.StreamRequest`; with
+``execute`` (the default) it waits for the run's first joint window (the timescaler and the
+kinematics stage answered) and puts the Execute, as ``deltaplan execute`` does for a batch run:
+the gateway takes it by the same rules (freshness, a run goes to the PLC once).  A command is
+answered by the timescaler's :class:`~shared.stream_messages.StreamAck`: accepted, its
+:class:`Effect`; refused, :class:`CommandRefused` naming why (the motion goes on).  A stage's
+Error of the run is a :class:`~shared.client.RemoteError`; no answer in time a
+:class:`~shared.errors.TransportError` naming who did not answer.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from shared import bus, keys
+from shared.client import RemoteError
+from shared.envelope import Message
+from shared.errors import DeltaplanError, TransportError
+from shared.messages import TERMINAL_STATES, Error, Execute, Progress, Status
+from shared.points import Point, PointTable
+from shared.settings import PlanSettings
+from shared.stream_messages import CommandKind, JointWindow, StreamAck, StreamCommand, StreamRequest
+
+SOURCE = "deltaplan-stream"
+
+
+@dataclass(frozen=True)
+class Effect:
+    """When an accepted command takes effect: ``kind``, ``sample`` (the stream sample from which
+    the motion changes), ``t`` its program time [s], ``detail`` one line."""
+
+    kind: CommandKind
+    sample: int
+    t: float
+    detail: str
+
+
+class CommandRefused(DeltaplanError):
+    """The timescaler refused a stream command; ``code`` says why (``point``, ``no_stream``,
+    ``stale``...), the message names the command.  The motion goes on as before."""
+
+    exit_code = 3
+
+    def __init__(self, ack: StreamAck) -> None:
+        super().__init__(ack.message or f"{ack.kind} {ack.seq} refused ({ack.code})", seq=ack.seq,
+                         kind=str(ack.kind))
+        self.code = ack.code
+
+
+@dataclass(frozen=True)
+class StreamOutcome:
+    """How a stream ended: ``status`` the run's final Status, ``windows`` and ``samples`` the
+    joint windows seen, ``first_window_s`` / ``first_motion_s`` seconds from the request to the
+    first joint window and to the first Progress (NaN: none)."""
+
+    run: str
+    status: Status
+    windows: int
+    samples: int
+    first_window_s: float
+    first_motion_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status.state == "done"
+
+
+class StreamHandle:
+    """One streamed run (made by :meth:`StreamClient.start`)."""
+
+    def __init__(self, client: StreamClient, run: str, on_progress: Callable[[Progress], Any] | None,
+                 on_window: Callable[[JointWindow], Any] | None) -> None:
+        self.client, self.run = client, run
+        self._on_progress, self._on_window = on_progress, on_window
+        self._cond = threading.Condition()
+        self._acks: dict[int, StreamAck] = {}
+        self._seq = 0
+        self.error: Error | None = None
+        self.status: Status | None = None
+        self.final: Status | None = None
+        self.progress: Progress | None = None
+        self.windows = 0
+        self.samples = 0
+        self.t0 = time.monotonic()
+        self.first_window_s = float("nan")
+        self.first_motion_s = float("nan")
+        session, robot = client.session, client.robot
+        self._subs = [bus.subscribe(session, keys.run_prefix(robot, run), self._on_message),
+                      bus.subscribe(session, keys.progress_key(robot), self._on_message)]
+
+    # ------------------------------------------------------------------ what arrives
+    def _on_message(self, key: str, msg: Message) -> None:
+        if msg.run != self.run:
+            return
+        with self._cond:
+            if isinstance(msg, JointWindow):
+                self.windows += 1
+                self.samples = max(self.samples, msg.offset + len(msg.joint.t))
+                if self.windows == 1:
+                    self.first_window_s = time.monotonic() - self.t0
+            elif isinstance(msg, Progress):
+                if self.progress is None:
+                    self.first_motion_s = time.monotonic() - self.t0
+                self.progress = msg
+            elif isinstance(msg, StreamAck):
+                self._acks[msg.seq] = msg
+            elif isinstance(msg, Error) and self.error is None:
+                self.error = msg
+            elif isinstance(msg, Status):
+                self.status = msg
+                if msg.state in TERMINAL_STATES:
+                    self.final = msg
+            self._cond.notify_all()
+        if isinstance(msg, Progress) and self._on_progress is not None:
+            self._on_progress(msg)
+        elif isinstance(msg, JointWindow) and self._on_window is not None:
+            self._on_window(msg)
+
+    def _wait(self, what: str, ready: Callable[[], Any], timeout: float, who: str) -> Any:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                got = ready()
+                if got:
+                    return got
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TransportError(f"the {who} did not answer within {timeout:g} s: {what} of run "
+                                         f"{self.run}", stage=who, run=self.run)
+                self._cond.wait(left)
+
+    def wait_first_window(self, timeout: float = 10.0) -> None:
+        """Until the run's first joint window is out (or a stage's Error: RemoteError)."""
+        self._wait("the first window", lambda: self.windows or self.error, timeout, "kinematics")
+        if self.windows == 0 and self.error is not None:
+            raise RemoteError(self.error)
+
+    # ------------------------------------------------------------------ commands
+    def command(self, kind: CommandKind, points: list[Point] | PointTable = (), *,  # type: ignore[assignment]
+                timeout: float = 5.0) -> Effect:
+        """Send one command and wait for its acknowledgement: its :class:`Effect`, or
+        :class:`CommandRefused`."""
+        pts = list(points.points) if isinstance(points, PointTable) else list(points)
+        with self._cond:
+            self._seq += 1
+            seq = self._seq
+        msg = StreamCommand(kind=kind, seq=seq, points=pts, run=self.run, robot=self.client.robot,
+                            source=SOURCE)
+        bus.publish(self.client.session, msg, wait_matched=1.0)
+        ack: StreamAck = self._wait(f"{kind} {seq}", lambda: self._acks.get(seq), timeout, "timescaler")
+        if not ack.accepted:
+            raise CommandRefused(ack)
+        return Effect(ack.kind, ack.sample, ack.t, ack.detail)
+
+    def append(self, points: list[Point] | PointTable, **kw: Any) -> Effect:
+        """More points at the program's end."""
+        return self.command(CommandKind.APPEND, points, **kw)
+
+    def retarget(self, points: list[Point] | PointTable, **kw: Any) -> Effect:
+        """Replace what is not yet given out by a path through ``points``."""
+        return self.command(CommandKind.RETARGET, points, **kw)
+
+    def stop(self, **kw: Any) -> Effect:
+        """A path stop within the limits."""
+        return self.command(CommandKind.STOP, **kw)
+
+    def resume(self, **kw: Any) -> Effect:
+        """Go on after a stop."""
+        return self.command(CommandKind.RESUME, **kw)
+
+    # ------------------------------------------------------------------ the end
+    def wait(self, timeout: float = 600.0) -> StreamOutcome:
+        """Until the run's final Status (done, aborted, failed); a stage's Error before any window
+        is a RemoteError."""
+        self._wait("the end", lambda: self.final or (self.error if self.windows == 0 else None), timeout,
+                   "plc_gateway")
+        if self.final is None and self.error is not None:
+            raise RemoteError(self.error)
+        assert self.final is not None
+        return StreamOutcome(self.run, self.final, self.windows, self.samples, self.first_window_s,
+                             self.first_motion_s)
+
+    def close(self) -> None:
+        """Stop listening (the run goes on)."""
+        for s in self._subs:
+            s.undeclare()
+        self._subs = []
+
+
+class StreamClient:
+    """Streamed runs of ``robot`` on an open bus ``session``; a context manager that closes the
+    handles it made."""
+
+    def __init__(self, session: Any, robot: str) -> None:
+        self.session, self.robot = session, keys.validate_name(robot, "robot")
+        self._handles: list[StreamHandle] = []
+
+    def __enter__(self) -> StreamClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for h in self._handles:
+            h.close()
+
+    def start(self, points: PointTable, settings: PlanSettings, *, window_s: float = 0.25,
+              execute: bool = True, run: str | None = None, timeout: float = 10.0,
+              on_progress: Callable[[Progress], Any] | None = None,
+              on_window: Callable[[JointWindow], Any] | None = None) -> StreamHandle:
+        """Start a streamed run of ``points``; with ``execute``, wait for its first joint window
+        and start it on the PLC (the gateway's Execute), else only plan it (its windows as fast
+        as they are planned, nobody executes them).  ``on_progress`` is called with every
+        Progress of the run (the sample executed, where the robot is), ``on_window`` with every
+        joint window (on the bus's callback thread: keep them short)."""
+        run = run or keys.new_run_id()
+        h = StreamHandle(self, run, on_progress, on_window)
+        self._handles.append(h)
+        req = StreamRequest.of(points, settings, window_s=window_s, paced=execute, run=run, robot=self.robot,
+                               source=SOURCE)
+        bus.publish(self.session, req, wait_matched=1.0)
+        if execute:
+            h.wait_first_window(timeout)
+            bus.publish(self.session, Execute(run=run, robot=self.robot, source=SOURCE), wait_matched=1.0)
+        return h

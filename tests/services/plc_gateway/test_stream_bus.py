@@ -1,0 +1,169 @@
+"""Streaming through the real stack (docs/streaming.md): a Zenoh router, the stage services, the
+recorder and the gateway as processes, the simulated PLC (ideal axes, 4x real time) on the test's
+loop (the ``stream_stack`` fixture).  The windows that cross the bus are the batch plan bit for
+bit and the PLC executes exactly them; a paused timescaler ends in the PLC's controlled stop,
+reported by name; windows that do not follow (replayed, out of order) or are forged are refused
+by the gateway, before the start (nothing moves) or during the motion (a stop along the path);
+the executed setpoints keep every axis limit, checked here by finite differences."""
+from __future__ import annotations
+
+import os
+import signal
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from shared import bus, keys
+from shared.machine import from_machine
+from shared.messages import Execute
+from shared.plc_interface import PlcState
+from shared.points import parse_points
+from shared.segmenting import build_segments
+from shared.stream_client import StreamClient, StreamHandle
+from shared.stream_messages import JointWindow
+from shared.trajectory_check import check
+
+from deltaplan.pipeline import plan_points
+from services.timescaler.windows import WindowPlanner
+from tests.conftest import wait_until
+from tests.services.plc_gateway.helpers import ROBOT, fresh
+from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS
+
+ARRAYS = ("t", "q", "dq", "ddq", "dddq", "m", "dm", "e")
+BATCH = plan_points(POINTS, ROBOT, THESIS)      # 10303 samples at 1 ms
+CYCLE = BATCH.task.cycle
+
+
+def executed(sim) -> np.ndarray:
+    """The setpoints the simulated PLC executed (ideal axes: its trace), as joint positions
+    (N, 5) [rad]."""
+    n, step = sim.model.trace_count, sim.model.p.max_chunk_samples
+    m = np.concatenate([sim.model.read_trace(k, step)[0] for k in range(0, n, step)] or [np.empty((0, 5))])
+    q, _ = from_machine(m, ROBOT)
+    return q
+
+
+def axis_excess(q: np.ndarray, cycle: float) -> dict[str, float]:
+    """The largest finite-difference velocity, acceleration and jerk of each axis (A5: the shaft
+    v5 = coupling * q4 + gear * q5) over its limit; above 1 breaks it.  Written here, from the
+    samples alone: the n-th difference over n cycles is at most the n-th derivative's largest
+    magnitude, so a trajectory within a limit has differences within it (plus rounding)."""
+    x = np.array(q, dtype=float)
+    x[:, 4] = ROBOT.drives.coupling_a4 * q[:, 3] + ROBOT.drives.gear_a5 * q[:, 4]
+    out = {}
+    for order in (1, 2, 3):
+        d = np.abs(np.diff(x, n=order, axis=0)) / cycle ** order
+        for i, axis in enumerate(ROBOT.axes):
+            limit = (axis.velocity, axis.acceleration, axis.jerk)[order - 1]
+            rounding = 2 ** order * 8 * np.finfo(float).eps * np.abs(x[:, i]).max() / cycle ** order
+            out[f"A{i + 1} {'vaj'[order - 1]}"] = float(d[:, i].max(initial=0.0) / (limit + rounding))
+    return out
+
+
+def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    batch = BATCH
+    got: list[JointWindow] = []
+    with StreamClient(session, NAME) as client:
+        h = client.start(POINTS, THESIS, on_window=got.append)
+        out = h.wait(timeout=30)
+    assert out.ok, out.status.detail
+    assert "first motion after" in out.status.detail and "samples in" in out.status.detail
+    n = len(batch.joint.t)
+    assert n > sim.model.p.stream_capacity               # could not be held at once
+    assert [w.index for w in got] == list(range(len(got))) and got[-1].last
+    assert [w.offset for w in got] == [250 * k for k in range(len(got))]
+    for name in ARRAYS:
+        joined = np.concatenate([getattr(w.joint, name) for w in got])
+        assert np.array_equal(joined, getattr(batch.joint, name)), name
+    assert sim.state == PlcState.Done and sim.model.trace_count == n
+    np.testing.assert_allclose(executed(sim), batch.joint.q, rtol=0, atol=1e-12)
+    assert out.first_motion_s < out.first_window_s + 2.0
+
+
+def test_a_paused_timescaler_ends_in_the_plcs_controlled_stop_reported_by_name(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    [alive] = [a for a in bus.query_alive(session, NAME) if a.service == "timescaler"]
+    with StreamClient(session, NAME) as client:
+        h = client.start(POINTS, THESIS)
+        wait_until(lambda: h.progress is not None and h.progress.index > 1000, 15, what="motion")
+        os.kill(alive.pid, signal.SIGSTOP)
+        try:
+            out = h.wait(timeout=20)
+        finally:
+            os.kill(alive.pid, signal.SIGCONT)
+    assert out.status.state == "failed", out.status.detail
+    assert "stream underrun" in out.status.detail, out.status.detail
+    q = executed(sim)
+    assert 1000 < len(q) < len(BATCH.joint.t)
+    excess = axis_excess(q, CYCLE)
+    assert max(excess.values()) <= 1.0, excess
+    # the robot came to rest along the path: the last setpoints stand still
+    assert np.abs(np.diff(q[-3:], axis=0)).max() < 1e-9
+
+
+def _windows(text: str) -> list[JointWindow]:
+    """The joint windows of a small program, made in process as the stages make them."""
+    points = parse_points(text)
+    plan = build_segments(points, THESIS, ROBOT)
+    return [JointWindow(index=w.index, offset=w.offset, stop=w.stop, last=w.last, joint=w.joint, report=w.report)
+            for w in WindowPlanner(plan, ROBOT, check, 0.25)]
+
+
+LINE = "name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.08,0,-1.4,0,0,0\n"
+
+
+def _forge(session, run: str, windows: list[JointWindow]) -> None:
+    for w in windows:
+        bus.publish(session, w.with_envelope(run=run, robot=NAME, source="kinematics"), wait_matched=1.0)
+
+
+@pytest.mark.parametrize("attack", ["out of order", "replayed", "forged jump"])
+def test_windows_that_do_not_follow_or_are_forged_never_start_the_robot(ua, stream_stack, attack):
+    """Windows put on the bus by someone else than the kinematics stage for a run nobody
+    requested (no ACL on this plain bus: the gateway's own rules are what is left): each is
+    refused by the gateway before the PLC starts; nothing moves."""
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    windows = _windows(LINE)
+    assert len(windows) >= 4
+    if attack == "out of order":
+        windows = [windows[0], windows[2], windows[1], *windows[3:]]
+    elif attack == "replayed":
+        windows = [windows[0], windows[0], *windows[1:]]
+    else:
+        w = windows[1]
+        m = np.array(w.joint.m)
+        m[100:, 0] += 0.01                              # a 10 mm step of axis 1
+        windows[1] = replace(w, joint=replace(w.joint, m=m))
+    run = keys.new_run_id()
+    with StreamClient(session, NAME) as client:
+        h = StreamHandle(client, run, None, None)
+        _forge(session, run, windows)
+        bus.publish(session, Execute(run=run, robot=NAME, source="operator"), wait_matched=1.0)
+        out = h.wait(timeout=15)
+        h.close()
+    assert out.status.state == "failed"
+    want = {"out of order": "does not follow", "replayed": "does not follow",
+            "forged jump": "refused by the gate"}[attack]
+    assert want in out.status.detail and "nothing was started" in out.status.detail, out.status.detail
+    assert sim.model.trace_count <= 1 and sim.state != PlcState.Running
+
+
+def test_a_replayed_window_during_the_motion_stops_the_robot_along_the_path(ua, stream_stack):
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    got: list[JointWindow] = []
+    with StreamClient(session, NAME) as client:
+        h = client.start(POINTS, THESIS, on_window=got.append)
+        wait_until(lambda: h.progress is not None and h.progress.index > 1500, 15, what="motion")
+        _forge(session, h.run, [got[0]])
+        out = h.wait(timeout=20)
+    assert out.status.state == "failed", out.status.detail
+    assert "does not follow" in out.status.detail and "stopped along the path" in out.status.detail
+    q = executed(sim)
+    assert 1500 < len(q) < len(BATCH.joint.t)
+    assert max(axis_excess(q, CYCLE).values()) <= 1.0
