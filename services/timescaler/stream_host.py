@@ -51,6 +51,7 @@ class StreamRun:
     paced: bool
     given: int = 0
     read: int = -1
+    capacity: int | None = None
     seq: int = 0
     done: bool = False
     touched: float = field(default_factory=time.monotonic)
@@ -89,16 +90,21 @@ class StreamHost:
         planner = WindowPlanner(plan, self.robot, self.check, msg.window_s)
         self.runs[msg.run] = StreamRun(msg.run, planner, msg.paced)
 
-    def progress(self, run: str, index: int) -> None:
-        """The gateway's Progress of ``run``: the sample the PLC executes."""
+    def progress(self, run: str, index: int, capacity: int | None = None) -> None:
+        """The gateway's Progress of ``run``: ``index`` the sample the PLC executes, ``capacity``
+        its ring's [samples] (``Progress.ring``; None: not told)."""
         sr = self.runs.get(run)
         if sr is not None and index >= sr.read:
             sr.read = index
             sr.touched = time.monotonic()
+            if capacity is not None:
+                sr.capacity = capacity
 
     def lead(self, sr: StreamRun) -> int:
-        """The lead of ``sr`` [samples]."""
-        return round(self.lead_s / sr.planner.cycle)
+        """The lead of ``sr`` [samples]: ``lead_s``, at most what the PLC's ring holds beside the
+        window being written (once a Progress told its capacity)."""
+        lead = round(self.lead_s / sr.planner.cycle)
+        return lead if sr.capacity is None else max(min(lead, sr.capacity - 2 * sr.size), 0)
 
     def due(self, run: str) -> TaskWindow | None:
         """The next window of ``run`` if the ring needs it now (None: not needed, or the run is

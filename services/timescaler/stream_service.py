@@ -93,7 +93,7 @@ class StreamService:
         except DecodeError:
             return
         if isinstance(msg, Progress) and msg.run:
-            self._push("progress", msg.run, msg.index)
+            self._push("progress", msg.run, (msg.index, None if msg.ring is None else msg.ring.capacity))
 
     def _push(self, kind: str, run: str, item: Any) -> None:
         with self._cond:
@@ -117,7 +117,7 @@ class StreamService:
     def _take(self, kind: str, run: str, item: Any) -> None:
         host = self.host
         if kind == "progress":
-            host.progress(run, item)
+            host.progress(run, *item)
         elif kind == "error":
             self._error(run, item)
         elif kind == "stream":

@@ -55,6 +55,16 @@ def test_windows_are_given_only_while_the_ring_needs_them():
     assert host.runs["r1"].read == 200 and host.due("r1") is None
 
 
+def test_the_lead_is_at_most_the_ring_less_two_windows():
+    host = _host(lead_s=2.0)
+    host.start(_request())
+    sr = host.runs["r1"]
+    assert host.lead(sr) == 2000
+    host.progress("r1", 0, capacity=1500)
+    assert host.lead(sr) == 1000
+    assert [w.offset for w in _drain(host, "r1")] == [0, 250, 500, 750, 1000]   # until 1250 = 1000 + 250
+
+
 def test_the_windows_of_a_paced_run_are_the_batch_plan():
     host = _host(lead_s=0.5)
     host.start(_request())
