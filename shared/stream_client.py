@@ -36,20 +36,9 @@ from shared.errors import DeltaplanError, TransportError
 from shared.messages import TERMINAL_STATES, Error, Execute, Progress, Status
 from shared.points import Point, PointTable
 from shared.settings import PlanSettings
-from shared.stream_messages import CommandKind, JointWindow, StreamAck, StreamCommand, StreamRequest
+from shared.stream_messages import CommandKind, Effect, JointWindow, StreamAck, StreamCommand, StreamRequest
 
 SOURCE = "deltaplan-stream"
-
-
-@dataclass(frozen=True)
-class Effect:
-    """When an accepted command takes effect: ``kind``, ``sample`` (the stream sample from which
-    the motion changes), ``t`` its program time [s], ``detail`` one line."""
-
-    kind: CommandKind
-    sample: int
-    t: float
-    detail: str
 
 
 class CommandRefused(DeltaplanError):
@@ -60,7 +49,7 @@ class CommandRefused(DeltaplanError):
 
     def __init__(self, ack: StreamAck) -> None:
         super().__init__(ack.message or f"{ack.kind} {ack.seq} refused ({ack.code})", seq=ack.seq,
-                         kind=str(ack.kind))
+                         kind=str(ack.kind or ""))
         self.code = ack.code
 
 
@@ -164,10 +153,12 @@ class StreamHandle:
         msg = StreamCommand(kind=kind, seq=seq, points=pts, run=self.run, robot=self.client.robot,
                             source=SOURCE)
         bus.publish(self.client.session, msg, wait_matched=1.0)
-        ack: StreamAck = self._wait(f"{kind} {seq}", lambda: self._acks.get(seq), timeout, "timescaler")
+        # the answer of its seq; a command that did not decode is answered with seq -1
+        ack: StreamAck = self._wait(f"{kind} {seq}", lambda: self._acks.pop(seq, None) or self._acks.pop(-1, None),
+                                    timeout, "timescaler")
         if not ack.accepted:
             raise CommandRefused(ack)
-        return Effect(ack.kind, ack.sample, ack.t, ack.detail)
+        return Effect(kind, ack.sample, ack.t, ack.detail)
 
     def append(self, points: list[Point] | PointTable, **kw: Any) -> Effect:
         """More points at the program's end."""
@@ -185,6 +176,10 @@ class StreamHandle:
         """Go on after a stop."""
         return self.command(CommandKind.RESUME, **kw)
 
+    def close(self, **kw: Any) -> Effect:
+        """No more appends (a ``follow`` stream): the program's end ends the stream."""
+        return self.command(CommandKind.CLOSE, **kw)
+
     # ------------------------------------------------------------------ the end
     def wait(self, timeout: float = 600.0) -> StreamOutcome:
         """Until the run's final Status (done, aborted, failed); a stage's Error before any window
@@ -197,7 +192,7 @@ class StreamHandle:
         return StreamOutcome(self.run, self.final, self.windows, self.samples, self.first_window_s,
                              self.first_motion_s)
 
-    def close(self) -> None:
+    def detach(self) -> None:
         """Stop listening (the run goes on)."""
         for s in self._subs:
             s.undeclare()
@@ -217,22 +212,23 @@ class StreamClient:
 
     def __exit__(self, *exc: object) -> None:
         for h in self._handles:
-            h.close()
+            h.detach()
 
     def start(self, points: PointTable, settings: PlanSettings, *, window_s: float = 0.25,
-              execute: bool = True, run: str | None = None, timeout: float = 10.0,
+              execute: bool = True, follow: bool = False, run: str | None = None, timeout: float = 10.0,
               on_progress: Callable[[Progress], Any] | None = None,
               on_window: Callable[[JointWindow], Any] | None = None) -> StreamHandle:
         """Start a streamed run of ``points``; with ``execute``, wait for its first joint window
         and start it on the PLC (the gateway's Execute), else only plan it (its windows as fast
         as they are planned, nobody executes them).  ``on_progress`` is called with every
         Progress of the run (the sample executed, where the robot is), ``on_window`` with every
-        joint window (on the bus's callback thread: keep them short)."""
+        joint window (on the bus's callback thread: keep them short).  ``follow``: the program
+        takes appends until :meth:`StreamHandle.close` (the robot waits at rest at its end)."""
         run = run or keys.new_run_id()
         h = StreamHandle(self, run, on_progress, on_window)
         self._handles.append(h)
-        req = StreamRequest.of(points, settings, window_s=window_s, paced=execute, run=run, robot=self.robot,
-                               source=SOURCE)
+        req = StreamRequest.of(points, settings, window_s=window_s, paced=execute, follow=follow, run=run,
+                               robot=self.robot, source=SOURCE)
         bus.publish(self.session, req, wait_matched=1.0)
         if execute:
             h.wait_first_window(timeout)

@@ -21,6 +21,7 @@ own.  Units: SI, radians, samples (``offset``: a window's first sample in the st
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
 from typing import Annotated
 
 from shared.envelope import Message, message
@@ -35,7 +36,7 @@ from shared.schema import MaxItems
 from shared.settings import PlanSettings  # noqa: F401 - PlanRequest's annotations, resolved here
 from shared.trajectory import TcpTrajectory
 
-__all__ = ["CommandKind", "JointWindow", "StreamAck", "StreamCommand", "StreamRequest", "TaskWindow"]
+__all__ = ["CommandKind", "Effect", "JointWindow", "StreamAck", "StreamCommand", "StreamRequest", "TaskWindow"]
 
 #: the shortest and longest window a stream request may ask for [s]
 MIN_WINDOW_S, MAX_WINDOW_S = 0.01, 5.0
@@ -47,10 +48,13 @@ class StreamRequest(PlanRequest):
     :class:`~shared.plan_messages.PlanRequest`, one declaration), given out in windows of
     ``window_s`` seconds (rounded to whole cycles, :data:`MIN_WINDOW_S` .. :data:`MAX_WINDOW_S`).
     ``paced``: given out only as the gateway's ring needs them (an executed stream); False: as
-    fast as they are planned (a stream only planned: no PLC consumes it)."""
+    fast as they are planned (a stream only planned: no PLC consumes it).  ``follow``: appends
+    are taken until a ``close`` command (False: the program is ``points`` and their end ends the
+    stream)."""
 
     window_s: float = 0.25
     paced: bool = True
+    follow: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -90,12 +94,27 @@ class JointWindow(Message):
 
 
 class CommandKind(enum.StrEnum):
-    """What a :class:`StreamCommand` asks of a running stream."""
+    """What a :class:`StreamCommand` asks of a running stream (the online program's commands,
+    services/timescaler/online.py)."""
 
     APPEND = "append"       # more points at the program's end
     RETARGET = "retarget"   # replace what is not yet given out by a path through these points
     STOP = "stop"           # a path stop within the limits (no more motion after it)
     RESUME = "resume"       # go on after a stop
+    CLOSE = "close"         # no more appends: the program's end ends the stream
+
+
+@dataclass(frozen=True)
+class Effect:
+    """What an accepted command did: ``sample`` the stream sample index from which the stream
+    changes, ``t`` its stream time [s] (sample * cycle), ``detail`` one line saying what and
+    until when.  The online program's answer (services/timescaler/online.py) and the client's
+    (a :class:`StreamAck`'s ``sample``, ``t``, ``detail``)."""
+
+    kind: CommandKind
+    sample: int
+    t: float
+    detail: str
 
 
 @message("StreamCommand", 1, kind="command")
@@ -111,13 +130,14 @@ class StreamCommand(Message):
 
 @message("StreamAck", 1, kind="ack")
 class StreamAck(Message):
-    """The timescaler's answer to the :class:`StreamCommand` of ``seq``: ``accepted``; if so the
-    Effect: ``sample`` the stream sample from which it takes effect and ``t`` its program time
-    [s], ``detail`` one line; if not, ``code`` (an :class:`~shared.run_state.ErrorCode` value)
-    and ``message`` name why (the motion goes on as before)."""
+    """The timescaler's answer to the :class:`StreamCommand` of ``seq`` (-1 and ``kind`` None: a
+    command that did not decode): ``accepted``; if so the Effect: ``sample`` the stream sample
+    from which it takes effect and ``t`` its program time [s], ``detail`` one line; if not,
+    ``code`` (an :class:`~shared.run_state.ErrorCode` value) and ``message`` name why (the
+    motion goes on as before)."""
 
     seq: int
-    kind: CommandKind
+    kind: CommandKind | None
     accepted: bool
     sample: int = -1
     t: float = 0.0

@@ -40,8 +40,10 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, WindowError
 from shared.limits import STREAM_LIMITS
 from shared.points import Point, PointTable, in_base
+from shared.segmenting import build_segments
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
+from shared.stream_messages import CommandKind, Effect
 from shared.trajectory import TcpTrajectory
 
 from services.timescaler.fastest import Check
@@ -59,27 +61,6 @@ SHARE = 0.5
 #: a ramp the check refuses is made this much longer, at most RAMP_TRIES times
 LENGTHEN = 1.5
 RAMP_TRIES = 10
-
-
-class CommandKind(enum.Enum):
-    """What a command asks (its str value the bus's)."""
-
-    APPEND = "append"
-    RETARGET = "retarget"
-    STOP = "stop"
-    RESUME = "resume"
-
-
-@dataclass(frozen=True)
-class Effect:
-    """What a command did: ``sample`` the stream sample index from which the stream changes (the
-    first sample not yet given when it came, or later when a ramp in progress runs first), ``t``
-    its stream time [s] (sample * cycle), ``detail`` one line saying what and until when."""
-
-    kind: CommandKind
-    sample: int
-    t: float
-    detail: str
 
 
 def smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -199,7 +180,6 @@ class OnlineProgram:
 
     def __init__(self, points: PointTable, settings: PlanSettings, robot: RobotConfig, check: Check,
                  window_s: float = 0.25, *, follow: bool = True) -> None:
-        from services.segmenter.core import build_segments
         self._build = build_segments
         self._settings, self._robot_in, self._check_fn = settings, robot, check
         self._table = points

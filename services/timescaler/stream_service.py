@@ -23,9 +23,8 @@ from shared.envelope import Message
 from shared.errors import DeltaplanError
 from shared.messages import TERMINAL_STATES, Progress, Status
 from shared.registry import decode
-from shared.segmenting import build_segments
 from shared.service import StageService, error_from_exception
-from shared.stream_messages import StreamCommand, StreamRequest
+from shared.stream_messages import StreamAck, StreamCommand, StreamRequest
 from shared.trajectory_check import check
 
 from services.timescaler.stream_host import LEAD_S, StreamHost
@@ -36,11 +35,6 @@ log = logging.getLogger("timescaler")
 TICK = 0.01
 #: what the host subscribes to (run kinds) and the message type each must be
 _TYPES: dict[str, type[Message]] = {"stream": StreamRequest, "command": StreamCommand, "status": Status}
-
-
-def segment(msg: StreamRequest, robot: RobotConfig):
-    """The segment plan of a stream request's points (the points file's cell rules checked)."""
-    return build_segments(msg.table(), msg.settings, robot)
 
 
 def attach(session: Any, stage: StageService[Any]) -> Any:
@@ -55,7 +49,7 @@ class StreamService:
 
     def __init__(self, robot: RobotConfig, *, lead_s: float = LEAD_S, name: str = "timescaler") -> None:
         self.robot, self.name = robot, name
-        self.host = StreamHost(robot, check, segment, lead_s=lead_s)
+        self.host = StreamHost(robot, check, lead_s=lead_s)
         self._events: deque[tuple[str, str, Any]] = deque()
         self._cond = threading.Condition()
         self._stop = False
@@ -82,8 +76,11 @@ class StreamService:
                 raise DecodeError("schema", f"{msg.SCHEMA} on a {kind} key (want {_TYPES[kind].SCHEMA})")
         except DecodeError as exc:
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
-            if kind in ("stream", "command"):
+            if kind == "stream":
                 self._push("error", run, exc)
+            elif kind == "command":            # refused; the stream goes on
+                self._push("ack", run, StreamAck(seq=-1, kind=None, accepted=False, code=str(exc.code),
+                                                 message=f"a command that does not decode refused: {exc}"))
             return
         self._push(kind, run, msg)
 
@@ -128,6 +125,8 @@ class StreamService:
             except DeltaplanError as exc:
                 log.info("run %s: stream refused: %s", run, exc)
                 self._error(run, exc)
+        elif kind == "ack":
+            self._publish(item, run, "ack")
         elif kind == "command":
             ack = host.command(item)
             log.info("run %s: %s %d: %s", run, item.kind, item.seq,
@@ -149,6 +148,9 @@ class StreamService:
                     break
                 if window is None:
                     break
+                sr = self.host.runs.get(run)
+                log.debug("run %s: window %d at %d out (read %s)", run, window.index, window.offset,
+                          None if sr is None else sr.read)
                 self._publish(window, run, "task_window")
                 if window.last:
                     log.info("run %s: last window out (%d samples)", run, window.offset + window.task.samples)

@@ -13,6 +13,8 @@ from tests.services.plc_gateway.helpers import LoopThread, fresh, server_securit
 #: the simulated PLC's clock in the stream stack, times the wall clock (at 20x it underran under
 #: a load average of 21 on 2 cores)
 SCALE = 4.0
+#: the processes of the running stream stack by name (their output, for a failing test's message)
+STREAM_PROCS: dict = {}
 
 
 @pytest.fixture(scope="session")
@@ -94,12 +96,13 @@ def stream_stack(ua, tmp_path_factory):
         ua.run(sim.start())
         endpoint, _router = start_router(spawner)
         for stage in ("segmenter", "timescaler", "kinematics"):
-            spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
-        spawner.python("-m", "services.recorder", "--endpoint", endpoint, "--recordings",
-                       str(recordings), name="recorder")
+            STREAM_PROCS[stage] = spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
+        STREAM_PROCS["recorder"] = spawner.python("-m", "services.recorder", "--endpoint", endpoint,
+                                                  "--recordings", str(recordings), name="recorder")
         gw = spawner.python("-m", "services.plc_gateway", "--endpoint", endpoint, "--plc",
                             sim.endpoint, "--insecure", "--plan-wait", "0.5", "--stream",
                             name="plc_gateway")
+        STREAM_PROCS["plc_gateway"] = gw
         with bus.open_session(endpoint) as session:
             bus.wait_alive(session, NAME, ["segmenter", "timescaler", "kinematics", "plc_gateway",
                                            "recorder"], timeout=20)
@@ -107,5 +110,6 @@ def stream_stack(ua, tmp_path_factory):
             _warm_up(session)
             yield session, sim, recordings
     finally:
+        STREAM_PROCS.clear()
         spawner.close()
         ua.run(sim.stop())

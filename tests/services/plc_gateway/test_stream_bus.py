@@ -20,19 +20,26 @@ from shared.messages import Execute
 from shared.plc_interface import PlcState
 from shared.points import parse_points
 from shared.segmenting import build_segments
-from shared.stream_client import StreamClient, StreamHandle
+from shared.stream_client import CommandRefused, StreamClient, StreamHandle
 from shared.stream_messages import JointWindow
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
+from services.plc_gateway.deviation import tcp_of
 from services.timescaler.windows import WindowPlanner
 from tests.conftest import wait_until
+from tests.services.plc_gateway.conftest import STREAM_PROCS
 from tests.services.plc_gateway.helpers import ROBOT, fresh
 from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS
 
 ARRAYS = ("t", "q", "dq", "ddq", "dddq", "m", "dm", "e")
 BATCH = plan_points(POINTS, ROBOT, THESIS)      # 10303 samples at 1 ms
 CYCLE = BATCH.task.cycle
+
+
+def logs(*names: str) -> str:
+    """The stack's processes' log lines (for a failure's message)."""
+    return "\n".join(f"{n}: {line}" for n in names for line in STREAM_PROCS[n].stderr[-40:])
 
 
 def executed(sim) -> np.ndarray:
@@ -69,7 +76,7 @@ def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, 
     with StreamClient(session, NAME) as client:
         h = client.start(POINTS, THESIS, on_window=got.append)
         out = h.wait(timeout=30)
-    assert out.ok, out.status.detail
+    assert out.ok, out.status.detail + "\n" + logs("timescaler", "kinematics", "plc_gateway")
     assert "first motion after" in out.status.detail and "samples in" in out.status.detail
     n = len(batch.joint.t)
     assert n > sim.model.p.stream_capacity               # could not be held at once
@@ -145,7 +152,7 @@ def test_windows_that_do_not_follow_or_are_forged_never_start_the_robot(ua, stre
         _forge(session, run, windows)
         bus.publish(session, Execute(run=run, robot=NAME, source="operator"), wait_matched=1.0)
         out = h.wait(timeout=15)
-        h.close()
+        h.detach()
     assert out.status.state == "failed"
     want = {"out of order": "does not follow", "replayed": "does not follow",
             "forged jump": "refused by the gate"}[attack]
@@ -167,3 +174,53 @@ def test_a_replayed_window_during_the_motion_stops_the_robot_along_the_path(ua, 
     q = executed(sim)
     assert 1500 < len(q) < len(BATCH.joint.t)
     assert max(axis_excess(q, CYCLE).values()) <= 1.0
+
+
+MORE = "name,x,y,z,rho,q4,q5\nE,-0.15,0.1,-1.46,0,-49.8,0\n"
+FAR = "name,x,y,z,rho,q4,q5\nFAR,3,0,-1.46,0,-49.8,0\n"
+
+
+def tcp_excess(q: np.ndarray, cycle: float) -> dict[str, float]:
+    """The TCP's finite-difference speed, acceleration and jerk (of the forward kinematics of
+    the executed joints) over the thesis limits; above 1 breaks one."""
+    p = tcp_of(q, ROBOT)
+    out = {}
+    for order, limit in ((1, THESIS.v_max), (2, THESIS.a_max), (3, THESIS.j_max)):
+        d = np.linalg.norm(np.diff(p, n=order, axis=0), axis=1) / cycle ** order
+        rounding = 2 ** order * 8 * np.finfo(float).eps * 1.5 / cycle ** order
+        out[f"tcp {'vaj'[order - 1]}"] = float(d.max(initial=0.0) / (limit + rounding))
+    return out
+
+
+def test_stop_resume_and_append_over_the_bus_keep_every_limit(ua, stream_stack):
+    """A follow stream of the pick-and-place: stopped while moving, resumed from rest, a bad
+    append refused by name while it moves on, a good one appended, closed: it ends done, and the
+    setpoints the PLC executed keep every axis and TCP limit (finite differences, here)."""
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    with StreamClient(session, NAME) as client:
+        h = client.start(POINTS, THESIS, follow=True)
+        wait_until(lambda: h.progress is not None and h.progress.index > 1000, 15, what="motion")
+        stop = h.stop()
+        assert stop.sample > h.progress.index and "stop: ramp to rest" in stop.detail, stop.detail
+        at_rest = stop.t + 1.5                              # the ramp is about 1.2 s
+        wait_until(lambda: h.progress.index * CYCLE > at_rest, 15, what="at rest")
+        resume = h.resume()
+        assert resume.sample > stop.sample and "resume:" in resume.detail
+        with pytest.raises(CommandRefused) as info:
+            h.append(parse_points(FAR))
+        assert "append 3 refused" in str(info.value) and "out of the robot's reach" in str(info.value), info.value
+        assert "D-FAR" in str(info.value)
+        more = h.append(parse_points(MORE))
+        assert "append: 1 point after point D" in more.detail
+        h.close()
+        out = h.wait(timeout=30)
+    assert out.ok, out.status.detail
+    q = executed(sim)
+    assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [-0.15, 0.1, -1.46], atol=1e-6)    # at the appended E
+    assert max(axis_excess(q, CYCLE).values()) <= 1.0, axis_excess(q, CYCLE)
+    assert max(tcp_excess(q, CYCLE).values()) <= 1.0, tcp_excess(q, CYCLE)
+    # the robot rested after the stop: some setpoints in a row stand still
+    still = np.all(np.abs(np.diff(q, axis=0)) < 1e-12, axis=1)
+    assert still[int(stop.sample):int(resume.sample)].sum() > 100
+

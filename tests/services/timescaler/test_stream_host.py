@@ -9,8 +9,7 @@ import pytest
 
 from shared.config import load_robot
 from shared.errors import BusyError, InputError
-from shared.points import read_points
-from shared.segmenting import build_segments
+from shared.points import parse_points, read_points
 from shared.settings import PlanSettings
 from shared.stream_messages import CommandKind, StreamCommand, StreamRequest
 from shared.trajectory_check import check
@@ -24,12 +23,8 @@ THESIS = PlanSettings(v_max=0.05, a_max=0.2, j_max=0.4)
 POINTS = read_points(example("pick_and_place.csv"))
 
 
-def _segment(msg, robot):
-    return build_segments(msg.table(), msg.settings, robot)
-
-
 def _host(**kw) -> StreamHost:
-    return StreamHost(ROBOT, check, _segment, **kw)
+    return StreamHost(ROBOT, check, **kw)
 
 
 def _request(run: str = "r1", **kw) -> StreamRequest:
@@ -113,6 +108,93 @@ def test_commands_are_refused_by_name_for_no_stream_and_a_replayed_seq():
     ack = host.command(cmd)
     assert not ack.accepted and ack.code == "no_stream" and "run x is not streaming" in ack.message
     host.start(_request("x"))
-    host.command(cmd)
+    _drain(host, "x")
+    assert host.command(cmd).accepted
     again = host.command(cmd)
     assert not again.accepted and again.code == "stale" and "command 1 is not newer than command 1" in again.message
+
+
+def _cmd(kind, seq, text=""):
+    points = list(parse_points(text).points) if text else []
+    return StreamCommand(kind=kind, seq=seq, points=points, run="f", robot=ROBOT.name)
+
+
+LINE = "name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.05,0,-1.4,0,0,0\n"
+MORE = "name,x,y,z,rho,q4,q5\nC,0.05,0.05,-1.4,0,0,0\n"
+FAR = "name,x,y,z,rho,q4,q5\nFAR,3,0,-1.4,0,0,0\n"
+
+
+def _stream(host, run="f"):
+    """Every window of ``run`` with the PLC keeping up (read = given)."""
+    out = []
+    for _ in range(10_000):
+        w = host.due(run)
+        if w is None:
+            break
+        out.append(w)
+        host.progress(run, w.offset + w.task.samples)
+    return out
+
+
+def test_a_follow_stream_holds_at_rest_takes_an_append_and_ends_at_close():
+    host = _host(lead_s=0.25)
+    host.start(StreamRequest.of(parse_points(LINE), THESIS, run="f", robot=ROBOT.name, follow=True))
+    out = []
+    for _ in range(12):                # the line, then rest windows: never None, never last
+        out.append(host.due("f"))
+        assert out[-1] is not None and not out[-1].last
+        host.progress("f", out[-1].offset)
+    rest = out[-1].task
+    assert np.all(rest.vel == 0) and np.all(rest.pos == rest.pos[0])
+    host.progress("f", out[-1].offset)
+    ack = host.command(_cmd(CommandKind.APPEND, 1, MORE))
+    assert ack.accepted and "append: 1 point after point B" in ack.detail
+    assert ack.sample == out[-1].offset + out[-1].task.samples      # the first sample not yet given
+    nxt = host.due("f")                                            # at once, whatever the pacing
+    assert nxt.offset == ack.sample and np.linalg.norm(nxt.task.pos[-1] - rest.pos[0]) > 0
+    assert host.command(_cmd(CommandKind.CLOSE, 2)).accepted
+    tail = _stream(host)
+    assert tail[-1].last and np.allclose(tail[-1].task.pos[-1], [0.05, 0.05, -1.4], atol=1e-9)
+    # the stream is continuous: every window starts where the last ended
+    ws = [*out, nxt, *tail]
+    assert all(b.offset == a.offset + a.task.samples for a, b in zip(ws, ws[1:]))
+
+
+def test_a_bad_append_is_refused_by_name_and_the_program_goes_on():
+    host = _host(lead_s=0.25)
+    host.start(StreamRequest.of(parse_points(LINE), THESIS, run="f", robot=ROBOT.name, follow=True))
+    first = host.due("f")
+    ack = host.command(_cmd(CommandKind.APPEND, 1, FAR))
+    assert not ack.accepted and ack.sample == -1
+    assert "append 1 refused" in ack.message and "FAR" in ack.message, ack.message
+    assert host.due("f").offset == first.offset + first.task.samples   # unchanged
+
+
+def test_stop_and_resume_keep_the_stream_continuous_and_at_rest_between():
+    host = _host(lead_s=0.25)
+    host.start(_request("f"))
+    ws = []
+    while not ws or ws[-1].offset < 1000:
+        ws.append(host.due("f"))
+        host.progress("f", ws[-1].offset)
+    stop = host.command(_cmd(CommandKind.STOP, 1))
+    assert stop.accepted and stop.sample == 1250 and "stop: ramp to rest" in stop.detail, stop.detail
+    for _ in range(40):                                          # the ramp to rest, then held
+        ws.append(host.due("f"))
+        host.progress("f", ws[-1].offset)
+        if np.all(ws[-1].task.vel == 0):
+            break
+    assert np.all(ws[-1].task.vel == 0) and ws[-1].task.samples == 250 and not ws[-1].last
+    resume = host.command(_cmd(CommandKind.RESUME, 2))
+    assert resume.accepted and resume.sample == ws[-1].offset + ws[-1].task.samples
+    ws += _stream(host)
+    assert ws[-1].last
+    assert all(b.offset == a.offset + a.task.samples for a, b in zip(ws, ws[1:]))
+    pos = np.concatenate([w.task.pos for w in ws])
+    vel = np.concatenate([w.task.vel for w in ws])
+    dt = ws[0].task.cycle
+    # C2 across every window and both commands: finite-difference velocity and acceleration
+    # follow the sampled ones (independent of the planner)
+    fd_v = np.diff(pos, axis=0) / dt
+    assert np.abs(fd_v - 0.5 * (vel[1:] + vel[:-1])).max() < 1e-4
+    assert np.abs(np.diff(pos, n=2, axis=0) / dt**2).max() <= THESIS.a_max * (1 + 1e-6) + 1e-6
