@@ -11,6 +11,15 @@ first-sample rule at the first): a window that fails is refused by name; before 
 stops the robot along the path already buffered.  Without ``--execute`` it is a dry run: every
 window planned and gated, the PLC only read (its ring, the robot's position), nothing written.
 
+With ``--bus`` the same stream goes through the running services instead
+(docs/streaming.md): the request to the timescaler, which plans the windows as the gateway's
+ring needs them, each checked by the kinematics stage and gated by the gateway; ``--execute``
+starts it on the gateway's PLC (the gateway's Execute, its rules); without it the windows are
+planned and checked through the stages, nobody executes them.  ``--follow FILE`` (``-``: stdin,
+with ``--bus --execute``) appends the points of each CSV row read from FILE as it comes (its
+first line the header) to the running program, which waits at rest at its end meanwhile; the
+end of FILE closes the program.
+
 Exit codes (README, "Command line"): 0 Done (or a dry run without a refusal), 2 invalid input,
 3 a window refused (a limit, the gate), 4 the PLC did not answer, faulted (its fault text), ran
 dry (Underrun: the planner did not keep up) or stopped without deltaplan asking; Ctrl-C stops
@@ -54,11 +63,21 @@ class StreamFailed(DeltaplanError):
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from shared import bus
+
     from services.plc_gateway.security_options import add_security_options
 
     p = sub.add_parser("stream", description=__doc__.split("\n\n")[0])
     add_plan_options(p, files=False)
-    p.add_argument("--plc", required=True, metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC")
+    p.add_argument("--plc", metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC (planned here, "
+                   "streamed to it directly)")
+    p.add_argument("--bus", action="store_true",
+                   help="through the running services instead of --plc: the timescaler plans, the kinematics "
+                        "checks, the gateway streams to its PLC (docs/streaming.md)")
+    bus.add_endpoint_option(p)
+    p.add_argument("--follow", metavar="FILE", default=None,
+                   help="with --bus --execute: append the points of each CSV row of FILE (- : stdin; its first "
+                        "line the header) as they come; the end of FILE closes the program")
     p.add_argument("--execute", action="store_true",
                    help="stream to the PLC and move the robot (asks to type MOVE first); without it a dry run: "
                         "every window planned and checked, nothing written to the PLC")
@@ -85,6 +104,14 @@ def run(args: argparse.Namespace) -> int:
     from services.plc_gateway.security_options import security_from_args
     from services.timescaler.windows import WindowPlanner
 
+    if args.bus:
+        if args.plc:
+            raise InputError("--bus and --plc: the gateway of the bus streams to its own PLC; give one of them")
+        return _bus(args)
+    if args.follow:
+        raise InputError("--follow needs --bus --execute (appends go to the running services)")
+    if not args.plc:
+        raise InputError("stream: give --plc opc.tcp://HOST:PORT (plan here, stream to it) or --bus")
     if not args.plc.startswith("opc.tcp://"):
         raise InputError(f"--plc: the PLC endpoint must look like opc.tcp://HOST:PORT, got {args.plc!r}")
     if not args.timeout > 0:
@@ -203,3 +230,72 @@ async def _execute(config: ClientConfig, planner: WindowPlanner, robot: RobotCon
         raise StreamFailed(f"Fault at sample {fin.read_index}: {fin.fault_text or 'no fault text'} ({how})")
     raise StreamFailed(f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
                        f"{fin.stream_state.name}) without deltaplan asking ({how})")
+
+
+def _bus(args: argparse.Namespace) -> int:
+    """``--bus``: the stream through the running services (shared/stream_client.py)."""
+    import threading
+
+    from shared import bus
+    from shared.cli_options import robot_from_args
+    from shared.stream_client import StreamClient
+
+    from deltaplan.confirm import confirm_motion
+    from deltaplan.execution import ExecutionError
+
+    if args.follow and not args.execute:
+        raise InputError("--follow needs --execute: appends go to a running stream")
+    robot = robot_from_args(args)
+    points = points_from_args(args)
+    settings = settings_from_args(args, points, robot)
+    if args.execute:
+        confirm_motion("--execute", f"stream will MOVE the robot of the gateway on {args.endpoint or 'the bus'} "
+                       f"along {args.points}.", args.yes)
+    last = threading.Event()
+    with bus.open_session(args.endpoint) as session, StreamClient(session, robot.name) as client:
+        h = client.start(points, settings, window_s=args.windows, execute=args.execute, follow=bool(args.follow),
+                         on_window=lambda w: last.set() if w.last else None)
+        print(f"run {h.run}: first window through the stages after {h.first_window_s * 1e3:.0f} ms", flush=True)
+        if not args.execute:
+            if not last.wait(600.0):
+                raise InputError(f"run {h.run}: the last window did not come within 600 s")
+            print(f"planned: {h.windows} windows, {h.samples} samples through the timescaler and the kinematics; "
+                  f"nobody executes them (--execute streams them to the gateway's PLC)")
+            return 0
+        if args.follow:
+            threading.Thread(target=_follow, args=(h, args.follow), daemon=True).start()
+        out = h.wait(timeout=365 * 86400.0)
+    if out.ok:
+        print(f"Done: {out.status.detail}")
+        return 0
+    code = h.error.code if h.error is not None else "failed"
+    raise ExecutionError(f"run {out.run} {out.status.state}: {out.status.detail}", code=code,
+                         state=out.status.state)
+
+
+def _follow(h, source: str) -> None:
+    """Append the points of each row of ``source`` (a file or ``-``) as it comes, then close."""
+    from shared.errors import DeltaplanError
+    from shared.points import parse_points
+
+    stream = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115 - read to its end
+    try:
+        header = ""
+        for line in stream:
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            if not header:
+                header = line if line.endswith("\n") else line + "\n"
+                continue
+            try:
+                effect = h.append(parse_points(header + line))
+                print(f"appended: {effect.detail} (from sample {effect.sample})", flush=True)
+            except DeltaplanError as exc:
+                print(f"not appended: {exc}", file=sys.stderr, flush=True)
+        h.close()
+        print("closed: no more appends; the program's end ends the stream", flush=True)
+    except DeltaplanError as exc:
+        print(f"follow: {exc}", file=sys.stderr, flush=True)
+    finally:
+        if stream is not sys.stdin:
+            stream.close()

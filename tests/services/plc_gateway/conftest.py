@@ -14,6 +14,7 @@ from tests.services.plc_gateway.helpers import LoopThread, fresh, server_securit
 #: a load average of 21 on 2 cores)
 SCALE = 4.0
 #: the processes of the running stream stack by name (their output, for a failing test's message)
+#: and its router's ``endpoint``
 STREAM_PROCS: dict = {}
 
 
@@ -95,6 +96,7 @@ def stream_stack(ua, tmp_path_factory):
     try:
         ua.run(sim.start())
         endpoint, _router = start_router(spawner)
+        STREAM_PROCS["endpoint"] = endpoint
         for stage in ("segmenter", "timescaler", "kinematics"):
             STREAM_PROCS[stage] = spawner.python("-m", f"services.{stage}", "--endpoint", endpoint, name=stage)
         STREAM_PROCS["recorder"] = spawner.python("-m", "services.recorder", "--endpoint", endpoint,

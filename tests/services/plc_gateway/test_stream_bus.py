@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -27,7 +29,7 @@ from shared.trajectory_check import check
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.deviation import tcp_of
 from services.timescaler.windows import WindowPlanner
-from tests.conftest import wait_until
+from tests.conftest import REPO, child_env, wait_until
 from tests.services.plc_gateway.conftest import STREAM_PROCS
 from tests.services.plc_gateway.helpers import ROBOT, fresh
 from tests.services.plc_gateway.test_service import NAME, POINTS, THESIS
@@ -224,3 +226,36 @@ def test_stop_resume_and_append_over_the_bus_keep_every_limit(ua, stream_stack):
     still = np.all(np.abs(np.diff(q, axis=0)) < 1e-12, axis=1)
     assert still[int(stop.sample):int(resume.sample)].sum() > 100
 
+
+
+def _cli(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "deltaplan", "stream", *args, "--bus", "--endpoint",
+                           STREAM_PROCS["endpoint"]], cwd=str(REPO), env=child_env(), capture_output=True, text=True,
+                          timeout=60, input=stdin)
+
+
+def test_deltaplan_stream_bus_plans_through_the_stages_without_execute(ua, stream_stack):
+    _session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    done = _cli(str(REPO / "examples" / "pick_and_place.csv"))
+    assert done.returncode == 0, done.stderr
+    assert "planned: 42 windows, 10303 samples through the timescaler and the kinematics" in done.stdout, done.stdout
+    assert sim.state == PlcState.Idle and sim.model.trace_count == 0            # nothing moved
+
+
+def test_deltaplan_stream_bus_follow_appends_rows_from_stdin_and_ends_done(ua, stream_stack, tmp_path):
+    """``--follow -``: the rows on stdin are appended to the running program (a bad one refused
+    by name, the motion going on); the end of stdin closes it and the run ends Done."""
+    _session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    rows = "name,x,y,z,rho,q4,q5\nB,0.05,0,-1.4,0,0,0\nFAR,3,0,-1.4,0,0,0\nC,0.05,0.05,-1.4,0,0,0\n"
+    start = tmp_path / "start.csv"
+    start.write_text("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nA2,0.02,0,-1.4,0,0,0\n")
+    done = _cli(str(start), "--execute", "--yes", "--follow", "-", "--v-max", "0.05", "--a-max", "0.2",
+                "--j-max", "0.4", stdin=rows)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.count("appended: append:") == 2 and "closed:" in done.stdout and "Done:" in done.stdout
+    assert "not appended: append 2 refused" in done.stderr and "out of the robot's reach" in done.stderr
+    q = executed(sim)
+    assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [0.05, 0.05, -1.4], atol=1e-6)
+    assert max(axis_excess(q, CYCLE).values()) <= 1.0
