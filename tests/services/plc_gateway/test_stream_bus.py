@@ -259,3 +259,20 @@ def test_deltaplan_stream_bus_follow_appends_rows_from_stdin_and_ends_done(ua, s
     q = executed(sim)
     assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [0.05, 0.05, -1.4], atol=1e-6)
     assert max(axis_excess(q, CYCLE).values()) <= 1.0
+
+
+def test_the_online_pick_example_picks_parts_fed_live(ua, stream_stack):
+    """examples/online_pick.py against the stack: every reachable part appended while the robot
+    moves, the unreachable one refused by name, the run Done at the place position."""
+    _session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    done = subprocess.run([sys.executable, str(REPO / "examples" / "online_pick.py"), "--endpoint",
+                           STREAM_PROCS["endpoint"], "--picks", "3", "--period", "0.2", "--unreachable", "--yes"],
+                          cwd=str(REPO), env=child_env(), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.count("append: 4 points after point") == 2, done.stdout
+    assert "part 2: not picked: append 2 refused" in done.stdout and "reach" in done.stdout
+    assert "ring " in done.stdout and "done: streamed in" in done.stdout
+    q = executed(sim)
+    assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [-0.1, 0.05, -1.40], atol=1e-6)
+    assert max(axis_excess(q, CYCLE).values()) <= 1.0
