@@ -7,7 +7,7 @@ thesis trajectories against the time-optimal bound
 (bench.ruckig_compare) and the start-up of the command line and the stack as whole processes
 (bench.startup).  Then the other benchmarks of the project
 (bench.kinematics, bench.codec, bench.bus, bench.submit, bench.upload, bench.gate, bench.fastest,
-bench.recording, bench.stream, bench.stream_cli, bench.console_live) when they
+bench.recording, bench.stream, bench.stream_cli, bench.stream_bus, bench.console_live) when they
 exist and expose main(); each one missing is a line saying so.  ``--only NAME`` (repeatable)
 runs just those; ``--no-external`` skips the others' benchmarks.  Last, the summary
 (bench.summary): every row of issue 12's table, as the benchmarks that ran recorded it, against
@@ -26,7 +26,7 @@ import traceback
 
 OURS = ("plan", "thesis", "limits", "adept", "toppra_compare", "ruckig_compare", "startup", "windows")
 EXTERNAL = ("kinematics", "codec", "bus", "submit", "upload", "gate", "fastest", "recording", "stream",
-            "stream_cli", "console_live")
+            "stream_cli", "stream_bus", "console_live")
 TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks and bound included, no files)",
           "windows": "Windowed planning: time to the first window against the batch plan (bench.windows)",
           "thesis": "Thesis trajectories: duration / time-optimal bound, user speeds and speeds blank",
@@ -41,6 +41,8 @@ TITLES = {"plan": "Plan time (in process, points to machine coordinates, checks 
           "stream": "Streaming to the PLC's ring: first motion against batch, the fill (bench.stream)",
           "stream_cli": "deltaplan stream: the command's start to the PLC's Start, 10 s / 10 min / 1 h, "
                         "and its memory (bench.stream_cli)",
+          "stream_bus": "Streaming through the stack: request to first motion, retarget latency, memory of "
+                        "every process for 10 s / 10 min / 1 h (bench.stream_bus)",
           "gate": "The gateway's gate against the plan time (bench.gate)",
           "fastest": "The fastest plan against its aims, and the cost the fastest-points cap bounds (bench.fastest)",
           "recording": "A run's recording: size and the recorder's CPU (bench.recording)",

@@ -152,7 +152,7 @@ class StreamHandle:
             seq = self._seq
         msg = StreamCommand(kind=kind, seq=seq, points=pts, run=self.run, robot=self.client.robot,
                             source=SOURCE)
-        bus.publish(self.client.session, msg, wait_matched=1.0)
+        self.client.put(msg)
         # the answer of its seq; a command that did not decode is answered with seq -1
         ack: StreamAck = self._wait(f"{kind} {seq}", lambda: self._acks.pop(seq, None) or self._acks.pop(-1, None),
                                     timeout, "timescaler")
@@ -206,6 +206,19 @@ class StreamClient:
     def __init__(self, session: Any, robot: str) -> None:
         self.session, self.robot = session, keys.validate_name(robot, "robot")
         self._handles: list[StreamHandle] = []
+        # one long-lived publisher a kind, on a key no run has: whether a service listens to
+        # the kind is known at once (a publisher declared per put learns it only a moment later)
+        self._probes = {kind: session.declare_publisher(keys.run_key(self.robot, "probe", kind))
+                        for kind in ("stream", "execute", "command")}
+
+    def put(self, msg: Message) -> None:
+        """Put ``msg`` on its run's key of its kind: at once when a subscriber of the kind is
+        known, else once one is (up to 1 s; a service that has just started)."""
+        key = keys.run_key(self.robot, msg.run, str(msg.KIND))
+        if bus.is_matching(self._probes[str(msg.KIND)]):
+            bus.put_raw(self.session, key, msg.to_msgpack())
+        else:
+            bus.put_matched(self.session, key, msg.to_msgpack(), 1.0)
 
     def __enter__(self) -> StreamClient:
         return self
@@ -213,6 +226,8 @@ class StreamClient:
     def __exit__(self, *exc: object) -> None:
         for h in self._handles:
             h.detach()
+        for probe in self._probes.values():
+            probe.undeclare()
 
     def start(self, points: PointTable, settings: PlanSettings, *, window_s: float = 0.25,
               execute: bool = True, follow: bool = False, run: str | None = None, timeout: float = 10.0,
@@ -229,8 +244,8 @@ class StreamClient:
         self._handles.append(h)
         req = StreamRequest.of(points, settings, window_s=window_s, paced=execute, follow=follow, run=run,
                                robot=self.robot, source=SOURCE)
-        bus.publish(self.session, req, wait_matched=1.0)
+        self.put(req)
         if execute:
             h.wait_first_window(timeout)
-            bus.publish(self.session, Execute(run=run, robot=self.robot, source=SOURCE), wait_matched=1.0)
+            self.put(Execute(run=run, robot=self.robot, source=SOURCE))
         return h

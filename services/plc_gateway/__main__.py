@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use the PLC's streaming mode: Upload checks and stages a run, Execute "
                         "streams it in windows into the PLC's ring while the robot moves "
                         "(docs/gateway.md, Streaming)")
+    p.add_argument("--bus-stream-lead", type=int, default=0, metavar="N",
+                   help="a run streamed from the bus starts once the ring holds its low-water mark plus "
+                        "N samples (default 0: at once; a PLC clock faster than the wall clock needs more)")
     p.add_argument("--stream-window", type=int, default=WINDOW_SAMPLES, metavar="N",
                    help="samples per streamed window (default %(default)s)")
     p.add_argument("--cache-runs", type=int, default=DEFAULT_MAX_RUNS, metavar="N",
@@ -133,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
                                      plan_wait=args.plan_wait, stall_timeout=args.stall_timeout,
                                      start_tolerance=args.start_tolerance,
                                      heartbeat_period=args.heartbeat_period,
-                                     stream=args.stream, stream_window=args.stream_window)
+                                     stream=args.stream, stream_window=args.stream_window,
+                                     bus_stream_lead=args.bus_stream_lead)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         cache = RunCache(args.cache_runs, int(args.cache_mb * 2**20))

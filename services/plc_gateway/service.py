@@ -120,6 +120,7 @@ class GatewayOptions:
     heartbeat_period: float = HEARTBEAT_PERIOD
     stream: bool = False
     stream_window: int = WINDOW_SAMPLES
+    bus_stream_lead: int = 0
 
     def __post_init__(self) -> None:
         if not self.progress_rate > 0:
@@ -670,7 +671,7 @@ class Gateway:
                                                          f"{max(st.ahead, 0)} samples ahead")
 
         options = StreamOptions(period=min(progress_period, self.options.heartbeat_period),
-                                stall_timeout=self.options.stall_timeout,
+                                lead=self.options.bus_stream_lead, stall_timeout=self.options.stall_timeout,
                                 start_tolerance=self.options.start_tolerance, keep_fill=False)
         beating = asyncio.create_task(self._keep_beating(plc))
         try:

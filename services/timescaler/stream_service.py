@@ -12,6 +12,7 @@ then gives out every window the ring needs, and waits for the next event (at mos
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections import deque
 from typing import Any
@@ -20,7 +21,7 @@ from shared import bus, keys
 from shared.codec import DecodeError
 from shared.config import RobotConfig
 from shared.envelope import Message
-from shared.errors import DeltaplanError
+from shared.errors import DeltaplanError, InputError
 from shared.messages import TERMINAL_STATES, Progress, Status
 from shared.registry import decode
 from shared.service import StageService, error_from_exception
@@ -37,10 +38,20 @@ TICK = 0.01
 _TYPES: dict[str, type[Message]] = {"stream": StreamRequest, "command": StreamCommand, "status": Status}
 
 
+#: the environment variable of the lead [s of program time] (default ``LEAD_S``): a PLC whose
+#: clock runs faster than the wall clock (``--time-scale``) needs more program time ahead
+ENV_LEAD = "DELTAPLAN_STREAM_LEAD"
+
+
 def attach(session: Any, stage: StageService[Any]) -> Any:
     """The stage service's ``attach`` (services/timescaler/__main__.py): the streamed runs of the
-    stage's robot on its session."""
-    return StreamService(stage.robot, name=stage.name).attach(session, stage)
+    stage's robot on its session, with the lead of ``$DELTAPLAN_STREAM_LEAD`` [s] if set."""
+    lead = os.environ.get(ENV_LEAD, "")
+    try:
+        lead_s = float(lead) if lead else LEAD_S
+    except ValueError:
+        raise InputError(f"${ENV_LEAD}: {lead!r} is not a number of seconds") from None
+    return StreamService(stage.robot, name=stage.name, lead_s=lead_s).attach(session, stage)
 
 
 class StreamService:
