@@ -28,7 +28,7 @@ from shared.envelope import Message, message
 from shared.errors import InputError
 from shared.frames import MAX_FRAMES, Frame  # noqa: F401 - PlanRequest's annotations, resolved here
 from shared.joint_trajectory import JointTrajectory
-from shared.limits import PLAN_LIMITS
+from shared.limits import PLAN_LIMITS, STREAM_LIMITS
 from shared.plan_messages import PlanRequest
 from shared.points import Point
 from shared.report import Report
@@ -46,12 +46,14 @@ MIN_WINDOW_S, MAX_WINDOW_S = 0.01, 5.0
 class StreamRequest(PlanRequest):
     """A client asks for a streamed run of ``points`` with ``settings`` (the fields of
     :class:`~shared.plan_messages.PlanRequest`, one declaration), given out in windows of
-    ``window_s`` seconds (rounded to whole cycles, :data:`MIN_WINDOW_S` .. :data:`MAX_WINDOW_S`).
+    ``window_s`` seconds (rounded to whole cycles, :data:`MIN_WINDOW_S` .. :data:`MAX_WINDOW_S`);
+    a program of any length: at most ``STREAM_LIMITS.max_points`` points (shared.limits).
     ``paced``: given out only as the gateway's ring needs them (an executed stream); False: as
     fast as they are planned (a stream only planned: no PLC consumes it).  ``follow``: appends
     are taken until a ``close`` command (False: the program is ``points`` and their end ends the
     stream)."""
 
+    points: Annotated[list[Point], MaxItems(STREAM_LIMITS.max_points, "max_points", "points")]
     window_s: float = 0.25
     paced: bool = True
     follow: bool = False

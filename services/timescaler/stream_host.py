@@ -34,7 +34,7 @@ import numpy as np
 
 from shared.config import RobotConfig
 from shared.errors import BusyError, DeltaplanError, InputError
-from shared.limits import check_points, leaves_speeds_blank
+from shared.limits import STREAM_LIMITS, check_points, leaves_speeds_blank
 from shared.points import PointTable, check_values
 from shared.run_state import ErrorCode
 from shared.stream_messages import CommandKind, Effect, StreamAck, StreamCommand, StreamRequest, TaskWindow
@@ -102,7 +102,7 @@ class StreamHost:
             raise BusyError(f"the timescaler streams {len(self.runs)} runs already (at most "
                             f"{self.max_streams}): try again later", value=len(self.runs),
                             limit=self.max_streams)
-        check_points(len(msg.points), leaves_speeds_blank(msg.points))
+        check_points(len(msg.points), leaves_speeds_blank(msg.points), STREAM_LIMITS)
         program = OnlineProgram(msg.table(), msg.settings, self.robot, self.check, msg.window_s, follow=msg.follow)
         self.runs[msg.run] = StreamRun(msg.run, program, msg.paced)
 
