@@ -17,7 +17,8 @@ index was written to its ring), ideal axes, a ring of 30 000 samples.
   samples) programs at ``--time-scale`` (default 20: the hour in three minutes) with 1 s windows
   and a lead of ``S`` s of program time (``$DELTAPLAN_STREAM_LEAD``: one second of wall time).
   The simulated PLC keeps every executed sample in its trace (a simulator's record, not
-  deltaplan's): this process's RSS holds it.
+  deltaplan's): this process's RSS holds it.  The PLC's watchdog is 0.5 s of wall time here
+  (the default 60 ms tripped once under a load average of 6 on two cores).
 
 ``run()`` returns the figures.
 """
@@ -39,7 +40,7 @@ from shared import bus
 from shared.config import load_robot
 from shared.points import PointTable, parse_points, read_points
 from shared.settings import PlanSettings
-from shared.stream_client import StreamClient
+from shared.stream_client import CommandRefused, StreamClient
 
 from bench.stream import ROOT
 from bench.stream_cli import loop_points
@@ -68,7 +69,9 @@ class Sim:
         robot = load_robot()
         t0 = time.monotonic()
         self.params = PlcParams.from_robot(robot, servo_tau=0.0, stream_capacity=RING)
-        self.server = PlcSimServer(SimConfig(params=self.params, endpoint=self.url),
+        # a watchdog of 0.5 s of wall time, not 60 ms: a shared, loaded bench machine delays a
+        # heartbeat by more now and then (the gateway's period is 10 ms)
+        self.server = PlcSimServer(SimConfig(params=self.params, endpoint=self.url, watchdog_timeout=0.5),
                                    clock=lambda: t0 + (time.monotonic() - t0) * scale)
         self.writes: list[tuple[float, int, int]] = []
         self.run(self.server.start())
@@ -194,8 +197,8 @@ def batch_10s(session: Any, points: PointTable) -> tuple[float, float]:
 
 def retarget_latency(sim: Sim, client: StreamClient, points: PointTable, count: int = 5) -> list[float]:
     """Seconds from each retarget called to the StreamWrite of the first sample it changed."""
-    targets = [parse_points("name,x,y,z,rho,q4,q5\n" + row) for row in
-               ("R1,-0.05,0.05,-1.40,0,-49.8,0\n", "R2,0.05,-0.05,-1.40,0,-49.8,0\n")]
+    targets = [parse_points(f"name,x,y,z,rho,q4,q5\nR{k},{0.06 * (-1) ** k:.3f},{0.01 * k:.3f},-1.40,0,-49.8,0\n")
+               for k in range(count)]                        # each somewhere else
     h = client.start(points, THESIS, window_s=0.25)
     deadline = time.monotonic() + 30
     while (h.progress is None or h.progress.index < 1000) and time.monotonic() < deadline:
@@ -203,7 +206,12 @@ def retarget_latency(sim: Sim, client: StreamClient, points: PointTable, count: 
     out = []
     for k in range(count):
         t0 = time.perf_counter()
-        effect = h.retarget(targets[k % 2])
+        try:
+            effect = h.retarget(targets[k])
+        except CommandRefused as exc:
+            print(f"retarget {k + 1} refused: {exc}", file=sys.stderr)
+            out.append(float("nan"))
+            continue
         while True:
             hit = [w for w in sim.writes if w[0] >= t0 and w[1] + w[2] > effect.sample]
             if hit or time.perf_counter() - t0 > 5:
@@ -278,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  batch, 10 s pick-and-place: plan through the bus {f['batch_plan_s'] * 1e3:.0f} ms + upload "
           f"{f['batch_upload_s'] * 1e3:.0f} ms = {(f['batch_plan_s'] + f['batch_upload_s']) * 1e3:.0f} ms before "
           f"the robot could start (aim for streaming: <= 100 ms)")
-    r = [x * 1e3 for x in f["retarget_s"]]
+    r = [x * 1e3 for x in f["retarget_s"] if x == x] or [float("nan")]
     print(f"  retarget, command to the first changed sample written to the ring (1x, 0.25 s windows): median "
           f"{statistics.median(r):.1f} ms, max {max(r):.1f} ms of {len(r)} (aim <= 20 ms)")
     print(f"  {'program':22} {'samples':>9} {'windows':>8} {'1st window':>11} {'1st motion':>11} {'wall':>8}  "
