@@ -13,9 +13,10 @@ change it while the robot moves, wait for its end.
         outcome = h.wait()                 # the run's final Status (done / aborted / failed)
 
 :meth:`StreamClient.start` puts the :class:`~shared.stream_messages.StreamRequest`; with
-``execute`` (the default) it waits for the run's first joint window (the timescaler and the
-kinematics stage answered) and puts the Execute, as ``deltaplan execute`` does for a batch run:
-the gateway takes it by the same rules (freshness, a run goes to the PLC once).  A command is
+``execute`` (the default) also the Execute at once (the gateway takes it by the batch rules:
+freshness, a run goes to the PLC once; it readies the PLC's ring while the first windows are
+planned, waiting up to its ``plan_wait`` for the first), then waits for the run's first joint
+window (or the stage's Error that refused the request).  A command is
 answered by the timescaler's :class:`~shared.stream_messages.StreamAck`: accepted, its
 :class:`Effect`; refused, :class:`CommandRefused` naming why (the motion goes on).  A stage's
 Error of the run is a :class:`~shared.client.RemoteError`; no answer in time a
@@ -233,8 +234,8 @@ class StreamClient:
               execute: bool = True, follow: bool = False, run: str | None = None, timeout: float = 10.0,
               on_progress: Callable[[Progress], Any] | None = None,
               on_window: Callable[[JointWindow], Any] | None = None) -> StreamHandle:
-        """Start a streamed run of ``points``; with ``execute``, wait for its first joint window
-        and start it on the PLC (the gateway's Execute), else only plan it (its windows as fast
+        """Start a streamed run of ``points``; with ``execute``, start it on the PLC (the gateway's
+        Execute, put at once) and wait for its first joint window, else only plan it (its windows as fast
         as they are planned, nobody executes them).  ``on_progress`` is called with every
         Progress of the run (the sample executed, where the robot is), ``on_window`` with every
         joint window (on the bus's callback thread: keep them short).  ``follow``: the program
@@ -246,6 +247,8 @@ class StreamClient:
                                robot=self.robot, source=SOURCE)
         self.put(req)
         if execute:
-            h.wait_first_window(timeout)
+            # at once: the gateway readies the PLC's ring while the first windows are planned
+            # (it waits up to its plan_wait for the first)
             self.put(Execute(run=run, robot=self.robot, source=SOURCE))
+            h.wait_first_window(timeout)
         return h

@@ -645,15 +645,16 @@ class Gateway:
         the run by name (``PlcError``)."""
         plc = await self._client()
         ring = await plc.stream_limits()         # a PLC without streaming: PlcError, failed
-        self.executed.mark(run, Done.EXECUTED)
-        cycle = 0.0
         entry = self.streams.get(run)
-        if entry is not None and entry.windows:
-            cycle = float(entry.windows[0].report.cycle)
-        if not cycle > 0:
+        if entry is not None and entry.failure is not None and not entry.windows:
+            self.streams.drop(run)               # the request refused before any window
+            raise entry.failure
+        if entry is None or not entry.windows:
             self.streams.drop(run)
             raise GatewayRefusal(ErrorCode.NO_PLAN, f"run {run} not started: no window of its stream "
                                                     f"arrived within {self.options.plan_wait:g} s")
+        cycle = float(entry.windows[0].report.cycle)
+        self.executed.mark(run, Done.EXECUTED)
         self.out.status(run, RunState.EXECUTING, f"streamed from the bus into the PLC's ring of "
                                                  f"{ring.capacity} samples", 0.0)
         progress_period = 1.0 / self.options.progress_rate

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from shared import bus, keys
+from shared.client import RemoteError
 from shared.machine import from_machine
 from shared.messages import Execute
 from shared.plc_interface import PlcState
@@ -276,3 +277,15 @@ def test_the_online_pick_example_picks_parts_fed_live(ua, stream_stack):
     q = executed(sim)
     assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [-0.1, 0.05, -1.40], atol=1e-6)
     assert max(axis_excess(q, CYCLE).values()) <= 1.0
+
+
+def test_a_refused_stream_request_is_named_and_nothing_moves(ua, stream_stack):
+    """The Execute goes with the request; a request the timescaler refuses (a blend at the last
+    point) is the stage's Error by name, and the gateway starts nothing."""
+    session, sim, _recordings = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    bad = parse_points("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.05,0,-1.4,0.02,0,0\n")
+    with StreamClient(session, NAME) as client, pytest.raises(RemoteError) as info:
+        client.start(bad, THESIS)
+    assert info.value.stage == "timescaler" and info.value.context["point"] == "B", info.value
+    assert sim.state == PlcState.Idle and sim.model.trace_count == 0
