@@ -65,6 +65,14 @@ class StreamRequest(PlanRequest):
                              f"{MAX_WINDOW_S:g} s", column="window_s", value=self.window_s)
 
 
+def _unstamped(*nested: Message) -> None:
+    """A window's trajectories are fields, not messages of their own: no stamp (0), so that a
+    window decodes to the same value every time (a nested message's envelope is not sent)."""
+    for m in nested:
+        if m.stamp_ns:
+            object.__setattr__(m, "stamp_ns", 0)
+
+
 @message("TaskWindow", 1, kind="task_window")
 class TaskWindow(Message):
     """A window of a streamed run's TCP trajectory (timescaler -> kinematics): ``index`` 0, 1,
@@ -80,6 +88,10 @@ class TaskWindow(Message):
     last: bool
     task: TcpTrajectory
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _unstamped(self.task)
+
 
 @message("JointWindow", 1, kind="joint_window")
 class JointWindow(Message):
@@ -93,6 +105,10 @@ class JointWindow(Message):
     last: bool
     joint: JointTrajectory
     report: Report
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _unstamped(self.joint, self.report)
 
 
 class CommandKind(enum.StrEnum):

@@ -40,6 +40,7 @@ from shared.points import read_points
 from shared.registry import decode, registered
 from shared.schema import Array
 from shared.settings import AXIS_LIMITS, PlanSettings
+from shared.stream_messages import StreamRequest, TaskWindow
 from shared.trajectory import SegmentInfo
 
 from services.kinematics import service as kinematics_service
@@ -128,6 +129,8 @@ def _wire(spec: S.Spec, draw, dims: dict, depth: int = 0):
 POSITIVE = {(PlanSettings, name) for name in ("v_max", "a_max", "j_max", "cycle")}
 #: names a record refuses at construction unless they follow a rule (a frame's: shared.frames.NAME)
 NAMED = {(Frame, "name"): st.from_regex(FRAME_NAME, fullmatch=True).filter(lambda n: len(n) <= 64)}
+#: fields drawn within a range of their own (a stream request's window length, 0.01 .. 5 s)
+RANGED = {(StreamRequest, "window_s"): st.floats(0.01, 5.0)}
 
 
 def _body(cls, draw, depth: int = 0) -> dict:
@@ -141,13 +144,16 @@ def _body(cls, draw, depth: int = 0) -> dict:
             if (cls, name) in NAMED:
                 out[name] = draw(NAMED[cls, name])
                 continue
+            if (cls, name) in RANGED:
+                out[name] = draw(RANGED[cls, name])
+                continue
             out[name] = _wire(spec, draw, dims, depth)
     return out
 
 
 #: fields a construction check wants non-negative (positive where 0 is refused too), anywhere
 NON_NEGATIVE = {"index": 0, "segment_index": 0, "sample": 0, "samples": 0, "violation_count": 0, "duration": 0,
-                "cycle": 1, "time_optimal_bound": 1, "bound_ratio": 1}
+                "cycle": 1, "time_optimal_bound": 1, "bound_ratio": 1, "ahead": 0, "capacity": 0, "low_water": 0}
 
 
 def _keep_rules(cls, body: dict, draw) -> dict:
@@ -170,11 +176,13 @@ def _keep_rules(cls, body: dict, draw) -> dict:
             out[k] = fix(v)
         return out
     body = fix(body)
-    if cls is Task and "segment" in body:
-        n = body["segment"]["shape"][0]
-        body["segment"] = {"dtype": "<i8", "shape": [n], "data": bytes(8 * n)}   # all in segment 0
-        if n and not body["segments"]:
-            body["segments"] = [fix(_body(SegmentInfo, draw, 1))]
+    # a Task, alone or in a window: its segment indices within its segment table
+    for task in ([body] if cls is Task else [body["task"]] if cls is TaskWindow and "task" in body else []):
+        if "segment" in task:
+            n = task["segment"]["shape"][0]
+            task["segment"] = {"dtype": "<i8", "shape": [n], "data": bytes(8 * n)}   # all in segment 0
+            if n and not task["segments"]:
+                task["segments"] = [fix(_body(SegmentInfo, draw, 1))]
     return body
 
 

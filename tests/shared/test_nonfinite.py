@@ -75,7 +75,8 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
     allowed = allowed or spec.nonfinite is not None
     if isinstance(spec, S._Float):
         v = draw(FIN)
-        box = {"v": (abs(v) or 1.0) if path.rsplit(".", 1)[-1].split("[")[0] in POSITIVE else v}
+        name = path.rsplit(".", 1)[-1].split("[")[0]
+        box = {"v": 0.25 if name == "window_s" else (abs(v) or 1.0) if name in POSITIVE else v}
         slots.append(Slot(path, top, None, allowed, lambda vals, box=box: box.__setitem__("v", vals[0])))
         return box
     if isinstance(spec, S._Str):
@@ -116,7 +117,8 @@ def _wire(spec, draw, dims, path, top, slots, allowed, depth=0):
         elif spec.dtype == "|b1":
             arr = rng.integers(0, 2, shape).astype(bool)
         else:   # a Task's segment indices: within its segment table (its construction check)
-            arr = rng.integers(0, 1 if path == "segment" else 100, shape).astype(np.dtype(spec.dtype))
+            arr = rng.integers(0, 1 if path.rsplit(".", 1)[-1] == "segment" else 100,
+                               shape).astype(np.dtype(spec.dtype))
         node = {"dtype": spec.dtype, "shape": list(shape), "data": arr}
         if spec.dtype == "<f8" and arr.size:
             def put(vals, arr=arr):
