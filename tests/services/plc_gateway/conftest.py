@@ -87,7 +87,7 @@ def _quiet_asyncua():
 def stream_stack(ua, tmp_path_factory):
     """A Zenoh router, the planning stages, the recorder and the gateway (``--stream``) as
     processes; the simulated PLC (ideal axes, :data:`SCALE` x real time) on the test's loop.
-    Yields (session, sim, recordings)."""
+    Yields (session, sim, recordings, the router's endpoint)."""
     from tests.services.plc_gateway.test_service import NAME, _warm_up
     spawner = Spawner()
     recordings = tmp_path_factory.mktemp("recordings")
@@ -110,7 +110,7 @@ def stream_stack(ua, tmp_path_factory):
                                            "recorder"], timeout=20)
             gw.wait_line(r"connected to the PLC", timeout=10)
             _warm_up(session)
-            yield session, sim, recordings
+            yield session, sim, recordings, endpoint
     finally:
         STREAM_PROCS.clear()
         spawner.close()

@@ -72,7 +72,7 @@ def axis_excess(q: np.ndarray, cycle: float) -> dict[str, float]:
 
 
 def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, stream_stack):
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     batch = BATCH
     got: list[JointWindow] = []
@@ -94,7 +94,7 @@ def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, 
 
 
 def test_a_paused_timescaler_ends_in_the_plcs_controlled_stop_reported_by_name(ua, stream_stack):
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     [alive] = [a for a in bus.query_alive(session, NAME) if a.service == "timescaler"]
     with StreamClient(session, NAME) as client:
@@ -136,7 +136,7 @@ def test_windows_that_do_not_follow_or_are_forged_never_start_the_robot(ua, stre
     """Windows put on the bus by someone else than the kinematics stage for a run nobody
     requested (no ACL on this plain bus: the gateway's own rules are what is left): each is
     refused by the gateway before the PLC starts; nothing moves."""
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     windows = _windows(LINE)
     assert len(windows) >= 4
@@ -164,7 +164,7 @@ def test_windows_that_do_not_follow_or_are_forged_never_start_the_robot(ua, stre
 
 
 def test_a_replayed_window_during_the_motion_stops_the_robot_along_the_path(ua, stream_stack):
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     got: list[JointWindow] = []
     with StreamClient(session, NAME) as client:
@@ -199,7 +199,7 @@ def test_stop_resume_and_append_over_the_bus_keep_every_limit(ua, stream_stack):
     """A follow stream of the pick-and-place: stopped while moving, resumed from rest, a bad
     append refused by name while it moves on, a good one appended, closed: it ends done, and the
     setpoints the PLC executed keep every axis and TCP limit (finite differences, here)."""
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     with StreamClient(session, NAME) as client:
         h = client.start(POINTS, THESIS, follow=True)
@@ -236,7 +236,7 @@ def _cli(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
 
 
 def test_deltaplan_stream_bus_plans_through_the_stages_without_execute(ua, stream_stack):
-    _session, sim, _recordings = stream_stack
+    _session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     done = _cli(str(REPO / "examples" / "pick_and_place.csv"))
     assert done.returncode == 0, done.stderr
@@ -247,7 +247,7 @@ def test_deltaplan_stream_bus_plans_through_the_stages_without_execute(ua, strea
 def test_deltaplan_stream_bus_follow_appends_rows_from_stdin_and_ends_done(ua, stream_stack, tmp_path):
     """``--follow -``: the rows on stdin are appended to the running program (a bad one refused
     by name, the motion going on); the end of stdin closes it and the run ends Done."""
-    _session, sim, _recordings = stream_stack
+    _session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     rows = "name,x,y,z,rho,q4,q5\nB,0.05,0,-1.4,0,0,0\nFAR,3,0,-1.4,0,0,0\nC,0.05,0.05,-1.4,0,0,0\n"
     start = tmp_path / "start.csv"
@@ -265,7 +265,7 @@ def test_deltaplan_stream_bus_follow_appends_rows_from_stdin_and_ends_done(ua, s
 def test_the_online_pick_example_picks_parts_fed_live(ua, stream_stack):
     """examples/online_pick.py against the stack: every reachable part appended while the robot
     moves, the unreachable one refused by name, the run Done at the place position."""
-    _session, sim, _recordings = stream_stack
+    _session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     done = subprocess.run([sys.executable, str(REPO / "examples" / "online_pick.py"), "--endpoint",
                            STREAM_PROCS["endpoint"], "--picks", "3", "--period", "0.2", "--unreachable", "--yes"],
@@ -282,7 +282,7 @@ def test_the_online_pick_example_picks_parts_fed_live(ua, stream_stack):
 def test_a_refused_stream_request_is_named_and_nothing_moves(ua, stream_stack):
     """The Execute goes with the request; a request the timescaler refuses (a blend at the last
     point) is the stage's Error by name, and the gateway starts nothing."""
-    session, sim, _recordings = stream_stack
+    session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     bad = parse_points("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nB,0.05,0,-1.4,0.02,0,0\n")
     with StreamClient(session, NAME) as client, pytest.raises(RemoteError) as info:
