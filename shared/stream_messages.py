@@ -125,9 +125,12 @@ class CommandKind(enum.StrEnum):
 @dataclass(frozen=True)
 class Effect:
     """What an accepted command did: ``sample`` the stream sample index from which the stream
-    changes, ``t`` its stream time [s] (sample * cycle), ``detail`` one line saying what and
-    until when.  The online program's answer (services/timescaler/online.py) and the client's
-    (a :class:`StreamAck`'s ``sample``, ``t``, ``detail``)."""
+    changes (the first sample not yet given when it came, or later: a stop ramp that the path's
+    limits refuse where it would start begins where they accept it; an append's points follow
+    the program's end, which may be later still), ``t`` its stream time [s] (sample * cycle),
+    ``detail`` one line saying what and until when.  The online program's answer
+    (services/timescaler/online.py) and the client's (a :class:`StreamAck`'s ``sample``, ``t``,
+    ``detail``)."""
 
     kind: CommandKind
     sample: int

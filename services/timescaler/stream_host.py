@@ -3,7 +3,7 @@ the gateway's ring.  Pure logic, no bus: :mod:`services.timescaler.stream_servic
 
 A :class:`StreamRequest` starts a run: its points become an
 :class:`~services.timescaler.online.OnlineProgram` (which segments them itself with
-``shared.segmenting.build_segments``, the segmenter stage's own function: where points appended
+``shared.segmenting.build_segments``, passed in, the segmenter stage's own function: where points appended
 to a running program join it is known only once the program is timed, so the program's segments
 and its timing live in one place, the timescaler).  Without commands its windows are the
 windowed planner's (:class:`~services.timescaler.windows.WindowPlanner`: the batch plan of the
@@ -19,11 +19,11 @@ setpoints reach the ring as soon as they are planned.  A request with ``paced`` 
 out as fast as it is planned (a stream that is planned, not executed).
 
 **Rest windows.**  While the program has nothing to give and has not ended (stopped and at
-rest, or its end given and more appends may come: ``follow``), the host gives out windows that
-hold the last pose (zero velocity, acceleration and jerk), paced like the others, so the PLC's
-ring never runs dry under a robot at rest; the program's windows after them are shifted by the
-samples held (``StreamRun.shift``).  The program's end, once it is closed, is a window marked
-``last`` (a rest window of one sample if the end was given before the close).
+rest, or its end given and more appends may come: ``follow``), the host gives out the program's
+hold (:meth:`~services.timescaler.online.OnlineProgram.hold`: a window at rest at the last pose,
+on the stream's counter), paced like the others, so the PLC's ring never runs dry under a robot
+at rest.  The program's end, once it is closed, is a window marked ``last`` (one sample at rest
+if the end was given before the close).
 """
 from __future__ import annotations
 
@@ -37,11 +37,11 @@ from shared.errors import BusyError, DeltaplanError, InputError
 from shared.limits import STREAM_LIMITS, check_points, leaves_speeds_blank
 from shared.points import PointTable, check_values
 from shared.run_state import ErrorCode
+from shared.segmenting import build_segments
 from shared.stream_messages import CommandKind, Effect, StreamAck, StreamCommand, StreamRequest, TaskWindow
 
 from services.timescaler.fastest import Check
 from services.timescaler.online import OnlineProgram
-from services.timescaler.windows import Window
 
 #: the most streamed runs a timescaler holds at once
 MAX_STREAMS = 8
@@ -55,8 +55,8 @@ IDLE_S = 120.0
 @dataclass
 class StreamRun:
     """One streamed run: its program, the samples given out, the PLC's read index (-1: no
-    progress yet) and ring capacity (None: not told), the last command ``seq`` taken, the rest
-    samples held in front of the program's (``shift``), the last window given out, whether the
+    progress yet) and ring capacity (None: not told), the last command ``seq`` taken, the last
+    window given out, whether the
     next goes out whatever the pacing (``eager``: after a command), and when it last moved
     [monotonic s]."""
 
@@ -68,7 +68,6 @@ class StreamRun:
     capacity: int | None = None
     seq: int = 0
     done: bool = False
-    shift: int = 0
     index: int = 0
     eager: bool = False
     last: TaskWindow | None = None
@@ -103,7 +102,8 @@ class StreamHost:
                             f"{self.max_streams}): try again later", value=len(self.runs),
                             limit=self.max_streams)
         check_points(len(msg.points), leaves_speeds_blank(msg.points), STREAM_LIMITS)
-        program = OnlineProgram(msg.table(), msg.settings, self.robot, self.check, msg.window_s, follow=msg.follow)
+        program = OnlineProgram(msg.table(), msg.settings, self.robot, self.check, msg.window_s,
+                                segments=build_segments, follow=msg.follow)
         self.runs[msg.run] = StreamRun(msg.run, program, msg.paced)
 
     def progress(self, run: str, index: int, capacity: int | None = None) -> None:
@@ -136,14 +136,15 @@ class StreamHost:
         except DeltaplanError:
             del self.runs[run]
             raise
+        if w is None and not sr.program.finished():
+            w = sr.program.hold()                # at rest, waiting: samples that hold the pose
         if w is None:
-            if sr.last is None:
+            if sr.last is None or not sr.program.finished():
                 return None
-            ended = sr.program.finished()
-            window = self._rest(sr, 1 if ended else sr.size, ended)
-            sr.shift += 0 if ended else window.task.samples
+            window = self._end(sr)               # closed after its end was given: mark the end
         else:
-            window = self._shifted(sr, w)
+            window = TaskWindow(index=sr.index, offset=w.offset, segment_offset=w.segment_offset, stop=w.stop,
+                                last=w.last, task=w.task)
         sr.given = window.offset + window.task.samples
         sr.done = window.last
         sr.index += 1
@@ -151,22 +152,11 @@ class StreamHost:
         sr.touched = time.monotonic()
         return window
 
-    def _shifted(self, sr: StreamRun, w: Window) -> TaskWindow:
-        """The program's window ``w`` on the stream's counter (after ``sr.shift`` rest samples)."""
-        task, stop = w.task, w.stop
-        if sr.shift:
-            offset = w.offset + sr.shift
-            t = np.arange(offset, offset + w.samples, dtype=float)
-            t *= sr.program.cycle
-            task = replace(task, t=t, duration=task.duration + sr.shift * sr.program.cycle)
-            stop += sr.shift * sr.program.cycle
-        return TaskWindow(index=sr.index, offset=w.offset + sr.shift, segment_offset=w.segment_offset, stop=stop,
-                          last=w.last, task=task)
-
-    def _rest(self, sr: StreamRun, n: int, last: bool) -> TaskWindow:
-        """``n`` samples holding the last window's last pose (at rest: zero derivatives)."""
+    def _end(self, sr: StreamRun) -> TaskWindow:
+        """One sample holding the last window's last pose (at rest: zero derivatives), marked
+        ``last``: the end of a program closed after its end was given out."""
         assert sr.last is not None
-        prev = sr.last.task
+        n, prev = 1, sr.last.task
         offset = sr.given
         t = np.arange(offset, offset + n, dtype=float)
         t *= sr.program.cycle
@@ -176,7 +166,7 @@ class StreamHost:
                        ddq45=zeros2, dddq45=zeros2, segments=[prev.segments[int(prev.segment[-1])]],
                        duration=float(t[-1]), time_optimal_bound=None, adjustments=[])
         return TaskWindow(index=sr.index, offset=offset, segment_offset=sr.last.segment_offset + int(prev.segment[-1]),
-                          stop=float(t[-1]), last=last, task=task)
+                          stop=float(t[-1]), last=True, task=task)
 
     def finish(self, run: str) -> None:
         """Forget ``run`` (its stream ended at the gateway: done, stopped, failed)."""
@@ -221,8 +211,7 @@ class StreamHost:
         except DeltaplanError as exc:
             return _refused(msg, exc.code, f"{msg.kind} {msg.seq} refused: {exc}")
         sr.eager = True
-        sample = effect.sample + sr.shift
-        return StreamAck(seq=msg.seq, kind=msg.kind, accepted=True, sample=sample, t=sample * program.cycle,
+        return StreamAck(seq=msg.seq, kind=msg.kind, accepted=True, sample=effect.sample, t=effect.t,
                          detail=effect.detail)
 
 
