@@ -14,10 +14,10 @@ from pathlib import Path
 
 from shared.config import RobotConfig, load_robot
 from shared.points import PointTable, parse_points, read_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
-from services.segmenter.core import build_segments
 from services.timescaler.online import OnlineProgram
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

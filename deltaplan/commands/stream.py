@@ -20,6 +20,14 @@ points at rest the ring is kept filled with samples at rest (``OnlineProgram.hol
 about a window beyond what the PLC's Start and feed hold need, so appended points follow soon
 after they come.
 
+With ``--bus`` the same stream goes through the running services instead
+(docs/streaming.md): the request to the timescaler, which plans the windows as the gateway's
+ring needs them, each checked by the kinematics stage and gated by the gateway; ``--execute``
+starts it on the gateway's PLC (the gateway's Execute, its rules); without it the windows are
+planned and checked through the stages, nobody executes them.  With ``--bus --execute``, ``--follow``
+appends to the running stream through the services likewise (each row a command; a line
+``end`` or the end of FILE closes the program).
+
 Exit codes (README, "Command line"): 0 Done (or a dry run without a refusal), 2 invalid input,
 3 a window refused (a limit, the gate), 4 the PLC did not answer, faulted (its fault text), ran
 dry (Underrun: the planner did not keep up) or stopped without deltaplan asking; Ctrl-C stops
@@ -73,11 +81,18 @@ class StreamFailed(DeltaplanError):
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from shared import bus
+
     from services.plc_gateway.security_options import add_security_options
 
     p = sub.add_parser("stream", description=__doc__.split("\n\n")[0])
     add_plan_options(p, files=False)
-    p.add_argument("--plc", required=True, metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC")
+    p.add_argument("--plc", metavar="opc.tcp://HOST:PORT", help="OPC UA endpoint of the PLC (planned here, "
+                   "streamed to it directly)")
+    p.add_argument("--bus", action="store_true",
+                   help="through the running services instead of --plc: the timescaler plans, the kinematics "
+                        "checks, the gateway streams to its PLC (docs/streaming.md)")
+    bus.add_endpoint_option(p)
     p.add_argument("--execute", action="store_true",
                    help="stream to the PLC and move the robot (asks to type MOVE first); without it a dry run: "
                         "every window planned and checked, nothing written to the PLC")
@@ -87,7 +102,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--follow", metavar="FILE|-", default=None,
                    help="keep the program open: append the points of FILE's new lines (tailed) or of stdin (-) as "
                         "they come, a header line of the points file's columns first; a line 'end' (or EOF on "
-                        "stdin) ends it")
+                        "stdin) ends it; with --bus --execute: appended to the running services' stream")
     p.add_argument("--node-map", metavar="FILE", default=None,
                    help="node-id mapping of a real controller (TOML, docs/plc-interface.md)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S",
@@ -100,14 +115,20 @@ def run(args: argparse.Namespace) -> int:
     from shared.cli_options import robot_from_args
     from shared.limits import STREAM_LIMITS
     from shared.plc_interface import load_node_map
+    from shared.segmenting import build_segments
     from shared.trajectory_check import check
 
     from deltaplan.confirm import confirm_motion
     from services.plc_gateway.client import ClientConfig, RetryPolicy
     from services.plc_gateway.security_options import security_from_args
-    from services.segmenter.core import build_segments
     from services.timescaler.windows import WindowPlanner
 
+    if args.bus:
+        if args.plc:
+            raise InputError("--bus and --plc: the gateway of the bus streams to its own PLC; give one of them")
+        return _bus(args)
+    if not args.plc:
+        raise InputError("stream: give --plc opc.tcp://HOST:PORT (plan here, stream to it) or --bus")
     if not args.plc.startswith("opc.tcp://"):
         raise InputError(f"--plc: the PLC endpoint must look like opc.tcp://HOST:PORT, got {args.plc!r}")
     if not args.timeout > 0:
@@ -390,3 +411,74 @@ async def _execute(config: ClientConfig, planner: WindowPlanner | _Online, robot
         raise StreamFailed(f"Fault at sample {fin.read_index}: {fin.fault_text or 'no fault text'} ({how})")
     raise StreamFailed(f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
                        f"{fin.stream_state.name}) without deltaplan asking ({how})")
+
+
+def _bus(args: argparse.Namespace) -> int:
+    """``--bus``: the stream through the running services (shared/stream_client.py)."""
+    import threading
+
+    from shared import bus
+    from shared.cli_options import robot_from_args
+    from shared.stream_client import StreamClient
+
+    from deltaplan.confirm import confirm_motion
+    from deltaplan.execution import ExecutionError
+
+    if args.follow and not args.execute:
+        raise InputError("--follow needs --execute: appends go to a running stream")
+    robot = robot_from_args(args)
+    points = points_from_args(args)
+    settings = settings_from_args(args, points, robot)
+    if args.execute:
+        confirm_motion("--execute", f"stream will MOVE the robot of the gateway on {args.endpoint or 'the bus'} "
+                       f"along {args.points}.", args.yes)
+    last = threading.Event()
+    with bus.open_session(args.endpoint) as session, StreamClient(session, robot.name) as client:
+        h = client.start(points, settings, window_s=args.windows, execute=args.execute, follow=bool(args.follow),
+                         on_window=lambda w: last.set() if w.last else None)
+        print(f"run {h.run}: first window through the stages after {h.first_window_s * 1e3:.0f} ms", flush=True)
+        if not args.execute:
+            if not last.wait(600.0):
+                raise InputError(f"run {h.run}: the last window did not come within 600 s")
+            print(f"planned: {h.windows} windows, {h.samples} samples through the timescaler and the kinematics; "
+                  f"nobody executes them (--execute streams them to the gateway's PLC)")
+            return 0
+        if args.follow:
+            threading.Thread(target=_follow, args=(h, args.follow), daemon=True).start()
+        out = h.wait(timeout=365 * 86400.0)
+    if out.ok:
+        print(f"Done: {out.status.detail}")
+        return 0
+    code = h.error.code if h.error is not None else "failed"
+    raise ExecutionError(f"run {out.run} {out.status.state}: {out.status.detail}", code=code,
+                         state=out.status.state)
+
+
+def _follow(h, source: str) -> None:
+    """Append the points of each row of ``source`` (a file or ``-``) as it comes, then close."""
+    from shared.errors import DeltaplanError
+    from shared.points import parse_points
+
+    stream = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115 - read to its end
+    try:
+        header = ""
+        for line in stream:
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            if line.strip() == "end":
+                break
+            if not header:
+                header = line if line.endswith("\n") else line + "\n"
+                continue
+            try:
+                effect = h.append(parse_points(header + line))
+                print(f"appended: {effect.detail} (from sample {effect.sample})", flush=True)
+            except DeltaplanError as exc:
+                print(f"not appended: {exc}", file=sys.stderr, flush=True)
+        h.close()
+        print("closed: no more appends; the program's end ends the stream", flush=True)
+    except DeltaplanError as exc:
+        print(f"follow: {exc}", file=sys.stderr, flush=True)
+    finally:
+        if stream is not sys.stdin:
+            stream.close()

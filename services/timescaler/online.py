@@ -47,12 +47,13 @@ from shared.limits import PLAN_LIMITS, STREAM_LIMITS, PlanLimits
 from shared.points import Point, PointTable, in_base
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
+from shared.stream_messages import CommandKind, Effect
 from shared.trajectory import TcpTrajectory
 
 from services.timescaler.fastest import Check
 from services.timescaler.windows import Window, WindowPlanner
 
-#: builds a leg's segment plan: ``services.segmenter.core.build_segments``
+#: builds a leg's segment plan: ``shared.segmenting.build_segments``
 Segmenter = Callable[[PointTable, PlanSettings, RobotConfig, PlanLimits], SegmentPlan]
 
 __all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "PlannedAppend", "Segmenter",
@@ -70,29 +71,6 @@ SHARE = 0.5
 #: a ramp the check refuses is made this much longer, at most RAMP_TRIES times
 LENGTHEN = 1.3
 RAMP_TRIES = 12
-
-
-class CommandKind(enum.Enum):
-    """What a command asks (its str value the bus's)."""
-
-    APPEND = "append"
-    RETARGET = "retarget"
-    STOP = "stop"
-    RESUME = "resume"
-
-
-@dataclass(frozen=True)
-class Effect:
-    """What a command did: ``sample`` the stream sample index from which the stream changes (the
-    first sample not yet given when it came, or later: a stop ramp that the path's limits refuse
-    where it would start begins where they accept it; an append's points follow the program's
-    end, which may be later still), ``t`` its stream time [s] (sample * cycle), ``detail`` one
-    line saying what and until when."""
-
-    kind: CommandKind
-    sample: int
-    t: float
-    detail: str
 
 
 def smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -19,10 +19,10 @@ from shared import kinematics as kin
 from shared.config import load_robot
 from shared.errors import InputError, PointError, WindowError
 from shared.points import parse_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
-from services.segmenter.core import build_segments
 from services.timescaler import core
 from services.timescaler.online import CommandKind, OnlineProgram, retime, smoothstep
 from services.timescaler.windows import WindowPlanner
