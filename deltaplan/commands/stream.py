@@ -51,10 +51,11 @@ from deltaplan.commands.plan import add_plan_options, points_from_args, settings
 
 if TYPE_CHECKING:
     from shared.config import RobotConfig
+    from shared.points import PointTable
 
     from services.plc_gateway.client import ClientConfig
     from services.plc_gateway.stream import Window
-    from services.timescaler.online import OnlineProgram
+    from services.timescaler.online import Effect, OnlineProgram
     from services.timescaler.windows import Window as PlannedWindow
     from services.timescaler.windows import WindowPlanner
 
@@ -156,6 +157,20 @@ def run(args: argparse.Namespace) -> int:
     return asyncio.run(go(config, planner, robot))
 
 
+#: the line both ``--follow`` ways print when the input ends
+END_OF_INPUT = "follow: end of input: the program ends at its last point"
+
+
+def appended(effect: Effect) -> str:
+    """The line of an accepted append (both ``--follow`` ways)."""
+    return f"{effect.detail} (at sample {effect.sample}, t = {effect.t:.3f} s)"
+
+
+def not_appended(exc: Exception) -> str:
+    """The line of a refused append: the motion continues (both ``--follow`` ways)."""
+    return f"error: {exc}; the motion continues"
+
+
 class Follower:
     """The lines of FILE (tailed: at its end it waits for more) or of stdin (``-``), read in a
     thread as they come: :meth:`take` returns the complete lines so far (their line numbers)
@@ -177,6 +192,7 @@ class Follower:
             except OSError as exc:
                 raise InputError(f"--follow: cannot read {path}: {exc.strerror}", path=path) from None
         self._queue: queue.SimpleQueue[list[tuple[int, str]] | None] = queue.SimpleQueue()
+        self._header: tuple[int, str] | None = None
         self.ended = False
         threading.Thread(target=self._read, name="follow", daemon=True).start()
 
@@ -217,6 +233,24 @@ class Follower:
                 out.extend(item)
         return out
 
+    def batch(self) -> PointTable | None:
+        """The points of the complete lines read since the last call (None if there are none: the
+        header line, comments and blank lines are no points), parsed as the rows of the file
+        they are (an error names the row); sets :attr:`ended` at the input's end."""
+        from shared.points import parse_points
+        lines = self.take()
+        rows = [(n, line) for n, line in lines if line.strip() and not line.lstrip().startswith("#")]
+        if rows and self._header is None:
+            self._header, rows = rows[0], rows[1:]
+        if not rows:
+            return None
+        assert self._header is not None
+        first = next(n for n, line in lines if n > self._header[0])
+        body = [line for n, line in lines if n >= first]
+        # the header, then comment lines up to the batch's first line: the parser's rows are the file's lines
+        text = "\n".join([self._header[1], *["#"] * (first - 2), *body]) + "\n"
+        return parse_points(text, self.path)
+
 
 class _Online:
     """An :class:`~services.timescaler.online.OnlineProgram` fed by a :class:`Follower`: a thread
@@ -232,40 +266,26 @@ class _Online:
         self.program, self.follower = program, follower
         self.cycle = program.cycle
         self.lock = threading.Lock()
-        self._header: tuple[int, str] | None = None
         self.closed = False
         threading.Thread(target=self._follow, name="append", daemon=True).start()
 
     def _follow(self) -> None:
         while not self.closed:
             time.sleep(Follower.POLL)
-            lines = self.follower.take()
-            rows = [(n, line) for n, line in lines if line.strip() and not line.lstrip().startswith("#")]
-            if rows and self._header is None:
-                self._header, rows = rows[0], rows[1:]
-            if rows:
-                self._append(lines)
+            try:
+                points = self.follower.batch()
+                if points is not None:
+                    planned = self.program.plan_append(points)   # beside the stream
+                    with self.lock:
+                        effect = self.program.take_append(planned)
+                    _say(appended(effect))
+            except DeltaplanError as exc:
+                _say(not_appended(exc), file=sys.stderr)
             with self.lock:
                 if self.follower.ended:
                     self.closed = True
                     self.program.close()
-                    _say("follow: end of input: the program ends at its last point")
-
-    def _append(self, lines: list[tuple[int, str]]) -> None:
-        from shared.points import parse_points
-        assert self._header is not None
-        first = next(n for n, line in lines if n > self._header[0])
-        body = [line for n, line in lines if n >= first]
-        # the header, then comment lines up to the batch's first line: the parser's rows are the file's lines
-        text = "\n".join([self._header[1], *["#"] * (first - 2), *body]) + "\n"
-        try:
-            planned = self.program.plan_append(parse_points(text, self.follower.path))   # beside the stream
-            with self.lock:
-                effect = self.program.take_append(planned)
-        except DeltaplanError as exc:
-            _say(f"error: {exc}; the motion continues", file=sys.stderr)
-            return
-        _say(f"{effect.detail} (at sample {effect.sample}, t = {effect.t:.3f} s)")
+                    _say(END_OF_INPUT)
 
     def __iter__(self) -> _Online:
         return self
@@ -436,18 +456,18 @@ def _bus(args: argparse.Namespace) -> int:
     with bus.open_session(args.endpoint) as session, StreamClient(session, robot.name) as client:
         h = client.start(points, settings, window_s=args.windows, execute=args.execute, follow=bool(args.follow),
                          on_window=lambda w: last.set() if w.last else None)
-        print(f"run {h.run}: first window through the stages after {h.first_window_s * 1e3:.0f} ms", flush=True)
+        _say(f"run {h.run}: first window through the stages after {h.first_window_s * 1e3:.0f} ms")
         if not args.execute:
             if not last.wait(600.0):
                 raise InputError(f"run {h.run}: the last window did not come within 600 s")
-            print(f"planned: {h.windows} windows, {h.samples} samples through the timescaler and the kinematics; "
-                  f"nobody executes them (--execute streams them to the gateway's PLC)")
+            _say(f"planned: {h.windows} windows, {h.samples} samples through the timescaler and the kinematics; "
+                 f"nobody executes them (--execute streams them to the gateway's PLC)")
             return 0
         if args.follow:
             threading.Thread(target=_follow, args=(h, args.follow), daemon=True).start()
         out = h.wait(timeout=365 * 86400.0)
     if out.ok:
-        print(f"Done: {out.status.detail}")
+        _say(f"Done: {out.status.detail}")
         return 0
     code = h.error.code if h.error is not None else "failed"
     raise ExecutionError(f"run {out.run} {out.status.state}: {out.status.detail}", code=code,
@@ -455,30 +475,19 @@ def _bus(args: argparse.Namespace) -> int:
 
 
 def _follow(h, source: str) -> None:
-    """Append the points of each row of ``source`` (a file or ``-``) as it comes, then close."""
-    from shared.errors import DeltaplanError
-    from shared.points import parse_points
-
-    stream = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115 - read to its end
+    """Append the points of each batch of lines of ``source`` (a tailed file or ``-``) to the
+    stream ``h`` as they come, then close it at the input's end (``end`` or EOF on stdin)."""
     try:
-        header = ""
-        for line in stream:
-            if not line.strip() or line.lstrip().startswith("#"):
-                continue
-            if line.strip() == "end":
-                break
-            if not header:
-                header = line if line.endswith("\n") else line + "\n"
-                continue
+        follower = Follower(source)
+        while not follower.ended:
+            time.sleep(Follower.POLL)
             try:
-                effect = h.append(parse_points(header + line))
-                print(f"appended: {effect.detail} (from sample {effect.sample})", flush=True)
+                points = follower.batch()
+                if points is not None:
+                    _say(appended(h.append(points)))
             except DeltaplanError as exc:
-                print(f"not appended: {exc}", file=sys.stderr, flush=True)
+                _say(not_appended(exc), file=sys.stderr)
         h.close()
-        print("closed: no more appends; the program's end ends the stream", flush=True)
+        _say(END_OF_INPUT)
     except DeltaplanError as exc:
-        print(f"follow: {exc}", file=sys.stderr, flush=True)
-    finally:
-        if stream is not sys.stdin:
-            stream.close()
+        _say(f"follow: {exc}", file=sys.stderr)

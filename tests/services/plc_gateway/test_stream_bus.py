@@ -245,18 +245,43 @@ def test_deltaplan_stream_bus_plans_through_the_stages_without_execute(ua, strea
 
 
 def test_deltaplan_stream_bus_follow_appends_rows_from_stdin_and_ends_done(ua, stream_stack, tmp_path):
-    """``--follow -``: the rows on stdin are appended to the running program (a bad one refused
-    by name, the motion going on); the end of stdin closes it and the run ends Done."""
+    """``--follow -``: each batch of rows on stdin is appended to the running program (a bad one
+    refused by name, the motion going on); the end of stdin closes it and the run ends Done."""
     _session, sim, _recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
-    rows = "name,x,y,z,rho,q4,q5\nB,0.05,0,-1.4,0,0,0\nFAR,3,0,-1.4,0,0,0\nC,0.05,0.05,-1.4,0,0,0\n"
     start = tmp_path / "start.csv"
     start.write_text("name,x,y,z,rho,q4,q5\nA,0,0,-1.4,0,0,0\nA2,0.02,0,-1.4,0,0,0\n")
-    done = _cli(str(start), "--execute", "--yes", "--follow", "-", "--v-max", "0.05", "--a-max", "0.2",
-                "--j-max", "0.4", stdin=rows)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.count("appended: append:") == 2 and "closed:" in done.stdout and "Done:" in done.stdout
-    assert "not appended: append 2 refused" in done.stderr and "out of the robot's reach" in done.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "deltaplan", "stream", str(start), "--execute", "--yes",
+                             "--follow", "-", "--v-max", "0.05", "--a-max", "0.2", "--j-max", "0.4", "--bus",
+                             "--endpoint", STREAM_PROCS["endpoint"]], cwd=str(REPO), env=child_env(),
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    try:
+        out: list[str] = []
+
+        def said(stream, prefix: str) -> str:      # the next line of ``stream`` starting so
+            while True:
+                line = stream.readline()
+                assert line, (out, prefix)
+                out.append(line)
+                if line.startswith(prefix):
+                    return line
+
+        for rows, stream, prefix in (("name,x,y,z,rho,q4,q5\nB,0.05,0,-1.4,0,0,0\n", proc.stdout, "append: "),
+                                     ("FAR,3,0,-1.4,0,0,0\n", proc.stderr, "error: "),
+                                     ("C,0.05,0.05,-1.4,0,0,0\n", proc.stdout, "append: ")):
+            proc.stdin.write(rows)
+            proc.stdin.flush()
+            line = said(stream, prefix)
+            if stream is proc.stderr:
+                assert "append 2 refused" in line and "out of the robot's reach" in line, line
+                assert line.rstrip().endswith("; the motion continues"), line
+        proc.stdin.close()
+        assert said(proc.stdout, "follow: end of input") and said(proc.stdout, "Done: ")
+        assert proc.wait(timeout=60) == 0, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
     q = executed(sim)
     assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [0.05, 0.05, -1.4], atol=1e-6)
     assert max(axis_excess(q, CYCLE).values()) <= 1.0
