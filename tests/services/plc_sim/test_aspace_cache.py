@@ -6,6 +6,7 @@ import asyncio
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -65,15 +66,30 @@ def test_no_cache_dir_builds_as_asyncua_does(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_miss_builds_the_cache_and_a_hit_gives_the_same_nodes(tmp_path):
-    how, fresh = _init(tmp_path)
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A cache built once for the module's tests (3-4 s a build): its folder and the server
+    that built it."""
+    cache_dir = tmp_path_factory.mktemp("aspace")
+    how, server = _init(cache_dir)
     assert how == "built"
-    folder = _folder(tmp_path)
+    return cache_dir, server
+
+
+def _copy(built, tmp_path: Path) -> Path:
+    """The module's built cache copied into a test's own folder (its cache dir)."""
+    shutil.copytree(_folder(built[0]), _folder(tmp_path))
+    return _folder(tmp_path)
+
+
+def test_a_miss_builds_the_cache_and_a_hit_gives_the_same_nodes(built):
+    cache_dir, fresh = built
+    folder = _folder(cache_dir)
     assert problem(folder) is None
     manifest = json.loads((folder / SHELF).read_text())
     assert manifest["key"] == folder.name and manifest["files"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name]    # no build folder left
-    how, cached = _init(tmp_path)
+    assert sorted(p.name for p in cache_dir.iterdir()) == [folder.name]    # no build folder left
+    how, cached = _init(cache_dir)
     assert how == "hit"
     assert len(cached.iserver.aspace._nodes) < 200        # loaded lazily, node by node
     ids = list(fresh.iserver.aspace._nodes.keys())
@@ -82,10 +98,7 @@ def test_a_miss_builds_the_cache_and_a_hit_gives_the_same_nodes(tmp_path):
         assert _node(cached, nodeid) == _node(fresh, nodeid), nodeid
 
 
-@pytest.mark.parametrize("damage", ["flip", "delete", "manifest"])
-def test_a_partial_or_corrupt_cache_is_rebuilt(tmp_path, damage):
-    assert _init(tmp_path)[0] == "built"
-    folder = _folder(tmp_path)
+def _damage(folder: Path, damage: str) -> None:
     dat = max((p for p in folder.iterdir() if p.name != SHELF), key=lambda p: p.stat().st_size)
     if damage == "flip":
         with open(dat, "r+b") as f:
@@ -97,32 +110,38 @@ def test_a_partial_or_corrupt_cache_is_rebuilt(tmp_path, damage):
         dat.unlink()
     else:
         (folder / SHELF).write_text("{not json")
-    assert problem(folder) is not None
-    how, server = _init(tmp_path)
-    assert how == "built"
+
+
+@pytest.mark.parametrize("damage", ["flip", "delete", "manifest"])
+def test_a_partial_or_corrupt_cache_is_found_out(built, tmp_path, damage):
+    folder = _copy(built, tmp_path)
     assert problem(folder) is None
-    assert _node(server, ua.NodeId(ua.ObjectIds.ObjectsFolder))[1]
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]    # nothing left aside
+    _damage(folder, damage)
+    assert problem(folder) is not None
 
 
-def test_another_version_s_cache_is_left_alone(tmp_path):
+def test_a_corrupt_cache_is_rebuilt_and_other_folders_are_left_or_swept(built, tmp_path):
+    """One rebuild (of a flipped byte) for three rules: the cache rebuilt whole, another
+    version's cache left alone, a stale build folder swept and a running build's kept."""
+    folder = _copy(built, tmp_path)
+    _damage(folder, "flip")
     other = tmp_path / "opcua-standard-nodes-asyncua-0.0.1-py3.0-v1"
     other.mkdir()
     (other / SHELF).write_text("{}")
-    assert _init(tmp_path)[0] == "built"
-    assert (other / SHELF).read_text() == "{}"
-
-
-def test_a_stale_build_folder_is_swept(tmp_path):
     stale = tmp_path / ".build-dead"
     stale.mkdir()
     (stale / "std.dat").write_bytes(b"x")
     old = stale.stat().st_mtime - aspace_cache.STALE_S - 1
     os.utime(stale, (old, old))
-    fresh = tmp_path / ".build-running"
-    fresh.mkdir()
-    assert _init(tmp_path)[0] == "built"
-    assert not stale.exists() and fresh.exists()
+    running = tmp_path / ".build-running"
+    running.mkdir()
+    how, server = _init(tmp_path)
+    assert how == "built"
+    assert problem(folder) is None
+    assert _node(server, ua.NodeId(ua.ObjectIds.ObjectsFolder))[1]
+    assert (other / SHELF).read_text() == "{}"
+    assert not stale.exists() and running.exists()
+    assert {p.name for p in tmp_path.iterdir() if p.name.startswith(".")} == {".build-running"}
 
 
 def test_an_unwritable_cache_dir_still_starts(tmp_path):
