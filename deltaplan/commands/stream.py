@@ -52,10 +52,11 @@ from deltaplan.commands.plan import add_plan_options, points_from_args, settings
 if TYPE_CHECKING:
     from shared.config import RobotConfig
     from shared.points import PointTable
+    from shared.stream_messages import Effect
 
     from services.plc_gateway.client import ClientConfig
     from services.plc_gateway.stream import Window
-    from services.timescaler.online import Effect, OnlineProgram
+    from services.timescaler.online import OnlineProgram
     from services.timescaler.windows import Window as PlannedWindow
     from services.timescaler.windows import WindowPlanner
 

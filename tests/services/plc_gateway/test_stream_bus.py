@@ -24,7 +24,7 @@ from shared.plc_interface import PlcState
 from shared.points import parse_points
 from shared.segmenting import build_segments
 from shared.stream_client import CommandRefused, StreamClient, StreamHandle
-from shared.stream_messages import JointWindow
+from shared.stream_messages import CommandKind, JointWindow
 from shared.trajectory_check import check
 
 from deltaplan.pipeline import plan_points
@@ -227,6 +227,32 @@ def test_stop_resume_and_append_over_the_bus_keep_every_limit(ua, stream_stack):
     still = np.all(np.abs(np.diff(q, axis=0)) < 1e-12, axis=1)
     assert still[int(stop.sample):int(resume.sample)].sum() > 100
 
+
+
+RETARGET = "name,x,y,z,rho,q4,q5\nR1,0.05,-0.05,-1.42,0,-49.8,0\nR2,-0.05,-0.06,-1.44,0,-49.8,0\n"
+
+
+def test_a_retarget_over_the_bus_keeps_the_committed_part_and_every_limit(ua, stream_stack):
+    """The pick-and-place retargeted while it moves: what was given out before the command runs
+    as planned (the batch plan's samples), then the robot comes to rest on the path and goes
+    through the new points, ending there; the executed setpoints keep every axis and TCP limit
+    (finite differences, here) across the change."""
+    session, sim, _recordings, _endpoint = stream_stack
+    ua.run(fresh(sim, servo_tau=0.0))
+    with StreamClient(session, NAME) as client:
+        h = client.start(POINTS, THESIS)
+        wait_until(lambda: h.progress is not None and h.progress.index > 1500, 15, what="motion")
+        effect = h.retarget(parse_points(RETARGET))
+        assert effect.sample > h.progress.index and effect.kind == CommandKind.RETARGET, effect
+        out = h.wait(timeout=60)
+    assert out.ok, out.status.detail
+    q = executed(sim)
+    k = int(effect.sample)
+    np.testing.assert_allclose(q[:k], BATCH.joint.q[:k], rtol=0, atol=1e-9)    # the committed part
+    assert not np.allclose(q[k:k + 2000], BATCH.joint.q[k:k + 2000], rtol=0, atol=1e-6)   # then changed
+    assert np.allclose(tcp_of(q[-1:], ROBOT)[0], [-0.05, -0.06, -1.44], atol=1e-6)        # at R2
+    assert max(axis_excess(q, CYCLE).values()) <= 1.0, axis_excess(q, CYCLE)
+    assert max(tcp_excess(q, CYCLE).values()) <= 1.0, tcp_excess(q, CYCLE)
 
 
 def _cli(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
