@@ -9,11 +9,11 @@ import pytest
 
 from shared.config import load_robot
 from shared.points import parse_points
+from shared.segmenting import build_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
 from bench.thesis import blank_speeds
-from services.segmenter.core import build_segments
 from services.timescaler import fastest, slsqp
 from tests.conftest import example
 
