@@ -27,6 +27,7 @@ law; a full reversal cannot be blended (error naming the point).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,7 @@ import numpy as np
 from shared import geometry as geo
 from shared import kinematics as kin
 from shared.config import RobotConfig
-from shared.errors import GeometryError, PointError, SegmentError
+from shared.errors import DeltaplanError, GeometryError, PointError, SegmentError
 from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_duration, check_points, leaves_speeds_blank, min_time
 from shared.points import MoveKind, Point, PointTable, check_robot_limits, in_base, orient
@@ -288,17 +289,13 @@ def _joint_move(a: Point, b: Point, j: int, robot: RobotConfig) -> JointMove:
     return JointMove(ik.q[0], ik.q[1], a.position, b.position)
 
 
-def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig,
-                   limits: PlanLimits = PLAN_LIMITS) -> SegmentPlan:
-    """Validate the points, check the limits of a run (:func:`check_limits` with ``limits``,
-    before any work) and build the segments (lines, arcs, blends, reorientations).
-
-    Speeds: a line ends at its point's ``v`` (blank: the line's v_max) when a blend follows,
-    else at rest; a blend keeps its entry speed at both ends and passes its middle at
-    ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
-    """
-    # a limit not given takes the points file's limits line, then the robot's; above the
-    # robot's is refused
+def _prepare(points: PointTable, settings: PlanSettings, robot: RobotConfig,
+             limits: PlanLimits) -> tuple[PlanSettings, RobotConfig, tuple[Point, ...]]:
+    """What every point needs before a segment is built (the whole program, up front): the
+    settings resolved (a limit not given takes the points file's limits line, then the robot's;
+    above the robot's is refused), the robot of the tool and the session's axes, the points in
+    the base frame with their tool-axis directions as q4 / q5, the robot's limits at every
+    point, the rules of :func:`validate` and the limits of a run (:func:`check_limits`)."""
     settings = settings.with_file_limits(points.limits).resolve(robot)
     robot = robot.with_tool(settings.tool)     # the points are the TCP of this tool (shared/tools.py)
     robot = settings.axes_of(robot)            # the session's axis limits (at most the robot's)
@@ -308,12 +305,116 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
     check_points(len(points), leaves_speeds_blank(points.points), limits)
     validate(points)
     check_limits(points, settings, limits)
-    pts = points.points
-    n = len(pts)
-    segs: list[Segment] = []
+    return settings, robot, points.points
 
-    def add(**kw) -> None:
-        segs.append(Segment(index=len(segs), **kw))
+
+def _keyframes(pts: tuple[Point, ...]) -> tuple[Keyframe, ...]:
+    return tuple(Keyframe(point=i, q4=w[0], q5=w[1]) for i, p in enumerate(pts) if (w := p.orientation) is not None)
+
+
+def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig,
+                   limits: PlanLimits = PLAN_LIMITS) -> SegmentPlan:
+    """Validate the points, check the limits of a run (:func:`check_limits` with ``limits``,
+    before any work) and build the segments (lines, arcs, blends, reorientations).
+
+    Speeds: a line ends at its point's ``v`` (blank: the line's v_max) when a blend follows,
+    else at rest; a blend keeps its entry speed at both ends and passes its middle at
+    ``v_blend`` (blank: the entry speed, no slow-down); arcs run from rest to rest.
+    """
+    settings, robot, pts = _prepare(points, settings, robot, limits)
+    return SegmentPlan(tuple(_segments(pts, settings, robot)), _keyframes(pts), settings,
+                       tuple(p.name for p in pts))
+
+
+class LazySegmentPlan:
+    """The segment plan of a program built as far as it is asked for (a streamed run: the
+    windowed planner asks only as far as its look-ahead; docs/planning.md, "Windows"): what
+    :func:`lazy_segments` checked up front, and the segments one by one.  ``settings``,
+    ``keyframes`` and ``point_names`` are the :class:`SegmentPlan`'s; ``count`` its number of
+    segments (:func:`segment_count`); ``blank_speeds`` whether the planner chooses the speeds
+    (``services.timescaler.planning.chooses_speeds`` of the plan, from the points:
+    :func:`shared.limits.leaves_speeds_blank`).  :meth:`segment` gives segment k, the same object
+    fields as ``build_segments(...).segments[k]``, building those before it not yet built and
+    forgetting all but the two before it (the memory is a few segments, not the program's);
+    :meth:`whole` the whole plan.  Not thread safe."""
+
+    def __init__(self, settings: PlanSettings, robot: RobotConfig, pts: tuple[Point, ...]) -> None:
+        self.settings = settings
+        self.keyframes = _keyframes(pts)
+        self.point_names = tuple(p.name for p in pts)
+        self.count = segment_count(pts)
+        self.blank_speeds = leaves_speeds_blank(pts)
+        self._robot, self._pts = robot, pts
+        self._source = _segments(pts, settings, robot)
+        self._held: dict[int, Segment] = {}
+        self._built = 0                     # segments built so far
+        self._failed: DeltaplanError | None = None
+
+    @property
+    def built(self) -> int:
+        """Segments built so far (what the look-ahead cost)."""
+        return self._built
+
+    def segment(self, k: int) -> Segment:
+        """Segment ``k`` (0 <= k < count; never more than two before the last asked: IndexError),
+        built now if it is not yet; SegmentError / PointError for the first one that cannot be
+        built (and again at every later call)."""
+        if not 0 <= k < self.count:
+            raise IndexError(f"segment {k} of {self.count}")
+        if k in self._held:
+            return self._held[k]
+        if k < self._built:
+            raise IndexError(f"segment {k} is forgotten (segments from {min(self._held, default=self._built)} "
+                             "are held)")
+        if self._failed is not None:
+            raise self._failed
+        try:
+            while self._built <= k:
+                seg = next(self._source)
+                self._held[seg.index] = seg
+                self._built += 1
+        except DeltaplanError as exc:
+            self._failed = exc
+            raise
+        for old in [i for i in self._held if i < k - 2]:
+            del self._held[old]
+        return self._held[k]
+
+    def whole(self) -> SegmentPlan:
+        """Every segment, built anew from the points (the plan :func:`build_segments` makes)."""
+        return SegmentPlan(tuple(_segments(self._pts, self.settings, self._robot)), self.keyframes, self.settings,
+                           self.point_names)
+
+
+def lazy_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig,
+                  limits: PlanLimits = PLAN_LIMITS) -> LazySegmentPlan:
+    """:func:`build_segments` with the segments built as they are asked for: every check of
+    the points up front (the settings and the robot's limits, the rules of :func:`validate`, the
+    limits of a run: before anything moves), the geometry and the speeds of each segment (a
+    blend's fit, a v above v_max, a ptp end out of reach) when the planner's look-ahead reaches
+    it (a stop point before it, at the latest)."""
+    return LazySegmentPlan(*_prepare(points, settings, robot, limits))
+
+
+def segment_count(pts: tuple[Point, ...]) -> int:
+    """How many segments :func:`build_segments` makes of the valid points ``pts``, without
+    building them: one a leg between two points, less one an arc (it takes two legs), and one
+    more a blend (a point with rho > 0; :func:`validate` keeps blends off the ends, the arcs'
+    middle points, reorientations and ptp moves)."""
+    return len(pts) - 1 - sum(1 for p in pts if p.arc) + sum(1 for p in pts if p.rho > 0)
+
+
+def _segments(pts: tuple[Point, ...], settings: PlanSettings, robot: RobotConfig) -> Iterator[Segment]:
+    """The segments of the valid points ``pts`` (:func:`_prepare`'s) in path order, each built
+    when it is asked for (SegmentError / PointError for the first one that cannot be)."""
+    n = len(pts)
+    count = 0
+
+    def make(**kw: Any) -> Segment:
+        nonlocal count
+        seg = Segment(index=count, **kw)
+        count += 1
+        return seg
 
     cur = pts[0].position
     v_in = 0.0
@@ -322,14 +423,14 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         a, b = pts[j - 1], pts[j]
         if b.move == MoveKind.PTP:
             vmax, amax, jmax = _limits(b, settings)
-            add(kind=SegmentKind.PTP, name=f"PTP {a.name}-{b.name}", geometry=_joint_move(a, b, j, robot),
+            yield make(kind=SegmentKind.PTP, name=f"PTP {a.name}-{b.name}", geometry=_joint_move(a, b, j, robot),
                 point=j, v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
             cur, v_in = b.position, 0.0
             j += 1
             continue
         if _same(a, b):
             vmax, amax, jmax = _limits(b, settings)
-            add(kind=SegmentKind.REORIENT, name=f"Reorientation at {b.name}", geometry=None, point=j,
+            yield make(kind=SegmentKind.REORIENT, name=f"Reorientation at {b.name}", geometry=None, point=j,
                 v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax,
                 position=tuple(float(x) for x in b.position), q_from=(a.q4, a.q5), q_to=(b.q4, b.q5))
             j += 1
@@ -340,19 +441,19 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
             vmax, amax, jmax = _limits(c, settings)
             name = f"Arc {a.name}-{b.name}-{c.name}"
             if (a.rho == 0 or j - 1 == 0) and c.rho == 0:     # from rest to rest
-                add(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1,
+                yield make(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1,
                     v_start=0.0, v_end=0.0, v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax)
                 cur, v_in = c.position, 0.0
                 j += 2
                 continue
-            v_end = _end_speed(c, vmax, name, len(segs)) if c.rho > 0 else 0.0
-            _check_start_speed(v_in, vmax, name, len(segs))
-            add(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1, v_start=v_in, v_end=v_end,
+            v_end = _end_speed(c, vmax, name, count) if c.rho > 0 else 0.0
+            _check_start_speed(v_in, vmax, name, count)
+            yield make(kind=SegmentKind.ARC, name=name, geometry=arc, point=j + 1, v_start=v_in, v_end=v_end,
                 v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=c.v is not None or c.rho == 0)
             if c.rho > 0:
                 nxt = _cut_piece(pts, j + 1)
                 g2 = _g2_blend(arc, nxt, c, j + 1)
-                add(**_blend_fields(c, j + 1, g2, v_end, vmax, amax, jmax, len(segs)))
+                yield make(**_blend_fields(c, j + 1, g2, v_end, vmax, amax, jmax, count))
                 cur, v_in = nxt.start, v_end
             else:
                 cur, v_in = c.position, 0.0
@@ -374,18 +475,18 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
         end = b.position - b.rho * n_in
         vmax, amax, jmax = _limits(b, settings)
         name = f"Line {a.name}-{b.name}"
-        v_end = _end_speed(b, vmax, name, len(segs)) if b.rho > 0 else 0.0
-        _check_start_speed(v_in, vmax, name, len(segs))
+        v_end = _end_speed(b, vmax, name, count) if b.rho > 0 else 0.0
+        _check_start_speed(v_in, vmax, name, count)
         try:
             line = geo.Line(cur, end)
         except GeometryError as exc:
             raise PointError(b.name, f"line {a.name}-{b.name}: {exc}", index=j) from None
-        add(kind=SegmentKind.LINE, name=name, geometry=line, point=j, v_start=v_in, v_end=v_end,
+        yield make(kind=SegmentKind.LINE, name=name, geometry=line, point=j, v_start=v_in, v_end=v_end,
             v_mid=0.0, v_max=vmax, a_max=amax, j_max=jmax, fixed_speed=b.v is not None or b.rho == 0)
         if b.rho > 0 and pts[j + 1].arc:                  # a line into an arc: the G2 blend
             nxt = _cut_piece(pts, j)
             blend_g2 = _g2_blend(line, nxt, b, j)
-            add(**_blend_fields(b, j, blend_g2, v_end, vmax, amax, jmax, len(segs)))
+            yield make(**_blend_fields(b, j, blend_g2, v_end, vmax, amax, jmax, count))
             cur, v_in = nxt.start, v_end
         elif b.rho > 0:
             c = pts[j + 1]
@@ -405,11 +506,8 @@ def build_segments(points: PointTable, settings: PlanSettings, robot: RobotConfi
                     blend = geo.PHBlend.at_corner(b.position, n_in, n_out, b.rho)
                 except GeometryError as exc:
                     raise PointError(b.name, f"blend: {exc}", field="rho", value=b.rho, index=j) from None
-            add(**_blend_fields(b, j, blend, v_end, vmax, amax, jmax, len(segs)))
+            yield make(**_blend_fields(b, j, blend, v_end, vmax, amax, jmax, count))
             cur, v_in = b.position + b.rho * n_out, v_end
         else:
             cur, v_in = b.position, 0.0
         j += 1
-    keyframes = tuple(Keyframe(point=i, q4=w[0], q5=w[1]) for i, p in enumerate(pts)
-                      if (w := p.orientation) is not None)
-    return SegmentPlan(tuple(segs), keyframes, settings, tuple(p.name for p in pts))

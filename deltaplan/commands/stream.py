@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     from shared.cli_options import robot_from_args
     from shared.limits import STREAM_LIMITS
     from shared.plc_interface import load_node_map
-    from shared.segmenting import build_segments
+    from shared.segmenting import lazy_segments
     from shared.trajectory_check import check
 
     from deltaplan.confirm import confirm_motion
@@ -144,10 +144,10 @@ def run(args: argparse.Namespace) -> int:
     if args.follow is not None:
         from services.timescaler.online import OnlineProgram
         follower = Follower(args.follow)
-        program = OnlineProgram(points, settings, robot, check, args.windows, segments=build_segments)
+        program = OnlineProgram(points, settings, robot, check, args.windows, segments=lazy_segments)
         planner: WindowPlanner | _Online = _Online(program, follower)
     else:
-        planner = WindowPlanner(build_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
+        planner = WindowPlanner(lazy_segments(points, settings, robot, STREAM_LIMITS), robot, check, args.windows)
     if args.execute:
         confirm_motion("--execute", f"stream will MOVE the robot at {args.plc} along {args.points}.", args.yes)
     import logging

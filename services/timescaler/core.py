@@ -24,6 +24,7 @@ from shared.config import RobotConfig
 from shared.errors import PointError, RunTooLargeError, SegmentError
 from shared.joint_move import JointMove
 from shared.limits import PLAN_LIMITS, PlanLimits, check_count, check_duration, min_time
+from shared.segmenting import LazySegmentPlan
 from shared.segments import PIECES, Segment, SegmentKind, SegmentPlan
 from shared.trajectory import SegmentInfo, TcpTrajectory
 from shared.worker import beside, settle
@@ -87,7 +88,7 @@ def time_segments(plan: SegmentPlan, robot: RobotConfig,
     return tuple(out)
 
 
-def time_segment(seg: Segment, plan: SegmentPlan, robot: RobotConfig, t_start: float,
+def time_segment(seg: Segment, plan: SegmentPlan | LazySegmentPlan, robot: RobotConfig, t_start: float,
                  laws: dict[int, Any] | None = None) -> TimedSegment:
     """Motion law of one segment of ``plan``, starting at ``t_start`` [s] (:func:`time_segments`
     for one; raises SegmentError naming it)."""
@@ -105,7 +106,7 @@ def time_segment(seg: Segment, plan: SegmentPlan, robot: RobotConfig, t_start: f
     return TimedSegment(seg, law, t_start, duration)
 
 
-def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
+def _speed_hint(seg: Segment, plan: SegmentPlan | LazySegmentPlan) -> str:
     """What to change when a line is too short for the speeds at its ends: the speed it can
     reach, at the point that asks for more."""
     if seg.kind != SegmentKind.LINE or seg.v_start == seg.v_end or seg.length <= 0.0:
@@ -113,12 +114,18 @@ def _speed_hint(seg: Segment, plan: SegmentPlan) -> str:
     lo, hi = sorted((seg.v_start, seg.v_end))
     reach = reachable_speed(lo, seg.length, seg.a_max, seg.j_max, hi)
     # speeding up: into the blend at its end point; slowing down: out of the blend at its start
-    at = seg if seg.v_end > seg.v_start else next(
-        (s for s in plan.segments if s.index == seg.index - 1), None)
+    at = seg if seg.v_end > seg.v_start else _before(seg, plan)
     names = plan.point_names
     where = f"point {names[at.point]}" if at is not None and 0 <= at.point < len(names) else "the point"
     return (f"; give {where} a v of at most {reach:.4g} m/s, or leave it blank (a blank speed is as "
             f"fast as the limits allow)")
+
+
+def _before(seg: Segment, plan: SegmentPlan | LazySegmentPlan) -> Segment | None:
+    """The segment before ``seg`` in ``plan`` (a lazy plan holds it), None for the first."""
+    if isinstance(plan, LazySegmentPlan):
+        return plan.segment(seg.index - 1) if seg.index > 0 else None
+    return next((s for s in plan.segments if s.index == seg.index - 1), None)
 
 
 def point_times(timed: tuple[TimedSegment, ...], plan: SegmentPlan) -> dict[int, float]:

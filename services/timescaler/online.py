@@ -45,6 +45,7 @@ from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, WindowError
 from shared.limits import PLAN_LIMITS, STREAM_LIMITS, PlanLimits
 from shared.points import Point, PointTable, in_base
+from shared.segmenting import LazySegmentPlan
 from shared.segments import SegmentPlan
 from shared.settings import PlanSettings
 from shared.stream_messages import CommandKind, Effect
@@ -53,8 +54,9 @@ from shared.trajectory import TcpTrajectory
 from services.timescaler.fastest import Check
 from services.timescaler.windows import Window, WindowPlanner
 
-#: builds a leg's segment plan: ``shared.segmenting.build_segments``
-Segmenter = Callable[[PointTable, PlanSettings, RobotConfig, PlanLimits], SegmentPlan]
+#: builds a leg's segment plan: ``shared.segmenting.lazy_segments`` (the segments built as the
+#: windows' look-ahead reaches them), or ``build_segments`` (all of them at once; the same windows)
+Segmenter = Callable[[PointTable, PlanSettings, RobotConfig, PlanLimits], SegmentPlan | LazySegmentPlan]
 
 __all__ = ["LENGTHEN", "RAMP_TRIES", "CommandKind", "Effect", "OnlineProgram", "PlannedAppend", "Segmenter",
            "ramp_length", "retime", "smoothstep"]
@@ -159,8 +161,8 @@ class _Leg:
     refuse a bad one at once), ``end`` the pose its path ends at (position (3,) [m], q45 (2,) [rad]),
     ``name`` its last point's name."""
 
-    def __init__(self, label: str, plan: SegmentPlan, table: PointTable, robot: RobotConfig, check: Check,
-                 seconds: float, cycle: float, whole: int) -> None:
+    def __init__(self, label: str, plan: SegmentPlan | LazySegmentPlan, table: PointTable, robot: RobotConfig,
+                 check: Check, seconds: float, cycle: float, whole: int) -> None:
         self.label, self.plan = label, plan
         self.base: int | None = None
         self.aligned, self.done = True, False
@@ -202,10 +204,11 @@ class OnlineProgram:
     and ``robot`` as for the batch plan (appended points are planned with the same settings and
     the points file's limits line, unless theirs has one), ``check(task, robot) -> (joint,
     report)`` the whole-plan check, ``window_s`` [s] the window length.  ``segments(points,
-    settings, robot, limits) -> SegmentPlan`` builds a leg's segments (the segmenter's
-    ``build_segments``, passed in by the caller as ``check`` is: a stage imports no other
-    stage, docs/architecture.md).  ``follow``: appends are
-    accepted until :meth:`close` (False: created closed, the program is ``points``).  ``whole``:
+    settings, robot, limits) -> SegmentPlan | LazySegmentPlan`` builds a leg's segments (the
+    segmenter's ``lazy_segments``, so that the first window waits for the segments of its
+    look-ahead only, not the program's; or ``build_segments``: the same windows), passed in by
+    the caller as ``check`` is: a stage imports no other stage, docs/architecture.md).
+    ``follow``: appends are accepted until :meth:`close` (False: created closed, the program is ``points``).  ``whole``:
     a leg of at most this many segments is planned whole (``WindowPlanner``'s).  Not thread
     safe: one caller asks for windows and gives the commands."""
 
@@ -654,7 +657,7 @@ class OnlineProgram:
         n = planned.count
         k = self._given
         return self._effect(CommandKind.APPEND, k, f"append: {n} point{'s' * (n != 1)} after point {prev.name} "
-                            f"(from rest there), {leg.planner.segments_timed or len(leg.plan.segments)} "
+                            f"(from rest there), {leg.planner.segments_timed or leg.planner.segment_count} "
                             f"segments; the program now ends at point {leg.name}")
 
     def retarget(self, points: PointTable) -> Effect:

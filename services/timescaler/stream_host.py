@@ -3,10 +3,11 @@ the gateway's ring.  Pure logic, no bus: :mod:`services.timescaler.stream_servic
 
 A :class:`StreamRequest` starts a run: its points become an
 :class:`~services.timescaler.online.OnlineProgram` (which segments them itself with
-``shared.segmenting.build_segments``, passed in, the segmenter stage's own function: where points appended
-to a running program join it is known only once the program is timed, so the program's segments
-and its timing live in one place, the timescaler).  Without commands its windows are the
-windowed planner's (:class:`~services.timescaler.windows.WindowPlanner`: the batch plan of the
+``shared.segmenting.lazy_segments``, passed in, the segmenter stage's own code, building the
+segments as the windows' look-ahead reaches them: where points appended to a running program
+join it is known only once the program is timed, so the program's segments and its timing live
+in one place, the timescaler).  Without commands its windows are the windowed planner's
+(:class:`~services.timescaler.windows.WindowPlanner`: the batch plan of the
 same points, bit for bit).
 
 :meth:`StreamHost.due` gives out a run's windows only while the ring needs them: while ``given -
@@ -37,7 +38,7 @@ from shared.errors import BusyError, DeltaplanError, InputError
 from shared.limits import STREAM_LIMITS, check_points, leaves_speeds_blank
 from shared.points import PointTable, check_values
 from shared.run_state import ErrorCode
-from shared.segmenting import build_segments
+from shared.segmenting import lazy_segments
 from shared.stream_messages import CommandKind, Effect, StreamAck, StreamCommand, StreamRequest, TaskWindow
 
 from services.timescaler.fastest import Check
@@ -103,7 +104,7 @@ class StreamHost:
                             limit=self.max_streams)
         check_points(len(msg.points), leaves_speeds_blank(msg.points), STREAM_LIMITS)
         program = OnlineProgram(msg.table(), msg.settings, self.robot, self.check, msg.window_s,
-                                segments=build_segments, follow=msg.follow)
+                                segments=lazy_segments, follow=msg.follow)
         self.runs[msg.run] = StreamRun(msg.run, program, msg.paced)
 
     def progress(self, run: str, index: int, capacity: int | None = None) -> None:

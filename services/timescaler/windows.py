@@ -50,6 +50,7 @@ from shared.errors import DeltaplanError, InputError, PointError, RunTooLargeErr
 from shared.joint_trajectory import JointTrajectory
 from shared.limits import PLAN_LIMITS
 from shared.report import Report
+from shared.segmenting import LazySegmentPlan
 from shared.segments import Segment, SegmentKind, SegmentPlan
 from shared.trajectory import Adjustment, LimitsMeaning, SegmentInfo, TcpTrajectory
 
@@ -114,9 +115,11 @@ class WindowPlanner:
     """Iterator of the :class:`Window` s of ``plan`` (see the module docstring): ``seconds`` [s]
     a window (rounded to whole cycles, at least one), ``check(task, robot) -> (joint, report)``
     the whole-plan check, ``lookahead`` the most segments timed past a window's end for a stop
-    point.  Constructing it plans nothing; each ``next`` plans as far as that window needs."""
+    point.  ``plan`` a :class:`SegmentPlan`, or a :class:`~shared.segmenting.LazySegmentPlan`
+    whose segments are built as the look-ahead reaches them (the same windows).  Constructing it
+    plans nothing; each ``next`` plans as far as that window needs."""
 
-    def __init__(self, plan: SegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
+    def __init__(self, plan: SegmentPlan | LazySegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
                  lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> None:
         if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
             raise InputError(f"window: the window length must be a positive number of seconds, got {seconds!r}")
@@ -130,7 +133,11 @@ class WindowPlanner:
         self._lookahead = lookahead
         settings = plan.settings
         #: planned whole by the batch loop at the first window (blank speeds, or few segments)
-        self.whole = (not settings.path_limits and chooses_speeds(plan)) or len(plan.segments) <= whole
+        if isinstance(plan, LazySegmentPlan):
+            self._count, blank = plan.count, plan.blank_speeds
+        else:
+            self._count, blank = len(plan.segments), chooses_speeds(plan)
+        self.whole = (not settings.path_limits and blank) or self._count <= whole
         self._limits = LimitsMeaning.PATH if settings.path_limits else LimitsMeaning.VECTOR
         self._strict = bool(settings.strict) if settings.path_limits else False
         self._keyframes = plan.keyframes
@@ -163,6 +170,11 @@ class WindowPlanner:
         """What the batch loop lowered (a plan planned whole, once its first window is out;
         otherwise none: a timed plan keeps every given value)."""
         return list(self._batch.task.adjustments) if self._batch is not None else []
+
+    @property
+    def segment_count(self) -> int:
+        """The plan's segments (a lazy plan's too, not built)."""
+        return self._count
 
     @property
     def held(self) -> int:
@@ -287,7 +299,8 @@ class WindowPlanner:
         """The whole plan by the batch loop (at the first window); the first stop point after
         sample k1 - 1."""
         if self._batch is None:
-            batch = plan_segments(self._plan, self._robot, self._check)
+            plan = self._plan.whole() if isinstance(self._plan, LazySegmentPlan) else self._plan
+            batch = plan_segments(plan, self._robot, self._check)
             self._batch = batch
             self.segments_timed = len(batch.plan.segments)
             segs = batch.plan.segments
@@ -315,7 +328,6 @@ class WindowPlanner:
         known up to it (None: the program's end reached first).  After, not at: a sample at a
         segment's end belongs to the next segment (the last one starting at or before it), which
         must then be timed too."""
-        segs = self._plan.segments
         past = 0
         while True:
             at = bisect.bisect_right(self._stops, t_last)
@@ -323,12 +335,12 @@ class WindowPlanner:
                 stop = self._stops[at]
                 if self._span_next + 1 >= len(self._keyframes) or (self._spans and self._spans[-1].t_end >= stop):
                     return stop
-            if self._next >= len(segs):
+            if self._next >= self._count:
                 return None
             if self._t >= t_last:
                 past += 1
                 if past > self._lookahead:
-                    seg = segs[self._next]
+                    seg = self._segment(self._next)
                     raise RunTooLargeError(
                         "lookahead_segments", f"segment {seg.name}: no stop point (the TCP at rest at a point that "
                         f"defines the wrist) within {self._lookahead} segments after t = {t_last:.3f} s: the "
@@ -340,10 +352,10 @@ class WindowPlanner:
         """Time the next segment: its law and start, the point times, the wrist spans now
         known, and whether the robot rests at its end (``core.time_segments``,
         ``core.point_times`` and ``core.wrist_spans`` one segment at a time, the same numbers)."""
-        plan, segs, k = self._plan, self._plan.segments, self._next
-        seg = segs[k]
-        nxt = segs[k + 1] if k + 1 < len(segs) else None
-        ts = core.time_segment(seg, plan, self._robot, self._t)
+        k = self._next
+        seg = self._segment(k)
+        nxt = self._segment(k + 1) if k + 1 < self._count else None
+        ts = core.time_segment(seg, self._plan, self._robot, self._t)
         self._t += ts.duration
         self._timed.append(ts)
         self._starts.append(ts.t_start)
@@ -362,6 +374,11 @@ class WindowPlanner:
             self._stops.append(ts.t_end)
         if nxt is None:
             self._k_last = max(0, math.ceil(self._t / self.cycle - 1e-9))
+
+    def _segment(self, k: int) -> Segment:
+        """Segment ``k`` of the plan (a lazy plan's built now if not yet)."""
+        plan = self._plan
+        return plan.segment(k) if isinstance(plan, LazySegmentPlan) else plan.segments[k]
 
     def _keyframe(self, point: int) -> bool:
         """Whether ``point`` defines the wrist; ``point`` never below the last one asked (the
@@ -442,7 +459,7 @@ class WindowPlanner:
         return task, s0
 
 
-def windows(plan: SegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
+def windows(plan: SegmentPlan | LazySegmentPlan, robot: RobotConfig, check: Check, seconds: float, *,
             lookahead: int = LOOKAHEAD_SEGMENTS, whole: int = PLAN_LIMITS.max_fastest_segments) -> Iterator[Window]:
     """The windows of ``plan`` (:class:`WindowPlanner`)."""
     return WindowPlanner(plan, robot, check, seconds, lookahead=lookahead, whole=whole)
