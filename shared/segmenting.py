@@ -58,6 +58,9 @@ def validate(points: PointTable) -> None:
     if n < 2:
         raise PointError(pts[0].name if pts else "?", "a path needs at least two points", index=0)
     first, last = pts[0], pts[-1]
+    # same[i]: points i and i + 1 at the same position (_same, for every pair at once)
+    pos = np.array([(p.x, p.y, p.z) for p in pts], dtype=float)
+    same = (np.linalg.norm(np.diff(pos, axis=0), axis=1) < SAME_POINT).tolist()
     for p, where in ((first, "first"), (last, "last")):
         if p.rho > 0:
             raise PointError(p.name, f"no blend at the {where} point: there is no line to blend with",
@@ -71,14 +74,14 @@ def validate(points: PointTable) -> None:
     for i in range(1, n - 1):
         if pts[i].arc:
             a, b, c = pts[i - 1], pts[i], pts[i + 1]
-            if _same(a, b) or _same(b, c):
+            if same[i - 1] or same[i]:
                 raise PointError(b.name, f"the points of arc {a.name}-{b.name}-{c.name} must be distinct",
                                  field="arc", index=i)
     for i in range(1, n):
         a, b = pts[i - 1], pts[i]
         if a.arc and b.arc:
             raise PointError(b.name, f"two arc points in a row ({a.name}, {b.name})", field="arc", index=i)
-        if _same(a, b):
+        if same[i - 1]:
             if a.arc or b.arc:
                 raise PointError(b.name, "an arc point cannot be a reorientation (same position as "
                                  f"{a.name})", field="arc", index=i)
@@ -355,6 +358,11 @@ class LazySegmentPlan:
         """Segments built so far (what the look-ahead cost)."""
         return self._built
 
+    @property
+    def held(self) -> int:
+        """Segments held now (at most three: the one asked last and the two before it)."""
+        return len(self._held)
+
     def segment(self, k: int) -> Segment:
         """Segment ``k`` (0 <= k < count; never more than two before the last asked: IndexError),
         built now if it is not yet; SegmentError / PointError for the first one that cannot be
@@ -393,7 +401,30 @@ def lazy_segments(points: PointTable, settings: PlanSettings, robot: RobotConfig
     limits of a run: before anything moves), the geometry and the speeds of each segment (a
     blend's fit, a v above v_max, a ptp end out of reach) when the planner's look-ahead reaches
     it (a stop point before it, at the latest)."""
-    return LazySegmentPlan(*_prepare(points, settings, robot, limits))
+    settings, robot, pts = _prepare(points, settings, robot, limits)
+    check_reach(pts, robot)
+    return LazySegmentPlan(settings, robot, pts)
+
+
+def check_reach(pts: tuple[Point, ...], robot: RobotConfig) -> None:
+    """PointError naming the first point the path stops at (rho = 0; not an arc's middle point)
+    with its wrist given whose pose is out of the robot's reach or singular: the trajectory is at
+    that pose there, so its check would refuse it; one IK of all of them at once, before
+    anything moves (``robot`` the tool's and the session's, :func:`_prepare`'s; ``pts`` in the
+    base frame)."""
+    at = [i for i, p in enumerate(pts) if p.rho == 0 and not p.arc and p.orientation is not None]
+    if not at:
+        return
+    pos = np.array([pts[i].position for i in at])
+    q45 = np.array([pts[i].orientation for i in at], dtype=float)
+    ik = kin.inverse(pos, q45, robot, strict=False)
+    bad = np.flatnonzero(~np.asarray(ik.ok))
+    if bad.size:
+        k = int(bad[0])
+        p = pts[at[k]]
+        what = "out of the robot's reach" if ik.unreachable[k] else "singular"
+        raise PointError(p.name, f"the pose at this point (the path stops here, the wrist as given) is {what}",
+                         field="x", value=p.x, index=at[k])
 
 
 def segment_count(pts: tuple[Point, ...]) -> int:
