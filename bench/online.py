@@ -1,4 +1,7 @@
 """Online changes (services.timescaler.online; docs/planning.md, "Online changes"): the time
+from the points to the first window (the program made and its first window planned and
+checked: the first motion's share of the planner) for 10 s, 10 min and 1 h, its segments built
+all at once (``build_segments``) or as the look-ahead reaches them (``lazy_segments``); the time
 from each command (stop, resume, append, retarget) to its Effect, on the 10 s pick-and-place
 (planned whole) and the 1 h loop of the small cuboid (timed in windows), each command given at
 several points of the program; with what it did: the samples from the first one not yet given
@@ -14,11 +17,11 @@ from pathlib import Path
 
 from shared.config import RobotConfig, load_robot
 from shared.points import PointTable, parse_points, read_points
-from shared.segmenting import build_segments
+from shared.segmenting import build_segments, lazy_segments
 from shared.settings import PlanSettings
 from shared.trajectory_check import check
 
-from services.timescaler.online import OnlineProgram
+from services.timescaler.online import OnlineProgram, Segmenter
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 #: points appended, and a retarget's, near both programs' ends (within reach, the wrist given)
@@ -61,7 +64,7 @@ def measure(points: PointTable, robot: RobotConfig, repeat: int) -> dict[str, li
     more, other = parse_points(APPEND), parse_points(RETARGET)
     for _ in range(repeat):
         for at in AT:
-            prog = OnlineProgram(points, settings, robot, check, 0.25, segments=build_segments)
+            prog = OnlineProgram(points, settings, robot, check, 0.25, segments=lazy_segments)
             _take(prog, at)
             k = prog.given()
             t0 = time.perf_counter()
@@ -84,6 +87,31 @@ def measure(points: PointTable, robot: RobotConfig, repeat: int) -> dict[str, li
     return out
 
 
+def first_window(points: PointTable, robot: RobotConfig, segments: Segmenter, repeat: int = 3) -> float:
+    """Seconds from the points to the online program's first window, the best of ``repeat``."""
+    settings = PlanSettings().with_file_limits(points.limits)
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        prog = OnlineProgram(points, settings, robot, check, 0.25, segments=segments)
+        prog.next_window()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def first_windows(robot: RobotConfig) -> list[str]:
+    """The table of :func:`first_window` for 10 s, 10 min and 1 h, both segmenters."""
+    pick = read_points(EXAMPLES / "pick_and_place.csv")
+    first_window(pick, robot, lazy_segments, 1)                     # warm-up
+    lines = ["| program | points | first window, every segment built first (build_segments) | first window, "
+             "the segments of its look-ahead (lazy_segments) |", "|---|---:|---:|---:|"]
+    for name, points in (("pick-and-place 10.3 s", pick), ("cuboid loop 10 min", loop_points(600.0)),
+                         ("cuboid loop 1 h", loop_points(3600.0))):
+        whole, lazy = first_window(points, robot, build_segments), first_window(points, robot, lazy_segments)
+        lines.append(f"| {name} | {len(points.points)} | {whole * 1e3:.1f} ms | {lazy * 1e3:.1f} ms |")
+    return lines
+
+
 def table(rows: list[tuple[str, dict[str, list[tuple[float, int, float]]]]]) -> list[str]:
     lines = ["| program | command | to its Effect: median / worst | samples to the first changed one: median / "
              "worst | stop: stream time to rest, median / worst |", "|---|---|---:|---:|---:|"]
@@ -101,8 +129,12 @@ def table(rows: list[tuple[str, dict[str, list[tuple[float, int, float]]]]]) -> 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.online", description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=2, help="times each command is given at each point (default 2)")
+    ap.add_argument("--first-only", action="store_true", help="the first windows only, not the commands")
     args = ap.parse_args(argv)
     robot = load_robot()
+    print("\n".join(first_windows(robot)) + "\n")
+    if args.first_only:
+        return 0
     pick = read_points(EXAMPLES / "pick_and_place.csv")
     measure(pick, robot, 1)                          # warm-up: imports, caches
     rows = [("pick-and-place 10.3 s (planned whole)", measure(pick, robot, args.repeat))]
