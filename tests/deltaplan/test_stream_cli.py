@@ -114,15 +114,15 @@ def test_a_point_out_of_reach_is_one_line_naming_it_before_any_motion(plc, tmp_p
     before = snapshot(plc)
     for extra in ((), ("--execute", "--yes")):
         proc = stream(plc, far, *extra)
-        assert proc.returncode == 3, proc.stdout + proc.stderr
+        # the path stops at FAR with its wrist given: its pose is checked up front (lazy_segments),
+        # before the PLC is asked for anything
+        assert proc.returncode == 2, proc.stdout + proc.stderr
         err = proc.stderr.strip()
-        assert "\n" not in err and err.startswith("error: window 2 (t = 0.500-0.747 s): the pose is out of the "
-                                                  "robot's reach at ")
-        assert " in Line A-FAR at t = " in err
+        assert err == ("error: point FAR, field x: the pose at this point (the path stops here, the wrist as "
+                       "given) is out of the robot's reach")
         after = snapshot(plc)
         assert after["trace"] == before["trace"] and after["actual"] == before["actual"]   # nothing moved
-    assert err.endswith("; nothing was started")
-    assert after["state"] == PlcState.Idle                  # the filling stream aborted
+    assert after["state"] == PlcState.Idle
 
 
 def test_exit_codes(plc, tmp_path):
@@ -273,8 +273,8 @@ def test_follow_appends_points_while_it_moves_and_refuses_a_bad_line(plc, tmp_pa
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert reach.startswith("error: append 2 (its own times): window ") and "out of the robot's reach" in reach
-    assert reach.endswith("; the motion continues") and " in Line F-G at t = " in reach
+    assert reach == ("error: append 2: point G, field x: the pose at this point (the path stops here, the wrist "
+                     "as given) is out of the robot's reach; the motion continues")
     assert nan == f"error: {more}, row 5, column 'x': 'nan' is not a finite number; the motion continues"
     assert len([x for x in err.lines if x]) == 2, err.lines
     assert out.lines[-1].startswith("Done: ")
