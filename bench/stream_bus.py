@@ -1,7 +1,7 @@
 """Benchmark: streaming through the stack (docs/streaming.md): time from the request to first
 motion, retarget latency, and the memory of every process for programs of 10 s, 10 min, 1 h.
 
-Run ``python -m bench.stream_bus [--time-scale S] [--skip-hour]``.  The stack: a Zenoh router,
+Run ``python -m bench.stream_bus [--time-scale S] [--skip-hour] [--first-only]``.  The stack: a Zenoh router,
 the timescaler, the kinematics stage, the recorder and the gateway as processes on free loopback
 ports; the simulated PLC in this process (its model's StreamWrite timed here: when each sample
 index was written to its ring), ideal axes, a ring of 30 000 samples.
@@ -19,6 +19,9 @@ index was written to its ring), ideal axes, a ring of 30 000 samples.
   The simulated PLC keeps every executed sample in its trace (a simulator's record, not
   deltaplan's): this process's RSS holds it.  The PLC's watchdog is 0.5 s of wall time here
   (the default 60 ms tripped once under a load average of 6 on two cores).
+
+``--first-only``: the first motion alone, of the 10 s, 10 min and 1 h programs at 1x, three
+times each in one stack (each run aborted once the robot moves; ``first_motions()``).
 
 ``run()`` returns the figures.
 """
@@ -223,6 +226,40 @@ def retarget_latency(sim: Sim, client: StreamClient, points: PointTable, count: 
     return out
 
 
+def first_motions(repeat: int = 3) -> list[tuple[str, float, float]]:
+    """(program, seconds to the first window, to the first motion) of the 10 s pick-and-place
+    (0.25 s windows) and the 10 min and 1 h loops (1 s windows) at 1x, ``repeat`` times in
+    turn in one stack, each run aborted once the robot moves."""
+    from shared.messages import Abort
+    out = []
+    with tempfile.TemporaryDirectory() as tmp_dir:
+        tmp = Path(tmp_dir)
+        pick = read_points(ROOT / "examples" / "pick_and_place.csv")
+        programs = [("10 s pick-and-place", pick, THESIS, 0.25)]
+        for name, laps in (("10 min cuboid loop", 27), ("1 h cuboid loop", 159)):
+            pts = read_points(loop_points(laps, tmp / f"loop{laps}.csv"))
+            programs.append((name, pts, PlanSettings().with_file_limits(pts.limits), 1.0))
+        sim = Sim(1.0)
+        stack = Stack(tmp, sim, lead_s=3.0)
+        try:
+            with bus.open_session(stack.endpoint) as session, StreamClient(session, NAME) as client:
+                first_motion(client, WARM, THESIS, 1.0, 60)                  # a warm-up
+                for _ in range(repeat):
+                    for name, pts, settings, window_s in programs:
+                        sim.fresh()
+                        h = client.start(pts, settings, window_s=window_s)
+                        deadline = time.monotonic() + 30
+                        while h.first_motion_s != h.first_motion_s and time.monotonic() < deadline:
+                            time.sleep(0.005)                               # NaN until the first Progress
+                        out.append((name, h.first_window_s, h.first_motion_s))
+                        bus.publish(session, Abort(run=h.run, robot=NAME, source="bench", reason="bench"))
+                        time.sleep(2.0)
+        finally:
+            stack.close()
+            sim.close()
+    return out
+
+
 def run(time_scale: float = 20.0, hour: bool = True) -> dict[str, Any]:
     figures: dict[str, Any] = {"time_scale": time_scale, "programs": []}
     with tempfile.TemporaryDirectory() as tmp_dir:
@@ -279,7 +316,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-scale", type=float, default=20.0,
                     help="the simulated PLC's clock for the 10 min and 1 h programs (default %(default)s)")
     ap.add_argument("--skip-hour", action="store_true", help="without the 1 h program")
+    ap.add_argument("--first-only", action="store_true", help="the first motion alone, three times each (1x)")
     a = ap.parse_args(argv)
+    if a.first_only:
+        rows = first_motions()
+        print("request to first window / first motion through the stack (1x; each run aborted once it moves):")
+        for name in dict.fromkeys(r[0] for r in rows):
+            got = [r for r in rows if r[0] == name]
+            print(f"  {name:22} " + ", ".join(f"{w * 1e3:.0f} / {m * 1e3:.0f} ms" for _, w, m in got))
+        return 0
     f = run(a.time_scale, hour=not a.skip_hour)
     print("streaming through the stack (router, timescaler, kinematics, recorder, gateway as processes; the "
           "simulated PLC in the bench process)")

@@ -421,10 +421,26 @@ def check_reach(pts: tuple[Point, ...], robot: RobotConfig) -> None:
     bad = np.flatnonzero(~np.asarray(ik.ok))
     if bad.size:
         k = int(bad[0])
-        p = pts[at[k]]
+        i = at[k]
+        p = pts[i]
         what = "out of the robot's reach" if ik.unreachable[k] else "singular"
-        raise PointError(p.name, f"the pose at this point (the path stops here, the wrist as given) is {what}",
-                         field="x", value=p.x, index=at[k])
+        raise PointError(p.name, f"the pose at the end of {_move_to(pts, i)} (the path stops here, the wrist as "
+                         f"given) is {what}", field="x", value=p.x, index=i)
+
+
+def _move_to(pts: tuple[Point, ...], i: int) -> str:
+    """The move that ends at point ``i`` as a segment names it (lowercase), for messages."""
+    p = pts[i]
+    if i == 0:
+        return f"nothing: the start point {p.name}"
+    a = pts[i - 1]
+    if i >= 2 and a.arc:
+        return f"arc {pts[i - 2].name}-{a.name}-{p.name}"
+    if p.move == MoveKind.PTP:
+        return f"ptp move {a.name}-{p.name}"
+    if _same(a, p):
+        return f"the reorientation at {p.name}"
+    return f"line {a.name}-{p.name}"
 
 
 def segment_count(pts: tuple[Point, ...]) -> int:

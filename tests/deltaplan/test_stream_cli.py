@@ -118,8 +118,8 @@ def test_a_point_out_of_reach_is_one_line_naming_it_before_any_motion(plc, tmp_p
         # before the PLC is asked for anything
         assert proc.returncode == 2, proc.stdout + proc.stderr
         err = proc.stderr.strip()
-        assert err == ("error: point FAR, field x: the pose at this point (the path stops here, the wrist as "
-                       "given) is out of the robot's reach")
+        assert err == ("error: point FAR, field x: the pose at the end of line A-FAR (the path stops here, the "
+                       "wrist as given) is out of the robot's reach")
         after = snapshot(plc)
         assert after["trace"] == before["trace"] and after["actual"] == before["actual"]   # nothing moved
     assert after["state"] == PlcState.Idle
@@ -273,8 +273,8 @@ def test_follow_appends_points_while_it_moves_and_refuses_a_bad_line(plc, tmp_pa
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert reach == ("error: append 2: point G, field x: the pose at this point (the path stops here, the wrist "
-                     "as given) is out of the robot's reach; the motion continues")
+    assert reach == ("error: append 2: point G, field x: the pose at the end of line F-G (the path stops here, "
+                     "the wrist as given) is out of the robot's reach; the motion continues")
     assert nan == f"error: {more}, row 5, column 'x': 'nan' is not a finite number; the motion continues"
     assert len([x for x in err.lines if x]) == 2, err.lines
     assert out.lines[-1].startswith("Done: ")

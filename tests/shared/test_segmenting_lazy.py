@@ -102,7 +102,9 @@ def test_a_stop_out_of_reach_up_front():
     points = parse_points(text)
     with pytest.raises(PointError) as exc:
         lazy_segments(points, _settings(points), ROBOT)
-    assert exc.value.point == "Q" and "out of the robot's reach" in str(exc.value)
+    assert exc.value.point == "Q" and exc.value.index == 31
+    assert "the pose at the end of line P30-Q (the path stops here" in str(exc.value)
+    assert "out of the robot's reach" in str(exc.value)
     plan = build_segments(points, _settings(points), ROBOT)
     assert len(plan.segments) == 31 + 29
 
