@@ -336,8 +336,8 @@ class LazySegmentPlan:
     ``keyframes`` and ``point_names`` are the :class:`SegmentPlan`'s; ``count`` its number of
     segments (:func:`segment_count`); ``blank_speeds`` whether the planner chooses the speeds
     (``services.timescaler.planning.chooses_speeds`` of the plan, from the points:
-    :func:`shared.limits.leaves_speeds_blank`).  :meth:`segment` gives segment k, the same object
-    fields as ``build_segments(...).segments[k]``, building those before it not yet built and
+    :func:`shared.limits.leaves_speeds_blank`).  :meth:`segment` gives segment k, equal to
+    ``build_segments(...).segments[k]``, building those before it not yet built and
     forgetting all but the two before it (the memory is a few segments, not the program's);
     :meth:`whole` the whole plan.  Not thread safe."""
 
@@ -378,7 +378,9 @@ class LazySegmentPlan:
             raise self._failed
         try:
             while self._built <= k:
-                seg = next(self._source)
+                seg = next(self._source, None)
+                if seg is None:             # segment_count and the segments disagree: a bug
+                    raise RuntimeError(f"the points made {self._built} segments, not {self.count}")
                 self._held[seg.index] = seg
                 self._built += 1
         except DeltaplanError as exc:

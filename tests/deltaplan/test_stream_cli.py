@@ -122,7 +122,7 @@ def test_a_point_out_of_reach_is_one_line_naming_it_before_any_motion(plc, tmp_p
                        "wrist as given) is out of the robot's reach")
         after = snapshot(plc)
         assert after["trace"] == before["trace"] and after["actual"] == before["actual"]   # nothing moved
-    assert after["state"] == PlcState.Idle
+        assert after["state"] == before["state"]            # nor was the PLC asked for anything
 
 
 def test_exit_codes(plc, tmp_path):
