@@ -13,6 +13,7 @@ or as its next window).
 """
 from __future__ import annotations
 
+import asyncio
 from collections import OrderedDict, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -42,12 +43,14 @@ class StreamProblem(DeltaplanError):
 @dataclass
 class Incoming:
     """One run's windows in arrival order, and what ends its stream early (a stage's Error, a
-    problem of the gateway's own)."""
+    problem of the gateway's own).  ``arrived`` is set at each window and failure (the
+    feeder's ``wake``: it writes a window as it comes, not at its next step)."""
 
     windows: deque[JointWindow] = field(default_factory=deque)
     failure: DeltaplanError | None = None
     executing: bool = False
     received: int = 0
+    arrived: asyncio.Event = field(default_factory=asyncio.Event)
 
 
 class BusStreams:
@@ -80,6 +83,7 @@ class BusStreams:
         entry.received += 1
         if entry.failure is not None:
             return
+        entry.arrived.set()
         if len(entry.windows) >= self.max_windows:
             entry.windows.clear()
             entry.failure = StreamProblem(f"run {run}: more than {self.max_windows} windows queued at the "
@@ -92,11 +96,18 @@ class BusStreams:
         entry = self._entry(run)
         if entry.failure is None:
             entry.failure = RemoteError(err)
+            entry.arrived.set()
 
     def problem(self, run: str, text: str) -> None:
         entry = self._entry(run)
         if entry.failure is None:
             entry.failure = StreamProblem(f"run {run}: {text}", run=run)
+            entry.arrived.set()
+
+    def wake(self, run: str) -> asyncio.Event:
+        """The event set when a window or a failure of ``run`` arrives (``stream_to_plc``'s
+        ``wake``)."""
+        return self._entry(run).arrived
 
     def drop(self, run: str) -> None:
         self._runs.pop(run, None)

@@ -677,7 +677,8 @@ class Gateway:
         beating = asyncio.create_task(self._keep_beating(plc))
         try:
             rep = await stream_to_plc(plc, self.streams.source(run), self.robot, cycle, options=options,
-                                      beat=lambda: self._heartbeat(plc), on_status=on_status)
+                                      beat=lambda: self._heartbeat(plc), on_status=on_status,
+                                      wake=self.streams.wake(run))
         except StreamRefused as exc:
             await self._finish(run, None, None, RunState.FAILED, exc, no_trace=NO_STREAM_TRACE)
             return

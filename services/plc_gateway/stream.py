@@ -21,6 +21,7 @@ import asyncio
 import time
 from collections.abc import Awaitable, Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -191,11 +192,15 @@ StatusCallback = Callable[[StreamStatus], object]
 async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: RobotConfig,
                         cycle: float, *, options: StreamOptions | None = None,
                         beat: Callable[[], Awaitable[object]] | None = None,
-                        on_status: StatusCallback | None = None) -> StreamReport:
+                        on_status: StatusCallback | None = None,
+                        wake: asyncio.Event | None = None) -> StreamReport:
     """Stream the windows of ``source`` to ``plc`` and supervise the motion to its end.
 
     ``beat``: writes a new Heartbeat (default: a counter of this call's own).  ``on_status``:
-    called with every status read while the robot moves (progress).  Returns the
+    called with every status read while the robot moves (progress).  ``wake``: set when the
+    source has a new window (e.g. by the bus adapter on the loop); the feeder then writes it at
+    once, between its period's steps, with the room of the last status read (the read index only
+    grows, so that room is never too much), instead of at its next step.  Returns the
     :class:`StreamReport` when the PLC is no longer moving (Done, or Stopped / Fault with the
     reason in ``report.final``); raises :class:`StreamRefused` for a window the gate refuses
     or one that does not follow the last (after the controlled stop), ``PlcError`` for a PLC
@@ -275,6 +280,10 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
             report.windows += 1
             report.samples = written
 
+    async def feed_behind(read: int) -> None:
+        """Feed the room left with the PLC at stream sample ``read``."""
+        await feed(limits.capacity - (written - read))
+
     await plc.begin_stream(cycle)
     start_at = limits.low_water + 2 + opt.lead        # samples in the ring before Start
     while not exhausted and written < start_at:
@@ -283,7 +292,7 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
         if written == before and not exhausted:
             if pending is not None:
                 break                            # the ring is full (a lead beyond its capacity)
-            await asyncio.sleep(opt.period)      # the source has nothing ready yet
+            await _pause(opt.period, wake)       # the source has nothing ready yet
     if not exhausted and written <= limits.low_water + 1:
         await plc.abort()
         raise StreamRefused(ErrorCode.PLC_STATE, f"the PLC's ring of {limits.capacity} samples cannot "
@@ -311,12 +320,38 @@ async def stream_to_plc(plc: PlcClient, source: Iterable[Window | None], robot: 
             elif now - last_move > opt.stall_timeout:
                 raise TransportError(f"PLC {plc.endpoint} stalled: stream sample {st.read_index} for "
                                      f"{opt.stall_timeout:g} s while {st.state.name}")
-            if st.state == PlcState.Running and st.stream_state == StreamState.Streaming:
-                await feed(limits.capacity - (written - st.read_index))
-            await asyncio.sleep(max(opt.period - (time.monotonic() - now), 0.0))
+            await _step(now + opt.period, wake, partial(feed_behind, st.read_index),
+                        st.state == PlcState.Running and st.stream_state == StreamState.Streaming)
     finally:
         report.seconds = time.monotonic() - t_begin
     return report
+
+
+async def _pause(seconds: float, wake: asyncio.Event | None) -> bool:
+    """Sleep ``seconds`` or until ``wake`` is set (then cleared, before the caller looks at the
+    source: a window arriving meanwhile sets it again); whether it was woken."""
+    if wake is None or seconds <= 0:
+        await asyncio.sleep(max(seconds, 0.0))
+        return False
+    if not wake.is_set():
+        try:
+            await asyncio.wait_for(wake.wait(), seconds)
+        except TimeoutError:
+            return False
+    wake.clear()
+    return True
+
+
+async def _step(until: float, wake: asyncio.Event | None, feed: Callable[[], Awaitable[None]],
+                feeding: bool) -> None:
+    """The rest of the feeder's step after its status read, until ``until`` [monotonic s]:
+    when ``feeding`` (the PLC runs a stream), ``feed`` now and each time ``wake`` is set (the
+    windows as they come, with the room of that status read); else only the wait."""
+    if feeding:
+        await feed()
+    while await _pause(until - time.monotonic(), wake):
+        if feeding:
+            await feed()
 
 
 async def _halt(plc: PlcClient, moving: bool, heartbeat: Callable[[], Awaitable[None]],

@@ -14,8 +14,9 @@ read < lead + window`` samples, ``given`` the end of the windows given out and `
 sample the PLC executes (the gateway's Progress ``index``; 0 before it moves); ``lead`` at most
 the ring's capacity less two windows (``Progress.ring``).  So the timescaler holds the program's
 look-ahead, the gateway at most ``lead`` plus a window, for a program of any length.  After an
-accepted command the next window goes out at once, whatever the pacing: the first changed
-setpoints reach the ring as soon as they are planned.  A request with ``paced`` False is given
+accepted command the windows up to the one holding its Effect's sample (the first it changes)
+go out at once, whatever the pacing (within the ring's capacity less two windows): the first
+changed setpoints reach the ring as soon as they are planned.  A request with ``paced`` False is given
 out as fast as it is planned (a stream that is planned, not executed).
 
 **Rest windows.**  While the program has nothing to give and has not ended (stopped and at
@@ -57,8 +58,8 @@ class StreamRun:
     """One streamed run: its program, the samples given out, the PLC's read index (-1: no
     progress yet) and ring capacity (None: not told), the last command ``seq`` taken, the last
     window given out, whether the
-    next goes out whatever the pacing (``eager``: after a command), and when it last moved
-    [monotonic s]."""
+    windows go out whatever the pacing until the one holding sample ``eager`` (after a command:
+    its Effect's sample, the first it changes; -1: none), and when it last moved [monotonic s]."""
 
     run: str
     program: OnlineProgram
@@ -69,7 +70,7 @@ class StreamRun:
     seq: int = 0
     done: bool = False
     index: int = 0
-    eager: bool = False
+    eager: int = -1
     last: TaskWindow | None = None
     touched: float = field(default_factory=time.monotonic)
 
@@ -128,9 +129,10 @@ class StreamHost:
         sr = self.runs.get(run)
         if sr is None or sr.done:
             return None
-        if sr.paced and not sr.eager and sr.given - max(sr.read, 0) >= self.lead(sr) + sr.size:
+        ahead = sr.given - max(sr.read, 0)
+        if sr.paced and ahead >= self.lead(sr) + sr.size and not (
+                sr.given <= sr.eager and (sr.capacity is None or ahead + 2 * sr.size <= sr.capacity)):
             return None
-        sr.eager = False
         try:
             w = sr.program.next_window()
         except DeltaplanError:
@@ -210,7 +212,7 @@ class StreamHost:
                                 "end ends the stream")
         except DeltaplanError as exc:
             return _refused(msg, exc.code, f"{msg.kind} {msg.seq} refused: {exc}")
-        sr.eager = True
+        sr.eager = max(effect.sample, sr.given)
         return StreamAck(seq=msg.seq, kind=msg.kind, accepted=True, sample=effect.sample, t=effect.t,
                          detail=effect.detail)
 
