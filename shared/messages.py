@@ -121,12 +121,16 @@ class Progress(Message):
 @message("Trace", 1, kind="trace")
 class Trace(Message):
     """Recorded actual motion of a run: time [s], axis positions [rad], axis velocities
-    [rad/s], TCP position [m]; ``N`` samples."""
+    [rad/s], TCP position [m]; ``N`` samples.  ``offset``: the cycle of its first record in
+    the run's trace: a run streamed from the bus has its trace in parts read as it runs, each
+    following the last (``offset`` = the records before it); 0 for a whole trace, the first
+    part, and messages from before the field (added within major 1 with its default)."""
 
     t: Annotated[np.ndarray, Array("<f8", ("N",))]
     positions: Annotated[np.ndarray, Array("<f8", ("N", 5))]
     velocities: Annotated[np.ndarray, Array("<f8", ("N", 5))]
     tcp: Annotated[np.ndarray, Array("<f8", ("N", 3), nonfinite=TCP_NAN)]
+    offset: int = 0
 
 
 @message("Deviation", 1)

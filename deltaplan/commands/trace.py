@@ -15,6 +15,7 @@ Where the trace comes from:
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -78,23 +79,37 @@ def recording_files(root: str | Path, run: str) -> list[Path]:
 
 
 def trace_from_recordings(root: str | Path, run: str) -> tuple[Trace, Deviation | None, list[Path]]:
-    """The last Trace (and Deviation) recorded for ``run``.  InputError when there is none."""
+    """The last Trace (and Deviation) recorded for ``run``; a run streamed from the bus has
+    its trace in parts (``Trace.offset``), joined here: a part that follows the trace so far
+    (its offset the records before it) extends it, any other Trace starts a new one.
+    InputError when there is none."""
     files = recording_files(root, run)
     if not files:
         raise InputError(f"no recording of run {run} in {str(root)!r} (see deltaplan runs "
                          f"--recordings {root})", path=str(root))
-    trace: Trace | None = None
+    parts: list[Trace] = []
     dev: Deviation | None = None
     for f in files:
         for msg in read_recording(f).decoded("trace"):
             if isinstance(msg, Trace):
-                trace, dev = msg, None
+                if not (parts and msg.offset > 0 and msg.offset == sum(len(p.t) for p in parts)):
+                    parts, dev = [], None
+                parts.append(msg)
             elif isinstance(msg, Deviation):
                 dev = msg
+    trace = parts[0] if len(parts) == 1 else join_parts(parts) if parts else None
     if trace is None:
         raise InputError(f"the recording of run {run} holds no trace (was the run executed to "
                          f"the end? {', '.join(str(f) for f in files)})", path=str(files[0]))
     return trace, dev, files
+
+
+def join_parts(parts: list[Trace]) -> Trace:
+    """Consecutive parts of one run's trace as one Trace (the first's envelope)."""
+    return replace(parts[0], t=np.concatenate([p.t for p in parts]),
+                   positions=np.concatenate([p.positions for p in parts]),
+                   velocities=np.concatenate([p.velocities for p in parts]),
+                   tcp=np.concatenate([p.tcp for p in parts]), offset=0)
 
 
 def trace_from_bus(endpoint: str | None, robot: str, run: str,

@@ -838,6 +838,24 @@ class PlcClient:
             return None
         return MachineLimits(tuple(map(float, lo)), tuple(map(float, hi)), tuple(map(float, vmax)))
 
+    async def read_trace_from(self, offset: int, most: int) -> tuple[np.ndarray, np.ndarray]:
+        """Trace records ``offset ..`` of the last run, at most ``most`` (fewer when fewer are
+        recorded yet): positions and velocities, each (M, 5) machine units.  A run's trace read
+        in parts while it runs (a streamed run's)."""
+
+        async def read() -> tuple[np.ndarray, np.ndarray]:
+            (count,) = await self._read(["TraceCount"])
+            end = min(int(count), offset + max(most, 0))
+            ps, vs = [np.empty((0, AXIS_COUNT))], [np.empty((0, AXIS_COUNT))]
+            for at in range(offset, end, self._chunk):
+                p, v = await self._call("ReadTrace", ua.Variant(at, ua.VariantType.UInt32),
+                                        ua.Variant(min(self._chunk, end - at), ua.VariantType.UInt32))
+                ps.append(unflatten(p))
+                vs.append(unflatten(v))
+            return np.concatenate(ps), np.concatenate(vs)
+
+        return await self._with_retry("ReadTrace", read)
+
     async def read_trace(self) -> tuple[np.ndarray, np.ndarray]:
         """The trace of the last run: actual positions and velocities per cycle, each (M, 5)
         with M = TraceCount (cycle k at k * cycle after Start; k = sample k while running)."""

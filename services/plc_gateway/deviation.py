@@ -19,6 +19,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.kinematics import forward
 from shared.machine import from_machine
+from shared.messages import Trace
 from shared.plural import plural
 
 
@@ -96,3 +97,25 @@ def deviation(planned_q: np.ndarray, planned_tcp: np.ndarray, actual_q: np.ndarr
     return DeviationResult(max=float(e[k]), rms=float(np.sqrt(np.mean(e[ok] ** 2))),
                            axis_max=axis_max, axis_rms=axis_rms, samples=int(ok.sum()),
                            max_index=k, max_t=k * float(cycle))
+
+
+@dataclass
+class TraceParts:
+    """A streamed run's trace as it is read in parts while the run goes (the gateway holds one
+    part at a time, not the run): ``records`` read so far, ``parts`` published."""
+
+    run: str
+    cycle: float
+    records: int = 0
+    parts: int = 0
+
+    def part(self, positions_m: np.ndarray, velocities_m: np.ndarray, robot: RobotConfig) -> Trace:
+        """The next part: trace records ``records ..`` (machine units, (M, 5) each) as the
+        :class:`~shared.messages.Trace` of cycles ``records .. records + M - 1`` (its ``t`` and
+        ``offset`` counted from the run's Start, as the whole trace's would be)."""
+        motion = actual_motion(positions_m, velocities_m, robot, self.cycle)
+        k, m = self.records, len(motion.t)
+        trace = Trace(t=np.arange(k, k + m, dtype=float) * float(self.cycle), positions=motion.q,
+                      velocities=motion.dq, tcp=motion.tcp, offset=k)
+        self.records, self.parts = k + m, self.parts + 1
+        return trace

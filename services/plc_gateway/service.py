@@ -69,7 +69,7 @@ from shared.stream_messages import JointWindow
 from services.plc_gateway.bus_stream import BusStreams
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
 from services.plc_gateway.client import ClientConfig, PlcClient, StreamStatus, UploadReport
-from services.plc_gateway.deviation import actual_motion, deviation, tcp_of
+from services.plc_gateway.deviation import TraceParts, actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
 from services.plc_gateway.publisher import RunPublisher
@@ -87,8 +87,12 @@ log = logging.getLogger("plc_gateway")
 
 NAME = "plc_gateway"
 INPUT_KINDS = ("joint", "report", "upload", "execute", "abort", "joint_window", "error")
-#: why a streamed run has no trace (its program is not held: bounded memory)
+#: why a streamed run has no deviation (its program is not held: bounded memory)
 NO_STREAM_TRACE = "a run streamed from the bus is not held whole, so it is not traced"
+#: a run streamed from the bus has its trace read in parts while it runs: a part every this
+#: many seconds [s], of at most TRACE_PART records (the gateway holds one part at a time)
+TRACE_PERIOD = 0.5
+TRACE_PART = 20_000
 #: the most an alive query waits for its read of the PLC's state [s] (``Gateway.plc_link``)
 LINK_READ_S = 0.5
 _TYPES: dict[str, type[Message]] = {"joint": JointTrajectory, "report": Report, "upload": Upload,
@@ -160,6 +164,10 @@ class PlcConnectionLost(DeltaplanError):
     def __init__(self, code: str, message: str) -> None:
         super().__init__(message)
         self.code = code
+
+
+class _Traced(Exception):
+    """Internal: the trace went out in parts as the run went (a streamed run's); the note."""
 
 
 class _NoTrace(Exception):
@@ -659,9 +667,13 @@ class Gateway:
                                                  f"{ring.capacity} samples", 0.0)
         progress_period = 1.0 / self.options.progress_rate
         clock = {"progress": 0.0, "status": 0.0}
+        tracing = TraceParts(run, cycle)
+        reader: list[asyncio.Task] = []
 
         def on_status(st: StreamStatus) -> None:
             now = time.monotonic()
+            if not reader:                       # moving: the PLC's trace is this run's now
+                reader.append(asyncio.create_task(self._trace_parts(plc, tracing, forever=True)))
             if now >= clock["progress"] or st.state not in MOVING:
                 clock["progress"] = max(clock["progress"] + progress_period, now)
                 self._progress(run, st.read_index, cycle, st.actual_positions,
@@ -680,31 +692,67 @@ class Gateway:
                                       beat=lambda: self._heartbeat(plc), on_status=on_status,
                                       wake=self.streams.wake(run))
         except StreamRefused as exc:
-            await self._finish(run, None, None, RunState.FAILED, exc, no_trace=NO_STREAM_TRACE)
+            await self._finish(run, None, None, RunState.FAILED, exc, traced=await self._trace_rest(
+                plc, tracing, reader))
             return
         finally:
             beating.cancel()
+            for task in reader:
+                task.cancel()
             self.streams.drop(run)
-        await self._finish_stream(run, rep)
+        await self._finish_stream(run, rep, await self._trace_rest(plc, tracing, reader))
 
-    async def _finish_stream(self, run: str, rep: StreamReport) -> None:
-        """The final Status of a streamed run from how its stream ended."""
+    async def _trace_parts(self, plc: PlcClient, tracing: TraceParts, forever: bool = False) -> None:
+        """Publish the trace records of a streamed run recorded since the last part, as Trace
+        parts of at most :data:`TRACE_PART` records (``offset`` the records before); with
+        ``forever``, again every :data:`TRACE_PERIOD` s until cancelled."""
+        while True:
+            while True:
+                p, v = await plc.read_trace_from(tracing.records, TRACE_PART)
+                if not len(p):
+                    break
+                self.out.put(tracing.part(p, v, self.robot), tracing.run, "trace")
+                if len(p) < TRACE_PART:
+                    break
+            if not forever:
+                return
+            await asyncio.sleep(TRACE_PERIOD)
+
+    async def _trace_rest(self, plc: PlcClient, tracing: TraceParts, reader: list[asyncio.Task]) -> str:
+        """The rest of a streamed run's trace once it ended (the periodic reader stopped first);
+        the final Status's note."""
+        for task in reader:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+        if not reader:
+            return "no trace: the robot never moved"
+        try:
+            await self._trace_parts(plc, tracing)
+        except Exception as exc:  # noqa: BLE001 - the outcome matters more than the trace
+            log.warning("run %s: trace not read to its end: %s", tracing.run, exc)
+            return f"trace not read to its end ({tracing.records} records in {tracing.parts} parts): {exc}"
+        return (f"trace: {tracing.records} records in {tracing.parts} parts, read as the run went "
+                f"(no deviation: {NO_STREAM_TRACE.split(', so')[0]})")
+
+    async def _finish_stream(self, run: str, rep: StreamReport, traced: str) -> None:
+        """The final Status of a streamed run from how its stream ended; ``traced`` the note on
+        its trace."""
         fin = rep.final
         assert fin is not None      # set when the PLC stopped moving
         how = (f"{rep.samples} samples in {rep.windows} windows, first motion after "
                f"{rep.first_motion_s * 1000:.0f} ms, the ring at least {rep.min_ahead} samples ahead")
         if fin.state == PlcState.Done:
             await self._finish(run, None, None, RunState.DONE, f"streamed in {rep.seconds:.2f} s ({how})",
-                               no_trace=NO_STREAM_TRACE)
+                               traced=traced)
         elif fin.state == PlcState.Fault:
             await self._finish(run, None, None, RunState.FAILED,
                                PlcFault(f"PLC fault during run {run} at sample {fin.read_index}: "
                                         f"{fin.fault_text or 'Fault (no fault text)'} ({how})"),
-                               no_trace=NO_STREAM_TRACE)
+                               traced=traced)
         else:
             await self._finish(run, None, None, RunState.ABORTED,
                                f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
-                               f"{fin.stream_state.name}), not on a deltaplan command", no_trace=NO_STREAM_TRACE)
+                               f"{fin.stream_state.name}), not on a deltaplan command", traced=traced)
 
     def _unload(self, run: str) -> None:
         if self.loaded is not None and self.loaded.run == run:
@@ -753,12 +801,16 @@ class Gateway:
         self.out.put(msg, run, "progress")
 
     async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: RunState,
-                      outcome: str | BaseException, *, read_trace: bool = True, no_trace: str = "") -> None:
+                      outcome: str | BaseException, *, read_trace: bool = True, no_trace: str = "",
+                      traced: str = "") -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
         a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's;
-        ``no_trace``: why no trace is read (a streamed run's)."""
+        ``no_trace``: why no trace is read; ``traced``: how it was read already (a streamed
+        run's, in parts: :meth:`_trace_parts`)."""
         note = ""
         try:
+            if traced:
+                raise _Traced(traced)
             if no_trace:
                 raise _NoTrace(no_trace)
             if not read_trace:
@@ -786,6 +838,8 @@ class Gateway:
                     if len(motion.t) else "")
         except asyncio.CancelledError:
             raise
+        except _Traced as exc:
+            note = f"; {exc}"
         except _NoTrace as exc:
             note = f"; no trace: {exc}"
         except Exception as exc:  # noqa: BLE001 - the outcome matters more than the trace

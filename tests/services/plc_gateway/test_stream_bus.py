@@ -18,6 +18,8 @@ import pytest
 
 from shared import bus, keys
 from shared.client import RemoteError
+from shared.csvio import read_table
+from shared.errors import InputError
 from shared.machine import from_machine
 from shared.messages import Execute
 from shared.plc_interface import PlcState
@@ -27,6 +29,7 @@ from shared.stream_client import CommandRefused, StreamClient, StreamHandle
 from shared.stream_messages import JointWindow
 from shared.trajectory_check import check
 
+from deltaplan.cli import main
 from deltaplan.pipeline import plan_points
 from services.plc_gateway.deviation import tcp_of
 from services.timescaler.windows import WindowPlanner
@@ -71,8 +74,8 @@ def axis_excess(q: np.ndarray, cycle: float) -> dict[str, float]:
     return out
 
 
-def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, stream_stack):
-    session, sim, _recordings, _endpoint = stream_stack
+def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, stream_stack, tmp_path):
+    session, sim, recordings, _endpoint = stream_stack
     ua.run(fresh(sim, servo_tau=0.0))
     batch = BATCH
     got: list[JointWindow] = []
@@ -91,6 +94,23 @@ def test_windows_through_the_stack_are_the_batch_plan_and_the_plc_runs_them(ua, 
     assert sim.state == PlcState.Done and sim.model.trace_count == n
     np.testing.assert_allclose(executed(sim), batch.joint.q, rtol=0, atol=1e-12)
     assert out.first_motion_s < out.first_window_s + 2.0
+    # its trace, read in parts as it ran (several at 4x: a part every 0.5 s), is the run's
+    # trace in its recording: `deltaplan trace RUN` writes the PLC's executed setpoints
+    detail = out.status.detail
+    assert f"trace: {n} records in " in detail and "read as the run went" in detail, detail
+    assert int(detail.split(f"trace: {n} records in ")[1].split()[0]) > 1, detail
+    csv = tmp_path / "trace.csv"
+
+    def traced() -> bool:
+        try:
+            return main(["trace", h.run, "-o", str(csv), "--recordings", str(recordings)]) == 0 and \
+                len(read_table(csv).rows) == n
+        except InputError:
+            return False
+    wait_until(traced, 10, what="the whole trace in the recording")
+    cells = np.array(read_table(csv).rows, dtype=float)
+    np.testing.assert_array_equal(cells[:, 0], np.arange(n) * CYCLE)
+    np.testing.assert_array_equal(cells[:, 1:6], executed(sim))
 
 
 def test_a_paused_timescaler_ends_in_the_plcs_controlled_stop_reported_by_name(ua, stream_stack):
