@@ -10,8 +10,9 @@ produces them, :func:`windows_of` cuts a whole planned trajectory into windows.
 (:func:`window_problem`: the batch gate on the window with the previous window's last three
 samples in front, so the steps across the boundary are checked too) before its StreamWrite;
 Start once the ring holds the low-water mark plus a lead (or the whole stream); then, every
-``period``, a Heartbeat, one status read and as many windows as the ring has room for, until
-EndStream and Done.  A window the gate refuses is never written: before Start the PLC is
+``period``, a Heartbeat, one status read and as many windows as the ring has room for (and,
+given a ``wake`` event, each window as it arrives between those steps), until EndStream and
+Done.  A window the gate refuses is never written: before Start the PLC is
 aborted (nothing moved); while moving the gateway calls Stop, which on a stream is the PLC's
 feed hold along the buffered path, and raises :class:`StreamRefused` once the robot is at rest.
 """
