@@ -2,7 +2,9 @@
 a streamed run executes exactly the batch setpoints while the ring never held the program; a
 paused source ends in the feed hold, reported as an underrun; a bad window never reaches the
 PLC and stops the robot along the path; a PLC without streaming is told apart."""
+import asyncio
 import time
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
@@ -17,6 +19,7 @@ from deltaplan.pipeline import plan
 from services.plc_gateway.client import ClientConfig, PlcClient, PlcError
 from services.plc_gateway.stream import (
     SourceRefused,
+    StreamOptions,
     StreamRefused,
     Window,
     slice_joint,
@@ -163,3 +166,60 @@ def test_a_source_refusal_while_moving_stops_the_robot_along_the_path(ua, sim, p
     assert len(executed) > 1                             # it moved: Stop was the feed hold, not Abort
     assert_within_limits(executed, ROBOT)
     assert_smooth_hold(executed, pick.m[:3000], m.p.stream_stop_time, ROBOT)
+
+
+def test_with_a_wake_each_window_is_written_as_it_comes_not_at_the_next_status_read(ua, pick):
+    """The bus adapter's ``wake``: a feeder that reads the status every 3 s (``period``) is
+    still fed by the windows as they arrive after Start, one every 20 ms: the run ends Done
+    with the batch setpoints.  Without the wake they would wait for the next status read and
+    the ring (the first 750 samples at 4x: 0.19 s) would run dry: an underrun."""
+    t0 = time.monotonic()
+    sim = PlcSimServer(sim_config(servo_tau=0.0, watchdog_timeout=None, stream_capacity=30_000),
+                       clock=lambda: t0 + (time.monotonic() - t0) * SCALE)
+    windows = list(windows_of(pick, 250))
+    queue: deque = deque(windows[:3])
+    wake = asyncio.Event()
+    done = {"reads": 0}
+
+    def source():
+        while True:
+            if queue:
+                w = queue.popleft()
+                yield w
+                if w is windows[-1]:
+                    return
+            else:
+                yield None
+
+    async def produce():
+        for w in windows[3:]:
+            await asyncio.sleep(0.02)
+            queue.append(w)
+            wake.set()
+
+    async def go():
+        await sim.start()
+        try:
+            async with PlcClient(ClientConfig(sim.endpoint)) as plc:
+                status = plc.stream_status
+
+                async def counted():
+                    done["reads"] += 1
+                    return await status()
+                plc.stream_status = counted  # type: ignore[method-assign]
+                producer: list = []
+
+                def moving(_st):
+                    if not producer:
+                        producer.append(asyncio.create_task(produce()))
+                report = await stream_to_plc(plc, source(), ROBOT, ROBOT.cycle, wake=wake, on_status=moving,
+                                             options=StreamOptions(period=3.0, lead=0))
+                trace, _ = await plc.read_trace()
+                return report, trace
+        finally:
+            await sim.stop()
+
+    report, trace = ua.run(go(), timeout=30)
+    assert report.final.state == PlcState.Done, report.final
+    assert report.windows == len(windows) and done["reads"] <= 3
+    np.testing.assert_array_equal(trace, pick.m)
