@@ -198,3 +198,26 @@ def test_stop_and_resume_keep_the_stream_continuous_and_at_rest_between():
     fd_v = np.diff(pos, axis=0) / dt
     assert np.abs(fd_v - 0.5 * (vel[1:] + vel[:-1])).max() < 1e-4
     assert np.abs(np.diff(pos, n=2, axis=0) / dt**2).max() <= THESIS.a_max * (1 + 1e-6) + 1e-6
+
+
+def test_after_a_retarget_the_windows_up_to_its_first_changed_sample_go_out_at_once():
+    """A retarget near the program's end whose plan rests sooner than a stop ramp: its first
+    changed sample is the program's end (10302), three windows beyond the next one; those
+    go out at once, whatever the pacing (a lead of 0.25 s), then the pacing holds again."""
+    host = _host(lead_s=0.25)
+    host.start(StreamRequest.of(POINTS, THESIS, run="f", robot=ROBOT.name))
+    sr = host.runs["f"]
+    while sr.given < 9250:
+        host.progress("f", max(sr.given - 250, 0))
+        assert host.due("f") is not None
+    host.progress("f", sr.given - 250)
+    assert host.due("f") is not None and host.due("f") is None      # paced: the ring is full
+    assert sr.given == 9500
+    ack = host.command(_cmd(CommandKind.RETARGET, 1, "name,x,y,z,rho,q4,q5\nR,0.06,0,-1.40,0,-49.8,0\n"))
+    assert ack.accepted and "the planned motion to its stop point" in ack.detail, ack.detail
+    assert ack.sample >= sr.given + 2 * sr.size                      # beyond the next window
+    out = []
+    while (w := host.due("f")) is not None:                          # no progress meanwhile
+        out.append(w)
+    assert [w.offset for w in out] == [9500, 9750, 10000, 10250]
+    assert out[-1].offset <= ack.sample < out[-1].offset + out[-1].task.samples
