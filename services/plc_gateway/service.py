@@ -88,7 +88,7 @@ log = logging.getLogger("plc_gateway")
 NAME = "plc_gateway"
 INPUT_KINDS = ("joint", "report", "upload", "execute", "abort", "joint_window", "error")
 #: why a streamed run has no deviation (its program is not held: bounded memory)
-NO_STREAM_TRACE = "a run streamed from the bus is not held whole, so it is not traced"
+NO_STREAM_DEVIATION = "a run streamed from the bus is not held whole"
 #: a run streamed from the bus has its trace read in parts while it runs: a part every this
 #: many seconds [s], of at most TRACE_PART records (the gateway holds one part at a time)
 TRACE_PERIOD = 0.5
@@ -732,7 +732,7 @@ class Gateway:
             log.warning("run %s: trace not read to its end: %s", tracing.run, exc)
             return f"trace not read to its end ({tracing.records} records in {tracing.parts} parts): {exc}"
         return (f"trace: {tracing.records} records in {tracing.parts} parts, read as the run went "
-                f"(no deviation: {NO_STREAM_TRACE.split(', so')[0]})")
+                f"(no deviation: {NO_STREAM_DEVIATION})")
 
     async def _finish_stream(self, run: str, rep: StreamReport, traced: str) -> None:
         """The final Status of a streamed run from how its stream ended; ``traced`` the note on
@@ -884,7 +884,8 @@ class Gateway:
             await plc.abort()
             st = await plc.status()
             await self._finish(run, None, None, RunState.ABORTED, f"{reason}: stopped at stream sample "
-                                                                  f"{st.current_index}", no_trace=NO_STREAM_TRACE)
+                                                                  f"{st.current_index}",
+                               traced="trace: the parts read while it ran (not its records after the last part)")
             return
         if prev_kind == "execute":
             await plc.abort()
