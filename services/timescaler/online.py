@@ -662,7 +662,11 @@ class OnlineProgram:
 
     def retarget(self, points: PointTable) -> Effect:
         """Replace everything not yet given: a stop on the path, then from that rest pose through
-        ``points``."""
+        ``points``.  Refused once a closed program's end was given out: its last window ends the
+        stream, so nothing is left to replace."""
+        if self.finished():
+            raise InputError(f"retarget: the program's end was given out (sample {self._given - 1}): the "
+                             f"stream ends there, nothing is left to replace")
         leg = self._legs[0]
         k = self._given
         ramp: _Ramp | None = None

@@ -250,6 +250,21 @@ def test_a_following_program_waits_at_its_end_and_finishes_when_closed():
         prog.append(parse_points(MORE))
 
 
+def test_a_retarget_after_a_closed_programs_end_was_given_is_refused():
+    """The end of a closed program given out ends the stream (its last window): nothing is left
+    to replace, so a retarget then is refused by name instead of planning a leg nobody takes;
+    before the end is given it is accepted."""
+    prog = _program(follow=False)
+    ws = _drain(prog, [])
+    assert ws[-1].last and prog.finished()
+    with pytest.raises(InputError, match="retarget: the program's end was given out"):
+        prog.retarget(parse_points(MORE))
+    assert prog.finished() and prog.next_window() is None
+    early = _program(follow=False)
+    _take(early, [], 2)
+    assert early.retarget(parse_points(MORE)).kind == CommandKind.RETARGET
+
+
 # --------------------------------------------------------------------------- stop and resume
 @pytest.mark.parametrize(("text", "whole"), MODES)
 @pytest.mark.parametrize("at", [1, 3, 5, 9, 12])
