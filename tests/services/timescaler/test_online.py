@@ -26,18 +26,12 @@ from shared.trajectory_check import check
 from services.timescaler import core
 from services.timescaler.online import CommandKind, OnlineProgram, retime, smoothstep
 from services.timescaler.windows import WindowPlanner
+from tests.services.timescaler.test_windows import LAP
 
 ROBOT = load_robot()
 HEAD = "# limits: v_max=0.5 a_max=5 j_max=50\nname,x,y,z,rho,arc,q4,q5,v,v_blend\n"
-#: a pick and place there and back, every speed given (4.016 s)
-GIVEN = HEAD + """A,0.04,-0.05,-1.46,0,0,-20,0,,
-B,0.04,-0.05,-1.35,0.03,0,,,0.15,0.1
-C,-0.1,0.1,-1.35,0.03,0,,,0.15,0.1
-D,-0.15,0.15,-1.46,0,0,30,5,,
-C2,-0.1,0.1,-1.35,0.03,0,,,0.15,0.1
-B2,0.04,-0.05,-1.35,0.03,0,,,0.15,0.1
-A,0.04,-0.05,-1.46,0,0,-20,0,,
-"""
+#: a pick and place there and back, every speed given (4.016 s; test_windows.LAP)
+GIVEN = LAP
 #: the same path with the blends' speeds blank: chosen over the whole plan
 BLANK = HEAD + """A,0.04,-0.05,-1.46,0,0,-20,0,,
 B,0.04,-0.05,-1.35,0.03,0,,,,
