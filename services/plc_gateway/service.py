@@ -68,7 +68,7 @@ from shared.stream_messages import JointWindow
 
 from services.plc_gateway.bus_stream import BusStreams
 from services.plc_gateway.cache import RunCache, RunEntry, plan_problem
-from services.plc_gateway.client import ClientConfig, PlcClient, StreamStatus, UploadReport
+from services.plc_gateway.client import ClientConfig, PlcClient, StreamLimits, StreamStatus, UploadReport
 from services.plc_gateway.deviation import TraceParts, actual_motion, deviation, tcp_of
 from services.plc_gateway.executed import Done, ExecutedRuns, ExecutedStoreError
 from services.plc_gateway.gate import START_TOLERANCE, GateScratch, start_problem
@@ -578,21 +578,6 @@ class Gateway:
                                                  f"windows of {self.options.stream_window}", 0.0)
         progress_period = 1.0 / self.options.progress_rate
         clock = {"progress": 0.0, "status": 0.0, "count": 0}
-
-        def on_status(st: StreamStatus) -> None:
-            now = time.monotonic()
-            if now >= clock["progress"] or st.state not in MOVING:
-                clock["progress"] = max(clock["progress"] + progress_period, now)
-                clock["count"] += 1
-                self._progress(run, st.read_index, cycle, st.actual_positions,
-                               RingFill(ahead=max(st.ahead, 0), capacity=limits.capacity,
-                                        low_water=limits.low_water))
-            if now - clock["status"] >= self.options.status_period and st.state in MOVING:
-                clock["status"] = now
-                self.out.status(run, RunState.EXECUTING, f"sample {st.read_index} of {n}; ring "
-                                                         f"{max(st.ahead, 0)} samples ahead",
-                                st.read_index / max(n - 1, 1))
-
         options = StreamOptions(period=min(progress_period, self.options.heartbeat_period),
                                 stall_timeout=self.options.stall_timeout,
                                 start_tolerance=self.options.start_tolerance)
@@ -601,7 +586,7 @@ class Gateway:
             limits = await plc.stream_limits()  # the ring of every Progress (Progress.ring)
             rep = await stream_to_plc(plc, windows_of(joint, self.options.stream_window), self.robot,
                                       cycle, options=options, beat=lambda: self._heartbeat(plc),
-                                      on_status=on_status)
+                                      on_status=self._stream_progress(run, cycle, limits, clock, n))
         except asyncio.CancelledError:
             raise                        # an Abort: it reads the loaded run, then unloads it
         except StreamRefused as exc:
@@ -614,24 +599,8 @@ class Gateway:
         finally:
             beating.cancel()
         self._unload(run)
-        fin = rep.final
-        assert fin is not None      # set when the PLC stopped moving
-        how = (f"{rep.windows} windows, first motion after {rep.first_motion_s * 1000:.0f} ms, "
-               f"the ring at least {rep.min_ahead} samples ahead")
-        if fin.state == PlcState.Done:
-            rate = clock["count"] / rep.seconds if rep.seconds > 0 else float("nan")
-            await self._finish(run, lp, planned_tcp, RunState.DONE,
-                               f"{n} samples streamed in {rep.seconds:.2f} s ({how}); progress at "
-                               f"{rate:.0f} Hz")
-        elif fin.state == PlcState.Fault:
-            await self._finish(run, lp, planned_tcp, RunState.FAILED,
-                               PlcFault(f"PLC fault during run {run} at sample {fin.read_index}: "
-                                        f"{fin.fault_text or 'Fault (no fault text)'} ({how})"))
-        else:
-            await self._finish(run, lp, planned_tcp, RunState.ABORTED,
-                               f"the PLC stopped at sample {fin.read_index} of {n} "
-                               f"({fin.state.name}, stream {fin.stream_state.name}), not on a "
-                               f"deltaplan command")
+        await self._finish_stream(run, rep, lp=lp, planned_tcp=planned_tcp, samples=n,
+                                  progress_count=int(clock["count"]))
 
     async def _wait_for_stream(self, run: str) -> bool:
         """Whether ``run`` is a streamed run (its joint windows come over the bus), waiting up
@@ -666,22 +635,14 @@ class Gateway:
         self.out.status(run, RunState.EXECUTING, f"streamed from the bus into the PLC's ring of "
                                                  f"{ring.capacity} samples", 0.0)
         progress_period = 1.0 / self.options.progress_rate
-        clock = {"progress": 0.0, "status": 0.0}
+        progress = self._stream_progress(run, cycle, ring, {"progress": 0.0, "status": 0.0, "count": 0})
         tracing = TraceParts(run, cycle)
         reader: list[asyncio.Task] = []
 
         def on_status(st: StreamStatus) -> None:
-            now = time.monotonic()
             if not reader:                       # moving: the PLC's trace is this run's now
                 reader.append(asyncio.create_task(self._trace_parts(plc, tracing, forever=True)))
-            if now >= clock["progress"] or st.state not in MOVING:
-                clock["progress"] = max(clock["progress"] + progress_period, now)
-                self._progress(run, st.read_index, cycle, st.actual_positions,
-                               RingFill(ahead=max(st.ahead, 0), capacity=ring.capacity, low_water=ring.low_water))
-            if now - clock["status"] >= self.options.status_period and st.state in MOVING:
-                clock["status"] = now
-                self.out.status(run, RunState.EXECUTING, f"sample {st.read_index}; ring "
-                                                         f"{max(st.ahead, 0)} samples ahead")
+            progress(st)
 
         options = StreamOptions(period=min(progress_period, self.options.heartbeat_period),
                                 lead=self.options.bus_stream_lead, stall_timeout=self.options.stall_timeout,
@@ -700,7 +661,7 @@ class Gateway:
             for task in reader:
                 task.cancel()
             self.streams.drop(run)
-        await self._finish_stream(run, rep, await self._trace_rest(plc, tracing, reader))
+        await self._finish_stream(run, rep, traced=await self._trace_rest(plc, tracing, reader))
 
     async def _trace_parts(self, plc: PlcClient, tracing: TraceParts, forever: bool = False) -> None:
         """Publish the trace records of a streamed run recorded since the last part, as Trace
@@ -734,24 +695,56 @@ class Gateway:
         return (f"trace: {tracing.records} records in {tracing.parts} parts, read as the run went "
                 f"(no deviation: {NO_STREAM_DEVIATION})")
 
-    async def _finish_stream(self, run: str, rep: StreamReport, traced: str) -> None:
-        """The final Status of a streamed run from how its stream ended; ``traced`` the note on
-        its trace."""
+    def _stream_progress(self, run: str, cycle: float, ring: StreamLimits, clock: dict[str, float],
+                         samples: int | None = None) -> Callable[[StreamStatus], None]:
+        """The feeder's status callback of a streamed run: a Progress with the ring's fill at the
+        progress rate (counted in ``clock["count"]``), a Status executing every status period;
+        ``samples`` the program's length when the gateway holds it (a staged run: the Status
+        says "of N" and carries the fraction done), None for a run streamed from the bus."""
+        progress_period = 1.0 / self.options.progress_rate
+        of = "" if samples is None else f" of {samples}"
+
+        def on_status(st: StreamStatus) -> None:
+            now = time.monotonic()
+            if now >= clock["progress"] or st.state not in MOVING:
+                clock["progress"] = max(clock["progress"] + progress_period, now)
+                clock["count"] += 1
+                self._progress(run, st.read_index, cycle, st.actual_positions,
+                               RingFill(ahead=max(st.ahead, 0), capacity=ring.capacity, low_water=ring.low_water))
+            if now - clock["status"] >= self.options.status_period and st.state in MOVING:
+                clock["status"] = now
+                self.out.status(run, RunState.EXECUTING, f"sample {st.read_index}{of}; ring "
+                                                         f"{max(st.ahead, 0)} samples ahead",
+                                None if samples is None else st.read_index / max(samples - 1, 1))
+        return on_status
+
+    async def _finish_stream(self, run: str, rep: StreamReport, *, lp: Loaded | None = None,
+                             planned_tcp: np.ndarray | None = None, samples: int | None = None,
+                             progress_count: int = 0, traced: str = "") -> None:
+        """The final Status of a streamed run from how its stream ended: a staged run's (``lp``,
+        its ``samples``: trace and deviation read by :meth:`_finish`) or a run streamed from the
+        bus (``traced`` the note on its trace, read in parts)."""
         fin = rep.final
         assert fin is not None      # set when the PLC stopped moving
-        how = (f"{rep.samples} samples in {rep.windows} windows, first motion after "
+        staged = samples is not None
+        how = (f"{'' if staged else f'{rep.samples} samples in '}{rep.windows} windows, first motion after "
                f"{rep.first_motion_s * 1000:.0f} ms, the ring at least {rep.min_ahead} samples ahead")
         if fin.state == PlcState.Done:
-            await self._finish(run, None, None, RunState.DONE, f"streamed in {rep.seconds:.2f} s ({how})",
-                               traced=traced)
+            if staged:
+                rate = progress_count / rep.seconds if rep.seconds > 0 else float("nan")
+                done = f"{samples} samples streamed in {rep.seconds:.2f} s ({how}); progress at {rate:.0f} Hz"
+            else:
+                done = f"streamed in {rep.seconds:.2f} s ({how})"
+            await self._finish(run, lp, planned_tcp, RunState.DONE, done, traced=traced)
         elif fin.state == PlcState.Fault:
-            await self._finish(run, None, None, RunState.FAILED,
+            await self._finish(run, lp, planned_tcp, RunState.FAILED,
                                PlcFault(f"PLC fault during run {run} at sample {fin.read_index}: "
                                         f"{fin.fault_text or 'Fault (no fault text)'} ({how})"),
                                traced=traced)
         else:
-            await self._finish(run, None, None, RunState.ABORTED,
-                               f"the PLC stopped at sample {fin.read_index} ({fin.state.name}, stream "
+            of = f" of {samples}" if staged else ""
+            await self._finish(run, lp, planned_tcp, RunState.ABORTED,
+                               f"the PLC stopped at sample {fin.read_index}{of} ({fin.state.name}, stream "
                                f"{fin.stream_state.name}), not on a deltaplan command", traced=traced)
 
     def _unload(self, run: str) -> None:
@@ -801,18 +794,14 @@ class Gateway:
         self.out.put(msg, run, "progress")
 
     async def _finish(self, run: str, lp: Loaded | None, planned_tcp: np.ndarray | None, state: RunState,
-                      outcome: str | BaseException, *, read_trace: bool = True, no_trace: str = "",
-                      traced: str = "") -> None:
+                      outcome: str | BaseException, *, read_trace: bool = True, traced: str = "") -> None:
         """Read the trace, publish Trace and Deviation, then the final Status (and the Error of
         a failure).  ``read_trace`` False: a restarted PLC's trace is not this run's;
-        ``no_trace``: why no trace is read; ``traced``: how it was read already (a streamed
-        run's, in parts: :meth:`_trace_parts`)."""
+        ``traced``: how it was read already (a streamed run's, in parts: :meth:`_trace_parts`)."""
         note = ""
         try:
             if traced:
                 raise _Traced(traced)
-            if no_trace:
-                raise _NoTrace(no_trace)
             if not read_trace:
                 raise _NoTrace("the restarted PLC holds no record of the run")
             if lp is None:
