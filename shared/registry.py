@@ -73,4 +73,18 @@ def decode(payload: bytes | bytearray | memoryview, limits: Limits = DEFAULT_LIM
     return cls._decode_fields(raw, "", limits, extra=env)
 
 
+def decode_on_key(payload: bytes | bytearray | memoryview, key: str, robot: str, run: str, kind: str,
+                  want: type[Message]) -> Message:
+    """Decode a message that came on ``key`` (``robot``'s run ``run``, kind ``kind``): its
+    envelope must name the key's robot and run and it must be a ``want``; else DecodeError
+    (field ``run`` / ``robot`` / ``schema``)."""
+    msg = decode(payload)
+    if msg.robot != robot or msg.run != run:
+        raise DecodeError("run" if msg.run != run else "robot",
+                          f"envelope says robot {msg.robot!r} run {msg.run!r}, the key {key!r}")
+    if not isinstance(msg, want):
+        raise DecodeError("schema", f"{msg.SCHEMA} on a {kind} key (want {want.SCHEMA})")
+    return msg
+
+
 _register_modules(MODULES)

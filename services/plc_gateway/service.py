@@ -60,7 +60,7 @@ from shared.joint_trajectory import JointTrajectory
 from shared.machine import from_machine
 from shared.messages import Abort, Alive, Deviation, Error, Execute, Progress, RingFill, Trace, Upload
 from shared.plc_interface import HEARTBEAT_PERIOD, MOVING, STARTABLE, PlcState
-from shared.registry import decode
+from shared.registry import decode_on_key
 from shared.report import Report
 from shared.run_state import ErrorCode, RunState
 from shared.service import package_version, serve_until_stopped, watch_parent
@@ -249,13 +249,7 @@ class Gateway:
         if kind == "error" and not self.streams.has(run):
             return                               # the planning errors of runs not streaming here
         try:
-            msg = decode(payload)
-            if msg.robot != parsed.robot or msg.run != run:
-                raise DecodeError("run" if msg.run != run else "robot",
-                                  f"envelope says robot {msg.robot!r} run {msg.run!r}, the key {key!r}")
-            want = _TYPES[kind]
-            if not isinstance(msg, want):
-                raise DecodeError("schema", f"{msg.SCHEMA} on a {kind} key (want {want.SCHEMA})")
+            msg = decode_on_key(payload, key, parsed.robot, run, kind, _TYPES[kind])
         except DecodeError as exc:
             self.bad_messages += 1
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)

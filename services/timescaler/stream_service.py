@@ -23,7 +23,7 @@ from shared.config import RobotConfig
 from shared.envelope import Message
 from shared.errors import DeltaplanError, InputError
 from shared.messages import TERMINAL_STATES, Progress, Status
-from shared.registry import decode
+from shared.registry import decode, decode_on_key
 from shared.service import StageService, error_from_exception
 from shared.stream_messages import StreamAck, StreamCommand, StreamRequest
 from shared.trajectory_check import check
@@ -80,11 +80,7 @@ class StreamService:
         if kind == "status" and run not in self.host.runs:
             return                              # (read by the thread only: a stale miss is harmless)
         try:
-            msg = decode(payload)
-            if msg.run != run or msg.robot != parsed.robot:
-                raise DecodeError("run", f"envelope says robot {msg.robot!r} run {msg.run!r}, the key {key!r}")
-            if not isinstance(msg, _TYPES[kind]):
-                raise DecodeError("schema", f"{msg.SCHEMA} on a {kind} key (want {_TYPES[kind].SCHEMA})")
+            msg = decode_on_key(payload, key, parsed.robot, run, kind, _TYPES[kind])
         except DecodeError as exc:
             log.warning("%s: bad message (%d bytes): %s", key, len(payload), exc)
             if kind == "stream":
