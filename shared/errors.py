@@ -239,6 +239,18 @@ class WindowError(DeltaplanError):
         self.window, self.t_start, self.t_end, self.check = window, t_start, t_end, check
         self.segment, self.index, self.value, self.limit = segment, index, value, limit
 
+    @classmethod
+    def of(cls, label: str, t_start: float, t_end: float, violation: Any, *, window: int,
+           index_offset: int = 0) -> WindowError:
+        """The refusal of the window ``label`` names ("window 3", "hold window 7", ...) whose
+        check found ``violation`` (a :class:`shared.report.Violation`, its first) between
+        ``t_start`` and ``t_end`` [s]; its segment index shifted by ``index_offset`` (the window's
+        segment table to the stream's)."""
+        v = violation
+        return cls(f"{label} (t = {t_start:.3f}-{t_end:.3f} s): {v.message}", window=window, t_start=t_start,
+                   t_end=t_end, check=str(v.check), segment=v.segment, index=v.segment_index + index_offset,
+                   value=v.value, limit=v.limit)
+
 
 class GeometryError(DeltaplanError):
     """A path primitive cannot be built (coincident points, collinear arc points, a full reversal).

@@ -36,11 +36,8 @@ def handle_window(msg: TaskWindow, robot: RobotConfig) -> JointWindow:
     check_count("samples", len(task.t), "max_samples", PLAN_LIMITS.max_samples, ": a window")
     joint, report = check(task, robot)
     if not report.ok:
-        v = report.violations[0]
-        t0, t1 = float(task.t[0]), float(task.t[-1])
-        raise WindowError(f"window {msg.index} (t = {t0:.3f}-{t1:.3f} s): {v.message}", window=msg.index,
-                          t_start=t0, t_end=t1, check=str(v.check), segment=v.segment,
-                          index=v.segment_index + msg.segment_offset, value=v.value, limit=v.limit)
+        raise WindowError.of(f"window {msg.index}", float(task.t[0]), float(task.t[-1]), report.violations[0],
+                             window=msg.index, index_offset=msg.segment_offset)
     return JointWindow(index=msg.index, offset=msg.offset, stop=msg.stop, last=msg.last, joint=joint,
                        report=report)
 

@@ -193,10 +193,7 @@ def _times(k0: int, n: int, cycle: float) -> np.ndarray:
 
 
 def _refused(label: str, task: TcpTrajectory, report: Any, window: int) -> WindowError:
-    v = report.violations[0]
-    return WindowError(f"{label} (t = {task.t[0]:.3f}-{task.t[-1]:.3f} s): {v.message}", window=window,
-                       t_start=float(task.t[0]), t_end=float(task.t[-1]), check=str(v.check), segment=v.segment,
-                       index=v.segment_index, value=v.value, limit=v.limit)
+    return WindowError.of(label, float(task.t[0]), float(task.t[-1]), report.violations[0], window=window)
 
 
 class OnlineProgram:

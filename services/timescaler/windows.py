@@ -212,11 +212,8 @@ class WindowPlanner:
         task, offset = self._slice(k0, k1 - k0, last)
         joint, report = self._check(task, self._robot)
         if not report.ok:
-            v = report.violations[0]
-            raise WindowError(f"window {self._index} (t = {task.t[0]:.3f}-{task.t[-1]:.3f} s): {v.message}",
-                              window=self._index, t_start=float(task.t[0]), t_end=float(task.t[-1]),
-                              check=str(v.check), segment=v.segment, index=v.segment_index + offset,
-                              value=v.value, limit=v.limit)
+            raise WindowError.of(f"window {self._index}", float(task.t[0]), float(task.t[-1]),
+                                 report.violations[0], window=self._index, index_offset=offset)
         window = Window(index=self._index, offset=k0, segment_offset=offset, task=task, joint=joint, report=report,
                         stop=self._duration() if stop is None else stop, last=last)
         self._index += 1
@@ -313,10 +310,8 @@ class WindowPlanner:
                 v = batch.report.violations[0]
                 k0 = v.sample // self.size * self.size
                 k1 = min(k0 + self.size, self._k_last + 1)
-                t_start, t_end = float(batch.task.t[k0]), float(batch.task.t[k1 - 1])
-                raise WindowError(f"window {k0 // self.size} (t = {t_start:.3f}-{t_end:.3f} s): {v.message}",
-                                  window=k0 // self.size, t_start=t_start, t_end=t_end, check=str(v.check),
-                                  segment=v.segment, index=v.segment_index, value=v.value, limit=v.limit)
+                raise WindowError.of(f"window {k0 // self.size}", float(batch.task.t[k0]),
+                                     float(batch.task.t[k1 - 1]), v, window=k0 // self.size)
         assert self._k_last is not None
         t_last = (min(k1, self._k_last + 1) - 1) * self.cycle
         at = bisect.bisect_right(self._stops, t_last)
