@@ -44,6 +44,7 @@ import numpy as np
 from shared.config import RobotConfig
 from shared.errors import DeltaplanError, InputError, WindowError
 from shared.limits import PLAN_LIMITS, STREAM_LIMITS, PlanLimits
+from shared.plural import plural
 from shared.points import Point, PointTable, in_base
 from shared.segmenting import LazySegmentPlan
 from shared.segments import SegmentPlan
@@ -653,9 +654,10 @@ class OnlineProgram:
         self._appends += 1
         n = planned.count
         k = self._given
-        return self._effect(CommandKind.APPEND, k, f"append: {n} point{'s' * (n != 1)} after point {prev.name} "
-                            f"(from rest there), {leg.planner.segments_timed or leg.planner.segment_count} "
-                            f"segments; the program now ends at point {leg.name}")
+        segments = leg.planner.segments_timed or leg.planner.segment_count
+        return self._effect(CommandKind.APPEND, k, f"append: {plural(n, 'point')} after point {prev.name} "
+                            f"(from rest there), {plural(segments, 'segment')}; the program now ends at "
+                            f"point {leg.name}")
 
     def retarget(self, points: PointTable) -> Effect:
         """Replace everything not yet given: a stop on the path, then from that rest pose through
